@@ -1,0 +1,488 @@
+"""Design file (``design.json``) schema, loader and hash for the firmware core.
+
+The control-design work (``sim/design``) writes ``design.json``; the core reads it once, at configure
+time, through :func:`load_design`, which checks everything so that the real-time step never has to.
+
+Schema, version 1 (SI units; matrices are lists of rows; every number finite)::
+
+    format: "activebelt-design"
+    version: 1
+    hash: str            # lowercase hex sha256, see design_hash()
+    generator: str       # who made the file (free text)
+    ts_s: 1e-4           # the tick; the model is discretized (ZOH) at this period
+    sizes: {nx: int>=1, nu: 2, ny: 1, nz: 2}
+    model:               # discrete, deviations from the pre-crash equilibrium
+      A: nx x nx, B: nx x nu, C: ny x nx, D: ny x nu, Cz: nz x nx, Dz: nz x nu
+      u_eq: [f_eq_n, 0.0]        # u = [f_belt_n, a_veh_mps2]; f_eq_n in [f_min_n, f_max_n]
+      y_eq: [x_belt_eq_m]        # y = [x_belt_m]
+      z_eq: [a_chest_eq_mps2, chest_deflection_eq_m]   # z = [a_chest_mps2, chest_deflection_m]
+    observer:
+      M: nx x ny   # filter ("current") gain: x_post = x_prior + M (y - C x_prior - D u)
+      L: nx x ny   # predictor gain, must equal A M (cross-check, not used at run time)
+                 # stable: spectral radius of (I - M C) A and of (I - M C) A^p < 1,
+                 # p = sensors.encoder_period_ticks (the core corrects only every p ticks)
+    controller:
+      k_n_per_mps: >0            # F = F_ff + K * integral(a_chest - a_ref) dt
+      f_min_n: >=0, f_max_n: >f_min_n
+      f_rate_max_n_per_s: >0
+      f_pretension_n: in [f_min_n, f_max_n]    # STANDBY command
+      f_fallback_n: in [f_min_n, f_max_n]      # SAFE command (load-limiter level)
+      feedforward: "none" | "pretension"       # F_ff = 0 or f_pretension_n
+    reference:           # a_ref(t) = -a_opt * shape(t), t from crash detection (J211 sign)
+      a_opt_mps2: >=0, t0_s <= t1_s <= t2_s <= te_s, 0 <= t0_s, t0_s < te_s <= 10
+    safety:
+      crash_detect_accel_mps2: <0 and inside a_veh_range_mps2
+      crash_detect_ticks: int>=1       # consecutive valid a_veh samples at or below the threshold
+      encoder_timeout_ticks, accel_timeout_ticks, actuator_timeout_ticks: int>=1
+      e2e_error_budget: int in 0..1000, e2e_window_ticks: int>=1
+      x_belt_range_m: [lo, hi], a_veh_range_mps2: [lo, hi]   # lo < hi
+    sensors:
+      encoder_period_ticks: int>=1 (<= encoder_timeout_ticks)
+      accel_period_ticks: int>=1 (<= accel_timeout_ticks)
+      encoder_resolution_m: >0, accel_noise_mps2: >=0
+    actuator: {bandwidth_hz: >0, delay_ticks: int in 0..1000}   # the core adds 1 tick (see rt.core)
+    meta: {...}          # optional, free-form, covered by the hash, ignored by the core
+
+``load_design`` takes the dict or a path (str or Path) to the JSON file. Unknown keys are rejected
+(a typo must not silently drop a limit), except inside ``meta``.
+Integers must be JSON integers (not 2.0, not true). This module uses only the standard library and
+numpy, so ``sim`` may import :func:`design_hash` to stamp the files it writes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "activebelt-design"
+VERSION = 1
+TS_S = 1e-4
+#: longest reference (s); bounds the a_ref table the controller allocates at configure time
+TE_MAX_S = 10.0
+
+
+class DesignError(ValueError):
+    """A design that the core must not run. The message is one line naming the problem."""
+
+
+# --------------------------------------------------------------------------------------------- data
+
+
+@dataclass(frozen=True)
+class Model:
+    """Discrete deviation model (ZOH at ``ts_s``); arrays are read-only float64."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    Cz: np.ndarray
+    Dz: np.ndarray
+    u_eq: np.ndarray
+    y_eq: np.ndarray
+    z_eq: np.ndarray
+
+
+@dataclass(frozen=True)
+class ObserverGains:
+    """Steady-state Kalman gains: ``M`` filter (current) gain, ``L = A M`` predictor gain."""
+
+    M: np.ndarray
+    L: np.ndarray
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Integral belt-force controller (N, N/(m/s), N/s)."""
+
+    k_n_per_mps: float
+    f_min_n: float
+    f_max_n: float
+    f_rate_max_n_per_s: float
+    f_pretension_n: float
+    f_fallback_n: float
+    feedforward: str
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Trapezoidal chest-acceleration reference; ``a_opt_mps2`` is the magnitude (>= 0)."""
+
+    a_opt_mps2: float
+    t0_s: float
+    t1_s: float
+    t2_s: float
+    te_s: float
+
+    def a_ref_mps2(self, t_s: float) -> float:
+        """Reference chest acceleration (m/s^2, <= 0) at ``t_s`` seconds after crash detection."""
+        a = self.a_opt_mps2
+        if t_s < self.t0_s or t_s >= self.te_s:
+            return 0.0
+        if t_s < self.t1_s:  # implies t1 > t0, no division by zero
+            return -a * (t_s - self.t0_s) / (self.t1_s - self.t0_s)
+        if t_s <= self.t2_s:
+            return -a
+        return -a * (self.te_s - t_s) / (self.te_s - self.t2_s)  # t2 < t < te
+
+
+@dataclass(frozen=True)
+class Safety:
+    """Crash detection and fault thresholds (ticks of ``ts_s``)."""
+
+    crash_detect_accel_mps2: float
+    crash_detect_ticks: int
+    encoder_timeout_ticks: int
+    accel_timeout_ticks: int
+    actuator_timeout_ticks: int
+    e2e_error_budget: int
+    e2e_window_ticks: int
+    x_belt_range_m: tuple[float, float]
+    a_veh_range_mps2: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """Sensor rates and quality (informative for the core except the periods)."""
+
+    encoder_period_ticks: int
+    accel_period_ticks: int
+    encoder_resolution_m: float
+    accel_noise_mps2: float
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """Actuator bandwidth (Hz, informative) and pure delay (ticks, used by the observer)."""
+
+    bandwidth_hz: float
+    delay_ticks: int
+
+
+@dataclass(frozen=True)
+class Design:
+    """A validated design. Build it with :func:`load_design` only."""
+
+    hash: str
+    generator: str
+    ts_s: float
+    nx: int
+    nu: int
+    ny: int
+    nz: int
+    model: Model
+    observer: ObserverGains
+    controller: ControllerParams
+    reference: Reference
+    safety: Safety
+    sensors: Sensors
+    actuator: Actuator
+
+
+# ------------------------------------------------------------------------------------------ hashing
+
+
+def _plain(obj):
+    """Turn numpy containers/scalars into JSON types so a producer may hash what it is about to write."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    return obj
+
+
+def design_hash(obj: dict) -> str:
+    """sha256 (hex) of the canonical JSON of ``obj`` without its ``hash`` field.
+
+    Canonical JSON: ``json.dumps(obj, sort_keys=True, separators=(',', ':'))`` (floats by Python
+    ``repr``, which round-trips, so the hash survives a write/read of the file).
+    """
+    body = {k: v for k, v in _plain(obj).items() if k != "hash"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(text.encode("ascii")).hexdigest()
+
+
+# --------------------------------------------------------------------------------------- validation
+
+_TOP = {"format", "version", "hash", "generator", "ts_s", "sizes", "model", "observer", "controller",
+        "reference", "safety", "sensors", "actuator"}
+_SECTIONS = {
+    "sizes": {"nx", "nu", "ny", "nz"},
+    "model": {"A", "B", "C", "D", "Cz", "Dz", "u_eq", "y_eq", "z_eq"},
+    "observer": {"M", "L"},
+    "controller": {"k_n_per_mps", "f_min_n", "f_max_n", "f_rate_max_n_per_s", "f_pretension_n",
+                   "f_fallback_n", "feedforward"},
+    "reference": {"a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s"},
+    "safety": {"crash_detect_accel_mps2", "crash_detect_ticks", "encoder_timeout_ticks",
+               "accel_timeout_ticks", "actuator_timeout_ticks", "e2e_error_budget", "e2e_window_ticks",
+               "x_belt_range_m", "a_veh_range_mps2"},
+    "sensors": {"encoder_period_ticks", "accel_period_ticks", "encoder_resolution_m", "accel_noise_mps2"},
+    "actuator": {"bandwidth_hz", "delay_ticks"},
+}
+
+
+def _keys(d, expected: set, where: str, optional: frozenset = frozenset()) -> None:
+    if not isinstance(d, dict):
+        raise DesignError(f"design.{where} must be an object")
+    missing = sorted(expected - d.keys())
+    if missing:
+        raise DesignError(f"design.{where} is missing key '{missing[0]}'")
+    unknown = sorted(d.keys() - expected - optional)
+    if unknown:
+        raise DesignError(f"design.{where} has unknown key '{unknown[0]}'")
+
+
+def _num(d: dict, key: str, where: str) -> float:
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise DesignError(f"design.{where}.{key} must be a number")
+    v = float(v)
+    if not math.isfinite(v):
+        raise DesignError(f"design.{where}.{key} is not finite")
+    return v
+
+
+def _int(d: dict, key: str, where: str, lo: int) -> int:
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise DesignError(f"design.{where}.{key} must be an integer")
+    if v < lo:
+        raise DesignError(f"design.{where}.{key} = {v} must be >= {lo}")
+    return v
+
+
+def _mat(d: dict, key: str, where: str, shape: tuple[int, ...]) -> np.ndarray:
+    v = d[key]
+    ok = isinstance(v, list) and all(
+        isinstance(e, (int, float)) and not isinstance(e, bool) for e in _flat(v, len(shape))
+    )
+    if not ok:
+        raise DesignError(f"design.{where}.{key} must be a list of numbers with shape {shape}")
+    a = np.array(v, dtype=np.float64)
+    if a.shape != shape:
+        raise DesignError(f"design.{where}.{key} has shape {a.shape}, expected {shape}")
+    if not np.all(np.isfinite(a)):
+        raise DesignError(f"design.{where}.{key} has non-finite entries")
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+def _flat(v, depth: int):
+    """Leaves of a nested list of the given depth; a non-list where a list belongs yields None."""
+    if depth == 0:
+        yield v
+        return
+    if not isinstance(v, list):
+        yield None
+        return
+    for e in v:
+        yield from _flat(e, depth - 1)
+
+
+def _range(d: dict, key: str, where: str) -> tuple[float, float]:
+    v = d[key]
+    if not (isinstance(v, list) and len(v) == 2):
+        raise DesignError(f"design.{where}.{key} must be [lo, hi]")
+    lo, hi = _num({"lo": v[0]}, "lo", f"{where}.{key}"), _num({"hi": v[1]}, "hi", f"{where}.{key}")
+    if not lo < hi:
+        raise DesignError(f"design.{where}.{key} = [{lo}, {hi}] needs lo < hi")
+    return lo, hi
+
+
+def _read(obj) -> dict:
+    if isinstance(obj, dict):
+        return obj
+    if isinstance(obj, (str, Path)):
+        p = Path(obj)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except OSError as e:
+            raise DesignError(f"cannot read design file {p}: {e.strerror or e}") from None
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise DesignError(f"design file {p} is not JSON: {e.msg} at line {e.lineno}") from None
+        if not isinstance(d, dict):
+            raise DesignError(f"design file {p} does not hold a JSON object")
+        return d
+    raise DesignError(f"a design is a dict or a path, not {type(obj).__name__}")
+
+
+def load_design(obj: dict | str | Path) -> Design:
+    """Validate a design (dict, or path to ``design.json``) and return it as a frozen :class:`Design`.
+
+    Raises
+    ------
+    DesignError
+        One line naming the first problem found: format/version, hash, missing/unknown keys, types,
+        shapes, non-finite numbers, inconsistent limits, unstable observer.
+    """
+    d = _read(obj)
+    if d.get("format") != FORMAT:
+        raise DesignError(f"not an activebelt design (format {d.get('format')!r}, expected {FORMAT!r})")
+    ver = d.get("version")
+    if isinstance(ver, bool) or not isinstance(ver, int) or ver != VERSION:
+        raise DesignError(f"design file version {ver} is not supported (expected {VERSION})")
+    h = d.get("hash")
+    if not isinstance(h, str) or len(h) != 64 or any(c not in "0123456789abcdef" for c in h):
+        raise DesignError("design hash must be 64 lowercase hex digits (sha256)")
+    actual = design_hash(d)
+    if h != actual:
+        raise DesignError(f"design hash mismatch: file says {h}, content gives {actual}")
+    _keys(d, _TOP, "", optional=frozenset({"meta"}))
+    for name, keys in _SECTIONS.items():
+        _keys(d[name], keys, name)
+    if not isinstance(d["generator"], str):
+        raise DesignError("design.generator must be a string")
+    ts = _num(d, "ts_s", "")
+    if abs(ts - TS_S) > 1e-12:
+        raise DesignError(f"design.ts_s = {ts} but the core ticks at {TS_S} s")
+
+    s = d["sizes"]
+    nx = _int(s, "nx", "sizes", 1)
+    for k, n in (("nu", 2), ("ny", 1), ("nz", 2)):
+        if _int(s, k, "sizes", 0) != n:
+            raise DesignError(f"design.sizes.{k} = {s[k]}, the core needs {n}")
+    nu, ny, nz = 2, 1, 2
+
+    m = d["model"]
+    model = Model(
+        A=_mat(m, "A", "model", (nx, nx)), B=_mat(m, "B", "model", (nx, nu)),
+        C=_mat(m, "C", "model", (ny, nx)), D=_mat(m, "D", "model", (ny, nu)),
+        Cz=_mat(m, "Cz", "model", (nz, nx)), Dz=_mat(m, "Dz", "model", (nz, nu)),
+        u_eq=_mat(m, "u_eq", "model", (nu,)), y_eq=_mat(m, "y_eq", "model", (ny,)),
+        z_eq=_mat(m, "z_eq", "model", (nz,)),
+    )
+    if model.u_eq[1] != 0.0:
+        raise DesignError(f"design.model.u_eq[1] (a_veh at equilibrium) = {model.u_eq[1]}, must be 0")
+
+    sensors = _sensors(d["sensors"])
+    o = d["observer"]
+    obs = ObserverGains(M=_mat(o, "M", "observer", (nx, ny)), L=_mat(o, "L", "observer", (nx, ny)))
+    _check_observer(model, obs, sensors.encoder_period_ticks)
+
+    ctrl = _controller(d["controller"])
+    if not ctrl.f_min_n <= model.u_eq[0] <= ctrl.f_max_n:
+        raise DesignError(f"design.model.u_eq[0] = {model.u_eq[0]} N is outside [f_min_n, f_max_n]")
+    ref = _reference(d["reference"])
+    safety = _safety(d["safety"], sensors)
+    a = d["actuator"]
+    act = Actuator(bandwidth_hz=_num(a, "bandwidth_hz", "actuator"),
+                   delay_ticks=_int(a, "delay_ticks", "actuator", 0))
+    if act.bandwidth_hz <= 0:
+        raise DesignError("design.actuator.bandwidth_hz must be > 0")
+    if act.delay_ticks > 1000:
+        raise DesignError(f"design.actuator.delay_ticks = {act.delay_ticks} is implausible (> 1000)")
+    return Design(hash=h, generator=d["generator"], ts_s=TS_S, nx=nx, nu=nu, ny=ny, nz=nz, model=model,
+                  observer=obs, controller=ctrl, reference=ref, safety=safety, sensors=sensors,
+                  actuator=act)
+
+
+def _check_observer(model: Model, obs: ObserverGains, period: int) -> None:
+    am = model.A @ obs.M
+    scale = max(1.0, float(np.max(np.abs(am))))
+    if float(np.max(np.abs(obs.L - am))) > 1e-6 * scale:
+        raise DesignError("design.observer.L is not A @ M (predictor and filter gains disagree)")
+    nx = model.A.shape[0]
+    f = (np.eye(nx) - obs.M @ model.C) @ model.A
+    rho = float(np.max(np.abs(np.linalg.eigvals(f))))
+    if not rho < 1.0:
+        raise DesignError(f"observer is unstable: spectral radius of (I - M C) A is {rho:.6g} >= 1")
+    if period > 1:
+        # the core corrects only every encoder period: the error then evolves with (I - M C) A^p
+        f = (np.eye(nx) - obs.M @ model.C) @ np.linalg.matrix_power(model.A, period)
+        rho = float(np.max(np.abs(np.linalg.eigvals(f))))
+        if not rho < 1.0:
+            raise DesignError(f"observer is unstable at the encoder rate: spectral radius of "
+                              f"(I - M C) A^{period} is {rho:.6g} >= 1")
+
+
+def _controller(c: dict) -> ControllerParams:
+    w = "controller"
+    p = ControllerParams(
+        k_n_per_mps=_num(c, "k_n_per_mps", w), f_min_n=_num(c, "f_min_n", w), f_max_n=_num(c, "f_max_n", w),
+        f_rate_max_n_per_s=_num(c, "f_rate_max_n_per_s", w), f_pretension_n=_num(c, "f_pretension_n", w),
+        f_fallback_n=_num(c, "f_fallback_n", w), feedforward=c["feedforward"],
+    )
+    if p.k_n_per_mps <= 0:
+        raise DesignError(f"design.controller.k_n_per_mps = {p.k_n_per_mps} must be > 0 (J211 sign)")
+    if p.f_min_n < 0:
+        raise DesignError(f"design.controller.f_min_n = {p.f_min_n} must be >= 0 (a belt cannot push)")
+    if not p.f_max_n > p.f_min_n:
+        raise DesignError(f"design.controller.f_max_n = {p.f_max_n} must be > f_min_n = {p.f_min_n}")
+    if p.f_rate_max_n_per_s <= 0:
+        raise DesignError("design.controller.f_rate_max_n_per_s must be > 0")
+    for k in ("f_pretension_n", "f_fallback_n"):
+        v = getattr(p, k)
+        if not p.f_min_n <= v <= p.f_max_n:
+            raise DesignError(f"design.controller.{k} = {v} is outside [f_min_n, f_max_n]")
+    if p.feedforward not in ("none", "pretension"):
+        raise DesignError(
+            f"design.controller.feedforward = {p.feedforward!r}, expected 'none' or 'pretension'")
+    return p
+
+
+def _reference(r: dict) -> Reference:
+    w = "reference"
+    p = Reference(*(_num(r, k, w) for k in ("a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s")))
+    if p.a_opt_mps2 < 0:
+        raise DesignError("design.reference.a_opt_mps2 must be >= 0 (it is a magnitude)")
+    if not (0.0 <= p.t0_s <= p.t1_s <= p.t2_s <= p.te_s and p.t0_s < p.te_s):
+        raise DesignError("design.reference needs 0 <= t0_s <= t1_s <= t2_s <= te_s and t0_s < te_s")
+    if p.te_s > TE_MAX_S:
+        raise DesignError(f"design.reference.te_s = {p.te_s} s is longer than {TE_MAX_S} s")
+    return p
+
+
+def _sensors(s: dict) -> Sensors:
+    w = "sensors"
+    p = Sensors(encoder_period_ticks=_int(s, "encoder_period_ticks", w, 1),
+                accel_period_ticks=_int(s, "accel_period_ticks", w, 1),
+                encoder_resolution_m=_num(s, "encoder_resolution_m", w),
+                accel_noise_mps2=_num(s, "accel_noise_mps2", w))
+    if p.encoder_resolution_m <= 0:
+        raise DesignError("design.sensors.encoder_resolution_m must be > 0")
+    if p.accel_noise_mps2 < 0:
+        raise DesignError("design.sensors.accel_noise_mps2 must be >= 0")
+    return p
+
+
+def _safety(s: dict, sensors: Sensors) -> Safety:
+    w = "safety"
+    p = Safety(
+        crash_detect_accel_mps2=_num(s, "crash_detect_accel_mps2", w),
+        crash_detect_ticks=_int(s, "crash_detect_ticks", w, 1),
+        encoder_timeout_ticks=_int(s, "encoder_timeout_ticks", w, 1),
+        accel_timeout_ticks=_int(s, "accel_timeout_ticks", w, 1),
+        actuator_timeout_ticks=_int(s, "actuator_timeout_ticks", w, 1),
+        e2e_error_budget=_int(s, "e2e_error_budget", w, 0),
+        e2e_window_ticks=_int(s, "e2e_window_ticks", w, 1),
+        x_belt_range_m=_range(s, "x_belt_range_m", w),
+        a_veh_range_mps2=_range(s, "a_veh_range_mps2", w),
+    )
+    if p.crash_detect_accel_mps2 >= 0:
+        raise DesignError("design.safety.crash_detect_accel_mps2 must be < 0 (J211: a crash decelerates)")
+    lo, hi = p.a_veh_range_mps2
+    if not lo <= p.crash_detect_accel_mps2 <= hi:
+        raise DesignError("design.safety.crash_detect_accel_mps2 is outside a_veh_range_mps2")
+    if p.e2e_error_budget > 1000:
+        raise DesignError(f"design.safety.e2e_error_budget = {p.e2e_error_budget} is implausible (> 1000)")
+    if p.encoder_timeout_ticks < sensors.encoder_period_ticks:
+        raise DesignError("design.safety.encoder_timeout_ticks is shorter than sensors.encoder_period_ticks")
+    if p.accel_timeout_ticks < sensors.accel_period_ticks:
+        raise DesignError("design.safety.accel_timeout_ticks is shorter than sensors.accel_period_ticks")
+    return p

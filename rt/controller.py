@@ -1,0 +1,101 @@
+"""Integral belt-force controller with saturation, force-rate limit and anti-windup.
+
+Sign convention (README): accelerations keep the J211 sign (negative in a crash), so the paper's
+``F = K * integral(a_ref - a_chest) dt`` reads ``F = F_ff + K * integral(a_chest - a_ref) dt``
+with ``K > 0``: a chest decelerating less than the reference (``a_chest > a_ref``) raises the force.
+
+Per tick k (``n = k - k_trigger`` ticks since crash detection, ``e = a_chest_est - a_ref(n)``)::
+
+    I_c   = I + ts * e                                  candidate integral (m/s)
+    F_u   = F_ff + K * I_c                              unlimited force (N)
+    F     = clip(F_u, f_min, f_max)                     saturation
+    F     = clip(F, F_prev - r ts, F_prev + r ts)       force-rate limit r (N/s)
+    I     = I      if the limits cut F_u and e pushes further into them (F < F_u and e > 0,
+                   or F > F_u and e < 0)                conditional integration (clamping)
+          = I_c    otherwise
+
+Anti-windup is conditional integration rather than back-calculation: it needs no tracking gain
+(the design file has none), is exact in discrete time and leaves the integral exactly where the
+output stops, so the controller leaves saturation one tick after the error changes sign. The rate
+limit counts as a limit too: integrating while the force is slew-limited would wind up just the same.
+
+``F_ff`` is ``f_pretension_n`` with ``feedforward: "pretension"`` and 0 with ``"none"`` (the paper's
+pure integral; the command then slews from the standby force towards ``K * I`` at the rate limit).
+The integral starts at 0 at crash detection; ``F_prev`` starts at the command held then.
+"""
+
+from __future__ import annotations
+
+import math
+
+from rt.config import Design
+
+
+class Controller:
+    """Integral controller; ``a_ref`` is tabulated per tick at configure time (no run-time division).
+
+    Parameters
+    ----------
+    design : Design
+        Validated design.
+    """
+
+    def __init__(self, design: Design) -> None:
+        c, r = design.controller, design.reference
+        self._ts = design.ts_s
+        self._k = c.k_n_per_mps
+        self._f_min, self._f_max = c.f_min_n, c.f_max_n
+        self._df = c.f_rate_max_n_per_s * design.ts_s  # N per tick
+        self._f_ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
+        n = int(math.ceil(r.te_s / design.ts_s)) + 1
+        # list, not ndarray: indexing a list returns the stored float without creating an object
+        self._a_ref = [r.a_ref_mps2(i * design.ts_s) for i in range(n)]
+        self._n_ref = n
+        self.integral_mps = 0.0
+        self.f_cmd_n = self._f_ff
+        self.a_ref_mps2 = 0.0
+        self.limited = False
+        self.reset(c.f_pretension_n)
+
+    def a_ref_at(self, n: int) -> float:
+        """Reference (m/s^2) ``n`` ticks after crash detection; 0 before and after the profile."""
+        return self._a_ref[n] if 0 <= n < self._n_ref else 0.0
+
+    def reset(self, f_prev_n: float) -> None:
+        """Start a crash event: integral 0, rate limit from ``f_prev_n`` (clamped to the limits)."""
+        self.integral_mps = 0.0
+        if not f_prev_n >= self._f_min:  # also catches NaN
+            f_prev_n = self._f_min
+        self.f_cmd_n = min(f_prev_n, self._f_max)
+        self.a_ref_mps2 = 0.0
+        self.limited = False
+
+    def step(self, n: int, a_chest_mps2: float) -> float:
+        """One tick, ``n`` ticks after crash detection. Returns the force command (N), always finite
+        and inside [f_min_n, f_max_n]; a non-finite ``a_chest_mps2`` holds the previous command."""
+        ar = self._a_ref[n] if 0 <= n < self._n_ref else 0.0
+        self.a_ref_mps2 = ar
+        e = a_chest_mps2 - ar
+        f_prev = self.f_cmd_n
+        if not math.isfinite(e):
+            self.limited = True
+            return f_prev
+        cand = self.integral_mps + self._ts * e
+        f_u = self._f_ff + self._k * cand
+        f = f_u
+        if f > self._f_max:
+            f = self._f_max
+        elif f < self._f_min:
+            f = self._f_min
+        df = self._df
+        if f > f_prev + df:
+            f = f_prev + df
+        elif f < f_prev - df:
+            f = f_prev - df
+        if (f < f_u and e > 0.0) or (f > f_u and e < 0.0):
+            self.limited = True  # freeze: the error would drive the integral further into the limit
+        else:
+            self.limited = f != f_u
+            self.integral_mps = cand
+        self.f_cmd_n = f
+        return f

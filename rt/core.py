@@ -1,0 +1,635 @@
+"""The 10 kHz firmware core: frame checks, observer, controller, state machine, timing.
+
+The glue code (``hil``) owns the bus and the clock. Per tick it pushes the frames received since
+the last tick into an :class:`RxBatch`, calls :meth:`Core.step` and sends what is in the
+:class:`TxBatch`.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rt.config import Design, load_design
+from rt.controller import Controller
+from rt.observer import Observer
+from rt.state_machine import (
+    ACTIVE,
+    FAULT_ACTUATOR,
+    FAULT_CLOCK,
+    FAULT_COMMAND,
+    FAULT_ESTIMATE,
+    FAULT_OVERRUN,
+    FAULT_RANGE,
+    FAULT_SENSOR,
+    INIT,
+    SAFE,
+    STANDBY,
+    STREAM_ACCEL,
+    STREAM_ACTUATOR,
+    STREAM_ENCODER,
+    StateMachine,
+)
+from rt.timing import BUDGET_NS, StepTimer
+
+# E2E statuses returned by the codec's decode (values fixed by the codec interface)
+E2E_OK, E2E_REPEATED, E2E_OK_SOME_LOST, E2E_WRONG_SEQUENCE = 0, 1, 2, 3
+E2E_ERROR_CRC, E2E_ERROR_LENGTH, E2E_UNKNOWN_ID = 4, 5, 6
+
+# encode statuses: the frame was written for OK, CLAMPED (a value saturated to its DBC range) and
+# NAN (sent as the signal minimum); the core's own values are clamped and finite before encoding
+ENC_OK, ENC_CLAMPED, ENC_NAN = 0, 1, 2
+
+# ActuatorCmd_Mode values
+MODE_OFF, MODE_STANDBY, MODE_ACTIVE, MODE_SAFE = 0, 1, 2, 3
+_MODE_OF_STATE = (MODE_OFF, MODE_STANDBY, MODE_ACTIVE, MODE_SAFE)
+
+# Core.step return bits (0 = nominal)
+ST_NOT_CONFIGURED = 1 << 0  # configure() not called: nothing done
+ST_INACTIVE = 1 << 1        # state INIT: frames decoded and OFF commands sent, no estimation
+ST_SAFE = 1 << 2            # state SAFE after this step
+ST_NEW_FAULT = 1 << 3       # a fault bit not active in the previous step is active now
+ST_ENCODER_FRESH = 1 << 4   # the observer was corrected with a fresh encoder sample
+ST_RX_ERROR = 1 << 5        # an E2E error (CRC, sequence, length) in this step's rx frames
+ST_RX_BAD_BATCH = 1 << 6    # rx.count was not in [0, capacity] (clamped)
+ST_TX_FULL = 1 << 7         # a due frame did not fit into tx
+ST_TX_ENCODE = 1 << 8       # the codec refused to encode a due frame
+ST_OVERRUN = 1 << 9         # this step took longer than the budget
+ST_TICK_SLIP = 1 << 10      # tick advanced by more than one since the previous step
+ST_BAD_TICK = 1 << 11       # tick not after the previous one: CLOCK fault, only SAFE sent
+ST_LIMITED = 1 << 12        # controller output cut by saturation or rate limit
+ST_TRIGGERED = 1 << 13      # entered ACTIVE in this step
+
+FRAME_BYTES = 64  # CAN FD maximum payload
+
+
+class ConfigureError(ValueError):
+    """The codec's frame table does not fit the core (missing frame or signal, bad cycle)."""
+
+
+class FrameBatch:
+    """Preallocated batch of CAN frames (used as :class:`RxBatch` and :class:`TxBatch`).
+
+    Attributes
+    ----------
+    capacity : int
+        Maximum number of frames.
+    count : int
+        Frames held, rows ``0 .. count-1`` of ``ids``, ``lengths`` and ``data``.
+    ids : ndarray of int64, (capacity,)
+        CAN identifiers.
+    lengths : ndarray of int64, (capacity,)
+        Payload lengths in bytes (0..64).
+    data : ndarray of uint8, (capacity, 64)
+        Payloads; bytes past the length are zero.
+    dropped, rejected : int
+        Pushes refused because the batch was full / because the arguments were invalid.
+    """
+
+    def __init__(self, capacity: int = 32) -> None:
+        if capacity < 1:
+            raise ValueError("a frame batch needs capacity >= 1")
+        self.capacity = capacity
+        self.count = 0
+        self.ids = np.zeros(capacity, dtype=np.int64)
+        self.lengths = np.zeros(capacity, dtype=np.int64)
+        self.data = np.zeros((capacity, FRAME_BYTES), dtype=np.uint8)
+        self.rows = tuple(self.data[i] for i in range(capacity))  # views made once
+        self.dropped = 0
+        self.rejected = 0
+
+    def clear(self) -> None:
+        """Empty the batch (counters are kept)."""
+        self.count = 0
+
+    def push(self, frame_id, data, length) -> bool:
+        """Append a frame; returns False (and counts it) when full or the arguments are invalid.
+
+        ``data`` is bytes, bytearray, a 1-D byte memoryview or a 1-D uint8 ndarray holding at least
+        ``length`` bytes; ``frame_id`` an int in [0, 2**29); ``length`` an int in [0, 64]. Never raises.
+        """
+        n = self.count
+        if type(n) is not int or not 0 <= n < self.capacity:
+            self.dropped += 1
+            return False
+        if not (isinstance(frame_id, (int, np.integer)) and isinstance(length, (int, np.integer))
+                and 0 <= frame_id < (1 << 29) and 0 <= length <= FRAME_BYTES):
+            self.rejected += 1
+            return False
+        row = self.rows[n]
+        if isinstance(data, np.ndarray):
+            if data.dtype != np.uint8 or data.ndim != 1 or data.shape[0] < length:
+                self.rejected += 1
+                return False
+            row[:length] = data[:length]
+        elif isinstance(data, (bytes, bytearray, memoryview)):
+            mv = memoryview(data)
+            if mv.ndim != 1 or mv.itemsize != 1 or not mv.c_contiguous or mv.nbytes < length:
+                self.rejected += 1
+                return False
+            if length:
+                row[:length] = np.frombuffer(mv, dtype=np.uint8, count=length)
+        else:
+            self.rejected += 1
+            return False
+        row[length:] = 0
+        self.ids[n] = frame_id
+        self.lengths[n] = length
+        self.count = n + 1
+        return True
+
+    def frame(self, i: int) -> tuple[int, bytes]:
+        """(id, payload bytes) of frame ``i`` (for glue code and tests; allocates)."""
+        return int(self.ids[i]), bytes(self.rows[i][: int(self.lengths[i])])
+
+
+class RxBatch(FrameBatch):
+    """Frames received since the last step (filled by the glue, consumed by :meth:`Core.step`)."""
+
+
+class TxBatch(FrameBatch):
+    """Frames to send this tick (cleared and filled by :meth:`Core.step`)."""
+
+
+_RX_SIGNALS = {
+    "BeltEncoder": ("x_belt_m", "BeltEncoder_Status"),
+    "CrashSensor": ("a_veh_mps2", "CrashSensor_Status"),
+    "ActuatorStatus": ("f_meas_n", "ActuatorStatus_Fault", "ActuatorStatus_Mode"),
+}
+_TX_SIGNALS = {
+    "ActuatorCmd": ("f_cmd_n", "ActuatorCmd_Mode"),
+    "CtrlStatus": ("a_chest_est_mps2", "CtrlStatus_State", "CtrlStatus_Overruns", "CtrlStatus_Faults"),
+}
+
+
+class Core:
+    """Firmware core with a ros2_control-like lifecycle: ``configure`` -> ``activate`` -> ``step``...
+
+    Real-time contract of :meth:`step` (the only hot-path method):
+
+    - allocates no arrays and keeps no new objects (numpy work goes into buffers made by
+      :meth:`configure`; Python floats and ints are transient); no I/O, no logging, no locks;
+    - never raises for any content of the rx batch (ids, lengths, bytes, count) or any int tick;
+      there is no try/except: every value is checked before use (NaN compares false);
+    - bounded work: at most ``rx.capacity`` decodes and two encodes;
+    - the force that leaves the core is finite and in ``[f_min_n, f_max_n]``, whatever happens
+      upstream (a last guard clamps it and raises the COMMAND fault);
+    - returns a bit field of ``ST_*`` flags (0 = nominal); the mode is in :attr:`state`.
+
+    Everything that may fail (design checks, codec look-ups, allocation) happens in :meth:`configure`.
+    ``activate``, ``deactivate`` and ``trigger`` are cheap and do not allocate either, but are not
+    meant for the tick loop. The core is not thread-safe: one thread calls everything.
+
+    Per step, in this order: consume rx (decode, E2E and value checks; ``rx.count`` is set to 0),
+    observer (input ``u_k`` = force of the last ActuatorCmd queued ``1 + actuator.delay_ticks``
+    ticks ago, i.e. the force held at the actuator input, and the last valid ``a_veh``; see
+    :mod:`rt.observer`), state machine (faults, crash detection, trigger), controller (ACTIVE only),
+    command guard, encode the frames due at this tick (``tick % cycle_ticks == 0``) into tx (cleared
+    first), timing. In SAFE the observer assumes the fallback force (the limiter level): the
+    estimate is then indicative only. A non-increasing tick raises the CLOCK fault, drops the rx
+    frames and sends only a SAFE ActuatorCmd.
+    A fault found in a step is reacted to in that step's command.
+    """
+
+    def __init__(self, budget_ns: int = BUDGET_NS, timing_samples: int = 1 << 16) -> None:
+        self._configured = False
+        self.timer = StepTimer(timing_samples, budget_ns)
+
+    # ----------------------------------------------------------------------------- lifecycle
+
+    def configure(self, design: Design | dict | str | Path, codec=None) -> None:
+        """Load and check the design, build (or take) the frame codec and allocate everything.
+
+        Raises
+        ------
+        DesignError
+            Bad design (see :func:`rt.config.load_design`).
+        ConfigureError
+            The codec lacks a frame or signal the core needs, or a cycle is not >= 1 tick.
+        RuntimeError
+            Called while active (deactivate first).
+        """
+        if self._configured and self._sm.state != INIT:
+            raise RuntimeError("configure() while active: call deactivate() first")
+        d = design if isinstance(design, Design) else load_design(design)
+        if codec is None:
+            from rt.codec import FrameCodec  # imported here: the codec module is optional for tests
+
+            codec = FrameCodec()
+        self.design = d
+        self.codec = codec
+        self._idx, self._pos, self._nsig = {}, {}, {}
+        for name, sigs in {**_RX_SIGNALS, **_TX_SIGNALS}.items():
+            self._lookup(name, sigs)
+        # one decode buffer for all rx frames (the codec caches a view of the buffer it was given
+        # last; values of one frame are read before the next frame is decoded)
+        self._v_rx = np.zeros(max(self._nsig[n] for n in _RX_SIGNALS), dtype=np.float64)
+        self._v_cmd = np.zeros(self._nsig["ActuatorCmd"], dtype=np.float64)
+        self._v_stat = np.zeros(self._nsig["CtrlStatus"], dtype=np.float64)
+        self._cyc_cmd = self._cycle("ActuatorCmd")
+        self._cyc_status = self._cycle("CtrlStatus")
+        # per tx frame: (codec index, encode buffer, numpy view of it, CAN id, length)
+        self._tx = {}
+        for n in _TX_SIGNALS:
+            idx = self._idx[n]
+            buf = bytearray(FRAME_BYTES)
+            ln = int(codec.length(idx))
+            if not 0 <= ln <= FRAME_BYTES:
+                raise ConfigureError(f"frame {n!r} has length {ln}, outside 0..{FRAME_BYTES}")
+            self._tx[n] = (idx, buf, np.frombuffer(buf, dtype=np.uint8), int(codec.frame_id(idx)), ln)
+        self._tx_fail = 0
+
+        self._obs = Observer(d)
+        self._ctrl = Controller(d)
+        self._sm = StateMachine(d)
+        c, s = d.controller, d.safety
+        self._f_min, self._f_max = c.f_min_n, c.f_max_n
+        self._f_pre, self._f_fb = c.f_pretension_n, c.f_fallback_n
+        self._x_lo, self._x_hi = s.x_belt_range_m
+        self._a_lo, self._a_hi = s.a_veh_range_mps2
+        self._fm_lo, self._fm_hi = -c.f_max_n, 2.0 * c.f_max_n
+        self._nd = 1 + d.actuator.delay_ticks
+        self._f_hist = [0.0] * self._nd  # force held at the actuator input, per step, ring
+        self._flatten()
+        self._configured = True
+        self._go_init()
+
+    def _lookup(self, name: str, sigs: tuple[str, ...]) -> None:
+        codec = self.codec
+        idx = _find_frame(codec, name)
+        names = list(codec.signal_names(idx))
+        pos = []
+        for sig in sigs:
+            if sig not in names:
+                raise ConfigureError(f"frame {name!r} has no signal {sig!r}")
+            pos.append(names.index(sig))
+        self._idx[name] = idx
+        self._pos[name] = tuple(pos)
+        self._nsig[name] = int(codec.n_signals(idx))
+
+    def _cycle(self, name: str) -> int:
+        cyc = int(self.codec.cycle_ticks(self._idx[name]))
+        if cyc < 1:
+            raise ConfigureError(f"frame {name!r} has cycle_ticks {cyc}, needs >= 1")
+        return cyc
+
+    def _flatten(self) -> None:
+        """Plain attributes for the hot path (a dict look-up per use would cost more than the work)."""
+        codec = self.codec
+        # CAN id -> rx stream: a dict look-up instead of a codec call per frame
+        self._stream_of = {int(codec.frame_id(self._idx["BeltEncoder"])): STREAM_ENCODER,
+                           int(codec.frame_id(self._idx["CrashSensor"])): STREAM_ACCEL,
+                           int(codec.frame_id(self._idx["ActuatorStatus"])): STREAM_ACTUATOR}
+        self._decode = codec.decode
+        self._tx_cmd, self._tx_stat = (self._tx[n] for n in _TX_SIGNALS)
+        self._p_enc, self._p_acc, self._p_act = (self._pos[n] for n in _RX_SIGNALS)
+        self._p_cmd, self._p_stat = (self._pos[n] for n in _TX_SIGNALS)
+
+    def _go_init(self) -> None:
+        self._sm.deactivate()
+        self._last_tick = None
+        self.f_cmd_n = 0.0
+        self.mode = MODE_OFF
+        self._f_held = 0.0
+        self._a_veh = 0.0
+        self._x_belt = 0.0
+        self._f_meas = 0.0
+        self._act_mode = 0.0
+        self._act_fault = False
+        self._prev_faults = 0
+        self._hist_i = 0
+        self.rx_e2e_errors = 0
+        self.rx_repeated = 0
+        self.rx_ignored = 0
+        self.tx_errors = 0
+        self.tick_slips = 0
+
+    def activate(self, tick: int) -> None:
+        """INIT -> STANDBY at ``tick`` (the first step may be at ``tick``); timers start now."""
+        if not self._configured:
+            raise RuntimeError("activate() before configure()")
+        self._sm.activate(tick)
+        self._last_tick = tick - 1
+        self._obs.reset(self._f_pre)
+        self._ctrl.reset(self._f_pre)
+        hist = self._f_hist
+        for i in range(self._nd):
+            hist[i] = self._f_pre  # assume the actuator already holds the standby force
+        self._hist_i = 0
+        self._f_held = self._f_pre
+        self.f_cmd_n = self._f_pre
+        self.mode = MODE_STANDBY
+        self._a_veh = 0.0
+        self._act_fault = False
+        self._prev_faults = 0
+        self.timer.reset()
+
+    def deactivate(self) -> None:
+        """Any state -> INIT: OFF commands from the next step on; clears the SAFE latch."""
+        if self._configured:
+            self._go_init()
+
+    def trigger(self, tick: int) -> bool:
+        """Request ACTIVE with the reference starting at ``tick`` (acts at the next step).
+        Ignored (False) unless STANDBY or a recoverable SAFE (which it latches)."""
+        return self._configured and self._sm.trigger(tick)
+
+    # ----------------------------------------------------------------------------- hot path
+
+    def step(self, tick: int, rx: RxBatch, tx: TxBatch) -> int:
+        """Run one tick. See the class docstring for the contract; returns ``ST_*`` bits."""
+        if not self._configured:
+            return ST_NOT_CONFIGURED
+        t_start = time.perf_counter_ns()
+        sm = self._sm
+        status = 0
+        tx.count = 0
+        last = self._last_tick
+        if last is not None and not tick > last:
+            return self._bad_tick(rx, tx, t_start)
+        if last is not None and tick - last > 1:
+            status |= ST_TICK_SLIP
+            self.tick_slips += 1
+        self._last_tick = tick
+
+        # ---- receive: decode, E2E and plausibility ------------------------------------------
+        events = 0
+        fresh = False
+        y = 0.0
+        n = rx.count
+        if type(n) is not int or not 0 <= n <= rx.capacity:
+            status |= ST_RX_BAD_BATCH
+            n = 0 if type(n) is not int or n < 0 else rx.capacity
+        decode = self._decode
+        stream_of = self._stream_of.get
+        ids, lens, rows = rx.ids, rx.lengths, rx.rows
+        vals = self._v_rx
+        for j in range(n):
+            fid = ids.item(j)
+            stream = stream_of(fid, -1)
+            if stream < 0:
+                self.rx_ignored += 1  # other traffic, our own tx echoed, unknown ids
+                continue
+            ln = lens.item(j)
+            e2e = decode(fid, rows[j], ln, vals) if 0 <= ln <= FRAME_BYTES else E2E_ERROR_LENGTH
+            if e2e == E2E_OK or e2e == E2E_OK_SOME_LOST:
+                if stream == STREAM_ENCODER:
+                    p = self._p_enc
+                    x = vals.item(p[0])
+                    if vals.item(p[1]) != 0.0:  # the sensor flags its own sample (NaN counts too)
+                        events |= FAULT_SENSOR
+                    elif self._x_lo <= x <= self._x_hi:  # false for NaN
+                        y = x
+                        fresh = True
+                        sm.last_encoder_tick = tick
+                    else:
+                        events |= FAULT_RANGE
+                elif stream == STREAM_ACCEL:
+                    p = self._p_acc
+                    a = vals.item(p[0])
+                    if vals.item(p[1]) != 0.0:
+                        events |= FAULT_SENSOR
+                    elif self._a_lo <= a <= self._a_hi:
+                        self._a_veh = a
+                        sm.accel_sample(a)
+                        sm.last_accel_tick = tick
+                    else:
+                        events |= FAULT_RANGE
+                else:
+                    p = self._p_act
+                    fm = vals.item(p[0])
+                    if self._fm_lo <= fm <= self._fm_hi:
+                        self._f_meas = fm
+                        self._act_fault = vals.item(p[1]) != 0.0
+                        self._act_mode = vals.item(p[2])
+                        sm.last_actuator_tick = tick
+                    else:
+                        events |= FAULT_RANGE
+            elif e2e == E2E_REPEATED:
+                self.rx_repeated += 1  # same counter again: no new data, not an error
+            else:  # wrong sequence, CRC, length, or anything else the codec may return
+                sm.e2e_error(stream, tick)
+                self.rx_e2e_errors += 1
+                status |= ST_RX_ERROR
+        rx.count = 0
+        if fresh:
+            self._x_belt = y
+            status |= ST_ENCODER_FRESH
+        if self._act_fault:
+            events |= FAULT_ACTUATOR
+
+        # ---- estimate: u_k = [force held nd ticks ago, last valid a_veh] ----------------------
+        state = sm.state
+        if state != INIT:
+            hi = self._hist_i
+            f_in = self._f_hist[hi]
+            if not self._obs.step(fresh, y, f_in, self._a_veh):
+                events |= FAULT_ESTIMATE
+
+        # ---- modes ----------------------------------------------------------------------------
+        prev_state = state
+        state = sm.update(tick, events)
+        if state == ACTIVE:
+            ctrl = self._ctrl
+            if prev_state != ACTIVE:
+                ctrl.reset(self.f_cmd_n)
+                status |= ST_TRIGGERED
+            f = ctrl.step(tick - sm.trigger_tick, self._obs.a_chest_mps2)
+            if ctrl.limited:
+                status |= ST_LIMITED
+        elif state == STANDBY:
+            f = self._f_pre
+        elif state == SAFE:
+            f = self._f_fb
+        else:
+            f = 0.0
+        # last guard: nothing non-finite or out of range leaves the core
+        if not self._f_min <= f <= self._f_max:
+            sm.force_safe(FAULT_COMMAND)
+            state = sm.state
+            f = self._f_fb if state != INIT else 0.0
+        self.f_cmd_n = f
+        mode = _MODE_OF_STATE[state]
+        self.mode = mode
+
+        # ---- transmit --------------------------------------------------------------------------
+        if tick % self._cyc_cmd == 0:
+            v = self._v_cmd
+            p = self._p_cmd
+            v[p[0]] = f
+            v[p[1]] = mode
+            if self._put(tx, self._tx_cmd, v):
+                self._f_held = f if mode != MODE_OFF else 0.0
+            else:
+                status |= self._tx_fail
+        if tick % self._cyc_status == 0:
+            v = self._v_stat
+            p = self._p_stat
+            v[p[0]] = self._obs.a_chest_mps2
+            v[p[1]] = state
+            v[p[2]] = self.timer.overruns
+            v[p[3]] = self.faults
+            if not self._put(tx, self._tx_stat, v):
+                status |= self._tx_fail
+        if state != INIT:
+            self._f_hist[self._hist_i] = self._f_held
+            hi = self._hist_i + 1
+            self._hist_i = 0 if hi == self._nd else hi
+
+        # ---- report ----------------------------------------------------------------------------
+        fa = sm.faults_active
+        if fa & ~self._prev_faults:
+            status |= ST_NEW_FAULT
+        self._prev_faults = fa
+        if state == SAFE:
+            status |= ST_SAFE
+        elif state == INIT:
+            status |= ST_INACTIVE
+        if self.timer.record(time.perf_counter_ns() - t_start):
+            status |= ST_OVERRUN
+        return status
+
+    def _put(self, tx: TxBatch, frame: tuple, values: np.ndarray) -> bool:
+        """Encode ``frame`` (a ``self._tx`` entry) into tx; on failure the reason is in ``_tx_fail``."""
+        n = tx.count
+        if not 0 <= n < tx.capacity:
+            self._tx_fail = ST_TX_FULL
+            self.tx_errors += 1
+            return False
+        idx, buf, npv, fid, ln = frame
+        rc = self.codec.encode(idx, values, buf)
+        if rc != ENC_OK and rc != ENC_CLAMPED and rc != ENC_NAN:
+            self._tx_fail = ST_TX_ENCODE  # nothing was written
+            self.tx_errors += 1
+            return False
+        np.copyto(tx.rows[n], npv)
+        tx.ids[n] = fid
+        tx.lengths[n] = ln
+        tx.count = n + 1
+        return True
+
+    def _bad_tick(self, rx: RxBatch, tx: TxBatch, t_start: int) -> int:
+        """Tick not after the previous one: CLOCK fault, SAFE, send only the SAFE command now."""
+        rx.count = 0
+        sm = self._sm
+        sm.force_safe(FAULT_CLOCK)
+        status = ST_BAD_TICK | ST_NEW_FAULT
+        if sm.state == SAFE:
+            status |= ST_SAFE
+            f, mode = self._f_fb, MODE_SAFE
+        else:
+            status |= ST_INACTIVE
+            f, mode = 0.0, MODE_OFF
+        self.f_cmd_n, self.mode = f, mode
+        v, p = self._v_cmd, self._p_cmd
+        v[p[0]] = f
+        v[p[1]] = mode
+        if not self._put(tx, self._tx_cmd, v):
+            status |= self._tx_fail
+        if self.timer.record(time.perf_counter_ns() - t_start):
+            status |= ST_OVERRUN
+        return status
+
+    # ----------------------------------------------------------------------------- views
+
+    @property
+    def state(self) -> int:
+        """Current state (``rt.state_machine.INIT/STANDBY/ACTIVE/SAFE``)."""
+        return self._sm.state if self._configured else INIT
+
+    @property
+    def faults(self) -> int:
+        """Fault bits as sent in CtrlStatus_Faults: latched since SAFE was entered | active now
+        | OVERRUN if any step overran since activate()."""
+        if not self._configured:
+            return 0
+        ov = FAULT_OVERRUN if self.timer.overruns else 0
+        return self._sm.faults | self._sm.faults_active | ov
+
+    @property
+    def faults_active(self) -> int:
+        """Fault conditions present in the last step."""
+        return self._sm.faults_active if self._configured else 0
+
+    @property
+    def faults_seen(self) -> int:
+        """Every fault bit seen since activate()."""
+        return self._sm.faults_seen if self._configured else 0
+
+    @property
+    def a_chest_est_mps2(self) -> float:
+        """Estimated chest acceleration (m/s^2, J211 sign)."""
+        return self._obs.a_chest_mps2
+
+    @property
+    def deflection_est_m(self) -> float:
+        """Estimated chest deflection (m, positive in compression)."""
+        return self._obs.deflection_m
+
+    @property
+    def a_ref_mps2(self) -> float:
+        """Reference used in the last ACTIVE step (m/s^2)."""
+        return self._ctrl.a_ref_mps2
+
+    @property
+    def integral_mps(self) -> float:
+        """Controller integral of (a_chest - a_ref) (m/s)."""
+        return self._ctrl.integral_mps
+
+    @property
+    def x_hat(self) -> np.ndarray:
+        """Read-only view of the observer state (deviation from equilibrium)."""
+        return self._obs.x
+
+    @property
+    def a_veh_mps2(self) -> float:
+        """Last valid vehicle acceleration sample (m/s^2)."""
+        return self._a_veh
+
+    @property
+    def x_belt_m(self) -> float:
+        """Last valid belt pay-out sample (m)."""
+        return self._x_belt
+
+    @property
+    def f_meas_n(self) -> float:
+        """Last valid measured actuator force (N)."""
+        return self._f_meas
+
+    @property
+    def f_held_n(self) -> float:
+        """Force of the last ActuatorCmd sent (N)."""
+        return self._f_held
+
+    @property
+    def trigger_tick(self) -> int:
+        """Tick at which ACTIVE started (reference time origin); very negative if never."""
+        return self._sm.trigger_tick
+
+    @property
+    def overruns(self) -> int:
+        """Steps longer than the budget since activate()."""
+        return self.timer.overruns
+
+
+def _find_frame(codec, name: str) -> int:
+    """Index of frame ``name``: the frame whose signals include ``<name>_CRC`` (the DBC prefixes every
+    frame's E2E signals with the frame name, and the codec interface has no frame-name look-up).
+    Configure time only: probes indices until the codec refuses one."""
+    key = name + "_CRC"
+    found = []
+    for i in range(_MAX_FRAMES):
+        try:
+            names = codec.signal_names(i)
+        except (IndexError, KeyError, ValueError):
+            break
+        if key in names:
+            found.append(i)
+    if len(found) != 1:
+        raise ConfigureError(f"the frame table has {len(found)} frames named {name!r} (by signal {key!r})")
+    return found[0]
+
+
+_MAX_FRAMES = 256

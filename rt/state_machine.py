@@ -1,0 +1,229 @@
+"""Mode logic of the core: INIT -> STANDBY -> ACTIVE, and SAFE on faults.
+
+States (``CtrlStatus_State``; the actuator mode sent with each is in brackets)::
+
+    INIT    0  configured, not active                        [OFF,     0 N]
+    STANDBY 1  active, waiting for a crash                   [STANDBY, f_pretension_n]
+    ACTIVE  2  crash detected: closed-loop force control     [ACTIVE,  controller output]
+    SAFE    3  fault: locked retractor with load limiter     [SAFE,    f_fallback_n]
+
+Transitions (checked once per tick, faults first)::
+
+    INIT    -> STANDBY  activate(tick)
+    STANDBY -> ACTIVE   crash_detect_ticks consecutive valid a_veh samples <= crash_detect_accel_mps2,
+                        or trigger(tick); the reference clock starts at that tick
+    STANDBY -> SAFE     any fault (recoverable)
+    ACTIVE  -> SAFE     any fault (latched)
+    SAFE    -> STANDBY  only if SAFE was entered from STANDBY, no crash was detected or triggered since,
+                        and no fault was present for ``recovery_ticks`` consecutive ticks
+    any     -> INIT     deactivate()
+
+Recovery policy: a restraint must not switch modes back and forth during a crash, so SAFE entered
+from ACTIVE, or a SAFE during which a crash is detected or triggered, is latched until deactivate()
+(a new ignition cycle). A fault in STANDBY (no crash going on) recovers to STANDBY after it has been
+absent for ``recovery_ticks = max(encoder/accel/actuator timeouts, e2e_window_ticks)``: the time the
+slowest detector needs to see the fault again. Crash detection keeps running in SAFE.
+
+Fault bits (``CtrlStatus_Faults``; bits 0..10 are the DBC's value table, 11..12 are additions);
+detection delay counted from the cause::
+
+    ACCEL_E2E       1    more than e2e_error_budget CRC/sequence/length errors of CrashSensor frames
+    ENCODER_E2E     2    ... of BeltEncoder frames      in the last e2e_window_ticks ticks
+    ACTUATOR_E2E    4    ... of ActuatorStatus frames   (the step that decodes the error too many)
+    ACCEL_STALE     8    no valid CrashSensor sample for > accel_timeout_ticks (at tick last + timeout + 1)
+    ENCODER_STALE   16   same for BeltEncoder, encoder_timeout_ticks
+    ACTUATOR_STALE  32   same for ActuatorStatus, actuator_timeout_ticks
+    SENSOR          64   a sensor frame reports status != 0 (the step that decodes it)
+    ACTUATOR        128  the last valid ActuatorStatus has a non-zero fault flag (from that step on)
+    RANGE           256  x_belt_m / a_veh_mps2 NaN or outside the design ranges, f_meas_n NaN or
+                         outside [-f_max_n, 2 f_max_n] (the step that decodes it)
+    OVERRUN         512  a step took longer than the budget: reported only, no SAFE (see below)
+    ESTIMATE        1024 non-finite observer estimate (at most one tick after it arises)
+    CLOCK           2048 step tick not after the previous one (that step)
+    COMMAND         4096 the final command guard caught a non-finite or out-of-range force (that step)
+
+OVERRUN does not lead to SAFE: in this prototype the core runs on a desktop OS in CPython, where a
+late step (GC, scheduler) says nothing about the estimate; a target build would add a watchdog.
+"""
+
+from __future__ import annotations
+
+from rt.config import Design
+
+INIT, STANDBY, ACTIVE, SAFE = 0, 1, 2, 3
+STATE_NAMES = ("INIT", "STANDBY", "ACTIVE", "SAFE")
+
+FAULT_ACCEL_E2E = 1 << 0
+FAULT_ENCODER_E2E = 1 << 1
+FAULT_ACTUATOR_E2E = 1 << 2
+FAULT_ACCEL_STALE = 1 << 3
+FAULT_ENCODER_STALE = 1 << 4
+FAULT_ACTUATOR_STALE = 1 << 5
+FAULT_SENSOR = 1 << 6
+FAULT_ACTUATOR = 1 << 7
+FAULT_RANGE = 1 << 8
+FAULT_OVERRUN = 1 << 9
+FAULT_ESTIMATE = 1 << 10
+FAULT_CLOCK = 1 << 11
+FAULT_COMMAND = 1 << 12
+FAULT_NAMES = ("ACCEL_E2E", "ENCODER_E2E", "ACTUATOR_E2E", "ACCEL_STALE", "ENCODER_STALE", "ACTUATOR_STALE",
+               "SENSOR", "ACTUATOR", "RANGE", "OVERRUN", "ESTIMATE", "CLOCK", "COMMAND")
+#: faults that do not change the mode (reported only)
+FAULTS_INFO = FAULT_OVERRUN
+#: rx streams for :meth:`StateMachine.e2e_error`
+STREAM_ACCEL, STREAM_ENCODER, STREAM_ACTUATOR = 0, 1, 2
+_STREAM_FAULT = (FAULT_ACCEL_E2E, FAULT_ENCODER_E2E, FAULT_ACTUATOR_E2E)
+
+_NEVER = -(1 << 62)  # a tick long before any real one
+
+
+def fault_names(bits: int) -> list[str]:
+    """Names of the set fault bits (for logs; allocates)."""
+    return [n for i, n in enumerate(FAULT_NAMES) if bits >> i & 1]
+
+
+class StateMachine:
+    """Mode and fault logic. The core reports samples and events; :meth:`update` decides.
+
+    Attributes read by the core: ``state``, ``faults`` (latched since SAFE was entered, cleared on
+    recovery), ``faults_active`` (present this tick), ``faults_seen`` (all since activate),
+    ``trigger_tick`` (reference time origin), ``safe_latched``.
+    """
+
+    def __init__(self, design: Design) -> None:
+        s = design.safety
+        self._thr = s.crash_detect_accel_mps2
+        self._n_detect = s.crash_detect_ticks
+        self._t_enc = s.encoder_timeout_ticks
+        self._t_acc = s.accel_timeout_ticks
+        self._t_act = s.actuator_timeout_ticks
+        self._window = s.e2e_window_ticks
+        # per rx stream, the ticks of its last budget+1 E2E errors (ring)
+        self._rings = tuple([_NEVER] * (s.e2e_error_budget + 1) for _ in _STREAM_FAULT)
+        self._ring_n = s.e2e_error_budget + 1
+        self.recovery_ticks = max(self._t_enc, self._t_acc, self._t_act, self._window)
+        self.state = INIT
+        self._reset(0)
+
+    def _reset(self, tick: int) -> None:
+        self.faults = 0
+        self.faults_active = 0
+        self.faults_seen = 0
+        self.last_encoder_tick = tick  # the timeouts run from activation: a grace period to start up
+        self.last_accel_tick = tick
+        self.last_actuator_tick = tick
+        self.crash_count = 0
+        self.trigger_tick = _NEVER
+        self.safe_latched = False
+        self._trigger_pending = False
+        self._trigger_req = 0
+        self._clear_ticks = 0
+        for ring in self._rings:
+            for i in range(len(ring)):
+                ring[i] = _NEVER
+        self._ring_i = [0, 0, 0]
+        self._e2e_until = [_NEVER, _NEVER, _NEVER]
+
+    def activate(self, tick: int) -> None:
+        """INIT -> STANDBY with all timers started at ``tick``."""
+        self._reset(tick)
+        self.state = STANDBY
+
+    def deactivate(self) -> None:
+        """Any state -> INIT (clears the SAFE latch)."""
+        self.state = INIT
+        self.safe_latched = False
+        self._trigger_pending = False
+
+    def trigger(self, tick: int) -> bool:
+        """Request crash mode with the reference starting at ``tick``; acts at the next update.
+        Returns False (ignored) when not activated or already ACTIVE."""
+        if self.state == INIT or self.state == ACTIVE:
+            return False
+        self._trigger_pending = True
+        self._trigger_req = tick
+        return True
+
+    def accel_sample(self, a_veh_mps2: float) -> None:
+        """Count a valid vehicle-acceleration sample for crash detection."""
+        if a_veh_mps2 <= self._thr:
+            self.crash_count += 1
+        else:
+            self.crash_count = 0
+
+    def e2e_error(self, stream: int, tick: int) -> None:
+        """Record one E2E error (CRC, sequence or length) of rx ``stream`` (``STREAM_*``) at ``tick``."""
+        ri = self._ring_i
+        ring = self._rings[stream]
+        i = ri[stream]
+        ring[i] = tick
+        i += 1
+        if i == self._ring_n:
+            i = 0
+        ri[stream] = i
+        # ring[i] is now the oldest of the last budget+1 errors: the fault holds while it is in the
+        # window, so keep that end tick and let update() compare one number per stream
+        self._e2e_until[stream] = ring[i] + self._window
+
+    def update(self, tick: int, events: int) -> int:
+        """Evaluate faults (``events``: fault bits raised by the core this tick) and the transitions.
+        Returns the new state."""
+        state = self.state
+        if state == INIT:
+            return state
+        act = events
+        if tick - self.last_encoder_tick > self._t_enc:
+            act |= FAULT_ENCODER_STALE
+        if tick - self.last_accel_tick > self._t_acc:
+            act |= FAULT_ACCEL_STALE
+        if tick - self.last_actuator_tick > self._t_act:
+            act |= FAULT_ACTUATOR_STALE
+        until = self._e2e_until
+        if tick < until[0]:
+            act |= FAULT_ACCEL_E2E
+        if tick < until[1]:
+            act |= FAULT_ENCODER_E2E
+        if tick < until[2]:
+            act |= FAULT_ACTUATOR_E2E
+        self.faults_active = act
+        self.faults_seen |= act
+        act &= ~FAULTS_INFO
+        crash = self.crash_count >= self._n_detect or self._trigger_pending
+        if state == STANDBY:
+            if act:
+                self.state = SAFE
+                self.faults = act
+                self._clear_ticks = 0
+                self.safe_latched = crash  # a crash is going on: no way back
+                self._trigger_pending = False
+            elif crash:
+                self.state = ACTIVE
+                self.trigger_tick = self._trigger_req if self._trigger_pending else tick
+                self._trigger_pending = False
+        elif state == ACTIVE:
+            if act:
+                self.state = SAFE
+                self.faults = act
+                self.safe_latched = True
+        else:  # SAFE
+            self.faults |= act
+            self._trigger_pending = False
+            if crash:
+                self.safe_latched = True
+            if not self.safe_latched:
+                self._clear_ticks = 0 if act else self._clear_ticks + 1
+                if self._clear_ticks >= self.recovery_ticks:
+                    self.state = STANDBY
+                    self.faults = 0
+                    self.crash_count = 0
+        return self.state
+
+    def force_safe(self, fault: int) -> None:
+        """Go to SAFE now (latched) for a fault found after :meth:`update` (the command guard)."""
+        if self.state != INIT:
+            self.state = SAFE
+            self.safe_latched = True
+        self.faults |= fault
+        self.faults_active |= fault
+        self.faults_seen |= fault
+
