@@ -1,0 +1,456 @@
+"""Fault injection on one direction of the plant <-> controller link: a pure, seeded transform.
+
+Per tick (100 us) a ``FaultInjector`` turns the frames sent in that tick into the frames delivered
+now (some of them later). It works on raw ``(frame_id, payload)`` pairs and knows the frame layout
+only as far as docs/ARCHITECTURE.md fixes it: byte 0 the CRC8 SAE-J1850 over the 16-bit E2E data
+ID (low byte, high byte) and payload bytes 1.., byte 1 bits 0..3 the alive counter 0..14.
+
+Spec grammar (CLI ``--faults``)::
+
+    spec   := "" | "none" | fault ("," fault)*
+    fault  := KIND [":" param (";" param)*]
+    param  := KEY "=" VALUE
+
+=============  ==========================================  ===========================================
+kind           required keys (optional)                    effect
+=============  ==========================================  ===========================================
+drop           rate (frame, start_ms, len_ms)              lose each frame with probability ``rate``
+burst          start_ms, len_ms (frame)                    lose every frame sent in the window
+delay          ticks (frame, rate, start_ms, len_ms)       deliver ``ticks`` ticks late (rate < 1 can
+                                                           reorder frames, as a real gateway might)
+duplicate      rate (frame, start_ms, len_ms)              deliver a byte-identical second copy
+corrupt_crc    rate (frame, start_ms, len_ms)              flip bits of byte 0: the CRC never checks
+                                                           (XOR of the right CRC with a mask 1..255)
+wrong_counter  at_ms (frame, offset)                       first frame (of each id) at/after ``at_ms``:
+                                                           counter + offset (default 5) mod 15, CRC
+                                                           recomputed: only the sequence check sees it
+stale          start_ms (frame, len_ms)                    frozen sender: repeat the last payload
+                                                           (same counter, same CRC) from then on
+value          signal, value (frame, start_ms, len_ms)     sender puts a bad physical value (nan, inf,
+                                                           1e9) into ``signal`` through the caller's
+                                                           encode hook; CRC recomputed
+actuator_fault start_ms                                    the plant node raises its actuator fault
+                                                           flag (exposed, not applied here)
+=============  ==========================================  ===========================================
+
+Times are in ms of simulation time and become ticks by rounding to the nearest 100 us; a window is
+``[start_ms, start_ms + len_ms)`` (default: to the end of the run). Without ``frame=`` a fault hits
+every frame of the direction it is applied to. Frame names are resolved by the caller's
+``frame_ids``; which direction carries which frame comes from ``directions``.
+
+NaN in a fixed-point signal: a CAN signal is an integer, so ``value=nan`` cannot be sent as such.
+The caller's ``encode_override(frame_name, signal_name, value, data) -> bytes`` decides how to
+emulate it (e.g. the all-ones raw pattern, or the most negative raw value); an out-of-range value
+(``1e9``) is likewise whatever raw pattern the hook chooses (saturated or wrapped: cantools does not
+saturate). The injector then recomputes the CRC so the frame passes E2E: a value fault is a fault
+of the source, not of the transmission.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Collection, Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim.errors import InputError
+
+TICKS_PER_MS = 10  # one tick is 100 us
+COUNTER_MODULO = 15  # alive counter 0..14; 15 is never sent
+MAX_MS = 1e9  # bounds user times so ms -> tick conversion cannot overflow
+MAX_TICKS = 10**7
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+# kind -> (required keys, optional keys)
+KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "drop": (("rate",), ("frame", "start_ms", "len_ms")),
+    "burst": (("start_ms", "len_ms"), ("frame",)),
+    "delay": (("ticks",), ("frame", "rate", "start_ms", "len_ms")),
+    "duplicate": (("rate",), ("frame", "start_ms", "len_ms")),
+    "corrupt_crc": (("rate",), ("frame", "start_ms", "len_ms")),
+    "wrong_counter": (("at_ms",), ("frame", "offset")),
+    "stale": (("start_ms",), ("frame", "len_ms")),
+    "value": (("signal", "value"), ("frame", "start_ms", "len_ms")),
+    "actuator_fault": (("start_ms",), ()),
+}
+
+CrcFn = Callable[[bytes], int]
+EncodeOverride = Callable[[str, str, float, bytes], bytes]
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One parsed fault. Times in ms (simulation time), ``ticks`` in 100 us ticks.
+
+    ``text`` is the spec fragment it came from (for reports).
+    """
+
+    kind: str
+    text: str
+    frame: str | None = None
+    rate: float = 1.0
+    start_ms: float = 0.0
+    len_ms: float = math.inf
+    ticks: int = 0
+    offset: int = 5
+    signal: str | None = None
+    value: float = math.nan
+
+    @property
+    def start_tick(self) -> int:
+        return round(self.start_ms * TICKS_PER_MS)
+
+    @property
+    def end_tick(self) -> float:
+        """First tick after the window (may be ``inf``)."""
+        if math.isinf(self.len_ms):
+            return math.inf
+        return self.start_tick + round(self.len_ms * TICKS_PER_MS)
+
+
+# ---------------------------------------------------------------- parsing
+
+
+def _number(where: str, key: str, text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError(f"{where}: {key}={text!r} is not a number") from None
+
+
+def _ms(where: str, key: str, text: str, *, positive: bool = False) -> float:
+    v = _number(where, key, text)
+    if not (0.0 < v if positive else 0.0 <= v) or v > MAX_MS:
+        lo = "> 0" if positive else ">= 0"
+        raise InputError(f"{where}: {key}={text!r} must be {lo} and at most {MAX_MS:g} ms")
+    return v
+
+
+def _convert(where: str, key: str, text: str):
+    if key == "rate":
+        v = _number(where, key, text)
+        if not 0.0 <= v <= 1.0:
+            raise InputError(f"{where}: rate={text!r} must be a probability in [0, 1]")
+        return v
+    if key in ("start_ms", "at_ms"):
+        return _ms(where, key, text)
+    if key == "len_ms":
+        return _ms(where, key, text, positive=True)
+    if key in ("ticks", "offset"):
+        if not text.isascii() or not text.isdigit():
+            raise InputError(f"{where}: {key}={text!r} must be a whole number")
+        lo, hi = (1, MAX_TICKS) if key == "ticks" else (1, COUNTER_MODULO - 1)
+        v = int(text[-12:]) if len(text.lstrip("0")) <= 12 else hi + 1  # int() of 5000 digits raises
+        if not lo <= v <= hi:
+            raise InputError(f"{where}: {key}={text!r} must be in {lo}..{hi}")
+        return v
+    if key == "value":
+        return _number(where, key, text)  # nan, inf, -inf and 1e9 are all meant
+    if key in ("frame", "signal"):
+        if not _NAME.match(text):
+            raise InputError(f"{where}: {key}={text!r} is not a frame/signal name")
+        return text
+    raise AssertionError(key)  # KINDS lists only the keys above
+
+
+def _parse_one(text: str) -> Fault:
+    kind, sep, rest = text.partition(":")
+    kind = kind.strip().lower()
+    where = f"--faults {text!r}"
+    if kind not in KINDS:
+        raise InputError(f"{where}: unknown fault kind {kind!r} (known: {', '.join(KINDS)})")
+    required, optional = KINDS[kind]
+    values: dict[str, object] = {}
+    if sep and not rest.strip():
+        raise InputError(f"{where}: nothing after ':'")
+    for item in rest.split(";") if sep else ():
+        key, eq, val = (s.strip() for s in item.partition("="))
+        key = key.lower()
+        if not eq or not key or not val:
+            raise InputError(f"{where}: expected key=value, got {item.strip()!r}")
+        if key not in required and key not in optional:
+            allowed = ", ".join(required + optional)
+            raise InputError(f"{where}: unknown key {key!r} for {kind} (allowed: {allowed})")
+        if key in values:
+            raise InputError(f"{where}: {key} given twice")
+        values[key] = _convert(where, key, val)
+    missing = [k for k in required if k not in values]
+    if missing:
+        raise InputError(f"{where}: {kind} needs {', '.join(missing)}")
+    if "at_ms" in values:  # wrong_counter hits one frame: store as the window start
+        values["start_ms"] = values.pop("at_ms")
+    return Fault(kind=kind, text=text.strip(), **values)
+
+
+def parse_faults(spec: str) -> list[Fault]:
+    """Parse the CLI's ``--faults`` string (grammar in the module docstring).
+
+    Returns
+    -------
+    list of Fault
+        Empty for ``""`` or ``"none"``.
+
+    Raises
+    ------
+    InputError
+        Unknown kind or key, missing key, repeated key, or a bad value; the message quotes the
+        fragment.
+    """
+    if spec.strip().lower() in ("", "none"):
+        return []
+    faults = []
+    for part in spec.split(","):
+        if not part.strip():
+            raise InputError(f"--faults {spec!r}: empty fault between commas")
+        faults.append(_parse_one(part))
+    return faults
+
+
+def actuator_fault_tick(faults: Iterable[Fault]) -> int | None:
+    """First tick at which the plant's actuator reports a fault, or None."""
+    ticks = [f.start_tick for f in faults if f.kind == "actuator_fault"]
+    return min(ticks) if ticks else None
+
+
+# ---------------------------------------------------------------- injection
+
+
+def frame_crc(crc_fn: CrcFn, data_id: int, data: bytes) -> int:
+    """E2E CRC of ``data`` (byte 0 excluded): ``crc_fn`` over data ID low, high, then bytes 1.."""
+    return crc_fn(bytes((data_id & 0xFF, (data_id >> 8) & 0xFF)) + bytes(data[1:]))
+
+
+class _Uniforms:
+    """Uniform [0, 1) draws in blocks: one numpy call per 4096 draws instead of per frame."""
+
+    def __init__(self, rng: np.random.Generator, block: int = 4096):
+        self._rng, self._block = rng, block
+        self._buf = rng.random(block)
+        self._i = 0
+
+    def next(self) -> float:
+        if self._i == self._block:
+            self._buf, self._i = self._rng.random(self._block), 0
+        self._i += 1
+        return float(self._buf[self._i - 1])
+
+
+@dataclass
+class _Active:
+    """A fault bound to this direction: resolved frame id and its own random stream."""
+
+    fault: Fault
+    frame_id: int | None  # None: every frame
+    uniforms: _Uniforms
+    done_ids: set[int] = field(default_factory=set)  # wrong_counter: ids already hit
+    frozen: dict[int, bytes] = field(default_factory=dict)  # stale: id -> frozen payload
+
+    def hits(self, tick: int, frame_id: int) -> bool:
+        f = self.fault
+        return (self.frame_id is None or frame_id == self.frame_id) and f.start_tick <= tick < f.end_tick
+
+    def chance(self) -> bool:
+        # rate 1 draws nothing, so adding a certain fault does not shift this fault's stream
+        return self.fault.rate >= 1.0 or self.uniforms.next() < self.fault.rate
+
+
+class FaultInjector:
+    """Seeded fault injection on one direction of the link.
+
+    Parameters
+    ----------
+    faults : iterable of Fault
+        From ``parse_faults``; faults whose frame the other direction carries are ignored here.
+    frame_ids : mapping str -> int
+        Frame name -> CAN id (the caller reads the DBC).
+    direction : str
+        Name of this direction, a key of ``directions`` (e.g. ``"plant->ctrl"``).
+    seed : int, numpy.random.Generator or numpy.random.SeedSequence
+        Every fault gets its own child stream, so the draws of one fault do not move when another
+        fault is added to the spec; the same seed and input give the same output.
+    crc_fn : callable(bytes) -> int
+        CRC8 SAE-J1850 (e.g. ``rt.e2e.crc8_sae_j1850``).
+    data_ids : mapping int -> int
+        Frame id -> 16-bit E2E data ID; needed where a fault recomputes or checks the CRC.
+    directions : mapping str -> collection of str or int, optional
+        Frames (names or ids) each direction carries. Default: this direction carries them all.
+    encode_override : callable(frame_name, signal_name, value, data) -> bytes, optional
+        Required by ``value`` faults; see the module docstring for NaN in fixed-point signals.
+    signal_frames : mapping str -> str, optional
+        Signal name -> frame name, for ``value`` faults given without ``frame=``.
+
+    Attributes
+    ----------
+    counts : dict str -> int
+        How many frames each kind changed (``duplicate``: copies added; ``delay``: frames held).
+    actuator_fault_from_tick : int or None
+        Tick from which the plant node raises the actuator fault flag.
+
+    Raises
+    ------
+    InputError
+        A frame or signal name the caller does not know, or a value fault without an encode hook.
+    """
+
+    def __init__(
+        self,
+        faults: Iterable[Fault],
+        frame_ids: Mapping[str, int],
+        direction: str,
+        seed: int | np.random.Generator | np.random.SeedSequence,
+        crc_fn: CrcFn,
+        data_ids: Mapping[int, int] | None = None,
+        *,
+        directions: Mapping[str, Collection[str | int]] | None = None,
+        encode_override: EncodeOverride | None = None,
+        signal_frames: Mapping[str, str] | None = None,
+    ):
+        faults = list(faults)
+        self.direction = direction
+        self.frame_ids = dict(frame_ids)
+        self.frame_names = {v: k for k, v in self.frame_ids.items()}
+        self.crc_fn = crc_fn
+        self.data_ids = dict(data_ids or {})
+        self.encode_override = encode_override
+        self.carries = self._carried(directions)
+        self.actuator_fault_from_tick = actuator_fault_tick(faults)
+        self.counts: dict[str, int] = dict.fromkeys(KINDS, 0)
+        if isinstance(seed, np.random.Generator):
+            rngs = seed.spawn(len(faults))
+        else:
+            ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+            rngs = [np.random.default_rng(s) for s in ss.spawn(len(faults))]
+        self.active: list[_Active] = []
+        for f, rng in zip(faults, rngs, strict=True):
+            fid = self._resolve(f, signal_frames or {})
+            if f.kind == "actuator_fault" or (fid is not None and fid not in self.carries):
+                continue
+            self.active.append(_Active(f, fid, _Uniforms(rng)))
+        self._by_kind = {k: [a for a in self.active if a.fault.kind == k] for k in KINDS}
+        self._pending: dict[int, list[tuple[int, bytes]]] = {}  # due tick -> frames, in send order
+
+    def _carried(self, directions) -> frozenset[int]:
+        if directions is None:
+            return frozenset(self.frame_ids.values())
+        if self.direction not in directions:
+            raise InputError(
+                f"fault injector: unknown direction {self.direction!r} (known: {', '.join(directions)})"
+            )
+        out = set()
+        for item in directions[self.direction]:
+            out.add(item if isinstance(item, int) else self._frame_id(item, "directions"))
+        return frozenset(out)
+
+    def _frame_id(self, name: str, where: str) -> int:
+        if name not in self.frame_ids:
+            raise InputError(f"{where}: unknown frame {name!r} (known: {', '.join(sorted(self.frame_ids))})")
+        return self.frame_ids[name]
+
+    def _resolve(self, f: Fault, signal_frames: Mapping[str, str]) -> int | None:
+        where = f"--faults {f.text!r}"
+        frame = f.frame
+        if f.kind == "value":
+            if frame is None:
+                if f.signal not in signal_frames:
+                    raise InputError(f"{where}: unknown signal {f.signal!r}; give frame=NAME")
+                frame = signal_frames[f.signal]
+        if frame is None:
+            return None
+        fid = self._frame_id(frame, where)
+        if f.kind == "value" and fid in self.carries and self.encode_override is None:
+            raise InputError(f"{where}: value faults need an encode hook (encode_override)")
+        return fid
+
+    @property
+    def pending(self) -> int:
+        """Frames held by ``delay`` and not yet delivered."""
+        return sum(len(v) for v in self._pending.values())
+
+    def _crc(self, fid: int, data: bytes) -> int:
+        try:
+            data_id = self.data_ids[fid]
+        except KeyError:
+            raise ValueError(f"fault injector: no E2E data ID for frame {fid:#05x}") from None
+        return frame_crc(self.crc_fn, data_id, data)
+
+    def _with_crc(self, fid: int, data: bytes) -> bytes:
+        return bytes((self._crc(fid, data),)) + data[1:]
+
+    def apply(self, tick: int, frames: Iterable[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
+        """Frames to deliver at ``tick`` (100 us): earlier delayed frames now due, then this tick's.
+
+        Parameters
+        ----------
+        tick : int
+            Current tick; call once per tick with increasing ticks.
+        frames : iterable of (frame_id, payload)
+            Frames sent in this tick, in send order.
+        """
+        out: list[tuple[int, bytes]] = []
+        if self._pending:  # all due, also if the caller skipped a tick
+            for due in sorted(t for t in self._pending if t <= tick):
+                out.extend(self._pending.pop(due))
+        for fid, data in frames:
+            data = self._source_faults(tick, fid, bytes(data))
+            out.extend((fid, copy) for copy in self._link_faults(tick, fid, data))
+        return out
+
+    def _source_faults(self, tick: int, fid: int, data: bytes) -> bytes:
+        # Faults of the sender (value, frozen sensor, counter glitch) come before those of the
+        # link, in that order: a frozen sender repeats whatever it last produced.
+        for a in self._by_kind["value"]:
+            if a.hits(tick, fid):
+                hooked = bytes(
+                    self.encode_override(
+                        self.frame_names.get(fid, str(fid)), a.fault.signal, a.fault.value, data
+                    )
+                )
+                data = self._with_crc(fid, hooked)
+                self.counts["value"] += 1
+        for a in self._by_kind["stale"]:
+            if a.frame_id is not None and fid != a.frame_id:
+                continue
+            if tick < a.fault.start_tick or tick >= a.fault.end_tick:
+                if tick < a.fault.start_tick:
+                    a.frozen[fid] = data  # the last payload before the freeze
+                continue
+            if fid in a.frozen:
+                data = a.frozen[fid]
+                self.counts["stale"] += 1
+            else:  # nothing sent before the window: freeze the first one sent in it
+                a.frozen[fid] = data
+        for a in self._by_kind["wrong_counter"]:
+            if fid not in a.done_ids and a.hits(tick, fid):
+                a.done_ids.add(fid)
+                counter = ((data[1] & 0x0F) + a.fault.offset) % COUNTER_MODULO
+                data = self._with_crc(fid, data[:1] + bytes(((data[1] & 0xF0) | counter,)) + data[2:])
+                self.counts["wrong_counter"] += 1
+        return data
+
+    def _link_faults(self, tick: int, fid: int, data: bytes) -> list[bytes]:
+        """Copies of the frame to deliver now (none if lost or held by a delay)."""
+        for a in self._by_kind["corrupt_crc"]:
+            if a.hits(tick, fid) and a.chance():
+                # XOR the right CRC with a non-zero mask: the result can never check.
+                mask = 1 + int(a.uniforms.next() * 255)
+                right = self._crc(fid, data) if fid in self.data_ids else data[0]
+                data = bytes((right ^ mask,)) + data[1:]
+                self.counts["corrupt_crc"] += 1
+        for kind in ("burst", "drop"):
+            for a in self._by_kind[kind]:
+                if a.hits(tick, fid) and a.chance():
+                    self.counts[kind] += 1
+                    return []
+        copies = [data]
+        for a in self._by_kind["duplicate"]:
+            if a.hits(tick, fid) and a.chance():
+                copies.append(data)
+                self.counts["duplicate"] += 1
+        for a in self._by_kind["delay"]:
+            if a.hits(tick, fid) and a.chance():
+                self._pending.setdefault(tick + a.fault.ticks, []).extend((fid, c) for c in copies)
+                self.counts["delay"] += len(copies)
+                return []
+        return copies
