@@ -68,8 +68,8 @@ def load() -> ctypes.CDLL:
         "ab_jac": (None, [dp, dp, dp]),
         "ab_xdot": (i, [dp, d, d, dp, dp]),
         "ab_chest_accel": (d, [dp, dp, d, dp]),
-        "ab_step": (i, [dp, d, d, i, i, d, d, d, dp, dp, dp, dp]),
-        "ab_run": (i, [dp, d, d, i, i, i, dp, dp, dp, dp, dp, dp, dp, dp]),
+        "ab_step": (i, [dp, d, d, i, i, d, d, d, dp, dp, dp, dp, dp]),
+        "ab_run": (i, [dp, d, d, i, i, i, dp, dp, dp, dp, dp, dp, dp, dp, dp]),
     }
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)

@@ -253,10 +253,10 @@ def derive():
     zero_qd = {v: 0 for v in d.qd}
     # Linearisation about a state at rest (qd = 0) with a_veh = 0: the velocity terms are quadratic
     # in qd and drop out; what is left is dQ/dq, dQ/dqd, dQ/du.
-    Q0 = Q.subs(zero_qd).subs({d.a_veh: 0, d.f_belt: 0})
+    Q0 = Q.xreplace(zero_qd).xreplace({d.a_veh: 0, d.f_belt: 0})
     dq = Q0.jacobian(d.q)
-    dqd = Q.jacobian(d.qd).subs(zero_qd)
-    dU = Q.jacobian(sp.Matrix([d.f_belt, d.a_veh])).subs(zero_qd)
+    dqd = Q.jacobian(d.qd).xreplace(zero_qd)
+    dU = Q.jacobian(sp.Matrix([d.f_belt, d.a_veh])).xreplace(zero_qd)
     sensor = d.points["chest_sensor"]
     Js = sensor.jacobian(d.q)
     vp = (Js * d.qd).jacobian(d.q) * d.qd   # velocity-product acceleration of the sensor point
@@ -290,7 +290,7 @@ _FUNCS = {
 
 def _c_function(name, exprs):
     printer = C99CodePrinter()
-    subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"), optimizations="basic")
+    subs, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"))
     lines = [f"void ab_{name}({_FUNCS[name]})", "{"]
     for sym, e in subs:
         lines.append(f"    const double {sym} = {printer.doprint(e)};")

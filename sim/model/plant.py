@@ -55,8 +55,10 @@ class DesignModel:
         consts = clib.constants()
         expected = self.params.names + DERIVED
         if consts["param_names"] != expected:
-            raise InputError("plant parameter names do not match the generated equations of motion; "
-                             "run 'python -m sim.model.derive' after changing the layout of the TOML file")
+            raise InputError(
+                "plant parameter names do not match the generated equations of motion; "
+                "run 'python -m sim.model.derive' after changing the layout of the TOML file"
+            )
         self.point_names = consts["point_names"]
         vals = dict(zip(self.params.names, self.params.values, strict=True))
         if not damping:
@@ -67,9 +69,17 @@ class DesignModel:
             vals["beta"] = 0.0
         self.p = np.array([vals[n] for n in self.params.names] + [0.0])
         self.p[-1] = self._belt_l0()
-        self.rp = np.array([vals["lock_k_npm"], vals["lock_c_nspm"], vals["load_limit_n"],
-                            vals["pretensioner_fire_s"], vals["pretensioner_fire_s"] + vals["pretensioner_stroke_s"],
-                            0.0, vals["pretensioner_force_n"]])
+        self.rp = np.array(
+            [
+                vals["lock_k_npm"],
+                vals["lock_c_nspm"],
+                vals["load_limit_n"],
+                vals["pretensioner_fire_s"],
+                vals["pretensioner_fire_s"] + vals["pretensioner_stroke_s"],
+                0.0,
+                vals["pretensioner_force_n"],
+            ]
+        )
         self.pretension_n = vals["pretension_n"]
         self.sternum_to_rim_m = vals["sternum_to_rim_m"]
         self._eq: Equilibrium | None = None
@@ -103,9 +113,14 @@ class DesignModel:
 
     def chest_accel(self, x: np.ndarray, xdot: np.ndarray, a_veh_mps2: float) -> float:
         """The chest accelerometer's x reading (see README conventions), m/s^2."""
-        return float(self.lib.ab_chest_accel(_ptr(np.ascontiguousarray(x, dtype=float)),
-                                             _ptr(np.ascontiguousarray(xdot, dtype=float)),
-                                             float(a_veh_mps2), _ptr(self.p)))
+        return float(
+            self.lib.ab_chest_accel(
+                _ptr(np.ascontiguousarray(x, dtype=float)),
+                _ptr(np.ascontiguousarray(xdot, dtype=float)),
+                float(a_veh_mps2),
+                _ptr(self.p),
+            )
+        )
 
     def energy(self, x: np.ndarray) -> tuple[float, float]:
         """Kinetic and potential energy (gravity, springs, contacts, belt), J."""
@@ -118,21 +133,26 @@ class DesignModel:
         """Belt state: tension at the retractor (N), elongation and path length (m), segment tensions."""
         out = np.zeros(15)
         self.lib.ab_belt(_ptr(np.ascontiguousarray(x[:NQ], dtype=float)), _ptr(self.p), _ptr(out))
-        return {"tension_retractor_n": out[0], "elongation_m": out[1], "length_m": out[2],
-                "segment_tension_n": out[0] * out[3:9], "segment_length_m": out[9:15].copy()}
+        return {
+            "tension_retractor_n": out[0],
+            "elongation_m": out[1],
+            "length_m": out[2],
+            "segment_tension_n": out[0] * out[3:9],
+            "segment_length_m": out[9:15].copy(),
+        }
 
     def points(self, x: np.ndarray) -> dict[str, np.ndarray]:
         """Landmark positions (vehicle frame, m) for drawing and outputs."""
         out = np.zeros(2 * len(self.point_names))
         self.lib.ab_points(_ptr(np.ascontiguousarray(x[:NQ], dtype=float)), _ptr(self.p), _ptr(out))
-        return {n: out[2 * i:2 * i + 2].copy() for i, n in enumerate(self.point_names)}
+        return {n: out[2 * i : 2 * i + 2].copy() for i, n in enumerate(self.point_names)}
 
     def jacobians(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """dQ/dq, dQ/dqd and dQ/du (u = [f_belt, a_veh]) at rest (qd = 0, a_veh = 0), analytic."""
         out = np.zeros(NQ * NQ * 2 + NQ * 2)
         self.lib.ab_jac(_ptr(np.ascontiguousarray(q, dtype=float)), _ptr(self.p), _ptr(out))
         n2 = NQ * NQ
-        return out[:n2].reshape(NQ, NQ), out[n2:2 * n2].reshape(NQ, NQ), out[2 * n2:].reshape(NQ, 2)
+        return out[:n2].reshape(NQ, NQ), out[n2 : 2 * n2].reshape(NQ, NQ), out[2 * n2 :].reshape(NQ, 2)
 
     def sensor(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sensor point Jacobian (2 x NQ), velocity-product acceleration (2,) and thorax axis (2,)."""
@@ -183,10 +203,12 @@ class DesignModel:
         eq = self.equilibrium().x
         pts = self.points(x)
         x_st0 = self._sternum_x0()
-        return {"a_chest_mps2": self.chest_accel(x, xdot, a_veh_mps2),
-                "x_belt_m": float(x[IDX["x_s"]] - eq[IDX["x_s"]]),
-                "chest_deflection_m": float(eq[IDX["s_st"]] - x[IDX["s_st"]]),
-                "chest_excursion_m": float(pts["chest_pulley"][0] - x_st0)}
+        return {
+            "a_chest_mps2": self.chest_accel(x, xdot, a_veh_mps2),
+            "x_belt_m": float(x[IDX["x_s"]] - eq[IDX["x_s"]]),
+            "chest_deflection_m": float(eq[IDX["s_st"]] - x[IDX["s_st"]]),
+            "chest_excursion_m": float(pts["chest_pulley"][0] - x_st0),
+        }
 
     def _sternum_x0(self) -> float:
         return float(self.points(self.equilibrium().x)["chest_pulley"][0])
@@ -202,11 +224,24 @@ class DesignModel:
         return res
 
     # ------------------------------------------------------------------ stepping
-    def run(self, x0: np.ndarray, a_veh: np.ndarray, *, dt_s: float, f_belt: np.ndarray | None = None,
-            mode: int = MODE_FORCE, rp: np.ndarray | None = None, x_lock: float | None = None,
-            substeps: int = 2, t0_s: float = 0.0):
+    def run(
+        self,
+        x0: np.ndarray,
+        a_veh: np.ndarray,
+        *,
+        dt_s: float,
+        f_belt: np.ndarray | None = None,
+        mode: int = MODE_FORCE,
+        rp: np.ndarray | None = None,
+        x_lock: float | None = None,
+        substeps: int = 2,
+        t0_s: float = 0.0,
+        linear: np.ndarray | None = None,
+    ):
         """Run many fixed steps in C. ``a_veh`` has n+1 samples; ``f_belt`` n (held over each step).
 
+        ``linear`` (the packed array of ``sim.linear.LinearModel.packed``) runs the linear model
+        instead, with the same integrator and restraint logic.
         Returns states (n, 28), chest accelerations (n,) and belt forces (n,) at the step ends.
         """
         n = len(a_veh) - 1
@@ -223,8 +258,24 @@ class DesignModel:
             if len(f_arr) != n:
                 raise ValueError("f_belt needs one value per step")
             fp = _ptr(f_arr)
-        rc = self.lib.ab_run(_ptr(x), t0_s, dt_s, substeps, n, mode, fp, _ptr(a), _ptr(self.p), _ptr(rpv),
-                             _ptr(rs), _ptr(xs), _ptr(ach), _ptr(fb))
+        lin = None if linear is None else _ptr(np.ascontiguousarray(linear, dtype=float))
+        rc = self.lib.ab_run(
+            _ptr(x),
+            t0_s,
+            dt_s,
+            substeps,
+            n,
+            mode,
+            fp,
+            _ptr(a),
+            _ptr(self.p),
+            lin,
+            _ptr(rpv),
+            _ptr(rs),
+            _ptr(xs),
+            _ptr(ach),
+            _ptr(fb),
+        )
         if rc != 0:
             raise FloatingPointError("the plant integration failed (mass matrix lost definiteness)")
         return xs, ach, fb
@@ -250,11 +301,11 @@ class Stepper:
         self.rs = np.array([self.x[IDX["x_s"]], 0.0])
         self.rp = model.rp.copy()
         self._f = ctypes.c_double(0.0)
-        self._args = (_ptr(self.x), _ptr(model.p), _ptr(self.rp), _ptr(self.rs), ctypes.byref(self._f))
+        self._args = (_ptr(self.x), _ptr(model.p), None, _ptr(self.rp), _ptr(self.rs), ctypes.byref(self._f))
         self._step = model.lib.ab_step
 
     def step(self, t_s: float, mode: int, f_in_n: float, a0: float, a1: float) -> float:
         """Advance from t_s to t_s + dt_s; returns the belt force at the end, N (NaN on failure)."""
-        xp, pp, rpp, rsp, fo = self._args
-        rc = self._step(xp, t_s, self.dt_s, self.substeps, mode, f_in_n, a0, a1, pp, rpp, rsp, fo)
+        xp, pp, lin, rpp, rsp, fo = self._args
+        rc = self._step(xp, t_s, self.dt_s, self.substeps, mode, f_in_n, a0, a1, pp, lin, rpp, rsp, fo)
         return self._f.value if rc == 0 else float("nan")

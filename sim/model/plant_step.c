@@ -91,6 +91,38 @@ double ab_chest_accel(const double *x, const double *xdot, double a_veh, const d
     return ax * s[30] + az * s[31];
 }
 
+/* Linear model option: lin = [x_eq(NX), u_eq(2), A(NX*NX), B(NX*2), Ca(NX), Da(2), a_eq] */
+#define LIN_SIZE (NX + 2 + NX * NX + NX * 2 + NX + 2 + 1)
+static void lin_xdot(const double *x, double f, double a, const double *lin, double *xdot)
+{
+    const double *xe = lin, *ue = lin + NX, *A = lin + NX + 2, *B = A + NX * NX;
+    double dx[NX];
+    for (int i = 0; i < NX; ++i) dx[i] = x[i] - xe[i];
+    double du0 = f - ue[0], du1 = a - ue[1];
+    for (int i = 0; i < NX; ++i) {
+        double s = B[2 * i] * du0 + B[2 * i + 1] * du1;
+        for (int j = 0; j < NX; ++j) s += A[i * NX + j] * dx[j];
+        xdot[i] = s;
+    }
+}
+
+static double lin_chest(const double *x, double f, double a, const double *lin)
+{
+    const double *xe = lin, *ue = lin + NX, *Ca = lin + NX + 2 + NX * NX + NX * 2, *Da = Ca + NX;
+    double s = Ca[NX + 2] + Da[0] * (f - ue[0]) + Da[1] * (a - ue[1]);
+    for (int j = 0; j < NX; ++j) s += Ca[j] * (x[j] - xe[j]);
+    return s;
+}
+
+static int any_xdot(const double *x, double f, double a, const double *p, const double *lin, double *xdot)
+{
+    if (lin) {
+        lin_xdot(x, f, a, lin, xdot);
+        return 0;
+    }
+    return ab_xdot(x, f, a, p, xdot);
+}
+
 static double belt_force(const double *x, int mode, double f_in, const double *rp, double x_lock)
 {
     return mode == AB_LOCKED ? locked_force(x, rp, x_lock) : f_in;
@@ -101,7 +133,7 @@ static double belt_force(const double *x, int mode, double f_in, const double *r
  * rs[0] is the retractor lock position (AB_LOCKED), updated between sub-steps: the load limiter
  * ratchets it out, the pretensioner pulls it in until its stall force. Returns 0 or -1. */
 int ab_step(double *x, double t, double h, int nsub, int mode, double f_in, double a0, double a1,
-            const double *p, const double *rp, double *rs, double *f_out)
+            const double *p, const double *lin, const double *rp, double *rs, double *f_out)
 {
     double k1[NX], k2[NX], k3[NX], k4[NX], xt[NX];
     double dt = h / nsub;
@@ -112,13 +144,13 @@ int ab_step(double *x, double t, double h, int nsub, int mode, double f_in, doub
         double am = a0 + (a1 - a0) * ((s + 0.5) * dt) / h;
         double ab = a0 + (a1 - a0) * ((s + 1.0) * dt) / h;
         double xl = rs[0];
-        rc |= ab_xdot(x, belt_force(x, mode, f_in, rp, xl), aa, p, k1);
+        rc |= any_xdot(x, belt_force(x, mode, f_in, rp, xl), aa, p, lin, k1);
         for (int i = 0; i < NX; ++i) xt[i] = x[i] + 0.5 * dt * k1[i];
-        rc |= ab_xdot(xt, belt_force(xt, mode, f_in, rp, xl), am, p, k2);
+        rc |= any_xdot(xt, belt_force(xt, mode, f_in, rp, xl), am, p, lin, k2);
         for (int i = 0; i < NX; ++i) xt[i] = x[i] + 0.5 * dt * k2[i];
-        rc |= ab_xdot(xt, belt_force(xt, mode, f_in, rp, xl), am, p, k3);
+        rc |= any_xdot(xt, belt_force(xt, mode, f_in, rp, xl), am, p, lin, k3);
         for (int i = 0; i < NX; ++i) xt[i] = x[i] + dt * k3[i];
-        rc |= ab_xdot(xt, belt_force(xt, mode, f_in, rp, xl), ab, p, k4);
+        rc |= any_xdot(xt, belt_force(xt, mode, f_in, rp, xl), ab, p, lin, k4);
         for (int i = 0; i < NX; ++i) x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         if (mode == AB_LOCKED) {
             double te = ts + dt;
@@ -138,18 +170,23 @@ int ab_step(double *x, double t, double h, int nsub, int mode, double f_in, doub
 
 /* Many macro steps in one call (batch simulation): a[k] is the vehicle acceleration at t0 + k h,
  * f[k] the belt force held over step k (AB_FORCE). Writes states xs[(k+1)*NX] and the chest
- * acceleration and belt force at the end of every step. Returns 0 or -1 (stops at the failure). */
+ * acceleration and belt force at the end of every step; lin (or NULL) selects the linear model.
+ * Returns 0 or -1 (stops at the failure). */
 int ab_run(double *x, double t0, double h, int nsub, int nsteps, int mode, const double *f,
-           const double *a, const double *p, const double *rp, double *rs,
+           const double *a, const double *p, const double *lin, const double *rp, double *rs,
            double *xs, double *a_chest, double *f_belt)
 {
     double xd[NX];
     for (int k = 0; k < nsteps; ++k) {
         double fo;
-        if (ab_step(x, t0 + k * h, h, nsub, mode, f ? f[k] : 0.0, a[k], a[k + 1], p, rp, rs, &fo)) return -1;
+        if (ab_step(x, t0 + k * h, h, nsub, mode, f ? f[k] : 0.0, a[k], a[k + 1], p, lin, rp, rs, &fo)) return -1;
         memcpy(xs + (size_t)k * NX, x, NX * sizeof(double));
-        if (ab_xdot(x, fo, a[k + 1], p, xd)) return -1;
-        a_chest[k] = ab_chest_accel(x, xd, a[k + 1], p);
+        if (lin) {
+            a_chest[k] = lin_chest(x, fo, a[k + 1], lin);
+        } else {
+            if (ab_xdot(x, fo, a[k + 1], p, xd)) return -1;
+            a_chest[k] = ab_chest_accel(x, xd, a[k + 1], p);
+        }
         f_belt[k] = fo;
     }
     return 0;

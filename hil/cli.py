@@ -1,0 +1,196 @@
+"""The ``activebelt`` command line: a thin layer over pure functions of sim, rt and hil.
+
+Every bad input ends in one line ``activebelt: error: ...`` on stderr and exit status 2, never a
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from sim.errors import InputError
+
+
+def _out_dir(path: str) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output folder {path}: {exc.strerror}") from None
+    return out
+
+
+def write_run(out: Path, trace, summary: dict, plant=None, title: str = "") -> None:
+    """summary.json, trace.csv and plot.png of one run."""
+    from sim.plot import plot_run
+
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    trace.write_csv(out / "trace.csv")
+    plot_run(trace, out / "plot.png", plant=plant, title=title)
+
+
+def run_summary(trace, pulse) -> dict:
+    from sim.metrics import injury_summary
+
+    s = injury_summary(
+        trace.time_s,
+        trace.a_chest_mps2,
+        trace.chest_deflection_m,
+        trace.chest_excursion_m,
+        trace.x_belt_m,
+        trace.f_belt_n,
+    )
+    s.update({k: v for k, v in trace.meta.items() if isinstance(v, str | int | float | bool)})
+    s["pulse_description"] = pulse.description
+    s["pulse_delta_v_mps"] = pulse.delta_v_mps
+    s["pulse_te_s"] = pulse.te_s
+    return s
+
+
+def cmd_simulate(args) -> int:
+    from sim.model.plant import DesignModel
+    from sim.pulses import parse_pulse
+    from sim.restraint import Controlled, parse_restraint
+    from sim.simulate import simulate
+
+    pulse = parse_pulse(args.pulse)
+    restraint = parse_restraint(args.restraint)
+    out = _out_dir(args.out)
+    plant = DesignModel()
+    if isinstance(restraint, Controlled):
+        from sim.closed_loop import run_closed_loop
+        from sim.design.design_file import design_for
+
+        if args.model != "nonlinear":
+            raise InputError("--restraint controlled runs on the nonlinear plant only")
+        design = design_for(pulse, plant=plant, path=args.design)
+        trace = run_closed_loop(pulse, design, plant=plant, seed=args.seed)
+    else:
+        trace = simulate(pulse, restraint, model=args.model, plant=plant)
+    summary = run_summary(trace, pulse)
+    write_run(out, trace, summary, plant=plant)
+    print(
+        json.dumps(
+            {
+                k: summary[k]
+                for k in (
+                    "peak_chest_accel_g",
+                    "chest_a3ms_g",
+                    "chest_deflection_max_mm",
+                    "chest_excursion_max_m",
+                    "belt_force_max_n",
+                )
+            }
+        )
+    )
+    return 0
+
+
+def cmd_profile(args) -> int:
+    from sim.profile import profile_from_pulse
+    from sim.pulses import parse_pulse
+
+    pulse = parse_pulse(args.pulse)
+    kw = {"s0_m": args.s0, "s1_m": args.s1}
+    if args.te is not None:
+        kw["te_s"] = args.te
+    prof = profile_from_pulse(pulse, **kw)
+    d = prof.to_dict()
+    if args.json:
+        print(json.dumps(d))
+    else:
+        print(
+            f"a_opt = {d['a_opt_mps2']:.1f} m/s^2, t1 = {d['t1_s'] * 1e3:.1f} ms, "
+            f"t2 = {d['t2_s'] * 1e3:.1f} ms, te = {d['te_s'] * 1e3:.1f} ms, "
+            f"max dx = {d['max_dx_m'] * 1e3:.1f} mm"
+        )
+    return 0
+
+
+def _lazy(module: str, func: str):
+    def run(args):
+        import importlib
+
+        return getattr(importlib.import_module(module), func)(args)
+
+    return run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="activebelt", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("simulate", help="one crash run of the design model")
+    p.add_argument(
+        "--pulse", required=True, help="built-in name, shape:dv_kph=..,duration_ms=.., CSV or ISO-MME path"
+    )
+    p.add_argument(
+        "--restraint",
+        default="passive",
+        help="passive[:load_limit_kn=..,pretensioner_mm=..] | open-loop:FILE.csv | controlled",
+    )
+    p.add_argument("--model", default="nonlinear", choices=("nonlinear", "linear"))
+    p.add_argument(
+        "--design", default=None, help="design.json for --restraint controlled (default: designed now)"
+    )
+    p.add_argument("--seed", type=int, default=1, help="sensor-noise seed")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("profile", help="optimal chest-deceleration reference for a pulse")
+    p.add_argument("--pulse", required=True)
+    p.add_argument("--s0", type=float, default=0.2, help="forward space S0, m")
+    p.add_argument("--s1", type=float, default=1e-3, help="rearward space S1, m")
+    p.add_argument(
+        "--te", type=float, default=None, help="end time te, s (default: minimum vehicle velocity)"
+    )
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_profile)
+
+    p = sub.add_parser("design", help="observer and controller design -> design.json")
+    p.add_argument("--pulse", default="ncap56", help="pulse whose reference profile the design carries")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_lazy("sim.design.cli", "cmd_design"))
+
+    p = sub.add_parser("sil", help="software-in-the-loop crash run over CAN")
+    p.add_argument("--pulse", default="ncap56")
+    p.add_argument(
+        "--bus", default="auto", help="auto | virtual | socketcan:CHANNEL | vm | INTERFACE:CHANNEL"
+    )
+    p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
+    p.add_argument("--design", default=None)
+    p.add_argument("--faults", default="", help="fault injection spec (see hil/faults.py)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_lazy("hil.sil_cli", "cmd_sil"))
+
+    p = sub.add_parser("codegen", help="C and Python coefficient tables from a design")
+    p.add_argument("--design", default=None)
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_lazy("sim.codegen.cli", "cmd_codegen"))
+
+    p = sub.add_parser("budget", help="bus load, response times and execution-time budget")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--steps", type=int, default=100_000)
+    p.set_defaults(func=_lazy("hil.budget", "cmd_budget"))
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except InputError as exc:
+        print(f"activebelt: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("activebelt: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

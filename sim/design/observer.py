@@ -1,0 +1,272 @@
+"""Steady-state Kalman observer of chest acceleration and deflection from the belt pay-out.
+
+Design model (deviations from the pre-crash equilibrium, tick ``ts = 100 us``): the 28-state ZOH
+discretization of ``sim.linear`` plus ONE actuator state, ``F_prev`` = the belt force held over the
+previous tick. The actuator is the per-tick first-order lag of ``sim.actuator``
+(``F_k = alpha F_{k-1} + (1 - alpha) c_k``), so with the core's input ``u_k = [c_k, a_k]`` (``c_k``:
+the force command that reaches the actuator at tick k, ``a_k``: the latest vehicle-acceleration
+sample)::
+
+    x_p(k+1)    = Ad x_p(k) + Bf F_k + Ba a_k          F_k = alpha F_prev(k) + (1 - alpha) c_k
+    F_prev(k+1) = F_k
+    y_k         = x_belt(t_k) = C_x x_p(k)                                  (no feed-through)
+    z_k         = [a_chest(t_k-), deflection(t_k)]
+                = [C_a x_p(k) + D_af F_prev(k) + D_aa a_k,  C_d x_p(k)]
+
+``a_chest(t_k-)`` is the accelerometer reading at t_k with the force of the tick that just ended,
+the value ``sim.simulate`` puts in trace row k (the belt force enters the chest acceleration directly,
+so the value jumps with the force at a tick). ``bandwidth_hz=inf`` (``alpha = 0``) gives the model
+for a MEASURED force input (``c_k`` = the force held over tick k), used on passive runs.
+
+Noise model (per tick, discrete):
+
+* process: the vehicle-acceleration input is known only through a noisy sample held for
+  ``accel_period_ticks``; its error ``w_a`` (white, std ``sigma_a``) enters through the a_veh column
+  of B. The force input has an error ``w_f`` (std ``sigma_f``: actuator force tracking) through
+  the force column. A small ``eps * I`` keeps the Riccati equation well posed for modes that neither
+  noise excites. ``Q = sigma_a^2 b_a b_a' + sigma_f^2 b_f b_f' + eps I``.
+* measurement: encoder rounding, variance ``q^2 / 12`` times ``1 + r_margin``.
+
+Multi-rate: the encoder samples every ``p`` ticks. The error at the sample instants evolves with
+``(I - M C) A^p`` (prediction over p ticks, then correction), so the gain is the steady state of the
+model LIFTED to the encoder period: ``A_p = A^p``, ``Q_p = sum_{i<p} A^i Q A^i'``, same C and R. The
+prior covariance P at the sample instants solves the DARE of (A_p, C, Q_p, R); the filter
+("current") gain is ``M = P C' (C P C' + R)^-1`` and the rt file's ``L = A M``. python-control's
+``dlqe`` returns the lifted PREDICTOR gain ``A_p M``; :func:`kalman_gains` takes P from it and
+checks ``L_dlqe = A_p M``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import scipy.linalg as sla
+
+from sim.errors import InputError
+from sim.linear import LinearModel
+
+
+@dataclass(frozen=True)
+class ObserverModel:
+    """Discrete augmented design model (the rt.config ``model`` block), SI deviations.
+
+    Attributes
+    ----------
+    A (nx, nx), B (nx, 2), C (1, nx), D (1, 2), Cz (2, nx), Dz (2, 2) : ndarray
+        ``x = [x_p (28), F_prev (1)]``, ``u = [force command N, a_veh m/s^2]``,
+        ``y = [x_belt m]``, ``z = [a_chest m/s^2, chest_deflection m]``.
+    u_eq, y_eq, z_eq : ndarray
+        Equilibrium input [pretension N, 0], output [0 m] and estimates [a_chest, deflection].
+    alpha : float
+        Actuator lag pole per tick (0 for a measured force input).
+    ts_s : float
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    Cz: np.ndarray
+    Dz: np.ndarray
+    u_eq: np.ndarray
+    y_eq: np.ndarray
+    z_eq: np.ndarray
+    alpha: float
+    ts_s: float
+
+    @property
+    def nx(self) -> int:
+        return self.A.shape[0]
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Observer noise settings (see the module docstring).
+
+    Attributes
+    ----------
+    sigma_a_mps2 : float
+        Std of the a_veh input error per tick (m/s^2).
+    sigma_f_n : float
+        Std of the force input error per tick (N).
+    encoder_resolution_m : float
+        Encoder step q (m).
+    r_margin : float
+        Relative margin on the rounding variance q^2/12.
+    eps : float
+        Regularization of Q (state units^2).
+    """
+
+    sigma_a_mps2: float = 30.0
+    sigma_f_n: float = 20.0
+    encoder_resolution_m: float = 1e-5
+    r_margin: float = 0.2
+    eps: float = 1e-16
+
+    @property
+    def r_m2(self) -> float:
+        return self.encoder_resolution_m ** 2 / 12.0 * (1.0 + self.r_margin)
+
+
+@dataclass(frozen=True)
+class KalmanDesign:
+    """Gains and the quantities they came from.
+
+    Attributes
+    ----------
+    M : ndarray (nx, 1)
+        Filter (current) gain at the encoder instants.
+    L : ndarray (nx, 1)
+        ``A M`` (the rt.config cross-check gain).
+    P : ndarray (nx, nx)
+        Prior error covariance at the encoder instants (lifted DARE solution).
+    Ap, Qp : ndarray
+        Lifted model ``A^p`` and process noise.
+    R : float
+        Measurement noise variance (m^2).
+    period_ticks : int
+    rho : float
+        Spectral radius of ``(I - M C) A^p`` (error dynamics per encoder period).
+    """
+
+    M: np.ndarray
+    L: np.ndarray
+    P: np.ndarray
+    Ap: np.ndarray
+    Qp: np.ndarray
+    R: float
+    period_ticks: int
+    rho: float
+
+
+def observer_model(lti: LinearModel, *, ts_s: float = 1e-4, bandwidth_hz: float = 100.0,
+                   a_chest_eq_mps2: float = 0.0) -> ObserverModel:
+    """Augmented discrete model of plant and actuator lag (module docstring).
+
+    Parameters
+    ----------
+    lti : LinearModel
+        ``sim.linear.linearize`` of the plant.
+    ts_s : float
+        Tick (s).
+    bandwidth_hz : float
+        Actuator bandwidth (Hz); ``math.inf`` for a measured force input.
+    a_chest_eq_mps2 : float
+        Chest accelerometer reading at the equilibrium (0: gravity excluded).
+    """
+    if not bandwidth_hz > 0:
+        raise InputError(f"actuator bandwidth must be > 0 Hz, got {bandwidth_hz!r}")
+    sysd = lti.discrete(ts_s)
+    ad, bd = np.asarray(sysd.A), np.asarray(sysd.B)
+    n = ad.shape[0]
+    alpha = 0.0 if math.isinf(bandwidth_hz) else math.exp(-2.0 * math.pi * bandwidth_hz * ts_s)
+    bf, ba = bd[:, :1], bd[:, 1:]
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n] = ad
+    A[:n, n:] = alpha * bf
+    A[n, n] = alpha
+    B = np.zeros((n + 1, 2))
+    B[:n, :1] = (1.0 - alpha) * bf
+    B[:n, 1:] = ba
+    B[n, 0] = 1.0 - alpha
+    C = np.zeros((1, n + 1))
+    C[0, :n] = lti.C[1]
+    D = np.zeros((1, 2))
+    Cz = np.zeros((2, n + 1))
+    Cz[0, :n] = lti.C[0]
+    Cz[0, n] = lti.D[0, 0]  # left limit: the force of the tick that just ended
+    Cz[1, :n] = lti.C[2]
+    Dz = np.zeros((2, 2))
+    Dz[0, 1] = lti.D[0, 1]
+    return ObserverModel(A=A, B=B, C=C, D=D, Cz=Cz, Dz=Dz, u_eq=np.array([lti.u_eq[0], 0.0]),
+                         y_eq=np.zeros(1), z_eq=np.array([a_chest_eq_mps2, 0.0]), alpha=alpha, ts_s=ts_s)
+
+
+def process_noise(model: ObserverModel, noise: NoiseModel) -> np.ndarray:
+    """Per-tick process noise covariance Q (state units^2)."""
+    ba, bf = model.B[:, 1], model.B[:, 0]
+    # the force error acts on the force actually held (after the lag): b_f of a unit force step is
+    # B[:,0] / (1 - alpha); with alpha = 0 that is B[:,0] itself
+    bf = bf / (1.0 - model.alpha)
+    return (noise.sigma_a_mps2 ** 2 * np.outer(ba, ba) + noise.sigma_f_n ** 2 * np.outer(bf, bf)
+            + noise.eps * np.eye(model.nx))
+
+
+def lift(A: np.ndarray, Q: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Model over p ticks: ``A^p`` and ``sum_{i<p} A^i Q A^i'``."""
+    Ap = np.eye(A.shape[0])
+    Qp = np.zeros_like(Q)
+    for _ in range(p):
+        Qp = A @ Qp @ A.T + Q
+        Ap = A @ Ap
+    return Ap, 0.5 * (Qp + Qp.T)
+
+
+def filter_gain(P: np.ndarray, C: np.ndarray, R: float) -> np.ndarray:
+    """``P C' (C P C' + R)^-1`` for one output."""
+    s = float((C @ P @ C.T)[0, 0]) + R
+    return P @ C.T / s
+
+
+def kalman_gains(model: ObserverModel, noise: NoiseModel, period_ticks: int = 2) -> KalmanDesign:
+    """Steady-state gains at the encoder instants with python-control ``dlqe`` (module docstring).
+
+    The measurement is scaled to encoder counts inside (``y / q``) so that R is of order one; the
+    gains are scaled back.
+    """
+    if isinstance(period_ticks, bool) or not isinstance(period_ticks, int) or period_ticks < 1:
+        raise InputError(f"encoder period must be an integer >= 1 tick, got {period_ticks!r}")
+    Q = process_noise(model, noise)
+    Ap, Qp = lift(model.A, Q, period_ticks)
+    q = noise.encoder_resolution_m
+    Cs = model.C / q
+    Rs = noise.r_m2 / q ** 2
+    Lp, P, _ = control.dlqe(Ap, np.eye(model.nx), Cs, Qp, np.array([[Rs]]))
+    P = 0.5 * (P + P.T)
+    M = filter_gain(P, Cs, Rs) / q
+    Lp = np.asarray(Lp) / q
+    err = float(np.max(np.abs(Lp - Ap @ M)))
+    if err > 1e-6 * max(1.0, float(np.max(np.abs(Lp)))):
+        raise RuntimeError(f"dlqe predictor gain is not A^p M (max deviation {err:.3g})")
+    rho = float(np.max(np.abs(np.linalg.eigvals((np.eye(model.nx) - M @ model.C) @ Ap))))
+    return KalmanDesign(M=M, L=model.A @ M, P=P, Ap=Ap, Qp=Qp, R=noise.r_m2, period_ticks=period_ticks,
+                        rho=rho)
+
+
+def gain_scipy_dare(kd: KalmanDesign, C: np.ndarray) -> np.ndarray:
+    """Cross-check: filter gain from ``scipy.linalg.solve_discrete_are`` of the lifted model."""
+    q = math.sqrt(kd.R)  # any scale of order the encoder step keeps R near one
+    P = sla.solve_discrete_are(kd.Ap.T, (C / q).T, kd.Qp, np.array([[1.0]]))
+    return filter_gain(P, C / q, 1.0) / q
+
+
+def gain_filterpy(kd: KalmanDesign, C: np.ndarray, *, max_iter: int = 200_000, rtol: float = 1e-12) -> tuple[
+        np.ndarray, int]:
+    """Cross-check: filterpy ``KalmanFilter`` (F = A^p, H = C, Q = Q_p) run until its gain settles.
+
+    filterpy's ``K`` is the FILTER gain ``P_prior H' S^-1`` (the form of M). Returns the gain and the
+    number of predict/update cycles it took (the gain stops changing by more than ``rtol``).
+    """
+    from filterpy.kalman import KalmanFilter
+
+    n = kd.Ap.shape[0]
+    q = math.sqrt(kd.R)
+    kf = KalmanFilter(dim_x=n, dim_z=1)
+    kf.F = kd.Ap
+    kf.H = C / q
+    kf.Q = kd.Qp
+    kf.R = np.array([[1.0]])
+    kf.P = kd.Qp * 10.0 + np.eye(n) * 1e-12
+    z = np.zeros(1)
+    k_old = np.zeros((n, 1))
+    for i in range(1, max_iter + 1):
+        kf.predict()
+        kf.update(z)
+        k = kf.K.copy()
+        if i > 10 and np.max(np.abs(k - k_old)) <= rtol * np.max(np.abs(k)):
+            return k / q, i
+        k_old = k
+    return k_old / q, max_iter

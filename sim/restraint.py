@@ -1,0 +1,140 @@
+"""Restraint specs of the command line: passive belt, open-loop belt force, controlled belt.
+
+``passive`` or ``passive:load_limit_kn=6,pretensioner_mm=80`` is a locked retractor (spring to the
+lock position), a load limiter that pays webbing out at its level and, optionally, a pretensioner
+that pulls webbing in over its stroke time until its stall force. ``open-loop:FILE.csv`` holds the
+belt force of a CSV time series ``time_s,f_belt_n`` over each step (held before the first and after
+the last sample). ``controlled`` is the closed loop of observer and controller.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sim.errors import InputError
+
+_PASSIVE_KEYS = {"load_limit_kn": (0.5, 20.0), "pretensioner_mm": (0.0, 200.0)}
+
+
+@dataclass(frozen=True)
+class Passive:
+    load_limit_n: float = 4000.0
+    pretensioner_m: float = 0.0
+
+    @property
+    def spec(self) -> str:
+        return (
+            f"passive:load_limit_kn={self.load_limit_n / 1e3:g},pretensioner_mm={self.pretensioner_m * 1e3:g}"
+        )
+
+
+@dataclass(frozen=True)
+class OpenLoop:
+    path: str
+    time_s: np.ndarray
+    f_belt_n: np.ndarray
+
+    @property
+    def spec(self) -> str:
+        return f"open-loop:{self.path}"
+
+    def on_grid(self, t_s: np.ndarray) -> np.ndarray:
+        """Force held over each step [t_k, t_k+1): sampled at the step start, linear between samples."""
+        return np.interp(t_s, self.time_s, self.f_belt_n)
+
+
+@dataclass(frozen=True)
+class Controlled:
+    spec: str = "controlled"
+
+
+Restraint = Passive | OpenLoop | Controlled
+
+
+def parse_restraint(spec: str) -> Restraint:
+    """Parse a restraint spec; raises InputError with a one-line message naming the problem."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise InputError(
+            "empty restraint spec: use passive[:load_limit_kn=..,pretensioner_mm=..], "
+            "open-loop:FILE.csv or controlled"
+        )
+    spec = spec.strip()
+    kind, _, rest = spec.partition(":")
+    if kind == "passive":
+        return _passive(spec, rest)
+    if kind == "open-loop":
+        if not rest:
+            raise InputError("restraint 'open-loop' needs a file: open-loop:FILE.csv")
+        return _open_loop(rest)
+    if kind == "controlled" and not rest:
+        return Controlled()
+    raise InputError(
+        f"unknown restraint '{spec}': expected passive[:load_limit_kn=..,pretensioner_mm=..], "
+        "open-loop:FILE.csv or controlled"
+    )
+
+
+def _passive(spec: str, rest: str) -> Passive:
+    values = {"load_limit_kn": 4.0, "pretensioner_mm": 0.0}
+    for item in filter(None, rest.split(",")):
+        key, eq, val = item.partition("=")
+        key = key.strip()
+        if key not in _PASSIVE_KEYS:
+            raise InputError(
+                f"restraint '{spec}': unknown key '{key}' (expected load_limit_kn, pretensioner_mm)"
+            )
+        if not eq:
+            raise InputError(f"restraint '{spec}': '{key}' needs a value")
+        try:
+            v = float(val)
+        except ValueError:
+            raise InputError(f"restraint '{spec}': {key} is not a number") from None
+        lo, hi = _PASSIVE_KEYS[key]
+        if not math.isfinite(v) or not lo <= v <= hi:
+            raise InputError(f"restraint '{spec}': {key}={val} is outside [{lo:g}, {hi:g}]")
+        values[key] = v
+    return Passive(
+        load_limit_n=values["load_limit_kn"] * 1e3, pretensioner_m=values["pretensioner_mm"] * 1e-3
+    )
+
+
+def _open_loop(path: str) -> OpenLoop:
+    where = f"belt force file {path}"
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise InputError(f"{where}: cannot read ({exc.strerror})") from None
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise InputError(f"{where}: empty")
+    header = [h.strip() for h in lines[0].split(",")]
+    if "time_s" not in header or "f_belt_n" not in header:
+        raise InputError(f"{where}: needs the columns time_s,f_belt_n (found {','.join(header)})")
+    it, jf = header.index("time_s"), header.index("f_belt_n")
+    t, f = [], []
+    for n, ln in enumerate(lines[1:], start=2):
+        cells = ln.split(",")
+        if len(cells) != len(header):
+            raise InputError(f"{where}: data row {n} has {len(cells)} cells, header has {len(header)}")
+        try:
+            t.append(float(cells[it]))
+            f.append(float(cells[jf]))
+        except ValueError:
+            raise InputError(f"{where}: data row {n} is not numeric") from None
+    t_a, f_a = np.array(t), np.array(f)
+    if len(t_a) < 2:
+        raise InputError(f"{where}: needs at least 2 samples")
+    if not (np.all(np.isfinite(t_a)) and np.all(np.isfinite(f_a))):
+        raise InputError(f"{where}: contains NaN or inf")
+    if np.any(np.diff(t_a) <= 0):
+        k = int(np.argmax(np.diff(t_a) <= 0)) + 3
+        raise InputError(f"{where}: time is not strictly increasing (data row {k})")
+    if np.any(f_a < 0):
+        raise InputError(f"{where}: belt force must be >= 0 N (a belt cannot push)")
+    if np.any(f_a > 50e3):
+        raise InputError(f"{where}: belt force above 50 kN is implausible")
+    return OpenLoop(path=path, time_s=t_a, f_belt_n=f_a)
