@@ -78,6 +78,7 @@ class DesignModel:
                 vals["pretensioner_fire_s"] + vals["pretensioner_stroke_s"],
                 0.0,
                 vals["pretensioner_force_n"],
+                vals["pretension_n"],  # the rewind spring's pull on a locked retractor
             ]
         )
         self.pretension_n = vals["pretension_n"]
@@ -142,10 +143,13 @@ class DesignModel:
         }
 
     def points(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        """Landmark positions (vehicle frame, m) for drawing and outputs."""
+        """Landmark positions (vehicle frame, m) for drawing and outputs, vehicle-fixed belt points too."""
         out = np.zeros(2 * len(self.point_names))
         self.lib.ab_points(_ptr(np.ascontiguousarray(x[:NQ], dtype=float)), _ptr(self.p), _ptr(out))
-        return {n: out[2 * i : 2 * i + 2].copy() for i, n in enumerate(self.point_names)}
+        pts = {n: out[2 * i : 2 * i + 2].copy() for i, n in enumerate(self.point_names)}
+        for n in ("retractor", "dring", "buckle", "anchor"):
+            pts[n] = np.array([self.params[f"{n}_m_x"], self.params[f"{n}_m_z"]])
+        return pts
 
     def jacobians(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """dQ/dq, dQ/dqd and dQ/du (u = [f_belt, a_veh]) at rest (qd = 0, a_veh = 0), analytic."""

@@ -17,11 +17,13 @@ void ab_sensor(const double *q, const double *qd, const double *p, double *out);
 #define AB_FORCE 0   /* belt force given (actuator), held over the macro step */
 #define AB_LOCKED 1  /* locked retractor: spring to x_lock, load limiter, optional pretensioner */
 
-/* rp: k_lock, c_lock, load_limit, pt_fire_s, pt_end_s, pt_rate_mps, pt_force_n */
+/* rp: k_lock, c_lock, load_limit, pt_fire_s, pt_end_s, pt_rate_mps, pt_force_n, f_rewind_n.
+ * The rewind spring keeps at least f_rewind on the webbing: slack is wound in, and the lock
+ * follows it (see ab_step), so a slack belt never leaves the spool drifting. */
 static double locked_force(const double *x, const double *rp, double x_lock)
 {
     double f = rp[0] * (x[13] - x_lock) + rp[1] * x[NQ + 13];
-    if (f < 0.0) f = 0.0;
+    if (f < rp[7]) f = rp[7];
     if (f > rp[2]) f = rp[2];
     return f;
 }
@@ -161,7 +163,9 @@ int ab_step(double *x, double t, double h, int nsub, int mode, double f_in, doub
                 rs[0] = nl;
             }
             double x_ll = x[13] - rp[2] / rp[0];
-            if (rs[0] < x_ll) rs[0] = x_ll;
+            if (rs[0] < x_ll) rs[0] = x_ll;   /* load limiter: webbing paid out for good */
+            double x_rw = x[13] - rp[7] / rp[0];
+            if (rs[0] > x_rw) rs[0] = x_rw;   /* rewound slack: the lock takes the new position */
         }
     }
     *f_out = belt_force(x, mode, f_in, rp, rs[0]);

@@ -1,0 +1,97 @@
+"""The command line: outputs of a run, and one-line errors (never a traceback) for bad input."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sim.trace import BASE_COLUMNS, read_trace_csv
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "hil", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)
+
+
+def test_simulate_passive_writes_summary_trace_and_plot(tmp_path):
+    out = tmp_path / "run"
+    r = run("simulate", "--pulse", "ncap56", "--restraint", "passive", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("peak_chest_accel_g", "chest_a3ms_g", "chest_deflection_max_mm", "chest_excursion_max_m",
+                "belt_payout_max_mm", "belt_force_max_n", "vc_max_mps", "cti"):
+        assert np.isfinite(s[key]), key
+    assert "cumulative" in s["a3ms_definition"]
+    tr = read_trace_csv(out / "trace.csv")
+    assert list(tr)[: len(BASE_COLUMNS)] == list(BASE_COLUMNS)
+    np.testing.assert_allclose(np.diff(tr["time_s"]), 1e-4, atol=1e-9)
+    assert (out / "plot.png").stat().st_size > 20_000
+    assert s["belt_force_max_n"] == pytest.approx(tr["f_belt_n"].max(), rel=1e-6)
+
+
+def test_open_loop_and_linear_model(tmp_path):
+    f = tmp_path / "force.csv"
+    t = np.arange(0, 0.2, 1e-3)
+    np.savetxt(f, np.column_stack([t, 3000 * np.sin(np.pi * np.clip(t / 0.1, 0, 1))]), delimiter=",",
+               header="time_s,f_belt_n", comments="")
+    out = tmp_path / "lin"
+    r = run("simulate", "--pulse", "halfsine:dv_kph=30,duration_ms=90", "--restraint", f"open-loop:{f}",
+            "--model", "linear", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    tr = read_trace_csv(out / "trace.csv")
+    assert tr["f_belt_n"].max() == pytest.approx(3000, rel=1e-3)
+
+
+def _csv(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.parametrize("case, expect", [
+    ("nonmono", "is not after the previous"),
+    ("nan", "not finite"),
+    ("columns", "time_s"),
+    ("short", "samples"),
+    ("unknown", "unknown pulse"),
+    ("spec", "not a number"),
+])
+def test_bad_pulses_give_one_line_errors(tmp_path, case, expect):
+    rows = [f"{k * 1e-3:.3f},{-100.0 * np.sin(k / 10):.3f}" for k in range(40)]
+    swapped = rows[:5] + [rows[6], rows[5]] + rows[7:]
+    with_nan = rows[:20] + ["0.020,nan"] + rows[21:]
+    pulse = {
+        "nonmono": _csv(tmp_path, "a.csv", "time_s,accel_mps2\n" + "\n".join(swapped)),
+        "nan": _csv(tmp_path, "b.csv", "time_s,accel_mps2\n" + "\n".join(with_nan)),
+        "columns": _csv(tmp_path, "c.csv", "time,acc\n" + "\n".join(rows)),
+        "short": _csv(tmp_path, "d.csv", "time_s,accel_mps2\n0,0\n0.001,-1\n"),
+        "unknown": "ncap99",
+        "spec": "halfsine:dv_kph=abc,duration_ms=90",
+    }[case]
+    r = run("simulate", "--pulse", pulse, "--out", str(tmp_path / "o"))
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("activebelt: error:")
+    assert expect.lower() in lines[0].lower(), lines[0]
+
+
+@pytest.mark.parametrize("restraint, expect", [
+    ("passive:load_limit_kn=abc", "not a number"),
+    ("passive:foo=1", "unknown key"),
+    ("passive:load_limit_kn=90", "outside"),
+    ("open-loop:/nonexistent/f.csv", "cannot read"),
+    ("airbag", "unknown restraint"),
+])
+def test_bad_restraints_give_one_line_errors(tmp_path, restraint, expect):
+    r = run("simulate", "--pulse", "ncap56", "--restraint", restraint, "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert expect in r.stderr
+
+
+def test_negative_open_loop_force_is_rejected(tmp_path):
+    f = _csv(tmp_path, "f.csv", "time_s,f_belt_n\n0,0\n0.1,-5\n")
+    r = run("simulate", "--pulse", "ncap56", "--restraint", f"open-loop:{f}", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "cannot push" in r.stderr
