@@ -185,7 +185,8 @@ def render_tables(d) -> str:
     ad, bd = delta_form(d)
     ref = a_ref_table(d)
     out = [_banner("coefficient tables", f"Design sha256 {d.hash}."), '#include "ab_design.h"', "",
-           "/* double: the discrete model of design.json (ZOH at AB_TS_S), deviations from u_eq, y_eq, z_eq */"]
+           "/* double: the discrete model of design.json (ZOH at AB_TS_S), in deviations from the"
+           " equilibrium */"]
     dims = {"A": "[AB_NX][AB_NX]", "B": "[AB_NX][AB_NU]", "C": "[AB_NY][AB_NX]", "D": "[AB_NY][AB_NU]",
             "Cz": "[AB_NZ][AB_NX]", "Dz": "[AB_NZ][AB_NU]", "M": "[AB_NX][AB_NY]", "u_eq": "[AB_NU]",
             "y_eq": "[AB_NY]", "z_eq": "[AB_NZ]", "a_ref": "[AB_N_REF]"}
@@ -244,7 +245,8 @@ def render_e2e(dbc_path=None) -> dict[str, str]:
 
     frames, _, sha = fgen.load_tables(dbc_path or fgen.DBC_PATH)
     origin = f"DBC sha256 {sha}."
-    h = [_banner("E2E frame protection (docs/ARCHITECTURE.md)", origin), "#ifndef AB_E2E_H", "#define AB_E2E_H",
+    h = [_banner("E2E frame protection (docs/ARCHITECTURE.md)", origin),
+         "#ifndef AB_E2E_H", "#define AB_E2E_H",
          "", "#include <stddef.h>", "#include <stdint.h>", "",
          f"#define AB_CRC8_POLY 0x{POLY:02X}u", f"#define AB_CRC8_INIT 0x{INIT:02X}u",
          f"#define AB_CRC8_XOR_OUT 0x{XOR_OUT:02X}u",
@@ -349,118 +351,178 @@ def _gamma(n: int) -> float:
     return n * U32 / (1.0 - n * U32)
 
 
+def _gamma_v(n: np.ndarray) -> np.ndarray:
+    n = np.asarray(n, dtype=np.float64)
+    return n * U32 / (1.0 - n * U32)
+
+
 def float32_error_bound(design, ref: dict) -> dict:
     """First-order forward error bound of ``ab_step_f`` against exact arithmetic on the design.
 
-    Model. Write one float32 observer step as the exact step applied to the float state plus a
-    local error: ``x^(k) = Phi_k x^(k-1) + Gamma_k v_k + delta_k`` with ``Phi_k = A`` on stale ticks
-    and ``(I - M C) A`` on fresh ones. The error ``e_k = x^(k) - x(k)`` then obeys
-    ``e_k = Phi_k e_(k-1) + delta_k`` exactly, so ``|e_k| <= sum_m |Psi_m| delta_max``
-    componentwise, ``Psi_m`` the product of the m transition matrices that follow a local error
-    (the fresh pattern is periodic with the encoder period p; the sum is taken elementwise-max over
-    the p phases and m = 0..N-1). The estimate error is bounded with ``|Cz Psi_m|`` directly.
+    Model. Write one float32 observer step as the exact step applied to the float state plus local
+    errors. With ``Phi_k = A`` on stale ticks and ``(I - M C) A`` on fresh ones, the state error
+    ``e_k = x^(k) - x(k)`` obeys exactly ``e_k = Phi_k e_(k-1) + s_k`` with the injection
 
-    Local errors (u = 2**-24, gamma_n = n u / (1 - n u), standard dot-product bound
-    ``|fl(a.b) - a.b| <= gamma_n |a|.|b|``, coefficient tables rounded once: ``u |coef|``; inputs
-    rounded to float32 and shifted by u_eq: ``u (|u| + |u_eq| + |du|)``; magnitudes from the double
-    reference trajectory, so the bound is first order in u):
+    * stale tick: ``s_k = dp_k`` (the predict error);
+    * fresh tick: ``s_k = (I - M C) dp_k + M dr_k + dc_k`` (``dr_k`` the error of the computed
+      innovation, a scalar: keeping its direction ``M`` is what makes the bound tight, because the
+      large Kalman gain's columns cancel in ``Psi M`` but not in ``|Psi| |M|``).
 
-    * predict ``x + Ts (Ad x + Bd du)``: ``Ts (2u + gamma_(nx+nu)) (|Ad||x| + |Bd||du|) + Ts |Bd| Ddu
-      + 2 u Ts |d| + u |x_prior|`` (the 2u: Ad's and Ts's rounding);
-    * correct ``x_prior + M r``: ``|I - M C| delta_pred + |M| Dr + 2 u |M||r| + u |x_post|``, with
-      ``Dr = (u + gamma_(nx+nu+1)) (|dy| + |C||x_prior| + |D||du|) + Ddy + |D| Ddu``;
-    * estimate: ``(u + gamma_(nx+nu+1)) (|z_eq| + |Cz||x_post| + |Dz||du|) + |Dz| Ddu``.
+    So ``e_k = sum_j Psi(k, j) s_j`` with ``Psi(k, j)`` the product of the transition matrices after
+    tick j; it depends only on ``m = k - j`` and the phase of j in the (periodic) fresh pattern,
+    ``Psi_m^ph``. Componentwise, with the local error bounds maximised over the run:
 
-    Controller, per tick on the reference trajectory (clip and min/max are 1-Lipschitz, so a
-    clipped value errs by at most the largest error of its arguments; valid while float32 and
-    double take the same anti-windup branch, which the caller checks)::
+        |e_k| <= max_a sum_m T_m^((a - m) mod p),   T^0 = |Psi^0 (I-MC)| dp + |Psi^0 M| dr + |Psi^0| dc,
+                                                    T^ph = |Psi^ph| dp (stale phases)
 
-        De  = Da_chest + u |a_ref| + u |e|
-        DI  = DI_prev + Ts De + 3 u Ts |e| + u |I_c|                 (when integrating)
-        DFu = K DI_c + 3 u K |I_c| + u |F_ff| + u |F_u|
-        DF  = max(DFu, u |F_max|, DF_prev + 2 u df + u (|F_prev| + df))
+    (a ranges over the phase of k). The estimate uses ``Cz Psi`` in place of ``Psi`` plus its own
+    rounding. The controller integral sums the chest-estimate error over the integrating ticks S,
+    and the errors of an oscillating, decaying observer response largely cancel in that sum, so the
+    integral is bounded per source with the sum inside the absolute value (exact for the given S)::
+
+        DI_k <= Ts sum_j sum_c |sum_{i in S, j <= i <= k} (Cz0 Psi(i, j) G_j)_c| s_(j,c)
+                + sum_{i in S, i <= k} (Ts (Dz0_i + u |a_ref_i| + 3 u |e_i|) + u |I_c,i|)
+
+    Local errors (u = 2**-24, gamma_n = n u / (1 - n u); the dot-product bound
+    ``|fl(a.b) - a.b| <= gamma_n |a|.|b|``; each table rounded once to float32: ``u |coef|``; an input
+    rounded and shifted by its equilibrium: ``Ddu = u (|u| + |u_eq| + |du|)``, ``u |u|`` when
+    ``u_eq = 0``; gamma_nnz counts the row's nonzero coefficients + 1, because a zero coefficient
+    adds an exact zero; magnitudes from the
+    double reference run, so the bound is first order in u):
+
+    * predict ``x + Ts (Ad x + Bd du)``: ``dp = Ts (2u + gamma_nnz) (|Ad||x| + |Bd||du|)
+      + Ts |Bd| Ddu + 2 u Ts |Ad x + Bd du| + u |x_prior|`` (2u: Ad's and Ts's rounding);
+    * innovation: ``dr = (u + gamma_nnz) (|dy| + |C||x_prior| + |D||du|) + Ddy + |D| Ddu``;
+    * ``x_prior + M r``: ``dc = 2 u |M||r| + u |x_post|``;
+    * estimate: ``(u + gamma_nnz) (|z_eq| + |Cz||x_post| + |Dz||du|) + |Dz| Ddu``.
+
+    Force, per tick (min/max and clip are 1-Lipschitz, so a clipped value errs by at most the
+    largest error of its arguments). The controller bound holds while float32 and double take the
+    same anti-windup branch, which is guaranteed until the first tick where the double run comes
+    within the error bound of a limit (or e within its bound of 0): ``valid_ticks``. After it the
+    branches may differ (conditional integration is discontinuous); the observer bounds do not
+    depend on the controller (its inputs are the recorded ones) and hold for the whole run::
+
+        DFu_k = K DI_c,k + 3 u K |I_c,k| + u |F_ff| + u |F_u,k|
+        DF_k  = max(DFu_k, u |F_max|, DF_(k-1) + 2 u df + u (|F_(k-1)| + df))
 
     Parameters
     ----------
     design : rt.config.Design
     ref : dict of ndarray
-        The double reference run over N ticks: ``fresh`` (N,), ``x`` (N, nx) x_post, ``xp`` (N, nx)
-        x_prior, ``du`` (N, nu) = u_k - u_eq, ``u`` (N, nu) inputs, ``dy`` (N,), ``r`` (N,)
-        innovation (0 when stale), ``z`` (N, nz), ``e`` (N,) controller error, ``cand`` (N,),
-        ``f_u`` (N,), ``f`` (N,), ``integrating`` (N,) bool, ``active`` (N,) bool.
+        The double reference run over N ticks (see tests/designs.py ``reference_intermediates``):
+        ``fresh`` (N,) bool, ``x`` x_post and ``xp`` x_prior (N, nx), ``du`` = u_k - u_eq and ``u``
+        (N, nu), ``y``, ``dy``, ``r`` (innovation, 0 when stale), ``a_ref``, ``e``, ``cand``, ``f_u``,
+        ``f`` (N,), ``integrating``, ``active`` (N,) bool, ``f0`` the command before the run.
 
     Returns
     -------
     dict
-        ``x`` (nx,) state bound, ``z`` (nz,) estimate bound, ``f`` (N,) force bound per tick,
-        ``delta`` (nx,) the local error bound used, ``s_norm`` the infinity norm of sum |Psi_m|.
+        ``x`` (nx,) and ``z`` (nz,) bounds over the run, ``integral`` and ``f`` (N,) per-tick bounds,
+        ``flip_possible`` (N,) bool: ticks where the double run is so close to a limit (or e to 0)
+        that float32 may take the other anti-windup branch; ``valid_ticks``: the integral and force
+        bounds hold for ticks ``0 .. valid_ticks - 1``.
     """
     u = U32
     m, o = design.model, design.observer
-    nx, nu = design.nx, design.nu
+    nx, nz = design.nx, design.nz
     ts = design.ts_s
     ad, bd = delta_form(design)
     fresh = np.asarray(ref["fresh"], bool)
     n = len(fresh)
     p = design.sensors.encoder_period_ticks
     k0 = int(np.argmax(fresh))
-    if not np.array_equal(fresh, (np.arange(n) - k0) % p == 0):
+    phase = (np.arange(n) - k0) % p
+    if not np.array_equal(fresh, phase == 0):
         raise ValueError(f"the bound needs fresh samples exactly every {p} ticks")
     x, xp, du, uu = (np.abs(ref[k]) for k in ("x", "xp", "du", "u"))
     dy, r = np.abs(ref["dy"]), np.abs(ref["r"])
     x_prev = np.vstack([np.zeros(nx), x[:-1]])
-    du_prev = np.vstack([np.abs(ref["du"][0]), du[:-1]])  # reset holds u_(k-1) = u_0 - u_eq
-    ueq = np.abs(m.u_eq)
-    ddu = u * (uu + ueq + du)
+    du_prev = np.vstack([du[0], du[:-1]])  # reset holds u_(k-1) = u_0 - u_eq
+    ddu = u * (uu + np.where(m.u_eq != 0.0, np.abs(m.u_eq) + du, 0.0))  # x - 0 is exact
     ddu_prev = np.vstack([ddu[0], ddu[:-1]])
-    dd = u * (np.abs(ref["y"]) + abs(m.y_eq[0]) + dy)
-    aad, abd = np.abs(ad), np.abs(bd)
-    dot = aad @ x_prev.T + abd @ du_prev.T  # (nx, N)
-    incr = np.abs(ad @ x_prev.T + bd @ du_prev.T)
-    d_pred = (ts * (2 * u + _gamma(nx + nu)) * dot + ts * (abd @ ddu_prev.T) + 2 * u * ts * incr
-              + u * xp.T)
-    imc = np.abs(np.eye(nx) - o.M @ m.C)
-    ac, ad_, am = np.abs(m.C), np.abs(m.D), np.abs(o.M)
-    dr = ((u + _gamma(nx + nu + 1)) * (dy + (ac @ xp.T)[0] + (ad_ @ du.T)[0]) + dd + (ad_ @ ddu.T)[0])
-    d_corr = imc @ d_pred + am @ dr[None, :] + 2 * u * am @ r[None, :] + u * x.T
-    delta = np.where(fresh[None, :], d_corr, d_pred).max(axis=1)
+    ddy = u * (np.abs(ref["y"]) + (abs(m.y_eq[0]) + dy if m.y_eq[0] != 0.0 else 0.0))
+    # a zero coefficient contributes an exact zero (and adding it is exact): gamma counts nonzeros
+    nnz_p = np.count_nonzero(ad, axis=1) + np.count_nonzero(bd, axis=1)  # per row of the predict
+    g_r = _gamma(np.count_nonzero(m.C[0]) + np.count_nonzero(m.D[0]) + 1)
+    g_z = _gamma_v(np.count_nonzero(m.Cz, axis=1) + np.count_nonzero(m.Dz, axis=1) + 1)
+    incr = np.abs(x_prev @ ad.T + du_prev @ bd.T)
+    dp = (ts * (2 * u + _gamma_v(nnz_p)) * (x_prev @ np.abs(ad).T + du_prev @ np.abs(bd).T)
+          + ts * ddu_prev @ np.abs(bd).T + 2 * u * ts * incr + u * xp)  # (N, nx)
+    dr = np.where(fresh, (u + g_r) * (dy + xp @ np.abs(m.C[0]) + du @ np.abs(m.D[0])) + ddy
+                  + ddu @ np.abs(m.D[0]), 0.0)
+    dc = np.where(fresh[:, None], 2 * u * np.outer(r, np.abs(o.M[:, 0])) + u * x, 0.0)
+    dz_loc = ((u + g_z) * (np.abs(m.z_eq) + x @ np.abs(m.Cz).T + du @ np.abs(m.Dz).T)
+              + ddu @ np.abs(m.Dz).T)  # (N, nz)
 
-    # sum over m of |Psi_m|, elementwise max over the phases of the fresh pattern
-    phi = [m.A, (np.eye(nx) - o.M @ m.C) @ m.A]
-    s_x = np.zeros((nx, nx))
-    s_z = np.zeros((design.nz, nx))
-    for ph in range(p):
-        psi = np.eye(nx)
-        acc_x, acc_z = np.zeros((nx, nx)), np.zeros((design.nz, nx))
-        for j in range(n):
-            acc_x += np.abs(psi)
-            acc_z += np.abs(m.Cz @ psi)
-            psi = phi[1 if (ph + j + 1) % p == 0 else 0] @ psi
-        s_x, s_z = np.maximum(s_x, acc_x), np.maximum(s_z, acc_z)
-    e_x = s_x @ delta
-    dz_loc = ((u + _gamma(nx + nu + 1)) * (np.abs(m.z_eq)[:, None] + np.abs(m.Cz) @ x.T
-                                            + np.abs(m.Dz) @ du.T) + np.abs(m.Dz) @ ddu.T).max(axis=1)
-    e_z = s_z @ delta + dz_loc
+    # responses Psi_m^ph per phase: x bound (sup over the run) and chest rows for the integral
+    imc = np.eye(nx) - o.M @ m.C
+    phi = (m.A, imc @ m.A)
+    dp_max, dr_max, dc_max = dp.max(axis=0), dr.max(), dc.max(axis=0)
+    psi = [np.eye(nx) for _ in range(p)]
+    t_x = np.zeros((n, p, nx))  # T_m^ph for the state bound
+    t_z = np.zeros((n, p, nz))
+    rows = np.zeros((p, n, 2 * nx + 1))  # chest row of Psi^ph G, of Psi^0 M, of Psi^0 (dc part)
+    for j in range(n):
+        for ph in range(p):
+            ps = psi[ph]
+            if ph == 0:
+                pg, pm = ps @ imc, ps @ o.M[:, 0]
+                t_x[j, 0] = np.abs(pg) @ dp_max + np.abs(pm) * dr_max + np.abs(ps) @ dc_max
+                t_z[j, 0] = (np.abs(m.Cz @ pg) @ dp_max + np.abs(m.Cz @ pm) * dr_max
+                             + np.abs(m.Cz @ ps) @ dc_max)
+                rows[0, j] = np.concatenate([m.Cz[0] @ pg, [m.Cz[0] @ pm], m.Cz[0] @ ps])
+            else:
+                t_x[j, ph] = np.abs(ps) @ dp_max
+                t_z[j, ph] = np.abs(m.Cz @ ps) @ dp_max
+                rows[ph, j, :nx] = m.Cz[0] @ ps
+            psi[ph] = phi[1 if (ph + j + 1) % p == 0 else 0] @ ps
+    mm = np.arange(n)
+    e_x = np.max([t_x[mm, (a - mm) % p].sum(axis=0) for a in range(p)], axis=0)
+    e_z = np.max([t_z[mm, (a - mm) % p].sum(axis=0) for a in range(p)], axis=0) + dz_loc.max(axis=0)
 
-    # controller recursion along the reference run
+    # controller integral: per-source masked sums (S = integrating ticks)
+    w = np.asarray(ref["integrating"], bool).astype(float)
+    e_abs, cand = np.abs(ref["e"]), np.abs(ref["cand"])
+    di = np.zeros(n)  # bound on the error of the integral after tick k
+    dcand = np.zeros(n)  # bound on the error of the candidate integral at tick k
+    for j in range(n):
+        rj = rows[phase[j], : n - j]
+        if fresh[j]:
+            mag = np.concatenate([dp[j], [dr[j]], dc[j]])
+        else:
+            mag = np.concatenate([dp[j], np.zeros(nx + 1)])
+        cs = np.cumsum(w[j:, None] * rj, axis=0)
+        di[j:] += np.abs(cs) @ mag
+        dcand[j:] += np.abs(cs + (1.0 - w[j:, None]) * rj) @ mag
+    loc = ts * (dz_loc[:, 0] + u * np.abs(ref["a_ref"]) + 3 * u * e_abs) + u * cand
+    di = ts * di + np.cumsum(w * loc)
+    dcand = ts * dcand + np.cumsum(w * loc) + (1.0 - w) * loc
+
     c = design.controller
     k = c.k_n_per_mps
     f_ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
     df = c.f_rate_max_n_per_s * ts
-    a_ref = np.abs(np.asarray(ref["a_ref"]))
-    e_abs, cand, f_u, f = (np.abs(np.asarray(ref[k_])) for k_ in ("e", "cand", "f_u", "f"))
-    di = 0.0
-    dfp = 0.0
+    f_u = np.abs(ref["f_u"])
+    # the integral restarts at the trigger: only errors after it count
+    act = np.asarray(ref["active"], bool)
+    k_trig = int(np.argmax(act)) if act.any() else n
+    di[:k_trig] = dcand[:k_trig] = 0.0
     out = np.zeros(n)
-    f_prev = abs(float(ref["f0"]))
+    flip = np.zeros(n, bool)
+    f_u_s, f_s, e_s = (np.asarray(ref[k_], dtype=np.float64) for k_ in ("f_u", "f", "e"))
+    dfp, f_prev = 0.0, float(ref["f0"])
     for i in range(n):
-        if ref["active"][i]:
-            de = e_z[0] + u * a_ref[i] + u * e_abs[i]
-            dc = di + ts * de + 3 * u * ts * e_abs[i] + u * cand[i]
-            dfu = k * dc + 3 * u * k * cand[i] + u * f_ff + u * f_u[i]
-            dfp = max(dfu, u * abs(c.f_max_n), dfp + 2 * u * df + u * (f_prev + df))
-            if ref["integrating"][i]:
-                di = dc
+        if act[i]:
+            dfu = k * dcand[i] + 3 * u * k * cand[i] + u * f_ff + u * f_u[i]
+            de = e_z[0] + u * abs(ref["a_ref"][i]) + u * e_abs[i]
+            lim_err = dfp + 2 * u * (abs(f_prev) + df) + u * abs(c.f_max_n)
+            margin = min(abs(f_u_s[i] - c.f_max_n), abs(f_u_s[i] - c.f_min_n),
+                         abs(f_u_s[i] - (f_prev + df)), abs(f_u_s[i] - (f_prev - df)))
+            # the sign of e matters only where the output is cut (f != f_u)
+            flip[i] = margin <= dfu + lim_err or (abs(e_s[i]) <= de and f_s[i] != f_u_s[i])
+            dfp = max(dfu, u * abs(c.f_max_n), dfp + 2 * u * df + u * (abs(f_prev) + df))
         out[i] = dfp
-        f_prev = f[i]
-    return {"x": e_x, "z": e_z, "f": out, "delta": delta, "s_norm": float(np.abs(s_x).sum(axis=1).max())}
+        f_prev = f_s[i]
+    valid = int(np.argmax(flip)) + 1 if flip.any() else n
+    return {"x": e_x, "z": e_z, "integral": di, "f": out, "flip_possible": flip, "valid_ticks": valid}

@@ -1,0 +1,367 @@
+"""``activebelt budget [--json] [--steps N]``: bus load, response times and execution-time budget.
+
+Figures, all against the 100 us tick:
+
+* bus: worst-case load and response times of the DBC schedule (``hil.can_timing.analyse_dbc``);
+* ``step_time_us``: ``rt.core.Core.step`` as timed by the core itself (``rt.timing``), with
+  realistic rx frames encoded by ``rt.codec`` on the DBC schedule (BeltEncoder every 2 ticks,
+  CrashSensor and ActuatorStatus every 10), ACTIVE during a crash pulse;
+* ``node_cycle_us``: the whole controller-node cycle (receive, decode, step, encode, send) over two
+  python-can ``virtual`` buses in one process (plant side untimed), the in-process stand-in for
+  the controller node;
+* ``c_step_us``: the generated reference C step (``sim.codegen.c_tables``, double), compiled with
+  gcc -O2 and timed inside C with ``clock_gettime`` per step (no ctypes overhead; each sample
+  includes one clock read, ``clock_overhead_us``); ``c_step_f32_us``: the float32 delta-form step;
+* ``latency_chain``: encoder sample at tick k -> BeltEncoder frame (WCRT) -> the core at the first
+  tick boundary after arrival -> ActuatorCmd queued at the end of the node cycle (p99.9) -> frame
+  (WCRT) -> the actuator applies it at the next tick boundary, compared with the command delay the
+  design assumes (``actuator.delay_ticks + 1``, rt.core).
+
+The design is ``design_for(parse_pulse("ncap56"))`` (sim.design).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sim.errors import InputError
+
+PERIOD_US = 100
+TS_S = 1e-4
+MIN_STEPS = 1000
+C_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-shared", "-fPIC"]
+
+# times the generated step inside C: one clock read per step, inputs without libm
+_C_HARNESS = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <time.h>
+#include "ab_design.h"
+
+static long long now_ns(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (long long)t.tv_sec * 1000000000LL + (long long)t.tv_nsec;
+}
+
+volatile double ab_sink;
+
+/* per_step[k]: ns of step k (incl. one clock read); returns ns of the whole loop */
+long long ab_time_steps(long n, int single, long long *per_step)
+{
+    ab_state_t s;
+    ab_state_f_t sf;
+    long k;
+    double f = AB_F_PRETENSION_N;
+    long long t0, t1, start;
+    ab_observer_reset(&s, f, 0.0);
+    ab_controller_reset(&s, f);
+    ab_observer_reset_f(&sf, (float)f, 0.0f);
+    ab_controller_reset_f(&sf, (float)f);
+    start = now_ns();
+    t0 = start;
+    for (k = 0; k < n; ++k) {
+        double y = (double)(k % 4096) * 1e-5;
+        double a = -200.0 + (double)(k % 200);
+        long tick = k % AB_N_REF;
+        if (single) {
+            f = ab_step_f(&sf, (k % AB_ENCODER_PERIOD_TICKS) == 0, (float)y, (float)f, (float)a, tick);
+        } else {
+            f = ab_step(&s, (k % AB_ENCODER_PERIOD_TICKS) == 0, y, f, a, tick);
+        }
+        t1 = now_ns();
+        per_step[k] = t1 - t0;
+        t0 = t1;
+    }
+    ab_sink = f;
+    return t0 - start;
+}
+
+long long ab_clock_overhead(long n)
+{
+    long long best = -1, a, b;
+    long k;
+    for (k = 0; k < n; ++k) {
+        a = now_ns();
+        b = now_ns();
+        if (best < 0 || b - a < best) {
+            best = b - a;
+        }
+    }
+    return best;
+}
+"""
+
+
+def _stats_us(ns) -> dict:
+    s = np.asarray(ns, dtype=np.float64) / 1e3
+    if s.size == 0:
+        return {"n": 0, "median": 0.0, "p99": 0.0, "p999": 0.0, "max": 0.0, "mean": 0.0}
+    p50, p99, p999 = np.percentile(s, [50.0, 99.0, 99.9])
+    return {"n": int(s.size), "median": round(float(p50), 4), "p99": round(float(p99), 4),
+            "p999": round(float(p999), 4), "max": round(float(s.max()), 4), "mean": round(float(s.mean()), 4)}
+
+
+# --------------------------------------------------------------------------------- the design
+
+
+def budget_design() -> tuple[dict, str]:
+    """(design dict, source): designed now for ncap56 (sim.design)."""
+    from sim.codegen.py_tables import get_design
+
+    return get_design(None)
+
+
+# ------------------------------------------------------------------------------- Python core
+
+
+class _Plant:
+    """Sensor frames on the DBC schedule, encoded with rt.codec (a crash pulse, then steady)."""
+
+    def __init__(self, design) -> None:
+        from rt.codec import FrameCodec
+
+        self.codec = FrameCodec()
+        names = self.codec.names
+        self.idx = {n: names.index(n) for n in names}
+        self.vals = {n: np.zeros(self.codec.n_signals(self.idx[n])) for n in names}
+        self.pos = {n: {s: i for i, s in enumerate(self.codec.signal_names(self.idx[n]))} for n in names}
+        self.buf = bytearray(64)
+        lo, hi = design.safety.x_belt_range_m
+        self.x_amp = 0.25 * min(abs(lo), abs(hi))
+        self.a_peak = 0.5 * min(-design.safety.a_veh_range_mps2[0], 400.0)
+
+    def frames(self, k: int):
+        """(frame id, payload bytes) due at tick k."""
+        t = (k % 2000) * TS_S
+        out = []
+        if k % 2 == 0:
+            out.append(self._enc("BeltEncoder", {"x_belt_m": self.x_amp * math.sin(30.0 * t)}))
+        if k % 10 == 0:
+            a = -self.a_peak * math.sin(math.pi * t / 0.1) if t < 0.1 else 0.0
+            out.append(self._enc("CrashSensor", {"a_veh_mps2": a}))
+        if k % 10 == 5:
+            out.append(self._enc("ActuatorStatus", {"f_meas_n": 2000.0, "ActuatorStatus_Mode": 2}))
+        return out
+
+    def _enc(self, name: str, values: dict):
+        v, p, i = self.vals[name], self.pos[name], self.idx[name]
+        for s, x in values.items():
+            v[p[s]] = x
+        self.codec.encode(i, v, self.buf)
+        n = self.codec.length(i)
+        return self.codec.frame_id(i), bytes(self.buf[:n])
+
+
+def _core(design_dict: dict, steps: int):
+    from rt.core import Core, RxBatch, TxBatch
+
+    core = Core(timing_samples=steps)
+    core.configure(design_dict)
+    core.activate(0)
+    core.trigger(0)
+    return core, RxBatch(16), TxBatch(8)
+
+
+def core_step_times(design_dict: dict, steps: int) -> tuple[np.ndarray, dict]:
+    """ns per Core.step (the core's own timer) over ``steps`` ticks, and the final core state."""
+    from rt.config import load_design
+
+    des = load_design(design_dict)
+    plant = _Plant(des)
+    core, rx, tx = _core(design_dict, steps)
+    warm = min(1000, steps // 10)
+    for k in range(steps + warm):
+        if k == warm:
+            core.timer.reset()
+        for fid, data in plant.frames(k):
+            rx.push(fid, data, len(data))
+        core.step(k, rx, tx)
+    return core.timer.samples(), {"state": int(core.state), "faults_seen": int(core.faults_seen)}
+
+
+def node_cycle_times(design_dict: dict, steps: int) -> np.ndarray:
+    """ns per controller-node cycle: recv all -> Core.step -> send tx, over python-can virtual buses."""
+    import can
+
+    from hil.bus import make_frame
+    from rt.config import load_design
+
+    des = load_design(design_dict)
+    plant = _Plant(des)
+    core, rx, tx = _core(design_dict, steps)
+    chan = f"activebelt-budget-{time.monotonic_ns()}"
+    plant_bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
+    node_bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
+    out = np.zeros(steps, dtype=np.int64)
+    pc = time.perf_counter_ns
+    warm = min(1000, steps // 10)
+    try:
+        for k in range(steps + warm):
+            for fid, data in plant.frames(k):  # plant side: not timed
+                plant_bus.send(make_frame(fid, data))
+            t0 = pc()
+            msg = node_bus.recv(0.0)
+            while msg is not None:
+                rx.push(msg.arbitration_id, msg.data, len(msg.data))
+                msg = node_bus.recv(0.0)
+            core.step(k, rx, tx)
+            for i in range(tx.count):
+                node_bus.send(make_frame(int(tx.ids[i]), tx.rows[i][: int(tx.lengths[i])].tobytes()))
+            t1 = pc()
+            if k >= warm:
+                out[k - warm] = t1 - t0
+            while plant_bus.recv(0.0) is not None:  # the plant drains the commands: not timed
+                pass
+    finally:
+        plant_bus.shutdown()
+        node_bus.shutdown()
+    return out
+
+
+# ---------------------------------------------------------------------------------------- C
+
+
+def build_c_library(design_dict: dict, folder: Path, harness: str = _C_HARNESS) -> Path:
+    """Generate the C tables and step into ``folder``, compile them with ``harness`` (strict flags)."""
+    from sim.codegen.c_tables import render_all
+
+    if shutil.which("gcc") is None:
+        raise InputError("gcc is not installed: cannot time the C step")
+    files = render_all(design_dict)
+    for name, text in files.items():
+        (folder / name).write_text(text)
+    (folder / "harness.c").write_text(harness)
+    lib = folder / "libab_budget.so"
+    srcs = [str(folder / n) for n in ("ab_design.c", "ab_step.c", "harness.c")]
+    res = subprocess.run(["gcc", *C_FLAGS, "-I", str(folder), *srcs, "-o", str(lib), "-lm"],
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        first = (res.stderr.strip().splitlines() or ["?"])[0]
+        raise InputError(f"gcc failed on the generated C: {first}")
+    return lib
+
+
+def c_step_times(design_dict: dict, steps: int) -> dict:
+    """Per-step ns of the double and float32 C steps, timed inside C, and the clock overhead."""
+    with tempfile.TemporaryDirectory(prefix="ab_budget_") as tmp:
+        so = ctypes.CDLL(str(build_c_library(design_dict, Path(tmp))))
+        so.ab_time_steps.argtypes = [ctypes.c_long, ctypes.c_int,
+                                     np.ctypeslib.ndpointer(np.int64, flags="C")]
+        so.ab_time_steps.restype = ctypes.c_longlong
+        so.ab_clock_overhead.argtypes = [ctypes.c_long]
+        so.ab_clock_overhead.restype = ctypes.c_longlong
+        res = {}
+        for key, single in (("double", 0), ("float32", 1)):
+            per = np.zeros(steps, dtype=np.int64)
+            so.ab_time_steps(min(steps, 10_000), single, per)  # warm caches and the branch predictor
+            total = so.ab_time_steps(steps, single, per)
+            res[key] = (per, total / steps)
+        res["clock_ns"] = float(so.ab_clock_overhead(10_000))
+    return res
+
+
+# ------------------------------------------------------------------------------------ latency
+
+
+def latency_chain(design, bus: dict, node_p999_us: float) -> dict:
+    """Worst-case sample -> actuator chain in ticks and seconds (see the module docstring)."""
+    frames = {f["name"]: f for f in bus["frames"]}
+    w_enc, w_cmd = frames["BeltEncoder"]["wcrt_s"], frames["ActuatorCmd"]["wcrt_s"]
+    exec_s = node_p999_us * 1e-6
+    eps = 1e-12  # a frame that arrives exactly at a boundary is read at that boundary
+    sensor_ticks = math.ceil(w_enc / TS_S - eps)
+    cmd_ticks = math.ceil((exec_s + w_cmd) / TS_S - eps)
+    assumed = design.actuator.delay_ticks + 1
+    return {
+        "sample_tick": 0,
+        "encoder_frame_wcrt_s": w_enc,
+        "core_tick": sensor_ticks,
+        "measurement_age_ticks": sensor_ticks,  # not modelled by the observer (it takes y_k as of tick k)
+        "node_cycle_p999_s": exec_s,
+        "command_frame_wcrt_s": w_cmd,
+        "command_delay_ticks": cmd_ticks,  # core tick -> actuator applies
+        "assumed_command_delay_ticks": assumed,
+        "command_delay_ok": cmd_ticks <= assumed,
+        "actuator_tick": sensor_ticks + cmd_ticks,
+        "end_to_end_s": (sensor_ticks + cmd_ticks) * TS_S,
+        "command_cycle_wait_ticks_max": frames["ActuatorCmd"]["period_s"] / TS_S - 1,  # odd-tick command
+    }
+
+
+# -------------------------------------------------------------------------------------- report
+
+
+def run_budget(steps: int = 100_000, design: tuple[dict, str] | None = None,
+               c_steps: int | None = None) -> dict:
+    """Every figure of the budget as a JSON-ready dict."""
+    from hil.can_timing import analyse_dbc
+    from sim.codegen.py_tables import validate
+
+    if not isinstance(steps, int) or steps < MIN_STEPS:
+        raise InputError(f"--steps {steps} must be an integer >= {MIN_STEPS}")
+    d, source = design if design is not None else budget_design()
+    des = validate(d)
+    bus = analyse_dbc()
+    py, end = core_step_times(d, steps)
+    node = node_cycle_times(d, steps)
+    c = c_step_times(d, c_steps or max(steps, 100_000))
+    node_s = _stats_us(node)
+    report = {
+        "period_us": PERIOD_US,
+        "nx": des.nx,
+        "design": {"hash": des.hash, "source": source},
+        "bus_load_worst_case": bus["bus_load_worst_case"],
+        "schedulable": bus["schedulable"],
+        "frames": [{"name": f["name"], "frame_id": f["frame_id"], "period_s": f["period_s"],
+                    "tx_time_s": f["tx_time_s"], "wcrt_s": f["wcrt_s"], "ok": f["ok"]}
+                   for f in bus["frames"]],
+        "step_time_us": _stats_us(py),
+        "core_end_state": end,
+        "node_cycle_us": {**node_s, "bus": "python-can virtual, in process"},
+        "c_step_us": {**_stats_us(c["double"][0]), "loop_mean": round(c["double"][1] / 1e3, 4),
+                      "clock_overhead_us": round(c["clock_ns"] / 1e3, 4)},
+        "c_step_f32_us": {**_stats_us(c["float32"][0]), "loop_mean": round(c["float32"][1] / 1e3, 4)},
+        "latency_chain": latency_chain(des, bus, node_s["p999"]),
+    }
+    report["fraction_of_period"] = {k: round(report[k]["p999"] / PERIOD_US, 4)
+                                    for k in ("step_time_us", "node_cycle_us", "c_step_us")}
+    return report
+
+
+def _text(r: dict) -> str:
+    lines = [f"design {r['design']['source']} ({r['design']['hash'][:12]}), nx = {r['nx']}, "
+             f"period {r['period_us']} us",
+             f"bus: worst-case load {100 * r['bus_load_worst_case']:.2f} %, schedulable {r['schedulable']}"]
+    for f in r["frames"]:
+        lines.append(f"  {f['name']:<15} T {f['period_s'] * 1e6:8.1f} us  C {f['tx_time_s'] * 1e6:7.3f} us  "
+                     f"WCRT {f['wcrt_s'] * 1e6:8.3f} us")
+    lines.append(f"{'execution (us)':<26}{'median':>9}{'p99':>9}{'p99.9':>9}{'max':>9}  p99.9/period")
+    for key, label in (("step_time_us", "Python Core.step"), ("node_cycle_us", "node cycle (virtual CAN)"),
+                       ("c_step_us", "C step (double)"), ("c_step_f32_us", "C step (float32)")):
+        s = r[key]
+        lines.append(f"{label:<26}{s['median']:9.3f}{s['p99']:9.3f}{s['p999']:9.3f}{s['max']:9.2f}"
+                     f"  {s['p999'] / r['period_us']:.1%}")
+    lc = r["latency_chain"]
+    lines.append(f"latency: sample -> core {lc['core_tick']} ticks, "
+                 f"core -> actuator {lc['command_delay_ticks']} "
+                 f"ticks (design assumes {lc['assumed_command_delay_ticks']}: "
+                 f"{'ok' if lc['command_delay_ok'] else 'EXCEEDED'}), "
+                 f"end to end {lc['end_to_end_s'] * 1e6:.0f} us")
+    return "\n".join(lines)
+
+
+def cmd_budget(args) -> int:
+    """CLI entry: ``args.json`` (bool), ``args.steps`` (int)."""
+    r = run_budget(args.steps)
+    print(json.dumps(r, indent=1) if args.json else _text(r))
+    return 0

@@ -1,0 +1,190 @@
+"""Synthetic, physically shaped designs and a closed-loop input sequence for the codegen and budget tests.
+
+The design helper is a copy of tests/test_rt_core.py's (a chain of masses: webbing, chest, spine,
+...; ZOH at 100 us; steady-state Kalman gain), so these tests do not depend on another test module.
+It stands in for the real design.json until ``sim.design.design_file.design_for`` exists.
+
+``closed_loop_sequence`` stands in for a recorded SIL run (``sim.closed_loop.run_closed_loop`` is
+being written): a truth plant (the same chain, belt and chest links 15 % stiffer, so the observer
+has model error to correct) under a 56 km/h half-sine pulse, the encoder quantised to its
+resolution and sampled every 2 ticks, a_veh sampled every 10 ticks with noise and held, the force
+delayed as rt.core delays it, and the Python rt Observer + Controller closing the loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from rt.config import Design, design_hash
+from rt.controller import Controller
+from rt.observer import Observer
+
+TS = 1e-4
+
+
+def chain_model(n_mass: int, stiff: float = 1.0):
+    """ZOH-discrete chain of masses (see tests/test_rt_core.py); ``stiff`` scales the link springs."""
+    m = np.array([0.5, 8.0, 25.0] + [4.0 + 2.0 * i for i in range(n_mass - 3)])[:n_mass]
+    k_link = stiff * np.array([1.2e5, 8.0e4] + [5.0e4] * (n_mass - 3))[: n_mass - 1]
+    c_link = np.array([400.0, 1200.0] + [600.0] * (n_mass - 3))[: n_mass - 1]
+    k_seat, c_seat = 2.0e3, 150.0
+    kk = np.diag(np.full(n_mass, k_seat))
+    cc = np.diag(np.full(n_mass, c_seat))
+    for i, (k, c) in enumerate(zip(k_link, c_link, strict=True)):
+        for mat, v in ((kk, k), (cc, c)):
+            mat[i, i] += v
+            mat[i + 1, i + 1] += v
+            mat[i, i + 1] -= v
+            mat[i + 1, i] -= v
+    minv = np.diag(1.0 / m)
+    n = 2 * n_mass
+    ac = np.zeros((n, n))
+    ac[:n_mass, n_mass:] = np.eye(n_mass)
+    ac[n_mass:, :n_mass] = -minv @ kk
+    ac[n_mass:, n_mass:] = -minv @ cc
+    bc = np.zeros((n, 2))
+    bc[n_mass, 0] = -1.0 / m[0]  # F retracts the webbing
+    bc[n_mass:, 1] = -1.0
+    aug = np.zeros((n + 2, n + 2))
+    aug[:n, :n] = ac * TS
+    aug[:n, n:] = bc * TS
+    e = sla.expm(aug)
+    a, b = e[:n, :n], e[:n, n:]
+    c = np.zeros((1, n))
+    c[0, 0] = 1.0
+    cz = np.zeros((2, n))
+    dz = np.zeros((2, 2))
+    cz[0] = ac[n_mass + 1]
+    dz[0] = bc[n_mass + 1] + np.array([0.0, 1.0])
+    j = 2 if n_mass >= 3 else 0
+    cz[1, 1], cz[1, j] = 1.0, -1.0
+    d = np.zeros((1, 2))
+    return a, b, c, d, cz, dz
+
+
+def kalman_gain(a, b, c, q_a=1.0e4, r=1.0e-10):
+    """Filter gain M of the steady-state Kalman filter (process noise through the a_veh input)."""
+    n = a.shape[0]
+    q = q_a * np.outer(b[:, 1], b[:, 1]) + 1e-14 * np.eye(n)
+    p = sla.solve_discrete_are(a.T, c.T, q, np.array([[r]]))
+    return p @ c.T @ np.linalg.inv(c @ p @ c.T + r)
+
+
+def make_design(n_mass: int = 3) -> dict:
+    """A valid design.json dict (nx = 2 n_mass) with the hash set."""
+    a, b, c, d, cz, dz = chain_model(n_mass)
+    m = kalman_gain(a, b, c)
+    des = {
+        "format": "activebelt-design",
+        "version": 1,
+        "generator": "tests/designs.py",
+        "ts_s": TS,
+        "sizes": {"nx": a.shape[0], "nu": 2, "ny": 1, "nz": 2},
+        "model": {"A": a.tolist(), "B": b.tolist(), "C": c.tolist(), "D": d.tolist(), "Cz": cz.tolist(),
+                  "Dz": dz.tolist(), "u_eq": [200.0, 0.0], "y_eq": [0.0], "z_eq": [0.0, 0.0]},
+        "observer": {"M": m.tolist(), "L": (a @ m).tolist()},
+        "controller": {"k_n_per_mps": 5.0e5, "f_min_n": 0.0, "f_max_n": 16000.0,
+                       "f_rate_max_n_per_s": 2.0e6, "f_pretension_n": 200.0, "f_fallback_n": 4500.0,
+                       "feedforward": "pretension"},
+        "reference": {"a_opt_mps2": 250.0, "t0_s": 0.0, "t1_s": 0.02, "t2_s": 0.1, "te_s": 0.14},
+        "safety": {"crash_detect_accel_mps2": -30.0, "crash_detect_ticks": 3, "encoder_timeout_ticks": 10,
+                   "accel_timeout_ticks": 50, "actuator_timeout_ticks": 50, "e2e_error_budget": 3,
+                   "e2e_window_ticks": 1000, "x_belt_range_m": [-0.1, 0.4],
+                   "a_veh_range_mps2": [-900.0, 900.0]},
+        "sensors": {"encoder_period_ticks": 2, "accel_period_ticks": 10, "encoder_resolution_m": 1e-5,
+                    "accel_noise_mps2": 1.0},
+        "actuator": {"bandwidth_hz": 100.0, "delay_ticks": 1},
+        "meta": {"note": "synthetic chain-of-masses design for tests", "n_mass": n_mass},
+    }
+    des["hash"] = design_hash(des)
+    return des
+
+
+def pulse_a_veh(t_s: np.ndarray, dv_mps: float = 15.56, dur_s: float = 0.08, t0_s: float = 0.01):
+    """Half-sine frontal pulse (J211 sign: negative), delta-v ``dv_mps`` over ``dur_s``."""
+    peak = dv_mps * np.pi / (2.0 * dur_s)
+    tt = (t_s - t0_s) / dur_s
+    return np.where((tt >= 0) & (tt <= 1), -peak * np.sin(np.pi * np.clip(tt, 0, 1)), 0.0)
+
+
+def closed_loop_sequence(design: Design, n_mass: int, n_ticks: int = 2000, seed: int = 1) -> dict:
+    """Inputs the core would give the observer/controller per tick, and the Python rt outputs.
+
+    Returns
+    -------
+    dict of ndarray
+        inputs ``fresh`` (int), ``y`` (0 when stale, as rt.core passes it), ``f_in``, ``a_in``,
+        ``n`` (ticks since trigger, -1 before); outputs ``x`` (x_post), ``z``, ``f`` (command),
+        ``integral``, ``limited``; and ``f0`` (command before the run).
+    """
+    rng = np.random.default_rng(seed)
+    at, bt, ct, *_ = chain_model(n_mass, stiff=1.15)
+    m = design.model
+    obs, ctrl = Observer(design), Controller(design)
+    f_pre = design.controller.f_pretension_n
+    obs.reset(f_pre)
+    ctrl.reset(f_pre)
+    nd = 1 + design.actuator.delay_ticks
+    hist = [f_pre] * nd
+    p_enc, p_acc = design.sensors.encoder_period_ticks, design.sensors.accel_period_ticks
+    res = design.sensors.encoder_resolution_m
+    a_true = pulse_a_veh(np.arange(n_ticks) * TS)
+    xt = np.zeros(at.shape[0])
+    out = {k: np.zeros(n_ticks) for k in ("y", "f_in", "a_in", "f", "integral")}
+    out.update(fresh=np.zeros(n_ticks, np.int32), n=np.full(n_ticks, -1, np.int64),
+               limited=np.zeros(n_ticks, np.int32), x=np.zeros((n_ticks, design.nx)),
+               z=np.zeros((n_ticks, 2)), f0=f_pre)
+    a_held, k_trig, f_cmd, f_held, hi = 0.0, None, f_pre, f_pre, 0
+    for k in range(n_ticks):
+        fresh = k % p_enc == 0
+        y = round(float(ct[0] @ xt) / res) * res if fresh else 0.0
+        if k % p_acc == 0:
+            a_held = float(a_true[k] + design.sensors.accel_noise_mps2 * rng.standard_normal())
+            if k_trig is None and a_held <= design.safety.crash_detect_accel_mps2:
+                k_trig = k + 1  # the core triggers on the detection and starts the reference next tick
+        f_in = hist[hi]
+        assert obs.step(fresh, y, f_in, a_held)
+        n = k - k_trig if k_trig is not None and k >= k_trig else -1
+        if n == 0:
+            ctrl.reset(f_cmd)
+        if n >= 0:
+            f_cmd = ctrl.step(n, obs.a_chest_mps2)
+        if k % 2 == 0:  # ActuatorCmd every 2 ticks: the actuator holds the last sent force
+            f_held = f_cmd
+        hist[hi] = f_held
+        hi = (hi + 1) % nd
+        # truth plant: the actuator applies f_in over [t_k, t_k+1), the vehicle a_true
+        xt = at @ xt + bt @ np.array([f_in - m.u_eq[0], a_true[k]])
+        out["fresh"][k], out["y"][k], out["f_in"][k], out["a_in"][k], out["n"][k] = fresh, y, f_in, a_held, n
+        out["x"][k], out["z"][k] = obs.x, (obs.a_chest_mps2, obs.deflection_m)
+        out["f"][k], out["integral"][k], out["limited"][k] = f_cmd, ctrl.integral_mps, ctrl.limited
+    return out
+
+
+def reference_intermediates(design: Design, seq: dict) -> dict:
+    """Per-tick magnitudes the float32 error bound needs, recomputed in double from the run."""
+    m, o = design.model, design.observer
+    n = len(seq["fresh"])
+    u = np.column_stack([seq["f_in"], seq["a_in"]])
+    du = u - m.u_eq
+    x = seq["x"]
+    x_prev = np.vstack([np.zeros(design.nx), x[:-1]])
+    du_prev = np.vstack([[seq["f0"] - m.u_eq[0], 0.0 - m.u_eq[1]], du[:-1]])
+    xp = x_prev @ m.A.T + du_prev @ m.B.T
+    dy = np.where(seq["fresh"] == 1, seq["y"] - m.y_eq[0], 0.0)
+    r = np.where(seq["fresh"] == 1, dy - xp @ m.C[0] - du @ m.D[0], 0.0)
+    ctrl = Controller(design)
+    a_ref = np.array([ctrl.a_ref_at(int(k)) if k >= 0 else 0.0 for k in seq["n"]])
+    active = seq["n"] >= 0
+    e = np.where(active, seq["z"][:, 0] - a_ref, 0.0)
+    i_prev = np.concatenate([[0.0], seq["integral"][:-1]])
+    i_prev[seq["n"] == 0] = 0.0
+    cand = np.where(active, i_prev + design.ts_s * e, 0.0)
+    ff = design.controller.f_pretension_n if design.controller.feedforward == "pretension" else 0.0
+    f_u = np.where(active, ff + design.controller.k_n_per_mps * cand, 0.0)
+    integrating = active & (seq["integral"] == cand)
+    del o, n
+    return {"fresh": seq["fresh"] == 1, "x": x, "xp": xp, "du": du, "u": u, "y": seq["y"], "dy": dy, "r": r,
+            "z": seq["z"], "a_ref": a_ref, "e": e, "cand": cand, "f_u": f_u, "f": seq["f"],
+            "integrating": integrating, "active": active, "f0": seq["f0"]}

@@ -1,0 +1,396 @@
+"""Tests of the code generators (sim/codegen/c_tables.py, py_tables.py, cli.py).
+
+The generated C is compiled with the real gcc at ``-std=c99 -Wall -Wextra -Werror -pedantic -O2``
+(cantools' codec included: it needs no -Wno-... with gcc 12), loaded with ctypes and driven by a
+closed-loop input sequence of 2000 ticks (tests/designs.py: a synthetic stand-in for a recorded SIL
+run until sim.closed_loop exists) on a 6-state and on a 28-state synthetic design.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cantools
+import numpy as np
+import pytest
+from designs import closed_loop_sequence, make_design, reference_intermediates
+
+from rt.codec import FrameCodec
+from rt.config import load_design
+from rt.core import Core
+from rt.e2e import crc8_sae_j1850, frame_crc
+from sim.codegen import c_tables, py_tables
+from sim.codegen.cli import generate
+
+REPO = Path(__file__).resolve().parents[1]
+DBC = REPO / "can_dbc" / "activebelt.dbc"
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-shared", "-fPIC"]
+N_TICKS = 2000
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+
+# test driver: runs the reference step over a recorded sequence, in double and in float32
+SHIM = r"""
+#include <stddef.h>
+#include "ab_design.h"
+#include "ab_e2e.h"
+#include "activebelt_can.h"
+
+int shim_nx(void) { return AB_NX; }
+
+#define SHIM_RUN(NAME, STATE, T, SFX)                                                            \
+void NAME(long n, const int *fresh, const double *y, const double *f, const double *a,          \
+          const long *nn, double f0, double *x_out, double *z_out, double *f_out, double *i_out, \
+          int *lim_out)                                                                          \
+{                                                                                                \
+    STATE s;                                                                                     \
+    long k;                                                                                      \
+    int i;                                                                                       \
+    ab_observer_reset##SFX(&s, (T)f0, (T)0);                                                     \
+    ab_controller_reset##SFX(&s, (T)f0);                                                         \
+    for (k = 0; k < n; ++k) {                                                                    \
+        if (nn[k] == 0) {                                                                        \
+            ab_controller_reset##SFX(&s, s.f_cmd_n);                                             \
+        }                                                                                        \
+        f_out[k] = (double)ab_step##SFX(&s, fresh[k], (T)y[k], (T)f[k], (T)a[k], nn[k]);         \
+        for (i = 0; i < AB_NX; ++i) {                                                            \
+            x_out[k * AB_NX + i] = (double)s.x[i];                                               \
+        }                                                                                        \
+        z_out[2 * k] = (double)s.a_chest_mps2;                                                   \
+        z_out[2 * k + 1] = (double)s.deflection_m;                                               \
+        i_out[k] = (double)s.integral_mps;                                                       \
+        lim_out[k] = s.limited;                                                                  \
+    }                                                                                            \
+}
+SHIM_RUN(shim_run, ab_state_t, double, )
+SHIM_RUN(shim_run_f, ab_state_f_t, float, _f)
+
+int shim_pack_cmd(double f, double mode, unsigned counter, uint8_t *out)
+{
+    struct activebelt_can_actuator_cmd_t m;
+    int rc;
+    (void)activebelt_can_actuator_cmd_init(&m);
+    m.f_cmd_n = activebelt_can_actuator_cmd_f_cmd_n_encode(f);
+    m.actuator_cmd_mode = activebelt_can_actuator_cmd_actuator_cmd_mode_encode(mode);
+    rc = activebelt_can_actuator_cmd_pack(out, &m, 8u);
+    ab_e2e_protect(AB_E2E_DATA_ID_ACTUATOR_CMD, out, 8u, (uint8_t)counter);
+    return rc;
+}
+
+int shim_pack_status(double a, double state, double overruns, double faults, unsigned counter, uint8_t *out)
+{
+    struct activebelt_can_ctrl_status_t m;
+    int rc;
+    (void)activebelt_can_ctrl_status_init(&m);
+    m.a_chest_est_mps2 = activebelt_can_ctrl_status_a_chest_est_mps2_encode(a);
+    m.ctrl_status_state = activebelt_can_ctrl_status_ctrl_status_state_encode(state);
+    m.ctrl_status_overruns = activebelt_can_ctrl_status_ctrl_status_overruns_encode(overruns);
+    m.ctrl_status_faults = activebelt_can_ctrl_status_ctrl_status_faults_encode(faults);
+    rc = activebelt_can_ctrl_status_pack(out, &m, 8u);
+    ab_e2e_protect(AB_E2E_DATA_ID_CTRL_STATUS, out, 8u, (uint8_t)counter);
+    return rc;
+}
+
+/* out: [x_belt_m, status, counter]; returns -1 on a CRC error */
+int shim_unpack_encoder(const uint8_t *data, double *out)
+{
+    struct activebelt_can_belt_encoder_t m;
+    if (!ab_e2e_crc_ok(AB_E2E_DATA_ID_BELT_ENCODER, data, 8u)) {
+        return -1;
+    }
+    if (activebelt_can_belt_encoder_unpack(&m, data, 8u) != 0) {
+        return -2;
+    }
+    out[0] = activebelt_can_belt_encoder_x_belt_m_decode(m.x_belt_m);
+    out[1] = activebelt_can_belt_encoder_belt_encoder_status_decode(m.belt_encoder_status);
+    out[2] = activebelt_can_belt_encoder_belt_encoder_counter_decode(m.belt_encoder_counter);
+    return 0;
+}
+
+int shim_unpack_crash(const uint8_t *data, double *out)
+{
+    struct activebelt_can_crash_sensor_t m;
+    if (!ab_e2e_crc_ok(AB_E2E_DATA_ID_CRASH_SENSOR, data, 8u)) {
+        return -1;
+    }
+    if (activebelt_can_crash_sensor_unpack(&m, data, 8u) != 0) {
+        return -2;
+    }
+    out[0] = activebelt_can_crash_sensor_a_veh_mps2_decode(m.a_veh_mps2);
+    out[1] = activebelt_can_crash_sensor_crash_sensor_status_decode(m.crash_sensor_status);
+    return 0;
+}
+
+int shim_unpack_actstatus(const uint8_t *data, double *out)
+{
+    struct activebelt_can_actuator_status_t m;
+    if (!ab_e2e_crc_ok(AB_E2E_DATA_ID_ACTUATOR_STATUS, data, 8u)) {
+        return -1;
+    }
+    if (activebelt_can_actuator_status_unpack(&m, data, 8u) != 0) {
+        return -2;
+    }
+    out[0] = activebelt_can_actuator_status_f_meas_n_decode(m.f_meas_n);
+    out[1] = activebelt_can_actuator_status_actuator_status_mode_decode(m.actuator_status_mode);
+    out[2] = activebelt_can_actuator_status_actuator_status_fault_decode(m.actuator_status_fault);
+    return 0;
+}
+
+unsigned shim_crc8(const uint8_t *data, size_t n) { return ab_crc8_sae_j1850(data, n, AB_CRC8_INIT); }
+"""
+
+
+def build(design_dict: dict, folder: Path) -> ctypes.CDLL:
+    """Generate, compile with the strict flags, load."""
+    generate(design_dict, "tests/designs.py", folder)
+    (folder / "shim.c").write_text(SHIM)
+    srcs = ["ab_design.c", "ab_step.c", "ab_e2e.c", "activebelt_can.c", "shim.c"]
+    lib = folder / "libab.so"
+    res = subprocess.run(["gcc", *CFLAGS, "-I", str(folder), *(str(folder / s) for s in srcs), "-o", str(lib),
+                          "-lm"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    so = ctypes.CDLL(str(lib))
+    dp, ip, lp = (np.ctypeslib.ndpointer(t, flags="C") for t in (np.float64, np.int32, np.int64))
+    for fn in (so.shim_run, so.shim_run_f):
+        fn.argtypes = [ctypes.c_long, ip, dp, dp, dp, lp, ctypes.c_double, dp, dp, dp, dp, ip]
+        fn.restype = None
+    u8 = np.ctypeslib.ndpointer(np.uint8, flags="C")
+    so.shim_pack_cmd.argtypes = [ctypes.c_double, ctypes.c_double, ctypes.c_uint, u8]
+    so.shim_pack_status.argtypes = [ctypes.c_double] * 4 + [ctypes.c_uint, u8]
+    for fn in (so.shim_unpack_encoder, so.shim_unpack_crash, so.shim_unpack_actstatus):
+        fn.argtypes = [u8, dp]
+    so.shim_crc8.argtypes = [u8, ctypes.c_size_t]
+    so.shim_crc8.restype = ctypes.c_uint
+    return so
+
+
+def run_c(so, seq, nx: int, single: bool) -> dict:
+    n = len(seq["fresh"])
+    out = {"x": np.zeros((n, nx)), "z": np.zeros((n, 2)), "f": np.zeros(n), "integral": np.zeros(n),
+           "limited": np.zeros(n, np.int32)}
+    (so.shim_run_f if single else so.shim_run)(
+        n, seq["fresh"], seq["y"], seq["f_in"], seq["a_in"], seq["n"], seq["f0"],
+        out["x"], out["z"], out["f"], out["integral"], out["limited"])
+    return out
+
+
+@pytest.fixture(scope="module", params=[3, 14], ids=["nx6", "nx28"])
+def case(request, tmp_path_factory):
+    n_mass = request.param
+    dd = make_design(n_mass)
+    des = load_design(dd)
+    so = build(dd, tmp_path_factory.mktemp(f"cgen{n_mass}"))
+    seq = closed_loop_sequence(des, n_mass, N_TICKS)
+    return dd, des, so, seq
+
+
+def _scale(a: np.ndarray) -> np.ndarray:
+    """Per-component signal range over the run (the denominator of 'relative')."""
+    return np.maximum(np.abs(a).max(axis=0), 1e-300)
+
+
+# --------------------------------------------------------------------------- the C step
+
+
+def test_sequence_is_a_realistic_crash(case):
+    _, des, so, seq = case
+    assert so.shim_nx() == des.nx
+    assert seq["n"].max() > 1000 and seq["fresh"].sum() == N_TICKS // 2
+    f = seq["f"]
+    assert f.max() > 5000.0 and seq["limited"].any() and not seq["limited"].all()  # limits exercised
+    assert seq["a_in"].min() < -250.0 and np.abs(seq["z"][:, 0]).max() > 100.0
+
+
+def test_double_c_step_matches_python_rt(case):
+    _, des, so, seq = case
+    c = run_c(so, seq, des.nx, single=False)
+    for key in ("x", "z", "f", "integral"):
+        py, cc = seq[key], c[key]
+        rel = np.abs(cc - py) / _scale(py)
+        assert rel.max() <= 1e-9, (key, rel.max())
+    assert np.array_equal(c["limited"], seq["limited"])
+
+
+def test_float32_delta_step_within_the_derived_bound(case):
+    _, des, so, seq = case
+    c = run_c(so, seq, des.nx, single=True)
+    ref = reference_intermediates(des, seq)
+    b = c_tables.float32_error_bound(des, ref)
+    # float32 and double may take different anti-windup branches only where the bound allows it
+    differ = c["limited"] != seq["limited"]
+    assert np.all(b["flip_possible"][differ]), np.nonzero(differ & ~b["flip_possible"])
+    err_x = np.abs(c["x"] - seq["x"]).max(axis=0)
+    err_z = np.abs(c["z"] - seq["z"]).max(axis=0)
+    err_f = np.abs(c["f"] - seq["f"])
+    err_i = np.abs(c["integral"] - seq["integral"])
+    # the observer bound holds over the whole run (its inputs are the recorded ones) ...
+    assert np.all(err_x <= b["x"]), (err_x / b["x"]).max()
+    assert np.all(err_z <= b["z"]), (err_z, b["z"])
+    # ... the controller bound until float32 may first take the other anti-windup branch
+    v = b["valid_ticks"]
+    assert v > 200 and np.any(seq["limited"][:v])  # covers the rate-limited rise of the force
+    assert np.all(err_i[:v] <= b["integral"][:v]) and np.all(err_f[:v] <= b["f"][:v])
+    # meaningful: states and estimates below 1 % of each signal's range, force below 1 % of f_max
+    assert np.all(b["x"] <= 0.01 * _scale(seq["x"])), (b["x"] / _scale(seq["x"])).max()
+    assert np.all(b["z"] <= 0.01 * _scale(seq["z"])), b["z"] / _scale(seq["z"])
+    assert b["f"][:v].max() <= 0.01 * des.controller.f_max_n, b["f"][:v].max()
+    # after v no bound is claimed; the observed force error stays tiny all the same
+    assert err_f.max() <= 1e-3 * des.controller.f_max_n, err_f.max()
+
+
+# ------------------------------------------------------------------------ CAN codec and E2E
+
+
+def test_c_crc8_matches_rt_e2e(case):
+    so = case[2]
+    chk = np.frombuffer(b"123456789", dtype=np.uint8).copy()
+    assert so.shim_crc8(chk, 9) == 0x4B == crc8_sae_j1850(b"123456789")
+    rng = np.random.default_rng(5)
+    for n in (0, 1, 7, 8, 64):
+        data = rng.integers(0, 256, n, dtype=np.uint8)
+        assert so.shim_crc8(data, n) == crc8_sae_j1850(data.tobytes())
+
+
+def test_cantools_c_codec_round_trips_against_cantools_python(case):
+    so = case[2]
+    db = cantools.database.load_file(str(DBC), strict=True)
+    codec = FrameCodec()
+    idx = {n: codec.names.index(n) for n in codec.names}
+    rng = np.random.default_rng(7)
+    out = np.zeros(8, np.uint8)
+    got = np.zeros(4)
+    for i in range(500):
+        # C packs (controller tx) -> cantools Python decodes; bytes equal rt.codec's (CRC included)
+        f = float(rng.uniform(0.0, 20000.0))
+        if i % 5 == 0:
+            f = round(f * 2) / 2  # exactly on the LSB grid
+        mode = int(rng.integers(0, 4))
+        ctr = i % 15
+        assert so.shim_pack_cmd(f, mode, ctr, out) == 8
+        dec = db.decode_message("ActuatorCmd", out.tobytes(), scaling=True, decode_choices=False)
+        assert dec["f_cmd_n"] == round(f / 0.5) * 0.5 and dec["ActuatorCmd_Mode"] == mode
+        assert dec["ActuatorCmd_Counter"] == ctr
+        assert dec["ActuatorCmd_CRC"] == frame_crc(0x1101, out.tobytes())
+        buf = bytearray(8)
+        codec._tx[idx["ActuatorCmd"]] = ctr
+        assert codec.encode(idx["ActuatorCmd"], np.array([0.0, 0.0, mode, f]), buf) == 0
+        assert bytes(buf) == out.tobytes()
+
+        a, st, ov, fl = float(rng.uniform(-1000, 1000)), int(rng.integers(0, 4)), int(rng.integers(0, 256)), \
+            int(rng.integers(0, 65536))
+        assert so.shim_pack_status(a, st, ov, fl, ctr, out) == 8
+        dec = db.decode_message("CtrlStatus", out.tobytes(), decode_choices=False)
+        assert dec["a_chest_est_mps2"] == pytest.approx(round(a / 0.05) * 0.05, abs=1e-9)
+        assert (dec["CtrlStatus_State"], dec["CtrlStatus_Overruns"], dec["CtrlStatus_Faults"]) == (st, ov, fl)
+
+        # cantools Python encodes (plant tx, CRC by rt.e2e) -> C unpacks and checks the CRC
+        x = float(rng.uniform(-0.15, 0.5))
+        data = bytearray(db.encode_message("BeltEncoder", {"BeltEncoder_CRC": 0, "BeltEncoder_Counter": ctr,
+                                                            "BeltEncoder_Status": i % 2, "x_belt_m": x}))
+        data[0] = frame_crc(0x1102, data)
+        arr = np.frombuffer(bytes(data), np.uint8).copy()
+        assert so.shim_unpack_encoder(arr, got) == 0
+        ref = db.decode_message("BeltEncoder", bytes(data), decode_choices=False)
+        assert got[0] == pytest.approx(ref["x_belt_m"], abs=1e-12) and got[1] == i % 2 and got[2] == ctr
+        arr[3] ^= 0x10
+        assert so.shim_unpack_encoder(arr, got) == -1  # a flipped bit fails the C CRC check
+
+        av = float(rng.uniform(-1000, 1000))
+        data = bytearray(db.encode_message("CrashSensor", {"CrashSensor_CRC": 0, "CrashSensor_Counter": ctr,
+                                                            "CrashSensor_Status": 0, "a_veh_mps2": av}))
+        data[0] = frame_crc(0x1103, data)
+        assert so.shim_unpack_crash(np.frombuffer(bytes(data), np.uint8).copy(), got) == 0
+        assert got[0] == pytest.approx(db.decode_message("CrashSensor", bytes(data))["a_veh_mps2"], abs=1e-12)
+
+        fm, fault = float(rng.uniform(0, 20000)), int(rng.integers(0, 64))
+        data = bytearray(db.encode_message("ActuatorStatus", {
+            "ActuatorStatus_CRC": 0, "ActuatorStatus_Counter": ctr, "ActuatorStatus_Mode": 2,
+            "f_meas_n": fm, "ActuatorStatus_Fault": fault}))
+        data[0] = frame_crc(0x1104, data)
+        assert so.shim_unpack_actstatus(np.frombuffer(bytes(data), np.uint8).copy(), got) == 0
+        ref = db.decode_message("ActuatorStatus", bytes(data), decode_choices=False)
+        assert (got[0], got[1], got[2]) == (pytest.approx(ref["f_meas_n"]), 2, fault)
+
+
+# ---------------------------------------------------------------------- determinism, Python module
+
+
+def test_regeneration_gives_identical_bytes(tmp_path):
+    dd = make_design(3)
+    a, b = generate(dd, "tests/designs.py", tmp_path / "a"), generate(dd, "tests/designs.py", tmp_path / "b")
+    assert [p.name for p in a] == [p.name for p in b] and len(a) == 8
+    for pa, pb in zip(a, b, strict=True):
+        assert pa.read_bytes() == pb.read_bytes(), pa.name
+    # key order of the input does not matter either
+    shuffled = {k: dd[k] for k in reversed(list(dd))}
+    assert py_tables.render(shuffled, "tests/designs.py") == (tmp_path / "a" / "design_tables.py").read_text()
+    text = "".join(p.read_text() for p in a)
+    assert dd["hash"] in text and "2026" not in text and "cantools version" in text
+
+
+def _load_module(path: Path):
+    spec = importlib.util.spec_from_file_location(f"gen_{path.parent.name}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_python_table_module_loads_into_the_core(tmp_path):
+    dd = make_design(14)
+    p = tmp_path / "design_tables.py"
+    p.write_text(py_tables.render(dd, "tests/designs.py"))
+    mod = _load_module(p)
+    assert mod.DESIGN_HASH == dd["hash"] and mod.NX == 28 and mod.GENERATOR == "sim/codegen/py_tables.py"
+    d = load_design(mod.as_dict())  # re-verifies the hash: every float came back exact
+    assert d.hash == dd["hash"] and np.array_equal(d.model.A, np.array(dd["model"]["A"]))
+    core = Core()
+    core.configure(mod.as_dict())
+    assert core.design.hash == dd["hash"]
+    src = p.read_text()
+    assert "import" not in src.split('"""', 2)[2]  # rt may load it: no imports at all
+    res = subprocess.run([sys.executable, "-m", "ruff", "check", "--isolated", "--select", "E9,F", str(p)],
+                         capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 0, res.stdout
+
+
+def test_bad_design_is_a_one_line_input_error(tmp_path):
+    from hil.cli import main
+
+    bad = make_design(3)
+    bad["controller"]["k_n_per_mps"] = -1.0
+    (tmp_path / "bad.json").write_text(__import__("json").dumps(bad))
+    for arg in (str(tmp_path / "bad.json"), str(tmp_path / "missing.json")):
+        res = subprocess.run([sys.executable, "-m", "hil", "codegen", "--design", arg, "--out",
+                              str(tmp_path / "o")], capture_output=True, text=True, cwd=REPO)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+        assert res.stderr.startswith("activebelt: error: ")
+    assert callable(main)
+
+
+def test_cli_writes_all_files(tmp_path):
+    import json
+
+    (tmp_path / "d.json").write_text(json.dumps(make_design(3)))
+    res = subprocess.run([sys.executable, "-m", "hil", "codegen", "--design", str(tmp_path / "d.json"),
+                          "--out", str(tmp_path / "out")], capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    names = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert names == ["ab_design.c", "ab_design.h", "ab_e2e.c", "ab_e2e.h", "ab_step.c", "activebelt_can.c",
+                     "activebelt_can.h", "design_tables.py"]
+    assert "DESIGN_SOURCE = 'd.json'" in (tmp_path / "out" / "design_tables.py").read_text()
+
+
+def test_repo_design_tables_equal_a_fresh_regeneration():
+    path = REPO / "rt" / "_generated" / "design_tables.py"
+    if not path.exists():
+        pytest.skip("rt/_generated/design_tables.py is not generated yet: the real design.json does not "
+                    "exist yet (sim/design); run `python -m sim.codegen.py_tables` once it does")
+    mod = _load_module(path)
+    design = py_tables.design_from_source(mod.DESIGN_SOURCE)
+    assert path.read_text() == py_tables.render(design, mod.DESIGN_SOURCE), \
+        "stale: run `python -m sim.codegen.py_tables`"
