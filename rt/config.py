@@ -43,7 +43,7 @@ Schema, version 1 (SI units; matrices are lists of rows; every number finite)::
     actuator: {bandwidth_hz: >0, delay_ticks: int in 0..1000}   # the core adds 1 tick (see rt.core)
     meta: {...}          # optional, free-form, covered by the hash, ignored by the core
 
-``load_design`` takes the dict or a path (str or Path) to the JSON file. Unknown keys are rejected
+``load_design`` takes the dict, a path (str or Path) to the JSON file, or the generated table module. Unknown keys are rejected
 (a typo must not silently drop a limit), except inside ``meta``.
 Integers must be JSON integers (not 2.0, not true). This module uses only the standard library and
 numpy, so ``sim`` may import :func:`design_hash` to stamp the files it writes.
@@ -319,11 +319,19 @@ def _read(obj) -> dict:
         if not isinstance(d, dict):
             raise DesignError(f"design file {p} does not hold a JSON object")
         return d
-    raise DesignError(f"a design is a dict or a path, not {type(obj).__name__}")
+    as_dict = getattr(obj, "as_dict", None)
+    if callable(as_dict):  # a generated table module, e.g. rt._generated.design_tables
+        d = as_dict()
+        if isinstance(d, dict):
+            return d
+    raise DesignError(f"a design is a dict, a path or a generated table module, not {type(obj).__name__}")
 
 
-def load_design(obj: dict | str | Path) -> Design:
-    """Validate a design (dict, or path to ``design.json``) and return it as a frozen :class:`Design`.
+def load_design(obj) -> Design:
+    """Validate a design and return it as a frozen :class:`Design`.
+
+    ``obj`` is a dict, a path to ``design.json``, or the generated table module
+    (``rt._generated.design_tables``, which has ``as_dict()``).
 
     Raises
     ------
