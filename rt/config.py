@@ -43,8 +43,8 @@ Schema, version 1 (SI units; matrices are lists of rows; every number finite)::
     actuator: {bandwidth_hz: >0, delay_ticks: int in 0..1000}   # the core adds 1 tick (see rt.core)
     meta: {...}          # optional, free-form, covered by the hash, ignored by the core
 
-``load_design`` takes the dict, a path (str or Path) to the JSON file, or the generated table module. Unknown keys are rejected
-(a typo must not silently drop a limit), except inside ``meta``.
+``load_design`` takes the dict, a path (str or Path) to the JSON file, or the generated table
+module. Unknown keys are rejected (a typo must not silently drop a limit), except inside ``meta``.
 Integers must be JSON integers (not 2.0, not true). This module uses only the standard library and
 numpy, so ``sim`` may import :func:`design_hash` to stamp the files it writes.
 """
