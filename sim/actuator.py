@@ -29,6 +29,7 @@ import math
 from collections import deque
 
 from sim.errors import InputError
+from sim.model.derive import NQ
 from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, Stepper
 
 OFF, STANDBY, ACTIVE, SAFE = 0, 1, 2, 3
@@ -76,7 +77,7 @@ class Actuator:
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"actuator: {name} must be > 0, got {v!r}")
         if not (0 <= f_min_n < f_max_n and f_min_n <= f_fallback_n <= f_max_n):
-            raise InputError(f"actuator: needs 0 <= f_min_n < f_max_n and f_fallback_n in [f_min_n, f_max_n]")
+            raise InputError("actuator: needs 0 <= f_min_n < f_max_n and f_fallback_n in [f_min_n, f_max_n]")
         if isinstance(delay_ticks, bool) or not isinstance(delay_ticks, int) or delay_ticks < 0:
             raise InputError(f"actuator: delay_ticks must be an integer >= 0, got {delay_ticks!r}")
         if mode0 not in (OFF, STANDBY, ACTIVE, SAFE):
@@ -126,7 +127,9 @@ class Actuator:
         rp[3] = rp[4] = math.inf  # no pretensioner
         rp[5] = 0.0
         f_hold = min(max(self.f_n, 0.0), self.f_fallback_n)
-        stepper.rs[0] = stepper.x[IDX["x_s"]] - f_hold / k_lock
+        # locked force = k (x_s - x_lock) + c v_s: place x_lock so that it equals f_hold right now
+        v_s = stepper.x[NQ + IDX["x_s"]]
+        stepper.rs[0] = stepper.x[IDX["x_s"]] - (f_hold - rp[1] * v_s) / k_lock
         self.locked = True
 
     @property

@@ -243,12 +243,14 @@ def gain_scipy_dare(kd: KalmanDesign, C: np.ndarray) -> np.ndarray:
     return filter_gain(P, C / q, 1.0) / q
 
 
-def gain_filterpy(kd: KalmanDesign, C: np.ndarray, *, max_iter: int = 200_000, rtol: float = 1e-12) -> tuple[
-        np.ndarray, int]:
+def gain_filterpy(kd: KalmanDesign, C: np.ndarray, *, max_iter: int = 100_000, block: int = 500,
+                  rtol: float = 1e-13) -> tuple[np.ndarray, int]:
     """Cross-check: filterpy ``KalmanFilter`` (F = A^p, H = C, Q = Q_p) run until its gain settles.
 
-    filterpy's ``K`` is the FILTER gain ``P_prior H' S^-1`` (the form of M). Returns the gain and the
-    number of predict/update cycles it took (the gain stops changing by more than ``rtol``).
+    filterpy's ``K`` is the FILTER gain ``P_prior H' S^-1`` (the form of M). The Riccati recursion
+    converges slowly and not monotonically here (slowest observer mode ~0.9998 per period), so the
+    gain counts as settled when it moved by less than ``rtol`` (relative, max norm) over a whole block
+    of ``block`` cycles. Returns the gain and the number of predict/update cycles.
     """
     from filterpy.kalman import KalmanFilter
 
@@ -261,12 +263,13 @@ def gain_filterpy(kd: KalmanDesign, C: np.ndarray, *, max_iter: int = 200_000, r
     kf.R = np.array([[1.0]])
     kf.P = kd.Qp * 10.0 + np.eye(n) * 1e-12
     z = np.zeros(1)
-    k_old = np.zeros((n, 1))
+    k_ref = np.zeros((n, 1))
     for i in range(1, max_iter + 1):
         kf.predict()
         kf.update(z)
-        k = kf.K.copy()
-        if i > 10 and np.max(np.abs(k - k_old)) <= rtol * np.max(np.abs(k)):
-            return k / q, i
-        k_old = k
-    return k_old / q, max_iter
+        if i % block == 0:
+            k = kf.K.copy()
+            if np.max(np.abs(k - k_ref)) <= rtol * np.max(np.abs(k)):
+                return k / q, i
+            k_ref = k
+    return kf.K / q, max_iter

@@ -1,0 +1,26 @@
+"""``activebelt design --pulse P --out DIR``: design observer and controller, write DIR/design.json."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sim.design.design_file import make_design, write_design
+from sim.pulses import parse_pulse
+
+
+def _fmt(v, spec: str) -> str:
+    return format(v, spec) if isinstance(v, (int, float)) else str(v)
+
+
+def cmd_design(args) -> int:
+    """Write ``args.out``/design.json for ``args.pulse`` and print a one-line summary."""
+    pulse = parse_pulse(args.pulse)
+    d = make_design(pulse)
+    path = write_design(Path(args.out) / "design.json", d)
+    st = d["meta"]["settings"]
+    mg = st["margins"]
+    print(f"{path}: K = {d['controller']['k_n_per_mps']:.4g} N/(m/s), GM = {_fmt(mg['gm_db'], '.2f')} dB, "
+          f"PM = {_fmt(mg['pm_deg'], '.1f')} deg, a_opt = {d['reference']['a_opt_mps2']:.1f} m/s^2 "
+          f"({d['reference']['a_opt_mps2'] / 9.80665:.1f} g), paper K 5e5 closed loop "
+          f"{'stable' if st['paper_k_margins']['stable'] else 'UNSTABLE'}")
+    return 0

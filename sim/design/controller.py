@@ -1,0 +1,309 @@
+"""Integral belt-force controller: the loop it closes, its margins, and the choice of K.
+
+The controller is rt.controller's ``F = F_ff + K * integral(a_chest_est - a_ref) dt`` (J211 signs,
+K > 0), forward-Euler at the tick. For the margins, reference, vehicle acceleration and the limits
+drop out and the loop is linear and 2-periodic (encoder sample and ActuatorCmd frame every 2 ticks).
+Per tick k, in the order of ``sim.closed_loop`` and ``rt.core`` (deviations from the equilibrium)::
+
+    c_k      = command the actuator took at the start of tick k (the core's f_held of step k-1)
+    y_k      = x_belt(t_k)                                            (even k: fresh encoder sample)
+    observer : u_k = f_held(k-1); x_prior = A x_post + B [u_{k-1}, 0]; even k: + M (y_k - C x_prior)
+    control  : I += ts * a_chest_est;  f_cmd = K I                     (F_ff = pretension = u_eq)
+    even k   : f_held = f_cmd                                         (ActuatorCmd sent)
+    plant    : x(k+1) = A x(k) + B [c_k, 0]                           (actuator lag inside A, B)
+
+The loop is broken at the actuator input: the actuator takes an injected ``v`` (held over the 2
+ticks of a frame period) instead of ``f_held``; the observer keeps receiving the controller's own
+``f_held`` (it is a copy inside the controller). Lifted to the 200 us period, ``v_j -> w_j`` (the
+command of the even tick 2j) is LTI: ``s_{j+1} = Phi s_j + Gamma v_j``, ``w_j = H s_j``, and the loop
+transfer function is ``L = -W/V`` (the loop closes as ``v = w``; the minus makes 1 + L the return
+difference). The margins are of L: gain margin = distance in dB of |L| from 1 where the phase
+crosses -180 deg (the smaller of gain-increase and gain-reduction margins), phase margin = the
+smallest |180 + arg L| where |L| = 1; the closed loop must also be stable (eigenvalues of
+``Phi + Gamma H`` inside the unit circle).
+
+K rule: the largest K for which the closed loop is stable with GM >= gm_min and PM >= pm_min, found
+by a log-spaced scan followed by bisection between the last K that meets both and the next that does
+not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+from scipy import optimize
+
+from sim.design.observer import ObserverModel
+
+PERIOD = 2  # ticks per lifted period: encoder and ActuatorCmd cycles (rt/_generated/frames.py)
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Stability margins of the loop broken at the actuator input.
+
+    Attributes
+    ----------
+    gm_db : float
+        Smallest |20 log10 |L|| at a phase crossover (inf if none).
+    pm_deg : float
+        Smallest |180 + arg L| at a gain crossover (inf if none).
+    w_gc_rps, w_pc_rps : float
+        Frequencies of the crossovers that set PM and GM (rad/s; nan if none).
+    stable : bool
+        Closed loop (``v = w``) stable.
+    rho_cl : float
+        Spectral radius of the lifted closed loop.
+    """
+
+    gm_db: float
+    pm_deg: float
+    w_gc_rps: float
+    w_pc_rps: float
+    stable: bool
+    rho_cl: float
+
+    def meets(self, gm_min_db: float, pm_min_deg: float) -> bool:
+        return self.stable and self.gm_db >= gm_min_db and self.pm_deg >= pm_min_deg
+
+    def to_dict(self) -> dict:
+        return {k: (float(v) if not isinstance(v, bool) else v) for k, v in self.__dict__.items()}
+
+
+# ------------------------------------------------------------------------------------ lifted loop
+
+
+def _blocks(om: ObserverModel, M: np.ndarray):
+    n = om.nx
+    return n, om.A, om.B[:, :1], om.C, om.Cz[0:1], (np.eye(n) - M @ om.C)
+
+
+def lifted_loop(om: ObserverModel, M: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Monolithic lifted loop ``(Phi, Gamma, H)`` (module docstring) for gain ``k`` (N/(m/s)).
+
+    State ``s = [x (plant+actuator), pend, x_obs, u_obs, I, f_held]``; each quantity is propagated as
+    a matrix of coefficients over ``[s_j; v_j]`` through the two ticks of the period.
+    """
+    n, A, b0, C, cz, _ = _blocks(om, M)
+    ts = om.ts_s
+    ns = 2 * n + 4
+    ix, ip, io, iu, ii, ih = 0, n, n + 1, 2 * n + 1, 2 * n + 2, 2 * n + 3
+    S = np.eye(ns, ns + 1)  # rows: state components as functions of [s_j; v_j]
+    vrow = np.zeros((1, ns + 1))
+    vrow[0, ns] = 1.0
+    H = None
+    for tick in range(PERIOD):
+        fresh = tick == 0
+        x, pend, xo, uo, integ, fh = (S[ix:ip], S[ip:io], S[io:iu], S[iu:ii], S[ii:ih], S[ih:])
+        c = pend
+        prior = A @ xo + b0 @ uo
+        post = prior + M @ (C @ x - C @ prior) if fresh else prior
+        uo_new = fh
+        integ_new = integ + ts * (cz @ post)
+        f_cmd = k * integ_new
+        fh_new = f_cmd if fresh else fh
+        if fresh:
+            H = f_cmd[:, :ns].copy()
+        x_new = A @ x + b0 @ c
+        S = np.vstack([x_new, vrow, post, uo_new, integ_new, fh_new])
+    return S[:, :ns], S[:, ns:], H
+
+
+def plant_lifted(om: ObserverModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plant side alone: ``v_j -> y_j`` with state ``[x, pend]`` (for the independent sweep)."""
+    n, A, b0, C = om.nx, om.A, om.B[:, :1], om.C
+    Ap = np.zeros((n + 1, n + 1))
+    Ap[:n, :n] = A @ A
+    Ap[:n, n:] = A @ b0
+    Bp = np.zeros((n + 1, 1))
+    Bp[:n] = b0
+    Bp[n, 0] = 1.0
+    Cp = np.zeros((1, n + 1))
+    Cp[0, :n] = C
+    return Ap, Bp, Cp
+
+
+def compensator_lifted(om: ObserverModel, M: np.ndarray, k: float):
+    """Observer + integrator alone: ``y_j -> w_j`` with state ``[x_obs, u_obs, I, f_held]``.
+
+    Written out by hand (not by the coefficient propagation of :func:`lifted_loop`) so that the two
+    margin computations share no code past the design model.
+    """
+    n, A, b0, C, cz, imc = _blocks(om, M)
+    ts = om.ts_s
+    nc = n + 3
+    # tick 0 (fresh): post0 = imc (A xo + b0 uo) + M y ; uo1 = fh ; I1 = I + ts cz post0 ; fh1 = k I1
+    # tick 1 (stale): post1 = A post0 + b0 fh ; uo2 = fh1 ; I2 = I1 + ts cz post1 ; fh2 = fh1
+    P0x, P0u, P0y = imc @ A, imc @ b0, M
+    G1 = np.zeros((1, nc))  # I1 as a function of the state ...
+    G1[0, :n] = ts * (cz @ P0x)[0]
+    G1[0, n] = ts * (cz @ P0u)[0, 0]
+    G1[0, n + 1] = 1.0
+    g1y = ts * float((cz @ P0y)[0, 0])  # ... and of y
+    Ac = np.zeros((nc, nc))
+    Bc = np.zeros((nc, 1))
+    # x_obs(j+1) = post1
+    Ac[:n, :n] = A @ P0x
+    Ac[:n, n:n + 1] = A @ P0u
+    Ac[:n, n + 2:n + 3] = b0
+    Bc[:n] = A @ P0y
+    # u_obs(j+1) = fh1 = k I1
+    Ac[n] = k * G1[0]
+    Bc[n, 0] = k * g1y
+    # I(j+1) = I1 + ts cz post1
+    cA = ts * (cz @ A)
+    Ac[n + 1] = G1[0]
+    Ac[n + 1, :n] += (cA @ P0x)[0]
+    Ac[n + 1, n] += float((cA @ P0u)[0, 0])
+    Ac[n + 1, n + 2] += ts * float((cz @ b0)[0, 0])
+    Bc[n + 1, 0] = g1y + float((cA @ P0y)[0, 0])
+    # f_held(j+1) = k I1
+    Ac[n + 2] = k * G1[0]
+    Bc[n + 2, 0] = k * g1y
+    Cc = k * G1
+    Dc = np.array([[k * g1y]])
+    return Ac, Bc, Cc, Dc
+
+
+# ------------------------------------------------------------------------------------------ margins
+
+
+def _freqs(dt: float, n: int = 4000) -> np.ndarray:
+    return np.logspace(-1, math.log10(math.pi / dt * 0.9999), n)
+
+
+def spectral_radius_ex1(F: np.ndarray) -> float:
+    """Spectral radius of F without its eigenvalue at z = 1 (within 1e-6).
+
+    The loop always has one closed-loop eigenvalue at exactly 1: a constant belt force gives zero
+    chest acceleration at steady state (the plant's F -> a_chest has zeros at DC), so every constant
+    integral value is an equilibrium. That neutral mode does not grow; it is not counted.
+    """
+    ev = np.linalg.eigvals(F)
+    ev = ev[np.abs(ev - 1.0) > 1e-6]
+    return float(np.max(np.abs(ev)))
+
+
+def _closed_loop_rho(Phi, Gamma, H) -> float:
+    return spectral_radius_ex1(Phi + Gamma @ H)
+
+
+def margins_control(om: ObserverModel, M: np.ndarray, k: float) -> Margins:
+    """Margins by python-control: ``stability_margins`` of the FRD of the lifted loop ``ss``."""
+    Phi, Gamma, H = lifted_loop(om, M, k)
+    dt = PERIOD * om.ts_s
+    sys = control.ss(Phi, Gamma, -H, np.zeros((1, 1)), dt)
+    w = _freqs(dt)
+    frd = control.frd(sys, w)
+    gm, pm, _, wpc, wgc, _ = control.stability_margins(frd, returnall=True)
+    return _pick(np.asarray(gm), np.asarray(pm), np.asarray(wpc), np.asarray(wgc),
+                 _closed_loop_rho(Phi, Gamma, H))
+
+
+def _pick(gm, pm, wpc, wgc, rho) -> Margins:
+    with np.errstate(divide="ignore"):
+        gdb = np.abs(20.0 * np.log10(gm)) if gm.size else np.array([])
+    i = int(np.argmin(gdb)) if gdb.size else -1
+    j = int(np.argmin(np.abs(pm))) if pm.size else -1
+    return Margins(gm_db=float(gdb[i]) if i >= 0 else math.inf,
+                   pm_deg=float(abs(pm[j])) if j >= 0 else math.inf,
+                   w_gc_rps=float(wgc[j]) if j >= 0 else math.nan,
+                   w_pc_rps=float(wpc[i]) if i >= 0 else math.nan,
+                   stable=rho < 1.0, rho_cl=rho)
+
+
+def loop_response(om: ObserverModel, M: np.ndarray, k: float, w_rps: np.ndarray) -> np.ndarray:
+    """``L(e^{j w T})`` from the separate plant and compensator (own evaluation, T = 200 us)."""
+    Ap, Bp, Cp = plant_lifted(om)
+    Ac, Bc, Cc, Dc = compensator_lifted(om, M, k)
+    dt = PERIOD * om.ts_s
+    out = np.empty(len(w_rps), dtype=complex)
+    ip, ic = np.eye(Ap.shape[0]), np.eye(Ac.shape[0])
+    for i, w in enumerate(w_rps):
+        z = np.exp(1j * w * dt)
+        p = (Cp @ np.linalg.solve(z * ip - Ap, Bp))[0, 0]
+        c = (Cc @ np.linalg.solve(z * ic - Ac, Bc))[0, 0] + Dc[0, 0]
+        out[i] = -c * p
+    return out
+
+
+def margins_sweep(om: ObserverModel, M: np.ndarray, k: float, n: int = 3000) -> Margins:
+    """Margins by an own frequency sweep of :func:`loop_response`: sign changes of ``|L| - 1`` and of
+    ``Im L`` (with ``Re L < 0``) on a log grid, each refined by Brent's method on the exact response.
+    Closed-loop stability from the eigenvalues of the loop of the separate blocks."""
+    dt = PERIOD * om.ts_s
+    w = _freqs(dt, n)
+    L = loop_response(om, M, k, w)
+
+    def f_mag(x):
+        return abs(loop_response(om, M, k, np.array([x]))[0]) - 1.0
+
+    def f_im(x):
+        return loop_response(om, M, k, np.array([x]))[0].imag
+
+    mag = np.abs(L) - 1.0
+    wgc = [optimize.brentq(f_mag, w[i], w[i + 1], xtol=1e-10) for i in np.flatnonzero(np.diff(np.sign(mag)))]
+    wpc = []
+    for i in np.flatnonzero(np.diff(np.sign(L.imag))):
+        if L.real[i] < 0 or L.real[i + 1] < 0:
+            x = optimize.brentq(f_im, w[i], w[i + 1], xtol=1e-10)
+            if loop_response(om, M, k, np.array([x]))[0].real < 0:
+                wpc.append(x)
+    lgc = loop_response(om, M, k, np.array(wgc)) if wgc else np.array([])
+    lpc = loop_response(om, M, k, np.array(wpc)) if wpc else np.array([])
+    pm = 180.0 + np.degrees(np.angle(lgc)) if lgc.size else np.array([])
+    pm = (pm + 180.0) % 360.0 - 180.0 if lgc.size else pm
+    gm = 1.0 / np.abs(lpc) if lpc.size else np.array([])
+    # closed loop of the two blocks: v = w, y = Cp xp, w = Cc xc + Dc y
+    Ap, Bp, Cp = plant_lifted(om)
+    Ac, Bc, Cc, Dc = compensator_lifted(om, M, k)
+    top = np.hstack([Ap + Bp @ Dc @ Cp, Bp @ Cc])
+    bot = np.hstack([Bc @ Cp, Ac])
+    rho = spectral_radius_ex1(np.vstack([top, bot]))
+    return _pick(gm, pm, np.array(wpc), np.array(wgc), rho)
+
+
+# ------------------------------------------------------------------------------------------ K rule
+
+
+@dataclass(frozen=True)
+class GainChoice:
+    """Result of :func:`choose_gain`: K (N/(m/s)), its margins and the rule's settings."""
+
+    k_n_per_mps: float
+    margins: Margins
+    gm_min_db: float
+    pm_min_deg: float
+    rule: str
+
+
+def choose_gain(om: ObserverModel, M: np.ndarray, *, gm_min_db: float = 6.0, pm_min_deg: float = 40.0,
+                k_lo: float = 1e2, k_hi: float = 1e7, n_scan: int = 25, rel_tol: float = 1e-3) -> GainChoice:
+    """The largest K meeting both margins (module docstring), by scan and bisection on
+    :func:`margins_control`."""
+
+    def ok(k):
+        return margins_control(om, M, k).meets(gm_min_db, pm_min_deg)
+
+    ks = np.logspace(math.log10(k_lo), math.log10(k_hi), n_scan)
+    flags = [ok(k) for k in ks]
+    if not any(flags):
+        raise RuntimeError(f"no K in [{k_lo:g}, {k_hi:g}] meets GM >= {gm_min_db} dB and "
+                           f"PM >= {pm_min_deg} deg")
+    i = max(i for i, f in enumerate(flags) if f)
+    if i == len(ks) - 1:
+        lo, hi = ks[i], ks[i]
+    else:
+        lo, hi = ks[i], ks[i + 1]
+        while hi / lo - 1.0 > rel_tol:
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    rule = (f"largest K in [{k_lo:g}, {k_hi:g}] N/(m/s) with a stable closed loop, GM >= {gm_min_db:g} dB "
+            f"and PM >= {pm_min_deg:g} deg (python-control stability_margins on the loop lifted to 200 us, "
+            f"broken "
+            f"at the actuator input); {n_scan}-point log scan, then bisection to {rel_tol:g} relative")
+    return GainChoice(k_n_per_mps=float(lo), margins=margins_control(om, M, lo), gm_min_db=gm_min_db,
+                      pm_min_deg=pm_min_deg, rule=rule)

@@ -1,0 +1,278 @@
+"""Assemble, write and read ``design.json`` (the ``rt.config`` schema, version 1).
+
+What goes where (schema in ``rt/config.py``):
+
+* ``model``: the observer's augmented discrete model (``sim.design.observer``), nx = 29.
+* ``observer``: M (filter gain at the encoder instants, lifted design) and ``L = A M``.
+* ``controller``: K by the rule of ``sim.design.controller``; limits of ``sim.actuator``; STANDBY
+  force = the plant's pretension (the equilibrium the model is linearized about); SAFE force = the
+  fallback load-limiter level; feedforward ``pretension`` (F_ff = the standby force, so the command
+  starts where it was).
+* ``reference``: ``sim.profile`` for the pulse (S0, S1, te = time of minimum vehicle velocity)
+  computed from the EXPECTED DETECTION TIME t_d as t0, with every time stored relative to t_d
+  (the firmware's reference clock starts at the trigger tick). t_d is the tick at which the core's
+  crash-detection rule fires on the noise-free accelerometer samples (:func:`detection_tick`).
+* ``safety``, ``sensors``, ``actuator``: the settings below; periods from the DBC frame table.
+* ``meta`` (free-form, covered by the hash): ``plant_sha256`` and ``settings`` (noise, Q/R, margins
+  achieved, K rule, the paper's K with its margins, detection time, profile); rt.config rejects
+  unknown top-level keys, so they live here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rt.config import DesignError, design_hash, load_design
+from sim.actuator import BANDWIDTH_HZ, F_MAX_N, F_RATE_MAX_N_PER_S
+from sim.design.controller import choose_gain, margins_control, margins_sweep
+from sim.design.observer import NoiseModel, kalman_gains, observer_model
+from sim.errors import InputError
+from sim.linear import linearize
+from sim.model.plant import DesignModel
+from sim.profile import profile_from_pulse
+from sim.sensors import ACCEL_LSB_MPS2, ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS
+
+TS_S = 1e-4
+PAPER_K = 5.0e5  # van der Laan et al. 2007, section 3.5
+
+
+@dataclass(frozen=True)
+class DesignSettings:
+    """Every choice behind a design (SI units). Defaults are the project's design point.
+
+    Attributes
+    ----------
+    noise : NoiseModel
+        Observer noise model.
+    accel_noise_mps2 : float
+        Crash accelerometer noise std (sensor model and design file).
+    bandwidth_hz, f_rate_max_n_per_s, f_max_n, f_fallback_n : float
+        Actuator (sim.actuator).
+    actuator_delay_ticks : int
+        Actuator pure delay beyond the core's one tick.
+    gm_min_db, pm_min_deg : float
+        Margin targets of the K rule.
+    s0_m, s1_m : float
+        Reference space limits (paper: 0.2 m and 1 mm).
+    te_s : float or None
+        End of the reference, pulse time (s); None: the time of the minimum vehicle velocity.
+    crash_detect_accel_mps2 : float
+        Detection threshold (J211 sign): -2 g.
+    crash_detect_ticks : int
+        Consecutive accelerometer samples at or below it.
+    """
+
+    noise: NoiseModel = field(default_factory=NoiseModel)
+    accel_noise_mps2: float = ACCEL_NOISE_MPS2
+    bandwidth_hz: float = BANDWIDTH_HZ
+    f_rate_max_n_per_s: float = F_RATE_MAX_N_PER_S
+    f_max_n: float = F_MAX_N
+    f_fallback_n: float = 4000.0
+    actuator_delay_ticks: int = 0
+    gm_min_db: float = 6.0
+    pm_min_deg: float = 40.0
+    s0_m: float = 0.2
+    s1_m: float = 1e-3
+    te_s: float | None = None
+    crash_detect_accel_mps2: float = -2.0 * 9.80665
+    crash_detect_ticks: int = 2
+    encoder_period_ticks: int = ENCODER_PERIOD_TICKS
+    accel_period_ticks: int = ACCEL_PERIOD_TICKS
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["noise"]["r_m2"] = self.noise.r_m2
+        return d
+
+
+def detection_tick(pulse, settings: DesignSettings) -> int:
+    """Tick at which the core's rule (``crash_detect_ticks`` consecutive samples <= threshold) fires
+    on the noise-free, LSB-rounded accelerometer samples (ticks ``k % accel_period_ticks == 0``)."""
+    p = settings.accel_period_ticks
+    n = int(round(pulse.dt_s * (len(pulse.t_s) - 1) / TS_S))
+    count = 0
+    for k in range(0, n + 1, p):
+        a = round(pulse.accel_at(k * TS_S) / ACCEL_LSB_MPS2) * ACCEL_LSB_MPS2
+        count = count + 1 if a <= settings.crash_detect_accel_mps2 else 0
+        if count >= settings.crash_detect_ticks:
+            return k
+    raise InputError(f"pulse {pulse.name!r} never reaches the crash-detection threshold "
+                     f"{settings.crash_detect_accel_mps2:g} m/s^2 for {settings.crash_detect_ticks} samples")
+
+
+@dataclass(frozen=True)
+class ControlDesign:
+    """The pulse-independent part of a design: model, observer gains, K and margins."""
+
+    om: object
+    kd: object
+    k_n_per_mps: float
+    rule: str
+    margins: object
+    margins_sweep: object
+    paper_margins: object
+    f_pre_n: float
+    plant_sha256: str
+
+
+_CACHE: dict = {}
+
+
+def control_design(plant: DesignModel, settings: DesignSettings,
+                   k_n_per_mps: float | None = None) -> ControlDesign:
+    """Observer and K for a plant (cached per plant hash, settings and K override).
+
+    ``k_n_per_mps`` overrides the K rule (its margins are still computed and stored).
+    """
+    key = (plant.params.sha256, repr(settings), k_n_per_mps)
+    if key in _CACHE:
+        return _CACHE[key]
+    st = settings
+    lti = linearize(plant)
+    om = observer_model(lti, ts_s=TS_S, bandwidth_hz=st.bandwidth_hz)
+    kd = kalman_gains(om, st.noise, st.encoder_period_ticks)
+    if k_n_per_mps is None:
+        choice = choose_gain(om, kd.M, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
+        k, rule, mg = choice.k_n_per_mps, choice.rule, choice.margins
+    else:
+        k, rule, mg = float(k_n_per_mps), "given", margins_control(om, kd.M, float(k_n_per_mps))
+    cd = ControlDesign(om=om, kd=kd, k_n_per_mps=k, rule=rule, margins=mg,
+                       margins_sweep=margins_sweep(om, kd.M, k),
+                       paper_margins=margins_control(om, kd.M, PAPER_K),
+                       f_pre_n=float(plant.equilibrium().f_belt_n), plant_sha256=plant.params.sha256)
+    _CACHE[key] = cd
+    return cd
+
+
+def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSettings | None = None,
+                k_n_per_mps: float | None = None) -> dict:
+    """Design observer and controller for ``pulse`` and return the ``design.json`` dict (hashed).
+
+    ``k_n_per_mps`` overrides the K rule (its margins are still computed and stored).
+    """
+    st = settings if settings is not None else DesignSettings()
+    plant = plant if plant is not None else DesignModel()
+    cd = control_design(plant, st, k_n_per_mps)
+    om, kd, k, rule = cd.om, cd.kd, cd.k_n_per_mps, cd.rule
+    mg, mg_sweep, paper = cd.margins, cd.margins_sweep, cd.paper_margins
+    k_det = detection_tick(pulse, st)
+    t_det = k_det * TS_S
+    kw = {} if st.te_s is None else {"te_s": st.te_s}
+    prof = profile_from_pulse(pulse, s0_m=st.s0_m, s1_m=st.s1_m, t0_s=t_det, **kw)
+    ref = {"a_opt_mps2": prof.a_opt_mps2, "t0_s": 0.0, "t1_s": prof.t1_s - t_det,
+           "t2_s": prof.t2_s - t_det, "te_s": prof.te_s - t_det}
+    f_pre = cd.f_pre_n
+    d = {
+        "format": "activebelt-design",
+        "version": 1,
+        "generator": "sim/design (activebelt design)",
+        "ts_s": TS_S,
+        "sizes": {"nx": om.nx, "nu": 2, "ny": 1, "nz": 2},
+        "model": {"A": om.A, "B": om.B, "C": om.C, "D": om.D, "Cz": om.Cz, "Dz": om.Dz,
+                  "u_eq": [f_pre, 0.0], "y_eq": om.y_eq, "z_eq": om.z_eq},
+        "observer": {"M": kd.M, "L": kd.L},
+        "controller": {"k_n_per_mps": k, "f_min_n": 0.0, "f_max_n": st.f_max_n,
+                       "f_rate_max_n_per_s": st.f_rate_max_n_per_s, "f_pretension_n": f_pre,
+                       "f_fallback_n": st.f_fallback_n, "feedforward": "pretension"},
+        "reference": ref,
+        "safety": {"crash_detect_accel_mps2": st.crash_detect_accel_mps2,
+                   "crash_detect_ticks": st.crash_detect_ticks,
+                   "encoder_timeout_ticks": 5 * st.encoder_period_ticks,
+                   "accel_timeout_ticks": 5 * st.accel_period_ticks, "actuator_timeout_ticks": 50,
+                   "e2e_error_budget": 3, "e2e_window_ticks": 1000, "x_belt_range_m": [-0.15, 0.5],
+                   "a_veh_range_mps2": [-1000.0, 1000.0]},
+        "sensors": {"encoder_period_ticks": st.encoder_period_ticks,
+                    "accel_period_ticks": st.accel_period_ticks,
+                    "encoder_resolution_m": st.noise.encoder_resolution_m,
+                    "accel_noise_mps2": st.accel_noise_mps2},
+        "actuator": {"bandwidth_hz": st.bandwidth_hz, "delay_ticks": st.actuator_delay_ticks},
+        "meta": {
+            "plant_sha256": cd.plant_sha256,
+            "pulse": pulse.name,
+            "settings": {
+                **st.to_dict(),
+                "k_rule": rule,
+                "margins": mg.to_dict(),
+                "margins_own_sweep": mg_sweep.to_dict(),
+                "paper_k_n_per_mps": PAPER_K,
+                "paper_k_margins": paper.to_dict(),
+                "observer_rho_per_encoder_period": kd.rho,
+                "detection_tick": k_det,
+                "profile_pulse_time": prof.to_dict(),
+                "margin_definitions": "loop broken at the actuator input, lifted to 200 us; GM = smallest "
+                                      "|20 log10|L|| at a -180 deg crossing, PM = smallest |180 + arg L| at "
+                                      "|L| = 1, over 0.1 rad/s .. Nyquist; the neutral closed-loop "
+                                      "eigenvalue "
+                                      "at z = 1 is not counted",
+            },
+        },
+    }
+    d = json.loads(json.dumps(_plain(d)))  # plain JSON types, exactly what the file will hold
+    d["hash"] = design_hash(d)
+    return d
+
+
+def _plain(obj):
+    if isinstance(obj, dict):
+        return {k: _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else str(v)  # JSON has no inf/nan; the core never reads these
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def write_design(path: str | Path, design: dict) -> Path:
+    """Write ``design`` (a dict from :func:`make_design`) as JSON; returns the path."""
+    p = Path(path)
+    if design.get("hash") != design_hash(design):
+        raise InputError("design dict hash does not match its content: re-create it with make_design")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(design, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    return p
+
+
+def read_design(path: str | Path, plant: DesignModel | None = None) -> dict:
+    """Read and check ``design.json``: format, version, hash and schema (``rt.config.load_design``)
+    and, if ``plant`` is given, that it was made for these plant parameters.
+
+    Raises
+    ------
+    InputError
+        One line naming the problem.
+    """
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise InputError(f"cannot read design file {p}: {e.strerror or e}") from None
+    except json.JSONDecodeError as e:
+        raise InputError(f"design file {p} is not JSON: {e.msg} at line {e.lineno}") from None
+    try:
+        load_design(d)
+    except DesignError as e:
+        raise InputError(f"design file {p}: {e}") from None
+    if plant is not None:
+        made_for = (d.get("meta") or {}).get("plant_sha256")
+        now = plant.params.sha256
+        if made_for != now:
+            raise InputError(f"design was made for plant {made_for} but the current plant parameters "
+                             f"hash to {now}")
+    return d
+
+
+def design_for(pulse, plant: DesignModel | None = None, path: str | Path | None = None) -> dict:
+    """The design to run: read from ``path`` (checked against ``plant``) or designed now for ``pulse``."""
+    if path is not None:
+        return read_design(path, plant=plant)
+    return make_design(pulse, plant=plant)

@@ -1,0 +1,164 @@
+"""Control design: Kalman gain cross-checks, loop margins two ways, design.json round trip and errors."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from rt.config import design_hash, load_design
+from sim.design.controller import PERIOD, loop_response, margins_control, margins_sweep
+from sim.design.design_file import (
+    PAPER_K,
+    DesignSettings,
+    control_design,
+    detection_tick,
+    make_design,
+    read_design,
+    write_design,
+)
+from sim.design.observer import gain_filterpy, gain_scipy_dare
+from sim.errors import InputError
+from sim.model.plant import DesignModel
+from sim.pulses import parse_pulse
+
+warnings.filterwarnings("ignore", message=".*stability_margins.*")
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return DesignModel()
+
+
+@pytest.fixture(scope="module")
+def cd(plant):
+    return control_design(plant, DesignSettings())
+
+
+@pytest.fixture(scope="module")
+def design(plant, cd):
+    return make_design(parse_pulse("ncap56"), plant=plant)
+
+
+def _rel(a, b):
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+def test_kalman_gain_dlqe_vs_scipy_dare_vs_filterpy(cd):
+    kd, om = cd.kd, cd.om
+    m_scipy = gain_scipy_dare(kd, om.C)
+    m_fp, n_iter = gain_filterpy(kd, om.C)
+    e_scipy, e_fp = _rel(kd.M, m_scipy), _rel(kd.M, m_fp)
+    print(f"\nfilter gain M (29 x 1): |M_dlqe - M_scipy| / |M| = {e_scipy:.2e}, "
+          f"|M_dlqe - M_filterpy| / |M| = {e_fp:.2e} after {n_iter} filterpy cycles")
+    assert e_scipy <= 1e-8
+    assert e_fp <= 1e-8
+    # python-control returns the PREDICTOR gain of the lifted model: A^p M; the file holds L = A M
+    import control
+
+    q = 1e-5
+    lp, _, _ = control.dlqe(kd.Ap, np.eye(om.nx), om.C / q, kd.Qp, np.array([[kd.R / q**2]]))
+    assert _rel(np.asarray(lp) / q, kd.Ap @ kd.M) <= 1e-8
+    assert _rel(kd.L, om.A @ kd.M) <= 1e-12
+    # error dynamics at the encoder rate and at the tick (rt.config checks both)
+    assert kd.rho < 1.0
+    assert np.max(np.abs(np.linalg.eigvals((np.eye(om.nx) - kd.M @ om.C) @ om.A))) < 1.0
+
+
+def test_chosen_k_meets_margins_two_ways(cd):
+    a = margins_control(cd.om, cd.kd.M, cd.k_n_per_mps)
+    b = margins_sweep(cd.om, cd.kd.M, cd.k_n_per_mps)
+    print(f"\nK = {cd.k_n_per_mps:.4g} N/(m/s): python-control GM {a.gm_db:.3f} dB PM {a.pm_deg:.2f} deg; "
+          f"own sweep GM {b.gm_db:.3f} dB PM {b.pm_deg:.2f} deg; rho_cl {a.rho_cl:.6f} / {b.rho_cl:.6f}")
+    for m in (a, b):
+        assert m.stable and m.gm_db >= 6.0 - 1e-6 and m.pm_deg >= 40.0
+    assert abs(a.gm_db - b.gm_db) <= 0.02
+    assert (math.isinf(a.pm_deg) and math.isinf(b.pm_deg)) or abs(a.pm_deg - b.pm_deg) <= 0.1
+    assert abs(a.rho_cl - b.rho_cl) <= 1e-9
+    # the rule: K is the largest meeting both (2 % above fails)
+    assert not margins_control(cd.om, cd.kd.M, 1.02 * cd.k_n_per_mps).meets(6.0, 40.0)
+
+
+def test_paper_gain_margins_reported_consistently(cd):
+    a = margins_control(cd.om, cd.kd.M, PAPER_K)
+    b = margins_sweep(cd.om, cd.kd.M, PAPER_K)
+    print(f"\npaper K = 5e5: python-control GM {a.gm_db:.2f} dB PM {a.pm_deg:.2f} deg stable {a.stable} "
+          f"(rho {a.rho_cl:.4f}); own sweep GM {b.gm_db:.2f} dB PM {b.pm_deg:.2f} deg stable {b.stable}")
+    assert a.stable == b.stable
+    assert abs(a.rho_cl - b.rho_cl) <= 1e-9
+    assert abs(a.gm_db - b.gm_db) <= 0.05 and abs(a.pm_deg - b.pm_deg) <= 0.2
+    # on this plant the paper's gain destabilizes the loop (GM/PM of an unstable loop are not margins)
+    assert not a.stable
+
+
+def test_loop_response_matches_lifted_state_space(cd):
+    """The two margin paths agree pointwise: separate blocks vs the monolithic lifted loop."""
+    import control
+
+    from sim.design.controller import lifted_loop
+
+    phi, gam, h = lifted_loop(cd.om, cd.kd.M, cd.k_n_per_mps)
+    sys = control.ss(phi, gam, -h, np.zeros((1, 1)), PERIOD * cd.om.ts_s)
+    w = np.array([1.0, 30.0, 360.0, 3000.0])
+    ref = np.array([sys(np.exp(1j * x * PERIOD * cd.om.ts_s)) for x in w]).ravel()
+    got = loop_response(cd.om, cd.kd.M, cd.k_n_per_mps, w)
+    assert np.max(np.abs(got - ref)) <= 1e-9 * np.max(np.abs(ref))
+
+
+def test_design_json_round_trip(tmp_path, plant, design):
+    p = write_design(tmp_path / "design.json", design)
+    d = load_design(p)
+    assert d.hash == design["hash"] == design_hash(json.loads(p.read_text()))
+    assert d.nx == 29 and d.sensors.encoder_period_ticks == 2 and d.sensors.encoder_resolution_m == 1e-5
+    assert read_design(p, plant=plant)["hash"] == design["hash"]
+    meta = design["meta"]
+    assert meta["plant_sha256"] == plant.params.sha256
+    for key in ("noise", "k_rule", "margins", "paper_k_margins", "detection_tick"):
+        assert key in meta["settings"]
+    assert d.controller.k_n_per_mps == design["controller"]["k_n_per_mps"] > 0
+    assert d.reference.a_opt_mps2 == design["reference"]["a_opt_mps2"] > 0
+
+
+def test_design_file_errors(tmp_path, plant, design):
+    bad = copy.deepcopy(design)
+    bad["version"] = 2
+    bad["hash"] = design_hash(bad)
+    (tmp_path / "v.json").write_text(json.dumps(bad))
+    with pytest.raises(InputError, match="version 2 is not supported"):
+        read_design(tmp_path / "v.json")
+    tampered = copy.deepcopy(design)
+    tampered["controller"]["k_n_per_mps"] *= 2.0
+    (tmp_path / "t.json").write_text(json.dumps(tampered))
+    with pytest.raises(InputError, match="hash mismatch"):
+        read_design(tmp_path / "t.json")
+    p = write_design(tmp_path / "ok.json", design)
+    other = DesignModel(plant.params.replace(pretension_n=60.0))
+    with pytest.raises(InputError, match=r"design was made for plant [0-9a-f]{64} but the current plant "
+                                         r"parameters hash to [0-9a-f]{64}"):
+        read_design(p, plant=other)
+    with pytest.raises(InputError, match="cannot read design file"):
+        read_design(tmp_path / "missing.json")
+
+
+def test_infeasible_reference_and_te_outside_pulse(plant):
+    pulse = parse_pulse("ncap56")
+    with pytest.raises(InputError, match="infeasible: dx <= S0"):
+        make_design(pulse, plant=plant, settings=DesignSettings(s0_m=0.001))
+    with pytest.raises(InputError, match="outside the pulse"):
+        make_design(pulse, plant=plant, settings=DesignSettings(te_s=5.0))
+
+
+def test_detection_tick_is_the_core_rule(design):
+    pulse = parse_pulse("ncap56")
+    st = DesignSettings()
+    k = detection_tick(pulse, st)
+    a = np.array([pulse.accel_at(i * 1e-4) for i in range(0, k + 1, 10)])
+    assert k % 10 == 0 and a[-1] <= st.crash_detect_accel_mps2 and a[-2] <= st.crash_detect_accel_mps2
+    assert a[-3] > st.crash_detect_accel_mps2
+    assert design["meta"]["settings"]["detection_tick"] == k
+    ref = design["reference"]
+    assert ref["t0_s"] == 0.0 and ref["te_s"] == pytest.approx(pulse.te_s - k * 1e-4, abs=1e-12)
