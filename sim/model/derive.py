@@ -193,6 +193,16 @@ class _Derivation:
         v_belt = k * (elong ** 2 / 4 + (elong * root + eps ** 2 * sp.asinh(elong / eps)) / 4)
         return seg, ratios, length, elong, t_retr, v_belt
 
+    def belt_damping(self):
+        """Webbing damping (hysteresis, linearised) at the retractor, only while the belt is taut."""
+        _, _, length, elong, _, _ = self.belt()
+        seg, ratios = self.belt()[:2]
+        rbar = sum(li * ri for li, ri in zip(seg, ratios, strict=True)) / length
+        eps = self.p["slack_smoothing_m"]
+        taut = (1 + elong / sp.sqrt(elong ** 2 + eps ** 2)) / 2
+        elong_rate = (sp.Matrix([elong]).jacobian(self.q) * self.qd)[0]
+        return self.p["webbing_c_nspm"] * taut * elong_rate / rbar
+
     def potential(self):
         p = self.p
         V = sum(p[f"{b}_mass_kg"] * p["g_mps2"] * com[1] for b, com in self.coms.items())
@@ -219,6 +229,7 @@ class _Derivation:
         for b, com in self.coms.items():
             Q += -p[f"{b}_mass_kg"] * self.a_veh * com.jacobian(q)[0, :].T
         seg, ratios, _, _, t_retr, _ = self.belt()
+        t_retr = t_retr + self.belt_damping()
         for li, ri in zip(seg, ratios, strict=True):
             Q += -t_retr * ri * sp.Matrix([li]).jacobian(q).T
         Q[13] += t_retr  # the webbing pulls the spool out ...
