@@ -4,11 +4,11 @@ Criteria (built-in pulses): chest excursion <= 0.2 m; peak chest acceleration (C
 belt force within [0, 16 kN]; chest a3ms (cumulative) at least 15 % below the best passive belt
 (load limiter 2-10 kN in 0.5 kN steps, lowest a3ms with excursion <= 0.2 m, else the stiffest).
 
-Only the force range is met. With the K the margin rule allows on this plant (a few hundred
-N/(m/s), set by the ~58 Hz spool-on-webbing resonance; the paper's 5e5 is unstable here), the integral law
-F = F_ff + K * integral(a_chest - a_ref) dt acts as a weak damper on the chest velocity error:
-the belt force stays under ~1.8 kN, the chest overshoots the 0.2 m space and the plateau is missed.
-Those criteria are strict xfails (they turn red when a change makes them pass).
+The force range and the excursion are met on every built-in pulse, the peak on ncap56 and odb64, the
+a3ms reduction on odb64. The misses (peak on fw50, a3ms on ncap56 and fw50) come from the observer:
+its a_chest estimate carries the LTI model's error at crash severity (tests/test_observer.py), so
+the loop holds the *estimate* on a_ref while the true chest decelerates a little harder. They are
+strict xfails (they turn red when a change makes them pass).
 """
 
 from __future__ import annotations
@@ -32,8 +32,14 @@ from sim.sensors import Accelerometer, Encoder
 warnings.filterwarnings("ignore", message=".*stability_margins.*")
 
 BUILTIN = ("ncap56", "odb64", "fw50")
-_WEAK_K = ("K from the margin rule is a few hundred N/(m/s) on this plant (GM 6 dB at the ~58 Hz spool-on-"
-           "webbing resonance); the pure integral law cannot build the ~10 kN the reference needs")
+_BIASED = ("the observer's a_chest estimate is biased by the LTI model's error at crash severity "
+           "(tests/test_observer.py), so the loop tracks a_ref with the wrong chest acceleration")
+
+
+def _known_miss(*names):
+    """Built-in pulses with this criterion marked as a known miss (strict: a pass turns it red)."""
+    return [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=_BIASED)) if n in names else n
+            for n in BUILTIN]
 
 
 @pytest.fixture(scope="module")
@@ -106,8 +112,10 @@ def test_actuator_safe_locks_without_a_jump(plant):
     # at the lock instant the lock's spring-damper force is the force held: no jump
     assert st.rp[0] * (x_s - st.rs[0]) + st.rp[1] * v_s == pytest.approx(f_last, rel=1e-9)
     f_locked = st.step(0.03, mode, 0.0, a, a)
-    # one tick later it has grown by the spring rate times the pay-out only
-    assert abs(f_locked - f_last) <= st.rp[0] * abs(v_s) * 1e-4 * 1.5 + 50.0
+    # one tick later it has moved by the spring rate times the pay-out, plus at most the damper's
+    # share as the spool's own velocity dies out (the force does not jump to the fallback level)
+    assert abs(f_locked - f_last) <= st.rp[0] * abs(v_s) * 1e-4 * 1.5 + st.rp[1] * abs(v_s) + 50.0
+    assert abs(f_locked - f_last) < 0.5 * abs(4000.0 - 50.0)
     for k in range(300):
         act.step(st)
         f_end = st.step(0.03 + k * 1e-4, MODE_LOCKED, 0.0, a, a)
@@ -147,7 +155,9 @@ def test_encoder_loss_goes_safe_with_continuous_force(plant):
     t_timeout = 0.03 + d["safety"]["encoder_timeout_ticks"] * 1e-4
     assert tr.time_s[k_safe] == pytest.approx(t_timeout, abs=3e-4)
     assert np.max(np.abs(np.diff(tr.f_belt_n[k_safe - 20:k_safe + 1]))) < 300.0  # rate-limited before
-    assert np.max(tr.f_belt_n[k_safe + 2:]) <= d["controller"]["f_fallback_n"] + 1e-6
+    # ActuatorCmd goes out on even ticks and applies at the next one: trace row k_cmd + 2 on
+    k_cmd = k_safe + (k_safe % 2)
+    assert np.max(tr.f_belt_n[k_cmd + 2:]) <= d["controller"]["f_fallback_n"] + 1e-6
     with pytest.raises(InputError, match="unknown fault key"):
         run_closed_loop(pulse, d, plant=plant, faults={"bogus": 1})
 
@@ -192,21 +202,18 @@ def test_belt_force_within_limits(plant, name):
 
 
 @pytest.mark.parametrize("name", BUILTIN)
-@pytest.mark.xfail(strict=True, reason=_WEAK_K)
 def test_chest_excursion_within_space(plant, name):
     *_, sc, _ = _results(plant, name)
     assert sc["chest_excursion_max_m"] <= 0.2
 
 
-@pytest.mark.parametrize("name", BUILTIN)
-@pytest.mark.xfail(strict=True, reason=_WEAK_K)
+@pytest.mark.parametrize("name", _known_miss("fw50"))
 def test_peak_chest_acceleration_near_a_opt(plant, name):
     *_, sc, a_opt_g = _results(plant, name)
     assert sc["peak_chest_accel_g"] <= 1.15 * a_opt_g
 
 
-@pytest.mark.parametrize("name", BUILTIN)
-@pytest.mark.xfail(strict=True, reason=_WEAK_K)
+@pytest.mark.parametrize("name", _known_miss("ncap56", "fw50"))
 def test_a3ms_15_percent_below_best_passive(plant, name):
     _, _, _, sp, sc, _ = _results(plant, name)
     assert sc["chest_a3ms_g"] <= 0.85 * sp["chest_a3ms_g"]
