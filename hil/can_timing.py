@@ -196,6 +196,11 @@ def _priority_key(msg):
     return (msg.frame_id, 0, 0)
 
 
+def _sil_only(msg) -> bool:
+    attrs = msg.dbc.attributes if msg.dbc is not None else {}
+    return "SilOnly" in attrs and int(attrs["SilOnly"].value) == 1
+
+
 def analyse_dbc(path=None, nominal_bps=1e6, data_bps=8e6, jitter_s=0.0) -> dict:
     """Worst-case bus load and response times of every frame in a DBC.
 
@@ -203,6 +208,7 @@ def analyse_dbc(path=None, nominal_bps=1e6, data_bps=8e6, jitter_s=0.0) -> dict:
     ----------
     path : str or Path, optional
         DBC file (default ``can_dbc/activebelt.dbc``). Periods from ``GenMsgCycleTimeUs`` (us).
+        Frames with the attribute ``SilOnly`` 1 (SIL test-rig frames) are left out.
     nominal_bps, data_bps : float
         Arbitration (<= 1 Mbit/s) and CAN FD data-phase (<= 8 Mbit/s) bitrates in bit/s.
     jitter_s : float or dict name -> float
@@ -226,7 +232,8 @@ def analyse_dbc(path=None, nominal_bps=1e6, data_bps=8e6, jitter_s=0.0) -> dict:
     except Exception as exc:  # cantools raises several parse error types
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise InputError(f"DBC {path} does not load: {first}") from None
-    msgs = sorted(db.messages, key=_priority_key)
+    # SIL test-rig frames (attribute SilOnly 1, e.g. the lock-step handshake) never go on a vehicle bus
+    msgs = sorted((m for m in db.messages if not _sil_only(m)), key=_priority_key)
     if not msgs:
         raise InputError(f"DBC {path} defines no frames")
     rows = []

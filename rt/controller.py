@@ -22,6 +22,11 @@ limit counts as a limit too: integrating while the force is slew-limited would w
 ``F_ff`` is ``f_pretension_n`` with ``feedforward: "pretension"`` and 0 with ``"none"`` (the paper's
 pure integral; the command then slews from the standby force towards ``K * I`` at the rate limit).
 The integral starts at 0 at crash detection; ``F_prev`` starts at the command held then.
+
+Release: the reference ends at ``te`` (the vehicle's minimum velocity, where the chest has stopped
+relative to the vehicle). Past it the integral is frozen and the command ramps down to ``F_ff`` at
+``(f_max - f_min) / RELEASE_S`` per second (at most the rate limit): integrating ``a_chest - 0``
+through the rebound would drive the force up again and pull the occupant into the seat.
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ from __future__ import annotations
 import math
 
 from rt.config import Design
+
+RELEASE_S = 0.02  # full-range force ramp-down after the reference ends, s
 
 
 class Controller:
@@ -47,6 +54,7 @@ class Controller:
         self._f_min, self._f_max = c.f_min_n, c.f_max_n
         self._df = c.f_rate_max_n_per_s * design.ts_s  # N per tick
         self._f_ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
+        self._df_rel = min(self._df, (c.f_max_n - c.f_min_n) * design.ts_s / RELEASE_S)
         n = int(math.ceil(r.te_s / design.ts_s)) + 1
         # list, not ndarray: indexing a list returns the stored float without creating an object
         self._a_ref = [r.a_ref_mps2(i * design.ts_s) for i in range(n)]
@@ -77,6 +85,13 @@ class Controller:
         self.a_ref_mps2 = ar
         e = a_chest_mps2 - ar
         f_prev = self.f_cmd_n
+        if n >= self._n_ref:  # release after the reference (see the module docstring)
+            f = f_prev - self._df_rel
+            if f < self._f_ff:
+                f = f_prev if f_prev < self._f_ff else self._f_ff
+            self.limited = False
+            self.f_cmd_n = f
+            return f
         if not math.isfinite(e):
             self.limited = True
             return f_prev

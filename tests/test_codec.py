@@ -100,7 +100,7 @@ def test_encode_decode_match_cantools(fr, n_before):
     f = FRAMES[idx]
     c = FrameCodec()
     buf = bytearray(8)
-    vals = np.array([r * s[4] + s[5] for r, s in zip(raws, f["signals"], strict=True)])
+    vals = np.array([r * s[4] + s[5] for r, s in zip(raws, f["signals"], strict=True)], dtype=np.float64)
     for _ in range(n_before):  # advance the alive counter, exercising the 14 -> 0 wrap
         c.encode(idx, vals, buf)
     st_enc = c.encode(idx, vals, buf)

@@ -24,7 +24,11 @@ EXPECTED = {  # name: (frame ID, sender, cycle us, payload signals) -- other mod
     "ActuatorStatus": (0x040, "PLANT", 1000, ["ActuatorStatus_Mode", "f_meas_n", "ActuatorStatus_Fault"]),
     "CtrlStatus": (0x050, "CTRL", 10000,
                    ["CtrlStatus_State", "a_chest_est_mps2", "CtrlStatus_Overruns", "CtrlStatus_Faults"]),
+    # SIL test-rig frames (SilOnly 1): the lock-step handshake of hil/lockstep.py, not on a vehicle
+    "SilSyncPlant": (0x7F0, "PLANT", 100, ["SilSyncPlant_Phase", "SilSyncPlant_Tick", "SilSyncPlant_Frames"]),
+    "SilSyncCtrl": (0x7F1, "CTRL", 100, ["SilSyncCtrl_Phase", "SilSyncCtrl_Tick", "SilSyncCtrl_Frames"]),
 }
+SIL_ONLY = {"SilSyncPlant", "SilSyncCtrl"}
 
 
 def test_frames_and_nodes():
@@ -115,7 +119,13 @@ def test_generated_tables_agree_with_cantools():
 def test_schedule_ticks():
     ticks = {f["name"]: f["cycle_ticks"] for f in gen.FRAMES}
     assert ticks == {"ActuatorCmd": 2, "BeltEncoder": 2, "CrashSensor": 10, "ActuatorStatus": 10,
-                     "CtrlStatus": 100}
+                     "CtrlStatus": 100, "SilSyncPlant": 1, "SilSyncCtrl": 1}
+
+
+def test_sil_only_frames_are_marked():
+    marked = {m.name for m in DB.messages if m.dbc.attributes.get("SilOnly") and
+              m.dbc.attributes["SilOnly"].value == 1}
+    assert marked == SIL_ONLY
 
 
 # ------------------------------------------------------------------------------ generator errors

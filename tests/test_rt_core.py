@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from rt import state_machine as smm
 from rt.codec import FrameCodec
 from rt.config import DesignError, design_hash, load_design
-from rt.controller import Controller
+from rt.controller import RELEASE_S, Controller
 from rt.core import (
     ST_BAD_TICK,
     ST_ENCODER_FRESH,
@@ -346,7 +346,14 @@ def reference_controller(des, n0, a_chest, f0):
     c = des.controller
     ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
     integ, f_prev, out = 0.0, f0, []
+    n_ref = math.ceil(des.reference.te_s / TS) + 1
+    df_rel = min(c.f_rate_max_n_per_s * TS, (c.f_max_n - c.f_min_n) * TS / RELEASE_S)
     for i, a in enumerate(a_chest):
+        if n0 + i >= n_ref:  # release: integral frozen, ramp down to the feedforward level
+            f = f_prev if f_prev < ff else max(ff, f_prev - df_rel)
+            out.append((f, integ))
+            f_prev = f
+            continue
         e = a - des.reference.a_ref_mps2((n0 + i) * TS)
         cand = integ + TS * e
         f_u = ff + c.k_n_per_mps * cand
@@ -381,6 +388,23 @@ def test_controller_matches_reference(design_dict, ff):
         seen["rate"] |= abs(abs(f - prev) - 200.0) < 1e-9
         prev = f
     assert all(seen.values()), seen
+
+
+def test_controller_releases_after_the_reference(design):
+    ctrl = Controller(design)
+    ctrl.reset(200.0)
+    n_ref = math.ceil(design.reference.te_s / TS) + 1
+    for i in range(n_ref):
+        ctrl.step(i, 0.0)  # a chest decelerating far less than the reference: the force builds up
+    f_te, integ = ctrl.f_cmd_n, ctrl.integral_mps
+    assert f_te > 1000.0
+    forces = [ctrl.step(n_ref + i, 500.0) for i in range(int(0.05 / TS))]  # rebound-like error
+    assert ctrl.integral_mps == integ  # frozen
+    assert all(b <= a for a, b in zip([f_te] + forces, forces, strict=False))  # never rises again
+    ff = design.controller.f_pretension_n if design.controller.feedforward == "pretension" else 0.0
+    assert forces[-1] == pytest.approx(ff)
+    per_tick = (design.controller.f_max_n - design.controller.f_min_n) * TS / RELEASE_S
+    assert f_te - forces[0] == pytest.approx(min(per_tick, design.controller.f_rate_max_n_per_s * TS))
 
 
 def test_controller_anti_windup_leaves_saturation_at_once(design):

@@ -38,6 +38,7 @@ from string import Template
 
 import numpy as np
 
+from rt.controller import RELEASE_S
 from sim.errors import InputError
 
 GENERATOR = "sim/codegen/c_tables.py"
@@ -108,6 +109,7 @@ def _scalars(d) -> list[tuple[str, str, str]]:
     f_ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
     vals = (("TS", d.ts_s), ("K", c.k_n_per_mps), ("F_MIN", c.f_min_n), ("F_MAX", c.f_max_n),
             ("DF", c.f_rate_max_n_per_s * d.ts_s),  # same double as rt.controller's _df
+            ("DF_REL", min(c.f_rate_max_n_per_s * d.ts_s, (c.f_max_n - c.f_min_n) * d.ts_s / RELEASE_S)),
             ("F_FF", f_ff))
     return [(n, _d(v), _f(v)) for n, v in vals]
 

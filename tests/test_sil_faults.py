@@ -1,0 +1,201 @@
+"""Fault injection in the lock-step SIL (virtual bus), one test per case, runs shared per module.
+
+Every case checks: no NaN and no out-of-range force ever leaves the core (every ActuatorCmd in
+frames.log, and every command the controller recorded); SAFE is entered within the detection
+time the rt state machine states (rt/state_machine.py) where it must; recovery as documented
+(SAFE entered from ACTIVE, or with a crash detected during SAFE, is latched; the crash of this
+pulse is detected at about 4 ms, so every fault injected later is latched).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from hil import lockstep as ls
+from hil.runner import SilRun
+from hil.sil_cli import run_sil
+from rt.codec import E2E_ERROR_CRC, E2E_OK, E2E_WRONG_SEQUENCE, FrameCodec
+from sim.design.design_file import design_for, write_design
+from sim.model.plant import DesignModel
+from sim.pulses import parse_pulse
+
+# case: (spec, must enter SAFE?, largest detection time in ticks after the fault start or None)
+CASES = {
+    "nominal": ("", False, None),
+    "drop 1%": ("drop:rate=0.01", None, None),  # budget decides: reported, not asserted
+    "drop 10%": ("drop:rate=0.1", True, None),  # > e2e budget in the window: exact tick checked
+    "burst 5 ms": ("burst:start_ms=50;len_ms=5", True, 10 + 2 + 1),  # encoder timeout + cycle + 1
+    "delay 0.3 ms": ("delay:ticks=3", False, None),  # below every timeout: tolerated
+    "delay 1.5 ms": ("delay:ticks=15;start_ms=50", True, 10 + 2 + 1),  # gap > encoder timeout
+    "duplicate 20%": ("duplicate:rate=0.2", False, None),  # REPEATED: no new data, no error
+    "corrupt CRC 2%": ("corrupt_crc:rate=0.02;frame=BeltEncoder", True, None),  # exact tick checked
+    "wrong counter": ("wrong_counter:at_ms=50;frame=BeltEncoder", False, None),  # 2 errors <= budget 3
+    "stale encoder": ("stale:frame=BeltEncoder;start_ms=50", True, 10 + 1),  # timeout + 1
+    "NaN x_belt": ("value:signal=x_belt_m;value=nan;start_ms=50;len_ms=1", True, 2),  # next frame
+    "a_veh 1e9": ("value:signal=a_veh_mps2;value=1e9;start_ms=50;len_ms=1", True, 10),  # next frame
+    "NaN f_meas": ("value:signal=f_meas_n;value=nan;start_ms=50;len_ms=1", True, 10),
+    "actuator fault": ("actuator_fault:start_ms=50", True, 10),  # next ActuatorStatus
+    "commands lost": ("drop:rate=1;frame=ActuatorCmd;start_ms=50", True, 10 + 10 + 1),  # actuator
+}                                      # timeout (hil.plant_node) + its status cycle + 1
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    plant = DesignModel()
+    des = design_for(parse_pulse("ncap56"), plant=plant)
+    path = write_design(tmp_path_factory.mktemp("fault_design") / "design.json", des)
+    return plant, des, path
+
+
+@pytest.fixture(scope="module")
+def runs(setup, tmp_path_factory):
+    plant, des, path = setup
+    out = {}
+    for case, (spec, _must, _det) in CASES.items():
+        d = tmp_path_factory.mktemp("fault")
+        run = SilRun("ncap56", des, design_path=path, faults_spec=spec, seed=1)
+        trace, summary = run_sil(run, d, bus_kind="virtual", bus_text="virtual", plant_model=plant)
+        out[case] = (d, trace, summary)
+    _print_table(out)
+    return out
+
+
+def _safe_tick(summary):
+    return next((t["tick"] for t in summary["controller"]["transitions"] if t["to"] == "SAFE"), None)
+
+
+def _fault_start(spec: str) -> int:
+    from hil.faults import parse_faults
+
+    return min((f.start_tick for f in parse_faults(spec)), default=0)
+
+
+def _print_table(out):
+    print(f"\n{'case':16} {'SAFE?':6} {'detect [ticks]':14} {'recovered?':10} {'peak g':8} excursion m")
+    for case, (_d, _tr, s) in out.items():
+        t = _safe_tick(s)
+        rec = any(x["from"] == "SAFE" for x in s["controller"]["transitions"])
+        det = "-" if t is None else str(t - _fault_start(CASES[case][0]))
+        safe, recd = "yes" if t is not None else "no", "yes" if rec else "no"
+        print(f"{case:16} {safe:6} {det:14} {recd:10} {s['peak_chest_accel_g']:<8.1f} "
+              f"{s['chest_excursion_max_m']:<10.3f}")
+
+
+def _commands(d):
+    from hil.framelog import read_log
+
+    return [m for m in read_log(d / "frames.log", channel_names=dict(enumerate(ls.CHANNEL_NAMES)))
+            if m.channel == "ctrl_tx" and m.arbitration_id == 0x010]
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_fault_case(case, runs, setup):
+    _plant, des, _path = setup
+    d, trace, s = runs[case]
+    spec, must, det = CASES[case]
+    c = des["controller"]
+    # 1. nothing non-finite or out of range leaves the core: every ActuatorCmd frame in the log ...
+    codec, vals = FrameCodec(), np.zeros(4)
+    cmds = _commands(d)
+    assert len(cmds) == (s["ticks_controller"] + 1) // 2
+    for m in cmds:
+        st = codec.decode(m.arbitration_id, bytes(m.data), len(m.data), vals)
+        assert st == E2E_OK, f"{case}: the core sent a frame its own codec rejects ({st})"
+        assert c["f_min_n"] <= vals[3] <= c["f_max_n"] and vals[2] in (0, 1, 2, 3)
+    # ... and every command the core computed (before encoding)
+    f = trace.extra["f_cmd_n"]
+    assert np.all(np.isfinite(f)) and f.min() >= c["f_min_n"] and f.max() <= c["f_max_n"]
+    assert np.all(np.isfinite(trace.a_chest_mps2))
+    # 2. SAFE where it must, within the stated detection time; latched (the crash is on)
+    t_safe = _safe_tick(s)
+    if must is True:
+        assert t_safe is not None, f"{case}: never entered SAFE"
+        if det is not None:
+            assert 0 <= t_safe - _fault_start(spec) <= det, f"{case}: SAFE at tick {t_safe}"
+        assert s["controller"]["final_state"] == "SAFE", f"{case}: SAFE during a crash must latch"
+        assert not any(x["from"] == "SAFE" for x in s["controller"]["transitions"])
+    elif must is False:
+        assert t_safe is None, f"{case}: entered SAFE at tick {t_safe} ({s['controller']['faults_seen']})"
+    # the fault was really injected (and counted) where the spec says so
+    if spec:
+        kind = spec.split(":")[0]
+        if kind != "actuator_fault":
+            assert sum(s["fault_counters"][k].get(kind, 0) for k in ("plant->ctrl", "ctrl->plant")) > 0
+    assert math.isfinite(s["peak_chest_accel_g"]) and s["peak_chest_accel_g"] < 200
+
+
+def _errors(d, fid, status):
+    """Ticks of the controller's received frames ``fid`` with E2E ``status`` (a fresh codec over
+    ctrl_rx in order: the decodes of the core's own codec)."""
+    from hil.framelog import read_log
+
+    codec, vals, out = FrameCodec(), np.zeros(8), []
+    for m in read_log(d / "frames.log", channel_names=dict(enumerate(ls.CHANNEL_NAMES))):
+        if m.channel == "ctrl_rx" and m.arbitration_id == fid:
+            if codec.decode(fid, bytes(m.data), len(m.data), vals) == status:
+                out.append(round(m.timestamp * 10_000))
+    return out
+
+
+@pytest.mark.parametrize("case,status", [("corrupt CRC 2%", E2E_ERROR_CRC), ("drop 10%", None)])
+def test_e2e_budget_detection_tick_is_exact(case, status, runs, setup):
+    """rt/state_machine.py: E2E fault in 'the step that decodes the error too many' (more than
+    e2e_error_budget errors within e2e_window_ticks)."""
+    _plant, des, _ = setup
+    d, _tr, s = runs[case]
+    budget, window = des["safety"]["e2e_error_budget"], des["safety"]["e2e_window_ticks"]
+    firsts = []
+    for fid in (0x020, 0x030, 0x040):
+        if status is None:
+            ticks = sorted(_errors(d, fid, E2E_ERROR_CRC) + _errors(d, fid, E2E_WRONG_SEQUENCE))
+        else:
+            ticks = _errors(d, fid, status)
+        firsts += [ticks[i] for i in range(budget, len(ticks)) if ticks[i] - ticks[i - budget] < window]
+    t_safe = _safe_tick(s)
+    assert firsts, f"{case}: the budget was never exceeded"
+    assert t_safe <= min(firsts)  # another detector may be faster (e.g. the actuator's CMD_E2E)
+    if status is not None:
+        assert t_safe == min(firsts)
+
+
+def test_duplicates_change_nothing(runs):
+    _d0, nominal, _ = runs["nominal"]
+    _d1, dup, s = runs["duplicate 20%"]
+    assert s["frames"]["BeltEncoder"]["repeated"] > 0
+    assert np.array_equal(nominal.f_belt_n, dup.f_belt_n)
+
+
+def test_wrong_counter_costs_two_sequence_errors(runs):
+    _d, _tr, s = runs["wrong counter"]
+    assert s["frames"]["BeltEncoder"]["sequence_errors"] == 2
+    assert s["controller"]["rx_e2e_errors"] == 2
+
+
+def test_commands_lost_locks_the_actuator_on_its_own(runs):
+    _d, _tr, s = runs["commands lost"]
+    assert s["actuator_commands_rx"]["timeouts"] == 1
+    assert "ACTUATOR" in s["controller"]["faults_seen"]
+
+
+def test_fault_in_standby_recovers(setup, tmp_path):
+    """A fault in STANDBY (no crash) recovers after recovery_ticks without faults: a pulse that
+    starts 150 ms late, a 2 ms burst at 10 ms."""
+    plant, des, path = setup
+    from hil.faults import parse_faults
+
+    late = tmp_path / "late.csv"
+    p = parse_pulse("ncap56")
+    t = np.arange(0, 0.35 + 1e-9, 1e-4)
+    a = np.interp(t - 0.15, p.t_s, p.a_mps2, left=0.0, right=0.0)
+    late.write_text("time_s,accel_mps2\n" + "\n".join(f"{x:.4f},{y:.6f}" for x, y in zip(t, a, strict=True)))
+    spec = "burst:start_ms=10;len_ms=2"
+    parse_faults(spec)
+    run = SilRun(str(late), des, design_path=path, faults_spec=spec, seed=1)
+    _tr, s = run_sil(run, tmp_path / "out", bus_kind="virtual", bus_text="virtual", plant_model=plant)
+    seq = [(x["from"], x["to"]) for x in s["controller"]["transitions"]]
+    assert seq == [("STANDBY", "SAFE"), ("SAFE", "STANDBY"), ("STANDBY", "ACTIVE")], seq
+    ticks = [x["tick"] for x in s["controller"]["transitions"]]
+    assert ticks[0] <= 100 + 10 + 2 + 1  # encoder timeout after the burst start
+    recovery = des["safety"]["e2e_window_ticks"]  # the longest of the timeouts and the window here
+    assert ticks[1] - 120 >= recovery - 20 and ticks[2] > 1500
