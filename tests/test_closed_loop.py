@@ -4,8 +4,8 @@ Criteria (built-in pulses): chest excursion <= 0.2 m; peak chest acceleration (C
 belt force within [0, 16 kN]; chest a3ms (cumulative) at least 15 % below the best passive belt
 (load limiter 2-10 kN in 0.5 kN steps, lowest a3ms with excursion <= 0.2 m, else the stiffest).
 
-The force range and the excursion are met on every built-in pulse, the peak on ncap56 and odb64, the
-a3ms reduction on odb64. The misses (peak on fw50, a3ms on ncap56 and fw50) come from the observer:
+The force range and the excursion are met on every built-in pulse, the peak and the a3ms reduction
+on ncap56 and odb64. The misses (peak and a3ms on fw50) come from the observer:
 its a_chest estimate carries the LTI model's error at crash severity (tests/test_observer.py), so
 the loop holds the *estimate* on a_ref while the true chest decelerates a little harder. They are
 strict xfails (they turn red when a change makes them pass).
@@ -213,7 +213,7 @@ def test_peak_chest_acceleration_near_a_opt(plant, name):
     assert sc["peak_chest_accel_g"] <= 1.15 * a_opt_g
 
 
-@pytest.mark.parametrize("name", _known_miss("ncap56", "fw50"))
+@pytest.mark.parametrize("name", _known_miss("fw50"))
 def test_a3ms_15_percent_below_best_passive(plant, name):
     _, _, _, sp, sc, _ = _results(plant, name)
     assert sc["chest_a3ms_g"] <= 0.85 * sp["chest_a3ms_g"]

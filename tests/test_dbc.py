@@ -75,7 +75,7 @@ def test_physical_signals():
                                ("f_cmd_n", False, "N"), ("f_meas_n", False, "N"),
                                ("a_chest_est_mps2", True, "m/s^2")]:
         assert (s[name].is_signed, s[name].unit) == (signed, unit)
-    assert (s["x_belt_m"].minimum, s["x_belt_m"].maximum) == (-0.15, 0.5)
+    assert (s["x_belt_m"].minimum, s["x_belt_m"].maximum) == (-0.5, 0.5)
     assert (s["f_cmd_n"].minimum, s["f_cmd_n"].maximum, s["f_cmd_n"].scale) == (0, 20000, 0.5)
     assert s["a_veh_mps2"].scale == 0.05
     modes = dict(s["ActuatorCmd_Mode"].choices)

@@ -3,12 +3,14 @@
 Window: trace rows with 0 <= t <= te, te = time of the pulse's minimum vehicle velocity (the end of
 the reference). Noise: accelerometer 1 m/s^2 RMS (seed 1), encoder rounding to 10 um.
 
-At crash severity the estimate misses the bounds by a factor 2-5: the design model's LTI
-linearization about the pre-crash equilibrium itself is off by tens of m/s^2 (|e|_inf) against the
-nonlinear plant for the same inputs (the error grows faster than linearly with pulse severity),
-and the belt pay-out at a locked/force-held retractor does not carry enough information to correct
-it. Those cases are strict xfails (they turn red once the model
-is fixed); the same observer meets the bounds in the linear range (pulse scaled to 10 %).
+On the built-in pulses the estimate misses the bounds by a factor 1.3-2 (|e|_inf 26-37 m/s^2,
+RMSE 12-20): the design model's LTI linearization about the pre-crash equilibrium is itself off by
+11-16 m/s^2 (|e|_inf) and 40-50 mm of pay-out against the nonlinear plant for the same inputs
+(belt-path geometry and tension-dependent belt stiffness; the error grows faster than linearly
+with severity), and the measurement update spreads the pay-out mismatch into the estimate. Those
+cases are strict xfails (they turn red once the model is better); the untuned trapezoid pulse meets
+the bounds in a passive run (the half-sine sits on them, 20.0 / 10.0), and every case meets them in
+the linear range (pulse at 10 %).
 """
 
 from __future__ import annotations
@@ -61,9 +63,14 @@ def _case(plant, spec: str, run: str, scale: float = 1.0):
     return e_inf, e_rms
 
 
-@pytest.mark.parametrize("run", ["closed-loop", "passive-4kN"])
-@pytest.mark.parametrize("spec", PULSES)
-@pytest.mark.xfail(strict=True, reason=_NONLINEAR)
+# (pulse, run) pairs inside the paper's bounds today; every other pair is a strict xfail
+_WITHIN = {("trapezoid:dv_kph=56,duration_ms=100,rise_ms=20", "passive-4kN")}
+_CASES = [pytest.param(spec, run, marks=() if (spec, run) in _WITHIN
+                       else pytest.mark.xfail(strict=True, reason=_NONLINEAR))
+          for spec in PULSES for run in ("closed-loop", "passive-4kN")]
+
+
+@pytest.mark.parametrize("spec, run", _CASES)
 def test_observer_error_within_paper_bounds(plant, spec, run):
     e_inf, e_rms = _case(plant, spec, run)
     assert e_inf <= BOUND_INF and e_rms <= BOUND_RMSE

@@ -184,7 +184,7 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
                    "crash_detect_ticks": st.crash_detect_ticks,
                    "encoder_timeout_ticks": 5 * st.encoder_period_ticks,
                    "accel_timeout_ticks": 5 * st.accel_period_ticks, "actuator_timeout_ticks": 50,
-                   "e2e_error_budget": 3, "e2e_window_ticks": 1000, "x_belt_range_m": [-0.15, 0.5],
+                   "e2e_error_budget": 3, "e2e_window_ticks": 1000, "x_belt_range_m": [-0.5, 0.5],
                    "a_veh_range_mps2": [-1000.0, 1000.0]},
         "sensors": {"encoder_period_ticks": st.encoder_period_ticks,
                     "accel_period_ticks": st.accel_period_ticks,
