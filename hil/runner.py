@@ -18,10 +18,8 @@ the same way whatever the transport, so lock-step runs give identical traces ove
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-import shlex
 import subprocess
 import sys
 import time
@@ -448,9 +446,7 @@ def run_vm(run: SilRun, out: Path, *, timeout_s: float = 600.0) -> tuple[NodeRes
     if run.t_end_s is not None:
         argv += ["--t-end-s", repr(run.t_end_s)]
     try:
-        with _guest_cpu_max():
-            res = run_in_vm(argv, cwd=str(REPO), env=_guest_env(), out_dir=raw,
-                            timeout_s=timeout_s)
+        res = run_in_vm(argv, cwd=str(REPO), env=_guest_env(), out_dir=raw, timeout_s=timeout_s)
     except VmUnavailable as exc:
         raise InputError(f"--bus vm: {exc}") from None
     if res.returncode:
@@ -469,30 +465,6 @@ def _guest_env() -> dict[str, str]:
     from sim.model.clib import cache_dir
 
     return {"ACTIVEBELT_CACHE": str(cache_dir()), "OPENBLAS_CORETYPE": "Haswell"}
-
-
-@contextlib.contextmanager
-def _guest_cpu_max():
-    """Boot the guest with ``-cpu max``: QEMU's default TCG CPU (qemu64) lacks SSE4.2/POPCNT, and
-    NumPy 2 needs x86-64-v2 ("Illegal instruction" at import). ``hil.vm.run_in_vm`` has no CPU
-    option, so its QEMU look-up is pointed at a wrapper script for the duration of the call.
-    (The guest then has AVX2 like most hosts; OpenBLAS and NumPy pick AVX2 kernels there.)
-    """
-    import tempfile
-
-    from hil import vm
-
-    real = vm._qemu()
-    with tempfile.TemporaryDirectory(prefix="activebelt-qemu-") as tmp:
-        wrapper = Path(tmp) / "qemu-system-x86_64"
-        wrapper.write_text(f"#!/bin/sh\nexec {shlex.quote(real)} -cpu max \"$@\"\n")
-        wrapper.chmod(0o755)
-        saved = vm._qemu
-        vm._qemu = lambda: str(wrapper)
-        try:
-            yield
-        finally:
-            vm._qemu = saved
 
 
 def _guest_main(argv: list[str]) -> int:

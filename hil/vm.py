@@ -322,8 +322,12 @@ def run_in_vm(
     timeout_s: float = 600,
     smp: int = 2,
     mem_mb: int = 1024,
+    cpu: str = "max",
 ) -> VmResult:
     """Boot the guest, run ``argv`` in ``cwd`` inside a chroot of the host root, power off.
+
+    ``cpu`` is QEMU's ``-cpu`` model: the default TCG model (qemu64) lacks SSE4.2/POPCNT and NumPy 2
+    dies with "Illegal instruction" at import, so the guest gets ``max`` (x86-64-v3, AVX2).
 
     ``out_dir`` (created if missing) is writable inside the guest at the same path; everything
     else of the host is read-only. A writable scratch tmpfs is at /run/activebelt (TMPDIR, HOME).
@@ -349,7 +353,7 @@ def run_in_vm(
         virtfs = "local,security_model=none,multidevs=remap"
         job_opt, out_opt = (str(p).replace(",", ",,") for p in (job, out_dir))  # QEMU escapes commas
         cmd = [
-            _qemu(), "-accel", "tcg,thread=multi", "-m", str(mem_mb), "-smp", str(smp),
+            _qemu(), "-accel", "tcg,thread=multi", "-cpu", cpu, "-m", str(mem_mb), "-smp", str(smp),
             "-nographic", "-no-reboot", "-nic", "none",
             "-kernel", str(assets.kernel), "-initrd", str(assets.initrd),
             "-append", "console=ttyS0 panic=-1 quiet",
