@@ -31,8 +31,9 @@ warnings.filterwarnings("ignore", message=".*stability_margins.*")
 BOUND_INF, BOUND_RMSE = 20.0, 10.0
 PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=50,duration_ms=90",
           "trapezoid:dv_kph=56,duration_ms=100,rise_ms=20")
-_NONLINEAR = ("the LTI design model (linearized at the pre-crash equilibrium) is off by several times "
-              "the bound against the nonlinear plant at crash severity; see the module docstring")
+_NONLINEAR = ("the LTI design model (linearized at the pre-crash equilibrium) misses the nonlinear "
+              "plant's belt pay-out by 40-50 mm at crash severity, which biases the estimate up to ~2x "
+              "the bound; see the module docstring")
 
 
 @pytest.fixture(scope="module")
