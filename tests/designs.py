@@ -1,11 +1,13 @@
 """Synthetic, physically shaped designs and a closed-loop input sequence for the codegen and budget tests.
 
-The design helper is a copy of tests/test_rt_core.py's (a chain of masses: webbing, chest, spine,
-...; ZOH at 100 us; steady-state Kalman gain), so these tests do not depend on another test module.
-It stands in for the real design.json until ``sim.design.design_file.design_for`` exists.
+The design (a chain of masses: mass 0 the webbing at the retractor, the actuator pulling it in
+with F, mass 1 the chest (sternum), mass 2 the spine, then further bodies; neighbours joined by
+spring-dampers and every body by a weak one to the seat; a_veh acts as -m a_veh on each mass; ZOH
+at 100 us; steady-state Kalman gain) gives the rt, codegen and budget tests a small, fast design
+whose every number is known, independent of the real plant.
 
-``closed_loop_sequence`` stands in for a recorded SIL run (``sim.closed_loop.run_closed_loop`` is
-being written): a truth plant (the same chain, belt and chest links 15 % stiffer, so the observer
+``closed_loop_sequence`` is a synthetic closed-loop input sequence: a truth plant (the same
+chain, belt and chest links 15 % stiffer, so the observer
 has model error to correct) under a 56 km/h half-sine pulse, the encoder quantised to its
 resolution and sampled every 2 ticks, a_veh sampled every 10 ticks with noise and held, the force
 delayed as rt.core delays it, and the Python rt Observer + Controller closing the loop.

@@ -12,7 +12,7 @@ import tracemalloc
 
 import numpy as np
 import pytest
-import scipy.linalg as sla
+from designs import make_design as _chain_design
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -38,84 +38,10 @@ TS = 1e-4
 # ------------------------------------------------------------------------------------ the design
 
 
-def chain_model(n_mass: int):
-    """Continuous then ZOH-discrete model of a mass chain in the vehicle frame.
-
-    Mass 0 is the webbing at the retractor (pay-out q0, the actuator pulls it in with F), mass 1 the
-    chest (sternum), mass 2 the spine, then further bodies; neighbours are joined by spring-dampers
-    (belt, chest, ...) and every body by a weak one to the seat. a_veh acts as -m a_veh on each mass.
-    """
-    m = np.array([0.5, 8.0, 25.0] + [4.0 + 2.0 * i for i in range(n_mass - 3)])[:n_mass]
-    k_link = np.array([1.2e5, 8.0e4] + [5.0e4] * (n_mass - 3))[: n_mass - 1]
-    c_link = np.array([400.0, 1200.0] + [600.0] * (n_mass - 3))[: n_mass - 1]
-    k_seat, c_seat = 2.0e3, 150.0
-    kk = np.diag(np.full(n_mass, k_seat))
-    cc = np.diag(np.full(n_mass, c_seat))
-    for i, (k, c) in enumerate(zip(k_link, c_link, strict=True)):
-        for mat, v in ((kk, k), (cc, c)):
-            mat[i, i] += v
-            mat[i + 1, i + 1] += v
-            mat[i, i + 1] -= v
-            mat[i + 1, i] -= v
-    minv = np.diag(1.0 / m)
-    n = 2 * n_mass
-    ac = np.zeros((n, n))
-    ac[:n_mass, n_mass:] = np.eye(n_mass)
-    ac[n_mass:, :n_mass] = -minv @ kk
-    ac[n_mass:, n_mass:] = -minv @ cc
-    bc = np.zeros((n, 2))
-    bc[n_mass, 0] = -1.0 / m[0]  # F retracts the webbing
-    bc[n_mass:, 1] = -1.0  # -m a / m
-    # ZOH via the exponential of the augmented matrix
-    aug = np.zeros((n + 2, n + 2))
-    aug[:n, :n] = ac * TS
-    aug[:n, n:] = bc * TS
-    e = sla.expm(aug)
-    a, b = e[:n, :n], e[:n, n:]
-    c = np.zeros((1, n))
-    c[0, 0] = 1.0  # pay-out
-    cz = np.zeros((2, n))
-    dz = np.zeros((2, 2))
-    cz[0] = ac[n_mass + 1]  # chest: relative acceleration row ...
-    dz[0] = bc[n_mass + 1] + np.array([0.0, 1.0])  # ... + a_veh = absolute acceleration
-    j = 2 if n_mass >= 3 else 0
-    cz[1, 1], cz[1, j] = 1.0, -1.0  # deflection: sternum towards spine
-    d = np.zeros((1, 2))
-    return a, b, c, d, cz, dz
-
-
-def kalman_gain(a, b, c, q_a=1.0e4, r=1.0e-10):
-    """Filter gain M of the steady-state Kalman filter (process noise through the a_veh input)."""
-    n = a.shape[0]
-    q = q_a * np.outer(b[:, 1], b[:, 1]) + 1e-14 * np.eye(n)
-    p = sla.solve_discrete_are(a.T, c.T, q, np.array([[r]]))
-    return p @ c.T @ np.linalg.inv(c @ p @ c.T + r)
-
-
 def make_design(n_mass: int = 3, **over) -> dict:
-    a, b, c, d, cz, dz = chain_model(n_mass)
-    m = kalman_gain(a, b, c)
-    des = {
-        "format": "activebelt-design",
-        "version": 1,
-        "generator": "tests/test_rt_core.py",
-        "ts_s": TS,
-        "sizes": {"nx": a.shape[0], "nu": 2, "ny": 1, "nz": 2},
-        "model": {"A": a.tolist(), "B": b.tolist(), "C": c.tolist(), "D": d.tolist(), "Cz": cz.tolist(),
-                  "Dz": dz.tolist(), "u_eq": [200.0, 0.0], "y_eq": [0.0], "z_eq": [0.0, 0.0]},
-        "observer": {"M": m.tolist(), "L": (a @ m).tolist()},
-        "controller": {"k_n_per_mps": 5.0e5, "f_min_n": 0.0, "f_max_n": 16000.0,
-                       "f_rate_max_n_per_s": 2.0e6, "f_pretension_n": 200.0, "f_fallback_n": 4500.0,
-                       "feedforward": "pretension"},
-        "reference": {"a_opt_mps2": 250.0, "t0_s": 0.0, "t1_s": 0.02, "t2_s": 0.1, "te_s": 0.14},
-        "safety": {"crash_detect_accel_mps2": -30.0, "crash_detect_ticks": 3, "encoder_timeout_ticks": 10,
-                   "accel_timeout_ticks": 50, "actuator_timeout_ticks": 50, "e2e_error_budget": 3,
-                   "e2e_window_ticks": 1000, "x_belt_range_m": [-0.1, 0.4],
-                   "a_veh_range_mps2": [-900.0, 900.0]},
-        "sensors": {"encoder_period_ticks": 2, "accel_period_ticks": 10, "encoder_resolution_m": 1e-5,
-                    "accel_noise_mps2": 1.0},
-        "actuator": {"bandwidth_hz": 100.0, "delay_ticks": 1},
-    }
+    """The synthetic chain-of-masses design of tests/designs.py, with ``section__key=value`` overrides."""
+    des = _chain_design(n_mass)
+    des.pop("hash")
     for path, v in over.items():
         sec, key = path.split("__")
         des[sec][key] = v
