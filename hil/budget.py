@@ -38,6 +38,7 @@ from sim.errors import InputError
 PERIOD_US = 100
 TS_S = 1e-4
 MIN_STEPS = 1000
+MAX_STEPS = 10_000_000  # ~80 MB of int64 timings per measured loop
 C_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-shared", "-fPIC"]
 
 # times the generated step inside C: one clock read per step, inputs without libm
@@ -307,8 +308,8 @@ def run_budget(steps: int = 100_000, design: tuple[dict, str] | None = None,
     from hil.can_timing import analyse_dbc
     from sim.codegen.py_tables import validate
 
-    if not isinstance(steps, int) or steps < MIN_STEPS:
-        raise InputError(f"--steps {steps} must be an integer >= {MIN_STEPS}")
+    if not isinstance(steps, int) or not MIN_STEPS <= steps <= MAX_STEPS:
+        raise InputError(f"--steps {steps} must be an integer in [{MIN_STEPS}, {MAX_STEPS}]")
     d, source = design if design is not None else budget_design()
     des = validate(d)
     bus = analyse_dbc()

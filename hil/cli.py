@@ -12,15 +12,7 @@ import sys
 from pathlib import Path
 
 from sim.errors import InputError
-
-
-def _out_dir(path: str) -> Path:
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot create output folder {path}: {exc.strerror}") from None
-    return out
+from sim.files import output_folder
 
 
 def write_run(out: Path, trace, summary: dict, plant=None, title: str = "") -> None:
@@ -58,7 +50,7 @@ def cmd_simulate(args) -> int:
 
     pulse = parse_pulse(args.pulse)
     restraint = parse_restraint(args.restraint)
-    out = _out_dir(args.out)
+    out = output_folder(args.out)
     plant = DesignModel()
     if isinstance(restraint, Controlled):
         from sim.closed_loop import run_closed_loop
@@ -110,6 +102,17 @@ def cmd_profile(args) -> int:
     return 0
 
 
+def _seed(text: str) -> int:
+    """A sensor-noise seed: an integer >= 0 (numpy's SeedSequence takes no negative seeds)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v} is negative")
+    return v
+
+
 def _lazy(module: str, func: str):
     def run(args):
         import importlib
@@ -136,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--design", default=None, help="design.json for --restraint controlled (default: designed now)"
     )
-    p.add_argument("--seed", type=int, default=1, help="sensor-noise seed")
+    p.add_argument("--seed", type=_seed, default=1, help="sensor-noise seed (integer >= 0)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_simulate)
 
@@ -163,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
     p.add_argument("--design", default=None)
     p.add_argument("--faults", default="", help="fault injection spec (see hil/faults.py)")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seed", type=_seed, default=1, help="sensor-noise seed (integer >= 0)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=_lazy("hil.sil_cli", "cmd_sil"))
 

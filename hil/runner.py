@@ -322,20 +322,23 @@ def run_node_process(role: str, args) -> int:
         spec = parse_bus_spec(args.bus)
         if spec.kind in ("vm", "virtual"):
             raise InputError(f"--bus {args.bus}: a node process needs a shared bus (socketcan, pcan, ...)")
+        if role == "plant":
+            from sim.pulses import parse_pulse
+
+            pulse = parse_pulse(args.pulse)  # bad input fails here, before the bus opens
+            if args.t_end_s is not None:
+                pulse = pulse.with_duration(args.t_end_s)
         bus = open_bus(spec)
-    except (InputError, ValueError) as exc:
+    except (InputError, ValueError, OSError) as exc:
         print(f"{role} node: error: {exc}", file=sys.stderr)
         return 2
+    side = pacer = None
     try:
         port = ls.BusPort(bus)
         realtime = not args.lockstep
         if role == "plant":
             from hil.plant_node import PlantNode
-            from sim.pulses import parse_pulse
 
-            pulse = parse_pulse(args.pulse)
-            if args.t_end_s is not None:
-                pulse = pulse.with_duration(args.t_end_s)
             side = PlantSide(PlantNode(pulse, design, seed=args.seed, faults=faults), port,
                              ls.make_link(faults, "plant->ctrl", args.seed))
             n = side.node.n_ticks
@@ -363,7 +366,8 @@ def run_node_process(role: str, args) -> int:
         print(f"{role} node: lock-step error: {exc}", file=sys.stderr)
         return 3
     except KeyboardInterrupt:
-        side.result(pacer).save(out / f"{role}.npz")
+        if side is not None:
+            side.result(pacer).save(out / f"{role}.npz")
     except can.CanError as exc:
         print(f"{role} node: bus error: {exc}", file=sys.stderr)
         return 4

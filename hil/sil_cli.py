@@ -186,8 +186,8 @@ def run_sil(run: SilRun, out: Path, *, bus_kind: str, bus_text: str, plant_model
 def cmd_sil(args) -> int:
     """The ``activebelt sil`` subcommand (arguments in ``hil.cli.build_parser``)."""
     from hil.bus import parse_bus_spec
-    from hil.cli import _out_dir
     from sim.design.design_file import design_for, write_design
+    from sim.files import output_folder
     from sim.model.plant import DesignModel
     from sim.pulses import parse_pulse
 
@@ -199,7 +199,7 @@ def cmd_sil(args) -> int:
     from hil.faults import parse_faults
 
     parse_faults(args.faults)  # bad specs fail before the (slow) design
-    out = _out_dir(args.out)
+    out = output_folder(args.out)
     pulse = parse_pulse(args.pulse)
     plant_model = DesignModel()
     design = design_for(pulse, plant=plant_model, path=args.design)

@@ -85,6 +85,9 @@ class Controller:
         self.a_ref_mps2 = ar
         e = a_chest_mps2 - ar
         f_prev = self.f_cmd_n
+        if n < 0:  # before the trigger tick (an explicit trigger may name a later tick): hold
+            self.limited = False
+            return f_prev
         if n >= self._n_ref:  # release after the reference (see the module docstring)
             f = f_prev - self._df_rel
             if f < self._f_ff:

@@ -97,6 +97,7 @@ class FrameBatch:
         self.lengths = np.zeros(capacity, dtype=np.int64)
         self.data = np.zeros((capacity, FRAME_BYTES), dtype=np.uint8)
         self.rows = tuple(self.data[i] for i in range(capacity))  # views made once
+        self.views = tuple(memoryview(r) for r in self.rows)  # byte views for the codec, made once
         self.dropped = 0
         self.rejected = 0
 
@@ -226,8 +227,10 @@ class Core:
         # one decode buffer for all rx frames (the codec caches a view of the buffer it was given
         # last; values of one frame are read before the next frame is decoded)
         self._v_rx = np.zeros(max(self._nsig[n] for n in _RX_SIGNALS), dtype=np.float64)
-        self._v_cmd = np.zeros(self._nsig["ActuatorCmd"], dtype=np.float64)
-        self._v_stat = np.zeros(self._nsig["CtrlStatus"], dtype=np.float64)
+        # one buffer for both transmitted frames: the codec caches a view of the last values array
+        # it was given, so alternating two arrays would make it build a new view per encode
+        self._v_cmd = np.zeros(max(self._nsig["ActuatorCmd"], self._nsig["CtrlStatus"]), dtype=np.float64)
+        self._v_stat = self._v_cmd
         self._cyc_cmd = self._cycle("ActuatorCmd")
         self._cyc_status = self._cycle("CtrlStatus")
         # per tx frame: (codec index, encode buffer, numpy view of it, CAN id, length)
@@ -249,7 +252,9 @@ class Core:
         self._f_pre, self._f_fb = c.f_pretension_n, c.f_fallback_n
         self._x_lo, self._x_hi = s.x_belt_range_m
         self._a_lo, self._a_hi = s.a_veh_range_mps2
-        self._fm_lo, self._fm_hi = -c.f_max_n, 2.0 * c.f_max_n
+        # a belt cannot push, and the actuator cannot exceed its maximum by more than a sensor's
+        # overshoot: readings outside [0, 1.25 f_max] are implausible (RANGE fault)
+        self._fm_lo, self._fm_hi = 0.0, 1.25 * c.f_max_n
         self._nd = 1 + d.actuator.delay_ticks
         self._f_hist = [0.0] * self._nd  # force held at the actuator input, per step, ring
         self._flatten()
@@ -364,7 +369,7 @@ class Core:
             n = 0 if type(n) is not int or n < 0 else rx.capacity
         decode = self._decode
         stream_of = self._stream_of.get
-        ids, lens, rows = rx.ids, rx.lengths, rx.rows
+        ids, lens, rows = rx.ids, rx.lengths, rx.views
         vals = self._v_rx
         for j in range(n):
             fid = ids.item(j)

@@ -102,8 +102,8 @@ def cfc_gain(freq_hz, dt_s: float, cfc: float) -> np.ndarray:
     """Magnitude response of :func:`cfc_filter` (forward + backward pass): ``|H(e^jw)|^2``.
 
     ``H`` is the bilinear-transformed 2-pole Butterworth of one pass, ``w = 2 pi f dt``.
-    Equal to ``1 / (1 + (tan(pi f dt) / tan(pi 2.0775 CFC dt))^4)``: about -0.23 dB at CFC and -3 dB
-    at 5/3 CFC (J211's F_H).
+    Equal to ``1 / (1 + (tan(pi f dt) / tan(pi 2.0775 CFC dt))^4)``: about -0.45 dB at CFC and -3 dB
+    at 5/3 CFC (J211's F_H), as 20 log10 of this amplitude ratio.
     """
     f = np.asarray(freq_hz, dtype=np.float64)
     if not np.all(np.isfinite(f)):

@@ -2,8 +2,8 @@
 
 The generated C is compiled with the real gcc at ``-std=c99 -Wall -Wextra -Werror -pedantic -O2``
 (cantools' codec included: it needs no -Wno-... with gcc 12), loaded with ctypes and driven by a
-closed-loop input sequence of 2000 ticks (tests/designs.py: a synthetic stand-in for a recorded SIL
-run until sim.closed_loop exists) on a 6-state and on a 28-state synthetic design.
+closed-loop input sequence of 2000 ticks (tests/designs.py: a synthetic closed loop with model error)
+on a 6-state and on a 28-state synthetic design.
 """
 
 from __future__ import annotations
@@ -359,7 +359,6 @@ def test_python_table_module_loads_into_the_core(tmp_path):
 
 
 def test_bad_design_is_a_one_line_input_error(tmp_path):
-    from hil.cli import main
 
     bad = make_design(3)
     bad["controller"]["k_n_per_mps"] = -1.0
@@ -369,7 +368,6 @@ def test_bad_design_is_a_one_line_input_error(tmp_path):
                               str(tmp_path / "o")], capture_output=True, text=True, cwd=REPO)
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
         assert res.stderr.startswith("activebelt: error: ")
-    assert callable(main)
 
 
 def test_cli_writes_all_files(tmp_path):

@@ -41,9 +41,6 @@ def plant():
     return DesignModel()
 
 
-_TABLE: list[str] = []
-
-
 def _case(plant, spec: str, run: str, scale: float = 1.0):
     pulse = parse_pulse(spec)
     if scale != 1.0:
@@ -59,7 +56,6 @@ def _case(plant, spec: str, run: str, scale: float = 1.0):
     e_inf, e_rms = estimation_error(tr.a_chest_mps2, est, tr.time_s, pulse.te_s)
     line = (f"{pulse.name:45s} {run:12s} te {pulse.te_s * 1e3:6.1f} ms  |e|inf {e_inf:7.1f}  "
             f"RMSE {e_rms:6.1f} m/s^2")
-    _TABLE.append(line)
     print("\n" + line)
     return e_inf, e_rms
 
@@ -85,8 +81,3 @@ def test_observer_error_within_bounds_in_the_linear_range(plant, spec, run):
     # and well inside: a regression in the gains or the timeline shows up here first
     assert e_inf <= 5.0 and e_rms <= 2.0
 
-
-def test_print_table():
-    print("\nobserver error table (this session):")
-    for line in _TABLE:
-        print("  " + line)

@@ -316,6 +316,14 @@ def test_controller_matches_reference(design_dict, ff):
     assert all(seen.values()), seen
 
 
+def test_controller_holds_before_the_trigger_tick(design):
+    ctrl = Controller(design)
+    ctrl.reset(300.0)
+    assert [ctrl.step(n, -1000.0) for n in (-5, -1)] == [300.0, 300.0]
+    assert ctrl.integral_mps == 0.0
+    assert ctrl.step(0, -1000.0) != 300.0  # from the trigger on it controls
+
+
 def test_controller_releases_after_the_reference(design):
     ctrl = Controller(design)
     ctrl.reset(200.0)
@@ -675,27 +683,43 @@ def test_step_does_not_allocate(design):
     r.core.activate(0)
     r.core.trigger(0)
     r.a_veh = -300.0
-    # pre-build the frames so only the core runs inside the measurement
     r.step(200)
+    # pre-encode the sensor frames of ticks 200..1199 on the DBC schedule (valid CRCs and counters)
     frames = []
     for k in range(200, 1200):
-        batch = []
+        r.x_belt = 0.01 + 1e-6 * k
         if k % 2 == 0:
-            r.frame("BeltEncoder", {"x_belt_m": 0.01})
-            batch.append(r.rx.frame(0))
-            r.rx.clear()
-        frames.append(batch)
+            r.frame("BeltEncoder", {"x_belt_m": r.x_belt})
+        if k % 10 == 0:
+            r.frame("CrashSensor", {"a_veh_mps2": r.a_veh})
+        if k % 10 == 5:
+            r.frame("ActuatorStatus", {"f_meas_n": 500.0, "ActuatorStatus_Mode": 2})
+        frames.append([r.rx.frame(i) for i in range(r.rx.count)])
+        r.rx.clear()
     rx, tx, core = r.rx, r.tx, r.core
-    for k in range(200, 260):  # warm up caches (memoryviews, small-int pools)
+    for k in range(200, 400):  # warm up (first decodes of each frame, small-int and float pools)
+        for fid, data in frames[k - 200]:
+            rx.push(fid, data, len(data))
         core.step(k, rx, tx)
+    worst = 0
     tracemalloc.start()
     before = tracemalloc.get_traced_memory()[0]
-    for k in range(1260, 2260):
+    for k in range(400, 1200):
+        for fid, data in frames[k - 200]:
+            rx.push(fid, data, len(data))  # glue code, outside the measured step
+        cur = tracemalloc.get_traced_memory()[0]
+        tracemalloc.reset_peak()
         core.step(k, rx, tx)
+        worst = max(worst, tracemalloc.get_traced_memory()[1] - cur)  # transient allocations too
     after = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
-    assert after - before < 1024, after - before
-    assert core.state in (smm.ACTIVE, smm.SAFE)
+    assert core.state == smm.ACTIVE and core.faults_active == 0
+    assert core.x_belt_m == pytest.approx(0.01 + 1e-6 * 1198, abs=1e-5)  # the receive path really ran
+    assert after - before < 1024, after - before  # no growth over 800 steps
+    # CPython's codec arithmetic creates short-lived int and float objects (~200-500 bytes a step
+    # with one decode and one encode); any array temporary (a 29-vector alone is 344 bytes) or
+    # buffer would push the per-step peak past this bound
+    assert worst < 600, worst
 
 
 _frame_ids = st.one_of(st.sampled_from([0x10, 0x20, 0x30, 0x40, 0x50]), st.integers(-(2**40), 2**40))

@@ -119,13 +119,8 @@ def test_lockstep_reproduces_the_in_process_closed_loop(spec, designs, plant, mo
     print(f"{spec}: lock-step SIL vs in-process a_chest RMSE {rmse:.3g} m/s^2 (max "
           f"{np.abs(sil.a_chest_mps2 - ref.a_chest_mps2).max():.3g}), transitions equal: {same}, "
           f"clamped encodes {p_res.info['clamped_encodes']}")
-    if rmse > RMSE_BOUND_MPS2 or not same:
-        rq = _rmse(refq.a_chest_mps2, ref.a_chest_mps2)
-        if rq > RMSE_BOUND_MPS2:
-            pytest.xfail(f"{spec}: the design amplifies CAN's rounding: the in-process loop alone moves by "
-                         f"RMSE {rq:.3g} m/s^2 when its command is rounded to 0.5 N and its sensors to their "
-                         f"LSB (clamped encodes {p_res.info['clamped_encodes']}); the SIL equals that loop")
     assert same
+    assert not any(p_res.info["clamped_encodes"].values())  # no signal left its DBC range
     assert rmse <= RMSE_BOUND_MPS2
     assert len(_transitions(ref.extra["state"])) >= 1  # the crash is detected: the loop is closed
 

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from sim.design.design_file import make_design, write_design
+from sim.files import output_folder
 from sim.pulses import parse_pulse
 
 
@@ -15,8 +14,9 @@ def _fmt(v, spec: str) -> str:
 def cmd_design(args) -> int:
     """Write ``args.out``/design.json for ``args.pulse`` and print a one-line summary."""
     pulse = parse_pulse(args.pulse)
+    out = output_folder(args.out)  # before the (slow) design
     d = make_design(pulse)
-    path = write_design(Path(args.out) / "design.json", d)
+    path = write_design(out / "design.json", d)
     st = d["meta"]["settings"]
     mg = st["margins"]
     print(f"{path}: K = {d['controller']['k_n_per_mps']:.4g} N/(m/s), GM = {_fmt(mg['gm_db'], '.2f')} dB, "

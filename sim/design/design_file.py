@@ -237,8 +237,11 @@ def write_design(path: str | Path, design: dict) -> Path:
     p = Path(path)
     if design.get("hash") != design_hash(design):
         raise InputError("design dict hash does not match its content: re-create it with make_design")
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(design, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(design, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot write design file {p}: {exc.strerror or exc}") from None
     return p
 
 
