@@ -34,14 +34,14 @@ from rt.codec import E2E_OK, E2E_OK_SOME_LOST, E2E_REPEATED, ENC_OK, FrameCodec
 from rt.config import Design, load_design
 from sim.actuator import SAFE, STANDBY, Actuator
 from sim.model.plant import IDX, DesignModel, Stepper
-from sim.sensors import Accelerometer, Encoder
+from sim.sensors import FRAME_CYCLE_TICKS, Accelerometer, Encoder
 
 #: [E] the actuator locks (SAFE) when no valid ActuatorCmd came for this long: 5 command periods (1 ms)
 CMD_TIMEOUT_TICKS = 10
 ACT_FAULT_INJECTED = 1  # ActuatorStatus_Fault OVERCURRENT: what an injected actuator_fault raises
 ACT_FAULT_CMD_TIMEOUT = 16
 ACT_FAULT_CMD_E2E = 32
-STATUS_CYCLE_TICKS = 10  # ActuatorStatus (rt/_generated/frames.py)
+STATUS_CYCLE_TICKS = FRAME_CYCLE_TICKS["ActuatorStatus"]
 _FRAME_BY_NAME = {f["name"]: f for f in FRAMES}
 
 
@@ -123,7 +123,7 @@ class PlantNode:
         self.codec = FrameCodec()
         cd = self.codec
         self._i_cmd, self._i_enc, self._i_acc, self._i_st = (
-            cd.index_of(fid) for fid in (0x010, 0x020, 0x030, 0x040))
+            cd.names.index(n) for n in ("ActuatorCmd", "BeltEncoder", "CrashSensor", "ActuatorStatus"))
         self._id_cmd = cd.frame_id(self._i_cmd)
         self._v_rx = np.zeros(8)
         self._v = {i: np.zeros(cd.n_signals(i)) for i in (self._i_enc, self._i_acc, self._i_st)}

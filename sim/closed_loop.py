@@ -42,11 +42,11 @@ from sim.actuator import Actuator
 from sim.errors import InputError
 from sim.model.plant import IDX, DesignModel, Stepper
 from sim.pulses import Pulse
-from sim.sensors import Accelerometer, Encoder
+from sim.sensors import FRAME_CYCLE_TICKS, Accelerometer, Encoder
 from sim.simulate import make_trace
 from sim.trace import Trace
 
-CMD_CYCLE_TICKS = 2  # ActuatorCmd cycle (rt/_generated/frames.py)
+CMD_CYCLE_TICKS = FRAME_CYCLE_TICKS["ActuatorCmd"]
 #: load-limiter levels searched for the best passive belt: 2-10 kN in 0.5 kN steps
 PASSIVE_LEVELS_N = tuple(2000.0 + 500.0 * i for i in range(17))
 _FAULT_KEYS = {"fault_at_s", "fault_bits", "encoder_lost_from_s"}

@@ -19,11 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rt._generated.frames import FRAMES
 from sim.errors import InputError
 
 ENCODER_RESOLUTION_M = 1e-5  # DBC x_belt_m LSB
-ENCODER_PERIOD_TICKS = 2  # DBC BeltEncoder cycle_ticks
-ACCEL_PERIOD_TICKS = 10  # DBC CrashSensor cycle_ticks
+# the DBC is the one definition of the schedule (read through the generated frame tables)
+FRAME_CYCLE_TICKS = {f["name"]: f["cycle_ticks"] for f in FRAMES}
+ENCODER_PERIOD_TICKS = FRAME_CYCLE_TICKS["BeltEncoder"]
+ACCEL_PERIOD_TICKS = FRAME_CYCLE_TICKS["CrashSensor"]
 ACCEL_LSB_MPS2 = 0.05  # DBC a_veh_mps2 LSB
 ACCEL_RANGE_MPS2 = (-1000.0, 1000.0)  # DBC a_veh_mps2 range
 #: [E] crash accelerometer noise, 1 m/s^2 RMS (about 0.1 g: a +-100 g MEMS sensor with its
