@@ -9,7 +9,9 @@ on a 6-state and on a 28-state synthetic design.
 from __future__ import annotations
 
 import ctypes
+import datetime
 import importlib.util
+import re
 import shutil
 import subprocess
 import sys
@@ -330,7 +332,12 @@ def test_regeneration_gives_identical_bytes(tmp_path):
     shuffled = {k: dd[k] for k in reversed(list(dd))}
     assert py_tables.render(shuffled, "tests/designs.py") == (tmp_path / "a" / "design_tables.py").read_text()
     text = "".join(p.read_text() for p in a)
-    assert dd["hash"] in text and "2026" not in text and "cantools version" in text
+    assert dd["hash"] in text and "cantools version" in text
+    # no date of any form: ISO dates, day/month/year, month names, the current year
+    assert not re.search(r"\b(19|20)\d\d[-/.](0?[1-9]|1[0-2])[-/.]\d\d?\b", text)
+    assert not re.search(r"\b\d\d?[-/.](0?[1-9]|1[0-2])[-/.](19|20)\d\d\b", text)
+    assert not re.search(r"\b(Jan|Feb|Mar|Apr|May|Jun|Jul|Aug|Sep|Oct|Nov|Dec)[a-z]* +\d", text)
+    assert str(datetime.date.today().year) not in text
 
 
 def _load_module(path: Path):
