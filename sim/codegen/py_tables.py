@@ -17,6 +17,7 @@ import json
 import sys
 from pathlib import Path
 
+from sim.codegen import write_or_check
 from sim.errors import InputError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -193,13 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if args.check:
-        ok = args.out.exists() and args.out.read_bytes() == data
-        print(f"{args.out}: {'up to date' if ok else 'STALE'}")
-        return 0 if ok else 1
-    args.out.write_bytes(data)
-    print(f"wrote {args.out}")
-    return 0
+    return write_or_check(args.out, data, args.check)
 
 
 if __name__ == "__main__":
