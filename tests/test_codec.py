@@ -9,6 +9,7 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
+from crc_reference import crc8_bitwise
 from crccheck.crc import Crc8SaeJ1850
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -35,16 +36,6 @@ from rt.e2e import TABLE, crc8_sae_j1850, frame_crc
 ROOT = Path(__file__).resolve().parents[1]
 DB = cantools.database.load_file(str(ROOT / "can_dbc" / "activebelt.dbc"), strict=True, sort_signals=None)
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-
-
-def crc8_bitwise(data: bytes) -> int:
-    """Bit-at-a-time reference: poly 0x1D, init 0xFF, xorout 0xFF, MSB first."""
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 # ------------------------------------------------------------------------------------ CRC

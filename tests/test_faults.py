@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from crc_reference import crc8_bitwise as crc8
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -23,16 +24,6 @@ DIRECTIONS = {
     "ctrl->plant": ["ActuatorCmd", "CtrlStatus"],
 }
 BE = FRAME_IDS["BeltEncoder"]
-
-
-def crc8(data: bytes) -> int:
-    """Reference CRC-8 SAE-J1850, bitwise: poly 0x1D, init 0xFF, xorout 0xFF, not reflected."""
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 def e2e_crc(fid: int, data: bytes) -> int:
