@@ -58,6 +58,7 @@ ST_TX_FULL = 1 << 7         # a due frame did not fit into tx
 ST_TX_ENCODE = 1 << 8       # the codec refused to encode a due frame
 ST_OVERRUN = 1 << 9         # this step took longer than the budget
 ST_TICK_SLIP = 1 << 10      # tick advanced by more than one since the previous step
+MAX_CATCHUP_TICKS = 10      # missed ticks the observer predicts across; more is FAULT_CLOCK (SAFE)
 ST_BAD_TICK = 1 << 11       # tick not after the previous one: CLOCK fault, only SAFE sent
 ST_LIMITED = 1 << 12        # controller output cut by saturation or rate limit
 ST_TRIGGERED = 1 << 13      # entered ACTIVE in this step
@@ -190,8 +191,10 @@ class Core:
     command guard, encode the frames due at this tick (``tick % cycle_ticks == 0``) into tx (cleared
     first), timing. In SAFE the observer assumes the fallback force (the limiter level): the
     estimate is then indicative only. A non-increasing tick raises the CLOCK fault, drops the rx
-    frames and sends only a SAFE ActuatorCmd.
-    A fault found in a step is reacted to in that step's command.
+    frames and sends only a SAFE ActuatorCmd. A tick that skips up to ``MAX_CATCHUP_TICKS`` ticks
+    makes the observer predict across the missed ones first (bounded work); a longer gap raises
+    the CLOCK fault. A fault found in a step is reacted to in that step's command state; the
+    ActuatorCmd carrying it goes out at the next tick the schedule sends one (within 200 us).
     """
 
     def __init__(self, budget_ns: int = BUDGET_NS, timing_samples: int = 1 << 16) -> None:
@@ -354,13 +357,22 @@ class Core:
         last = self._last_tick
         if last is not None and not tick > last:
             return self._bad_tick(rx, tx, t_start)
+        events = 0
         if last is not None and tick - last > 1:
             status |= ST_TICK_SLIP
             self.tick_slips += 1
+            missed = tick - last - 1
+            if missed > MAX_CATCHUP_TICKS:
+                events |= FAULT_CLOCK  # the estimate cannot be trusted after that long a gap
+            elif sm.state != INIT:
+                # predict across the ticks that were not stepped, so the estimate stays on time
+                f_in = self._f_hist[self._hist_i]
+                for _ in range(missed):
+                    if not self._obs.step(False, 0.0, f_in, self._a_veh):
+                        events |= FAULT_ESTIMATE
         self._last_tick = tick
 
         # ---- receive: decode, E2E and plausibility ------------------------------------------
-        events = 0
         fresh = False
         y = 0.0
         n = rx.count

@@ -36,10 +36,11 @@ detection delay counted from the cause::
     SENSOR          64   a sensor frame reports status != 0 (the step that decodes it)
     ACTUATOR        128  the last valid ActuatorStatus has a non-zero fault flag (from that step on)
     RANGE           256  x_belt_m / a_veh_mps2 NaN or outside the design ranges, f_meas_n NaN or
-                         outside [-f_max_n, 2 f_max_n] (the step that decodes it)
+                         outside [0, 1.25 f_max_n] (the step that decodes it)
     OVERRUN         512  a step took longer than the budget: reported only, no SAFE (see below)
     ESTIMATE        1024 non-finite observer estimate (at most one tick after it arises)
-    CLOCK           2048 step tick not after the previous one (that step)
+    CLOCK           2048 step tick not after the previous one, or more than MAX_CATCHUP_TICKS (10)
+                         ticks skipped (that step)
     COMMAND         4096 the final command guard caught a non-finite or out-of-range force (that step)
 
 OVERRUN does not lead to SAFE: in this prototype the core runs on a desktop OS in CPython, where a

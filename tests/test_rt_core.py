@@ -21,9 +21,11 @@ from rt.codec import FrameCodec
 from rt.config import DesignError, design_hash, load_design
 from rt.controller import RELEASE_S, Controller
 from rt.core import (
+    MAX_CATCHUP_TICKS,
     ST_BAD_TICK,
     ST_ENCODER_FRESH,
     ST_NOT_CONFIGURED,
+    ST_TICK_SLIP,
     ST_TRIGGERED,
     Core,
     RxBatch,
@@ -772,6 +774,36 @@ def test_step_timer_ring_and_summary():
     s = summarize(t.samples())
     assert s["median_ns"] == 45.0 and s["max_ns"] == 60 and s["n"] == 4
     assert summarize(np.array([], dtype=np.int64))["n"] == 0
+
+
+def test_a_short_tick_slip_is_predicted_across(design):
+    r, ref = Rig(design), Rig(design)
+    for rg in (r, ref):
+        rg.core.activate(0)
+        rg.x_belt = 0.002  # STANDBY with a moving belt: the held force is the same in both
+        rg.step(41)
+    # ref steps every tick (no sensor frames on 41..43); r skips ticks 41..43
+    for rg in (r, ref):
+        rg.send = {k: False for k in rg.send}
+    ref.step(3)
+    r.tick += 3
+    for rg in (r, ref):
+        rg.send = {k: True for k in rg.send}
+    st = r.step()
+    ref.step()
+    assert st & ST_TICK_SLIP and r.core.tick_slips == 1
+    np.testing.assert_allclose(r.core.x_hat, ref.core.x_hat, rtol=0, atol=1e-12)
+    assert r.core.state == ref.core.state == smm.STANDBY
+    assert np.max(np.abs(r.core.x_hat)) > 1e-4  # the states really moved
+
+
+def test_a_long_tick_gap_is_a_clock_fault(design):
+    r = Rig(design)
+    r.core.activate(0)
+    r.step(20)
+    r.tick += MAX_CATCHUP_TICKS + 1
+    r.step()
+    assert r.core.state == smm.SAFE and r.core.faults & smm.FAULT_CLOCK
 
 
 def test_step_time_is_well_inside_the_tick():
