@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from sim.codegen import write_or_check
+from sim.design.json_file import read_design_file
 from sim.errors import InputError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -59,20 +60,6 @@ def _json_default(o):
     if hasattr(o, "tolist"):  # numpy arrays and scalars
         return o.tolist()
     raise TypeError(f"{type(o).__name__} is not JSON serializable")
-
-
-def read_design_file(path) -> dict:
-    """The JSON object of a design file (not yet validated)."""
-    p = Path(path)
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"cannot read design file {p}: {exc.strerror or exc}") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"design file {p} is not JSON: {exc.msg} at line {exc.lineno}") from None
-    if not isinstance(d, dict):
-        raise InputError(f"design file {p} does not hold a JSON object")
-    return d
 
 
 def source_name(path) -> str:

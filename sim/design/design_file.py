@@ -30,6 +30,7 @@ import numpy as np
 from rt.config import DesignError, design_hash, load_design
 from sim.actuator import BANDWIDTH_HZ, F_MAX_N, F_RATE_MAX_N_PER_S
 from sim.design.controller import choose_gain, margins_control, margins_sweep
+from sim.design.json_file import read_design_file
 from sim.design.observer import NoiseModel, kalman_gains, observer_model
 from sim.errors import InputError
 from sim.linear import linearize
@@ -255,12 +256,7 @@ def read_design(path: str | Path, plant: DesignModel | None = None) -> dict:
         One line naming the problem.
     """
     p = Path(path)
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise InputError(f"cannot read design file {p}: {e.strerror or e}") from None
-    except json.JSONDecodeError as e:
-        raise InputError(f"design file {p} is not JSON: {e.msg} at line {e.lineno}") from None
+    d = read_design_file(p)
     try:
         load_design(d)
     except DesignError as e:
