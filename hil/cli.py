@@ -59,7 +59,9 @@ def cmd_simulate(args) -> int:
         if args.model != "nonlinear":
             raise InputError("--restraint controlled runs on the nonlinear plant only")
         design = design_for(pulse, plant=plant, path=args.design)
-        trace = run_closed_loop(pulse, design, plant=plant, seed=args.seed)
+        trace = run_closed_loop(pulse, design, plant=plant, seed=args.seed, feedback=args.feedback)
+    elif args.feedback != "estimate":
+        raise InputError("--feedback applies to --restraint controlled only")
     else:
         trace = simulate(pulse, restraint, model=args.model, plant=plant)
     summary = run_summary(trace, pulse)
@@ -102,6 +104,38 @@ def cmd_profile(args) -> int:
     return 0
 
 
+def cmd_bound(args) -> int:
+    """Best belt-force history on the design model (sim.force_bound): force.csv, summary, plot."""
+    import numpy as np
+
+    from sim.closed_loop import best_passive_belt
+    from sim.force_bound import check_options, force_bound
+    from sim.model.plant import DesignModel
+    from sim.profile import profile_from_pulse
+    from sim.pulses import parse_pulse
+
+    pulse = parse_pulse(args.pulse)
+    check_options(pulse, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals)
+    a_opt_g = profile_from_pulse(pulse, s0_m=args.s0).a_opt_mps2 / 9.80665
+    out = output_folder(args.out)
+    plant = DesignModel()
+    ll, tr_p, sp = best_passive_belt(pulse, plant, s0_m=args.s0)
+    b = force_bound(pulse, plant=plant, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
+                    warm_start=(tr_p.time_s, tr_p.f_belt_n))
+    np.savetxt(out / "force.csv", np.column_stack([b.time_s, b.f_belt_n]), delimiter=",",
+               header="time_s,f_belt_n", comments="", fmt="%.9g")
+    summary = run_summary(b.trace, pulse)
+    summary.update({"objective_g": b.objective_g, "warm_objective_g": b.warm_objective_g,
+                    "n_eval": b.n_eval, "knot_s": args.knot_s, "s0_m": args.s0,
+                    "best_passive_load_limit_n": ll, "best_passive_a3ms_g": sp["chest_a3ms_g"],
+                    "a_opt_g": a_opt_g})
+    write_run(out, b.trace, summary, plant=plant, title=f"force bound, {pulse.name}")
+    keys = ("chest_a3ms_g", "peak_chest_accel_g", "chest_excursion_max_m", "chest_deflection_max_mm",
+            "best_passive_a3ms_g", "a_opt_g", "n_eval")
+    print(json.dumps({k: summary[k] for k in keys}))
+    return 0
+
+
 def _seed(text: str) -> int:
     """A sensor-noise seed: an integer >= 0 (numpy's SeedSequence takes no negative seeds)."""
     try:
@@ -140,6 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--design", default=None, help="design.json for --restraint controlled (default: designed now)"
     )
     p.add_argument("--seed", type=_seed, default=1, help="sensor-noise seed (integer >= 0)")
+    p.add_argument("--feedback", default="estimate", choices=("estimate", "true"),
+                   help="controlled: integrate the observer's estimate (firmware) or the plant's true "
+                        "chest acceleration (diagnosis)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_simulate)
 
@@ -153,9 +190,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_profile)
 
+    p = sub.add_parser("bound", help="lowest chest deceleration any belt force achieves (optimal control)")
+    p.add_argument("--pulse", required=True)
+    p.add_argument("--s0", type=float, default=0.2, help="forward space S0 for the chest excursion, m")
+    p.add_argument("--knot-s", type=float, default=0.004, help="knot spacing of the force history, s")
+    p.add_argument("--max-evals", type=int, default=3000, help="crash runs the search may use (~35 ms each)")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_bound)
+
     p = sub.add_parser("design", help="observer and controller design -> design.json")
     p.add_argument("--pulse", default="ncap56", help="pulse whose reference profile the design carries")
     p.add_argument("--out", required=True)
+    p.add_argument("--payout-bias-m", type=float, default=0.0,
+                   help="observer pay-out bias state: random-walk step std per tick, m (0: none; "
+                        "1e-3 for estimation-only use, see sim/design/observer.py)")
     p.set_defaults(func=_lazy("sim.design.cli", "cmd_design"))
 
     p = sub.add_parser("sil", help="software-in-the-loop crash run over CAN")

@@ -60,8 +60,11 @@ def _check_faults(faults: dict | None) -> dict:
     return faults
 
 
+FEEDBACKS = ("estimate", "true")
+
+
 def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = None, seed: int = 1,
-                    faults: dict | None = None) -> Trace:
+                    faults: dict | None = None, feedback: str = "estimate") -> Trace:
     """Closed-loop crash run (module docstring for the timeline).
 
     Parameters
@@ -76,6 +79,10 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
     faults : dict, optional
         ``fault_at_s`` + ``fault_bits``: raise these fault bits in the core from that time on;
         ``encoder_lost_from_s``: no encoder samples from that time on (the core's timeout fires).
+    feedback : {"estimate", "true"}
+        What the controller integrates: the observer's estimate (the firmware), or the plant's TRUE
+        chest acceleration at t_k (a diagnosis: it separates what the observer costs from what the
+        controller can do at all). The observer runs and is recorded either way.
 
     Returns
     -------
@@ -84,6 +91,9 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
         ``deflection_est_m``.
     """
     faults = _check_faults(faults)
+    if feedback not in FEEDBACKS:
+        raise InputError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {feedback!r}")
+    use_true = feedback == "true"
     des = load_design(design)
     ts = des.ts_s
     if abs(pulse.dt_s - ts) > 1e-12:
@@ -120,6 +130,7 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
     fcmd = np.zeros(n + 1)
     state = np.zeros(n + 1)
     xs[0], fb[0] = stepper.x, eq.f_belt_n
+    ach[0] = plant.chest_accel(eq.x, plant.xdot(eq.x, eq.f_belt_n, float(a[0])), float(a[0]))
     i_xs = IDX["x_s"]
     x_s0 = eq.x[i_xs]
     for k in range(n + 1):
@@ -144,7 +155,7 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
         if st == ACTIVE:
             if prev != ACTIVE:
                 ctrl.reset(f_cmd)
-            f_cmd = ctrl.step(k - sm.trigger_tick, obs.a_chest_mps2)
+            f_cmd = ctrl.step(k - sm.trigger_tick, float(ach[k]) if use_true else obs.a_chest_mps2)
         else:
             f_cmd = f_pre if st == STANDBY else (f_fb if st == SAFE else 0.0)
         if k % CMD_CYCLE_TICKS == 0:
@@ -167,11 +178,10 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
         fb[k + 1] = f_out
         xd = plant.xdot(stepper.x, f_out, float(a[k + 1]))
         ach[k + 1] = plant.chest_accel(stepper.x, xd, float(a[k + 1]))
-    xd0 = plant.xdot(eq.x, eq.f_belt_n, float(a[0]))
-    ach[0] = plant.chest_accel(eq.x, xd0, float(a[0]))
     tr = make_trace(plant, pulse.t_s, a, xs, ach, fb,
                     meta={"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name,
-                          "design_hash": des.hash, "seed": seed, "k_n_per_mps": c.k_n_per_mps})
+                          "design_hash": des.hash, "seed": seed, "k_n_per_mps": c.k_n_per_mps,
+                          "feedback": feedback})
     tr.extra.update({"a_chest_est_mps2": est[:, 0], "a_ref_mps2": aref, "f_cmd_n": fcmd, "state": state,
                      "deflection_est_m": est[:, 1]})
     return tr

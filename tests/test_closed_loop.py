@@ -5,10 +5,14 @@ belt force within [0, 16 kN]; chest a3ms (cumulative) at least 15 % below the be
 (load limiter 2-10 kN in 0.5 kN steps, lowest a3ms with excursion <= 0.2 m, else the stiffest).
 
 The force range and the excursion are met on every built-in pulse, the peak and the a3ms reduction
-on ncap56 and odb64. The misses (peak and a3ms on fw50) come from the observer:
-its a_chest estimate carries the LTI model's error at crash severity (tests/test_observer.py), so
-the loop holds the *estimate* on a_ref while the true chest decelerates a little harder. They are
-strict xfails (they turn red when a change makes them pass).
+on ncap56 and odb64. The misses (peak and a3ms on fw50) are strict xfails (they turn red when a
+change makes them pass). They are the integral loop's, not the observer's: fed the plant's TRUE
+chest acceleration (``run_closed_loop(feedback="true")``) the same loop reaches only -6.0 % (fw50)
+and -11.8 % (ncap56), and its tracking error against a_ref over [t1, te] is the same as with the
+estimate to within 3 % (it is set by the onset: the chest cannot follow a 4.5 ms ramp to 24 g
+through 140 mm of webbing stretch). ncap56 passes with the estimate because the estimate overstates
+the chest deceleration in the controlled run, so the loop pulls less than it would on the truth.
+For fw50 the criterion asks for a3ms <= 25.0 g against a_opt = 24.3 g: tracking within 3 %.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from sim.actuator import SAFE, STANDBY, Actuator, lag_alpha
 from sim.closed_loop import best_passive_belt, plot_fig4, run_closed_loop
 from sim.design.design_file import make_design
 from sim.errors import InputError
-from sim.metrics import G0, injury_summary
+from sim.metrics import G0, cfc_filter, injury_summary
 from sim.model.derive import NQ
 from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, DesignModel, Stepper
 from sim.pulses import parse_pulse
@@ -32,8 +36,8 @@ from sim.sensors import Accelerometer, Encoder
 warnings.filterwarnings("ignore", message=".*stability_margins.*")
 
 BUILTIN = ("ncap56", "odb64", "fw50")
-_BIASED = ("the observer's a_chest estimate is biased by the LTI model's error at crash severity "
-           "(tests/test_observer.py), so the loop tracks a_ref with the wrong chest acceleration")
+_BIASED = ("the integral loop overshoots a_ref after the onset and around the vehicle-pulse peak; with "
+           "the TRUE chest acceleration fed back it misses too (module docstring)")
 
 
 def _known_miss(*names):
@@ -172,7 +176,9 @@ def _summary(tr):
                           tr.x_belt_m, tr.f_belt_n)
 
 
-def _results(plant, name):
+def _results(plant, name, feedback="estimate"):
+    if (name, feedback) in _RESULTS:
+        return _RESULTS[(name, feedback)]
     if name not in _RESULTS:
         pulse = parse_pulse(name)
         d = make_design(pulse, plant=plant)
@@ -191,7 +197,21 @@ def _results(plant, name):
         print(f"  {'':20s} {'passive':>9s} {'controlled':>11s}")
         for label, key, fmt in rows:
             print(f"  {label:20s} {fmt.format(sp[key]):>9s} {fmt.format(sc[key]):>11s}")
-    return _RESULTS[name]
+    if feedback == "estimate":
+        return _RESULTS[name]
+    d, _, ll, sp, _, a_opt_g = _RESULTS[name]
+    tr = run_closed_loop(parse_pulse(name), d, plant=plant, seed=1, feedback=feedback)
+    _RESULTS[(name, feedback)] = (d, tr, ll, sp, _summary(tr), a_opt_g)
+    return _RESULTS[(name, feedback)]
+
+
+def _tracking_rms(d, tr):
+    """RMS of CFC 180 chest acceleration minus a_ref over [t1, te] after detection (m/s^2)."""
+    k0 = d["meta"]["settings"]["detection_tick"]
+    r = d["reference"]
+    k1, ke = k0 + int(round(r["t1_s"] / 1e-4)), k0 + int(round(r["te_s"] / 1e-4))
+    e = cfc_filter(tr.a_chest_mps2, 1e-4, 180.0)[k1:ke] - tr.extra["a_ref_mps2"][k1:ke]
+    return float(np.sqrt(np.mean(e * e)))
 
 
 @pytest.mark.parametrize("name", BUILTIN)
@@ -217,6 +237,32 @@ def test_peak_chest_acceleration_near_a_opt(plant, name):
 def test_a3ms_15_percent_below_best_passive(plant, name):
     _, _, _, sp, sc, _ = _results(plant, name)
     assert sc["chest_a3ms_g"] <= 0.85 * sp["chest_a3ms_g"]
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_observer_is_not_what_limits_tracking(plant, name):
+    """Fed the true chest acceleration, the loop tracks a_ref no better than fed the estimate."""
+    d, tr_est, *_ = _results(plant, name)
+    _, tr_true, *_ = _results(plant, name, "true")
+    assert tr_true.meta["feedback"] == "true" and tr_est.meta["feedback"] == "estimate"
+    r_est, r_true = _tracking_rms(d, tr_est), _tracking_rms(d, tr_true)
+    print(f"\n{name}: |a_chest - a_ref| RMS over [t1, te]: estimate fed back {r_est:.1f}, "
+          f"true fed back {r_true:.1f} m/s^2")
+    assert abs(r_true - r_est) <= 0.1 * r_est
+    # and the two runs did differ (the switch is live): different forces
+    assert np.max(np.abs(tr_true.f_belt_n - tr_est.f_belt_n)) > 100.0
+
+
+@pytest.mark.parametrize("name", _known_miss("ncap56", "fw50"))
+def test_a3ms_15_percent_below_best_passive_with_true_feedback(plant, name):
+    _, _, _, sp, sc, _ = _results(plant, name, "true")
+    assert sc["chest_a3ms_g"] <= 0.85 * sp["chest_a3ms_g"]
+
+
+def test_feedback_option_rejects_unknown_values(plant):
+    pulse = parse_pulse("ncap56")
+    with pytest.raises(InputError, match="feedback must be one of"):
+        run_closed_loop(pulse, make_design(pulse, plant=plant), plant=plant, feedback="oracle")
 
 
 def test_fig4_plot(plant, tmp_path):

@@ -21,7 +21,7 @@ from sim.design.design_file import (
     read_design,
     write_design,
 )
-from sim.design.observer import gain_filterpy, gain_scipy_dare
+from sim.design.observer import NoiseModel, gain_filterpy, gain_scipy_dare
 from sim.errors import InputError
 from sim.model.plant import DesignModel
 from sim.pulses import parse_pulse
@@ -39,6 +39,14 @@ def cd(plant):
     return control_design(plant, DesignSettings())
 
 
+@pytest.fixture(scope="module", params=["plain", "payout-bias"])
+def cdx(request, plant):
+    """Both observer variants: 29 states, and 30 with the pay-out bias (plant side of the loop 29)."""
+    if request.param == "plain":
+        return control_design(plant, DesignSettings())
+    return control_design(plant, DesignSettings(noise=NoiseModel(sigma_bias_m=1e-3)))
+
+
 @pytest.fixture(scope="module")
 def design(plant, cd):
     return make_design(parse_pulse("ncap56"), plant=plant)
@@ -48,12 +56,12 @@ def _rel(a, b):
     return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
 
 
-def test_kalman_gain_dlqe_vs_scipy_dare_vs_filterpy(cd):
-    kd, om = cd.kd, cd.om
+def test_kalman_gain_dlqe_vs_scipy_dare_vs_filterpy(cdx):
+    kd, om = cdx.kd, cdx.om
     m_scipy = gain_scipy_dare(kd, om.C)
     m_fp, n_iter = gain_filterpy(kd, om.C)
     e_scipy, e_fp = _rel(kd.M, m_scipy), _rel(kd.M, m_fp)
-    print(f"\nfilter gain M (29 x 1): |M_dlqe - M_scipy| / |M| = {e_scipy:.2e}, "
+    print(f"\nfilter gain M ({om.nx} x 1): |M_dlqe - M_scipy| / |M| = {e_scipy:.2e}, "
           f"|M_dlqe - M_filterpy| / |M| = {e_fp:.2e} after {n_iter} filterpy cycles")
     assert e_scipy <= 1e-8
     assert e_fp <= 1e-8
@@ -69,10 +77,10 @@ def test_kalman_gain_dlqe_vs_scipy_dare_vs_filterpy(cd):
     assert np.max(np.abs(np.linalg.eigvals((np.eye(om.nx) - kd.M @ om.C) @ om.A))) < 1.0
 
 
-def test_chosen_k_meets_margins_two_ways(cd):
-    a = margins_control(cd.om, cd.kd.M, cd.k_n_per_mps)
-    b = margins_sweep(cd.om, cd.kd.M, cd.k_n_per_mps)
-    print(f"\nK = {cd.k_n_per_mps:.4g} N/(m/s): python-control GM {a.gm_db:.3f} dB PM {a.pm_deg:.2f} deg; "
+def test_chosen_k_meets_margins_two_ways(cdx):
+    a = margins_control(cdx.om, cdx.kd.M, cdx.k_n_per_mps)
+    b = margins_sweep(cdx.om, cdx.kd.M, cdx.k_n_per_mps)
+    print(f"\nK = {cdx.k_n_per_mps:.4g} N/(m/s): python-control GM {a.gm_db:.3f} dB PM {a.pm_deg:.2f} deg; "
           f"own sweep GM {b.gm_db:.3f} dB PM {b.pm_deg:.2f} deg; rho_cl {a.rho_cl:.6f} / {b.rho_cl:.6f}")
     for m in (a, b):
         assert m.stable and m.gm_db >= 6.0 - 1e-6 and m.pm_deg >= 40.0
@@ -80,32 +88,33 @@ def test_chosen_k_meets_margins_two_ways(cd):
     assert (math.isinf(a.pm_deg) and math.isinf(b.pm_deg)) or abs(a.pm_deg - b.pm_deg) <= 0.1
     assert abs(a.rho_cl - b.rho_cl) <= 1e-9
     # the rule: K is the largest meeting both (2 % above fails)
-    assert not margins_control(cd.om, cd.kd.M, 1.02 * cd.k_n_per_mps).meets(6.0, 40.0)
+    assert not margins_control(cdx.om, cdx.kd.M, 1.02 * cdx.k_n_per_mps).meets(6.0, 40.0)
 
 
-def test_paper_gain_margins_reported_consistently(cd):
-    a = margins_control(cd.om, cd.kd.M, PAPER_K)
-    b = margins_sweep(cd.om, cd.kd.M, PAPER_K)
+def test_paper_gain_margins_reported_consistently(cdx):
+    a = margins_control(cdx.om, cdx.kd.M, PAPER_K)
+    b = margins_sweep(cdx.om, cdx.kd.M, PAPER_K)
     print(f"\npaper K = 5e5: python-control GM {a.gm_db:.2f} dB PM {a.pm_deg:.2f} deg stable {a.stable} "
           f"(rho {a.rho_cl:.4f}); own sweep GM {b.gm_db:.2f} dB PM {b.pm_deg:.2f} deg stable {b.stable}")
     assert a.stable == b.stable
     assert abs(a.rho_cl - b.rho_cl) <= 1e-9
-    assert abs(a.gm_db - b.gm_db) <= 0.05 and abs(a.pm_deg - b.pm_deg) <= 0.2
+    for x, y, tol in ((a.gm_db, b.gm_db, 0.05), (a.pm_deg, b.pm_deg, 0.2)):
+        assert (math.isinf(x) and math.isinf(y)) or abs(x - y) <= tol  # inf: no crossover either way
     # on this plant the paper's gain destabilizes the loop (GM/PM of an unstable loop are not margins)
     assert not a.stable
 
 
-def test_loop_response_matches_lifted_state_space(cd):
+def test_loop_response_matches_lifted_state_space(cdx):
     """The two margin paths agree pointwise: separate blocks vs the monolithic lifted loop."""
     import control
 
     from sim.design.controller import lifted_loop
 
-    phi, gam, h = lifted_loop(cd.om, cd.kd.M, cd.k_n_per_mps)
-    sys = control.ss(phi, gam, -h, np.zeros((1, 1)), PERIOD * cd.om.ts_s)
+    phi, gam, h = lifted_loop(cdx.om, cdx.kd.M, cdx.k_n_per_mps)
+    sys = control.ss(phi, gam, -h, np.zeros((1, 1)), PERIOD * cdx.om.ts_s)
     w = np.array([1.0, 30.0, 360.0, 3000.0])
-    ref = np.array([sys(np.exp(1j * x * PERIOD * cd.om.ts_s)) for x in w]).ravel()
-    got = loop_response(cd.om, cd.kd.M, cd.k_n_per_mps, w)
+    ref = np.array([sys(np.exp(1j * x * PERIOD * cdx.om.ts_s)) for x in w]).ravel()
+    got = loop_response(cdx.om, cdx.kd.M, cdx.k_n_per_mps, w)
     assert np.max(np.abs(got - ref)) <= 1e-9 * np.max(np.abs(ref))
 
 

@@ -11,6 +11,13 @@ with severity), and the measurement update spreads the pay-out mismatch into the
 cases are strict xfails (they turn red once the model is better); the untuned trapezoid pulse meets
 the bounds in a passive run (the half-sine sits on them, 20.0 / 10.0), and every case meets them in
 the linear range (pulse at 10 %).
+
+With the pay-out bias state (``activebelt design --payout-bias-m 1e-3``, sim/design/observer.py) the
+slow geometric pay-out error goes into the bias instead of the chest estimate, and the passive
+estimates meet the bounds on every built-in pulse and on the two pulses not used for tuning (the
+half-sine and the trapezoid). In the controlled runs neither observer meets them: the controller
+drives the occupant far from the linearization point (webbing stretch and pelvis pitch; even the
+exact plant state through the linear output map misses a_chest by up to ~80 m/s^2 there).
 """
 
 from __future__ import annotations
@@ -20,7 +27,8 @@ import warnings
 import pytest
 
 from sim.closed_loop import estimation_error, observe_trace, run_closed_loop
-from sim.design.design_file import make_design
+from sim.design.design_file import DesignSettings, make_design
+from sim.design.observer import NoiseModel
 from sim.model.plant import DesignModel
 from sim.pulses import Pulse, parse_pulse
 from sim.restraint import Passive
@@ -41,12 +49,15 @@ def plant():
     return DesignModel()
 
 
-def _case(plant, spec: str, run: str, scale: float = 1.0):
+BIAS_SETTINGS = DesignSettings(noise=NoiseModel(sigma_bias_m=1e-3))
+
+
+def _case(plant, spec: str, run: str, scale: float = 1.0, settings: DesignSettings | None = None):
     pulse = parse_pulse(spec)
     if scale != 1.0:
         pulse = Pulse(name=f"{spec}*{scale:g}", t_s=pulse.t_s, a_mps2=pulse.a_mps2 * scale,
                       description="scaled")
-    design = make_design(pulse, plant=plant)
+    design = make_design(pulse, plant=plant, settings=settings)
     if run == "closed-loop":
         tr = run_closed_loop(pulse, design, plant=plant, seed=1)
         est = tr.extra["a_chest_est_mps2"]
@@ -54,7 +65,8 @@ def _case(plant, spec: str, run: str, scale: float = 1.0):
         tr = simulate(pulse, Passive(load_limit_n=4000.0), plant=plant)
         est = observe_trace(tr, design, seed=1)[:, 0]
     e_inf, e_rms = estimation_error(tr.a_chest_mps2, est, tr.time_s, pulse.te_s)
-    line = (f"{pulse.name:45s} {run:12s} te {pulse.te_s * 1e3:6.1f} ms  |e|inf {e_inf:7.1f}  "
+    obs = "bias" if design["sizes"]["nx"] == 30 else "plain"
+    line = (f"{pulse.name:45s} {run:12s} {obs:5s} te {pulse.te_s * 1e3:6.1f} ms  |e|inf {e_inf:7.1f}  "
             f"RMSE {e_rms:6.1f} m/s^2")
     print("\n" + line)
     return e_inf, e_rms
@@ -81,3 +93,18 @@ def test_observer_error_within_bounds_in_the_linear_range(plant, spec, run):
     # and well inside: a regression in the gains or the timeline shows up here first
     assert e_inf <= 5.0 and e_rms <= 2.0
 
+
+
+@pytest.mark.parametrize("spec", PULSES)
+def test_observer_with_payout_bias_within_paper_bounds_passive(plant, spec):
+    """Every built-in pulse and two untuned ones (half-sine, trapezoid), passive 4 kN belt."""
+    e_inf, e_rms = _case(plant, spec, "passive-4kN", settings=BIAS_SETTINGS)
+    assert e_inf <= BOUND_INF and e_rms <= BOUND_RMSE
+
+
+def test_payout_bias_state_beats_the_plain_observer_on_passive_runs(plant):
+    """The bias state is what makes the difference (same pulse, same noise, same seed)."""
+    spec = "ncap56"
+    plain = _case(plant, spec, "passive-4kN")
+    bias = _case(plant, spec, "passive-4kN", settings=BIAS_SETTINGS)
+    assert bias[0] <= 0.7 * plain[0] and bias[1] <= 0.7 * plain[1]

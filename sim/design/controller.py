@@ -77,6 +77,7 @@ class Margins:
 
 
 def _blocks(om: ObserverModel, M: np.ndarray):
+    """Observer-side blocks (with the pay-out bias state, if the model has one)."""
     n = om.nx
     return n, om.A, om.B[:, :1], om.C, om.Cz[0:1], (np.eye(n) - M @ om.C)
 
@@ -85,12 +86,16 @@ def lifted_loop(om: ObserverModel, M: np.ndarray, k: float) -> tuple[np.ndarray,
     """Monolithic lifted loop ``(Phi, Gamma, H)`` (module docstring) for gain ``k`` (N/(m/s)).
 
     State ``s = [x (plant+actuator), pend, x_obs, u_obs, I, f_held]``; each quantity is propagated as
-    a matrix of coefficients over ``[s_j; v_j]`` through the two ticks of the period.
+    a matrix of coefficients over ``[s_j; v_j]`` through the two ticks of the period. The plant part
+    is ``om.plant`` (no pay-out bias: the bias is the observer's model of the linearization error,
+    and the loop analysis is of the linear plant itself).
     """
     n, A, b0, C, cz, _ = _blocks(om, M)
+    pl = om.plant
+    npl, Apl, bpl, Cpl = pl.nx, pl.A, pl.B[:, :1], pl.C
     ts = om.ts_s
-    ns = 2 * n + 4
-    ix, ip, io, iu, ii, ih = 0, n, n + 1, 2 * n + 1, 2 * n + 2, 2 * n + 3
+    ns = npl + n + 4
+    ix, ip, io, iu, ii, ih = 0, npl, npl + 1, npl + n + 1, npl + n + 2, npl + n + 3
     S = np.eye(ns, ns + 1)  # rows: state components as functions of [s_j; v_j]
     vrow = np.zeros((1, ns + 1))
     vrow[0, ns] = 1.0
@@ -100,21 +105,23 @@ def lifted_loop(om: ObserverModel, M: np.ndarray, k: float) -> tuple[np.ndarray,
         x, pend, xo, uo, integ, fh = (S[ix:ip], S[ip:io], S[io:iu], S[iu:ii], S[ii:ih], S[ih:])
         c = pend
         prior = A @ xo + b0 @ uo
-        post = prior + M @ (C @ x - C @ prior) if fresh else prior
+        post = prior + M @ (Cpl @ x - C @ prior) if fresh else prior
         uo_new = fh
         integ_new = integ + ts * (cz @ post)
         f_cmd = k * integ_new
         fh_new = f_cmd if fresh else fh
         if fresh:
             H = f_cmd[:, :ns].copy()
-        x_new = A @ x + b0 @ c
+        x_new = Apl @ x + bpl @ c
         S = np.vstack([x_new, vrow, post, uo_new, integ_new, fh_new])
     return S[:, :ns], S[:, ns:], H
 
 
 def plant_lifted(om: ObserverModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Plant side alone: ``v_j -> y_j`` with state ``[x, pend]`` (for the independent sweep)."""
-    n, A, b0, C = om.nx, om.A, om.B[:, :1], om.C
+    """Plant side alone: ``v_j -> y_j`` with state ``[x, pend]`` (for the independent sweep); the
+    model is ``om.plant`` (no pay-out bias state)."""
+    pl = om.plant
+    n, A, b0, C = pl.nx, pl.A, pl.B[:, :1], pl.C
     Ap = np.zeros((n + 1, n + 1))
     Ap[:n, :n] = A @ A
     Ap[:n, n:] = A @ b0

@@ -2,7 +2,8 @@
 
 What goes where (schema in ``rt/config.py``):
 
-* ``model``: the observer's augmented discrete model (``sim.design.observer``), nx = 29.
+* ``model``: the observer's augmented discrete model (``sim.design.observer``), nx = 29 (28 plant
+  states and the actuator lag), 30 with the pay-out bias state (``noise.sigma_bias_m > 0``).
 * ``observer``: M (filter gain at the encoder instants, lifted design) and ``L = A M``.
 * ``controller``: K by the rule of ``sim.design.controller``; limits of ``sim.actuator``; STANDBY
   force = the plant's pretension (the equilibrium the model is linearized about); SAFE force = the
@@ -135,7 +136,7 @@ def control_design(plant: DesignModel, settings: DesignSettings,
         return _CACHE[key]
     st = settings
     lti = linearize(plant)
-    om = observer_model(lti, ts_s=TS_S, bandwidth_hz=st.bandwidth_hz)
+    om = observer_model(lti, ts_s=TS_S, bandwidth_hz=st.bandwidth_hz, bias=st.noise.sigma_bias_m > 0)
     kd = kalman_gains(om, st.noise, st.encoder_period_ticks)
     if k_n_per_mps is None:
         choice = choose_gain(om, kd.M, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)

@@ -2,16 +2,38 @@
 
 Design model (deviations from the pre-crash equilibrium, tick ``ts = 100 us``): the 28-state ZOH
 discretization of ``sim.linear`` plus ONE actuator state, ``F_prev`` = the belt force held over the
-previous tick. The actuator is the per-tick first-order lag of ``sim.actuator``
-(``F_k = alpha F_{k-1} + (1 - alpha) c_k``), so with the core's input ``u_k = [c_k, a_k]`` (``c_k``:
-the force command that reaches the actuator at tick k, ``a_k``: the latest vehicle-acceleration
-sample)::
+previous tick, plus (optionally, ``NoiseModel.sigma_bias_m > 0``) ONE pay-out bias state ``b``. The actuator is the per-tick
+first-order lag of ``sim.actuator`` (``F_k = alpha F_{k-1} + (1 - alpha) c_k``), so with the core's
+input ``u_k = [c_k, a_k]`` (``c_k``: the force command that reaches the actuator at tick k, ``a_k``:
+the latest vehicle-acceleration sample)::
 
     x_p(k+1)    = Ad x_p(k) + Bf F_k + Ba a_k          F_k = alpha F_prev(k) + (1 - alpha) c_k
     F_prev(k+1) = F_k
-    y_k         = x_belt(t_k) = C_x x_p(k)                                  (no feed-through)
+    b(k+1)      = b(k) + w_b                                                (random walk)
+    y_k         = x_belt(t_k) = C_x x_p(k) + b(k)                           (no feed-through)
     z_k         = [a_chest(t_k-), deflection(t_k)]
-                = [C_a x_p(k) + D_af F_prev(k) + D_aa a_k,  C_d x_p(k)]
+                = [C_a x_p(k) + D_af F_prev(k) + D_aa a_k,  C_d x_p(k)]     (b does not enter z)
+
+Why the bias state: the belt path length is second order in the pose (the shoulder and lap segments
+swing through large angles), so at crash severity the LTI model's pay-out misses the nonlinear
+plant's by 40-50 mm for the same inputs while its chest acceleration stays within 11-16 m/s^2.
+Without ``b`` the measurement update has to explain that pay-out error with the dynamic states and
+spreads it into the chest estimate (|e|_inf 26-35 m/s^2 on passive runs); with ``b`` the slow
+geometric error goes into the bias (an output-disturbance model, as in offset-free estimation) and
+the passive estimates meet the paper's bounds (tests/test_observer.py). The bias is observable: the
+plant is asymptotically stable, so at low frequency its pay-out is fixed by the known inputs.
+The state is part of the OBSERVER only; the plant side of the loop analysis
+(``ObserverModel.plant``) has none.
+
+Why it is off in the default design: in the CLOSED loop it does not help the controller. With
+``sigma_bias_m = 1e-3`` the chest estimate in the controlled runs improves (|e|_inf 20-27 instead of
+29-32 m/s^2 on fw50/ncap56) but the a3ms reductions fall (ncap56 -12.9 % instead of -15.4 %, at the
+same K): the plain observer's estimate overstates the chest deceleration in the controlled runs,
+which makes the loop pull less; a loop fed the TRUE chest acceleration reaches only -11.8 % on
+ncap56 (``run_closed_loop(feedback="true")``). And the K rule is erratic on the bias observer's loop
+(K = 1.0e3, 6.4e3, 7.9e3 N/(m/s) for sigma_bias_m = 1e-4, 3e-4, 1e-3), whose GM falls off a cliff
+near the largest K, where the nonlinear plant overshoots (a3ms +7 to +17 %). Use the bias for
+estimation (``activebelt design --payout-bias-m 1e-3``): passive crash runs, injury prediction.
 
 ``a_chest(t_k-)`` is the accelerometer reading at t_k with the force of the tick that just ended,
 the value ``sim.simulate`` puts in trace row k (the belt force enters the chest acceleration directly,
@@ -25,6 +47,9 @@ Noise model (per tick, discrete):
   of B. The force input has an error ``w_f`` (std ``sigma_f``: actuator force tracking) through
   the force column. A small ``eps * I`` keeps the Riccati equation well posed for modes that neither
   noise excites. ``Q = sigma_a^2 b_a b_a' + sigma_f^2 b_f b_f' + eps I``.
+* pay-out bias: random-walk steps of std ``sigma_bias_m`` per tick. The linearization's pay-out error
+  changes by ~0.1 mm per tick on average (50 mm within 50 ms); 1 mm steps let the filter follow it
+  with margin, and the passive estimate is flat above that (0.5-10 mm change |e|_inf by ~1 m/s^2).
 * measurement: encoder rounding, variance ``q^2 / 12`` times ``1 + r_margin``.
 
 Multi-rate: the encoder samples every ``p`` ticks. The error at the sample instants evolves with
@@ -56,7 +81,7 @@ class ObserverModel:
     Attributes
     ----------
     A (nx, nx), B (nx, 2), C (1, nx), D (1, 2), Cz (2, nx), Dz (2, 2) : ndarray
-        ``x = [x_p (28), F_prev (1)]``, ``u = [force command N, a_veh m/s^2]``,
+        ``x = [x_p (28), F_prev (1), b (n_bias)]``, ``u = [force command N, a_veh m/s^2]``,
         ``y = [x_belt m]``, ``z = [a_chest m/s^2, chest_deflection m]``.
     u_eq, y_eq, z_eq : ndarray
         Equilibrium input [pretension N, 0], output [0 m] and estimates [a_chest, deflection].
@@ -76,10 +101,21 @@ class ObserverModel:
     z_eq: np.ndarray
     alpha: float
     ts_s: float
+    n_bias: int = 0
 
     @property
     def nx(self) -> int:
         return self.A.shape[0]
+
+    @property
+    def plant(self) -> ObserverModel:
+        """The same model without the pay-out bias state: the plant side of the loop analysis."""
+        if self.n_bias == 0:
+            return self
+        n = self.nx - self.n_bias
+        return ObserverModel(A=self.A[:n, :n], B=self.B[:n], C=self.C[:, :n], D=self.D, Cz=self.Cz[:, :n],
+                             Dz=self.Dz, u_eq=self.u_eq, y_eq=self.y_eq, z_eq=self.z_eq, alpha=self.alpha,
+                             ts_s=self.ts_s, n_bias=0)
 
 
 @dataclass(frozen=True)
@@ -96,6 +132,8 @@ class NoiseModel:
         Encoder step q (m).
     r_margin : float
         Relative margin on the rounding variance q^2/12.
+    sigma_bias_m : float
+        Std of the pay-out bias random-walk step per tick (m); 0 leaves the bias state out.
     eps : float
         Regularization of Q (state units^2).
     """
@@ -104,6 +142,7 @@ class NoiseModel:
     sigma_f_n: float = 20.0
     encoder_resolution_m: float = 1e-5
     r_margin: float = 0.2
+    sigma_bias_m: float = 0.0
     eps: float = 1e-16
 
     @property
@@ -143,7 +182,7 @@ class KalmanDesign:
 
 
 def observer_model(lti: LinearModel, *, ts_s: float = 1e-4, bandwidth_hz: float = 100.0,
-                   a_chest_eq_mps2: float = 0.0) -> ObserverModel:
+                   a_chest_eq_mps2: float = 0.0, bias: bool = True) -> ObserverModel:
     """Augmented discrete model of plant and actuator lag (module docstring).
 
     Parameters
@@ -156,6 +195,8 @@ def observer_model(lti: LinearModel, *, ts_s: float = 1e-4, bandwidth_hz: float 
         Actuator bandwidth (Hz); ``math.inf`` for a measured force input.
     a_chest_eq_mps2 : float
         Chest accelerometer reading at the equilibrium (0: gravity excluded).
+    bias : bool
+        Append the pay-out bias state (module docstring).
     """
     if not bandwidth_hz > 0:
         raise InputError(f"actuator bandwidth must be > 0 Hz, got {bandwidth_hz!r}")
@@ -181,8 +222,15 @@ def observer_model(lti: LinearModel, *, ts_s: float = 1e-4, bandwidth_hz: float 
     Cz[1, :n] = lti.C[2]
     Dz = np.zeros((2, 2))
     Dz[0, 1] = lti.D[0, 1]
+    if bias:
+        A = np.pad(A, ((0, 1), (0, 1)))
+        A[-1, -1] = 1.0
+        B = np.pad(B, ((0, 1), (0, 0)))
+        C = np.pad(C, ((0, 0), (0, 1)), constant_values=1.0)
+        Cz = np.pad(Cz, ((0, 0), (0, 1)))
     return ObserverModel(A=A, B=B, C=C, D=D, Cz=Cz, Dz=Dz, u_eq=np.array([lti.u_eq[0], 0.0]),
-                         y_eq=np.zeros(1), z_eq=np.array([a_chest_eq_mps2, 0.0]), alpha=alpha, ts_s=ts_s)
+                         y_eq=np.zeros(1), z_eq=np.array([a_chest_eq_mps2, 0.0]), alpha=alpha, ts_s=ts_s,
+                         n_bias=int(bias))
 
 
 def process_noise(model: ObserverModel, noise: NoiseModel) -> np.ndarray:
@@ -191,8 +239,11 @@ def process_noise(model: ObserverModel, noise: NoiseModel) -> np.ndarray:
     # the force error acts on the force actually held (after the lag): b_f of a unit force step is
     # B[:,0] / (1 - alpha); with alpha = 0 that is B[:,0] itself
     bf = bf / (1.0 - model.alpha)
-    return (noise.sigma_a_mps2 ** 2 * np.outer(ba, ba) + noise.sigma_f_n ** 2 * np.outer(bf, bf)
-            + noise.eps * np.eye(model.nx))
+    Q = (noise.sigma_a_mps2 ** 2 * np.outer(ba, ba) + noise.sigma_f_n ** 2 * np.outer(bf, bf)
+         + noise.eps * np.eye(model.nx))
+    for i in range(model.nx - model.n_bias, model.nx):
+        Q[i, i] += noise.sigma_bias_m ** 2
+    return Q
 
 
 def lift(A: np.ndarray, Q: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
@@ -219,6 +270,12 @@ def kalman_gains(model: ObserverModel, noise: NoiseModel, period_ticks: int = 2)
     """
     if isinstance(period_ticks, bool) or not isinstance(period_ticks, int) or period_ticks < 1:
         raise InputError(f"encoder period must be an integer >= 1 tick, got {period_ticks!r}")
+    for name in ("sigma_a_mps2", "sigma_f_n", "sigma_bias_m", "r_margin", "eps"):
+        v = getattr(noise, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise InputError(f"observer noise {name} must be finite and >= 0, got {v!r}")
+    if not (math.isfinite(noise.encoder_resolution_m) and noise.encoder_resolution_m > 0):
+        raise InputError(f"encoder resolution must be > 0 m, got {noise.encoder_resolution_m!r}")
     Q = process_noise(model, noise)
     Ap, Qp = lift(model.A, Q, period_ticks)
     q = noise.encoder_resolution_m
