@@ -2,10 +2,11 @@
 
 Design model (deviations from the pre-crash equilibrium, tick ``ts = 100 us``): the 28-state ZOH
 discretization of ``sim.linear`` plus ONE actuator state, ``F_prev`` = the belt force held over the
-previous tick, plus (optionally, ``NoiseModel.sigma_bias_m > 0``) ONE pay-out bias state ``b``. The actuator is the per-tick
-first-order lag of ``sim.actuator`` (``F_k = alpha F_{k-1} + (1 - alpha) c_k``), so with the core's
-input ``u_k = [c_k, a_k]`` (``c_k``: the force command that reaches the actuator at tick k, ``a_k``:
-the latest vehicle-acceleration sample)::
+previous tick, plus (optionally, ``NoiseModel.sigma_bias_m > 0``) ONE pay-out bias state ``b``.
+The actuator is the per-tick first-order lag of ``sim.actuator``
+(``F_k = alpha F_{k-1} + (1 - alpha) c_k``), so with the core's input ``u_k = [c_k, a_k]`` (``c_k``:
+the force command that reaches the actuator at tick k, ``a_k``: the latest vehicle-acceleration
+sample)::
 
     x_p(k+1)    = Ad x_p(k) + Bf F_k + Ba a_k          F_k = alpha F_prev(k) + (1 - alpha) c_k
     F_prev(k+1) = F_k
