@@ -50,6 +50,8 @@ def cmd_simulate(args) -> int:
 
     pulse = parse_pulse(args.pulse)
     restraint = parse_restraint(args.restraint)
+    if args.feedback != "estimate" and not isinstance(restraint, Controlled):
+        raise InputError("--feedback applies to --restraint controlled only")
     out = output_folder(args.out)
     plant = DesignModel()
     if isinstance(restraint, Controlled):
@@ -60,8 +62,6 @@ def cmd_simulate(args) -> int:
             raise InputError("--restraint controlled runs on the nonlinear plant only")
         design = design_for(pulse, plant=plant, path=args.design)
         trace = run_closed_loop(pulse, design, plant=plant, seed=args.seed, feedback=args.feedback)
-    elif args.feedback != "estimate":
-        raise InputError("--feedback applies to --restraint controlled only")
     else:
         trace = simulate(pulse, restraint, model=args.model, plant=plant)
     summary = run_summary(trace, pulse)
@@ -115,23 +115,40 @@ def cmd_bound(args) -> int:
     from sim.pulses import parse_pulse
 
     pulse = parse_pulse(args.pulse)
-    check_options(pulse, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals)
-    a_opt_g = profile_from_pulse(pulse, s0_m=args.s0).a_opt_mps2 / 9.80665
+    check_options(pulse, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
+                  deflection_max_m=args.deflection_max_m)
+    from sim.design.design_file import TS_S, DesignSettings, detection_tick
+
+    # the design's a_opt (reference from the detection tick), the one the closed-loop criteria use;
+    # a pulse without detection or a space without a feasible profile still has a bound
+    try:
+        t_det = detection_tick(pulse, DesignSettings()) * TS_S
+        a_opt_g = profile_from_pulse(pulse, s0_m=args.s0, t0_s=t_det).a_opt_mps2 / 9.80665
+    except InputError:
+        a_opt_g = None
     out = output_folder(args.out)
     plant = DesignModel()
     ll, tr_p, sp = best_passive_belt(pulse, plant, s0_m=args.s0)
+    starts = [("passive", tr_p)]
+    if args.warm == "passive+controlled":
+        from sim.closed_loop import run_closed_loop
+        from sim.design.design_file import make_design
+
+        starts.append(("controlled", run_closed_loop(pulse, make_design(pulse, plant=plant), plant=plant)))
     b = force_bound(pulse, plant=plant, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
-                    warm_start=(tr_p.time_s, tr_p.f_belt_n))
+                    deflection_max_m=args.deflection_max_m,
+                    warm_starts=[(tr.time_s, tr.f_belt_n) for _, tr in starts])
     np.savetxt(out / "force.csv", np.column_stack([b.time_s, b.f_belt_n]), delimiter=",",
                header="time_s,f_belt_n", comments="", fmt="%.9g")
     summary = run_summary(b.trace, pulse)
     summary.update({"objective_g": b.objective_g, "warm_objective_g": b.warm_objective_g,
                     "n_eval": b.n_eval, "knot_s": args.knot_s, "s0_m": args.s0,
+                    "deflection_max_m": args.deflection_max_m, "warm_start": starts[b.start][0],
                     "best_passive_load_limit_n": ll, "best_passive_a3ms_g": sp["chest_a3ms_g"],
                     "a_opt_g": a_opt_g})
     write_run(out, b.trace, summary, plant=plant, title=f"force bound, {pulse.name}")
     keys = ("chest_a3ms_g", "peak_chest_accel_g", "chest_excursion_max_m", "chest_deflection_max_mm",
-            "best_passive_a3ms_g", "a_opt_g", "n_eval")
+            "best_passive_a3ms_g", "a_opt_g", "n_eval", "warm_start")
     print(json.dumps({k: summary[k] for k in keys}))
     return 0
 
@@ -195,6 +212,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--s0", type=float, default=0.2, help="forward space S0 for the chest excursion, m")
     p.add_argument("--knot-s", type=float, default=0.004, help="knot spacing of the force history, s")
     p.add_argument("--max-evals", type=int, default=3000, help="crash runs the search may use (~35 ms each)")
+    p.add_argument("--deflection-max-m", type=float, default=None,
+                   help="chest deflection limit, m (default: free)")
+    p.add_argument("--warm", default="passive+controlled", choices=("passive", "passive+controlled"),
+                   help="warm starts: the best passive belt, and the controller's run (a design, ~15 s)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_bound)
 

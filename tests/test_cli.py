@@ -95,3 +95,19 @@ def test_negative_open_loop_force_is_rejected(tmp_path):
     f = _csv(tmp_path, "f.csv", "time_s,f_belt_n\n0,0\n0.1,-5\n")
     r = run("simulate", "--pulse", "ncap56", "--restraint", f"open-loop:{f}", "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "cannot push" in r.stderr
+
+
+@pytest.mark.parametrize("args, expect", [
+    (("simulate", "--pulse", "ncap56", "--restraint", "passive", "--feedback", "true"),
+     "--feedback applies to --restraint controlled only"),
+    (("design", "--pulse", "ncap56", "--payout-bias-m=-1e-3"), "--payout-bias-m must be finite and >= 0"),
+    (("design", "--pulse", "ncap56", "--payout-bias-m", "nan"), "--payout-bias-m must be finite and >= 0"),
+    (("bound", "--pulse", "ncap56", "--deflection-max-m=-0.01"), "deflection_max_m must be in"),
+    (("bound", "--pulse", "ncap56", "--knot-s", "1e-6"), "knot_s must be >= the pulse step"),
+])
+def test_bad_options_of_the_new_commands_fail_before_any_output(tmp_path, args, expect):
+    out = tmp_path / "o"
+    r = run(*args, "--out", str(out))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert expect in r.stderr and r.stderr.count("\n") == 1
+    assert not out.exists()

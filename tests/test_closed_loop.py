@@ -8,8 +8,8 @@ The force range and the excursion are met on every built-in pulse, the peak and 
 on ncap56 and odb64. The misses (peak and a3ms on fw50) are strict xfails (they turn red when a
 change makes them pass). They are the integral loop's, not the observer's: fed the plant's TRUE
 chest acceleration (``run_closed_loop(feedback="true")``) the same loop reaches only -6.0 % (fw50)
-and -11.8 % (ncap56), and its tracking error against a_ref over [t1, te] is the same as with the
-estimate to within 3 % (it is set by the onset: the chest cannot follow a 4.5 ms ramp to 24 g
+and -11.8 % (ncap56), and its tracking error against a_ref over [t1, te] is no better than with
+the estimate (within 3 %) (it is set by the onset: the chest cannot follow a 4.5 ms ramp to 24 g
 through 140 mm of webbing stretch). ncap56 passes with the estimate because the estimate overstates
 the chest deceleration in the controlled run, so the loop pulls less than it would on the truth.
 For fw50 the criterion asks for a3ms <= 25.0 g against a_opt = 24.3 g: tracking within 3 %.
@@ -36,13 +36,13 @@ from sim.sensors import Accelerometer, Encoder
 warnings.filterwarnings("ignore", message=".*stability_margins.*")
 
 BUILTIN = ("ncap56", "odb64", "fw50")
-_BIASED = ("the integral loop overshoots a_ref after the onset and around the vehicle-pulse peak; with "
+_LOOP_LIMIT = ("the integral loop overshoots a_ref after the onset and around the vehicle-pulse peak; with "
            "the TRUE chest acceleration fed back it misses too (module docstring)")
 
 
 def _known_miss(*names):
     """Built-in pulses with this criterion marked as a known miss (strict: a pass turns it red)."""
-    return [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=_BIASED)) if n in names else n
+    return [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=_LOOP_LIMIT)) if n in names else n
             for n in BUILTIN]
 
 
@@ -248,7 +248,7 @@ def test_observer_is_not_what_limits_tracking(plant, name):
     r_est, r_true = _tracking_rms(d, tr_est), _tracking_rms(d, tr_true)
     print(f"\n{name}: |a_chest - a_ref| RMS over [t1, te]: estimate fed back {r_est:.1f}, "
           f"true fed back {r_true:.1f} m/s^2")
-    assert abs(r_true - r_est) <= 0.1 * r_est
+    assert r_true >= 0.97 * r_est
     # and the two runs did differ (the switch is live): different forces
     assert np.max(np.abs(tr_true.f_belt_n - tr_est.f_belt_n)) > 100.0
 

@@ -77,7 +77,22 @@ def test_kalman_gain_dlqe_vs_scipy_dare_vs_filterpy(cdx):
     assert np.max(np.abs(np.linalg.eigvals((np.eye(om.nx) - kd.M @ om.C) @ om.A))) < 1.0
 
 
-def test_chosen_k_meets_margins_two_ways(cdx):
+def test_plant_part_of_the_bias_model_is_the_plain_model(plant):
+    """The loop analysis takes ``om.plant`` as the plant: it must be the 29-state model exactly."""
+    from sim.design.observer import observer_model
+    from sim.linear import linearize
+
+    lti = linearize(plant)
+    plain, bias = observer_model(lti), observer_model(lti, bias=True)
+    assert (plain.nx, bias.nx, bias.n_bias, bias.plant.nx) == (29, 30, 1, 29)
+    for name in ("A", "B", "C", "D", "Cz", "Dz"):
+        assert np.array_equal(getattr(bias.plant, name), getattr(plain, name)), name
+    assert bias.C[0, -1] == 1.0 and bias.A[-1, -1] == 1.0 and not np.any(bias.Cz[:, -1])
+    assert not np.any(bias.A[-1, :-1]) and not np.any(bias.A[:-1, -1]) and not np.any(bias.B[-1])
+    assert plain.plant is plain
+
+
+def test_chosen_k_meets_margins_two_ways(cdx, cd):
     a = margins_control(cdx.om, cdx.kd.M, cdx.k_n_per_mps)
     b = margins_sweep(cdx.om, cdx.kd.M, cdx.k_n_per_mps)
     print(f"\nK = {cdx.k_n_per_mps:.4g} N/(m/s): python-control GM {a.gm_db:.3f} dB PM {a.pm_deg:.2f} deg; "
@@ -87,8 +102,11 @@ def test_chosen_k_meets_margins_two_ways(cdx):
     assert abs(a.gm_db - b.gm_db) <= 0.02
     assert (math.isinf(a.pm_deg) and math.isinf(b.pm_deg)) or abs(a.pm_deg - b.pm_deg) <= 0.1
     assert abs(a.rho_cl - b.rho_cl) <= 1e-9
-    # the rule: K is the largest meeting both (2 % above fails)
-    assert not margins_control(cdx.om, cdx.kd.M, 1.02 * cdx.k_n_per_mps).meets(6.0, 40.0)
+    # the rule: K is the largest meeting both on the plain observer's loop (2 % above fails); a
+    # pay-out-bias design takes that K and meets the margins on its own loop (checked above)
+    assert not margins_control(cd.om, cd.kd.M, 1.02 * cdx.k_n_per_mps).meets(6.0, 40.0)
+    assert cdx.k_n_per_mps == cd.k_n_per_mps
+    assert cdx.margins == a
 
 
 def test_paper_gain_margins_reported_consistently(cdx):

@@ -108,3 +108,26 @@ def test_payout_bias_state_beats_the_plain_observer_on_passive_runs(plant):
     plain = _case(plant, spec, "passive-4kN")
     bias = _case(plant, spec, "passive-4kN", settings=BIAS_SETTINGS)
     assert bias[0] <= 0.7 * plain[0] and bias[1] <= 0.7 * plain[1]
+
+
+@pytest.mark.xfail(strict=True, reason="even fed the exact plant state, the linear output map misses "
+                                       "a_chest by up to ~80 m/s^2 in the controlled run")
+def test_linear_output_map_at_the_true_state_within_bounds(plant):
+    """How far the LTI model is from the plant in the controlled run: its output map fed the exact state."""
+    import numpy as np
+
+    from sim.linear import linearize
+
+    pulse = parse_pulse("ncap56")
+    tr = run_closed_loop(pulse, make_design(pulse, plant=plant), plant=plant, seed=1)
+    lti = linearize(plant)
+    sel = tr.time_s <= pulse.te_s + 1e-9
+    dx = tr.states[sel] - lti.x_eq
+    # trace row k: state at t_k; the chest reading there carries the force of the tick that ended
+    du = np.column_stack([tr.f_belt_n[sel] - lti.u_eq[0], tr.a_veh_mps2[sel]])
+    a_lin = dx @ lti.C[0] + du @ lti.D[0]
+    e = a_lin - tr.a_chest_mps2[sel]
+    e_inf, e_rms = float(np.max(np.abs(e))), float(np.sqrt(np.mean(e * e)))
+    print(f"\nncap56 controlled: linear output map at the exact state |e|inf {e_inf:.1f} "
+          f"RMSE {e_rms:.1f} m/s^2")
+    assert e_inf <= BOUND_INF and e_rms <= BOUND_RMSE

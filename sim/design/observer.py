@@ -19,9 +19,15 @@ Why the bias state: the belt path length is second order in the pose (the should
 swing through large angles), so at crash severity the LTI model's pay-out misses the nonlinear
 plant's by 40-50 mm for the same inputs while its chest acceleration stays within 11-16 m/s^2.
 Without ``b`` the measurement update has to explain that pay-out error with the dynamic states and
-spreads it into the chest estimate (|e|_inf 26-35 m/s^2 on passive runs); with ``b`` the slow
-geometric error goes into the bias (an output-disturbance model, as in offset-free estimation) and
-the passive estimates meet the paper's bounds (tests/test_observer.py). The bias is observable: the
+spreads it into the chest estimate (|e|_inf 26-35 m/s^2 on passive runs); with ``b`` the pay-out
+error goes into the bias (an output-disturbance model, as in offset-free estimation) and the passive
+estimates meet the paper's bounds (tests/test_observer.py). What that means: with
+``sigma_bias_m = 1e-3`` the bias takes 99.9 % of each innovation, and an innovation of 1 m moves the
+chest estimate by 46 m/s^2 instead of -2380 m/s^2 without the bias. The estimate is then close to
+the LTI model run on the known inputs (the force and the vehicle-acceleration samples), whose chest
+acceleration is good to 11-16 m/s^2 on these runs while its pay-out is 40-50 mm off: at crash
+severity the measurement, read through the LTI model, tells less about the chest than the inputs
+do. The encoder keeps the bias current and still corrects fast deviations. The bias is observable: the
 plant is asymptotically stable, so at low frequency its pay-out is fixed by the known inputs.
 The state is part of the OBSERVER only; the plant side of the loop analysis
 (``ObserverModel.plant``) has none.
@@ -33,8 +39,10 @@ same K): the plain observer's estimate overstates the chest deceleration in the 
 which makes the loop pull less; a loop fed the TRUE chest acceleration reaches only -11.8 % on
 ncap56 (``run_closed_loop(feedback="true")``). And the K rule is erratic on the bias observer's loop
 (K = 1.0e3, 6.4e3, 7.9e3 N/(m/s) for sigma_bias_m = 1e-4, 3e-4, 1e-3), whose GM falls off a cliff
-near the largest K, where the nonlinear plant overshoots (a3ms +7 to +17 %). Use the bias for
-estimation (``activebelt design --payout-bias-m 1e-3``): passive crash runs, injury prediction.
+near the largest K, where the nonlinear plant overshoots (a3ms +7 to +17 %); so a bias design takes
+K from the plain observer's loop and stores the margins of its own (``design_file.control_design``).
+Use the bias for estimation (``activebelt design --payout-bias-m 1e-3``): passive crash runs, injury
+prediction.
 
 ``a_chest(t_k-)`` is the accelerometer reading at t_k with the force of the tick that just ended,
 the value ``sim.simulate`` puts in trace row k (the belt force enters the chest acceleration directly,
@@ -183,7 +191,7 @@ class KalmanDesign:
 
 
 def observer_model(lti: LinearModel, *, ts_s: float = 1e-4, bandwidth_hz: float = 100.0,
-                   a_chest_eq_mps2: float = 0.0, bias: bool = True) -> ObserverModel:
+                   a_chest_eq_mps2: float = 0.0, bias: bool = False) -> ObserverModel:
     """Augmented discrete model of plant and actuator lag (module docstring).
 
     Parameters

@@ -1,0 +1,206 @@
+"""How low the chest deceleration can go on the design model: a bound for any belt-force controller.
+
+The reference profile's ``a_opt`` (``sim.profile``) is the limit for a RIGID chest point in the
+space ``S0``. The occupant of the design model is not rigid (webbing stretch, chest deflection,
+pelvis sinking into the cushion), so neither that number nor a controller's result says how much
+better a belt force COULD do on this plant. This module answers that by direct optimal control:
+search the belt-force history itself, with the pulse known in advance, for the lowest peak chest
+acceleration that keeps the chest excursion within ``S0``. No controller, no observer, no sensor
+noise, perfect foresight: a RELAXED problem (the rate, excursion and deflection limits are soft
+penalties, the actuator lag is left out), so its optimum bounds what a causal controller with this
+actuator can reach. Use it to judge a controller (how far from the best possible) and to tell a
+plant limit from a controller limit.
+
+Method (single shooting, derivative-free):
+
+* the force held at the retractor is piecewise linear in time on knots every ``knot_s`` over the
+  pulse (then held), clipped to ``[f_min_n, f_max_n]``; the actuator's force-rate limit between
+  knots is a quadratic penalty (its lag does not apply: the knots ARE its output);
+* objective: a smooth maximum of ``|a_chest|`` (CFC 180, in g): the ``p``-norm of the samples with
+  ``p = 24``, never below the peak and above it by the number of samples near the peak to the power
+  ``1/p`` (so a brief peak costs less than a long one, as in a3ms); plus a
+  quadratic penalty on the chest excursion above ``s0_m - margin_m`` and, if a limit is given, on
+  the chest deflection above ``deflection_max_m`` (left free, the search trades deflection for
+  deceleration: 81 mm on fw50);
+* Powell's method with bounds (scipy) from each warm start in turn (default: the best passive
+  belt's force history, ``sim.closed_loop.best_passive_belt``; the CLI adds the controller's), with
+  a fixed evaluation budget per start, so a run is deterministic; the best end point wins. Starting
+  from a controller's own force history makes the result never worse than that controller's run;
+* the result is re-simulated once and reported with ``sim.metrics.injury_summary``.
+
+Being a local search, the result is an UPPER bound on the relaxed problem's optimum: a force
+history that achieves it is written out and can be re-run (``--restraint open-loop:force.csv``);
+check its excursion and deflection, which the penalties let exceed their limits by a little.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize
+
+from sim.actuator import F_MAX_N, F_RATE_MAX_N_PER_S
+from sim.errors import InputError
+from sim.metrics import G0, cfc_filter, injury_summary
+from sim.model.plant import DesignModel
+from sim.pulses import Pulse
+from sim.restraint import OpenLoop
+from sim.simulate import simulate
+from sim.trace import Trace
+
+P_NORM = 24
+#: Powell keeps an N x N direction set: 500 knots is 2 ms over a second, 2 MB of directions
+MAX_KNOTS = 500
+#: excursion penalty, g per m^2 above ``s0 - margin`` (1 cm over costs 10 g)
+W_EXCURSION = 1.0e5
+#: rate-limit penalty, g per N^2 of excess change between knots
+W_RATE = 1.0e-6
+
+
+@dataclass(frozen=True)
+class ForceBound:
+    """Result of :func:`force_bound`.
+
+    Attributes
+    ----------
+    time_s, f_belt_n : ndarray
+        Knots of the best force history found (the ``open-loop:FILE.csv`` columns).
+    trace : Trace
+        Its run on the design model.
+    summary : dict
+        ``injury_summary`` of that run.
+    objective_g, warm_objective_g : float
+        Objective of the result and of the warm start it came from (g).
+    n_eval : int
+        Objective evaluations used (all starts).
+    start : int
+        Index of the warm start the result came from.
+    """
+
+    time_s: np.ndarray
+    f_belt_n: np.ndarray
+    trace: Trace
+    summary: dict
+    objective_g: float
+    warm_objective_g: float
+    n_eval: int
+    start: int = 0
+
+
+def _check(name: str, v: float, lo: float, hi: float = math.inf) -> float:
+    v = float(v)
+    if not (math.isfinite(v) and lo < v <= hi):
+        raise InputError(f"force bound: {name} must be in ({lo:g}, {hi:g}], got {v!r}")
+    return v
+
+
+def check_options(pulse: Pulse, *, s0_m: float, margin_m: float = 0.005, knot_s: float,
+                  max_evals: int, deflection_max_m: float | None = None) -> None:
+    """Raise InputError for options :func:`force_bound` cannot use (cheap: call before slow work)."""
+    s0_m = _check("s0_m", s0_m, 0.0)
+    margin_m = float(margin_m)
+    if not (math.isfinite(margin_m) and 0.0 <= margin_m < s0_m):
+        raise InputError(f"force bound: margin_m must be in [0, s0_m), got {margin_m!r}")
+    duration = float(pulse.t_s[-1] - pulse.t_s[0])
+    knot_s = _check("knot_s", knot_s, 0.0, duration)
+    if knot_s < pulse.dt_s - 1e-12 or duration / knot_s + 1 > MAX_KNOTS:
+        raise InputError(f"force bound: knot_s must be >= the pulse step {pulse.dt_s:g} s and give at most "
+                         f"{MAX_KNOTS} knots over {duration:g} s, got {knot_s!r}")
+    if isinstance(max_evals, bool) or not isinstance(max_evals, int) or max_evals < 1:
+        raise InputError(f"force bound: max_evals must be an integer >= 1, got {max_evals!r}")
+    if deflection_max_m is not None:
+        _check("deflection_max_m", deflection_max_m, 0.0)
+
+
+def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float = 0.2,
+                margin_m: float = 0.005, knot_s: float = 0.004, max_evals: int = 3000,
+                f_min_n: float = 0.0, f_max_n: float = F_MAX_N,
+                f_rate_max_n_per_s: float = F_RATE_MAX_N_PER_S, deflection_max_m: float | None = None,
+                warm_starts: list[tuple[np.ndarray, np.ndarray]] | None = None) -> ForceBound:
+    """Best belt-force history found for ``pulse`` (module docstring).
+
+    Parameters
+    ----------
+    pulse : Pulse
+    plant : DesignModel, optional
+    s0_m : float
+        Forward space for the chest excursion (m).
+    margin_m : float
+        The excursion penalty starts at ``s0_m - margin_m`` (m).
+    knot_s : float
+        Knot spacing of the force history (s).
+    max_evals : int
+        Objective evaluations per warm start (each one crash run, ~35 ms).
+    f_min_n, f_max_n, f_rate_max_n_per_s : float
+        Actuator range (N) and rate limit (N/s).
+    deflection_max_m : float, optional
+        Chest deflection limit (m), penalized like the excursion; None: free.
+    warm_starts : list of (time_s, f_belt_n), optional
+        Force histories to start from (interpolated onto the knots); default: the best passive belt.
+    """
+    check_options(pulse, s0_m=s0_m, margin_m=margin_m, knot_s=knot_s, max_evals=max_evals,
+                  deflection_max_m=deflection_max_m)
+    if not (math.isfinite(f_min_n) and math.isfinite(f_max_n) and 0.0 <= f_min_n < f_max_n):
+        raise InputError("force bound: needs 0 <= f_min_n < f_max_n")
+    rate = _check("f_rate_max_n_per_s", f_rate_max_n_per_s, 0.0)
+    d_max = math.inf if deflection_max_m is None else _check("deflection_max_m", deflection_max_m, 0.0)
+    plant = plant if plant is not None else DesignModel()
+    duration = float(pulse.t_s[-1] - pulse.t_s[0])
+    t0 = float(pulse.t_s[0])
+    knots = t0 + np.arange(0.0, duration + 1e-12, knot_s)
+    if warm_starts is None:
+        from sim.closed_loop import best_passive_belt
+
+        _, tr_p, _ = best_passive_belt(pulse, plant, s0_m=s0_m)
+        warm_starts = [(tr_p.time_s, tr_p.f_belt_n)]
+    if not warm_starts:
+        raise InputError("force bound: warm_starts is empty")
+    starts = []
+    for t_w, f_w in warm_starts:
+        t_w, f_w = np.asarray(t_w, dtype=float), np.asarray(f_w, dtype=float)
+        if t_w.shape != f_w.shape or t_w.ndim != 1 or len(t_w) < 2 or not (
+                np.all(np.isfinite(t_w)) and np.all(np.isfinite(f_w)) and np.all(np.diff(t_w) > 0)):
+            raise InputError("force bound: a warm start needs >= 2 finite samples, time increasing")
+        starts.append(np.clip(np.interp(knots, t_w, f_w), f_min_n, f_max_n))
+    dt = pulse.dt_s
+    df_max = rate * knot_s
+    count = [0]
+
+    def run(f: np.ndarray) -> Trace:
+        f = np.clip(f, f_min_n, f_max_n)
+        return simulate(pulse, OpenLoop(path="force-bound", time_s=knots, f_belt_n=f), plant=plant)
+
+    def objective(f: np.ndarray) -> float:
+        count[0] += 1
+        try:
+            tr = run(f)
+        except FloatingPointError:
+            return 1e6
+        a = np.abs(cfc_filter(tr.a_chest_mps2, dt, 180.0)) / G0
+        a_max = float(np.max(a))
+        if not math.isfinite(a_max):
+            return 1e6
+        smooth = a_max * float(np.sum((a / a_max) ** P_NORM)) ** (1.0 / P_NORM) if a_max > 0 else 0.0
+        over = max(0.0, float(np.max(tr.chest_excursion_m)) - (s0_m - margin_m))
+        over_d = max(0.0, float(np.max(tr.chest_deflection_m)) - d_max)
+        excess = np.maximum(0.0, np.abs(np.diff(np.clip(f, f_min_n, f_max_n))) - df_max)
+        return (smooth + W_EXCURSION * (over * over + over_d * over_d)
+                + W_RATE * float(np.sum(excess * excess)))
+
+    best = None
+    for i, f0 in enumerate(starts):
+        j0 = objective(f0)
+        res = optimize.minimize(objective, f0, method="Powell", bounds=[(f_min_n, f_max_n)] * len(knots),
+                                options={"maxfev": max_evals, "xtol": 1.0, "ftol": 1e-6})
+        f_i, j_i = (res.x, float(res.fun)) if res.fun < j0 else (f0, j0)
+        if best is None or j_i < best[1]:
+            best = (f_i, j_i, j0, i)
+    f_best, j_best, j0, i_best = best
+    f_best = np.clip(f_best, f_min_n, f_max_n)
+    tr = run(f_best)
+    s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
+                       tr.x_belt_m, tr.f_belt_n)
+    return ForceBound(time_s=knots, f_belt_n=f_best, trace=tr, summary=s, objective_g=j_best,
+                      warm_objective_g=j0, n_eval=count[0], start=i_best)

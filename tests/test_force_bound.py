@@ -1,0 +1,111 @@
+"""sim.force_bound: the optimal-control bound on the chest deceleration (a short search here; the full
+searches and their figures are in README, from ``activebelt bound``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hil.cli import main
+from sim.closed_loop import best_passive_belt
+from sim.errors import InputError
+from sim.force_bound import force_bound
+from sim.metrics import injury_summary
+from sim.model.plant import DesignModel
+from sim.pulses import parse_pulse
+from sim.restraint import parse_restraint
+from sim.simulate import simulate
+
+SPEC = "halfsine:dv_kph=40,duration_ms=80"
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return DesignModel()
+
+
+@pytest.fixture(scope="module")
+def bound(plant):
+    return force_bound(parse_pulse(SPEC), plant=plant, knot_s=0.008, max_evals=150)
+
+
+def test_search_improves_on_the_passive_warm_start_within_the_limits(bound, plant):
+    s = bound.summary
+    print(f"\n{SPEC}: objective {bound.warm_objective_g:.2f} -> {bound.objective_g:.2f} g in "
+          f"{bound.n_eval} runs; a3ms {s['chest_a3ms_g']:.2f} g, peak {s['peak_chest_accel_g']:.2f} g, "
+          f"excursion {s['chest_excursion_max_m']:.3f} m")
+    assert bound.objective_g < bound.warm_objective_g
+    assert 1 <= bound.n_eval <= 150 + 2 * len(bound.time_s) + 2  # Powell may finish its line search
+    assert np.all(bound.f_belt_n >= 0.0) and np.all(bound.f_belt_n <= 16000.0)
+    assert np.all(np.abs(np.diff(bound.f_belt_n)) <= 1.05 * 2.0e6 * 0.008)
+    assert s["chest_excursion_max_m"] <= 0.2
+    # the peak itself came down from the best passive belt's (the warm start)
+    _, _, sp = best_passive_belt(parse_pulse(SPEC), plant)
+    assert s["peak_chest_accel_g"] < sp["peak_chest_accel_g"]
+
+
+def test_deflection_limit_is_honoured(plant, bound):
+    """A limit below the free result's deflection pulls it under (to the penalty's tolerance)."""
+    d_free = bound.summary["chest_deflection_max_mm"] / 1e3
+    cap = 0.8 * d_free
+    b = force_bound(parse_pulse(SPEC), plant=plant, knot_s=0.008, max_evals=150, deflection_max_m=cap)
+    print(f"\ndeflection free {d_free * 1e3:.1f} mm, limit {cap * 1e3:.1f} mm -> "
+          f"{b.summary['chest_deflection_max_mm']:.1f} mm, peak {b.summary['peak_chest_accel_g']:.2f} g")
+    assert b.summary["chest_deflection_max_mm"] / 1e3 <= cap + 0.002  # 2 mm over costs 0.4 g
+
+
+def test_written_force_history_reproduces_the_result(bound, plant, tmp_path):
+    """Independent path: the CSV through the open-loop restraint parser and a fresh run."""
+    path = tmp_path / "force.csv"
+    np.savetxt(path, np.column_stack([bound.time_s, bound.f_belt_n]), delimiter=",",
+               header="time_s,f_belt_n", comments="", fmt="%.17g")
+    tr = simulate(parse_pulse(SPEC), parse_restraint(f"open-loop:{path}"), plant=plant)
+    s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
+                       tr.x_belt_m, tr.f_belt_n)
+    assert s["chest_a3ms_g"] == pytest.approx(bound.summary["chest_a3ms_g"], rel=1e-9)
+    assert np.max(np.abs(tr.a_chest_mps2 - bound.trace.a_chest_mps2)) <= 1e-6
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"s0_m": 0.0}, "s0_m must be in"),
+    ({"s0_m": float("nan")}, "s0_m must be in"),
+    ({"knot_s": 0.0}, "knot_s must be in"),
+    ({"knot_s": 1.0}, "knot_s must be in"),
+    ({"knot_s": 5e-5}, "knot_s must be >= the pulse step"),
+    ({"knot_s": 1.2e-4}, "at most 500 knots"),
+    ({"warm_starts": []}, "warm_starts is empty"),
+    ({"warm_starts": [([0.0, 0.0], [1.0, 2.0])]}, "time increasing"),
+    ({"max_evals": 0}, "max_evals must be an integer"),
+    ({"max_evals": 10.0}, "max_evals must be an integer"),
+    ({"max_evals": True}, "max_evals must be an integer"),
+    ({"margin_m": 0.3}, "margin_m must be in"),
+    ({"f_max_n": -1.0}, "f_min_n < f_max_n"),
+    ({"f_rate_max_n_per_s": 0.0}, "f_rate_max_n_per_s must be in"),
+    ({"deflection_max_m": -0.01}, "deflection_max_m must be in"),
+])
+def test_bad_options_are_input_errors(plant, kw, match):
+    with pytest.raises(InputError, match=match):
+        force_bound(parse_pulse(SPEC), plant=plant, **kw)
+
+
+def test_cli_rejects_bad_options_before_the_search(tmp_path, capsys):
+    assert main(["bound", "--pulse", SPEC, "--knot-s", "0", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("activebelt: error: force bound: knot_s") and err.count("\n") == 1
+    assert not (tmp_path / "b").exists()
+
+
+def test_cli_writes_a_force_file_that_simulate_takes(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "b"
+    assert main(["bound", "--pulse", SPEC, "--knot-s", "0.02", "--max-evals", "8", "--out", str(out)]) == 0
+    line = json.loads(capsys.readouterr().out)
+    s = json.loads((out / "summary.json").read_text())
+    assert line["chest_a3ms_g"] == s["chest_a3ms_g"] and s["n_eval"] >= 1
+    assert {"best_passive_a3ms_g", "a_opt_g", "best_passive_load_limit_n"} <= set(s)
+    assert (out / "plot.png").stat().st_size > 10_000
+    assert main(["simulate", "--pulse", SPEC, "--restraint", f"open-loop:{out / 'force.csv'}",
+                 "--out", str(tmp_path / "s")]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["chest_a3ms_g"] == pytest.approx(s["chest_a3ms_g"], rel=1e-6)
