@@ -11,6 +11,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from sim.errors import InputError
 from sim.files import output_folder
 
@@ -42,6 +44,46 @@ def run_summary(trace, pulse) -> dict:
     return s
 
 
+def varied_plant(specs: list[str] | None):
+    """The plant with ``--plant-param NAME=VALUE`` / ``NAME=xFACTOR`` changes, or None for none.
+
+    The equilibrium is solved here, so that a change the model cannot stand (a negative mass, a
+    seat that cannot carry the occupant) is an InputError naming the changes, not a traceback.
+    """
+    import math
+
+    from sim.model.params import load_params
+    from sim.model.plant import DesignModel
+
+    if not specs:
+        return None
+    base = load_params()
+    values = base.as_dict()
+    changes = {}
+    for spec in specs:
+        name, eq, text = spec.partition("=")
+        name, text = name.strip(), text.strip()
+        if not eq or not name or not text:
+            raise InputError(f"--plant-param {spec!r}: expected NAME=VALUE or NAME=xFACTOR")
+        if name not in values:
+            raise InputError(f"--plant-param {spec!r}: unknown plant parameter '{name}' "
+                             f"(the names are the flattened keys of sim/params/hybrid3_50th.toml)")
+        try:
+            v = float(text[1:]) * values[name] if text[0] in "xX" else float(text)
+        except ValueError:
+            raise InputError(f"--plant-param {spec!r}: {text!r} is not a number or xFACTOR") from None
+        if not math.isfinite(v):
+            raise InputError(f"--plant-param {spec!r}: the value must be finite")
+        changes[name] = v
+    plant = DesignModel(base.replace(**changes))
+    label = ", ".join(f"{k}={v:g}" for k, v in changes.items())
+    try:
+        plant.equilibrium()
+    except (RuntimeError, FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
+        raise InputError(f"plant with {label}: {exc}") from None
+    return plant, label
+
+
 def cmd_simulate(args) -> int:
     from sim.model.plant import DesignModel
     from sim.pulses import parse_pulse
@@ -52,18 +94,31 @@ def cmd_simulate(args) -> int:
     restraint = parse_restraint(args.restraint)
     if args.feedback != "estimate" and not isinstance(restraint, Controlled):
         raise InputError("--feedback applies to --restraint controlled only")
+    varied = varied_plant(args.plant_param)
     out = output_folder(args.out)
     plant = DesignModel()
+    run_plant = plant if varied is None else varied[0]
     if isinstance(restraint, Controlled):
         from sim.closed_loop import run_closed_loop
         from sim.design.design_file import design_for
 
         if args.model != "nonlinear":
             raise InputError("--restraint controlled runs on the nonlinear plant only")
+        # the design is made for (or checked against) the NOMINAL plant; a varied plant is the
+        # mismatch the controller meets
         design = design_for(pulse, plant=plant, path=args.design)
-        trace = run_closed_loop(pulse, design, plant=plant, seed=args.seed, feedback=args.feedback)
-    else:
-        trace = simulate(pulse, restraint, model=args.model, plant=plant)
+    try:
+        if isinstance(restraint, Controlled):
+            trace = run_closed_loop(pulse, design, plant=run_plant, seed=args.seed, feedback=args.feedback)
+        else:
+            trace = simulate(pulse, restraint, model=args.model, plant=run_plant)
+    except FloatingPointError as exc:
+        if varied is None:
+            raise
+        raise InputError(f"the run on the plant with {varied[1]} failed: {exc} (the fixed-step "
+                         f"integrator cannot carry this plant)") from None
+    if varied is not None:
+        trace.meta["plant_changes"] = varied[1]
     summary = run_summary(trace, pulse)
     write_run(out, trace, summary, plant=plant)
     print(
@@ -106,8 +161,6 @@ def cmd_profile(args) -> int:
 
 def cmd_bound(args) -> int:
     """Best belt-force history on the design model (sim.force_bound): force.csv, summary, plot."""
-    import numpy as np
-
     from sim.closed_loop import best_passive_belt
     from sim.force_bound import check_options, force_bound
     from sim.model.plant import DesignModel
@@ -191,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--design", default=None, help="design.json for --restraint controlled (default: designed now)"
     )
     p.add_argument("--seed", type=_seed, default=1, help="sensor-noise seed (integer >= 0)")
+    p.add_argument("--plant-param", action="append", metavar="NAME=VALUE|NAME=xFACTOR",
+                   help="run on a plant with this parameter changed (repeatable); a controlled run keeps "
+                        "the design of the nominal plant (robustness)")
     p.add_argument("--feedback", default="estimate", choices=("estimate", "true"),
                    help="controlled: integrate the observer's estimate (firmware) or the plant's true "
                         "chest acceleration (diagnosis)")

@@ -111,3 +111,33 @@ def test_bad_options_of_the_new_commands_fail_before_any_output(tmp_path, args, 
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert expect in r.stderr and r.stderr.count("\n") == 1
     assert not out.exists()
+
+
+def test_plant_param_runs_a_varied_plant_and_records_it(tmp_path):
+    nominal, varied = tmp_path / "n", tmp_path / "v"
+    assert run("simulate", "--pulse", "ncap56", "--out", str(nominal)).returncode == 0
+    r = run("simulate", "--pulse", "ncap56", "--plant-param", "rib_k_npm=x1.5",
+            "--plant-param", "pelvis_mass_kg=20", "--out", str(varied))
+    assert r.returncode == 0, r.stderr
+    sn = json.loads((nominal / "summary.json").read_text())
+    sv = json.loads((varied / "summary.json").read_text())
+    assert sv["plant_changes"] == "rib_k_npm=120000, pelvis_mass_kg=20" and "plant_changes" not in sn
+    # a stiffer rib cage deflects less under the same belt
+    assert sv["chest_deflection_max_mm"] < 0.9 * sn["chest_deflection_max_mm"]
+
+
+@pytest.mark.parametrize("spec, expect", [
+    (["nope=1"], "unknown plant parameter 'nope'"),
+    (["rib_k_npm"], "expected NAME=VALUE or NAME=xFACTOR"),
+    (["rib_k_npm=abc"], "is not a number or xFACTOR"),
+    (["rib_k_npm=nan"], "must be finite"),
+    (["pelvis_mass_kg=-5"], "pelvis_mass_kg must be > 0"),
+    (["rib_k_npm=x-1"], "rib_k_npm must be >= 0"),
+    (["pelvis_cushion_rear_k_npm=0", "pelvis_cushion_front_k_npm=0"], "static equilibrium not found"),
+    (["sternum_mass_kg=0.0001"], "the fixed-step integrator cannot carry this plant"),
+])
+def test_bad_plant_params_give_one_line_errors(tmp_path, spec, expect):
+    args = [a for s in spec for a in ("--plant-param", s)]
+    r = run("simulate", "--pulse", "ncap56", *args, "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert expect in r.stderr and r.stderr.count("\n") == 1

@@ -17,6 +17,10 @@ from pathlib import Path
 
 from sim.errors import InputError
 
+# unit suffixes of the flattened names (see PlantParams.replace)
+_POSITIVE = {"kg", "m"}
+_NON_NEGATIVE = {"kgm2", "npm", "nspm", "nmprad", "nmsprad", "n", "beta", "s"}
+
 DEFAULT_PARAMS = "hybrid3_50th.toml"
 _SECTIONS = ("gravity", "bodies", "points", "joints", "contacts", "belt", "retractor", "interior")
 
@@ -50,12 +54,25 @@ class PlantParams:
         return dict(zip(self.names, self.values, strict=True))
 
     def replace(self, **changes: float) -> PlantParams:
-        """A copy with some scalar values changed (for tests and sensitivity studies)."""
+        """A copy with some scalar values changed (for tests and sensitivity studies).
+
+        A value is checked by the unit its name ends in: masses and lengths > 0; inertias (point
+        masses have none), stiffnesses, dampings, forces, times and the friction coefficient >= 0;
+        coordinates (``_x``, ``_z``), angles (``_rad``) and gravity only finite.
+        """
         d = self.as_dict()
         for k, v in changes.items():
             if k not in d:
                 raise InputError(f"unknown plant parameter '{k}'")
-            d[k] = float(v)
+            v = float(v)
+            unit = k.rsplit("_", 1)[-1]
+            if not math.isfinite(v):
+                raise InputError(f"plant parameter {k} must be finite, got {v!r}")
+            if unit in _POSITIVE and not v > 0:
+                raise InputError(f"plant parameter {k} must be > 0, got {v!r}")
+            if unit in _NON_NEGATIVE and not v >= 0:
+                raise InputError(f"plant parameter {k} must be >= 0, got {v!r}")
+            d[k] = v
         return PlantParams(self.names, tuple(d[n] for n in self.names), self.raw, self.source + " (modified)")
 
     @property
