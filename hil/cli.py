@@ -162,6 +162,7 @@ def cmd_profile(args) -> int:
 def cmd_bound(args) -> int:
     """Best belt-force history on the design model (sim.force_bound): force.csv, summary, plot."""
     from sim.closed_loop import best_passive_belt
+    from sim.design.design_file import TS_S, DesignSettings, detection_tick
     from sim.force_bound import check_options, force_bound
     from sim.model.plant import DesignModel
     from sim.profile import profile_from_pulse
@@ -170,32 +171,31 @@ def cmd_bound(args) -> int:
     pulse = parse_pulse(args.pulse)
     check_options(pulse, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
                   deflection_max_m=args.deflection_max_m)
-    from sim.design.design_file import TS_S, DesignSettings, detection_tick
-
-    # the design's a_opt (reference from the detection tick), the one the closed-loop criteria use;
-    # a pulse without detection or a space without a feasible profile still has a bound
-    try:
-        t_det = detection_tick(pulse, DesignSettings()) * TS_S
+    settings = DesignSettings(s0_m=args.s0)
+    # the force may change from the firmware's detection tick on (a pulse it never detects: error)
+    t_det = float(pulse.t_s[0]) + detection_tick(pulse, settings) * TS_S
+    try:  # the design's a_opt (reference from the detection tick), as the closed-loop criteria use
         a_opt_g = profile_from_pulse(pulse, s0_m=args.s0, t0_s=t_det).a_opt_mps2 / 9.80665
-    except InputError:
+    except InputError:  # no feasible reference in this space: no controller start either
         a_opt_g = None
     out = output_folder(args.out)
     plant = DesignModel()
     ll, tr_p, sp = best_passive_belt(pulse, plant, s0_m=args.s0)
     starts = [("passive", tr_p)]
-    if args.warm == "passive+controlled":
+    if args.warm == "passive+controlled" and a_opt_g is not None:
         from sim.closed_loop import run_closed_loop
         from sim.design.design_file import make_design
 
-        starts.append(("controlled", run_closed_loop(pulse, make_design(pulse, plant=plant), plant=plant)))
+        design = make_design(pulse, plant=plant, settings=settings)
+        starts.append(("controlled", run_closed_loop(pulse, design, plant=plant)))
     b = force_bound(pulse, plant=plant, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
-                    deflection_max_m=args.deflection_max_m,
+                    deflection_max_m=args.deflection_max_m, t_start_s=t_det,
                     warm_starts=[(tr.time_s, tr.f_belt_n) for _, tr in starts])
     np.savetxt(out / "force.csv", np.column_stack([b.time_s, b.f_belt_n]), delimiter=",",
                header="time_s,f_belt_n", comments="", fmt="%.9g")
     summary = run_summary(b.trace, pulse)
     summary.update({"objective_g": b.objective_g, "warm_objective_g": b.warm_objective_g,
-                    "n_eval": b.n_eval, "knot_s": args.knot_s, "s0_m": args.s0,
+                    "n_eval": b.n_eval, "knot_s": args.knot_s, "s0_m": args.s0, "t_start_s": t_det,
                     "deflection_max_m": args.deflection_max_m, "warm_start": starts[b.start][0],
                     "best_passive_load_limit_n": ll, "best_passive_a3ms_g": sp["chest_a3ms_g"],
                     "a_opt_g": a_opt_g})

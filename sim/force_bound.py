@@ -6,26 +6,30 @@ pelvis sinking into the cushion), so neither that number nor a controller's resu
 better a belt force COULD do on this plant. This module answers that by direct optimal control:
 search the belt-force history itself, with the pulse known in advance, for the lowest peak chest
 acceleration that keeps the chest excursion within ``S0``. No controller, no observer, no sensor
-noise, perfect foresight: a RELAXED problem (the rate, excursion and deflection limits are soft
-penalties, the actuator lag is left out), so its optimum bounds what a causal controller with this
-actuator can reach. Use it to judge a controller (how far from the best possible) and to tell a
-plant limit from a controller limit.
+noise, perfect foresight from the detection tick on, no actuator lag, and the rate, excursion and
+deflection limits as soft penalties. Use it to judge a controller (how far it is from the best
+force history found) and to tell a plant limit from a controller limit; it is not a proof that
+nothing better exists (the search is local, and the knots restrict the force's shape).
 
 Method (single shooting, derivative-free):
 
-* the force held at the retractor is piecewise linear in time on knots every ``knot_s`` over the
-  pulse (then held), clipped to ``[f_min_n, f_max_n]``; the actuator's force-rate limit between
-  knots is a quadratic penalty (its lag does not apply: the knots ARE its output);
+* the force held at the retractor stays at the standby force (the plant's pretension) until
+  ``t_start_s``, by default the crash-detection tick of the firmware's rule (the actuator cannot
+  act on a crash it has not detected); from there it is piecewise linear on knots every ``knot_s``
+  (then held), clipped to ``[f_min_n, f_max_n]``; the actuator's force-rate limit between knots,
+  the standby force at ``t_start_s`` included, is a quadratic penalty (its lag is left out: the
+  knots ARE its output);
 * objective: a smooth maximum of ``|a_chest|`` (CFC 180, in g): the ``p``-norm of the samples with
   ``p = 24``, never below the peak and above it by the number of samples near the peak to the power
   ``1/p`` (so a brief peak costs less than a long one, as in a3ms); plus a
   quadratic penalty on the chest excursion above ``s0_m - margin_m`` and, if a limit is given, on
   the chest deflection above ``deflection_max_m`` (left free, the search trades deflection for
-  deceleration: 81 mm on fw50);
+  deceleration);
 * Powell's method with bounds (scipy) from each warm start in turn (default: the best passive
   belt's force history, ``sim.closed_loop.best_passive_belt``; the CLI adds the controller's), with
   a fixed evaluation budget per start, so a run is deterministic; the best end point wins. Starting
-  from a controller's own force history makes the result never worse than that controller's run;
+  from a controller's own force history makes the result never worse than that history resampled
+  onto the knots;
 * the result is re-simulated once and reported with ``sim.metrics.injury_summary``.
 
 Being a local search, the result is an UPPER bound on the relaxed problem's optimum: a force
@@ -118,6 +122,7 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
                 margin_m: float = 0.005, knot_s: float = 0.004, max_evals: int = 3000,
                 f_min_n: float = 0.0, f_max_n: float = F_MAX_N,
                 f_rate_max_n_per_s: float = F_RATE_MAX_N_PER_S, deflection_max_m: float | None = None,
+                t_start_s: float | None = None, f_start_n: float | None = None,
                 warm_starts: list[tuple[np.ndarray, np.ndarray]] | None = None) -> ForceBound:
     """Best belt-force history found for ``pulse`` (module docstring).
 
@@ -137,6 +142,11 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
         Actuator range (N) and rate limit (N/s).
     deflection_max_m : float, optional
         Chest deflection limit (m), penalized like the excursion; None: free.
+    t_start_s : float, optional
+        Pulse time (s) from which the force may change; default: the firmware's crash-detection
+        tick (``sim.design.design_file.detection_tick``; a pulse it never detects is an InputError).
+    f_start_n : float, optional
+        Standby force held until then (N); default: the plant's pretension.
     warm_starts : list of (time_s, f_belt_n), optional
         Force histories to start from (interpolated onto the knots); default: the best passive belt.
     """
@@ -147,9 +157,26 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
     rate = _check("f_rate_max_n_per_s", f_rate_max_n_per_s, 0.0)
     d_max = math.inf if deflection_max_m is None else _check("deflection_max_m", deflection_max_m, 0.0)
     plant = plant if plant is not None else DesignModel()
-    duration = float(pulse.t_s[-1] - pulse.t_s[0])
-    t0 = float(pulse.t_s[0])
-    knots = t0 + np.arange(0.0, duration + 1e-12, knot_s)
+    t0, t_end = float(pulse.t_s[0]), float(pulse.t_s[-1])
+    if t_start_s is None:
+        from sim.design.design_file import TS_S, DesignSettings, detection_tick
+
+        t_start_s = t0 + detection_tick(pulse, DesignSettings()) * TS_S
+    t_start = float(t_start_s)
+    if not (math.isfinite(t_start) and t0 <= t_start < t_end - knot_s):
+        raise InputError(f"force bound: t_start_s must leave at least one knot inside the pulse "
+                         f"[{t0:g}, {t_end:g}] s, got {t_start_s!r}")
+    f_start = float(plant.equilibrium().f_belt_n) if f_start_n is None else float(f_start_n)
+    if not (math.isfinite(f_start) and f_min_n <= f_start <= f_max_n):
+        raise InputError(f"force bound: f_start_n must be in [{f_min_n:g}, {f_max_n:g}] N, got {f_start_n!r}")
+    free_t = t_start + knot_s * np.arange(1, int(math.floor((t_end - t_start) / knot_s + 1e-9)) + 1)
+    head_t = np.array([t0, t_start]) if t_start > t0 else np.array([t_start])
+    knots = np.concatenate([head_t, free_t])
+    head_f = np.full(len(head_t), f_start)
+
+    def full(f_free: np.ndarray) -> np.ndarray:
+        return np.concatenate([head_f, np.clip(f_free, f_min_n, f_max_n)])
+
     if warm_starts is None:
         from sim.closed_loop import best_passive_belt
 
@@ -163,14 +190,13 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
         if t_w.shape != f_w.shape or t_w.ndim != 1 or len(t_w) < 2 or not (
                 np.all(np.isfinite(t_w)) and np.all(np.isfinite(f_w)) and np.all(np.diff(t_w) > 0)):
             raise InputError("force bound: a warm start needs >= 2 finite samples, time increasing")
-        starts.append(np.clip(np.interp(knots, t_w, f_w), f_min_n, f_max_n))
+        starts.append(np.clip(np.interp(free_t, t_w, f_w), f_min_n, f_max_n))
     dt = pulse.dt_s
     df_max = rate * knot_s
     count = [0]
 
-    def run(f: np.ndarray) -> Trace:
-        f = np.clip(f, f_min_n, f_max_n)
-        return simulate(pulse, OpenLoop(path="force-bound", time_s=knots, f_belt_n=f), plant=plant)
+    def run(f_free: np.ndarray) -> Trace:
+        return simulate(pulse, OpenLoop(path="force-bound", time_s=knots, f_belt_n=full(f_free)), plant=plant)
 
     def objective(f: np.ndarray) -> float:
         count[0] += 1
@@ -182,25 +208,30 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
         a_max = float(np.max(a))
         if not math.isfinite(a_max):
             return 1e6
+        exc, defl = float(np.max(tr.chest_excursion_m)), float(np.max(tr.chest_deflection_m))
+        if not (math.isfinite(exc) and math.isfinite(defl)):
+            return 1e6
         smooth = a_max * float(np.sum((a / a_max) ** P_NORM)) ** (1.0 / P_NORM) if a_max > 0 else 0.0
-        over = max(0.0, float(np.max(tr.chest_excursion_m)) - (s0_m - margin_m))
-        over_d = max(0.0, float(np.max(tr.chest_deflection_m)) - d_max)
-        excess = np.maximum(0.0, np.abs(np.diff(np.clip(f, f_min_n, f_max_n))) - df_max)
+        over = max(0.0, exc - (s0_m - margin_m))
+        over_d = max(0.0, defl - d_max)
+        excess = np.maximum(0.0, np.abs(np.diff(np.concatenate([[f_start], np.clip(f, f_min_n, f_max_n)])))
+                            - df_max)
         return (smooth + W_EXCURSION * (over * over + over_d * over_d)
                 + W_RATE * float(np.sum(excess * excess)))
 
     best = None
     for i, f0 in enumerate(starts):
         j0 = objective(f0)
-        res = optimize.minimize(objective, f0, method="Powell", bounds=[(f_min_n, f_max_n)] * len(knots),
+        res = optimize.minimize(objective, f0, method="Powell", bounds=[(f_min_n, f_max_n)] * len(free_t),
                                 options={"maxfev": max_evals, "xtol": 1.0, "ftol": 1e-6})
         f_i, j_i = (res.x, float(res.fun)) if res.fun < j0 else (f0, j0)
         if best is None or j_i < best[1]:
             best = (f_i, j_i, j0, i)
     f_best, j_best, j0, i_best = best
-    f_best = np.clip(f_best, f_min_n, f_max_n)
+    if j_best >= 1e6:
+        raise InputError("force bound: no force history tried could be integrated on this plant")
     tr = run(f_best)
     s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
                        tr.x_belt_m, tr.f_belt_n)
-    return ForceBound(time_s=knots, f_belt_n=f_best, trace=tr, summary=s, objective_g=j_best,
+    return ForceBound(time_s=knots, f_belt_n=full(f_best), trace=tr, summary=s, objective_g=j_best,
                       warm_objective_g=j0, n_eval=count[0], start=i_best)

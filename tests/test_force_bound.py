@@ -8,6 +8,7 @@ import pytest
 
 from hil.cli import main
 from sim.closed_loop import best_passive_belt
+from sim.design.design_file import TS_S, DesignSettings, detection_tick
 from sim.errors import InputError
 from sim.force_bound import force_bound
 from sim.metrics import injury_summary
@@ -35,13 +36,27 @@ def test_search_improves_on_the_passive_warm_start_within_the_limits(bound, plan
           f"{bound.n_eval} runs; a3ms {s['chest_a3ms_g']:.2f} g, peak {s['peak_chest_accel_g']:.2f} g, "
           f"excursion {s['chest_excursion_max_m']:.3f} m")
     assert bound.objective_g < bound.warm_objective_g
-    assert 1 <= bound.n_eval <= 150 + 2 * len(bound.time_s) + 2  # Powell may finish its line search
+    assert 1 <= bound.n_eval <= 150 + 2  # the budget, plus the warm start's and the final evaluation
     assert np.all(bound.f_belt_n >= 0.0) and np.all(bound.f_belt_n <= 16000.0)
+    # the rate limit holds from the standby force on (first free knot included)
     assert np.all(np.abs(np.diff(bound.f_belt_n)) <= 1.05 * 2.0e6 * 0.008)
     assert s["chest_excursion_max_m"] <= 0.2
     # the peak itself came down from the best passive belt's (the warm start)
     _, _, sp = best_passive_belt(parse_pulse(SPEC), plant)
     assert s["peak_chest_accel_g"] < sp["peak_chest_accel_g"]
+
+
+def test_force_waits_for_crash_detection(plant, bound):
+    """Before the firmware's detection tick the belt holds the standby force: no foresight there."""
+    pulse = parse_pulse(SPEC)
+    t_det = detection_tick(pulse, DesignSettings()) * TS_S
+    f_pre = plant.equilibrium().f_belt_n
+    assert t_det > 0.0
+    head = bound.time_s <= t_det + 1e-12
+    assert head.sum() == 2 and np.all(bound.f_belt_n[head] == f_pre)
+    k_det = int(round(t_det / TS_S))
+    assert np.allclose(bound.trace.f_belt_n[1:k_det + 1], f_pre, rtol=0, atol=1e-9)
+    assert np.max(bound.f_belt_n) > 10 * f_pre  # and then it does act
 
 
 def test_deflection_limit_is_honoured(plant, bound):
@@ -74,6 +89,9 @@ def test_written_force_history_reproduces_the_result(bound, plant, tmp_path):
     ({"knot_s": 5e-5}, "knot_s must be >= the pulse step"),
     ({"knot_s": 1.2e-4}, "at most 500 knots"),
     ({"warm_starts": []}, "warm_starts is empty"),
+    ({"t_start_s": -0.01}, "t_start_s must leave at least one knot"),
+    ({"t_start_s": 10.0}, "t_start_s must leave at least one knot"),
+    ({"f_start_n": -1.0}, "f_start_n must be in"),
     ({"warm_starts": [([0.0, 0.0], [1.0, 2.0])]}, "time increasing"),
     ({"max_evals": 0}, "max_evals must be an integer"),
     ({"max_evals": 10.0}, "max_evals must be an integer"),
@@ -109,3 +127,8 @@ def test_cli_writes_a_force_file_that_simulate_takes(tmp_path, capsys):
                  "--out", str(tmp_path / "s")]) == 0
     again = json.loads(capsys.readouterr().out)
     assert again["chest_a3ms_g"] == pytest.approx(s["chest_a3ms_g"], rel=1e-6)
+
+
+def test_pulse_without_crash_detection_is_an_input_error(plant):
+    with pytest.raises(InputError, match="never reaches the crash-detection threshold"):
+        force_bound(parse_pulse("halfsine:dv_kph=1,duration_ms=80"), plant=plant, max_evals=5)
