@@ -1,4 +1,4 @@
-"""How low the chest deceleration can go on the design model: a bound for any belt-force controller.
+"""How low the chest deceleration can go on the design model: a yardstick for belt-force controllers.
 
 The reference profile's ``a_opt`` (``sim.profile``) is the limit for a RIGID chest point in the
 space ``S0``. The occupant of the design model is not rigid (webbing stretch, chest deflection,
