@@ -50,8 +50,6 @@ def varied_plant(specs: list[str] | None):
     The equilibrium is solved here, so that a change the model cannot stand (a negative mass, a
     seat that cannot carry the occupant) is an InputError naming the changes, not a traceback.
     """
-    import math
-
     from sim.model.params import load_params
     from sim.model.plant import DesignModel
 
@@ -69,13 +67,10 @@ def varied_plant(specs: list[str] | None):
             raise InputError(f"--plant-param {spec!r}: unknown plant parameter '{name}' "
                              f"(the names are the flattened keys of sim/params/hybrid3_50th.toml)")
         try:
-            v = float(text[1:]) * values[name] if text[0] in "xX" else float(text)
+            changes[name] = float(text[1:]) * values[name] if text[0] in "xX" else float(text)
         except ValueError:
             raise InputError(f"--plant-param {spec!r}: {text!r} is not a number or xFACTOR") from None
-        if not math.isfinite(v):
-            raise InputError(f"--plant-param {spec!r}: the value must be finite")
-        changes[name] = v
-    plant = DesignModel(base.replace(**changes))
+    plant = DesignModel(base.replace(**changes))  # checks each value by its unit (finite, sign)
     label = ", ".join(f"{k}={v:g}" for k, v in changes.items())
     try:
         plant.equilibrium()

@@ -155,7 +155,7 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
     if not (math.isfinite(f_min_n) and math.isfinite(f_max_n) and 0.0 <= f_min_n < f_max_n):
         raise InputError("force bound: needs 0 <= f_min_n < f_max_n")
     rate = _check("f_rate_max_n_per_s", f_rate_max_n_per_s, 0.0)
-    d_max = math.inf if deflection_max_m is None else _check("deflection_max_m", deflection_max_m, 0.0)
+    d_max = math.inf if deflection_max_m is None else float(deflection_max_m)  # checked above
     plant = plant if plant is not None else DesignModel()
     t0, t_end = float(pulse.t_s[0]), float(pulse.t_s[-1])
     if t_start_s is None:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -139,20 +139,20 @@ def control_design(plant: DesignModel, settings: DesignSettings,
     bias = st.noise.sigma_bias_m > 0
     om = observer_model(lti, ts_s=TS_S, bandwidth_hz=st.bandwidth_hz, bias=bias)
     kd = kalman_gains(om, st.noise, st.encoder_period_ticks)
-    if k_n_per_mps is None:
-        # With the pay-out bias the rule is run on the loop with the PLAIN observer: on the bias
-        # observer's loop it is erratic (sim/design/observer.py); the margins stored are those of
+    if k_n_per_mps is None and bias:
+        # The rule is run on the loop with the PLAIN observer (the cached plain design): on the bias
+        # observer's loop it is erratic (sim/design/observer.py). The margins stored are those of
         # the loop actually built, and must meet the targets too.
-        om_k, m_k = (om, kd.M) if not bias else (om.plant, kalman_gains(om.plant, st.noise,
-                                                                       st.encoder_period_ticks).M)
-        choice = choose_gain(om_k, m_k, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
-        k, rule = choice.k_n_per_mps, choice.rule
-        mg = choice.margins if not bias else margins_control(om, kd.M, k)
-        if bias:
-            rule += "; chosen on the loop with the plain observer, margins of the pay-out-bias loop"
-            if not mg.meets(st.gm_min_db, st.pm_min_deg):
-                raise RuntimeError(f"K = {k:.4g} from the plain observer's loop misses the margins with "
-                                   f"the pay-out bias state (GM {mg.gm_db:.2f} dB, PM {mg.pm_deg:.1f} deg)")
+        plain = control_design(plant, replace(st, noise=replace(st.noise, sigma_bias_m=0.0)))
+        k = plain.k_n_per_mps
+        rule = plain.rule + "; chosen on the loop with the plain observer, margins of the pay-out-bias loop"
+        mg = margins_control(om, kd.M, k)
+        if not mg.meets(st.gm_min_db, st.pm_min_deg):
+            raise RuntimeError(f"K = {k:.4g} from the plain observer's loop misses the margins with "
+                               f"the pay-out bias state (GM {mg.gm_db:.2f} dB, PM {mg.pm_deg:.1f} deg)")
+    elif k_n_per_mps is None:
+        choice = choose_gain(om, kd.M, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
+        k, rule, mg = choice.k_n_per_mps, choice.rule, choice.margins
     else:
         k, rule, mg = float(k_n_per_mps), "given", margins_control(om, kd.M, float(k_n_per_mps))
     cd = ControlDesign(om=om, kd=kd, k_n_per_mps=k, rule=rule, margins=mg,
