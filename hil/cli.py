@@ -276,6 +276,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--payout-bias-m", type=float, default=0.0,
                    help="observer pay-out bias state: random-walk step std per tick, m (0: none; "
                         "1e-3 for estimation-only use, see sim/design/observer.py)")
+    p.add_argument("--integral-only", action="store_true",
+                   help="Kp = 0: the paper's pure integral controller (default: PI, Kp by the "
+                        "gain-margin rule of sim/design/controller.py)")
     p.set_defaults(func=_lazy("sim.design.cli", "cmd_design"))
 
     p = sub.add_parser("sil", help="software-in-the-loop crash run over CAN")

@@ -3,10 +3,10 @@
 The control-design work (``sim/design``) writes ``design.json``; the core reads it once, at configure
 time, through :func:`load_design`, which checks everything so that the real-time step never has to.
 
-Schema, version 1 (SI units; matrices are lists of rows; every number finite)::
+Schema, version 2 (SI units; matrices are lists of rows; every number finite)::
 
     format: "activebelt-design"
-    version: 1
+    version: 2           # 2 added controller.kp_n_per_mps2
     hash: str            # lowercase hex sha256, see design_hash()
     generator: str       # who made the file (free text)
     ts_s: 1e-4           # the tick; the model is discretized (ZOH) at this period
@@ -22,7 +22,8 @@ Schema, version 1 (SI units; matrices are lists of rows; every number finite)::
                  # stable: spectral radius of (I - M C) A and of (I - M C) A^p < 1,
                  # p = sensors.encoder_period_ticks (the core corrects only every p ticks)
     controller:
-      k_n_per_mps: >0            # F = F_ff + K * integral(a_chest - a_ref) dt
+      k_n_per_mps: >0            # F = F_ff + K * integral(e) dt + Kp * e,  e = a_chest - a_ref
+      kp_n_per_mps2: >=0         # Kp (0: the paper's pure integral controller)
       f_min_n: >=0, f_max_n: >f_min_n
       f_rate_max_n_per_s: >0
       f_pretension_n: in [f_min_n, f_max_n]    # STANDBY command
@@ -60,7 +61,7 @@ from pathlib import Path
 import numpy as np
 
 FORMAT = "activebelt-design"
-VERSION = 1
+VERSION = 2
 TS_S = 1e-4
 #: longest reference (s); bounds the a_ref table the controller allocates at configure time
 TE_MAX_S = 10.0
@@ -98,9 +99,10 @@ class ObserverGains:
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Integral belt-force controller (N, N/(m/s), N/s)."""
+    """Integral belt-force controller with an optional proportional term (N, N/(m/s), N/(m/s^2), N/s)."""
 
     k_n_per_mps: float
+    kp_n_per_mps2: float
     f_min_n: float
     f_max_n: float
     f_rate_max_n_per_s: float
@@ -223,8 +225,8 @@ _SECTIONS = {
     "sizes": {"nx", "nu", "ny", "nz"},
     "model": {"A", "B", "C", "D", "Cz", "Dz", "u_eq", "y_eq", "z_eq"},
     "observer": {"M", "L"},
-    "controller": {"k_n_per_mps", "f_min_n", "f_max_n", "f_rate_max_n_per_s", "f_pretension_n",
-                   "f_fallback_n", "feedforward"},
+    "controller": {"k_n_per_mps", "kp_n_per_mps2", "f_min_n", "f_max_n", "f_rate_max_n_per_s",
+                   "f_pretension_n", "f_fallback_n", "feedforward"},
     "reference": {"a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s"},
     "safety": {"crash_detect_accel_mps2", "crash_detect_ticks", "encoder_timeout_ticks",
                "accel_timeout_ticks", "actuator_timeout_ticks", "e2e_error_budget", "e2e_window_ticks",
@@ -422,12 +424,15 @@ def _check_observer(model: Model, obs: ObserverGains, period: int) -> None:
 def _controller(c: dict) -> ControllerParams:
     w = "controller"
     p = ControllerParams(
-        k_n_per_mps=_num(c, "k_n_per_mps", w), f_min_n=_num(c, "f_min_n", w), f_max_n=_num(c, "f_max_n", w),
+        k_n_per_mps=_num(c, "k_n_per_mps", w), kp_n_per_mps2=_num(c, "kp_n_per_mps2", w),
+        f_min_n=_num(c, "f_min_n", w), f_max_n=_num(c, "f_max_n", w),
         f_rate_max_n_per_s=_num(c, "f_rate_max_n_per_s", w), f_pretension_n=_num(c, "f_pretension_n", w),
         f_fallback_n=_num(c, "f_fallback_n", w), feedforward=c["feedforward"],
     )
     if p.k_n_per_mps <= 0:
         raise DesignError(f"design.controller.k_n_per_mps = {p.k_n_per_mps} must be > 0 (J211 sign)")
+    if p.kp_n_per_mps2 < 0:
+        raise DesignError(f"design.controller.kp_n_per_mps2 = {p.kp_n_per_mps2} must be >= 0 (J211 sign)")
     if p.f_min_n < 0:
         raise DesignError(f"design.controller.f_min_n = {p.f_min_n} must be >= 0 (a belt cannot push)")
     if not p.f_max_n > p.f_min_n:

@@ -1,13 +1,18 @@
-"""Integral belt-force controller with saturation, force-rate limit and anti-windup.
+"""Integral belt-force controller (optional proportional term) with saturation, force-rate limit and
+anti-windup.
 
 Sign convention (README): accelerations keep the J211 sign (negative in a crash), so the paper's
 ``F = K * integral(a_ref - a_chest) dt`` reads ``F = F_ff + K * integral(a_chest - a_ref) dt``
 with ``K > 0``: a chest decelerating less than the reference (``a_chest > a_ref``) raises the force.
+``Kp >= 0`` adds ``Kp * (a_chest - a_ref)`` (PI); ``Kp = 0`` is the paper's pure integral. Why a P
+term: it adds phase at the loop's phase crossover, so at the same K the gain margin grows (6.0 ->
+12.6 dB on the shipped design) and the loop follows the reference's onset with less overshoot
+(``sim/design/controller.py`` designs it).
 
 Per tick k (``n = k - k_trigger`` ticks since crash detection, ``e = a_chest_est - a_ref(n)``)::
 
     I_c   = I + ts * e                                  candidate integral (m/s)
-    F_u   = F_ff + K * I_c                              unlimited force (N)
+    F_u   = F_ff + K * I_c + Kp * e                     unlimited force (N)
     F     = clip(F_u, f_min, f_max)                     saturation
     F     = clip(F, F_prev - r ts, F_prev + r ts)       force-rate limit r (N/s)
     I     = I      if the limits cut F_u and e pushes further into them (F < F_u and e > 0,
@@ -39,7 +44,7 @@ RELEASE_S = 0.02  # full-range force ramp-down after the reference ends, s
 
 
 class Controller:
-    """Integral controller; ``a_ref`` is tabulated per tick at configure time (no run-time division).
+    """Integral (PI) controller; ``a_ref`` is tabulated per tick at configure time (no run-time division).
 
     Parameters
     ----------
@@ -51,6 +56,7 @@ class Controller:
         c, r = design.controller, design.reference
         self._ts = design.ts_s
         self._k = c.k_n_per_mps
+        self._kp = c.kp_n_per_mps2
         self._f_min, self._f_max = c.f_min_n, c.f_max_n
         self._df = c.f_rate_max_n_per_s * design.ts_s  # N per tick
         self._f_ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
@@ -99,7 +105,7 @@ class Controller:
             self.limited = True
             return f_prev
         cand = self.integral_mps + self._ts * e
-        f_u = self._f_ff + self._k * cand
+        f_u = self._f_ff + self._k * cand + self._kp * e
         f = f_u
         if f > self._f_max:
             f = self._f_max

@@ -181,6 +181,7 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
     tr = make_trace(plant, pulse.t_s, a, xs, ach, fb,
                     meta={"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name,
                           "design_hash": des.hash, "seed": seed, "k_n_per_mps": c.k_n_per_mps,
+                          "kp_n_per_mps2": c.kp_n_per_mps2,
                           "feedback": feedback})
     tr.extra.update({"a_chest_est_mps2": est[:, 0], "a_ref_mps2": aref, "f_cmd_n": fcmd, "state": state,
                      "deflection_est_m": est[:, 1]})

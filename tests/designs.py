@@ -23,6 +23,9 @@ from rt.controller import Controller
 from rt.observer import Observer
 
 TS = 1e-4
+#: proportional gain of the synthetic design, N/(m/s^2): nonzero so every test runs the P path; in
+#: closed_loop_sequence |Kp e| peaks at ~12 kN against ~30 kN for |K I|
+KP = 30.0
 
 
 def chain_model(n_mass: int, stiff: float = 1.0):
@@ -79,14 +82,14 @@ def make_design(n_mass: int = 3) -> dict:
     m = kalman_gain(a, b, c)
     des = {
         "format": "activebelt-design",
-        "version": 1,
+        "version": 2,
         "generator": "tests/designs.py",
         "ts_s": TS,
         "sizes": {"nx": a.shape[0], "nu": 2, "ny": 1, "nz": 2},
         "model": {"A": a.tolist(), "B": b.tolist(), "C": c.tolist(), "D": d.tolist(), "Cz": cz.tolist(),
                   "Dz": dz.tolist(), "u_eq": [200.0, 0.0], "y_eq": [0.0], "z_eq": [0.0, 0.0]},
         "observer": {"M": m.tolist(), "L": (a @ m).tolist()},
-        "controller": {"k_n_per_mps": 5.0e5, "f_min_n": 0.0, "f_max_n": 16000.0,
+        "controller": {"k_n_per_mps": 5.0e5, "kp_n_per_mps2": KP, "f_min_n": 0.0, "f_max_n": 16000.0,
                        "f_rate_max_n_per_s": 2.0e6, "f_pretension_n": 200.0, "f_fallback_n": 4500.0,
                        "feedforward": "pretension"},
         "reference": {"a_opt_mps2": 250.0, "t0_s": 0.0, "t1_s": 0.02, "t2_s": 0.1, "te_s": 0.14},
@@ -183,8 +186,9 @@ def reference_intermediates(design: Design, seq: dict) -> dict:
     i_prev = np.concatenate([[0.0], seq["integral"][:-1]])
     i_prev[seq["n"] == 0] = 0.0
     cand = np.where(active, i_prev + design.ts_s * e, 0.0)
-    ff = design.controller.f_pretension_n if design.controller.feedforward == "pretension" else 0.0
-    f_u = np.where(active, ff + design.controller.k_n_per_mps * cand, 0.0)
+    c = design.controller
+    ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
+    f_u = np.where(active, ff + c.k_n_per_mps * cand + c.kp_n_per_mps2 * e, 0.0)
     integrating = active & (seq["integral"] == cand)
     del o, n
     return {"fresh": seq["fresh"] == 1, "x": x, "xp": xp, "du": du, "u": u, "y": seq["y"], "dy": dy, "r": r,

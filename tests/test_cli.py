@@ -31,6 +31,18 @@ def test_simulate_passive_writes_summary_trace_and_plot(tmp_path):
     assert s["belt_force_max_n"] == pytest.approx(tr["f_belt_n"].max(), rel=1e-6)
 
 
+def test_design_integral_only_writes_kp_zero(tmp_path):
+    """``activebelt design --integral-only``: the paper's pure integral controller, same K rule."""
+    from rt.config import load_design
+
+    out = tmp_path / "d"
+    r = run("design", "--pulse", "ncap56", "--integral-only", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    d = load_design(out / "design.json")
+    assert d.controller.kp_n_per_mps2 == 0.0 and d.controller.k_n_per_mps > 0
+    assert "Kp = 0 N/(m/s^2)" in r.stdout and "GM = 6.0" in r.stdout
+
+
 def test_open_loop_and_linear_model(tmp_path):
     f = tmp_path / "force.csv"
     t = np.arange(0, 0.2, 1e-3)

@@ -4,15 +4,14 @@ Criteria (built-in pulses): chest excursion <= 0.2 m; peak chest acceleration (C
 belt force within [0, 16 kN]; chest a3ms (cumulative) at least 15 % below the best passive belt
 (load limiter 2-10 kN in 0.5 kN steps, lowest a3ms with excursion <= 0.2 m, else the stiffest).
 
-The force range and the excursion are met on every built-in pulse, the peak and the a3ms reduction
-on ncap56 and odb64. The misses (peak and a3ms on fw50) are strict xfails (they turn red when a
-change makes them pass). They are the integral loop's, not the observer's: fed the plant's TRUE
-chest acceleration (``run_closed_loop(feedback="true")``) the same loop reaches only -6.0 % (fw50)
-and -11.8 % (ncap56), and its tracking error against a_ref over [t1, te] is no better than with
-the estimate (within 3 %) (it is set by the onset: the chest cannot follow a 4.5 ms ramp to 24 g
-through 140 mm of webbing stretch). ncap56 passes with the estimate because the estimate overstates
-the chest deceleration in the controlled run, so the loop pulls less than it would on the truth.
-For fw50 the criterion asks for a3ms <= 25.0 g against a_opt = 24.3 g: tracking within 3 %.
+The firmware's PI controller (K by the margin rule of the pure integral loop, Kp by the gain-margin
+rule, ``sim/design/controller.py``) meets all four on every built-in pulse. The paper's pure
+integral controller (Kp = 0) does not on fw50 (a3ms and peak): the ablation test keeps that
+measured. Fed the plant's TRUE chest acceleration instead of the estimate
+(``run_closed_loop(feedback="true")``, a diagnosis), the same loop does worse on ncap56 and fw50
+(strict xfails, they turn red when a change makes them pass): in the controlled run the estimate
+overstates the chest deceleration, so the loop pulls less than it would on the truth, which happens
+to suit the a3ms; its tracking error against a_ref over [t1, te] is within 3 % either way.
 """
 
 from __future__ import annotations
@@ -36,13 +35,14 @@ from sim.sensors import Accelerometer, Encoder
 warnings.filterwarnings("ignore", message=".*stability_margins.*")
 
 BUILTIN = ("ncap56", "odb64", "fw50")
-_LOOP_LIMIT = ("the integral loop overshoots a_ref after the onset and around the vehicle-pulse peak; with "
-           "the TRUE chest acceleration fed back it misses too (module docstring)")
+_TRUE_FEEDBACK = ("fed the TRUE chest acceleration the loop pulls harder than on the estimate (which "
+                  "overstates the deceleration in the controlled run) and overshoots a_ref after the onset "
+                  "(module docstring)")
 
 
 def _known_miss(*names):
     """Built-in pulses with this criterion marked as a known miss (strict: a pass turns it red)."""
-    return [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=_LOOP_LIMIT)) if n in names else n
+    return [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=_TRUE_FEEDBACK)) if n in names else n
             for n in BUILTIN]
 
 
@@ -192,7 +192,8 @@ def _results(plant, name, feedback="estimate"):
                 ("deflection [mm]", "chest_deflection_max_mm", "{:.1f}"),
                 ("excursion [m]", "chest_excursion_max_m", "{:.3f}"), ("VC [m/s]", "vc_max_mps", "{:.3f}"),
                 ("CTI [-]", "cti", "{:.3f}"), ("belt force max [N]", "belt_force_max_n", "{:.0f}")]
-        print(f"\n{name}: a_opt = {a_opt_g:.1f} g, K = {d['controller']['k_n_per_mps']:.4g} N/(m/s); "
+        print(f"\n{name}: a_opt = {a_opt_g:.1f} g, K = {d['controller']['k_n_per_mps']:.4g} N/(m/s), "
+              f"Kp = {d['controller']['kp_n_per_mps2']:.4g} N/(m/s^2); "
               f"best passive = load limiter {ll / 1e3:.1f} kN")
         print(f"  {'':20s} {'passive':>9s} {'controlled':>11s}")
         for label, key, fmt in rows:
@@ -227,13 +228,13 @@ def test_chest_excursion_within_space(plant, name):
     assert sc["chest_excursion_max_m"] <= 0.2
 
 
-@pytest.mark.parametrize("name", _known_miss("fw50"))
+@pytest.mark.parametrize("name", BUILTIN)
 def test_peak_chest_acceleration_near_a_opt(plant, name):
     *_, sc, a_opt_g = _results(plant, name)
     assert sc["peak_chest_accel_g"] <= 1.15 * a_opt_g
 
 
-@pytest.mark.parametrize("name", _known_miss("fw50"))
+@pytest.mark.parametrize("name", BUILTIN)
 def test_a3ms_15_percent_below_best_passive(plant, name):
     _, _, _, sp, sc, _ = _results(plant, name)
     assert sc["chest_a3ms_g"] <= 0.85 * sp["chest_a3ms_g"]
@@ -256,7 +257,28 @@ def test_observer_is_not_what_limits_tracking(plant, name):
 @pytest.mark.parametrize("name", _known_miss("ncap56", "fw50"))
 def test_a3ms_15_percent_below_best_passive_with_true_feedback(plant, name):
     _, _, _, sp, sc, _ = _results(plant, name, "true")
+    print(f"\n{name}, true chest acceleration fed back: a3ms {sc['chest_a3ms_g']:.2f} g "
+          f"({sc['chest_a3ms_g'] / sp['chest_a3ms_g'] - 1:+.1%} against the best passive), "
+          f"peak {sc['peak_chest_accel_g']:.2f} g")
     assert sc["chest_a3ms_g"] <= 0.85 * sp["chest_a3ms_g"]
+
+
+def test_proportional_term_is_what_meets_fw50(plant):
+    """Ablation: the same design with Kp = 0 (the paper's pure integral controller) misses fw50's a3ms
+    and peak criteria that the PI design meets (test_a3ms_15_percent_below_best_passive)."""
+    from sim.design.design_file import DesignSettings
+
+    d_pi, _, _, sp, sc_pi, a_opt_g = _results(plant, "fw50")
+    pulse = parse_pulse("fw50")
+    d_i = make_design(pulse, plant=plant, settings=DesignSettings(proportional=False))
+    assert d_i["controller"]["kp_n_per_mps2"] == 0.0
+    assert d_i["controller"]["k_n_per_mps"] == d_pi["controller"]["k_n_per_mps"]
+    sc_i = _summary(run_closed_loop(pulse, d_i, plant=plant, seed=1))
+    print(f"\nfw50 a3ms / peak: PI {sc_pi['chest_a3ms_g']:.2f} / {sc_pi['peak_chest_accel_g']:.2f} g, pure "
+          f"integral {sc_i['chest_a3ms_g']:.2f} / {sc_i['peak_chest_accel_g']:.2f} g; 0.85 x best passive "
+          f"{0.85 * sp['chest_a3ms_g']:.2f} g, 1.15 a_opt {1.15 * a_opt_g:.2f} g")
+    assert sc_i["chest_a3ms_g"] > 0.85 * sp["chest_a3ms_g"] >= sc_pi["chest_a3ms_g"]
+    assert sc_i["peak_chest_accel_g"] > 1.15 * a_opt_g >= sc_pi["peak_chest_accel_g"]
 
 
 def test_feedback_option_rejects_unknown_values(plant):

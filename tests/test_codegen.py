@@ -23,11 +23,12 @@ import pytest
 from designs import closed_loop_sequence, make_design, reference_intermediates
 
 from rt.codec import FrameCodec
-from rt.config import load_design
+from rt.config import design_hash, load_design
 from rt.core import Core
 from rt.e2e import crc8_sae_j1850, frame_crc
 from sim.codegen import c_tables, py_tables
 from sim.codegen.cli import generate
+from sim.errors import InputError
 
 REPO = Path(__file__).resolve().parents[1]
 DBC = REPO / "can_dbc" / "activebelt.dbc"
@@ -181,11 +182,17 @@ def run_c(so, seq, nx: int, single: bool) -> dict:
     return out
 
 
-@pytest.fixture(scope="module", params=[3, 14], ids=["nx6", "nx28"])
+@pytest.fixture(scope="module", params=[(3, None), (14, None), (3, 0.0)], ids=["nx6", "nx28", "nx6_kp0"])
 def case(request, tmp_path_factory):
-    n_mass = request.param
+    """(design dict, Design, compiled C, closed-loop sequence); Kp None: the synthetic design's own
+    (nonzero) Kp, 0.0: the pure integral controller (the behaviour before Kp existed)."""
+    n_mass, kp = request.param
     dd = make_design(n_mass)
+    if kp is not None:
+        dd["controller"]["kp_n_per_mps2"] = kp
+        dd["hash"] = design_hash(dd)
     des = load_design(dd)
+    assert (des.controller.kp_n_per_mps2 > 0.0) == (kp is None)
     so = build(dd, tmp_path_factory.mktemp(f"cgen{n_mass}"))
     seq = closed_loop_sequence(des, n_mass, N_TICKS)
     return dd, des, so, seq
@@ -243,6 +250,20 @@ def test_float32_delta_step_within_the_derived_bound(case):
     assert b["f"][:v].max() <= 0.01 * des.controller.f_max_n, b["f"][:v].max()
     # after v no bound is claimed; the observed force error stays tiny all the same
     assert err_f.max() <= 1e-3 * des.controller.f_max_n, err_f.max()
+
+
+def test_kp_is_carried_and_applied_like_k(case):
+    dd, des, _, _ = case
+    files = c_tables.render_all(dd, DBC)
+    h, step = files["ab_design.h"].splitlines(), files["ab_step.c"]
+    kp = des.controller.kp_n_per_mps2
+    i_k = next(i for i, line in enumerate(h) if line.startswith("#define AB_K_N_PER_MPS "))
+    kp_line = f"#define AB_KP_N_PER_MPS2 {c_tables._d(kp)} /* proportional gain, N/(m/s^2)"
+    assert h[i_k + 1].startswith(kp_line)  # next to K
+    ff = dd["controller"]["f_pretension_n"]
+    for lit in (c_tables._d, c_tables._f):  # double and float32 variants
+        k_lit, kp_lit = lit(des.controller.k_n_per_mps), lit(kp)
+        assert f"f_u = {lit(ff)} + {k_lit} * cand + {kp_lit} * e;" in step
 
 
 # ------------------------------------------------------------------------ CAN codec and E2E
@@ -375,6 +396,22 @@ def test_bad_design_is_a_one_line_input_error(tmp_path):
                               str(tmp_path / "o")], capture_output=True, text=True, cwd=REPO)
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
         assert res.stderr.startswith("activebelt: error: ")
+
+
+def test_negative_kp_is_rejected_by_codegen(tmp_path):
+    bad = make_design(3)
+    bad["controller"]["kp_n_per_mps2"] = -1.0
+    bad["hash"] = design_hash(bad)  # a consistent file: the Kp check itself must reject it
+    msg = "design.controller.kp_n_per_mps2 = -1.0 must be >= 0"
+    for render in (lambda: c_tables.render_all(bad, DBC), lambda: py_tables.render(bad, "bad.json")):
+        with pytest.raises(InputError, match=re.escape(msg)):
+            render()
+    (tmp_path / "bad.json").write_text(__import__("json").dumps(bad))
+    res = subprocess.run([sys.executable, "-m", "hil", "codegen", "--design", str(tmp_path / "bad.json"),
+                          "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert res.stderr.startswith("activebelt: error: ") and msg in res.stderr
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
 
 
 def test_cli_writes_all_files(tmp_path):

@@ -1,4 +1,5 @@
-"""Control design: Kalman gain cross-checks, loop margins two ways, design.json round trip and errors."""
+"""Control design: Kalman gain cross-checks, loop margins two ways (pure integral and PI), the K and Kp
+rules, design.json round trip and errors."""
 
 from __future__ import annotations
 
@@ -93,10 +94,12 @@ def test_plant_part_of_the_bias_model_is_the_plain_model(plant):
 
 
 def test_chosen_k_meets_margins_two_ways(cdx, cd):
+    """K rule, on the pure integral loop (Kp = 0)."""
     a = margins_control(cdx.om, cdx.kd.M, cdx.k_n_per_mps)
     b = margins_sweep(cdx.om, cdx.kd.M, cdx.k_n_per_mps)
-    print(f"\nK = {cdx.k_n_per_mps:.4g} N/(m/s): python-control GM {a.gm_db:.3f} dB PM {a.pm_deg:.2f} deg; "
-          f"own sweep GM {b.gm_db:.3f} dB PM {b.pm_deg:.2f} deg; rho_cl {a.rho_cl:.6f} / {b.rho_cl:.6f}")
+    print(f"\nK = {cdx.k_n_per_mps:.4g} N/(m/s), Kp = 0: python-control GM {a.gm_db:.3f} dB "
+          f"PM {a.pm_deg:.2f} deg; own sweep GM {b.gm_db:.3f} dB PM {b.pm_deg:.2f} deg; "
+          f"rho_cl {a.rho_cl:.6f} / {b.rho_cl:.6f}")
     for m in (a, b):
         assert m.stable and m.gm_db >= 6.0 - 1e-6 and m.pm_deg >= 40.0
     assert abs(a.gm_db - b.gm_db) <= 0.02
@@ -106,7 +109,39 @@ def test_chosen_k_meets_margins_two_ways(cdx, cd):
     # pay-out-bias design takes that K and meets the margins on its own loop (checked above)
     assert not margins_control(cd.om, cd.kd.M, 1.02 * cdx.k_n_per_mps).meets(6.0, 40.0)
     assert cdx.k_n_per_mps == cd.k_n_per_mps
-    assert cdx.margins == a
+    assert cdx.margins_integral == a
+
+
+def test_chosen_kp_maximises_the_gain_margin_two_ways(cdx, cd):
+    """Kp rule: at the design K, the PI loop's margins agree between python-control and the own sweep,
+    meet the targets, and GM is at a maximum over Kp (a 5 % step either way does not raise it)."""
+    k, kp = cdx.k_n_per_mps, cdx.kp_n_per_mps2
+    a = margins_control(cdx.om, cdx.kd.M, k, kp)
+    b = margins_sweep(cdx.om, cdx.kd.M, k, kp=kp)
+    print(f"\nK = {k:.4g} N/(m/s), Kp = {kp:.4g} N/(m/s^2): python-control GM {a.gm_db:.3f} dB "
+          f"PM {a.pm_deg:.2f} deg; own sweep GM {b.gm_db:.3f} dB PM {b.pm_deg:.2f} deg; "
+          f"Kp = 0: GM {cdx.margins_integral.gm_db:.3f} dB")
+    assert kp > 0 and cdx.margins == a
+    for m in (a, b):
+        assert m.stable and m.gm_db >= 6.0 and m.pm_deg >= 40.0
+    assert abs(a.gm_db - b.gm_db) <= 0.02
+    assert (math.isinf(a.pm_deg) and math.isinf(b.pm_deg)) or abs(a.pm_deg - b.pm_deg) <= 0.1
+    assert abs(a.rho_cl - b.rho_cl) <= 1e-9
+    # the P term buys gain margin at the same K (the reason it is there)
+    assert a.gm_db >= cdx.margins_integral.gm_db + 3.0
+    if cdx is cd:  # the rule runs on the plain observer's loop; a bias design takes its Kp
+        for f in (0.95, 1.05):
+            assert margins_control(cd.om, cd.kd.M, k, f * kp).gm_db <= a.gm_db + 1e-3
+    assert kp == cd.kp_n_per_mps2
+
+
+def test_integral_only_setting_gives_kp_zero(plant, cd):
+    st = DesignSettings(proportional=False)
+    ci = control_design(plant, st)
+    assert ci.kp_n_per_mps2 == 0.0 and ci.k_n_per_mps == cd.k_n_per_mps
+    assert ci.margins == ci.margins_integral == cd.margins_integral
+    d = make_design(parse_pulse("ncap56"), plant=plant, settings=st)
+    assert d["controller"]["kp_n_per_mps2"] == 0.0 and load_design(d).controller.kp_n_per_mps2 == 0.0
 
 
 def test_paper_gain_margins_reported_consistently(cdx):
@@ -128,12 +163,13 @@ def test_loop_response_matches_lifted_state_space(cdx):
 
     from sim.design.controller import lifted_loop
 
-    phi, gam, h = lifted_loop(cdx.om, cdx.kd.M, cdx.k_n_per_mps)
-    sys = control.ss(phi, gam, -h, np.zeros((1, 1)), PERIOD * cdx.om.ts_s)
     w = np.array([1.0, 30.0, 360.0, 3000.0])
-    ref = np.array([sys(np.exp(1j * x * PERIOD * cdx.om.ts_s)) for x in w]).ravel()
-    got = loop_response(cdx.om, cdx.kd.M, cdx.k_n_per_mps, w)
-    assert np.max(np.abs(got - ref)) <= 1e-9 * np.max(np.abs(ref))
+    for kp in (0.0, cdx.kp_n_per_mps2):
+        phi, gam, h = lifted_loop(cdx.om, cdx.kd.M, cdx.k_n_per_mps, kp)
+        sys = control.ss(phi, gam, -h, np.zeros((1, 1)), PERIOD * cdx.om.ts_s)
+        ref = np.array([sys(np.exp(1j * x * PERIOD * cdx.om.ts_s)) for x in w]).ravel()
+        got = loop_response(cdx.om, cdx.kd.M, cdx.k_n_per_mps, w, kp)
+        assert np.max(np.abs(got - ref)) <= 1e-9 * np.max(np.abs(ref))
 
 
 def test_design_json_round_trip(tmp_path, plant, design):
@@ -144,18 +180,21 @@ def test_design_json_round_trip(tmp_path, plant, design):
     assert read_design(p, plant=plant)["hash"] == design["hash"]
     meta = design["meta"]
     assert meta["plant_sha256"] == plant.params.sha256
-    for key in ("noise", "k_rule", "margins", "paper_k_margins", "detection_tick"):
+    for key in ("noise", "k_rule", "kp_rule", "margins", "margins_integral_only", "paper_k_margins",
+                "detection_tick"):
         assert key in meta["settings"]
     assert d.controller.k_n_per_mps == design["controller"]["k_n_per_mps"] > 0
+    assert d.controller.kp_n_per_mps2 == design["controller"]["kp_n_per_mps2"] > 0
     assert d.reference.a_opt_mps2 == design["reference"]["a_opt_mps2"] > 0
 
 
 def test_design_file_errors(tmp_path, plant, design):
     bad = copy.deepcopy(design)
-    bad["version"] = 2
+    bad["version"] = 1  # the format before kp_n_per_mps2
+    del bad["controller"]["kp_n_per_mps2"]
     bad["hash"] = design_hash(bad)
     (tmp_path / "v.json").write_text(json.dumps(bad))
-    with pytest.raises(InputError, match="version 2 is not supported"):
+    with pytest.raises(InputError, match=r"version 1 is not supported \(expected 2\)"):
         read_design(tmp_path / "v.json")
     tampered = copy.deepcopy(design)
     tampered["controller"]["k_n_per_mps"] *= 2.0

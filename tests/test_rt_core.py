@@ -116,7 +116,8 @@ def _unstable(d):
 
 
 BAD_CASES = [
-    (_set(None, "version", 3), False, "design file version 3 is not supported (expected 1)"),
+    (_set(None, "version", 3), False, "design file version 3 is not supported (expected 2)"),
+    (_set(None, "version", 1), True, "design file version 1 is not supported (expected 2)"),
     (_set(None, "format", "other"), False, "not an activebelt design"),
     (_set("controller", "f_max_n", 17000.0), False, "design hash mismatch: file says "),
     (_del("safety", "e2e_window_ticks"), True, "design.safety is missing key 'e2e_window_ticks'"),
@@ -128,6 +129,10 @@ BAD_CASES = [
     (lambda d: d["model"]["B"][0].__setitem__(0, float("nan")), True, "design.model.B has non-finite"),
     (_set("controller", "k_n_per_mps", float("inf")), True, "design.controller.k_n_per_mps is not finite"),
     (_set("controller", "k_n_per_mps", -5e5), True, "k_n_per_mps = -500000.0 must be > 0"),
+    (_set("controller", "kp_n_per_mps2", float("inf")), True,
+     "design.controller.kp_n_per_mps2 is not finite"),
+    (_set("controller", "kp_n_per_mps2", -30.0), True, "kp_n_per_mps2 = -30.0 must be >= 0"),
+    (_del("controller", "kp_n_per_mps2"), True, "design.controller is missing key 'kp_n_per_mps2'"),
     (_set("controller", "f_max_n", 0.0), True, "f_max_n = 0.0 must be > f_min_n = 0.0"),
     (_set("controller", "f_min_n", -1.0), True, "f_min_n = -1.0 must be >= 0"),
     (_set("controller", "f_fallback_n", 20000.0), True, "f_fallback_n = 20000.0 is outside [f_min_n"),
@@ -284,7 +289,7 @@ def reference_controller(des, n0, a_chest, f0):
             continue
         e = a - des.reference.a_ref_mps2((n0 + i) * TS)
         cand = integ + TS * e
-        f_u = ff + c.k_n_per_mps * cand
+        f_u = ff + c.k_n_per_mps * cand + c.kp_n_per_mps2 * e
         f = max(c.f_min_n, min(c.f_max_n, f_u))
         f = max(f_prev - c.f_rate_max_n_per_s * TS, min(f_prev + c.f_rate_max_n_per_s * TS, f))
         windup = (f < f_u and e > 0) or (f > f_u and e < 0)
@@ -295,10 +300,14 @@ def reference_controller(des, n0, a_chest, f0):
     return out
 
 
+@pytest.mark.parametrize("kp", [None, 0.0], ids=["kp_design", "kp0"])
 @pytest.mark.parametrize("ff", ["pretension", "none"])
-def test_controller_matches_reference(design_dict, ff):
+def test_controller_matches_reference(design_dict, ff, kp):
+    ctrl_over = {"feedforward": ff} if kp is None else {"feedforward": ff, "kp_n_per_mps2": kp}
     des = load_design(rehash({**copy.deepcopy(design_dict),
-                              "controller": {**design_dict["controller"], "feedforward": ff}}))
+                              "controller": {**design_dict["controller"], **ctrl_over}}))
+    if kp is None:  # the synthetic design's own, nonzero Kp: the proportional path is exercised
+        assert des.controller.kp_n_per_mps2 > 0.0
     rng = np.random.default_rng(2)
     # long stretches far from the reference drive it into both limits and the rate limit
     a = np.concatenate([rng.normal(0.0, 50.0, 400), rng.normal(-600.0, 50.0, 400),
@@ -368,7 +377,9 @@ class Rig:
     """Core plus a plant-side codec that sends sensor frames on the DBC schedule."""
 
     def __init__(self, des, codec=None):
-        self.core = Core()
+        # a 1 s execution budget: these are functional tests, and a step preempted on a loaded
+        # machine must not raise the overrun fault here (the budget has its own tests)
+        self.core = Core(budget_ns=10**9)
         self.core.configure(des, codec=codec)
         self.plant = FrameCodec()
         self.ids = {n: self.plant.frame_id(self.plant.names.index(n)) for n in self.plant.names}

@@ -13,9 +13,10 @@ only, no date, so regenerating gives identical bytes):
     to the state with a single rounding. The reference table ``a_ref[n]`` is tabulated per tick.
 ``ab_step.c``
     The reference step in double (``ab_step``) and float32 (``ab_step_f``): observer predict /
-    correct on fresh encoder ticks / estimate z, then the integral controller with saturation, rate
-    limit and conditional-integration anti-windup, with exactly the time indexing of
-    ``rt.observer`` and ``rt.controller`` (read their docstrings; the C is unfused).
+    correct on fresh encoder ticks / estimate z, then the controller ``F_u = F_ff + K I_c + Kp e``
+    (integral, plus the proportional term when ``Kp > 0``) with saturation, rate limit and
+    conditional-integration anti-windup, with exactly the time indexing of ``rt.observer`` and
+    ``rt.controller`` (read their docstrings; the C is unfused and sums in the same order).
 ``ab_e2e.h``, ``ab_e2e.c``
     Table-driven CRC8 SAE-J1850 and the frame protection of docs/ARCHITECTURE.md (data IDs from
     the DBC).
@@ -107,7 +108,8 @@ def _scalars(d) -> list[tuple[str, str, str]]:
     """(name, double literal, float literal) of the controller constants used by the step."""
     c = d.controller
     f_ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
-    vals = (("TS", d.ts_s), ("K", c.k_n_per_mps), ("F_MIN", c.f_min_n), ("F_MAX", c.f_max_n),
+    vals = (("TS", d.ts_s), ("K", c.k_n_per_mps), ("KP", c.kp_n_per_mps2), ("F_MIN", c.f_min_n),
+            ("F_MAX", c.f_max_n),
             ("DF", c.f_rate_max_n_per_s * d.ts_s),  # same double as rt.controller's _df
             ("DF_REL", min(c.f_rate_max_n_per_s * d.ts_s, (c.f_max_n - c.f_min_n) * d.ts_s / RELEASE_S)),
             ("F_FF", f_ff))
@@ -129,6 +131,7 @@ def render_header(d) -> str:
         ("AB_CMD_DELAY_TICKS", str(1 + d.actuator.delay_ticks),
          "a command queued at tick k acts from tick k + this (rt.core)"),
         ("AB_K_N_PER_MPS", _d(c.k_n_per_mps), "integral gain, N/(m/s)"),
+        ("AB_KP_N_PER_MPS2", _d(c.kp_n_per_mps2), "proportional gain, N/(m/s^2) (0: pure integral)"),
         ("AB_F_MIN_N", _d(c.f_min_n), "force limits, N"), ("AB_F_MAX_N", _d(c.f_max_n), ""),
         ("AB_F_RATE_MAX_N_PER_S", _d(c.f_rate_max_n_per_s), "force rate limit, N/s"),
         ("AB_DF_N", _d(c.f_rate_max_n_per_s * d.ts_s), "force step limit per tick, N"),
@@ -405,8 +408,21 @@ def float32_error_bound(design, ref: dict) -> dict:
     branches may differ (conditional integration is discontinuous); the observer bounds do not
     depend on the controller (its inputs are the recorded ones) and hold for the whole run::
 
-        DFu_k = K DI_c,k + 3 u K |I_c,k| + u |F_ff| + u |F_u,k|
+        Dz_k  = min(e_z,0, sum_(j<=k) sum_c |(Cz0 Psi(k, j) G_j)_c| s_(j,c) + Dz0_k)
+        De_k  = Dz_k + u |a_ref,k| + u |e_k|
+        DFu_k = K DI_c,k + 3 u K |I_c,k| + 2 u |F_ff| + Kp De_k + 2 u Kp |e_k| + u |F_u,k|
         DF_k  = max(DFu_k, u |F_max|, DF_(k-1) + 2 u df + u (|F_(k-1)| + df))
+
+    ``F_u = (F_ff + K I_c) + Kp e`` is summed in that order (as rt.controller). ``De`` bounds the
+    error of the float32 ``e = a_chest - a_ref``: the chest estimate's error ``Dz`` (the chest row of
+    the state bound, per tick: the same per-source sums as the integral's without the sum over S, at
+    most the run's ``e_z,0``), the a_ref table's rounding and the subtraction's. Kp passes it on
+    unreduced, as ``Kp De``: unlike K's, the Kp path does not average the observer's oscillating
+    error. K's and Kp's table roundings and the two products give ``u K |I_c|`` and ``u Kp |e|``
+    twice each, F_ff's table rounding ``u |F_ff|``, the inner sum's rounding
+    ``u |F_ff + K I_c| <= u (|F_ff| + K |I_c|)`` (hence 3 u K and 2 u F_ff) and the outer one
+    ``u |F_u|``. With ``Kp = 0`` the Kp terms vanish (``+ 0 e`` adds an exact zero). The same ``De``
+    decides where the sign of e may differ between float32 and double.
 
     Parameters
     ----------
@@ -414,8 +430,9 @@ def float32_error_bound(design, ref: dict) -> dict:
     ref : dict of ndarray
         The double reference run over N ticks (see tests/designs.py ``reference_intermediates``):
         ``fresh`` (N,) bool, ``x`` x_post and ``xp`` x_prior (N, nx), ``du`` = u_k - u_eq and ``u``
-        (N, nu), ``y``, ``dy``, ``r`` (innovation, 0 when stale), ``a_ref``, ``e``, ``cand``, ``f_u``,
-        ``f`` (N,), ``integrating``, ``active`` (N,) bool, ``f0`` the command before the run.
+        (N, nu), ``y``, ``dy``, ``r`` (innovation, 0 when stale), ``a_ref``, ``e``, ``cand``, ``f_u``
+        (``F_ff + K cand + Kp e``), ``f`` (N,), ``integrating``, ``active`` (N,) bool, ``f0`` the
+        command before the run.
 
     Returns
     -------
@@ -488,6 +505,7 @@ def float32_error_bound(design, ref: dict) -> dict:
     e_abs, cand = np.abs(ref["e"]), np.abs(ref["cand"])
     di = np.zeros(n)  # bound on the error of the integral after tick k
     dcand = np.zeros(n)  # bound on the error of the candidate integral at tick k
+    da = np.zeros(n)  # bound on the error of the chest estimate at tick k (per tick, for Kp e)
     for j in range(n):
         rj = rows[phase[j], : n - j]
         if fresh[j]:
@@ -497,12 +515,14 @@ def float32_error_bound(design, ref: dict) -> dict:
         cs = np.cumsum(w[j:, None] * rj, axis=0)
         di[j:] += np.abs(cs) @ mag
         dcand[j:] += np.abs(cs + (1.0 - w[j:, None]) * rj) @ mag
+        da[j:] += np.abs(rj) @ mag
     loc = ts * (dz_loc[:, 0] + u * np.abs(ref["a_ref"]) + 3 * u * e_abs) + u * cand
     di = ts * di + np.cumsum(w * loc)
     dcand = ts * dcand + np.cumsum(w * loc) + (1.0 - w) * loc
+    da = np.minimum(da + dz_loc[:, 0], e_z[0])  # both bound it; the sup e_z,0 is the looser one
 
     c = design.controller
-    k = c.k_n_per_mps
+    k, kp = c.k_n_per_mps, c.kp_n_per_mps2
     f_ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
     df = c.f_rate_max_n_per_s * ts
     f_u = np.abs(ref["f_u"])
@@ -516,8 +536,9 @@ def float32_error_bound(design, ref: dict) -> dict:
     dfp, f_prev = 0.0, float(ref["f0"])
     for i in range(n):
         if act[i]:
-            dfu = k * dcand[i] + 3 * u * k * cand[i] + u * f_ff + u * f_u[i]
-            de = e_z[0] + u * abs(ref["a_ref"][i]) + u * e_abs[i]
+            de = da[i] + u * abs(ref["a_ref"][i]) + u * e_abs[i]  # error of e = a_chest - a_ref
+            dfu = (k * dcand[i] + 3 * u * k * cand[i] + 2 * u * f_ff
+                   + kp * de + 2 * u * kp * e_abs[i] + u * f_u[i])
             lim_err = dfp + 2 * u * (abs(f_prev) + df) + u * abs(c.f_max_n)
             margin = min(abs(f_u_s[i] - c.f_max_n), abs(f_u_s[i] - c.f_min_n),
                          abs(f_u_s[i] - (f_prev + df)), abs(f_u_s[i] - (f_prev - df)))

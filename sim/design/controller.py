@@ -1,14 +1,15 @@
-"""Integral belt-force controller: the loop it closes, its margins, and the choice of K.
+"""Integral (PI) belt-force controller: the loop it closes, its margins, and the choice of K and Kp.
 
-The controller is rt.controller's ``F = F_ff + K * integral(a_chest_est - a_ref) dt`` (J211 signs,
-K > 0), forward-Euler at the tick. For the margins, reference, vehicle acceleration and the limits
-drop out and the loop is linear and 2-periodic (encoder sample and ActuatorCmd frame every 2 ticks).
+The controller is rt.controller's ``F = F_ff + K * integral(e) dt + Kp * e`` with
+``e = a_chest_est - a_ref`` (J211 signs, K > 0, Kp >= 0), forward-Euler at the tick. For the
+margins, reference, vehicle acceleration and the limits drop out and the loop is linear and
+2-periodic (encoder sample and ActuatorCmd frame every 2 ticks).
 Per tick k, in the order of ``sim.closed_loop`` and ``rt.core`` (deviations from the equilibrium)::
 
     c_k      = command the actuator took at the start of tick k (the core's f_held of step k-1)
     y_k      = x_belt(t_k)                                            (even k: fresh encoder sample)
     observer : u_k = f_held(k-1); x_prior = A x_post + B [u_{k-1}, 0]; even k: + M (y_k - C x_prior)
-    control  : I += ts * a_chest_est;  f_cmd = K I                     (F_ff = pretension = u_eq)
+    control  : I += ts * a_chest_est;  f_cmd = K I + Kp a_chest_est   (F_ff = pretension = u_eq)
     even k   : f_held = f_cmd                                         (ActuatorCmd sent)
     plant    : x(k+1) = A x(k) + B [c_k, 0]                           (actuator lag inside A, B)
 
@@ -22,9 +23,18 @@ crosses -180 deg (the smaller of gain-increase and gain-reduction margins), phas
 smallest |180 + arg L| where |L| = 1; the closed loop must also be stable (eigenvalues of
 ``Phi + Gamma H`` inside the unit circle).
 
-K rule: the largest K for which the closed loop is stable with GM >= gm_min and PM >= pm_min, found
-by a log-spaced scan followed by bisection between the last K that meets both and the next that does
-not.
+K rule: the largest K for which the closed loop of the pure integral controller (Kp = 0, the
+paper's) is stable with GM >= gm_min and PM >= pm_min, found by a log-spaced scan followed by
+bisection between the last K that meets both and the next that does not. GM binds there (6.0 dB on
+the shipped design, at the ~66 Hz phase crossover that the actuator lag, the one-tick delay and the
+2-tick command hold set).
+
+Kp rule: at that K, the Kp >= 0 with the largest gain margin among those keeping PM >= pm_min and
+a stable loop (grid over [0, Kp_hi], Kp_hi the first doubling from 1 N/(m/s^2) that fails, then
+Brent's method around the best grid point). The P term adds phase where the integral has -90 deg,
+so the phase crossover moves up and the gain margin grows (6.0 -> 12.6 dB); a larger K instead
+(the largest K meeting both margins over all Kp is ~1.7x) overshoots the reference's onset in the
+nonlinear runs, measured in the README.
 """
 
 from __future__ import annotations
@@ -82,8 +92,10 @@ def _blocks(om: ObserverModel, M: np.ndarray):
     return n, om.A, om.B[:, :1], om.C, om.Cz[0:1], (np.eye(n) - M @ om.C)
 
 
-def lifted_loop(om: ObserverModel, M: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Monolithic lifted loop ``(Phi, Gamma, H)`` (module docstring) for gain ``k`` (N/(m/s)).
+def lifted_loop(om: ObserverModel, M: np.ndarray, k: float,
+                kp: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Monolithic lifted loop ``(Phi, Gamma, H)`` (module docstring) for gains ``k`` (N/(m/s)) and
+    ``kp`` (N/(m/s^2)).
 
     State ``s = [x (plant+actuator), pend, x_obs, u_obs, I, f_held]``; each quantity is propagated as
     a matrix of coefficients over ``[s_j; v_j]`` through the two ticks of the period. The plant part
@@ -108,7 +120,7 @@ def lifted_loop(om: ObserverModel, M: np.ndarray, k: float) -> tuple[np.ndarray,
         post = prior + M @ (Cpl @ x - C @ prior) if fresh else prior
         uo_new = fh
         integ_new = integ + ts * (cz @ post)
-        f_cmd = k * integ_new
+        f_cmd = k * integ_new + kp * (cz @ post)
         fh_new = f_cmd if fresh else fh
         if fresh:
             H = f_cmd[:, :ns].copy()
@@ -133,8 +145,8 @@ def plant_lifted(om: ObserverModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return Ap, Bp, Cp
 
 
-def compensator_lifted(om: ObserverModel, M: np.ndarray, k: float):
-    """Observer + integrator alone: ``y_j -> w_j`` with state ``[x_obs, u_obs, I, f_held]``.
+def compensator_lifted(om: ObserverModel, M: np.ndarray, k: float, kp: float = 0.0):
+    """Observer + PI controller alone: ``y_j -> w_j`` with state ``[x_obs, u_obs, I, f_held]``.
 
     Written out by hand (not by the coefficient propagation of :func:`lifted_loop`) so that the two
     margin computations share no code past the design model.
@@ -142,7 +154,8 @@ def compensator_lifted(om: ObserverModel, M: np.ndarray, k: float):
     n, A, b0, C, cz, imc = _blocks(om, M)
     ts = om.ts_s
     nc = n + 3
-    # tick 0 (fresh): post0 = imc (A xo + b0 uo) + M y ; uo1 = fh ; I1 = I + ts cz post0 ; fh1 = k I1
+    # tick 0 (fresh): post0 = imc (A xo + b0 uo) + M y ; uo1 = fh ; I1 = I + ts cz post0 ;
+    #                 fh1 = k I1 + kp cz post0
     # tick 1 (stale): post1 = A post0 + b0 fh ; uo2 = fh1 ; I2 = I1 + ts cz post1 ; fh2 = fh1
     P0x, P0u, P0y = imc @ A, imc @ b0, M
     G1 = np.zeros((1, nc))  # I1 as a function of the state ...
@@ -150,6 +163,10 @@ def compensator_lifted(om: ObserverModel, M: np.ndarray, k: float):
     G1[0, n] = ts * (cz @ P0u)[0, 0]
     G1[0, n + 1] = 1.0
     g1y = ts * float((cz @ P0y)[0, 0])  # ... and of y
+    F1 = k * G1  # fh1 as a function of the state ...
+    F1[0, :n] += kp * (cz @ P0x)[0]
+    F1[0, n] += kp * float((cz @ P0u)[0, 0])
+    f1y = k * g1y + kp * float((cz @ P0y)[0, 0])  # ... and of y
     Ac = np.zeros((nc, nc))
     Bc = np.zeros((nc, 1))
     # x_obs(j+1) = post1
@@ -157,9 +174,9 @@ def compensator_lifted(om: ObserverModel, M: np.ndarray, k: float):
     Ac[:n, n:n + 1] = A @ P0u
     Ac[:n, n + 2:n + 3] = b0
     Bc[:n] = A @ P0y
-    # u_obs(j+1) = fh1 = k I1
-    Ac[n] = k * G1[0]
-    Bc[n, 0] = k * g1y
+    # u_obs(j+1) = fh1
+    Ac[n] = F1[0]
+    Bc[n, 0] = f1y
     # I(j+1) = I1 + ts cz post1
     cA = ts * (cz @ A)
     Ac[n + 1] = G1[0]
@@ -167,11 +184,11 @@ def compensator_lifted(om: ObserverModel, M: np.ndarray, k: float):
     Ac[n + 1, n] += float((cA @ P0u)[0, 0])
     Ac[n + 1, n + 2] += ts * float((cz @ b0)[0, 0])
     Bc[n + 1, 0] = g1y + float((cA @ P0y)[0, 0])
-    # f_held(j+1) = k I1
-    Ac[n + 2] = k * G1[0]
-    Bc[n + 2, 0] = k * g1y
-    Cc = k * G1
-    Dc = np.array([[k * g1y]])
+    # f_held(j+1) = fh1
+    Ac[n + 2] = F1[0]
+    Bc[n + 2, 0] = f1y
+    Cc = F1
+    Dc = np.array([[f1y]])
     return Ac, Bc, Cc, Dc
 
 
@@ -198,9 +215,9 @@ def _closed_loop_rho(Phi, Gamma, H) -> float:
     return spectral_radius_ex1(Phi + Gamma @ H)
 
 
-def margins_control(om: ObserverModel, M: np.ndarray, k: float) -> Margins:
+def margins_control(om: ObserverModel, M: np.ndarray, k: float, kp: float = 0.0) -> Margins:
     """Margins by python-control: ``stability_margins`` of the FRD of the lifted loop ``ss``."""
-    Phi, Gamma, H = lifted_loop(om, M, k)
+    Phi, Gamma, H = lifted_loop(om, M, k, kp)
     dt = PERIOD * om.ts_s
     sys = control.ss(Phi, Gamma, -H, np.zeros((1, 1)), dt)
     w = _freqs(dt)
@@ -222,10 +239,11 @@ def _pick(gm, pm, wpc, wgc, rho) -> Margins:
                    stable=rho < 1.0, rho_cl=rho)
 
 
-def loop_response(om: ObserverModel, M: np.ndarray, k: float, w_rps: np.ndarray) -> np.ndarray:
+def loop_response(om: ObserverModel, M: np.ndarray, k: float, w_rps: np.ndarray,
+                  kp: float = 0.0) -> np.ndarray:
     """``L(e^{j w T})`` from the separate plant and compensator (own evaluation, T = 200 us)."""
     Ap, Bp, Cp = plant_lifted(om)
-    Ac, Bc, Cc, Dc = compensator_lifted(om, M, k)
+    Ac, Bc, Cc, Dc = compensator_lifted(om, M, k, kp)
     dt = PERIOD * om.ts_s
     out = np.empty(len(w_rps), dtype=complex)
     ip, ic = np.eye(Ap.shape[0]), np.eye(Ac.shape[0])
@@ -237,19 +255,22 @@ def loop_response(om: ObserverModel, M: np.ndarray, k: float, w_rps: np.ndarray)
     return out
 
 
-def margins_sweep(om: ObserverModel, M: np.ndarray, k: float, n: int = 3000) -> Margins:
+def margins_sweep(om: ObserverModel, M: np.ndarray, k: float, n: int = 3000, kp: float = 0.0) -> Margins:
     """Margins by an own frequency sweep of :func:`loop_response`: sign changes of ``|L| - 1`` and of
     ``Im L`` (with ``Re L < 0``) on a log grid, each refined by Brent's method on the exact response.
     Closed-loop stability from the eigenvalues of the loop of the separate blocks."""
     dt = PERIOD * om.ts_s
     w = _freqs(dt, n)
-    L = loop_response(om, M, k, w)
+    def resp(x):
+        return loop_response(om, M, k, x, kp)
+
+    L = resp(w)
 
     def f_mag(x):
-        return abs(loop_response(om, M, k, np.array([x]))[0]) - 1.0
+        return abs(resp(np.array([x]))[0]) - 1.0
 
     def f_im(x):
-        return loop_response(om, M, k, np.array([x]))[0].imag
+        return resp(np.array([x]))[0].imag
 
     mag = np.abs(L) - 1.0
     wgc = [optimize.brentq(f_mag, w[i], w[i + 1], xtol=1e-10) for i in np.flatnonzero(np.diff(np.sign(mag)))]
@@ -257,16 +278,16 @@ def margins_sweep(om: ObserverModel, M: np.ndarray, k: float, n: int = 3000) -> 
     for i in np.flatnonzero(np.diff(np.sign(L.imag))):
         if L.real[i] < 0 or L.real[i + 1] < 0:
             x = optimize.brentq(f_im, w[i], w[i + 1], xtol=1e-10)
-            if loop_response(om, M, k, np.array([x]))[0].real < 0:
+            if resp(np.array([x]))[0].real < 0:
                 wpc.append(x)
-    lgc = loop_response(om, M, k, np.array(wgc)) if wgc else np.array([])
-    lpc = loop_response(om, M, k, np.array(wpc)) if wpc else np.array([])
+    lgc = resp(np.array(wgc)) if wgc else np.array([])
+    lpc = resp(np.array(wpc)) if wpc else np.array([])
     pm = 180.0 + np.degrees(np.angle(lgc)) if lgc.size else np.array([])
     pm = (pm + 180.0) % 360.0 - 180.0 if lgc.size else pm
     gm = 1.0 / np.abs(lpc) if lpc.size else np.array([])
     # closed loop of the two blocks: v = w, y = Cp xp, w = Cc xc + Dc y
     Ap, Bp, Cp = plant_lifted(om)
-    Ac, Bc, Cc, Dc = compensator_lifted(om, M, k)
+    Ac, Bc, Cc, Dc = compensator_lifted(om, M, k, kp)
     top = np.hstack([Ap + Bp @ Dc @ Cp, Bp @ Cc])
     bot = np.hstack([Bc @ Cp, Ac])
     rho = spectral_radius_ex1(np.vstack([top, bot]))
@@ -314,3 +335,50 @@ def choose_gain(om: ObserverModel, M: np.ndarray, *, gm_min_db: float = 6.0, pm_
             f"at the actuator input); {n_scan}-point log scan, then bisection to {rel_tol:g} relative")
     return GainChoice(k_n_per_mps=float(lo), margins=margins_control(om, M, lo), gm_min_db=gm_min_db,
                       pm_min_deg=pm_min_deg, rule=rule)
+
+
+@dataclass(frozen=True)
+class KpChoice:
+    """Result of :func:`choose_kp`: Kp (N/(m/s^2)) at the given K, the loop's margins and the rule."""
+
+    kp_n_per_mps2: float
+    margins: Margins
+    rule: str
+
+
+def choose_kp(om: ObserverModel, M: np.ndarray, k: float, *, gm_min_db: float = 6.0,
+              pm_min_deg: float = 40.0, n_grid: int = 25) -> KpChoice:
+    """The Kp with the largest gain margin at gain ``k`` (module docstring), on :func:`margins_control`.
+
+    Raises
+    ------
+    RuntimeError
+        If not even Kp = 0 meets the margins at ``k``.
+    """
+
+    def score(kp):
+        m = margins_control(om, M, kp=kp, k=k)
+        return (m.gm_db if m.stable and m.pm_deg >= pm_min_deg and m.gm_db >= gm_min_db else -math.inf), m
+
+    if score(0.0)[0] == -math.inf:
+        raise RuntimeError(f"K = {k:.4g} misses GM >= {gm_min_db} dB / PM >= {pm_min_deg} deg at Kp = 0")
+    kp_hi = 1.0
+    while score(kp_hi)[0] > -math.inf:
+        kp_hi *= 2.0
+        if kp_hi > 1e6:
+            raise RuntimeError("no upper end found for the Kp search (the margins never fail)")
+    grid = np.linspace(0.0, kp_hi, n_grid)
+    vals = [score(float(x))[0] for x in grid]
+    i = int(np.argmax(vals))
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, n_grid - 1)]
+
+    def cost(x):
+        g = score(float(x))[0]
+        return -g if g > -math.inf else 1e9
+
+    res = optimize.minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-3 * kp_hi})
+    kp = float(res.x) if -res.fun >= vals[i] else float(grid[i])
+    rule = (f"Kp in [0, {kp_hi:g}] N/(m/s^2) with the largest GM at K = {k:.6g} N/(m/s), keeping PM >= "
+            f"{pm_min_deg:g} deg, GM >= {gm_min_db:g} dB and a stable loop ({n_grid}-point grid, then "
+            f"bounded Brent around the best point)")
+    return KpChoice(kp_n_per_mps2=kp, margins=score(kp)[1], rule=rule)

@@ -1,11 +1,12 @@
-"""Assemble, write and read ``design.json`` (the ``rt.config`` schema, version 1).
+"""Assemble, write and read ``design.json`` (the ``rt.config`` schema, version 2).
 
 What goes where (schema in ``rt/config.py``):
 
 * ``model``: the observer's augmented discrete model (``sim.design.observer``), nx = 29 (28 plant
   states and the actuator lag), 30 with the pay-out bias state (``noise.sigma_bias_m > 0``).
 * ``observer``: M (filter gain at the encoder instants, lifted design) and ``L = A M``.
-* ``controller``: K by the rule of ``sim.design.controller``; limits of ``sim.actuator``; STANDBY
+* ``controller``: K and Kp by the rules of ``sim.design.controller`` (Kp = 0 with
+  ``proportional=False``: the paper's pure integral controller); limits of ``sim.actuator``; STANDBY
   force = the plant's pretension (the equilibrium the model is linearized about); SAFE force = the
   fallback load-limiter level; feedforward ``pretension`` (F_ff = the standby force, so the command
   starts where it was).
@@ -15,7 +16,8 @@ What goes where (schema in ``rt/config.py``):
   crash-detection rule fires on the noise-free accelerometer samples (:func:`detection_tick`).
 * ``safety``, ``sensors``, ``actuator``: the settings below; periods from the DBC frame table.
 * ``meta`` (free-form, covered by the hash): ``plant_sha256`` and ``settings`` (noise, Q/R, margins
-  achieved, K rule, the paper's K with its margins, detection time, profile); rt.config rejects
+  achieved, K and Kp rules, the margins of the pure integral loop at K, the paper's K with its
+  margins, detection time, profile); rt.config rejects
   unknown top-level keys, so they live here.
 """
 
@@ -30,7 +32,7 @@ import numpy as np
 
 from rt.config import DesignError, design_hash, load_design
 from sim.actuator import BANDWIDTH_HZ, F_MAX_N, F_RATE_MAX_N_PER_S
-from sim.design.controller import choose_gain, margins_control, margins_sweep
+from sim.design.controller import choose_gain, choose_kp, margins_control, margins_sweep
 from sim.design.json_file import read_design_file
 from sim.design.observer import NoiseModel, kalman_gains, observer_model
 from sim.errors import InputError
@@ -58,7 +60,9 @@ class DesignSettings:
     actuator_delay_ticks : int
         Actuator pure delay beyond the core's one tick.
     gm_min_db, pm_min_deg : float
-        Margin targets of the K rule.
+        Margin targets of the K and Kp rules.
+    proportional : bool
+        Add the proportional term (Kp rule); False: Kp = 0, the paper's pure integral controller.
     s0_m, s1_m : float
         Reference space limits (paper: 0.2 m and 1 mm).
     te_s : float or None
@@ -78,6 +82,7 @@ class DesignSettings:
     actuator_delay_ticks: int = 0
     gm_min_db: float = 6.0
     pm_min_deg: float = 40.0
+    proportional: bool = True
     s0_m: float = 0.2
     s1_m: float = 1e-3
     te_s: float | None = None
@@ -109,13 +114,17 @@ def detection_tick(pulse, settings: DesignSettings) -> int:
 
 @dataclass(frozen=True)
 class ControlDesign:
-    """The pulse-independent part of a design: model, observer gains, K and margins."""
+    """The pulse-independent part of a design: model, observer gains, K, Kp and margins (``margins``
+    of the loop with both gains, ``margins_integral`` of the loop at K with Kp = 0)."""
 
     om: object
     kd: object
     k_n_per_mps: float
+    kp_n_per_mps2: float
     rule: str
+    kp_rule: str
     margins: object
+    margins_integral: object
     margins_sweep: object
     paper_margins: object
     f_pre_n: float
@@ -125,13 +134,14 @@ class ControlDesign:
 _CACHE: dict = {}
 
 
-def control_design(plant: DesignModel, settings: DesignSettings,
-                   k_n_per_mps: float | None = None) -> ControlDesign:
-    """Observer and K for a plant (cached per plant hash, settings and K override).
+def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: float | None = None,
+                   kp_n_per_mps2: float | None = None) -> ControlDesign:
+    """Observer, K and Kp for a plant (cached per plant hash, settings and overrides).
 
-    ``k_n_per_mps`` overrides the K rule (its margins are still computed and stored).
+    ``k_n_per_mps`` / ``kp_n_per_mps2`` override the K / Kp rule (the margins are still computed and
+    stored). Gains from the rules must meet the margin targets on the loop built (RuntimeError).
     """
-    key = (plant.params.sha256, repr(settings), k_n_per_mps)
+    key = (plant.params.sha256, repr(settings), k_n_per_mps, kp_n_per_mps2)
     if key in _CACHE:
         return _CACHE[key]
     st = settings
@@ -140,23 +150,33 @@ def control_design(plant: DesignModel, settings: DesignSettings,
     om = observer_model(lti, ts_s=TS_S, bandwidth_hz=st.bandwidth_hz, bias=bias)
     kd = kalman_gains(om, st.noise, st.encoder_period_ticks)
     if k_n_per_mps is None and bias:
-        # The rule is run on the loop with the PLAIN observer (the cached plain design): on the bias
-        # observer's loop it is erratic (sim/design/observer.py). The margins stored are those of
+        # The rules are run on the loop with the PLAIN observer (the cached plain design): on the bias
+        # observer's loop they are erratic (sim/design/observer.py). The margins stored are those of
         # the loop actually built, and must meet the targets too.
         plain = control_design(plant, replace(st, noise=replace(st.noise, sigma_bias_m=0.0)))
-        k = plain.k_n_per_mps
-        rule = plain.rule + "; chosen on the loop with the plain observer, margins of the pay-out-bias loop"
-        mg = margins_control(om, kd.M, k)
-        if not mg.meets(st.gm_min_db, st.pm_min_deg):
-            raise RuntimeError(f"K = {k:.4g} from the plain observer's loop misses the margins with "
-                               f"the pay-out bias state (GM {mg.gm_db:.2f} dB, PM {mg.pm_deg:.1f} deg)")
+        k, rule = plain.k_n_per_mps, plain.rule + "; chosen on the loop with the plain observer"
+        kp, kp_rule = plain.kp_n_per_mps2, plain.kp_rule + "; chosen on the loop with the plain observer"
     elif k_n_per_mps is None:
         choice = choose_gain(om, kd.M, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
-        k, rule, mg = choice.k_n_per_mps, choice.rule, choice.margins
+        k, rule = choice.k_n_per_mps, choice.rule
+        kp, kp_rule = None, ""
     else:
-        k, rule, mg = float(k_n_per_mps), "given", margins_control(om, kd.M, float(k_n_per_mps))
-    cd = ControlDesign(om=om, kd=kd, k_n_per_mps=k, rule=rule, margins=mg,
-                       margins_sweep=margins_sweep(om, kd.M, k),
+        k, rule, kp, kp_rule = float(k_n_per_mps), "given", None, ""
+    if kp_n_per_mps2 is not None:
+        kp, kp_rule = float(kp_n_per_mps2), "given"
+    elif not st.proportional:
+        kp, kp_rule = 0.0, "none: pure integral controller (proportional = False)"
+    elif kp is None:
+        kc = choose_kp(om, kd.M, k, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
+        kp, kp_rule = kc.kp_n_per_mps2, kc.rule
+    mg = margins_control(om, kd.M, k, kp)
+    from_rules = k_n_per_mps is None and kp_n_per_mps2 is None
+    if from_rules and not mg.meets(st.gm_min_db, st.pm_min_deg):
+        raise RuntimeError(f"K = {k:.4g}, Kp = {kp:.4g} from the rules miss the margins on the loop built "
+                           f"(GM {mg.gm_db:.2f} dB, PM {mg.pm_deg:.1f} deg)")
+    cd = ControlDesign(om=om, kd=kd, k_n_per_mps=k, kp_n_per_mps2=kp, rule=rule, kp_rule=kp_rule,
+                       margins=mg, margins_integral=margins_control(om, kd.M, k) if kp else mg,
+                       margins_sweep=margins_sweep(om, kd.M, k, kp=kp),
                        paper_margins=margins_control(om, kd.M, PAPER_K),
                        f_pre_n=float(plant.equilibrium().f_belt_n), plant_sha256=plant.params.sha256)
     _CACHE[key] = cd
@@ -164,14 +184,15 @@ def control_design(plant: DesignModel, settings: DesignSettings,
 
 
 def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSettings | None = None,
-                k_n_per_mps: float | None = None) -> dict:
+                k_n_per_mps: float | None = None, kp_n_per_mps2: float | None = None) -> dict:
     """Design observer and controller for ``pulse`` and return the ``design.json`` dict (hashed).
 
-    ``k_n_per_mps`` overrides the K rule (its margins are still computed and stored).
+    ``k_n_per_mps`` / ``kp_n_per_mps2`` override the K / Kp rule (the margins are still computed and
+    stored).
     """
     st = settings if settings is not None else DesignSettings()
     plant = plant if plant is not None else DesignModel()
-    cd = control_design(plant, st, k_n_per_mps)
+    cd = control_design(plant, st, k_n_per_mps, kp_n_per_mps2)
     om, kd, k, rule = cd.om, cd.kd, cd.k_n_per_mps, cd.rule
     mg, mg_sweep, paper = cd.margins, cd.margins_sweep, cd.paper_margins
     k_det = detection_tick(pulse, st)
@@ -183,16 +204,17 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
     f_pre = cd.f_pre_n
     d = {
         "format": "activebelt-design",
-        "version": 1,
+        "version": 2,
         "generator": "sim/design (activebelt design)",
         "ts_s": TS_S,
         "sizes": {"nx": om.nx, "nu": 2, "ny": 1, "nz": 2},
         "model": {"A": om.A, "B": om.B, "C": om.C, "D": om.D, "Cz": om.Cz, "Dz": om.Dz,
                   "u_eq": [f_pre, 0.0], "y_eq": om.y_eq, "z_eq": om.z_eq},
         "observer": {"M": kd.M, "L": kd.L},
-        "controller": {"k_n_per_mps": k, "f_min_n": 0.0, "f_max_n": st.f_max_n,
-                       "f_rate_max_n_per_s": st.f_rate_max_n_per_s, "f_pretension_n": f_pre,
-                       "f_fallback_n": st.f_fallback_n, "feedforward": "pretension"},
+        "controller": {"k_n_per_mps": k, "kp_n_per_mps2": cd.kp_n_per_mps2, "f_min_n": 0.0,
+                       "f_max_n": st.f_max_n, "f_rate_max_n_per_s": st.f_rate_max_n_per_s,
+                       "f_pretension_n": f_pre, "f_fallback_n": st.f_fallback_n,
+                       "feedforward": "pretension"},
         "reference": ref,
         "safety": {"crash_detect_accel_mps2": st.crash_detect_accel_mps2,
                    "crash_detect_ticks": st.crash_detect_ticks,
@@ -211,7 +233,9 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
             "settings": {
                 **st.to_dict(),
                 "k_rule": rule,
+                "kp_rule": cd.kp_rule,
                 "margins": mg.to_dict(),
+                "margins_integral_only": cd.margins_integral.to_dict(),
                 "margins_own_sweep": mg_sweep.to_dict(),
                 "paper_k_n_per_mps": PAPER_K,
                 "paper_k_margins": paper.to_dict(),
