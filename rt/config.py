@@ -346,7 +346,8 @@ def load_design(obj) -> Design:
         raise DesignError(f"not an activebelt design (format {d.get('format')!r}, expected {FORMAT!r})")
     ver = d.get("version")
     if isinstance(ver, bool) or not isinstance(ver, int) or ver != VERSION:
-        raise DesignError(f"design file version {ver} is not supported (expected {VERSION})")
+        raise DesignError(f"design file version {ver} is not supported (expected {VERSION}; "
+                          f"regenerate it with 'activebelt design')")
     h = d.get("hash")
     if not isinstance(h, str) or len(h) != 64 or any(c not in "0123456789abcdef" for c in h):
         raise DesignError("design hash must be 64 lowercase hex digits (sha256)")

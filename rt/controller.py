@@ -6,7 +6,7 @@ Sign convention (README): accelerations keep the J211 sign (negative in a crash)
 with ``K > 0``: a chest decelerating less than the reference (``a_chest > a_ref``) raises the force.
 ``Kp >= 0`` adds ``Kp * (a_chest - a_ref)`` (PI); ``Kp = 0`` is the paper's pure integral. Why a P
 term: it adds phase at the loop's phase crossover, so at the same K the gain margin grows (6.0 ->
-12.6 dB on the shipped design) and the loop follows the reference's onset with less overshoot
+12.7 dB on the shipped design) and the loop follows the reference's onset with less overshoot
 (``sim/design/controller.py`` designs it).
 
 Per tick k (``n = k - k_trigger`` ticks since crash detection, ``e = a_chest_est - a_ref(n)``)::

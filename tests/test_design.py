@@ -135,6 +135,20 @@ def test_chosen_kp_maximises_the_gain_margin_two_ways(cdx, cd):
     assert kp == cd.kp_n_per_mps2
 
 
+def test_given_gains_are_taken_as_given(plant, cd):
+    """Overrides skip the rules and need not meet the margins: the paper's K alone is the pure
+    integral loop (unstable here, reported, not raised); a given Kp is kept, with the K rule."""
+    cp = control_design(plant, DesignSettings(), k_n_per_mps=PAPER_K)
+    assert cp.k_n_per_mps == PAPER_K and cp.kp_n_per_mps2 == 0.0 and not cp.margins.stable
+    assert cp.margins == margins_control(cd.om, cd.kd.M, PAPER_K)
+    cg = control_design(plant, DesignSettings(), kp_n_per_mps2=40.0)
+    assert cg.k_n_per_mps == cd.k_n_per_mps and cg.kp_n_per_mps2 == 40.0 and cg.kp_rule == "given"
+    assert cg.margins == margins_control(cd.om, cd.kd.M, cd.k_n_per_mps, 40.0)
+    # a bias design with a given K takes no Kp rule on the bias loop either
+    cb = control_design(plant, DesignSettings(noise=NoiseModel(sigma_bias_m=1e-3)), k_n_per_mps=2000.0)
+    assert cb.kp_n_per_mps2 == 0.0 and cb.om.nx == 30
+
+
 def test_integral_only_setting_gives_kp_zero(plant, cd):
     st = DesignSettings(proportional=False)
     ci = control_design(plant, st)
@@ -194,7 +208,8 @@ def test_design_file_errors(tmp_path, plant, design):
     del bad["controller"]["kp_n_per_mps2"]
     bad["hash"] = design_hash(bad)
     (tmp_path / "v.json").write_text(json.dumps(bad))
-    with pytest.raises(InputError, match=r"version 1 is not supported \(expected 2\)"):
+    with pytest.raises(InputError, match=r"version 1 is not supported \(expected 2; regenerate it with "
+                                         r"'activebelt design'\)"):
         read_design(tmp_path / "v.json")
     tampered = copy.deepcopy(design)
     tampered["controller"]["k_n_per_mps"] *= 2.0

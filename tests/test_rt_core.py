@@ -116,8 +116,10 @@ def _unstable(d):
 
 
 BAD_CASES = [
-    (_set(None, "version", 3), False, "design file version 3 is not supported (expected 2)"),
-    (_set(None, "version", 1), True, "design file version 1 is not supported (expected 2)"),
+    (_set(None, "version", 3), False, "design file version 3 is not supported (expected 2; regenerate it "
+     "with 'activebelt design')"),
+    (_set(None, "version", 1), True, "design file version 1 is not supported (expected 2; regenerate it with "
+     "'activebelt design')"),
     (_set(None, "format", "other"), False, "not an activebelt design"),
     (_set("controller", "f_max_n", 17000.0), False, "design hash mismatch: file says "),
     (_del("safety", "e2e_window_ticks"), True, "design.safety is missing key 'e2e_window_ticks'"),

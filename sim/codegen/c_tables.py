@@ -519,7 +519,7 @@ def float32_error_bound(design, ref: dict) -> dict:
     loc = ts * (dz_loc[:, 0] + u * np.abs(ref["a_ref"]) + 3 * u * e_abs) + u * cand
     di = ts * di + np.cumsum(w * loc)
     dcand = ts * dcand + np.cumsum(w * loc) + (1.0 - w) * loc
-    da = np.minimum(da + dz_loc[:, 0], e_z[0])  # both bound it; the sup e_z,0 is the looser one
+    da = np.minimum(da + dz_loc[:, 0], e_z[0])  # e_z,0 is the sup of the same sums: a guard only
 
     c = design.controller
     k, kp = c.k_n_per_mps, c.kp_n_per_mps2

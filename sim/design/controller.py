@@ -32,7 +32,7 @@ the shipped design, at the ~66 Hz phase crossover that the actuator lag, the one
 Kp rule: at that K, the Kp >= 0 with the largest gain margin among those keeping PM >= pm_min and
 a stable loop (grid over [0, Kp_hi], Kp_hi the first doubling from 1 N/(m/s^2) that fails, then
 Brent's method around the best grid point). The P term adds phase where the integral has -90 deg,
-so the phase crossover moves up and the gain margin grows (6.0 -> 12.6 dB); a larger K instead
+so the phase crossover moves up and the gain margin grows (6.0 -> 12.7 dB); a larger K instead
 (the largest K meeting both margins over all Kp is ~1.7x) overshoots the reference's onset in the
 nonlinear runs, measured in the README.
 """

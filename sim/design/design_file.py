@@ -139,7 +139,9 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
     """Observer, K and Kp for a plant (cached per plant hash, settings and overrides).
 
     ``k_n_per_mps`` / ``kp_n_per_mps2`` override the K / Kp rule (the margins are still computed and
-    stored). Gains from the rules must meet the margin targets on the loop built (RuntimeError).
+    stored, and need not meet the targets: this is how the paper's K is studied). The Kp rule runs
+    only with the K rule: a given K comes with the given Kp, or Kp = 0 (the pure integral loop).
+    Gains from the rules must meet the margin targets on the loop built (RuntimeError).
     """
     key = (plant.params.sha256, repr(settings), k_n_per_mps, kp_n_per_mps2)
     if key in _CACHE:
@@ -161,7 +163,7 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
         k, rule = choice.k_n_per_mps, choice.rule
         kp, kp_rule = None, ""
     else:
-        k, rule, kp, kp_rule = float(k_n_per_mps), "given", None, ""
+        k, rule, kp, kp_rule = float(k_n_per_mps), "given", 0.0, "none: K given without Kp"
     if kp_n_per_mps2 is not None:
         kp, kp_rule = float(kp_n_per_mps2), "given"
     elif not st.proportional:
@@ -187,8 +189,7 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
                 k_n_per_mps: float | None = None, kp_n_per_mps2: float | None = None) -> dict:
     """Design observer and controller for ``pulse`` and return the ``design.json`` dict (hashed).
 
-    ``k_n_per_mps`` / ``kp_n_per_mps2`` override the K / Kp rule (the margins are still computed and
-    stored).
+    ``k_n_per_mps`` / ``kp_n_per_mps2`` override the K / Kp rule (see :func:`control_design`).
     """
     st = settings if settings is not None else DesignSettings()
     plant = plant if plant is not None else DesignModel()

@@ -34,13 +34,14 @@ The state is part of the OBSERVER only; the plant side of the loop analysis
 
 Why it is off in the default design: in the CLOSED loop it does not help the controller. With
 ``sigma_bias_m = 1e-3`` the chest estimate in the controlled runs improves (|e|_inf 20-27 instead of
-29-32 m/s^2 on fw50/ncap56) but the a3ms reductions fall (ncap56 -12.9 % instead of -15.4 %, at the
-same K): the plain observer's estimate overstates the chest deceleration in the controlled runs,
-which makes the loop pull less; a loop fed the TRUE chest acceleration reaches only -11.8 % on
-ncap56 (``run_closed_loop(feedback="true")``). And the K rule is erratic on the bias observer's loop
+29-32 m/s^2 on fw50/ncap56, measured with the pure integral controller) but the a3ms reductions fall
+(ncap56 -15.9 % instead of -19.6 %, fw50 -12.8 % instead of -16.3 %, same K and Kp): the plain
+observer's estimate overstates the chest deceleration in the controlled runs, which makes the loop
+pull less; a loop fed the TRUE chest acceleration reaches only -14.4 % on ncap56
+(``run_closed_loop(feedback="true")``). And the K rule is erratic on the bias observer's loop
 (K = 1.0e3, 6.4e3, 7.9e3 N/(m/s) for sigma_bias_m = 1e-4, 3e-4, 1e-3), whose GM falls off a cliff
 near the largest K, where the nonlinear plant overshoots (a3ms +7 to +17 %); so a bias design takes
-K from the plain observer's loop and stores the margins of its own (``design_file.control_design``).
+K and Kp from the plain observer's loop and stores the margins of its own (``design_file.control_design``).
 Use the bias for estimation (``activebelt design --payout-bias-m 1e-3``): passive crash runs, injury
 prediction.
 
