@@ -5,13 +5,14 @@ belt force within [0, 16 kN]; chest a3ms (cumulative) at least 15 % below the be
 (load limiter 2-10 kN in 0.5 kN steps, lowest a3ms with excursion <= 0.2 m, else the stiffest).
 
 The firmware's PI controller (K by the margin rule of the pure integral loop, Kp by the gain-margin
-rule, ``sim/design/controller.py``) meets all four on every built-in pulse. The paper's pure
-integral controller (Kp = 0) does not on fw50 (a3ms and peak): the ablation test keeps that
-measured. Fed the plant's TRUE chest acceleration instead of the estimate
-(``run_closed_loop(feedback="true")``, a diagnosis), the same loop does worse on ncap56 and fw50
-(strict xfails, they turn red when a change makes them pass): in the controlled run the estimate
-overstates the chest deceleration, so the loop pulls less than it would on the truth, which happens
-to suit the a3ms; its tracking error against a_ref over [t1, te] is within 3 % either way.
+rule, ``sim/design/controller.py``) meets all four on every built-in pulse, and on a half-sine
+and a trapezoid not used for tuning. The paper's pure integral controller (Kp = 0) does not on
+fw50 (a3ms and peak): the ablation test keeps that measured. Fed the plant's TRUE chest
+acceleration instead of the estimate (``run_closed_loop(feedback="true")``, a diagnosis), the same
+loop does worse on ncap56 and fw50 (strict xfails, they turn red when a change makes them pass):
+in the controlled run the estimate overstates the chest deceleration, so the loop pulls less than
+it would on the truth, which happens to suit the a3ms; its tracking error against a_ref over
+[t1, te] is within 3 % either way.
 """
 
 from __future__ import annotations
@@ -237,6 +238,19 @@ def test_peak_chest_acceleration_near_a_opt(plant, name):
 @pytest.mark.parametrize("name", BUILTIN)
 def test_a3ms_15_percent_below_best_passive(plant, name):
     _, _, _, sp, sc, _ = _results(plant, name)
+    assert sc["chest_a3ms_g"] <= 0.85 * sp["chest_a3ms_g"]
+
+
+UNTUNED = ("halfsine:dv_kph=50,duration_ms=90", "trapezoid:dv_kph=56,duration_ms=100,rise_ms=20")
+
+
+@pytest.mark.parametrize("name", UNTUNED)
+def test_all_criteria_on_pulses_not_used_for_tuning(plant, name):
+    """The same four criteria on two pulse shapes that played no part in choosing the controller."""
+    _, tr, _, sp, sc, a_opt_g = _results(plant, name)
+    assert sc["chest_excursion_max_m"] <= 0.2
+    assert np.min(tr.f_belt_n) >= 0.0 and np.max(tr.f_belt_n) <= 16000.0
+    assert sc["peak_chest_accel_g"] <= 1.15 * a_opt_g
     assert sc["chest_a3ms_g"] <= 0.85 * sp["chest_a3ms_g"]
 
 
