@@ -356,9 +356,14 @@ def choose_kp(om: ObserverModel, M: np.ndarray, k: float, *, gm_min_db: float = 
         If not even Kp = 0 meets the margins at ``k``.
     """
 
+    seen: dict[float, tuple[float, Margins]] = {}  # the grid and Brent revisit points (0, Kp_hi, best)
+
     def score(kp):
-        m = margins_control(om, M, kp=kp, k=k)
-        return (m.gm_db if m.stable and m.pm_deg >= pm_min_deg and m.gm_db >= gm_min_db else -math.inf), m
+        if kp not in seen:
+            m = margins_control(om, M, kp=kp, k=k)
+            seen[kp] = (m.gm_db if m.stable and m.pm_deg >= pm_min_deg and m.gm_db >= gm_min_db
+                        else -math.inf), m
+        return seen[kp]
 
     if score(0.0)[0] == -math.inf:
         raise RuntimeError(f"K = {k:.4g} misses GM >= {gm_min_db} dB / PM >= {pm_min_deg} deg at Kp = 0")

@@ -151,6 +151,7 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
     bias = st.noise.sigma_bias_m > 0
     om = observer_model(lti, ts_s=TS_S, bandwidth_hz=st.bandwidth_hz, bias=bias)
     kd = kalman_gains(om, st.noise, st.encoder_period_ticks)
+    mg = mg_int = None  # margins the rules computed already (loop with both gains / with Kp = 0)
     if k_n_per_mps is None and bias:
         # The rules are run on the loop with the PLAIN observer (the cached plain design): on the bias
         # observer's loop they are erratic (sim/design/observer.py). The margins stored are those of
@@ -160,7 +161,7 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
         kp, kp_rule = plain.kp_n_per_mps2, plain.kp_rule + "; chosen on the loop with the plain observer"
     elif k_n_per_mps is None:
         choice = choose_gain(om, kd.M, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
-        k, rule = choice.k_n_per_mps, choice.rule
+        k, rule, mg_int = choice.k_n_per_mps, choice.rule, choice.margins
         kp, kp_rule = None, ""
     else:
         k, rule, kp, kp_rule = float(k_n_per_mps), "given", 0.0, "none: K given without Kp"
@@ -170,14 +171,19 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
         kp, kp_rule = 0.0, "none: pure integral controller (proportional = False)"
     elif kp is None:
         kc = choose_kp(om, kd.M, k, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
-        kp, kp_rule = kc.kp_n_per_mps2, kc.rule
-    mg = margins_control(om, kd.M, k, kp)
+        kp, kp_rule, mg = kc.kp_n_per_mps2, kc.rule, kc.margins
+    if mg is None:
+        mg = mg_int if kp == 0 and mg_int is not None else margins_control(om, kd.M, k, kp)
+    if kp == 0:
+        mg_int = mg
+    elif mg_int is None:
+        mg_int = margins_control(om, kd.M, k)
     from_rules = k_n_per_mps is None and kp_n_per_mps2 is None
     if from_rules and not mg.meets(st.gm_min_db, st.pm_min_deg):
         raise RuntimeError(f"K = {k:.4g}, Kp = {kp:.4g} from the rules miss the margins on the loop built "
                            f"(GM {mg.gm_db:.2f} dB, PM {mg.pm_deg:.1f} deg)")
     cd = ControlDesign(om=om, kd=kd, k_n_per_mps=k, kp_n_per_mps2=kp, rule=rule, kp_rule=kp_rule,
-                       margins=mg, margins_integral=margins_control(om, kd.M, k) if kp else mg,
+                       margins=mg, margins_integral=mg_int,
                        margins_sweep=margins_sweep(om, kd.M, k, kp=kp),
                        paper_margins=margins_control(om, kd.M, PAPER_K),
                        f_pre_n=float(plant.equilibrium().f_belt_n), plant_sha256=plant.params.sha256)
