@@ -11,6 +11,6 @@ from rt._generated.frames import TICK_US
 
 #: the core's tick: 100 us (the DBC's schedule is in these ticks)
 TICK_NS = TICK_US * 1000
-TICK_S = TICK_US * 1e-6
+TICK_S = TICK_US / 1e6  # division, not * 1e-6: 100 / 1e6 is exactly the double 1e-4
 #: ticks per second (10 kHz)
 TICKS_PER_S = 1_000_000 // TICK_US
