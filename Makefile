@@ -1,12 +1,15 @@
 # Two entry points for a fresh machine (see README):
 #   make sil    -> SIL crash run, results in out/sil
 #   make test   -> the whole test suite (what .ci/run runs)
+# and, to regenerate docs/RESULTS.md and docs/results/*.png from one run of the commands:
+#   make results [RESULTS_ARGS='--with-bound --with-bench' | RESULTS_ARGS=--quick]
 PY      ?= python3
 VENV    ?= .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
+RESULTS_ARGS ?=
 
-.PHONY: sil test lint bench clean
+.PHONY: sil test lint bench results clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -23,6 +26,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(VPY) $$b || exit 1; done
+
+results: $(STAMP)
+	$(VPY) benchmarks/results.py $(RESULTS_ARGS)
 
 clean:
 	rm -rf out build *.egg-info .pytest_cache

@@ -1,4 +1,4 @@
-"""``activebelt budget [--json] [--steps N]``: bus load, response times and execution-time budget.
+"""Bus load, response times and execution-time budget (``activebelt budget [--json] [--steps N]``).
 
 Figures, all against the 100 us tick:
 
@@ -6,9 +6,9 @@ Figures, all against the 100 us tick:
 * ``step_time_us``: ``rt.core.Core.step`` as timed by the core itself (``rt.timing``), with
   realistic rx frames encoded by ``rt.codec`` on the DBC schedule (BeltEncoder every 2 ticks,
   CrashSensor and ActuatorStatus every 10), ACTIVE during a crash pulse;
-* ``node_cycle_us``: the whole controller-node cycle (receive, decode, step, encode, send) over two
-  python-can ``virtual`` buses in one process (plant side untimed), the in-process stand-in for
-  the controller node;
+* ``node_cycle_us``: the whole controller-node cycle (receive, ``ControllerNode.cycle``: decode,
+  step, encode, record; send) over two python-can ``virtual`` buses in one process (plant side
+  untimed): the node's own code, with the receive and send its bus glue does;
 * ``c_step_us``: the generated reference C step (``sim.codegen.c_tables``, double), compiled with
   gcc -O2 and timed inside C with ``clock_gettime`` per step (no ctypes overhead; each sample
   includes one clock read, ``clock_overhead_us``); ``c_step_f32_us``: the float32 delta-form step;
@@ -23,7 +23,6 @@ The design is ``design_for(parse_pulse("ncap56"))`` (sim.design).
 from __future__ import annotations
 
 import ctypes
-import json
 import math
 import shutil
 import subprocess
@@ -33,12 +32,14 @@ from pathlib import Path
 
 import numpy as np
 
+from rt.enums import TICK_S, TICK_US
 from sim.errors import InputError
 
-PERIOD_US = 100
-TS_S = 1e-4
+PERIOD_US = TICK_US
+TS_S = TICK_S
 MIN_STEPS = 1000
 MAX_STEPS = 10_000_000  # ~80 MB of int64 timings per measured loop
+NODE_RECORD_TICKS = 1 << 16  # the node's record buffer in the budget (reused: bounded memory)
 C_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-shared", "-fPIC"]
 
 # times the generated step inside C: one clock read per step, inputs without libm
@@ -191,38 +192,50 @@ def core_step_times(design_dict: dict, steps: int) -> tuple[np.ndarray, dict]:
 
 
 def node_cycle_times(design_dict: dict, steps: int) -> np.ndarray:
-    """ns per controller-node cycle: recv all -> Core.step -> send tx, over python-can virtual buses."""
+    """ns per controller-node cycle: recv all -> ``ControllerNode.cycle`` -> send, over python-can
+    virtual buses.
+
+    The cycle is the node's own code (``hil.controller_node``), with the glue ``hil.runner`` wraps
+    around it: the frames received since the last tick go in, the frames it returns go out. The
+    core is triggered at tick 0, as in ``core_step_times``, so the cycle runs ACTIVE.
+    """
     import can
 
     from hil.bus import make_frame
+    from hil.controller_node import ControllerNode
     from rt.config import load_design
+    from rt.timing import BUDGET_NS
 
     des = load_design(design_dict)
     plant = _Plant(des)
-    core, rx, tx = _core(design_dict, steps)
+    warm = min(1000, steps // 10)
+    # the real-time node's execution budget (lock-step runs lift it), so overruns count as in a run
+    node = ControllerNode(des, budget_ns=BUDGET_NS, record_ticks=min(steps + warm, NODE_RECORD_TICKS))
+    node.core.trigger(0)
     chan = f"activebelt-budget-{time.monotonic_ns()}"
     plant_bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     node_bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
     out = np.zeros(steps, dtype=np.int64)
     pc = time.perf_counter_ns
-    warm = min(1000, steps // 10)
     try:
         for k in range(steps + warm):
             for fid, data in plant.frames(k):  # plant side: not timed
                 plant_bus.send(make_frame(fid, data))
             t0 = pc()
+            frames = []
             msg = node_bus.recv(0.0)
             while msg is not None:
-                rx.push(msg.arbitration_id, msg.data, len(msg.data))
+                frames.append((msg.arbitration_id, msg.data))
                 msg = node_bus.recv(0.0)
-            core.step(k, rx, tx)
-            for i in range(tx.count):
-                node_bus.send(make_frame(int(tx.ids[i]), tx.rows[i][: int(tx.lengths[i])].tobytes()))
+            for fid, data in node.cycle(k, frames):
+                node_bus.send(make_frame(fid, data))
             t1 = pc()
             if k >= warm:
                 out[k - warm] = t1 - t0
             while plant_bus.recv(0.0) is not None:  # the plant drains the commands: not timed
                 pass
+            if node.n == len(node.rec):  # untimed: every timed cycle writes its record, as in a run
+                node.n = 0
     finally:
         plant_bus.shutdown()
         node_bus.shutdown()
@@ -337,32 +350,3 @@ def run_budget(steps: int = 100_000, design: tuple[dict, str] | None = None,
     report["fraction_of_period"] = {k: round(report[k]["p999"] / PERIOD_US, 4)
                                     for k in ("step_time_us", "node_cycle_us", "c_step_us")}
     return report
-
-
-def _text(r: dict) -> str:
-    lines = [f"design {r['design']['source']} ({r['design']['hash'][:12]}), nx = {r['nx']}, "
-             f"period {r['period_us']} us",
-             f"bus: worst-case load {100 * r['bus_load_worst_case']:.2f} %, schedulable {r['schedulable']}"]
-    for f in r["frames"]:
-        lines.append(f"  {f['name']:<15} T {f['period_s'] * 1e6:8.1f} us  C {f['tx_time_s'] * 1e6:7.3f} us  "
-                     f"WCRT {f['wcrt_s'] * 1e6:8.3f} us")
-    lines.append(f"{'execution (us)':<26}{'median':>9}{'p99':>9}{'p99.9':>9}{'max':>9}  p99.9/period")
-    for key, label in (("step_time_us", "Python Core.step"), ("node_cycle_us", "node cycle (virtual CAN)"),
-                       ("c_step_us", "C step (double)"), ("c_step_f32_us", "C step (float32)")):
-        s = r[key]
-        lines.append(f"{label:<26}{s['median']:9.3f}{s['p99']:9.3f}{s['p999']:9.3f}{s['max']:9.2f}"
-                     f"  {s['p999'] / r['period_us']:.1%}")
-    lc = r["latency_chain"]
-    lines.append(f"latency: sample -> core {lc['core_tick']} ticks, "
-                 f"core -> actuator {lc['command_delay_ticks']} "
-                 f"ticks (design assumes {lc['assumed_command_delay_ticks']}: "
-                 f"{'ok' if lc['command_delay_ok'] else 'EXCEEDED'}), "
-                 f"end to end {lc['end_to_end_s'] * 1e6:.0f} us")
-    return "\n".join(lines)
-
-
-def cmd_budget(args) -> int:
-    """CLI entry: ``args.json`` (bool), ``args.steps`` (int)."""
-    r = run_budget(args.steps)
-    print(json.dumps(r, indent=1) if args.json else _text(r))
-    return 0

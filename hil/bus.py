@@ -27,6 +27,10 @@ VIRTUAL_CHANNEL = "activebelt"  # shared name: two virtual buses in one process 
 DEFAULT_SOCKETCAN_CHANNEL = "vcan0"
 FD_LENGTHS = frozenset((0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64))
 MAX_STD_ID = 0x7FF
+#: bus reads one receive call may make (hil.lockstep.BusPort): a CAN FD bus at 8 Mbit/s carries about
+#: two 8-byte frames per 100 us tick, a lock-step tick of the SIL a handful (delayed and duplicated
+#: frames included), so 256 never cuts a legitimate tick short but bounds what a flooding node costs
+RX_MAX_FRAMES_PER_CALL = 256
 SPEC_HELP = "auto, virtual[:NAME], socketcan:CHANNEL, vm or INTERFACE[:CHANNEL] (a python-can interface)"
 
 
@@ -253,12 +257,15 @@ def make_frame(frame_id: int, data: bytes | bytearray | memoryview, *, fd: bool 
 @dataclass
 class BusStats:
     """Frame counters of one node's bus: ``tx`` sent, ``rx`` accepted, ``errors`` (send failures,
-    malformed or rejected frames, receive errors); ``last_error`` describes the latest one."""
+    malformed or rejected frames, receive errors); ``last_error`` describes the latest one;
+    ``rx_limited`` counts receive calls cut off by their frame bound."""
 
     tx: int = 0
     rx: int = 0
     errors: int = 0
     last_error: str = ""
+    #: receive calls that stopped at their frame bound with frames possibly still queued (a flood)
+    rx_limited: int = 0
 
     def error(self, text: str) -> None:
         self.errors += 1
@@ -283,7 +290,9 @@ def send_frame(
     return True
 
 
-def _malformed(msg: can.Message) -> str | None:
+def malformed(msg: can.Message) -> str | None:
+    """Why a received frame is not a usable data frame of this bus (error, remote, not an 11-bit ID
+    0..0x7FF), or None if it is."""
     if msg.is_error_frame:
         return "error frame"
     if msg.is_remote_frame:
@@ -316,8 +325,8 @@ def recv_until(
     stats : BusStats, optional
         ``rx`` counts accepted frames, ``errors`` malformed/rejected frames and receive errors.
     max_frames : int
-        Stop after this many frames even before the deadline, so a babbling node cannot starve
-        the caller's tick.
+        Stop after this many bus reads (malformed frames included) even before the deadline, so a
+        babbling node cannot starve the caller's tick; ``stats.rx_limited`` counts such a stop.
 
     Returns
     -------
@@ -334,7 +343,7 @@ def recv_until(
             break
         if msg is None:
             break
-        bad = _malformed(msg)
+        bad = malformed(msg)
         if bad is not None:
             stats.error(f"rx {bad}")
             continue
@@ -345,4 +354,6 @@ def recv_until(
             continue
         stats.rx += 1
         accepted += 1
+    else:
+        stats.rx_limited += 1  # the bound, not an empty queue, ended the loop
     return accepted

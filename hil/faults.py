@@ -36,7 +36,9 @@ actuator_fault start_ms                                    the plant node raises
 Times are in ms of simulation time and become ticks by rounding to the nearest 100 us; a window is
 ``[start_ms, start_ms + len_ms)`` (default: to the end of the run). Without ``frame=`` a fault hits
 every frame of the direction it is applied to. Frame names are resolved by the caller's
-``frame_ids``; which direction carries which frame comes from ``directions``.
+``frame_ids``; which direction carries which frame comes from ``directions``. A fault naming a SIL
+test-rig frame (DBC ``SilOnly 1``: ``SilSyncPlant``, ``SilSyncCtrl``) or a frame no direction
+carries is refused: it could only do nothing.
 
 NaN in a fixed-point signal: a CAN signal is an integer, so ``value=nan`` cannot be sent as such.
 The caller's ``encode_override(frame_name, signal_name, value, data) -> bytes`` decides how to
@@ -55,13 +57,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rt._generated.frames import FRAMES
+from rt.enums import TICKS_PER_S
 from sim.errors import InputError
 
-TICKS_PER_MS = 10  # one tick is 100 us
+TICKS_PER_MS = TICKS_PER_S // 1000  # the core's tick divides a millisecond
 COUNTER_MODULO = 15  # alive counter 0..14; 15 is never sent
 MAX_MS = 1e9  # bounds user times so ms -> tick conversion cannot overflow
 MAX_TICKS = 10**7
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+_FRAME_BY_NAME = {f["name"]: f for f in FRAMES}
+#: SIL test-rig frames (DBC attribute SilOnly 1, e.g. the lock-step handshake): never faulted, they
+#: are the rig's own protocol, not part of the link under test
+SIL_ONLY_FRAMES = frozenset(f["name"] for f in FRAMES if f.get("sil_only"))
 
 # kind -> (required keys, optional keys)
 KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -179,6 +187,9 @@ def _parse_one(text: str) -> Fault:
     missing = [k for k in required if k not in values]
     if missing:
         raise InputError(f"{where}: {kind} needs {', '.join(missing)}")
+    if values.get("frame") in SIL_ONLY_FRAMES:
+        raise InputError(f"{where}: {values['frame']} is a SIL test-rig frame (SilOnly), not part of the "
+                         f"link: faults cannot target it")
     if "at_ms" in values:  # wrong_counter hits one frame: store as the window start
         values["start_ms"] = values.pop("at_ms")
     return Fault(kind=kind, text=text.strip(), **values)
@@ -212,6 +223,38 @@ def actuator_fault_tick(faults: Iterable[Fault]) -> int | None:
     """First tick at which the plant's actuator reports a fault, or None."""
     ticks = [f.start_tick for f in faults if f.kind == "actuator_fault"]
     return min(ticks) if ticks else None
+
+
+def value_override(frame_name: str, signal_name: str, value: float, data: bytes) -> bytes:
+    """Put a bad physical ``value`` into ``signal_name`` of a payload (the ``encode_override`` hook).
+
+    A CAN signal is an integer, so NaN and out-of-range values become raw patterns that decode to
+    a value OUTSIDE the DBC range, which the receiver's range check must catch: NaN is the most
+    negative raw value of a signed signal and all ones of an unsigned one; +-inf and any value
+    beyond the raw limits saturate at the raw limits (not at the DBC limits: cantools' encoders do
+    not saturate either). Other values are rounded to the raw LSB. The CRC is left to the injector.
+
+    Raises
+    ------
+    ValueError
+        The frame has no such signal (``FaultInjector`` resolves names first, so a parsed spec
+        never gets here with one).
+    """
+    f = _FRAME_BY_NAME.get(frame_name)
+    sig = None if f is None else next((s for s in f["signals"] if s[0] == signal_name), None)
+    if sig is None:
+        raise ValueError(f"value fault: frame {frame_name!r} has no signal {signal_name!r}")
+    _name, start, nbits, signed, scale, offset, *_ = sig
+    lo, hi = (-(1 << (nbits - 1)), (1 << (nbits - 1)) - 1) if signed else (0, (1 << nbits) - 1)
+    if math.isnan(value):
+        raw = lo if signed else hi
+    else:
+        r = (value - offset) / scale
+        raw = hi if r >= hi else lo if r <= lo else round(r)
+    w = int.from_bytes(data, "little")
+    mask = ((1 << nbits) - 1) << start
+    w = (w & ~mask) | ((raw & ((1 << nbits) - 1)) << start)
+    return w.to_bytes(len(data), "little")
 
 
 # ---------------------------------------------------------------- injection
@@ -315,6 +358,10 @@ class FaultInjector:
         self.data_ids = dict(data_ids or {})
         self.encode_override = encode_override
         self.carries = self._carried(directions)
+        #: frames either direction carries; a fault on any other frame is refused
+        self.on_link = self.carries if directions is None else frozenset(
+            item if isinstance(item, int) else self._frame_id(item, "directions")
+            for items in directions.values() for item in items)
         self.actuator_fault_from_tick = actuator_fault_tick(faults)
         self.counts: dict[str, int] = dict.fromkeys(KINDS, 0)
         if isinstance(seed, np.random.Generator):
@@ -359,6 +406,8 @@ class FaultInjector:
         if frame is None:
             return None
         fid = self._frame_id(frame, where)
+        if fid not in self.on_link:  # e.g. a SIL test-rig frame: a fault on it would silently do nothing
+            raise InputError(f"{where}: no link direction carries frame {frame}: faults cannot target it")
         if f.kind == "value" and fid in self.carries and self.encode_override is None:
             raise InputError(f"{where}: value faults need an encode hook (encode_override)")
         return fid

@@ -27,16 +27,16 @@ import can
 from can.io.blf import BLFParseError
 
 from hil.bus import make_frame
+from rt.enums import TICKS_PER_S
 from sim.errors import InputError
 
-TICK_S = 100e-6
 DEFAULT_CHANNELS = ("plant_tx", "plant_rx", "ctrl_tx", "ctrl_rx")
 FORMATS = ("log", "blf")
 
 
 def tick_time_s(tick: int) -> float:
-    """Simulation time of ``tick`` in seconds (ticks are 100 us); divides so 10000 ticks is 1.0."""
-    return tick / 10_000
+    """Simulation time of ``tick`` in seconds (the core's tick); divides so one second of ticks is 1.0."""
+    return tick / TICKS_PER_S
 
 
 class FrameLogger:

@@ -22,12 +22,13 @@ from collections.abc import Callable
 import numpy as np
 
 from rt.codec import E2E_ERROR_CRC, E2E_ERROR_LENGTH, E2E_UNKNOWN_ID, FrameCodec
+from rt.enums import PHASE_ABORT, PHASE_END, PHASE_NAMES, PHASE_READY, PHASE_RUN, TICK_NS  # noqa: F401
 
 PLANT_SYNC_ID = 0x7F0
 CTRL_SYNC_ID = 0x7F1
 SYNC_IDS = frozenset((PLANT_SYNC_ID, CTRL_SYNC_ID))
-RUN, END, ABORT, READY = 0, 1, 2, 3
-PHASE_NAMES = ("RUN", "END", "ABORT", "READY")
+#: the DBC's SilSync*_Phase values (rt.enums; PHASE_NAMES re-exported) under this module's short names
+RUN, END, ABORT, READY = PHASE_RUN, PHASE_END, PHASE_ABORT, PHASE_READY
 TICK_MODULO = 1 << 32
 
 
@@ -203,14 +204,27 @@ def rows_from_arrays(z) -> list[tuple[int, int, int, bytes]]:
 class BusPort:
     """A node's python-can bus as (frame_id, payload) pairs, with counters.
 
-    Malformed frames (error, remote, 29-bit) are counted in ``stats.errors`` and skipped; a send
-    failure is counted, not raised (the receiver's E2E timeout reports it).
+    Malformed frames (error, remote, 29-bit, an 11-bit ID above 0x7FF) are counted in
+    ``stats.errors`` and skipped; a send failure is counted, not raised (the receiver's E2E timeout
+    reports it). Every receive call reads at most ``max_frames`` frames from the bus (malformed ones
+    included), so a flooding node cannot hold a tick; a call stopped by that bound counts in
+    ``stats.rx_limited`` and leaves the rest queued for the next call.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+    max_frames : int
+        Bus reads per :meth:`recv` / :meth:`drain` call, >= 1 (default ``hil.bus.RX_MAX_FRAMES_PER_CALL``).
     """
 
-    def __init__(self, bus) -> None:
-        from hil.bus import BusStats
+    def __init__(self, bus, max_frames: int | None = None) -> None:
+        from hil.bus import RX_MAX_FRAMES_PER_CALL, BusStats
 
+        max_frames = RX_MAX_FRAMES_PER_CALL if max_frames is None else max_frames
+        if not (isinstance(max_frames, int) and max_frames >= 1):
+            raise ValueError(f"max_frames must be an integer >= 1, got {max_frames!r}")
         self.bus = bus
+        self.max_frames = max_frames
         self.stats = BusStats()
 
     def send(self, fid: int, data: bytes) -> None:
@@ -218,28 +232,53 @@ class BusPort:
 
         send_frame(self.bus, make_frame(fid, data), self.stats, timeout=0.1)
 
-    def recv(self, timeout_s: float) -> tuple[int, bytes] | None:
+    def _read(self, timeout_s: float, budget: int) -> tuple[tuple[int, bytes] | None, int]:
+        """(frame or None, bus reads used): None with ``reads == budget`` and a frame still possible
+        means the budget ran out; otherwise the bus was empty, timed out or failed."""
         import can
 
-        while True:
+        from hil.bus import malformed
+
+        for used in range(1, budget + 1):
             try:
                 msg = self.bus.recv(timeout=max(timeout_s, 0.0))
             except (can.CanError, OSError, ValueError) as exc:
                 self.stats.error(f"recv: {exc}")
-                return None
+                return None, -1
             if msg is None:
-                return None
-            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
-                self.stats.error("rx malformed frame")
-                timeout_s = 0.0
+                return None, -1
+            bad = malformed(msg)
+            if bad is not None:
+                self.stats.error(f"rx {bad}")
+                timeout_s = 0.0  # only the first read waits: the skipped frame was traffic
                 continue
             self.stats.rx += 1
-            return msg.arbitration_id, bytes(msg.data)
+            return (msg.arbitration_id, bytes(msg.data)), used
+        return None, budget
 
-    def drain(self, sink) -> None:
-        """Every frame already queued, without waiting."""
-        while (got := self.recv(0.0)) is not None:
+    def recv(self, timeout_s: float) -> tuple[int, bytes] | None:
+        """The next well-formed frame, waiting up to ``timeout_s`` seconds for the first read; None on
+        timeout, a receive error, or after ``max_frames`` malformed frames in a row."""
+        got, used = self._read(timeout_s, self.max_frames)
+        if got is None and used == self.max_frames:
+            self.stats.rx_limited += 1
+        return got
+
+    def drain(self, sink) -> int:
+        """Hand the frames already queued to ``sink(frame_id, payload)``, without waiting, at most
+        ``max_frames`` bus reads; returns the number of frames handed over."""
+        left, n = self.max_frames, 0
+        while left > 0:
+            got, used = self._read(0.0, left)
+            if got is None:
+                if used != left:
+                    return n  # queue empty (or a receive error, counted)
+                break
             sink(*got)
+            n += 1
+            left -= used
+        self.stats.rx_limited += 1
+        return n
 
 
 def make_link(faults, direction: str, seed: int):
@@ -248,15 +287,13 @@ def make_link(faults, direction: str, seed: int):
     Seeds: direction ``plant->ctrl`` draws from SeedSequence([seed, 1]), ``ctrl->plant`` from
     [seed, 2]: independent of the sensor noise (seed) and of each other.
     """
-    from hil.faults import FaultInjector
+    from hil.faults import FaultInjector, value_override
     from rt.e2e import crc8_sae_j1850
 
     faults = [f for f in faults if f.kind != "actuator_fault"]
     if not faults:
         return None
-    hook = None
-    if any(f.kind == "value" for f in faults):
-        from hil.plant_node import value_override as hook  # heavy (the model): only when needed
+    hook = value_override if any(f.kind == "value" for f in faults) else None
     frames = FrameCodec()
     ids = {frames.frame_name(i): frames.frame_id(i) for i in range(frames.n_frames)}
     from rt._generated.frames import FRAMES
@@ -281,10 +318,13 @@ class Pacer:
         Deadline of tick 0, ``time.monotonic_ns()`` clock.
     n : int
         Ticks whose lateness is kept (preallocated).
-    period_ns, spin_ns : int
+    period_ns : int
+        Deadline spacing (ns), default the core's tick.
+    spin_ns : int
+        Busy-wait before each deadline (ns), default 50 us (covers most of the sleep's wake-up jitter).
     """
 
-    def __init__(self, t0_ns: int, n: int, period_ns: int = 100_000, spin_ns: int = 50_000) -> None:
+    def __init__(self, t0_ns: int, n: int, period_ns: int = TICK_NS, spin_ns: int = 50_000) -> None:
         self.t0_ns, self.period_ns, self.spin_ns = t0_ns, period_ns, spin_ns
         self.lateness_ns = np.zeros(n, dtype=np.int64)
         self.count = 0

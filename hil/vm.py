@@ -4,7 +4,14 @@ The host kernel may lack CAN; a stock Debian kernel has it. This module download
 package (``apt-get download``, nothing installed), builds a busybox initramfs, and boots it under
 QEMU (TCG) with the host root shared read-only over 9p. The guest brings up ``vcan0`` (mtu 72, CAN
 FD), chroots into the host root and runs the command there, so the project's venv is used as is.
-See docs/ARCHITECTURE.md and the notes in /work/shared/notes/vcan-in-a-vm.md.
+See docs/ARCHITECTURE.md. Facts this relies on (tried on Debian 12 x86_64 hosts): a KVM guest can
+hang in early boot where nested virtualisation does not work, so the guest runs under TCG; the
+kernel package name is resolved through ``apt-cache depends linux-image-amd64``, never hard-coded;
+vcan with mtu 72 (CANFD_MTU) carries CAN FD (Linux Documentation/networking/can.rst); the host root
+is shared with QEMU's ``-virtfs`` (9p, read-only) and the guest chroots into it; a tmpfs must never
+be mounted over a folder holding the venv or the checkout, it would hide them. Inside the guest
+(TCG) python-can round trips take about a millisecond, so the guest is for functional lock-step
+SIL, never for timing figures.
 
 Only the standard library is used, so ``python3 -m hil.vm --prepare`` works before any venv exists.
 """

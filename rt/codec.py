@@ -24,8 +24,10 @@ E2E receive check, after AUTOSAR E2E profile 1 (``E2E_P01Check``), per frame, wi
   frame; how many bad frames to tolerate is the state machine's decision (as in profile 4's E2E
   state machine), not the codec's.
 * For every CRC-valid frame (statuses 0..3) ``out`` is written; the caller decides whether to use
-  repeated or out-of-sequence data. ``E2E_NO_NEW_DATA`` is never returned here: the core reports it
-  when no frame arrived within the frame's timeout.
+  repeated or out-of-sequence data. A frame that never arrives has no status here: the core's
+  state machine notices the silence itself (the ``*_STALE`` fault bits, ``rt.state_machine``).
+
+The status codes are defined in ``rt.e2e`` and re-exported here.
 
 Encode rounds each physical value to the raw integer with Python's ``round`` of
 ``(value - offset) / scale`` (half to even, exactly as cantools does), saturates the raw value to the
@@ -45,24 +47,23 @@ import struct
 import numpy as np
 
 from rt._generated.frames import FRAMES
-from rt.e2e import TABLE, XOR_OUT, data_id_state
-
-# decode statuses (AUTOSAR E2E check statuses, profile 1 names)
-E2E_OK = 0
-E2E_REPEATED = 1
-E2E_OK_SOME_LOST = 2
-E2E_WRONG_SEQUENCE = 3
-E2E_ERROR_CRC = 4
-E2E_ERROR_LENGTH = 5
-E2E_UNKNOWN_ID = 6
-E2E_NO_NEW_DATA = 7  # for the core (timeout); decode never returns it
-E2E_ERROR_ARGUMENT = 8  # out not a writable 1-D float64 array of n_signals, data not bytes-like
-
-# encode statuses (a bad argument wins over NaN, NaN over clamping)
-ENC_OK = 0
-ENC_CLAMPED = 1
-ENC_NAN = 2
-ENC_ERROR_ARGUMENT = 3
+from rt.e2e import (  # noqa: F401 (the status codes are re-exported: rt.codec is where callers look)
+    E2E_ERROR_ARGUMENT,
+    E2E_ERROR_CRC,
+    E2E_ERROR_LENGTH,
+    E2E_OK,
+    E2E_OK_SOME_LOST,
+    E2E_REPEATED,
+    E2E_UNKNOWN_ID,
+    E2E_WRONG_SEQUENCE,
+    ENC_CLAMPED,
+    ENC_ERROR_ARGUMENT,
+    ENC_NAN,
+    ENC_OK,
+    TABLE,
+    XOR_OUT,
+    data_id_state,
+)
 
 COUNTER_MODULO = 15  # alive counter 0..14; 15 is never sent
 _U64 = struct.Struct("<Q")

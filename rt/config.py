@@ -42,7 +42,7 @@ Schema, version 2 (SI units; matrices are lists of rows; every number finite)::
       accel_period_ticks: int>=1 (<= accel_timeout_ticks)
       encoder_resolution_m: >0, accel_noise_mps2: >=0
     actuator: {bandwidth_hz: >0, delay_ticks: int in 0..1000}   # the core adds 1 tick (see rt.core)
-    meta: {...}          # optional, free-form, covered by the hash, ignored by the core
+    meta: {...}          # optional object, free-form inside, covered by the hash, ignored by the core
 
 ``load_design`` takes the dict, a path (str or Path) to the JSON file, or the generated table
 module. Unknown keys are rejected (a typo must not silently drop a limit), except inside ``meta``.
@@ -55,20 +55,27 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import dataclass
-from pathlib import Path
+import os
+from dataclasses import dataclass, fields
 
 import numpy as np
 
+from rt.enums import TICK_S
+from rt.errors import InputError
+from rt.files import MAX_JSON_BYTES, read_json
+
 FORMAT = "activebelt-design"
 VERSION = 2
-TS_S = 1e-4
+TS_S = TICK_S
 #: longest reference (s); bounds the a_ref table the controller allocates at configure time
 TE_MAX_S = 10.0
 
 
-class DesignError(ValueError):
-    """A design that the core must not run. The message is one line naming the problem."""
+class DesignError(InputError):
+    """A design that the core must not run. The message is one line naming the problem.
+
+    A subclass of :class:`rt.errors.InputError`, so a front end's ``except InputError`` catches it.
+    """
 
 
 # --------------------------------------------------------------------------------------------- data
@@ -87,6 +94,10 @@ class Model:
     u_eq: np.ndarray
     y_eq: np.ndarray
     z_eq: np.ndarray
+
+
+#: the ``model`` block's fields, in order: the one list (the design file's keys, sim's ObserverModel)
+MODEL_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(Model))
 
 
 @dataclass(frozen=True)
@@ -223,7 +234,7 @@ _TOP = {"format", "version", "hash", "generator", "ts_s", "sizes", "model", "obs
         "reference", "safety", "sensors", "actuator"}
 _SECTIONS = {
     "sizes": {"nx", "nu", "ny", "nz"},
-    "model": {"A", "B", "C", "D", "Cz", "Dz", "u_eq", "y_eq", "z_eq"},
+    "model": set(MODEL_FIELDS),
     "observer": {"M", "L"},
     "controller": {"k_n_per_mps", "kp_n_per_mps2", "f_min_n", "f_max_n", "f_rate_max_n_per_s",
                    "f_pretension_n", "f_fallback_n", "feedforward"},
@@ -236,33 +247,38 @@ _SECTIONS = {
 }
 
 
+def _name(where: str, key: str = "") -> str:
+    """``design.where.key`` without empty parts (``where`` "" is the top level)."""
+    return ".".join(["design", *(p for p in (where, key) if p)])
+
+
 def _keys(d, expected: set, where: str, optional: frozenset = frozenset()) -> None:
     if not isinstance(d, dict):
-        raise DesignError(f"design.{where} must be an object")
+        raise DesignError(f"{_name(where)} must be an object")
     missing = sorted(expected - d.keys())
     if missing:
-        raise DesignError(f"design.{where} is missing key '{missing[0]}'")
+        raise DesignError(f"{_name(where)} is missing key '{missing[0]}'")
     unknown = sorted(d.keys() - expected - optional)
     if unknown:
-        raise DesignError(f"design.{where} has unknown key '{unknown[0]}'")
+        raise DesignError(f"{_name(where)} has unknown key '{unknown[0]}'")
 
 
 def _num(d: dict, key: str, where: str) -> float:
     v = d[key]
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise DesignError(f"design.{where}.{key} must be a number")
+        raise DesignError(f"{_name(where, key)} must be a number")
     v = float(v)
     if not math.isfinite(v):
-        raise DesignError(f"design.{where}.{key} is not finite")
+        raise DesignError(f"{_name(where, key)} is not finite")
     return v
 
 
 def _int(d: dict, key: str, where: str, lo: int) -> int:
     v = d[key]
     if isinstance(v, bool) or not isinstance(v, int):
-        raise DesignError(f"design.{where}.{key} must be an integer")
+        raise DesignError(f"{_name(where, key)} must be an integer")
     if v < lo:
-        raise DesignError(f"design.{where}.{key} = {v} must be >= {lo}")
+        raise DesignError(f"{_name(where, key)} = {v} must be >= {lo}")
     return v
 
 
@@ -272,12 +288,12 @@ def _mat(d: dict, key: str, where: str, shape: tuple[int, ...]) -> np.ndarray:
         isinstance(e, (int, float)) and not isinstance(e, bool) for e in _flat(v, len(shape))
     )
     if not ok:
-        raise DesignError(f"design.{where}.{key} must be a list of numbers with shape {shape}")
+        raise DesignError(f"{_name(where, key)} must be a list of numbers with shape {shape}")
     a = np.array(v, dtype=np.float64)
     if a.shape != shape:
-        raise DesignError(f"design.{where}.{key} has shape {a.shape}, expected {shape}")
+        raise DesignError(f"{_name(where, key)} has shape {a.shape}, expected {shape}")
     if not np.all(np.isfinite(a)):
-        raise DesignError(f"design.{where}.{key} has non-finite entries")
+        raise DesignError(f"{_name(where, key)} has non-finite entries")
     a = np.ascontiguousarray(a)
     a.setflags(write=False)
     return a
@@ -298,29 +314,38 @@ def _flat(v, depth: int):
 def _range(d: dict, key: str, where: str) -> tuple[float, float]:
     v = d[key]
     if not (isinstance(v, list) and len(v) == 2):
-        raise DesignError(f"design.{where}.{key} must be [lo, hi]")
+        raise DesignError(f"{_name(where, key)} must be [lo, hi]")
     lo, hi = _num({"lo": v[0]}, "lo", f"{where}.{key}"), _num({"hi": v[1]}, "hi", f"{where}.{key}")
     if not lo < hi:
-        raise DesignError(f"design.{where}.{key} = [{lo}, {hi}] needs lo < hi")
+        raise DesignError(f"{_name(where, key)} = [{lo}, {hi}] needs lo < hi")
     return lo, hi
+
+
+def read_design_json(path) -> dict:
+    """The JSON object of a design file, not yet validated: the one reader of design files.
+
+    Through :func:`rt.files.read_json`: a regular file of at most 16 MiB, UTF-8, nested at most 64
+    levels, no key repeated in an object.
+
+    Raises
+    ------
+    DesignError
+        One line naming the file and the problem.
+    """
+    try:
+        d = read_json(path, "design file", MAX_JSON_BYTES)
+    except InputError as e:  # as a DesignError: the core's callers catch that
+        raise DesignError(str(e)) from None
+    if not isinstance(d, dict):
+        raise DesignError(f"design file {os.fspath(path)} does not hold a JSON object")
+    return d
 
 
 def _read(obj) -> dict:
     if isinstance(obj, dict):
         return obj
-    if isinstance(obj, (str, Path)):
-        p = Path(obj)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as e:
-            raise DesignError(f"cannot read design file {p}: {e.strerror or e}") from None
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise DesignError(f"design file {p} is not JSON: {e.msg} at line {e.lineno}") from None
-        if not isinstance(d, dict):
-            raise DesignError(f"design file {p} does not hold a JSON object")
-        return d
+    if isinstance(obj, (str, os.PathLike)):
+        return read_design_json(obj)
     as_dict = getattr(obj, "as_dict", None)
     if callable(as_dict):  # a generated table module, e.g. rt._generated.design_tables
         d = as_dict()
@@ -355,6 +380,8 @@ def load_design(obj) -> Design:
     if h != actual:
         raise DesignError(f"design hash mismatch: file says {h}, content gives {actual}")
     _keys(d, _TOP, "", optional=frozenset({"meta"}))
+    if "meta" in d and not isinstance(d["meta"], dict):
+        raise DesignError("design.meta must be an object")
     for name, keys in _SECTIONS.items():
         _keys(d[name], keys, name)
     if not isinstance(d["generator"], str):

@@ -14,8 +14,8 @@ import numpy as np
 
 from rt.config import Design, load_design
 from rt.controller import Controller
-from rt.observer import Observer
-from rt.state_machine import (
+from rt.e2e import E2E_ERROR_LENGTH, E2E_OK, E2E_OK_SOME_LOST, E2E_REPEATED, ENC_CLAMPED, ENC_NAN, ENC_OK
+from rt.enums import (
     ACTIVE,
     FAULT_ACTUATOR,
     FAULT_CLOCK,
@@ -25,26 +25,20 @@ from rt.state_machine import (
     FAULT_RANGE,
     FAULT_SENSOR,
     INIT,
+    MODE_ACTIVE,
+    MODE_OFF,
+    MODE_SAFE,
+    MODE_STANDBY,
     SAFE,
     STANDBY,
-    STREAM_ACCEL,
-    STREAM_ACTUATOR,
-    STREAM_ENCODER,
-    StateMachine,
 )
+from rt.observer import Observer
+from rt.state_machine import STREAM_ACCEL, STREAM_ACTUATOR, STREAM_ENCODER, StateMachine
 from rt.timing import BUDGET_NS, StepTimer
 
-# E2E statuses returned by the codec's decode (values fixed by the codec interface)
-E2E_OK, E2E_REPEATED, E2E_OK_SOME_LOST, E2E_WRONG_SEQUENCE = 0, 1, 2, 3
-E2E_ERROR_CRC, E2E_ERROR_LENGTH, E2E_UNKNOWN_ID = 4, 5, 6
-
-# encode statuses: the frame was written for OK, CLAMPED (a value saturated to its DBC range) and
-# NAN (sent as the signal minimum); the core's own values are clamped and finite before encoding
-ENC_OK, ENC_CLAMPED, ENC_NAN = 0, 1, 2
-
-# ActuatorCmd_Mode values
-MODE_OFF, MODE_STANDBY, MODE_ACTIVE, MODE_SAFE = 0, 1, 2, 3
-_MODE_OF_STATE = (MODE_OFF, MODE_STANDBY, MODE_ACTIVE, MODE_SAFE)
+# the actuator mode sent with each state (rt.state_machine's table), indexed by the state value
+_MODE_OF_STATE = tuple({INIT: MODE_OFF, STANDBY: MODE_STANDBY, ACTIVE: MODE_ACTIVE, SAFE: MODE_SAFE}[s]
+                       for s in range(4))
 
 # Core.step return bits (0 = nominal)
 ST_NOT_CONFIGURED = 1 << 0  # configure() not called: nothing done
@@ -158,7 +152,7 @@ class TxBatch(FrameBatch):
 _RX_SIGNALS = {
     "BeltEncoder": ("x_belt_m", "BeltEncoder_Status"),
     "CrashSensor": ("a_veh_mps2", "CrashSensor_Status"),
-    "ActuatorStatus": ("f_meas_n", "ActuatorStatus_Fault", "ActuatorStatus_Mode"),
+    "ActuatorStatus": ("f_meas_n", "ActuatorStatus_Fault"),
 }
 _TX_SIGNALS = {
     "ActuatorCmd": ("f_cmd_n", "ActuatorCmd_Mode"),
@@ -304,10 +298,12 @@ class Core:
         self._a_veh = 0.0
         self._x_belt = 0.0
         self._f_meas = 0.0
-        self._act_mode = 0.0
         self._act_fault = False
         self._prev_faults = 0
         self._hist_i = 0
+        self._f_in = 0.0
+        self._fb_override = False
+        self._a_fb = 0.0
         self.rx_e2e_errors = 0
         self.rx_repeated = 0
         self.rx_ignored = 0
@@ -338,6 +334,18 @@ class Core:
         """Any state -> INIT: OFF commands from the next step on; clears the SAFE latch."""
         if self._configured:
             self._go_init()
+
+    def override_feedback(self, a_chest_mps2: float) -> None:
+        """Diagnosis input: the controller integrates ``a_chest_mps2`` (m/s^2, J211 sign) instead of
+        the observer's estimate from the next step on, until :meth:`clear_feedback_override` or
+        deactivate(). No frame carries it: a firmware build never calls it. The observer still
+        runs and reports its estimate; a non-finite value is caught by the command guard."""
+        self._a_fb = float(a_chest_mps2)
+        self._fb_override = True
+
+    def clear_feedback_override(self) -> None:
+        """Back to the observer's estimate as the controller's feedback."""
+        self._fb_override = False
 
     def trigger(self, tick: int) -> bool:
         """Request ACTIVE with the reference starting at ``tick`` (acts at the next step).
@@ -420,7 +428,6 @@ class Core:
                     if self._fm_lo <= fm <= self._fm_hi:
                         self._f_meas = fm
                         self._act_fault = vals.item(p[1]) != 0.0
-                        self._act_mode = vals.item(p[2])
                         sm.last_actuator_tick = tick
                     else:
                         events |= FAULT_RANGE
@@ -442,6 +449,7 @@ class Core:
         if state != INIT:
             hi = self._hist_i
             f_in = self._f_hist[hi]
+            self._f_in = f_in
             if not self._obs.step(fresh, y, f_in, self._a_veh):
                 events |= FAULT_ESTIMATE
 
@@ -453,7 +461,7 @@ class Core:
             if prev_state != ACTIVE:
                 ctrl.reset(self.f_cmd_n)
                 status |= ST_TRIGGERED
-            f = ctrl.step(tick - sm.trigger_tick, self._obs.a_chest_mps2)
+            f = ctrl.step(tick - sm.trigger_tick, self._a_fb if self._fb_override else self._obs.a_chest_mps2)
             if ctrl.limited:
                 status |= ST_LIMITED
         elif state == STANDBY:
@@ -599,6 +607,11 @@ class Core:
     def x_hat(self) -> np.ndarray:
         """Read-only view of the observer state (deviation from equilibrium)."""
         return self._obs.x
+
+    @property
+    def f_in_n(self) -> float:
+        """Force the observer took as the actuator input in the last step (N)."""
+        return self._f_in
 
     @property
     def a_veh_mps2(self) -> float:

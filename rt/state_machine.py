@@ -24,7 +24,7 @@ from ACTIVE, or a SAFE during which a crash is detected or triggered, is latched
 absent for ``recovery_ticks = max(encoder/accel/actuator timeouts, e2e_window_ticks)``: the time the
 slowest detector needs to see the fault again. Crash detection keeps running in SAFE.
 
-Fault bits (``CtrlStatus_Faults``; bits 0..10 are the DBC's value table, 11..12 are additions);
+Fault bits (``CtrlStatus_Faults``, the DBC's value table, names and values from ``rt.enums``);
 detection delay counted from the cause::
 
     ACCEL_E2E       1    more than e2e_error_budget CRC/sequence/length errors of CrashSensor frames
@@ -51,24 +51,31 @@ from __future__ import annotations
 
 from rt.config import Design
 
-INIT, STANDBY, ACTIVE, SAFE = 0, 1, 2, 3
-STATE_NAMES = ("INIT", "STANDBY", "ACTIVE", "SAFE")
+# States and fault bits are the DBC's value tables (rt.enums); re-exported here for the importers
+# that know them as rt.state_machine names.
+from rt.enums import (  # noqa: F401
+    ACTIVE,
+    FAULT_ACCEL_E2E,
+    FAULT_ACCEL_STALE,
+    FAULT_ACTUATOR,
+    FAULT_ACTUATOR_E2E,
+    FAULT_ACTUATOR_STALE,
+    FAULT_CLOCK,
+    FAULT_COMMAND,
+    FAULT_ENCODER_E2E,
+    FAULT_ENCODER_STALE,
+    FAULT_ESTIMATE,
+    FAULT_NAMES,
+    FAULT_OVERRUN,
+    FAULT_RANGE,
+    FAULT_SENSOR,
+    INIT,
+    SAFE,
+    STANDBY,
+    STATE_NAMES,
+    fault_names,
+)
 
-FAULT_ACCEL_E2E = 1 << 0
-FAULT_ENCODER_E2E = 1 << 1
-FAULT_ACTUATOR_E2E = 1 << 2
-FAULT_ACCEL_STALE = 1 << 3
-FAULT_ENCODER_STALE = 1 << 4
-FAULT_ACTUATOR_STALE = 1 << 5
-FAULT_SENSOR = 1 << 6
-FAULT_ACTUATOR = 1 << 7
-FAULT_RANGE = 1 << 8
-FAULT_OVERRUN = 1 << 9
-FAULT_ESTIMATE = 1 << 10
-FAULT_CLOCK = 1 << 11
-FAULT_COMMAND = 1 << 12
-FAULT_NAMES = ("ACCEL_E2E", "ENCODER_E2E", "ACTUATOR_E2E", "ACCEL_STALE", "ENCODER_STALE", "ACTUATOR_STALE",
-               "SENSOR", "ACTUATOR", "RANGE", "OVERRUN", "ESTIMATE", "CLOCK", "COMMAND")
 #: faults that do not change the mode (reported only)
 FAULTS_INFO = FAULT_OVERRUN
 #: rx streams for :meth:`StateMachine.e2e_error`
@@ -76,11 +83,6 @@ STREAM_ACCEL, STREAM_ENCODER, STREAM_ACTUATOR = 0, 1, 2
 _STREAM_FAULT = (FAULT_ACCEL_E2E, FAULT_ENCODER_E2E, FAULT_ACTUATOR_E2E)
 
 _NEVER = -(1 << 62)  # a tick long before any real one
-
-
-def fault_names(bits: int) -> list[str]:
-    """Names of the set fault bits (for logs; allocates)."""
-    return [n for i, n in enumerate(FAULT_NAMES) if bits >> i & 1]
 
 
 class StateMachine:

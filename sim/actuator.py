@@ -28,12 +28,13 @@ from __future__ import annotations
 import math
 from collections import deque
 
+from rt.enums import MODE_ACTIVE, MODE_NAMES, MODE_OFF, MODE_SAFE, MODE_STANDBY, TICK_S  # noqa: F401 (MODE_NAMES re-exported)
 from sim.errors import InputError
 from sim.model.derive import NQ
 from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, Stepper
 
-OFF, STANDBY, ACTIVE, SAFE = 0, 1, 2, 3
-MODE_NAMES = ("OFF", "STANDBY", "ACTIVE", "SAFE")
+#: the DBC's ActuatorCmd_Mode values (rt.enums) under the short names this module's users know
+OFF, STANDBY, ACTIVE, SAFE = MODE_OFF, MODE_STANDBY, MODE_ACTIVE, MODE_SAFE
 #: [E] actuator bandwidth (Hz): an electric belt-force actuator (motor + ball screw on the spool)
 BANDWIDTH_HZ = 100.0
 #: [E] force-rate limit (N/s): 0 -> 16 kN in 8 ms
@@ -62,7 +63,7 @@ class Actuator:
     delay_ticks : int
         Pure delay beyond the one tick from command to effect.
     ts_s : float
-        Tick (s).
+        Tick (s); default the core's tick.
     f0_n : float
         Force held at the start (N), e.g. the pretension the core's STANDBY command asks for.
     mode0 : int
@@ -71,7 +72,7 @@ class Actuator:
 
     def __init__(self, *, bandwidth_hz: float = BANDWIDTH_HZ, f_rate_max_n_per_s: float = F_RATE_MAX_N_PER_S,
                  f_max_n: float = F_MAX_N, f_fallback_n: float = 4000.0, delay_ticks: int = 0,
-                 ts_s: float = 1e-4, f_min_n: float = 0.0, f0_n: float = 0.0, mode0: int = STANDBY) -> None:
+                 ts_s: float = TICK_S, f_min_n: float = 0.0, f0_n: float = 0.0, mode0: int = STANDBY) -> None:
         for name, v in (("bandwidth_hz", bandwidth_hz), ("f_rate_max_n_per_s", f_rate_max_n_per_s),
                         ("ts_s", ts_s)):
             if not (math.isfinite(v) and v > 0):

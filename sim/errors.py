@@ -1,5 +1,9 @@
-"""Errors that the command line turns into one-line messages and a non-zero exit."""
+"""Errors that the command line turns into one-line messages and a non-zero exit.
 
+:class:`InputError` is ``rt.errors.InputError`` (one class for ``rt`` and ``sim``), so
+``rt.config.DesignError`` is caught with it too.
+"""
 
-class InputError(ValueError):
-    """Bad user input: a file, an option or a spec. The message is one line naming the problem."""
+from rt.errors import InputError
+
+__all__ = ["InputError"]

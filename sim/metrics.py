@@ -2,8 +2,19 @@
 
 Sign conventions follow the README: accelerations keep the SAE J211 sign (negative when the chest
 decelerates); the acceleration metrics here use the magnitude ``|a|``, so they are positive figures in
-g. Deflection is positive in compression. Formulas and sources: shared/notes/domain-facts.md
-("Injury criteria", "SAE J211 / ISO 6487 channel filter").
+g. Deflection is positive in compression. Sources of the formulas and constants:
+
+* CFC filter: SAE J211-1 / ISO 6487, a second-order Butterworth section run forward then backward
+  (phaseless, 4-pole), design frequency 2.0775 CFC.
+* Chest 3 ms: FMVSS 208 S6.3 (49 CFR 571.208), "shall not exceed 60 g except for intervals whose
+  cumulative duration is not more than 3 ms" (cumulative); the continuous "3 ms clip" is
+  ``max_t min_[t, t+3 ms) |a|``. Both are computed, each named.
+* Viscous criterion: VC(t) = 1.3 V(t) D(t) / 0.229 m, V by the 5-point difference
+  ``[8 (D[i+1] - D[i-1]) - (D[i+2] - D[i-2])] / (12 dt)``; 0.229 m is the Hybrid III 50th chest
+  depth of the Euro NCAP assessment protocol.
+* Combined Thoracic Index: Kleinberger et al., NHTSA 1998, CTI = A3ms / 85 g + Dmax / 102 mm
+  (Hybrid III 50th).
+* Standard gravity g0 = 9.80665 m/s^2: defined by the 3rd CGPM (1901), ISO 80000-3.
 
 The CFC filter is phaseless (non-causal): it is for reports, never for the real-time controller.
 """
@@ -17,7 +28,7 @@ from scipy.signal import lfilter, lfilter_zi
 
 from sim.errors import InputError
 
-G0 = 9.80665  # standard gravity, m/s^2
+G0 = 9.80665  # standard gravity (3rd CGPM 1901), m/s^2: the one copy, import it
 CFC_DESIGN_RATIO = 2.0775  # J211: design frequency of each 2-pole pass = 2.0775 * CFC
 MIN_FILTER_SAMPLES = 10
 CHEST_DEPTH_M = 0.229  # Hybrid III 50th chest depth for VC (Euro NCAP)

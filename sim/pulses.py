@@ -24,7 +24,12 @@ name        stands for                                   delta-v    duration  pe
 ==========  ===========================================  =========  ========  ======  ========
 
 The built-ins are never positive, so the vehicle velocity has its minimum (te) at the pulse end.
-Typical ranges these were tuned into are in shared/notes/domain-facts.md ("Crash pulses", [E]).
+They were tuned into typical ranges that are engineering estimates, not figures of a named test:
+Euro NCAP ODB 64 km/h, delta-v 66-72 km/h incl. rebound, 100-130 ms, peak 30-45 g; full width 56 km/h
+(US NCAP), delta-v 60-66 km/h, 70-90 ms, peak 40-60 g.
+
+Files are read by ``rt.files`` (regular files only, at most 64 MiB; CSV in UTF-8 with or without BOM,
+ISO-MME also in the ISO-8859-1 its standard allows).
 """
 
 from __future__ import annotations
@@ -32,20 +37,20 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
+from rt.enums import TICK_S
+from rt.files import MAX_CSV_BYTES, MAX_MME_BYTES, decode_text, read_bytes
 from sim.errors import InputError
 from sim.metrics import G0  # standard gravity, m/s^2 (for g figures and g-unit files)
 
-DT_S = 1e-4  # the 100 us grid of the firmware and the simulation
+DT_S = TICK_S  # the grid of the firmware and the simulation
 KPH = 1.0 / 3.6  # m/s per km/h
 MIN_GRID_END_S = 0.2  # every pulse grid covers at least 0.2 s ...
 PAD_S = 0.01  # ... and at least 10 ms of zeros after the pulse
 MAX_GRID_SAMPLES = 20_000_000  # refuse grids that would not fit a sane amount of memory
 MAX_ABS_ACCEL_MPS2 = 2000.0  # 200 g: beyond this a vehicle pulse is implausible (unit mix-up)
-MAX_FILE_BYTES = 64 * 2**20
 MAX_FILE_END_S = 2.0  # imported data may span at most 2 s
 MAX_FILE_STEP_S = 2e-3  # imported data must be sampled at 500 Hz or faster
 MIN_FILE_SAMPLES = 10
@@ -349,22 +354,13 @@ def _parametric(spec: str, shape: str, dt_s: float) -> Pulse:
 # --------------------------------------------------------------------------------------------- files
 
 def _from_file(path: str, dt_s: float) -> Pulse:
-    where = f"pulse file {path!r}"
-    if not os.path.isfile(path):
-        raise InputError(f"{where}: not a regular file")
-    try:
-        if os.path.getsize(path) > MAX_FILE_BYTES:
-            raise InputError(f"{where}: larger than {MAX_FILE_BYTES // 2**20} MiB")
-        raw = Path(path).read_bytes()
-    except OSError as e:
-        raise InputError(f"{where}: cannot read ({e.strerror})") from None
-    try:  # ISO-MME files are often ISO-8859-1; latin-1 decodes any byte, so bad cells surface below
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")
+    where = f"pulse file {path}"
+    csv = path.lower().endswith(".csv")
+    raw = read_bytes(path, "pulse file", MAX_CSV_BYTES if csv else MAX_MME_BYTES)
+    text = decode_text(raw, where, latin1=not csv)
     if not text.strip():
         raise InputError(f"{where}: empty")
-    if path.lower().endswith(".csv"):
+    if csv:
         t, a, lines, kind = *_read_csv(text, where), "imported CSV"
     else:
         t, a, lines, kind = *_read_isomme(text, where), "imported ISO-MME"

@@ -4,17 +4,19 @@
 lock position), a load limiter that pays webbing out at its level and, optionally, a pretensioner
 that pulls webbing in over its stroke time until its stall force. ``open-loop:FILE.csv`` holds the
 belt force of a CSV time series ``time_s,f_belt_n`` over each step (held before the first and after
-the last sample). ``controlled`` is the closed loop of observer and controller.
+the last sample); the file is read by ``rt.files`` (a regular file of at most 64 MiB, UTF-8 with or
+without BOM) and its errors name the file line. ``controlled`` is the closed loop of observer and
+controller.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
+from rt.files import MAX_CSV_BYTES, read_text
 from sim.errors import InputError
 
 _PASSIVE_KEYS = {"load_limit_kn": (0.5, 20.0), "pretensioner_mm": (0.0, 200.0)}
@@ -80,9 +82,13 @@ def parse_restraint(spec: str) -> Restraint:
 
 def _passive(spec: str, rest: str) -> Passive:
     values = {"load_limit_kn": 4.0, "pretensioner_mm": 0.0}
+    given: set[str] = set()
     for item in filter(None, rest.split(",")):
         key, eq, val = item.partition("=")
         key = key.strip()
+        if key in given:
+            raise InputError(f"restraint '{spec}': {key} given twice")
+        given.add(key)
         if key not in _PASSIVE_KEYS:
             raise InputError(
                 f"restraint '{spec}': unknown key '{key}' (expected load_limit_kn, pretensioner_mm)"
@@ -103,38 +109,45 @@ def _passive(spec: str, rest: str) -> Passive:
 
 
 def _open_loop(path: str) -> OpenLoop:
+    """Read ``time_s,f_belt_n`` (exact names, any order, other columns ignored; blank lines and lines
+    starting with ``#`` skipped). Messages give the line of the file (1 = first line)."""
     where = f"belt force file {path}"
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise InputError(f"{where}: cannot read ({exc.strerror})") from None
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
+    text = read_text(path, "belt force file", MAX_CSV_BYTES)
+    rows = [(i, ln) for i, ln in enumerate(text.splitlines(), 1)
+            if ln.strip() and not ln.lstrip().startswith("#")]
+    if not rows:
         raise InputError(f"{where}: empty")
-    header = [h.strip() for h in lines[0].split(",")]
-    if "time_s" not in header or "f_belt_n" not in header:
-        raise InputError(f"{where}: needs the columns time_s,f_belt_n (found {','.join(header)})")
+    hline, head = rows[0]
+    header = [h.strip().strip('"').strip() for h in head.split(",")]
+    for col in ("time_s", "f_belt_n"):
+        if header.count(col) != 1:
+            raise InputError(f"{where} line {hline}: needs exactly one column {col!r} of time_s,f_belt_n "
+                             f"(found {','.join(header)[:120]})")
     it, jf = header.index("time_s"), header.index("f_belt_n")
-    t, f = [], []
-    for n, ln in enumerate(lines[1:], start=2):
+    t, f, lines = [], [], []
+    for n, ln in rows[1:]:
         cells = ln.split(",")
         if len(cells) != len(header):
-            raise InputError(f"{where}: data row {n} has {len(cells)} cells, header has {len(header)}")
+            raise InputError(f"{where} line {n}: {len(cells)} cells, header has {len(header)}")
         try:
             t.append(float(cells[it]))
             f.append(float(cells[jf]))
         except ValueError:
-            raise InputError(f"{where}: data row {n} is not numeric") from None
+            raise InputError(f"{where} line {n}: not numeric") from None
+        lines.append(n)
     t_a, f_a = np.array(t), np.array(f)
     if len(t_a) < 2:
         raise InputError(f"{where}: needs at least 2 samples")
-    if not (np.all(np.isfinite(t_a)) and np.all(np.isfinite(f_a))):
-        raise InputError(f"{where}: contains NaN or inf")
-    if np.any(np.diff(t_a) <= 0):
-        k = int(np.argmax(np.diff(t_a) <= 0)) + 3
-        raise InputError(f"{where}: time is not strictly increasing (data row {k})")
+    bad = ~(np.isfinite(t_a) & np.isfinite(f_a))
+    if np.any(bad):
+        raise InputError(f"{where} line {lines[int(np.argmax(bad))]}: NaN or inf")
+    step = np.diff(t_a) <= 0
+    if np.any(step):
+        raise InputError(f"{where} line {lines[int(np.argmax(step)) + 1]}: time is not strictly increasing")
     if np.any(f_a < 0):
-        raise InputError(f"{where}: belt force must be >= 0 N (a belt cannot push)")
+        raise InputError(f"{where} line {lines[int(np.argmax(f_a < 0))]}: belt force must be >= 0 N "
+                         "(a belt cannot push)")
     if np.any(f_a > 50e3):
-        raise InputError(f"{where}: belt force above 50 kN is implausible")
+        raise InputError(f"{where} line {lines[int(np.argmax(f_a > 50e3))]}: belt force above 50 kN is "
+                         "implausible")
     return OpenLoop(path=path, time_s=t_a, f_belt_n=f_a)

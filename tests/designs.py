@@ -7,33 +7,42 @@ at 100 us; steady-state Kalman gain) gives the rt, codegen and budget tests a sm
 whose every number is known, independent of the real plant.
 
 ``closed_loop_sequence`` is a synthetic closed-loop input sequence: a truth plant (the same
-chain, belt and chest links 15 % stiffer, so the observer
-has model error to correct) under a 56 km/h half-sine pulse, the encoder quantised to its
-resolution and sampled every 2 ticks, a_veh sampled every 10 ticks with noise and held, the force
-delayed as rt.core delays it, and the Python rt Observer + Controller closing the loop.
+chain, belt and chest links 15 % stiffer, so the observer has model error to correct) under a
+56 km/h half-sine pulse behind the plant's CAN frames (encoder quantised to its resolution), and
+the firmware core (``rt.core.Core`` through ``sim.firmware_side.FirmwareSide``) closing the loop:
+the same tick loop as every other run, with the core's observer and controller inputs recorded.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections import deque
+
 import numpy as np
 import scipy.linalg as sla
 
+from rt.codec import E2E_OK
 from rt.config import Design, design_hash
 from rt.controller import Controller
-from rt.observer import Observer
+from rt.core import ST_ENCODER_FRESH, ST_LIMITED
+from rt.enums import ACTIVE, MODE_STANDBY, STANDBY, TICK_S, fault_names
+from sim.firmware_side import FirmwareSide
+from sim.plant_side import PlantFrames
+from sim.sensors import FRAME_CYCLE_TICKS
 
-TS = 1e-4
+TS = TICK_S
 #: proportional gain of the synthetic design, N/(m/s^2): nonzero so every test runs the P path; in
 #: closed_loop_sequence |Kp e| peaks at ~12 kN against ~30 kN for |K I|
 KP = 30.0
 
 
-def chain_model(n_mass: int, stiff: float = 1.0):
-    """ZOH-discrete chain of masses (see tests/test_rt_core.py); ``stiff`` scales the link springs."""
+def chain_model(n_mass: int, stiff: float = 1.0, k_seat: float = 2.0e3):
+    """ZOH-discrete chain of masses; ``stiff`` scales the link springs, ``k_seat`` (N/m) is each
+    body's spring to the seat."""
     m = np.array([0.5, 8.0, 25.0] + [4.0 + 2.0 * i for i in range(n_mass - 3)])[:n_mass]
     k_link = stiff * np.array([1.2e5, 8.0e4] + [5.0e4] * (n_mass - 3))[: n_mass - 1]
     c_link = np.array([400.0, 1200.0] + [600.0] * (n_mass - 3))[: n_mass - 1]
-    k_seat, c_seat = 2.0e3, 150.0
+    c_seat = 150.0
     kk = np.diag(np.full(n_mass, k_seat))
     cc = np.diag(np.full(n_mass, c_seat))
     for i, (k, c) in enumerate(zip(k_link, c_link, strict=True)):
@@ -114,7 +123,9 @@ def pulse_a_veh(t_s: np.ndarray, dv_mps: float = 15.56, dur_s: float = 0.08, t0_
 
 
 def closed_loop_sequence(design: Design, n_mass: int, n_ticks: int = 2000, seed: int = 1) -> dict:
-    """Inputs the core would give the observer/controller per tick, and the Python rt outputs.
+    """Inputs the core gave its observer/controller per tick, and the Python rt outputs, from a run
+    of the one tick loop: the firmware side (``sim.firmware_side.FirmwareSide``, i.e. ``rt.core``)
+    against a truth chain behind the plant's frames (``sim.plant_side.PlantFrames``).
 
     Returns
     -------
@@ -124,15 +135,19 @@ def closed_loop_sequence(design: Design, n_mass: int, n_ticks: int = 2000, seed:
         ``integral``, ``limited``; and ``f0`` (command before the run).
     """
     rng = np.random.default_rng(seed)
-    at, bt, ct, *_ = chain_model(n_mass, stiff=1.15)
+    # the truth: links 15 % stiffer and a seat 15 times stiffer than the design's (model error for
+    # the observer); it still reels in up to ~0.3 m of webbing, more than the x_belt range the rt
+    # tests use, so the core runs with the DBC's range (its observer and controller are the design's)
+    at, bt, ct, *_ = chain_model(n_mass, stiff=1.15, k_seat=3.0e4)
     m = design.model
-    obs, ctrl = Observer(design), Controller(design)
+    safety = dataclasses.replace(design.safety, x_belt_range_m=(-0.5, 0.5))
+    run_design = dataclasses.replace(design, safety=safety)
+    fw = FirmwareSide(run_design, record_ticks=n_ticks)
+    core = fw.core
+    frames = PlantFrames()
     f_pre = design.controller.f_pretension_n
-    obs.reset(f_pre)
-    ctrl.reset(f_pre)
-    nd = 1 + design.actuator.delay_ticks
-    hist = [f_pre] * nd
     p_enc, p_acc = design.sensors.encoder_period_ticks, design.sensors.accel_period_ticks
+    p_status = FRAME_CYCLE_TICKS["ActuatorStatus"]
     res = design.sensors.encoder_resolution_m
     a_true = pulse_a_veh(np.arange(n_ticks) * TS)
     xt = np.zeros(at.shape[0])
@@ -140,30 +155,37 @@ def closed_loop_sequence(design: Design, n_mass: int, n_ticks: int = 2000, seed:
     out.update(fresh=np.zeros(n_ticks, np.int32), n=np.full(n_ticks, -1, np.int64),
                limited=np.zeros(n_ticks, np.int32), x=np.zeros((n_ticks, design.nx)),
                z=np.zeros((n_ticks, 2)), f0=f_pre)
-    a_held, k_trig, f_cmd, f_held, hi = 0.0, None, f_pre, f_pre, 0
+    # the actuator: a command sent at tick k acts from tick k + 1 + delay_ticks (as rt.core assumes)
+    line = deque([f_pre] * design.actuator.delay_ticks)
+    f_act, mode_act, to_plant = f_pre, MODE_STANDBY, []
     for k in range(n_ticks):
-        fresh = k % p_enc == 0
-        y = round(float(ct[0] @ xt) / res) * res if fresh else 0.0
+        for fid, data in to_plant:
+            if fid == frames.cmd_id:
+                st, mode_act, f_cmd = frames.decode_command(data)
+                assert st == E2E_OK
+                line.append(f_cmd)
+                f_act = line.popleft()
+        to_ctrl = []
+        if k % p_enc == 0:
+            to_ctrl.append(frames.encoder(round(float(ct[0] @ xt) / res) * res))
         if k % p_acc == 0:
-            a_held = float(a_true[k] + design.sensors.accel_noise_mps2 * rng.standard_normal())
-            if k_trig is None and a_held <= design.safety.crash_detect_accel_mps2:
-                k_trig = k + 1  # the core triggers on the detection and starts the reference next tick
-        f_in = hist[hi]
-        assert obs.step(fresh, y, f_in, a_held)
-        n = k - k_trig if k_trig is not None and k >= k_trig else -1
-        if n == 0:
-            ctrl.reset(f_cmd)
-        if n >= 0:
-            f_cmd = ctrl.step(n, obs.a_chest_mps2)
-        if k % 2 == 0:  # ActuatorCmd every 2 ticks: the actuator holds the last sent force
-            f_held = f_cmd
-        hist[hi] = f_held
-        hi = (hi + 1) % nd
-        # truth plant: the actuator applies f_in over [t_k, t_k+1), the vehicle a_true
-        xt = at @ xt + bt @ np.array([f_in - m.u_eq[0], a_true[k]])
-        out["fresh"][k], out["y"][k], out["f_in"][k], out["a_in"][k], out["n"][k] = fresh, y, f_in, a_held, n
-        out["x"][k], out["z"][k] = obs.x, (obs.a_chest_mps2, obs.deflection_m)
-        out["f"][k], out["integral"][k], out["limited"][k] = f_cmd, ctrl.integral_mps, ctrl.limited
+            to_ctrl.append(frames.accel(float(a_true[k] + design.sensors.accel_noise_mps2
+                                               * rng.standard_normal())))
+        if k % p_status == 0:
+            to_ctrl.append(frames.status(f_act, mode_act, 0))
+        to_plant = fw.cycle(k, to_ctrl)
+        status = int(fw.rec["status"][k])
+        assert core.state in (STANDBY, ACTIVE), (
+            f"the synthetic run left the control states at tick {k}: faults {fault_names(core.faults)}")
+        fresh = bool(status & ST_ENCODER_FRESH)
+        n = k - core.trigger_tick if core.state == ACTIVE else -1
+        out["fresh"][k], out["y"][k], out["n"][k] = fresh, core.x_belt_m if fresh else 0.0, n
+        out["f_in"][k], out["a_in"][k] = core.f_in_n, core.a_veh_mps2
+        out["x"][k], out["z"][k] = core.x_hat, (core.a_chest_est_mps2, core.deflection_est_m)
+        out["f"][k], out["integral"][k] = core.f_cmd_n, core.integral_mps if n >= 0 else 0.0
+        out["limited"][k] = bool(status & ST_LIMITED)
+        # truth plant: the actuator holds f_act over [t_k, t_k+1), the vehicle a_true
+        xt = at @ xt + bt @ np.array([f_act - m.u_eq[0], a_true[k]])
     return out
 
 

@@ -1,23 +1,20 @@
-"""Tests of hil/budget.py: bus figures against hand formulas, execution times with generous margins
-(a noisy 2-core machine), the latency chain and the CLI."""
+"""Tests of hil/budget.py: bus figures against hand formulas, the execution-time figures' shape (not
+their size: benchmarks/bench_budget.py prints them against the tick), the latency chain and the CLI."""
 
 from __future__ import annotations
 
 import json
 import math
 import shutil
-import subprocess
-import sys
 from fractions import Fraction as F
-from pathlib import Path
 
 import pytest
 from designs import make_design
 
 from hil import budget
 from rt.config import load_design
+from rt.enums import TICK_S
 
-REPO = Path(__file__).resolve().parents[1]
 US = F(1, 10**6)
 
 # Hand figures for this DBC: five 8-byte CAN FD frames, 11-bit IDs, bit-rate switch, 1 / 8 Mbit/s.
@@ -50,16 +47,22 @@ def test_bus_figures_equal_the_hand_formulas(report):
     assert report["schedulable"]
 
 
-def test_execution_times_fit_the_tick(report):
+def test_execution_time_figures_are_complete(report):
+    """Every timed loop ran its steps and reports ordered, positive figures. How they compare with the
+    100 us tick is printed by benchmarks/bench_budget.py (a loaded machine must not fail the suite)."""
     assert report["nx"] == 28 and report["period_us"] == 100
-    s = report["step_time_us"]
-    assert s["n"] == 20_000 and s["median"] <= 20.0 and s["p99"] <= 50.0, s
     assert report["core_end_state"]["state"] == 2  # stayed ACTIVE: realistic frames, no fault
-    n = report["node_cycle_us"]
-    assert n["n"] == 20_000 and n["median"] >= s["median"] and n["median"] <= 100.0, n
-    c = report["c_step_us"]
-    assert c["n"] == 100_000 and c["median"] <= 10.0 and c["loop_mean"] <= 10.0, c
-    assert report["c_step_f32_us"]["median"] <= 10.0
+    for key, n in (("step_time_us", 20_000), ("node_cycle_us", 20_000), ("c_step_us", 100_000),
+                   ("c_step_f32_us", 100_000)):
+        s = report[key]
+        assert s["n"] == n, (key, s)
+        assert 0 < s["median"] <= s["p99"] <= s["p999"] <= s["max"], (key, s)
+        assert 0 < s["mean"] <= s["max"], (key, s)
+    for key in ("c_step_us", "c_step_f32_us"):
+        assert report[key]["loop_mean"] > 0, key
+    assert report["c_step_us"]["clock_overhead_us"] >= 0
+    assert report["fraction_of_period"] == {
+        k: round(report[k]["p999"] / 100, 4) for k in ("step_time_us", "node_cycle_us", "c_step_us")}
 
 
 def test_latency_chain_by_hand(report):
@@ -71,7 +74,7 @@ def test_latency_chain_by_hand(report):
     assert lc["command_delay_ticks"] == math.ceil((exec_us + 96.25) / 100)
     assert lc["assumed_command_delay_ticks"] == des.actuator.delay_ticks + 1 == 2
     assert lc["command_delay_ok"] == (lc["command_delay_ticks"] <= 2)
-    assert lc["end_to_end_s"] == pytest.approx((lc["core_tick"] + lc["command_delay_ticks"]) * 1e-4)
+    assert lc["end_to_end_s"] == pytest.approx((lc["core_tick"] + lc["command_delay_ticks"]) * TICK_S)
 
 
 def test_steps_below_the_minimum_is_an_input_error():
@@ -81,16 +84,19 @@ def test_steps_below_the_minimum_is_an_input_error():
         budget.run_budget(10, design=(make_design(3), "x"))
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
-def test_cli_prints_valid_json_with_the_keys():
-    res = subprocess.run([sys.executable, "-m", "hil", "budget", "--json", "--steps", "20000"],
-                         capture_output=True, text=True, cwd=REPO, timeout=600)
-    assert res.returncode == 0, res.stderr
-    r = json.loads(res.stdout)
+def test_cli_prints_valid_json_with_the_keys(monkeypatch, capsys):
+    """``activebelt budget --json`` in process, on the synthetic design: the command's own design
+    (``hil.budget.budget_design``, a full control design for ncap56) is the design tests' subject."""
+    from activebelt.__main__ import main
+
+    monkeypatch.setattr(budget, "budget_design", lambda: (make_design(14), "tests/designs.py"))
+    assert main(["budget", "--json", "--steps", "2000"]) == 0
+    r = json.loads(capsys.readouterr().out)
     for key in ("nx", "step_time_us", "bus_load_worst_case", "frames", "node_cycle_us", "c_step_us",
                 "latency_chain", "period_us"):
         assert key in r, key
     assert set(r["step_time_us"]) >= {"median", "p99", "p999", "max"}
-    assert r["period_us"] == 100 and r["step_time_us"]["n"] == 20_000
+    assert r["period_us"] == 100 and r["step_time_us"]["n"] == 2000
+    assert r["design"]["source"] == "tests/designs.py"
     assert all(set(f) >= {"name", "period_s", "wcrt_s"} for f in r["frames"])

@@ -163,3 +163,84 @@ def test_unknown_interface_and_missing_driver_fail_cleanly():
         assert str(exc).startswith("cannot open pcan channel PCAN_USBBUS1: ")
     with pytest.raises(InputError, match="resolved by the SIL runner"):
         open_bus(parse_bus_spec("vm"))
+
+
+# ------------------------------------------------------------------------------ hil.lockstep.BusPort
+class _FloodBus:
+    """A bus whose receive queue never empties (a babbling node), counting reads."""
+
+    def __init__(self, msg):
+        self.msg, self.reads = msg, 0
+
+    def recv(self, timeout=None):
+        self.reads += 1
+        return self.msg
+
+
+def test_busport_drain_is_bounded_under_a_flood():
+    from hil.lockstep import BusPort
+
+    bus = _FloodBus(make_frame(0x20, bytes(8)))
+    port = BusPort(bus, max_frames=50)
+    got = []
+    assert port.drain(lambda fid, data: got.append(fid)) == 50
+    assert bus.reads == 50 and len(got) == 50
+    assert (port.stats.rx, port.stats.rx_limited) == (50, 1)
+    assert port.drain(lambda fid, data: None) == 50  # the next tick gets the same bounded share
+    assert port.stats.rx_limited == 2
+
+
+def test_busport_default_bound_and_malformed_flood():
+    from hil.bus import RX_MAX_FRAMES_PER_CALL
+    from hil.lockstep import BusPort
+
+    junk = can.Message(arbitration_id=0x20, is_remote_frame=True, is_extended_id=False)
+    bus = _FloodBus(junk)
+    port = BusPort(bus)
+    assert port.recv(1.0) is None  # malformed frames in a row: recv gives up at the bound, never hangs
+    assert bus.reads == RX_MAX_FRAMES_PER_CALL
+    assert port.drain(lambda fid, data: pytest.fail("a malformed frame reached the sink")) == 0
+    assert bus.reads == 2 * RX_MAX_FRAMES_PER_CALL
+    assert (port.stats.rx, port.stats.errors, port.stats.rx_limited) == (0, 2 * RX_MAX_FRAMES_PER_CALL, 2)
+    for bad in (0, -1, 2.5):
+        with pytest.raises(ValueError, match="max_frames"):
+            BusPort(bus, max_frames=bad)
+
+
+def test_busport_refuses_ids_beyond_11_bits(two_virtual):
+    from hil.lockstep import BusPort
+
+    a, b = two_virtual
+    # check=False: python-can would refuse to build it; a real controller can still deliver such a frame
+    a.send(can.Message(arbitration_id=0x800, data=bytes(8), is_extended_id=False, is_fd=True, check=False))
+    a.send(make_frame(0x7FF, bytes(8)))
+    a.send(make_frame(0x010, bytes(8)))
+    time.sleep(0.01)
+    port = BusPort(b)
+    got = []
+    assert port.drain(lambda fid, data: got.append(fid)) == 2
+    assert got == [0x7FF, 0x010]
+    assert (port.stats.rx, port.stats.errors, port.stats.rx_limited) == (2, 1, 0)
+    assert "0x800" in port.stats.last_error
+
+
+def test_busport_drain_stops_on_an_empty_queue(two_virtual):
+    from hil.lockstep import BusPort
+
+    a, b = two_virtual
+    for i in range(3):
+        a.send(make_frame(0x20 + i, bytes(8)))
+    time.sleep(0.01)
+    port = BusPort(b, max_frames=3)
+    got = []
+    assert port.drain(lambda fid, data: got.append(fid)) == 3 and got == [0x20, 0x21, 0x22]
+    port2 = BusPort(b, max_frames=10)
+    assert port2.drain(lambda fid, data: None) == 0 and port2.stats.rx_limited == 0
+    assert port.recv(0.0) is None and port.stats.rx_limited == 1  # the first drain hit its bound exactly
+
+
+def test_recv_until_counts_a_bounded_stop():
+    bus = _FloodBus(make_frame(0x20, bytes(8)))
+    stats = BusStats()
+    assert recv_until(bus, 0.0, lambda m: None, stats, max_frames=7) == 7
+    assert (bus.reads, stats.rx_limited) == (7, 1)

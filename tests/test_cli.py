@@ -1,18 +1,36 @@
-"""The command line: outputs of a run, and one-line errors (never a traceback) for bad input."""
+"""The command line (``activebelt``, ``python -m activebelt``): outputs of a run, and one-line errors
+(never a traceback) for bad input."""
 
+import importlib
 import json
 import subprocess
 import sys
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sim.trace import BASE_COLUMNS, read_trace_csv
 
+REPO = Path(__file__).resolve().parents[1]
+
 
 def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "hil", *args], capture_output=True, text=True, cwd=cwd,
-                          timeout=300)
+    return subprocess.run([sys.executable, "-m", "activebelt", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=300)
+
+
+def test_the_console_script_is_the_main_of_python_m_activebelt():
+    scripts = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
+    module, _, func = scripts["activebelt"].partition(":")
+    from activebelt.__main__ import main
+
+    assert getattr(importlib.import_module(module), func) is main
+    r = run("--help")
+    assert r.returncode == 0, r.stderr
+    for command in ("simulate", "profile", "bound", "design", "sil", "codegen", "budget"):
+        assert command in r.stdout
 
 
 def test_simulate_passive_writes_summary_trace_and_plot(tmp_path):
@@ -29,6 +47,10 @@ def test_simulate_passive_writes_summary_trace_and_plot(tmp_path):
     np.testing.assert_allclose(np.diff(tr["time_s"]), 1e-4, atol=1e-9)
     assert (out / "plot.png").stat().st_size > 20_000
     assert s["belt_force_max_n"] == pytest.approx(tr["f_belt_n"].max(), rel=1e-6)
+    assert s["complete"] is True  # summary.json is written last (sim.run_folder)
+    assert json.loads(r.stdout) == {k: s[k] for k in ("peak_chest_accel_g", "chest_a3ms_g",
+                                                       "chest_deflection_max_mm", "chest_excursion_max_m",
+                                                       "belt_force_max_n")}
 
 
 def test_design_integral_only_writes_kp_zero(tmp_path):
@@ -153,3 +175,56 @@ def test_bad_plant_params_give_one_line_errors(tmp_path, spec, expect):
     r = run("simulate", "--pulse", "ncap56", *args, "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert expect in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_a_varied_plant_run_is_drawn_with_the_plant_that_ran(tmp_path, monkeypatch, capsys):
+    """The plot draws the occupant with the geometry of the plant that ran, not the nominal one."""
+    from activebelt import reporting
+    from activebelt.__main__ import main
+    from sim.model.params import load_params
+
+    drawn = {}
+
+    def plot_run(trace, path, plant=None, title=""):
+        drawn["plant"] = plant
+        Path(path).write_bytes(b"png")
+
+    monkeypatch.setattr(reporting, "plot_run", plot_run)
+    args = ["simulate", "--pulse", "ncap56", "--plant-param", "rib_k_npm=x1.5", "--out", str(tmp_path)]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert drawn["plant"].params["rib_k_npm"] == pytest.approx(1.5 * load_params()["rib_k_npm"], rel=1e-12)
+
+
+@pytest.mark.parametrize("exc, code, line", [
+    (FileNotFoundError(2, "No such file or directory", "/no/such/pulse.csv"), 2,
+     "activebelt: error: /no/such/pulse.csv: No such file or directory"),
+    (PermissionError(13, "Permission denied", "a.tmp", None, "b"), 2,
+     "activebelt: error: a.tmp -> b: Permission denied"),
+    (OSError("disk on fire"), 2, "activebelt: error: disk on fire"),
+    (KeyboardInterrupt(), 130, "activebelt: interrupted"),
+])
+def test_os_errors_and_interrupts_end_in_one_line(monkeypatch, capsys, exc, code, line):
+    from activebelt.__main__ import main
+    from activebelt.subparsers import profile
+
+    def fail(args):
+        raise exc
+
+    monkeypatch.setattr(profile, "run", fail)
+    assert main(["profile", "--pulse", "ncap56"]) == code
+    captured = capsys.readouterr()
+    assert captured.err == line + "\n" and captured.out == ""
+
+
+def test_a_design_error_is_one_line(monkeypatch, capsys):
+    from activebelt.__main__ import main
+    from activebelt.subparsers import codegen
+    from rt.config import DesignError
+
+    def fail(args):
+        raise DesignError("design.json: schema version 1, expected 2")
+
+    monkeypatch.setattr(codegen, "run", fail)
+    assert main(["codegen", "--out", "x"]) == 2
+    assert capsys.readouterr().err == "activebelt: error: design.json: schema version 1, expected 2\n"

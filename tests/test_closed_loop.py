@@ -9,7 +9,8 @@ rule, ``sim/design/controller.py``) meets all four on every built-in pulse, and 
 and a trapezoid not used for tuning. The paper's pure integral controller (Kp = 0) does not on
 fw50 (a3ms and peak): the ablation test keeps that measured. Fed the plant's TRUE chest
 acceleration instead of the estimate (``run_closed_loop(feedback="true")``, a diagnosis), the same
-loop does worse on ncap56 and fw50 (strict xfails, they turn red when a change makes them pass):
+loop does worse on ncap56 and fw50 (strict xfails, they turn red when a change makes them pass, or
+makes them more than 3 % worse than measured):
 in the controlled run the estimate overstates the chest deceleration, so the loop pulls less than
 it would on the truth, which happens to suit the a3ms; its tracking error against a_ref over
 [t1, te] is within 3 % either way.
@@ -23,13 +24,14 @@ import warnings
 import numpy as np
 import pytest
 
+from rt.enums import TICK_S
 from sim.actuator import SAFE, STANDBY, Actuator, lag_alpha
-from sim.closed_loop import best_passive_belt, plot_fig4, run_closed_loop
+from sim.closed_loop import plot_fig4, run_closed_loop
 from sim.design.design_file import make_design
 from sim.errors import InputError
 from sim.metrics import G0, cfc_filter, injury_summary
 from sim.model.derive import NQ
-from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, DesignModel, Stepper
+from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, Stepper
 from sim.pulses import parse_pulse
 from sim.sensors import Accelerometer, Encoder
 
@@ -39,17 +41,64 @@ BUILTIN = ("ncap56", "odb64", "fw50")
 _TRUE_FEEDBACK = ("fed the TRUE chest acceleration the loop pulls harder than on the estimate (which "
                   "overstates the deceleration in the controlled run) and overshoots a_ref after the onset "
                   "(module docstring)")
+# a3ms / best passive a3ms with the true chest acceleration fed back, measured (criterion <= 0.85), and
+# the ceiling 3 % above it: a result worse than that is a regression, and pytest.fail (not an
+# AssertionError) turns the strict xfail red
+TRUE_FEEDBACK_RATIO = {"ncap56": 0.8557, "fw50": 0.8887}
+CEILING = 1.03
 
 
 def _known_miss(*names):
     """Built-in pulses with this criterion marked as a known miss (strict: a pass turns it red)."""
-    return [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=_TRUE_FEEDBACK)) if n in names else n
-            for n in BUILTIN]
+    def mark(n):
+        r = TRUE_FEEDBACK_RATIO[n]
+        return pytest.mark.xfail(strict=True, raises=AssertionError,
+                                 reason=f"{_TRUE_FEEDBACK}; measured a3ms {r:.4f} x the best passive, "
+                                        f"ceiling {CEILING * r:.4f}")
+    return [pytest.param(n, marks=mark(n)) if n in names else n for n in BUILTIN]
+
+
+def _summary(tr):
+    return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
+                          tr.x_belt_m, tr.f_belt_n)
 
 
 @pytest.fixture(scope="module")
-def plant():
-    return DesignModel()
+def results(plant, best_passive):
+    """``results(name, feedback="estimate")``: (design, trace, best passive level in N, its summary,
+    the controlled run's summary, a_opt in g) of the seed-1 closed loop on pulse ``name``, each run
+    once per module (the best passive belt once per session)."""
+    cache: dict = {}
+
+    def get(name, feedback="estimate"):
+        if (name, feedback) in cache:
+            return cache[(name, feedback)]
+        if feedback != "estimate":
+            d, _, ll, sp, _, a_opt_g = get(name)
+            tr = run_closed_loop(parse_pulse(name), d, plant=plant, seed=1, feedback=feedback)
+            cache[(name, feedback)] = (d, tr, ll, sp, _summary(tr), a_opt_g)
+            return cache[(name, feedback)]
+        pulse = parse_pulse(name)
+        d = make_design(pulse, plant=plant)
+        tr = run_closed_loop(pulse, d, plant=plant, seed=1)
+        ll, _, sp = best_passive(name)
+        sc = _summary(tr)
+        a_opt_g = d["reference"]["a_opt_mps2"] / G0
+        cache[(name, feedback)] = (d, tr, ll, sp, sc, a_opt_g)
+        rows = [("chest a3ms [g]", "chest_a3ms_g", "{:.1f}"),
+                ("peak chest [g]", "peak_chest_accel_g", "{:.1f}"),
+                ("deflection [mm]", "chest_deflection_max_mm", "{:.1f}"),
+                ("excursion [m]", "chest_excursion_max_m", "{:.3f}"), ("VC [m/s]", "vc_max_mps", "{:.3f}"),
+                ("CTI [-]", "cti", "{:.3f}"), ("belt force max [N]", "belt_force_max_n", "{:.0f}")]
+        print(f"\n{name}: a_opt = {a_opt_g:.1f} g, K = {d['controller']['k_n_per_mps']:.4g} N/(m/s), "
+              f"Kp = {d['controller']['kp_n_per_mps2']:.4g} N/(m/s^2); "
+              f"best passive = load limiter {ll / 1e3:.1f} kN")
+        print(f"  {'':20s} {'passive':>9s} {'controlled':>11s}")
+        for label, key, fmt in rows:
+            print(f"  {label:20s} {fmt.format(sp[key]):>9s} {fmt.format(sc[key]):>11s}")
+        return cache[(name, feedback)]
+
+    return get
 
 
 # ------------------------------------------------------------------------------ sensors, actuator
@@ -83,7 +132,7 @@ def test_accelerometer_seeded_noise_and_schedule():
 def test_actuator_delay_lag_rate_and_range(plant):
     st = Stepper(plant)
     act = Actuator(bandwidth_hz=100.0, f_rate_max_n_per_s=2e6, f_max_n=16000.0, f0_n=50.0)
-    al = lag_alpha(100.0, 1e-4)
+    al = lag_alpha(100.0, TICK_S)
     assert act.step(st) == (MODE_FORCE, pytest.approx(50.0))  # nothing commanded yet
     act.command(STANDBY, 150.0)  # core step k
     mode, f = act.step(st)  # tick k + 1: lag towards 150 N
@@ -107,7 +156,7 @@ def test_actuator_safe_locks_without_a_jump(plant):
     for k in range(300):
         act.command(STANDBY, 3000.0)
         mode, f = act.step(st)
-        f_last = st.step(k * 1e-4, mode, f, a, a)
+        f_last = st.step(k * TICK_S, mode, f, a, a)
         act.after_step(f_last)
     assert st.x[NQ + IDX["x_s"]] != 0.0
     act.command(SAFE, 0.0)
@@ -123,17 +172,15 @@ def test_actuator_safe_locks_without_a_jump(plant):
     assert abs(f_locked - f_last) < 0.5 * abs(4000.0 - 50.0)
     for k in range(300):
         act.step(st)
-        f_end = st.step(0.03 + k * 1e-4, MODE_LOCKED, 0.0, a, a)
+        f_end = st.step(0.03 + k * TICK_S, MODE_LOCKED, 0.0, a, a)
     assert 0.0 <= f_end <= 4000.0 + 1e-9
 
 
 # ------------------------------------------------------------------------------ loop behaviour
 
 
-def test_crash_detection_and_command_timeline(plant):
-    pulse = parse_pulse("ncap56")
-    d = make_design(pulse, plant=plant)
-    tr = run_closed_loop(pulse, d, plant=plant, seed=1)
+def test_crash_detection_and_command_timeline(results):
+    d, tr, *_ = results("ncap56")  # make_design and the seed-1 run
     k_det = d["meta"]["settings"]["detection_tick"]
     state = tr.extra["state"]
     assert state[k_det - 1] == 1 and state[k_det] == 2  # STANDBY -> ACTIVE at the predicted tick
@@ -142,7 +189,7 @@ def test_crash_detection_and_command_timeline(plant):
     # the first command that differs from the standby force reaches the belt one tick later
     k1 = k_det + int(np.argmax(f_cmd[k_det:] != f_cmd[k_det - 1]))
     k_sent = k1 + (k1 % 2)  # sent on ActuatorCmd ticks
-    al = lag_alpha(d["actuator"]["bandwidth_hz"], 1e-4)
+    al = lag_alpha(d["actuator"]["bandwidth_hz"], TICK_S)
     f_pre = d["controller"]["f_pretension_n"]
     assert tr.f_belt_n[k_sent + 1] == pytest.approx(f_pre, abs=1e-9)  # force over [t_k, t_k+1) of tick k
     assert tr.f_belt_n[k_sent + 2] == pytest.approx(al * f_pre + (1 - al) * f_cmd[k_sent], rel=1e-12)
@@ -157,7 +204,7 @@ def test_encoder_loss_goes_safe_with_continuous_force(plant):
     state = tr.extra["state"]
     k_safe = int(np.argmax(state == 3))
     assert k_safe > 0 and np.all(state[k_safe:] == 3)
-    t_timeout = 0.03 + d["safety"]["encoder_timeout_ticks"] * 1e-4
+    t_timeout = 0.03 + d["safety"]["encoder_timeout_ticks"] * TICK_S
     assert tr.time_s[k_safe] == pytest.approx(t_timeout, abs=3e-4)
     assert np.max(np.abs(np.diff(tr.f_belt_n[k_safe - 20:k_safe + 1]))) < 300.0  # rate-limited before
     # ActuatorCmd goes out on even ticks and applies at the next one: trace row k_cmd + 2 on
@@ -169,75 +216,37 @@ def test_encoder_loss_goes_safe_with_continuous_force(plant):
 
 # ------------------------------------------------------------------------------ crash criteria
 
-_RESULTS: dict = {}
-
-
-def _summary(tr):
-    return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                          tr.x_belt_m, tr.f_belt_n)
-
-
-def _results(plant, name, feedback="estimate"):
-    if (name, feedback) in _RESULTS:
-        return _RESULTS[(name, feedback)]
-    if name not in _RESULTS:
-        pulse = parse_pulse(name)
-        d = make_design(pulse, plant=plant)
-        tr = run_closed_loop(pulse, d, plant=plant, seed=1)
-        ll, _, sp = best_passive_belt(pulse, plant)
-        sc = _summary(tr)
-        a_opt_g = d["reference"]["a_opt_mps2"] / G0
-        _RESULTS[name] = (d, tr, ll, sp, sc, a_opt_g)
-        rows = [("chest a3ms [g]", "chest_a3ms_g", "{:.1f}"),
-                ("peak chest [g]", "peak_chest_accel_g", "{:.1f}"),
-                ("deflection [mm]", "chest_deflection_max_mm", "{:.1f}"),
-                ("excursion [m]", "chest_excursion_max_m", "{:.3f}"), ("VC [m/s]", "vc_max_mps", "{:.3f}"),
-                ("CTI [-]", "cti", "{:.3f}"), ("belt force max [N]", "belt_force_max_n", "{:.0f}")]
-        print(f"\n{name}: a_opt = {a_opt_g:.1f} g, K = {d['controller']['k_n_per_mps']:.4g} N/(m/s), "
-              f"Kp = {d['controller']['kp_n_per_mps2']:.4g} N/(m/s^2); "
-              f"best passive = load limiter {ll / 1e3:.1f} kN")
-        print(f"  {'':20s} {'passive':>9s} {'controlled':>11s}")
-        for label, key, fmt in rows:
-            print(f"  {label:20s} {fmt.format(sp[key]):>9s} {fmt.format(sc[key]):>11s}")
-    if feedback == "estimate":
-        return _RESULTS[name]
-    d, _, ll, sp, _, a_opt_g = _RESULTS[name]
-    tr = run_closed_loop(parse_pulse(name), d, plant=plant, seed=1, feedback=feedback)
-    _RESULTS[(name, feedback)] = (d, tr, ll, sp, _summary(tr), a_opt_g)
-    return _RESULTS[(name, feedback)]
-
-
 def _tracking_rms(d, tr):
     """RMS of CFC 180 chest acceleration minus a_ref over [t1, te] after detection (m/s^2)."""
     k0 = d["meta"]["settings"]["detection_tick"]
     r = d["reference"]
-    k1, ke = k0 + int(round(r["t1_s"] / 1e-4)), k0 + int(round(r["te_s"] / 1e-4))
-    e = cfc_filter(tr.a_chest_mps2, 1e-4, 180.0)[k1:ke] - tr.extra["a_ref_mps2"][k1:ke]
+    k1, ke = k0 + int(round(r["t1_s"] / TICK_S)), k0 + int(round(r["te_s"] / TICK_S))
+    e = cfc_filter(tr.a_chest_mps2, TICK_S, 180.0)[k1:ke] - tr.extra["a_ref_mps2"][k1:ke]
     return float(np.sqrt(np.mean(e * e)))
 
 
 @pytest.mark.parametrize("name", BUILTIN)
-def test_belt_force_within_limits(plant, name):
-    _, tr, *_ = _results(plant, name)
+def test_belt_force_within_limits(results, name):
+    _, tr, *_ = results(name)
     assert np.min(tr.f_belt_n) >= 0.0 and np.max(tr.f_belt_n) <= 16000.0
     assert np.min(tr.extra["f_cmd_n"]) >= 0.0 and np.max(tr.extra["f_cmd_n"]) <= 16000.0
 
 
 @pytest.mark.parametrize("name", BUILTIN)
-def test_chest_excursion_within_space(plant, name):
-    *_, sc, _ = _results(plant, name)
+def test_chest_excursion_within_space(results, name):
+    *_, sc, _ = results(name)
     assert sc["chest_excursion_max_m"] <= 0.2
 
 
 @pytest.mark.parametrize("name", BUILTIN)
-def test_peak_chest_acceleration_near_a_opt(plant, name):
-    *_, sc, a_opt_g = _results(plant, name)
+def test_peak_chest_acceleration_near_a_opt(results, name):
+    *_, sc, a_opt_g = results(name)
     assert sc["peak_chest_accel_g"] <= 1.15 * a_opt_g
 
 
 @pytest.mark.parametrize("name", BUILTIN)
-def test_a3ms_15_percent_below_best_passive(plant, name):
-    _, _, _, sp, sc, _ = _results(plant, name)
+def test_a3ms_15_percent_below_best_passive(results, name):
+    _, _, _, sp, sc, _ = results(name)
     assert sc["chest_a3ms_g"] <= 0.85 * sp["chest_a3ms_g"]
 
 
@@ -245,9 +254,9 @@ UNTUNED = ("halfsine:dv_kph=50,duration_ms=90", "trapezoid:dv_kph=56,duration_ms
 
 
 @pytest.mark.parametrize("name", UNTUNED)
-def test_all_criteria_on_pulses_not_used_for_tuning(plant, name):
+def test_all_criteria_on_pulses_not_used_for_tuning(results, name):
     """The same four criteria on two pulse shapes that played no part in choosing the controller."""
-    _, tr, _, sp, sc, a_opt_g = _results(plant, name)
+    _, tr, _, sp, sc, a_opt_g = results(name)
     assert sc["chest_excursion_max_m"] <= 0.2
     assert np.min(tr.f_belt_n) >= 0.0 and np.max(tr.f_belt_n) <= 16000.0
     assert sc["peak_chest_accel_g"] <= 1.15 * a_opt_g
@@ -255,10 +264,10 @@ def test_all_criteria_on_pulses_not_used_for_tuning(plant, name):
 
 
 @pytest.mark.parametrize("name", BUILTIN)
-def test_observer_is_not_what_limits_tracking(plant, name):
+def test_observer_is_not_what_limits_tracking(results, name):
     """Fed the true chest acceleration, the loop tracks a_ref no better than fed the estimate."""
-    d, tr_est, *_ = _results(plant, name)
-    _, tr_true, *_ = _results(plant, name, "true")
+    d, tr_est, *_ = results(name)
+    _, tr_true, *_ = results(name, "true")
     assert tr_true.meta["feedback"] == "true" and tr_est.meta["feedback"] == "estimate"
     r_est, r_true = _tracking_rms(d, tr_est), _tracking_rms(d, tr_true)
     print(f"\n{name}: |a_chest - a_ref| RMS over [t1, te]: estimate fed back {r_est:.1f}, "
@@ -268,21 +277,26 @@ def test_observer_is_not_what_limits_tracking(plant, name):
     assert np.max(np.abs(tr_true.f_belt_n - tr_est.f_belt_n)) > 100.0
 
 
-@pytest.mark.parametrize("name", _known_miss("ncap56", "fw50"))
-def test_a3ms_15_percent_below_best_passive_with_true_feedback(plant, name):
-    _, _, _, sp, sc, _ = _results(plant, name, "true")
+@pytest.mark.parametrize("name", _known_miss(*TRUE_FEEDBACK_RATIO))
+def test_a3ms_15_percent_below_best_passive_with_true_feedback(results, name):
+    _, _, _, sp, sc, _ = results(name, "true")
     print(f"\n{name}, true chest acceleration fed back: a3ms {sc['chest_a3ms_g']:.2f} g "
           f"({sc['chest_a3ms_g'] / sp['chest_a3ms_g'] - 1:+.1%} against the best passive), "
           f"peak {sc['peak_chest_accel_g']:.2f} g")
+    measured = TRUE_FEEDBACK_RATIO.get(name)
+    ratio = sc["chest_a3ms_g"] / sp["chest_a3ms_g"]
+    if measured is not None and ratio > CEILING * measured:
+        pytest.fail(f"{name}, true feedback: a3ms {ratio:.4f} x the best passive, worse than the known "
+                    f"miss's ceiling {CEILING * measured:.4f} (measured {measured:.4f})")
     assert sc["chest_a3ms_g"] <= 0.85 * sp["chest_a3ms_g"]
 
 
-def test_proportional_term_is_what_meets_fw50(plant):
+def test_proportional_term_is_what_meets_fw50(plant, results):
     """Ablation: the same design with Kp = 0 (the paper's pure integral controller) misses fw50's a3ms
     and peak criteria that the PI design meets (test_a3ms_15_percent_below_best_passive)."""
     from sim.design.design_file import DesignSettings
 
-    d_pi, _, _, sp, sc_pi, a_opt_g = _results(plant, "fw50")
+    d_pi, _, _, sp, sc_pi, a_opt_g = results("fw50")
     pulse = parse_pulse("fw50")
     d_i = make_design(pulse, plant=plant, settings=DesignSettings(proportional=False))
     assert d_i["controller"]["kp_n_per_mps2"] == 0.0
@@ -301,8 +315,8 @@ def test_feedback_option_rejects_unknown_values(plant):
         run_closed_loop(pulse, make_design(pulse, plant=plant), plant=plant, feedback="oracle")
 
 
-def test_fig4_plot(plant, tmp_path):
-    _, tr, *_ = _results(plant, "ncap56")
+def test_fig4_plot(results, tmp_path):
+    _, tr, *_ = results("ncap56")
     p = tmp_path / "fig4.png"
     plot_fig4(tr, p)
     assert p.stat().st_size > 10_000

@@ -324,6 +324,29 @@ def test_codec_modules_import_only_allowed_packages():
                 assert top in ("numpy", "rt") or top in sys.stdlib_module_names, f"rt/{mod} imports {n}"
 
 
+def test_status_codes_defined_once_in_e2e():
+    """rt.codec re-exports rt.e2e's status codes; no other rt module assigns one (issue 9)."""
+    import rt.e2e as e2e_mod
+
+    names = [n for n in dir(e2e_mod) if n.startswith(("E2E_", "ENC_"))]
+    assert {"E2E_OK", "E2E_REPEATED", "E2E_OK_SOME_LOST", "E2E_WRONG_SEQUENCE", "E2E_ERROR_CRC",
+            "E2E_ERROR_LENGTH", "E2E_UNKNOWN_ID", "ENC_OK", "ENC_CLAMPED", "ENC_NAN"} <= set(names)
+    for n in names:
+        assert getattr(codec_mod, n) == getattr(e2e_mod, n), n
+    dec = [getattr(e2e_mod, n) for n in names if n.startswith("E2E_")]
+    enc = [getattr(e2e_mod, n) for n in names if n.startswith("ENC_")]
+    assert len(set(dec)) == len(dec) and len(set(enc)) == len(enc)
+    for path in (ROOT / "rt").rglob("*.py"):
+        if path.name == "e2e.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Assign):
+                for tgt in node.targets:
+                    for t in ast.walk(tgt):
+                        assert not (isinstance(t, ast.Name) and t.id.startswith(("E2E_", "ENC_"))), \
+                            f"{path.relative_to(ROOT)} defines {t.id}"
+
+
 # ------------------------------------------------------------------------------ micro-timing
 def test_print_speed_vs_cantools():
     """Prints per-frame timings (not an assertion: the machines are shared and noisy)."""
@@ -345,4 +368,3 @@ def test_print_speed_vs_cantools():
         lines.append(f"{f['name']:15s} ours enc {ours_e:5.2f} us dec {ours_d:5.2f} us (incl. E2E) | "
                      f"cantools enc {ct_e:5.2f} us dec {ct_d:5.2f} us")
     print("\n" + "\n".join(lines))
-    assert codec_mod.E2E_NO_NEW_DATA == 7

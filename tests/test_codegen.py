@@ -22,12 +22,12 @@ import numpy as np
 import pytest
 from designs import closed_loop_sequence, make_design, reference_intermediates
 
+from activebelt.subparsers.codegen import generate
 from rt.codec import FrameCodec
 from rt.config import design_hash, load_design
 from rt.core import Core
 from rt.e2e import crc8_sae_j1850, frame_crc
 from sim.codegen import c_tables, py_tables
-from sim.codegen.cli import generate
 from sim.errors import InputError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -392,7 +392,7 @@ def test_bad_design_is_a_one_line_input_error(tmp_path):
     bad["controller"]["k_n_per_mps"] = -1.0
     (tmp_path / "bad.json").write_text(__import__("json").dumps(bad))
     for arg in (str(tmp_path / "bad.json"), str(tmp_path / "missing.json")):
-        res = subprocess.run([sys.executable, "-m", "hil", "codegen", "--design", arg, "--out",
+        res = subprocess.run([sys.executable, "-m", "activebelt", "codegen", "--design", arg, "--out",
                               str(tmp_path / "o")], capture_output=True, text=True, cwd=REPO)
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
         assert res.stderr.startswith("activebelt: error: ")
@@ -407,8 +407,9 @@ def test_negative_kp_is_rejected_by_codegen(tmp_path):
         with pytest.raises(InputError, match=re.escape(msg)):
             render()
     (tmp_path / "bad.json").write_text(__import__("json").dumps(bad))
-    res = subprocess.run([sys.executable, "-m", "hil", "codegen", "--design", str(tmp_path / "bad.json"),
-                          "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=REPO)
+    res = subprocess.run([sys.executable, "-m", "activebelt", "codegen", "--design",
+                          str(tmp_path / "bad.json"), "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True, cwd=REPO)
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
     assert res.stderr.startswith("activebelt: error: ") and msg in res.stderr
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
@@ -418,7 +419,7 @@ def test_cli_writes_all_files(tmp_path):
     import json
 
     (tmp_path / "d.json").write_text(json.dumps(make_design(3)))
-    res = subprocess.run([sys.executable, "-m", "hil", "codegen", "--design", str(tmp_path / "d.json"),
+    res = subprocess.run([sys.executable, "-m", "activebelt", "codegen", "--design", str(tmp_path / "d.json"),
                           "--out", str(tmp_path / "out")], capture_output=True, text=True, cwd=REPO)
     assert res.returncode == 0, res.stderr
     names = sorted(p.name for p in (tmp_path / "out").iterdir())

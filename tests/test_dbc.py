@@ -109,6 +109,7 @@ def test_generated_tables_agree_with_cantools():
         assert f["cycle_ticks"] * 100 == f["cycle_time_us"] == m.dbc.attributes["GenMsgCycleTimeUs"].value
         assert f["e2e_data_id"] == m.dbc.attributes["E2EDataId"].value
         assert f["senders"] == tuple(m.senders)
+        assert f["sil_only"] is (m.name in SIL_ONLY)
         for row, s in zip(f["signals"], m.signals, strict=True):
             assert dict(zip(gen.SIGNAL_FIELDS, row, strict=True)) == {
                 "name": s.name, "start_bit": s.start, "length": s.length, "is_signed": s.is_signed,
@@ -162,3 +163,111 @@ def test_generator_check_mode(tmp_path, capsys):
     assert codegen.main(["--check", "--out", str(stale)]) == 1
     assert codegen.main(["--dbc", str(tmp_path / "nope.dbc"), "--out", str(stale)]) == 2
     assert "cannot read DBC" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------ rt.enums
+def _dbc_table(frame: str, signal: str) -> dict[str, int]:
+    sig = DB.get_message_by_name(frame).get_signal_by_name(signal)
+    return {str(label): int(value) for value, label in sig.choices.items()}
+
+
+# (DBC frame, signal, rt.enums prefix): every label of the table must be an rt.enums name
+ENUM_TABLES = [
+    ("CtrlStatus", "CtrlStatus_State", ""),
+    ("ActuatorCmd", "ActuatorCmd_Mode", "MODE_"),
+    ("ActuatorStatus", "ActuatorStatus_Mode", "MODE_"),
+    ("CtrlStatus", "CtrlStatus_Faults", "FAULT_"),
+    ("ActuatorStatus", "ActuatorStatus_Fault", "ACT_FAULT_"),
+    ("BeltEncoder", "BeltEncoder_Status", "SENSOR_"),
+    ("CrashSensor", "CrashSensor_Status", "SENSOR_"),
+    ("SilSyncPlant", "SilSyncPlant_Phase", "PHASE_"),
+    ("SilSyncCtrl", "SilSyncCtrl_Phase", "PHASE_"),
+]
+
+
+@pytest.mark.parametrize("frame,signal,prefix", ENUM_TABLES, ids=[t[1] for t in ENUM_TABLES])
+def test_enums_equal_the_dbc_value_tables(frame, signal, prefix):
+    import rt.enums as en
+
+    for label, value in _dbc_table(frame, signal).items():
+        if label == "NONE":  # the "no flag" entry of a bit table
+            assert value == 0
+            continue
+        assert getattr(en, prefix + label) == value, f"{signal} {label}"
+
+
+def test_enum_name_tables_index_by_value_or_bit():
+    import rt.enums as en
+
+    for names, table in ((en.STATE_NAMES, _dbc_table("CtrlStatus", "CtrlStatus_State")),
+                         (en.MODE_NAMES, _dbc_table("ActuatorCmd", "ActuatorCmd_Mode")),
+                         (en.PHASE_NAMES, _dbc_table("SilSyncPlant", "SilSyncPlant_Phase"))):
+        assert {n: i for i, n in enumerate(names)} == table
+    for names, table in ((en.FAULT_NAMES, _dbc_table("CtrlStatus", "CtrlStatus_Faults")),
+                         (en.ACT_FAULT_NAMES, _dbc_table("ActuatorStatus", "ActuatorStatus_Fault"))):
+        assert {n: 1 << i for i, n in enumerate(names)} == {k: v for k, v in table.items() if v}
+    assert en.fault_names(en.FAULT_ACCEL_E2E | en.FAULT_COMMAND) == ["ACCEL_E2E", "COMMAND"]
+    assert en.fault_names(0) == []
+
+
+def test_fault_comment_names_every_bit_of_the_value_table():
+    """The CM_ text of each bit table says 'bitN LABEL' for every flag and no bit beyond them is used."""
+    for frame, signal in (("CtrlStatus", "CtrlStatus_Faults"), ("ActuatorStatus", "ActuatorStatus_Fault")):
+        sig = DB.get_message_by_name(frame).get_signal_by_name(signal)
+        text = sig.comment
+        flags = {k: v for k, v in _dbc_table(frame, signal).items() if v}
+        for label, value in flags.items():
+            assert re.search(rf"\bbit{value.bit_length() - 1} {label}\b", text), f"{signal}: {label}"
+        top = max(flags.values()).bit_length()
+        assert re.search(rf"bits {top}\.\.{sig.length - 1} reserved", text), f"{signal}: reserved bits"
+
+
+def test_old_modules_reexport_the_enums():
+    import hil.lockstep as ls
+    import rt.enums as en
+    import rt.state_machine as sm
+    import sim.actuator as act
+
+    for n in ("INIT", "STANDBY", "ACTIVE", "SAFE", "STATE_NAMES", "FAULT_NAMES", "FAULT_CLOCK",
+              "fault_names"):
+        assert getattr(sm, n) is getattr(en, n)
+    assert (act.OFF, act.STANDBY, act.ACTIVE, act.SAFE) == (en.MODE_OFF, en.MODE_STANDBY, en.MODE_ACTIVE,
+                                                            en.MODE_SAFE)
+    assert act.MODE_NAMES is en.MODE_NAMES
+    assert (ls.RUN, ls.END, ls.ABORT, ls.READY) == (en.PHASE_RUN, en.PHASE_END, en.PHASE_ABORT,
+                                                    en.PHASE_READY)
+    assert ls.PHASE_NAMES is en.PHASE_NAMES
+
+
+def _load_enums_with(monkeypatch, choices):
+    import types
+
+    fake = types.ModuleType("rt._generated.frames")
+    fake.CHOICES, fake.TICK_US = choices, gen.TICK_US
+    monkeypatch.setitem(__import__("sys").modules, "rt._generated.frames", fake)
+    src = (ROOT / "rt" / "enums.py").read_text()
+    exec(compile(src, "rt/enums.py", "exec"), {"__name__": "rt_enums_probe"})
+
+
+def test_enums_refuse_a_dbc_whose_tables_disagree(monkeypatch):
+    import copy
+
+    _load_enums_with(monkeypatch, gen.CHOICES)  # the real tables load
+    bad = copy.deepcopy(gen.CHOICES)
+    bad["ActuatorStatus"]["ActuatorStatus_Mode"] = ((0, "OFF"), (1, "STANDBY"), (2, "ACTIVE"))
+    with pytest.raises(RuntimeError, match="ActuatorCmd_Mode and ActuatorStatus.ActuatorStatus_Mode differ"):
+        _load_enums_with(monkeypatch, bad)
+    bad = copy.deepcopy(gen.CHOICES)
+    bad["CtrlStatus"]["CtrlStatus_Faults"] = tuple(p for p in bad["CtrlStatus"]["CtrlStatus_Faults"]
+                                                   if p[1] != "CLOCK")
+    with pytest.raises(RuntimeError, match="CtrlStatus_Faults"):
+        _load_enums_with(monkeypatch, bad)
+
+
+def test_enums_type_no_numbers():
+    """rt/enums.py takes every value from the generated tables: no integer literal but unit factors."""
+    import ast
+
+    tree = ast.parse((ROOT / "rt" / "enums.py").read_text())
+    ints = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and type(n.value) is int}
+    assert ints <= {0, 1, 1000, 1_000_000}

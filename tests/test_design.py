@@ -7,11 +7,13 @@ import copy
 import json
 import math
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from rt.config import design_hash, load_design
+from rt.enums import TICK_S
 from sim.design.controller import PERIOD, loop_response, margins_control, margins_sweep
 from sim.design.design_file import (
     PAPER_K,
@@ -28,11 +30,6 @@ from sim.model.plant import DesignModel
 from sim.pulses import parse_pulse
 
 warnings.filterwarnings("ignore", message=".*stability_margins.*")
-
-
-@pytest.fixture(scope="module")
-def plant():
-    return DesignModel()
 
 
 @pytest.fixture(scope="module")
@@ -225,7 +222,18 @@ def test_design_file_errors(tmp_path, plant, design):
         read_design(tmp_path / "missing.json")
 
 
-def test_infeasible_reference_and_te_outside_pulse(plant):
+def test_infeasible_reference_and_te_outside_pulse(plant, cd, monkeypatch):
+    """The reference's errors reach make_design's caller. The control part of a design depends on no
+    reference setting (s0_m, te_s), so these runs take the nominal one instead of designing the
+    observer and gains again for settings that only differ there."""
+    import sim.design.design_file as design_file
+
+    def nominal_control_design(plant_, settings, *overrides):
+        assert replace(settings, s0_m=DesignSettings().s0_m, te_s=None) == DesignSettings()
+        assert overrides == (None, None)
+        return cd
+
+    monkeypatch.setattr(design_file, "control_design", nominal_control_design)
     pulse = parse_pulse("ncap56")
     with pytest.raises(InputError, match="infeasible: dx <= S0"):
         make_design(pulse, plant=plant, settings=DesignSettings(s0_m=0.001))
@@ -237,9 +245,9 @@ def test_detection_tick_is_the_core_rule(design):
     pulse = parse_pulse("ncap56")
     st = DesignSettings()
     k = detection_tick(pulse, st)
-    a = np.array([pulse.accel_at(i * 1e-4) for i in range(0, k + 1, 10)])
+    a = np.array([pulse.accel_at(i * TICK_S) for i in range(0, k + 1, 10)])
     assert k % 10 == 0 and a[-1] <= st.crash_detect_accel_mps2 and a[-2] <= st.crash_detect_accel_mps2
     assert a[-3] > st.crash_detect_accel_mps2
     assert design["meta"]["settings"]["detection_tick"] == k
     ref = design["reference"]
-    assert ref["t0_s"] == 0.0 and ref["te_s"] == pytest.approx(pulse.te_s - k * 1e-4, abs=1e-12)
+    assert ref["t0_s"] == 0.0 and ref["te_s"] == pytest.approx(pulse.te_s - k * TICK_S, abs=1e-12)

@@ -8,7 +8,15 @@ from crc_reference import crc8_bitwise as crc8
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.faults import KINDS, Fault, FaultInjector, actuator_fault_tick, parse_faults
+from hil.faults import (
+    KINDS,
+    SIL_ONLY_FRAMES,
+    Fault,
+    FaultInjector,
+    actuator_fault_tick,
+    parse_faults,
+    value_override,
+)
 from sim.errors import InputError
 
 FRAME_IDS = {
@@ -155,6 +163,8 @@ def test_parse_examples_from_the_brief():
     ("drop:rate=0.1;frame=Belt Encoder", "not a frame/signal name"),
     ("value:signal=x_belt_m", "value needs value"),
     ("actuator_fault:start_ms=1;frame=ActuatorCmd", "unknown key 'frame'"),
+    ("drop:rate=1;frame=SilSyncPlant", "SilSyncPlant is a SIL test-rig frame"),
+    ("delay:ticks=3;frame=SilSyncCtrl", "SilSyncCtrl is a SIL test-rig frame"),
 ])  # fmt: skip
 def test_bad_specs(spec, words):
     with pytest.raises(InputError, match=words.replace("(", r"\(").replace(".", r"\.")) as info:
@@ -171,6 +181,20 @@ def test_bad_names_are_caught_by_the_injector():
         injector("value:signal=x_belt_m;value=nan;frame=BeltEncoder")
     with pytest.raises(InputError, match="unknown direction"):
         injector("drop:rate=0.1", direction="sideways")
+    # a known frame that no direction carries (what a SIL-only frame is to the link) would do nothing
+    ids = dict(FRAME_IDS, SilSyncPlant=0x7F0)
+    with pytest.raises(InputError, match="no link direction carries frame SilSyncPlant"):
+        FaultInjector([Fault(kind="drop", text="drop:frame=SilSyncPlant", frame="SilSyncPlant")], ids,
+                      "plant->ctrl", 1, crc8, DATA_IDS, directions=DIRECTIONS)
+
+
+def test_sil_only_frames_come_from_the_dbc():
+    from rt._generated.frames import FRAMES
+
+    assert SIL_ONLY_FRAMES == {f["name"] for f in FRAMES if f["sil_only"]}
+    assert SIL_ONLY_FRAMES and not SIL_ONLY_FRAMES & set(FRAME_IDS)
+    for name in FRAME_IDS:  # every vehicle frame stays a valid target
+        assert parse_faults(f"drop:rate=1;frame={name}")[0].frame == name
 
 
 WORDS = (
@@ -335,6 +359,49 @@ def test_value_fault_uses_the_hook_and_keeps_e2e_valid():
     assert all(d[2:4] != b"\xff\xff" for t, d in be if t < 350)
     assert inj.counts["value"] == len(calls) == 75
     assert calls[0][:2] == ("BeltEncoder", "x_belt_m") and math.isnan(calls[0][2])
+
+
+def _decode_raw(frame: str, signal: str, data: bytes) -> int:
+    from rt._generated.frames import FRAMES
+
+    f = next(f for f in FRAMES if f["name"] == frame)
+    _n, start, nbits, signed, *_ = next(x for x in f["signals"] if x[0] == signal)
+    raw = int.from_bytes(data, "little") >> start & ((1 << nbits) - 1)
+    return raw - (1 << nbits) if signed and raw >> (nbits - 1) else raw
+
+
+@pytest.mark.parametrize("frame, signal, value, raw", [
+    ("BeltEncoder", "x_belt_m", math.nan, -(1 << 19)),           # signed: most negative raw
+    ("ActuatorStatus", "f_meas_n", math.nan, (1 << 16) - 1),     # unsigned: all ones
+    ("CrashSensor", "a_veh_mps2", 1e9, (1 << 15) - 1),           # beyond the raw range: saturated
+    ("CrashSensor", "a_veh_mps2", -math.inf, -(1 << 15)),
+    ("ActuatorStatus", "f_meas_n", 1234.4, 2469),                # in range: rounded to the 0.5 N LSB
+])  # fmt: skip
+def test_value_override_writes_only_its_signal(frame, signal, value, raw):
+    data = bytes(range(0xA0, 0xA8))
+    out = value_override(frame, signal, value, data)
+    assert len(out) == len(data) and _decode_raw(frame, signal, out) == raw
+    from rt._generated.frames import FRAMES
+
+    for other, *_ in next(f for f in FRAMES if f["name"] == frame)["signals"]:
+        if other != signal:
+            assert _decode_raw(frame, other, out) == _decode_raw(frame, other, data), other
+    with pytest.raises(ValueError, match="has no signal"):
+        value_override(frame, "nope", 0.0, data)
+
+
+def test_make_link_does_not_import_the_plant_model():
+    """A value fault in the spec must not pull the plant (model, scipy) into the controller process."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from hil.faults import parse_faults; from hil.lockstep import make_link; "
+            "link = make_link(parse_faults('value:signal=f_meas_n;value=nan'), 'plant->ctrl', 1); "
+            "assert link is not None and link.encode_override is not None; "
+            "bad = [m for m in ('hil.plant_node', 'sim.plant_side', 'sim.model.plant') if m in sys.modules]; "
+            "print(bad)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
 
 
 def test_direction_filtering():

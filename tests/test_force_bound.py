@@ -6,13 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.cli import main
-from sim.closed_loop import best_passive_belt
+from activebelt.__main__ import main
 from sim.design.design_file import TS_S, DesignSettings, detection_tick
 from sim.errors import InputError
 from sim.force_bound import force_bound
 from sim.metrics import injury_summary
-from sim.model.plant import DesignModel
 from sim.pulses import parse_pulse
 from sim.restraint import parse_restraint
 from sim.simulate import simulate
@@ -20,17 +18,19 @@ from sim.simulate import simulate
 SPEC = "halfsine:dv_kph=40,duration_ms=80"
 
 
-@pytest.fixture(scope="module")
-def plant():
-    return DesignModel()
+def _passive_start(best_passive):
+    """The warm start force_bound takes by default (the best passive belt's force), from the cache."""
+    _, tr, _ = best_passive(SPEC)
+    return [(tr.time_s, tr.f_belt_n)]
 
 
 @pytest.fixture(scope="module")
-def bound(plant):
-    return force_bound(parse_pulse(SPEC), plant=plant, knot_s=0.008, max_evals=150)
+def bound(plant, best_passive):
+    return force_bound(parse_pulse(SPEC), plant=plant, knot_s=0.008, max_evals=150,
+                       warm_starts=_passive_start(best_passive))
 
 
-def test_search_improves_on_the_passive_warm_start_within_the_limits(bound, plant):
+def test_search_improves_on_the_passive_warm_start_within_the_limits(bound, best_passive):
     s = bound.summary
     print(f"\n{SPEC}: objective {bound.warm_objective_g:.2f} -> {bound.objective_g:.2f} g in "
           f"{bound.n_eval} runs; a3ms {s['chest_a3ms_g']:.2f} g, peak {s['peak_chest_accel_g']:.2f} g, "
@@ -42,7 +42,7 @@ def test_search_improves_on_the_passive_warm_start_within_the_limits(bound, plan
     assert np.all(np.abs(np.diff(bound.f_belt_n)) <= 1.05 * 2.0e6 * 0.008)
     assert s["chest_excursion_max_m"] <= 0.2
     # the peak itself came down from the best passive belt's (the warm start)
-    _, _, sp = best_passive_belt(parse_pulse(SPEC), plant)
+    _, _, sp = best_passive(SPEC)
     assert s["peak_chest_accel_g"] < sp["peak_chest_accel_g"]
 
 
@@ -59,11 +59,12 @@ def test_force_waits_for_crash_detection(plant, bound):
     assert np.max(bound.f_belt_n) > 10 * f_pre  # and then it does act
 
 
-def test_deflection_limit_is_honoured(plant, bound):
+def test_deflection_limit_is_honoured(plant, bound, best_passive):
     """A limit below the free result's deflection pulls it under (to the penalty's tolerance)."""
     d_free = bound.summary["chest_deflection_max_mm"] / 1e3
     cap = 0.8 * d_free
-    b = force_bound(parse_pulse(SPEC), plant=plant, knot_s=0.008, max_evals=150, deflection_max_m=cap)
+    b = force_bound(parse_pulse(SPEC), plant=plant, knot_s=0.008, max_evals=150, deflection_max_m=cap,
+                    warm_starts=_passive_start(best_passive))
     print(f"\ndeflection free {d_free * 1e3:.1f} mm, limit {cap * 1e3:.1f} mm -> "
           f"{b.summary['chest_deflection_max_mm']:.1f} mm, peak {b.summary['peak_chest_accel_g']:.2f} g")
     assert b.summary["chest_deflection_max_mm"] / 1e3 <= cap + 0.002  # 2 mm over costs 0.4 g

@@ -4,15 +4,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from rt.enums import TICK_S
 from sim.linear import finite_difference_jacobians, linearize
-from sim.model.plant import DesignModel
 from sim.pulses import parse_pulse
 from sim.validation import BOUNDS, linear_vs_nonlinear
-
-
-@pytest.fixture(scope="module")
-def plant():
-    return DesignModel()
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +49,7 @@ def test_output_rows_match_the_nonlinear_outputs(plant, lti):
 
 
 def test_zoh_discretization_matches_the_matrix_exponential(lti):
-    dt = 1e-4
+    dt = TICK_S
     d = lti.discrete(dt)
     n, m = lti.B.shape
     aug = np.zeros((n + m, n + m))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from rt.enums import TICK_S
 from sim.errors import InputError
 from sim.metrics import (
     G0,
@@ -18,13 +19,14 @@ from sim.metrics import (
     viscous_criterion,
 )
 
-DT = 1e-4
+DT = TICK_S  # the firmware tick and the simulation grid
 
 
 # ------------------------------------------------------------------------ independent references
 
-def notes_coefficients(dt, cfc):
-    """shared/notes/domain-facts.md, written out again here (not taken from the code under test)."""
+def j211_coefficients(dt, cfc):
+    """SAE J211-1 (and ISO 6487) CFC filter coefficients, written out again here (not taken from the
+    code under test): a 2nd-order Butterworth section, wd = 2 pi CFC 2.0775, prewarped wa."""
     wd = 2 * math.pi * cfc * 2.0775
     wa = math.tan(wd * dt / 2)
     d = 1 + math.sqrt(2) * wa + wa**2
@@ -32,9 +34,9 @@ def notes_coefficients(dt, cfc):
     return a0, 2 * a0, a0, -2 * (wa**2 - 1) / d, (-1 + math.sqrt(2) * wa - wa**2) / d
 
 
-def notes_recursion(x, dt, cfc):
-    """Plain loop of the notes' recursion from a zero state, forward then backward."""
-    a0, a1, a2, b1, b2 = notes_coefficients(dt, cfc)
+def j211_recursion(x, dt, cfc):
+    """Plain loop of the J211 recursion from a zero state, forward then backward."""
+    a0, a1, a2, b1, b2 = j211_coefficients(dt, cfc)
 
     def one_pass(u):
         y = [0.0] * len(u)
@@ -93,11 +95,11 @@ def test_cfc_filter_sine_gain_equals_cfc_gain(freq):
     assert abs(phase) < 1e-6  # forward + backward: no phase shift
 
 
-def test_cfc_filter_is_the_notes_recursion():
+def test_cfc_filter_is_the_j211_recursion():
     # zero for longer than the padding (2/CFC s) at both ends: start-up handling plays no role
     x = np.zeros(3000)
     x[400:2600] = np.sin(np.linspace(0, np.pi, 2200)) ** 2 + 0.3 * np.sin(np.linspace(0, 60 * np.pi, 2200))
-    np.testing.assert_allclose(cfc_filter(x, DT, 180), notes_recursion(x, DT, 180), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cfc_filter(x, DT, 180), j211_recursion(x, DT, 180), rtol=0, atol=1e-12)
 
 
 def test_cfc_filter_start_up_has_no_transient_for_offset_and_ramp():

@@ -4,16 +4,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from rt.enums import TICK_S
 from sim.metrics import G0, injury_summary
 from sim.model.plant import IDX, MODE_FORCE, NX, DesignModel, Stepper
 from sim.pulses import parse_pulse
 from sim.restraint import Passive
 from sim.simulate import open_loop_like, simulate
-
-
-@pytest.fixture(scope="module")
-def plant():
-    return DesignModel()
 
 
 def test_equilibrium_is_static_and_carries_the_pretension(plant):
@@ -29,7 +25,7 @@ def test_equilibrium_is_static_and_carries_the_pretension(plant):
 def test_rest_without_pulse_drifts_less_than_1e9_m(plant):
     eq = plant.equilibrium()
     n = 2000
-    xs, _, fb = plant.run(eq.x, np.zeros(n + 1), dt_s=1e-4, f_belt=np.full(n, eq.f_belt_n), mode=MODE_FORCE)
+    xs, _, fb = plant.run(eq.x, np.zeros(n + 1), dt_s=TICK_S, f_belt=np.full(n, eq.f_belt_n), mode=MODE_FORCE)
     drift = np.max(np.abs(xs[:, :14] - eq.x[:14]))
     assert drift < 1e-9, drift
 
@@ -44,7 +40,7 @@ def test_energy_is_conserved_without_damping_and_friction():
     e0 = sum(m.energy(x0))
     n = 2000
     # no inputs: the spool is free (f_belt = 0), the vehicle at rest; fine steps for 1e-6
-    xs, _, _ = m.run(x0, np.zeros(n + 1), dt_s=1e-4, f_belt=np.zeros(n), mode=MODE_FORCE, substeps=8)
+    xs, _, _ = m.run(x0, np.zeros(n + 1), dt_s=TICK_S, f_belt=np.zeros(n), mode=MODE_FORCE, substeps=8)
     energies = np.array([sum(m.energy(x)) for x in xs[::50]])
     ke0 = m.energy(x0)[0]
     rel = np.max(np.abs(energies - e0)) / abs(e0)
@@ -62,7 +58,7 @@ def test_damping_dissipates():
     x0 = eq.x.copy()
     x0[14 + IDX["s_st"]] = 0.5
     n = 500
-    xs, _, _ = m.run(x0, np.zeros(n + 1), dt_s=1e-4, f_belt=np.full(n, eq.f_belt_n), mode=MODE_FORCE)
+    xs, _, _ = m.run(x0, np.zeros(n + 1), dt_s=TICK_S, f_belt=np.full(n, eq.f_belt_n), mode=MODE_FORCE)
     e = [sum(m.energy(x)) + eq.f_belt_n * x[IDX["x_s"]] for x in xs[::25]]
     assert all(b <= a + 1e-9 for a, b in zip(e, e[1:], strict=False))
     assert e[-1] < e[0] - 0.05  # and it does dissipate
@@ -98,9 +94,9 @@ def test_stepper_matches_batch_run(plant):
     eq = plant.equilibrium()
     n = 300
     f = np.linspace(eq.f_belt_n, 3000.0, n)
-    xs, _, _ = plant.run(eq.x, pulse.a_mps2[: n + 1], dt_s=1e-4, f_belt=f, mode=MODE_FORCE)
+    xs, _, _ = plant.run(eq.x, pulse.a_mps2[: n + 1], dt_s=TICK_S, f_belt=f, mode=MODE_FORCE)
     for k in range(n):
-        st.step(k * 1e-4, MODE_FORCE, f[k], pulse.a_mps2[k], pulse.a_mps2[k + 1])
+        st.step(k * TICK_S, MODE_FORCE, f[k], pulse.a_mps2[k], pulse.a_mps2[k + 1])
     np.testing.assert_array_equal(st.x, xs[-1])
     assert st.x.shape == (NX,)
 

@@ -3,12 +3,13 @@
 Window: trace rows with 0 <= t <= te, te = time of the pulse's minimum vehicle velocity (the end of
 the reference). Noise: accelerometer 1 m/s^2 RMS (seed 1), encoder rounding to 10 um.
 
-On the built-in pulses the estimate misses the bounds by a factor 1.3-2 (|e|_inf 26-37 m/s^2,
+On the built-in pulses the estimate misses the bounds by a factor 1.3-2 (|e|_inf 26-38 m/s^2,
 RMSE 12-20): the design model's LTI linearization about the pre-crash equilibrium is itself off by
 11-16 m/s^2 (|e|_inf) and 40-50 mm of pay-out against the nonlinear plant for the same inputs
 (belt-path geometry and tension-dependent belt stiffness; the error grows faster than linearly
 with severity), and the measurement update spreads the pay-out mismatch into the estimate. Those
-cases are strict xfails (they turn red once the model is better); the untuned trapezoid pulse meets
+cases are strict xfails (they turn red once the model is better, or when a result gets more than 10 %
+worse than measured); the untuned trapezoid pulse meets
 the bounds in a passive run (the half-sine sits on them, 20.0 / 10.0), and every case meets them in
 the linear range (pulse at 10 %).
 
@@ -29,7 +30,6 @@ import pytest
 from sim.closed_loop import estimation_error, observe_trace, run_closed_loop
 from sim.design.design_file import DesignSettings, make_design
 from sim.design.observer import NoiseModel
-from sim.model.plant import DesignModel
 from sim.pulses import Pulse, parse_pulse
 from sim.restraint import Passive
 from sim.simulate import simulate
@@ -42,11 +42,6 @@ PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=50,duration_ms=90",
 _NONLINEAR = ("the LTI design model (linearized at the pre-crash equilibrium) misses the nonlinear "
               "plant's belt pay-out by 40-50 mm at crash severity, which biases the estimate up to ~2x "
               "the bound; see the module docstring")
-
-
-@pytest.fixture(scope="module")
-def plant():
-    return DesignModel()
 
 
 BIAS_SETTINGS = DesignSettings(noise=NoiseModel(sigma_bias_m=1e-3))
@@ -72,16 +67,47 @@ def _case(plant, spec: str, run: str, scale: float = 1.0, settings: DesignSettin
     return e_inf, e_rms
 
 
-# (pulse, run) pairs inside the paper's bounds today; every other pair is a strict xfail
-_WITHIN = {("trapezoid:dv_kph=56,duration_ms=100,rise_ms=20", "passive-4kN")}
-_CASES = [pytest.param(spec, run, marks=() if (spec, run) in _WITHIN
-                       else pytest.mark.xfail(strict=True, reason=_NONLINEAR))
+# The (pulse, run) pairs outside the paper's bounds today, with their measured |e|inf and RMSE (m/s^2):
+# strict xfails. The ceiling is 10 % above each measured figure: a result worse than that is a
+# regression, and pytest.fail (not an AssertionError) turns the xfail red; one inside the bounds too.
+CEILING = 1.10
+_MISSES = {
+    ("ncap56", "closed-loop"): (30.32, 20.30),
+    ("ncap56", "passive-4kN"): (35.02, 17.78),
+    ("odb64", "closed-loop"): (38.13, 13.52),
+    ("odb64", "passive-4kN"): (25.95, 12.44),
+    ("fw50", "closed-loop"): (26.34, 18.24),
+    ("fw50", "passive-4kN"): (32.23, 16.09),
+    ("halfsine:dv_kph=50,duration_ms=90", "closed-loop"): (18.47, 10.50),
+    ("halfsine:dv_kph=50,duration_ms=90", "passive-4kN"): (20.01, 9.99),
+    ("trapezoid:dv_kph=56,duration_ms=100,rise_ms=20", "closed-loop"): (20.49, 12.78),
+}
+
+
+def _miss_mark(spec, run):
+    e_inf, e_rms = _MISSES[(spec, run)]
+    return pytest.mark.xfail(strict=True, raises=AssertionError,
+                             reason=f"{_NONLINEAR}; measured |e|inf {e_inf:.2f}, RMSE {e_rms:.2f} m/s^2, "
+                                    f"ceiling {CEILING * e_inf:.2f} / {CEILING * e_rms:.2f}")
+
+
+def _check_ceiling(case, e_inf, e_rms, measured):
+    """pytest.fail when a known miss got worse than CEILING x its measured figures."""
+    lim_inf, lim_rms = CEILING * measured[0], CEILING * measured[1]
+    if e_inf > lim_inf or e_rms > lim_rms:
+        pytest.fail(f"{case}: |e|inf {e_inf:.2f}, RMSE {e_rms:.2f} m/s^2 worse than the known miss's ceiling "
+                    f"{lim_inf:.2f} / {lim_rms:.2f} (measured {measured[0]:.2f} / {measured[1]:.2f})")
+
+
+_CASES = [pytest.param(spec, run, marks=_miss_mark(spec, run) if (spec, run) in _MISSES else ())
           for spec in PULSES for run in ("closed-loop", "passive-4kN")]
 
 
 @pytest.mark.parametrize("spec, run", _CASES)
 def test_observer_error_within_paper_bounds(plant, spec, run):
     e_inf, e_rms = _case(plant, spec, run)
+    if (spec, run) in _MISSES:
+        _check_ceiling(f"{spec} {run}", e_inf, e_rms, _MISSES[(spec, run)])
     assert e_inf <= BOUND_INF and e_rms <= BOUND_RMSE
 
 
@@ -110,8 +136,14 @@ def test_payout_bias_state_beats_the_plain_observer_on_passive_runs(plant):
     assert bias[0] <= 0.7 * plain[0] and bias[1] <= 0.7 * plain[1]
 
 
-@pytest.mark.xfail(strict=True, reason="even fed the exact plant state, the linear output map misses "
-                                       "a_chest by up to ~80 m/s^2 in the controlled run")
+# measured |e|inf 82.35, RMSE 51.54 m/s^2
+_LINEAR_MAP_MISS = (82.35, 51.54)
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="even fed the exact plant state, the linear output map misses a_chest by up to "
+                          f"~80 m/s^2 in the controlled run (measured |e|inf {_LINEAR_MAP_MISS[0]}, RMSE "
+                          f"{_LINEAR_MAP_MISS[1]} m/s^2; ceiling {CEILING:.2f} x)")
 def test_linear_output_map_at_the_true_state_within_bounds(plant):
     """How far the LTI model is from the plant in the controlled run: its output map fed the exact state."""
     import numpy as np
@@ -130,4 +162,5 @@ def test_linear_output_map_at_the_true_state_within_bounds(plant):
     e_inf, e_rms = float(np.max(np.abs(e))), float(np.sqrt(np.mean(e * e)))
     print(f"\nncap56 controlled: linear output map at the exact state |e|inf {e_inf:.1f} "
           f"RMSE {e_rms:.1f} m/s^2")
+    _check_ceiling("linear output map", e_inf, e_rms, _LINEAR_MAP_MISS)
     assert e_inf <= BOUND_INF and e_rms <= BOUND_RMSE

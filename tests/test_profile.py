@@ -7,17 +7,17 @@ dx > 0 is the chest moving forward relative to the vehicle.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
 from scipy.integrate import cumulative_trapezoid, trapezoid
 
+from rt.enums import TICK_S
 from sim.errors import InputError
+from sim.metrics import G0 as G
 from sim.profile import Profile, optimal_profile, profile_from_pulse
 
-DT = 1e-4  # 100 us, the firmware tick and the pulse grid
-G = 9.80665
+DT = TICK_S  # 100 us, the firmware tick and the pulse grid
 
 
 def _grid(t_end):
@@ -342,21 +342,18 @@ def test_infeasible_s1_names_constraint():
     optimal_profile(t, a, s1_m=s1_min * 1.01)
 
 
-# ---- speed -----------------------------------------------------------------------------------
+# ---- the largest search ----------------------------------------------------------------------
 
 
-def test_speed_0p2s_pulse():
+@pytest.mark.parametrize("s0", [0.2, 0.05])
+def test_largest_search_0p2s_pulse(s0):
     # 0.2 s half-sine (56 km/h) on the 100 us grid with te = 0.2 s: the largest search (2000 plateau
-    # lengths x 2001 samples). Measured about 0.05-0.25 s; the bound is loose for a busy CI box.
+    # lengths x 2001 samples) still meets the constraints. benchmarks/bench_profile.py times it.
     t = _grid(0.2)
     a = -(56 / 3.6) * math.pi / (2 * 0.2) * np.sin(math.pi * t / 0.2)
-    times = []
-    for s0 in (0.2, 0.05):
-        t_start = time.perf_counter()
-        optimal_profile(t, a, s0_m=s0, te_s=0.2)
-        times.append(time.perf_counter() - t_start)
-    print(f"optimal_profile on 0.2 s pulse: {[round(x * 1e3, 1) for x in times]} ms")
-    assert max(times) < 5.0
+    p = optimal_profile(t, a, s0_m=s0, te_s=0.2)
+    assert p.te_s == 0.2 and p.t0_s <= p.t1_s <= p.t2_s <= p.te_s
+    _check_constraints(p, t, a)
 
 
 # ---- the built-in pulses of sim.pulses (if that module is there) -----------------------------

@@ -15,6 +15,8 @@ import sim.pulses as pulses
 from sim.errors import InputError
 from sim.pulses import BUILTIN_PULSES, DT_S, PARAMETRIC_SHAPES, Pulse, parse_pulse
 
+# standard gravity (3rd CGPM 1901, ISO 80000-3), written out here rather than taken from sim.metrics:
+# the g-unit import and the g figures in the descriptions are checked against an independent value
 G0 = 9.80665
 KPH = 1 / 3.6
 DATA = Path(__file__).parent / "data" / "pulses"
@@ -129,8 +131,11 @@ def test_bad_grid_arguments():
 
 # -------------------------------------------------------------------------------------- built-in
 
-# documented ranges (shared/notes/domain-facts.md and the brief):
-# delta-v incl. rebound (km/h), duration (ms), peak (g)
+# delta-v incl. rebound (km/h), duration (ms), peak (g). The typical figures of these crash tests are
+# engineering estimates, not figures of a named test or standard (as sim.pulses says): US NCAP 56 km/h
+# full width, 60-66 km/h, 70-90 ms, 40-60 g; Euro NCAP 64 km/h offset deformable barrier, 66-72 km/h,
+# 100-130 ms, 30-45 g. The ranges below are the tighter ones the synthetic pulses were specified to;
+# fw50 (50 km/h full width) has no typical figures of its own to cite: its range is the project's.
 RANGES = {"ncap56": ((60, 66), (75, 80), (40, 50)),
           "odb64": ((66, 72), (110, 130), (30, 35)),
           "fw50": ((52, 58), (65, 80), (35, 48))}

@@ -3,17 +3,15 @@ commands bit for bit (candump .log and BLF), also for a run with faults; a chang
 
 import pytest
 
+from activebelt.sil_run import run_sil
 from hil import lockstep as ls
 from hil.runner import SilRun, logged_commands, replay
-from hil.sil_cli import run_sil
 from sim.design.design_file import design_for
-from sim.model.plant import DesignModel
 from sim.pulses import parse_pulse
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    plant = DesignModel()
+def runs(plant, tmp_path_factory):
     des = design_for(parse_pulse("ncap56"), plant=plant)
     out = {}
     faults = "drop:rate=0.05,duplicate:rate=0.05,delay:ticks=2;rate=0.1,corrupt_crc:rate=0.01"

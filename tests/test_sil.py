@@ -1,6 +1,8 @@
 """Software-in-the-loop over python-can's virtual bus: lock-step against the in-process closed loop,
 the run's files, the real-time mode, the node contracts and the lock-step handshake.
 
+The in-process loop (``sim.closed_loop``) and the SIL run the same plant and firmware objects with the
+same frames between them; only the transport differs, so their traces must be identical.
 The designs come from ``sim.design.design_file.design_for`` (the real design; its observer and K
 part is cached per plant inside this pytest process, so only the first design costs ~20 s).
 """
@@ -14,26 +16,24 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from activebelt.sil_run import run_sil
 from hil import lockstep as ls
 from hil.controller_node import ControllerNode
 from hil.runner import SilRun, run_in_process
-from hil.sil_cli import build_trace, run_sil
 from rt.codec import E2E_OK, FrameCodec
+from rt.enums import TICK_S
 from sim.closed_loop import run_closed_loop
 from sim.design.design_file import design_for, write_design
 from sim.errors import InputError
-from sim.model.plant import DesignModel
+from sim.frame_loop import build_trace
 from sim.pulses import parse_pulse
 from sim.trace import read_trace_csv
 
 CONTROLLED_COLUMNS = ["time_s", "a_veh_mps2", "a_chest_mps2", "x_belt_m", "chest_deflection_m",
                       "chest_excursion_m", "f_belt_n", "a_chest_est_mps2", "a_ref_mps2"]
-RMSE_BOUND_MPS2 = 1.0  # the acceptance bound on the chest acceleration (m/s^2)
-
-
-@pytest.fixture(scope="module")
-def plant():
-    return DesignModel()
+#: the acceptance bound on the chest acceleration (m/s^2): one code path, so anything but rounding
+#: noise is a defect; in practice the traces are bit-identical
+RMSE_BOUND_MPS2 = 0.01
 
 
 @pytest.fixture(scope="module")
@@ -61,68 +61,48 @@ def _transitions(state) -> list[tuple[int, int]]:
     return [(int(i), int(s[i])) for i in np.flatnonzero(np.diff(s)) + 1]
 
 
-def _signal(frame: str, name: str):
-    from rt._generated.frames import FRAMES
-
-    f = next(f for f in FRAMES if f["name"] == frame)
-    # (name, start, bits, signed, scale, offset, lo, hi, unit)
-    return next(s for s in f["signals"] if s[0] == name)
-
-
-def can_quantized_closed_loop(monkeypatch, pulse, des, plant, seed):
-    """``run_closed_loop`` with exactly what CAN does to its float signals: the command rounded to
-    the f_cmd_n LSB, sensor values rounded to their LSB, clamped to the DBC range and decoded as
-    ``rt.codec`` decodes them (raw / (1/scale))."""
-    import sim.actuator as act
-    import sim.sensors as sens
-
-    def q(sig, v):
-        _n, _s, _b, _sg, scale, _o, lo, hi, _u = sig
-        raw = min(max(round(v / scale), round(lo / scale)), round(hi / scale))
-        return raw / round(1 / scale)
-
-    f_sig, x_sig, a_sig = (_signal("ActuatorCmd", "f_cmd_n"), _signal("BeltEncoder", "x_belt_m"),
-                           _signal("CrashSensor", "a_veh_mps2"))
-    cmd, enc, acc = act.Actuator.command, sens.Encoder.step, sens.Accelerometer.step
-    monkeypatch.setattr(act.Actuator, "command", lambda self, m, f: cmd(self, m, q(f_sig, f)))
-    monkeypatch.setattr(sens.Encoder, "step", lambda self, k, x: None if (y := enc(self, k, x)) is None
-                        else q(x_sig, y))
-    monkeypatch.setattr(sens.Accelerometer, "step", lambda self, k, a: None if (y := acc(self, k, a)) is None
-                        else q(a_sig, y))
-    try:
-        return run_closed_loop(pulse, des, plant=plant, seed=seed)
-    finally:
-        monkeypatch.undo()
-
-
 def _rmse(a, b) -> float:
     e = np.asarray(a) - np.asarray(b)
     return float(np.sqrt(np.mean(e * e)))
 
 
+def _records(ctrl_result) -> dict:
+    return {k[len("ctrl_"):]: v for k, v in ctrl_result.arrays.items() if k.startswith("ctrl_")}
+
+
 @pytest.mark.parametrize("spec", ["ncap56", "odb64"])
-def test_lockstep_reproduces_the_in_process_closed_loop(spec, designs, plant, monkeypatch):
+def test_lockstep_reproduces_the_in_process_closed_loop(spec, designs, plant):
     des, _ = designs[spec]
     run = SilRun(spec, des, seed=1)
-    p_res, c_res = run_in_process(run)
-    sil = build_trace(p_res, c_res, plant, {})
+    p_res, c_res = run_in_process(run, plant=plant)
+    sil = build_trace(p_res.arrays, _records(c_res), plant, {})
     ref = run_closed_loop(run.pulse(), des, plant=plant, seed=1)
-    refq = can_quantized_closed_loop(monkeypatch, run.pulse(), des, plant, 1)
-    # 1. the SIL mirrors the in-process timeline exactly: with CAN's rounding applied to the float
-    #    loop, both give the same numbers (frames, processes and the handshake add nothing else)
-    assert np.abs(sil.a_chest_mps2 - refq.a_chest_mps2).max() <= 1e-9
-    assert np.abs(sil.f_belt_n - refq.f_belt_n).max() <= 1e-6
-    assert _transitions(sil.extra["state"]) == _transitions(refq.extra["state"])
-    # 2. the acceptance bound against the float loop
     rmse = _rmse(sil.a_chest_mps2, ref.a_chest_mps2)
-    same = _transitions(sil.extra["state"]) == _transitions(ref.extra["state"])
     print(f"{spec}: lock-step SIL vs in-process a_chest RMSE {rmse:.3g} m/s^2 (max "
-          f"{np.abs(sil.a_chest_mps2 - ref.a_chest_mps2).max():.3g}), transitions equal: {same}, "
-          f"clamped encodes {p_res.info['clamped_encodes']}")
-    assert same
-    assert not any(p_res.info["clamped_encodes"].values())  # no signal left its DBC range
+          f"{np.abs(sil.a_chest_mps2 - ref.a_chest_mps2).max():.3g}), clamped encodes "
+          f"{p_res.info['clamped_encodes']}")
     assert rmse <= RMSE_BOUND_MPS2
+    assert np.abs(sil.f_belt_n - ref.f_belt_n).max() <= 1e-6
+    for col in ("a_chest_est_mps2", "f_cmd_n", "a_ref_mps2"):
+        assert np.abs(sil.extra[col] - ref.extra[col]).max() <= 1e-9, col
+    assert _transitions(sil.extra["state"]) == _transitions(ref.extra["state"])
+    assert not any(p_res.info["clamped_encodes"].values())  # no signal left its DBC range
     assert len(_transitions(ref.extra["state"])) >= 1  # the crash is detected: the loop is closed
+
+
+def test_true_feedback_integrates_the_plant_chest_acceleration(designs, plant):
+    """``feedback="true"`` changes what the controller integrates and nothing else: the estimate
+    still runs, and the commands differ from the estimate-fed run once the crash is on."""
+    des, _ = designs["ncap56"]
+    pulse = parse_pulse("ncap56").with_duration(0.06)
+    est = run_closed_loop(pulse, des, plant=plant, seed=1)
+    tru = run_closed_loop(pulse, des, plant=plant, seed=1, feedback="true")
+    k_trig = _transitions(est.extra["state"])[0][0]
+    assert _transitions(tru.extra["state"])[0][0] == k_trig  # detection is the crash sensor's
+    # before the trigger both loops are the same loop, bit for bit
+    assert np.array_equal(est.extra["f_cmd_n"][:k_trig], tru.extra["f_cmd_n"][:k_trig])
+    assert np.abs(est.extra["f_cmd_n"][k_trig:] - tru.extra["f_cmd_n"][k_trig:]).max() > 10.0
+    assert tru.meta["feedback"] == "true" and np.isfinite(tru.extra["a_chest_est_mps2"]).all()
 
 
 def test_lockstep_is_deterministic(designs):
@@ -167,7 +147,7 @@ def test_frames_log_has_both_nodes_and_sim_time(lockstep_run):
     chans = {ln.split()[1] for ln in lines}
     assert chans == set(ls.CHANNEL_NAMES)
     last_t = float(lines[-1].split()[0].strip("()"))
-    assert last_t == pytest.approx(s["ticks_plant"] * 1e-4)  # tick n+1: the controller's last output
+    assert last_t == pytest.approx(s["ticks_plant"] * TICK_S)  # tick n+1: the controller's last output
 
 
 def test_realtime_over_virtual_completes(designs, tmp_path, plant):
@@ -266,7 +246,7 @@ def test_can_timing_leaves_sil_only_frames_out():
 def test_bad_input_is_a_one_line_input_error(tmp_path, designs):
     from types import SimpleNamespace
 
-    from hil.sil_cli import cmd_sil
+    from activebelt.subparsers.sil import run as cmd_sil
 
     des, path = designs["ncap56"]
     base = dict(pulse="ncap56", bus="virtual", mode="lockstep", design=str(path), faults="", seed=1,

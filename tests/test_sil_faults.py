@@ -12,12 +12,12 @@ import math
 import numpy as np
 import pytest
 
+from activebelt.sil_run import run_sil
 from hil import lockstep as ls
 from hil.runner import SilRun
-from hil.sil_cli import run_sil
 from rt.codec import E2E_ERROR_CRC, E2E_OK, E2E_WRONG_SEQUENCE, FrameCodec
+from rt.enums import TICK_S
 from sim.design.design_file import design_for, write_design
-from sim.model.plant import DesignModel
 from sim.pulses import parse_pulse
 
 # case: (spec, must enter SAFE?, largest detection time in ticks after the fault start or None)
@@ -37,12 +37,15 @@ CASES = {
     "NaN f_meas": ("value:signal=f_meas_n;value=nan;start_ms=50;len_ms=1", True, 10),
     "actuator fault": ("actuator_fault:start_ms=50", True, 10),  # next ActuatorStatus
     "commands lost": ("drop:rate=1;frame=ActuatorCmd;start_ms=50", True, 10 + 10 + 1),  # actuator
-}                                      # timeout (hil.plant_node) + its status cycle + 1
+                                       # timeout (sim.plant_side) + its status cycle + 1
+    # an E2E-valid command outside the DBC range: the actuator refuses it, locks and reports
+    # CMD_INVALID in its next status (command at tick 500, refused at 501, status at 510)
+    "NaN f_cmd": ("value:signal=f_cmd_n;value=nan;start_ms=50;len_ms=1", True, 10 + 1),
+}
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory):
-    plant = DesignModel()
+def setup(plant, tmp_path_factory):
     des = design_for(parse_pulse("ncap56"), plant=plant)
     path = write_design(tmp_path_factory.mktemp("fault_design") / "design.json", des)
     return plant, des, path
@@ -186,7 +189,7 @@ def test_fault_in_standby_recovers(setup, tmp_path):
 
     late = tmp_path / "late.csv"
     p = parse_pulse("ncap56")
-    t = np.arange(0, 0.35 + 1e-9, 1e-4)
+    t = np.arange(0, 0.35 + 1e-9, TICK_S)
     a = np.interp(t - 0.15, p.t_s, p.a_mps2, left=0.0, right=0.0)
     late.write_text("time_s,accel_mps2\n" + "\n".join(f"{x:.4f},{y:.6f}" for x, y in zip(t, a, strict=True)))
     spec = "burst:start_ms=10;len_ms=2"
@@ -199,3 +202,18 @@ def test_fault_in_standby_recovers(setup, tmp_path):
     assert ticks[0] <= 100 + 10 + 2 + 1  # encoder timeout after the burst start
     recovery = des["safety"]["e2e_window_ticks"]  # the longest of the timeouts and the window here
     assert ticks[1] - 120 >= recovery - 20 and ticks[2] > 1500
+
+
+def test_actuator_refuses_commands_it_cannot_hold(setup, tmp_path):
+    """A NaN force command from t = 0 (an E2E-valid frame whose raw value decodes outside the DBC
+    range): the plant's actuator never obeys it, locks at the load-limiter level and says so."""
+    plant, des, path = setup
+    run = SilRun("ncap56", des, design_path=path, faults_spec="value:signal=f_cmd_n;value=nan", seed=1,
+                 t_end_s=0.08)
+    tr, s = run_sil(run, tmp_path, bus_kind="virtual", bus_text="virtual", plant_model=plant)
+    rx = s["actuator_commands_rx"]
+    assert rx["refused"] >= 1 and rx["ok"] == 0, rx
+    f_limiter = des["controller"]["f_fallback_n"]
+    # locked from the first command on: the belt force is the limiter's at most (never 16 kN)
+    assert tr.f_belt_n.max() <= f_limiter * 1.001, tr.f_belt_n.max()
+    assert s["controller"]["final_state"] == "SAFE" and "ACTUATOR" in s["controller"]["faults_seen"]

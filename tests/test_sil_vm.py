@@ -29,7 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
 def _sil(out: Path, bus: str, design: Path) -> float:
     env = dict(os.environ, OPENBLAS_CORETYPE="Haswell")
     t0 = time.monotonic()
-    proc = subprocess.run([sys.executable, "-m", "hil.cli", "sil", "--pulse", "ncap56", "--bus", bus,
+    proc = subprocess.run([sys.executable, "-m", "activebelt", "sil", "--pulse", "ncap56", "--bus", bus,
                            "--design", str(design), "--out", str(out)], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -134,8 +134,23 @@ def test_failing_command_propagates_exit_code_and_stderr(vm_assets, tmp_path):
     assert "to-stderr: it broke" in res.stderr_text
 
 
-def test_timeout_raises_quickly(vm_assets, tmp_path):
-    t0 = time.monotonic()
+def test_timeout_raises_and_leaves_no_guest_behind(vm_assets, tmp_path, monkeypatch):
+    """The guest is stopped at the timeout (a 1000 s command ends in the timeout's error) and its QEMU
+    process is gone when the error reaches the caller."""
+    import subprocess
+
+    import hil.vm
+
+    started = []
+    popen = subprocess.Popen
+
+    def recording_popen(*args, **kwargs):
+        started.append(popen(*args, **kwargs))
+        return started[-1]
+
+    monkeypatch.setattr(hil.vm.subprocess, "Popen", recording_popen)
     with pytest.raises(VmUnavailable, match="did not finish in 3 s"):
         run_in_vm(["sleep", "1000"], cwd=REPO, out_dir=tmp_path, timeout_s=3)
-    assert time.monotonic() - t0 < 15
+    qemu = [p for p in started if "qemu" in Path(str(p.args[0])).name]
+    assert len(qemu) == 1, [p.args[0] for p in started]
+    assert qemu[0].poll() is not None  # killed and reaped, not left running

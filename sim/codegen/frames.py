@@ -101,8 +101,15 @@ def _frame_table(msg) -> dict:
         "cycle_ticks": cycle_us // TICK_US,
         "e2e_data_id": data_id,
         "senders": tuple(msg.senders),
+        "sil_only": _sil_only(msg),
         "signals": tuple(signals),
     }
+
+
+def _sil_only(msg) -> bool:
+    """Attribute ``SilOnly`` 1: a SIL test-rig frame, never on a vehicle bus (absent means 0)."""
+    attrs = msg.dbc.attributes if msg.dbc is not None else {}
+    return "SilOnly" in attrs and int(attrs["SilOnly"].value) == 1
 
 
 def _choices(msg) -> dict:
@@ -143,6 +150,7 @@ def render(dbc_path: Path = DBC_PATH) -> str:
         "",
         "FRAMES: one dict per frame, sorted by frame ID; ``signals`` in DBC order, each a tuple",
         f"{SIGNAL_FIELDS!r}.",
+        "``sil_only``: the DBC attribute SilOnly 1 (a SIL test-rig frame, never on a vehicle bus).",
         "Units: scale/offset/minimum/maximum in the signal's unit; cycle_time_us in microseconds;",
         f"cycle_ticks in {TICK_US} us core ticks. CHOICES: frame -> signal -> ((raw value, label), ...).",
         '"""',
@@ -158,7 +166,7 @@ def render(dbc_path: Path = DBC_PATH) -> str:
     for f in frames:
         lines.append("    {")
         for key in ("name", "frame_id", "is_fd", "length", "cycle_time_us", "cycle_ticks", "e2e_data_id",
-                    "senders"):
+                    "senders", "sil_only"):
             val = f[key]
             if key == "frame_id":
                 text = f"0x{val:03X}"

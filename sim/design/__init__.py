@@ -3,5 +3,5 @@
 ``observer``: steady-state multi-rate Kalman gain on the ZOH design model with the actuator lag.
 ``controller``: the loop the PI controller closes, its margins and the choice of K and Kp.
 ``design_file``: assemble, write, read and check ``design.json`` (schema ``rt.config`` v2).
-``cli``: ``activebelt design``.
+The command ``activebelt design`` is ``activebelt.subparsers.design``.
 """

@@ -25,12 +25,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from rt.config import DesignError, design_hash, load_design
+from rt.enums import TICK_S
 from sim.actuator import BANDWIDTH_HZ, F_MAX_N, F_RATE_MAX_N_PER_S
 from sim.design.controller import choose_gain, choose_kp, margins_control, margins_sweep
 from sim.design.json_file import read_design_file
@@ -41,7 +43,7 @@ from sim.model.plant import DesignModel
 from sim.profile import profile_from_pulse
 from sim.sensors import ACCEL_LSB_MPS2, ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS
 
-TS_S = 1e-4
+TS_S = TICK_S
 PAPER_K = 5.0e5  # van der Laan et al. 2007, section 3.5
 
 
@@ -215,8 +217,7 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
         "generator": "sim/design (activebelt design)",
         "ts_s": TS_S,
         "sizes": {"nx": om.nx, "nu": 2, "ny": 1, "nz": 2},
-        "model": {"A": om.A, "B": om.B, "C": om.C, "D": om.D, "Cz": om.Cz, "Dz": om.Dz,
-                  "u_eq": [f_pre, 0.0], "y_eq": om.y_eq, "z_eq": om.z_eq},
+        "model": {**om.model_block(), "u_eq": [f_pre, 0.0]},  # the plant's equilibrium force
         "observer": {"M": kd.M, "L": kd.L},
         "controller": {"k_n_per_mps": k, "kp_n_per_mps2": cd.kp_n_per_mps2, "f_min_n": 0.0,
                        "f_max_n": st.f_max_n, "f_rate_max_n_per_s": st.f_rate_max_n_per_s,
@@ -277,16 +278,27 @@ def _plain(obj):
     return obj
 
 
-def write_design(path: str | Path, design: dict) -> Path:
-    """Write ``design`` (a dict from :func:`make_design`) as JSON; returns the path."""
-    p = Path(path)
+def design_text(design: dict) -> str:
+    """The text of ``design.json`` for ``design`` (a dict from :func:`make_design`; hash checked)."""
     if design.get("hash") != design_hash(design):
         raise InputError("design dict hash does not match its content: re-create it with make_design")
+    return json.dumps(design, indent=1, sort_keys=True) + "\n"
+
+
+def write_design(path: str | Path, design: dict) -> Path:
+    """Write ``design`` as JSON to ``path`` (atomically: a temporary file moved into place); returns
+    the path. In a run folder use ``RunFolder.write_text(name, design_text(design))`` instead."""
+    p = Path(path)
+    text = design_text(design)
+    tmp = p.with_name(f".tmp-{os.getpid()}.{p.name}")
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(design, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, p)
     except OSError as exc:
         raise InputError(f"cannot write design file {p}: {exc.strerror or exc}") from None
+    finally:
+        tmp.unlink(missing_ok=True)
     return p
 
 
@@ -300,13 +312,13 @@ def read_design(path: str | Path, plant: DesignModel | None = None) -> dict:
         One line naming the problem.
     """
     p = Path(path)
-    d = read_design_file(p)
+    d = read_design_file(p)  # the one reader (rt.config.read_design_json); its errors name the file
     try:
         load_design(d)
     except DesignError as e:
         raise InputError(f"design file {p}: {e}") from None
     if plant is not None:
-        made_for = (d.get("meta") or {}).get("plant_sha256")
+        made_for = d.get("meta", {}).get("plant_sha256")  # load_design checked meta is an object
         now = plant.params.sha256
         if made_for != now:
             raise InputError(f"design was made for plant {made_for} but the current plant parameters "

@@ -1,22 +1,21 @@
-"""Reading a design file's JSON object (light: no plant or control imports)."""
+"""Reading a design file's JSON object (light: no plant or control imports).
+
+The reader is ``rt.config.read_design_json`` (the firmware core's own, through ``rt.files``); this
+module only gives it the name the sim side has used, so a design file is read one way everywhere.
+"""
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
-from sim.errors import InputError
+from rt.config import read_design_json
 
 
 def read_design_file(path) -> dict:
-    """The JSON object of a design file (not yet validated); InputError one-liners otherwise."""
-    p = Path(path)
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"cannot read design file {p}: {exc.strerror or exc}") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"design file {p} is not JSON: {exc.msg} at line {exc.lineno}") from None
-    if not isinstance(d, dict):
-        raise InputError(f"design file {p} does not hold a JSON object")
-    return d
+    """The JSON object of a design file (not yet validated).
+
+    Raises
+    ------
+    InputError
+        (``rt.config.DesignError``, a subclass) one line naming the file and the problem: cannot be
+        read, not a regular file, too large, not UTF-8, not JSON, nested too deep, not an object.
+    """
+    return read_design_json(path)

@@ -80,6 +80,7 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
+from rt.config import MODEL_FIELDS
 from sim.errors import InputError
 from sim.linear import LinearModel
 
@@ -116,6 +117,10 @@ class ObserverModel:
     @property
     def nx(self) -> int:
         return self.A.shape[0]
+
+    def model_block(self) -> dict:
+        """The design file's ``model`` block: the fields ``rt.config.MODEL_FIELDS`` by name."""
+        return {k: getattr(self, k) for k in MODEL_FIELDS}
 
     @property
     def plant(self) -> ObserverModel:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
+from rt.enums import TICK_S
 from sim.errors import InputError
 from sim.model import clib
 from sim.model.derive import COORDS, DERIVED, NQ
@@ -292,12 +293,12 @@ class Stepper:
     ----------
     model : DesignModel
     dt_s : float
-        Macro step (the core period).
+        Macro step (s), default the core's tick.
     substeps : int
         RK4 sub-steps per macro step.
     """
 
-    def __init__(self, model: DesignModel, dt_s: float = 1e-4, substeps: int = 2):
+    def __init__(self, model: DesignModel, dt_s: float = TICK_S, substeps: int = 2):
         self.model = model
         self.dt_s = dt_s
         self.substeps = substeps

@@ -9,14 +9,30 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sim.errors import InputError
-
 PY_MODULE = "design_tables.py"  # copy to rt/_generated/ (or run python -m sim.codegen.py_tables)
 
 
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("codegen", help="C and Python coefficient tables from a design")
+    p.add_argument("--design", default=None)
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=run)
+
+
 def generate(design: dict, source: str, out: Path) -> list[Path]:
-    """Write every generated file for ``design`` into ``out``; returns the paths in write order."""
+    """Write every generated file for ``design`` into ``out``; returns the paths in write order.
+
+    Parameters
+    ----------
+    design : dict
+        A checked design (``sim.codegen.py_tables.get_design``).
+    source : str
+        Where the design came from, recorded in the Python table module.
+    out : Path
+        Output folder, created if needed.
+    """
     from sim.codegen import c_tables, py_tables
+    from sim.errors import InputError
 
     files = c_tables.render_all(design)
     files[PY_MODULE] = py_tables.render(design, source)
@@ -32,8 +48,8 @@ def generate(design: dict, source: str, out: Path) -> list[Path]:
     return paths
 
 
-def cmd_codegen(args) -> int:
-    """CLI entry: ``args.design`` (path or None), ``args.out`` (folder)."""
+def run(args) -> int:
+    """Generate from ``args.design`` (path or None: designed now) into ``args.out``; list the files."""
     from sim.codegen.py_tables import get_design
 
     design, source = get_design(args.design)

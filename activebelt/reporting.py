@@ -1,0 +1,176 @@
+"""The files and figures of a run, in one place: summary.json, trace.csv, plot.png and the SIL summary.
+
+``run_summary`` gives the injury figures every run reports; ``sil_summary`` adds what a SIL run
+reports (frames, faults, the controller's states, the nodes' execution times); ``write_run`` writes
+the files of a run through ``sim.run_folder.RunFolder`` (each file atomic, summary.json last with
+``"complete": true``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from hil import lockstep as ls
+from rt.codec import (
+    E2E_ERROR_CRC,
+    E2E_ERROR_LENGTH,
+    E2E_OK_SOME_LOST,
+    E2E_REPEATED,
+    E2E_WRONG_SEQUENCE,
+    FrameCodec,
+)
+from rt.enums import STATE_NAMES, fault_names
+from sim.metrics import injury_summary
+from sim.plot import plot_run
+from sim.run_folder import RunFolder
+
+if TYPE_CHECKING:
+    from hil.node_glue import NodeResult
+    from hil.runner import SilRun
+
+BRIEF_KEYS = ("peak_chest_accel_g", "chest_a3ms_g", "chest_deflection_max_mm", "chest_excursion_max_m",
+              "belt_force_max_n")
+
+
+def write_run(folder: RunFolder | str | os.PathLike, trace, summary: dict, plant=None,
+              title: str = "") -> None:
+    """Write trace.csv, plot.png and, last, summary.json (``"complete": true``) of one run.
+
+    Parameters
+    ----------
+    folder : RunFolder, str or path
+        The run's ``--out`` folder (created at the first write if needed). A run that has written
+        other files (force.csv, design.json, frames) passes its RunFolder.
+    trace : sim.trace.Trace
+        The run (100 us grid, unfiltered).
+    summary : dict
+        JSON-ready figures (``run_summary`` and the command's own); it gains ``"complete": True``,
+        as summary.json has it.
+    plant : sim.model.plant.DesignModel, optional
+        The plant that ran: the plot draws the occupant with its geometry.
+    title : str
+        Plot title.
+    """
+    run = folder if isinstance(folder, RunFolder) else RunFolder(folder)
+    with run:
+        run.write_with("trace.csv", trace.write_csv)
+        run.write_with("plot.png", lambda p: plot_run(trace, p, plant=plant, title=title))
+        run.finish(summary)
+    summary["complete"] = True
+
+
+def run_summary(trace, pulse) -> dict:
+    """The injury figures of ``trace`` (CFC 180 chest channel, sim.metrics), its meta data and the pulse's."""
+    s = injury_summary(
+        trace.time_s,
+        trace.a_chest_mps2,
+        trace.chest_deflection_m,
+        trace.chest_excursion_m,
+        trace.x_belt_m,
+        trace.f_belt_n,
+    )
+    s.update({k: v for k, v in trace.meta.items() if isinstance(v, str | int | float | bool)})
+    s["pulse_description"] = pulse.description
+    s["pulse_delta_v_mps"] = pulse.delta_v_mps
+    s["pulse_te_s"] = pulse.te_s
+    return s
+
+
+def brief(summary: dict, keys=BRIEF_KEYS) -> str:
+    """The one JSON line a command prints: ``keys`` of ``summary`` (those it has)."""
+    return json.dumps({k: summary[k] for k in keys if k in summary})
+
+
+# ------------------------------------------------------------------------------------------ SIL
+
+
+def transitions(ticks: np.ndarray, states: np.ndarray) -> list[dict]:
+    """State changes of the controller: [{tick, from, to}] (tick = the step that changed it)."""
+    out = []
+    for i in np.flatnonzero(np.diff(states)) + 1:
+        out.append({"tick": int(ticks[i]), "from": STATE_NAMES[int(states[i - 1])],
+                    "to": STATE_NAMES[int(states[i])]})
+    return out
+
+
+def frame_counters(rows) -> dict:
+    """Per frame name: tx (produced by the sender), rx (received), lost, and the E2E statuses the
+    receiver's check gives (a fresh codec over the received frames in order: the same sequence of
+    decodes as the node's own codec)."""
+    codecs = {ls.PLANT_RX: FrameCodec(), ls.CTRL_RX: FrameCodec()}
+    out: dict[str, dict] = {}
+    vals = np.zeros(16)
+    for _tick, ch, fid, data in rows:
+        codec = codecs[ls.PLANT_RX]
+        idx = codec.index_of(fid)
+        name = codec.frame_name(idx) if idx >= 0 else f"0x{fid:03X}"
+        c = out.setdefault(name, {"tx": 0, "rx": 0, "lost": 0, "crc_errors": 0, "sequence_errors": 0,
+                                  "repeated": 0, "some_lost": 0, "length_errors": 0})
+        if ch in (ls.PLANT_TX, ls.CTRL_TX):
+            c["tx"] += 1
+            continue
+        c["rx"] += 1
+        if fid in ls.SYNC_IDS:
+            continue
+        st = codecs[ch].decode(fid, data, len(data), vals)
+        key = {E2E_ERROR_CRC: "crc_errors", E2E_WRONG_SEQUENCE: "sequence_errors", E2E_REPEATED: "repeated",
+               E2E_OK_SOME_LOST: "some_lost", E2E_ERROR_LENGTH: "length_errors"}.get(st)
+        if key:
+            c[key] += 1
+    for c in out.values():
+        c["lost"] = max(c["tx"] - c["rx"], 0)
+    return out
+
+
+def _ns_figures(samples: np.ndarray) -> dict:
+    s = np.asarray(samples, dtype=np.float64)
+    if s.size == 0:
+        return {"n": 0, "median_us": 0.0, "p99_us": 0.0, "max_us": 0.0}
+    p50, p99 = np.percentile(s, [50.0, 99.0])
+    return {"n": int(s.size), "median_us": p50 / 1e3, "p99_us": p99 / 1e3, "max_us": float(s.max()) / 1e3}
+
+
+def sil_summary(run: SilRun, plant: NodeResult, ctrl: NodeResult, rows, bus: str) -> dict:
+    """The SIL-specific part of summary.json (added to ``run_summary``'s figures)."""
+    c = ctrl.arrays
+    states, ticks = c["ctrl_state"], c["ctrl_tick"]
+    faults_seen = int(ctrl.info["core"]["faults_seen"])
+    s = {
+        "bus": bus,
+        "mode": run.mode,
+        "faults_spec": run.faults_spec,
+        "seed": run.seed,
+        "ticks_plant": int(len(plant.arrays["time_s"])),
+        "ticks_controller": int(len(ticks)),
+        "frames": frame_counters(rows),
+        "fault_counters": {"plant->ctrl": plant.info["link"], "ctrl->plant": ctrl.info["link"],
+                           "delayed_undelivered": (plant.info["pending_delayed"]
+                                                   + ctrl.info["pending_delayed"])},
+        "actuator_commands_rx": plant.info["cmd_rx"],
+        # sensor values the plant had to saturate at the DBC signal range (the CAN frame cannot
+        # carry them; non-zero means the SIL and the float loop see different measurements)
+        "plant_clamped_encodes": plant.info["clamped_encodes"],
+        "plant_failed_at_tick": plant.info["failed_at"],
+        "controller": {
+            "final_state": STATE_NAMES[int(states[-1])] if len(states) else "INIT",
+            "transitions": transitions(ticks, states),
+            "faults_seen": fault_names(faults_seen),
+            "final_faults": fault_names(int(c["ctrl_faults"][-1])) if len(states) else [],
+            **{k: v for k, v in ctrl.info["core"].items() if k != "faults_seen"},
+        },
+        "bus_stats": {"plant": plant.info["bus_stats"], "ctrl": ctrl.info["bus_stats"]},
+        "step_time_cycle": _ns_figures(c["ctrl_t_step_ns"]),
+        "step_time_core": _ns_figures(c["core_step_ns"]),
+        "step_time_receive": _ns_figures(c["ctrl_t_rx_ns"]),
+        "step_time_send": _ns_figures(c["ctrl_t_tx_ns"]),
+    }
+    if run.mode == "realtime":
+        # one thread (virtual) has one schedule; two processes have one each
+        s["lateness"] = ctrl.info.get("pacer")
+        if plant.info.get("pacer") is not None:
+            s["lateness_plant"] = plant.info["pacer"]
+    return s

@@ -1,0 +1,98 @@
+"""One SIL crash run to files: summary.json, trace.csv, frames.log/.blf, plot.png, design.json.
+
+The trace has the columns of ``activebelt simulate --restraint controlled`` (``sim.closed_loop``):
+the plant node's truth (rows 0..n at t_k) and the controller node's values of its step k
+(estimate, reference, command, state), taken from the nodes' side files, never from CAN frames.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from activebelt.reporting import run_summary, sil_summary, write_run
+from hil.node_glue import NodeResult, merged_rows, write_frames
+from hil.runner import SilRun, run_in_process, run_processes, run_vm
+from sim.design.design_file import design_text
+from sim.errors import InputError
+from sim.model.plant import DesignModel
+from sim.run_folder import RunFolder
+from sim.simulate import make_trace
+
+
+def build_trace(plant: NodeResult, ctrl: NodeResult, plant_model, meta: dict):
+    """The run's Trace: truth from the plant node, controller columns from the controller node.
+
+    The chest acceleration of row k+1 is that of the state at t_k+1 under the force F_k the
+    plant held and a_veh(t_k+1), exactly as ``sim.closed_loop`` computes it.
+    """
+    p = plant.arrays
+    xs, fb, a, t = p["states"], p["f_belt_n"], p["a_veh_mps2"], p["time_s"]
+    eq = plant_model.equilibrium()
+    n = len(t)
+    ach = np.zeros(n)
+    ach[0] = plant_model.chest_accel(eq.x, plant_model.xdot(eq.x, eq.f_belt_n, float(a[0])), float(a[0]))
+    for k in range(1, n):
+        ach[k] = plant_model.chest_accel(xs[k], plant_model.xdot(xs[k], fb[k], float(a[k])), float(a[k]))
+    tr = make_trace(plant_model, t, a, xs, ach, fb, meta=meta)
+    c = ctrl.arrays
+    cols = {"a_chest_est_mps2": "ctrl_a_chest_est_mps2", "a_ref_mps2": "ctrl_a_ref_mps2",
+            "f_cmd_n": "ctrl_f_cmd_n", "state": "ctrl_state", "deflection_est_m": "ctrl_deflection_est_m"}
+    ticks = c["ctrl_tick"]
+    ok = (ticks >= 0) & (ticks < n)  # a real-time controller may have run other ticks
+    for name, key in cols.items():
+        col = np.zeros(n)
+        col[ticks[ok]] = c[key][ok]
+        tr.extra[name] = col
+    return tr
+
+
+def execute(run: SilRun, out: Path, *, bus_kind: str, bus_text: str,
+            plant_model=None) -> tuple[NodeResult, NodeResult, dict]:
+    """Run the SIL over the resolved bus; returns (plant, ctrl, extra summary entries).
+
+    ``plant_model`` is the design model of an in-process run (nominal if None); node processes
+    build the nominal one.
+    """
+    if bus_kind == "virtual":
+        plant, ctrl = run_in_process(run, plant=plant_model)
+        return plant, ctrl, {}
+    if bus_kind == "vm":
+        if run.mode != "lockstep":
+            raise InputError("--bus vm runs lock-step only: timing inside an emulated guest means nothing")
+        plant, ctrl, info = run_vm(run, out)
+        return plant, ctrl, {"vm": info}
+    plant, ctrl = run_processes(run, out / "nodes", bus_text)
+    return plant, ctrl, {}
+
+
+def run_sil(run: SilRun, out: Path | RunFolder, *, bus_kind: str, bus_text: str,
+            plant_model=None) -> tuple[object, dict]:
+    """One SIL run to files in ``out``: summary.json, trace.csv, frames.log/.blf, plot.png, design.json.
+
+    ``out`` is the run folder (a path or the ``RunFolder`` that already holds design.json); its
+    summary.json comes last and says ``"complete": true`` (``sim.run_folder``). Returns (trace, summary).
+    """
+    plant_model = plant_model if plant_model is not None else DesignModel()
+    folder = out if isinstance(out, RunFolder) else RunFolder(out)
+    with folder:
+        if not (folder.path / "design.json").exists():  # the run's files say which design ran
+            folder.write_text("design.json", design_text(run.design))
+        t0 = time.monotonic()
+        plant, ctrl, extra = execute(run, folder.path, bus_kind=bus_kind, bus_text=bus_text,
+                                     plant_model=plant_model)
+        wall = time.monotonic() - t0
+        rows = merged_rows(plant, ctrl)
+        write_frames(rows, folder.path / "frames")
+        pulse = run.pulse()
+        meta = {"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name,
+                "design_hash": run.design.get("hash", ""), "seed": run.seed}
+        trace = build_trace(plant, ctrl, plant_model, meta)
+        summary = run_summary(trace, pulse)
+        summary.update(sil_summary(run, plant, ctrl, rows, bus_text))
+        summary.update(extra)
+        summary["wall_s"] = round(wall, 3)
+        write_run(folder, trace, summary, plant=plant_model, title=f"SIL {run.mode} over {bus_text}")
+    return trace, summary

@@ -1,0 +1,45 @@
+"""``activebelt budget [--json] [--steps N]``: bus load, response times and execution-time budget
+(the figures and how they are measured: ``hil.budget``)."""
+
+from __future__ import annotations
+
+import json
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("budget", help="bus load, response times and execution-time budget")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--steps", type=int, default=100_000)
+    p.set_defaults(func=run)
+
+
+def _text(r: dict) -> str:
+    """The report of ``hil.budget.run_budget`` for people."""
+    lines = [f"design {r['design']['source']} ({r['design']['hash'][:12]}), nx = {r['nx']}, "
+             f"period {r['period_us']} us",
+             f"bus: worst-case load {100 * r['bus_load_worst_case']:.2f} %, schedulable {r['schedulable']}"]
+    for f in r["frames"]:
+        lines.append(f"  {f['name']:<15} T {f['period_s'] * 1e6:8.1f} us  C {f['tx_time_s'] * 1e6:7.3f} us  "
+                     f"WCRT {f['wcrt_s'] * 1e6:8.3f} us")
+    lines.append(f"{'execution (us)':<26}{'median':>9}{'p99':>9}{'p99.9':>9}{'max':>9}  p99.9/period")
+    for key, label in (("step_time_us", "Python Core.step"), ("node_cycle_us", "node cycle (virtual CAN)"),
+                       ("c_step_us", "C step (double)"), ("c_step_f32_us", "C step (float32)")):
+        s = r[key]
+        lines.append(f"{label:<26}{s['median']:9.3f}{s['p99']:9.3f}{s['p999']:9.3f}{s['max']:9.2f}"
+                     f"  {s['p999'] / r['period_us']:.1%}")
+    lc = r["latency_chain"]
+    lines.append(f"latency: sample -> core {lc['core_tick']} ticks, "
+                 f"core -> actuator {lc['command_delay_ticks']} "
+                 f"ticks (design assumes {lc['assumed_command_delay_ticks']}: "
+                 f"{'ok' if lc['command_delay_ok'] else 'EXCEEDED'}), "
+                 f"end to end {lc['end_to_end_s'] * 1e6:.0f} us")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    """Measure the budget over ``args.steps`` ticks; print it as JSON (``--json``) or text."""
+    from hil.budget import run_budget
+
+    r = run_budget(args.steps)
+    print(json.dumps(r, indent=1) if args.json else _text(r))
+    return 0

@@ -1,0 +1,70 @@
+"""``activebelt sil``: one software-in-the-loop crash run over CAN (activebelt.sil_run).
+
+Writes summary.json, trace.csv, frames.log/.blf, plot.png and design.json. The node processes
+(``--bus socketcan:...``, ``vm``) run in another folder, so every path option is made absolute
+here, once, before anything uses it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from activebelt.options import seed
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("sil", help="software-in-the-loop crash run over CAN")
+    p.add_argument("--pulse", default="ncap56")
+    p.add_argument(
+        "--bus", default="auto", help="auto | virtual | socketcan:CHANNEL | vm | INTERFACE:CHANNEL"
+    )
+    p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
+    p.add_argument("--design", default=None)
+    p.add_argument("--faults", default="", help="fault injection spec (see hil/faults.py)")
+    p.add_argument("--seed", type=seed, default=1, help="sensor-noise seed (integer >= 0)")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=run)
+
+
+def _absolute(path: str | None) -> str | None:
+    """``path`` made absolute; None and a blank path as they are (their checks name them)."""
+    return path if path is None or not path.strip() else str(Path(path).expanduser().resolve())
+
+
+def run(args) -> int:
+    """Design (or read ``args.design``), run the SIL on ``args.bus``, write the files, print the brief."""
+    import json
+
+    from activebelt.sil_run import run_sil
+    from hil.bus import parse_bus_spec
+    from hil.faults import parse_faults
+    from hil.runner import SilRun, absolute_pulse_spec
+    from sim.design.design_file import design_for, design_text
+    from sim.errors import InputError
+    from sim.model.plant import DesignModel
+    from sim.pulses import parse_pulse
+    from sim.run_folder import RunFolder
+
+    pulse_spec, design_arg = absolute_pulse_spec(args.pulse), _absolute(args.design)
+    folder = RunFolder(_absolute(args.out))  # checks the path only: a failed check leaves nothing
+    if args.mode not in ("lockstep", "realtime"):
+        raise InputError(f"--mode {args.mode!r}: expected lockstep or realtime")
+    spec = parse_bus_spec(args.bus)
+    if spec.notice:
+        print(f"activebelt: {spec.notice}")
+    parse_faults(args.faults)  # bad specs fail before the (slow) design
+    pulse = parse_pulse(pulse_spec)
+    plant_model = DesignModel()
+    design = design_for(pulse, plant=plant_model, path=design_arg)
+    with folder:
+        design_path = folder.write_text("design.json", design_text(design))  # the node processes load it
+        run = SilRun(pulse_spec, design, design_path=design_path, faults_spec=args.faults, seed=args.seed,
+                     mode=args.mode, bus=spec.describe())
+        _trace, s = run_sil(run, folder, bus_kind=spec.kind, bus_text=spec.describe(),
+                            plant_model=plant_model)
+    keys = ("bus", "mode", "peak_chest_accel_g", "chest_a3ms_g", "chest_excursion_max_m", "belt_force_max_n",
+            "wall_s")
+    brief = {k: s[k] for k in keys if k in s}
+    brief["final_state"] = s["controller"]["final_state"]
+    print(json.dumps(brief))
+    return 0

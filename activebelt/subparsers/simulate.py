@@ -1,0 +1,76 @@
+"""``activebelt simulate``: one crash run of the design model -> summary.json, trace.csv, plot.png."""
+
+from __future__ import annotations
+
+from activebelt.options import seed
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("simulate", help="one crash run of the design model")
+    p.add_argument(
+        "--pulse", required=True, help="built-in name, shape:dv_kph=..,duration_ms=.., CSV or ISO-MME path"
+    )
+    p.add_argument(
+        "--restraint",
+        default="passive",
+        help="passive[:load_limit_kn=..,pretensioner_mm=..] | open-loop:FILE.csv | controlled",
+    )
+    p.add_argument("--model", default="nonlinear", choices=("nonlinear", "linear"))
+    p.add_argument(
+        "--design", default=None, help="design.json for --restraint controlled (default: designed now)"
+    )
+    p.add_argument("--seed", type=seed, default=1, help="sensor-noise seed (integer >= 0)")
+    p.add_argument("--plant-param", action="append", metavar="NAME=VALUE|NAME=xFACTOR",
+                   help="run on a plant with this parameter changed (repeatable); a controlled run keeps "
+                        "the design of the nominal plant (robustness)")
+    p.add_argument("--feedback", default="estimate", choices=("estimate", "true"),
+                   help="controlled: integrate the observer's estimate (firmware) or the plant's true "
+                        "chest acceleration (diagnosis)")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """Run ``args.pulse`` with ``args.restraint`` on the nominal or varied plant; print the brief figures."""
+    from activebelt.reporting import brief, run_summary, write_run
+    from sim.closed_loop import run_closed_loop
+    from sim.design.design_file import design_for
+    from sim.errors import InputError
+    from sim.model.plant import DesignModel
+    from sim.plant_variation import varied_plant
+    from sim.pulses import parse_pulse
+    from sim.restraint import Controlled, parse_restraint
+    from sim.run_folder import RunFolder
+    from sim.simulate import simulate
+
+    pulse = parse_pulse(args.pulse)
+    restraint = parse_restraint(args.restraint)
+    controlled = isinstance(restraint, Controlled)
+    if args.feedback != "estimate" and not controlled:
+        raise InputError("--feedback applies to --restraint controlled only")
+    varied = varied_plant(args.plant_param)
+    folder = RunFolder(args.out)  # checks the path only: a failed run leaves nothing
+    plant = DesignModel()
+    run_plant = plant if varied is None else varied[0]
+    if controlled:
+        if args.model != "nonlinear":
+            raise InputError("--restraint controlled runs on the nonlinear plant only")
+        # the design is made for (or checked against) the NOMINAL plant; a varied plant is the
+        # mismatch the controller meets
+        design = design_for(pulse, plant=plant, path=args.design)
+    try:
+        if controlled:
+            trace = run_closed_loop(pulse, design, plant=run_plant, seed=args.seed, feedback=args.feedback)
+        else:
+            trace = simulate(pulse, restraint, model=args.model, plant=run_plant)
+    except FloatingPointError as exc:
+        if varied is None:
+            raise
+        raise InputError(f"the run on the plant with {varied[1]} failed: {exc} (the fixed-step "
+                         f"integrator cannot carry this plant)") from None
+    if varied is not None:
+        trace.meta["plant_changes"] = varied[1]
+    summary = run_summary(trace, pulse)
+    write_run(folder, trace, summary, plant=run_plant)  # drawn with the geometry that ran
+    print(brief(summary))
+    return 0

@@ -1,0 +1,279 @@
+"""The plant side of the loop: the design model, its sensors and the belt-force actuator, as frames.
+
+:class:`PlantSide` is a pure per-tick function from the ActuatorCmd frames the controller sent to
+the sensor and status frames the plant sends. The in-process closed loop (``sim.frame_loop``) and
+the SIL plant node (``hil.plant_node``, which adds the bus) both run this one object, so both loops
+are the same loop; the tick timeline is written once, in docs/ARCHITECTURE.md.
+:class:`PlantFrames` is its frame I/O alone (the DBC's plant frames through ``rt.codec``), for test
+plants that are not the design model.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from rt._generated.frames import FRAMES
+from rt.codec import E2E_OK, E2E_OK_SOME_LOST, E2E_REPEATED, ENC_OK, FrameCodec
+from rt.config import Design, load_design
+from rt.enums import (
+    ACT_FAULT_CMD_E2E,
+    ACT_FAULT_CMD_INVALID,
+    ACT_FAULT_CMD_TIMEOUT,
+    ACT_FAULT_OVERCURRENT,
+    MODE_NAMES,
+    MODE_SAFE,
+    MODE_STANDBY,
+    SENSOR_OK,
+)
+from sim.actuator import Actuator
+from sim.model.plant import IDX, DesignModel, Stepper
+from sim.sensors import FRAME_CYCLE_TICKS, Accelerometer, Encoder
+
+#: [E] the actuator locks (SAFE) when no valid ActuatorCmd came for this long: 5 command periods (1 ms)
+CMD_TIMEOUT_TICKS = 10
+#: the ActuatorStatus fault bit an injected actuator fault raises
+ACT_FAULT_INJECTED = ACT_FAULT_OVERCURRENT
+STATUS_CYCLE_TICKS = FRAME_CYCLE_TICKS["ActuatorStatus"]
+_N_MODES = len(MODE_NAMES)
+#: the range of f_cmd_n the DBC defines (N): what a driver accepts as a command
+F_CMD_RANGE_N = next(s[6:8] for f in FRAMES if f["name"] == "ActuatorCmd" for s in f["signals"]
+                     if s[0] == "f_cmd_n")
+
+
+class PlantFrames:
+    """The plant's frames through the DBC codec: ActuatorCmd in; BeltEncoder, CrashSensor and
+    ActuatorStatus out. One encode buffer; :meth:`encode_*` return ``(frame_id, bytes)``.
+
+    Attributes
+    ----------
+    clamped : dict
+        Per frame name, the encodes whose value saturated at the DBC range (the frame then
+        carries a different value than the float signal).
+    """
+
+    def __init__(self) -> None:
+        cd = self.codec = FrameCodec()
+        self._i_cmd, self._i_enc, self._i_acc, self._i_st = (
+            cd.names.index(n) for n in ("ActuatorCmd", "BeltEncoder", "CrashSensor", "ActuatorStatus"))
+        self.cmd_id = cd.frame_id(self._i_cmd)
+        self._v_rx = np.zeros(cd.n_signals(self._i_cmd))
+        self._v = {i: np.zeros(cd.n_signals(i)) for i in (self._i_enc, self._i_acc, self._i_st)}
+        self._buf = bytearray(cd.length(self._i_enc))
+        names = {i: cd.signal_names(i) for i in (self._i_cmd, self._i_enc, self._i_acc, self._i_st)}
+        self._p_cmd = (names[self._i_cmd].index("f_cmd_n"), names[self._i_cmd].index("ActuatorCmd_Mode"))
+        self._p_enc = (names[self._i_enc].index("x_belt_m"), names[self._i_enc].index("BeltEncoder_Status"))
+        self._p_acc = (names[self._i_acc].index("a_veh_mps2"), names[self._i_acc].index("CrashSensor_Status"))
+        st = names[self._i_st]
+        self._p_st = (st.index("f_meas_n"), st.index("ActuatorStatus_Mode"), st.index("ActuatorStatus_Fault"))
+        self.clamped = {"BeltEncoder": 0, "CrashSensor": 0, "ActuatorStatus": 0}
+
+    def decode_command(self, data) -> tuple[int, int, float]:
+        """``(e2e_status, mode, f_cmd_n)`` of an ActuatorCmd payload (mode and force valid only
+        when the status is OK or OK_SOME_LOST)."""
+        v = self._v_rx
+        st = self.codec.decode(self.cmd_id, data, len(data), v)
+        return st, int(v[self._p_cmd[1]]), float(v[self._p_cmd[0]])
+
+    def encoder(self, x_belt_m: float, status: int = SENSOR_OK) -> tuple[int, bytes]:
+        return self._encode(self._i_enc, self._p_enc, x_belt_m, status)
+
+    def accel(self, a_veh_mps2: float, status: int = SENSOR_OK) -> tuple[int, bytes]:
+        return self._encode(self._i_acc, self._p_acc, a_veh_mps2, status)
+
+    def status(self, f_meas_n: float, mode: int, fault_bits: int) -> tuple[int, bytes]:
+        i, p = self._i_st, self._p_st
+        v = self._v[i]
+        v[p[0]], v[p[1]], v[p[2]] = f_meas_n, mode, fault_bits
+        if self.codec.encode(i, v, self._buf) != ENC_OK:
+            self.clamped["ActuatorStatus"] += 1
+        return self.codec.frame_id(i), bytes(self._buf)
+
+    def _encode(self, i: int, p: tuple, value: float, status: int) -> tuple[int, bytes]:
+        v = self._v[i]
+        v[p[0]], v[p[1]] = value, status
+        if self.codec.encode(i, v, self._buf) != ENC_OK:
+            self.clamped[self.codec.frame_name(i)] += 1
+        return self.codec.frame_id(i), bytes(self._buf)
+
+
+class PlantSide:
+    """The plant of the loop: the model, its sensors and the actuator, as a pure per-tick function.
+
+    Parameters
+    ----------
+    pulse : sim.pulses.Pulse
+        Vehicle acceleration on the 100 us grid; ``n = len(pulse.t_s) - 1`` model steps.
+    design : dict, path or rt.config.Design
+        The design the controller runs: sensor periods, resolution and noise, actuator settings
+        and limits.
+    plant : DesignModel, optional
+        The model that runs (a varied plant for robustness runs); nominal by default.
+    seed : int
+        Accelerometer-noise seed.
+    fault_from_tick : int, optional
+        From this tick on the actuator reports an (injected) OVERCURRENT fault.
+    cmd_timeout_ticks : int
+        Ticks (100 us) without a valid ActuatorCmd after which the actuator goes SAFE on its own.
+
+    Contract of :meth:`step`: no I/O, no blocking, no exception for any frame content (ids,
+    lengths, bytes); bounded work (one decode per received frame, at most three encodes and one
+    model step). It allocates the payloads it returns: this is the simulated vehicle, not firmware.
+    """
+
+    def __init__(self, pulse, design, *, plant: DesignModel | None = None, seed: int = 1,
+                 fault_from_tick: int | None = None, cmd_timeout_ticks: int = CMD_TIMEOUT_TICKS) -> None:
+        des = design if isinstance(design, Design) else load_design(design)
+        self.design, self.pulse = des, pulse
+        self.plant = plant if plant is not None else DesignModel()
+        ts = des.ts_s
+        if abs(pulse.dt_s - ts) > 1e-12:
+            raise ValueError(f"pulse step {pulse.dt_s} s differs from the design tick {ts} s")
+        c, s = des.controller, des.sensors
+        self.encoder = Encoder(s.encoder_resolution_m, s.encoder_period_ticks)
+        self.accel = Accelerometer(s.accel_noise_mps2, s.accel_period_ticks, seed=seed)
+        self.actuator = Actuator(bandwidth_hz=des.actuator.bandwidth_hz,
+                                 f_rate_max_n_per_s=c.f_rate_max_n_per_s,
+                                 f_max_n=c.f_max_n, f_min_n=c.f_min_n, f_fallback_n=c.f_fallback_n,
+                                 delay_ticks=des.actuator.delay_ticks, ts_s=ts, f0_n=c.f_pretension_n)
+        self.stepper = Stepper(self.plant, dt_s=ts)
+        self.frames = PlantFrames()
+        self.f_fallback_n = c.f_fallback_n
+        self.f_max_n = c.f_max_n
+        self.n_steps = len(pulse.a_mps2) - 1
+        self.cmd_timeout_ticks = cmd_timeout_ticks
+        self.fault_from_tick = fault_from_tick
+        self._e2e_budget, self._e2e_window = des.safety.e2e_error_budget, des.safety.e2e_window_ticks
+        self._e2e_ticks: deque[int] = deque()
+
+        n = self.n_steps
+        eq = self.plant.equilibrium()
+        self.x_s0 = float(self.stepper.x[IDX["x_s"]])
+        self.states = np.zeros((n + 1, len(self.stepper.x)))
+        self.f_belt_n = np.zeros(n + 1)
+        self.mode_applied = np.zeros(n + 1, dtype=np.int8)  # actuator mode over [t_k, t_k+1)
+        self.states[0] = self.stepper.x
+        self.f_belt_n[0] = eq.f_belt_n
+        a0 = float(pulse.a_mps2[0])
+        #: true chest acceleration at the current tick's time (m/s^2), for diagnosis runs
+        self.a_chest_mps2 = self.plant.chest_accel(eq.x, self.plant.xdot(eq.x, eq.f_belt_n, a0), a0)
+        self.last_cmd_tick = 0  # grace from the start, as the core's timeouts
+        self.cmd_rx = {"ok": 0, "repeated": 0, "e2e_errors": 0, "timeouts": 0, "refused": 0}
+        self.timed_out = False
+        self.refused = False  # an invalid command was refused: locked at the limiter, latched
+        self.failed_at: int | None = None
+        self.track_chest = False
+
+    @property
+    def n_ticks(self) -> int:
+        """Ticks 0..n the plant runs (one more than model steps)."""
+        return self.n_steps + 1
+
+    @property
+    def clamped(self) -> dict:
+        return self.frames.clamped
+
+    def step(self, tick: int, rx_frames) -> list[tuple[int, bytes]]:
+        """Run tick ``tick`` (100 us) with the frames received since the previous tick.
+
+        Parameters
+        ----------
+        tick : int
+            0 .. n, increasing by one.
+        rx_frames : iterable of (frame_id, payload)
+            What the controller sent in its step ``tick - 1``.
+
+        Returns
+        -------
+        list of (frame_id, bytes)
+            The frames this tick produces, in send order.
+        """
+        act = self.actuator
+        cmd_id = self.frames.cmd_id
+        for fid, data in rx_frames:
+            if fid == cmd_id:
+                self._command(tick, data)
+        if tick - self.last_cmd_tick > self.cmd_timeout_ticks and not self.timed_out and not self.refused:
+            self.timed_out = True  # the controller is gone: lock the retractor at the fallback level
+            self.cmd_rx["timeouts"] += 1
+            act.f_fallback_n = self.f_fallback_n
+            act.command(MODE_SAFE, self.f_fallback_n)
+        n = self.n_steps
+        mode_p = f_in = None
+        if tick < n:
+            mode_p, f_in = act.step(self.stepper)
+            self.mode_applied[tick] = act.mode
+        x = self.stepper.x
+        y = self.encoder.step(tick, float(x[IDX["x_s"]] - self.x_s0))
+        a_s = self.accel.step(tick, float(self.pulse.a_mps2[tick]))
+        out = []
+        if y is not None:
+            out.append(self.frames.encoder(y))
+        if a_s is not None:
+            out.append(self.frames.accel(a_s))
+        if tick % STATUS_CYCLE_TICKS == 0:
+            mode = act.mode if 0 <= act.mode < _N_MODES else MODE_STANDBY
+            out.append(self.frames.status(act.f_meas_n, mode, self._status_fault(tick)))
+        if mode_p is not None and self.failed_at is None:
+            a = self.pulse.a_mps2
+            a1 = float(a[tick + 1])
+            f_out = self.stepper.step(tick * self.design.ts_s, mode_p, f_in, float(a[tick]), a1)
+            if not math.isfinite(f_out):
+                self.failed_at = tick  # recorded and reported; the plant keeps talking
+            act.after_step(f_out)
+            self.states[tick + 1] = self.stepper.x
+            self.f_belt_n[tick + 1] = f_out
+            if self.track_chest and self.failed_at is None:
+                xs = self.stepper.x
+                self.a_chest_mps2 = self.plant.chest_accel(xs, self.plant.xdot(xs, f_out, a1), a1)
+        return out
+
+    def _command(self, tick: int, data) -> None:
+        st, mode, f = self.frames.decode_command(data)
+        if st == E2E_OK or st == E2E_OK_SOME_LOST:
+            self.last_cmd_tick = tick - 1  # sent in the controller's previous step: not silent
+            self.timed_out = False
+            lo, hi = F_CMD_RANGE_N
+            if self.refused or not (0 <= mode < _N_MODES and lo <= f <= hi):  # false for NaN
+                self._refuse()
+                return
+            self.cmd_rx["ok"] += 1
+            if mode == MODE_SAFE and 0.0 <= f <= self.f_max_n:
+                self.actuator.f_fallback_n = f  # SAFE: the limiter at the commanded level
+            self.actuator.command(mode, f)
+        elif st == E2E_REPEATED:
+            self.cmd_rx["repeated"] += 1  # no new data: keep the last command
+        else:
+            self.cmd_rx["e2e_errors"] += 1
+            self._e2e_ticks.append(tick)
+
+    def _refuse(self) -> None:
+        """A valid frame with a command no driver would take (a force outside the DBC range or
+        non-finite, an undefined mode): the retractor locks at its load-limiter level and stays
+        locked, with CMD_INVALID in every ActuatorStatus from now on (latched: a controller that
+        sends such a command cannot be trusted with the belt again in this crash)."""
+        self.cmd_rx["refused"] += 1
+        if not self.refused:
+            self.refused = True
+            self.actuator.f_fallback_n = self.f_fallback_n
+            self.actuator.command(MODE_SAFE, self.f_fallback_n)
+
+    def _status_fault(self, tick: int) -> int:
+        bits = ACT_FAULT_CMD_INVALID if self.refused else 0
+        if self.fault_from_tick is not None and tick >= self.fault_from_tick:
+            bits |= ACT_FAULT_INJECTED
+        if self.timed_out:
+            bits |= ACT_FAULT_CMD_TIMEOUT
+        q = self._e2e_ticks
+        while q and q[0] <= tick - self._e2e_window:
+            q.popleft()
+        if len(q) > self._e2e_budget:  # the core's own budget rule, applied to the commands
+            bits |= ACT_FAULT_CMD_E2E
+        return bits
+
+    def truth(self) -> dict[str, np.ndarray]:
+        """Recorded truth: states (n+1, 28), f_belt_n (n+1,), a_veh (n+1,), actuator mode per step."""
+        return {"states": self.states, "f_belt_n": self.f_belt_n, "a_veh_mps2": np.asarray(self.pulse.a_mps2),
+                "time_s": np.asarray(self.pulse.t_s), "mode_applied": self.mode_applied}

@@ -1,0 +1,69 @@
+"""Fixtures shared by the test files.
+
+``plant`` is the nominal design model, built once per session: building it loads the compiled
+equations of motion and solves the pre-crash equilibrium, and no test changes it (a test that needs
+other parameters builds its own ``DesignModel``). ``best_passive(spec)`` is the best passive belt
+on ``plant`` for a pulse spec (a sweep of load-limiter levels), run once per spec and session.
+
+``design_dict``, ``design`` and ``rig`` are the firmware-core tests' synthetic design
+(tests/rt_rig.py): the 3-mass chain as a dict and loaded, and a fresh activated ``Rig`` per test.
+
+Each fixture imports what it needs when it runs, so that a broken module fails the tests that use
+it, not the collection of the whole suite.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def plant():
+    """The nominal ``sim.model.plant.DesignModel()``."""
+    from sim.model.plant import DesignModel
+
+    return DesignModel()
+
+
+@pytest.fixture(scope="session")
+def best_passive(plant):
+    """``best_passive(spec)``: ``sim.closed_loop.best_passive_belt(parse_pulse(spec), plant)`` with the
+    default S0, i.e. (level in N, its trace, its injury summary); the results are shared, do not change
+    them."""
+    from sim.closed_loop import best_passive_belt
+    from sim.pulses import parse_pulse
+
+    cache: dict = {}
+
+    def get(spec: str):
+        if spec not in cache:
+            cache[spec] = best_passive_belt(parse_pulse(spec), plant)
+        return cache[spec]
+
+    return get
+
+
+@pytest.fixture(scope="module")
+def design_dict():
+    """The synthetic 3-mass chain design (6 states) as a dict with its hash."""
+    from rt_rig import make_design
+
+    return make_design(3)
+
+
+@pytest.fixture(scope="module")
+def design(design_dict):
+    """``design_dict`` loaded by ``rt.config.load_design``."""
+    from rt.config import load_design
+
+    return load_design(design_dict)
+
+
+@pytest.fixture
+def rig(design):
+    """A ``Rig`` on ``design``, activated at tick 0 (STANDBY from the first step)."""
+    from rt_rig import Rig
+
+    r = Rig(design)
+    r.core.activate(0)
+    return r

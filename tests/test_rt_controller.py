@@ -1,0 +1,110 @@
+"""Tests of rt.controller: the PI law with saturation, rate limit and anti-windup against a plain-Python
+transcription of its equations, the hold before the trigger, the release after the reference, NaN."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+from rt_rig import TS, rehash
+
+from rt.config import load_design
+from rt.controller import RELEASE_S, Controller
+
+
+def reference_controller(des, n0, a_chest, f0):
+    """Plain-Python controller written from the docstring equations."""
+    c = des.controller
+    ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
+    integ, f_prev, out = 0.0, f0, []
+    n_ref = math.ceil(des.reference.te_s / TS) + 1
+    df_rel = min(c.f_rate_max_n_per_s * TS, (c.f_max_n - c.f_min_n) * TS / RELEASE_S)
+    for i, a in enumerate(a_chest):
+        if n0 + i >= n_ref:  # release: integral frozen, ramp down to the feedforward level
+            f = f_prev if f_prev < ff else max(ff, f_prev - df_rel)
+            out.append((f, integ))
+            f_prev = f
+            continue
+        e = a - des.reference.a_ref_mps2((n0 + i) * TS)
+        cand = integ + TS * e
+        f_u = ff + c.k_n_per_mps * cand + c.kp_n_per_mps2 * e
+        f = max(c.f_min_n, min(c.f_max_n, f_u))
+        f = max(f_prev - c.f_rate_max_n_per_s * TS, min(f_prev + c.f_rate_max_n_per_s * TS, f))
+        windup = (f < f_u and e > 0) or (f > f_u and e < 0)
+        if not windup:
+            integ = cand
+        out.append((f, integ))
+        f_prev = f
+    return out
+
+
+@pytest.mark.parametrize("kp", [None, 0.0], ids=["kp_design", "kp0"])
+@pytest.mark.parametrize("ff", ["pretension", "none"])
+def test_controller_matches_reference(design_dict, ff, kp):
+    ctrl_over = {"feedforward": ff} if kp is None else {"feedforward": ff, "kp_n_per_mps2": kp}
+    des = load_design(rehash({**copy.deepcopy(design_dict),
+                              "controller": {**design_dict["controller"], **ctrl_over}}))
+    if kp is None:  # the synthetic design's own, nonzero Kp: the proportional path is exercised
+        assert des.controller.kp_n_per_mps2 > 0.0
+    rng = np.random.default_rng(2)
+    # long stretches far from the reference drive it into both limits and the rate limit
+    a = np.concatenate([rng.normal(0.0, 50.0, 400), rng.normal(-600.0, 50.0, 400),
+                        rng.normal(100.0, 30.0, 800), rng.normal(-250.0, 5.0, 1000)])
+    ctrl = Controller(des)
+    ctrl.reset(200.0)
+    ref = reference_controller(des, 0, a, 200.0)
+    seen = {"max": False, "min": False, "rate": False}
+    prev = 200.0
+    for i, ai in enumerate(a):
+        f = ctrl.step(i, float(ai))
+        assert f == pytest.approx(ref[i][0], abs=1e-9) and ctrl.integral_mps == pytest.approx(ref[i][1])
+        seen["max"] |= f == 16000.0
+        seen["min"] |= f == 0.0
+        seen["rate"] |= abs(abs(f - prev) - 200.0) < 1e-9
+        prev = f
+    assert all(seen.values()), seen
+
+
+def test_controller_holds_before_the_trigger_tick(design):
+    ctrl = Controller(design)
+    ctrl.reset(300.0)
+    assert [ctrl.step(n, -1000.0) for n in (-5, -1)] == [300.0, 300.0]
+    assert ctrl.integral_mps == 0.0
+    assert ctrl.step(0, -1000.0) != 300.0  # from the trigger on it controls
+
+
+def test_controller_releases_after_the_reference(design):
+    ctrl = Controller(design)
+    ctrl.reset(200.0)
+    n_ref = math.ceil(design.reference.te_s / TS) + 1
+    for i in range(n_ref):
+        ctrl.step(i, 0.0)  # a chest decelerating far less than the reference: the force builds up
+    f_te, integ = ctrl.f_cmd_n, ctrl.integral_mps
+    assert f_te > 1000.0
+    forces = [ctrl.step(n_ref + i, 500.0) for i in range(int(0.05 / TS))]  # rebound-like error
+    assert ctrl.integral_mps == integ  # frozen
+    assert all(b <= a for a, b in zip([f_te] + forces, forces, strict=False))  # never rises again
+    ff = design.controller.f_pretension_n if design.controller.feedforward == "pretension" else 0.0
+    assert forces[-1] == pytest.approx(ff)
+    per_tick = (design.controller.f_max_n - design.controller.f_min_n) * TS / RELEASE_S
+    assert f_te - forces[0] == pytest.approx(min(per_tick, design.controller.f_rate_max_n_per_s * TS))
+
+
+def test_controller_anti_windup_leaves_saturation_at_once(design):
+    ctrl = Controller(design)
+    ctrl.reset(200.0)
+    for i in range(900):  # far too little deceleration: force runs to f_max and stays
+        ctrl.step(i, 0.0)
+    assert ctrl.f_cmd_n == 16000.0 and ctrl.limited
+    i_sat = ctrl.integral_mps
+    assert design.controller.f_pretension_n + 5e5 * i_sat <= 16000.0 + 5e5 * TS * 250.0
+    ctrl.step(900, -2000.0)  # the error changes sign: the force leaves the limit the next tick
+    assert ctrl.f_cmd_n < 16000.0
+
+
+def test_controller_nan_holds(design):
+    ctrl = Controller(design)
+    ctrl.reset(300.0)
+    assert ctrl.step(5, math.nan) == 300.0 and ctrl.integral_mps == 0.0
