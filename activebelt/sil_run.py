@@ -10,43 +10,21 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
-
 from activebelt.reporting import run_summary, sil_summary, write_run
 from hil.node_glue import NodeResult, merged_rows, write_frames
 from hil.runner import SilRun, run_in_process, run_processes, run_vm
+from sim import frame_loop
 from sim.design.design_file import design_text
 from sim.errors import InputError
 from sim.model.plant import DesignModel
 from sim.run_folder import RunFolder
-from sim.simulate import make_trace
 
 
 def build_trace(plant: NodeResult, ctrl: NodeResult, plant_model, meta: dict):
-    """The run's Trace: truth from the plant node, controller columns from the controller node.
-
-    The chest acceleration of row k+1 is that of the state at t_k+1 under the force F_k the
-    plant held and a_veh(t_k+1), exactly as ``sim.closed_loop`` computes it.
-    """
-    p = plant.arrays
-    xs, fb, a, t = p["states"], p["f_belt_n"], p["a_veh_mps2"], p["time_s"]
-    eq = plant_model.equilibrium()
-    n = len(t)
-    ach = np.zeros(n)
-    ach[0] = plant_model.chest_accel(eq.x, plant_model.xdot(eq.x, eq.f_belt_n, float(a[0])), float(a[0]))
-    for k in range(1, n):
-        ach[k] = plant_model.chest_accel(xs[k], plant_model.xdot(xs[k], fb[k], float(a[k])), float(a[k]))
-    tr = make_trace(plant_model, t, a, xs, ach, fb, meta=meta)
-    c = ctrl.arrays
-    cols = {"a_chest_est_mps2": "ctrl_a_chest_est_mps2", "a_ref_mps2": "ctrl_a_ref_mps2",
-            "f_cmd_n": "ctrl_f_cmd_n", "state": "ctrl_state", "deflection_est_m": "ctrl_deflection_est_m"}
-    ticks = c["ctrl_tick"]
-    ok = (ticks >= 0) & (ticks < n)  # a real-time controller may have run other ticks
-    for name, key in cols.items():
-        col = np.zeros(n)
-        col[ticks[ok]] = c[key][ok]
-        tr.extra[name] = col
-    return tr
+    """The run's Trace from the two nodes' results: ``sim.frame_loop.build_trace`` on the plant's
+    truth and the controller's records (the in-process loop builds its trace the same way)."""
+    records = {k[len("ctrl_"):]: v for k, v in ctrl.arrays.items() if k.startswith("ctrl_")}
+    return frame_loop.build_trace(plant.arrays, records, plant_model, meta)
 
 
 def execute(run: SilRun, out: Path, *, bus_kind: str, bus_text: str,

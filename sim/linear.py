@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from rt.enums import TICK_S
 from sim.model.derive import NQ
 from sim.model.plant import IDX, NX, DesignModel
 
@@ -51,7 +52,7 @@ class LinearModel:
         return control.ss(self.A, self.B, self.C, self.D, inputs=list(INPUTS), outputs=list(OUTPUTS),
                           name="activebelt_lti")
 
-    def discrete(self, dt_s: float = 1e-4) -> control.StateSpace:
+    def discrete(self, dt_s: float = TICK_S) -> control.StateSpace:
         """Zero-order-hold discretization (python-control ``sample_system``)."""
         return control.sample_system(self.ss, dt_s, method="zoh")
 

@@ -134,6 +134,8 @@ def test_negative_open_loop_force_is_rejected(tmp_path):
 @pytest.mark.parametrize("args, expect", [
     (("simulate", "--pulse", "ncap56", "--restraint", "passive", "--feedback", "true"),
      "--feedback applies to --restraint controlled only"),
+    (("simulate", "--pulse", "ncap56", "--restraint", "passive", "--design", "no-such.json"),
+     "--design applies to --restraint controlled only"),
     (("design", "--pulse", "ncap56", "--payout-bias-m=-1e-3"), "--payout-bias-m must be finite and >= 0"),
     (("design", "--pulse", "ncap56", "--payout-bias-m", "nan"), "--payout-bias-m must be finite and >= 0"),
     (("bound", "--pulse", "ncap56", "--deflection-max-m=-0.01"), "deflection_max_m must be in"),

@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from activebelt.sil_run import run_sil
+from activebelt.sil_run import build_trace, run_sil
 from hil import lockstep as ls
 from hil.controller_node import ControllerNode
 from hil.runner import SilRun, run_in_process
@@ -25,7 +25,6 @@ from rt.enums import TICK_S
 from sim.closed_loop import run_closed_loop
 from sim.design.design_file import design_for, write_design
 from sim.errors import InputError
-from sim.frame_loop import build_trace
 from sim.pulses import parse_pulse
 from sim.trace import read_trace_csv
 
@@ -66,16 +65,12 @@ def _rmse(a, b) -> float:
     return float(np.sqrt(np.mean(e * e)))
 
 
-def _records(ctrl_result) -> dict:
-    return {k[len("ctrl_"):]: v for k, v in ctrl_result.arrays.items() if k.startswith("ctrl_")}
-
-
 @pytest.mark.parametrize("spec", ["ncap56", "odb64"])
 def test_lockstep_reproduces_the_in_process_closed_loop(spec, designs, plant):
     des, _ = designs[spec]
     run = SilRun(spec, des, seed=1)
     p_res, c_res = run_in_process(run, plant=plant)
-    sil = build_trace(p_res.arrays, _records(c_res), plant, {})
+    sil = build_trace(p_res, c_res, plant, {})
     ref = run_closed_loop(run.pulse(), des, plant=plant, seed=1)
     rmse = _rmse(sil.a_chest_mps2, ref.a_chest_mps2)
     print(f"{spec}: lock-step SIL vs in-process a_chest RMSE {rmse:.3g} m/s^2 (max "

@@ -48,6 +48,8 @@ def run(args) -> int:
     controlled = isinstance(restraint, Controlled)
     if args.feedback != "estimate" and not controlled:
         raise InputError("--feedback applies to --restraint controlled only")
+    if args.design is not None and not controlled:
+        raise InputError("--design applies to --restraint controlled only")
     varied = varied_plant(args.plant_param)
     folder = RunFolder(args.out)  # checks the path only: a failed run leaves nothing
     plant = DesignModel()

@@ -39,6 +39,7 @@ from sim.design.json_file import read_design_file
 from sim.design.observer import NoiseModel, kalman_gains, observer_model
 from sim.errors import InputError
 from sim.linear import linearize
+from sim.metrics import G0
 from sim.model.plant import DesignModel
 from sim.profile import profile_from_pulse
 from sim.sensors import ACCEL_LSB_MPS2, ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS
@@ -88,7 +89,7 @@ class DesignSettings:
     s0_m: float = 0.2
     s1_m: float = 1e-3
     te_s: float | None = None
-    crash_detect_accel_mps2: float = -2.0 * 9.80665
+    crash_detect_accel_mps2: float = -2.0 * G0
     crash_detect_ticks: int = 2
     encoder_period_ticks: int = ENCODER_PERIOD_TICKS
     accel_period_ticks: int = ACCEL_PERIOD_TICKS

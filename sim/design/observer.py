@@ -81,6 +81,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from rt.config import MODEL_FIELDS
+from rt.enums import TICK_S
 from sim.errors import InputError
 from sim.linear import LinearModel
 
@@ -196,7 +197,7 @@ class KalmanDesign:
     rho: float
 
 
-def observer_model(lti: LinearModel, *, ts_s: float = 1e-4, bandwidth_hz: float = 100.0,
+def observer_model(lti: LinearModel, *, ts_s: float = TICK_S, bandwidth_hz: float = 100.0,
                    a_chest_eq_mps2: float = 0.0, bias: bool = False) -> ObserverModel:
     """Augmented discrete model of plant and actuator lag (module docstring).
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from rt.files import read_toml
 from sim.errors import InputError
 
 # unit suffixes of the flattened names (see PlantParams.replace)
@@ -116,18 +117,14 @@ def load_params(path: str | Path | None = None) -> PlantParams:
         Unreadable file, wrong format, or a parameter without value, unit and source.
     """
     if path is None:
-        text = resources.files("sim.params").joinpath(DEFAULT_PARAMS).read_text()
         where = f"sim/params/{DEFAULT_PARAMS}"
+        try:
+            raw = tomllib.loads(resources.files("sim.params").joinpath(DEFAULT_PARAMS).read_text())
+        except tomllib.TOMLDecodeError as exc:  # the packaged file: a defect, said in one line
+            raise InputError(f"{where}: not valid TOML ({exc})") from None
     else:
         where = str(path)
-        try:
-            text = Path(path).read_text()
-        except OSError as exc:
-            raise InputError(f"cannot read plant parameters {where}: {exc.strerror}") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{where}: not valid TOML ({exc})") from None
+        raw = read_toml(path, "plant parameters")
     if raw.get("format") != "activebelt-plant" or raw.get("version") != 1:
         raise InputError(f"{where}: not an activebelt-plant version 1 file")
     flat: list[tuple[str, float]] = []
