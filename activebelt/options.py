@@ -14,3 +14,25 @@ def seed(text: str) -> int:
     if v < 0:
         raise argparse.ArgumentTypeError(f"{v} is negative")
     return v
+
+
+ACTUATOR_HELP = ("controlled belt's actuator: ideal | semi-active | electric[:key=value,...] (keys such as "
+                 "f_max_kn, p_max_kw, v_max_mps, pyro_stroke_mm; sim/params/actuators.toml; "
+                 "default electric, or the kind a --design file records)")
+
+
+def add_actuator(p) -> None:
+    """The ``--actuator KIND[:key=value,...]`` option (parsed by the command: its errors are one
+    line through ``sim.actuator_kinds.parse_actuator``)."""
+    p.add_argument("--actuator", default=None, metavar="KIND[:key=value,...]", help=ACTUATOR_HELP)
+
+
+def resolve_actuator(text: str | None, design_path: str | None):
+    """The ``ActuatorSpec`` a controlled run uses: ``--actuator`` if given (a ``--design`` file must
+    then record the same), else the kind the design file records, else the default (electric).
+    Returns None when the design file decides (read later, with its checks)."""
+    from sim.actuator_kinds import DEFAULT_CONTROLLED, default_spec, parse_actuator
+
+    if text is not None:
+        return parse_actuator(text)
+    return None if design_path is not None else default_spec(DEFAULT_CONTROLLED)

@@ -24,7 +24,7 @@ from rt.codec import (
     FrameCodec,
 )
 from rt.enums import STATE_NAMES, fault_names
-from sim.metrics import injury_summary
+from sim.metrics import actuator_summary, injury_summary
 from sim.plot import plot_run
 from sim.run_folder import RunFolder
 
@@ -32,8 +32,9 @@ if TYPE_CHECKING:
     from hil.node_glue import NodeResult
     from hil.runner import SilRun
 
-BRIEF_KEYS = ("peak_chest_accel_g", "chest_a3ms_g", "chest_deflection_max_mm", "chest_excursion_max_m",
-              "belt_force_max_n")
+BRIEF_KEYS = ("actuator", "peak_chest_accel_g", "chest_a3ms_g", "chest_deflection_max_mm",
+              "chest_excursion_max_m", "belt_force_max_n", "webbing_retraction_max_mm",
+              "actuator_power_max_w")
 
 
 def write_run(folder: RunFolder | str | os.PathLike, trace, summary: dict, plant=None,
@@ -73,11 +74,30 @@ def run_summary(trace, pulse) -> dict:
         trace.x_belt_m,
         trace.f_belt_n,
     )
+    if trace.states is not None:
+        from sim.simulate import webbing_speed_mps
+
+        v_mps = webbing_speed_mps(trace.states)
+    else:  # a trace without states (read back from a file): the speed from the pay-out
+        v_mps = np.gradient(trace.x_belt_m, trace.time_s)
+    s.update(actuator_summary(trace.time_s, trace.x_belt_m, trace.f_belt_n, v_mps))
     s.update({k: v for k, v in trace.meta.items() if isinstance(v, str | int | float | bool)})
+    s.setdefault("actuator", _actuator_of(trace.meta))
     s["pulse_description"] = pulse.description
     s["pulse_delta_v_mps"] = pulse.delta_v_mps
     s["pulse_te_s"] = pulse.te_s
     return s
+
+
+def _actuator_of(meta: dict) -> str:
+    """The actuator a run without an ``actuator`` entry had: a passive belt's own retractor, the
+    ideal force source of an open-loop force history; a controlled run names it in its meta."""
+    restraint = str(meta.get("restraint", ""))
+    if restraint.startswith("passive"):
+        return "passive"
+    if restraint.startswith("open-loop"):
+        return "ideal"
+    return "unknown"
 
 
 def brief(summary: dict, keys=BRIEF_KEYS) -> str:

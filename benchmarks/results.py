@@ -12,9 +12,11 @@ Usage::
     python benchmarks/results.py --quick         # one pulse, few cases, writes out/results-quick/RESULTS.md
     python benchmarks/results.py --with-bound    # adds `activebelt bound` per built-in pulse (~5 min each)
     python benchmarks/results.py --with-bench    # adds benchmarks/bench_*.py (run alone, at the end)
+    python benchmarks/results.py --rewrite       # the document again from the last run's files
 
-Exit status: 0 all commands ran; 1 some failed (the document is still written, with the failures
-listed and their cells ``n/a``); 2 bad input; 130 interrupted.
+Exit status: 0 all commands ran and the document is written; 1 some failed: the document is left
+as it was and a partial one (failures listed, their cells ``n/a``) goes into the work folder; 2 bad
+input; 130 interrupted.
 """
 
 from __future__ import annotations
@@ -418,7 +420,7 @@ def _tracking_rms(design, trace):
 # ------------------------------------------------------------------------------------ the document
 
 
-def machine_facts() -> list[str]:
+def machine_facts(rev_start: str, rev_end: str) -> list[str]:
     import numpy
     import scipy
 
@@ -439,7 +441,9 @@ def machine_facts() -> list[str]:
             f"{platform.system()} {platform.release()} {platform.machine()}",
             f"- Python {platform.python_version()}, numpy {numpy.__version__}, scipy {scipy.__version__}, "
             f"python-control {ctl}",
-            f"- source: git revision {git_revision()}"]
+            f"- source: git revision {rev_start} as the run started"
+            + ("" if rev_end == rev_start else
+               f" (the checkout changed during the run; at its end: {rev_end})")]
 
 
 def git_revision() -> str:
@@ -749,9 +753,9 @@ def sec_sil(r: Results) -> list[str]:
              "(the same design, in one process, no CAN quantization).", ""]
             + _table(["figure", "value"],
                      [["rows compared", f"{n} (SIL {len(a['time_s'])}, in-process {len(b['time_s'])})"],
-                      ["a_chest RMSE / max difference", f"{np.sqrt(np.mean(da * da)):.4f} / "
-                                                         f"{np.max(np.abs(da)):.4f} m/s^2"],
-                      ["belt force max difference", f"{np.max(np.abs(df)):.2f} N"],
+                      ["a_chest RMSE / max difference", f"{np.sqrt(np.mean(da * da)):.3g} / "
+                                                         f"{np.max(np.abs(da)):.3g} m/s^2"],
+                      ["belt force max difference", f"{np.max(np.abs(df)):.3g} N"],
                       ["a3ms SIL / in-process",
                        f"{s['chest_a3ms_g']:.2f} / "
                        f"{_g(_get(r.summary('ctrl/ncap56'), 'chest_a3ms_g'), '{:.2f}')} g"],
@@ -849,7 +853,9 @@ def plot_pulse(r: Results, spec: str, path: Path) -> bool:
     return True
 
 
-def write_document(opts, jobs: list[Job], work: Path, doc: Path, wall_s: float) -> None:
+def write_document(opts, jobs: list[Job], work: Path, doc: Path, run: dict) -> None:
+    """The document from the run's files; ``run`` is what :func:`save_run` keeps (revisions, wall time)."""
+    wall_s = run["wall_s"]
     r = Results(work, jobs)
     pulses = ("ncap56",) if opts.quick else BUILTIN + UNTUNED
     builtin = ("ncap56",) if opts.quick else BUILTIN
@@ -864,7 +870,7 @@ def write_document(opts, jobs: list[Job], work: Path, doc: Path, wall_s: float) 
              + ("**Quick mode: one pulse and few cases, for development.** " if opts.quick else "")
              + f"{n_ok} of {len(jobs)} commands succeeded, {opts.jobs} at a time, in {wall_s / 60:.1f} min.",
              ""]
-    lines += machine_facts() + [""]
+    lines += machine_facts(run["rev_start"], run["rev_end"]) + [""]
     lines += ["Criteria (tests/test_closed_loop.py): peak chest acceleration (CFC 180) <= 1.15 a_opt; a3ms "
               "at least 15 % below the best passive belt (load limiter 2-10 kN in 0.5 kN steps, no "
               "pretensioner, the lowest a3ms keeping the excursion <= 0.2 m); chest excursion <= 0.2 m; belt "
@@ -956,6 +962,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also `activebelt bound` per built-in pulse (~5 min each)")
     ap.add_argument("--with-bench", action="store_true", help="also benchmarks/bench_*.py, each run alone")
     ap.add_argument("--jobs", type=_jobs_arg, default=2, help="commands at a time (default 2)")
+    ap.add_argument("--rewrite", action="store_true",
+                    help="write the document again from the last finished run's files in --work (runs "
+                         "nothing; that run's options apply)")
     ap.add_argument("--doc", default=None,
                     help="document to write (default docs/RESULTS.md; --quick: "
                          "out/results-quick/RESULTS.md); plots go to results/ beside it")
@@ -983,6 +992,38 @@ def prepare_work(work: Path) -> None:
         raise UsageError(f"cannot create --work {work}: {exc.strerror or exc}") from None
 
 
+_RUN_FILE = "run.json"
+_OPTIONS = ("quick", "with_bound", "with_bench", "jobs")
+
+
+def save_run(opts, jobs: list[Job], work: Path, rev_start: str, wall_s: float) -> dict:
+    """Keep what the document needs besides the commands' files (for ``--rewrite``)."""
+    run = {"rev_start": rev_start, "rev_end": git_revision(), "wall_s": wall_s,
+           "options": {k: getattr(opts, k) for k in _OPTIONS},
+           "jobs": [{"name": j.name, "rc": j.rc, "wall_s": j.wall_s, "note": j.note, "load_1min": j.load_1min}
+                    for j in jobs]}
+    (work / _RUN_FILE).write_text(json.dumps(run, indent=1) + "\n")
+    return run
+
+
+def load_run(work: Path):
+    """The options, jobs (with their outcome) and run facts of the last finished run in ``work``."""
+    try:
+        run = json.loads((work / _RUN_FILE).read_text())
+        saved = {j["name"]: j for j in run["jobs"]}
+        opts = argparse.Namespace(**run["options"])
+    except (OSError, ValueError, KeyError, TypeError):
+        raise UsageError(f"--rewrite: no finished run in {work} (run without --rewrite first)") from None
+    jobs = plan(opts, work)
+    if {j.name for j in jobs} != set(saved):
+        raise UsageError(f"--rewrite: the run in {work} was planned by another version of this script; "
+                         f"run it again")
+    for j in jobs:
+        s = saved[j.name]
+        j.rc, j.wall_s, j.note, j.load_1min = s["rc"], s["wall_s"], s["note"], s["load_1min"]
+    return opts, jobs, run
+
+
 def _terminated(signum, frame):
     raise KeyboardInterrupt  # SIGTERM: the same orderly stop as Ctrl-C (children ended in run_jobs)
 
@@ -1003,21 +1044,31 @@ def main(argv: list[str] | None = None) -> int:
                                                       else "docs/RESULTS.md")
         if doc.suffix.lower() != ".md":
             raise UsageError(f"--doc {doc}: expected a .md file")
-        prepare_work(work.resolve())
-        jobs = plan(opts, work.resolve())
-        t0 = time.monotonic()
-        run_jobs(jobs, opts.jobs, work.resolve())
-        write_document(opts, jobs, work.resolve(), doc, time.monotonic() - t0)
+        work = work.resolve()
+        if opts.rewrite:
+            opts, jobs, run = load_run(work)
+        else:
+            prepare_work(work)
+            jobs = plan(opts, work)
+            t0, rev = time.monotonic(), git_revision()
+            run_jobs(jobs, opts.jobs, work)
+            run = save_run(opts, jobs, work, rev, time.monotonic() - t0)
+        failed = [j for j in jobs if not j.ok]
+        # the committed document only ever comes from a complete run: a partial one stays in --work
+        target = doc if not failed else work / "RESULTS.md"
+        write_document(opts, jobs, work, target, run)
     except UsageError as exc:
         print(f"results: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("results: interrupted", file=sys.stderr)
         return 130
-    failed = [j for j in jobs if not j.ok]
-    print(f"results: wrote {doc}" + (f"; {len(failed)} of {len(jobs)} commands failed (listed there)"
-                                    if failed else ""))
-    return 1 if failed else 0
+    if failed:
+        print(f"results: {len(failed)} of {len(jobs)} commands failed; {doc} left as it was, the partial "
+              f"document (failures listed) is {target}", file=sys.stderr)
+        return 1
+    print(f"results: wrote {doc}")
+    return 0
 
 
 if __name__ == "__main__":

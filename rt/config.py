@@ -3,17 +3,18 @@
 The control-design work (``sim/design``) writes ``design.json``; the core reads it once, at configure
 time, through :func:`load_design`, which checks everything so that the real-time step never has to.
 
-Schema, version 2 (SI units; matrices are lists of rows; every number finite)::
+Schema, version 3 (SI units; matrices are lists of rows; every number finite)::
 
     format: "activebelt-design"
-    version: 2           # 2 added controller.kp_n_per_mps2
+    version: 3           # 2 added controller.kp_n_per_mps2; 3 the actuator's kind and envelope, thorax
     hash: str            # lowercase hex sha256, see design_hash()
     generator: str       # who made the file (free text)
     ts_s: 1e-4           # the tick; the model is discretized (ZOH) at this period
     sizes: {nx: int>=1, nu: 2, ny: 1, nz: 2}
     model:               # discrete, deviations from the pre-crash equilibrium
       A: nx x nx, B: nx x nu, C: ny x nx, D: ny x nu, Cz: nz x nx, Dz: nz x nu
-      u_eq: [f_eq_n, 0.0]        # u = [f_belt_n, a_veh_mps2]; f_eq_n in [f_min_n, f_max_n]
+      u_eq: [f_eq_n, 0.0]        # u = [f_belt_n, a_veh_mps2]; f_eq_n in [0, f_max_n] (the belt force
+                                 # at equilibrium: below a brake's floor, the rewind spring holds it)
       y_eq: [x_belt_eq_m]        # y = [x_belt_m]
       z_eq: [a_chest_eq_mps2, chest_deflection_eq_m]   # z = [a_chest_mps2, chest_deflection_m]
     observer:
@@ -24,7 +25,7 @@ Schema, version 2 (SI units; matrices are lists of rows; every number finite)::
     controller:
       k_n_per_mps: >0            # F = F_ff + K * integral(e) dt + Kp * e,  e = a_chest - a_ref
       kp_n_per_mps2: >=0         # Kp (0: the paper's pure integral controller)
-      f_min_n: >=0, f_max_n: >f_min_n
+      f_min_n: >=0, f_max_n: >f_min_n          # within the actuator's range
       f_rate_max_n_per_s: >0
       f_pretension_n: in [f_min_n, f_max_n]    # STANDBY command
       f_fallback_n: in [f_min_n, f_max_n]      # SAFE command (load-limiter level)
@@ -41,7 +42,13 @@ Schema, version 2 (SI units; matrices are lists of rows; every number finite)::
       encoder_period_ticks: int>=1 (<= encoder_timeout_ticks)
       accel_period_ticks: int>=1 (<= accel_timeout_ticks)
       encoder_resolution_m: >0, accel_noise_mps2: >=0
-    actuator: {bandwidth_hz: >0, delay_ticks: int in 0..1000}   # the core adds 1 tick (see rt.core)
+    actuator:            # the device's kind and envelope (sim/actuator_kinds.py, sim/params/actuators.toml)
+      kind: "ideal" | "semi-active" | "electric"
+      bandwidth_hz: >0, delay_ticks: int in 0..1000            # the core adds 1 tick (see rt.core)
+      f_min_n: >=0, f_max_n: >f_min_n, f_rate_max_n_per_s: >0  # the device's force range and rate
+      pyro_stroke_m, pyro_time_s, pyro_stall_n: >0     # semi-active and electric only: pretensioner
+      p_max_w, v_max_mps: >0                           # electric only: reel-in power and speed limits
+    thorax: {deflection_limit_m: >0, k_deflection_n_per_m: >=0}   # chest-deflection limit and gain
     meta: {...}          # optional object, free-form inside, covered by the hash, ignored by the core
 
 ``load_design`` takes the dict, a path (str or Path) to the JSON file, or the generated table
@@ -65,7 +72,12 @@ from rt.errors import InputError
 from rt.files import MAX_JSON_BYTES, read_json
 
 FORMAT = "activebelt-design"
-VERSION = 2
+VERSION = 3
+#: the actuator kinds (sim/actuator_kinds.py holds their envelopes) and the extra keys each one has
+ACTUATOR_KINDS = ("ideal", "semi-active", "electric")
+_PYRO_KEYS = ("pyro_stroke_m", "pyro_time_s", "pyro_stall_n")
+_MOTOR_KEYS = ("p_max_w", "v_max_mps")
+_ACTUATOR_EXTRA = {"ideal": (), "semi-active": _PYRO_KEYS, "electric": _PYRO_KEYS + _MOTOR_KEYS}
 TS_S = TICK_S
 #: longest reference (s); bounds the a_ref table the controller allocates at configure time
 TE_MAX_S = 10.0
@@ -171,10 +183,36 @@ class Sensors:
 
 @dataclass(frozen=True)
 class Actuator:
-    """Actuator bandwidth (Hz, informative) and pure delay (ticks, used by the observer)."""
+    """The belt actuator: kind, lag (Hz), pure delay (ticks, used by the observer) and envelope.
 
+    ``p_max_w`` / ``v_max_mps`` are ``inf`` where the kind has no such limit (ideal; the brake
+    cannot reel in at all, see ``kind``); ``pyro_stroke_m`` is 0 without a pretensioner.
+    """
+
+    kind: str
     bandwidth_hz: float
     delay_ticks: int
+    f_min_n: float
+    f_max_n: float
+    f_rate_max_n_per_s: float
+    p_max_w: float = math.inf
+    v_max_mps: float = math.inf
+    pyro_stroke_m: float = 0.0
+    pyro_time_s: float = 0.0
+    pyro_stall_n: float = 0.0
+
+    @property
+    def has_pyro(self) -> bool:
+        """The device has a pyrotechnic pretensioner the firmware fires on crash detection."""
+        return self.pyro_stroke_m > 0.0
+
+
+@dataclass(frozen=True)
+class Thorax:
+    """Chest-deflection design limit (m) and the controller's deflection gain (N/m, 0: none)."""
+
+    deflection_limit_m: float
+    k_deflection_n_per_m: float
 
 
 @dataclass(frozen=True)
@@ -195,6 +233,7 @@ class Design:
     safety: Safety
     sensors: Sensors
     actuator: Actuator
+    thorax: Thorax
 
 
 # ------------------------------------------------------------------------------------------ hashing
@@ -231,7 +270,7 @@ def design_hash(obj: dict) -> str:
 # --------------------------------------------------------------------------------------- validation
 
 _TOP = {"format", "version", "hash", "generator", "ts_s", "sizes", "model", "observer", "controller",
-        "reference", "safety", "sensors", "actuator"}
+        "reference", "safety", "sensors", "actuator", "thorax"}
 _SECTIONS = {
     "sizes": {"nx", "nu", "ny", "nz"},
     "model": set(MODEL_FIELDS),
@@ -243,8 +282,9 @@ _SECTIONS = {
                "accel_timeout_ticks", "actuator_timeout_ticks", "e2e_error_budget", "e2e_window_ticks",
                "x_belt_range_m", "a_veh_range_mps2"},
     "sensors": {"encoder_period_ticks", "accel_period_ticks", "encoder_resolution_m", "accel_noise_mps2"},
-    "actuator": {"bandwidth_hz", "delay_ticks"},
+    "thorax": {"deflection_limit_m", "k_deflection_n_per_m"},
 }
+_ACTUATOR_KEYS = {"kind", "bandwidth_hz", "delay_ticks", "f_min_n", "f_max_n", "f_rate_max_n_per_s"}
 
 
 def _name(where: str, key: str = "") -> str:
@@ -414,20 +454,49 @@ def load_design(obj) -> Design:
     _check_observer(model, obs, sensors.encoder_period_ticks)
 
     ctrl = _controller(d["controller"])
-    if not ctrl.f_min_n <= model.u_eq[0] <= ctrl.f_max_n:
-        raise DesignError(f"design.model.u_eq[0] = {model.u_eq[0]} N is outside [f_min_n, f_max_n]")
+    if not 0.0 <= model.u_eq[0] <= ctrl.f_max_n:
+        raise DesignError(f"design.model.u_eq[0] = {model.u_eq[0]} N is outside [0, f_max_n]")
     ref = _reference(d["reference"])
     safety = _safety(d["safety"], sensors)
-    a = d["actuator"]
-    act = Actuator(bandwidth_hz=_num(a, "bandwidth_hz", "actuator"),
-                   delay_ticks=_int(a, "delay_ticks", "actuator", 0))
-    if act.bandwidth_hz <= 0:
-        raise DesignError("design.actuator.bandwidth_hz must be > 0")
-    if act.delay_ticks > 1000:
-        raise DesignError(f"design.actuator.delay_ticks = {act.delay_ticks} is implausible (> 1000)")
+    act = _actuator(d["actuator"])
+    if not (act.f_min_n <= ctrl.f_min_n and ctrl.f_max_n <= act.f_max_n):
+        raise DesignError(f"design.controller force range [{ctrl.f_min_n}, {ctrl.f_max_n}] N is outside the "
+                          f"{act.kind} actuator's [{act.f_min_n}, {act.f_max_n}] N")
+    if ctrl.f_rate_max_n_per_s > act.f_rate_max_n_per_s:
+        raise DesignError(f"design.controller.f_rate_max_n_per_s = {ctrl.f_rate_max_n_per_s} is above the "
+                          f"actuator's {act.f_rate_max_n_per_s}")
+    th = d["thorax"]
+    thorax = Thorax(deflection_limit_m=_num(th, "deflection_limit_m", "thorax"),
+                    k_deflection_n_per_m=_num(th, "k_deflection_n_per_m", "thorax"))
+    if thorax.deflection_limit_m <= 0:
+        raise DesignError(f"design.thorax.deflection_limit_m = {thorax.deflection_limit_m} must be > 0")
+    if thorax.k_deflection_n_per_m < 0:
+        raise DesignError(f"design.thorax.k_deflection_n_per_m = {thorax.k_deflection_n_per_m} must be >= 0")
     return Design(hash=h, generator=d["generator"], ts_s=TS_S, nx=nx, nu=nu, ny=ny, nz=nz, model=model,
                   observer=obs, controller=ctrl, reference=ref, safety=safety, sensors=sensors,
-                  actuator=act)
+                  actuator=act, thorax=thorax)
+
+
+def _actuator(a) -> Actuator:
+    w = "actuator"
+    if not isinstance(a, dict):
+        raise DesignError("design.actuator must be an object")
+    kind = a.get("kind")
+    if kind not in ACTUATOR_KINDS:
+        raise DesignError(f"design.actuator.kind = {kind!r}, expected one of {', '.join(ACTUATOR_KINDS)}")
+    extra = _ACTUATOR_EXTRA[kind]
+    _keys(a, _ACTUATOR_KEYS | set(extra), w)
+    vals = {k: _num(a, k, w) for k in ("bandwidth_hz", "f_min_n", "f_max_n", "f_rate_max_n_per_s") + extra}
+    for k, v in vals.items():
+        if not (v >= 0 if k == "f_min_n" else v > 0):
+            raise DesignError(f"design.actuator.{k} = {v} must be {'>= 0' if k == 'f_min_n' else '> 0'}")
+    if not vals["f_max_n"] > vals["f_min_n"]:
+        raise DesignError(f"design.actuator.f_max_n = {vals['f_max_n']} must be > "
+                          f"f_min_n = {vals['f_min_n']}")
+    act = Actuator(kind=kind, delay_ticks=_int(a, "delay_ticks", w, 0), **vals)
+    if act.delay_ticks > 1000:
+        raise DesignError(f"design.actuator.delay_ticks = {act.delay_ticks} is implausible (> 1000)")
+    return act
 
 
 def _check_observer(model: Model, obs: ObserverGains, period: int) -> None:

@@ -9,11 +9,13 @@ term: it adds phase at the loop's phase crossover, so at the same K the gain mar
 12.7 dB on the shipped design) and the loop follows the reference's onset with less overshoot
 (``sim/design/controller.py`` designs it).
 
-Per tick k (``n = k - k_trigger`` ticks since crash detection, ``e = a_chest_est - a_ref(n)``)::
+Per tick k (``n = k - k_trigger`` ticks since crash detection, ``e = a_chest_est - a_ref(n)``,
+``d`` the observer's chest deflection estimate)::
 
     I_c   = I + ts * e                                  candidate integral (m/s)
     F_u   = F_ff + K * I_c + Kp * e                     unlimited force (N)
-    F     = clip(F_u, f_min, f_max)                     saturation
+    F     = F_u - k_d * max(d - d_lim, 0)               deflection limit (thorax.k_deflection_n_per_m)
+    F     = clip(F, f_min, f_max)                       saturation
     F     = clip(F, F_prev - r ts, F_prev + r ts)       force-rate limit r (N/s)
     I     = I      if the limits cut F_u and e pushes further into them (F < F_u and e > 0,
                    or F > F_u and e < 0)                conditional integration (clamping)
@@ -23,6 +25,13 @@ Anti-windup is conditional integration rather than back-calculation: it needs no
 (the design file has none), is exact in discrete time and leaves the integral exactly where the
 output stops, so the controller leaves saturation one tick after the error changes sign. The rate
 limit counts as a limit too: integrating while the force is slew-limited would wind up just the same.
+
+Deflection limit: the belt loads the chest, so its deflection follows the belt force; the reference
+asks for a deceleration, not for a deflection, so near the thorax limit ``d_lim`` (design
+``thorax.deflection_limit_m``) the force is cut by ``k_d`` N per m of estimated deflection above it.
+The cut is a limit like the others (the integral does not wind up while it holds the force down),
+so the controller goes back to tracking the reference where the deflection falls below the limit.
+``k_d = 0`` (or a design without a ``thorax`` section) is the plain PI law.
 
 ``F_ff`` is ``f_pretension_n`` with ``feedforward: "pretension"`` and 0 with ``"none"`` (the paper's
 pure integral; the command then slews from the standby force towards ``K * I`` at the rate limit).
@@ -60,6 +69,9 @@ class Controller:
         self._f_min, self._f_max = c.f_min_n, c.f_max_n
         self._df = c.f_rate_max_n_per_s * design.ts_s  # N per tick
         self._f_ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
+        th = getattr(design, "thorax", None)  # designs before schema v3 have no thorax section
+        self._kd = float(th.k_deflection_n_per_m) if th is not None else 0.0
+        self._d_lim = float(th.deflection_limit_m) if th is not None else math.inf
         self._df_rel = min(self._df, (c.f_max_n - c.f_min_n) * design.ts_s / RELEASE_S)
         n = int(math.ceil(r.te_s / design.ts_s)) + 1
         # list, not ndarray: indexing a list returns the stored float without creating an object
@@ -84,9 +96,11 @@ class Controller:
         self.a_ref_mps2 = 0.0
         self.limited = False
 
-    def step(self, n: int, a_chest_mps2: float) -> float:
-        """One tick, ``n`` ticks after crash detection. Returns the force command (N), always finite
-        and inside [f_min_n, f_max_n]; a non-finite ``a_chest_mps2`` holds the previous command."""
+    def step(self, n: int, a_chest_mps2: float, deflection_m: float = 0.0) -> float:
+        """One tick, ``n`` ticks after crash detection, with the estimated chest acceleration (m/s^2)
+        and chest deflection (m). Returns the force command (N), always finite and inside
+        [f_min_n, f_max_n]; a non-finite ``a_chest_mps2`` holds the previous command, a non-finite
+        ``deflection_m`` cuts the force as far as the deflection term can (to ``f_min_n`` if k_d > 0)."""
         ar = self._a_ref[n] if 0 <= n < self._n_ref else 0.0
         self.a_ref_mps2 = ar
         e = a_chest_mps2 - ar
@@ -107,6 +121,12 @@ class Controller:
         cand = self.integral_mps + self._ts * e
         f_u = self._f_ff + self._k * cand + self._kp * e
         f = f_u
+        if self._kd > 0.0:
+            over = deflection_m - self._d_lim
+            if over > 0.0:
+                f = f_u - self._kd * over
+            elif not over <= 0.0:  # NaN: no estimate to hold the thorax limit with, so no force
+                f = self._f_min
         if f > self._f_max:
             f = self._f_max
         elif f < self._f_min:

@@ -7,6 +7,7 @@ the last tick into an :class:`RxBatch`, calls :meth:`Core.step` and sends what i
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -29,6 +30,8 @@ from rt.enums import (
     MODE_OFF,
     MODE_SAFE,
     MODE_STANDBY,
+    PYRO_FIRE,
+    PYRO_HOLD,
     SAFE,
     STANDBY,
 )
@@ -53,6 +56,10 @@ ST_TX_ENCODE = 1 << 8       # the codec refused to encode a due frame
 ST_OVERRUN = 1 << 9         # this step took longer than the budget
 ST_TICK_SLIP = 1 << 10      # tick advanced by more than one since the previous step
 MAX_CATCHUP_TICKS = 10      # missed ticks the observer predicts across; more is FAULT_CLOCK (SAFE)
+#: [E] pay-out speed (m/s) below which a brake is taken as holding (its force is then the belt's, read
+#: from the load cell): ten encoder counts (10 um) per encoder period (200 us) is 0.05 m/s
+V_HOLD_MPS = 0.05
+_KIND_IDEAL, _KIND_BRAKE, _KIND_MOTOR = 0, 1, 2
 ST_BAD_TICK = 1 << 11       # tick not after the previous one: CLOCK fault, only SAFE sent
 ST_LIMITED = 1 << 12        # controller output cut by saturation or rate limit
 ST_TRIGGERED = 1 << 13      # entered ACTIVE in this step
@@ -155,7 +162,7 @@ _RX_SIGNALS = {
     "ActuatorStatus": ("f_meas_n", "ActuatorStatus_Fault"),
 }
 _TX_SIGNALS = {
-    "ActuatorCmd": ("f_cmd_n", "ActuatorCmd_Mode"),
+    "ActuatorCmd": ("f_cmd_n", "ActuatorCmd_Mode", "ActuatorCmd_Pyro"),
     "CtrlStatus": ("a_chest_est_mps2", "CtrlStatus_State", "CtrlStatus_Overruns", "CtrlStatus_Faults"),
 }
 
@@ -254,6 +261,22 @@ class Core:
         self._fm_lo, self._fm_hi = 0.0, 1.25 * c.f_max_n
         self._nd = 1 + d.actuator.delay_ticks
         self._f_hist = [0.0] * self._nd  # force held at the actuator input, per step, ring
+        act = d.actuator
+        self._kind = {"ideal": _KIND_IDEAL, "semi-active": _KIND_BRAKE}.get(act.kind, _KIND_MOTOR)
+        # the device model for the observer's input (class docstring): the plant's lag, rate and
+        # range on the command give the demand; the envelope of the kind gives the force
+        self._alpha = math.exp(-2.0 * math.pi * act.bandwidth_hz * d.ts_s)
+        self._df_dev = act.f_rate_max_n_per_s * d.ts_s
+        self._a_min, self._a_max = act.f_min_n, act.f_max_n
+        self._p_max, self._v_max = act.p_max_w, act.v_max_mps
+        self._has_pyro = act.has_pyro
+        self._pyro_ticks = int(round(act.pyro_time_s / d.ts_s)) if act.has_pyro else 0
+        self._stall = act.pyro_stall_n
+        self._f_rw = float(d.model.u_eq[0])  # the rewind spring's pull: the equilibrium force
+        self._ts = d.ts_s
+        self._enc_p = d.sensors.encoder_period_ticks
+        self._yh = np.zeros(1)  # the observer's pay-out estimate (one-element product buffer)
+        self._c_row = np.ascontiguousarray(d.model.C[:1])
         self._flatten()
         self._configured = True
         self._go_init()
@@ -304,6 +327,13 @@ class Core:
         self._f_in = 0.0
         self._fb_override = False
         self._a_fb = 0.0
+        self._pyro = PYRO_HOLD
+        self._pyro_tick = -(1 << 62)
+        self._f_lag = 0.0
+        self._f_dev = 0.0
+        self._y_prev = 0.0
+        self._t_prev = 0
+        self._v_est = 0.0
         self.rx_e2e_errors = 0
         self.rx_repeated = 0
         self.rx_ignored = 0
@@ -325,6 +355,15 @@ class Core:
         self._f_held = self._f_pre
         self.f_cmd_n = self._f_pre
         self.mode = MODE_STANDBY
+        self._pyro = PYRO_HOLD
+        self._pyro_tick = -(1 << 62)
+        self._f_lag = self._f_pre
+        self._f_dev = self._f_rw if self._kind == _KIND_BRAKE else self._f_pre
+        self._y_prev = 0.0
+        self._t_prev = tick
+        self._v_est = 0.0
+        if self._kind != _KIND_IDEAL:
+            self._obs.reset(self._f_dev)  # the force the device holds, not the brake's floor
         self._a_veh = 0.0
         self._act_fault = False
         self._prev_faults = 0
@@ -375,8 +414,9 @@ class Core:
             elif sm.state != INIT:
                 # predict across the ticks that were not stepped, so the estimate stays on time
                 f_in = self._f_hist[self._hist_i]
-                for _ in range(missed):
-                    if not self._obs.step(False, 0.0, f_in, self._a_veh):
+                for i in range(missed):
+                    u = f_in if self._kind == _KIND_IDEAL else self._device_input(f_in, last + 1 + i)
+                    if not self._obs.step(False, 0.0, u, self._a_veh):
                         events |= FAULT_ESTIMATE
         self._last_tick = tick
 
@@ -449,9 +489,13 @@ class Core:
         if state != INIT:
             hi = self._hist_i
             f_in = self._f_hist[hi]
+            if self._kind != _KIND_IDEAL:
+                f_in = self._device_input(f_in, tick)
             self._f_in = f_in
             if not self._obs.step(fresh, y, f_in, self._a_veh):
                 events |= FAULT_ESTIMATE
+            elif fresh and self._kind != _KIND_IDEAL:
+                self._pay_out_speed(tick)
 
         # ---- modes ----------------------------------------------------------------------------
         prev_state = state
@@ -461,6 +505,8 @@ class Core:
             if prev_state != ACTIVE:
                 ctrl.reset(self.f_cmd_n)
                 status |= ST_TRIGGERED
+                if self._has_pyro:
+                    self._pyro = PYRO_FIRE  # crash detected: fire the pretensioner (kept set)
             f = ctrl.step(tick - sm.trigger_tick, self._a_fb if self._fb_override else self._obs.a_chest_mps2)
             if ctrl.limited:
                 status |= ST_LIMITED
@@ -485,8 +531,11 @@ class Core:
             p = self._p_cmd
             v[p[0]] = f
             v[p[1]] = mode
+            v[p[2]] = self._pyro
             if self._put(tx, self._tx_cmd, v):
                 self._f_held = f if mode != MODE_OFF else 0.0
+                if self._pyro == PYRO_FIRE and self._pyro_tick < 0:
+                    self._pyro_tick = tick  # the device fires it 1 + delay_ticks ticks from now
             else:
                 status |= self._tx_fail
         if tick % self._cyc_status == 0:
@@ -515,6 +564,57 @@ class Core:
         if self.timer.record(time.perf_counter_ns() - t_start):
             status |= ST_OVERRUN
         return status
+
+    def _device_input(self, c: float, tick: int) -> float:
+        """The observer's force input for a device with an envelope: the command that the design
+        model's lag (``F_k = alpha F_k-1 + (1 - alpha) c_k``) maps onto the force the device gives
+        at ``tick``, so the model's force state follows the device, not the command.
+
+        The demand is the plant's lag, rate limit and range on the held command ``c``; the force is
+        the kind's: the brake gives its level while paying out, only the rewind spring (the
+        equilibrium force) while webbing goes in, and the belt's own force (the last load-cell
+        reading, within those two) while holding; the motor ``min(demand, envelope(v))``; in the
+        pretensioner's stroke at least its stall force. ``v`` is the pay-out speed from the
+        observer's pay-out estimate (:meth:`_pay_out_speed`). Scalar work only."""
+        a = self._alpha
+        fl = self._f_lag
+        d = a * fl + (1.0 - a) * c
+        d = min(max(d, fl - self._df_dev), fl + self._df_dev)
+        d = min(max(d, self._a_min), self._a_max)
+        if not d == d:  # NaN (c is the core's own guarded command; kept for the contract)
+            d = fl
+        self._f_lag = d
+        v = self._v_est
+        if self._kind == _KIND_BRAKE:
+            if v > V_HOLD_MPS:
+                f = d
+            elif v < -V_HOLD_MPS:
+                f = self._f_rw
+            else:
+                f = min(max(self._f_meas, self._f_rw), max(d, self._f_rw))
+        elif v >= 0.0:
+            f = d
+        elif -v >= self._v_max:
+            f = 0.0
+        else:
+            f = min(d, self._p_max / -v)
+        k = tick - self._pyro_tick - self._nd
+        if 0 <= k < self._pyro_ticks:
+            f = max(f, self._stall)
+        fp = self._f_dev
+        self._f_dev = f
+        return (f - a * fp) / (1.0 - a)
+
+    def _pay_out_speed(self, tick: int) -> None:
+        """Pay-out speed (m/s) from the observer's pay-out estimate ``C x`` between two encoder
+        corrections (the estimate follows the encoder at those ticks)."""
+        np.dot(self._c_row, self._obs.x, out=self._yh)
+        yh = self._yh.item(0)
+        dt = (tick - self._t_prev) * self._ts
+        if 0 < tick - self._t_prev <= 4 * self._enc_p:
+            self._v_est = (yh - self._y_prev) / dt
+        self._y_prev = yh
+        self._t_prev = tick
 
     def _put(self, tx: TxBatch, frame: tuple, values: np.ndarray) -> bool:
         """Encode ``frame`` (a ``self._tx`` entry) into tx; on failure the reason is in ``_tx_fail``."""
@@ -551,6 +651,7 @@ class Core:
         v, p = self._v_cmd, self._p_cmd
         v[p[0]] = f
         v[p[1]] = mode
+        v[p[2]] = self._pyro
         if not self._put(tx, self._tx_cmd, v):
             status |= self._tx_fail
         if self.timer.record(time.perf_counter_ns() - t_start):

@@ -9,6 +9,7 @@ Names (all dimensionless integers)::
 
     INIT, STANDBY, ACTIVE, SAFE           CtrlStatus_State; STATE_NAMES[value]
     MODE_OFF .. MODE_SAFE                 ActuatorCmd_Mode (== ActuatorStatus_Mode); MODE_NAMES[value]
+    PYRO_HOLD, PYRO_FIRE                  ActuatorCmd_Pyro (fire the pretensioner; latched by the device)
     FAULT_ACCEL_E2E .. FAULT_COMMAND      CtrlStatus_Faults bit masks; FAULT_NAMES[bit], fault_names(bits)
     ACT_FAULT_OVERCURRENT .. _CMD_INVALID ActuatorStatus_Fault bit masks; ACT_FAULT_NAMES[bit]
     SENSOR_OK, SENSOR_FAULT               BeltEncoder_Status (== CrashSensor_Status)
@@ -79,6 +80,11 @@ MODE_OFF = _get(_MODE, "OFF", "ActuatorCmd_Mode")
 MODE_STANDBY = _get(_MODE, "STANDBY", "ActuatorCmd_Mode")
 MODE_ACTIVE = _get(_MODE, "ACTIVE", "ActuatorCmd_Mode")
 MODE_SAFE = _get(_MODE, "SAFE", "ActuatorCmd_Mode")
+
+# --- pretensioner command (ActuatorCmd_Pyro) ---
+_PYRO = _table("ActuatorCmd", "ActuatorCmd_Pyro")
+PYRO_HOLD = _get(_PYRO, "HOLD", "ActuatorCmd_Pyro")
+PYRO_FIRE = _get(_PYRO, "FIRE", "ActuatorCmd_Pyro")
 
 # --- controller fault bits (CtrlStatus_Faults) ---
 _FAULT = _table("CtrlStatus", "CtrlStatus_Faults")

@@ -19,19 +19,16 @@ import numpy as np
 
 from rt.config import load_design
 from rt.observer import Observer
+from sim.baselines import PASSIVE_LEVELS_N, best_passive_belt  # noqa: F401 (re-export: moved to baselines)
 from sim.errors import InputError
 from sim.frame_loop import FirmwareSide, build_trace, run_frame_loop
-from sim.metrics import G0, injury_summary
+from sim.metrics import G0
 from sim.model.plant import DesignModel
 from sim.plant_side import PlantSide
 from sim.pulses import Pulse
-from sim.restraint import Passive
 from sim.sensors import Accelerometer, Encoder
-from sim.simulate import simulate
 from sim.trace import Trace
 
-#: load-limiter levels searched for the best passive belt: 2-10 kN in 0.5 kN steps
-PASSIVE_LEVELS_N = tuple(2000.0 + 500.0 * i for i in range(17))
 _FAULT_KEYS = {"encoder_lost_from_s"}
 FEEDBACKS = ("estimate", "true")
 
@@ -185,24 +182,3 @@ def estimation_error(true_mps2: np.ndarray, est_mps2: np.ndarray, t_s: np.ndarra
     sel = t_s <= te_s + 1e-9
     e = np.asarray(est_mps2)[sel] - np.asarray(true_mps2)[sel]
     return float(np.max(np.abs(e))), float(np.sqrt(np.mean(e * e)))
-
-
-def best_passive_belt(pulse: Pulse, plant: DesignModel | None = None, *, s0_m: float = 0.2,
-                      levels_n: tuple[float, ...] = PASSIVE_LEVELS_N):
-    """The passive belt to beat: the load-limiter level (no pretensioner) with the lowest chest a3ms
-    among those keeping the chest excursion <= ``s0_m``; the stiffest level if none does.
-
-    Returns
-    -------
-    (float, Trace, dict)
-        Level (N), its run and its ``sim.metrics.injury_summary``.
-    """
-    plant = plant if plant is not None else DesignModel()
-    runs = []
-    for ll in levels_n:
-        tr = simulate(pulse, Passive(load_limit_n=float(ll)), plant=plant)
-        s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                           tr.x_belt_m, tr.f_belt_n)
-        runs.append((float(ll), tr, s))
-    ok = [r for r in runs if r[2]["chest_excursion_max_m"] <= s0_m]
-    return min(ok, key=lambda r: r[2]["chest_a3ms_g"]) if ok else runs[-1]

@@ -19,14 +19,16 @@ Method (single shooting, derivative-free):
   (then held), clipped to ``[f_min_n, f_max_n]``; the actuator's force-rate limit between knots,
   the standby force at ``t_start_s`` included, is a quadratic penalty (its lag is left out: the
   knots ARE its output);
-* objective: a smooth maximum of ``|a_chest|`` (CFC 180, in g): the ``p``-norm of the samples with
-  ``p = 24``, never below the peak and above it by the number of samples near the peak to the power
-  ``1/p`` (so a brief peak costs less than a long one, as in a3ms); plus a
+* objective ``a3ms``: a smooth maximum of ``|a_chest|`` (CFC 180, in g): the ``p``-norm of the samples
+  with ``p = 24``, never below the peak and above it by the number of samples near the peak to the
+  power ``1/p`` (so a brief peak costs less than a long one, as in a3ms); objective ``cti``: that
+  smooth maximum over 85 g plus the peak chest deflection (CFC 180) over 102 mm, the Combined
+  Thoracic Index's form (``sim.metrics.cti``), with the penalties below divided by 85 g; plus a
   quadratic penalty on the chest excursion above ``s0_m - margin_m`` and, if a limit is given, on
   the chest deflection above ``deflection_max_m`` (left free, the search trades deflection for
   deceleration);
 * Powell's method with bounds (scipy) from each warm start in turn (default: the best passive
-  belt's force history, ``sim.closed_loop.best_passive_belt``; the CLI adds the controller's), with
+  belt's force history, ``sim.baselines.best_passive_belt``; the CLI adds the controller's), with
   a fixed evaluation budget per start, so a run is deterministic; the best end point wins. Starting
   from a controller's own force history makes the result never worse than that history resampled
   onto the knots;
@@ -47,7 +49,7 @@ from scipy import optimize
 
 from sim.actuator import F_MAX_N, F_RATE_MAX_N_PER_S
 from sim.errors import InputError
-from sim.metrics import G0, cfc_filter, injury_summary
+from sim.metrics import CTI_A_INT_G, CTI_D_INT_M, G0, cfc_filter, injury_summary
 from sim.model.plant import DesignModel
 from sim.pulses import Pulse
 from sim.restraint import OpenLoop
@@ -61,6 +63,7 @@ MAX_KNOTS = 500
 W_EXCURSION = 1.0e5
 #: rate-limit penalty, g per N^2 of excess change between knots
 W_RATE = 1.0e-6
+OBJECTIVES = ("a3ms", "cti")
 
 
 @dataclass(frozen=True)
@@ -76,11 +79,14 @@ class ForceBound:
     summary : dict
         ``injury_summary`` of that run.
     objective_g, warm_objective_g : float
-        Objective of the result and of the warm start it came from (g).
+        Objective of the result and of the warm start it came from (g for ``a3ms``; CTI units
+        for ``cti``).
     n_eval : int
         Objective evaluations used (all starts).
     start : int
         Index of the warm start the result came from.
+    objective : {"a3ms", "cti"}
+        What was minimised (module docstring).
     """
 
     time_s: np.ndarray
@@ -91,6 +97,7 @@ class ForceBound:
     warm_objective_g: float
     n_eval: int
     start: int = 0
+    objective: str = "a3ms"
 
 
 def _check(name: str, v: float, lo: float, hi: float = math.inf) -> float:
@@ -101,8 +108,10 @@ def _check(name: str, v: float, lo: float, hi: float = math.inf) -> float:
 
 
 def check_options(pulse: Pulse, *, s0_m: float, margin_m: float = 0.005, knot_s: float,
-                  max_evals: int, deflection_max_m: float | None = None) -> None:
+                  max_evals: int, deflection_max_m: float | None = None, objective: str = "a3ms") -> None:
     """Raise InputError for options :func:`force_bound` cannot use (cheap: call before slow work)."""
+    if objective not in OBJECTIVES:
+        raise InputError(f"force bound: objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
     s0_m = _check("s0_m", s0_m, 0.0)
     margin_m = float(margin_m)
     if not (math.isfinite(margin_m) and 0.0 <= margin_m < s0_m):
@@ -123,7 +132,8 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
                 f_min_n: float = 0.0, f_max_n: float = F_MAX_N,
                 f_rate_max_n_per_s: float = F_RATE_MAX_N_PER_S, deflection_max_m: float | None = None,
                 t_start_s: float | None = None, f_start_n: float | None = None,
-                warm_starts: list[tuple[np.ndarray, np.ndarray]] | None = None) -> ForceBound:
+                warm_starts: list[tuple[np.ndarray, np.ndarray]] | None = None,
+                objective: str = "a3ms") -> ForceBound:
     """Best belt-force history found for ``pulse`` (module docstring).
 
     Parameters
@@ -149,9 +159,12 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
         Standby force held until then (N); default: the plant's pretension.
     warm_starts : list of (time_s, f_belt_n), optional
         Force histories to start from (interpolated onto the knots); default: the best passive belt.
+    objective : {"a3ms", "cti"}
+        What to minimise (module docstring).
     """
     check_options(pulse, s0_m=s0_m, margin_m=margin_m, knot_s=knot_s, max_evals=max_evals,
-                  deflection_max_m=deflection_max_m)
+                  deflection_max_m=deflection_max_m, objective=objective)
+    cti_form = objective == "cti"
     if not (math.isfinite(f_min_n) and math.isfinite(f_max_n) and 0.0 <= f_min_n < f_max_n):
         raise InputError("force bound: needs 0 <= f_min_n < f_max_n")
     rate = _check("f_rate_max_n_per_s", f_rate_max_n_per_s, 0.0)
@@ -178,7 +191,7 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
         return np.concatenate([head_f, np.clip(f_free, f_min_n, f_max_n)])
 
     if warm_starts is None:
-        from sim.closed_loop import best_passive_belt
+        from sim.baselines import best_passive_belt
 
         _, tr_p, _ = best_passive_belt(pulse, plant, s0_m=s0_m)
         warm_starts = [(tr_p.time_s, tr_p.f_belt_n)]
@@ -216,8 +229,12 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
         over_d = max(0.0, defl - d_max)
         excess = np.maximum(0.0, np.abs(np.diff(np.concatenate([[f_start], np.clip(f, f_min_n, f_max_n)])))
                             - df_max)
-        return (smooth + W_EXCURSION * (over * over + over_d * over_d)
-                + W_RATE * float(np.sum(excess * excess)))
+        j = (smooth + W_EXCURSION * (over * over + over_d * over_d)
+             + W_RATE * float(np.sum(excess * excess)))
+        if cti_form:  # the CTI's own scale: g over its 85 g intercept, deflection over 102 mm
+            d_peak = float(np.max(cfc_filter(tr.chest_deflection_m, dt, 180.0)))
+            j = j / CTI_A_INT_G + d_peak / CTI_D_INT_M
+        return j
 
     best = None
     for i, f0 in enumerate(starts):
@@ -234,4 +251,4 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
     s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
                        tr.x_belt_m, tr.f_belt_n)
     return ForceBound(time_s=knots, f_belt_n=full(f_best), trace=tr, summary=s, objective_g=j_best,
-                      warm_objective_g=j0, n_eval=count[0], start=i_best)
+                      warm_objective_g=j0, n_eval=count[0], start=i_best, objective=objective)

@@ -224,3 +224,37 @@ def injury_summary(t_s, a_chest_mps2, chest_deflection_m, chest_excursion_m, x_b
         "a3ms_definition": "cumulative (FMVSS 208 S6.3)",
         "filter": "CFC 180 on chest acceleration and deflection; other channels raw",
     }
+
+
+def actuator_power_w(f_belt_n, v_payout_mps) -> np.ndarray:
+    """Power the actuator puts into the webbing (W): belt force times the speed of the webbing going
+    IN, ``f_belt_n * (-v_payout_mps)``; positive while it reels in (work done on the occupant),
+    negative while the webbing pays out against it (work it absorbs, as a load limiter does)."""
+    return np.asarray(f_belt_n, dtype=float) * -np.asarray(v_payout_mps, dtype=float)
+
+
+def actuator_summary(t_s, x_belt_m, f_belt_n, v_payout_mps) -> dict:
+    """Webbing and actuator figures of one run (raw channels; README conventions).
+
+    Returns
+    -------
+    dict
+        ``webbing_retraction_max_mm`` (most webbing in below the pre-crash position, >= 0),
+        ``webbing_speed_max_mps`` (largest |pay-out speed|), ``actuator_power_max_w`` (largest
+        power into the webbing, :func:`actuator_power_w`, >= 0) and ``actuator_energy_j`` (the work
+        put into the webbing while reeling in: the time integral of the positive power, J).
+    """
+    t = _signal(t_s, "t_s", 2)
+    x, f, v = (_signal(s, n, 1) for s, n in ((x_belt_m, "x_belt_m"), (f_belt_n, "f_belt_n"),
+                                            (v_payout_mps, "v_payout_mps")))
+    for name, s in (("x_belt_m", x), ("f_belt_n", f), ("v_payout_mps", v)):
+        if s.size != t.size:
+            raise InputError(f"{name}: {s.size} samples but t_s has {t.size}")
+    p = actuator_power_w(f, v)
+    p_in = np.maximum(p, 0.0)
+    return {
+        "webbing_retraction_max_mm": float(max(-np.min(x), 0.0) * 1e3),
+        "webbing_speed_max_mps": float(np.max(np.abs(v))),
+        "actuator_power_max_w": float(max(np.max(p), 0.0)),
+        "actuator_energy_j": float(np.sum(0.5 * (p_in[1:] + p_in[:-1]) * np.diff(t))),
+    }

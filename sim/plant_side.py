@@ -28,7 +28,7 @@ from rt.enums import (
     MODE_STANDBY,
     SENSOR_OK,
 )
-from sim.actuator import Actuator
+from sim.actuator import make_actuator
 from sim.model.plant import IDX, DesignModel, Stepper
 from sim.sensors import FRAME_CYCLE_TICKS, Accelerometer, Encoder
 
@@ -63,7 +63,10 @@ class PlantFrames:
         self._v = {i: np.zeros(cd.n_signals(i)) for i in (self._i_enc, self._i_acc, self._i_st)}
         self._buf = bytearray(cd.length(self._i_enc))
         names = {i: cd.signal_names(i) for i in (self._i_cmd, self._i_enc, self._i_acc, self._i_st)}
-        self._p_cmd = (names[self._i_cmd].index("f_cmd_n"), names[self._i_cmd].index("ActuatorCmd_Mode"))
+        cmd = names[self._i_cmd]
+        self._p_cmd = (cmd.index("f_cmd_n"), cmd.index("ActuatorCmd_Mode"), cmd.index("ActuatorCmd_Pyro"))
+        #: the ActuatorCmd_Pyro flag of the last command decoded
+        self.pyro = False
         self._p_enc = (names[self._i_enc].index("x_belt_m"), names[self._i_enc].index("BeltEncoder_Status"))
         self._p_acc = (names[self._i_acc].index("a_veh_mps2"), names[self._i_acc].index("CrashSensor_Status"))
         st = names[self._i_st]
@@ -75,6 +78,7 @@ class PlantFrames:
         when the status is OK or OK_SOME_LOST)."""
         v = self._v_rx
         st = self.codec.decode(self.cmd_id, data, len(data), v)
+        self.pyro = bool(v[self._p_cmd[2]] == 1.0)
         return st, int(v[self._p_cmd[1]]), float(v[self._p_cmd[0]])
 
     def encoder(self, x_belt_m: float, status: int = SENSOR_OK) -> tuple[int, bytes]:
@@ -134,11 +138,11 @@ class PlantSide:
         c, s = des.controller, des.sensors
         self.encoder = Encoder(s.encoder_resolution_m, s.encoder_period_ticks)
         self.accel = Accelerometer(s.accel_noise_mps2, s.accel_period_ticks, seed=seed)
-        self.actuator = Actuator(bandwidth_hz=des.actuator.bandwidth_hz,
-                                 f_rate_max_n_per_s=c.f_rate_max_n_per_s,
-                                 f_max_n=c.f_max_n, f_min_n=c.f_min_n, f_fallback_n=c.f_fallback_n,
-                                 delay_ticks=des.actuator.delay_ticks, ts_s=ts, f0_n=c.f_pretension_n)
         self.stepper = Stepper(self.plant, dt_s=ts)
+        # the device of the design's kind: it gives only the force its envelope allows
+        self.actuator = make_actuator(des.actuator, f_fallback_n=c.f_fallback_n,
+                                      delay_ticks=des.actuator.delay_ticks, ts_s=ts, f0_n=c.f_pretension_n,
+                                      f_start_n=float(self.plant.equilibrium().f_belt_n))
         self.frames = PlantFrames()
         self.f_fallback_n = c.f_fallback_n
         self.f_max_n = c.f_max_n
@@ -201,10 +205,6 @@ class PlantSide:
             act.f_fallback_n = self.f_fallback_n
             act.command(MODE_SAFE, self.f_fallback_n)
         n = self.n_steps
-        mode_p = f_in = None
-        if tick < n:
-            mode_p, f_in = act.step(self.stepper)
-            self.mode_applied[tick] = act.mode
         x = self.stepper.x
         y = self.encoder.step(tick, float(x[IDX["x_s"]] - self.x_s0))
         a_s = self.accel.step(tick, float(self.pulse.a_mps2[tick]))
@@ -216,13 +216,13 @@ class PlantSide:
         if tick % STATUS_CYCLE_TICKS == 0:
             mode = act.mode if 0 <= act.mode < _N_MODES else MODE_STANDBY
             out.append(self.frames.status(act.f_meas_n, mode, self._status_fault(tick)))
-        if mode_p is not None and self.failed_at is None:
+        if tick < n and self.failed_at is None:
             a = self.pulse.a_mps2
             a1 = float(a[tick + 1])
-            f_out = self.stepper.step(tick * self.design.ts_s, mode_p, f_in, float(a[tick]), a1)
+            f_out = act.tick(self.stepper, tick * self.design.ts_s, float(a[tick]), a1)
+            self.mode_applied[tick] = act.mode
             if not math.isfinite(f_out):
                 self.failed_at = tick  # recorded and reported; the plant keeps talking
-            act.after_step(f_out)
             self.states[tick + 1] = self.stepper.x
             self.f_belt_n[tick + 1] = f_out
             if self.track_chest and self.failed_at is None:
@@ -242,7 +242,7 @@ class PlantSide:
             self.cmd_rx["ok"] += 1
             if mode == MODE_SAFE and 0.0 <= f <= self.f_max_n:
                 self.actuator.f_fallback_n = f  # SAFE: the limiter at the commanded level
-            self.actuator.command(mode, f)
+            self.actuator.command(mode, f, self.frames.pyro)
         elif st == E2E_REPEATED:
             self.cmd_rx["repeated"] += 1  # no new data: keep the last command
         else:
@@ -274,6 +274,9 @@ class PlantSide:
         return bits
 
     def truth(self) -> dict[str, np.ndarray]:
-        """Recorded truth: states (n+1, 28), f_belt_n (n+1,), a_veh (n+1,), actuator mode per step."""
+        """Recorded truth: states (n+1, 28), f_belt_n (n+1,), a_veh (n+1,), actuator mode per step,
+        and ``pyro_fired_s`` (1,): the time the pretensioner fired (NaN: not fired, or none)."""
+        fired = self.actuator.fired_at_s
         return {"states": self.states, "f_belt_n": self.f_belt_n, "a_veh_mps2": np.asarray(self.pulse.a_mps2),
-                "time_s": np.asarray(self.pulse.t_s), "mode_applied": self.mode_applied}
+                "time_s": np.asarray(self.pulse.t_s), "mode_applied": self.mode_applied,
+                "pyro_fired_s": np.array([math.nan if fired is None else fired])}

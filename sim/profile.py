@@ -129,7 +129,9 @@ class Profile:
 class _Problem:
     """The reduced problem on the evaluation grid: dx as a function of (w, t1)."""
 
-    def __init__(self, tau: np.ndarray, x_veh: np.ndarray, dv_veh: float, s0: float, s1: float):
+    def __init__(self, tau: np.ndarray, x_veh: np.ndarray, dv_veh: float, s0: float, s1: float,
+                 t1_min: float = 0.0):
+        self.t1_min = t1_min  # shortest ramp-up t1 - t0 allowed (s)
         self.tau = tau  # (M,) time since t0 (s), tau[0] = 0, tau[-1] = T
         self.T = float(tau[-1])
         self.x_veh = x_veh  # (M,) double integral of a_veh from t0 (m)
@@ -199,18 +201,20 @@ class _Problem:
         n = w.size
         feasible = np.zeros(n, dtype=bool)
         t1_out = np.full(n, np.nan)
-        lo = np.zeros(n)  # max dx is smallest at t1 = 0: if it fails S0 there, w is infeasible
-        hi = np.maximum(self.T - w, 0.0)  # min dx is largest at the latest t1
+        # max dx is smallest at the earliest t1 (t1_min): if it fails S0 there, w is infeasible
+        lo = np.full(n, self.t1_min)
+        hi = np.maximum(self.T - w, lo)  # min dx is largest at the latest t1
+        room = self.T - w >= self.t1_min  # a plateau this long leaves room for the shortest ramp
         mx_lo, mn_lo = self.extrema(lo, w)
         mx_hi, mn_hi = self.extrema(hi, w)
-        ok_lo = (mx_lo <= self.s0) & (mn_lo >= -self.s1)
-        ok_hi = (mx_hi <= self.s0) & (mn_hi >= -self.s1)
+        ok_lo = (mx_lo <= self.s0) & (mn_lo >= -self.s1) & room
+        ok_hi = (mx_hi <= self.s0) & (mn_hi >= -self.s1) & room
         feasible |= ok_lo | ok_hi
         t1_out[ok_lo] = lo[ok_lo]
         t1_out[ok_hi & ~ok_lo] = hi[ok_hi & ~ok_lo]
         # Still open: S0 holds at lo, S1 holds at hi, but neither end meets both (so lo fails S1
         # and hi fails S0); [L, U] lies strictly inside (lo, hi) if it is not empty.
-        idx = np.flatnonzero(~feasible & (mx_lo <= self.s0) & (mn_hi >= -self.s1))
+        idx = np.flatnonzero(~feasible & room & (mx_lo <= self.s0) & (mn_hi >= -self.s1))
         lo, hi = lo[idx], hi[idx]
         for _ in range(iters):
             if idx.size == 0:
@@ -297,7 +301,8 @@ def _vehicle_motion(tau: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndar
     return v, x
 
 
-def optimal_profile(t_s, a_veh_mps2, *, s0_m=0.2, s1_m=1e-3, t0_s=0.0, te_s=None) -> Profile:
+def optimal_profile(t_s, a_veh_mps2, *, s0_m=0.2, s1_m=1e-3, t0_s=0.0, te_s=None,
+                    ramp_min_s=0.0) -> Profile:
     """Optimal trapezoidal reference for a sampled vehicle pulse (global; see the module docstring).
 
     Parameters
@@ -315,6 +320,13 @@ def optimal_profile(t_s, a_veh_mps2, *, s0_m=0.2, s1_m=1e-3, t0_s=0.0, te_s=None
     te_s : float, optional
         End of the reference (s), in ``(t0_s, t_end]``. Default: the time of the minimum vehicle
         velocity (velocity integrated from the first sample).
+    ramp_min_s : float, optional
+        Shortest ramp-up ``t1 - t0`` (s), ``>= 0``, below ``te - t0``. Default 0 (the paper's
+        problem). A real belt cannot decelerate the chest at once (slack, webbing stretch and the
+        chest itself come first), and a reference it cannot follow makes the controller pull hard
+        at the onset; a longer ramp asks for a gentler onset and costs a higher plateau. The
+        problem keeps the structure of the module docstring (``t1`` ranges over
+        ``[t0 + ramp_min_s, te - w]``), so the result is still the global optimum.
 
     Returns
     -------
@@ -329,7 +341,7 @@ def optimal_profile(t_s, a_veh_mps2, *, s0_m=0.2, s1_m=1e-3, t0_s=0.0, te_s=None
     try:
         t = np.asarray(t_s, dtype=float)
         a = np.asarray(a_veh_mps2, dtype=float)
-        s0_m, s1_m, t0_s = float(s0_m), float(s1_m), float(t0_s)
+        s0_m, s1_m, t0_s, ramp_min_s = float(s0_m), float(s1_m), float(t0_s), float(ramp_min_s)
         te_s = None if te_s is None else float(te_s)
     except (TypeError, ValueError) as exc:
         raise InputError(f"inputs must be numeric: {exc}") from None
@@ -340,6 +352,8 @@ def optimal_profile(t_s, a_veh_mps2, *, s0_m=0.2, s1_m=1e-3, t0_s=0.0, te_s=None
         if te_s <= t0_s:
             raise InputError(f"t0_s={t0_s} >= te_s={te_s} (time of minimum vehicle velocity)")
     te_s = min(te_s, float(t[-1]))
+    if not (math.isfinite(ramp_min_s) and 0.0 <= ramp_min_s < te_s - t0_s):
+        raise InputError(f"ramp_min_s must be in [0, te - t0 = {te_s - t0_s:g}) s, got {ramp_min_s!r}")
 
     # Evaluation grid: the samples strictly inside (t0, te) plus both ends (interpolated), so that
     # t0 and te need not fall on a sample.
@@ -354,7 +368,7 @@ def optimal_profile(t_s, a_veh_mps2, *, s0_m=0.2, s1_m=1e-3, t0_s=0.0, te_s=None
         raise InputError(
             f"vehicle velocity does not decrease over [t0, te] (delta-v {dv_veh:g} m/s): no frontal crash"
         )
-    prob = _Problem(tau, x_veh, dv_veh, s0_m, s1_m)
+    prob = _Problem(tau, x_veh, dv_veh, s0_m, s1_m, ramp_min_s)
     T = prob.T
 
     # 3. Exhaustive top-down scan over w, one chunk at a time; stop at the first chunk holding a

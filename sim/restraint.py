@@ -2,7 +2,8 @@
 
 ``passive`` or ``passive:load_limit_kn=6,pretensioner_mm=80`` is a locked retractor (spring to the
 lock position), a load limiter that pays webbing out at its level and, optionally, a pretensioner
-that pulls webbing in over its stroke time until its stall force. ``open-loop:FILE.csv`` holds the
+that pulls webbing in over its stroke time until its stall force. ``production`` is the belt cars
+carry (``sim.baselines``): ``passive:load_limit_kn=4,pretensioner_mm=100``. ``open-loop:FILE.csv`` holds the
 belt force of a CSV time series ``time_s,f_belt_n`` over each step (held before the first and after
 the last sample); the file is read by ``rt.files`` (a regular file of at most 64 MiB, UTF-8 with or
 without BOM) and its errors name the file line. ``controlled`` is the closed loop of observer and
@@ -56,12 +57,15 @@ class Controlled:
 
 Restraint = Passive | OpenLoop | Controlled
 
+#: the production belt: 4 kN load limiter and a 100 mm pretensioner (sources in sim/baselines.py)
+PRODUCTION = Passive(load_limit_n=4000.0, pretensioner_m=0.1)
+
 
 def parse_restraint(spec: str) -> Restraint:
     """Parse a restraint spec; raises InputError with a one-line message naming the problem."""
     if not isinstance(spec, str) or not spec.strip():
         raise InputError(
-            "empty restraint spec: use passive[:load_limit_kn=..,pretensioner_mm=..], "
+            "empty restraint spec: use passive[:load_limit_kn=..,pretensioner_mm=..], production, "
             "open-loop:FILE.csv or controlled"
         )
     spec = spec.strip()
@@ -74,8 +78,10 @@ def parse_restraint(spec: str) -> Restraint:
         return _open_loop(rest)
     if kind == "controlled" and not rest:
         return Controlled()
+    if kind == "production" and not rest:
+        return PRODUCTION
     raise InputError(
-        f"unknown restraint '{spec}': expected passive[:load_limit_kn=..,pretensioner_mm=..], "
+        f"unknown restraint '{spec}': expected passive[:load_limit_kn=..,pretensioner_mm=..], production, "
         "open-loop:FILE.csv or controlled"
     )
 

@@ -6,6 +6,8 @@ import numpy as np
 
 from sim.errors import InputError
 from sim.linear import LinearModel, linearize
+from sim.metrics import actuator_power_w
+from sim.model.derive import NQ
 from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, DesignModel
 from sim.pulses import Pulse
 from sim.restraint import Controlled, OpenLoop, Passive, Restraint
@@ -70,16 +72,25 @@ def simulate(pulse: Pulse, restraint: Restraint, *, model: str = "nonlinear",
 
 def make_trace(plant: DesignModel, t, a, states, a_chest, f_belt, *, lti: LinearModel | None = None,
                meta: dict | None = None) -> Trace:
-    """Outputs from states: pay-out, deflection, excursion (linear rows for the linear model)."""
+    """Outputs from states: pay-out, deflection, excursion (linear rows for the linear model), and
+    the trace column ``actuator_power_w`` (``sim.metrics.actuator_power_w``: row k is the force
+    ``f_belt_n`` row k times the webbing speed at t_k)."""
     eq = plant.equilibrium().x
     if lti is not None:
         excursion = (states - eq) @ lti.C[3]
     else:
         excursion = plant.sternum_x(states) - plant.sternum_x(eq[None])[0]
-    return Trace(time_s=t, a_veh_mps2=a, a_chest_mps2=a_chest,
-                 x_belt_m=states[:, IDX["x_s"]] - eq[IDX["x_s"]],
-                 chest_deflection_m=eq[IDX["s_st"]] - states[:, IDX["s_st"]],
-                 chest_excursion_m=excursion, f_belt_n=f_belt, states=states, meta=dict(meta or {}))
+    tr = Trace(time_s=t, a_veh_mps2=a, a_chest_mps2=a_chest,
+               x_belt_m=states[:, IDX["x_s"]] - eq[IDX["x_s"]],
+               chest_deflection_m=eq[IDX["s_st"]] - states[:, IDX["s_st"]],
+               chest_excursion_m=excursion, f_belt_n=f_belt, states=states, meta=dict(meta or {}))
+    tr.extra["actuator_power_w"] = actuator_power_w(f_belt, webbing_speed_mps(states))
+    return tr
+
+
+def webbing_speed_mps(states) -> np.ndarray:
+    """Pay-out speed of the webbing at the retractor per state row (m/s, + paying out)."""
+    return np.asarray(states)[:, NQ + IDX["x_s"]]
 
 
 def open_loop_like(trace: Trace) -> OpenLoop:

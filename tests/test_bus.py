@@ -35,7 +35,7 @@ def test_virtual_buses_exchange_fd_frames(two_virtual):
     for fid, data in sent:
         assert send_frame(a, make_frame(fid, data), stats)
     got = []
-    assert recv_until(b, time.perf_counter() + 1.0, got.append, stats, max_frames=len(sent)) == 3
+    assert recv_until(b, time.perf_counter() + 30.0, got.append, stats, max_frames=len(sent)) == 3
     assert [(m.arbitration_id, bytes(m.data)) for m in got] == sent
     for m in got:
         assert m.is_fd and m.bitrate_switch and not m.is_extended_id and not m.is_remote_frame

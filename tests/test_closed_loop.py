@@ -24,6 +24,7 @@ import warnings
 import numpy as np
 import pytest
 
+from rt._generated.frames import FRAMES
 from rt.enums import TICK_S
 from sim.actuator import SAFE, STANDBY, Actuator, lag_alpha
 from sim.closed_loop import plot_fig4, run_closed_loop
@@ -192,7 +193,11 @@ def test_crash_detection_and_command_timeline(results):
     al = lag_alpha(d["actuator"]["bandwidth_hz"], TICK_S)
     f_pre = d["controller"]["f_pretension_n"]
     assert tr.f_belt_n[k_sent + 1] == pytest.approx(f_pre, abs=1e-9)  # force over [t_k, t_k+1) of tick k
-    assert tr.f_belt_n[k_sent + 2] == pytest.approx(al * f_pre + (1 - al) * f_cmd[k_sent], rel=1e-12)
+    # the plant obeys the command as the ActuatorCmd frame carries it: rounded to the f_cmd_n LSB
+    lsb = next(s[4] for f in FRAMES if f["name"] == "ActuatorCmd" for s in f["signals"] if s[0] == "f_cmd_n")
+    f_sent = round(f_cmd[k_sent] / lsb) * lsb
+    assert abs(f_sent - f_cmd[k_sent]) <= lsb / 2
+    assert tr.f_belt_n[k_sent + 2] == pytest.approx(al * f_pre + (1 - al) * f_sent, rel=1e-12)
     assert np.all(tr.extra["a_ref_mps2"][:k_det] == 0.0)
     assert tr.extra["a_ref_mps2"][k_det + 1] < 0.0
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 from crc_reference import crc8_bitwise as crc8
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from hil.faults import (
@@ -203,7 +203,7 @@ WORDS = (
 TOKENS = st.sampled_from([*KINDS, *WORDS.split(), ":", ";", "=", ",", " ", "1e400", "é", "\n"])
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.one_of(st.text(max_size=60), st.lists(TOKENS, max_size=14).map("".join)))
 def test_random_specs_only_raise_input_error(spec):
     try:

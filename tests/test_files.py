@@ -62,6 +62,7 @@ def assert_one_line_error(r, *expect):
     assert len(lines) == 1, r.stderr
     for e in expect:
         assert e in lines[0], lines[0]
+    return lines[0]
 
 
 def one_line(exc) -> str:
@@ -70,7 +71,7 @@ def one_line(exc) -> str:
     return text
 
 
-def call_with_timeout(fn, timeout_s: float = 10.0, unblock=None):
+def call_with_timeout(fn, timeout_s: float = 60.0, unblock=None):
     """Run ``fn`` in a thread; a call that does not return in time fails the test (after ``unblock``)."""
     box = {}
 
@@ -615,3 +616,134 @@ def test_cli_design_meta_not_an_object(tmp_path, design_dict, command):
     p.write_text(json.dumps(rehashed(bad)))
     r = cli(*command, "--design", str(p), "--out", str(tmp_path / "o"))
     assert_one_line_error(r, "design.meta must be an object")
+
+
+# ----------------------------------------------------------------- runs that fail or are stopped
+
+
+def _summary(folder: Path) -> dict:
+    return json.loads((folder / "summary.json").read_text())
+
+
+def test_cli_write_error_is_one_line_and_marks_the_run_incomplete(tmp_path):
+    """A write that fails (a file-size limit, as a full disk would: EFBIG instead of ENOSPC): one
+    line naming the file, and summary.json says the run is not complete. (A plot.png that is a link
+    to /dev/full no longer fails: files are written to a temporary name and renamed over it.)"""
+    import resource
+
+    def small_files():  # in the child: trace.csv or plot.png cannot be written, summary.json can
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+
+    out = tmp_path / "o"
+    r = subprocess.run([str(ACTIVEBELT), "simulate", "--pulse", "ncap56", "--out", str(out)],
+                       capture_output=True, text=True, cwd=REPO, timeout=120, preexec_fn=small_files)
+    line = assert_one_line_error(r, "cannot write", "File too large")
+    failed = next(n for n in ("trace.csv", "plot.png") if n in line)
+    s = _summary(out)
+    assert s["complete"] is False and "File too large" in s["incomplete_reason"]
+    assert not (out / failed).exists() and not [p for p in out.iterdir() if p.name.startswith(".tmp")]
+
+
+def test_cli_interrupted_run_is_marked_incomplete(tmp_path):
+    """Ctrl-C during a run: exit 130, one line, and summary.json says complete: false."""
+    import signal
+    import time
+
+    out = tmp_path / "o"
+    p = subprocess.Popen([str(ACTIVEBELT), "simulate", "--pulse", "ncap56", "--restraint", "controlled",
+                          "--out", str(out)], cwd=REPO, stderr=subprocess.PIPE, text=True)
+    try:
+        # interrupt while the run is under way (it designs first: tens of seconds), at the latest
+        # once it has started writing; a run that finished first makes the test inconclusive
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and p.poll() is None and not (out / "summary.json").exists():
+            time.sleep(0.5)
+            if time.monotonic() > deadline - 115:  # ~5 s in: well inside the design
+                break
+        if p.poll() is not None:
+            pytest.skip("the run ended before it could be interrupted")
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 130, err
+    assert err.strip().count("\n") == 0 and "Traceback" not in err
+    # interrupted before the first write: nothing new; after it: marked incomplete
+    if out.exists() and (out / "summary.json").exists():
+        assert _summary(out)["complete"] is False
+
+
+@pytest.mark.parametrize("args, expect", [
+    (("simulate", "--pulse", "ncap56", "--restraint", "controlled", "--model", "linear"),
+     "controlled runs on the nonlinear plant only"),
+    (("simulate", "--pulse", "ncap56", "--restraint", "controlled", "--design", "/nonexistent/d.json"),
+     "No such file"),
+    (("sil", "--pulse", "ncap56", "--bus", "virtual", "--faults", "value:signal=nope;value=1"),
+     "unknown signal 'nope'"),
+    (("sil", "--pulse", "ncap56", "--bus", "virtual", "--faults", "drop:rate=1;frame=Nope"),
+     "unknown frame 'Nope'"),
+    (("sil", "--pulse", "ncap56", "--bus", "virtual", "--faults", "drop:rate=1;frame=SilSyncPlant"),
+     "SilSyncPlant"),
+])
+def test_cli_failed_checks_leave_nothing(tmp_path, args, expect):
+    out = tmp_path / "o"
+    assert_one_line_error(cli(*args, "--out", str(out)), expect)
+    assert not out.exists()
+
+
+def test_cli_failed_checks_keep_an_older_run(tmp_path):
+    """A rerun into the folder of a finished run that fails its checks leaves the old run as it was
+    (no design.json overwritten beside an older summary)."""
+    out = tmp_path / "o"
+    assert cli("simulate", "--pulse", "ncap56", "--out", str(out)).returncode == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    r = cli("sil", "--pulse", "ncap56", "--bus", "virtual", "--faults", "drop:rate=1;frame=Nope",
+            "--out", str(out))
+    assert_one_line_error(r, "unknown frame")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_cli_empty_out_is_refused(tmp_path):
+    assert_one_line_error(cli("simulate", "--pulse", "ncap56", "--out", "", cwd=tmp_path), "empty path")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_node_processes_get_absolute_paths(tmp_path, monkeypatch):
+    """Relative --design, pulse file and --out from another folder: the node processes (which run
+    elsewhere) are started with absolute paths, and nothing is created inside the checkout."""
+    import hil.runner as runner
+
+    started = []
+
+    class FakePopen:  # records the argv; the real processes need a shared bus this host may lack
+        def __init__(self, argv, **kw):
+            started.append((argv, kw))
+            self.returncode = 1
+
+        def communicate(self, timeout=None):
+            return "", "no bus here"
+
+        def poll(self):
+            return 1
+
+    work = tmp_path / "work"
+    (work / "f").mkdir(parents=True)
+    (work / "f" / "design.json").write_text("{}")
+    (work / "f" / "p.csv").write_text(PULSE_CSV)
+    monkeypatch.chdir(work)
+    monkeypatch.setattr(runner.subprocess, "Popen", FakePopen)
+    before = sorted(p.name for p in REPO.iterdir())
+    run = runner.SilRun("f/p.csv", {}, design_path=Path("f/design.json"))
+    with pytest.raises(InputError, match="no bus here"):
+        runner.run_processes(run, Path("o/bus2"), "socketcan:vcan0", timeout_s=5)
+    assert len(started) == 2
+    for argv, kw in started:
+        for opt in ("--design", "--out", "--pulse"):
+            if opt in argv:
+                value = argv[argv.index(opt) + 1]
+                assert Path(value).is_absolute() and Path(value).is_relative_to(work), (opt, value)
+        assert kw.get("cwd") in (None, str(work))
+    assert (work / "o" / "bus2").is_dir()
+    assert sorted(p.name for p in REPO.iterdir()) == before

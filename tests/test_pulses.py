@@ -382,6 +382,8 @@ def test_isomme_missing_sampling_interval(tmp_path):
 
 
 # ------------------------------------------------------------------------------ fuzz: InputError only
+# No deadline and no too-slow health check: both time the run on the wall clock, and a loaded machine
+# must not fail the suite.
 
 def only_input_error(spec: str) -> None:
     try:
@@ -392,7 +394,7 @@ def only_input_error(spec: str) -> None:
     assert isinstance(p, Pulse) and np.all(np.isfinite(p.a_mps2))
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.text(max_size=60))
 def test_fuzz_any_text(spec):
     only_input_error(spec)
@@ -402,7 +404,7 @@ KEYS = ("dv_kph", "duration_ms", "delay_ms", "rise_ms", "t1_ms", "ratio", "peak_
 VALUES = st.one_of(st.floats(), st.floats(0, 1200), st.text(max_size=6), st.integers(-5, 2000).map(str))
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(PARAMETRIC_SHAPES), st.dictionaries(st.sampled_from(KEYS), VALUES, max_size=5))
 def test_fuzz_parametric(shape, kv):
     spec = f"{shape}:" + ",".join(f"{k}={v}" for k, v in kv.items())
@@ -427,7 +429,7 @@ def test_fuzz_file_bytes(head, body, name):
         only_input_error(str(path))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.text(alphabet="0123456789.-e,:naifG \n", max_size=20), max_size=30))
 def test_fuzz_isomme_body(lines):
     with tempfile.TemporaryDirectory() as d:

@@ -120,7 +120,9 @@ def test_step_does_not_allocate(design):
 _frame_ids = st.one_of(st.sampled_from([0x10, 0x20, 0x30, 0x40, 0x50]), st.integers(-(2**40), 2**40))
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# no deadline and no too-slow health check: both time the run on the wall clock
+@settings(max_examples=300, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(frames=st.lists(st.tuples(_frame_ids, st.integers(0, 64), st.binary(min_size=0, max_size=64)),
                        max_size=20),
        raw_count=st.one_of(st.none(), st.integers(-5, 40)),

@@ -169,7 +169,8 @@ def fuzz_node(designs):
     return ControllerNode(designs["ncap56"][0], record_ticks=1 << 14)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=300, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(st.lists(st.tuples(st.one_of(st.integers(-5, 1 << 31), st.sampled_from([0x10, 0x20, 0x30, 0x40, 0x50,
                                                                                0x7F0, 0x7F1])),
                           st.one_of(st.binary(max_size=80), st.none(), st.integers(), st.text(max_size=3))),

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 from sim.design.design_file import design_for, write_design
-from sim.model.plant import DesignModel
 from sim.pulses import parse_pulse
 from sim.trace import read_trace_csv
 
@@ -37,11 +36,11 @@ def _sil(out: Path, bus: str, design: Path) -> float:
 
 
 @pytest.fixture(scope="module")
-def both(tmp_path_factory):
+def both(tmp_path_factory, plant):
     if os.environ.get("ACTIVEBELT_SKIP_VM") == "1":
         pytest.skip("ACTIVEBELT_SKIP_VM=1")
     d = tmp_path_factory.mktemp("sil_vm")
-    design = write_design(d / "design.json", design_for(parse_pulse("ncap56"), plant=DesignModel()))
+    design = write_design(d / "design.json", design_for(parse_pulse("ncap56"), plant=plant))
     walls = {bus: _sil(d / bus, bus, design) for bus in ("virtual", "vm")}
     print(f"\nSIL wall: virtual {walls['virtual']:.1f} s, vm {walls['vm']:.1f} s")
     return d

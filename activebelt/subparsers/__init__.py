@@ -7,6 +7,17 @@ parser then stays cheap (no scipy or matplotlib for ``--help`` or an argument er
 
 from __future__ import annotations
 
-from activebelt.subparsers import bound, budget, codegen, design, profile, sil, simulate
+from activebelt.subparsers import (
+    bound,
+    budget,
+    campaign,
+    codegen,
+    compare,
+    design,
+    profile,
+    sensitivity,
+    sil,
+    simulate,
+)
 
-COMMANDS = (simulate, profile, bound, design, sil, codegen, budget)
+COMMANDS = (simulate, profile, bound, design, sil, codegen, budget, campaign, sensitivity, compare)

@@ -1,5 +1,11 @@
 """``activebelt bound``: the best belt-force history on the design model (sim.force_bound).
 
+``--objective a3ms`` (default) minimises the chest deceleration, ``cti`` the Combined Thoracic Index
+with the chest deflection held at ``--deflection-max-m`` (default 35 mm for ``cti``). ``--actuator``
+gives the force range and rate of an actuator kind (default ``ideal``, the paper's 0-16 kN source);
+the bound is an open-loop force history, so a kind's direction limits (a brake cannot pull in, a
+motor's power) are not in it: it says what the force RANGE allows.
+
 Writes force.csv (``time_s,f_belt_n``, which ``--restraint open-loop:`` takes), summary.json,
 trace.csv and plot.png.
 """
@@ -7,7 +13,9 @@ trace.csv and plot.png.
 from __future__ import annotations
 
 BRIEF_KEYS = ("chest_a3ms_g", "peak_chest_accel_g", "chest_excursion_max_m", "chest_deflection_max_mm",
-              "best_passive_a3ms_g", "a_opt_g", "n_eval", "warm_start")
+              "cti", "best_passive_a3ms_g", "a_opt_g", "n_eval", "warm_start")
+#: chest deflection limit of the CTI bound when none is given (m): the design's default thorax limit
+CTI_DEFLECTION_MAX_M = 0.035
 
 
 def add_parser(subparsers) -> None:
@@ -18,9 +26,14 @@ def add_parser(subparsers) -> None:
     p.add_argument("--knot-s", type=float, default=0.004, help="knot spacing of the force history, s")
     p.add_argument("--max-evals", type=int, default=3000, help="crash runs the search may use (~35 ms each)")
     p.add_argument("--deflection-max-m", type=float, default=None,
-                   help="chest deflection limit, m (default: free)")
+                   help=f"chest deflection limit, m (default: free for a3ms, {CTI_DEFLECTION_MAX_M} for cti)")
+    p.add_argument("--objective", default="a3ms", choices=("a3ms", "cti"),
+                   help="minimise the chest a3ms or the Combined Thoracic Index")
+    p.add_argument("--actuator", default="ideal", metavar="KIND[:key=value,...]",
+                   help="force range and rate of this actuator kind (default: ideal)")
     p.add_argument("--warm", default="passive+controlled", choices=("passive", "passive+controlled"),
-                   help="warm starts: the best passive belt, and the controller's run (a design, ~15 s)")
+                   help="warm starts: the passive belts (best, production, best-adaptive), and the "
+                        "controller's run (a design, ~30 s)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=run)
 
@@ -31,7 +44,9 @@ def run(args) -> int:
 
     from activebelt.reporting import brief, run_summary, write_run
     from rt.enums import TICK_S
-    from sim.closed_loop import best_passive_belt, run_closed_loop
+    from sim.actuator_kinds import parse_actuator
+    from sim.baselines import best_adaptive, best_passive_belt, production
+    from sim.closed_loop import run_closed_loop
     from sim.design.design_file import DesignSettings, detection_tick, make_design
     from sim.errors import InputError
     from sim.force_bound import check_options, force_bound
@@ -42,8 +57,12 @@ def run(args) -> int:
     from sim.run_folder import RunFolder
 
     pulse = parse_pulse(args.pulse)
+    actuator = parse_actuator(args.actuator)
+    d_max = args.deflection_max_m
+    if d_max is None and args.objective == "cti":
+        d_max = CTI_DEFLECTION_MAX_M
     check_options(pulse, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
-                  deflection_max_m=args.deflection_max_m)
+                  deflection_max_m=d_max, objective=args.objective)
     settings = DesignSettings(s0_m=args.s0)
     # the force may change from the firmware's detection tick on (a pulse it never detects: error)
     t_det = float(pulse.t_s[0]) + detection_tick(pulse, settings) * TICK_S
@@ -55,16 +74,23 @@ def run(args) -> int:
     plant = DesignModel()
     ll, tr_p, sp = best_passive_belt(pulse, plant, s0_m=args.s0)
     starts = [("passive", tr_p)]
+    if args.objective == "cti":  # the belts that CTI favours: low, long load-limiter forces
+        belts = (production(pulse, plant), best_adaptive(pulse, plant, s0_m=args.s0))
+        starts += [(belt.name, belt.trace) for belt in belts]
     if args.warm == "passive+controlled" and a_opt_g is not None:
-        design = make_design(pulse, plant=plant, settings=settings)
+        design = make_design(pulse, plant=plant, settings=settings, actuator=actuator)
         starts.append(("controlled", run_closed_loop(pulse, design, plant=plant)))
     b = force_bound(pulse, plant=plant, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
-                    deflection_max_m=args.deflection_max_m, t_start_s=t_det,
+                    deflection_max_m=d_max, t_start_s=t_det, objective=args.objective,
+                    f_min_n=actuator.f_min_n, f_max_n=actuator.f_max_n,
+                    f_rate_max_n_per_s=actuator.f_rate_max_n_per_s,
                     warm_starts=[(tr.time_s, tr.f_belt_n) for _, tr in starts])
     summary = run_summary(b.trace, pulse)
     summary.update({"objective_g": b.objective_g, "warm_objective_g": b.warm_objective_g,
                     "n_eval": b.n_eval, "knot_s": args.knot_s, "s0_m": args.s0, "t_start_s": t_det,
-                    "deflection_max_m": args.deflection_max_m, "warm_start": starts[b.start][0],
+                    "deflection_max_m": d_max, "warm_start": starts[b.start][0],
+                    "objective": args.objective, "actuator": actuator.label,
+                    "force_range_n": [actuator.f_min_n, actuator.f_max_n],
                     "best_passive_load_limit_n": ll, "best_passive_a3ms_g": sp["chest_a3ms_g"],
                     "a_opt_g": a_opt_g})
     force = np.column_stack([b.time_s, b.f_belt_n])

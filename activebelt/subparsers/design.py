@@ -3,6 +3,8 @@ DIR/design.json (sim.design)."""
 
 from __future__ import annotations
 
+from activebelt.options import add_actuator, resolve_actuator
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("design", help="observer and controller design -> design.json")
@@ -11,6 +13,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--payout-bias-m", type=float, default=0.0,
                    help="observer pay-out bias state: random-walk step std per tick, m (0: none; "
                         "1e-3 for estimation-only use, see sim/design/observer.py)")
+    add_actuator(p)
     p.add_argument("--integral-only", action="store_true",
                    help="Kp = 0: the paper's pure integral controller (default: PI, Kp by the "
                         "gain-margin rule of sim/design/controller.py)")
@@ -34,18 +37,21 @@ def run(args) -> int:
     from sim.pulses import parse_pulse
 
     pulse = parse_pulse(args.pulse)
+    actuator = resolve_actuator(args.actuator, None)
     bias = float(args.payout_bias_m)
     if not (math.isfinite(bias) and bias >= 0.0):
         raise InputError(f"--payout-bias-m must be finite and >= 0 m, got {bias!r}")
     out = output_folder(args.out)  # before the (slow) design
-    st = DesignSettings(noise=NoiseModel(sigma_bias_m=bias), proportional=not args.integral_only)
+    st = DesignSettings(noise=NoiseModel(sigma_bias_m=bias), proportional=not args.integral_only,
+                        actuator=actuator)
     d = make_design(pulse, settings=st)
     path = write_design(out / "design.json", d)
     st = d["meta"]["settings"]
     mg = st["margins"]
     c = d["controller"]
     a_opt = d["reference"]["a_opt_mps2"]
-    print(f"{path}: K = {c['k_n_per_mps']:.4g} N/(m/s), Kp = {c['kp_n_per_mps2']:.4g} N/(m/s^2), "
+    print(f"{path}: actuator {actuator.label}, K = {c['k_n_per_mps']:.4g} N/(m/s), "
+          f"Kp = {c['kp_n_per_mps2']:.4g} N/(m/s^2), "
           f"GM = {_fmt(mg['gm_db'], '.2f')} dB, "
           f"PM = {_fmt(mg['pm_deg'], '.1f')} deg, a_opt = {a_opt:.1f} m/s^2 "
           f"({a_opt / G0:.1f} g), paper K 5e5 closed loop "

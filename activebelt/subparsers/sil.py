@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from activebelt.options import seed
+from activebelt.options import add_actuator, resolve_actuator, seed
 
 
 def add_parser(subparsers) -> None:
@@ -20,6 +20,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
     p.add_argument("--design", default=None)
+    add_actuator(p)
     p.add_argument("--faults", default="", help="fault injection spec (see hil/faults.py)")
     p.add_argument("--seed", type=seed, default=1, help="sensor-noise seed (integer >= 0)")
     p.add_argument("--out", required=True)
@@ -36,10 +37,11 @@ def run(args) -> int:
     import json
 
     from activebelt.sil_run import run_sil
+    from hil import lockstep as ls
     from hil.bus import parse_bus_spec
     from hil.faults import parse_faults
     from hil.runner import SilRun, absolute_pulse_spec
-    from sim.design.design_file import design_for, design_text
+    from sim.design.design_file import design_actuator, design_for, design_text
     from sim.errors import InputError
     from sim.model.plant import DesignModel
     from sim.pulses import parse_pulse
@@ -52,10 +54,14 @@ def run(args) -> int:
     spec = parse_bus_spec(args.bus)
     if spec.notice:
         print(f"activebelt: {spec.notice}")
-    parse_faults(args.faults)  # bad specs fail before the (slow) design
+    faults = parse_faults(args.faults)  # bad specs fail before the (slow) design and any file
+    for direction in ls.DIRECTIONS:  # frame and signal names are checked by the injectors
+        ls.make_link(faults, direction, args.seed)
+    actuator = resolve_actuator(args.actuator, design_arg)  # a bad spec fails before the (slow) design
     pulse = parse_pulse(pulse_spec)
     plant_model = DesignModel()
-    design = design_for(pulse, plant=plant_model, path=design_arg)
+    design = design_for(pulse, plant=plant_model, path=design_arg, actuator=actuator)
+    actuator = design_actuator(design)
     with folder:
         design_path = folder.write_text("design.json", design_text(design))  # the node processes load it
         run = SilRun(pulse_spec, design, design_path=design_path, faults_spec=args.faults, seed=args.seed,
@@ -64,7 +70,7 @@ def run(args) -> int:
                             plant_model=plant_model)
     keys = ("bus", "mode", "peak_chest_accel_g", "chest_a3ms_g", "chest_excursion_max_m", "belt_force_max_n",
             "wall_s")
-    brief = {k: s[k] for k in keys if k in s}
+    brief = {"actuator": actuator.label, **{k: s[k] for k in keys if k in s}}
     brief["final_state"] = s["controller"]["final_state"]
     print(json.dumps(brief))
     return 0

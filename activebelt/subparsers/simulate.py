@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from activebelt.options import seed
+from activebelt.options import add_actuator, resolve_actuator, seed
 
 
 def add_parser(subparsers) -> None:
@@ -19,6 +19,7 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "--design", default=None, help="design.json for --restraint controlled (default: designed now)"
     )
+    add_actuator(p)
     p.add_argument("--seed", type=seed, default=1, help="sensor-noise seed (integer >= 0)")
     p.add_argument("--plant-param", action="append", metavar="NAME=VALUE|NAME=xFACTOR",
                    help="run on a plant with this parameter changed (repeatable); a controlled run keeps "
@@ -34,7 +35,7 @@ def run(args) -> int:
     """Run ``args.pulse`` with ``args.restraint`` on the nominal or varied plant; print the brief figures."""
     from activebelt.reporting import brief, run_summary, write_run
     from sim.closed_loop import run_closed_loop
-    from sim.design.design_file import design_for
+    from sim.design.design_file import design_actuator, design_for
     from sim.errors import InputError
     from sim.model.plant import DesignModel
     from sim.plant_variation import varied_plant
@@ -50,6 +51,10 @@ def run(args) -> int:
         raise InputError("--feedback applies to --restraint controlled only")
     if args.design is not None and not controlled:
         raise InputError("--design applies to --restraint controlled only")
+    if args.actuator is not None and not controlled:
+        raise InputError("--actuator applies to --restraint controlled only (a passive belt has its own "
+                         "retractor, an open-loop force history an ideal force source)")
+    actuator = resolve_actuator(args.actuator, args.design) if controlled else None
     varied = varied_plant(args.plant_param)
     folder = RunFolder(args.out)  # checks the path only: a failed run leaves nothing
     plant = DesignModel()
@@ -59,7 +64,8 @@ def run(args) -> int:
             raise InputError("--restraint controlled runs on the nonlinear plant only")
         # the design is made for (or checked against) the NOMINAL plant; a varied plant is the
         # mismatch the controller meets
-        design = design_for(pulse, plant=plant, path=args.design)
+        design = design_for(pulse, plant=plant, path=args.design, actuator=actuator)
+        actuator = design_actuator(design)
     try:
         if controlled:
             trace = run_closed_loop(pulse, design, plant=run_plant, seed=args.seed, feedback=args.feedback)
@@ -72,7 +78,10 @@ def run(args) -> int:
                          f"integrator cannot carry this plant)") from None
     if varied is not None:
         trace.meta["plant_changes"] = varied[1]
+    if controlled:
+        trace.meta["actuator"] = actuator.label
     summary = run_summary(trace, pulse)
-    write_run(folder, trace, summary, plant=run_plant)  # drawn with the geometry that ran
+    title = f"{pulse.name}, {restraint.spec}" + (f", actuator {actuator.label}" if controlled else "")
+    write_run(folder, trace, summary, plant=run_plant, title=title)  # drawn with the geometry that ran
     print(brief(summary))
     return 0

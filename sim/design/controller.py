@@ -39,6 +39,7 @@ nonlinear runs, measured in the README.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 
@@ -387,3 +388,135 @@ def choose_kp(om: ObserverModel, M: np.ndarray, k: float, *, gm_min_db: float = 
             f"{pm_min_deg:g} deg, GM >= {gm_min_db:g} dB and a stable loop ({n_grid}-point grid, then "
             f"bounded Brent around the best point)")
     return KpChoice(kp_n_per_mps2=kp, margins=score(kp)[1], rule=rule)
+
+
+# ------------------------------------------------------------------------- thorax: reference and k_d
+
+#: chest deflection limit of the design (m): below Euro NCAP's 42 mm lower limit and UN R137's 42 mm,
+#: towards its 22 mm full-points level; the issue's default
+DEFLECTION_LIMIT_M = 0.035
+#: later ends of the reference tried, after the vehicle's minimum velocity (s)
+TE_EXTRA_S = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05)
+#: shortest ramp-up of the reference tried (s)
+RAMP_MIN_S = (0.0, 0.01, 0.02, 0.03)
+#: deflection gains tried (N/m): 0 (plain PI), then cuts of 0.1-2 kN per mm above the limit
+K_DEFLECTION_N_PER_M = (0.0, 1.0e5, 3.0e5, 1.0e6, 2.0e6)
+
+
+@dataclass(frozen=True)
+class ThoraxChoice:
+    """Result of :func:`choose_thorax`.
+
+    Attributes
+    ----------
+    design : dict
+        The design with the chosen reference (and ``thorax`` section, if the schema has one), re-hashed.
+    te_s, ramp_min_s, k_deflection_n_per_m : float
+        The choice: end of the reference (pulse time, s), shortest ramp-up (s), deflection gain (N/m).
+    summary : dict
+        ``sim.metrics.injury_summary`` of the chosen design's closed-loop run on the design model.
+    candidates : list of dict
+        Every candidate tried with its CTI, a3ms (g), deflection (mm), excursion (m) and feasibility.
+    rule : str
+    """
+
+    design: dict
+    te_s: float
+    ramp_min_s: float
+    k_deflection_n_per_m: float
+    summary: dict
+    candidates: list
+    rule: str
+
+
+def _with_reference(design: dict, pulse, te_s: float, ramp_min_s: float, k_d: float,
+                    deflection_limit_m: float) -> dict | None:
+    """A copy of ``design`` with the reference for (te, ramp) and the thorax gain; None if infeasible."""
+    from rt.config import design_hash
+    from sim.errors import InputError
+    from sim.profile import profile_from_pulse
+
+    st = design["meta"]["settings"]
+    t_det = st["detection_tick"] * design["ts_s"]
+    try:
+        prof = profile_from_pulse(pulse, s0_m=st["s0_m"], s1_m=st["s1_m"], t0_s=t_det, te_s=te_s,
+                                  ramp_min_s=ramp_min_s)
+    except InputError:
+        return None
+    d = json.loads(json.dumps(design))
+    d["reference"] = {"a_opt_mps2": prof.a_opt_mps2, "t0_s": 0.0, "t1_s": prof.t1_s - t_det,
+                      "t2_s": prof.t2_s - t_det, "te_s": prof.te_s - t_det}
+    d["meta"]["settings"]["profile_pulse_time"] = prof.to_dict()
+    if "thorax" in d:
+        d["thorax"] = {"deflection_limit_m": deflection_limit_m, "k_deflection_n_per_m": k_d}
+    d["hash"] = design_hash(d)
+    return d
+
+
+def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float = DEFLECTION_LIMIT_M,
+                  s0_m: float | None = None, te_extra_s=TE_EXTRA_S, ramp_min_s=RAMP_MIN_S,
+                  k_deflection_n_per_m=K_DEFLECTION_N_PER_M, seed: int = 1) -> ThoraxChoice:
+    """Reference and deflection gain for the lowest CTI on the design model, deflection held.
+
+    The controller (K, Kp, observer) stays as designed; what changes is what it is asked to do. For
+    every candidate on the grid (end of the reference ``te`` = the vehicle's minimum-velocity time
+    plus ``te_extra_s``; shortest ramp-up ``ramp_min_s``; deflection gain ``k_deflection_n_per_m``,
+    tried only when the design has a ``thorax`` section) the reference is the optimal profile
+    (``sim.profile``) for that ``te`` and ramp, and the closed loop (``sim.closed_loop``, with the
+    actuator kind the design records) runs on the design model. Candidates that keep the chest
+    excursion <= ``s0_m`` and the chest deflection <= ``deflection_limit_m`` are ranked by CTI
+    (``sim.metrics.cti``); if none does, by the sum of the two overshoots (m), then CTI.
+
+    Why these knobs: with ``te`` at the vehicle's stop the chest must stop with the vehicle, which
+    asks for more deceleration than the space needs (the plateau, not the space, is what binds on
+    ncap56); a later ``te`` uses the forward space. A longer ramp asks less of the belt before its
+    slack is gone. The deflection gain cuts the force where the chest is compressed to the limit.
+    """
+    from rt.config import design_hash
+    from sim.closed_loop import run_closed_loop
+    from sim.metrics import injury_summary
+
+    s0 = float(design["meta"]["settings"]["s0_m"] if s0_m is None else s0_m)
+    if not (math.isfinite(deflection_limit_m) and deflection_limit_m > 0):
+        raise ValueError(f"deflection_limit_m must be > 0, got {deflection_limit_m!r}")
+    gains = tuple(k_deflection_n_per_m) if "thorax" in design else (0.0,)
+    t_end = float(pulse.t_s[-1])
+    cands = []
+    best = None
+    for extra in te_extra_s:
+        te = min(float(pulse.te_s) + float(extra), t_end)
+        for ramp in ramp_min_s:
+            for k_d in gains:
+                d = _with_reference(design, pulse, te, float(ramp), float(k_d), deflection_limit_m)
+                if d is None:
+                    continue
+                try:
+                    tr = run_closed_loop(pulse, d, plant=plant, seed=seed)
+                except FloatingPointError:
+                    continue
+                s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
+                                   tr.x_belt_m, tr.f_belt_n)
+                over = (max(0.0, s["chest_excursion_max_m"] - s0)
+                        + max(0.0, s["chest_deflection_max_mm"] * 1e-3 - deflection_limit_m))
+                row = {"te_s": te, "ramp_min_s": float(ramp), "k_deflection_n_per_m": float(k_d),
+                       "cti": s["cti"], "chest_a3ms_g": s["chest_a3ms_g"],
+                       "chest_deflection_max_mm": s["chest_deflection_max_mm"],
+                       "chest_excursion_max_m": s["chest_excursion_max_m"], "feasible": over == 0.0}
+                cands.append(row)
+                key = (over, s["cti"])
+                if best is None or key < best[0]:
+                    best = (key, d, row, s)
+    if best is None:
+        raise RuntimeError(f"no reference candidate could be run on {pulse.name!r}")
+    _, d, row, s = best
+    rule = (f"lowest CTI on the design model with excursion <= {s0:g} m and deflection <= "
+            f"{deflection_limit_m * 1e3:g} mm over te = te_vehicle + {list(te_extra_s)} s, ramp >= "
+            f"{list(ramp_min_s)} s, k_d in {list(gains)} N/m")
+    d["meta"]["thorax_design"] = {"rule": rule, "te_s": row["te_s"], "ramp_min_s": row["ramp_min_s"],
+                                  "k_deflection_n_per_m": row["k_deflection_n_per_m"],
+                                  "deflection_limit_m": deflection_limit_m, "feasible": row["feasible"],
+                                  "cti": row["cti"], "candidates": len(cands)}
+    d["hash"] = design_hash(d)
+    return ThoraxChoice(design=d, te_s=row["te_s"], ramp_min_s=row["ramp_min_s"],
+                        k_deflection_n_per_m=row["k_deflection_n_per_m"], summary=s, candidates=cands,
+                        rule=rule)

@@ -1,4 +1,4 @@
-"""Assemble, write and read ``design.json`` (the ``rt.config`` schema, version 2).
+"""Assemble, write and read ``design.json`` (the ``rt.config`` schema, version 3).
 
 What goes where (schema in ``rt/config.py``):
 
@@ -6,15 +6,19 @@ What goes where (schema in ``rt/config.py``):
   states and the actuator lag), 30 with the pay-out bias state (``noise.sigma_bias_m > 0``).
 * ``observer``: M (filter gain at the encoder instants, lifted design) and ``L = A M``.
 * ``controller``: K and Kp by the rules of ``sim.design.controller`` (Kp = 0 with
-  ``proportional=False``: the paper's pure integral controller); limits of ``sim.actuator``; STANDBY
-  force = the plant's pretension (the equilibrium the model is linearized about); SAFE force = the
-  fallback load-limiter level; feedforward ``pretension`` (F_ff = the standby force, so the command
+  ``proportional=False``: the paper's pure integral controller); force range and rate of the
+  actuator kind (``sim.actuator_kinds``); STANDBY force = the plant's pretension (the equilibrium the
+  model is linearized about), raised to the kind's floor (a brake cannot be released below its
+  drag: the rewind spring still holds the pretension); SAFE force = the fallback load-limiter level
+  within the kind's range; feedforward ``pretension`` (F_ff = the standby force, so the command
   starts where it was).
 * ``reference``: ``sim.profile`` for the pulse (S0, S1, te = time of minimum vehicle velocity)
   computed from the EXPECTED DETECTION TIME t_d as t0, with every time stored relative to t_d
   (the firmware's reference clock starts at the trigger tick). t_d is the tick at which the core's
   crash-detection rule fires on the noise-free accelerometer samples (:func:`detection_tick`).
-* ``safety``, ``sensors``, ``actuator``: the settings below; periods from the DBC frame table.
+* ``safety``, ``sensors``: the settings below; periods from the DBC frame table.
+* ``actuator``: the kind and its envelope (``ActuatorSpec.to_design``) and the pure delay.
+* ``thorax``: the chest-deflection design limit and the controller's deflection gain (0: none).
 * ``meta`` (free-form, covered by the hash): ``plant_sha256`` and ``settings`` (noise, Q/R, margins
   achieved, K and Kp rules, the margins of the pure integral loop at K, the paper's K with its
   margins, detection time, profile); rt.config rejects
@@ -33,7 +37,7 @@ import numpy as np
 
 from rt.config import DesignError, design_hash, load_design
 from rt.enums import TICK_S
-from sim.actuator import BANDWIDTH_HZ, F_MAX_N, F_RATE_MAX_N_PER_S
+from sim.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
 from sim.design.controller import choose_gain, choose_kp, margins_control, margins_sweep
 from sim.design.json_file import read_design_file
 from sim.design.observer import NoiseModel, kalman_gains, observer_model
@@ -58,8 +62,13 @@ class DesignSettings:
         Observer noise model.
     accel_noise_mps2 : float
         Crash accelerometer noise std (sensor model and design file).
-    bandwidth_hz, f_rate_max_n_per_s, f_max_n, f_fallback_n : float
-        Actuator (sim.actuator).
+    actuator : ActuatorSpec
+        The actuator kind and its envelope (``sim.actuator_kinds``; default electric): its lag
+        bandwidth is the observer's, its range and rate the controller's.
+    f_fallback_n : float
+        SAFE load-limiter level (N), clipped into the actuator's range.
+    deflection_limit_m, k_deflection_n_per_m : float
+        The design file's ``thorax`` section: chest-deflection limit (m) and deflection gain (N/m).
     actuator_delay_ticks : int
         Actuator pure delay beyond the core's one tick.
     gm_min_db, pm_min_deg : float
@@ -78,10 +87,10 @@ class DesignSettings:
 
     noise: NoiseModel = field(default_factory=NoiseModel)
     accel_noise_mps2: float = ACCEL_NOISE_MPS2
-    bandwidth_hz: float = BANDWIDTH_HZ
-    f_rate_max_n_per_s: float = F_RATE_MAX_N_PER_S
-    f_max_n: float = F_MAX_N
+    actuator: ActuatorSpec = field(default_factory=lambda: default_spec(DEFAULT_CONTROLLED))
     f_fallback_n: float = 4000.0
+    deflection_limit_m: float = 0.035
+    k_deflection_n_per_m: float = 0.0
     actuator_delay_ticks: int = 0
     gm_min_db: float = 6.0
     pm_min_deg: float = 40.0
@@ -94,9 +103,23 @@ class DesignSettings:
     encoder_period_ticks: int = ENCODER_PERIOD_TICKS
     accel_period_ticks: int = ACCEL_PERIOD_TICKS
 
+    @property
+    def bandwidth_hz(self) -> float:
+        """The actuator's lag bandwidth (Hz)."""
+        return self.actuator.bandwidth_hz
+
+    @property
+    def f_max_n(self) -> float:
+        return self.actuator.f_max_n
+
+    @property
+    def f_rate_max_n_per_s(self) -> float:
+        return self.actuator.f_rate_max_n_per_s
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["noise"]["r_m2"] = self.noise.r_m2
+        d["actuator"] = self.actuator.to_design()
         return d
 
 
@@ -195,12 +218,18 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
 
 
 def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSettings | None = None,
-                k_n_per_mps: float | None = None, kp_n_per_mps2: float | None = None) -> dict:
+                k_n_per_mps: float | None = None, kp_n_per_mps2: float | None = None,
+                actuator: ActuatorSpec | None = None) -> dict:
     """Design observer and controller for ``pulse`` and return the ``design.json`` dict (hashed).
 
     ``k_n_per_mps`` / ``kp_n_per_mps2`` override the K / Kp rule (see :func:`control_design`).
+    ``actuator`` (default: ``settings.actuator``, electric) is the device the design is made for and
+    records.
     """
     st = settings if settings is not None else DesignSettings()
+    if actuator is not None:
+        st = replace(st, actuator=actuator)
+    act = st.actuator
     plant = plant if plant is not None else DesignModel()
     cd = control_design(plant, st, k_n_per_mps, kp_n_per_mps2)
     om, kd, k, rule = cd.om, cd.kd, cd.k_n_per_mps, cd.rule
@@ -211,18 +240,20 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
     prof = profile_from_pulse(pulse, s0_m=st.s0_m, s1_m=st.s1_m, t0_s=t_det, **kw)
     ref = {"a_opt_mps2": prof.a_opt_mps2, "t0_s": 0.0, "t1_s": prof.t1_s - t_det,
            "t2_s": prof.t2_s - t_det, "te_s": prof.te_s - t_det}
-    f_pre = cd.f_pre_n
+    f_eq = cd.f_pre_n  # the belt force at the equilibrium (the rewind spring's pretension)
+    f_pre = min(max(f_eq, act.f_min_n), act.f_max_n)  # the STANDBY command: a brake stays at its floor
+    f_fb = min(max(st.f_fallback_n, act.f_min_n), act.f_max_n)
     d = {
         "format": "activebelt-design",
-        "version": 2,
+        "version": 3,
         "generator": "sim/design (activebelt design)",
         "ts_s": TS_S,
         "sizes": {"nx": om.nx, "nu": 2, "ny": 1, "nz": 2},
-        "model": {**om.model_block(), "u_eq": [f_pre, 0.0]},  # the plant's equilibrium force
+        "model": {**om.model_block(), "u_eq": [f_eq, 0.0]},  # the plant's equilibrium force
         "observer": {"M": kd.M, "L": kd.L},
-        "controller": {"k_n_per_mps": k, "kp_n_per_mps2": cd.kp_n_per_mps2, "f_min_n": 0.0,
-                       "f_max_n": st.f_max_n, "f_rate_max_n_per_s": st.f_rate_max_n_per_s,
-                       "f_pretension_n": f_pre, "f_fallback_n": st.f_fallback_n,
+        "controller": {"k_n_per_mps": k, "kp_n_per_mps2": cd.kp_n_per_mps2, "f_min_n": act.f_min_n,
+                       "f_max_n": act.f_max_n, "f_rate_max_n_per_s": act.f_rate_max_n_per_s,
+                       "f_pretension_n": f_pre, "f_fallback_n": f_fb,
                        "feedforward": "pretension"},
         "reference": ref,
         "safety": {"crash_detect_accel_mps2": st.crash_detect_accel_mps2,
@@ -235,7 +266,9 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
                     "accel_period_ticks": st.accel_period_ticks,
                     "encoder_resolution_m": st.noise.encoder_resolution_m,
                     "accel_noise_mps2": st.accel_noise_mps2},
-        "actuator": {"bandwidth_hz": st.bandwidth_hz, "delay_ticks": st.actuator_delay_ticks},
+        "actuator": {**act.to_design(), "delay_ticks": st.actuator_delay_ticks},
+        "thorax": {"deflection_limit_m": st.deflection_limit_m,
+                   "k_deflection_n_per_m": st.k_deflection_n_per_m},
         "meta": {
             "plant_sha256": cd.plant_sha256,
             "pulse": pulse.name,
@@ -327,8 +360,20 @@ def read_design(path: str | Path, plant: DesignModel | None = None) -> dict:
     return d
 
 
-def design_for(pulse, plant: DesignModel | None = None, path: str | Path | None = None) -> dict:
-    """The design to run: read from ``path`` (checked against ``plant``) or designed now for ``pulse``."""
+def design_actuator(design: dict) -> ActuatorSpec:
+    """The actuator a design file records (its ``actuator`` section as an ``ActuatorSpec``)."""
+    return ActuatorSpec.from_design(design["actuator"])
+
+
+def design_for(pulse, plant: DesignModel | None = None, path: str | Path | None = None,
+               actuator: ActuatorSpec | None = None) -> dict:
+    """The design to run: read from ``path`` (checked against ``plant`` and, if given, against
+    ``actuator``: a file made for another device is refused) or designed now for ``pulse`` and
+    ``actuator`` (default electric)."""
     if path is not None:
-        return read_design(path, plant=plant)
-    return make_design(pulse, plant=plant)
+        d = read_design(path, plant=plant)
+        if actuator is not None and design_actuator(d) != actuator:
+            raise InputError(f"design file {path} was made for actuator {design_actuator(d).label}, "
+                             f"not {actuator.label}")
+        return d
+    return make_design(pulse, plant=plant, actuator=actuator)

@@ -314,3 +314,11 @@ class Stepper:
         xp, pp, lin, rpp, rsp, fo = self._args
         rc = self._step(xp, t_s, self.dt_s, self.substeps, mode, f_in_n, a0, a1, pp, lin, rpp, rsp, fo)
         return self._f.value if rc == 0 else float("nan")
+
+    def step_part(self, t_s: float, h_s: float, mode: int, f_in_n: float, a0: float, a1: float) -> float:
+        """Advance by a part ``h_s`` of a step with one RK4 sub-step (the vehicle acceleration from
+        ``a0`` to ``a1`` over it): for an actuator whose force depends on the state within a tick
+        (``sim.actuator``). Returns the belt force at the end, N (NaN on failure)."""
+        xp, pp, lin, rpp, rsp, fo = self._args
+        rc = self._step(xp, t_s, h_s, 1, mode, f_in_n, a0, a1, pp, lin, rpp, rsp, fo)
+        return self._f.value if rc == 0 else float("nan")

@@ -1,0 +1,176 @@
+"""report.md and histograms.png of a campaign: figures over the cases, the criteria, the worst cases.
+
+The criteria of ``[report]`` in the spec: ``excursion_limit_m`` (a case meets it when
+``chest_excursion_max_m`` is at most the limit) and ``baseline`` (a restraint level of the factor
+``restraint``: every other case is compared, on ``compare`` (default ``chest_a3ms_g``, lower is
+better), with the baseline case of the same other factors; the sensor-noise seed is ignored in the
+match when no baseline has the same seed, a passive belt having no sensors).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from activebelt.campaign.results import FACTOR_PREFIX
+
+HIST_KEYS = (("chest_a3ms_g", "chest a3ms (g)"), ("cti", "CTI (-)"),
+             ("chest_excursion_max_m", "chest excursion max (m)"))
+STAT_KEYS = ("peak_chest_accel_g", "chest_a3ms_g", "cti", "chest_deflection_max_mm", "chest_excursion_max_m",
+             "belt_force_max_n")
+DEFAULT_WORST = 5
+
+
+def _num(v) -> float:
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
+
+
+def _ok(rows):
+    return [r for r in rows if r["status"] == "ok"]
+
+
+def _restraint_of(r) -> str | None:
+    return r.get(FACTOR_PREFIX + "restraint")
+
+
+def compare_with_baseline(rows: list[dict], baseline: str, metric: str) -> list[dict]:
+    """Per non-baseline ok row: ``{"row", "baseline_row", "beats"}`` (rows without a baseline are left out)."""
+    factor_cols = [k for k in (rows[0] if rows else {}) if k.startswith(FACTOR_PREFIX)]
+    others = [k for k in factor_cols if k != FACTOR_PREFIX + "restraint"]
+    no_seed = [k for k in others if k != FACTOR_PREFIX + "seed"]
+    base = [r for r in _ok(rows) if _restraint_of(r) == baseline]
+    exact = {tuple(r[k] for k in others): r for r in base}
+    loose = {tuple(r[k] for k in no_seed): r for r in base}
+    out = []
+    for r in _ok(rows):
+        if _restraint_of(r) == baseline:
+            continue
+        b = exact.get(tuple(r[k] for k in others)) or loose.get(tuple(r[k] for k in no_seed))
+        if b is not None and math.isfinite(_num(r.get(metric))) and math.isfinite(_num(b.get(metric))):
+            out.append({"row": r, "baseline_row": b, "beats": _num(r[metric]) < _num(b[metric])})
+    return out
+
+
+def criteria(rows: list[dict], report: dict) -> dict:
+    """The criteria's counts, per restraint level: cases, meeting the excursion limit, beating the
+    baseline, both."""
+    limit = report.get("excursion_limit_m")
+    baseline = report.get("baseline")
+    metric = report.get("compare", "chest_a3ms_g")
+    comps = {id(c["row"]): c for c in compare_with_baseline(rows, baseline, metric)} if baseline else {}
+    out: dict[str, dict] = {}
+    for r in _ok(rows):
+        level = _restraint_of(r) or "(fixed)"
+        c = out.setdefault(level, {"cases": 0, "meet_excursion": 0, "compared": 0, "beat_baseline": 0,
+                                   "meet_and_beat": 0})
+        c["cases"] += 1
+        meets = limit is not None and _num(r.get("chest_excursion_max_m")) <= limit
+        c["meet_excursion"] += int(meets)
+        comp = comps.get(id(r))
+        if comp is not None:
+            c["compared"] += 1
+            c["beat_baseline"] += int(comp["beats"])
+            c["meet_and_beat"] += int(comp["beats"] and meets)
+    return {"excursion_limit_m": limit, "baseline": baseline, "compare": metric, "by_restraint": out}
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return "" if v is None else str(v)
+
+
+def plot_histograms(rows: list[dict], path: str | Path, title: str = "") -> None:
+    """Histograms of a3ms, CTI and excursion over the ok cases, one colour per restraint level."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = _ok(rows)
+    levels = sorted({_restraint_of(r) or "(fixed)" for r in ok})
+    fig, axes = plt.subplots(1, len(HIST_KEYS), figsize=(4.2 * len(HIST_KEYS), 3.4))
+    for ax, (key, label) in zip(axes, HIST_KEYS, strict=True):
+        data = [[_num(r.get(key)) for r in ok if (_restraint_of(r) or "(fixed)") == lv] for lv in levels]
+        data = [[v for v in d if math.isfinite(v)] for d in data]
+        finite = [v for d in data for v in d]
+        if finite:
+            lo, hi = min(finite), max(finite)
+            bins = np.linspace(lo, hi if hi > lo else lo + 1e-9, 21)
+            for lv, d in zip(levels, data, strict=True):
+                ax.hist(d, bins=bins, alpha=0.6, label=lv)
+        ax.set_xlabel(label)
+        ax.set_ylabel("cases")
+    if len(levels) > 1:
+        axes[0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    tmp = Path(path).with_name(f".tmp-{Path(path).name}")
+    fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: dict | None = None) -> None:
+    """report.md of the campaign (``meta``: campaign.json's content)."""
+    from activebelt.campaign.store import write_atomic
+
+    ok, failed = _ok(rows), [r for r in rows if r["status"] == "failed"]
+    counts = meta["counts"]
+    lines = [f"# Campaign {spec.name}", "",
+             f"Spec `{Path(spec.path).name}` (sha256 {meta['spec_sha256'][:12]}), sampling {spec.sampling}, "
+             f"code {meta['code_version']}.", "",
+             f"Cases: {counts['cases']} ({counts['unique']} distinct runs): {counts['ok']} ok, "
+             f"{counts['failed']} failed, {counts['missing']} missing"
+             + (" (the campaign is incomplete: rerun the same command to run the missing cases)"
+                if counts["missing"] else "") + ".", "",
+             "## Figures over the ok cases", "", "| figure | n | min | median | max |", "| --- | --- | --- | --- | --- |"]
+    for k in STAT_KEYS:
+        v = np.array([_num(r.get(k)) for r in ok])
+        v = v[np.isfinite(v)]
+        if v.size:
+            lines.append(f"| {k} | {v.size} | {v.min():.4g} | {np.median(v):.4g} | {v.max():.4g} |")
+    lines += ["", "![histograms](histograms.png)", ""]
+    crit = criteria(rows, spec.report)
+    if crit["excursion_limit_m"] is not None or crit["baseline"]:
+        lines += ["## Criteria", ""]
+        if crit["excursion_limit_m"] is not None:
+            lines.append(f"- meets: chest_excursion_max_m <= {crit['excursion_limit_m']:g} m")
+        if crit["baseline"]:
+            lines.append(f"- beats: lower {crit['compare']} than the case with restraint `{crit['baseline']}` "
+                         "and the same other factors")
+        lines += ["", "| restraint | cases | meet | compared | beat | meet and beat |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for lv, c in crit["by_restraint"].items():
+            lines.append(f"| `{lv}` | {c['cases']} | {c['meet_excursion']} | {c['compared']} | "
+                         f"{c['beat_baseline']} | {c['meet_and_beat']} |")
+        lines.append("")
+    if sobol:
+        lines += ["## Sobol indices (SALib, first order S1 and total ST)", "",
+                  "| output | factor | S1 | ST |", "| --- | --- | --- | --- |"]
+        for out, idx in sobol.items():
+            if idx is None:
+                lines.append(f"| {out} | (not computed: a case failed or the output is constant) | | |")
+                continue
+            for f, s in idx.items():
+                lines.append(f"| {out} | {f} | {s['S1']:.3f} ± {s['S1_conf']:.3f} | "
+                             f"{s['ST']:.3f} ± {s['ST_conf']:.3f} |")
+        lines.append("")
+    worst = int(spec.report.get("worst", DEFAULT_WORST))
+    for key in ("chest_a3ms_g", "chest_excursion_max_m"):
+        ranked = sorted((r for r in ok if math.isfinite(_num(r.get(key)))), key=lambda r: -_num(r[key]))
+        if not ranked:
+            continue
+        lines += [f"## Worst {min(worst, len(ranked))} cases by {key}", "", f"| case | {key} | rerun alone |",
+                  "| --- | --- | --- |"]
+        lines += [f"| {r['case']} | {_fmt(r[key])} | `{r['command']}` |" for r in ranked[:worst]]
+        lines.append("")
+    if failed:
+        lines += ["## Failed cases", "", "| case | error | rerun alone |", "| --- | --- | --- |"]
+        lines += [f"| {r['case']} | {r['error']} | `{r['command']}` |" for r in failed[:20]]
+        if len(failed) > 20:
+            lines.append(f"| ... | {len(failed) - 20} more in results.parquet | |")
+        lines.append("")
+    write_atomic(Path(path), "\n".join(lines))

@@ -1,0 +1,213 @@
+"""Running cases on dask.distributed: a local cluster of worker processes, or any existing scheduler.
+
+Each case is one ordinary ``activebelt simulate`` run in a worker: simulate's own parser and ``run``
+(``activebelt.subparsers.simulate``, what ``activebelt simulate`` executes) with the case's
+``--out`` folder, then its ``summary.json`` read back. The client stores each case's record as its
+future completes (``activebelt.campaign.store``), so an interruption loses no finished case.
+
+A worker that dies mid-case (killed, out of memory) makes the scheduler run that case again on
+another worker (dask's ``distributed.scheduler.allowed-failures``); a case whose run fails is
+recorded as failed with its one-line error and the others go on.
+
+On a cluster of several machines the campaign folder must be on a file system every worker sees
+under the same path (workers write the run folders; the client reads nothing from them).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import logging
+import os
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+from activebelt.campaign.cases import Case, code_version
+from activebelt.campaign.store import Store
+from sim.errors import InputError
+
+CONNECT_TIMEOUT_S = 10  # to reach a given scheduler
+WORKER_WAIT_S = 60  # for the first worker of a given scheduler
+SCHEMES = ("tcp://", "tls://", "inproc://", "ucx://", "ws://", "wss://")
+
+# one case at a time per worker process: simulate's output is captured by swapping sys.stdout and
+# sys.stderr, which are per process (a worker with several threads would mix the cases' messages)
+_CASE_LOCK = threading.Lock()
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split()).strip()
+
+
+def _error_text(exc: BaseException, stderr: str) -> str:
+    from rt.config import DesignError
+
+    if isinstance(exc, SystemExit):  # argparse: its message is on stderr
+        lines = [ln for ln in stderr.splitlines() if ln.strip()]
+        return _one_line(lines[-1]) if lines else f"exit status {exc.code}"
+    if isinstance(exc, InputError | DesignError):
+        return _one_line(str(exc)) or "bad input"
+    if isinstance(exc, OSError):
+        name = f"{exc.filename}: " if exc.filename else ""
+        return _one_line(f"{name}{exc.strerror or exc}")
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return _one_line(f"{type(exc).__name__}: {first}")
+
+
+def simulate_once(argv: list[str]) -> str | None:
+    """Run ``activebelt <argv>`` (a simulate command line) in this process; None or the error (one line)."""
+    import argparse
+
+    from activebelt.subparsers import simulate
+
+    ap = argparse.ArgumentParser(prog="activebelt")
+    simulate.add_parser(ap.add_subparsers(dest="command", required=True))
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+            args = ap.parse_args(argv)
+            status = int(args.func(args) or 0)
+    except Exception as exc:  # a case's failure is its record, not the campaign's
+        return _error_text(exc, err.getvalue())
+    except SystemExit as exc:
+        return _error_text(exc, err.getvalue())
+    return None if status == 0 else f"exit status {status}"
+
+
+def run_case(argv: list[str], out_dir: str, post=None) -> dict:
+    """The worker's task: one simulate run into ``out_dir`` and its summary.
+
+    Parameters
+    ----------
+    argv : list of str
+        simulate's command line without ``--out``.
+    out_dir : str
+        The case's run folder (absolute).
+    post : callable, optional
+        ``post(out_dir) -> dict`` of extra figures of a successful run (the sensitivity criteria).
+
+    Returns
+    -------
+    dict
+        ``status`` ("ok" / "failed"), ``error``, ``summary`` (summary.json), ``extra``, ``wall_s``,
+        ``worker`` (host:pid) and the worker's ``code_version``.
+    """
+    t0 = time.perf_counter()
+    with _CASE_LOCK:
+        error = simulate_once([*argv, "--out", out_dir])
+        summary, extra = None, None
+        if error is None:
+            try:
+                summary = json.loads((Path(out_dir) / "summary.json").read_text())
+                if post is not None:
+                    extra = post(out_dir)
+            except Exception as exc:
+                error = _error_text(exc, "")
+    return {"status": "ok" if error is None else "failed", "error": error, "summary": summary,
+            "extra": extra, "wall_s": time.perf_counter() - t0,
+            "worker": f"{socket.gethostname()}:{os.getpid()}", "code_version": code_version()}
+
+
+def warm_up() -> str:
+    """Import what a case needs (run once on every worker before the cases: the first case's time is
+    then a run's, not an import's)."""
+    import activebelt.reporting  # noqa: F401
+    import activebelt.subparsers.simulate  # noqa: F401
+    import sim.closed_loop  # noqa: F401
+    import sim.simulate  # noqa: F401
+
+    return code_version()
+
+
+@contextlib.contextmanager
+def connect(workers: int | None, scheduler: str | None):
+    """``(client, where)``: a new LocalCluster of ``workers`` processes (one thread each), or a client of
+    the existing ``scheduler``. InputError (one line) if the scheduler cannot be reached."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        if not scheduler.startswith(SCHEMES):
+            raise InputError(f"--scheduler {scheduler!r}: expected an address such as tcp://HOST:PORT")
+        try:
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InputError(f"cannot reach the dask scheduler at {scheduler}: {_one_line(str(exc))}") from None
+        try:
+            try:
+                client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+            except (TimeoutError, OSError):
+                raise InputError(f"the dask scheduler at {scheduler} has no worker after {WORKER_WAIT_S} s")
+            yield client, scheduler
+        finally:
+            client.close()
+        return
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    try:
+        client = Client(cluster)
+        try:
+            yield client, f"LocalCluster({workers} workers)"
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def _progress(total: int):
+    from tqdm import tqdm
+
+    # disable=None: a bar on a terminal, nothing in a log file
+    return tqdm(total=total, unit="case", file=sys.stderr, dynamic_ncols=True, disable=None,
+                smoothing=0.1, desc="cases")
+
+
+def record_of(case: Case, result: dict, version: str) -> dict:
+    """The stored record of ``case`` from its task's ``result``."""
+    r = dict(result)
+    if r.get("code_version") not in (None, version):
+        r.update(status="failed", error=f"the worker runs code version {r['code_version']}, the campaign "
+                                        f"{version}: install the same code on every worker")
+    return {"key": case.key, "argv": list(case.argv), "factors": case.factors, "code_version": version,
+            **{k: r.get(k) for k in ("status", "error", "summary", "extra", "wall_s", "worker")}}
+
+
+def run_cases(client, todo: list[Case], store: Store, post=None) -> dict:
+    """Run the (unique-key) cases ``todo`` on ``client``; store each record as it completes.
+
+    Returns ``{"ok": n, "failed": n}`` of the cases run now. KeyboardInterrupt cancels what is left
+    (what has finished is stored) and is re-raised.
+    """
+    from dask.distributed import as_completed
+
+    version = code_version()
+    counts = {"ok": 0, "failed": 0}
+    if not todo:
+        return counts
+    client.run(warm_up)
+    by_key = {f"case-{c.key}": c for c in todo}
+    futures = client.map(run_case, [list(c.argv) for c in todo], [store.run_dir(c.key) for c in todo],
+                         post=post, key=list(by_key), pure=False)
+    bar = _progress(len(todo))
+    try:
+        for fut in as_completed(futures):
+            case = by_key[fut.key]
+            try:
+                result = fut.result()
+            except Exception as exc:  # the task itself failed (e.g. KilledWorker after repeated deaths)
+                result = {"status": "failed", "error": _error_text(exc, "")}
+            record = record_of(case, result, version)
+            store.put(record)
+            counts[record["status"]] += 1
+            bar.update(1)
+            bar.set_postfix(failed=counts["failed"], refresh=False)
+            fut.release()
+    except KeyboardInterrupt:
+        client.cancel(futures)
+        raise
+    finally:
+        bar.close()
+    return counts

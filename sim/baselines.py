@@ -1,0 +1,98 @@
+"""Passive belts to compare a controller with: what cars carry, and the best a passive belt could do.
+
+* ``production``: a retractor pretensioner that pulls in up to 100 mm (fired at the plant's
+  ``pretensioner_fire_s``, 8 ms, stalling at its ``pretensioner_force_n``) and a 4 kN load limiter,
+  one setting for every crash. Production limiters are 3-5 kN and pretensioners pull in about
+  100-120 mm (Autoliv product descriptions; 4-6 kN is also widely quoted for belt-only load limits).
+* ``best-adaptive``: for each pulse, the limiter level in 2-8 kN (0.5 kN steps), with the same
+  pretensioner, that gives the lowest CTI keeping the chest excursion <= 0.2 m: a clairvoyant
+  adaptive load limiter (it knows the crash in advance), the best an adaptive passive belt can do.
+* :func:`best_passive_belt`: the earlier yardstick (limiter 2-10 kN, no pretensioner, lowest a3ms),
+  which the closed-loop criteria of the paper's controller still use.
+
+Each run is ``sim.simulate.simulate(pulse, Passive(...), plant=...)`` and is judged by
+``sim.metrics.injury_summary``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sim.metrics import injury_summary
+from sim.model.plant import DesignModel
+from sim.pulses import Pulse
+from sim.restraint import PRODUCTION, Passive
+from sim.simulate import simulate
+from sim.trace import Trace
+
+#: load-limiter levels searched for :func:`best_passive_belt`: 2-10 kN in 0.5 kN steps
+PASSIVE_LEVELS_N = tuple(2000.0 + 500.0 * i for i in range(17))
+#: load-limiter levels of the clairvoyant adaptive limiter: 2-8 kN in 0.5 kN steps
+ADAPTIVE_LEVELS_N = tuple(2000.0 + 500.0 * i for i in range(13))
+#: forward space for the chest excursion (m): the paper's S0 (sternum to steering rim 0.2505 m)
+S0_M = 0.2
+
+
+@dataclass(frozen=True)
+class Baseline:
+    """One passive run: its restraint, trace and ``injury_summary``.
+
+    Attributes
+    ----------
+    name : str
+        ``production`` or ``best-adaptive``.
+    restraint : Passive
+        The setting that ran.
+    trace : Trace
+    summary : dict
+    """
+
+    name: str
+    restraint: Passive
+    trace: Trace
+    summary: dict
+
+
+def _run(pulse: Pulse, restraint: Passive, plant: DesignModel) -> tuple[Trace, dict]:
+    tr = simulate(pulse, restraint, plant=plant)
+    s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
+                       tr.x_belt_m, tr.f_belt_n)
+    return tr, s
+
+
+def production(pulse: Pulse, plant: DesignModel | None = None) -> Baseline:
+    """The production belt (module docstring) on ``pulse``."""
+    plant = plant if plant is not None else DesignModel()
+    tr, s = _run(pulse, PRODUCTION, plant)
+    return Baseline("production", PRODUCTION, tr, s)
+
+
+def best_adaptive(pulse: Pulse, plant: DesignModel | None = None, *, s0_m: float = S0_M,
+                  levels_n: tuple[float, ...] = ADAPTIVE_LEVELS_N) -> Baseline:
+    """The clairvoyant adaptive load limiter (module docstring): lowest CTI with the excursion
+    <= ``s0_m`` (m); if no level keeps it, the level with the smallest excursion."""
+    plant = plant if plant is not None else DesignModel()
+    runs = []
+    for ll in levels_n:
+        r = Passive(load_limit_n=float(ll), pretensioner_m=PRODUCTION.pretensioner_m)
+        runs.append((r, *_run(pulse, r, plant)))
+    ok = [x for x in runs if x[2]["chest_excursion_max_m"] <= s0_m]
+    best = (min(ok, key=lambda x: x[2]["cti"]) if ok
+            else min(runs, key=lambda x: x[2]["chest_excursion_max_m"]))
+    return Baseline("best-adaptive", *best)
+
+
+def best_passive_belt(pulse: Pulse, plant: DesignModel | None = None, *, s0_m: float = S0_M,
+                      levels_n: tuple[float, ...] = PASSIVE_LEVELS_N):
+    """The paper-era passive belt to beat: the load-limiter level (no pretensioner) with the lowest
+    chest a3ms among those keeping the chest excursion <= ``s0_m``; the stiffest level if none does.
+
+    Returns
+    -------
+    (float, Trace, dict)
+        Level (N), its run and its ``sim.metrics.injury_summary``.
+    """
+    plant = plant if plant is not None else DesignModel()
+    runs = [(float(ll), *_run(pulse, Passive(load_limit_n=float(ll)), plant)) for ll in levels_n]
+    ok = [r for r in runs if r[2]["chest_excursion_max_m"] <= s0_m]
+    return min(ok, key=lambda r: r[2]["chest_a3ms_g"]) if ok else runs[-1]

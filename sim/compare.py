@@ -1,0 +1,242 @@
+"""One crash, every restraint worth comparing: the belts cars carry, the controlled belt with real
+actuators, and the optimal-control bound (the pure part of ``activebelt compare``).
+
+Rows, in order:
+
+* ``production`` and ``best-adaptive`` passive belts (``sim.baselines``), actuator ``passive``;
+* ``controlled`` with each actuator kind asked for (default: every non-ideal kind, ``semi-active``
+  and ``electric``), each with its own design made for that kind and this pulse
+  (``sim.design.design_file.make_design``, then the thorax reference and deflection gain of
+  ``sim.design.controller.choose_thorax``), or the design given for that kind;
+* optionally ``bound`` per kind: ``sim.force_bound`` with the kind's force range, objective CTI and
+  the design's chest-deflection limit (slow: thousands of crash runs).
+
+Each row holds its trace; the command turns the rows into ``compare.json``, ``compare.md`` and
+``compare.png`` (:func:`rows_table`, :func:`table_markdown`, :func:`plot_compare`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim.baselines import best_adaptive, production
+from sim.errors import InputError
+from sim.metrics import G0, injury_summary
+from sim.model.plant import DesignModel
+from sim.pulses import Pulse
+from sim.trace import Trace
+
+#: the kinds a car could carry: the ones ``compare`` runs by default (``ideal`` only when asked)
+NON_IDEAL_KINDS = ("semi-active", "electric")
+#: columns of compare.md: (summary key, header, format)
+TABLE_COLUMNS = (("cti", "CTI", "{:.3f}"), ("chest_a3ms_g", "a3ms [g]", "{:.1f}"),
+                 ("chest_deflection_max_mm", "deflection [mm]", "{:.1f}"),
+                 ("chest_excursion_max_m", "excursion [m]", "{:.3f}"), ("vc_max_mps", "VC [m/s]", "{:.2f}"),
+                 ("belt_force_max_n", "belt force [N]", "{:.0f}"))
+
+
+@dataclass
+class Row:
+    """One run of the comparison.
+
+    Attributes
+    ----------
+    restraint : str
+        ``production``, ``best-adaptive``, ``controlled`` or ``bound``.
+    actuator : str
+        ``passive`` for the passive belts, else the actuator label (``electric``, ``semi-active``, ...).
+    trace : Trace
+    setting : dict
+        What the row ran with (limiter level, design hash, thorax choice, bound figures).
+    summary : dict
+        The run's figures (filled by :func:`summarize`).
+    """
+
+    restraint: str
+    actuator: str
+    trace: Trace
+    setting: dict = field(default_factory=dict)
+    summary: dict = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return self.restraint if self.actuator == "passive" else f"{self.restraint} ({self.actuator})"
+
+
+def design_for_kind(pulse: Pulse, actuator, *, plant: DesignModel | None = None, tune: bool = True) -> dict:
+    """The design made for ``actuator`` (an ``ActuatorSpec``) and ``pulse``: observer, K and Kp for the
+    kind (``make_design``) and, with ``tune``, the thorax reference and deflection gain chosen on the
+    design model (``choose_thorax``)."""
+    from sim.design.controller import choose_thorax
+    from sim.design.design_file import make_design
+
+    plant = plant if plant is not None else DesignModel()
+    d = make_design(pulse, plant=plant, actuator=actuator)
+    return choose_thorax(pulse, d, plant=plant).design if tune else d
+
+
+def design_kind(design: dict) -> str:
+    """The actuator label a design records (``actuator.kind`` and its envelope)."""
+    from sim.actuator_kinds import ActuatorSpec
+
+    try:
+        return ActuatorSpec.from_design(design["actuator"]).label
+    except (KeyError, TypeError):
+        raise InputError("design has no actuator kind (regenerate it with 'activebelt design')") from None
+
+
+def compare(pulse: Pulse, *, plant: DesignModel | None = None, actuators=None, designs=(),
+            bound: bool = False, bound_evals: int = 3000, seed: int = 1, tune: bool = True) -> list[Row]:
+    """The rows of the module docstring for ``pulse``.
+
+    Parameters
+    ----------
+    pulse : Pulse
+    plant : DesignModel, optional
+        The design model (nominal by default): every row runs on it.
+    actuators : sequence of ActuatorSpec, optional
+        The controlled rows' actuators; default: the non-ideal kinds with their TOML envelopes.
+    designs : sequence of dict
+        Given designs (checked ``design.json`` content): each replaces the design of the row whose
+        actuator label it records, or adds a row if no such row is asked for.
+    bound : bool
+        Add a ``bound`` row per controlled actuator (slow).
+    bound_evals : int
+        Crash runs per bound search.
+    seed : int
+        Accelerometer-noise seed of the controlled runs.
+    tune : bool
+        Choose the thorax reference for the designs made here (``choose_thorax``); False: as designed.
+    """
+    from sim.actuator_kinds import default_spec
+    from sim.closed_loop import run_closed_loop
+
+    plant = plant if plant is not None else DesignModel()
+    specs = list(actuators) if actuators else [default_spec(k) for k in NON_IDEAL_KINDS]
+    given = {}
+    for d in designs:
+        label = design_kind(d)
+        if label in given:
+            raise InputError(f"two designs given for the actuator {label}")
+        given[label] = d
+    labels = [s.label for s in specs]
+    if len(set(labels)) != len(labels):
+        raise InputError(f"an actuator is asked for twice: {', '.join(labels)}")
+    rows = []
+    for b in (production(pulse, plant), best_adaptive(pulse, plant)):
+        rows.append(Row(b.name, "passive", b.trace, {"spec": b.restraint.spec,
+                                                    "load_limit_n": b.restraint.load_limit_n,
+                                                    "pretensioner_m": b.restraint.pretensioner_m}))
+    controlled = [(s.label, given.get(s.label)) for s in specs]
+    controlled += [(label, d) for label, d in given.items() if label not in labels]
+    spec_of = {s.label: s for s in specs}
+    used = []
+    for label, d in controlled:
+        if d is None:
+            d = design_for_kind(pulse, spec_of[label], plant=plant, tune=tune)
+        tr = run_closed_loop(pulse, d, plant=plant, seed=seed)
+        th = d.get("meta", {}).get("thorax_design", {})
+        rows.append(Row("controlled", label, tr, {"design_hash": d["hash"], "design": d,
+                                                  "thorax_design": th, "given": label in given}))
+        used.append(d)
+    if bound:
+        from sim.actuator_kinds import ActuatorSpec
+
+        for d in used:
+            rows.append(bound_row(pulse, d, ActuatorSpec.from_design(d["actuator"]), plant=plant,
+                                  max_evals=bound_evals, warm=rows))
+    return rows
+
+
+def bound_row(pulse: Pulse, design: dict, actuator, *, plant: DesignModel, max_evals: int,
+              warm: list[Row]) -> Row:
+    """The CTI bound with ``actuator``'s force range and ``design``'s deflection limit, warm-started
+    from the rows run so far (their force histories)."""
+    from sim.force_bound import force_bound
+
+    d_lim = float(design.get("thorax", {}).get("deflection_limit_m", 0.035))
+    starts = [(r.trace.time_s, r.trace.f_belt_n) for r in warm]
+    b = force_bound(pulse, plant=plant, objective="cti", deflection_max_m=d_lim, max_evals=max_evals,
+                    f_min_n=actuator.f_min_n, f_max_n=actuator.f_max_n,
+                    f_rate_max_n_per_s=actuator.f_rate_max_n_per_s, warm_starts=starts)
+    return Row("bound", actuator.label, b.trace,
+               {"objective": b.objective_g, "warm_objective": b.warm_objective_g, "n_eval": b.n_eval,
+                "warm_start": warm[b.start].label, "deflection_max_m": d_lim,
+                "force_range_n": [actuator.f_min_n, actuator.f_max_n]})
+
+
+def summarize(rows: list[Row], summary_fn=None) -> list[Row]:
+    """Fill each row's ``summary`` with ``summary_fn(trace)`` (default ``sim.metrics.injury_summary``)."""
+    for r in rows:
+        if summary_fn is not None:
+            r.summary = dict(summary_fn(r.trace))
+        else:
+            t = r.trace
+            r.summary = injury_summary(t.time_s, t.a_chest_mps2, t.chest_deflection_m, t.chest_excursion_m,
+                                       t.x_belt_m, t.f_belt_n)
+    return rows
+
+
+def rows_table(rows: list[Row]) -> list[dict]:
+    """``compare.json``: one dict per row, ``restraint``, ``actuator``, the row's setting (without the
+    design itself) and every summary key."""
+    out = []
+    for r in rows:
+        setting = {k: v for k, v in r.setting.items() if k != "design"}
+        out.append({**r.summary, "restraint": r.restraint, "actuator": r.actuator, "setting": setting})
+    return out
+
+
+def table_markdown(rows: list[Row], pulse: Pulse) -> str:
+    """``compare.md``: the rows' figures as a table, with the change of CTI and a3ms against production."""
+    prod = next((r.summary for r in rows if r.restraint == "production"), None)
+    head = ["restraint", "actuator"] + [h for _, h, _ in TABLE_COLUMNS] + ["CTI vs production",
+                                                                         "a3ms vs production"]
+    lines = [f"# compare: {pulse.name}", "", f"{pulse.description}", "",
+             "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for r in rows:
+        s = r.summary
+        cells = [r.restraint, r.actuator] + [fmt.format(s[k]) for k, _, fmt in TABLE_COLUMNS]
+        for key in ("cti", "chest_a3ms_g"):
+            cells.append(f"{100.0 * (s[key] / prod[key] - 1.0):+.1f} %" if prod and prod[key] else "")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "CTI = a3ms / 85 g + deflection / 102 mm (Kleinberger et al. 1998, Hybrid III 50th); chest "
+              "channels CFC 180; a3ms cumulative (FMVSS 208 S6.3)."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_compare(rows: list[Row], path: str | Path, title: str = "") -> None:
+    """``compare.png``: chest acceleration, chest deflection, belt force and chest excursion over
+    time, one colour per row (chest channels CFC 180, as the summaries)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sim.metrics import cfc_filter
+
+    fig, ax = plt.subplots(4, 1, figsize=(8, 11), sharex=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, r in enumerate(rows):
+        t = r.trace
+        c = colours[i % len(colours)]
+        dt = float(t.time_s[1] - t.time_s[0])
+        ms = t.time_s * 1e3
+        ax[0].plot(ms, cfc_filter(t.a_chest_mps2, dt, 180.0) / G0, color=c, label=r.label)
+        ax[1].plot(ms, cfc_filter(t.chest_deflection_m, dt, 180.0) * 1e3, color=c)
+        ax[2].plot(ms, np.asarray(t.f_belt_n) / 1e3, color=c)
+        ax[3].plot(ms, t.chest_excursion_m, color=c)
+    names = ("chest accel [g]", "chest deflection [mm]", "belt force [kN]", "chest excursion [m]")
+    for a, lab in zip(ax, names, strict=True):
+        a.set_ylabel(lab)
+        a.grid(alpha=0.3)
+    ax[0].legend(fontsize=8)
+    ax[-1].set_xlabel("time [ms]")
+    if title:
+        ax[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

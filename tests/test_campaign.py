@@ -1,0 +1,252 @@
+"""``activebelt campaign``: sampling, the store, and real dask clusters (a LocalCluster, and a scheduler
+with workers started by the ``dask`` command line on 127.0.0.1), through the real command line."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from activebelt.campaign import sampling
+from activebelt.campaign.spec import parse_factors
+
+REPO = Path(__file__).resolve().parents[1]
+DASK = str(Path(sys.executable).parent / "dask")
+VOLATILE = {"wall_s", "worker", "command"}  # differ between two runs of the same case
+
+# tiny passive cases (~0.5 s each): short pulses
+SPEC = """
+[campaign]
+name = "t"
+[factors]
+shape = "halfsine"
+dv_kph = {{ min = 20, max = 30, levels = 2 }}
+duration_ms = 30
+restraint = "passive:load_limit_kn=4,pretensioner_mm=100"
+occupant_mass = {masses}
+{extra}
+"""
+
+
+def write_spec(tmp_path: Path, masses="[0.9, 1.1]", extra="", name="spec.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(SPEC.format(masses=masses, extra=extra))
+    return p
+
+
+def cli(*args, timeout=240, **kw):
+    return subprocess.run([sys.executable, "-m", "activebelt", *map(str, args)], capture_output=True, text=True,
+                          cwd=REPO, timeout=timeout, **kw)
+
+
+def stable(rows):
+    return [{k: v for k, v in r.items() if k not in VOLATILE} for r in rows]
+
+
+def read_rows(out: Path):
+    from activebelt.campaign.results import read_parquet
+
+    return read_parquet(out / "results.parquet")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(pred, timeout_s: float, what: str):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def dask_cluster():
+    """``start(n_workers) -> (address, [worker Popen])``: a dask scheduler and workers on 127.0.0.1 (the
+    ``dask`` command line, no nanny: a worker's pid is the worker), all killed at the end."""
+    procs: list[subprocess.Popen] = []
+
+    def start(n_workers: int):
+        port = free_port()
+        addr = f"tcp://127.0.0.1:{port}"
+        procs.append(subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                       "--no-dashboard"], cwd=REPO, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL))
+        workers = []
+        for i in range(n_workers):
+            w = subprocess.Popen([DASK, "worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                                  "--name", f"w{i}"], cwd=REPO, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+            procs.append(w)
+            workers.append(w)
+        return addr, workers
+
+    yield start
+    for p in reversed(procs):
+        if p.poll() is None:
+            p.kill()
+        p.wait(timeout=30)
+
+
+# ------------------------------------------------------------------------------------ sampling
+
+
+def test_grid_random_and_saltelli_sample_counts_and_bounds():
+    fs = parse_factors({"shape": ["halfsine", "haversine"], "dv_kph": {"min": 20, "max": 40, "levels": 3},
+                        "duration_ms": 50, "seed": {"min": 1, "max": 3}}, "t")
+    g = sampling.grid(fs)
+    assert len(g) == 2 * 3 * 1 * 3
+    assert {s["dv_kph"] for s in g} == {20.0, 30.0, 40.0} and {s["seed"] for s in g} == {1, 2, 3}
+    r1, r2 = sampling.random_draws(fs, 50, seed=7), sampling.random_draws(fs, 50, seed=7)
+    assert r1 == r2 != sampling.random_draws(fs, 50, seed=8)
+    assert all(20 <= s["dv_kph"] <= 40 and s["seed"] in (1, 2, 3) and s["duration_ms"] == 50 for s in r1)
+    sal = sampling.saltelli(fs, 8, seed=1)
+    assert len(sal) == 8 * (3 + 2)  # three varying factors, first and total order
+    assert {s["shape"] for s in sal} == {"halfsine", "haversine"} and {s["seed"] for s in sal} <= {1, 2, 3}
+
+
+# ------------------------------------------------------------------------------- bad specs
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("colour = 'red'", "unknown factor 'colour'"),
+    ("[factors.plant]\nrib_k_npm = { min = 'x1.2', max = 'x0.8', levels = 2 }", "empty range"),
+    ("[factors.plant]\nno_such_param = 1.0", "unknown plant parameter 'no_such_param'"),
+    ("seed = []", "empty list"),
+])
+def test_a_bad_spec_is_one_line_and_exit_2_before_any_case(tmp_path, extra, message):
+    spec = write_spec(tmp_path, extra=extra)
+    r = cli("campaign", spec, "--out", tmp_path / "out", "--workers", "1")
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("activebelt: error: ") and r.stderr.count("\n") == 1, r.stderr
+    assert message in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_unreachable_scheduler_and_unwritable_out_are_one_line_errors(tmp_path):
+    spec = write_spec(tmp_path)
+    out = tmp_path / "out"
+    r = cli("campaign", spec, "--out", out, "--scheduler", f"tcp://127.0.0.1:{free_port()}")
+    assert r.returncode == 2 and r.stderr.startswith("activebelt: error: cannot reach the dask scheduler")
+    assert r.stderr.count("\n") == 1
+    assert list((out / "cases").iterdir()) == []  # nothing ran
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    r = cli("campaign", spec, "--out", blocker / "sub", "--workers", "1")
+    assert r.returncode == 2 and r.stderr.startswith("activebelt: error: cannot write the campaign folder")
+    assert r.stderr.count("\n") == 1
+
+
+# ---------------------------------------------------------------------- runs on real clusters
+
+
+def test_scheduler_with_two_workers_gives_the_rows_of_one_local_worker(tmp_path, dask_cluster):
+    spec = write_spec(tmp_path)
+    addr, _ = dask_cluster(2)
+    r = cli("campaign", spec, "--out", tmp_path / "remote", "--scheduler", addr)
+    assert r.returncode == 0, r.stderr
+    r1 = cli("campaign", spec, "--out", tmp_path / "local", "--workers", "1")
+    assert r1.returncode == 0, r1.stderr
+    remote, local = read_rows(tmp_path / "remote"), read_rows(tmp_path / "local")
+    assert len(remote) == 4 and all(row["status"] == "ok" for row in remote)
+    assert stable(remote) == stable(local)
+    assert len({row["worker"] for row in remote}) == 2  # both workers took cases
+    meta = json.loads((tmp_path / "remote" / "campaign.json").read_text())
+    assert meta["complete"] and meta["counts"]["ok"] == 4 and meta["cluster"] == addr
+    # each row's summary is its run folder's summary.json
+    for row in remote:
+        s = json.loads((tmp_path / "remote" / "runs" / row["key"] / "summary.json").read_text())
+        assert s["chest_a3ms_g"] == row["chest_a3ms_g"] and s["complete"]
+
+
+def test_a_killed_worker_loses_no_case_and_runs_none_twice(tmp_path, dask_cluster):
+    spec = write_spec(tmp_path, masses="[0.85, 0.95, 1.05, 1.15]")  # 8 cases
+    addr, workers = dask_cluster(2)
+    out = tmp_path / "out"
+    camp = subprocess.Popen([sys.executable, "-m", "activebelt", "campaign", str(spec), "--out", str(out),
+                             "--scheduler", addr], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        wait_for(lambda: (out / "cases").is_dir() and any((out / "cases").glob("*.json")), 180, "a first case")
+        workers[0].kill()
+        stdout, stderr = camp.communicate(timeout=300)
+    finally:
+        if camp.poll() is None:
+            camp.kill()
+    assert camp.returncode == 0, stderr
+    rows = read_rows(out)
+    assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
+    assert len({r["key"] for r in rows}) == 8
+    assert sorted(p.stem for p in (out / "cases").glob("*.json")) == sorted(r["key"] for r in rows)
+
+
+def test_ctrl_c_leaves_a_consistent_store_and_a_rerun_runs_only_the_missing(tmp_path):
+    # one case fails (a negative mass: the plant cannot be built); the others go on
+    spec = write_spec(tmp_path, masses="[0.85, 0.95, 1.05]", extra="[factors.plant]\nspool_mass_kg = [0.3, -1.0]")
+    out = tmp_path / "out"
+    camp = subprocess.Popen([sys.executable, "-m", "activebelt", "campaign", str(spec), "--out", str(out),
+                             "--workers", "1"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        wait_for(lambda: (out / "cases").is_dir() and len(list((out / "cases").glob("*.json"))) >= 2, 180,
+                 "two cases")
+        camp.send_signal(signal.SIGINT)
+        _, stderr = camp.communicate(timeout=120)
+    finally:
+        if camp.poll() is None:
+            camp.kill()
+    assert camp.returncode == 130, stderr
+    assert "activebelt: interrupted" in stderr
+    records = {p.stem: json.loads(p.read_text()) for p in (out / "cases").glob("*.json")}  # each one whole
+    assert not list((out / "cases").glob(".tmp-*"))
+    meta = json.loads((out / "campaign.json").read_text())
+    assert meta["interrupted"] and not meta["complete"]
+    stored = len(records)
+    assert 2 <= stored and meta["counts"]["missing"] == 12 - stored
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "cases").glob("*.json")}
+    r = cli("campaign", spec, "--out", out, "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "campaign.json").read_text())
+    assert meta["complete"] and meta["counts"]["run_now"] == 12 - stored
+    assert all((out / "cases" / n).stat().st_mtime_ns == t for n, t in mtimes.items())  # not rerun
+    rows = read_rows(out)
+    failed = [row for row in rows if row["status"] == "failed"]
+    assert len(failed) == 6 and all(row["factor.plant.spool_mass_kg"] == -1.0 for row in failed)
+    assert all(row["error"] and "\n" not in row["error"] for row in failed)
+    assert all(row["status"] == "ok" and row["chest_a3ms_g"] > 0 for row in rows if row not in failed)
+    report = (out / "report.md").read_text()
+    assert "## Failed cases" in report and "activebelt simulate --pulse" in report
+    assert (out / "histograms.png").stat().st_size > 0
+
+
+def test_limit_runs_part_and_the_rerun_completes(tmp_path):
+    spec = write_spec(tmp_path, masses="1.0")  # 2 cases
+    out = tmp_path / "out"
+    r = cli("campaign", spec, "--out", out, "--workers", "1", "--limit", "1")
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "campaign.json").read_text())
+    assert meta["counts"]["ok"] == 1 and meta["counts"]["missing"] == 1 and not meta["complete"]
+    assert [row["status"] for row in read_rows(out)].count("missing") == 1
+    r = cli("campaign", spec, "--out", out, "--workers", "1")
+    meta = json.loads((out / "campaign.json").read_text())
+    assert r.returncode == 0 and meta["complete"] and meta["counts"]["run_now"] == 1
+    # a case's rerun command is an ordinary simulate run that gives the same summary
+    row = read_rows(out)[0]
+    cmd = row["command"].split()
+    assert cmd[:2] == ["activebelt", "simulate"]
+    alone = tmp_path / "alone"
+    rr = cli(*cmd[1:-1], alone)
+    assert rr.returncode == 0, rr.stderr
+    assert json.loads((alone / "summary.json").read_text())["chest_a3ms_g"] == row["chest_a3ms_g"]
+    assert os.path.isdir(out / "runs" / row["key"])
