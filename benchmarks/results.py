@@ -519,7 +519,17 @@ def _crit_text(c):
     return "all four" if not miss else "**misses " + ", ".join(miss) + "**"
 
 
+def _actuators(r: Results, specs) -> str:
+    """The actuator kinds the run's designs record (the controlled runs use them)."""
+    kinds = sorted({str(k) for p in specs for d in ("design", "design-int")
+                    if (k := _get(r.design(f"{d}/{label(p)}"), "actuator", "kind")) is not None})
+    if not kinds:
+        return ""
+    return f" Actuator: {', '.join(f'`{k}`' for k in kinds)} (the design files' `actuator.kind`)."
+
+
 def sec_controlled(r: Results, specs, heading: str, intro: str) -> list[str]:
+    intro += _actuators(r, specs)
     rows = []
     for spec in specs:
         x = _loop_row(r, spec)

@@ -31,6 +31,10 @@ from sim.trace import Trace
 
 #: the kinds a car could carry: the ones ``compare`` runs by default (``ideal`` only when asked)
 NON_IDEAL_KINDS = ("semi-active", "electric")
+#: issue 10's goals for a controlled run: CTI and a3ms this fraction below production's
+GOAL_REDUCTION = 0.15
+#: forward space of the goals (m)
+GOAL_S0_M = 0.2
 #: columns of compare.md: (summary key, header, format)
 TABLE_COLUMNS = (("cti", "CTI", "{:.3f}"), ("chest_a3ms_g", "a3ms [g]", "{:.1f}"),
                  ("chest_deflection_max_mm", "deflection [mm]", "{:.1f}"),
@@ -206,6 +210,24 @@ def table_markdown(rows: list[Row], pulse: Pulse) -> str:
     lines += ["", "CTI = a3ms / 85 g + deflection / 102 mm (Kleinberger et al. 1998, Hybrid III 50th); chest "
               "channels CFC 180; a3ms cumulative (FMVSS 208 S6.3)."]
     return "\n".join(lines) + "\n"
+
+
+def goal_margins(ctrl: dict, prod: dict, adaptive: dict) -> dict:
+    """Each goal's margin for a controlled run's summary against the baselines' (>= 0: met), in the
+    goal's own unit: CTI (dimensionless), a3ms (g), deflection (mm), excursion (m).
+
+    ``cti_vs_production``: CTI >= 15 % below production; ``a3ms_vs_production``: a3ms >= 15 % below;
+    ``deflection_vs_production``: deflection <= production's; ``excursion``: <= 0.2 m;
+    ``cti_vs_best_adaptive``: CTI <= best-adaptive's.
+    """
+    keep = 1.0 - GOAL_REDUCTION
+    return {
+        "cti_vs_production": keep * prod["cti"] - ctrl["cti"],
+        "a3ms_vs_production": keep * prod["chest_a3ms_g"] - ctrl["chest_a3ms_g"],
+        "deflection_vs_production": prod["chest_deflection_max_mm"] - ctrl["chest_deflection_max_mm"],
+        "excursion": GOAL_S0_M - ctrl["chest_excursion_max_m"],
+        "cti_vs_best_adaptive": adaptive["cti"] - ctrl["cti"],
+    }
 
 
 def plot_compare(rows: list[Row], path: str | Path, title: str = "") -> None:

@@ -20,6 +20,9 @@ from activebelt.campaign.spec import parse_factors
 REPO = Path(__file__).resolve().parents[1]
 DASK = str(Path(sys.executable).parent / "dask")
 VOLATILE = {"wall_s", "worker", "command"}  # differ between two runs of the same case
+# a fixed code version for the clients and workers of these tests: the checkout may be edited while they
+# run (the computed version, a hash of the source tree, would then differ from one process to the next)
+ENV = {**os.environ, "ACTIVEBELT_CODE_VERSION": "test-campaign"}
 
 # tiny passive cases (~0.5 s each): short pulses
 SPEC = """
@@ -42,8 +45,15 @@ def write_spec(tmp_path: Path, masses="[0.9, 1.1]", extra="", name="spec.toml") 
 
 
 def cli(*args, timeout=240, **kw):
-    return subprocess.run([sys.executable, "-m", "activebelt", *map(str, args)], capture_output=True, text=True,
-                          cwd=REPO, timeout=timeout, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "activebelt", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=timeout,
+        env=ENV,
+        **kw,
+    )
 
 
 def stable(rows):
@@ -80,14 +90,24 @@ def dask_cluster():
     def start(n_workers: int):
         port = free_port()
         addr = f"tcp://127.0.0.1:{port}"
-        procs.append(subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                                       "--no-dashboard"], cwd=REPO, stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.DEVNULL))
+        procs.append(
+            subprocess.Popen(
+                [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                cwd=REPO,
+                env=ENV,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
         workers = []
         for i in range(n_workers):
-            w = subprocess.Popen([DASK, "worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                                  "--name", f"w{i}"], cwd=REPO, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.DEVNULL)
+            w = subprocess.Popen(
+                [DASK, "worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--name", f"w{i}"],
+                cwd=REPO,
+                env=ENV,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
             procs.append(w)
             workers.append(w)
         return addr, workers
@@ -103,8 +123,15 @@ def dask_cluster():
 
 
 def test_grid_random_and_saltelli_sample_counts_and_bounds():
-    fs = parse_factors({"shape": ["halfsine", "haversine"], "dv_kph": {"min": 20, "max": 40, "levels": 3},
-                        "duration_ms": 50, "seed": {"min": 1, "max": 3}}, "t")
+    fs = parse_factors(
+        {
+            "shape": ["halfsine", "haversine"],
+            "dv_kph": {"min": 20, "max": 40, "levels": 3},
+            "duration_ms": 50,
+            "seed": {"min": 1, "max": 3},
+        },
+        "t",
+    )
     g = sampling.grid(fs)
     assert len(g) == 2 * 3 * 1 * 3
     assert {s["dv_kph"] for s in g} == {20.0, 30.0, 40.0} and {s["seed"] for s in g} == {1, 2, 3}
@@ -116,15 +143,30 @@ def test_grid_random_and_saltelli_sample_counts_and_bounds():
     assert {s["shape"] for s in sal} == {"halfsine", "haversine"} and {s["seed"] for s in sal} <= {1, 2, 3}
 
 
+def test_a_case_key_changes_with_the_code_version_and_the_files_it_reads(tmp_path):
+    from activebelt.campaign.cases import case_key
+
+    design = tmp_path / "d.json"
+    design.write_text("{}")
+    argv = ["simulate", "--pulse", "fw50", "--restraint", "controlled", "--design", str(design)]
+    k = case_key(argv, "v1")
+    assert k == case_key(list(argv), "v1") != case_key(argv, "v2")
+    design.write_text('{"changed": 1}')
+    assert case_key(argv, "v1") != k
+
+
 # ------------------------------------------------------------------------------- bad specs
 
 
-@pytest.mark.parametrize("extra, message", [
-    ("colour = 'red'", "unknown factor 'colour'"),
-    ("[factors.plant]\nrib_k_npm = { min = 'x1.2', max = 'x0.8', levels = 2 }", "empty range"),
-    ("[factors.plant]\nno_such_param = 1.0", "unknown plant parameter 'no_such_param'"),
-    ("seed = []", "empty list"),
-])
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ("colour = 'red'", "unknown factor 'colour'"),
+        ("[factors.plant]\nrib_k_npm = { min = 'x1.2', max = 'x0.8', levels = 2 }", "empty range"),
+        ("[factors.plant]\nno_such_param = 1.0", "unknown plant parameter 'no_such_param'"),
+        ("seed = []", "empty list"),
+    ],
+)
 def test_a_bad_spec_is_one_line_and_exit_2_before_any_case(tmp_path, extra, message):
     spec = write_spec(tmp_path, extra=extra)
     r = cli("campaign", spec, "--out", tmp_path / "out", "--workers", "1")
@@ -174,11 +216,18 @@ def test_a_killed_worker_loses_no_case_and_runs_none_twice(tmp_path, dask_cluste
     spec = write_spec(tmp_path, masses="[0.85, 0.95, 1.05, 1.15]")  # 8 cases
     addr, workers = dask_cluster(2)
     out = tmp_path / "out"
-    camp = subprocess.Popen([sys.executable, "-m", "activebelt", "campaign", str(spec), "--out", str(out),
-                             "--scheduler", addr], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    camp = subprocess.Popen(
+        [sys.executable, "-m", "activebelt", "campaign", str(spec), "--out", str(out), "--scheduler", addr],
+        cwd=REPO,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
-        wait_for(lambda: (out / "cases").is_dir() and any((out / "cases").glob("*.json")), 180, "a first case")
+        wait_for(
+            lambda: (out / "cases").is_dir() and any((out / "cases").glob("*.json")), 180, "a first case"
+        )
         workers[0].kill()
         stdout, stderr = camp.communicate(timeout=300)
     finally:
@@ -193,14 +242,24 @@ def test_a_killed_worker_loses_no_case_and_runs_none_twice(tmp_path, dask_cluste
 
 def test_ctrl_c_leaves_a_consistent_store_and_a_rerun_runs_only_the_missing(tmp_path):
     # one case fails (a negative mass: the plant cannot be built); the others go on
-    spec = write_spec(tmp_path, masses="[0.85, 0.95, 1.05]", extra="[factors.plant]\nspool_mass_kg = [0.3, -1.0]")
+    spec = write_spec(
+        tmp_path, masses="[0.85, 0.95, 1.05]", extra="[factors.plant]\nspool_mass_kg = [0.3, -1.0]"
+    )
     out = tmp_path / "out"
-    camp = subprocess.Popen([sys.executable, "-m", "activebelt", "campaign", str(spec), "--out", str(out),
-                             "--workers", "1"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    camp = subprocess.Popen(
+        [sys.executable, "-m", "activebelt", "campaign", str(spec), "--out", str(out), "--workers", "1"],
+        cwd=REPO,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
-        wait_for(lambda: (out / "cases").is_dir() and len(list((out / "cases").glob("*.json"))) >= 2, 180,
-                 "two cases")
+        wait_for(
+            lambda: (out / "cases").is_dir() and len(list((out / "cases").glob("*.json"))) >= 2,
+            180,
+            "two cases",
+        )
         camp.send_signal(signal.SIGINT)
         _, stderr = camp.communicate(timeout=120)
     finally:

@@ -7,6 +7,9 @@ result is reused only for the very same run of the very same code.
 The code version is the package version and a hash of the source tree (every file the runs execute
 or read: rt, sim, hil, activebelt, can_dbc); ``git describe`` is recorded beside it when the tree is a
 git checkout, but it does not tell an edited tree from a clean one, so it is not part of the key.
+The environment variable ``ACTIVEBELT_CODE_VERSION`` replaces the computed version (every client and
+worker must then have the same value): for a tree that others edit while a campaign runs, when the
+edits are known not to change the runs, and for the tests.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from sim.errors import InputError
 ROOT = Path(__file__).resolve().parents[2]
 SOURCE_DIRS = ("rt", "sim", "hil", "activebelt", "can_dbc")
 SOURCE_SUFFIXES = (".py", ".toml", ".c", ".h", ".dbc", ".in", ".sh")
+VERSION_ENV = "ACTIVEBELT_CODE_VERSION"
 KEY_CHARS = 20  # hex digits of a case key (80 bits)
 
 
@@ -55,9 +59,12 @@ def source_hash() -> str:
 
 @functools.cache
 def code_version() -> str:
-    """``<package version>+src.<first 12 hex digits of source_hash()>``."""
+    """``<package version>+src.<first 12 hex digits of source_hash()>``, or ``$ACTIVEBELT_CODE_VERSION``."""
     from importlib.metadata import PackageNotFoundError, version
 
+    pinned = os.environ.get(VERSION_ENV, "").strip()
+    if pinned:
+        return pinned
     try:
         v = version("activebelt")
     except PackageNotFoundError:
@@ -70,8 +77,9 @@ def git_describe() -> str | None:
     if not (ROOT / ".git").exists():
         return None
     try:
-        r = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True,
-                           text=True, timeout=10)
+        r = subprocess.run(
+            ["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True, text=True, timeout=10
+        )
     except (OSError, subprocess.SubprocessError):
         return None
     return r.stdout.strip() or None if r.returncode == 0 else None

@@ -37,8 +37,18 @@ def unique_cases(cases: list[Case]) -> list[Case]:
     return list(seen.values())
 
 
-def execute(spec, cases: list[Case], store: Store, *, workers: int | None, scheduler: str | None,
-            limit: int | None = None, retry_failed: bool = False, post=None, kind: str = "campaign") -> Outcome:
+def execute(
+    spec,
+    cases: list[Case],
+    store: Store,
+    *,
+    workers: int | None,
+    scheduler: str | None,
+    limit: int | None = None,
+    retry_failed: bool = False,
+    post=None,
+    kind: str = "campaign",
+) -> Outcome:
     """Run the cases the store lacks (at most ``limit``), then write results.parquet and campaign.json."""
     t0 = time.perf_counter()
     unique = unique_cases(cases)
@@ -59,13 +69,29 @@ def execute(spec, cases: list[Case], store: Store, *, workers: int | None, sched
         interrupted = True
     table = result_rows(cases, store, spec.keep)
     status = [r["status"] for r in table]
-    counts = {"cases": len(cases), "unique": len(unique), "ok": status.count("ok"),
-              "failed": status.count("failed"), "missing": status.count("missing"),
-              "run_now": len(todo), "run_now_ok": ran["ok"], "run_now_failed": ran["failed"]}
-    meta = {"kind": kind, "spec_file": spec.path, "spec_sha256": spec.sha256, "spec": spec.raw,
-            "code_version": code_version(), "git_describe": git_describe(), "cluster": where,
-            "counts": counts, "complete": counts["missing"] == 0, "interrupted": interrupted,
-            "wall_s": time.perf_counter() - t0}
+    counts = {
+        "cases": len(cases),
+        "unique": len(unique),
+        "ok": status.count("ok"),
+        "failed": status.count("failed"),
+        "missing": status.count("missing"),
+        "run_now": len(todo),
+        "run_now_ok": ran["ok"],
+        "run_now_failed": ran["failed"],
+    }
+    meta = {
+        "kind": kind,
+        "spec_file": spec.path,
+        "spec_sha256": spec.sha256,
+        "spec": spec.raw,
+        "code_version": code_version(),
+        "git_describe": git_describe(),
+        "cluster": where,
+        "counts": counts,
+        "complete": counts["missing"] == 0,
+        "interrupted": interrupted,
+        "wall_s": time.perf_counter() - t0,
+    }
     write_parquet(table, store.root / "results.parquet")
     write_atomic(store.root / "campaign.json", json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n")
     if interrupted:
@@ -80,17 +106,31 @@ def run(args) -> int:
     check_cases(cases, spec)
     store = Store(args.out)
     store.check_writable()
-    outcome = execute(spec, cases, store, workers=args.workers, scheduler=args.scheduler, limit=args.limit,
-                      retry_failed=args.retry_failed)
+    outcome = execute(
+        spec,
+        cases,
+        store,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        limit=args.limit,
+        retry_failed=args.retry_failed,
+    )
     sobol = None
     if spec.sampling == "sobol" and outcome.meta["complete"]:
-        sobol = {k: sampling.sobol_indices(spec.factors, [r.get(k) for r in outcome.rows], spec.seed)
-                 for k, _ in HIST_KEYS}
+        sobol = {
+            k: sampling.sobol_indices(spec.factors, [r.get(k) for r in outcome.rows], spec.seed)
+            for k, _ in HIST_KEYS
+        }
         outcome.meta["sobol"] = sobol
-        write_atomic(store.root / "campaign.json",
-                     json.dumps(outcome.meta, indent=2, sort_keys=True, default=str) + "\n")
+        write_atomic(
+            store.root / "campaign.json",
+            json.dumps(outcome.meta, indent=2, sort_keys=True, default=str) + "\n",
+        )
     plot_histograms(outcome.rows, store.root / "histograms.png", title=spec.name)
     write_report(store.root / "report.md", spec, outcome.rows, outcome.meta, sobol=sobol)
-    print(json.dumps({"out": str(store.root), **outcome.meta["counts"],
-                      "wall_s": round(outcome.meta["wall_s"], 3)}))
+    print(
+        json.dumps(
+            {"out": str(store.root), **outcome.meta["counts"], "wall_s": round(outcome.meta["wall_s"], 3)}
+        )
+    )
     return 0

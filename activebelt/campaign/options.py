@@ -19,17 +19,30 @@ def positive_int(text: str) -> int:
 def add_run_options(p: argparse.ArgumentParser) -> None:
     """SPEC, --out, where the cases run (--workers N | --scheduler ADDRESS), --limit, --retry-failed."""
     p.add_argument("spec", metavar="SPEC.toml", help="the campaign file (examples/ documents one)")
-    p.add_argument("--out", required=True, help="campaign folder: the store, results.parquet, campaign.json, "
-                                                "report (a rerun into it runs only the missing cases)")
+    p.add_argument(
+        "--out",
+        required=True,
+        help="campaign folder: the store, results.parquet, campaign.json, "
+        "report (a rerun into it runs only the missing cases)",
+    )
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=positive_int, default=None, metavar="N",
-                       help=f"a local dask cluster of N worker processes (default: {os.cpu_count() or 1}, "
-                            f"the CPUs)")
-    where.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                       help="run on an existing dask cluster (dask scheduler / dask worker, dask-jobqueue, "
-                            "Kubernetes ...); the folder must be on a file system every worker sees")
-    p.add_argument("--limit", type=positive_int, default=None, metavar="N",
-                   help="run at most N of the missing cases now")
+    where.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help=f"a local dask cluster of N worker processes (default: {os.cpu_count() or 1}, the CPUs)",
+    )
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="run on an existing dask cluster (dask scheduler / dask worker, dask-jobqueue, "
+        "Kubernetes ...); the folder must be on a file system every worker sees",
+    )
+    p.add_argument(
+        "--limit", type=positive_int, default=None, metavar="N", help="run at most N of the missing cases now"
+    )
     p.add_argument("--retry-failed", action="store_true", help="run the failed cases again too")
 
 

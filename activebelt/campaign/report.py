@@ -16,10 +16,19 @@ import numpy as np
 
 from activebelt.campaign.results import FACTOR_PREFIX
 
-HIST_KEYS = (("chest_a3ms_g", "chest a3ms (g)"), ("cti", "CTI (-)"),
-             ("chest_excursion_max_m", "chest excursion max (m)"))
-STAT_KEYS = ("peak_chest_accel_g", "chest_a3ms_g", "cti", "chest_deflection_max_mm", "chest_excursion_max_m",
-             "belt_force_max_n")
+HIST_KEYS = (
+    ("chest_a3ms_g", "chest a3ms (g)"),
+    ("cti", "CTI (-)"),
+    ("chest_excursion_max_m", "chest excursion max (m)"),
+)
+STAT_KEYS = (
+    "peak_chest_accel_g",
+    "chest_a3ms_g",
+    "cti",
+    "chest_deflection_max_mm",
+    "chest_excursion_max_m",
+    "belt_force_max_n",
+)
 DEFAULT_WORST = 5
 
 
@@ -36,7 +45,7 @@ def _restraint_of(r) -> str | None:
 
 
 def compare_with_baseline(rows: list[dict], baseline: str, metric: str) -> list[dict]:
-    """Per non-baseline ok row: ``{"row", "baseline_row", "beats"}`` (rows without a baseline are left out)."""
+    """Per non-baseline ok row with a baseline: ``{"row", "baseline_row", "beats"}``."""
     factor_cols = [k for k in (rows[0] if rows else {}) if k.startswith(FACTOR_PREFIX)]
     others = [k for k in factor_cols if k != FACTOR_PREFIX + "restraint"]
     no_seed = [k for k in others if k != FACTOR_PREFIX + "seed"]
@@ -63,8 +72,9 @@ def criteria(rows: list[dict], report: dict) -> dict:
     out: dict[str, dict] = {}
     for r in _ok(rows):
         level = _restraint_of(r) or "(fixed)"
-        c = out.setdefault(level, {"cases": 0, "meet_excursion": 0, "compared": 0, "beat_baseline": 0,
-                                   "meet_and_beat": 0})
+        c = out.setdefault(
+            level, {"cases": 0, "meet_excursion": 0, "compared": 0, "beat_baseline": 0, "meet_and_beat": 0}
+        )
         c["cases"] += 1
         meets = limit is not None and _num(r.get("chest_excursion_max_m")) <= limit
         c["meet_excursion"] += int(meets)
@@ -119,14 +129,26 @@ def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: di
 
     ok, failed = _ok(rows), [r for r in rows if r["status"] == "failed"]
     counts = meta["counts"]
-    lines = [f"# Campaign {spec.name}", "",
-             f"Spec `{Path(spec.path).name}` (sha256 {meta['spec_sha256'][:12]}), sampling {spec.sampling}, "
-             f"code {meta['code_version']}.", "",
-             f"Cases: {counts['cases']} ({counts['unique']} distinct runs): {counts['ok']} ok, "
-             f"{counts['failed']} failed, {counts['missing']} missing"
-             + (" (the campaign is incomplete: rerun the same command to run the missing cases)"
-                if counts["missing"] else "") + ".", "",
-             "## Figures over the ok cases", "", "| figure | n | min | median | max |", "| --- | --- | --- | --- | --- |"]
+    lines = [
+        f"# Campaign {spec.name}",
+        "",
+        f"Spec `{Path(spec.path).name}` (sha256 {meta['spec_sha256'][:12]}), sampling {spec.sampling}, "
+        f"code {meta['code_version']}.",
+        "",
+        f"Cases: {counts['cases']} ({counts['unique']} distinct runs): {counts['ok']} ok, "
+        f"{counts['failed']} failed, {counts['missing']} missing"
+        + (
+            " (the campaign is incomplete: rerun the same command to run the missing cases)"
+            if counts["missing"]
+            else ""
+        )
+        + ".",
+        "",
+        "## Figures over the ok cases",
+        "",
+        "| figure | n | min | median | max |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for k in STAT_KEYS:
         v = np.array([_num(r.get(k)) for r in ok])
         v = v[np.isfinite(v)]
@@ -139,32 +161,49 @@ def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: di
         if crit["excursion_limit_m"] is not None:
             lines.append(f"- meets: chest_excursion_max_m <= {crit['excursion_limit_m']:g} m")
         if crit["baseline"]:
-            lines.append(f"- beats: lower {crit['compare']} than the case with restraint `{crit['baseline']}` "
-                         "and the same other factors")
-        lines += ["", "| restraint | cases | meet | compared | beat | meet and beat |",
-                  "| --- | --- | --- | --- | --- | --- |"]
+            lines.append(
+                f"- beats: lower {crit['compare']} than the case with restraint `{crit['baseline']}` "
+                "and the same other factors"
+            )
+        lines += [
+            "",
+            "| restraint | cases | meet | compared | beat | meet and beat |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
         for lv, c in crit["by_restraint"].items():
-            lines.append(f"| `{lv}` | {c['cases']} | {c['meet_excursion']} | {c['compared']} | "
-                         f"{c['beat_baseline']} | {c['meet_and_beat']} |")
+            lines.append(
+                f"| `{lv}` | {c['cases']} | {c['meet_excursion']} | {c['compared']} | "
+                f"{c['beat_baseline']} | {c['meet_and_beat']} |"
+            )
         lines.append("")
     if sobol:
-        lines += ["## Sobol indices (SALib, first order S1 and total ST)", "",
-                  "| output | factor | S1 | ST |", "| --- | --- | --- | --- |"]
+        lines += [
+            "## Sobol indices (SALib, first order S1 and total ST)",
+            "",
+            "| output | factor | S1 | ST |",
+            "| --- | --- | --- | --- |",
+        ]
         for out, idx in sobol.items():
             if idx is None:
                 lines.append(f"| {out} | (not computed: a case failed or the output is constant) | | |")
                 continue
             for f, s in idx.items():
-                lines.append(f"| {out} | {f} | {s['S1']:.3f} ± {s['S1_conf']:.3f} | "
-                             f"{s['ST']:.3f} ± {s['ST_conf']:.3f} |")
+                lines.append(
+                    f"| {out} | {f} | {s['S1']:.3f} ± {s['S1_conf']:.3f} | "
+                    f"{s['ST']:.3f} ± {s['ST_conf']:.3f} |"
+                )
         lines.append("")
     worst = int(spec.report.get("worst", DEFAULT_WORST))
     for key in ("chest_a3ms_g", "chest_excursion_max_m"):
         ranked = sorted((r for r in ok if math.isfinite(_num(r.get(key)))), key=lambda r: -_num(r[key]))
         if not ranked:
             continue
-        lines += [f"## Worst {min(worst, len(ranked))} cases by {key}", "", f"| case | {key} | rerun alone |",
-                  "| --- | --- | --- |"]
+        lines += [
+            f"## Worst {min(worst, len(ranked))} cases by {key}",
+            "",
+            f"| case | {key} | rerun alone |",
+            "| --- | --- | --- |",
+        ]
         lines += [f"| {r['case']} | {_fmt(r[key])} | `{r['command']}` |" for r in ranked[:worst]]
         lines.append("")
     if failed:

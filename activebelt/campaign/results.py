@@ -23,7 +23,12 @@ def rows(cases: list[Case], store: Store, keep: tuple[str, ...] = ()) -> list[di
     out = []
     for c in cases:
         rec = store.get(c.key) or {}
-        row = {"case": c.index, "key": c.key, "status": rec.get("status", "missing"), "error": rec.get("error")}
+        row = {
+            "case": c.index,
+            "key": c.key,
+            "status": rec.get("status", "missing"),
+            "error": rec.get("error"),
+        }
         row.update({FACTOR_PREFIX + k: v for k, v in c.factors.items()})
         summary = rec.get("summary") or {}
         row.update({k: v for k, v in summary.items() if not keep or k in keep})

@@ -107,9 +107,15 @@ def run_case(argv: list[str], out_dir: str, post=None) -> dict:
                     extra = post(out_dir)
             except Exception as exc:
                 error = _error_text(exc, "")
-    return {"status": "ok" if error is None else "failed", "error": error, "summary": summary,
-            "extra": extra, "wall_s": time.perf_counter() - t0,
-            "worker": f"{socket.gethostname()}:{os.getpid()}", "code_version": code_version()}
+    return {
+        "status": "ok" if error is None else "failed",
+        "error": error,
+        "summary": summary,
+        "extra": extra,
+        "wall_s": time.perf_counter() - t0,
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
+        "code_version": code_version(),
+    }
 
 
 def warm_up() -> str:
@@ -135,18 +141,28 @@ def connect(workers: int | None, scheduler: str | None):
         try:
             client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
         except (OSError, TimeoutError, ValueError) as exc:
-            raise InputError(f"cannot reach the dask scheduler at {scheduler}: {_one_line(str(exc))}") from None
+            raise InputError(
+                f"cannot reach the dask scheduler at {scheduler}: {_one_line(str(exc))}"
+            ) from None
         try:
             try:
                 client.wait_for_workers(1, timeout=WORKER_WAIT_S)
             except (TimeoutError, OSError):
-                raise InputError(f"the dask scheduler at {scheduler} has no worker after {WORKER_WAIT_S} s")
+                raise InputError(
+                    f"the dask scheduler at {scheduler} has no worker after {WORKER_WAIT_S} s"
+                ) from None
             yield client, scheduler
         finally:
             client.close()
         return
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
     try:
         client = Client(cluster)
         try:
@@ -161,18 +177,33 @@ def _progress(total: int):
     from tqdm import tqdm
 
     # disable=None: a bar on a terminal, nothing in a log file
-    return tqdm(total=total, unit="case", file=sys.stderr, dynamic_ncols=True, disable=None,
-                smoothing=0.1, desc="cases")
+    return tqdm(
+        total=total,
+        unit="case",
+        file=sys.stderr,
+        dynamic_ncols=True,
+        disable=None,
+        smoothing=0.1,
+        desc="cases",
+    )
 
 
 def record_of(case: Case, result: dict, version: str) -> dict:
     """The stored record of ``case`` from its task's ``result``."""
     r = dict(result)
     if r.get("code_version") not in (None, version):
-        r.update(status="failed", error=f"the worker runs code version {r['code_version']}, the campaign "
-                                        f"{version}: install the same code on every worker")
-    return {"key": case.key, "argv": list(case.argv), "factors": case.factors, "code_version": version,
-            **{k: r.get(k) for k in ("status", "error", "summary", "extra", "wall_s", "worker")}}
+        r.update(
+            status="failed",
+            error=f"the worker runs code version {r['code_version']}, the campaign "
+            f"{version}: install the same code on every worker",
+        )
+    return {
+        "key": case.key,
+        "argv": list(case.argv),
+        "factors": case.factors,
+        "code_version": version,
+        **{k: r.get(k) for k in ("status", "error", "summary", "extra", "wall_s", "worker")},
+    }
 
 
 def run_cases(client, todo: list[Case], store: Store, post=None) -> dict:
@@ -189,8 +220,14 @@ def run_cases(client, todo: list[Case], store: Store, post=None) -> dict:
         return counts
     client.run(warm_up)
     by_key = {f"case-{c.key}": c for c in todo}
-    futures = client.map(run_case, [list(c.argv) for c in todo], [store.run_dir(c.key) for c in todo],
-                         post=post, key=list(by_key), pure=False)
+    futures = client.map(
+        run_case,
+        [list(c.argv) for c in todo],
+        [store.run_dir(c.key) for c in todo],
+        post=post,
+        key=list(by_key),
+        pure=False,
+    )
     bar = _progress(len(todo))
     try:
         for fut in as_completed(futures):

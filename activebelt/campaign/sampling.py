@@ -100,5 +100,7 @@ def sobol_indices(factors: tuple[Factor, ...], y: np.ndarray, seed: int) -> dict
         return None
     p = problem(factors)
     r = sobol.analyze(p, y, calc_second_order=False, seed=seed, print_to_console=False)
-    return {name: {k: float(r[k][i]) for k in ("S1", "S1_conf", "ST", "ST_conf")}
-            for i, name in enumerate(p["names"])}
+    return {
+        name: {k: float(r[k][i]) for k in ("S1", "S1_conf", "ST", "ST_conf")}
+        for i, name in enumerate(p["names"])
+    }

@@ -44,8 +44,12 @@ from activebelt.campaign.store import Store, write_atomic
 from sim.errors import InputError
 
 CRITERIA = ("e_chest_inf_mps2", "e_chest_rmse_mps2", "e_belt_inf_mm", "e_belt_rmse_mm")
-PAPER_BOUNDS = {"e_chest_inf_mps2": 20.0, "e_chest_rmse_mps2": 10.0, "e_belt_inf_mm": 10.0,
-                "e_belt_rmse_mm": 5.0}
+PAPER_BOUNDS = {
+    "e_chest_inf_mps2": 20.0,
+    "e_chest_rmse_mps2": 10.0,
+    "e_belt_inf_mm": 10.0,
+    "e_belt_rmse_mm": 5.0,
+}
 METHODS = ("oat", "sobol")
 _KEYS = {"name", "pulse", "force", "model", "methods", "samples", "seed", "bounds"}
 
@@ -59,10 +63,12 @@ def error_criteria(nominal_trace: str, out_dir: str) -> dict:
         raise InputError("the run and the nominal run have different time grids")
     e_chest = run["a_chest_mps2"] - nom["a_chest_mps2"]
     e_belt_mm = (run["x_belt_m"] - nom["x_belt_m"]) * 1e3
-    return {"e_chest_inf_mps2": float(np.max(np.abs(e_chest))),
-            "e_chest_rmse_mps2": float(np.sqrt(np.mean(e_chest**2))),
-            "e_belt_inf_mm": float(np.max(np.abs(e_belt_mm))),
-            "e_belt_rmse_mm": float(np.sqrt(np.mean(e_belt_mm**2)))}
+    return {
+        "e_chest_inf_mps2": float(np.max(np.abs(e_chest))),
+        "e_chest_rmse_mps2": float(np.sqrt(np.mean(e_chest**2))),
+        "e_belt_inf_mm": float(np.max(np.abs(e_belt_mm))),
+        "e_belt_rmse_mm": float(np.sqrt(np.mean(e_belt_mm**2))),
+    }
 
 
 def within(criteria: dict, bounds: dict) -> bool:
@@ -78,10 +84,12 @@ def load(path: str) -> tuple[Spec, dict]:
         raise InputError(f"{where}: needs a [sensitivity] table (pulse, force, methods ...)")
     unknown = sorted(set(s) - _KEYS)
     if unknown:
-        raise InputError(f"{where}: [sensitivity]: unknown key {unknown[0]!r} (known: {', '.join(sorted(_KEYS))})")
+        raise InputError(
+            f"{where}: [sensitivity]: unknown key {unknown[0]!r} (known: {', '.join(sorted(_KEYS))})"
+        )
     for k in ("pulse", "force"):
         if not isinstance(s.get(k), str) or not s[k].strip():
-            raise InputError(f"{where}: [sensitivity] needs {k} = \"...\"")
+            raise InputError(f'{where}: [sensitivity] needs {k} = "..."')
     methods = s.get("methods", ["oat"])
     if not isinstance(methods, list) or not methods or not set(methods) <= set(METHODS):
         raise InputError(f"{where}: methods must be a non-empty list of {', '.join(METHODS)}")
@@ -89,8 +97,9 @@ def load(path: str) -> tuple[Spec, dict]:
     if model not in MODELS:
         raise InputError(f"{where}: model {model!r} is not one of {', '.join(MODELS)}")
     samples = s.get("samples")
-    if "sobol" in methods and (isinstance(samples, bool) or not isinstance(samples, int) or samples < 1
-                               or samples & (samples - 1)):
+    if "sobol" in methods and (
+        isinstance(samples, bool) or not isinstance(samples, int) or samples < 1 or samples & (samples - 1)
+    ):
         raise InputError(f"{where}: methods with sobol need samples = N, a power of 2 (Saltelli's scheme)")
     seed = s.get("seed", 1)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -115,8 +124,16 @@ def load(path: str) -> tuple[Spec, dict]:
         force = force if os.path.isabs(force) else os.path.join(os.path.dirname(base.path), force)
         force = os.path.abspath(force)
     settings = {"pulse": s["pulse"].strip(), "force": force, "methods": list(methods), "bounds": bounds}
-    spec = Spec(path=base.path, raw=base.raw, factors=factors, sampling="sobol" if "sobol" in methods else "grid",
-                samples=samples, seed=seed, model=model, name=s.get("name", base.name))
+    spec = Spec(
+        path=base.path,
+        raw=base.raw,
+        factors=factors,
+        sampling="sobol" if "sobol" in methods else "grid",
+        samples=samples,
+        seed=seed,
+        model=model,
+        name=s.get("name", base.name),
+    )
     return spec, settings
 
 
@@ -143,8 +160,9 @@ def _force_file(settings: dict, spec: Spec, store: Store) -> str:
     argv = ["simulate", "--pulse", settings["pulse"], "--restraint", settings["force"], "--model", spec.model]
     rec = _run_here(argv, store, spec)
     tr = read_trace_csv(Path(store.run_dir(rec["key"])) / "trace.csv")
-    text = "time_s,f_belt_n\n" + "".join(f"{t:.10g},{f:.10g}\n" for t, f in zip(tr["time_s"], tr["f_belt_n"],
-                                                                                  strict=True))
+    text = "time_s,f_belt_n\n" + "".join(
+        f"{t:.10g},{f:.10g}\n" for t, f in zip(tr["time_s"], tr["f_belt_n"], strict=True)
+    )
     path = store.root / "force.csv"
     if not path.is_file() or path.read_text() != text:
         write_atomic(path, text)
@@ -165,13 +183,22 @@ def _relative_level(f: Factor, v: float, nominal: dict) -> float:
 
 
 def write_table(path: Path, oat: list[dict], bounds: dict, sobol: dict | None) -> None:
-    """table.md: per factor the largest criteria over its levels (like the paper's Table 1), then each level."""
-    head = ("| factor | levels | e_chest inf (m/s^2) | e_chest RMSE (m/s^2) | e_belt inf (mm) | e_belt RMSE (mm) "
-            "| within bounds |")
+    """table.md: per factor the largest criteria over its levels (like the paper's Table 1), each level."""
+    head = (
+        "| factor | levels | e_chest inf (m/s^2) | e_chest RMSE (m/s^2) | e_belt inf (mm) | e_belt RMSE (mm) "
+        "| within bounds |"
+    )
     sep = "| --- | --- | --- | --- | --- | --- | --- |"
-    lines = ["# Sensitivity of a_chest and x_belt (open loop, against the nominal run)", "",
-             "Bounds: " + ", ".join(f"{k} <= {v:g}" for k, v in bounds.items()) + ".", "",
-             "## Largest error over each factor's levels", "", head, sep]
+    lines = [
+        "# Sensitivity of a_chest and x_belt (open loop, against the nominal run)",
+        "",
+        "Bounds: " + ", ".join(f"{k} <= {v:g}" for k, v in bounds.items()) + ".",
+        "",
+        "## Largest error over each factor's levels",
+        "",
+        head,
+        sep,
+    ]
     by_factor: dict[str, list[dict]] = {}
     for r in oat:
         by_factor.setdefault(r["factor"], []).append(r)
@@ -184,17 +211,26 @@ def write_table(path: Path, oat: list[dict], bounds: dict, sobol: dict | None) -
     for r in oat:
         c = r["criteria"]
         cells = " | ".join(f"{c[k]:.3g}" for k in CRITERIA) if c else "failed: " + str(r["error"]) + " | | |"
-        lines.append(f"| {r['factor']} | {r['level']} | {cells} | {'yes' if c and within(c, bounds) else 'no'} |")
+        lines.append(
+            f"| {r['factor']} | {r['level']} | {cells} | {'yes' if c and within(c, bounds) else 'no'} |"
+        )
     if sobol:
-        lines += ["", "## Sobol indices (SALib; first order S1, total ST)", "", "| criterion | factor | S1 | ST |",
-                  "| --- | --- | --- | --- |"]
+        lines += [
+            "",
+            "## Sobol indices (SALib; first order S1, total ST)",
+            "",
+            "| criterion | factor | S1 | ST |",
+            "| --- | --- | --- | --- |",
+        ]
         for crit, idx in sobol.items():
             if idx is None:
                 lines.append(f"| {crit} | (not computed: a run failed or the criterion is constant) | | |")
                 continue
             for f, s in idx.items():
-                lines.append(f"| {crit} | {f} | {s['S1']:.3f} ± {s['S1_conf']:.3f} | "
-                             f"{s['ST']:.3f} ± {s['ST_conf']:.3f} |")
+                lines.append(
+                    f"| {crit} | {f} | {s['S1']:.3f} ± {s['S1_conf']:.3f} | "
+                    f"{s['ST']:.3f} ± {s['ST_conf']:.3f} |"
+                )
     write_atomic(path, "\n".join(lines) + "\n")
 
 
@@ -207,11 +243,16 @@ def plot_fig6(path: Path, oat: list[dict], bounds: dict) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     names = list(dict.fromkeys(r["factor"] for r in oat))
-    for ax, key, label in ((axes[0], "e_chest_rmse_mps2", "RMSE of e_chest (m/s^2)"),
-                           (axes[1], "e_belt_rmse_mm", "RMSE of e_belt (mm)")):
+    for ax, key, label in (
+        (axes[0], "e_chest_rmse_mps2", "RMSE of e_chest (m/s^2)"),
+        (axes[1], "e_belt_rmse_mm", "RMSE of e_belt (mm)"),
+    ):
         for name in names:
-            pts = sorted((r["relative_level"], r["criteria"][key]) for r in oat
-                         if r["factor"] == name and r["criteria"])
+            pts = sorted(
+                (r["relative_level"], r["criteria"][key])
+                for r in oat
+                if r["factor"] == name and r["criteria"]
+            )
             if pts:
                 ax.plot(*zip(*pts, strict=True), "o-", label=name)
         ax.axhline(bounds[key], color="k", ls="--", lw=1, label="bound")
@@ -238,46 +279,95 @@ def run(args) -> int:
     check_cases(make_cases(spec, [{"pulse": settings["pulse"], "restraint": "passive"}]), spec)
     force = _force_file(settings, spec, store)
     common = {"pulse": settings["pulse"], "restraint": f"open-loop:{force}"}
-    nominal_argv = ["simulate", "--pulse", common["pulse"], "--restraint", common["restraint"],
-                    "--model", spec.model]
+    nominal_argv = [
+        "simulate",
+        "--pulse",
+        common["pulse"],
+        "--restraint",
+        common["restraint"],
+        "--model",
+        spec.model,
+    ]
     nominal = _run_here(nominal_argv, store, spec)
     nominal_trace = str(Path(store.run_dir(nominal["key"])) / "trace.csv")
-    samples = [{"method": "oat", **common, **s} for s in oat_samples(spec.factors)] \
-        if "oat" in settings["methods"] else []
+    samples = (
+        [{"method": "oat", **common, **s} for s in oat_samples(spec.factors)]
+        if "oat" in settings["methods"]
+        else []
+    )
     n_oat = len(samples)
     if "sobol" in settings["methods"]:
-        samples += [{"method": "sobol", **common, **s} for s in sampling.saltelli(spec.factors, spec.samples,
-                                                                                   spec.seed)]
+        samples += [
+            {"method": "sobol", **common, **s}
+            for s in sampling.saltelli(spec.factors, spec.samples, spec.seed)
+        ]
     cases = make_cases(spec, samples)
     check_cases(cases, spec)
-    outcome = execute(spec, cases, store, workers=args.workers, scheduler=args.scheduler, limit=args.limit,
-                      retry_failed=args.retry_failed, post=functools.partial(error_criteria, nominal_trace),
-                      kind="sensitivity")
+    outcome = execute(
+        spec,
+        cases,
+        store,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        limit=args.limit,
+        retry_failed=args.retry_failed,
+        post=functools.partial(error_criteria, nominal_trace),
+        kind="sensitivity",
+    )
     nominal_values = load_params().as_dict()
     factor_of = {f.name: f for f in spec.factors}
     oat = []
     for r in outcome.rows[:n_oat]:
-        name = next(k[len("factor."):] for k, v in r.items()
-                    if k.startswith("factor.plant.") and v is not None)
+        name = next(
+            k[len("factor.") :] for k, v in r.items() if k.startswith("factor.plant.") and v is not None
+        )
         level = r[f"factor.{name}"]
         crit = {k: r[k] for k in CRITERIA} if r["status"] == "ok" else None
-        oat.append({"factor": name[6:], "level": f"x{level:g}" if factor_of[name].relative else level,
-                    "relative_level": round_value(_relative_level(factor_of[name], level, nominal_values)),
-                    "criteria": crit, "within_bounds": bool(crit and within(crit, settings["bounds"])),
-                    "status": r["status"], "error": r["error"], "key": r["key"]})
+        oat.append(
+            {
+                "factor": name[6:],
+                "level": f"x{level:g}" if factor_of[name].relative else level,
+                "relative_level": round_value(_relative_level(factor_of[name], level, nominal_values)),
+                "criteria": crit,
+                "within_bounds": bool(crit and within(crit, settings["bounds"])),
+                "status": r["status"],
+                "error": r["error"],
+                "key": r["key"],
+            }
+        )
     sobol = None
     if "sobol" in settings["methods"] and outcome.meta["complete"]:
         sob_rows = outcome.rows[n_oat:]
-        sobol = {k: sampling.sobol_indices(spec.factors, [r.get(k) for r in sob_rows], spec.seed) for k in CRITERIA}
+        sobol = {
+            k: sampling.sobol_indices(spec.factors, [r.get(k) for r in sob_rows], spec.seed) for k in CRITERIA
+        }
         sobol = {k: (None if v is None else {f[6:]: s for f, s in v.items()}) for k, v in sobol.items()}
-    result = {"pulse": settings["pulse"], "force": settings["force"], "force_file": force, "model": spec.model,
-              "bounds": settings["bounds"], "nominal_key": nominal["key"], "methods": settings["methods"],
-              "oat": oat, "sobol": sobol, "sobol_samples": spec.samples if sobol is not None else None,
-              "counts": outcome.meta["counts"], "complete": outcome.meta["complete"],
-              "code_version": outcome.meta["code_version"]}
+    result = {
+        "pulse": settings["pulse"],
+        "force": settings["force"],
+        "force_file": force,
+        "model": spec.model,
+        "bounds": settings["bounds"],
+        "nominal_key": nominal["key"],
+        "methods": settings["methods"],
+        "oat": oat,
+        "sobol": sobol,
+        "sobol_samples": spec.samples if sobol is not None else None,
+        "counts": outcome.meta["counts"],
+        "complete": outcome.meta["complete"],
+        "code_version": outcome.meta["code_version"],
+    }
     write_atomic(store.root / "sensitivity.json", json.dumps(result, indent=2, sort_keys=True) + "\n")
     write_table(store.root / "table.md", oat, settings["bounds"], sobol)
     plot_fig6(store.root / "fig6.png", oat, settings["bounds"])
-    print(json.dumps({"out": str(store.root), **outcome.meta["counts"],
-                      "within_bounds": sum(r["within_bounds"] for r in oat), "oat_runs": len(oat)}))
+    print(
+        json.dumps(
+            {
+                "out": str(store.root),
+                **outcome.meta["counts"],
+                "within_bounds": sum(r["within_bounds"] for r in oat),
+                "oat_runs": len(oat),
+            }
+        )
+    )
     return 0

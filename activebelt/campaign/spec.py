@@ -27,7 +27,7 @@ SAMPLINGS = ("grid", "random", "sobol")
 MODELS = ("nonlinear", "linear")
 FACTOR_DOC = {
     "pulse": "full pulse specs (built-in name, shape:dv_kph=..,duration_ms=.., file); excludes shape/dv_kph/"
-             "duration_ms",
+    "duration_ms",
     "shape": "parametric pulse shape (sim.pulses.PARAMETRIC_SHAPES)",
     "dv_kph": "pulse delta-v, km/h",
     "duration_ms": "pulse duration, ms",
@@ -35,13 +35,23 @@ FACTOR_DOC = {
     "restraint": "restraint spec as --restraint takes it",
     "actuator": "actuator kind as --actuator takes it (only if activebelt simulate has --actuator)",
     "occupant_mass": "factor on the mass of every dummy body (x0.8..1.2: a lighter or heavier occupant)",
-    "plant": "table: flattened plant parameter -> value (SI) or \"xFACTOR\", as --plant-param takes",
+    "plant": 'table: flattened plant parameter -> value (SI) or "xFACTOR", as --plant-param takes',
 }
 NUMERIC = {"dv_kph", "duration_ms", "seed", "occupant_mass"}
 STRINGS = {"pulse", "shape", "restraint", "actuator"}
 #: the dummy's bodies (``occupant_mass`` scales these; the spool is part of the retractor)
-DUMMY_BODIES = ("pelvis", "thorax", "sternum", "clavicle", "neck", "head", "upper_arm", "lower_arm",
-                "thigh", "lower_leg")
+DUMMY_BODIES = (
+    "pelvis",
+    "thorax",
+    "sternum",
+    "clavicle",
+    "neck",
+    "head",
+    "upper_arm",
+    "lower_arm",
+    "thigh",
+    "lower_leg",
+)
 _TABLES = {"campaign", "factors", "report", "sensitivity"}
 _CAMPAIGN_KEYS = {"name", "sampling", "samples", "seed", "model", "design", "keep"}
 _REPORT_KEYS = {"excursion_limit_m", "baseline", "compare", "worst"}
@@ -137,7 +147,7 @@ def _plant_value(v, where: str) -> tuple[float, bool]:
                 return _number(float(t[1:]), where), True
             except ValueError:
                 pass
-        raise InputError(f"{where}: {v!r} is not a number or \"xFACTOR\"")
+        raise InputError(f'{where}: {v!r} is not a number or "xFACTOR"')
     return _number(v, where), False
 
 
@@ -164,8 +174,10 @@ def parse_factor(name: str, value, where: str, plant: bool = False) -> Factor:
             raise InputError(f"{w}: a range needs a numeric factor; give a list of levels")
         extra = set(value) - {"min", "max", "levels"}
         if extra or "min" not in value or "max" not in value:
-            raise InputError(f"{w}: a range is {{ min = .., max = .., levels = .. }}"
-                             + (f" (unknown key {sorted(extra)[0]!r})" if extra else ""))
+            raise InputError(
+                f"{w}: a range is {{ min = .., max = .., levels = .. }}"
+                + (f" (unknown key {sorted(extra)[0]!r})" if extra else "")
+            )
         (lo, rel_lo), (hi, rel_hi) = one(value["min"]), one(value["max"])
         if rel_lo != rel_hi:
             raise InputError(f"{w}: min and max must both be values or both be xFACTOR")
@@ -213,16 +225,22 @@ def parse_factors(table, where: str) -> tuple[Factor, ...]:
         elif name in FACTOR_DOC:
             out.append(parse_factor(name, value, where))
         else:
-            raise InputError(f"{where}: unknown factor {name!r} (known: {', '.join(FACTOR_DOC)}; plant "
-                             f"parameters go under [factors.plant])")
+            raise InputError(
+                f"{where}: unknown factor {name!r} (known: {', '.join(FACTOR_DOC)}; plant "
+                f"parameters go under [factors.plant])"
+            )
     names = {f.name for f in out}
     if "pulse" in names and names & {"shape", "dv_kph", "duration_ms"}:
         raise InputError(f"{where}: give either factor 'pulse' or 'shape', 'dv_kph' and 'duration_ms'")
     if "pulse" not in names and not {"shape", "dv_kph", "duration_ms"} <= names:
-        raise InputError(f"{where}: the pulse needs factor 'pulse' or all of 'shape', 'dv_kph', 'duration_ms'")
-    mass = f"plant.{{}}_mass_kg"
+        raise InputError(
+            f"{where}: the pulse needs factor 'pulse' or all of 'shape', 'dv_kph', 'duration_ms'"
+        )
+    mass = "plant.{}_mass_kg"
     if "occupant_mass" in names and names & {mass.format(b) for b in DUMMY_BODIES}:
-        raise InputError(f"{where}: 'occupant_mass' already scales every dummy body mass; do not vary one too")
+        raise InputError(
+            f"{where}: 'occupant_mass' already scales every dummy body mass; do not vary one too"
+        )
     return tuple(out)
 
 
@@ -236,10 +254,12 @@ def _design_path(v, path: str, where: str) -> str | None:
     if v is None or v == "per-pulse":
         return None
     if not isinstance(v, str) or not v.strip():
-        raise InputError(f"{where}: design must be \"per-pulse\" or a design.json path")
+        raise InputError(f'{where}: design must be "per-pulse" or a design.json path')
     p = v if os.path.isabs(v) else os.path.join(os.path.dirname(os.path.abspath(path)), v)
     if not os.path.isfile(p):
-        raise InputError(f"{where}: design file {v!r} does not exist (paths are relative to the campaign file)")
+        raise InputError(
+            f"{where}: design file {v!r} does not exist (paths are relative to the campaign file)"
+        )
     return os.path.abspath(p)
 
 
@@ -264,7 +284,9 @@ def load_spec(path: str, allowed_tables: set[str] | None = None, plain_factors: 
     if sampling != "grid":
         samples = _positive_int(samples, where, f"samples (for sampling = {sampling!r})")
         if sampling == "sobol" and samples & (samples - 1):
-            raise InputError(f"{where}: samples for sobol must be a power of 2 (Saltelli's scheme), not {samples}")
+            raise InputError(
+                f"{where}: samples for sobol must be a power of 2 (Saltelli's scheme), not {samples}"
+            )
     elif samples is not None:
         raise InputError(f"{where}: samples applies to random and sobol sampling only")
     seed = c.get("seed", DEFAULT_SEED)
@@ -290,6 +312,16 @@ def load_spec(path: str, allowed_tables: set[str] | None = None, plain_factors: 
     if "worst" in report:
         _positive_int(report["worst"], where, "[report] worst")
     factors = parse_factors(raw.get("factors", {}), where) if plain_factors else ()
-    return Spec(path=os.path.abspath(path), raw=raw, factors=factors, sampling=sampling, samples=samples,
-                seed=seed, model=model, design=_design_path(c.get("design"), path, where), keep=tuple(keep),
-                report=report, name=name)
+    return Spec(
+        path=os.path.abspath(path),
+        raw=raw,
+        factors=factors,
+        sampling=sampling,
+        samples=samples,
+        seed=seed,
+        model=model,
+        design=_design_path(c.get("design"), path, where),
+        keep=tuple(keep),
+        report=report,
+        name=name,
+    )

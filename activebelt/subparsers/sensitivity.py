@@ -1,4 +1,4 @@
-"""``activebelt sensitivity``: the design model's sensitivity analysis (open-loop runs against a nominal one)."""
+"""``activebelt sensitivity``: the design model's sensitivity analysis (open loop, against the nominal)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,10 @@ from activebelt.campaign.options import add_run_options
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("sensitivity", help="sensitivity of a_chest and x_belt to plant parameters "
-                                                  "(open loop, one-at-a-time and Sobol)")
+    p = subparsers.add_parser(
+        "sensitivity",
+        help="sensitivity of a_chest and x_belt to plant parameters (open loop, one-at-a-time and Sobol)",
+    )
     add_run_options(p)
     p.set_defaults(func=run)
 

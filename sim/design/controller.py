@@ -463,7 +463,9 @@ def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float 
     plus ``te_extra_s``; shortest ramp-up ``ramp_min_s``; deflection gain ``k_deflection_n_per_m``,
     tried only when the design has a ``thorax`` section) the reference is the optimal profile
     (``sim.profile``) for that ``te`` and ramp, and the closed loop (``sim.closed_loop``, with the
-    actuator kind the design records) runs on the design model. Candidates that keep the chest
+    actuator kind the design records) runs on the design model. The search is staged: the
+    (te, ramp) grid at ``k_d = 0``, then every gain at the best reference, then, if a gain won, the
+    (te, ramp) grid again at that gain. Candidates that keep the chest
     excursion <= ``s0_m`` and the chest deflection <= ``deflection_limit_m`` are ranked by CTI
     (``sim.metrics.cti``); if none does, by the sum of the two overshoots (m), then CTI.
 
@@ -482,30 +484,51 @@ def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float 
     gains = tuple(k_deflection_n_per_m) if "thorax" in design else (0.0,)
     t_end = float(pulse.t_s[-1])
     cands = []
-    best = None
-    for extra in te_extra_s:
-        te = min(float(pulse.te_s) + float(extra), t_end)
-        for ramp in ramp_min_s:
-            for k_d in gains:
-                d = _with_reference(design, pulse, te, float(ramp), float(k_d), deflection_limit_m)
-                if d is None:
-                    continue
-                try:
-                    tr = run_closed_loop(pulse, d, plant=plant, seed=seed)
-                except FloatingPointError:
-                    continue
-                s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                                   tr.x_belt_m, tr.f_belt_n)
-                over = (max(0.0, s["chest_excursion_max_m"] - s0)
-                        + max(0.0, s["chest_deflection_max_mm"] * 1e-3 - deflection_limit_m))
-                row = {"te_s": te, "ramp_min_s": float(ramp), "k_deflection_n_per_m": float(k_d),
-                       "cti": s["cti"], "chest_a3ms_g": s["chest_a3ms_g"],
-                       "chest_deflection_max_mm": s["chest_deflection_max_mm"],
-                       "chest_excursion_max_m": s["chest_excursion_max_m"], "feasible": over == 0.0}
-                cands.append(row)
-                key = (over, s["cti"])
-                if best is None or key < best[0]:
-                    best = (key, d, row, s)
+    best = [None]
+    tried = set()
+
+    def trial(te: float, ramp: float, k_d: float) -> None:
+        if (te, ramp, k_d) in tried:
+            return
+        tried.add((te, ramp, k_d))
+        d = _with_reference(design, pulse, te, ramp, k_d, deflection_limit_m)
+        if d is None:
+            return
+        try:
+            tr = run_closed_loop(pulse, d, plant=plant, seed=seed)
+        except FloatingPointError:
+            return
+        s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
+                           tr.x_belt_m, tr.f_belt_n)
+        over = (max(0.0, s["chest_excursion_max_m"] - s0)
+                + max(0.0, s["chest_deflection_max_mm"] * 1e-3 - deflection_limit_m))
+        row = {"te_s": te, "ramp_min_s": ramp, "k_deflection_n_per_m": k_d, "cti": s["cti"],
+               "chest_a3ms_g": s["chest_a3ms_g"], "chest_deflection_max_mm": s["chest_deflection_max_mm"],
+               "chest_excursion_max_m": s["chest_excursion_max_m"], "feasible": over == 0.0}
+        cands.append(row)
+        key = (over, s["cti"])
+        if best[0] is None or key < best[0][0]:
+            best[0] = (key, d, row, s)
+
+    tes = sorted({min(float(pulse.te_s) + float(x), t_end) for x in te_extra_s})
+    ramps = [float(r) for r in ramp_min_s]
+
+    def reference_grid(k_d: float) -> None:
+        for te in tes:
+            for ramp in ramps:
+                trial(te, ramp, k_d)
+
+    # Staged search: the reference grid with the plain PI law, the gain at the best reference, and
+    # the reference grid again at that gain (the cut changes which reference is best).
+    reference_grid(0.0)
+    if best[0] is not None:
+        te0, ramp0 = best[0][2]["te_s"], best[0][2]["ramp_min_s"]
+        for k_d in gains:
+            trial(te0, ramp0, float(k_d))
+        k_best = best[0][2]["k_deflection_n_per_m"]
+        if k_best > 0.0:
+            reference_grid(k_best)
+    best = best[0]
     if best is None:
         raise RuntimeError(f"no reference candidate could be run on {pulse.name!r}")
     _, d, row, s = best

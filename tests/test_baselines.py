@@ -1,0 +1,72 @@
+"""sim.baselines: the production belt and the clairvoyant adaptive load limiter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.baselines import ADAPTIVE_LEVELS_N, best_adaptive, production
+from sim.metrics import injury_summary
+from sim.pulses import parse_pulse
+from sim.restraint import PRODUCTION, Passive, parse_restraint
+from sim.simulate import simulate
+
+PULSE = "ncap56"
+
+
+def _summary(tr):
+    return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
+                          tr.x_belt_m, tr.f_belt_n)
+
+
+def test_production_spec_is_the_4_kn_limiter_with_100_mm_pretensioner():
+    assert parse_restraint("production") == PRODUCTION
+    assert parse_restraint(PRODUCTION.spec) == PRODUCTION
+    assert (PRODUCTION.load_limit_n, PRODUCTION.pretensioner_m) == (4000.0, 0.1)
+
+
+def test_production_run_limits_force_and_pretensions(plant):
+    b = production(parse_pulse(PULSE), plant)
+    tr = b.trace
+    assert b.name == "production" and b.restraint == PRODUCTION
+    # the limiter holds the belt force at its level (the locked retractor's damper may add a little)
+    assert np.max(tr.f_belt_n) <= 1.02 * PRODUCTION.load_limit_n
+    fire = plant.rp[3]  # the pretensioner fires at the plant's pretensioner_fire_s
+    before = tr.time_s < fire
+    assert np.all(tr.x_belt_m[before] >= -1e-6)  # nothing pulled in before it fires
+    stroke = tr.time_s <= plant.rp[4]  # until the end of its stroke time
+    assert np.min(tr.x_belt_m[stroke]) < -0.005  # it pulls webbing in ...
+    assert np.min(tr.x_belt_m[stroke]) >= -PRODUCTION.pretensioner_m - 1e-3  # ... no more than its stroke
+    assert b.summary == _summary(tr)
+
+
+@pytest.mark.parametrize("spec", ["ncap56", "halfsine:dv_kph=50,duration_ms=90"])
+def test_best_adaptive_is_the_lowest_cti_level_within_the_space(plant, spec):
+    pulse = parse_pulse(spec)
+    b = best_adaptive(pulse, plant)
+    runs = {ll: _summary(simulate(pulse, Passive(ll, PRODUCTION.pretensioner_m), plant=plant))
+            for ll in ADAPTIVE_LEVELS_N}
+    ok = {ll: s for ll, s in runs.items() if s["chest_excursion_max_m"] <= 0.2}
+    assert ok, "some level keeps the excursion within 0.2 m on these pulses"
+    assert b.restraint.load_limit_n in ok
+    assert b.restraint.pretensioner_m == PRODUCTION.pretensioner_m
+    assert b.summary["cti"] == min(s["cti"] for s in ok.values())
+    assert b.summary["chest_excursion_max_m"] <= 0.2
+    # production is one of the settings the adaptive limiter may choose
+    prod = production(pulse, plant).summary
+    if prod["chest_excursion_max_m"] <= 0.2:
+        assert b.summary["cti"] <= prod["cti"]
+
+
+def test_best_adaptive_without_a_level_in_the_space_takes_the_smallest_excursion(plant):
+    pulse = parse_pulse(PULSE)
+    b = best_adaptive(pulse, plant, s0_m=0.01, levels_n=(2000.0, 6000.0))
+    other = _summary(simulate(pulse, Passive(2000.0, 0.1), plant=plant))
+    assert b.restraint.load_limit_n == 6000.0
+    assert b.summary["chest_excursion_max_m"] < other["chest_excursion_max_m"]
+
+
+def test_best_passive_belt_still_reachable_from_closed_loop():
+    from sim import baselines, closed_loop
+
+    assert closed_loop.best_passive_belt is baselines.best_passive_belt

@@ -1,0 +1,130 @@
+"""sim.compare and ``activebelt compare``: issue 10's goals for the controlled belt with real actuators.
+
+On ncap56, odb64, fw50 and two pulses not used for tuning (a half-sine and a trapezoid), each with
+the design made for that pulse and actuator kind (``sim.compare.design_for_kind``), with
+``electric`` and ``semi-active``: CTI and a3ms >= 15 % below ``production``, chest deflection <=
+production's, excursion <= 0.2 m, CTI <= ``best-adaptive``'s (``sim.compare.goal_margins``).
+
+Goals the controller misses are strict xfails (``KNOWN_MISSES``): each holds the measured margin as a
+ceiling, checked with ``pytest.fail`` before the goal's assert, so a change that makes the miss
+WORSE fails the test, and one that meets the goal turns the strict xfail red (remove the entry).
+Why they are missed, with the bound as yardstick: benchmarks/bench_compare.py and the report.
+The long evaluations (the bound, the full table) are in the benchmark, not here.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from activebelt.__main__ import main
+from sim.compare import GOAL_REDUCTION, goal_margins
+
+PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=50,duration_ms=90",
+          "trapezoid:dv_kph=56,duration_ms=100")
+KINDS = ("electric", "semi-active")
+GOALS = ("cti_vs_production", "a3ms_vs_production", "deflection_vs_production", "excursion",
+         "cti_vs_best_adaptive")
+
+#: (pulse, kind, goal) -> the worst margin accepted (the measured one, rounded down), goal's unit
+KNOWN_MISSES: dict[tuple[str, str, str], float] = {}
+
+
+@pytest.fixture(scope="module")
+def evaluation(plant):
+    """``{pulse: {row label: summary}}`` of ``sim.compare.compare`` with both kinds."""
+    from sim.actuator_kinds import default_spec
+    from sim.compare import compare, summarize
+    from sim.pulses import parse_pulse
+
+    out = {}
+    for spec in PULSES:
+        rows = summarize(compare(parse_pulse(spec), plant=plant, actuators=[default_spec(k) for k in KINDS]))
+        out[spec] = {(r.restraint, r.actuator): r for r in rows}
+    return out
+
+
+def _case(pulse, kind, goal):
+    key = (pulse, kind, goal)
+    marks = [pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured miss")] \
+        if key in KNOWN_MISSES else []
+    return pytest.param(pulse, kind, goal, marks=marks, id=f"{pulse}-{kind}-{goal}")
+
+
+@pytest.mark.parametrize("pulse,kind,goal", [_case(p, k, g) for p in PULSES for k in KINDS for g in GOALS])
+def test_goal(evaluation, pulse, kind, goal):
+    rows = evaluation[pulse]
+    ctrl = rows[("controlled", kind)].summary
+    margin = goal_margins(ctrl, rows[("production", "passive")].summary,
+                          rows[("best-adaptive", "passive")].summary)[goal]
+    print(f"\n{pulse} {kind} {goal}: margin {margin:+.4g} (CTI {ctrl['cti']:.3f}, a3ms "
+          f"{ctrl['chest_a3ms_g']:.1f} g, D {ctrl['chest_deflection_max_mm']:.1f} mm, excursion "
+          f"{ctrl['chest_excursion_max_m']:.3f} m)")
+    ceiling = KNOWN_MISSES.get((pulse, kind, goal))
+    if ceiling is not None and margin < ceiling:
+        pytest.fail(f"{goal} on {pulse} with {kind}: margin {margin:.4g}, worse than the recorded miss "
+                    f"{ceiling:.4g}")
+    assert margin >= 0.0
+
+
+def test_rows_and_their_settings(evaluation):
+    rows = evaluation["ncap56"]
+    assert list(rows) == [("production", "passive"), ("best-adaptive", "passive"), ("controlled", "electric"),
+                          ("controlled", "semi-active")]
+    prod = rows[("production", "passive")]
+    assert prod.setting["load_limit_n"] == 4000.0 and prod.setting["pretensioner_m"] == 0.1
+    for kind in KINDS:
+        r = rows[("controlled", kind)]
+        d = r.setting["design"]
+        assert d["actuator"]["kind"] == kind  # each kind runs its own design
+        assert r.trace.meta["design_hash"] == d["hash"]
+        th = d["meta"]["thorax_design"]
+        assert th["deflection_limit_m"] == d["thorax"]["deflection_limit_m"] == 0.035
+        assert th["k_deflection_n_per_m"] == d["thorax"]["k_deflection_n_per_m"]
+
+
+def test_goal_margins_are_signed_by_the_goal():
+    prod = {"cti": 1.0, "chest_a3ms_g": 40.0, "chest_deflection_max_mm": 40.0, "chest_excursion_max_m": 0.1}
+    adaptive = {**prod, "cti": 0.8}
+    just = {"cti": 0.8, "chest_a3ms_g": 40.0 * (1 - GOAL_REDUCTION), "chest_deflection_max_mm": 40.0,
+            "chest_excursion_max_m": 0.2}
+    m = goal_margins(just, prod, adaptive)
+    assert all(abs(v) < 1e-12 for v in m.values())
+    worse = {**just, "cti": 0.9, "chest_a3ms_g": 35.0, "chest_deflection_max_mm": 41.0,
+             "chest_excursion_max_m": 0.21}
+    assert all(v < 0 for v in goal_margins(worse, prod, adaptive).values())
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--pulse", "no-such-pulse"], "pulse"),
+    (["--pulse", "ncap56", "--actuator", "warp"], "unknown kind"),
+    (["--pulse", "ncap56", "--actuator", "electric:p_max_kw=nan"], "finite"),
+    (["--pulse", "ncap56", "--bound-evals", "0"], "--bound-evals"),
+    (["--pulse", "ncap56", "--design", "/no/such/design.json"], "design"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, needle):
+    out = tmp_path / "out"
+    assert main(["compare", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("activebelt: error:") and err.count("\n") == 1 and needle in err
+    assert not out.exists()  # a failed check leaves nothing
+
+
+def test_cli_writes_the_table_json_and_plot(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--pulse", "fw50", "--actuator", "electric", "--out", str(out)]) == 0
+    rows = json.loads((out / "compare.json").read_text())
+    assert [(r["restraint"], r["actuator"]) for r in rows] == [
+        ("production", "passive"), ("best-adaptive", "passive"), ("controlled", "electric")]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is True
+    for r in rows:  # every run's summary.json keys
+        for key in ("cti", "chest_a3ms_g", "chest_deflection_max_mm", "chest_excursion_max_m", "vc_max_mps",
+                    "pulse_delta_v_mps", "restraint", "actuator"):
+            assert key in r
+    md = (out / "compare.md").read_text()
+    assert md.count("\n| ") == 1 + len(rows)  # header and one line per row
+    assert (out / "compare.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    printed = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [p["restraint"] for p in printed] == [r["restraint"] for r in rows]
