@@ -415,6 +415,8 @@ def optimal_profile(t_s, a_veh_mps2, *, s0_m=0.2, s1_m=1e-3, t0_s=0.0, te_s=None
     a_opt = float(prob.a_opt(best_w))
     t1 = t0_s + best_t1
     t2 = float(min(t1 + best_w, te_s))
+    if te_s - t2 <= 1e-9 * T:  # the w bisection stops a rounding short of te: no sliver of a ramp-down
+        t2 = te_s
     # dv(te): area of a_ref (exact) minus the vehicle delta-v on the same grid.
     dv_end = -a_opt * 0.5 * (T + best_w) - dv_veh
     return Profile(

@@ -95,8 +95,8 @@ def _te_min_velocity(t, a):
     return float(t[np.argmin(cumulative_trapezoid(a, t, initial=0.0))])
 
 
-def _brute_force(t, a, s0, s1, te):
-    """Independent optimum: exhaustive search over a (t1, t2) grid, zoomed in twice.
+def _brute_force(t, a, s0, s1, te, t1_min=0.0):
+    """Independent optimum: exhaustive search over a (t1, t2) grid, zoomed in twice (``t1 >= t1_min``).
 
     For each (t1, t2) the unit trapezoid r is sampled on the pulse grid, its area and the vehicle
     delta-v are found by numerical (trapezoid) integration, a_opt = -delta_v / area makes
@@ -133,6 +133,7 @@ def _brute_force(t, a, s0, s1, te):
 
     def search(t1s, t2s):
         """Feasible (a_opt, t1, t2) rows, sorted by a_opt."""
+        t1s = np.unique(np.append(t1s[t1s >= t1_min], t1_min)) if t1_min > 0 else t1s
         out = np.concatenate([row(t1, t2s) for t1 in t1s])
         return out[np.argsort(out[:, 0])]
 
@@ -374,3 +375,29 @@ def test_builtin_pulses(name):
     mean = -trapezoid(pulse.a_mps2[pulse.t_s <= pulse.te_s], pulse.t_s[pulse.t_s <= pulse.te_s])
     mean /= pulse.te_s
     assert mean * (1 - 1e-6) <= p.a_opt_mps2 <= -np.min(pulse.a_mps2)
+
+
+@pytest.mark.parametrize("shape, s0", [("half_sine", 0.2), ("trapezoid", 0.06), ("multi_hump", 0.2)])
+@pytest.mark.parametrize("ramp", [0.01, 0.025])
+def test_shortest_ramp_is_met_and_optimal(shape, s0, ramp):
+    t, a = SHAPES[shape]()
+    te = _te_min_velocity(t, a)
+    free = optimal_profile(t, a, s0_m=s0)
+    p = optimal_profile(t, a, s0_m=s0, ramp_min_s=ramp)
+    assert p.t1_s - p.t0_s >= ramp - 1e-9
+    assert p.a_opt_mps2 >= free.a_opt_mps2 * (1 - 1e-9)  # a constraint more: never a lower plateau
+    _check_constraints(p, t, a)
+    bf = _brute_force(t, a, s0, 1e-3, te, t1_min=ramp)
+    assert abs(p.a_opt_mps2 - bf) <= 0.005 * bf, f"{shape}: {p.a_opt_mps2:.3f} vs brute {bf:.3f}"
+
+
+def test_zero_ramp_is_the_paper_problem():
+    t, a = SHAPES["half_sine"]()
+    assert optimal_profile(t, a, ramp_min_s=0.0) == optimal_profile(t, a)
+
+
+@pytest.mark.parametrize("ramp", [-0.01, math.nan, 0.5])
+def test_bad_ramp_raises(ramp):
+    t, a = _ok()
+    with pytest.raises(InputError, match="ramp_min_s"):
+        optimal_profile(t, a, ramp_min_s=ramp)

@@ -4,6 +4,7 @@ transcription of its equations, the hold before the trigger, the release after t
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -14,8 +15,8 @@ from rt.config import load_design
 from rt.controller import RELEASE_S, Controller
 
 
-def reference_controller(des, n0, a_chest, f0):
-    """Plain-Python controller written from the docstring equations."""
+def reference_controller(des, n0, a_chest, f0, deflection=None, kd=0.0, d_lim=math.inf):
+    """Plain-Python controller written from the docstring equations (``deflection`` per tick, m)."""
     c = des.controller
     ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
     integ, f_prev, out = 0.0, f0, []
@@ -30,7 +31,9 @@ def reference_controller(des, n0, a_chest, f0):
         e = a - des.reference.a_ref_mps2((n0 + i) * TS)
         cand = integ + TS * e
         f_u = ff + c.k_n_per_mps * cand + c.kp_n_per_mps2 * e
-        f = max(c.f_min_n, min(c.f_max_n, f_u))
+        d = 0.0 if deflection is None else deflection[i]
+        f = f_u - kd * max(d - d_lim, 0.0)
+        f = max(c.f_min_n, min(c.f_max_n, f))
         f = max(f_prev - c.f_rate_max_n_per_s * TS, min(f_prev + c.f_rate_max_n_per_s * TS, f))
         windup = (f < f_u and e > 0) or (f > f_u and e < 0)
         if not windup:
@@ -108,3 +111,54 @@ def test_controller_nan_holds(design):
     ctrl = Controller(design)
     ctrl.reset(300.0)
     assert ctrl.step(5, math.nan) == 300.0 and ctrl.integral_mps == 0.0
+
+
+def _with_thorax(design, kd, d_lim=0.035):
+    from rt.config import Thorax
+
+    return dataclasses.replace(design, thorax=Thorax(deflection_limit_m=d_lim, k_deflection_n_per_m=kd))
+
+
+def test_deflection_cut_matches_reference(design):
+    """F = F_u - k_d (d - d_lim)+ before the limits, the cut counting as a limit for the integral."""
+    kd, d_lim = 4.0e5, 0.035
+    des = _with_thorax(design, kd, d_lim)
+    rng = np.random.default_rng(5)
+    n = 1500
+    a = np.concatenate([rng.normal(0.0, 30.0, 500), rng.normal(-150.0, 30.0, 1000)])
+    # the deflection rises through the limit, stays above it, then falls back below
+    d = np.concatenate([np.linspace(0.0, 0.05, 600), np.full(400, 0.05), np.linspace(0.05, 0.0, 500)])
+    ctrl = Controller(des)
+    ctrl.reset(200.0)
+    ref = reference_controller(des, 0, a, 200.0, deflection=d, kd=kd, d_lim=d_lim)
+    plain = reference_controller(des, 0, a, 200.0)
+    cut = False
+    for i in range(n):
+        f = ctrl.step(i, float(a[i]), float(d[i]))
+        assert f == pytest.approx(ref[i][0], abs=1e-9) and ctrl.integral_mps == pytest.approx(ref[i][1])
+        cut |= d[i] > d_lim and f < plain[i][0] - 100.0
+    assert cut  # the law was exercised: above the limit the force is lower than the plain PI's
+
+
+def test_deflection_term_off_is_the_plain_law(design):
+    a = np.linspace(0.0, -300.0, 800)
+    runs = []
+    cases = ((design, False), (_with_thorax(design, 0.0), True), (_with_thorax(design, 1e6), True))
+    for des, with_d in cases:
+        ctrl = Controller(des)
+        ctrl.reset(200.0)
+        # deflection below the limit: the cut never acts, whatever k_d is
+        runs.append([ctrl.step(i, float(x), 0.02) if with_d else ctrl.step(i, float(x))
+                     for i, x in enumerate(a)])
+    assert runs[0] == runs[1] == runs[2]
+
+
+def test_deflection_nan_lowers_the_force_at_the_rate_limit(design):
+    des = _with_thorax(design, 1e6)
+    ctrl = Controller(des)
+    ctrl.reset(5000.0)
+    df = des.controller.f_rate_max_n_per_s * TS
+    forces = [ctrl.step(i, 0.0, math.nan) for i in range(200)]
+    assert all(math.isfinite(f) for f in forces)
+    assert forces[0] == pytest.approx(max(des.controller.f_min_n, 5000.0 - df))
+    assert forces[-1] == des.controller.f_min_n
