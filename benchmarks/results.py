@@ -137,9 +137,10 @@ def plan(opts, work: Path) -> list[Job]:
         for p in builtin:
             cli(f"bound/{label(p)}", "bound", "--pulse", p, "--deflection-max-m", str(BOUND_DEFLECTION_M))
     part("observer", "observer", pulses)
+    act = ["--actuator", opts.actuator] if opts.actuator else []  # simulate takes it from the design file
     for p in pulses:
-        cli(f"design/{label(p)}", "design", "--pulse", p)
-        cli(f"design-int/{label(p)}", "design", "--pulse", p, "--integral-only")
+        cli(f"design/{label(p)}", "design", "--pulse", p, *act)
+        cli(f"design-int/{label(p)}", "design", "--pulse", p, "--integral-only", *act)
         part(f"best-passive/{label(p)}", "best-passive", [p])
     for p in builtin:
         part(f"linear/{label(p)}", "linear", [p])
@@ -871,7 +872,8 @@ def write_document(opts, jobs: list[Job], work: Path, doc: Path, run: dict) -> N
     builtin = ("ncap56",) if opts.quick else BUILTIN
     untuned = () if opts.quick else UNTUNED
     args = " ".join(a for a in ("--quick" if opts.quick else "", "--with-bound" if opts.with_bound else "",
-                                "--with-bench" if opts.with_bench else "") if a)
+                                "--with-bench" if opts.with_bench else "",
+                                f"--actuator {opts.actuator}" if opts.actuator else "") if a)
     make = "make results" + (f" RESULTS_ARGS='{args}'" if args else "")
     n_ok = sum(j.ok for j in jobs)
     lines = ["# Results", "",
@@ -972,6 +974,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also `activebelt bound` per built-in pulse (~5 min each)")
     ap.add_argument("--with-bench", action="store_true", help="also benchmarks/bench_*.py, each run alone")
     ap.add_argument("--jobs", type=_jobs_arg, default=2, help="commands at a time (default 2)")
+    ap.add_argument("--actuator", default=None, metavar="KIND[:key=value,...]",
+                    help="the designs' actuator (`activebelt design --actuator`; default: the command's)")
     ap.add_argument("--rewrite", action="store_true",
                     help="write the document again from the last finished run's files in --work (runs "
                          "nothing; that run's options apply)")
@@ -1003,7 +1007,7 @@ def prepare_work(work: Path) -> None:
 
 
 _RUN_FILE = "run.json"
-_OPTIONS = ("quick", "with_bound", "with_bench", "jobs")
+_OPTIONS = ("quick", "with_bound", "with_bench", "jobs", "actuator")
 
 
 def save_run(opts, jobs: list[Job], work: Path, rev_start: str, wall_s: float) -> dict:
@@ -1021,7 +1025,7 @@ def load_run(work: Path):
     try:
         run = json.loads((work / _RUN_FILE).read_text())
         saved = {j["name"]: j for j in run["jobs"]}
-        opts = argparse.Namespace(**run["options"])
+        opts = argparse.Namespace(**{"actuator": None, **run["options"]})
     except (OSError, ValueError, KeyError, TypeError):
         raise UsageError(f"--rewrite: no finished run in {work} (run without --rewrite first)") from None
     jobs = plan(opts, work)

@@ -91,7 +91,7 @@ def make_design(n_mass: int = 3) -> dict:
     m = kalman_gain(a, b, c)
     des = {
         "format": "activebelt-design",
-        "version": 2,
+        "version": 3,
         "generator": "tests/designs.py",
         "ts_s": TS,
         "sizes": {"nx": a.shape[0], "nu": 2, "ny": 1, "nz": 2},
@@ -108,7 +108,9 @@ def make_design(n_mass: int = 3) -> dict:
                    "a_veh_range_mps2": [-900.0, 900.0]},
         "sensors": {"encoder_period_ticks": 2, "accel_period_ticks": 10, "encoder_resolution_m": 1e-5,
                     "accel_noise_mps2": 1.0},
-        "actuator": {"bandwidth_hz": 100.0, "delay_ticks": 1},
+        "actuator": {"kind": "ideal", "bandwidth_hz": 100.0, "delay_ticks": 1, "f_min_n": 0.0,
+                     "f_max_n": 16000.0, "f_rate_max_n_per_s": 2.0e6},
+        "thorax": {"deflection_limit_m": 0.035, "k_deflection_n_per_m": 0.0},
         "meta": {"note": "synthetic chain-of-masses design for tests", "n_mass": n_mass},
     }
     des["hash"] = design_hash(des)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from activebelt.reporting import BRIEF_KEYS
 from sim.trace import BASE_COLUMNS, read_trace_csv
 
 REPO = Path(__file__).resolve().parents[1]
@@ -48,9 +49,8 @@ def test_simulate_passive_writes_summary_trace_and_plot(tmp_path):
     assert (out / "plot.png").stat().st_size > 20_000
     assert s["belt_force_max_n"] == pytest.approx(tr["f_belt_n"].max(), rel=1e-6)
     assert s["complete"] is True  # summary.json is written last (sim.run_folder)
-    assert json.loads(r.stdout) == {k: s[k] for k in ("peak_chest_accel_g", "chest_a3ms_g",
-                                                       "chest_deflection_max_mm", "chest_excursion_max_m",
-                                                       "belt_force_max_n")}
+    assert json.loads(r.stdout) == {k: s[k] for k in BRIEF_KEYS if k in s}
+    assert {"peak_chest_accel_g", "chest_a3ms_g", "chest_deflection_max_mm"} <= set(json.loads(r.stdout))
 
 
 def test_design_integral_only_writes_kp_zero(tmp_path):

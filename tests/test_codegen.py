@@ -301,7 +301,10 @@ def test_cantools_c_codec_round_trips_against_cantools_python(case):
         assert dec["ActuatorCmd_CRC"] == frame_crc(0x1101, out.tobytes())
         buf = bytearray(8)
         codec._tx[idx["ActuatorCmd"]] = ctr
-        assert codec.encode(idx["ActuatorCmd"], np.array([0.0, 0.0, mode, f]), buf) == 0
+        cmd = np.zeros(codec.n_signals(idx["ActuatorCmd"]))  # by name: the frame may grow signals
+        names = codec.signal_names(idx["ActuatorCmd"])
+        cmd[names.index("ActuatorCmd_Mode")], cmd[names.index("f_cmd_n")] = mode, f
+        assert codec.encode(idx["ActuatorCmd"], cmd, buf) == 0
         assert bytes(buf) == out.tobytes()
 
         a, st, ov, fl = float(rng.uniform(-1000, 1000)), int(rng.integers(0, 4)), int(rng.integers(0, 256)), \

@@ -18,7 +18,7 @@ GENERATED = ROOT / "rt" / "_generated" / "frames.py"
 DB = cantools.database.load_file(str(DBC), strict=True, sort_signals=None)
 
 EXPECTED = {  # name: (frame ID, sender, cycle us, payload signals) -- other modules code against these
-    "ActuatorCmd": (0x010, "CTRL", 200, ["ActuatorCmd_Mode", "f_cmd_n"]),
+    "ActuatorCmd": (0x010, "CTRL", 200, ["ActuatorCmd_Mode", "f_cmd_n", "ActuatorCmd_Pyro"]),
     "BeltEncoder": (0x020, "PLANT", 200, ["BeltEncoder_Status", "x_belt_m"]),
     "CrashSensor": (0x030, "PLANT", 1000, ["CrashSensor_Status", "a_veh_mps2"]),
     "ActuatorStatus": (0x040, "PLANT", 1000, ["ActuatorStatus_Mode", "f_meas_n", "ActuatorStatus_Fault"]),
@@ -219,7 +219,9 @@ def test_fault_comment_names_every_bit_of_the_value_table():
         for label, value in flags.items():
             assert re.search(rf"\bbit{value.bit_length() - 1} {label}\b", text), f"{signal}: {label}"
         top = max(flags.values()).bit_length()
-        assert re.search(rf"bits {top}\.\.{sig.length - 1} reserved", text), f"{signal}: reserved bits"
+        last = sig.length - 1
+        reserved = rf"bit{top} reserved" if top == last else rf"bits {top}\.\.{last} reserved"
+        assert re.search(reserved, text), f"{signal}: reserved bits"
 
 
 def test_old_modules_reexport_the_enums():

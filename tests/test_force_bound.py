@@ -101,6 +101,7 @@ def test_written_force_history_reproduces_the_result(bound, plant, tmp_path):
     ({"f_max_n": -1.0}, "f_min_n < f_max_n"),
     ({"f_rate_max_n_per_s": 0.0}, "f_rate_max_n_per_s must be in"),
     ({"deflection_max_m": -0.01}, "deflection_max_m must be in"),
+    ({"objective": "vc"}, "objective must be one of"),
 ])
 def test_bad_options_are_input_errors(plant, kw, match):
     with pytest.raises(InputError, match=match):
@@ -133,3 +134,36 @@ def test_cli_writes_a_force_file_that_simulate_takes(tmp_path, capsys):
 def test_pulse_without_crash_detection_is_an_input_error(plant):
     with pytest.raises(InputError, match="never reaches the crash-detection threshold"):
         force_bound(parse_pulse("halfsine:dv_kph=1,duration_ms=80"), plant=plant, max_evals=5)
+
+
+def test_cti_objective_is_the_index_form(plant, best_passive):
+    """objective="cti": the smooth peak over 85 g plus the peak deflection over 102 mm, never below the
+    run's CTI (the smooth maximum is above the peak, the peak above a3ms), and searched down."""
+    b = force_bound(parse_pulse(SPEC), plant=plant, knot_s=0.008, max_evals=60, objective="cti",
+                    deflection_max_m=0.035, warm_starts=_passive_start(best_passive))
+    assert b.objective == "cti"
+    assert b.summary["cti"] <= b.objective_g <= b.warm_objective_g
+    assert b.objective_g < 2.0  # the index's scale (about 1 is critical), not g
+
+
+def test_cli_cti_bound_with_an_actuator_range(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "b"
+    assert main(["bound", "--pulse", SPEC, "--objective", "cti", "--actuator", "semi-active", "--warm", "passive",
+                 "--knot-s", "0.02", "--max-evals", "8", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert (s["objective"], s["actuator"], s["deflection_max_m"]) == ("cti", "semi-active", 0.035)
+    lo, hi = s["force_range_n"]
+    assert (lo, hi) == (500.0, 8000.0)  # the brake's range (sim/params/actuators.toml)
+    f = np.loadtxt(out / "force.csv", delimiter=",", skiprows=1)[:, 1]
+    assert np.all(f[2:] >= lo) and np.all(f <= hi)  # the free knots are inside the range
+    assert s["warm_start"] in ("passive", "production", "best-adaptive")
+    capsys.readouterr()
+
+
+def test_cli_bound_rejects_a_bad_actuator(tmp_path, capsys):
+    assert main(["bound", "--pulse", SPEC, "--actuator", "electric:p_max_kw=9", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("activebelt: error: actuator") and err.count("\n") == 1
+    assert not (tmp_path / "b").exists()

@@ -61,9 +61,9 @@ def _unstable(d):
 
 
 BAD_CASES = [
-    (_set(None, "version", 3), False, "design file version 3 is not supported (expected 2; regenerate it "
+    (_set(None, "version", 4), False, "design file version 4 is not supported (expected 3; regenerate it "
      "with 'activebelt design')"),
-    (_set(None, "version", 1), True, "design file version 1 is not supported (expected 2; regenerate it with "
+    (_set(None, "version", 2), True, "design file version 2 is not supported (expected 3; regenerate it with "
      "'activebelt design')"),
     (_set(None, "format", "other"), False, "not an activebelt design"),
     (_set("controller", "f_max_n", 17000.0), False, "design hash mismatch: file says "),

@@ -390,17 +390,24 @@ def choose_kp(om: ObserverModel, M: np.ndarray, k: float, *, gm_min_db: float = 
     return KpChoice(kp_n_per_mps2=kp, margins=score(kp)[1], rule=rule)
 
 
-# ------------------------------------------------------------------------- thorax: reference and k_d
+# -------------------------------------------------------------- thorax: reference, force cap and k_d
 
-#: chest deflection limit of the design (m): below Euro NCAP's 42 mm lower limit and UN R137's 42 mm,
-#: towards its 22 mm full-points level; the issue's default
+#: chest deflection limit of the design (m): below UN R137's and Euro NCAP's 42 mm lower limit,
+#: towards Euro NCAP's 22 mm full-points level; the issue's default
 DEFLECTION_LIMIT_M = 0.035
 #: later ends of the reference tried, after the vehicle's minimum velocity (s)
-TE_EXTRA_S = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05)
+TE_EXTRA_S = (0.0, 0.01, 0.02)
 #: shortest ramp-up of the reference tried (s)
-RAMP_MIN_S = (0.0, 0.01, 0.02, 0.03)
+RAMP_MIN_S = (0.0, 0.02)
+#: forward space the reference is planned for, as fractions of the design's S0
+SPACE_FRACTIONS = (1.0, 0.6)
+#: force caps tried (N), besides the actuator's own maximum: load-limiter-like levels
+F_CAPS_N = (4000.0, 3000.0, 2500.0, 2000.0)
 #: deflection gains tried (N/m): 0 (plain PI), then cuts of 0.1-2 kN per mm above the limit
 K_DEFLECTION_N_PER_M = (0.0, 1.0e5, 3.0e5, 1.0e6, 2.0e6)
+
+
+_KNOBS = ("te_s", "ramp_min_s", "s0_ref_m", "f_cap_n", "k_deflection_n_per_m")
 
 
 @dataclass(frozen=True)
@@ -410,28 +417,28 @@ class ThoraxChoice:
     Attributes
     ----------
     design : dict
-        The design with the chosen reference (and ``thorax`` section, if the schema has one), re-hashed.
-    te_s, ramp_min_s, k_deflection_n_per_m : float
-        The choice: end of the reference (pulse time, s), shortest ramp-up (s), deflection gain (N/m).
+        The design with the chosen reference, force cap and ``thorax`` section, re-hashed.
+    choice : dict
+        ``te_s`` (end of the reference, pulse time, s), ``ramp_min_s`` (s), ``s0_ref_m`` (space the
+        reference plans for, m), ``f_cap_n`` (the controller's force limit, N),
+        ``k_deflection_n_per_m`` (N/m), with the run's figures and ``feasible``.
     summary : dict
         ``sim.metrics.injury_summary`` of the chosen design's closed-loop run on the design model.
     candidates : list of dict
-        Every candidate tried with its CTI, a3ms (g), deflection (mm), excursion (m) and feasibility.
+        Every candidate tried, as ``choice``.
     rule : str
     """
 
     design: dict
-    te_s: float
-    ramp_min_s: float
-    k_deflection_n_per_m: float
+    choice: dict
     summary: dict
     candidates: list
     rule: str
 
 
-def _with_reference(design: dict, pulse, te_s: float, ramp_min_s: float, k_d: float,
-                    deflection_limit_m: float) -> dict | None:
-    """A copy of ``design`` with the reference for (te, ramp) and the thorax gain; None if infeasible."""
+def _candidate(design: dict, pulse, c: dict, deflection_limit_m: float) -> dict | None:
+    """A copy of ``design`` for candidate ``c`` (module docstring of :func:`choose_thorax`); None if
+    the reference is infeasible."""
     from rt.config import design_hash
     from sim.errors import InputError
     from sim.profile import profile_from_pulse
@@ -439,40 +446,49 @@ def _with_reference(design: dict, pulse, te_s: float, ramp_min_s: float, k_d: fl
     st = design["meta"]["settings"]
     t_det = st["detection_tick"] * design["ts_s"]
     try:
-        prof = profile_from_pulse(pulse, s0_m=st["s0_m"], s1_m=st["s1_m"], t0_s=t_det, te_s=te_s,
-                                  ramp_min_s=ramp_min_s)
+        prof = profile_from_pulse(pulse, s0_m=c["s0_ref_m"], s1_m=st["s1_m"], t0_s=t_det, te_s=c["te_s"],
+                                  ramp_min_s=c["ramp_min_s"])
     except InputError:
         return None
     d = json.loads(json.dumps(design))
     d["reference"] = {"a_opt_mps2": prof.a_opt_mps2, "t0_s": 0.0, "t1_s": prof.t1_s - t_det,
                       "t2_s": prof.t2_s - t_det, "te_s": prof.te_s - t_det}
     d["meta"]["settings"]["profile_pulse_time"] = prof.to_dict()
-    if "thorax" in d:
-        d["thorax"] = {"deflection_limit_m": deflection_limit_m, "k_deflection_n_per_m": k_d}
+    ctrl = d["controller"]
+    ctrl["f_max_n"] = c["f_cap_n"]
+    ctrl["f_fallback_n"] = min(ctrl["f_fallback_n"], c["f_cap_n"])  # SAFE's limiter within the cap too
+    d["thorax"] = {"deflection_limit_m": deflection_limit_m,
+                   "k_deflection_n_per_m": c["k_deflection_n_per_m"]}
     d["hash"] = design_hash(d)
     return d
 
 
 def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float = DEFLECTION_LIMIT_M,
                   s0_m: float | None = None, te_extra_s=TE_EXTRA_S, ramp_min_s=RAMP_MIN_S,
+                  space_fractions=SPACE_FRACTIONS, f_caps_n=F_CAPS_N,
                   k_deflection_n_per_m=K_DEFLECTION_N_PER_M, seed: int = 1) -> ThoraxChoice:
-    """Reference and deflection gain for the lowest CTI on the design model, deflection held.
+    """Reference, force cap and deflection gain for the lowest CTI on the design model, with the
+    chest excursion <= ``s0_m`` and the chest deflection <= ``deflection_limit_m``.
 
-    The controller (K, Kp, observer) stays as designed; what changes is what it is asked to do. For
-    every candidate on the grid (end of the reference ``te`` = the vehicle's minimum-velocity time
-    plus ``te_extra_s``; shortest ramp-up ``ramp_min_s``; deflection gain ``k_deflection_n_per_m``,
-    tried only when the design has a ``thorax`` section) the reference is the optimal profile
-    (``sim.profile``) for that ``te`` and ramp, and the closed loop (``sim.closed_loop``, with the
-    actuator kind the design records) runs on the design model. The search is staged: the
-    (te, ramp) grid at ``k_d = 0``, then every gain at the best reference, then, if a gain won, the
-    (te, ramp) grid again at that gain. Candidates that keep the chest
-    excursion <= ``s0_m`` and the chest deflection <= ``deflection_limit_m`` are ranked by CTI
-    (``sim.metrics.cti``); if none does, by the sum of the two overshoots (m), then CTI.
+    The controller's loop (K, Kp, observer) stays as designed; what changes is what it is asked to
+    do and how hard it may pull. A candidate is: the optimal reference (``sim.profile``) ending at
+    ``te`` = the vehicle's minimum-velocity time plus ``te_extra_s``, with the shortest ramp-up
+    ``ramp_min_s``, planned for ``space_fractions`` of the space; the controller's force limit
+    ``f_max_n`` capped at the actuator's maximum or one of ``f_caps_n``; and the deflection gain.
+    Each runs in the closed loop (``sim.closed_loop``, with the actuator kind the design records) on
+    the design model. Candidates meeting both limits are ranked by CTI (``sim.metrics.cti``); if none
+    does, by the sum of the two overshoots (m), then CTI.
 
-    Why these knobs: with ``te`` at the vehicle's stop the chest must stop with the vehicle, which
-    asks for more deceleration than the space needs (the plateau, not the space, is what binds on
-    ncap56); a later ``te`` uses the forward space. A longer ramp asks less of the belt before its
-    slack is gone. The deflection gain cuts the force where the chest is compressed to the limit.
+    Why these knobs. Deflection follows the belt force almost statically on this model (about 12 mm
+    per kN at the retractor), so the limit on it is a limit on the force: the cap. A later ``te``
+    lets the chest use the forward space instead of stopping with the vehicle; a longer ramp asks
+    less before the slack is gone; a smaller planned space makes the reference ask for force earlier,
+    which the cap then holds (the shape of a load limiter, which the CTI bound's force history also
+    has). The deflection gain acts on the observer's estimate, which the core passes on (k_d > 0 is
+    only chosen where it lowers CTI).
+
+    The search is staged (coordinate search): the reference grid at the actuator's maximum, the caps
+    at the best reference, the reference grid again at the best cap, then the gains.
     """
     from rt.config import design_hash
     from sim.closed_loop import run_closed_loop
@@ -481,17 +497,18 @@ def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float 
     s0 = float(design["meta"]["settings"]["s0_m"] if s0_m is None else s0_m)
     if not (math.isfinite(deflection_limit_m) and deflection_limit_m > 0):
         raise ValueError(f"deflection_limit_m must be > 0, got {deflection_limit_m!r}")
-    gains = tuple(k_deflection_n_per_m) if "thorax" in design else (0.0,)
+    f_top = float(design["controller"]["f_max_n"])
     t_end = float(pulse.t_s[-1])
-    cands = []
-    best = [None]
-    tried = set()
+    cands: list[dict] = []
+    best: list = [None]
+    tried: set = set()
 
-    def trial(te: float, ramp: float, k_d: float) -> None:
-        if (te, ramp, k_d) in tried:
+    def trial(c: dict) -> None:
+        key = tuple(sorted(c.items()))
+        if key in tried:
             return
-        tried.add((te, ramp, k_d))
-        d = _with_reference(design, pulse, te, ramp, k_d, deflection_limit_m)
+        tried.add(key)
+        d = _candidate(design, pulse, c, deflection_limit_m)
         if d is None:
             return
         try:
@@ -502,44 +519,40 @@ def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float 
                            tr.x_belt_m, tr.f_belt_n)
         over = (max(0.0, s["chest_excursion_max_m"] - s0)
                 + max(0.0, s["chest_deflection_max_mm"] * 1e-3 - deflection_limit_m))
-        row = {"te_s": te, "ramp_min_s": ramp, "k_deflection_n_per_m": k_d, "cti": s["cti"],
-               "chest_a3ms_g": s["chest_a3ms_g"], "chest_deflection_max_mm": s["chest_deflection_max_mm"],
+        row = {**c, "cti": s["cti"], "chest_a3ms_g": s["chest_a3ms_g"],
+               "chest_deflection_max_mm": s["chest_deflection_max_mm"],
                "chest_excursion_max_m": s["chest_excursion_max_m"], "feasible": over == 0.0}
         cands.append(row)
-        key = (over, s["cti"])
-        if best[0] is None or key < best[0][0]:
-            best[0] = (key, d, row, s)
+        rank = (over, s["cti"])
+        if best[0] is None or rank < best[0][0]:
+            best[0] = (rank, d, row, s)
 
     tes = sorted({min(float(pulse.te_s) + float(x), t_end) for x in te_extra_s})
-    ramps = [float(r) for r in ramp_min_s]
+    refs = [{"te_s": te, "ramp_min_s": float(r), "s0_ref_m": s0 * float(f)}
+            for te in tes for r in ramp_min_s for f in space_fractions]
 
-    def reference_grid(k_d: float) -> None:
-        for te in tes:
-            for ramp in ramps:
-                trial(te, ramp, k_d)
+    def at_best(**over) -> dict:
+        row = best[0][2]
+        return {k: row[k] for k in _KNOBS} | over
 
-    # Staged search: the reference grid with the plain PI law, the gain at the best reference, and
-    # the reference grid again at that gain (the cut changes which reference is best).
-    reference_grid(0.0)
-    if best[0] is not None:
-        te0, ramp0 = best[0][2]["te_s"], best[0][2]["ramp_min_s"]
-        for k_d in gains:
-            trial(te0, ramp0, float(k_d))
-        k_best = best[0][2]["k_deflection_n_per_m"]
-        if k_best > 0.0:
-            reference_grid(k_best)
-    best = best[0]
-    if best is None:
+    for ref in refs:
+        trial({**ref, "f_cap_n": f_top, "k_deflection_n_per_m": 0.0})
+    if best[0] is None:
         raise RuntimeError(f"no reference candidate could be run on {pulse.name!r}")
-    _, d, row, s = best
+    for cap in f_caps_n:
+        if cap < f_top:
+            trial(at_best(f_cap_n=float(cap)))
+    cap = best[0][2]["f_cap_n"]
+    for ref in refs:
+        trial({**ref, "f_cap_n": cap, "k_deflection_n_per_m": 0.0})
+    for k_d in k_deflection_n_per_m:
+        trial(at_best(k_deflection_n_per_m=float(k_d)))
+    _, d, row, s = best[0]
     rule = (f"lowest CTI on the design model with excursion <= {s0:g} m and deflection <= "
-            f"{deflection_limit_m * 1e3:g} mm over te = te_vehicle + {list(te_extra_s)} s, ramp >= "
-            f"{list(ramp_min_s)} s, k_d in {list(gains)} N/m")
-    d["meta"]["thorax_design"] = {"rule": rule, "te_s": row["te_s"], "ramp_min_s": row["ramp_min_s"],
-                                  "k_deflection_n_per_m": row["k_deflection_n_per_m"],
-                                  "deflection_limit_m": deflection_limit_m, "feasible": row["feasible"],
-                                  "cti": row["cti"], "candidates": len(cands)}
+            f"{deflection_limit_m * 1e3:g} mm; staged search over te = te_vehicle + {list(te_extra_s)} s, "
+            f"ramp >= {list(ramp_min_s)} s, planned space {list(space_fractions)} x S0, force cap "
+            f"{[f_top, *f_caps_n]} N, k_d {list(k_deflection_n_per_m)} N/m")
+    d["meta"]["thorax_design"] = {"rule": rule, **row, "deflection_limit_m": deflection_limit_m,
+                                  "candidates": len(cands)}
     d["hash"] = design_hash(d)
-    return ThoraxChoice(design=d, te_s=row["te_s"], ramp_min_s=row["ramp_min_s"],
-                        k_deflection_n_per_m=row["k_deflection_n_per_m"], summary=s, candidates=cands,
-                        rule=rule)
+    return ThoraxChoice(design=d, choice=row, summary=s, candidates=cands, rule=rule)
