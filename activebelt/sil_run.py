@@ -14,7 +14,7 @@ from activebelt.reporting import run_summary, sil_summary, write_run
 from hil.node_glue import NodeResult, merged_rows, write_frames
 from hil.runner import SilRun, run_in_process, run_processes, run_vm
 from sim import frame_loop
-from sim.design.design_file import design_text
+from sim.design.design_file import design_actuator, design_text
 from sim.errors import InputError
 from sim.model.plant import DesignModel
 from sim.run_folder import RunFolder
@@ -65,12 +65,14 @@ def run_sil(run: SilRun, out: Path | RunFolder, *, bus_kind: str, bus_text: str,
         rows = merged_rows(plant, ctrl)
         write_frames(rows, folder.path / "frames")
         pulse = run.pulse()
+        label = design_actuator(run.design).label
         meta = {"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name,
-                "design_hash": run.design.get("hash", ""), "seed": run.seed}
+                "design_hash": run.design.get("hash", ""), "seed": run.seed, "actuator": label}
         trace = build_trace(plant, ctrl, plant_model, meta)
         summary = run_summary(trace, pulse)
         summary.update(sil_summary(run, plant, ctrl, rows, bus_text))
         summary.update(extra)
         summary["wall_s"] = round(wall, 3)
-        write_run(folder, trace, summary, plant=plant_model, title=f"SIL {run.mode} over {bus_text}")
+        write_run(folder, trace, summary, plant=plant_model,
+                  title=f"SIL {run.mode} over {bus_text}, actuator {label}")
     return trace, summary

@@ -156,7 +156,7 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
         Pulse time (s) from which the force may change; default: the firmware's crash-detection
         tick (``sim.design.design_file.detection_tick``; a pulse it never detects is an InputError).
     f_start_n : float, optional
-        Standby force held until then (N); default: the plant's pretension.
+        Standby force held until then (N), in ``[0, f_max_n]``; default: the plant's pretension.
     warm_starts : list of (time_s, f_belt_n), optional
         Force histories to start from (interpolated onto the knots); default: the best passive belt.
     objective : {"a3ms", "cti"}
@@ -180,8 +180,10 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
         raise InputError(f"force bound: t_start_s must leave at least one knot inside the pulse "
                          f"[{t0:g}, {t_end:g}] s, got {t_start_s!r}")
     f_start = float(plant.equilibrium().f_belt_n) if f_start_n is None else float(f_start_n)
-    if not (math.isfinite(f_start) and f_min_n <= f_start <= f_max_n):
-        raise InputError(f"force bound: f_start_n must be in [{f_min_n:g}, {f_max_n:g}] N, got {f_start_n!r}")
+    # the standby force is the retractor's before the actuator acts (a brake's floor, its drag while
+    # paying out, does not apply to a belt at rest): it may lie below f_min_n
+    if not (math.isfinite(f_start) and 0.0 <= f_start <= f_max_n):
+        raise InputError(f"force bound: f_start_n must be in [0, {f_max_n:g}] N, got {f_start!r}")
     free_t = t_start + knot_s * np.arange(1, int(math.floor((t_end - t_start) / knot_s + 1e-9)) + 1)
     head_t = np.array([t0, t_start]) if t_start > t0 else np.array([t_start])
     knots = np.concatenate([head_t, free_t])
@@ -211,7 +213,7 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
     def run(f_free: np.ndarray) -> Trace:
         return simulate(pulse, OpenLoop(path="force-bound", time_s=knots, f_belt_n=full(f_free)), plant=plant)
 
-    def objective(f: np.ndarray) -> float:
+    def cost(f: np.ndarray) -> float:
         count[0] += 1
         try:
             tr = run(f)
@@ -238,8 +240,8 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
 
     best = None
     for i, f0 in enumerate(starts):
-        j0 = objective(f0)
-        res = optimize.minimize(objective, f0, method="Powell", bounds=[(f_min_n, f_max_n)] * len(free_t),
+        j0 = cost(f0)
+        res = optimize.minimize(cost, f0, method="Powell", bounds=[(f_min_n, f_max_n)] * len(free_t),
                                 options={"maxfev": max_evals, "xtol": 1.0, "ftol": 1e-6})
         f_i, j_i = (res.x, float(res.fun)) if res.fun < j0 else (f0, j0)
         if best is None or j_i < best[1]:

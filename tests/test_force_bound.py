@@ -150,8 +150,8 @@ def test_cli_cti_bound_with_an_actuator_range(tmp_path, capsys):
     import json
 
     out = tmp_path / "b"
-    assert main(["bound", "--pulse", SPEC, "--objective", "cti", "--actuator", "semi-active", "--warm", "passive",
-                 "--knot-s", "0.02", "--max-evals", "8", "--out", str(out)]) == 0
+    assert main(["bound", "--pulse", SPEC, "--objective", "cti", "--actuator", "semi-active", "--warm",
+                 "passive", "--knot-s", "0.02", "--max-evals", "8", "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert (s["objective"], s["actuator"], s["deflection_max_m"]) == ("cti", "semi-active", 0.035)
     lo, hi = s["force_range_n"]
@@ -163,7 +163,8 @@ def test_cli_cti_bound_with_an_actuator_range(tmp_path, capsys):
 
 
 def test_cli_bound_rejects_a_bad_actuator(tmp_path, capsys):
-    assert main(["bound", "--pulse", SPEC, "--actuator", "electric:p_max_kw=9", "--out", str(tmp_path / "b")]) == 2
+    out = tmp_path / "b"
+    assert main(["bound", "--pulse", SPEC, "--actuator", "electric:p_max_kw=9", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("activebelt: error: actuator") and err.count("\n") == 1
-    assert not (tmp_path / "b").exists()
+    assert not out.exists()

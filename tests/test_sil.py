@@ -28,8 +28,9 @@ from sim.errors import InputError
 from sim.pulses import parse_pulse
 from sim.trace import read_trace_csv
 
-CONTROLLED_COLUMNS = ["time_s", "a_veh_mps2", "a_chest_mps2", "x_belt_m", "chest_deflection_m",
-                      "chest_excursion_m", "f_belt_n", "a_chest_est_mps2", "a_ref_mps2"]
+#: the columns of a controlled run's trace.csv that the SIL's must start with, in this order
+COLUMNS = ["time_s", "a_veh_mps2", "a_chest_mps2", "x_belt_m", "chest_deflection_m", "chest_excursion_m",
+           "f_belt_n"]
 #: the acceptance bound on the chest acceleration (m/s^2): one code path, so anything but rounding
 #: noise is a defect; in practice the traces are bit-identical
 RMSE_BOUND_MPS2 = 0.01
@@ -115,10 +116,12 @@ def test_run_files_and_summary(lockstep_run):
     for name in ("summary.json", "trace.csv", "frames.log", "frames.blf", "plot.png", "design.json"):
         assert (out / name).stat().st_size > 0, name
     cols = read_trace_csv(out / "trace.csv")
-    assert list(cols)[: len(CONTROLLED_COLUMNS)] == CONTROLLED_COLUMNS
+    assert list(cols)[: len(COLUMNS)] == COLUMNS
+    assert {"a_chest_est_mps2", "a_ref_mps2", "actuator_power_w"} <= set(cols)
     assert np.allclose(cols["a_chest_mps2"], trace.a_chest_mps2, rtol=1e-8, atol=1e-9)
     assert json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(s))
     assert s["bus"] == "virtual" and s["mode"] == "lockstep"
+    assert s["actuator"] == "electric"  # the default kind of a controlled run, named in every output
     for k in ("peak_chest_accel_g", "chest_excursion_max_m", "belt_force_max_n"):
         assert math.isfinite(s[k])
     fr = s["frames"]
@@ -246,6 +249,7 @@ def test_bad_input_is_a_one_line_input_error(tmp_path, designs):
 
     des, path = designs["ncap56"]
     base = dict(pulse="ncap56", bus="virtual", mode="lockstep", design=str(path), faults="", seed=1,
+                actuator=None,
                 out=str(tmp_path))
     cases = [({"bus": "nope:1"}, "unknown interface"), ({"faults": "drop:rate=2"}, "probability"),
              ({"bus": "vm", "mode": "realtime"}, "lock-step only")]

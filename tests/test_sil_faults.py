@@ -99,13 +99,17 @@ def test_fault_case(case, runs, setup):
     spec, must, det = CASES[case]
     c = des["controller"]
     # 1. nothing non-finite or out of range leaves the core: every ActuatorCmd frame in the log ...
-    codec, vals = FrameCodec(), np.zeros(4)
+    codec = FrameCodec()
+    i_cmd = codec.names.index("ActuatorCmd")
+    names = codec.signal_names(i_cmd)
+    vals = np.zeros(len(names))
+    i_f, i_mode = names.index("f_cmd_n"), names.index("ActuatorCmd_Mode")
     cmds = _commands(d)
     assert len(cmds) == (s["ticks_controller"] + 1) // 2
     for m in cmds:
         st = codec.decode(m.arbitration_id, bytes(m.data), len(m.data), vals)
         assert st == E2E_OK, f"{case}: the core sent a frame its own codec rejects ({st})"
-        assert c["f_min_n"] <= vals[3] <= c["f_max_n"] and vals[2] in (0, 1, 2, 3)
+        assert c["f_min_n"] <= vals[i_f] <= c["f_max_n"] and vals[i_mode] in (0, 1, 2, 3)
     # ... and every command the core computed (before encoding)
     f = trace.extra["f_cmd_n"]
     assert np.all(np.isfinite(f)) and f.min() >= c["f_min_n"] and f.max() <= c["f_max_n"]

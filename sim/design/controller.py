@@ -402,7 +402,9 @@ RAMP_MIN_S = (0.0, 0.02)
 #: forward space the reference is planned for, as fractions of the design's S0
 SPACE_FRACTIONS = (1.0, 0.6)
 #: force caps tried (N), besides the actuator's own maximum: load-limiter-like levels
-F_CAPS_N = (4000.0, 3000.0, 2500.0, 2000.0)
+F_CAPS_N = (4000.0, 3500.0, 3000.0, 2750.0, 2500.0, 2250.0, 2000.0)
+#: ranking of candidates that miss a limit: CTI plus this much per m over (1 cm over costs 0.1)
+W_OVER_PER_M = 10.0
 #: deflection gains tried (N/m): 0 (plain PI), then cuts of 0.1-2 kN per mm above the limit
 K_DEFLECTION_N_PER_M = (0.0, 1.0e5, 3.0e5, 1.0e6, 2.0e6)
 
@@ -476,8 +478,8 @@ def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float 
     ``ramp_min_s``, planned for ``space_fractions`` of the space; the controller's force limit
     ``f_max_n`` capped at the actuator's maximum or one of ``f_caps_n``; and the deflection gain.
     Each runs in the closed loop (``sim.closed_loop``, with the actuator kind the design records) on
-    the design model. Candidates meeting both limits are ranked by CTI (``sim.metrics.cti``); if none
-    does, by the sum of the two overshoots (m), then CTI.
+    the design model. Candidates meeting both limits are ranked by CTI (``sim.metrics.cti``) and
+    come first; the others by CTI plus ``W_OVER_PER_M`` times the sum of the two overshoots (m).
 
     Why these knobs. Deflection follows the belt force almost statically on this model (about 12 mm
     per kN at the retractor), so the limit on it is a limit on the force: the cap. A later ``te``
@@ -523,7 +525,7 @@ def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float 
                "chest_deflection_max_mm": s["chest_deflection_max_mm"],
                "chest_excursion_max_m": s["chest_excursion_max_m"], "feasible": over == 0.0}
         cands.append(row)
-        rank = (over, s["cti"])
+        rank = (over > 0.0, s["cti"] + W_OVER_PER_M * over)
         if best[0] is None or rank < best[0][0]:
             best[0] = (rank, d, row, s)
 
