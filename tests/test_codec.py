@@ -188,17 +188,18 @@ def test_encode_saturates_and_nan():
     idx = 0  # ActuatorCmd
     c = FrameCodec()
     k = _name_index(idx, "f_cmd_n")
-    buf, out = bytearray(8), np.zeros(4)
+    n = c.n_signals(idx)
+    buf, out = bytearray(8), np.zeros(n)
     dec = FrameCodec()
     for v, want_status, want in [(25000.0, ENC_CLAMPED, 20000.0), (-3.0, ENC_CLAMPED, 0.0),
                                  (math.inf, ENC_CLAMPED, 20000.0), (math.nan, ENC_NAN, 0.0),
                                  (1234.5, ENC_OK, 1234.5)]:
-        vals = np.zeros(4)
+        vals = np.zeros(n)
         vals[k] = v
         assert c.encode(idx, vals, buf) == want_status
         assert dec.decode(c.frame_id(idx), bytes(buf), 8, out) in (E2E_OK,)
         assert out[k] == want
-    vals = np.zeros(4)
+    vals = np.zeros(n)
     vals[k], vals[_name_index(idx, "ActuatorCmd_Mode")] = math.nan, 9.0
     assert c.encode(idx, vals, buf) == ENC_NAN  # NaN wins over clamping
 
@@ -218,15 +219,16 @@ def test_encode_counter_runs_0_to_14():
 
 def test_encode_bad_arguments_write_nothing():
     c = FrameCodec()
+    n = c.n_signals(0)  # ActuatorCmd
     buf = bytearray(b"\xaa" * 8)
-    assert c.encode(-1, np.zeros(4), buf) == ENC_ERROR_ARGUMENT
-    assert c.encode(99, np.zeros(4), buf) == ENC_ERROR_ARGUMENT
+    assert c.encode(-1, np.zeros(n), buf) == ENC_ERROR_ARGUMENT
+    assert c.encode(99, np.zeros(n), buf) == ENC_ERROR_ARGUMENT
     assert c.encode(0, np.zeros(2), buf) == ENC_ERROR_ARGUMENT
-    assert c.encode(0, np.zeros(4, np.int64), buf) == ENC_ERROR_ARGUMENT
-    assert c.encode(0, np.zeros(4), bytearray(7)) == ENC_ERROR_ARGUMENT
-    assert c.encode(0, np.zeros(4), bytes(8)) == ENC_ERROR_ARGUMENT
+    assert c.encode(0, np.zeros(n, np.int64), buf) == ENC_ERROR_ARGUMENT
+    assert c.encode(0, np.zeros(n), bytearray(7)) == ENC_ERROR_ARGUMENT
+    assert c.encode(0, np.zeros(n), bytes(8)) == ENC_ERROR_ARGUMENT
     assert buf == bytearray(b"\xaa" * 8)
-    c.encode(0, np.zeros(4), buf)
+    c.encode(0, np.zeros(n), buf)
     assert buf[1] & 0xF == 0  # failed calls did not advance the counter
 
 

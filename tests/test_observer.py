@@ -27,6 +27,7 @@ import warnings
 
 import pytest
 
+from sim.actuator_kinds import default_spec
 from sim.closed_loop import estimation_error, observe_trace, run_closed_loop
 from sim.design.design_file import DesignSettings, make_design
 from sim.design.observer import NoiseModel
@@ -44,7 +45,12 @@ _NONLINEAR = ("the LTI design model (linearized at the pre-crash equilibrium) mi
               "the bound; see the module docstring")
 
 
-BIAS_SETTINGS = DesignSettings(noise=NoiseModel(sigma_bias_m=1e-3))
+#: the observer's accuracy is measured with the paper's ideal force source, whose force is the
+#: commanded one through the lag the design model has: what the figures below were measured with.
+#: The real actuators (a brake, a motor with a power limit, a pyro pretensioner) are judged on their
+#: own at the end of this file.
+IDEAL = DesignSettings(actuator=default_spec("ideal"))
+BIAS_SETTINGS = DesignSettings(noise=NoiseModel(sigma_bias_m=1e-3), actuator=default_spec("ideal"))
 
 
 def _case(plant, spec: str, run: str, scale: float = 1.0, settings: DesignSettings | None = None):
@@ -52,7 +58,7 @@ def _case(plant, spec: str, run: str, scale: float = 1.0, settings: DesignSettin
     if scale != 1.0:
         pulse = Pulse(name=f"{spec}*{scale:g}", t_s=pulse.t_s, a_mps2=pulse.a_mps2 * scale,
                       description="scaled")
-    design = make_design(pulse, plant=plant, settings=settings)
+    design = make_design(pulse, plant=plant, settings=settings or IDEAL)
     if run == "closed-loop":
         tr = run_closed_loop(pulse, design, plant=plant, seed=1)
         est = tr.extra["a_chest_est_mps2"]
@@ -151,7 +157,7 @@ def test_linear_output_map_at_the_true_state_within_bounds(plant):
     from sim.linear import linearize
 
     pulse = parse_pulse("ncap56")
-    tr = run_closed_loop(pulse, make_design(pulse, plant=plant), plant=plant, seed=1)
+    tr = run_closed_loop(pulse, make_design(pulse, plant=plant, settings=IDEAL), plant=plant, seed=1)
     lti = linearize(plant)
     sel = tr.time_s <= pulse.te_s + 1e-9
     dx = tr.states[sel] - lti.x_eq
@@ -163,4 +169,31 @@ def test_linear_output_map_at_the_true_state_within_bounds(plant):
     print(f"\nncap56 controlled: linear output map at the exact state |e|inf {e_inf:.1f} "
           f"RMSE {e_rms:.1f} m/s^2")
     _check_ceiling("linear output map", e_inf, e_rms, _LINEAR_MAP_MISS)
+    assert e_inf <= BOUND_INF and e_rms <= BOUND_RMSE
+
+
+# The controlled run with the real actuators (ncap56), measured |e|inf / RMSE (m/s^2). Both miss the
+# bounds by more than the ideal source does: the device's force is known to the observer only through
+# its envelope model (rt.core: direction of spool motion, power limit, the pretensioner's stroke), and
+# the pretensioner's 10 ms pull drives the occupant furthest from the linearization point first.
+_REAL_ACTUATOR_MISSES = {"electric": (27.89, 15.89), "semi-active": (44.51, 28.32)}
+
+
+def _real_mark(kind):
+    e_inf, e_rms = _REAL_ACTUATOR_MISSES[kind]
+    return pytest.mark.xfail(strict=True, raises=AssertionError,
+                             reason=f"the {kind} device's force is modelled, not measured, in the observer's "
+                                    f"input; measured |e|inf {e_inf}, RMSE {e_rms} m/s^2, ceiling "
+                                    f"{CEILING * e_inf:.2f} / {CEILING * e_rms:.2f}")
+
+
+@pytest.mark.parametrize("kind", [pytest.param(k, marks=_real_mark(k)) for k in _REAL_ACTUATOR_MISSES])
+def test_observer_error_with_the_real_actuators(plant, kind):
+    pulse = parse_pulse("ncap56")
+    design = make_design(pulse, plant=plant, settings=DesignSettings(actuator=default_spec(kind)))
+    tr = run_closed_loop(pulse, design, plant=plant, seed=1)
+    e_inf, e_rms = estimation_error(tr.a_chest_mps2, tr.extra["a_chest_est_mps2"], tr.time_s, pulse.te_s)
+    print(f"\nncap56 controlled, {kind}: |e|inf {e_inf:.2f} RMSE {e_rms:.2f} m/s^2")
+    if kind in _REAL_ACTUATOR_MISSES:
+        _check_ceiling(f"ncap56 {kind}", e_inf, e_rms, _REAL_ACTUATOR_MISSES[kind])
     assert e_inf <= BOUND_INF and e_rms <= BOUND_RMSE
