@@ -189,8 +189,36 @@ def sil_summary(run: SilRun, plant: NodeResult, ctrl: NodeResult, rows, bus: str
         "step_time_send": _ns_figures(c["ctrl_t_tx_ns"]),
     }
     if run.mode == "realtime":
-        # one thread (virtual) has one schedule; two processes have one each
-        s["lateness"] = ctrl.info.get("pacer")
-        if plant.info.get("pacer") is not None:
-            s["lateness_plant"] = plant.info["pacer"]
+        s.update(realtime_summary(plant, ctrl))
     return s
+
+
+def realtime_summary(plant: NodeResult, ctrl: NodeResult) -> dict:
+    """The deadline figures of a real-time run.
+
+    ``ticks``, ``overruns`` and ``lateness_us`` {median, p99, p999, max} are the controller node's
+    (the firmware's schedule), ``priority`` what its process was granted, ``affinity`` the cores of
+    each node; ``realtime`` holds the same per node and ``realtime_mode`` says whether the nodes ran
+    as two processes or on the one thread of the in-process (virtual bus) run, where the plant has
+    no schedule of its own.
+    """
+    from hil.runner import ONE_THREAD_MODE, TWO_PROCESS_MODE
+
+    two = plant.info.get("pacer") is not None
+    nodes = {}
+    for role, res in (("ctrl", ctrl), ("plant", plant)):
+        pacer = res.info.get("pacer") or {}
+        host = res.info.get("host") or {}
+        if not two and role == "plant":  # the one thread both ran on: the controller's schedule
+            pacer, host = {"schedule": "the controller's (one thread)"}, ctrl.info.get("host") or {}
+        nodes[role] = {**pacer, **host}
+    c = nodes["ctrl"]
+    return {
+        "realtime_mode": TWO_PROCESS_MODE if two else ONE_THREAD_MODE,
+        "ticks": c.get("ticks", 0),
+        "overruns": c.get("overruns", 0),
+        "lateness_us": c.get("lateness_us", {}),
+        "priority": c.get("priority", "unknown"),
+        "affinity": {role: n.get("affinity", []) for role, n in nodes.items()},
+        "realtime": nodes,
+    }

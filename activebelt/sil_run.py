@@ -7,6 +7,7 @@ the plant node's truth (rows 0..n at t_k) and the controller node's values of it
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -46,6 +47,14 @@ def execute(run: SilRun, out: Path, *, bus_kind: str, bus_text: str,
     return plant, ctrl, {}
 
 
+def _load_avg() -> list[float] | None:
+    """The host's 1, 5 and 15 min load averages, or None where the system has none."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
 def run_sil(run: SilRun, out: Path | RunFolder, *, bus_kind: str, bus_text: str,
             plant_model=None) -> tuple[object, dict]:
     """One SIL run to files in ``out``: summary.json, trace.csv, frames.log/.blf, plot.png, design.json.
@@ -59,9 +68,12 @@ def run_sil(run: SilRun, out: Path | RunFolder, *, bus_kind: str, bus_text: str,
         if not (folder.path / "design.json").exists():  # the run's files say which design ran
             folder.write_text("design.json", design_text(run.design))
         t0 = time.monotonic()
+        load_start = _load_avg()
         plant, ctrl, extra = execute(run, folder.path, bus_kind=bus_kind, bus_text=bus_text,
                                      plant_model=plant_model)
         wall = time.monotonic() - t0
+        if run.mode == "realtime":  # deadline figures mean little without how busy the host was
+            extra["load_avg"] = {"start": load_start, "end": _load_avg(), "cpus": os.cpu_count()}
         rows = merged_rows(plant, ctrl)
         write_frames(rows, folder.path / "frames")
         pulse = run.pulse()

@@ -6,6 +6,8 @@ where ``INTERFACE`` is any python-can interface name (``pcan:PCAN_USBBUS1``, ``k
 ``CAN_CHANNEL`` / ``CAN_CONFIG`` and the config files ``~/.canrc`` etc.) when there is any, else takes
 SocketCAN ``vcan0`` if the host has it, else the in-process ``virtual`` bus with a notice for the
 caller to print. ``vm`` (SocketCAN inside a QEMU guest) is resolved by the SIL runner, not here.
+``ipc[:NAME]`` is ``hil.ipc_bus`` (two processes of one host over a Unix socket); without a name the
+SIL runner picks a private one per run.
 
 Frames are CAN FD with bit-rate switch and 11-bit IDs (docs/ARCHITECTURE.md). python-can's
 ``Message.is_extended_id`` defaults to True, so every frame is built by ``make_frame``.
@@ -31,7 +33,11 @@ MAX_STD_ID = 0x7FF
 #: two 8-byte frames per 100 us tick, a lock-step tick of the SIL a handful (delayed and duplicated
 #: frames included), so 256 never cuts a legitimate tick short but bounds what a flooding node costs
 RX_MAX_FRAMES_PER_CALL = 256
-SPEC_HELP = "auto, virtual[:NAME], socketcan:CHANNEL, vm or INTERFACE[:CHANNEL] (a python-can interface)"
+#: the cross-process interface of this project (hil.ipc_bus), registered through python-can's plugin
+#: entry point: two node processes of one host without vcan
+IPC_INTERFACE = "ipc"
+SPEC_HELP = ("auto, virtual[:NAME], socketcan:CHANNEL, ipc[:NAME], vm or INTERFACE[:CHANNEL] "
+             "(a python-can interface)")
 
 
 @dataclass(frozen=True)
@@ -175,6 +181,11 @@ def parse_bus_spec(spec: str, *, config_path: str | Path | None = None) -> BusSp
         )
     if not kind:
         raise InputError(f"--bus {spec!r}: expected {SPEC_HELP}")
+    if kind == IPC_INTERFACE:
+        if kind not in can.VALID_INTERFACES:
+            raise InputError(f"--bus {spec!r}: python-can does not find the ipc interface; install the "
+                             "package (pip install -e .) so its can.interface entry point registers")
+        return BusSpec(kind=kind, channel=chan or None)  # a name, never an int: "ipc:0" is the name "0"
     if kind not in can.VALID_INTERFACES:
         known = ", ".join(sorted(can.VALID_INTERFACES))
         raise InputError(f"--bus {spec!r}: unknown interface {kind!r} (python-can knows: {known})")

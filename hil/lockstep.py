@@ -350,12 +350,11 @@ class Pacer:
             self.overruns += 1
 
     def figures(self) -> dict:
-        """Lateness median/p99/max (us), ticks, overruns."""
+        """``ticks`` run, ``overruns`` and ``lateness_us`` {median, p99, p999, max} of the tick starts (us)."""
         s = self.lateness_ns[: min(self.count, len(self.lateness_ns))]
-        if s.size == 0:
-            return {"ticks": 0, "overruns": self.overruns, "lateness_median_us": 0.0,
-                    "lateness_p99_us": 0.0, "lateness_max_us": 0.0}
-        p50, p99 = np.percentile(s, [50.0, 99.0])
-        return {"ticks": int(self.count), "overruns": int(self.overruns),
-                "lateness_median_us": float(p50) / 1e3, "lateness_p99_us": float(p99) / 1e3,
-                "lateness_max_us": float(s.max()) / 1e3}
+        lat = dict.fromkeys(("median", "p99", "p999", "max"), 0.0)
+        if s.size:
+            p50, p99, p999 = np.percentile(s, [50.0, 99.0, 99.9])
+            lat = {"median": float(p50) / 1e3, "p99": float(p99) / 1e3, "p999": float(p999) / 1e3,
+                   "max": float(s.max()) / 1e3}
+        return {"ticks": int(self.count), "overruns": int(self.overruns), "lateness_us": lat}

@@ -9,7 +9,9 @@ way whatever the transport.
 
 from __future__ import annotations
 
+import gc
 import json
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -154,7 +156,6 @@ class CtrlBusSide(_Side):
         return NodeResult(arrays, info)
 
 
-
 # ------------------------------------------------------------------------------- loops
 
 
@@ -194,20 +195,82 @@ def ctrl_lockstep(side: CtrlBusSide, timeout_s: float = LOCKSTEP_TIMEOUT_S) -> N
         side.rx_ns = time.perf_counter_ns() - t0  # includes waiting for the plant
 
 
-def realtime_loop(side, pacer: ls.Pacer, n: int | None) -> None:
-    k = 0
-    while n is None or k < n:
-        pacer.wait(k)
-        t0 = time.perf_counter_ns()
-        side.drain(k)
-        if isinstance(side, PlantBusSide):
-            side.tick(k, lockstep=False)
-        else:
-            side.rx_ns = time.perf_counter_ns() - t0
-            side.tick(k, None)
-        pacer.done(k)
-        k += 1
+RT_PRIORITY = 10  # SCHED_FIFO priority of a real-time node: above every SCHED_OTHER task, below the kernel's
 
+
+def realtime_host(cpu: int | None, priority: int = RT_PRIORITY) -> dict:
+    """Pin this process to ``cpu`` and ask for ``SCHED_FIFO`` ``priority``; never raises.
+
+    Parameters
+    ----------
+    cpu : int or None
+        Core to run on (None: leave the affinity as it is).
+    priority : int
+        ``SCHED_FIFO`` priority, 1..99; 0 keeps ``SCHED_OTHER`` without asking.
+
+    Returns
+    -------
+    dict
+        ``affinity`` (the cores this process may run on afterwards), ``affinity_note`` (what was
+        asked and, on refusal, why) and ``priority`` (``"SCHED_FIFO 10"`` or ``"SCHED_OTHER, FIFO
+        refused: <reason>"``): a host that refuses either runs on as it was, and says so.
+    """
+    note = "unchanged"
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            note = f"pinned to core {cpu}"
+        except (OSError, AttributeError, ValueError) as exc:
+            note = f"pinning to core {cpu} refused: {exc}"
+    try:
+        affinity = sorted(os.sched_getaffinity(0))
+    except (OSError, AttributeError):
+        affinity = []
+    if priority <= 0:
+        prio = "SCHED_OTHER (FIFO not asked)"
+    else:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            prio = f"SCHED_FIFO {priority}"
+        except (OSError, AttributeError, ValueError) as exc:
+            prio = f"SCHED_OTHER, FIFO refused: {exc}"
+    return {"affinity": affinity, "affinity_note": note, "priority": prio}
+
+
+def leave_realtime() -> None:
+    """Back to ``SCHED_OTHER`` once the loop is over (writing files must not hold a core)."""
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+
+
+def realtime_loop(side, pacer: ls.Pacer, n: int | None) -> None:
+    """One node on its absolute deadlines for ``n`` ticks (None: until interrupted).
+
+    Everything configured so far is frozen out of the collector and the collector is off during the
+    loop (a collection costs milliseconds: a burst of overruns); it is back on afterwards.
+    """
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        k = 0
+        while n is None or k < n:
+            pacer.wait(k)
+            t0 = time.perf_counter_ns()
+            side.drain(k)
+            if isinstance(side, PlantBusSide):
+                side.tick(k, lockstep=False)
+            else:
+                side.rx_ns = time.perf_counter_ns() - t0
+                side.tick(k, None)
+            pacer.done(k)
+            k += 1
+    finally:
+        gc.enable()
+        gc.unfreeze()
 
 
 def merged_rows(plant: NodeResult, ctrl: NodeResult) -> list[tuple[int, int, int, bytes]]:

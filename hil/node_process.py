@@ -18,11 +18,14 @@ from hil.bus import SPEC_HELP, open_bus, parse_bus_spec
 from hil.faults import actuator_fault_tick, parse_faults
 from hil.node_glue import (
     LOCKSTEP_TIMEOUT_S,
+    RT_PRIORITY,
     CtrlBusSide,
     PlantBusSide,
     budget_ns,
     ctrl_lockstep,
+    leave_realtime,
     plant_lockstep,
+    realtime_host,
     realtime_loop,
     write_frames,
 )
@@ -49,6 +52,9 @@ def add_node_arguments(ap: argparse.ArgumentParser, *, plant: bool) -> None:
     ap.add_argument("--start-ns", type=int, default=None,
                     help="real time: CLOCK_MONOTONIC ns of tick 0 (default: now + 0.1 s)")
     ap.add_argument("--phase-us", type=float, default=0.0, help="real time: offset of this node's ticks (us)")
+    ap.add_argument("--cpu", type=int, default=None, help="real time: the core to pin this process to")
+    ap.add_argument("--rt-priority", type=int, default=RT_PRIORITY,
+                    help="real time: SCHED_FIFO priority to ask for, 1..99 (0: stay SCHED_OTHER)")
     ap.add_argument("--timeout-s", type=float, default=LOCKSTEP_TIMEOUT_S)
     ap.add_argument("--out", required=True, help="folder for the node's .npz (and frames.log)")
 
@@ -62,7 +68,10 @@ def run_node_process(role: str, args) -> int:
         faults = parse_faults(args.faults)
         spec = parse_bus_spec(args.bus)
         if spec.kind in ("vm", "virtual"):
-            raise InputError(f"--bus {args.bus}: a node process needs a shared bus (socketcan, pcan, ...)")
+            raise InputError(f"--bus {args.bus}: a node process needs a shared bus "
+                             "(socketcan, ipc, pcan, ...)")
+        if not 0 <= args.rt_priority <= 99:
+            raise InputError(f"--rt-priority {args.rt_priority}: expected 0..99")
         if role == "plant":
             from sim.pulses import parse_pulse
 
@@ -73,7 +82,7 @@ def run_node_process(role: str, args) -> int:
     except (InputError, ValueError, OSError) as exc:
         print(f"{role} node: error: {exc}", file=sys.stderr)
         return 2
-    side = pacer = None
+    side = pacer = host = None
     try:
         port = ls.BusPort(bus)
         realtime = not args.lockstep
@@ -94,8 +103,14 @@ def run_node_process(role: str, args) -> int:
         else:
             start = args.start_ns if args.start_ns is not None else time.monotonic_ns() + 100_000_000
             pacer = ls.Pacer(start + int(args.phase_us * 1e3), n if n is not None else 1 << 20)
-            realtime_loop(side, pacer, n)
+            host = realtime_host(args.cpu, args.rt_priority)  # configured: now the schedule
+            try:
+                realtime_loop(side, pacer, n)
+            finally:
+                leave_realtime()
         res = side.result(pacer)
+        if host is not None:
+            res.info["host"] = host
         res.info["loop_wall_s"] = round(time.monotonic() - t_loop, 3)
         res.info["process_wall_s"] = round(time.monotonic() - T_IMPORT, 3)
         res.save(out / f"{role}.npz")

@@ -3,10 +3,13 @@
 Ways to run (``SilRun.bus``):
 
 * ``virtual`` (python-can's in-process bus): both nodes in this process. Lock-step alternates them
-  per tick; real time runs both on one thread's absolute-deadline schedule.
-* ``socketcan:CHANNEL`` or any python-can interface: the nodes are two processes
-  (``python -m hil.plant_node`` / ``python -m hil.controller_node``), lock-step through the
-  ``SilSync`` handshake (``hil.lockstep``) or each on its own absolute deadlines (real time).
+  per tick; real time runs both on one thread's absolute-deadline schedule (the one-thread mode: a
+  figure of the rig, not of a 10 kHz node).
+* ``socketcan:CHANNEL``, ``ipc[:NAME]`` (``hil.ipc_bus``, for a host without vcan) or any python-can
+  interface: the nodes are two processes (``python -m hil.plant_node`` /
+  ``python -m hil.controller_node``), lock-step through the ``SilSync`` handshake (``hil.lockstep``)
+  or each on its own absolute deadlines (real time), then each pinned to its own core and at
+  ``SCHED_FIFO`` where the host grants it (``hil.node_glue.realtime_host``).
 * ``vm``: the two-process lock-step run inside the QEMU guest on its real vcan0 (``hil.vm``); the
   guest writes the node files into the out folder and the host assembles them.
 
@@ -21,9 +24,11 @@ another folder than the caller.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import subprocess
 import sys
+import tempfile
 import time
 import uuid
 from dataclasses import dataclass
@@ -32,9 +37,11 @@ from pathlib import Path
 import can
 
 from hil import lockstep as ls
+from hil.bus import IPC_INTERFACE, parse_bus_spec
 from hil.faults import actuator_fault_tick, parse_faults
 from hil.framelog import read_log
 from hil.node_glue import (
+    RT_PRIORITY,
     CtrlBusSide,
     NodeResult,
     PlantBusSide,
@@ -48,6 +55,9 @@ from sim.firmware_side import FirmwareSide
 
 REPO = Path(__file__).resolve().parents[1]
 REALTIME_START_S = 3.0  # two processes: both import numpy/scipy before the common start time
+PEER_EXIT_GRACE_S = 5.0  # after one node process failed, the other gets this long before it is killed
+ONE_THREAD_MODE = "one thread: both nodes on one schedule in this process (virtual bus)"
+TWO_PROCESS_MODE = "two processes: each node on its own core and its own schedule"
 
 
 @dataclass
@@ -62,6 +72,8 @@ class SilRun:
     mode: str = "lockstep"
     bus: str = "virtual"
     t_end_s: float | None = None
+    #: real time in two processes: SCHED_FIFO priority to ask for (0: stay SCHED_OTHER)
+    rt_priority: int = RT_PRIORITY
 
     def pulse(self):
         from sim.pulses import parse_pulse  # the model's imports: not for the guest's launcher
@@ -99,18 +111,51 @@ def run_in_process(run: SilRun, plant=None) -> tuple[NodeResult, NodeResult]:
             plant_bus.take(n)  # the controller's last output: logged, never consumed
             return plant_bus.result(), ctrl.result()
         pacer = ls.Pacer(time.monotonic_ns() + 1_000_000, n)
-        for k in range(n):
-            pacer.wait(k)
-            plant_bus.drain(k)
-            plant_bus.tick(k, lockstep=False)
-            t0 = time.perf_counter_ns()
-            ctrl.drain(k)
-            ctrl.rx_ns = time.perf_counter_ns() - t0
-            ctrl.tick(k, None)
-            pacer.done(k)
+        gc.collect()
+        gc.freeze()
+        gc.disable()  # as in a node process (hil.node_glue.realtime_loop)
+        try:
+            for k in range(n):
+                pacer.wait(k)
+                plant_bus.drain(k)
+                plant_bus.tick(k, lockstep=False)
+                t0 = time.perf_counter_ns()
+                ctrl.drain(k)
+                ctrl.rx_ns = time.perf_counter_ns() - t0
+                ctrl.tick(k, None)
+                pacer.done(k)
+        finally:
+            gc.enable()
+            gc.unfreeze()
         plant_bus.drain(n)
         plant_bus.take(n)  # the controller's last output: logged, never consumed
-        return plant_bus.result(), ctrl.result(pacer)  # one thread: one schedule
+        res_p, res_c = plant_bus.result(), ctrl.result(pacer)  # one thread: one schedule
+        res_c.info["host"] = _this_process_host()
+        return res_p, res_c
+
+
+def _this_process_host() -> dict:
+    """The scheduling of this process as it is (the one-thread mode changes nothing)."""
+    try:
+        affinity = sorted(os.sched_getaffinity(0))
+        policy = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}.get(
+            os.sched_getscheduler(0), "other policy")
+    except (OSError, AttributeError):
+        affinity, policy = [], "unknown"
+    return {"affinity": affinity, "affinity_note": "unchanged (one-thread mode)",
+            "priority": f"{policy} (one-thread mode: the calling process is not changed)"}
+
+
+def node_cpus() -> tuple[int | None, int | None, str]:
+    """Cores for the plant and the controller node process: two different ones of this process's
+    allowed set when it has two, else both on the one (said in the note)."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except (OSError, AttributeError) as exc:
+        return None, None, f"affinity unavailable: {exc}"
+    if len(cpus) >= 2:
+        return cpus[0], cpus[1], f"plant on core {cpus[0]}, controller on core {cpus[1]}"
+    return cpus[0], cpus[0], f"one core allowed ({cpus[0]}): both nodes share it"
 
 
 def absolute_pulse_spec(spec: str) -> str:
@@ -122,9 +167,19 @@ def absolute_pulse_spec(spec: str) -> str:
 
 def run_processes(run: SilRun, out: Path, bus: str, *,
                   timeout_s: float = 600.0) -> tuple[NodeResult, NodeResult]:
-    """The two nodes as separate processes on ``bus`` (python-can spec, e.g. ``socketcan:vcan0``)."""
+    """The two nodes as separate processes on ``bus`` (python-can spec, e.g. ``socketcan:vcan0``,
+    ``ipc:NAME``; a bare ``ipc`` gets a private name for this run).
+
+    Real time: each node pinned to its own core (``node_cpus``) at ``SCHED_FIFO run.rt_priority``
+    where the host grants it; what was granted is in each result's ``info["host"]``. If one node
+    process fails, the other is given ``PEER_EXIT_GRACE_S`` and then killed (it may be waiting for
+    a peer that is gone).
+    """
     if run.design_path is None:
         raise ValueError("run_processes needs run.design_path")
+    spec = parse_bus_spec(bus)
+    if spec.kind == IPC_INTERFACE and spec.channel is None:
+        bus = f"{IPC_INTERFACE}:activebelt-sil-{uuid.uuid4().hex[:8]}"  # concurrent runs must not meet
     out = Path(out).expanduser().resolve()
     out.mkdir(parents=True, exist_ok=True)
     for role in ("plant", "ctrl"):
@@ -142,29 +197,54 @@ def run_processes(run: SilRun, out: Path, bus: str, *,
         start = time.monotonic_ns() + int(REALTIME_START_S * 1e9)
         common += ["--start-ns", str(start)]
         ctrl_args = ["--ticks", str(run.pulse().a_mps2.size), "--phase-us", "50"]
+        cpu_plant, cpu_ctrl, _note = node_cpus()
+        common += ["--rt-priority", str(run.rt_priority)]
+        if cpu_plant is not None:
+            plant_args += ["--cpu", str(cpu_plant)]
+            ctrl_args += ["--cpu", str(cpu_ctrl)]
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # stderr to files, not pipes: a node that writes much while nobody reads must not block
+    logs = {role: tempfile.TemporaryFile(mode="w+") for role in ("ctrl", "plant")}
     procs = {
         "ctrl": subprocess.Popen([sys.executable, "-m", "hil.controller_node", *common, *ctrl_args],
-                                 env=env, stderr=subprocess.PIPE, text=True),
+                                 env=env, stderr=logs["ctrl"], text=True),
         "plant": subprocess.Popen([sys.executable, "-m", "hil.plant_node", *common, *plant_args],
-                                  env=env, stderr=subprocess.PIPE, text=True),
+                                  env=env, stderr=logs["plant"], text=True),
     }
-    errors = []
+    errors = _wait_nodes(procs, logs, timeout_s)
+    if errors:
+        raise InputError("; ".join(errors))
+    return NodeResult.load(out / "plant.npz"), NodeResult.load(out / "ctrl.npz")
+
+
+def _wait_nodes(procs: dict[str, subprocess.Popen], logs: dict, timeout_s: float) -> list[str]:
+    """Wait for the node processes; their error lines. Never leaves one running."""
+    end = time.monotonic() + timeout_s
+    errors: list[str] = []
+    failed_at = None
     try:
-        for role, p in procs.items():
-            _, err = p.communicate(timeout=timeout_s)
-            if p.returncode:
-                errors.append(f"{role} node exit {p.returncode}: {err.strip()[-500:]}")
-    except subprocess.TimeoutExpired:
-        errors.append(f"the SIL node processes did not finish within {timeout_s:g} s")
+        while any(p.poll() is None for p in procs.values()):
+            now = time.monotonic()
+            if now > end:
+                errors.append(f"the SIL node processes did not finish within {timeout_s:g} s")
+                break
+            if failed_at is None and any(p.poll() for p in procs.values()):
+                failed_at = now  # one failed: the other may wait for it in vain
+            if failed_at is not None and now - failed_at > PEER_EXIT_GRACE_S:
+                break
+            time.sleep(0.05)
     finally:
         for p in procs.values():
             if p.poll() is None:
                 p.kill()
                 p.wait()
-    if errors:
-        raise InputError("; ".join(errors))
-    return NodeResult.load(out / "plant.npz"), NodeResult.load(out / "ctrl.npz")
+    for role, p in procs.items():
+        logs[role].seek(0)
+        err = logs[role].read()
+        logs[role].close()
+        if p.returncode:
+            errors.append(f"{role} node exit {p.returncode}: {err.strip()[-500:]}")
+    return errors
 
 
 def run_vm(run: SilRun, out: Path, *, timeout_s: float = 600.0) -> tuple[NodeResult, NodeResult, dict]:

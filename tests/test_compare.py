@@ -110,8 +110,8 @@ def test_rows_and_their_settings(evaluation):
 
 def test_goal_margins_are_signed_by_the_goal():
     prod = {"cti": 1.0, "chest_a3ms_g": 40.0, "chest_deflection_max_mm": 40.0, "chest_excursion_max_m": 0.1}
-    adaptive = {**prod, "cti": 0.8}
-    just = {"cti": 0.8, "chest_a3ms_g": 40.0 * (1 - GOAL_REDUCTION), "chest_deflection_max_mm": 40.0,
+    adaptive = {**prod, "cti": 0.85}
+    just = {"cti": 0.85, "chest_a3ms_g": 40.0 * (1 - GOAL_REDUCTION), "chest_deflection_max_mm": 40.0,
             "chest_excursion_max_m": 0.2}
     m = goal_margins(just, prod, adaptive)
     assert all(abs(v) < 1e-12 for v in m.values())
@@ -148,7 +148,7 @@ def test_cli_writes_the_table_json_and_plot(tmp_path, capsys):
                     "pulse_delta_v_mps", "restraint", "actuator"):
             assert key in r
     md = (out / "compare.md").read_text()
-    assert md.count("\n| ") == 1 + len(rows)  # header and one line per row
+    assert md.count("\n| ") == 2 + len(rows)  # header, its rule and one line per row
     assert (out / "compare.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     printed = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [p["restraint"] for p in printed] == [r["restraint"] for r in rows]

@@ -152,16 +152,16 @@ def test_realtime_over_virtual_completes(designs, tmp_path, plant):
     des, path = designs["ncap56"]
     run = SilRun("ncap56", des, design_path=path, mode="realtime", t_end_s=0.05)
     _trace, s = run_sil(run, tmp_path, bus_kind="virtual", bus_text="virtual", plant_model=plant)
-    lat = s["lateness"]
     n = s["ticks_plant"]
-    assert lat["ticks"] == n == s["ticks_controller"] == 501
-    assert 0 <= lat["overruns"] <= n
-    for k in ("lateness_median_us", "lateness_p99_us", "lateness_max_us"):
-        assert math.isfinite(lat[k]) and lat[k] >= 0
-    assert lat["lateness_median_us"] <= lat["lateness_p99_us"] <= lat["lateness_max_us"]
-    print(f"realtime over virtual: lateness median {lat['lateness_median_us']:.1f} us, "
-          f"p99 {lat['lateness_p99_us']:.1f} us, max {lat['lateness_max_us']:.1f} us, "
-          f"overruns {lat['overruns']}/{n}")
+    assert s["ticks"] == n == s["ticks_controller"] == 501
+    assert 0 <= s["overruns"] <= n
+    lat = s["lateness_us"]
+    assert all(math.isfinite(lat[k]) and lat[k] >= 0 for k in ("median", "p99", "p999", "max"))
+    assert lat["median"] <= lat["p99"] <= lat["p999"] <= lat["max"]
+    assert s["realtime_mode"].startswith("one thread")  # the summary says what the figures are of
+    assert s["affinity"]["plant"] == s["affinity"]["ctrl"] and s["load_avg"]["start"] is not None
+    print(f"realtime over virtual: lateness median {lat['median']:.1f} us, p99 {lat['p99']:.1f} us, "
+          f"max {lat['max']:.1f} us, overruns {s['overruns']}/{n}")
 
 
 # ------------------------------------------------------------------------------- node contracts
