@@ -507,7 +507,9 @@ class Core:
                 status |= ST_TRIGGERED
                 if self._has_pyro:
                     self._pyro = PYRO_FIRE  # crash detected: fire the pretensioner (kept set)
-            f = ctrl.step(tick - sm.trigger_tick, self._a_fb if self._fb_override else self._obs.a_chest_mps2)
+            obs = self._obs
+            f = ctrl.step(tick - sm.trigger_tick, self._a_fb if self._fb_override else obs.a_chest_mps2,
+                          obs.deflection_m)
             if ctrl.limited:
                 status |= ST_LIMITED
         elif state == STANDBY:

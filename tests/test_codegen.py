@@ -182,19 +182,30 @@ def run_c(so, seq, nx: int, single: bool) -> dict:
     return out
 
 
-@pytest.fixture(scope="module", params=[(3, None), (14, None), (3, 0.0)], ids=["nx6", "nx28", "nx6_kp0"])
+@pytest.fixture(scope="module", params=[(3, None, 0.0), (14, None, 0.0), (3, 0.0, 0.0), (3, None, 2.0e5)],
+                ids=["nx6", "nx28", "nx6_kp0", "nx6_kd"])
 def case(request, tmp_path_factory):
     """(design dict, Design, compiled C, closed-loop sequence); Kp None: the synthetic design's own
-    (nonzero) Kp, 0.0: the pure integral controller (the behaviour before Kp existed)."""
-    n_mass, kp = request.param
+    (nonzero) Kp, 0.0: the pure integral controller (the behaviour before Kp existed); k_d > 0: the
+    chest-deflection limit acts (the chain's deflection output is turned to compression-positive,
+    as the real design's, so that its ~90 mm exceed the 35 mm limit)."""
+    n_mass, kp, kd = request.param
     dd = make_design(n_mass)
     if kp is not None:
         dd["controller"]["kp_n_per_mps2"] = kp
-        dd["hash"] = design_hash(dd)
+    if kd > 0.0:
+        m = dd["model"]
+        for key in ("Cz", "Dz"):
+            m[key][1] = [-v for v in m[key][1]]
+        m["z_eq"][1] = -m["z_eq"][1]
+        dd["thorax"]["k_deflection_n_per_m"] = kd
+    dd["hash"] = design_hash(dd)
     des = load_design(dd)
     assert (des.controller.kp_n_per_mps2 > 0.0) == (kp is None)
     so = build(dd, tmp_path_factory.mktemp(f"cgen{n_mass}"))
     seq = closed_loop_sequence(des, n_mass, N_TICKS)
+    if kd > 0.0:  # the limit really acts in this run
+        assert seq["z"][:, 1].max() > des.thorax.deflection_limit_m + 0.02
     return dd, des, so, seq
 
 

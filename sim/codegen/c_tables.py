@@ -112,7 +112,8 @@ def _scalars(d) -> list[tuple[str, str, str]]:
             ("F_MAX", c.f_max_n),
             ("DF", c.f_rate_max_n_per_s * d.ts_s),  # same double as rt.controller's _df
             ("DF_REL", min(c.f_rate_max_n_per_s * d.ts_s, (c.f_max_n - c.f_min_n) * d.ts_s / RELEASE_S)),
-            ("F_FF", f_ff))
+            ("F_FF", f_ff),
+            ("KD", d.thorax.k_deflection_n_per_m), ("D_LIM", d.thorax.deflection_limit_m))
     return [(n, _d(v), _f(v)) for n, v in vals]
 
 
