@@ -74,12 +74,11 @@ def design_for_kind(pulse: Pulse, actuator, *, plant: DesignModel | None = None,
     """The design made for ``actuator`` (an ``ActuatorSpec``) and ``pulse``: observer, K and Kp for the
     kind (``make_design``) and, with ``tune``, the thorax reference and deflection gain chosen on the
     design model (``choose_thorax``)."""
-    from sim.design.controller import choose_thorax
-    from sim.design.design_file import make_design
+    from sim.design.design_file import DesignSettings, make_design
 
     plant = plant if plant is not None else DesignModel()
-    d = make_design(pulse, plant=plant, actuator=actuator)
-    return choose_thorax(pulse, d, plant=plant).design if tune else d
+    st = DesignSettings(actuator=actuator, objective="cti" if tune else "a3ms")
+    return make_design(pulse, plant=plant, settings=st)
 
 
 def design_kind(design: dict) -> str:

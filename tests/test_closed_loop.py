@@ -1,5 +1,9 @@
 """Closed loop in one process: sensors, actuator, timeline, SAFE, and the crash criteria per pulse.
 
+This file is the paper's setting: the ideal force source (``--actuator ideal``) and the chest
+acceleration as the objective. The actuators a car can carry, the production belt and the thorax
+objective (CTI) are judged in tests/test_compare.py.
+
 Criteria (built-in pulses): chest excursion <= 0.2 m; peak chest acceleration (CFC 180) <= 1.15 a_opt;
 belt force within [0, 16 kN]; chest a3ms (cumulative) at least 15 % below the best passive belt
 (load limiter 2-10 kN in 0.5 kN steps, lowest a3ms with excursion <= 0.2 m, else the stiffest).
@@ -18,6 +22,7 @@ it would on the truth, which happens to suit the a3ms; its tracking error agains
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -27,14 +32,18 @@ import pytest
 from rt._generated.frames import FRAMES
 from rt.enums import TICK_S
 from sim.actuator import SAFE, STANDBY, Actuator, lag_alpha
+from sim.actuator_kinds import default_spec
 from sim.closed_loop import plot_fig4, run_closed_loop
-from sim.design.design_file import make_design
+from sim.design.design_file import DesignSettings, make_design
 from sim.errors import InputError
 from sim.metrics import G0, cfc_filter, injury_summary
 from sim.model.derive import NQ
 from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, Stepper
 from sim.pulses import parse_pulse
 from sim.sensors import Accelerometer, Encoder
+
+#: the paper's idealisation: a force source with the design model's lag and no envelope
+IDEAL = DesignSettings(actuator=default_spec("ideal"))
 
 warnings.filterwarnings("ignore", message=".*stability_margins.*")
 
@@ -80,7 +89,7 @@ def results(plant, best_passive):
             cache[(name, feedback)] = (d, tr, ll, sp, _summary(tr), a_opt_g)
             return cache[(name, feedback)]
         pulse = parse_pulse(name)
-        d = make_design(pulse, plant=plant)
+        d = make_design(pulse, plant=plant, settings=IDEAL)
         tr = run_closed_loop(pulse, d, plant=plant, seed=1)
         ll, _, sp = best_passive(name)
         sc = _summary(tr)
@@ -204,7 +213,7 @@ def test_crash_detection_and_command_timeline(results):
 
 def test_encoder_loss_goes_safe_with_continuous_force(plant):
     pulse = parse_pulse("ncap56")
-    d = make_design(pulse, plant=plant)
+    d = make_design(pulse, plant=plant, settings=IDEAL)
     tr = run_closed_loop(pulse, d, plant=plant, seed=1, faults={"encoder_lost_from_s": 0.03})
     state = tr.extra["state"]
     k_safe = int(np.argmax(state == 3))
@@ -299,11 +308,9 @@ def test_a3ms_15_percent_below_best_passive_with_true_feedback(results, name):
 def test_proportional_term_is_what_meets_fw50(plant, results):
     """Ablation: the same design with Kp = 0 (the paper's pure integral controller) misses fw50's a3ms
     and peak criteria that the PI design meets (test_a3ms_15_percent_below_best_passive)."""
-    from sim.design.design_file import DesignSettings
-
     d_pi, _, _, sp, sc_pi, a_opt_g = results("fw50")
     pulse = parse_pulse("fw50")
-    d_i = make_design(pulse, plant=plant, settings=DesignSettings(proportional=False))
+    d_i = make_design(pulse, plant=plant, settings=dataclasses.replace(IDEAL, proportional=False))
     assert d_i["controller"]["kp_n_per_mps2"] == 0.0
     assert d_i["controller"]["k_n_per_mps"] == d_pi["controller"]["k_n_per_mps"]
     sc_i = _summary(run_closed_loop(pulse, d_i, plant=plant, seed=1))
@@ -317,7 +324,8 @@ def test_proportional_term_is_what_meets_fw50(plant, results):
 def test_feedback_option_rejects_unknown_values(plant):
     pulse = parse_pulse("ncap56")
     with pytest.raises(InputError, match="feedback must be one of"):
-        run_closed_loop(pulse, make_design(pulse, plant=plant), plant=plant, feedback="oracle")
+        design = make_design(pulse, plant=plant, settings=IDEAL)
+        run_closed_loop(pulse, design, plant=plant, feedback="oracle")
 
 
 def test_fig4_plot(results, tmp_path):

@@ -14,6 +14,10 @@ def add_parser(subparsers) -> None:
                    help="observer pay-out bias state: random-walk step std per tick, m (0: none; "
                         "1e-3 for estimation-only use, see sim/design/observer.py)")
     add_actuator(p)
+    p.add_argument("--objective", choices=("cti", "a3ms"), default=None,
+                   help="cti: reference and force limit for the combined thoracic index with the chest "
+                        "deflection held at 35 mm; a3ms: the paper's chest-deceleration reference alone "
+                        "(default: cti, a3ms for --actuator ideal)")
     p.add_argument("--integral-only", action="store_true",
                    help="Kp = 0: the paper's pure integral controller (default: PI, Kp by the "
                         "gain-margin rule of sim/design/controller.py)")
@@ -35,22 +39,24 @@ def run(args) -> int:
     from sim.files import output_folder
     from sim.metrics import G0
     from sim.pulses import parse_pulse
+    from sim.run_folder import RunFolder
 
     pulse = parse_pulse(args.pulse)
     actuator = resolve_actuator(args.actuator, None)
     bias = float(args.payout_bias_m)
     if not (math.isfinite(bias) and bias >= 0.0):
         raise InputError(f"--payout-bias-m must be finite and >= 0 m, got {bias!r}")
-    out = output_folder(args.out)  # before the (slow) design
+    RunFolder(args.out)  # checks the path only: the folder is made once the (slow) design exists
     st = DesignSettings(noise=NoiseModel(sigma_bias_m=bias), proportional=not args.integral_only,
-                        actuator=actuator)
+                        actuator=actuator, objective=args.objective)
     d = make_design(pulse, settings=st)
-    path = write_design(out / "design.json", d)
+    path = write_design(output_folder(args.out) / "design.json", d)
     st = d["meta"]["settings"]
     mg = st["margins"]
     c = d["controller"]
     a_opt = d["reference"]["a_opt_mps2"]
-    print(f"{path}: actuator {actuator.label}, K = {c['k_n_per_mps']:.4g} N/(m/s), "
+    print(f"{path}: actuator {actuator.label}, objective {st['objective']}, "
+          f"K = {c['k_n_per_mps']:.4g} N/(m/s), "
           f"Kp = {c['kp_n_per_mps2']:.4g} N/(m/s^2), "
           f"GM = {_fmt(mg['gm_db'], '.2f')} dB, "
           f"PM = {_fmt(mg['pm_deg'], '.1f')} deg, a_opt = {a_opt:.1f} m/s^2 "

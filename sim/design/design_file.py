@@ -38,7 +38,7 @@ import numpy as np
 from rt.config import DesignError, design_hash, load_design
 from rt.enums import TICK_S
 from sim.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
-from sim.design.controller import choose_gain, choose_kp, margins_control, margins_sweep
+from sim.design.controller import choose_gain, choose_kp, choose_thorax, margins_control, margins_sweep
 from sim.design.json_file import read_design_file
 from sim.design.observer import NoiseModel, kalman_gains, observer_model
 from sim.errors import InputError
@@ -49,6 +49,8 @@ from sim.profile import profile_from_pulse
 from sim.sensors import ACCEL_LSB_MPS2, ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS
 
 TS_S = TICK_S
+#: what a design may be made for (DesignSettings.objective)
+OBJECTIVES = ("cti", "a3ms")
 PAPER_K = 5.0e5  # van der Laan et al. 2007, section 3.5
 
 
@@ -83,6 +85,12 @@ class DesignSettings:
         Detection threshold (J211 sign): -2 g.
     crash_detect_ticks : int
         Consecutive accelerometer samples at or below it.
+    objective : {"cti", "a3ms"} or None
+        What the reference and the force limit are chosen for. "cti": the combined thoracic index
+        with the chest deflection held at ``deflection_limit_m`` and the excursion at ``s0_m``
+        (``sim.design.controller.choose_thorax``, on the design model); "a3ms": the paper's optimal
+        chest-deceleration reference alone. None (default): "cti" for the actuators a car can carry,
+        "a3ms" for the ideal force source (the paper's idealisation, kept as the paper has it).
     """
 
     noise: NoiseModel = field(default_factory=NoiseModel)
@@ -100,6 +108,7 @@ class DesignSettings:
     te_s: float | None = None
     crash_detect_accel_mps2: float = -2.0 * G0
     crash_detect_ticks: int = 2
+    objective: str | None = None
     encoder_period_ticks: int = ENCODER_PERIOD_TICKS
     accel_period_ticks: int = ACCEL_PERIOD_TICKS
 
@@ -115,6 +124,17 @@ class DesignSettings:
     @property
     def f_rate_max_n_per_s(self) -> float:
         return self.actuator.f_rate_max_n_per_s
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES + (None,):
+            raise InputError(f"design objective {self.objective!r}: expected one of {', '.join(OBJECTIVES)}")
+
+    @property
+    def objective_used(self) -> str:
+        """The objective in force: ``objective``, or the kind's default (see the class docstring)."""
+        if self.objective is not None:
+            return self.objective
+        return "a3ms" if self.actuator.kind == "ideal" else "cti"
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -292,8 +312,11 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
             },
         },
     }
+    d["meta"]["settings"]["objective"] = st.objective_used
     d = json.loads(json.dumps(_plain(d)))  # plain JSON types, exactly what the file will hold
     d["hash"] = design_hash(d)
+    if st.objective_used == "cti":  # reference and force limit for the thorax (hashed anew)
+        d = choose_thorax(pulse, d, plant=plant, deflection_limit_m=st.deflection_limit_m).design
     return d
 
 
