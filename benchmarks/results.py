@@ -137,7 +137,9 @@ def plan(opts, work: Path) -> list[Job]:
         for p in builtin:
             cli(f"bound/{label(p)}", "bound", "--pulse", p, "--deflection-max-m", str(BOUND_DEFLECTION_M))
     part("observer", "observer", pulses)
-    act = ["--actuator", opts.actuator] if opts.actuator else []  # simulate takes it from the design file
+    # the paper's setting: the ideal force source unless asked otherwise (simulate takes the kind from
+    # the design file); the actuators a car can carry are the compare section's
+    act = ["--actuator", opts.actuator or "ideal"]
     for p in pulses:
         cli(f"design/{label(p)}", "design", "--pulse", p, *act)
         cli(f"design-int/{label(p)}", "design", "--pulse", p, "--integral-only", *act)
@@ -157,6 +159,8 @@ def plan(opts, work: Path) -> list[Job]:
             pp = [a for n in names for a in ("--plant-param", f"{n}={factor}")]
             cli(f"robust/{label(p)}/{row.replace(' ', '-')}-{factor}", "simulate", "--pulse", p,
                 "--restraint", "controlled", "--design", d, *pp, after=[f"design/{label(p)}"])
+    for p in pulses:
+        cli(f"compare/{label(p)}", "compare", "--pulse", p)
     if not opts.quick:
         cli("sil/ncap56", "sil", "--pulse", "ncap56", "--bus", "virtual", "--design",
             str(w / "design/ncap56/design.json"), after=["design/ncap56"])
@@ -550,6 +554,46 @@ def sec_controlled(r: Results, specs, heading: str, intro: str) -> list[str]:
                       "pure integral criteria"], rows))
 
 
+def sec_compare(r: Results, specs) -> list[str]:
+    """Issue 10's comparison: the production and best-adaptive passive belts against the controlled
+    belt with each actuator a car could carry (`activebelt compare`), and each goal's margin."""
+    from sim.compare import GOAL_REDUCTION, goal_margins
+
+    head = ["pulse", "row", "CTI", "a3ms [g]", "deflection [mm]", "excursion [m]", "belt force max [kN]",
+            "retraction [mm]", "power max [kW]", "goals missed (by how much)"]
+    rows = []
+    for spec in specs:
+        data = r._json(f"compare/{label(spec)}/compare.json")
+        if not data:
+            rows.append([title(spec), "(compare failed)"] + [""] * (len(head) - 2))
+            continue
+        prod = next((x for x in data if x["restraint"] == "production"), None)
+        adapt = next((x for x in data if x["restraint"] == "best-adaptive"), None)
+        for x in data:
+            missed = ""
+            if x["restraint"] == "controlled" and prod and adapt:
+                m = goal_margins(x, prod, adapt)
+                missed = ", ".join(f"{k} ({v:+.3g})" for k, v in m.items() if v < 0) or "none"
+            name = x["restraint"] + ("" if x["actuator"] == "passive" else f" ({x['actuator']})")
+            rows.append([title(spec), name, _g(x.get("cti"), "{:.3f}"), _g(x.get("chest_a3ms_g")),
+                         _g(x.get("chest_deflection_max_mm")), _g(x.get("chest_excursion_max_m"), "{:.3f}"),
+                         _g(_get(x, "belt_force_max_n") and x["belt_force_max_n"] / 1e3, "{:.2f}"),
+                         _g(x.get("webbing_retraction_max_mm"), "{:.0f}"),
+                         _g(_get(x, "actuator_power_max_w") and x["actuator_power_max_w"] / 1e3, "{:.2f}"),
+                         missed])
+    intro = (f"`activebelt compare --pulse P`: the production belt (pyro pretensioner 100 mm + 4 kN load "
+             f"limiter), the best adaptive limiter for that pulse (2-8 kN with the pretensioner, lowest CTI "
+             f"with excursion <= 0.2 m), and the controlled belt with the `electric` and the `semi-active` "
+             f"actuator, each with its own design for the pulse (objective CTI, chest deflection held at 35 "
+             f"mm on the design model). Goals: CTI and a3ms at least {GOAL_REDUCTION:.0%} below production, "
+             f"deflection <= production's, excursion <= 0.2 m, CTI <= best-adaptive's; a missed goal shows "
+             f"its margin (CTI, g, mm or m; negative = missed). tests/test_compare.py holds every miss as a "
+             f"strict xfail; `activebelt bound --objective cti --actuator K` is the yardstick of what the "
+             f"envelope allows.")
+    return ["## A restraint a car could carry: real actuators against the production belt", "", intro, ""] + \
+        _table(head, rows) + [""]
+
+
 def sec_limits(r: Results, specs) -> list[str]:
     rows = []
     for spec in specs:
@@ -901,6 +945,7 @@ def write_document(opts, jobs: list[Job], work: Path, doc: Path, run: dict) -> N
                                 "controller.")
         lines += sec_limits(r, untuned)
     lines += sec_injury(r, pulses) + sec_feedback(r, pulses, opts.with_bound) + sec_observer(r, pulses)
+    lines += sec_compare(r, pulses)
     lines += sec_robust(r, ("ncap56",) if opts.quick else ROBUST_PULSES,
                         QUICK_ROBUST if opts.quick else ROBUST_CASES)
     lines += sec_margins(r, pulses)

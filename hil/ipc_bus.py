@@ -274,14 +274,14 @@ class IpcBus(can.BusABC):
                     return None, False
             else:
                 left = None
+            if self.peer_closed and left is None:
+                raise can.CanOperationError(f"ipc channel {self.channel}: the peer has closed; "
+                                            "a receive without timeout would never return")
             waits = [s for s in (self._peer, self._listener) if s is not None]
             if waits:
                 ready, _, _ = select.select(waits, [], [], left)
                 if self._listener is not None and self._listener in ready:
                     self._accept()  # a peer to take, or a third bus to turn away
-            elif left is None:
-                raise can.CanOperationError(f"ipc channel {self.channel}: the peer has closed; "
-                                            "a receive without timeout would never return")
             else:
                 time.sleep(left)  # a silent bus: the timeout is all that can happen
 

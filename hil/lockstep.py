@@ -350,7 +350,7 @@ class Pacer:
             self.overruns += 1
 
     def figures(self) -> dict:
-        """``ticks`` run, ``overruns`` and ``lateness_us`` {median, p99, p999, max} of the tick starts (us)."""
+        """``ticks`` run, ``overruns`` and ``lateness_us`` {median, p99, p999, max} of tick starts (us)."""
         s = self.lateness_ns[: min(self.count, len(self.lateness_ns))]
         lat = dict.fromkeys(("median", "p99", "p999", "max"), 0.0)
         if s.size:

@@ -196,6 +196,11 @@ def ctrl_lockstep(side: CtrlBusSide, timeout_s: float = LOCKSTEP_TIMEOUT_S) -> N
 
 
 RT_PRIORITY = 10  # SCHED_FIFO priority of a real-time node: above every SCHED_OTHER task, below the kernel's
+#: busy-wait before a deadline under SCHED_FIFO (ns). A FIFO task wakes from its sleep within a few
+#: microseconds (no timer slack, it preempts SCHED_OTHER work), and it must not spin most of each
+#: period: the kernel throttles real-time tasks that take more than sched_rt_runtime_us of every
+#: sched_rt_period_us (95 % by default), which stops a spinning node for ~50 ms once a second.
+FIFO_SPIN_NS = 10_000
 
 
 def realtime_host(cpu: int | None, priority: int = RT_PRIORITY) -> dict:
@@ -235,6 +240,11 @@ def realtime_host(cpu: int | None, priority: int = RT_PRIORITY) -> dict:
         except (OSError, AttributeError, ValueError) as exc:
             prio = f"SCHED_OTHER, FIFO refused: {exc}"
     return {"affinity": affinity, "affinity_note": note, "priority": prio}
+
+
+def fifo_granted(host: dict) -> bool:
+    """Whether ``realtime_host`` got ``SCHED_FIFO``."""
+    return host.get("priority", "").startswith("SCHED_FIFO")
 
 
 def leave_realtime() -> None:

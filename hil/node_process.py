@@ -17,12 +17,14 @@ from hil import lockstep as ls
 from hil.bus import SPEC_HELP, open_bus, parse_bus_spec
 from hil.faults import actuator_fault_tick, parse_faults
 from hil.node_glue import (
+    FIFO_SPIN_NS,
     LOCKSTEP_TIMEOUT_S,
     RT_PRIORITY,
     CtrlBusSide,
     PlantBusSide,
     budget_ns,
     ctrl_lockstep,
+    fifo_granted,
     leave_realtime,
     plant_lockstep,
     realtime_host,
@@ -104,6 +106,9 @@ def run_node_process(role: str, args) -> int:
             start = args.start_ns if args.start_ns is not None else time.monotonic_ns() + 100_000_000
             pacer = ls.Pacer(start + int(args.phase_us * 1e3), n if n is not None else 1 << 20)
             host = realtime_host(args.cpu, args.rt_priority)  # configured: now the schedule
+            if fifo_granted(host):
+                pacer.spin_ns = FIFO_SPIN_NS
+            host["spin_us"] = pacer.spin_ns / 1e3
             try:
                 realtime_loop(side, pacer, n)
             finally:
