@@ -262,6 +262,10 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
            "t2_s": prof.t2_s - t_det, "te_s": prof.te_s - t_det}
     f_eq = cd.f_pre_n  # the belt force at the equilibrium (the rewind spring's pretension)
     f_pre = min(max(f_eq, act.f_min_n), act.f_max_n)  # the STANDBY command: a brake stays at its floor
+    # a real retractor's rewind spring always pulls: the controller never asks a real device for less
+    # than the pre-crash pretension (at 0 N the model's spool would coast and pay out slack webbing);
+    # the ideal source keeps the paper's [0, f_max]
+    f_lo = act.f_min_n if act.kind == "ideal" else min(max(f_eq, act.f_min_n), act.f_max_n)
     f_fb = min(max(st.f_fallback_n, act.f_min_n), act.f_max_n)
     d = {
         "format": "activebelt-design",
@@ -271,7 +275,7 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
         "sizes": {"nx": om.nx, "nu": 2, "ny": 1, "nz": 2},
         "model": {**om.model_block(), "u_eq": [f_eq, 0.0]},  # the plant's equilibrium force
         "observer": {"M": kd.M, "L": kd.L},
-        "controller": {"k_n_per_mps": k, "kp_n_per_mps2": cd.kp_n_per_mps2, "f_min_n": act.f_min_n,
+        "controller": {"k_n_per_mps": k, "kp_n_per_mps2": cd.kp_n_per_mps2, "f_min_n": f_lo,
                        "f_max_n": act.f_max_n, "f_rate_max_n_per_s": act.f_rate_max_n_per_s,
                        "f_pretension_n": f_pre, "f_fallback_n": f_fb,
                        "feedforward": "pretension"},
