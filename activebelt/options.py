@@ -5,15 +5,25 @@ from __future__ import annotations
 import argparse
 
 
-def seed(text: str) -> int:
-    """A sensor-noise seed: an integer >= 0 (numpy's SeedSequence takes no negative seeds)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{v} is negative")
-    return v
+def int_at_least(minimum: int):
+    """An argparse type: an integer >= ``minimum``, else a one-line error naming the value."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"{v} is below {minimum}")
+        return v
+
+    return parse
+
+
+#: a sensor-noise seed: an integer >= 0 (numpy's SeedSequence takes no negative seeds)
+seed = int_at_least(0)
+#: a count of workers, cases, ...
+positive_int = int_at_least(1)
 
 
 ACTUATOR_HELP = ("controlled belt's actuator: ideal | semi-active | electric[:key=value,...] (keys such as "

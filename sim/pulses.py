@@ -43,6 +43,7 @@ import numpy as np
 from rt.enums import TICK_S
 from rt.files import MAX_CSV_BYTES, MAX_MME_BYTES, decode_text, read_bytes
 from sim.errors import InputError
+from sim.files import read_series_csv
 from sim.metrics import G0  # standard gravity, m/s^2 (for g figures and g-unit files)
 
 DT_S = TICK_S  # the grid of the firmware and the simulation
@@ -378,29 +379,10 @@ def _number(cell: str, where: str, what: str) -> float:
 
 
 def _read_csv(text: str, where: str):
-    """CSV: a header naming ``time_s`` and ``accel_mps2`` (exact names, any order; other columns are
-    allowed and ignored), then one row per sample. Plain commas (no quoted commas); blank lines and
-    lines starting with ``#`` are skipped. Time in s, acceleration in m/s^2 (SAE J211 sign)."""
-    rows = [(i, ln) for i, ln in enumerate(text.splitlines(), 1)
-            if ln.strip() and not ln.lstrip().startswith("#")]
-    if not rows:
-        raise InputError(f"{where}: no header line")
-    hline, header = rows[0]
-    names = [c.strip().strip('"').strip() for c in header.split(",")]
-    for col in ("time_s", "accel_mps2"):
-        if names.count(col) != 1:
-            raise InputError(f"{where} line {hline}: header needs exactly one column {col!r} "
-                             f"(found {', '.join(repr(n) for n in names)[:120]})")
-    it, ia = names.index("time_s"), names.index("accel_mps2")
-    t, a, lines = [], [], []
-    for i, ln in rows[1:]:
-        cells = ln.split(",")
-        if len(cells) != len(names):
-            raise InputError(f"{where} line {i}: {len(cells)} columns, header has {len(names)}")
-        t.append(_number(cells[it], f"{where} line {i}", "time_s"))
-        a.append(_number(cells[ia], f"{where} line {i}", "accel_mps2"))
-        lines.append(i)
-    return np.array(t), np.array(a), lines
+    """CSV: a header naming ``time_s`` and ``accel_mps2``, then one row per sample
+    (``sim.files.read_series_csv``). Time in s, acceleration in m/s^2 (SAE J211 sign)."""
+    (t, a), lines = read_series_csv(text, where, ("time_s", "accel_mps2"))
+    return t, a, lines
 
 
 _UNITS = {"m/s**2": 1.0, "m/s^2": 1.0, "m/s2": 1.0, "m/(s*s)": 1.0, "m/s/s": 1.0, "m/s²": 1.0, "g": G0}

@@ -19,6 +19,7 @@ import numpy as np
 
 from rt.files import MAX_CSV_BYTES, read_text
 from sim.errors import InputError
+from sim.files import read_series_csv
 
 _PASSIVE_KEYS = {"load_limit_kn": (0.5, 20.0), "pretensioner_mm": (0.0, 200.0)}
 
@@ -119,34 +120,9 @@ def _open_loop(path: str) -> OpenLoop:
     starting with ``#`` skipped). Messages give the line of the file (1 = first line)."""
     where = f"belt force file {path}"
     text = read_text(path, "belt force file", MAX_CSV_BYTES)
-    rows = [(i, ln) for i, ln in enumerate(text.splitlines(), 1)
-            if ln.strip() and not ln.lstrip().startswith("#")]
-    if not rows:
-        raise InputError(f"{where}: empty")
-    hline, head = rows[0]
-    header = [h.strip().strip('"').strip() for h in head.split(",")]
-    for col in ("time_s", "f_belt_n"):
-        if header.count(col) != 1:
-            raise InputError(f"{where} line {hline}: needs exactly one column {col!r} of time_s,f_belt_n "
-                             f"(found {','.join(header)[:120]})")
-    it, jf = header.index("time_s"), header.index("f_belt_n")
-    t, f, lines = [], [], []
-    for n, ln in rows[1:]:
-        cells = ln.split(",")
-        if len(cells) != len(header):
-            raise InputError(f"{where} line {n}: {len(cells)} cells, header has {len(header)}")
-        try:
-            t.append(float(cells[it]))
-            f.append(float(cells[jf]))
-        except ValueError:
-            raise InputError(f"{where} line {n}: not numeric") from None
-        lines.append(n)
-    t_a, f_a = np.array(t), np.array(f)
+    (t_a, f_a), lines = read_series_csv(text, where, ("time_s", "f_belt_n"))
     if len(t_a) < 2:
         raise InputError(f"{where}: needs at least 2 samples")
-    bad = ~(np.isfinite(t_a) & np.isfinite(f_a))
-    if np.any(bad):
-        raise InputError(f"{where} line {lines[int(np.argmax(bad))]}: NaN or inf")
     step = np.diff(t_a) <= 0
     if np.any(step):
         raise InputError(f"{where} line {lines[int(np.argmax(step)) + 1]}: time is not strictly increasing")

@@ -47,7 +47,22 @@ def cdx(request, plant):
 
 @pytest.fixture(scope="module")
 def design(plant, cd):
-    return make_design(parse_pulse("ncap56"), plant=plant)
+    """The paper's design (objective a3ms: its reference is the pulse's optimal profile, untouched by
+    the thorax search), for the tests of the design file's content."""
+    return make_design(parse_pulse("ncap56"), plant=plant, settings=DesignSettings(objective="a3ms"))
+
+
+def test_cti_objective_is_the_default_for_real_devices_and_keeps_the_loop(plant, design):
+    """make_design's default for a real actuator is the thorax objective: the same observer and gains
+    as the a3ms design, a reference and force limit chosen on the design model (choose_thorax)."""
+    cti = make_design(parse_pulse("ncap56"), plant=plant)
+    assert cti["meta"]["settings"]["objective"] == "cti" and design["meta"]["settings"]["objective"] == "a3ms"
+    assert cti["observer"] == design["observer"]
+    assert cti["controller"]["k_n_per_mps"] == design["controller"]["k_n_per_mps"]
+    assert cti["controller"]["f_max_n"] <= design["controller"]["f_max_n"]
+    assert cti["reference"] != design["reference"]
+    with pytest.raises(InputError, match="design objective"):
+        DesignSettings(objective="comfort")
 
 
 def _rel(a, b):

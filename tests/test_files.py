@@ -389,13 +389,13 @@ def test_repeated_passive_key_is_rejected():
 
 
 @pytest.mark.parametrize("body, message", [
-    ("time_s,f_belt_n\n0,1\n0.1,abc\n", "line 5: not numeric"),
-    ("time_s,f_belt_n\n0,1\n0.1,2,3\n", "line 5: 3 cells, header has 2"),
+    ("time_s,f_belt_n\n0,1\n0.1,abc\n", "line 5: f_belt_n 'abc' is not a number"),
+    ("time_s,f_belt_n\n0,1\n0.1,2,3\n", "line 5: 3 columns, header has 2"),
     ("time_s,f_belt_n\n0,1\n0,2\n", "line 5: time is not strictly increasing"),
     ("time_s,f_belt_n\n0,1\n0.1,-5\n", "line 5: belt force must be >= 0 N"),
-    ("time_s,f_belt_n\n0,1\n0.1,nan\n", "line 5: NaN or inf"),
+    ("time_s,f_belt_n\n0,1\n0.1,nan\n", "line 5: f_belt_n is not finite"),
     ("time_s,f_belt_n\n0,1\n0.1,6e4\n", "line 5: belt force above 50 kN"),
-    ("t,f\n0,1\n", "line 3: needs exactly one column 'time_s'"),
+    ("t,f\n0,1\n", "line 3: header needs exactly one column 'time_s'"),
 ])
 def test_open_loop_errors_name_the_file_line(tmp_path, body, message):
     p = tmp_path / "f.csv"
@@ -721,11 +721,15 @@ def test_node_processes_get_absolute_paths(tmp_path, monkeypatch):
         def __init__(self, argv, **kw):
             started.append((argv, kw))
             self.returncode = 1
-
-        def communicate(self, timeout=None):
-            return "", "no bus here"
+            kw["stderr"].write("no bus here")  # the node's one error line
 
         def poll(self):
+            return 1
+
+        def kill(self):
+            pass
+
+        def wait(self, timeout=None):
             return 1
 
     work = tmp_path / "work"

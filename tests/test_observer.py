@@ -176,7 +176,7 @@ def test_linear_output_map_at_the_true_state_within_bounds(plant):
 # bounds by more than the ideal source does: the device's force is known to the observer only through
 # its envelope model (rt.core: direction of spool motion, power limit, the pretensioner's stroke), and
 # the pretensioner's 10 ms pull drives the occupant furthest from the linearization point first.
-_REAL_ACTUATOR_MISSES = {"electric": (27.89, 15.89), "semi-active": (44.51, 28.32)}
+_REAL_ACTUATOR_MISSES = {"electric": (40.54, 18.52), "semi-active": (38.85, 15.19)}
 
 
 def _real_mark(kind):

@@ -5,15 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-
-def positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{v} is not >= 1")
-    return v
+from activebelt.options import positive_int
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:

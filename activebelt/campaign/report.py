@@ -177,22 +177,7 @@ def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: di
             )
         lines.append("")
     if sobol:
-        lines += [
-            "## Sobol indices (SALib, first order S1 and total ST)",
-            "",
-            "| output | factor | S1 | ST |",
-            "| --- | --- | --- | --- |",
-        ]
-        for out, idx in sobol.items():
-            if idx is None:
-                lines.append(f"| {out} | (not computed: a case failed or the output is constant) | | |")
-                continue
-            for f, s in idx.items():
-                lines.append(
-                    f"| {out} | {f} | {s['S1']:.3f} ± {s['S1_conf']:.3f} | "
-                    f"{s['ST']:.3f} ± {s['ST_conf']:.3f} |"
-                )
-        lines.append("")
+        lines += sobol_table(sobol, "output", "a case failed or the output is constant") + [""]
     worst = int(spec.report.get("worst", DEFAULT_WORST))
     for key in ("chest_a3ms_g", "chest_excursion_max_m"):
         ranked = sorted((r for r in ok if math.isfinite(_num(r.get(key)))), key=lambda r: -_num(r[key]))
@@ -213,3 +198,18 @@ def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: di
             lines.append(f"| ... | {len(failed) - 20} more in results.parquet | |")
         lines.append("")
     write_atomic(Path(path), "\n".join(lines))
+
+
+def sobol_table(sobol: dict, what: str, why_missing: str) -> list[str]:
+    """Markdown lines of SALib's indices: ``{output: {factor: {S1, S1_conf, ST, ST_conf}} or None}``
+    (None: not computed, for ``why_missing``); ``what`` names the first column."""
+    lines = ["## Sobol indices (SALib; first order S1, total ST)", "",
+             f"| {what} | factor | S1 | ST |", "| --- | --- | --- | --- |"]
+    for out, idx in sobol.items():
+        if idx is None:
+            lines.append(f"| {out} | (not computed: {why_missing}) | | |")
+            continue
+        for f, s in idx.items():
+            lines.append(f"| {out} | {f} | {s['S1']:.3f} ± {s['S1_conf']:.3f} | "
+                         f"{s['ST']:.3f} ± {s['ST_conf']:.3f} |")
+    return lines

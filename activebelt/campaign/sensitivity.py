@@ -38,6 +38,7 @@ import numpy as np
 from activebelt.campaign import sampling
 from activebelt.campaign.cases import Case, case_key, check_cases, code_version, make_cases
 from activebelt.campaign.command import execute
+from activebelt.campaign.report import sobol_table
 from activebelt.campaign.runner import record_of, run_case
 from activebelt.campaign.spec import MODELS, Factor, Spec, load_spec, parse_factor, round_value
 from activebelt.campaign.store import Store, write_atomic
@@ -215,22 +216,7 @@ def write_table(path: Path, oat: list[dict], bounds: dict, sobol: dict | None) -
             f"| {r['factor']} | {r['level']} | {cells} | {'yes' if c and within(c, bounds) else 'no'} |"
         )
     if sobol:
-        lines += [
-            "",
-            "## Sobol indices (SALib; first order S1, total ST)",
-            "",
-            "| criterion | factor | S1 | ST |",
-            "| --- | --- | --- | --- |",
-        ]
-        for crit, idx in sobol.items():
-            if idx is None:
-                lines.append(f"| {crit} | (not computed: a run failed or the criterion is constant) | | |")
-                continue
-            for f, s in idx.items():
-                lines.append(
-                    f"| {crit} | {f} | {s['S1']:.3f} ± {s['S1_conf']:.3f} | "
-                    f"{s['ST']:.3f} ± {s['ST_conf']:.3f} |"
-                )
+        lines += [""] + sobol_table(sobol, "criterion", "a run failed or the criterion is constant")
     write_atomic(path, "\n".join(lines) + "\n")
 
 
