@@ -10,7 +10,6 @@ import argparse
 import sys
 
 from activebelt.subparsers import COMMANDS
-from rt.config import DesignError
 from sim.errors import InputError
 
 EXIT_INPUT = 2  # as argparse exits on a bad option
@@ -46,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (InputError, DesignError) as exc:
+    except InputError as exc:  # rt.config.DesignError is one
         return _error(str(exc))
     except OSError as exc:
         return _error(_os_message(exc))

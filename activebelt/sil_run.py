@@ -65,7 +65,7 @@ def run_sil(run: SilRun, out: Path | RunFolder, *, bus_kind: str, bus_text: str,
     plant_model = plant_model if plant_model is not None else DesignModel()
     folder = out if isinstance(out, RunFolder) else RunFolder(out)
     with folder:
-        if not (folder.path / "design.json").exists():  # the run's files say which design ran
+        if "design.json" not in folder.written:  # the run's files say which design ran (never an old one)
             folder.write_text("design.json", design_text(run.design))
         t0 = time.monotonic()
         load_start = _load_avg()

@@ -22,7 +22,6 @@ input; 130 interrupted.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import platform
@@ -106,12 +105,8 @@ class Job:
 
 
 def cli_prefix() -> list[str]:
-    """How to call the ``activebelt`` command: the command package once it exists, else ``hil.cli``."""
-    try:
-        has_pkg = importlib.util.find_spec("activebelt.__main__") is not None
-    except (ImportError, ValueError):
-        has_pkg = False
-    return [sys.executable, "-m", "activebelt" if has_pkg else "hil.cli"]
+    """How to call the ``activebelt`` command (the interpreter running this script)."""
+    return [sys.executable, "-m", "activebelt"]
 
 
 def plan(opts, work: Path) -> list[Job]:
@@ -589,7 +584,16 @@ def sec_compare(r: Results, specs) -> list[str]:
              f"deflection <= production's, excursion <= 0.2 m, CTI <= best-adaptive's; a missed goal shows "
              f"its margin (CTI, g, mm or m; negative = missed). tests/test_compare.py holds every miss as a "
              f"strict xfail; `activebelt bound --objective cti --actuator K` is the yardstick of what the "
-             f"envelope allows.")
+             f"envelope allows.\n\nWhy the misses: on this model the chest deflection follows the belt "
+             f"force almost statically, so holding it at 35 mm caps the force, and under that cap the "
+             f"chest deceleration is set mostly by the vehicle and the seat, not by the belt; the a3ms "
+             f"goal is then out of reach where the bound with the deflection held stays above it "
+             f"(ncap56), and the CTI goals where the bound sits near the best adaptive limiter. The "
+             f"controller also follows an acceleration reference under a force cap, which gives a force "
+             f"history close to a load limiter's; the excursion misses are the few millimetres the design"
+             f" model's search left over 0.2 m. What each row's envelope allows is `activebelt bound "
+             f"--pulse P --objective cti --actuator K --out DIR` (minutes per pulse: not part of this "
+             f"run).")
     return ["## A restraint a car could carry: real actuators against the production belt", "", intro, ""] + \
         _table(head, rows) + [""]
 

@@ -6,7 +6,7 @@ Figures, all against the 100 us tick:
 * ``step_time_us``: ``rt.core.Core.step`` as timed by the core itself (``rt.timing``), with
   realistic rx frames encoded by ``rt.codec`` on the DBC schedule (BeltEncoder every 2 ticks,
   CrashSensor and ActuatorStatus every 10), ACTIVE during a crash pulse;
-* ``node_cycle_us``: the whole controller-node cycle (receive, ``ControllerNode.cycle``: decode,
+* ``node_cycle_us``: the whole controller-node cycle (receive, ``FirmwareSide.cycle``: decode,
   step, encode, record; send) over two python-can ``virtual`` buses in one process (plant side
   untimed): the node's own code, with the receive and send its bus glue does;
 * ``c_step_us``: the generated reference C step (``sim.codegen.c_tables``, double), compiled with
@@ -192,25 +192,26 @@ def core_step_times(design_dict: dict, steps: int) -> tuple[np.ndarray, dict]:
 
 
 def node_cycle_times(design_dict: dict, steps: int) -> np.ndarray:
-    """ns per controller-node cycle: recv all -> ``ControllerNode.cycle`` -> send, over python-can
+    """ns per controller-node cycle: recv all -> ``FirmwareSide.cycle`` -> send, over python-can
     virtual buses.
 
-    The cycle is the node's own code (``hil.controller_node``), with the glue ``hil.runner`` wraps
-    around it: the frames received since the last tick go in, the frames it returns go out. The
+    The cycle is the node's own code (``sim.firmware_side.FirmwareSide``, which ``hil.controller_node``
+    runs), with the glue ``hil.node_glue`` wraps around it: the frames received since the last tick go
+    in, the frames it returns go out. The
     core is triggered at tick 0, as in ``core_step_times``, so the cycle runs ACTIVE.
     """
     import can
 
     from hil.bus import make_frame
-    from hil.controller_node import ControllerNode
     from rt.config import load_design
     from rt.timing import BUDGET_NS
+    from sim.firmware_side import FirmwareSide
 
     des = load_design(design_dict)
     plant = _Plant(des)
     warm = min(1000, steps // 10)
     # the real-time node's execution budget (lock-step runs lift it), so overruns count as in a run
-    node = ControllerNode(des, budget_ns=BUDGET_NS, record_ticks=min(steps + warm, NODE_RECORD_TICKS))
+    node = FirmwareSide(des, budget_ns=BUDGET_NS, record_ticks=min(steps + warm, NODE_RECORD_TICKS))
     node.core.trigger(0)
     chan = f"activebelt-budget-{time.monotonic_ns()}"
     plant_bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)

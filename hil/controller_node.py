@@ -17,10 +17,6 @@ from __future__ import annotations
 import sys
 
 from hil.node_process import main as _node_main
-from sim.firmware_side import RECORD_FIELDS, UNLIMITED_BUDGET_NS, FirmwareSide
-
-#: the controller node's per-tick object (a bus around it is ``hil.node_glue.CtrlBusSide``)
-ControllerNode = FirmwareSide
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     return _node_main("ctrl", argv)
 
 
-__all__ = ["ControllerNode", "RECORD_FIELDS", "UNLIMITED_BUDGET_NS", "main"]
+__all__ = ["main"]
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -19,8 +19,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+import can
 import numpy as np
 
+from hil.bus import RX_MAX_FRAMES_PER_CALL, BusStats, make_frame, malformed, send_frame
 from rt.codec import E2E_ERROR_CRC, E2E_ERROR_LENGTH, E2E_UNKNOWN_ID, FrameCodec
 from rt.enums import PHASE_ABORT, PHASE_END, PHASE_NAMES, PHASE_READY, PHASE_RUN, TICK_NS  # noqa: F401
 
@@ -218,8 +220,6 @@ class BusPort:
     """
 
     def __init__(self, bus, max_frames: int | None = None) -> None:
-        from hil.bus import RX_MAX_FRAMES_PER_CALL, BusStats
-
         max_frames = RX_MAX_FRAMES_PER_CALL if max_frames is None else max_frames
         if not (isinstance(max_frames, int) and max_frames >= 1):
             raise ValueError(f"max_frames must be an integer >= 1, got {max_frames!r}")
@@ -228,17 +228,11 @@ class BusPort:
         self.stats = BusStats()
 
     def send(self, fid: int, data: bytes) -> None:
-        from hil.bus import make_frame, send_frame
-
         send_frame(self.bus, make_frame(fid, data), self.stats, timeout=0.1)
 
     def _read(self, timeout_s: float, budget: int) -> tuple[tuple[int, bytes] | None, int]:
         """(frame or None, bus reads used): None with ``reads == budget`` and a frame still possible
         means the budget ran out; otherwise the bus was empty, timed out or failed."""
-        import can
-
-        from hil.bus import malformed
-
         for used in range(1, budget + 1):
             try:
                 msg = self.bus.recv(timeout=max(timeout_s, 0.0))

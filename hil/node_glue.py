@@ -1,6 +1,6 @@
 """Bus glue of the SIL nodes: each node's side of the bus, its lock-step and real-time loops.
 
-A node is a pure per-tick object (``sim.plant_side.PlantSide`` or ``sim.frame_loop.FirmwareSide``);
+A node is a pure per-tick object (``sim.plant_side.PlantSide`` or ``sim.firmware_side.FirmwareSide``);
 its bus side here owns what the bus adds: the pending received frames, the record of every frame
 the node saw, the link's fault injector and the SilSync handshake (``hil.lockstep``). Each node
 leaves its records as a :class:`NodeResult` (an ``.npz``), which ``hil.runner`` assembles the same
@@ -13,6 +13,7 @@ import gc
 import json
 import os
 import time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,7 +41,16 @@ class NodeResult:
     info: dict = field(default_factory=dict)
 
     def save(self, path: Path) -> None:
-        np.savez(path, info=np.array(json.dumps(self.info, sort_keys=True)), **self.arrays)
+        """Write ``path`` (.npz) whole or not at all: a temporary name, then a rename (an interrupted
+        node must not leave a truncated file that looks like a result)."""
+        path = Path(path)
+        tmp = path.with_name(f".tmp-{os.getpid()}.{path.name}")
+        try:
+            with open(tmp, "wb") as f:
+                np.savez(f, info=np.array(json.dumps(self.info, sort_keys=True)), **self.arrays)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
 
     @classmethod
     def load(cls, path: Path) -> NodeResult:
@@ -48,7 +58,7 @@ class NodeResult:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files if k != "info"}
                 info = json.loads(str(z["info"]))
-        except OSError as exc:
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
             raise InputError(f"SIL node output {path} missing or unreadable: {exc}") from None
         return cls(arrays, info)
 

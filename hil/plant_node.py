@@ -14,10 +14,6 @@ from __future__ import annotations
 import sys
 
 from hil.node_process import main as _node_main
-from sim.plant_side import CMD_TIMEOUT_TICKS, PlantSide
-
-#: the plant node's per-tick object (a bus around it is ``hil.node_glue.PlantBusSide``)
-PlantNode = PlantSide
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,7 +21,7 @@ def main(argv: list[str] | None = None) -> int:
     return _node_main("plant", argv)
 
 
-__all__ = ["PlantNode", "CMD_TIMEOUT_TICKS", "main"]
+__all__ = ["main"]
 
 if __name__ == "__main__":
     sys.exit(main())

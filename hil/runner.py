@@ -188,7 +188,7 @@ def run_processes(run: SilRun, out: Path, bus: str, *,
               "--faults", run.faults_spec,
               "--seed", str(run.seed), "--out", str(out)]
     plant_args = ["--pulse", absolute_pulse_spec(run.pulse_spec)]
-    if run.t_end_s:
+    if run.t_end_s is not None:
         plant_args += ["--t-end-s", repr(run.t_end_s)]
     if run.mode == "lockstep":
         common.append("--lockstep")

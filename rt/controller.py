@@ -31,7 +31,7 @@ asks for a deceleration, not for a deflection, so near the thorax limit ``d_lim`
 ``thorax.deflection_limit_m``) the force is cut by ``k_d`` N per m of estimated deflection above it.
 The cut is a limit like the others (the integral does not wind up while it holds the force down),
 so the controller goes back to tracking the reference where the deflection falls below the limit.
-``k_d = 0`` (or a design without a ``thorax`` section) is the plain PI law.
+``k_d = 0`` is the plain PI law.
 
 ``F_ff`` is ``f_pretension_n`` with ``feedforward: "pretension"`` and 0 with ``"none"`` (the paper's
 pure integral; the command then slews from the standby force towards ``K * I`` at the rate limit).
@@ -69,9 +69,8 @@ class Controller:
         self._f_min, self._f_max = c.f_min_n, c.f_max_n
         self._df = c.f_rate_max_n_per_s * design.ts_s  # N per tick
         self._f_ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
-        th = getattr(design, "thorax", None)  # designs before schema v3 have no thorax section
-        self._kd = float(th.k_deflection_n_per_m) if th is not None else 0.0
-        self._d_lim = float(th.deflection_limit_m) if th is not None else math.inf
+        self._kd = float(design.thorax.k_deflection_n_per_m)
+        self._d_lim = float(design.thorax.deflection_limit_m)
         self._df_rel = min(self._df, (c.f_max_n - c.f_min_n) * design.ts_s / RELEASE_S)
         n = int(math.ceil(r.te_s / design.ts_s)) + 1
         # list, not ndarray: indexing a list returns the stored float without creating an object

@@ -56,13 +56,14 @@ ST_TX_ENCODE = 1 << 8       # the codec refused to encode a due frame
 ST_OVERRUN = 1 << 9         # this step took longer than the budget
 ST_TICK_SLIP = 1 << 10      # tick advanced by more than one since the previous step
 MAX_CATCHUP_TICKS = 10      # missed ticks the observer predicts across; more is FAULT_CLOCK (SAFE)
+ST_BAD_TICK = 1 << 11       # tick not after the previous one: CLOCK fault, only SAFE sent
+ST_LIMITED = 1 << 12        # controller output cut by saturation or rate limit
+ST_TRIGGERED = 1 << 13      # entered ACTIVE in this step
+
 #: [E] pay-out speed (m/s) below which a brake is taken as holding (its force is then the belt's, read
 #: from the load cell): ten encoder counts (10 um) per encoder period (200 us) is 0.05 m/s
 V_HOLD_MPS = 0.05
 _KIND_IDEAL, _KIND_BRAKE, _KIND_MOTOR = 0, 1, 2
-ST_BAD_TICK = 1 << 11       # tick not after the previous one: CLOCK fault, only SAFE sent
-ST_LIMITED = 1 << 12        # controller output cut by saturation or rate limit
-ST_TRIGGERED = 1 << 13      # entered ACTIVE in this step
 
 FRAME_BYTES = 64  # CAN FD maximum payload
 
@@ -615,6 +616,8 @@ class Core:
         dt = (tick - self._t_prev) * self._ts
         if 0 < tick - self._t_prev <= 4 * self._enc_p:
             self._v_est = (yh - self._y_prev) / dt
+        else:  # corrections stopped for a while: no speed is known, take the device as holding
+            self._v_est = 0.0
         self._y_prev = yh
         self._t_prev = tick
 

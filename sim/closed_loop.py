@@ -1,7 +1,7 @@
 """The controlled belt in one process: the plant side and the firmware core over an in-memory link.
 
 :func:`run_closed_loop` is the SIL's loop without a bus: ``sim.plant_side.PlantSide`` and the
-``rt.core.Core`` (through ``sim.frame_loop.FirmwareSide``) exchange the same CAN frames, decoded and
+``rt.core.Core`` (through ``sim.firmware_side.FirmwareSide``) exchange the same CAN frames, decoded and
 E2E-checked by the same code, that the SIL nodes exchange over python-can; a lock-step SIL run
 therefore reproduces it exactly. The tick timeline is in docs/ARCHITECTURE.md.
 
@@ -21,7 +21,7 @@ from rt.config import load_design
 from rt.observer import Observer
 from sim.baselines import PASSIVE_LEVELS_N, best_passive_belt  # noqa: F401 (re-export: moved to baselines)
 from sim.errors import InputError
-from sim.frame_loop import FirmwareSide, build_trace, run_frame_loop
+from sim.frame_loop import FirmwareSide, build_trace, failed_time_s, run_frame_loop
 from sim.metrics import G0
 from sim.model.plant import DesignModel
 from sim.plant_side import PlantSide
@@ -95,7 +95,7 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
 
     run_frame_loop(side, fw, feedback_true=feedback == "true", link=link)
     if side.failed_at is not None:
-        raise FloatingPointError(f"plant integration failed at t = {(side.failed_at + 1) * ts:.4f} s")
+        raise FloatingPointError(f"plant integration failed at t = {failed_time_s(side):.4f} s")
     c = des.controller
     meta = {"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name, "design_hash": des.hash,
             "seed": seed, "k_n_per_mps": c.k_n_per_mps, "kp_n_per_mps2": c.kp_n_per_mps2,

@@ -58,7 +58,7 @@ class FirmwareSide:
                                                   else np.float64) for f in RECORD_FIELDS])
         self.n = 0
         self.unrecorded = 0
-        self.rx_rejected = 0
+        self.rx_rejected = 0  # payloads that are not buffers at all (RxBatch counts the rest)
         self.core.activate(start_tick)
 
     def cycle(self, tick: int, frames) -> Frames:
@@ -78,8 +78,7 @@ class FirmwareSide:
             except TypeError:  # not a buffer at all: refuse like RxBatch.push refuses bad arguments
                 self.rx_rejected += 1
                 continue
-            if not push(fid, data, n):
-                self.rx_rejected += 1
+            push(fid, data, n)  # a full batch or a bad frame is counted by the batch itself
         status = core.step(tick, rx, tx)
         out = [(int(tx.ids[i]), bytes(tx.rows[i][: int(tx.lengths[i])])) for i in range(tx.count)]
         dt = time.perf_counter_ns() - t0
@@ -113,5 +112,5 @@ class FirmwareSide:
         return {"rx_e2e_errors": core.rx_e2e_errors, "rx_repeated": core.rx_repeated,
                 "rx_ignored": core.rx_ignored, "tx_errors": core.tx_errors,
                 "tick_slips": core.tick_slips, "overruns": core.overruns,
-                "faults_seen": core.faults_seen, "rx_rejected": self.rx_rejected,
+                "faults_seen": core.faults_seen, "rx_rejected": self.rx_rejected + self.rx.rejected,
                 "rx_dropped": self.rx.dropped}

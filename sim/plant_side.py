@@ -139,10 +139,11 @@ class PlantSide:
         self.encoder = Encoder(s.encoder_resolution_m, s.encoder_period_ticks)
         self.accel = Accelerometer(s.accel_noise_mps2, s.accel_period_ticks, seed=seed)
         self.stepper = Stepper(self.plant, dt_s=ts)
+        eq = self.plant.equilibrium()
         # the device of the design's kind: it gives only the force its envelope allows
         self.actuator = make_actuator(des.actuator, f_fallback_n=c.f_fallback_n,
                                       delay_ticks=des.actuator.delay_ticks, ts_s=ts, f0_n=c.f_pretension_n,
-                                      f_start_n=float(self.plant.equilibrium().f_belt_n))
+                                      f_start_n=float(eq.f_belt_n))
         self.frames = PlantFrames()
         self.f_fallback_n = c.f_fallback_n
         self.f_max_n = c.f_max_n
@@ -153,7 +154,6 @@ class PlantSide:
         self._e2e_ticks: deque[int] = deque()
 
         n = self.n_steps
-        eq = self.plant.equilibrium()
         self.x_s0 = float(self.stepper.x[IDX["x_s"]])
         self.states = np.zeros((n + 1, len(self.stepper.x)))
         self.f_belt_n = np.zeros(n + 1)

@@ -18,13 +18,13 @@ from hypothesis import strategies as st
 
 from activebelt.sil_run import build_trace, run_sil
 from hil import lockstep as ls
-from hil.controller_node import ControllerNode
 from hil.runner import SilRun, run_in_process
 from rt.codec import E2E_OK, FrameCodec
 from rt.enums import TICK_S
 from sim.closed_loop import run_closed_loop
 from sim.design.design_file import design_for, write_design
 from sim.errors import InputError
+from sim.firmware_side import FirmwareSide
 from sim.pulses import parse_pulse
 from sim.trace import read_trace_csv
 
@@ -169,7 +169,7 @@ def test_realtime_over_virtual_completes(designs, tmp_path, plant):
 
 @pytest.fixture(scope="module")
 def fuzz_node(designs):
-    return ControllerNode(designs["ncap56"][0], record_ticks=1 << 14)
+    return FirmwareSide(designs["ncap56"][0], record_ticks=1 << 14)
 
 
 @settings(max_examples=300, deadline=None,

@@ -10,13 +10,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from activebelt.options import add_actuator, resolve_actuator, seed
+from hil.bus import SPEC_HELP
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("sil", help="software-in-the-loop crash run over CAN")
     p.add_argument("--pulse", default="ncap56")
     p.add_argument(
-        "--bus", default="auto", help="auto | virtual | socketcan:CHANNEL | vm | INTERFACE:CHANNEL"
+        "--bus", default="auto", help=SPEC_HELP
     )
     p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
     p.add_argument("--design", default=None)
