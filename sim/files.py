@@ -30,6 +30,18 @@ def output_folder(path: str | Path) -> Path:
     return out
 
 
+def parse_number(cell: str, where: str, what: str) -> float:
+    """``cell`` as a finite float; an InputError ``WHERE: WHAT 'cell' is not a number`` (or ``is not
+    finite``) otherwise."""
+    try:
+        x = float(cell)
+    except ValueError:
+        raise InputError(f"{where}: {what} {cell.strip()[:40]!r} is not a number") from None
+    if not math.isfinite(x):
+        raise InputError(f"{where}: {what} is not finite")
+    return x
+
+
 def read_series_csv(text: str, where: str, columns: tuple[str, ...]):
     """The columns ``columns`` of a CSV time series: a header naming each exactly once (exact names,
     any order; other columns are allowed and ignored), then one row per sample. Plain commas (no
@@ -59,13 +71,6 @@ def read_series_csv(text: str, where: str, columns: tuple[str, ...]):
         if len(cells) != len(names):
             raise InputError(f"{where} line {i}: {len(cells)} columns, header has {len(names)}")
         for out, j, col in zip(values, idx, columns, strict=True):
-            cell = cells[j]
-            try:
-                x = float(cell)
-            except ValueError:
-                raise InputError(f"{where} line {i}: {col} {cell.strip()[:40]!r} is not a number") from None
-            if not math.isfinite(x):
-                raise InputError(f"{where} line {i}: {col} is not finite (NaN or inf)")
-            out.append(x)
+            out.append(parse_number(cells[j], f"{where} line {i}", col))
         lines.append(i)
     return [np.array(v) for v in values], lines

@@ -43,7 +43,7 @@ import numpy as np
 from rt.enums import TICK_S
 from rt.files import MAX_CSV_BYTES, MAX_MME_BYTES, decode_text, read_bytes
 from sim.errors import InputError
-from sim.files import read_series_csv
+from sim.files import parse_number, read_series_csv
 from sim.metrics import G0  # standard gravity, m/s^2 (for g figures and g-unit files)
 
 DT_S = TICK_S  # the grid of the firmware and the simulation
@@ -368,14 +368,7 @@ def _from_file(path: str, dt_s: float) -> Pulse:
     return _resample(path, where, kind, t, a, lines, dt_s)
 
 
-def _number(cell: str, where: str, what: str) -> float:
-    try:
-        x = float(cell)
-    except ValueError:
-        raise InputError(f"{where}: {what} {cell.strip()[:40]!r} is not a number") from None
-    if not math.isfinite(x):
-        raise InputError(f"{where}: {what} is not finite")
-    return x
+
 
 
 def _read_csv(text: str, where: str):
@@ -416,15 +409,15 @@ def _read_isomme(text: str, where: str):
     scale = _UNITS.get(head["unit"].replace(" ", "").lower())
     if scale is None:
         raise InputError(f"{where}: unknown unit {head['unit'][:40]!r} (expected m/s**2, m/s^2 or g)")
-    dt = _number(head["sampling interval"], where, "Sampling interval")
-    t0 = _number(head["time of first sample"], where, "Time of first sample")
-    n_decl = _number(head["number of samples"], where, "Number of samples")
+    dt = parse_number(head["sampling interval"], where, "Sampling interval")
+    t0 = parse_number(head["time of first sample"], where, "Time of first sample")
+    n_decl = parse_number(head["number of samples"], where, "Number of samples")
     if dt <= 0 or dt > MAX_FILE_STEP_S:
         raise InputError(f"{where}: Sampling interval {dt:g} s outside (0, {MAX_FILE_STEP_S:g}] s")
     values, nums = [], []
     for i, ln in enumerate(lines[n_head:], n_head + 1):
         if ln.strip():
-            values.append(_number(ln, f"{where} line {i}", "value") * scale)
+            values.append(parse_number(ln, f"{where} line {i}", "value") * scale)
             nums.append(i)
     if n_decl != len(values):
         raise InputError(f"{where}: {len(values)} values but 'Number of samples' is {n_decl:g}")
