@@ -3,6 +3,7 @@ from the run's trace; the firmware fires the pretensioner on crash detection (ki
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -24,17 +25,23 @@ PLANT = DesignModel()
 F_REWIND_N = float(PLANT.equilibrium().f_belt_n)
 
 
-@pytest.fixture(scope="module", params=["ideal", "semi-active", "electric"])
-def run(request):
-    """One controlled ncap56 crash with the kind's own design: (spec, side, trace)."""
+@functools.cache
+def _run(kind: str):
+    """One controlled ncap56 crash with the kind's own design: (spec, side, trace), made once."""
     pulse = parse_pulse("ncap56")
-    spec = parse_actuator(request.param)
+    spec = parse_actuator(kind)
     des = load_design(make_design(pulse, plant=PLANT, actuator=spec))
     side = PlantSide(pulse, des, plant=PLANT)
     fw = FirmwareSide(des, record_ticks=side.n_ticks)
     run_frame_loop(side, fw)
     assert side.failed_at is None
     return spec, side, build_trace(side.truth(), fw.records(), PLANT, {})
+
+
+@pytest.fixture(params=["ideal", "semi-active", "electric"])
+def run(request):
+    """The run of each kind (for the checks every kind must pass)."""
+    return _run(request.param)
 
 
 def _outside_pyro(spec, side, n):
@@ -71,10 +78,8 @@ def test_pretensioner_fired_on_detection(run):
         assert fired is None
 
 
-def test_semi_active_envelope_from_the_trace(run):
-    spec, side, tr = run
-    if spec.kind != "semi-active":
-        pytest.skip("semi-active only")
+def test_semi_active_envelope_from_the_trace():
+    spec, side, tr = _run("semi-active")
     x, v, f = tr.x_belt_m, webbing_speed_mps(tr.states), tr.f_belt_n
     # webbing in only by the pretensioner's stroke and the rewind spring taking up slack
     assert -x.min() <= spec.pyro_stroke_m + 1e-6
@@ -89,10 +94,8 @@ def test_semi_active_envelope_from_the_trace(run):
     assert np.all(f[k] <= f[k - 1] + c_lock * np.abs(v[k] - v[k - 1]) + 1e-6)
 
 
-def test_electric_envelope_from_the_trace(run):
-    spec, side, tr = run
-    if spec.kind != "electric":
-        pytest.skip("electric only")
+def test_electric_envelope_from_the_trace():
+    spec, side, tr = _run("electric")
     v, f, p = webbing_speed_mps(tr.states), tr.f_belt_n, tr.extra["actuator_power_w"]
     ok = _outside_pyro(spec, side, len(f))
     assert np.all(p[ok] <= spec.p_max_w * (1 + 1e-9))
@@ -103,10 +106,8 @@ def test_electric_envelope_from_the_trace(run):
     assert p[ok].max() > 0.5 * spec.p_max_w  # the motor did reel in against its limit
 
 
-def test_ideal_is_unlimited(run):
-    spec, _side, tr = run
-    if spec.kind != "ideal":
-        pytest.skip("ideal only")
+def test_ideal_is_unlimited():
+    _spec, _side, tr = _run("ideal")
     # the paper's force source reels in far beyond any pretensioner, at power no car supplies
     assert tr.extra["actuator_power_w"].max() > 10 * parse_actuator("electric").p_max_w
 
