@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rt.enums import TICK_S, TICK_US
+from rt.enums import MODE_ACTIVE, TICK_S, TICK_US
 from sim.errors import InputError
 
 PERIOD_US = TICK_US
@@ -127,17 +127,13 @@ def budget_design() -> tuple[dict, str]:
 
 
 class _Plant:
-    """Sensor frames on the DBC schedule, encoded with rt.codec (a crash pulse, then steady)."""
+    """Sensor frames on the DBC schedule, encoded as the plant side encodes them
+    (``sim.plant_side.PlantFrames``): a crash pulse, then steady."""
 
     def __init__(self, design) -> None:
-        from rt.codec import FrameCodec
+        from sim.plant_side import PlantFrames
 
-        self.codec = FrameCodec()
-        names = self.codec.names
-        self.idx = {n: names.index(n) for n in names}
-        self.vals = {n: np.zeros(self.codec.n_signals(self.idx[n])) for n in names}
-        self.pos = {n: {s: i for i, s in enumerate(self.codec.signal_names(self.idx[n]))} for n in names}
-        self.buf = bytearray(64)
+        self.frames_out = PlantFrames()
         lo, hi = design.safety.x_belt_range_m
         self.x_amp = 0.25 * min(abs(lo), abs(hi))
         self.a_peak = 0.5 * min(-design.safety.a_veh_range_mps2[0], 400.0)
@@ -145,23 +141,15 @@ class _Plant:
     def frames(self, k: int):
         """(frame id, payload bytes) due at tick k."""
         t = (k % 2000) * TS_S
+        pf = self.frames_out
         out = []
         if k % 2 == 0:
-            out.append(self._enc("BeltEncoder", {"x_belt_m": self.x_amp * math.sin(30.0 * t)}))
+            out.append(pf.encoder(self.x_amp * math.sin(30.0 * t)))
         if k % 10 == 0:
-            a = -self.a_peak * math.sin(math.pi * t / 0.1) if t < 0.1 else 0.0
-            out.append(self._enc("CrashSensor", {"a_veh_mps2": a}))
+            out.append(pf.accel(-self.a_peak * math.sin(math.pi * t / 0.1) if t < 0.1 else 0.0))
         if k % 10 == 5:
-            out.append(self._enc("ActuatorStatus", {"f_meas_n": 2000.0, "ActuatorStatus_Mode": 2}))
+            out.append(pf.status(2000.0, MODE_ACTIVE, 0))
         return out
-
-    def _enc(self, name: str, values: dict):
-        v, p, i = self.vals[name], self.pos[name], self.idx[name]
-        for s, x in values.items():
-            v[p[s]] = x
-        self.codec.encode(i, v, self.buf)
-        n = self.codec.length(i)
-        return self.codec.frame_id(i), bytes(self.buf[:n])
 
 
 def _core(design_dict: dict, steps: int):
