@@ -46,3 +46,47 @@ def resolve_actuator(text: str | None, design_path: str | None):
     if text is not None:
         return parse_actuator(text)
     return None if design_path is not None else default_spec(DEFAULT_CONTROLLED)
+
+
+
+PRECRASH_HELP = ("the pre-crash sensor the plant simulates (PreCrash frame: a radar's closing-speed "
+                 "estimate): off | on[:scale=..,sigma_mps=..,lost_after_contact_ms=..] (scale multiplies the "
+                 "true closing speed; default on: scale 1, sigma 0.5 m/s, target lost 5 ms after contact)")
+DESIGN_PER_PULSE_HELP = ("design for this pulse, known in advance (the clairvoyant yardstick), instead of "
+                         "the firmware's one crash-agnostic design; not with --design")
+#: ``design_kind`` of a run (summary.json and the one-line brief)
+DESIGN_ONE, DESIGN_PER_PULSE = "one design", "per-pulse (clairvoyant)"
+
+
+def add_precrash(p) -> None:
+    """The ``--precrash off|on[:...]`` option (parsed by the command: one-line errors through
+    ``sim.precrash.parse_precrash``) and ``--design-per-pulse``."""
+    p.add_argument("--precrash", default=None, metavar="off|on[:key=value,...]", help=PRECRASH_HELP)
+    p.add_argument("--design-per-pulse", action="store_true", help=DESIGN_PER_PULSE_HELP)
+
+
+def resolve_precrash(text: str | None):
+    """The ``PreCrashSpec`` of ``--precrash`` (``on`` when not given)."""
+    from sim.precrash import parse_precrash
+
+    return parse_precrash("on" if text is None else text)
+
+
+def design_target(pulse, design_path: str | None, per_pulse: bool):
+    """What ``sim.design.design_file.design_for`` designs for when no file is given: ``pulse`` with
+    ``--design-per-pulse`` (the clairvoyant design), else None (the one crash-agnostic design,
+    ``make_design(None, ...)``). ``--design FILE`` with ``--design-per-pulse`` is a one-line error."""
+    from sim.errors import InputError
+
+    if design_path is not None and per_pulse:
+        raise InputError("--design and --design-per-pulse exclude each other (a design file is made already)")
+    return pulse if per_pulse else None
+
+
+def design_kind(design: dict, pulse_name: str) -> str:
+    """What the design that runs is, from what it records (``meta.pulse``): the one design (made for
+    no pulse), the per-pulse clairvoyant design (made for this pulse), or a design for another pulse."""
+    made_for = (design.get("meta") or {}).get("pulse")
+    if made_for is None:
+        return DESIGN_ONE
+    return DESIGN_PER_PULSE if made_for == pulse_name else f"design for {made_for}"

@@ -11,6 +11,7 @@ import os
 import time
 from pathlib import Path
 
+from activebelt.options import design_kind
 from activebelt.reporting import run_summary, sil_summary, write_run
 from hil.node_glue import NodeResult, merged_rows, write_frames
 from hil.runner import SilRun, run_in_process, run_processes, run_vm
@@ -79,12 +80,13 @@ def run_sil(run: SilRun, out: Path | RunFolder, *, bus_kind: str, bus_text: str,
         pulse = run.pulse()
         label = design_actuator(run.design).label
         meta = {"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name,
-                "design_hash": run.design.get("hash", ""), "seed": run.seed, "actuator": label}
+                "design_hash": run.design.get("hash", ""), "seed": run.seed, "actuator": label,
+                "precrash": run.precrash, "design_kind": design_kind(run.design, pulse.name)}
         trace = build_trace(plant, ctrl, plant_model, meta)
         summary = run_summary(trace, pulse)
         summary.update(sil_summary(run, plant, ctrl, rows, bus_text))
         summary.update(extra)
         summary["wall_s"] = round(wall, 3)
         write_run(folder, trace, summary, plant=plant_model,
-                  title=f"SIL {run.mode} over {bus_text}, actuator {label}")
+                  title=f"SIL {run.mode} over {bus_text}, actuator {label}, {meta['design_kind']}")
     return trace, summary

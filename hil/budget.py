@@ -5,7 +5,8 @@ Figures, all against the 100 us tick:
 * bus: worst-case load and response times of the DBC schedule (``hil.can_timing.analyse_dbc``);
 * ``step_time_us``: ``rt.core.Core.step`` as timed by the core itself (``rt.timing``), with
   realistic rx frames encoded by ``rt.codec`` on the DBC schedule (BeltEncoder every 2 ticks,
-  CrashSensor and ActuatorStatus every 10), ACTIVE during a crash pulse;
+  CrashSensor and ActuatorStatus every 10, PreCrash every 100: VALID during the first 5 ms of each
+  pulse, then NO_TARGET), ACTIVE during a crash pulse;
 * ``node_cycle_us``: the whole controller-node cycle (receive, ``FirmwareSide.cycle``: decode,
   step, encode, record; send) over two python-can ``virtual`` buses in one process (plant side
   untimed): the node's own code, with the receive and send its bus glue does;
@@ -32,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rt.enums import MODE_ACTIVE, TICK_S, TICK_US
+from rt.enums import MODE_ACTIVE, PRECRASH_NO_TARGET, PRECRASH_VALID, TICK_S, TICK_US
 from sim.errors import InputError
 
 PERIOD_US = TICK_US
@@ -132,8 +133,10 @@ class _Plant:
 
     def __init__(self, design) -> None:
         from sim.plant_side import PlantFrames
+        from sim.precrash import CYCLE_TICKS
 
         self.frames_out = PlantFrames()
+        self.precrash_cycle = CYCLE_TICKS
         lo, hi = design.safety.x_belt_range_m
         self.x_amp = 0.25 * min(abs(lo), abs(hi))
         self.a_peak = 0.5 * min(-design.safety.a_veh_range_mps2[0], 400.0)
@@ -149,6 +152,11 @@ class _Plant:
             out.append(pf.accel(-self.a_peak * math.sin(math.pi * t / 0.1) if t < 0.1 else 0.0))
         if k % 10 == 5:
             out.append(pf.status(2000.0, MODE_ACTIVE, 0))
+        if k % self.precrash_cycle == 0:  # a radar that loses its target at contact, as sim.precrash's
+            if t < 0.005:
+                out.append(pf.precrash(PRECRASH_VALID, 15.0, 0.5))
+            else:
+                out.append(pf.precrash(PRECRASH_NO_TARGET, 0.0, 0.0))
         return out
 
 

@@ -57,12 +57,17 @@ CAN FD bus at nominal 1 Mbit/s, data 8 Mbit/s (deadline-monotonic IDs)::
     BeltEncoder     0x020  200 us   48.125 us  144.375 us
     CrashSensor     0x030    1 ms   48.125 us  192.500 us
     ActuatorStatus  0x040    1 ms   48.125 us  240.625 us
-    CtrlStatus      0x050   10 ms   48.125 us  240.625 us
-    worst-case load 58.24 %  (<= 70 %), every WCRT within its period
+    CtrlStatus      0x050   10 ms   48.125 us  385.000 us
+    PreCrash        0x060   10 ms   48.125 us  385.000 us
+    worst-case load 58.71 %  (<= 70 %), every WCRT within its period
 
-The observer still runs at 10 kHz with a measurement update only when a fresh BeltEncoder frame
-arrived (every 2nd tick) and holds a_veh for the 10 ticks between CrashSensor frames. The schedule
-needs a data rate of at least 5 Mbit/s at 1 Mbit/s nominal to stay within 70 % (4 Mbit/s: 75.3 %);
+CtrlStatus and PreCrash (the radar's closing-speed estimate) share the longest period, so they come
+last, CtrlStatus first by ID; each can find a second ActuatorCmd and BeltEncoder instance in its
+busy window (5 C = 240.6 us > 200 us), and CtrlStatus can be blocked by a PreCrash frame already on
+the bus: both get R = 8 C = 385 us. The observer still runs at 10 kHz with a measurement update only
+when a fresh BeltEncoder frame arrived (every 2nd tick) and holds a_veh for the 10 ticks between
+CrashSensor frames. The schedule needs a data rate of at least 5 Mbit/s at 1 Mbit/s nominal to stay
+within 70 % (5 Mbit/s: 69.1 %; 4 Mbit/s: 75.9 %);
 at 500 kbit/s / 2 Mbit/s it is not schedulable at all (124.5 us per frame, load > 100 %). 8 Mbit/s
 data phases need a short bus with CAN SIC transceivers: a private restraint bus (ACU, retractor,
 controller) qualifies; a second bus would halve the load but add a node interface for no gain here.

@@ -45,6 +45,8 @@ def add_node_arguments(ap: argparse.ArgumentParser, *, plant: bool) -> None:
     if plant:
         ap.add_argument("--pulse", default="ncap56")
         ap.add_argument("--t-end-s", type=float, default=None, help="pulse window end (s)")
+        ap.add_argument("--precrash", default="on", metavar="off|on[:key=value,...]",
+                        help="the pre-crash sensor (PreCrash frame, sim/precrash.py; default on)")
     else:
         ap.add_argument("--ticks", type=int, default=None,
                         help="real time: ticks to run (default: until interrupted)")
@@ -75,11 +77,13 @@ def run_node_process(role: str, args) -> int:
         if not 0 <= args.rt_priority <= 99:
             raise InputError(f"--rt-priority {args.rt_priority}: expected 0..99")
         if role == "plant":
+            from sim.precrash import parse_precrash
             from sim.pulses import parse_pulse
 
             pulse = parse_pulse(args.pulse)  # bad input fails here, before the bus opens
             if args.t_end_s is not None:
                 pulse = pulse.with_duration(args.t_end_s)
+            precrash = parse_precrash(args.precrash)
         bus = open_bus(spec)
     except (InputError, ValueError, OSError) as exc:
         print(f"{role} node: error: {exc}", file=sys.stderr)
@@ -91,7 +95,8 @@ def run_node_process(role: str, args) -> int:
         if role == "plant":
             from sim.plant_side import PlantSide  # the model: only the plant process pays for it
 
-            plant = PlantSide(pulse, design, seed=args.seed, fault_from_tick=actuator_fault_tick(faults))
+            plant = PlantSide(pulse, design, seed=args.seed, fault_from_tick=actuator_fault_tick(faults),
+                              precrash=precrash)
             side = PlantBusSide(plant, port, ls.make_link(faults, "plant->ctrl", args.seed))
             n = side.node.n_ticks
         else:

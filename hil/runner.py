@@ -74,6 +74,8 @@ class SilRun:
     t_end_s: float | None = None
     #: real time in two processes: SCHED_FIFO priority to ask for (0: stay SCHED_OTHER)
     rt_priority: int = RT_PRIORITY
+    #: the plant's pre-crash sensor, as ``--precrash`` takes it (``sim.precrash.parse_precrash``)
+    precrash: str = "on"
 
     def pulse(self):
         from sim.pulses import parse_pulse  # the model's imports: not for the guest's launcher
@@ -83,6 +85,11 @@ class SilRun:
 
     def faults(self):
         return parse_faults(self.faults_spec)
+
+    def precrash_spec(self):
+        from sim.precrash import parse_precrash
+
+        return parse_precrash(self.precrash)
 
 
 def run_in_process(run: SilRun, plant=None) -> tuple[NodeResult, NodeResult]:
@@ -96,7 +103,7 @@ def run_in_process(run: SilRun, plant=None) -> tuple[NodeResult, NodeResult]:
     chan = f"activebelt-sil-{uuid.uuid4().hex[:8]}"  # concurrent runs must not hear each other
     with can.Bus(interface="virtual", channel=chan) as bp, can.Bus(interface="virtual", channel=chan) as bc:
         side = PlantSide(pulse, run.design, plant=plant, seed=run.seed,
-                         fault_from_tick=actuator_fault_tick(faults))
+                         fault_from_tick=actuator_fault_tick(faults), precrash=run.precrash_spec())
         plant_bus = PlantBusSide(side, ls.BusPort(bp), ls.make_link(faults, "plant->ctrl", run.seed))
         realtime = run.mode == "realtime"
         ctrl = CtrlBusSide(FirmwareSide(run.design, budget_ns=budget_ns(realtime)), ls.BusPort(bc),
@@ -187,7 +194,7 @@ def run_processes(run: SilRun, out: Path, bus: str, *,
     common = ["--bus", bus, "--design", str(Path(run.design_path).expanduser().resolve()),
               "--faults", run.faults_spec,
               "--seed", str(run.seed), "--out", str(out)]
-    plant_args = ["--pulse", absolute_pulse_spec(run.pulse_spec)]
+    plant_args = ["--pulse", absolute_pulse_spec(run.pulse_spec), "--precrash", run.precrash]
     if run.t_end_s is not None:
         plant_args += ["--t-end-s", repr(run.t_end_s)]
     if run.mode == "lockstep":
@@ -259,7 +266,7 @@ def run_vm(run: SilRun, out: Path, *, timeout_s: float = 600.0) -> tuple[NodeRes
     raw.mkdir(parents=True, exist_ok=True)
     argv = [sys.executable, "-m", "hil.runner", "guest", "--pulse", absolute_pulse_spec(run.pulse_spec),
             "--design", str(Path(run.design_path).resolve()), "--faults", run.faults_spec,
-            "--seed", str(run.seed), "--mode", run.mode, "--out", str(raw)]
+            "--seed", str(run.seed), "--mode", run.mode, "--precrash", run.precrash, "--out", str(raw)]
     if run.t_end_s is not None:
         argv += ["--t-end-s", repr(run.t_end_s)]
     try:
@@ -293,10 +300,11 @@ def _guest_main(argv: list[str]) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--mode", default="lockstep")
     ap.add_argument("--t-end-s", type=float, default=None)
+    ap.add_argument("--precrash", default="on")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     run = SilRun(a.pulse, design={}, design_path=Path(a.design), faults_spec=a.faults, seed=a.seed,
-                 mode=a.mode, t_end_s=a.t_end_s)
+                 mode=a.mode, t_end_s=a.t_end_s, precrash=a.precrash)
     try:
         run_processes(run, Path(a.out), "socketcan:vcan0")
     except InputError as exc:

@@ -3,10 +3,11 @@
 The control-design work (``sim/design``) writes ``design.json``; the core reads it once, at configure
 time, through :func:`load_design`, which checks everything so that the real-time step never has to.
 
-Schema, version 3 (SI units; matrices are lists of rows; every number finite)::
+Schema, version 4 (SI units; matrices are lists of rows; every number finite)::
 
     format: "activebelt-design"
-    version: 3           # 2 added controller.kp_n_per_mps2; 3 the actuator's kind and envelope, thorax
+    version: 4           # 2 added controller.kp_n_per_mps2; 3 the actuator's kind and envelope, thorax;
+                         # 4 the on-line reference and velocity-change crash detection
     hash: str            # lowercase hex sha256, see design_hash()
     generator: str       # who made the file (free text)
     ts_s: 1e-4           # the tick; the model is discretized (ZOH) at this period
@@ -30,11 +31,29 @@ Schema, version 3 (SI units; matrices are lists of rows; every number finite)::
       f_pretension_n: in [f_min_n, f_max_n]    # STANDBY command
       f_fallback_n: in [f_min_n, f_max_n]      # SAFE command (load-limiter level)
       feedforward: "none" | "pretension"       # F_ff = 0 or f_pretension_n
-    reference:           # a_ref(t) = -a_opt * shape(t), t from crash detection (J211 sign)
+    reference:           # one of two kinds (rt/reference.py)
+      kind: "online"     # the firmware's plan, re-made during the crash from what the sensors see
+      s_plan_m: >0                     # space the plan may use, in the observer's excursion (m)
+      v_design_mps: >0                 # total velocity change assumed without a usable PreCrash
+      restitution: in [0, 1]           # rebound assumed on top of a PreCrash closing speed
+      a_floor_mps2: >0                 # least vehicle deceleration the plan assumes ahead
+      shape_factor: in (0, 1]          # mean over peak deceleration of the pulse assumed ahead
+      jerk_max_mps3: >0                # reference rate limit
+      a_max_mps2: >0                   # largest deceleration the plan asks for
+      replan_ticks: int>=1             # re-plan period
+      end_accel_mps2: in (0, a_floor]  # the pulse is over below this deceleration ...
+      end_ticks: int>=1                # ... held this long
+      te_max_s: in (0, 10]             # the reference ends at the latest here
+      precrash_k_sigma: >=0            # closing speed taken as v + k sigma
+      precrash_max_age_ticks: int>=1   # a PreCrash sample older than this is not used
+      excursion_rows: 2 x nx           # chest excursion (m) and its rate (m/s) from the observer state
+    or
+      kind: "table"      # the per-pulse (clairvoyant) trapezoid a_ref(t) = -a_opt * shape(t)
       a_opt_mps2: >=0, t0_s <= t1_s <= t2_s <= te_s, 0 <= t0_s, t0_s < te_s <= 10
     safety:
-      crash_detect_accel_mps2: <0 and inside a_veh_range_mps2
-      crash_detect_ticks: int>=1       # consecutive valid a_veh samples at or below the threshold
+      crash_detect_dv_mps: >0          # fire when the vehicle lost this much speed (m/s) ...
+      crash_detect_window_ticks: int>=1   # ... within this window (a multiple of accel_period_ticks)
+      crash_detect_delay_ticks: int>=0 # confirmation time between the decision and ACTIVE
       encoder_timeout_ticks, accel_timeout_ticks, actuator_timeout_ticks: int>=1
       e2e_error_budget: int in 0..1000, e2e_window_ticks: int>=1
       x_belt_range_m: [lo, hi], a_veh_range_mps2: [lo, hi]   # lo < hi
@@ -72,7 +91,7 @@ from rt.errors import InputError
 from rt.files import MAX_JSON_BYTES, read_json
 
 FORMAT = "activebelt-design"
-VERSION = 3
+VERSION = 4
 #: the actuator kinds (sim/actuator_kinds.py holds their envelopes) and the extra keys each one has
 ACTUATOR_KINDS = ("ideal", "semi-active", "electric")
 _PYRO_KEYS = ("pyro_stroke_m", "pyro_time_s", "pyro_stall_n")
@@ -136,13 +155,14 @@ class ControllerParams:
 
 @dataclass(frozen=True)
 class Reference:
-    """Trapezoidal chest-acceleration reference; ``a_opt_mps2`` is the magnitude (>= 0)."""
+    """Trapezoidal chest-acceleration reference (``kind = "table"``); ``a_opt_mps2`` is the magnitude."""
 
     a_opt_mps2: float
     t0_s: float
     t1_s: float
     t2_s: float
     te_s: float
+    kind: str = "table"
 
     def a_ref_mps2(self, t_s: float) -> float:
         """Reference chest acceleration (m/s^2, <= 0) at ``t_s`` seconds after crash detection."""
@@ -157,11 +177,33 @@ class Reference:
 
 
 @dataclass(frozen=True)
+class OnlineRef:
+    """Parameters of the on-line reference (``reference.kind = "online"``, see :mod:`rt.reference`)."""
+
+    s_plan_m: float
+    v_design_mps: float
+    restitution: float
+    a_floor_mps2: float
+    shape_factor: float
+    jerk_max_mps3: float
+    a_max_mps2: float
+    replan_ticks: int
+    end_accel_mps2: float
+    end_ticks: int
+    te_max_s: float
+    precrash_k_sigma: float
+    precrash_max_age_ticks: int
+    excursion_rows: np.ndarray
+    kind: str = "online"
+
+
+@dataclass(frozen=True)
 class Safety:
     """Crash detection and fault thresholds (ticks of ``ts_s``)."""
 
-    crash_detect_accel_mps2: float
-    crash_detect_ticks: int
+    crash_detect_dv_mps: float
+    crash_detect_window_ticks: int
+    crash_detect_delay_ticks: int
     encoder_timeout_ticks: int
     accel_timeout_ticks: int
     actuator_timeout_ticks: int
@@ -229,7 +271,7 @@ class Design:
     model: Model
     observer: ObserverGains
     controller: ControllerParams
-    reference: Reference
+    reference: Reference | OnlineRef
     safety: Safety
     sensors: Sensors
     actuator: Actuator
@@ -277,13 +319,16 @@ _SECTIONS = {
     "observer": {"M", "L"},
     "controller": {"k_n_per_mps", "kp_n_per_mps2", "f_min_n", "f_max_n", "f_rate_max_n_per_s",
                    "f_pretension_n", "f_fallback_n", "feedforward"},
-    "reference": {"a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s"},
-    "safety": {"crash_detect_accel_mps2", "crash_detect_ticks", "encoder_timeout_ticks",
+    "safety": {"crash_detect_dv_mps", "crash_detect_window_ticks", "crash_detect_delay_ticks",
+               "encoder_timeout_ticks",
                "accel_timeout_ticks", "actuator_timeout_ticks", "e2e_error_budget", "e2e_window_ticks",
                "x_belt_range_m", "a_veh_range_mps2"},
     "sensors": {"encoder_period_ticks", "accel_period_ticks", "encoder_resolution_m", "accel_noise_mps2"},
     "thorax": {"deflection_limit_m", "k_deflection_n_per_m"},
 }
+_TABLE_KEYS = {"kind", "a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s"}
+_ONLINE_INTS = ("replan_ticks", "end_ticks", "precrash_max_age_ticks")
+_ONLINE_KEYS = {f.name for f in fields(OnlineRef)}
 _ACTUATOR_KEYS = {"kind", "bandwidth_hz", "delay_ticks", "f_min_n", "f_max_n", "f_rate_max_n_per_s"}
 
 
@@ -423,7 +468,8 @@ def load_design(obj) -> Design:
     if "meta" in d and not isinstance(d["meta"], dict):
         raise DesignError("design.meta must be an object")
     for name, keys in _SECTIONS.items():
-        _keys(d[name], keys, name)
+        if name != "reference":
+            _keys(d[name], keys, name)
     if not isinstance(d["generator"], str):
         raise DesignError("design.generator must be a string")
     ts = _num(d, "ts_s", "")
@@ -456,7 +502,7 @@ def load_design(obj) -> Design:
     ctrl = _controller(d["controller"])
     if not 0.0 <= model.u_eq[0] <= ctrl.f_max_n:
         raise DesignError(f"design.model.u_eq[0] = {model.u_eq[0]} N is outside [0, f_max_n]")
-    ref = _reference(d["reference"])
+    ref = _reference(d["reference"], nx)
     safety = _safety(d["safety"], sensors)
     act = _actuator(d["actuator"])
     if not (act.f_min_n <= ctrl.f_min_n and ctrl.f_max_n <= act.f_max_n):
@@ -546,8 +592,14 @@ def _controller(c: dict) -> ControllerParams:
     return p
 
 
-def _reference(r: dict) -> Reference:
+def _reference(r, nx: int) -> Reference | OnlineRef:
     w = "reference"
+    kind = r.get("kind") if isinstance(r, dict) else None
+    if kind == "online":
+        return _online(r, nx)
+    if kind != "table":
+        raise DesignError(f"design.reference.kind = {kind!r}, expected 'online' or 'table'")
+    _keys(r, _TABLE_KEYS, w)
     p = Reference(*(_num(r, k, w) for k in ("a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s")))
     if p.a_opt_mps2 < 0:
         raise DesignError("design.reference.a_opt_mps2 must be >= 0 (it is a magnitude)")
@@ -555,6 +607,31 @@ def _reference(r: dict) -> Reference:
         raise DesignError("design.reference needs 0 <= t0_s <= t1_s <= t2_s <= te_s and t0_s < te_s")
     if p.te_s > TE_MAX_S:
         raise DesignError(f"design.reference.te_s = {p.te_s} s is longer than {TE_MAX_S} s")
+    return p
+
+
+def _online(r: dict, nx: int) -> OnlineRef:
+    w = "reference"
+    _keys(r, _ONLINE_KEYS, w)
+    vals = {k: (_int(r, k, w, 1) if k in _ONLINE_INTS else _num(r, k, w))
+            for k in _ONLINE_KEYS - {"kind", "excursion_rows"}}
+    vals["excursion_rows"] = _mat(r, "excursion_rows", w, (2, nx))
+    p = OnlineRef(**vals)
+    for k in ("s_plan_m", "v_design_mps", "a_floor_mps2", "jerk_max_mps3", "a_max_mps2"):
+        if not getattr(p, k) > 0:
+            raise DesignError(f"design.reference.{k} = {getattr(p, k)} must be > 0")
+    if not 0.0 < p.shape_factor <= 1.0:
+        raise DesignError(f"design.reference.shape_factor = {p.shape_factor} must be in (0, 1]")
+    if not 0.0 <= p.restitution <= 1.0:
+        raise DesignError(f"design.reference.restitution = {p.restitution} must be in [0, 1]")
+    if not 0.0 < p.end_accel_mps2 <= p.a_floor_mps2:
+        raise DesignError("design.reference.end_accel_mps2 must be in (0, a_floor_mps2]")
+    if not 0.0 < p.te_max_s <= TE_MAX_S:
+        raise DesignError(f"design.reference.te_max_s = {p.te_max_s} must be in (0, {TE_MAX_S}] s")
+    if p.precrash_k_sigma < 0:
+        raise DesignError(f"design.reference.precrash_k_sigma = {p.precrash_k_sigma} must be >= 0")
+    if p.a_max_mps2 < p.a_floor_mps2:
+        raise DesignError("design.reference.a_max_mps2 must be >= a_floor_mps2")
     return p
 
 
@@ -574,8 +651,9 @@ def _sensors(s: dict) -> Sensors:
 def _safety(s: dict, sensors: Sensors) -> Safety:
     w = "safety"
     p = Safety(
-        crash_detect_accel_mps2=_num(s, "crash_detect_accel_mps2", w),
-        crash_detect_ticks=_int(s, "crash_detect_ticks", w, 1),
+        crash_detect_dv_mps=_num(s, "crash_detect_dv_mps", w),
+        crash_detect_window_ticks=_int(s, "crash_detect_window_ticks", w, 1),
+        crash_detect_delay_ticks=_int(s, "crash_detect_delay_ticks", w, 0),
         encoder_timeout_ticks=_int(s, "encoder_timeout_ticks", w, 1),
         accel_timeout_ticks=_int(s, "accel_timeout_ticks", w, 1),
         actuator_timeout_ticks=_int(s, "actuator_timeout_ticks", w, 1),
@@ -584,11 +662,13 @@ def _safety(s: dict, sensors: Sensors) -> Safety:
         x_belt_range_m=_range(s, "x_belt_range_m", w),
         a_veh_range_mps2=_range(s, "a_veh_range_mps2", w),
     )
-    if p.crash_detect_accel_mps2 >= 0:
-        raise DesignError("design.safety.crash_detect_accel_mps2 must be < 0 (J211: a crash decelerates)")
-    lo, hi = p.a_veh_range_mps2
-    if not lo <= p.crash_detect_accel_mps2 <= hi:
-        raise DesignError("design.safety.crash_detect_accel_mps2 is outside a_veh_range_mps2")
+    if not p.crash_detect_dv_mps > 0:
+        raise DesignError("design.safety.crash_detect_dv_mps must be > 0 (a speed lost, m/s)")
+    if p.crash_detect_window_ticks % sensors.accel_period_ticks:
+        raise DesignError("design.safety.crash_detect_window_ticks must be a multiple of "
+                          "sensors.accel_period_ticks")
+    if p.crash_detect_window_ticks > 10_000 or p.crash_detect_delay_ticks > 10_000:
+        raise DesignError("design.safety crash-detection window or delay is longer than 1 s")
     if p.e2e_error_budget > 1000:
         raise DesignError(f"design.safety.e2e_error_budget = {p.e2e_error_budget} is implausible (> 1000)")
     if p.encoder_timeout_ticks < sensors.encoder_period_ticks:

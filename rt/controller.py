@@ -9,6 +9,8 @@ term: it adds phase at the loop's phase crossover, so at the same K the gain mar
 12.7 dB on the shipped design) and the loop follows the reference's onset with less overshoot
 (``sim/design/controller.py`` designs it).
 
+The reference comes from ``rt.reference`` (the on-line plan or the per-pulse table).
+
 Per tick k (``n = k - k_trigger`` ticks since crash detection, ``e = a_chest_est - a_ref(n)``,
 ``d`` the observer's chest deflection estimate)::
 
@@ -37,8 +39,8 @@ so the controller goes back to tracking the reference where the deflection falls
 pure integral; the command then slews from the standby force towards ``K * I`` at the rate limit).
 The integral starts at 0 at crash detection; ``F_prev`` starts at the command held then.
 
-Release: the reference ends at ``te`` (the vehicle's minimum velocity, where the chest has stopped
-relative to the vehicle). Past it the integral is frozen and the command ramps down to ``F_ff`` at
+Release: the reference ends (``done``: the table's ``te``, or the on-line plan's end, where the chest
+has stopped relative to the vehicle after the pulse). Past it the integral is frozen and the command ramps down to ``F_ff`` at
 ``(f_max - f_min) / RELEASE_S`` per second (at most the rate limit): integrating ``a_chest - 0``
 through the rebound would drive the force up again and pull the occupant into the seat.
 """
@@ -53,7 +55,7 @@ RELEASE_S = 0.02  # full-range force ramp-down after the reference ends, s
 
 
 class Controller:
-    """Integral (PI) controller; ``a_ref`` is tabulated per tick at configure time (no run-time division).
+    """Integral (PI) controller; the reference is an input (``rt.reference``).
 
     Parameters
     ----------
@@ -62,7 +64,7 @@ class Controller:
     """
 
     def __init__(self, design: Design) -> None:
-        c, r = design.controller, design.reference
+        c = design.controller
         self._ts = design.ts_s
         self._k = c.k_n_per_mps
         self._kp = c.kp_n_per_mps2
@@ -72,19 +74,11 @@ class Controller:
         self._kd = float(design.thorax.k_deflection_n_per_m)
         self._d_lim = float(design.thorax.deflection_limit_m)
         self._df_rel = min(self._df, (c.f_max_n - c.f_min_n) * design.ts_s / RELEASE_S)
-        n = int(math.ceil(r.te_s / design.ts_s)) + 1
-        # list, not ndarray: indexing a list returns the stored float without creating an object
-        self._a_ref = [r.a_ref_mps2(i * design.ts_s) for i in range(n)]
-        self._n_ref = n
         self.integral_mps = 0.0
         self.f_cmd_n = self._f_ff
         self.a_ref_mps2 = 0.0
         self.limited = False
         self.reset(c.f_pretension_n)
-
-    def a_ref_at(self, n: int) -> float:
-        """Reference (m/s^2) ``n`` ticks after crash detection; 0 before and after the profile."""
-        return self._a_ref[n] if 0 <= n < self._n_ref else 0.0
 
     def reset(self, f_prev_n: float) -> None:
         """Start a crash event: integral 0, rate limit from ``f_prev_n`` (clamped to the limits)."""
@@ -95,19 +89,19 @@ class Controller:
         self.a_ref_mps2 = 0.0
         self.limited = False
 
-    def step(self, n: int, a_chest_mps2: float, deflection_m: float = 0.0) -> float:
-        """One tick, ``n`` ticks after crash detection, with the estimated chest acceleration (m/s^2)
-        and chest deflection (m). Returns the force command (N), always finite and inside
-        [f_min_n, f_max_n]; a non-finite ``a_chest_mps2`` holds the previous command, a non-finite
-        ``deflection_m`` cuts the force as far as the deflection term can (to ``f_min_n`` if k_d > 0)."""
-        ar = self._a_ref[n] if 0 <= n < self._n_ref else 0.0
+    def step(self, n: int, ar: float, done: bool, a_chest_mps2: float, deflection_m: float = 0.0) -> float:
+        """One tick, ``n`` ticks after crash detection, with the reference ``ar`` (m/s^2; ``done``:
+        it has ended, release), the estimated chest acceleration (m/s^2) and chest deflection (m).
+        Returns the force command (N), always finite and inside [f_min_n, f_max_n]; a non-finite
+        ``a_chest_mps2`` holds the previous command, a non-finite ``deflection_m`` cuts the force as
+        far as the deflection term can (to ``f_min_n`` if k_d > 0)."""
         self.a_ref_mps2 = ar
         e = a_chest_mps2 - ar
         f_prev = self.f_cmd_n
         if n < 0:  # before the trigger tick (an explicit trigger may name a later tick): hold
             self.limited = False
             return f_prev
-        if n >= self._n_ref:  # release after the reference (see the module docstring)
+        if done:  # release after the reference (see the module docstring)
             f = f_prev - self._df_rel
             if f < self._f_ff:
                 f = f_prev if f_prev < self._f_ff else self._f_ff

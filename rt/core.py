@@ -31,11 +31,13 @@ from rt.enums import (
     MODE_SAFE,
     MODE_STANDBY,
     PYRO_FIRE,
+    PRECRASH_VALID,
     PYRO_HOLD,
     SAFE,
     STANDBY,
 )
 from rt.observer import Observer
+from rt.reference import OnlineReference, TableReference
 from rt.state_machine import STREAM_ACCEL, STREAM_ACTUATOR, STREAM_ENCODER, StateMachine
 from rt.timing import BUDGET_NS, StepTimer
 
@@ -161,10 +163,17 @@ _RX_SIGNALS = {
     "BeltEncoder": ("x_belt_m", "BeltEncoder_Status"),
     "CrashSensor": ("a_veh_mps2", "CrashSensor_Status"),
     "ActuatorStatus": ("f_meas_n", "ActuatorStatus_Fault"),
+    "PreCrash": ("v_close_mps", "v_close_sigma_mps", "PreCrash_Status"),
 }
+#: rx stream of the optional pre-crash sensor: no timeout, no E2E fault (the firmware works without
+#: it); a bad frame only makes the core stop trusting the last value
+STREAM_PRECRASH = 3
+#: plausible PreCrash values (m/s): a closing speed above 100 m/s or a sigma above 10 m/s is refused
+V_CLOSE_MAX_MPS, SIGMA_MAX_MPS = 100.0, 10.0
 _TX_SIGNALS = {
     "ActuatorCmd": ("f_cmd_n", "ActuatorCmd_Mode", "ActuatorCmd_Pyro"),
-    "CtrlStatus": ("a_chest_est_mps2", "CtrlStatus_State", "CtrlStatus_Overruns", "CtrlStatus_Faults"),
+    "CtrlStatus": ("a_chest_est_mps2", "CtrlStatus_State", "CtrlStatus_Overruns", "CtrlStatus_Faults",
+                   "CtrlStatus_RefSource"),
 }
 
 
@@ -189,7 +198,8 @@ class Core:
     Per step, in this order: consume rx (decode, E2E and value checks; ``rx.count`` is set to 0),
     observer (input ``u_k`` = force of the last ActuatorCmd queued ``1 + actuator.delay_ticks``
     ticks ago, i.e. the force held at the actuator input, and the last valid ``a_veh``; see
-    :mod:`rt.observer`), state machine (faults, crash detection, trigger), controller (ACTIVE only),
+    :mod:`rt.observer`), state machine (faults, crash detection, trigger), reference and controller
+    (ACTIVE only; :mod:`rt.reference`, :mod:`rt.controller`),
     command guard, encode the frames due at this tick (``tick % cycle_ticks == 0``) into tx (cleared
     first), timing. In SAFE the observer assumes the fallback force (the limiter level): the
     estimate is then indicative only. A non-increasing tick raises the CLOCK fault, drops the rx
@@ -251,6 +261,8 @@ class Core:
 
         self._obs = Observer(d)
         self._ctrl = Controller(d)
+        self._ref = OnlineReference(d) if d.reference.kind == "online" else TableReference(d)
+        self._pc_age = d.reference.precrash_max_age_ticks if d.reference.kind == "online" else 0
         self._sm = StateMachine(d)
         c, s = d.controller, d.safety
         self._f_min, self._f_max = c.f_min_n, c.f_max_n
@@ -307,10 +319,11 @@ class Core:
         # CAN id -> rx stream: a dict look-up instead of a codec call per frame
         self._stream_of = {int(codec.frame_id(self._idx["BeltEncoder"])): STREAM_ENCODER,
                            int(codec.frame_id(self._idx["CrashSensor"])): STREAM_ACCEL,
-                           int(codec.frame_id(self._idx["ActuatorStatus"])): STREAM_ACTUATOR}
+                           int(codec.frame_id(self._idx["ActuatorStatus"])): STREAM_ACTUATOR,
+                           int(codec.frame_id(self._idx["PreCrash"])): STREAM_PRECRASH}
         self._decode = codec.decode
         self._tx_cmd, self._tx_stat = (self._tx[n] for n in _TX_SIGNALS)
-        self._p_enc, self._p_acc, self._p_act = (self._pos[n] for n in _RX_SIGNALS)
+        self._p_enc, self._p_acc, self._p_act, self._p_pc = (self._pos[n] for n in _RX_SIGNALS)
         self._p_cmd, self._p_stat = (self._pos[n] for n in _TX_SIGNALS)
 
     def _go_init(self) -> None:
@@ -335,6 +348,10 @@ class Core:
         self._y_prev = 0.0
         self._t_prev = 0
         self._v_est = 0.0
+        self._pc_v = 0.0
+        self._pc_sigma = 0.0
+        self._pc_tick = -(1 << 62)
+        self.precrash_rejected = 0
         self.rx_e2e_errors = 0
         self.rx_repeated = 0
         self.rx_ignored = 0
@@ -368,6 +385,8 @@ class Core:
         self._a_veh = 0.0
         self._act_fault = False
         self._prev_faults = 0
+        self._pc_tick = -(1 << 62)
+        self._ref.reset(0.0)
         self.timer.reset()
 
     def deactivate(self) -> None:
@@ -459,10 +478,23 @@ class Core:
                         events |= FAULT_SENSOR
                     elif self._a_lo <= a <= self._a_hi:
                         self._a_veh = a
-                        sm.accel_sample(a)
+                        sm.accel_sample(a, tick)
                         sm.last_accel_tick = tick
                     else:
                         events |= FAULT_RANGE
+                elif stream == STREAM_PRECRASH:
+                    p = self._p_pc
+                    vc = vals.item(p[0])
+                    sg = vals.item(p[1])
+                    if vals.item(p[2]) != PRECRASH_VALID:  # NO_TARGET or anything else: nothing to use
+                        pass
+                    elif 0.0 <= vc <= V_CLOSE_MAX_MPS and 0.0 <= sg <= SIGMA_MAX_MPS:
+                        self._pc_v = vc
+                        self._pc_sigma = sg
+                        self._pc_tick = tick
+                    else:
+                        self.precrash_rejected += 1
+                        self._pc_tick = -(1 << 62)
                 else:
                     p = self._p_act
                     fm = vals.item(p[0])
@@ -474,6 +506,11 @@ class Core:
                         events |= FAULT_RANGE
             elif e2e == E2E_REPEATED:
                 self.rx_repeated += 1  # same counter again: no new data, not an error
+            elif stream == STREAM_PRECRASH:  # an optional sensor: distrust its value, no fault
+                self._pc_tick = -(1 << 62)
+                self.precrash_rejected += 1
+                self.rx_e2e_errors += 1
+                status |= ST_RX_ERROR
             else:  # wrong sequence, CRC, length, or anything else the codec may return
                 sm.e2e_error(stream, tick)
                 self.rx_e2e_errors += 1
@@ -503,14 +540,20 @@ class Core:
         state = sm.update(tick, events)
         if state == ACTIVE:
             ctrl = self._ctrl
+            ref = self._ref
             if prev_state != ACTIVE:
                 ctrl.reset(self.f_cmd_n)
+                ref.reset(sm.dv_window_mps)
+                # the last VALID closing speed, if it is recent enough at detection
+                ref.precrash(self._pc_v, self._pc_sigma, sm.trigger_tick - self._pc_tick <= self._pc_age)
                 status |= ST_TRIGGERED
                 if self._has_pyro:
                     self._pyro = PYRO_FIRE  # crash detected: fire the pretensioner (kept set)
             obs = self._obs
-            f = ctrl.step(tick - sm.trigger_tick, self._a_fb if self._fb_override else obs.a_chest_mps2,
-                          obs.deflection_m)
+            n_ref = tick - sm.trigger_tick
+            a_fb = self._a_fb if self._fb_override else obs.a_chest_mps2
+            ar = ref.step(n_ref, self._a_veh, obs.x)
+            f = ctrl.step(n_ref, ar, ref.done, a_fb, obs.deflection_m)
             if ctrl.limited:
                 status |= ST_LIMITED
         elif state == STANDBY:
@@ -548,6 +591,7 @@ class Core:
             v[p[1]] = state
             v[p[2]] = self.timer.overruns
             v[p[3]] = self.faults
+            v[p[4]] = self._ref.source if state == ACTIVE else 0
             if not self._put(tx, self._tx_stat, v):
                 status |= self._tx_fail
         if state != INIT:
@@ -703,6 +747,16 @@ class Core:
     def a_ref_mps2(self) -> float:
         """Reference used in the last ACTIVE step (m/s^2)."""
         return self._ctrl.a_ref_mps2
+
+    @property
+    def reference(self) -> OnlineReference | TableReference:
+        """The reference object (read its attributes: ``source``, ``w_mps``, ``a_target_mps2``...)."""
+        return self._ref
+
+    @property
+    def precrash_mps(self) -> tuple[float, float, int]:
+        """Last valid PreCrash (closing speed m/s, sigma m/s, tick; tick very negative if none)."""
+        return self._pc_v, self._pc_sigma, self._pc_tick
 
     @property
     def integral_mps(self) -> float:

@@ -14,6 +14,9 @@ Names (all dimensionless integers)::
     ACT_FAULT_OVERCURRENT .. _CMD_INVALID ActuatorStatus_Fault bit masks; ACT_FAULT_NAMES[bit]
     SENSOR_OK, SENSOR_FAULT               BeltEncoder_Status (== CrashSensor_Status)
     PHASE_RUN .. PHASE_READY              SilSyncPlant_Phase (== SilSyncCtrl_Phase); PHASE_NAMES[value]
+    PRECRASH_NO_TARGET, PRECRASH_VALID    PreCrash_Status (the radar's closing-speed estimate); PRECRASH_NAMES
+    REF_NONE, REF_CRASH_SENSOR,           CtrlStatus_RefSource (what the on-line reference used);
+    REF_PRECRASH                          REF_SOURCE_NAMES[value]
 
 Cheap to import (the core imports it): the standard library and the generated tables only.
 """
@@ -135,3 +138,16 @@ PHASE_RUN = _get(_PHASE, "RUN", "SilSyncPlant_Phase")
 PHASE_END = _get(_PHASE, "END", "SilSyncPlant_Phase")
 PHASE_ABORT = _get(_PHASE, "ABORT", "SilSyncPlant_Phase")
 PHASE_READY = _get(_PHASE, "READY", "SilSyncPlant_Phase")
+
+# --- pre-crash sensor status (PreCrash_Status) ---
+_PRECRASH = _table("PreCrash", "PreCrash_Status")
+PRECRASH_NAMES = _names_by_value(_PRECRASH, "PreCrash_Status")
+PRECRASH_NO_TARGET = _get(_PRECRASH, "NO_TARGET", "PreCrash_Status")
+PRECRASH_VALID = _get(_PRECRASH, "VALID", "PreCrash_Status")
+
+# --- the information the on-line reference was planned from (CtrlStatus_RefSource) ---
+_REF_SOURCE = _table("CtrlStatus", "CtrlStatus_RefSource")
+REF_SOURCE_NAMES = _names_by_value(_REF_SOURCE, "CtrlStatus_RefSource")
+REF_NONE = _get(_REF_SOURCE, "NONE", "CtrlStatus_RefSource")
+REF_CRASH_SENSOR = _get(_REF_SOURCE, "CRASH_SENSOR", "CtrlStatus_RefSource")
+REF_PRECRASH = _get(_REF_SOURCE, "PRECRASH", "CtrlStatus_RefSource")

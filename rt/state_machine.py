@@ -10,8 +10,17 @@ States (``CtrlStatus_State``; the actuator mode sent with each is in brackets)::
 Transitions (checked once per tick, faults first)::
 
     INIT    -> STANDBY  activate(tick)
-    STANDBY -> ACTIVE   crash_detect_ticks consecutive valid a_veh samples <= crash_detect_accel_mps2,
-                        or trigger(tick); the reference clock starts at that tick
+    STANDBY -> ACTIVE   crash_detect_delay_ticks after the vehicle lost at least crash_detect_dv_mps
+                        within the last crash_detect_window_ticks (valid a_veh samples), or
+                        trigger(tick); the reference clock starts at that tick
+
+Crash detection is a velocity change over a sliding window, as restraint ECUs decide (not one
+threshold on acceleration): ``dv_window = ts_a * sum(last n samples)`` with ``n =
+crash_detect_window_ticks / accel_period_ticks`` and ``ts_a`` the sample period. A short, hard blow
+(a door slam, a hammer on the sensor, a pothole) carries little velocity change however high its
+peak, and the crash sensor's anti-alias filter keeps that change in the samples whatever the blow's
+phase; a crash keeps losing speed. The window sum is kept running (one add and one subtract per
+sample) and summed afresh once per window length, so rounding cannot drift.
     STANDBY -> SAFE     any fault (recoverable)
     ACTIVE  -> SAFE     any fault (latched)
     SAFE    -> STANDBY  only if SAFE was entered from STANDBY, no crash was detected or triggered since,
@@ -95,8 +104,11 @@ class StateMachine:
 
     def __init__(self, design: Design) -> None:
         s = design.safety
-        self._thr = s.crash_detect_accel_mps2
-        self._n_detect = s.crash_detect_ticks
+        self._dv_thr = s.crash_detect_dv_mps
+        self._n_win = s.crash_detect_window_ticks // design.sensors.accel_period_ticks
+        self._tp = design.sensors.accel_period_ticks * design.ts_s
+        self._delay = s.crash_detect_delay_ticks
+        self._win = [0.0] * self._n_win
         self._t_enc = s.encoder_timeout_ticks
         self._t_acc = s.accel_timeout_ticks
         self._t_act = s.actuator_timeout_ticks
@@ -115,7 +127,7 @@ class StateMachine:
         self.last_encoder_tick = tick  # the timeouts run from activation: a grace period to start up
         self.last_accel_tick = tick
         self.last_actuator_tick = tick
-        self.crash_count = 0
+        self._clear_window()
         self.trigger_tick = _NEVER
         self.safe_latched = False
         self._trigger_pending = False
@@ -126,6 +138,15 @@ class StateMachine:
                 ring[i] = _NEVER
         self._ring_i = [0, 0, 0]
         self._e2e_until = [_NEVER, _NEVER, _NEVER]
+
+    def _clear_window(self) -> None:
+        win = self._win
+        for i in range(self._n_win):
+            win[i] = 0.0
+        self._wi = 0
+        self._wsum = 0.0
+        self.dv_window_mps = 0.0
+        self.detect_tick = _NEVER
 
     def activate(self, tick: int) -> None:
         """INIT -> STANDBY with all timers started at ``tick``."""
@@ -147,12 +168,26 @@ class StateMachine:
         self._trigger_req = tick
         return True
 
-    def accel_sample(self, a_veh_mps2: float) -> None:
-        """Count a valid vehicle-acceleration sample for crash detection."""
-        if a_veh_mps2 <= self._thr:
-            self.crash_count += 1
-        else:
-            self.crash_count = 0
+    def accel_sample(self, a_veh_mps2: float, tick: int) -> None:
+        """Take a valid vehicle-acceleration sample (finite, range-checked by the core) into the
+        detection window; the first tick at which the window's velocity change reaches the
+        threshold is ``detect_tick``."""
+        win = self._win
+        i = self._wi
+        self._wsum += a_veh_mps2 - win[i]
+        win[i] = a_veh_mps2
+        i += 1
+        if i == self._n_win:
+            i = 0
+            s = 0.0
+            for v in win:
+                s += v
+            self._wsum = s
+        self._wi = i
+        dv = self._wsum * self._tp
+        self.dv_window_mps = dv
+        if -dv >= self._dv_thr and self.detect_tick == _NEVER:
+            self.detect_tick = tick
 
     def e2e_error(self, stream: int, tick: int) -> None:
         """Record one E2E error (CRC, sequence or length) of rx ``stream`` (``STREAM_*``) at ``tick``."""
@@ -191,7 +226,8 @@ class StateMachine:
         self.faults_active = act
         self.faults_seen |= act
         act &= ~FAULTS_INFO
-        crash = self.crash_count >= self._n_detect or self._trigger_pending
+        dt = self.detect_tick
+        crash = (dt != _NEVER and tick - dt >= self._delay) or self._trigger_pending
         if state == STANDBY:
             if act:
                 self.state = SAFE
@@ -218,7 +254,7 @@ class StateMachine:
                 if self._clear_ticks >= self.recovery_ticks:
                     self.state = STANDBY
                     self.faults = 0
-                    self.crash_count = 0
+                    self._clear_window()
         return self.state
 
     def force_safe(self, fault: int) -> None:

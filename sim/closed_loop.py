@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from rt.config import load_design
+from rt.enums import REF_SOURCE_NAMES
 from rt.observer import Observer
 from sim.baselines import PASSIVE_LEVELS_N, best_passive_belt  # noqa: F401 (re-export: moved to baselines)
 from sim.errors import InputError
@@ -42,7 +43,7 @@ def _check_faults(faults: dict | None) -> dict:
 
 
 def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = None, seed: int = 1,
-                    faults: dict | None = None, feedback: str = "estimate") -> Trace:
+                    faults: dict | None = None, feedback: str = "estimate", precrash=None) -> Trace:
     """Closed-loop crash run: the plant side and the firmware core, frames between them.
 
     Parameters
@@ -62,6 +63,8 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
         What the controller integrates: the observer's estimate (the firmware), or the plant's TRUE
         chest acceleration at t_k (a diagnosis: it separates what the observer costs from what the
         controller can do at all). The observer runs and is recorded either way.
+    precrash : sim.precrash.PreCrashSpec, optional
+        The pre-crash sensor (default ``sim.precrash.DEFAULT``: on; ``sim.precrash.OFF``: none).
 
     Returns
     -------
@@ -82,7 +85,7 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
     if abs(pulse.dt_s - ts) > 1e-12:
         raise InputError(f"pulse {pulse.name!r} has step {pulse.dt_s} s; the closed loop runs at {ts} s")
     plant = plant if plant is not None else DesignModel()
-    side = PlantSide(pulse, des, plant=plant, seed=seed)
+    side = PlantSide(pulse, des, plant=plant, seed=seed, precrash=precrash)
     fw = FirmwareSide(des, record_ticks=side.n_ticks)
     link = None
     t_lost = faults.get("encoder_lost_from_s", math.inf)
@@ -99,7 +102,8 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
     c = des.controller
     meta = {"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name, "design_hash": des.hash,
             "seed": seed, "k_n_per_mps": c.k_n_per_mps, "kp_n_per_mps2": c.kp_n_per_mps2,
-            "feedback": feedback}
+            "feedback": feedback, "ref_source": REF_SOURCE_NAMES[fw.core.reference.source],
+            "trigger_tick": fw.core.trigger_tick if fw.core.trigger_tick >= 0 else None}
     return build_trace(side.truth(), fw.records(), plant, meta)
 
 

@@ -3,7 +3,8 @@
 :class:`PlantSide` is a pure per-tick function from the ActuatorCmd frames the controller sent to
 the sensor and status frames the plant sends. The in-process closed loop (``sim.frame_loop``) and
 the SIL plant node (``hil.plant_node``, which adds the bus) both run this one object, so both loops
-are the same loop; the tick timeline is written once, in docs/ARCHITECTURE.md.
+are the same loop; the tick timeline is written once, in docs/ARCHITECTURE.md. It carries the
+pre-crash sensor too (``sim.precrash``: the PreCrash frame).
 :class:`PlantFrames` is its frame I/O alone (the DBC's plant frames through ``rt.codec``), for test
 plants that are not the design model.
 """
@@ -30,6 +31,8 @@ from rt.enums import (
 )
 from sim.actuator import make_actuator
 from sim.model.plant import IDX, DesignModel, Stepper
+from sim.precrash import DEFAULT as PRECRASH_DEFAULT
+from sim.precrash import PreCrashRadar, PreCrashSpec
 from sim.sensors import FRAME_CYCLE_TICKS, Accelerometer, Encoder
 
 #: [E] the actuator locks (SAFE) when no valid ActuatorCmd came for this long: 5 command periods (1 ms)
@@ -44,8 +47,8 @@ F_CMD_RANGE_N = next(s[6:8] for f in FRAMES if f["name"] == "ActuatorCmd" for s 
 
 
 class PlantFrames:
-    """The plant's frames through the DBC codec: ActuatorCmd in; BeltEncoder, CrashSensor and
-    ActuatorStatus out. One encode buffer; :meth:`encode_*` return ``(frame_id, bytes)``.
+    """The plant's frames through the DBC codec: ActuatorCmd in; BeltEncoder, CrashSensor,
+    ActuatorStatus and PreCrash out. One encode buffer; :meth:`encode_*` return ``(frame_id, bytes)``.
 
     Attributes
     ----------
@@ -56,13 +59,15 @@ class PlantFrames:
 
     def __init__(self) -> None:
         cd = self.codec = FrameCodec()
-        self._i_cmd, self._i_enc, self._i_acc, self._i_st = (
-            cd.names.index(n) for n in ("ActuatorCmd", "BeltEncoder", "CrashSensor", "ActuatorStatus"))
+        self._i_cmd, self._i_enc, self._i_acc, self._i_st, self._i_pre = (
+            cd.names.index(n) for n in ("ActuatorCmd", "BeltEncoder", "CrashSensor", "ActuatorStatus",
+                                        "PreCrash"))
         self.cmd_id = cd.frame_id(self._i_cmd)
         self._v_rx = np.zeros(cd.n_signals(self._i_cmd))
-        self._v = {i: np.zeros(cd.n_signals(i)) for i in (self._i_enc, self._i_acc, self._i_st)}
-        self._buf = bytearray(cd.length(self._i_enc))
-        names = {i: cd.signal_names(i) for i in (self._i_cmd, self._i_enc, self._i_acc, self._i_st)}
+        self._v = {i: np.zeros(cd.n_signals(i)) for i in (self._i_enc, self._i_acc, self._i_st, self._i_pre)}
+        self._buf = bytearray(max(cd.length(i) for i in self._v))
+        names = {i: cd.signal_names(i) for i in (self._i_cmd, self._i_enc, self._i_acc, self._i_st,
+                                                 self._i_pre)}
         cmd = names[self._i_cmd]
         self._p_cmd = (cmd.index("f_cmd_n"), cmd.index("ActuatorCmd_Mode"), cmd.index("ActuatorCmd_Pyro"))
         #: the ActuatorCmd_Pyro flag of the last command decoded
@@ -71,7 +76,9 @@ class PlantFrames:
         self._p_acc = (names[self._i_acc].index("a_veh_mps2"), names[self._i_acc].index("CrashSensor_Status"))
         st = names[self._i_st]
         self._p_st = (st.index("f_meas_n"), st.index("ActuatorStatus_Mode"), st.index("ActuatorStatus_Fault"))
-        self.clamped = {"BeltEncoder": 0, "CrashSensor": 0, "ActuatorStatus": 0}
+        pre = names[self._i_pre]
+        self._p_pre = (pre.index("v_close_mps"), pre.index("v_close_sigma_mps"), pre.index("PreCrash_Status"))
+        self.clamped = {"BeltEncoder": 0, "CrashSensor": 0, "ActuatorStatus": 0, "PreCrash": 0}
 
     def decode_command(self, data) -> tuple[int, int, float]:
         """``(e2e_status, mode, f_cmd_n)`` of an ActuatorCmd payload (mode and force valid only
@@ -91,16 +98,25 @@ class PlantFrames:
         i, p = self._i_st, self._p_st
         v = self._v[i]
         v[p[0]], v[p[1]], v[p[2]] = f_meas_n, mode, fault_bits
-        if self.codec.encode(i, v, self._buf) != ENC_OK:
-            self.clamped["ActuatorStatus"] += 1
-        return self.codec.frame_id(i), bytes(self._buf)
+        return self._send(i)
+
+    def precrash(self, status: int, v_close_mps: float, v_close_sigma_mps: float) -> tuple[int, bytes]:
+        """A PreCrash frame: sensor status (``rt.enums.PRECRASH_*``), the closing speed and its
+        stated 1-sigma accuracy (m/s)."""
+        i, p = self._i_pre, self._p_pre
+        v = self._v[i]
+        v[p[0]], v[p[1]], v[p[2]] = v_close_mps, v_close_sigma_mps, status
+        return self._send(i)
 
     def _encode(self, i: int, p: tuple, value: float, status: int) -> tuple[int, bytes]:
         v = self._v[i]
         v[p[0]], v[p[1]] = value, status
-        if self.codec.encode(i, v, self._buf) != ENC_OK:
+        return self._send(i)
+
+    def _send(self, i: int) -> tuple[int, bytes]:
+        if self.codec.encode(i, self._v[i], self._buf) != ENC_OK:
             self.clamped[self.codec.frame_name(i)] += 1
-        return self.codec.frame_id(i), bytes(self._buf)
+        return self.codec.frame_id(i), bytes(self._buf[:self.codec.length(i)])
 
 
 class PlantSide:
@@ -121,14 +137,19 @@ class PlantSide:
         From this tick on the actuator reports an (injected) OVERCURRENT fault.
     cmd_timeout_ticks : int
         Ticks (100 us) without a valid ActuatorCmd after which the actuator goes SAFE on its own.
+    precrash : sim.precrash.PreCrashSpec, optional
+        The pre-crash sensor (the PreCrash frame every 10 ms); default ``sim.precrash.DEFAULT``
+        (on, as ``--precrash``); ``sim.precrash.OFF``: no sensor, no frame. Its noise is seeded
+        from ``seed``.
 
     Contract of :meth:`step`: no I/O, no blocking, no exception for any frame content (ids,
-    lengths, bytes); bounded work (one decode per received frame, at most three encodes and one
+    lengths, bytes); bounded work (one decode per received frame, at most four encodes and one
     model step). It allocates the payloads it returns: this is the simulated vehicle, not firmware.
     """
 
     def __init__(self, pulse, design, *, plant: DesignModel | None = None, seed: int = 1,
-                 fault_from_tick: int | None = None, cmd_timeout_ticks: int = CMD_TIMEOUT_TICKS) -> None:
+                 fault_from_tick: int | None = None, cmd_timeout_ticks: int = CMD_TIMEOUT_TICKS,
+                 precrash: PreCrashSpec | None = None) -> None:
         des = design if isinstance(design, Design) else load_design(design)
         self.design, self.pulse = des, pulse
         self.plant = plant if plant is not None else DesignModel()
@@ -145,6 +166,8 @@ class PlantSide:
                                       delay_ticks=des.actuator.delay_ticks, ts_s=ts, f0_n=c.f_pretension_n,
                                       f_start_n=float(eq.f_belt_n))
         self.frames = PlantFrames()
+        #: the pre-crash sensor (radar) and what it reports
+        self.precrash = PreCrashRadar(PRECRASH_DEFAULT if precrash is None else precrash, pulse, seed=seed)
         self.f_fallback_n = c.f_fallback_n
         self.f_max_n = c.f_max_n
         self.n_steps = len(pulse.a_mps2) - 1
@@ -216,6 +239,9 @@ class PlantSide:
         if tick % STATUS_CYCLE_TICKS == 0:
             mode = act.mode if 0 <= act.mode < _N_MODES else MODE_STANDBY
             out.append(self.frames.status(act.f_meas_n, mode, self._status_fault(tick)))
+        pre = self.precrash.step(tick)
+        if pre is not None:
+            out.append(self.frames.precrash(*pre))
         if tick < n and self.failed_at is None:
             a = self.pulse.a_mps2
             a1 = float(a[tick + 1])

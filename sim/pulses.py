@@ -6,8 +6,15 @@ forward), **negative in a frontal crash**; time 0 is the start of the pulse.
 A pulse is given to :func:`parse_pulse` as one string:
 
 * a built-in name (table below);
-* a parametric spec ``shape:key=value,...`` with ``shape`` in :data:`PARAMETRIC_SHAPES`;
+* a parametric spec ``shape:key=value,...`` with ``shape`` in :data:`PARAMETRIC_SHAPES`: the crash
+  shapes :data:`CRASH_SHAPES` (``dv_kph``, ``duration_ms``, ...) and the misuse shapes
+  :data:`MISUSE_SHAPES` (``bump``, ``roughroad``: events that must not fire a restraint);
 * the path of a CSV file (``.csv``) or of an ISO-MME channel file (any other name, read by content).
+
+Every pulse states :attr:`Pulse.impact_speed_mps`, the closing speed at contact (m/s): the barrier
+speed of a built-in, ``dv_kph / 3.6`` of a parametric crash (its delta-v adds the rebound), the
+net velocity drop of a misuse shape (0 for rough road), and for a file the velocity drop to the
+minimum velocity (an upper bound when the file rebounds).
 
 Built-in pulses are **synthetic** (no test data is copied): each is a sum of three haversine humps
 (``sin^2``, so the pulse is 0 with zero slope at t = 0 and at its end) that stand for the early crush of
@@ -28,6 +35,19 @@ They were tuned into typical ranges that are engineering estimates, not figures 
 Euro NCAP ODB 64 km/h, delta-v 66-72 km/h incl. rebound, 100-130 ms, peak 30-45 g; full width 56 km/h
 (US NCAP), delta-v 60-66 km/h, 70-90 ms, peak 40-60 g.
 
+Two catalogues of parametric specs (plain dicts name -> spec) hold the cases a crash-agnostic
+firmware is judged on:
+
+* :data:`EVALUATION_PULSES`: 17 crashes of 30-64 km/h that the one design was not tuned on (half-sine,
+  haversine, bi-slope with a soft-stiff or stiff-soft front, two-peak offset-like), with and without
+  a rebound of 10-15 %; the durations are engineering estimates for the speed and the front
+  (30 km/h 100-110 ms; 64 km/h 125 ms for a soft front, 75 ms for a stiff one).
+* :data:`MISUSE_PULSES`: events that must not fire, as restraint ECUs are tested for misuse (the
+  figures are those of common misuse-test practice, engineering estimates rather than one named
+  standard): road bumps, potholes and curb strikes are a few g for a few ms; a hammer blow on the
+  sensor or a door slam is tens of g for under 1 ms; low-speed impacts below about 12-16 km/h must
+  not fire a restraint; rough road is band-limited noise of about 1 g rms (peaks near 3 g).
+
 Files are read by ``rt.files`` (regular files only, at most 64 MiB; CSV in UTF-8 with or without BOM,
 ISO-MME also in the ISO-8859-1 its standard allows).
 """
@@ -39,6 +59,7 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import butter, sosfilt
 
 from rt.enums import TICK_S
 from rt.files import MAX_CSV_BYTES, MAX_MME_BYTES, decode_text, read_bytes
@@ -57,29 +78,93 @@ MAX_FILE_STEP_S = 2e-3  # imported data must be sampled at 500 Hz or faster
 MIN_FILE_SAMPLES = 10
 T_TOL_S = 1e-9  # time round-off tolerance for imported files
 
-# name -> (stands for, delta-v km/h incl. rebound, humps as (start s, end s, relative amplitude),
-#          nominal duration ms, nominal peak g). The nominal figures are checked against the arrays.
-_BUILTINS: dict[str, tuple[str, float, tuple[tuple[float, float, float], ...], float, float]] = {
-    "ncap56": ("56 km/h full-width rigid barrier, small car", 62.0,
+# name -> (stands for, barrier (impact) speed km/h, delta-v km/h incl. rebound,
+#          humps as (start s, end s, relative amplitude), nominal duration ms, nominal peak g).
+# The nominal figures are checked against the arrays.
+_BUILTINS: dict[str, tuple[str, float, float, tuple[tuple[float, float, float], ...], float, float]] = {
+    "ncap56": ("56 km/h full-width rigid barrier, small car", 56.0, 62.0,
                ((0.0, 0.026, 0.5), (0.010, 0.054, 1.0), (0.034, 0.078, 0.6)), 78.0, 42.1),
-    "odb64": ("64 km/h offset deformable barrier, softer rise", 68.0,
+    "odb64": ("64 km/h offset deformable barrier, softer rise", 64.0, 68.0,
               ((0.0, 0.045, 0.3), (0.020, 0.085, 1.0), (0.055, 0.120, 0.6)), 120.0, 32.8),
-    "fw50": ("50 km/h full-width rigid barrier, small car", 55.0,
+    "fw50": ("50 km/h full-width rigid barrier, small car", 50.0, 55.0,
              ((0.0, 0.024, 0.5), (0.008, 0.048, 1.0), (0.030, 0.070, 0.6)), 70.0, 41.0),
 }
 
 BUILTIN_PULSES: dict[str, str] = {
     name: (f"synthetic {what} (sum of 3 haversine humps): delta-v {dv:.1f} km/h incl. rebound, "
            f"duration {dur:.0f} ms, peak {pk:.1f} g")
-    for name, (what, dv, _, dur, pk) in _BUILTINS.items()
+    for name, (what, _, dv, _, dur, pk) in _BUILTINS.items()
 }
 
-PARAMETRIC_SHAPES: tuple[str, ...] = ("halfsine", "haversine", "triangle", "trapezoid", "bislope", "square")
+#: crash shapes: ``dv_kph`` (impact speed) and ``duration_ms`` required
+CRASH_SHAPES: tuple[str, ...] = ("halfsine", "haversine", "triangle", "trapezoid", "bislope", "square",
+                                 "twopeak")
+#: misuse shapes (must not fire): a short half-sine bump of a stated peak, and rough-road noise
+MISUSE_SHAPES: tuple[str, ...] = ("bump", "roughroad")
+PARAMETRIC_SHAPES: tuple[str, ...] = CRASH_SHAPES + MISUSE_SHAPES
 
-# optional keys per shape (besides the required dv_kph, duration_ms and the optional delay_ms)
+# keys per shape; a crash shape also takes dv_kph, duration_ms (required), delay_ms and rebound_pct
+_CRASH_KEYS = ("dv_kph", "duration_ms", "delay_ms", "rebound_pct")
 _SHAPE_KEYS: dict[str, tuple[str, ...]] = {
     "halfsine": (), "haversine": (), "square": (),
     "triangle": ("peak_ms",), "trapezoid": ("rise_ms",), "bislope": ("t1_ms", "ratio"),
+    "twopeak": ("ratio", "split_pct"),
+    "bump": ("peak_g", "duration_ms", "delay_ms"),
+    "roughroad": ("rms_g", "band_hz", "duration_ms", "delay_ms", "seed"),
+}
+MAX_REBOUND_PCT = 50.0  # cars rebound at 5-20 % of the impact speed; beyond 50 % is a typo
+BUMP_DURATION_MS = (0.1, 100.0)  # a hammer blow lasts ~0.5 ms; a long bump is a crash shape's job
+MAX_ROUGHROAD_RMS_G = 20.0  # Gaussian peaks reach ~5 rms: beyond 20 g rms the 200 g cap is hit
+ROUGHROAD_ORDER = 4  # Butterworth order of the rough-road band limit (-24 dB/octave above band_hz)
+
+# Crashes the one design was not tuned on (issue 11): 30-64 km/h, four families, with and without a
+# rebound of 10-15 %. Durations are engineering estimates for the speed and the front: 30 km/h
+# 100-110 ms; soft fronts and offset-like two-peak pulses 110-125 ms; stiff (full-width, short
+# crush) fronts 75-85 ms. Bi-slope "soft" is soft-stiff (a compliant front then the stiffer
+# structure, ratio > 1), "stiff" is stiff-soft (rails first, then a softer collapse, ratio < 1).
+# The two-peak pulses stand for an offset impact: rail and crash box, a dip, then the engine block
+# and the firewall (second peak 1.3-1.5 x the first).
+EVALUATION_PULSES: dict[str, str] = {
+    "hs30": "halfsine:dv_kph=30,duration_ms=100",
+    "hv30_rb": "haversine:dv_kph=30,duration_ms=110,rebound_pct=10",
+    "hs40_rb": "halfsine:dv_kph=40,duration_ms=100,rebound_pct=12",
+    "bs40_soft": "bislope:dv_kph=40,duration_ms=105,t1_ms=40,ratio=2.5",
+    "tp40_offset": "twopeak:dv_kph=40,duration_ms=115,ratio=1.5,split_pct=40",
+    "hv48": "haversine:dv_kph=48,duration_ms=100",
+    "hv48_rb": "haversine:dv_kph=48,duration_ms=100,rebound_pct=15",
+    "bs48_stiff": "bislope:dv_kph=48,duration_ms=85,t1_ms=30,ratio=0.4",
+    "tp48_offset_rb": "twopeak:dv_kph=48,duration_ms=115,ratio=1.4,split_pct=40,rebound_pct=10",
+    "hs56": "halfsine:dv_kph=56,duration_ms=95",
+    "bs56_stiff_rb": "bislope:dv_kph=56,duration_ms=80,t1_ms=25,ratio=0.45,rebound_pct=12",
+    "bs56_soft_rb": "bislope:dv_kph=56,duration_ms=110,t1_ms=45,ratio=2.5,rebound_pct=10",
+    "tp56_offset": "twopeak:dv_kph=56,duration_ms=120,ratio=1.3,split_pct=45",
+    "hs64_stiff_rb": "halfsine:dv_kph=64,duration_ms=75,rebound_pct=12",
+    "hv64_soft": "haversine:dv_kph=64,duration_ms=125",
+    "bs64_stiff": "bislope:dv_kph=64,duration_ms=75,t1_ms=25,ratio=0.5",
+    "tp64_offset_rb": "twopeak:dv_kph=64,duration_ms=125,ratio=1.5,split_pct=40,rebound_pct=15",
+}
+
+# Events that must not fire (restraint-ECU misuse testing practice; engineering estimates, not the
+# figures of one named standard). All decelerate (negative), the worst sign for a frontal detector.
+# The short events start 10 ms into the run: the firmware has settled in standby, and a spike a few
+# cells long does not begin in the grid's first cell (a half cell, which a sampler reads as a full one).
+MISUSE_PULSES: dict[str, str] = {
+    # road bumps, potholes and curb strikes: a few g for a few ms (2-10 g, 1-5 ms)
+    "bump_2g_5ms": "bump:peak_g=2,duration_ms=5,delay_ms=10",
+    "bump_5g_3ms": "bump:peak_g=5,duration_ms=3,delay_ms=10",
+    "bump_10g_1ms": "bump:peak_g=10,duration_ms=1,delay_ms=10",
+    "bump_10g_5ms": "bump:peak_g=10,duration_ms=5,delay_ms=10",
+    # a hammer blow on the sensor or a door slam: tens of g for under 1 ms (50 g, 0.5 ms)
+    "hammer_50g": "bump:peak_g=50,duration_ms=0.5,delay_ms=10",
+    # low-speed (parking) impacts: below 12-16 km/h a restraint must not fire. 120 ms: a bumper and
+    # crash box that act as a spring have a contact time that does not depend on speed, and low-speed
+    # barrier impacts last about 100-150 ms; the haversine then peaks at 2.4 g (5 km/h) and 3.8 g
+    # (8 km/h) with a stroke of v T / 2 = 0.08 m and 0.13 m.
+    "parking_5kph": "haversine:dv_kph=5,duration_ms=120",
+    "parking_8kph": "haversine:dv_kph=8,duration_ms=120",
+    # rough road: 1 g rms up to 100 Hz over 0.2 s (peaks near +-3 g); two noise draws
+    "roughroad_s1": "roughroad:rms_g=1,band_hz=100,duration_ms=200,seed=1",
+    "roughroad_s2": "roughroad:rms_g=1,band_hz=100,duration_ms=200,seed=2",
 }
 
 
@@ -97,12 +182,18 @@ class Pulse:
         Vehicle x acceleration on that grid (m/s^2), negative in a frontal crash, read-only.
     description : str
         One line: synthetic/parametric/imported, delta-v, duration, peak.
+    impact_speed_mps : float, optional
+        Closing speed at contact (m/s), >= 0; > 0 for a crash. Built-ins: the barrier speed (their
+        delta-v adds the rebound); parametric crashes: ``dv_kph / 3.6``; misuse shapes: their net
+        velocity drop (0 for rough road). Not given (None): the velocity drop to the minimum velocity,
+        ``max(0, -delta_v_mps)``, which is an upper bound when the pulse rebounds (imported files).
     """
 
     name: str
     t_s: np.ndarray
     a_mps2: np.ndarray
     description: str
+    impact_speed_mps: float | None = None
 
     def __post_init__(self):
         t = np.array(self.t_s, dtype=np.float64)
@@ -118,6 +209,13 @@ class Pulse:
         a.flags.writeable = False
         object.__setattr__(self, "t_s", t)
         object.__setattr__(self, "a_mps2", a)
+        v0 = self.impact_speed_mps
+        if v0 is None:
+            v0 = max(0.0, -self.delta_v_mps)
+        elif isinstance(v0, bool) or not isinstance(v0, int | float) or not (math.isfinite(v0) and v0 >= 0):
+            raise InputError(f"pulse {self.name!r}: impact_speed_mps must be a finite number >= 0, "
+                             f"got {v0!r}")
+        object.__setattr__(self, "impact_speed_mps", float(v0))
 
     @property
     def dt_s(self) -> float:
@@ -155,7 +253,7 @@ class Pulse:
         a = np.zeros(n)
         m = min(n, self.a_mps2.size)
         a[:m] = self.a_mps2[:m]
-        return Pulse(self.name, np.arange(n) * self.dt_s, a, self.description)
+        return Pulse(self.name, np.arange(n) * self.dt_s, a, self.description, self.impact_speed_mps)
 
 
 def parse_pulse(spec: str, *, dt_s: float = DT_S, t_end_s: float | None = None) -> Pulse:
@@ -165,17 +263,37 @@ def parse_pulse(spec: str, *, dt_s: float = DT_S, t_end_s: float | None = None) 
     ----------
     spec : str
         ``ncap56`` | ``halfsine:dv_kph=56,duration_ms=90`` | ``path/to/pulse.csv`` | ISO-MME channel path.
-        Parametric keys: ``dv_kph`` (> 0, magnitude of the velocity change) and ``duration_ms``
-        (5..1000) are required, ``delay_ms`` (>= 0, default 0) is optional; ``triangle`` takes
-        ``peak_ms`` (apex time, 0 < peak_ms < duration, default duration/2), ``trapezoid`` takes
-        ``rise_ms`` (rise = fall time, 0 < rise_ms <= duration/2, default duration/4), ``bislope``
-        (two-step) takes ``t1_ms`` (end of the first level, default duration/2) and ``ratio`` (second
-        level / first level, 0.01..100, default 2: a soft front followed by a stiffer structure).
-        The amplitude is the closed form that makes the integral exactly -dv (half-sine
-        A = pi dv/(2T), haversine and triangle 2 dv/T, trapezoid dv/(T - rise), square dv/T,
-        bi-slope first level dv/(t1 + ratio (T - t1))); each sample is the pulse's average over its
+
+        Crash shapes (:data:`CRASH_SHAPES`): ``dv_kph`` (> 0, the impact (closing) speed) and
+        ``duration_ms`` (5..1000) are required; ``delay_ms`` (>= 0, default 0) and ``rebound_pct``
+        (0..50, default 0: the vehicle rebounds at that % of its impact speed, so the velocity change
+        is ``dv_kph * (1 + rebound_pct/100)``) are optional. ``triangle`` takes ``peak_ms`` (apex
+        time, 0 < peak_ms < duration, default duration/2), ``trapezoid`` takes ``rise_ms`` (rise =
+        fall time, 0 < rise_ms <= duration/2, default duration/4), ``bislope`` (two-step) takes
+        ``t1_ms`` (end of the first level, default duration/2) and ``ratio`` (second level / first
+        level, 0.01..100, default 2: a soft front followed by a stiffer structure), ``twopeak``
+        (offset-like: two haversine humps, the first on [0, split], the second on [split, duration])
+        takes ``split_pct`` (where the first hump ends and the second starts, % of the duration,
+        10..90, default 40) and ``ratio`` (second peak / first peak, 0.1..10, default 1.5: the
+        engine block and firewall after the rails). The amplitude is the closed form that makes the
+        integral exactly -dv (1 + rebound) (half-sine A = pi dv/(2T), haversine and triangle 2 dv/T,
+        trapezoid dv/(T - rise), square dv/T, bi-slope first level dv/(t1 + ratio (T - t1)),
+        two-peak first peak 2 dv/(s + ratio (T - s))); each sample is the pulse's average over its
         100 us cell, so the grid integral is exact too (te lies within 1.5 steps after the end).
-        Peaks above 200 g are rejected as implausible.
+        Peaks above 200 g are rejected as implausible. A 5-8 km/h parking impact is an ordinary
+        ``haversine:dv_kph=8,duration_ms=120`` (see :data:`MISUSE_PULSES` for the duration).
+
+        Misuse shapes (:data:`MISUSE_SHAPES`, no ``dv_kph``): ``bump:peak_g=..,duration_ms=..`` is
+        a half-sine deceleration of that peak (0 < peak_g <= 200) and length (0.1..100 ms; a road
+        bump or pothole 2-10 g for 1-5 ms, a hammer blow or door slam 50 g for 0.5 ms), optional
+        ``delay_ms``; its velocity change is 2 peak T / pi. ``roughroad`` is band-limited Gaussian
+        noise: white noise (numpy PCG64, ``seed``, integer >= 0, default 1) through a
+        Butterworth low-pass of order 4 at ``band_hz`` (default 100; >= 10 Hz, below the grid's
+        Nyquist frequency and at least 2 cycles of the window), mean removed (no net velocity change) and
+        scaled to exactly ``rms_g`` (default 1, at most 20) over the window of ``duration_ms``
+        (5..1000, default 200) after ``delay_ms`` (the samples at delay < t <= delay + duration);
+        equal seeds give equal pulses on equal grids.
+
         Files: ``.csv`` (header with ``time_s`` and ``accel_mps2``, extra columns ignored) or, for any
         other name, an ISO-MME channel file (unit m/s^2 or g). Time is kept as given: strictly
         increasing, first sample at t <= 0 (earlier samples only serve the interpolation at 0),
@@ -241,26 +359,32 @@ def _describe(kind: str, p: Pulse, duration_s: float | None = None) -> str:
 # ------------------------------------------------------------------------------------------ built-in
 
 def _builtin(name: str, dt_s: float) -> Pulse:
-    _, dv_kph, humps, _, _ = _BUILTINS[name]
+    _, v0_kph, dv_kph, humps, _, _ = _BUILTINS[name]
     t = _default_grid(max(h[1] for h in humps), dt_s)
     a = np.zeros_like(t)
     for t0, t1, rel in humps:
         x = (t - t0) / (t1 - t0)
         a += np.where((x > 0) & (x < 1), rel * np.sin(np.pi * x) ** 2, 0.0)
     area = sum(rel * (t1 - t0) / 2 for t0, t1, rel in humps)  # closed-form integral of the humps
-    return Pulse(name, t, 0.0 - a * (dv_kph * KPH) / area, BUILTIN_PULSES[name])  # 0.0 -: no -0.0
+    return Pulse(name, t, 0.0 - a * (dv_kph * KPH) / area, BUILTIN_PULSES[name],  # 0.0 -: no -0.0
+                 v0_kph * KPH)
 
 
 # ---------------------------------------------------------------------------------------- parametric
+
+def _haversine_integral(tau, L: float):
+    """Integral from 0 to tau (within [0, L]) of sin^2(pi t / L)."""
+    return tau / 2 - L / (4 * np.pi) * np.sin(2 * np.pi * tau / L)
+
 
 def _antiderivative(shape: str, tau: np.ndarray, T: float, k: dict[str, float]) -> np.ndarray:
     """Integral from 0 to tau (already clipped to [0, T]) of the unit shape (first level 1)."""
     if shape == "square":
         return tau
-    if shape == "halfsine":
+    if shape in ("halfsine", "bump"):
         return T / np.pi * (1 - np.cos(np.pi * tau / T))
     if shape == "haversine":
-        return tau / 2 - T / (4 * np.pi) * np.sin(2 * np.pi * tau / T)
+        return _haversine_integral(tau, T)
     if shape == "triangle":
         p = k["peak_ms"] * 1e-3
         return np.where(tau <= p, tau**2 / (2 * p), p / 2 + ((T - p) ** 2 - (T - tau) ** 2) / (2 * (T - p)))
@@ -268,6 +392,10 @@ def _antiderivative(shape: str, tau: np.ndarray, T: float, k: dict[str, float]) 
         r = k["rise_ms"] * 1e-3
         return np.where(tau < r, tau**2 / (2 * r),
                         np.where(tau <= T - r, tau - r / 2, (T - r) - (T - tau) ** 2 / (2 * r)))
+    if shape == "twopeak":
+        s = k["split_pct"] / 100 * T
+        return (_haversine_integral(np.minimum(tau, s), s)
+                + k["ratio"] * _haversine_integral(np.clip(tau - s, 0.0, T - s), T - s))
     t1, rho = k["t1_ms"] * 1e-3, k["ratio"]  # bislope
     return np.where(tau <= t1, tau, t1 + rho * (tau - t1))
 
@@ -277,6 +405,7 @@ def _shape_area_peak(shape: str, duration_s: float, k: dict[str, float]) -> tupl
 
     Half-sine sin(pi t/T): 2T/pi. Haversine sin^2(pi t/T): T/2. Triangle: T/2. Trapezoid with
     rise = fall = r: T - r. Square: T. Bi-slope (levels 1 then ratio from t1): t1 + ratio (T - t1).
+    Two-peak (haversine humps of heights 1 on [0, s] and ratio on [s, T]): s/2 + ratio (T - s)/2.
     """
     T = duration_s
     area = {"square": T, "halfsine": 2 * T / np.pi, "haversine": T / 2, "triangle": T / 2}.get(shape)
@@ -284,14 +413,14 @@ def _shape_area_peak(shape: str, duration_s: float, k: dict[str, float]) -> tupl
         area = T - k["rise_ms"] * 1e-3
     elif shape == "bislope":
         area = k["t1_ms"] * 1e-3 + k["ratio"] * (T - k["t1_ms"] * 1e-3)
-    return float(area), (max(1.0, k["ratio"]) if shape == "bislope" else 1.0)
+    elif shape == "twopeak":
+        s = k["split_pct"] / 100 * T
+        area = s / 2 + k["ratio"] * (T - s) / 2
+    return float(area), (max(1.0, k["ratio"]) if shape in ("bislope", "twopeak") else 1.0)
 
 
-def _parametric(spec: str, shape: str, dt_s: float) -> Pulse:
-    def bad(msg: str) -> InputError:
-        return InputError(f"pulse spec {spec!r}: {msg}")
-
-    allowed = ("dv_kph", "duration_ms", "delay_ms") + _SHAPE_KEYS[shape]
+def _read_keys(spec: str, shape: str, allowed: tuple[str, ...], bad) -> dict[str, float]:
+    """The ``key=value`` items of a spec as floats: allowed keys, each once, finite and >= 0."""
     k: dict[str, float] = {}
     for item in spec.split(":", 1)[1].split(","):
         key, sep, text = item.partition("=")
@@ -311,45 +440,145 @@ def _parametric(spec: str, shape: str, dt_s: float) -> Pulse:
         if value < 0:
             raise bad(f"{key} is negative")
         k[key] = value
+    return k
+
+
+def _check_timing(k: dict[str, float], lo_ms: float, hi_ms: float, bad) -> tuple[float, float]:
+    """Duration and delay (s) of a parametric pulse, range-checked."""
+    T_ms = k["duration_ms"]
+    if not lo_ms <= T_ms <= hi_ms:
+        raise bad(f"duration_ms={T_ms:g} outside {lo_ms:g}..{hi_ms:g} ms")
+    delay_ms = k.setdefault("delay_ms", 0.0)
+    if delay_ms > 1000.0:
+        raise bad(f"delay_ms={delay_ms:g} above 1000 ms")
+    return T_ms * 1e-3, delay_ms * 1e-3
+
+
+def _cell_averages(shape: str, t: np.ndarray, dt_s: float, delay_s: float, T_s: float,
+                   k: dict[str, float]) -> np.ndarray:
+    """The unit shape averaged over each grid cell [t - dt/2, t + dt/2] (half cell [0, dt/2] at t = 0).
+
+    Steps that fall between grid points then keep the trapezoid integral exact (the half cell at
+    t = 0 is counted with half weight by the trapezoid rule); smooth shapes differ from point samples
+    by O(dt^2).
+    """
+    lo = np.concatenate(([0.0], t[1:] - dt_s / 2))
+    hi = t + dt_s / 2
+
+    def G(x):
+        return _antiderivative(shape, np.clip(x - delay_s, 0.0, T_s), T_s, k)
+
+    return (G(hi) - G(lo)) / (hi - lo)
+
+
+def _parametric(spec: str, shape: str, dt_s: float) -> Pulse:
+    def bad(msg: str) -> InputError:
+        return InputError(f"pulse spec {spec!r}: {msg}")
+
+    allowed = _SHAPE_KEYS[shape] if shape in MISUSE_SHAPES else _CRASH_KEYS + _SHAPE_KEYS[shape]
+    k = _read_keys(spec, shape, allowed, bad)
+    if shape == "bump":
+        return _bump(spec, k, dt_s, bad)
+    if shape == "roughroad":
+        return _roughroad(spec, k, dt_s, bad)
+    return _crash(spec, shape, k, dt_s, bad)
+
+
+def _crash(spec: str, shape: str, k: dict[str, float], dt_s: float, bad) -> Pulse:
     for key in ("dv_kph", "duration_ms"):
         if key not in k:
             raise bad(f"missing required key {key}")
     T_ms = k["duration_ms"]
     if k["dv_kph"] <= 0:
         raise bad("dv_kph must be positive")
-    if not 5.0 <= T_ms <= 1000.0:
-        raise bad(f"duration_ms={T_ms:g} outside 5..1000 ms")
-    k.setdefault("delay_ms", 0.0)
-    if k["delay_ms"] > 1000.0:
-        raise bad(f"delay_ms={k['delay_ms']:g} above 1000 ms")
+    T, delay = _check_timing(k, 5.0, 1000.0, bad)
+    rebound = k.setdefault("rebound_pct", 0.0)
+    if rebound > MAX_REBOUND_PCT:
+        raise bad(f"rebound_pct={rebound:g} above {MAX_REBOUND_PCT:g} %")
     k.setdefault("peak_ms", T_ms / 2)
     k.setdefault("rise_ms", T_ms / 4)
     k.setdefault("t1_ms", T_ms / 2)
-    k.setdefault("ratio", 2.0)
+    k.setdefault("split_pct", 40.0)
+    k.setdefault("ratio", 1.5 if shape == "twopeak" else 2.0)
     if shape == "triangle" and not 0 < k["peak_ms"] < T_ms:
         raise bad("peak_ms must be within (0, duration_ms)")
     if shape == "trapezoid" and not 0 < k["rise_ms"] <= T_ms / 2:
         raise bad("rise_ms must be within (0, duration_ms/2]")
     if shape == "bislope" and not (0 < k["t1_ms"] < T_ms and 0.01 <= k["ratio"] <= 100):
         raise bad("t1_ms must be within (0, duration_ms) and ratio within 0.01..100")
+    if shape == "twopeak" and not 10.0 <= k["split_pct"] <= 90.0:
+        raise bad(f"split_pct={k['split_pct']:g} outside 10..90 %")
+    if shape == "twopeak" and not 0.1 <= k["ratio"] <= 10.0:
+        raise bad(f"ratio={k['ratio']:g} outside 0.1..10")
 
-    T, delay, dv = T_ms * 1e-3, k["delay_ms"] * 1e-3, k["dv_kph"] * KPH
+    v0 = k["dv_kph"] * KPH  # the impact (closing) speed; the rebound adds to the velocity change
+    dv = v0 * (1 + rebound / 100)
     area, unit_peak = _shape_area_peak(shape, T, k)
     amp = dv / area  # closed form: the integral of the continuous pulse is exactly -dv
     if amp * unit_peak > MAX_ABS_ACCEL_MPS2:
         raise bad(f"peak {amp * unit_peak / G0:.0f} g exceeds 200 g (implausible vehicle pulse)")
     t = _default_grid(delay + T, dt_s)
-    # Each sample is the average of the continuous pulse over its cell [t - dt/2, t + dt/2] (half
-    # cell [0, dt/2] at t = 0, counted twice): steps that fall between grid points then keep the
-    # trapezoid integral exact; smooth shapes differ from point samples by O(dt^2).
-    lo = np.concatenate(([0.0], t[1:] - dt_s / 2))
-    hi = t + dt_s / 2
+    a = -amp * _cell_averages(shape, t, dt_s, delay, T, k)
+    desc = _describe(f"parametric {shape}", Pulse(spec, t, a, ""), T)
+    if rebound:
+        desc += f", impact {k['dv_kph']:.1f} km/h, rebound {rebound:g} %"
+    return Pulse(spec, t, a, desc, v0)
 
-    def G(x):
-        return _antiderivative(shape, np.clip(x - delay, 0.0, T), T, k)
 
-    a = -amp * (G(hi) - G(lo)) / (hi - lo)
-    return Pulse(spec, t, a, _describe(f"parametric {shape}", Pulse(spec, t, a, ""), T))
+def _bump(spec: str, k: dict[str, float], dt_s: float, bad) -> Pulse:
+    """A half-sine deceleration of a stated peak and length (road bump, pothole, hammer blow)."""
+    for key in ("peak_g", "duration_ms"):
+        if key not in k:
+            raise bad(f"missing required key {key}")
+    peak_g = k["peak_g"]
+    if peak_g <= 0:
+        raise bad("peak_g must be positive")
+    if peak_g * G0 > MAX_ABS_ACCEL_MPS2:
+        raise bad(f"peak_g={peak_g:g} exceeds 200 g (implausible vehicle pulse)")
+    T, delay = _check_timing(k, *BUMP_DURATION_MS, bad)
+    t = _default_grid(delay + T, dt_s)
+    a = -peak_g * G0 * _cell_averages("bump", t, dt_s, delay, T, k)
+    dv = 2 * peak_g * G0 * T / np.pi  # closed-form integral of the half-sine
+    desc = (f"parametric bump (misuse): half-sine peak {peak_g:.1f} g, duration {T * 1e3:.2f} ms, "
+            f"delta-v {dv / KPH:.2f} km/h")
+    return Pulse(spec, t, a, desc, float(dv))
+
+
+def _roughroad(spec: str, k: dict[str, float], dt_s: float, bad) -> Pulse:
+    """Band-limited Gaussian noise with no net velocity change (rough road)."""
+    k.setdefault("duration_ms", 200.0)
+    rms_g, band_hz, seed = k.get("rms_g", 1.0), k.get("band_hz", 100.0), k.get("seed", 1.0)
+    if not 0 < rms_g <= MAX_ROUGHROAD_RMS_G:
+        raise bad(f"rms_g={rms_g:g} must be within (0, {MAX_ROUGHROAD_RMS_G:g}] g")
+    if not seed.is_integer() or seed >= 2**63:
+        raise bad(f"seed={seed:g} must be an integer >= 0")
+    T, delay = _check_timing(k, 5.0, 1000.0, bad)
+    nyquist_hz = 0.5 / dt_s
+    if not band_hz < nyquist_hz:
+        raise bad(f"band_hz={band_hz:g} must be below the grid's Nyquist frequency {nyquist_hz:g} Hz")
+    if band_hz < 10.0 or band_hz * T < 2.0:
+        raise bad(f"band_hz={band_hz:g} must be >= 10 Hz and span at least 2 cycles of duration_ms")
+    # the window: the n samples at delay < t <= delay + T, so never sample 0 (its half trapezoid
+    # weight would break the zero integral); the grid runs on with zeros after it
+    i0 = int(round(delay / dt_s)) + 1
+    n = int(round(T / dt_s))
+    t = _default_grid((i0 + n) * dt_s, dt_s)
+    # a lead-in of 10 / band_hz (some 40 time constants of the slowest pole) so the filter's start-up
+    # transient is gone when the window begins: the noise is stationary over the window
+    lead = int(math.ceil(10.0 / (band_hz * dt_s)))
+    rng = np.random.Generator(np.random.PCG64(int(seed)))
+    sos = butter(ROUGHROAD_ORDER, band_hz, fs=1.0 / dt_s, output="sos")
+    w = sosfilt(sos, rng.standard_normal(lead + n))[lead:]
+    w -= w.mean()  # no net velocity change over the window
+    w *= rms_g * G0 / math.sqrt(float(np.mean(w * w)))  # exactly rms_g over the window
+    if np.max(np.abs(w)) > MAX_ABS_ACCEL_MPS2:
+        raise bad("a noise sample exceeds 200 g (lower rms_g)")
+    a = np.zeros_like(t)
+    a[i0:i0 + n] = w
+    desc = (f"parametric roughroad (misuse): Gaussian noise {rms_g:.2f} g rms up to {band_hz:g} Hz "
+            f"over {T * 1e3:.1f} ms (seed {int(seed)}), no net velocity change, "
+            f"peak |a| {np.max(np.abs(w)) / G0:.1f} g")
+    return Pulse(spec, t, a, desc, 0.0)
 
 
 # --------------------------------------------------------------------------------------------- files

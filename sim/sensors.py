@@ -1,15 +1,18 @@
 """Sensor models of the belt controller: retractor encoder and crash (vehicle) accelerometer.
 
-Both sample the plant at integer core ticks (100 us) and return ``None`` on ticks where no sample is
-due, so the same objects drive the in-process loop (``sim.closed_loop``) and the HIL plant node.
+Both are stepped by the plant at every core tick (100 us) and return ``None`` on ticks where no
+sample is due, so the same objects drive the in-process loop (``sim.closed_loop``) and the HIL plant
+node.
 
 * :class:`Encoder`: webbing pay-out ``x_belt_m`` sampled every ``period_ticks`` ticks (ticks with
   ``tick % period_ticks == phase``), rounded to the encoder resolution (default 10 um, the LSB of
   the DBC signal ``x_belt_m``, so CAN encoding adds no further error). No other noise: a quantizing
   encoder's error is the rounding error, uniform in +-q/2 (variance q^2/12).
-* :class:`Accelerometer`: vehicle x acceleration ``a_veh_mps2`` sampled every ``period_ticks``
-  ticks (default 10, the CrashSensor frame cycle), plus white Gaussian noise (seeded) and rounded
-  to the DBC LSB of 0.05 m/s^2, clipped to the DBC range.
+* :class:`Accelerometer`: the crash sensor as a restraint ECU has it. The true vehicle x
+  acceleration ``a_veh_mps2`` (on the 100 us grid) goes through an anti-alias low-pass filter run
+  at every tick (2-pole Butterworth, :data:`AA_CUTOFF_HZ`), is sampled every ``period_ticks``
+  ticks (default 10: 1 kHz, the CrashSensor frame cycle), gets white Gaussian noise (seeded), and
+  is rounded to the DBC LSB of 0.05 m/s^2 and clipped to the DBC range.
 """
 
 from __future__ import annotations
@@ -18,8 +21,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import butter
 
 from rt._generated.frames import FRAMES
+from rt.enums import TICK_S, TICKS_PER_S
 from sim.errors import InputError
 
 ENCODER_RESOLUTION_M = 1e-5  # DBC x_belt_m LSB
@@ -29,9 +34,18 @@ ENCODER_PERIOD_TICKS = FRAME_CYCLE_TICKS["BeltEncoder"]
 ACCEL_PERIOD_TICKS = FRAME_CYCLE_TICKS["CrashSensor"]
 ACCEL_LSB_MPS2 = 0.05  # DBC a_veh_mps2 LSB
 ACCEL_RANGE_MPS2 = (-1000.0, 1000.0)  # DBC a_veh_mps2 range
-#: [E] crash accelerometer noise, 1 m/s^2 RMS (about 0.1 g: a +-100 g MEMS sensor with its
-#: 400 Hz anti-alias filter); adjustable
+#: [E] crash accelerometer noise at the sampled output, 1 m/s^2 RMS (about 0.1 g: a +-100 g MEMS
+#: sensor); adjustable
 ACCEL_NOISE_MPS2 = 1.0
+#: Anti-alias cutoff (Hz) of the crash sensor's 2-pole Butterworth, chosen for the 1 kHz sample stream:
+#: (a) at its 500 Hz Nyquist frequency the response is 20.0 dB down (at least 12 dB is the aim), and
+#: (b) the Riemann sum of the samples (sum * 1 ms) of a 50 g, 0.5 ms half-sine spike (a hammer blow)
+#: equals the spike's velocity change within 3.9 % (5 % is the aim) at every one of the 10 tick
+#: phases against the sampling (tests/test_sensors.py checks both). (b) bounds the cutoff from
+#: above: the worst phase's error grows with it (5.0 % at 180 Hz, 6.2 % at 200 Hz, 9.7 % at
+#: 250 Hz), because what the filter leaves of the spike near the 1 kHz sampling rate aliases to DC.
+#: The price is a group delay at DC of 1.41 ms (``Accelerometer.aa_group_delay_s``).
+AA_CUTOFF_HZ = 160.0
 
 
 def _check_period(period_ticks: int, phase: int, what: str) -> None:
@@ -80,7 +94,15 @@ class Encoder:
 
 
 class Accelerometer:
-    """Noisy, quantized vehicle accelerometer.
+    """Crash (vehicle) accelerometer of a restraint ECU: anti-alias filter, sampling, noise, rounding.
+
+    :meth:`step` must be called at every tick, in tick order (the plant does): the filter runs on the
+    100 us grid of the true acceleration; a reading comes out on the sampling ticks only. The filter
+    is a 2-pole Butterworth low-pass, bilinear transform at the tick with the cutoff pre-warped
+    (``scipy.signal.butter`` at construction), run as one scalar biquad (transposed direct form II,
+    no allocation per call), starting at rest (the vehicle is at rest before the pulse). Noise,
+    rounding and clipping follow the filter, as the sensor's electronics add them after its
+    low-pass.
 
     Parameters
     ----------
@@ -92,10 +114,24 @@ class Accelerometer:
         Seed of the noise generator (numpy PCG64): equal seeds give equal sample sequences.
     lsb_mps2 : float
         Output rounding step (m/s^2); 0 for none.
+    aa_cutoff_hz : float or None
+        Anti-alias cutoff (Hz), within (0, 5000) (below the tick's Nyquist frequency); None or 0 for
+        no filter (the true acceleration is sampled directly). Default :data:`AA_CUTOFF_HZ`.
+
+    Attributes
+    ----------
+    aa_ba : Biquad or None
+        The filter's coefficients (b0, b1, b2), (1, a1, a2) in the tick's z, or None without filter.
+    aa_dc_gain : float
+        The filter's gain at DC (1: a Butterworth low-pass passes a constant unchanged).
+    aa_group_delay_s : float
+        The filter's group delay at DC (s), 0 without filter: a slow acceleration reaches the
+        samples this much later (sqrt(2) / omega_c for the 2-pole Butterworth, omega_c pre-warped).
     """
 
     def __init__(self, noise_mps2: float = ACCEL_NOISE_MPS2, period_ticks: int = ACCEL_PERIOD_TICKS,
-                 phase: int = 0, seed: int = 1, lsb_mps2: float = ACCEL_LSB_MPS2) -> None:
+                 phase: int = 0, seed: int = 1, lsb_mps2: float = ACCEL_LSB_MPS2,
+                 aa_cutoff_hz: float | None = AA_CUTOFF_HZ) -> None:
         if not (math.isfinite(noise_mps2) and noise_mps2 >= 0):
             raise InputError(f"accelerometer: noise_mps2 must be >= 0, got {noise_mps2!r}")
         if not (math.isfinite(lsb_mps2) and lsb_mps2 >= 0):
@@ -106,19 +142,53 @@ class Accelerometer:
         self.phase = phase
         self.lsb_mps2 = float(lsb_mps2)
         self._rng = np.random.Generator(np.random.PCG64(seed))
+        self.aa_cutoff_hz, self.aa_ba = _anti_alias(aa_cutoff_hz)
+        if self.aa_ba is None:
+            self.aa_dc_gain, self.aa_group_delay_s = 1.0, 0.0
+            self._b0 = self._b1 = self._b2 = self._a1 = self._a2 = 0.0
+        else:
+            (b0, b1, b2), (_, a1, a2) = self.aa_ba
+            self._b0, self._b1, self._b2, self._a1, self._a2 = b0, b1, b2, a1, a2
+            # H(1) = B(1)/A(1); group delay at DC (in ticks) = sum(n b_n)/B(1) - sum(n a_n)/A(1)
+            b_sum, a_sum = b0 + b1 + b2, 1.0 + a1 + a2
+            self.aa_dc_gain = b_sum / a_sum
+            self.aa_group_delay_s = ((b1 + 2 * b2) / b_sum - (a1 + 2 * a2) / a_sum) * TICK_S
+        self._z1 = self._z2 = 0.0  # the biquad's state: at rest
 
     def due(self, tick: int) -> bool:
         return tick % self.period_ticks == self.phase
 
     def step(self, tick: int, a_veh_mps2: float) -> float | None:
-        """Sample at ``tick`` (true vehicle acceleration, m/s^2): the reading, or None if not due."""
+        """One tick (true vehicle acceleration, m/s^2): the reading if a sample is due, else None."""
+        a = a_veh_mps2
+        if self.aa_ba is not None:
+            x = a
+            a = self._b0 * x + self._z1
+            self._z1 = self._b1 * x - self._a1 * a + self._z2
+            self._z2 = self._b2 * x - self._a2 * a
         if tick % self.period_ticks != self.phase:
             return None
-        a = a_veh_mps2 + self.noise_mps2 * float(self._rng.standard_normal())
+        a = a + self.noise_mps2 * float(self._rng.standard_normal())
         if self.lsb_mps2 > 0:
             a = round(a / self.lsb_mps2) * self.lsb_mps2
         lo, hi = ACCEL_RANGE_MPS2
         return min(max(a, lo), hi)
+
+
+Biquad = tuple[tuple[float, float, float], tuple[float, float, float]]  # (b0, b1, b2), (1, a1, a2)
+
+
+def _anti_alias(cutoff_hz) -> tuple[float | None, Biquad | None]:
+    """Checked cutoff and the 2-pole Butterworth coefficients at the tick (None, None: no filter)."""
+    if cutoff_hz is None or (not isinstance(cutoff_hz, bool) and cutoff_hz == 0):
+        return None, None
+    nyquist_hz = TICKS_PER_S / 2
+    if (isinstance(cutoff_hz, bool) or not isinstance(cutoff_hz, int | float)
+            or not (math.isfinite(cutoff_hz) and 0 < cutoff_hz < nyquist_hz)):
+        raise InputError(f"accelerometer: aa_cutoff_hz must be None, 0 or within (0, {nyquist_hz:g}) Hz, "
+                         f"got {cutoff_hz!r}")
+    b, a = butter(2, float(cutoff_hz), btype="low", fs=TICKS_PER_S)
+    return float(cutoff_hz), (tuple(float(v) for v in b), tuple(float(v) for v in a))
 
 
 @dataclass

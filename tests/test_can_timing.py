@@ -121,12 +121,21 @@ def test_wcrt_overload_is_infinite():
 def test_dbc_schedule_exact_figures():
     res = analyse_dbc(DBC)
     c = F(48125, 10**9)
-    expect = [  # name, id, period, WCRT worked by hand (module docstring / DBC comment)
-        ("ActuatorCmd", 0x010, 200 * US, 2 * c),  # B + C
-        ("BeltEncoder", 0x020, 200 * US, 3 * c),  # B + Cmd + C
+    # WCRTs worked by hand (module docstring / DBC comment); every frame has C = 48.125 us, tau = 1 us:
+    #   ActuatorCmd: w = B = C; R = 2C
+    #   BeltEncoder: w = B + Cmd = 2C; R = 3C;  CrashSensor: w = 3C, R = 4C
+    #   ActuatorStatus: w = B + 3C = 4C = 192.5 us, + tau < 200 us: one instance of each hp frame; R = 5C
+    #   CtrlStatus: w = B + 4C = 5C = 240.625 us > 200 us: a second Cmd and Encoder instance,
+    #     w = C + 2C + 2C + C + C = 7C = 336.875 us (+ tau < 400 us: stable); R = 8C = 385 us
+    #   PreCrash (lowest, no blocking): w = 2C + 2C + C + C + C (CtrlStatus) = 7C; R = 8C
+    #   busy periods stay far below 10 ms, so one instance (q = 0) of each 1 ms / 10 ms frame counts
+    expect = [  # name, id, period, WCRT
+        ("ActuatorCmd", 0x010, 200 * US, 2 * c),
+        ("BeltEncoder", 0x020, 200 * US, 3 * c),
         ("CrashSensor", 0x030, 1000 * US, 4 * c),
         ("ActuatorStatus", 0x040, 1000 * US, 5 * c),
-        ("CtrlStatus", 0x050, 10000 * US, 5 * c),  # lowest: no blocking, 4 hp frames + C
+        ("CtrlStatus", 0x050, 10000 * US, 8 * c),
+        ("PreCrash", 0x060, 10000 * US, 8 * c),
     ]
     assert [f["name"] for f in res["frames"]] == [e[0] for e in expect]
     for f, (_name, fid, period, wcrt) in zip(res["frames"], expect, strict=True):
@@ -135,17 +144,28 @@ def test_dbc_schedule_exact_figures():
         assert f["tx_time_s"] == float(c)
         assert f["wcrt_s"] == float(wcrt)
         assert f["ok"] and f["wcrt_s"] <= f["period_s"]
-    load = c * (F(2, 200) + F(2, 1000) + F(1, 10000)) / US
-    assert res["bus_load_worst_case"] == float(load) == 0.5823125
+    load = c * (F(2, 200) + F(2, 1000) + F(2, 10000)) / US
+    assert res["bus_load_worst_case"] == float(load) == 0.587125
     assert res["bus_load_worst_case"] <= 0.70
     assert res["schedulable"] is True
     assert (res["nominal_bps"], res["data_bps"]) == (1e6, 8e6)
 
 
 def test_dbc_schedule_sensitivity_to_data_rate():
-    assert analyse_dbc(DBC, data_bps=5e6)["schedulable"]
+    fast = analyse_dbc(DBC, data_bps=5e6)
+    assert fast["schedulable"]
     slow = analyse_dbc(DBC, data_bps=4e6)
     assert slow["bus_load_worst_case"] > 0.70 and not slow["schedulable"]
+    # C = 34 us nominal + 113 data bits: at 5 Mbit/s 56.6 us, at 4 Mbit/s 62.25 us; load = C * sum 1/T
+    rate = F(2, 200) + F(2, 1000) + F(2, 10000)
+    assert fast["bus_load_worst_case"] == float((34 + F(113, 5)) * rate) == 0.69052
+    assert slow["bus_load_worst_case"] == float((34 + F(113, 4)) * rate) == 0.75945
+
+
+def test_vehicle_frames_only_sil_frames_left_out():
+    res = analyse_dbc(DBC)
+    assert "PreCrash" in [f["name"] for f in res["frames"]]
+    assert not {"SilSyncPlant", "SilSyncCtrl"} & {f["name"] for f in res["frames"]}
 
 
 # ----------------------------------------------------------------------------------- errors

@@ -230,3 +230,123 @@ def test_a_design_error_is_one_line(monkeypatch, capsys):
     monkeypatch.setattr(codegen, "run", fail)
     assert main(["codegen", "--out", "x"]) == 2
     assert capsys.readouterr().err == "activebelt: error: design.json: schema version 1, expected 2\n"
+
+
+# ------------------------------------------------- --precrash and --design-per-pulse (issue 11)
+def test_precrash_and_design_per_pulse_are_options_of_simulate_and_sil():
+    for command in ("simulate", "sil"):
+        r = run(command, "--help")
+        assert r.returncode == 0, r.stderr
+        assert "--precrash" in r.stdout and "--design-per-pulse" in r.stdout
+
+
+@pytest.mark.parametrize("args, expect", [
+    (("simulate", "--pulse", "ncap56", "--restraint", "passive", "--precrash", "off"),
+     "--precrash applies to --restraint controlled only"),
+    (("simulate", "--pulse", "ncap56", "--restraint", "passive", "--design-per-pulse"),
+     "--design-per-pulse applies to --restraint controlled only"),
+    (("simulate", "--pulse", "ncap56", "--restraint", "controlled", "--precrash", "radar"),
+     "unknown mode 'radar'"),
+    (("simulate", "--pulse", "ncap56", "--restraint", "controlled", "--precrash", "on:scale=0"),
+     "scale must be > 0"),
+    (("simulate", "--pulse", "ncap56", "--restraint", "controlled", "--precrash", "on:sigma=1"),
+     "unknown key 'sigma'"),
+    (("simulate", "--pulse", "ncap56", "--restraint", "controlled", "--design", "d.json",
+      "--design-per-pulse"), "--design and --design-per-pulse exclude each other"),
+    (("sil", "--pulse", "ncap56", "--bus", "virtual", "--precrash", "off:scale=1"), "'off' takes no keys"),
+    (("sil", "--pulse", "ncap56", "--bus", "virtual", "--precrash", "on:lost_after_contact_ms=-5"),
+     "lost_after_contact_ms must be >= 0"),
+    (("sil", "--pulse", "ncap56", "--bus", "virtual", "--design", "d.json", "--design-per-pulse"),
+     "--design and --design-per-pulse exclude each other"),
+])
+def test_bad_precrash_and_design_choice_fail_before_any_output(tmp_path, args, expect):
+    out = tmp_path / "o"
+    r = run(*args, "--out", str(out))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.startswith("activebelt: error: ") and expect in r.stderr and r.stderr.count("\n") == 1
+    assert not out.exists()
+
+
+class _Designed(Exception):
+    """Raised by the stand-in design_for: the test has what it needs."""
+
+
+@pytest.mark.parametrize("command", ["simulate", "sil"])
+@pytest.mark.parametrize("per_pulse", [False, True])
+def test_the_design_is_made_for_no_pulse_unless_per_pulse(tmp_path, monkeypatch, command, per_pulse):
+    """Without --design: the one design, ``design_for(None, ...)`` (-> ``make_design(None, ...)``);
+    with --design-per-pulse: the pulse's own (clairvoyant) design."""
+    from activebelt.__main__ import main
+    from sim.design import design_file
+
+    seen = {}
+
+    def design_for(pulse, plant=None, path=None, actuator=None):
+        seen.update(pulse=pulse, path=path)
+        raise _Designed
+
+    monkeypatch.setattr(design_file, "design_for", design_for)
+    args = ["simulate", "--restraint", "controlled"] if command == "simulate" else ["sil", "--bus", "virtual"]
+    args += ["--pulse", "fw50", "--out", str(tmp_path / "o")] + (["--design-per-pulse"] if per_pulse else [])
+    with pytest.raises(_Designed):
+        main(args)
+    assert seen["path"] is None
+    if per_pulse:
+        assert seen["pulse"].name == "fw50"
+    else:
+        assert seen["pulse"] is None
+
+
+def test_design_kind_says_what_the_design_was_made_for():
+    from activebelt.options import DESIGN_ONE, DESIGN_PER_PULSE, design_kind
+
+    assert design_kind({"meta": {"pulse": None}}, "fw50") == DESIGN_ONE == "one design"
+    assert design_kind({"meta": {"pulse": "fw50"}}, "fw50") == DESIGN_PER_PULSE == "per-pulse (clairvoyant)"
+    assert design_kind({"meta": {"pulse": "ncap56"}}, "fw50") == "design for ncap56"
+
+
+def test_the_precrash_spec_reaches_the_plant_node_process(tmp_path, monkeypatch):
+    """``sil`` over a shared bus: the plant node gets ``--precrash`` as the run's spec text; the
+    controller node does not (it learns of the sensor from the frames only)."""
+    import argparse
+
+    import hil.runner as runner
+    from hil.node_process import add_node_arguments
+    from hil.runner import SilRun, run_processes
+
+    argv = {}
+
+    class Proc:
+        returncode = 0
+
+        def __init__(self, args, **kw):
+            argv["plant" if "hil.plant_node" in args else "ctrl"] = list(args)
+
+        def poll(self):
+            return 0
+
+    monkeypatch.setattr(runner.subprocess, "Popen", Proc)
+    run = SilRun("fw50", design={}, design_path=tmp_path / "design.json",
+                 precrash="on:scale=0.7,sigma_mps=0.5,lost_after_contact_ms=5")
+    from sim.errors import InputError
+
+    with pytest.raises(InputError, match="SIL node output"):  # the stand-in processes write no results
+        run_processes(run, tmp_path / "nodes", "ipc")
+    plant = argv["plant"]
+    assert plant[plant.index("--precrash") + 1] == run.precrash
+    assert "--precrash" not in argv["ctrl"]
+    # the plant node's option, default on as the command's
+    ap = argparse.ArgumentParser()
+    add_node_arguments(ap, plant=True)
+    assert ap.parse_args(["--bus", "x", "--design", "d", "--out", "o"]).precrash == "on"
+
+
+def test_the_precrash_spec_reaches_the_guest_run(tmp_path, monkeypatch):
+    """``--bus vm``: the guest's launcher takes ``--precrash`` and hands it to its node processes."""
+    import hil.runner as runner
+
+    seen = {}
+    monkeypatch.setattr(runner, "run_processes", lambda run, out, bus: seen.update(run=run, bus=bus))
+    assert runner._guest_main(["--pulse", "fw50", "--design", str(tmp_path / "d.json"), "--precrash", "off",
+                               "--out", str(tmp_path)]) == 0
+    assert seen["run"].precrash == "off" and seen["bus"] == "socketcan:vcan0"

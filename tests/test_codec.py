@@ -287,7 +287,7 @@ def test_decode_valid_crc_random_payload(idx, payload, length_delta):
 
 @FUZZ
 @given(st.sampled_from(range(len(FRAMES))),
-       st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=6, max_size=6))
+       st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=8, max_size=8))
 def test_encode_any_float_saturates(idx, values):
     # any float64 input: a defined status, a valid frame, every decoded value inside its DBC range
     n = len(FRAMES[idx]["signals"])

@@ -23,7 +23,9 @@ EXPECTED = {  # name: (frame ID, sender, cycle us, payload signals) -- other mod
     "CrashSensor": (0x030, "PLANT", 1000, ["CrashSensor_Status", "a_veh_mps2"]),
     "ActuatorStatus": (0x040, "PLANT", 1000, ["ActuatorStatus_Mode", "f_meas_n", "ActuatorStatus_Fault"]),
     "CtrlStatus": (0x050, "CTRL", 10000,
-                   ["CtrlStatus_State", "a_chest_est_mps2", "CtrlStatus_Overruns", "CtrlStatus_Faults"]),
+                   ["CtrlStatus_State", "a_chest_est_mps2", "CtrlStatus_Overruns", "CtrlStatus_Faults",
+                    "CtrlStatus_RefSource"]),
+    "PreCrash": (0x060, "PLANT", 10000, ["PreCrash_Status", "v_close_mps", "v_close_sigma_mps"]),
     # SIL test-rig frames (SilOnly 1): the lock-step handshake of hil/lockstep.py, not on a vehicle
     "SilSyncPlant": (0x7F0, "PLANT", 100, ["SilSyncPlant_Phase", "SilSyncPlant_Tick", "SilSyncPlant_Frames"]),
     "SilSyncCtrl": (0x7F1, "CTRL", 100, ["SilSyncCtrl_Phase", "SilSyncCtrl_Tick", "SilSyncCtrl_Frames"]),
@@ -84,6 +86,43 @@ def test_physical_signals():
     assert states == {0: "INIT", 1: "STANDBY", 2: "ACTIVE", 3: "SAFE"}
 
 
+def test_precrash_frame_and_ref_source_layout():
+    """PreCrash: the E2E layout, then v_close_mps (16 bit from bit 16, 0.01 m/s, 0..100 m/s) and its
+    stated sigma (8 bit from bit 32, 0.05 m/s); CtrlStatus_RefSource: 4 bits from bit 56."""
+    m = DB.get_message_by_name("PreCrash")
+    assert m.senders == ["PLANT"] and m.frame_id == 0x060
+    assert m.frame_id > DB.get_message_by_name("CtrlStatus").frame_id  # after CtrlStatus: lower priority
+    sig = {s.name: s for s in m.signals}
+    st, v, sd = sig["PreCrash_Status"], sig["v_close_mps"], sig["v_close_sigma_mps"]
+    assert {k: str(x) for k, x in st.choices.items()} == {0: "NO_TARGET", 1: "VALID"}
+    assert (v.start, v.length, v.is_signed, v.scale, v.minimum, v.maximum, v.unit) == (
+        16, 16, False, 0.01, 0, 100, "m/s")
+    assert (sd.start, sd.length, sd.is_signed, sd.scale, sd.unit) == (32, 8, False, 0.05, "m/s")
+    assert sd.maximum == pytest.approx(255 * 0.05) and sd.minimum == 0
+    assert all(s.receivers == ["CTRL"] for s in m.signals)
+    ref = DB.get_message_by_name("CtrlStatus").get_signal_by_name("CtrlStatus_RefSource")
+    assert (ref.start, ref.length, ref.is_signed) == (56, 4, False)
+    assert {k: str(x) for k, x in ref.choices.items()} == {0: "NONE", 1: "CRASH_SENSOR", 2: "PRECRASH"}
+    # the frame's signals do not overlap
+    for frame in (m, DB.get_message_by_name("CtrlStatus")):
+        bits = [b for s in frame.signals for b in range(s.start, s.start + s.length)]
+        assert len(bits) == len(set(bits)) and max(bits) < 64
+
+
+def test_general_comment_states_the_schedule_analysis():
+    """The DBC's general comment gives the worst-case load and WCRTs that hil.can_timing computes."""
+    from hil.can_timing import analyse_dbc
+
+    res = analyse_dbc(DBC)
+    text = DBC.read_text()
+    general = re.search(r'^CM_ "(.*?)";$', text, re.M | re.S).group(1)
+    assert f"Worst-case load {100 * res['bus_load_worst_case']:.1f} %" in general
+    wcrts = " / ".join(f"{f['wcrt_s'] * 1e6:g}" for f in res["frames"])
+    assert f"worst-case response times {wcrts} us" in general
+    for f in res["frames"]:
+        assert re.search(rf"\b{f['name']} [^()]*\((ID )?0x{f['frame_id']:03X}\b", general), f["name"]
+
+
 # ------------------------------------------------------------------------------ generated tables
 def test_generated_is_byte_identical_to_fresh_regeneration(tmp_path):
     out = tmp_path / "frames.py"
@@ -120,7 +159,7 @@ def test_generated_tables_agree_with_cantools():
 def test_schedule_ticks():
     ticks = {f["name"]: f["cycle_ticks"] for f in gen.FRAMES}
     assert ticks == {"ActuatorCmd": 2, "BeltEncoder": 2, "CrashSensor": 10, "ActuatorStatus": 10,
-                     "CtrlStatus": 100, "SilSyncPlant": 1, "SilSyncCtrl": 1}
+                     "CtrlStatus": 100, "PreCrash": 100, "SilSyncPlant": 1, "SilSyncCtrl": 1}
 
 
 def test_sil_only_frames_are_marked():
@@ -182,6 +221,8 @@ ENUM_TABLES = [
     ("CrashSensor", "CrashSensor_Status", "SENSOR_"),
     ("SilSyncPlant", "SilSyncPlant_Phase", "PHASE_"),
     ("SilSyncCtrl", "SilSyncCtrl_Phase", "PHASE_"),
+    ("PreCrash", "PreCrash_Status", "PRECRASH_"),
+    ("CtrlStatus", "CtrlStatus_RefSource", "REF_"),
 ]
 
 
@@ -201,7 +242,9 @@ def test_enum_name_tables_index_by_value_or_bit():
 
     for names, table in ((en.STATE_NAMES, _dbc_table("CtrlStatus", "CtrlStatus_State")),
                          (en.MODE_NAMES, _dbc_table("ActuatorCmd", "ActuatorCmd_Mode")),
-                         (en.PHASE_NAMES, _dbc_table("SilSyncPlant", "SilSyncPlant_Phase"))):
+                         (en.PHASE_NAMES, _dbc_table("SilSyncPlant", "SilSyncPlant_Phase")),
+                         (en.PRECRASH_NAMES, _dbc_table("PreCrash", "PreCrash_Status")),
+                         (en.REF_SOURCE_NAMES, _dbc_table("CtrlStatus", "CtrlStatus_RefSource"))):
         assert {n: i for i, n in enumerate(names)} == table
     for names, table in ((en.FAULT_NAMES, _dbc_table("CtrlStatus", "CtrlStatus_Faults")),
                          (en.ACT_FAULT_NAMES, _dbc_table("ActuatorStatus", "ActuatorStatus_Fault"))):
@@ -273,3 +316,67 @@ def test_enums_type_no_numbers():
     tree = ast.parse((ROOT / "rt" / "enums.py").read_text())
     ints = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and type(n.value) is int}
     assert ints <= {0, 1, 1000, 1_000_000}
+
+
+@pytest.mark.parametrize("frame,signal", [("PreCrash", "PreCrash_Status"),
+                                          ("CtrlStatus", "CtrlStatus_RefSource")])
+def test_enums_refuse_a_dbc_without_the_new_tables(monkeypatch, frame, signal):
+    import copy
+
+    bad = copy.deepcopy(gen.CHOICES)
+    del bad[frame][signal]
+    with pytest.raises(RuntimeError, match=f"no value table {frame}.{signal}"):
+        _load_enums_with(monkeypatch, bad)
+    bad = copy.deepcopy(gen.CHOICES)
+    bad[frame][signal] = bad[frame][signal][:-1]  # a label the code needs is gone
+    with pytest.raises(RuntimeError, match=signal):
+        _load_enums_with(monkeypatch, bad)
+
+
+# ------------------------------------------------------------------------------ the PreCrash frame
+def _codec_round_trip(name: str, values: dict) -> tuple[bytes, dict]:
+    """Encode ``values`` with rt.codec; return the bytes and what a fresh rt.codec decodes."""
+    import numpy as np
+
+    from rt.codec import E2E_OK, ENC_OK, FrameCodec
+
+    enc, dec = FrameCodec(), FrameCodec()
+    i = enc.names.index(name)
+    names = enc.signal_names(i)
+    v = np.zeros(enc.n_signals(i))
+    for k, x in values.items():
+        v[names.index(k)] = x
+    buf = bytearray(enc.length(i))
+    assert enc.encode(i, v, buf) == ENC_OK
+    out = np.zeros(dec.n_signals(i))
+    assert dec.decode(enc.frame_id(i), bytes(buf), len(buf), out) == E2E_OK
+    return bytes(buf), dict(zip(names, out.tolist(), strict=True))
+
+
+@pytest.mark.parametrize("status,v_close,sigma", [(1, 15.56, 0.5), (1, 0.0, 0.0), (1, 100.0, 12.75),
+                                                  (0, 0.0, 0.0), (1, 23.4567, 0.33)])
+def test_precrash_round_trips_through_the_codec_and_cantools(status, v_close, sigma):
+    data, got = _codec_round_trip("PreCrash", {"PreCrash_Status": status, "v_close_mps": v_close,
+                                               "v_close_sigma_mps": sigma})
+    m = DB.get_message_by_name("PreCrash")
+    ref = m.decode(data, decode_choices=False)
+    assert got["PreCrash_Status"] == ref["PreCrash_Status"] == status
+    assert got["v_close_mps"] == pytest.approx(ref["v_close_mps"], abs=1e-12)
+    assert got["v_close_mps"] == pytest.approx(v_close, abs=0.005 + 1e-12)  # half an LSB
+    assert got["v_close_sigma_mps"] == pytest.approx(ref["v_close_sigma_mps"], abs=1e-12)
+    assert got["v_close_sigma_mps"] == pytest.approx(sigma, abs=0.025 + 1e-12)
+    # cantools packs the same bytes (bar CRC and counter, which it leaves to the caller)
+    packed = m.encode({**ref, "PreCrash_CRC": data[0], "PreCrash_Counter": data[1] & 0x0F}, scaling=True)
+    assert bytes(packed) == data
+
+
+@pytest.mark.parametrize("ref_source", [0, 1, 2])
+def test_ctrl_status_ref_source_round_trips(ref_source):
+    vals = {"CtrlStatus_State": 2, "a_chest_est_mps2": -250.0, "CtrlStatus_Overruns": 3,
+            "CtrlStatus_Faults": 0x0101, "CtrlStatus_RefSource": ref_source}
+    data, got = _codec_round_trip("CtrlStatus", vals)
+    ref = DB.get_message_by_name("CtrlStatus").decode(data, decode_choices=False)
+    assert got["CtrlStatus_RefSource"] == ref["CtrlStatus_RefSource"] == ref_source
+    assert data[7] & 0x0F == ref_source and data[7] >> 4 == 0  # bits 56..59; 60..63 reserved, 0
+    for k, x in vals.items():
+        assert got[k] == ref[k] == pytest.approx(x), k

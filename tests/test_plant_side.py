@@ -143,3 +143,91 @@ def test_electric_constant_pull_power_limited():
         assert math.isfinite(f) and f <= spec.force_max_n(v) * (1 + 1e-12)
     assert max(seen) <= spec.p_max_w * (1 + 1e-9)
     assert max(seen) > 0.5 * spec.p_max_w
+
+
+# ---------------------------------------------------------------------------- the pre-crash sensor
+def _precrash_pulse(onset_ticks: int = 120, n: int = 600):
+    """Quiet for ``onset_ticks``, then a 60 ms, 300 m/s^2 half-sine: contact well after tick 0."""
+    from sim.pulses import Pulse
+
+    a = np.zeros(n)
+    k = np.arange(n - onset_ticks)
+    a[onset_ticks:] = -300.0 * np.sin(np.pi * (k + 0.5) / 600)
+    return Pulse("precrash-test", np.arange(n) * TICK_S, a, "test pulse: quiet, then a half-sine")
+
+
+def _plant_frames(design, plant, pulse, precrash, seed=1):
+    """Every frame a PlantSide sends over the pulse without a controller: {tick: [(id, bytes)]}."""
+    side = PlantSide(pulse, design, plant=plant, seed=seed, precrash=precrash)
+    return {k: side.step(k, ()) for k in range(side.n_ticks)}
+
+
+def _precrash_decoded(frames):
+    import cantools
+
+    from sim.codegen.frames import DBC_PATH
+
+    m = cantools.database.load_file(str(DBC_PATH)).get_message_by_name("PreCrash")
+    return {k: m.decode(d, decode_choices=False) for k, fr in frames.items() for fid, d in fr
+            if fid == m.frame_id}
+
+
+def test_precrash_schedule_status_and_scale(design, plant):
+    from rt.enums import PRECRASH_NO_TARGET, PRECRASH_VALID
+    from sim.precrash import CYCLE_TICKS, PreCrashSpec, contact_tick, true_closing_speed_mps
+
+    pulse = _precrash_pulse()
+    spec = PreCrashSpec(scale=1.3, sigma_mps=0.0, lost_after_contact_ms=5.0)
+    got = _precrash_decoded(_plant_frames(design, plant, pulse, spec))
+    assert sorted(got) == list(range(0, pulse.t_s.size, CYCLE_TICKS))  # every 10 ms, from tick 0
+    lost = contact_tick(pulse) + round(5.0e-3 / TICK_S)
+    v_expect = round(1.3 * true_closing_speed_mps(pulse) / 0.01) * 0.01  # the frame's LSB
+    before = [k for k in got if k < lost]
+    assert before and len(before) < len(got)  # both phases are in the run
+    for k, s in got.items():
+        if k < lost:
+            assert s["PreCrash_Status"] == PRECRASH_VALID, k
+            assert s["v_close_mps"] == pytest.approx(v_expect, abs=1e-9)
+            assert s["v_close_sigma_mps"] == 0.0
+        else:
+            assert s["PreCrash_Status"] == PRECRASH_NO_TARGET, k
+            assert s["v_close_mps"] == s["v_close_sigma_mps"] == 0
+
+
+def test_precrash_noise_seeded_and_stated(design, plant):
+    from sim.precrash import PreCrashSpec, true_closing_speed_mps
+
+    pulse = _precrash_pulse(onset_ticks=450)  # five VALID frames
+    spec = PreCrashSpec(sigma_mps=0.5)
+
+    def valid(seed):
+        return [s for s in _precrash_decoded(_plant_frames(design, plant, pulse, spec, seed)).values()
+                if s["PreCrash_Status"] == 1]
+
+    a, b, c = valid(4), valid(4), valid(5)
+    assert len(a) == 5 and a == b and a != c
+    v_true = true_closing_speed_mps(pulse)
+    assert all(s["v_close_sigma_mps"] == 0.5 for s in a)
+    assert len({s["v_close_mps"] for s in a}) > 1  # noisy, not a constant
+    assert all(abs(s["v_close_mps"] - v_true) < 5 * 0.5 for s in a)
+
+
+def test_precrash_off_sends_none_and_changes_nothing_else(design, plant):
+    from sim.precrash import DEFAULT, OFF
+
+    pulse = _precrash_pulse()
+    on, off = _plant_frames(design, plant, pulse, DEFAULT), _plant_frames(design, plant, pulse, OFF)
+    pre_id = _frame_id("PreCrash")
+    assert not any(fid == pre_id for fr in off.values() for fid, _ in fr)
+    assert sum(fid == pre_id for fr in on.values() for fid, _ in fr) == len(range(0, pulse.t_s.size, 100))
+    # the radar's noise has its own stream: the other frames are the same bytes with or without it
+    assert {k: [f for f in fr if f[0] != pre_id] for k, fr in on.items()} == off
+    # and a side made without the argument has the default sensor
+    side = PlantSide(pulse, design, plant=plant)
+    assert side.precrash.spec == DEFAULT
+
+
+def _frame_id(name: str) -> int:
+    from rt._generated.frames import FRAMES
+
+    return next(f["frame_id"] for f in FRAMES if f["name"] == name)

@@ -13,7 +13,17 @@ from scipy.integrate import cumulative_trapezoid
 
 import sim.pulses as pulses
 from sim.errors import InputError
-from sim.pulses import BUILTIN_PULSES, DT_S, PARAMETRIC_SHAPES, Pulse, parse_pulse
+from sim.pulses import (
+    BUILTIN_PULSES,
+    CRASH_SHAPES,
+    DT_S,
+    EVALUATION_PULSES,
+    MISUSE_PULSES,
+    MISUSE_SHAPES,
+    PARAMETRIC_SHAPES,
+    Pulse,
+    parse_pulse,
+)
 
 # standard gravity (3rd CGPM 1901, ISO 80000-3), written out here rather than taken from sim.metrics:
 # the g-unit import and the g figures in the descriptions are checked against an independent value
@@ -127,6 +137,254 @@ def test_bad_grid_arguments():
         parse_pulse("ncap56", t_end_s=-1.0)
     with pytest.raises(InputError, match="samples"):
         parse_pulse("ncap56", t_end_s=1e6)
+
+
+# ----------------------------------------------------------------- two-peak, rebound, misuse shapes
+
+def fine(spec: str) -> Pulse:
+    """The pulse on a 1 us grid, where a cell average differs from the crest by ~(pi dt/T)^2/24."""
+    return parse_pulse(spec, dt_s=1e-6)
+
+
+def crest_tol(hump_s: float, dt_s: float = 1e-6) -> float:
+    """Relative amount by which a cell-averaged crest of a hump of length hump_s can read low."""
+    return (math.pi * dt_s / hump_s) ** 2 / 2
+
+
+# spec, impact speed (km/h), rebound (%), closed-form magnitude of the velocity change (m/s)
+REBOUND = [
+    ("halfsine:dv_kph=56,duration_ms=90,rebound_pct=12", 56, 12),
+    ("haversine:dv_kph=48,duration_ms=100,rebound_pct=15,delay_ms=3.33", 48, 15),
+    ("bislope:dv_kph=56,duration_ms=80,t1_ms=25,ratio=0.45,rebound_pct=10", 56, 10),
+    ("twopeak:dv_kph=64,duration_ms=125,rebound_pct=15", 64, 15),
+    ("twopeak:dv_kph=40,duration_ms=115,ratio=0.5,split_pct=62.5", 40, 0),
+    ("square:dv_kph=30,duration_ms=60,rebound_pct=0", 30, 0),
+]
+
+
+@pytest.mark.parametrize("spec,v0_kph,rebound_pct", REBOUND)
+def test_rebound_and_twopeak_velocity_change(spec, v0_kph, rebound_pct):
+    p = parse_pulse(spec)
+    dv = v0_kph * KPH * (1 + rebound_pct / 100)
+    assert integral(p) == pytest.approx(-dv, rel=1e-9)
+    assert p.delta_v_mps == pytest.approx(-dv, rel=1e-9)
+    assert p.impact_speed_mps == pytest.approx(v0_kph * KPH, rel=1e-12)
+    assert np.all(p.a_mps2 <= 0)
+    if rebound_pct:
+        assert f"impact {v0_kph:.1f} km/h, rebound {rebound_pct:g} %" in p.description
+    assert f"delta-v {dv / KPH:.1f} km/h" in p.description
+
+
+@pytest.mark.parametrize("ratio,split_pct", [(None, None), (1.5, 40), (0.5, 62.5), (3.0, 20)])
+def test_twopeak_peaks_and_dip(ratio, split_pct):
+    keys = "".join(f",{k}={v}" for k, v in (("ratio", ratio), ("split_pct", split_pct)) if v is not None)
+    p = fine(f"twopeak:dv_kph=56,duration_ms=120{keys}")
+    rho, s = (1.5 if ratio is None else ratio), (0.4 if split_pct is None else split_pct / 100) * 0.120
+    h1 = 2 * 56 * KPH / (s + rho * (0.120 - s))  # closed form: the humps' areas are h s/2, rho h (T-s)/2
+    first, second = -p.a_mps2[p.t_s < s].min(), -p.a_mps2[p.t_s > s].min()
+    assert first == pytest.approx(h1, rel=crest_tol(s)) and first <= h1 * (1 + 1e-12)
+    assert second == pytest.approx(rho * h1, rel=crest_tol(0.120 - s)) and second <= rho * h1 * (1 + 1e-12)
+    # the humps meet at the split with zero acceleration (the dip between the two peaks)
+    assert abs(p.accel_at(s)) <= 1e-3 * h1
+    assert integral(p) == pytest.approx(-56 * KPH, rel=1e-9)
+
+
+@pytest.mark.parametrize("peak_g,duration_ms,delay_ms", [(2, 5, 0), (5, 3, 10), (10, 1, 0.05), (50, 0.5, 10),
+                                                         (10, 5, 1.234)])
+def test_bump_closed_form(peak_g, duration_ms, delay_ms):
+    spec = f"bump:peak_g={peak_g},duration_ms={duration_ms},delay_ms={delay_ms}"
+    T, t0 = duration_ms * 1e-3, delay_ms * 1e-3
+    dv = 2 * peak_g * G0 * T / math.pi  # integral of the half-sine
+    for p in (parse_pulse(spec), fine(spec)):
+        assert integral(p) == pytest.approx(-dv, rel=1e-9)
+        assert p.impact_speed_mps == pytest.approx(dv, rel=1e-12)
+        assert np.all(p.a_mps2 <= 0) and -p.peak_mps2 <= peak_g * G0 * (1 + 1e-12)
+        outside = (p.t_s < t0 - p.dt_s) | (p.t_s > t0 + T + p.dt_s)
+        assert np.all(p.a_mps2[outside] == 0)
+    assert -fine(spec).peak_mps2 == pytest.approx(peak_g * G0, rel=crest_tol(T))
+    assert f"peak {peak_g:.1f} g" in parse_pulse(spec).description
+
+
+ROUGH = "roughroad:rms_g=1,band_hz=100,duration_ms=200,seed=7"
+
+
+@pytest.mark.parametrize("spec,rms_g,band_hz,duration_ms,delay_ms", [
+    (ROUGH, 1, 100, 200, 0),
+    ("roughroad:seed=1", 1, 100, 200, 0),  # the defaults of the others
+    ("roughroad:rms_g=2.5,band_hz=300,duration_ms=50,delay_ms=5,seed=3", 2.5, 300, 50, 5),
+])
+def test_roughroad_rms_mean_band(spec, rms_g, band_hz, duration_ms, delay_ms):
+    p = parse_pulse(spec)
+    t0, T = delay_ms * 1e-3, duration_ms * 1e-3
+    inside = (p.t_s > t0 + DT_S / 2) & (p.t_s < t0 + T + DT_S / 2)  # delay < t <= delay + duration
+    w = p.a_mps2[inside]
+    assert w.size == round(T / DT_S) and np.all(p.a_mps2[~inside] == 0)
+    assert math.sqrt(np.mean(w**2)) == pytest.approx(rms_g * G0, rel=1e-12)
+    assert abs(np.mean(w)) <= 1e-12 * rms_g * G0
+    assert abs(integral(p)) <= 1e-12 * rms_g * G0 * T  # no net velocity change
+    assert p.impact_speed_mps == 0.0 and p.v_mps[-1] == pytest.approx(0.0, abs=1e-12 * rms_g * G0 * T)
+    # band-limited: white noise would put (1 - 3 band/Nyquist) of its power above 3 band; the
+    # 4th-order low-pass leaves about (1/3)^8 of it there (a Hann taper keeps the window's edges
+    # from leaking power across the spectrum)
+    spec_pow = np.abs(np.fft.rfft(w * np.hanning(w.size))) ** 2
+    f_hz = np.fft.rfftfreq(w.size, DT_S)
+    assert spec_pow[f_hz > 3 * band_hz].sum() < 1e-3 * spec_pow.sum()
+    assert "no net velocity change" in p.description
+
+
+def test_roughroad_reproducible_by_seed():
+    a, b = parse_pulse(ROUGH), parse_pulse(ROUGH)
+    other = parse_pulse(ROUGH.replace("seed=7", "seed=8"))
+    assert np.array_equal(a.a_mps2, b.a_mps2)
+    assert not np.allclose(a.a_mps2, other.a_mps2)
+    # a Gaussian of 1 g rms: peaks of 2-5 g over 2000 samples, not a clipped or uniform signal
+    assert 2.0 * G0 < np.max(np.abs(a.a_mps2)) < 5.0 * G0
+
+
+BARRIER_KPH = {"ncap56": 56.0, "odb64": 64.0, "fw50": 50.0}  # the tests the built-ins stand for
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN_PULSES))
+def test_builtin_impact_speed_is_the_barrier_speed(name):
+    p = parse_pulse(name)
+    assert p.impact_speed_mps == pytest.approx(BARRIER_KPH[name] * KPH, rel=1e-12)
+    assert -p.delta_v_mps > p.impact_speed_mps  # their delta-v includes the rebound
+    assert p.with_duration(0.3).impact_speed_mps == p.impact_speed_mps
+
+
+def test_impact_speed_of_files_and_bare_pulses(tmp_path):
+    # a file: the velocity drop to the minimum velocity (an upper bound when it rebounds)
+    t = np.arange(130) * 1e-3
+    p = parse_pulse(write_csv(tmp_path / "p.csv", t, haversine(t)))
+    assert p.impact_speed_mps == pytest.approx(-p.delta_v_mps, rel=1e-12)
+    assert p.impact_speed_mps == pytest.approx(A_HV * T_HV / 2, rel=2e-3)
+    # a bare Pulse without the figure: the same rule, never negative
+    grid = np.arange(5) * DT_S
+    assert Pulse("q", grid, np.array([0.0, 1.0, 2.0, 1.0, 0.0]), "").impact_speed_mps == 0.0
+    drop = Pulse("q", grid, -np.array([0.0, 1.0, 2.0, 1.0, 0.0]), "").impact_speed_mps
+    assert drop == pytest.approx(4 * DT_S)
+    for bad in (-1.0, float("nan"), "1", True):
+        with pytest.raises(InputError, match="impact_speed_mps"):
+            Pulse("q", grid, np.zeros(5), "", bad)
+
+
+BAD_NEW_SPECS = [
+    ("haversine:dv_kph=48,duration_ms=100,rebound_pct=60", "rebound_pct=60 above 50"),
+    ("haversine:dv_kph=48,duration_ms=100,rebound_pct=-5", "rebound_pct is negative"),
+    ("twopeak:dv_kph=48,duration_ms=100,split_pct=95", "split_pct=95 outside 10..90"),
+    ("twopeak:dv_kph=48,duration_ms=100,split_pct=5", "split_pct=5 outside 10..90"),
+    ("twopeak:dv_kph=48,duration_ms=100,ratio=20", "ratio=20 outside 0.1..10"),
+    ("twopeak:dv_kph=48,duration_ms=100,t1_ms=20", "unknown key 't1_ms' for twopeak"),
+    ("twopeak:dv_kph=100,duration_ms=10", "exceeds 200 g"),
+    ("halfsine:dv_kph=56,duration_ms=90,split_pct=40", "unknown key 'split_pct'"),
+    ("bump:duration_ms=5", "missing required key peak_g"),
+    ("bump:peak_g=5", "missing required key duration_ms"),
+    ("bump:peak_g=5,duration_ms=", "duration_ms is not a number"),
+    ("bump:peak_g=5,duration_ms=-1", "duration_ms is negative"),
+    ("bump:peak_g=5,duration_ms=0", "duration_ms=0 outside 0.1..100"),
+    ("bump:peak_g=5,duration_ms=150", "duration_ms=150 outside 0.1..100"),
+    ("bump:peak_g=0,duration_ms=5", "peak_g must be positive"),
+    ("bump:peak_g=250,duration_ms=5", "peak_g=250 exceeds 200 g"),
+    ("bump:peak_g=5,duration_ms=5,delay_ms=2000", "delay_ms=2000 above 1000"),
+    ("bump:peak_g=5,duration_ms=5,dv_kph=3", "unknown key 'dv_kph' for bump"),
+    ("roughroad:rms_g=0", "rms_g=0 must be within (0, 20]"),
+    ("roughroad:rms_g=-1", "rms_g is negative"),
+    ("roughroad:rms_g=25", "rms_g=25 must be within"),
+    ("roughroad:band_hz=5000", "band_hz=5000 must be below the grid's Nyquist frequency 5000 Hz"),
+    ("roughroad:band_hz=8000", "band_hz=8000 must be below"),
+    ("roughroad:band_hz=5", "band_hz=5 must be >= 10 Hz"),
+    ("roughroad:band_hz=10,duration_ms=100", "span at least 2 cycles"),
+    ("roughroad:duration_ms=", "duration_ms is not a number"),
+    ("roughroad:duration_ms=2", "duration_ms=2 outside 5..1000"),
+    ("roughroad:seed=1.5", "seed=1.5 must be an integer >= 0"),
+    ("roughroad:seed=-1", "seed is negative"),
+    ("roughroad:seed=1,seed=2", "seed given twice"),
+    ("roughroad:peak_g=3", "unknown key 'peak_g' for roughroad"),
+]
+
+
+@pytest.mark.parametrize("spec,message", BAD_NEW_SPECS)
+def test_bad_new_specs(spec, message):
+    with pytest.raises(InputError, match=re.escape(message)) as err:
+        parse_pulse(spec)
+    assert str(err.value).startswith(f"pulse spec {spec!r}: ") and "\n" not in str(err.value)
+
+
+def test_roughroad_band_limit_follows_the_grid():
+    # at a 1 ms grid the Nyquist frequency is 500 Hz: 400 Hz is fine, 500 Hz is not
+    assert parse_pulse("roughroad:band_hz=400", dt_s=1e-3).dt_s == 1e-3
+    with pytest.raises(InputError, match=re.escape("band_hz=500 must be below the grid's Nyquist frequency")):
+        parse_pulse("roughroad:band_hz=500", dt_s=1e-3)
+
+
+# --------------------------------------------------------------------------------------- catalogues
+
+FAMILIES = {"halfsine": "hs", "haversine": "hv", "bislope": "bs", "twopeak": "tp"}
+
+
+@pytest.mark.parametrize("name", sorted(EVALUATION_PULSES))
+def test_evaluation_pulse(name):
+    spec = EVALUATION_PULSES[name]
+    p = parse_pulse(spec)
+    shape = spec.split(":")[0]
+    keys = dict(item.split("=") for item in spec.split(":")[1].split(","))
+    v0_kph = float(keys["dv_kph"])
+    assert v0_kph in (30, 40, 48, 56, 64) and p.impact_speed_mps == pytest.approx(v0_kph * KPH)
+    # the name says what it holds: family prefix, speed, rebound flag
+    assert name.startswith(f"{FAMILIES[shape]}{v0_kph:.0f}")
+    rebound = float(keys.get("rebound_pct", 0))
+    assert name.endswith("_rb") == (rebound > 0) and (rebound == 0 or 10 <= rebound <= 15)
+    assert -p.delta_v_mps == pytest.approx(v0_kph * KPH * (1 + rebound / 100), rel=1e-9)
+    # durations plausible for the speed: 30 km/h 90-110 ms, 64 km/h 70-80 ms stiff, 100-130 ms soft
+    T_ms = float(keys["duration_ms"])
+    assert 70 <= T_ms <= 130
+    if v0_kph == 30:
+        assert 90 <= T_ms <= 110
+    if v0_kph == 64:
+        assert 70 <= T_ms <= 80 or 100 <= T_ms <= 130
+    if shape == "bislope":  # soft-stiff front has a stiffer second level, stiff-soft a softer one
+        ratio = float(keys["ratio"])
+        assert ("soft" in name) == (ratio > 1) and ("stiff" in name) == (ratio < 1)
+    assert -p.peak_mps2 < 50 * G0
+
+
+def test_evaluation_catalogue_spread():
+    assert 14 <= len(EVALUATION_PULSES) <= 18 and "ncap56" not in EVALUATION_PULSES
+    shapes_rb = {(s.split(":")[0], "rebound_pct" in s) for s in EVALUATION_PULSES.values()}
+    assert shapes_rb == {(f, rb) for f in FAMILIES for rb in (False, True)}
+    speeds = {parse_pulse(s).impact_speed_mps / KPH for s in EVALUATION_PULSES.values()}
+    assert {round(v) for v in speeds} == {30, 40, 48, 56, 64}
+    bislope = [n for n, s in EVALUATION_PULSES.items() if s.startswith("bislope")]
+    assert any("soft" in n for n in bislope) and any("stiff" in n for n in bislope)
+
+
+@pytest.mark.parametrize("name", sorted(MISUSE_PULSES))
+def test_misuse_pulse(name):
+    p = parse_pulse(MISUSE_PULSES[name])
+    # nothing here is a crash: the closing speed stays below the 12-16 km/h no-fire limit
+    assert p.impact_speed_mps < 12 * KPH
+    assert np.max(np.abs(p.a_mps2)) <= 50 * G0 * (1 + 1e-12)
+
+
+def test_misuse_catalogue_figures():
+    def figures(name):
+        keys = dict(item.split("=") for item in MISUSE_PULSES[name].split(":")[1].split(","))
+        return {k: float(v) for k, v in keys.items()}
+
+    bumps = {(f["peak_g"], f["duration_ms"]) for n in MISUSE_PULSES
+             if MISUSE_PULSES[n].startswith("bump:") for f in [figures(n)]}
+    assert bumps == {(2, 5), (5, 3), (10, 1), (10, 5), (50, 0.5)}
+    parking = sorted(parse_pulse(s).impact_speed_mps / KPH for s in MISUSE_PULSES.values()
+                     if s.startswith("haversine:"))
+    assert parking == pytest.approx([5, 8])
+    rough = [figures(n) for n in MISUSE_PULSES if MISUSE_PULSES[n].startswith("roughroad:")]
+    assert len(rough) == 2 and len({r["seed"] for r in rough}) == 2
+    assert all((r["rms_g"], r["band_hz"], r["duration_ms"]) == (1, 100, 200) for r in rough)
+
+
+def test_shape_tuples():
+    assert set(PARAMETRIC_SHAPES) == set(CRASH_SHAPES) | set(MISUSE_SHAPES)
+    assert not set(CRASH_SHAPES) & set(MISUSE_SHAPES)
 
 
 # -------------------------------------------------------------------------------------- built-in
@@ -405,7 +663,8 @@ VALUES = st.one_of(st.floats(), st.floats(0, 1200), st.text(max_size=6), st.inte
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.sampled_from(PARAMETRIC_SHAPES), st.dictionaries(st.sampled_from(KEYS), VALUES, max_size=5))
+@given(st.sampled_from(CRASH_SHAPES), st.dictionaries(st.sampled_from(KEYS + ("rebound_pct", "split_pct")),
+                                                     VALUES, max_size=6))
 def test_fuzz_parametric(shape, kv):
     spec = f"{shape}:" + ",".join(f"{k}={v}" for k, v in kv.items())
     try:
@@ -413,8 +672,29 @@ def test_fuzz_parametric(shape, kv):
     except InputError as e:
         assert str(e).startswith("pulse spec ")
         return
-    # whatever is accepted keeps the defining property: the integral is exactly -dv
-    assert integral(p) == pytest.approx(-float(kv["dv_kph"]) * KPH, rel=1e-6)
+    # whatever is accepted keeps the defining property: the integral is exactly -dv (1 + rebound)
+    dv = float(kv["dv_kph"]) * KPH * (1 + float(kv.get("rebound_pct", 0)) / 100)
+    assert integral(p) == pytest.approx(-dv, rel=1e-6)
+    assert p.impact_speed_mps == pytest.approx(float(kv["dv_kph"]) * KPH, rel=1e-12)
+
+
+MISUSE_KEYS = ("peak_g", "duration_ms", "delay_ms", "rms_g", "band_hz", "seed", "dv_kph")
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(MISUSE_SHAPES), st.dictionaries(st.sampled_from(MISUSE_KEYS), VALUES, max_size=5))
+def test_fuzz_misuse(shape, kv):
+    spec = f"{shape}:" + ",".join(f"{k}={v}" for k, v in kv.items())
+    try:
+        p = parse_pulse(spec)
+    except InputError as e:
+        assert str(e).startswith("pulse spec ") and "\n" not in str(e)
+        return
+    assert np.all(np.isfinite(p.a_mps2)) and np.max(np.abs(p.a_mps2)) <= 200 * G0
+    if shape == "roughroad":
+        assert p.impact_speed_mps == 0.0 and abs(integral(p)) <= 1e-9 * np.sum(np.abs(p.a_mps2)) * p.dt_s
+    else:
+        assert integral(p) == pytest.approx(-p.impact_speed_mps, rel=1e-9)
 
 
 HEADERS = st.sampled_from([b"", b"time_s,accel_mps2\n", b"time_s,accel_mps2\n0,0\n0.001,-1\n"])

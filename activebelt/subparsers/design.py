@@ -1,5 +1,7 @@
-"""``activebelt design --pulse P --out DIR [--integral-only]``: design observer and controller, write
-DIR/design.json (sim.design)."""
+"""``activebelt design --out DIR [--pulse P] [--integral-only]``: design observer and controller, write
+DIR/design.json (sim.design). Without ``--pulse``: the firmware's one design (the on-line reference,
+``rt.reference``); with it: the per-pulse (clairvoyant) design whose reference is computed from the
+whole pulse, the yardstick."""
 
 from __future__ import annotations
 
@@ -8,7 +10,9 @@ from activebelt.options import add_actuator, resolve_actuator
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("design", help="observer and controller design -> design.json")
-    p.add_argument("--pulse", default="ncap56", help="pulse whose reference profile the design carries")
+    p.add_argument("--pulse", default=None,
+                   help="make the per-pulse (clairvoyant) design for this pulse, the yardstick (default: "
+                        "the one design, with the reference planned on line from the sensors)")
     p.add_argument("--out", required=True)
     p.add_argument("--payout-bias-m", type=float, default=0.0,
                    help="observer pay-out bias state: random-walk step std per tick, m (0: none; "
@@ -30,7 +34,8 @@ def _fmt(v, spec: str) -> str:
 
 
 def run(args) -> int:
-    """Write ``args.out``/design.json for ``args.pulse`` and print a one-line summary."""
+    """Write ``args.out``/design.json (the one design, or the per-pulse one for ``args.pulse``) and
+    print a one-line summary."""
     import math
 
     from sim.design.design_file import DesignSettings, make_design, write_design
@@ -41,7 +46,7 @@ def run(args) -> int:
     from sim.pulses import parse_pulse
     from sim.run_folder import RunFolder
 
-    pulse = parse_pulse(args.pulse)
+    pulse = None if args.pulse is None else parse_pulse(args.pulse)
     actuator = resolve_actuator(args.actuator, None)
     bias = float(args.payout_bias_m)
     if not (math.isfinite(bias) and bias >= 0.0):
@@ -54,12 +59,17 @@ def run(args) -> int:
     st = d["meta"]["settings"]
     mg = st["margins"]
     c = d["controller"]
-    a_opt = d["reference"]["a_opt_mps2"]
-    print(f"{path}: actuator {actuator.label}, objective {st['objective']}, "
+    r = d["reference"]
+    if r["kind"] == "table":
+        ref = (f"per-pulse (clairvoyant) design for {pulse.name}, a_opt = {r['a_opt_mps2']:.1f} m/s^2 "
+               f"({r['a_opt_mps2'] / G0:.1f} g)")
+    else:
+        ref = (f"one design (reference on line: space {r['s_plan_m']:.3f} m, worst case "
+               f"{r['v_design_mps'] * 3.6:.0f} km/h without PreCrash), f_max = {c['f_max_n']:.0f} N")
+    print(f"{path}: {ref}, actuator {actuator.label}, objective {st['objective']}, "
           f"K = {c['k_n_per_mps']:.4g} N/(m/s), "
           f"Kp = {c['kp_n_per_mps2']:.4g} N/(m/s^2), "
           f"GM = {_fmt(mg['gm_db'], '.2f')} dB, "
-          f"PM = {_fmt(mg['pm_deg'], '.1f')} deg, a_opt = {a_opt:.1f} m/s^2 "
-          f"({a_opt / G0:.1f} g), paper K 5e5 closed loop "
+          f"PM = {_fmt(mg['pm_deg'], '.1f')} deg, paper K 5e5 closed loop "
           f"{'stable' if st['paper_k_margins']['stable'] else 'UNSTABLE'}, nx = {d['sizes']['nx']}")
     return 0

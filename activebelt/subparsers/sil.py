@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from activebelt.options import add_actuator, resolve_actuator, seed
+from activebelt.options import add_actuator, add_precrash, resolve_actuator, seed
 from hil.bus import SPEC_HELP
 
 
@@ -20,8 +20,10 @@ def add_parser(subparsers) -> None:
         "--bus", default="auto", help=SPEC_HELP
     )
     p.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
-    p.add_argument("--design", default=None)
+    p.add_argument("--design", default=None,
+                   help="design.json (default: the one crash-agnostic design, made now)")
     add_actuator(p)
+    add_precrash(p)
     p.add_argument("--faults", default="", help="fault injection spec (see hil/faults.py)")
     p.add_argument("--seed", type=seed, default=1, help="sensor-noise seed (integer >= 0)")
     p.add_argument("--out", required=True)
@@ -37,6 +39,7 @@ def run(args) -> int:
     """Design (or read ``args.design``), run the SIL on ``args.bus``, write the files, print the brief."""
     import json
 
+    from activebelt.options import design_kind, design_target, resolve_precrash
     from activebelt.sil_run import run_sil
     from hil import lockstep as ls
     from hil.bus import parse_bus_spec
@@ -59,19 +62,23 @@ def run(args) -> int:
     for direction in ls.DIRECTIONS:  # frame and signal names are checked by the injectors
         ls.make_link(faults, direction, args.seed)
     actuator = resolve_actuator(args.actuator, design_arg)  # a bad spec fails before the (slow) design
+    precrash = resolve_precrash(args.precrash)
     pulse = parse_pulse(pulse_spec)
+    target = design_target(pulse, design_arg, args.design_per_pulse)
     plant_model = DesignModel()
-    design = design_for(pulse, plant=plant_model, path=design_arg, actuator=actuator)
+    design = design_for(target, plant=plant_model, path=design_arg, actuator=actuator)
     actuator = design_actuator(design)
+    kind = design_kind(design, pulse.name)
     with folder:
         design_path = folder.write_text("design.json", design_text(design))  # the node processes load it
         run = SilRun(pulse_spec, design, design_path=design_path, faults_spec=args.faults, seed=args.seed,
-                     mode=args.mode, bus=spec.describe())
+                     mode=args.mode, bus=spec.describe(), precrash=precrash.text)
         _trace, s = run_sil(run, folder, bus_kind=spec.kind, bus_text=spec.describe(),
                             plant_model=plant_model)
     keys = ("bus", "mode", "peak_chest_accel_g", "chest_a3ms_g", "chest_excursion_max_m", "belt_force_max_n",
             "wall_s")
-    brief = {"actuator": actuator.label, **{k: s[k] for k in keys if k in s}}
+    brief = {"actuator": actuator.label, "design_kind": kind, "precrash": precrash.text,
+             **{k: s[k] for k in keys if k in s}}
     brief["final_state"] = s["controller"]["final_state"]
     print(json.dumps(brief))
     return 0

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from activebelt.options import add_actuator, resolve_actuator, seed
+from activebelt.options import add_actuator, add_precrash, resolve_actuator, seed
 
 
 def add_parser(subparsers) -> None:
@@ -17,9 +17,11 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--model", default="nonlinear", choices=("nonlinear", "linear"))
     p.add_argument(
-        "--design", default=None, help="design.json for --restraint controlled (default: designed now)"
+        "--design", default=None,
+        help="design.json for --restraint controlled (default: the one crash-agnostic design, made now)"
     )
     add_actuator(p)
+    add_precrash(p)
     p.add_argument("--seed", type=seed, default=1, help="sensor-noise seed (integer >= 0)")
     p.add_argument("--plant-param", action="append", metavar="NAME=VALUE|NAME=xFACTOR",
                    help="run on a plant with this parameter changed (repeatable); a controlled run keeps "
@@ -33,7 +35,8 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``args.pulse`` with ``args.restraint`` on the nominal or varied plant; print the brief figures."""
-    from activebelt.reporting import brief, run_summary, write_run
+    from activebelt.options import design_kind, design_target, resolve_precrash
+    from activebelt.reporting import BRIEF_KEYS, brief, run_summary, write_run
     from sim.closed_loop import run_closed_loop
     from sim.design.design_file import design_actuator, design_for
     from sim.errors import InputError
@@ -54,7 +57,13 @@ def run(args) -> int:
     if args.actuator is not None and not controlled:
         raise InputError("--actuator applies to --restraint controlled only (a passive belt has its own "
                          "retractor, an open-loop force history an ideal force source)")
+    for given, option in ((args.precrash is not None, "--precrash"),
+                          (args.design_per_pulse, "--design-per-pulse")):
+        if given and not controlled:
+            raise InputError(f"{option} applies to --restraint controlled only")
     actuator = resolve_actuator(args.actuator, args.design) if controlled else None
+    precrash = resolve_precrash(args.precrash) if controlled else None
+    target = design_target(pulse, args.design, args.design_per_pulse) if controlled else None
     varied = varied_plant(args.plant_param)
     folder = RunFolder(args.out)  # checks the path only: a failed run leaves nothing
     plant = DesignModel()
@@ -64,11 +73,13 @@ def run(args) -> int:
             raise InputError("--restraint controlled runs on the nonlinear plant only")
         # the design is made for (or checked against) the NOMINAL plant; a varied plant is the
         # mismatch the controller meets
-        design = design_for(pulse, plant=plant, path=args.design, actuator=actuator)
+        design = design_for(target, plant=plant, path=args.design, actuator=actuator)
         actuator = design_actuator(design)
+        kind = design_kind(design, pulse.name)
     try:
         if controlled:
-            trace = run_closed_loop(pulse, design, plant=run_plant, seed=args.seed, feedback=args.feedback)
+            trace = run_closed_loop(pulse, design, plant=run_plant, seed=args.seed, feedback=args.feedback,
+                                    precrash=precrash)
         else:
             trace = simulate(pulse, restraint, model=args.model, plant=run_plant)
     except FloatingPointError as exc:
@@ -79,9 +90,9 @@ def run(args) -> int:
     if varied is not None:
         trace.meta["plant_changes"] = varied[1]
     if controlled:
-        trace.meta["actuator"] = actuator.label
+        trace.meta.update(actuator=actuator.label, precrash=precrash.text, design_kind=kind)
     summary = run_summary(trace, pulse)
-    title = f"{pulse.name}, {restraint.spec}" + (f", actuator {actuator.label}" if controlled else "")
+    title = f"{pulse.name}, {restraint.spec}" + (f", actuator {actuator.label}, {kind}" if controlled else "")
     write_run(folder, trace, summary, plant=run_plant, title=title)  # drawn with the geometry that ran
-    print(brief(summary))
+    print(brief(summary, (*BRIEF_KEYS, "design_kind", "precrash")))
     return 0

@@ -1,4 +1,4 @@
-"""Assemble, write and read ``design.json`` (the ``rt.config`` schema, version 3).
+"""Assemble, write and read ``design.json`` (the ``rt.config`` schema, version 4).
 
 What goes where (schema in ``rt/config.py``):
 
@@ -46,7 +46,7 @@ from sim.linear import linearize
 from sim.metrics import G0
 from sim.model.plant import DesignModel
 from sim.profile import profile_from_pulse
-from sim.sensors import ACCEL_LSB_MPS2, ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS
+from sim.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS, Accelerometer
 
 TS_S = TICK_S
 #: what a design may be made for (DesignSettings.objective)
@@ -81,10 +81,24 @@ class DesignSettings:
         Reference space limits (paper: 0.2 m and 1 mm).
     te_s : float or None
         End of the reference, pulse time (s); None: the time of the minimum vehicle velocity.
-    crash_detect_accel_mps2 : float
-        Detection threshold (J211 sign): -2 g.
-    crash_detect_ticks : int
-        Consecutive accelerometer samples at or below it.
+    crash_detect_dv_mps, crash_detect_window_ticks, crash_detect_delay_ticks :
+        Crash detection (``rt.state_machine``): the vehicle lost ``crash_detect_dv_mps`` (m/s) within
+        the last ``crash_detect_window_ticks``; ACTIVE ``crash_detect_delay_ticks`` later. 1.5 m/s in
+        20 ms: a mean 7.6 g over the window, which no misuse case reaches (a 10 g, 5 ms pothole
+        loses 0.31 m/s, a 50 g, 0.5 ms hammer blow 0.16 m/s, an 8 km/h parking bump at most about
+        0.7 m/s in any 20 ms) and every crash from about 12 km/h up does (``benchmarks/bench_agnostic.py``
+        states the boundary).
+    s_plan_fraction, v_design_kph, restitution, a_floor_g, shape_factor, jerk_max_g_per_s, a_max_g, replan_ticks,
+    end_accel_g, end_ticks, te_max_s, precrash_k_sigma, precrash_max_age_ticks :
+        The on-line reference of the one design (``rt.reference``): planned space ``s_plan_fraction
+        * s0_m``; the worst crash it is made for without a pre-crash closing speed (``v_design_kph``
+        closing speed, ``restitution`` rebound on top); the rest as the design file's keys.
+    f_cap_n : float or None
+        The one design's controller force limit (N, within the actuator's range; None: the
+        actuator's maximum). 4 kN: the level the per-pulse CTI designs choose (``choose_thorax``)
+        and a production load limiter's.
+    k_deflection_online_n_per_m : float
+        The one design's deflection gain (N/m; the per-pulse CTI designs choose 2e6 on ncap56).
     objective : {"cti", "a3ms"} or None
         What the reference and the force limit are chosen for. "cti": the combined thoracic index
         with the chest deflection held at ``deflection_limit_m`` and the excursion at ``s0_m``
@@ -106,8 +120,24 @@ class DesignSettings:
     s0_m: float = 0.2
     s1_m: float = 1e-3
     te_s: float | None = None
-    crash_detect_accel_mps2: float = -2.0 * G0
-    crash_detect_ticks: int = 2
+    crash_detect_dv_mps: float = 1.5
+    crash_detect_window_ticks: int = 200
+    crash_detect_delay_ticks: int = 0
+    s_plan_fraction: float = 1.15
+    v_design_kph: float = 64.0
+    restitution: float = 0.1
+    a_floor_g: float = 5.0
+    shape_factor: float = 0.6
+    jerk_max_g_per_s: float = 2000.0
+    a_max_g: float = 60.0
+    replan_ticks: int = 10
+    end_accel_g: float = 1.0
+    end_ticks: int = 100
+    te_max_s: float = 0.25
+    precrash_k_sigma: float = 1.0
+    precrash_max_age_ticks: int = 500
+    f_cap_n: float | None = 4000.0
+    k_deflection_online_n_per_m: float = 2.0e6
     objective: str | None = None
     encoder_period_ticks: int = ENCODER_PERIOD_TICKS
     accel_period_ticks: int = ACCEL_PERIOD_TICKS
@@ -144,18 +174,37 @@ class DesignSettings:
 
 
 def detection_tick(pulse, settings: DesignSettings) -> int:
-    """Tick at which the core's rule (``crash_detect_ticks`` consecutive samples <= threshold) fires
-    on the noise-free, LSB-rounded accelerometer samples (ticks ``k % accel_period_ticks == 0``)."""
+    """Tick at which the core's rule (``rt.state_machine``: the vehicle lost ``crash_detect_dv_mps``
+    within ``crash_detect_window_ticks``) fires on the crash sensor's noise-free samples (its
+    anti-alias filter, sampling and LSB as the plant has them, ``sim.sensors.Accelerometer``), plus
+    the confirmation delay."""
     p = settings.accel_period_ticks
+    acc = Accelerometer(0.0, p)
     n = int(round(pulse.dt_s * (len(pulse.t_s) - 1) / TS_S))
-    count = 0
-    for k in range(0, n + 1, p):
-        a = round(pulse.accel_at(k * TS_S) / ACCEL_LSB_MPS2) * ACCEL_LSB_MPS2
-        count = count + 1 if a <= settings.crash_detect_accel_mps2 else 0
-        if count >= settings.crash_detect_ticks:
-            return k
-    raise InputError(f"pulse {pulse.name!r} never reaches the crash-detection threshold "
-                     f"{settings.crash_detect_accel_mps2:g} m/s^2 for {settings.crash_detect_ticks} samples")
+    n_win = settings.crash_detect_window_ticks // p
+    win = [0.0] * n_win
+    i = 0
+    for k in range(n + 1):
+        a = acc.step(k, float(pulse.a_mps2[k]))
+        if a is None:
+            continue
+        win[i % n_win] = a
+        i += 1
+        if -sum(win) * p * TS_S >= settings.crash_detect_dv_mps:
+            return k + settings.crash_detect_delay_ticks
+    raise InputError(f"pulse {pulse.name!r} never loses {settings.crash_detect_dv_mps:g} m/s within "
+                     f"{settings.crash_detect_window_ticks * TS_S * 1e3:g} ms: the crash detection "
+                     f"does not fire on it")
+
+
+def online_reference(st: DesignSettings) -> dict:
+    """The design file's on-line ``reference`` section (``rt.reference.OnlineReference``)."""
+    return {"kind": "online", "s_plan_m": st.s_plan_fraction * st.s0_m,
+            "v_design_mps": st.v_design_kph / 3.6 * (1.0 + st.restitution), "restitution": st.restitution,
+            "a_floor_mps2": st.a_floor_g * G0, "shape_factor": st.shape_factor, "jerk_max_mps3": st.jerk_max_g_per_s * G0,
+            "a_max_mps2": st.a_max_g * G0, "replan_ticks": st.replan_ticks,
+            "end_accel_mps2": st.end_accel_g * G0, "end_ticks": st.end_ticks, "te_max_s": st.te_max_s,
+            "precrash_k_sigma": st.precrash_k_sigma, "precrash_max_age_ticks": st.precrash_max_age_ticks}
 
 
 @dataclass(frozen=True)
@@ -175,6 +224,7 @@ class ControlDesign:
     paper_margins: object
     f_pre_n: float
     plant_sha256: str
+    excursion_rows: np.ndarray  # (2, nx): chest excursion (m) and its rate (m/s) from the observer state
 
 
 _CACHE: dict = {}
@@ -232,15 +282,34 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
                        margins=mg, margins_integral=mg_int,
                        margins_sweep=margins_sweep(om, kd.M, k, kp=kp),
                        paper_margins=margins_control(om, kd.M, PAPER_K),
-                       f_pre_n=float(plant.equilibrium().f_belt_n), plant_sha256=plant.params.sha256)
+                       f_pre_n=float(plant.equilibrium().f_belt_n), plant_sha256=plant.params.sha256,
+                       excursion_rows=_excursion_rows(lti, om.nx))
     _CACHE[key] = cd
     return cd
 
 
-def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSettings | None = None,
+def _excursion_rows(lti, nx: int) -> np.ndarray:
+    """Chest excursion (m, forward relative to the vehicle) and its rate (m/s) as rows on the
+    observer's state: the linearization's excursion output (geometry: positions only) and the same
+    row on the velocities (``x_p = [q; qd]``); zero on the lag and bias states."""
+    nq = lti.A.shape[0] // 2
+    rows = np.zeros((2, nx))
+    rows[0, : 2 * nq] = lti.C[3]
+    rows[1, nq : 2 * nq] = lti.C[3][:nq]
+    return rows
+
+
+def make_design(pulse=None, *, plant: DesignModel | None = None, settings: DesignSettings | None = None,
                 k_n_per_mps: float | None = None, kp_n_per_mps2: float | None = None,
                 actuator: ActuatorSpec | None = None) -> dict:
-    """Design observer and controller for ``pulse`` and return the ``design.json`` dict (hashed).
+    """Design observer and controller and return the ``design.json`` dict (hashed).
+
+    ``pulse`` None (the default) gives the firmware's ONE design: the on-line reference
+    (:func:`online_reference`, ``rt.reference``), the force limit ``settings.f_cap_n`` and the
+    deflection gain of the settings; ``meta.pulse`` is null. A pulse gives the per-pulse
+    (clairvoyant) design of earlier versions: the optimal reference computed from the whole pulse
+    (a ``table`` reference) and, for the CTI objective, the force limit and gains searched on that
+    pulse (``choose_thorax``); ``meta.clairvoyant`` says so.
 
     ``k_n_per_mps`` / ``kp_n_per_mps2`` override the K / Kp rule (see :func:`control_design`).
     ``actuator`` (default: ``settings.actuator``, electric) is the device the design is made for and
@@ -254,12 +323,17 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
     cd = control_design(plant, st, k_n_per_mps, kp_n_per_mps2)
     om, kd, k, rule = cd.om, cd.kd, cd.k_n_per_mps, cd.rule
     mg, mg_sweep, paper = cd.margins, cd.margins_sweep, cd.paper_margins
-    k_det = detection_tick(pulse, st)
-    t_det = k_det * TS_S
-    kw = {} if st.te_s is None else {"te_s": st.te_s}
-    prof = profile_from_pulse(pulse, s0_m=st.s0_m, s1_m=st.s1_m, t0_s=t_det, **kw)
-    ref = {"a_opt_mps2": prof.a_opt_mps2, "t0_s": 0.0, "t1_s": prof.t1_s - t_det,
-           "t2_s": prof.t2_s - t_det, "te_s": prof.te_s - t_det}
+    if pulse is not None:
+        k_det = detection_tick(pulse, st)
+        t_det = k_det * TS_S
+        kw = {} if st.te_s is None else {"te_s": st.te_s}
+        prof = profile_from_pulse(pulse, s0_m=st.s0_m, s1_m=st.s1_m, t0_s=t_det, **kw)
+        ref = {"kind": "table", "a_opt_mps2": prof.a_opt_mps2, "t0_s": 0.0, "t1_s": prof.t1_s - t_det,
+               "t2_s": prof.t2_s - t_det, "te_s": prof.te_s - t_det}
+        per_pulse = {"detection_tick": k_det, "profile_pulse_time": prof.to_dict()}
+    else:
+        ref = {**online_reference(st), "excursion_rows": cd.excursion_rows}
+        per_pulse = {}
     f_eq = cd.f_pre_n  # the belt force at the equilibrium (the rewind spring's pretension)
     f_pre = min(max(f_eq, act.f_min_n), act.f_max_n)  # the STANDBY command: a brake stays at its floor
     # a real retractor's rewind spring always pulls: the controller never asks a real device for less
@@ -269,7 +343,7 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
     f_fb = min(max(st.f_fallback_n, act.f_min_n), act.f_max_n)
     d = {
         "format": "activebelt-design",
-        "version": 3,
+        "version": 4,
         "generator": "sim/design (activebelt design)",
         "ts_s": TS_S,
         "sizes": {"nx": om.nx, "nu": 2, "ny": 1, "nz": 2},
@@ -280,8 +354,9 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
                        "f_pretension_n": f_pre, "f_fallback_n": f_fb,
                        "feedforward": "pretension"},
         "reference": ref,
-        "safety": {"crash_detect_accel_mps2": st.crash_detect_accel_mps2,
-                   "crash_detect_ticks": st.crash_detect_ticks,
+        "safety": {"crash_detect_dv_mps": st.crash_detect_dv_mps,
+                   "crash_detect_window_ticks": st.crash_detect_window_ticks,
+                   "crash_detect_delay_ticks": st.crash_detect_delay_ticks,
                    "encoder_timeout_ticks": 5 * st.encoder_period_ticks,
                    "accel_timeout_ticks": 5 * st.accel_period_ticks, "actuator_timeout_ticks": 50,
                    "e2e_error_budget": 3, "e2e_window_ticks": 1000, "x_belt_range_m": [-0.5, 0.5],
@@ -295,7 +370,8 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
                    "k_deflection_n_per_m": st.k_deflection_n_per_m},
         "meta": {
             "plant_sha256": cd.plant_sha256,
-            "pulse": pulse.name,
+            "pulse": None if pulse is None else pulse.name,
+            "clairvoyant": pulse is not None,
             "settings": {
                 **st.to_dict(),
                 "k_rule": rule,
@@ -306,8 +382,7 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
                 "paper_k_n_per_mps": PAPER_K,
                 "paper_k_margins": paper.to_dict(),
                 "observer_rho_per_encoder_period": kd.rho,
-                "detection_tick": k_det,
-                "profile_pulse_time": prof.to_dict(),
+                **per_pulse,
                 "margin_definitions": "loop broken at the actuator input, lifted to 200 us; GM = smallest "
                                       "|20 log10|L|| at a -180 deg crossing, PM = smallest |180 + arg L| at "
                                       "|L| = 1, over 0.1 rad/s .. Nyquist; the neutral closed-loop "
@@ -319,7 +394,14 @@ def make_design(pulse, *, plant: DesignModel | None = None, settings: DesignSett
     d["meta"]["settings"]["objective"] = st.objective_used
     d = json.loads(json.dumps(_plain(d)))  # plain JSON types, exactly what the file will hold
     d["hash"] = design_hash(d)
-    if st.objective_used == "cti":  # reference and force limit for the thorax (hashed anew)
+    if pulse is None:
+        if st.f_cap_n is not None and act.kind != "ideal":  # the one design's force limit
+            c = d["controller"]
+            c["f_max_n"] = min(max(float(st.f_cap_n), c["f_min_n"], c["f_fallback_n"]), c["f_max_n"])
+        if act.kind != "ideal":
+            d["thorax"]["k_deflection_n_per_m"] = st.k_deflection_online_n_per_m
+        d["hash"] = design_hash(d)
+    elif st.objective_used == "cti":  # reference and force limit for the thorax (hashed anew)
         d = choose_thorax(pulse, d, plant=plant, deflection_limit_m=st.deflection_limit_m).design
     return d
 

@@ -1,0 +1,255 @@
+"""Chest-acceleration references of the controller: the on-line plan and the per-pulse table.
+
+Both give, per tick from crash detection, ``a_ref`` (m/s^2, J211 sign: <= 0 in a crash) and ``done``
+(the reference has ended; the controller releases). :class:`OnlineReference` is the firmware's: it
+knows nothing of the crash in advance. :class:`TableReference` is the clairvoyant yardstick: the
+paper's optimal trapezoid computed off line from the whole pulse (``activebelt design --pulse``).
+
+The on-line plan (``reference.kind = "online"``)
+-----------------------------------------------
+Frame: the vehicle. ``x_rel`` and ``v_rel`` are the chest's forward excursion and its rate relative
+to the vehicle, read from the observer's state through the design's ``excursion_rows`` (the
+linearized geometry of the chest point whose excursion is scored; integrating ``a_chest_est -
+a_veh`` instead misses the torso's rotation and the motion before detection: 0.15 m against a
+true 0.25 m on odb64, where the observer's row gives 0.24 m); ``dv`` is the vehicle's velocity
+change since the crash began (< 0), integrated from the crash sensor and started at the
+detector's window velocity change (the speed lost before detection).
+
+Every ``replan_ticks`` ticks the plan asks for the lowest CONSTANT chest deceleration ``A`` that
+stops the occupant relative to the vehicle within the space left, given what is known of the
+vehicle's future::
+
+    W    = v_crash + dv                   vehicle velocity still to lose (m/s), >= 0
+    D_v  = W^2 / (2 a_bar)                vehicle travel while it loses W (m), a_bar = max(a_floor,
+                                          shape_factor * the peak deceleration so far)
+    S    = s_plan_m - x_rel               space left (m)
+    A    = (W + v_rel)^2 / (2 (D_v + S))  the ride-down deceleration (m/s^2), in [0, a_max_mps2]
+
+``W + v_rel`` is the occupant's speed above the vehicle's final one; a constant deceleration ``A``
+takes it to zero in ``(W + v_rel)^2 / (2 A)`` of travel, of which ``D_v`` is the vehicle's own and
+``S`` may be taken relative to it: the classic ride-down bound, the optimum of the paper's problem
+for a vehicle that stops before the occupant does (van der Laan et al. 2007 show the optimal
+reference is a constant plateau between two ramps; the ramps here come from the jerk limit).
+
+What it assumes, and why it errs on the safe side where it does not know:
+
+* ``v_crash`` is the total velocity change of the crash. With a valid, fresh, consistent
+  ``PreCrash`` closing speed ``v_pc`` (radar/camera, with its stated 1-sigma ``sigma``) it is
+  ``(1 + restitution) (v_pc + precrash_k_sigma sigma)``; without one (absent, stale, NO_TARGET, or
+  contradicted: the vehicle has already lost more speed than it) the design's worst case
+  ``v_design_mps``. Overrating ``W`` only makes ``A`` approach ``a_bar`` (the chest follows the
+  vehicle, as a passive belt makes it), never run out of space; underrating it would.
+* ``a_bar`` is the deceleration of a square pulse that would stop the vehicle in the same travel:
+  ``shape_factor`` times the peak deceleration seen so far (the ratio of mean to peak deceleration
+  over a pulse: 2/pi for a half-sine, 1/2 for a haversine or a triangle, nearer 1 for a
+  trapezoid), and at least ``a_floor_mps2``. A crash pulse's deceleration rises while the structure
+  crushes, so its future is taken as no softer than its past peak (a soft-then-stiff front is the
+  case this understates; the re-plan every millisecond and the space left in ``S`` correct it as it
+  happens).
+* The pulse is over when the vehicle's deceleration has stayed below ``end_accel_mps2`` for
+  ``end_ticks`` ticks after it first exceeded ``a_floor_mps2``, unless a usable pre-crash speed
+  says a good part of it is still to come (a pause between two humps, as an offset crash has);
+  a deceleration above ``a_floor_mps2`` again re-opens it. Once over, ``W = 0`` whatever was
+  assumed, so the plan only rides the occupant's own relative speed down within the space left.
+  The reference ends (``done``) at the first re-plan with the pulse over and the occupant stopped
+  relative to the vehicle (``v_rel <= 0``), or at ``te_max_s``.
+
+Between re-plans ``a_ref`` moves towards ``-A`` by at most ``jerk_max_mps3 * ts`` per tick (the
+onset ramp a belt can follow). Work per tick: a few scalar operations; per re-plan: one square root
+free formula and two dot products of the design's rows with the observer state. Nothing
+allocates.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rt.config import Design
+from rt.enums import REF_CRASH_SENSOR, REF_NONE, REF_PRECRASH
+
+_NEVER = -(1 << 62)
+
+
+class TableReference:
+    """The per-pulse trapezoid of ``design.reference`` (``kind = "table"``), tabulated at configure time.
+
+    Parameters
+    ----------
+    design : Design
+        Validated design with a table reference.
+    """
+
+    def __init__(self, design: Design) -> None:
+        r = design.reference
+        n = int(-(-r.te_s // design.ts_s)) + 1
+        # list, not ndarray: indexing a list returns the stored float without creating an object
+        self._a_ref = [r.a_ref_mps2(i * design.ts_s) for i in range(n)]
+        self._n = n
+        self.a_ref_mps2 = 0.0
+        self.done = False
+        self.source = REF_NONE
+
+    def reset(self, dv0_mps: float) -> None:
+        """Start at crash detection (``dv0_mps`` unused: the table knows the pulse)."""
+        self.a_ref_mps2 = 0.0
+        self.done = False
+        self.source = REF_NONE
+
+    def precrash(self, v_close_mps: float, sigma_mps: float, valid: bool) -> None:
+        """Pre-crash information is not used by the table."""
+
+    def step(self, n: int, a_veh_mps2: float, x_obs) -> float:
+        """Reference (m/s^2) ``n`` ticks after detection; ``done`` from the end of the table on."""
+        if 0 <= n < self._n:
+            a = self._a_ref[n]
+            self.done = False
+        else:
+            a = 0.0
+            self.done = n >= self._n
+        self.a_ref_mps2 = a
+        return a
+
+    def a_ref_at(self, n: int) -> float:
+        """Table value ``n`` ticks after detection (0 outside it)."""
+        return self._a_ref[n] if 0 <= n < self._n else 0.0
+
+
+class OnlineReference:
+    """The on-line ride-down plan (module docstring). Allocates only in ``__init__``.
+
+    Parameters
+    ----------
+    design : Design
+        Validated design with an online reference (``design.reference``, :class:`rt.config.OnlineRef`).
+    """
+
+    def __init__(self, design: Design) -> None:
+        r = design.reference
+        self._ts = design.ts_s
+        self._s_plan = r.s_plan_m
+        self._v_design = r.v_design_mps
+        self._e1 = 1.0 + r.restitution
+        self._a_floor = r.a_floor_mps2
+        self._kappa = r.shape_factor
+        self._da = r.jerk_max_mps3 * design.ts_s
+        self._a_max = r.a_max_mps2
+        self._replan = r.replan_ticks
+        self._a_end = r.end_accel_mps2
+        self._end_ticks = r.end_ticks
+        # speed still to lose (m/s) below which a pre-crash estimate no longer holds the plan open:
+        # what the vehicle loses in end_ticks at the end criterion's deceleration, times ten
+        self._w_end = 10.0 * r.end_accel_mps2 * r.end_ticks * design.ts_s
+        self._n_max = int(round(r.te_max_s / design.ts_s))
+        self._k_sigma = r.precrash_k_sigma
+        self._ce = np.ascontiguousarray(r.excursion_rows)
+        self._e2 = np.zeros(2)  # product buffer of the two rows
+        self._pc_ok = False
+        self._pc_v = 0.0
+        self._pc_sigma = 0.0
+        self.reset(0.0)
+
+    def reset(self, dv0_mps: float) -> None:
+        """Start at crash detection with the velocity change already seen (m/s, <= 0)."""
+        self.dv_mps = dv0_mps if dv0_mps <= 0.0 else 0.0  # also maps NaN to 0
+        self.v_rel_mps = 0.0
+        self.x_rel_m = 0.0
+        self.a_bar_mps2 = self._a_floor
+        self.a_peak_mps2 = 0.0
+        self.a_target_mps2 = 0.0
+        self.a_ref_mps2 = 0.0
+        self.w_mps = 0.0
+        self.pulse_over = False
+        self.done = False
+        self.source = REF_NONE
+        self._seen_floor = False
+        self._quiet = 0
+        self._pc_pending = False
+
+    def precrash(self, v_close_mps: float, sigma_mps: float, valid: bool) -> None:
+        """The latest pre-crash estimate (closing speed, 1-sigma, m/s) and whether it may be used
+        (valid, fresh: the core decides). Values are range-checked by the core."""
+        self._pc_ok = valid
+        self._pc_v = v_close_mps
+        self._pc_sigma = sigma_mps
+
+    def step(self, n: int, a_veh_mps2: float, x_obs: np.ndarray) -> float:
+        """One tick ``n`` ticks after detection with the last vehicle acceleration sample (m/s^2,
+        J211 sign) and the observer's state ``x_obs`` (read at re-plan ticks only). Returns
+        ``a_ref`` (m/s^2, <= 0)."""
+        if n < 0:
+            return 0.0
+        self.dv_mps += a_veh_mps2 * self._ts
+        decel = -a_veh_mps2
+        if decel > self.a_peak_mps2:
+            self.a_peak_mps2 = decel
+            ab = self._kappa * decel
+            if ab > self.a_bar_mps2:
+                self.a_bar_mps2 = ab
+        if decel >= self._a_floor:
+            self._seen_floor = True
+        if self._seen_floor:
+            if decel < self._a_end:
+                self._quiet += 1
+                # quiet long enough, and not contradicted by a pre-crash speed still to be lost
+                if self._quiet >= self._end_ticks and not self._pc_pending:
+                    self.pulse_over = True
+            else:
+                self._quiet = 0
+                if decel >= self._a_floor:
+                    self.pulse_over = False  # it was a pause between two humps: plan again
+        if n % self._replan == 0:
+            np.dot(self._ce, x_obs, out=self._e2)
+            x = self._e2.item(0)
+            v = self._e2.item(1)
+            if x == x and v == v:  # the core resets a non-finite observer; keep the last values then
+                self.x_rel_m = x
+                self.v_rel_mps = v
+            self._plan()
+        # the reference follows the plan at the jerk limit
+        a = self.a_ref_mps2
+        tgt = -self.a_target_mps2
+        da = self._da
+        if tgt < a - da:
+            a -= da
+        elif tgt > a + da:
+            a += da
+        else:
+            a = tgt
+        if self.done or n >= self._n_max:
+            self.done = True
+            a = 0.0
+        self.a_ref_mps2 = a
+        return a
+
+    def _plan(self) -> None:
+        v_rel = self.v_rel_mps
+        if self.pulse_over:
+            w = 0.0
+            if v_rel <= 0.0:
+                self.done = True
+        else:
+            vc = self._e1 * (self._pc_v + self._k_sigma * self._pc_sigma)
+            # the pre-crash speed is contradicted once the vehicle has lost more than it
+            if self._pc_ok and -self.dv_mps < vc:
+                self.source = REF_PRECRASH
+                # more than the end criterion's speed still to lose: a quiet spell is a pause
+                self._pc_pending = vc + self.dv_mps > self._w_end
+            else:
+                vc = self._v_design
+                self.source = REF_CRASH_SENSOR
+                self._pc_pending = False
+            w = vc + self.dv_mps
+            if w < 0.0:
+                w = 0.0
+        self.w_mps = w
+        s = self._s_plan - self.x_rel_m
+        u = w + v_rel
+        if u <= 0.0:
+            a = 0.0
+        elif s <= 0.0:
+            a = self._a_max
+        else:
+            a = u * u / (2.0 * (w * w / (2.0 * self.a_bar_mps2) + s))
+        if a > self._a_max:
+            a = self._a_max
+        self.a_target_mps2 = a
