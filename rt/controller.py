@@ -40,7 +40,8 @@ pure integral; the command then slews from the standby force towards ``K * I`` a
 The integral starts at 0 at crash detection; ``F_prev`` starts at the command held then.
 
 Release: the reference ends (``done``: the table's ``te``, or the on-line plan's end, where the chest
-has stopped relative to the vehicle after the pulse). Past it the integral is frozen and the command ramps down to ``F_ff`` at
+has stopped relative to the vehicle after the pulse). Past it the integral is frozen and the
+command ramps down to ``F_ff`` at
 ``(f_max - f_min) / RELEASE_S`` per second (at most the rate limit): integrating ``a_chest - 0``
 through the rebound would drive the force up again and pull the occupant into the seat.
 """

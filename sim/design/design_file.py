@@ -88,8 +88,8 @@ class DesignSettings:
         loses 0.31 m/s, a 50 g, 0.5 ms hammer blow 0.16 m/s, an 8 km/h parking bump at most about
         0.7 m/s in any 20 ms) and every crash from about 12 km/h up does (``benchmarks/bench_agnostic.py``
         states the boundary).
-    s_plan_fraction, v_design_kph, restitution, a_floor_g, shape_factor, jerk_max_g_per_s, a_max_g, replan_ticks,
-    end_accel_g, end_ticks, te_max_s, precrash_k_sigma, precrash_max_age_ticks :
+    s_plan_fraction, v_design_kph, restitution, a_floor_g, shape_factor, jerk_max_g_per_s, a_max_g,
+    replan_ticks, end_accel_g, end_ticks, te_max_s, precrash_k_sigma, precrash_max_age_ticks :
         The on-line reference of the one design (``rt.reference``): planned space ``s_plan_fraction
         * s0_m``; the worst crash it is made for without a pre-crash closing speed (``v_design_kph``
         closing speed, ``restitution`` rebound on top); the rest as the design file's keys.
@@ -201,7 +201,8 @@ def online_reference(st: DesignSettings) -> dict:
     """The design file's on-line ``reference`` section (``rt.reference.OnlineReference``)."""
     return {"kind": "online", "s_plan_m": st.s_plan_fraction * st.s0_m,
             "v_design_mps": st.v_design_kph / 3.6 * (1.0 + st.restitution), "restitution": st.restitution,
-            "a_floor_mps2": st.a_floor_g * G0, "shape_factor": st.shape_factor, "jerk_max_mps3": st.jerk_max_g_per_s * G0,
+            "a_floor_mps2": st.a_floor_g * G0, "shape_factor": st.shape_factor,
+            "jerk_max_mps3": st.jerk_max_g_per_s * G0,
             "a_max_mps2": st.a_max_g * G0, "replan_ticks": st.replan_ticks,
             "end_accel_mps2": st.end_accel_g * G0, "end_ticks": st.end_ticks, "te_max_s": st.te_max_s,
             "precrash_k_sigma": st.precrash_k_sigma, "precrash_max_age_ticks": st.precrash_max_age_ticks}
