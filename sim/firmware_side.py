@@ -13,7 +13,7 @@ import numpy as np
 
 from rt.config import Design, load_design
 from rt.core import Core, RxBatch, TxBatch
-from rt.enums import ACTIVE
+from rt.enums import ACTIVE, REF_SOURCE_NAMES
 
 UNLIMITED_BUDGET_NS = 1 << 62
 RECORD_FIELDS = ("tick", "state", "mode", "status", "faults", "f_cmd_n", "a_chest_est_mps2", "a_ref_mps2",
@@ -113,4 +113,6 @@ class FirmwareSide:
                 "rx_ignored": core.rx_ignored, "tx_errors": core.tx_errors,
                 "tick_slips": core.tick_slips, "overruns": core.overruns,
                 "faults_seen": core.faults_seen, "rx_rejected": self.rx_rejected + self.rx.rejected,
-                "rx_dropped": self.rx.dropped}
+                "rx_dropped": self.rx.dropped, "precrash_rejected": core.precrash_rejected,
+                # what the reference used (CtrlStatus_RefSource): the last plan's, NONE if no crash
+                "ref_source": REF_SOURCE_NAMES[core.reference.source]}

@@ -2,7 +2,10 @@
 the plain-loop reference observer, and ``Rig``, a core fed sensor frames on the DBC schedule.
 
 The design is the chain of masses of tests/designs.py (webbing, chest, spine, ...) with springs and
-dampers, discretized with scipy, with a Kalman gain from the discrete Riccati equation.
+dampers, discretized with scipy, with a Kalman gain from the discrete Riccati equation. Its
+reference and crash-detection blocks are set here, to schema version 4 (``ONLINE_REF``,
+``TABLE_REF``, ``DETECTION``), so the rt tests' numbers do not depend on how tests/designs.py
+spells them.
 """
 
 from __future__ import annotations
@@ -15,15 +18,45 @@ from designs import make_design as _chain_design
 from rt.codec import FrameCodec
 from rt.config import design_hash
 from rt.core import Core, RxBatch, TxBatch
-from rt.enums import TICK_S
+from rt.enums import PRECRASH_NO_TARGET, TICK_S
 
 TS = TICK_S
 
+#: the on-line reference of the synthetic design (schema v4, rt/reference.py); ``excursion_rows``
+#: is added per design: the chest's position and velocity relative to the vehicle (states 1, n + 1)
+ONLINE_REF = {"kind": "online", "s_plan_m": 0.15, "v_design_mps": 17.0, "restitution": 0.1,
+              "a_floor_mps2": 50.0, "shape_factor": 0.64, "jerk_max_mps3": 5.0e4, "a_max_mps2": 600.0,
+              "replan_ticks": 10, "end_accel_mps2": 20.0, "end_ticks": 50, "te_max_s": 0.3,
+              "precrash_k_sigma": 2.0, "precrash_max_age_ticks": 500}
+#: the per-pulse trapezoid of the table variant
+TABLE_REF = {"kind": "table", "a_opt_mps2": 250.0, "t0_s": 0.0, "t1_s": 0.02, "t2_s": 0.1, "te_s": 0.14}
+#: velocity-change crash detection: 0.5 m/s lost within 10 ms (10 samples of the 1 ms crash
+#: sensor), confirmed 20 ticks later
+DETECTION = {"crash_detect_dv_mps": 0.5, "crash_detect_window_ticks": 100, "crash_detect_delay_ticks": 20}
 
-def make_design(n_mass: int = 3, **over) -> dict:
-    """The synthetic chain-of-masses design of tests/designs.py, with ``section__key=value`` overrides."""
+
+def excursion_rows(n_mass: int) -> list[list[float]]:
+    """Rows giving the chest's (mass 1) excursion (m) and its rate (m/s) from the chain's state."""
+    rows = np.zeros((2, 2 * n_mass))
+    rows[0, 1] = 1.0
+    rows[1, n_mass + 1] = 1.0
+    return rows.tolist()
+
+
+def make_design(n_mass: int = 3, kind: str = "online", **over) -> dict:
+    """The synthetic chain-of-masses design of tests/designs.py at schema v4, its reference
+    ``kind`` "online" (the firmware's) or "table", with ``section__key=value`` overrides."""
     des = _chain_design(n_mass)
     des.pop("hash")
+    des["version"] = 4
+    if kind == "online":
+        des["reference"] = {**ONLINE_REF, "excursion_rows": excursion_rows(n_mass)}
+    elif kind == "table":
+        des["reference"] = dict(TABLE_REF)
+    else:
+        raise ValueError(f"unknown reference kind {kind!r}")
+    safety = {k: v for k, v in des["safety"].items() if not k.startswith("crash_detect")}
+    des["safety"] = {**safety, **DETECTION}
     for path, v in over.items():
         sec, key = path.split("__")
         des[sec][key] = v
@@ -71,10 +104,14 @@ class Rig:
         self.buf = bytearray(64)
         self.x_belt, self.a_veh, self.f_meas, self.fault, self.enc_status, self.acc_status = (
             0.0, 0.0, 200.0, 0, 0, 0)
-        self.send = {"BeltEncoder": True, "CrashSensor": True, "ActuatorStatus": True}
+        # the optional pre-crash sensor: off unless a test turns it on (its cycle is the DBC's)
+        self.v_close, self.v_sigma, self.pc_status = 0.0, 0.0, PRECRASH_NO_TARGET
+        self.pc_cycle = int(self.plant.cycle_ticks(self.plant.names.index("PreCrash")))
+        self.send = {"BeltEncoder": True, "CrashSensor": True, "ActuatorStatus": True, "PreCrash": False}
         self.corrupt = set()
         self.tick = 0
-        self.sent = []  # decoded ActuatorCmd (f, mode) per tick where one was sent
+        self.sent = []  # decoded ActuatorCmd (tick, f, mode) per tick where one was sent
+        self.status = []  # decoded CtrlStatus (tick, state, ref source) per tick where one was sent
 
     def frame(self, name, values):
         idx = self.plant.names.index(name)
@@ -98,6 +135,9 @@ class Rig:
             if k % 10 == 5 and self.send["ActuatorStatus"]:
                 self.frame("ActuatorStatus", {"f_meas_n": self.f_meas, "ActuatorStatus_Fault": self.fault,
                                               "ActuatorStatus_Mode": 1})
+            if k % self.pc_cycle == 0 and self.send["PreCrash"]:
+                self.frame("PreCrash", {"v_close_mps": self.v_close, "v_close_sigma_mps": self.v_sigma,
+                                        "PreCrash_Status": self.pc_status})
             st = self.core.step(k, self.rx, self.tx)
             assert self.rx.count == 0
             self.check_tx()
@@ -117,4 +157,6 @@ class Rig:
                 self.sent.append((self.tick, f, int(out[names.index("ActuatorCmd_Mode")])))
             else:
                 assert math.isfinite(out[names.index("a_chest_est_mps2")])
+                self.status.append((self.tick, int(out[names.index("CtrlStatus_State")]),
+                                    int(out[names.index("CtrlStatus_RefSource")])))
 

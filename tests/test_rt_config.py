@@ -1,5 +1,6 @@
 """Tests of rt.config: loading a design (file or dict), every rejection with its one-line message, the
-observer stability checks and the reference profile, on the synthetic design of tests/rt_rig.py."""
+observer stability checks, both reference kinds (the on-line plan's every key, the table's profile), on
+the synthetic design of tests/rt_rig.py."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import json
 
 import numpy as np
 import pytest
-from rt_rig import rehash
+from rt_rig import ONLINE_REF, make_design, rehash
 
 from rt.config import DesignError, design_hash, load_design
 
@@ -61,9 +62,9 @@ def _unstable(d):
 
 
 BAD_CASES = [
-    (_set(None, "version", 4), False, "design file version 4 is not supported (expected 3; regenerate it "
+    (_set(None, "version", 5), False, "design file version 5 is not supported (expected 4; regenerate it "
      "with 'activebelt design')"),
-    (_set(None, "version", 2), True, "design file version 2 is not supported (expected 3; regenerate it with "
+    (_set(None, "version", 3), True, "design file version 3 is not supported (expected 4; regenerate it with "
      "'activebelt design')"),
     (_set(None, "format", "other"), False, "not an activebelt design"),
     (_set("controller", "f_max_n", 17000.0), False, "design hash mismatch: file says "),
@@ -84,10 +85,21 @@ BAD_CASES = [
     (_set("controller", "f_min_n", -1.0), True, "f_min_n = -1.0 must be >= 0"),
     (_set("controller", "f_fallback_n", 20000.0), True, "f_fallback_n = 20000.0 is outside [f_min_n"),
     (_set("controller", "feedforward", "full"), True, "feedforward = 'full', expected"),
-    (_set("reference", "t1_s", 0.2), True, "design.reference needs 0 <= t0_s <= t1_s"),
-    (_set("reference", "a_opt_mps2", -250.0), True, "a_opt_mps2 must be >= 0"),
-    (_set("safety", "crash_detect_accel_mps2", 30.0), True, "crash_detect_accel_mps2 must be < 0"),
-    (_set("safety", "crash_detect_ticks", 2.0), True, "crash_detect_ticks must be an integer"),
+    (_set("reference", "kind", "clairvoyant"), True,
+     "design.reference.kind = 'clairvoyant', expected 'online' or 'table'"),
+    (_set("safety", "crash_detect_dv_mps", 0.0), True, "crash_detect_dv_mps must be > 0"),
+    (_set("safety", "crash_detect_dv_mps", -0.5), True, "crash_detect_dv_mps must be > 0"),
+    (_set("safety", "crash_detect_window_ticks", 2.0), True, "crash_detect_window_ticks must be an integer"),
+    (_set("safety", "crash_detect_window_ticks", 0), True, "crash_detect_window_ticks = 0 must be >= 1"),
+    (_set("safety", "crash_detect_window_ticks", 105), True,
+     "crash_detect_window_ticks must be a multiple of sensors.accel_period_ticks"),
+    (_set("safety", "crash_detect_window_ticks", 10_010), True, "crash-detection window or delay is longer"),
+    (_set("safety", "crash_detect_delay_ticks", -1), True, "crash_detect_delay_ticks = -1 must be >= 0"),
+    (_set("safety", "crash_detect_delay_ticks", 10_001), True, "crash-detection window or delay is longer"),
+    (_del("safety", "crash_detect_delay_ticks"), True,
+     "design.safety is missing key 'crash_detect_delay_ticks'"),
+    (_set("safety", "crash_detect_accel_mps2", -30.0), True,
+     "design.safety has unknown key 'crash_detect_accel_mps2'"),
     (_set("safety", "e2e_error_budget", True), True, "e2e_error_budget must be an integer"),
     (_set("safety", "x_belt_range_m", [0.4, -0.1]), True, "x_belt_range_m = [0.4, -0.1] needs lo < hi"),
     (_set("safety", "encoder_timeout_ticks", 1), True, "encoder_timeout_ticks is shorter than"),
@@ -131,10 +143,87 @@ def test_load_design_bad_file(tmp_path):
         load_design(p)
 
 
-def test_reference_shape(design):
-    r = design.reference
+def test_reference_shape():
+    r = load_design(make_design(kind="table")).reference
+    assert r.kind == "table"
     assert r.a_ref_mps2(-1e-3) == 0.0 and r.a_ref_mps2(0.0) == 0.0
     assert r.a_ref_mps2(0.01) == pytest.approx(-125.0)
     assert r.a_ref_mps2(0.05) == -250.0
     assert r.a_ref_mps2(0.12) == pytest.approx(-125.0)
     assert r.a_ref_mps2(0.14) == 0.0 and r.a_ref_mps2(1.0) == 0.0
+
+
+# ------------------------------------------------------------------------- the on-line reference
+
+ONLINE_NUM_KEYS = sorted(k for k in ONLINE_REF if k != "kind")
+
+
+@pytest.mark.parametrize("key", ONLINE_NUM_KEYS + ["excursion_rows"])
+def test_online_reference_key_missing(design_dict, key):
+    assert design_dict["reference"]["kind"] == "online"
+    with pytest.raises(DesignError) as ei:
+        load_design(_bad(design_dict, _del("reference", key)))
+    assert str(ei.value) == f"design.reference is missing key '{key}'"
+
+
+def test_online_reference_unknown_key(design_dict):
+    with pytest.raises(DesignError, match=r"^design.reference has unknown key 'a_opt_mps2'$"):
+        load_design(_bad(design_dict, _set("reference", "a_opt_mps2", 250.0)))
+
+
+# (key, bad value, message part): every range rule of the schema, its edge included
+ONLINE_BAD = [
+    *((k, v, f"design.reference.{k} = {float(v)} must be > 0")
+      for k in ("s_plan_m", "v_design_mps", "a_floor_mps2", "jerk_max_mps3", "a_max_mps2")
+      for v in (0.0, -1.0)),
+    ("shape_factor", 0.0, "design.reference.shape_factor = 0.0 must be in (0, 1]"),
+    ("shape_factor", 1.01, "design.reference.shape_factor = 1.01 must be in (0, 1]"),
+    ("restitution", -0.1, "design.reference.restitution = -0.1 must be in [0, 1]"),
+    ("restitution", 1.5, "design.reference.restitution = 1.5 must be in [0, 1]"),
+    ("end_accel_mps2", 0.0, "design.reference.end_accel_mps2 must be in (0, a_floor_mps2]"),
+    ("end_accel_mps2", ONLINE_REF["a_floor_mps2"] + 1.0,
+     "design.reference.end_accel_mps2 must be in (0, a_floor_mps2]"),
+    ("te_max_s", 0.0, "design.reference.te_max_s = 0.0 must be in (0, 10.0] s"),
+    ("te_max_s", 10.5, "design.reference.te_max_s = 10.5 must be in (0, 10.0] s"),
+    ("precrash_k_sigma", -1.0, "design.reference.precrash_k_sigma = -1.0 must be >= 0"),
+    ("a_max_mps2", ONLINE_REF["a_floor_mps2"] - 1.0, "design.reference.a_max_mps2 must be >= a_floor_mps2"),
+    *((k, 0, f"design.reference.{k} = 0 must be >= 1") for k in ("replan_ticks", "end_ticks",
+                                                                 "precrash_max_age_ticks")),
+    *((k, 10.0, f"design.reference.{k} must be an integer") for k in ("replan_ticks", "end_ticks",
+                                                                      "precrash_max_age_ticks")),
+    ("replan_ticks", True, "design.reference.replan_ticks must be an integer"),
+    *((k, float("nan"), f"design.reference.{k} is not finite") for k in ONLINE_NUM_KEYS
+      if k not in ("replan_ticks", "end_ticks", "precrash_max_age_ticks")),
+    ("s_plan_m", "0.15", "design.reference.s_plan_m must be a number"),
+    ("excursion_rows", [[0.0] * 6], "design.reference.excursion_rows has shape (1, 6), expected (2, 6)"),
+    ("excursion_rows", [[0.0] * 5, [0.0] * 5],
+     "design.reference.excursion_rows has shape (2, 5), expected (2, 6)"),
+    ("excursion_rows", [[float("inf")] + [0.0] * 5, [0.0] * 6],
+     "design.reference.excursion_rows has non-finite entries"),
+    ("excursion_rows", "rows", "design.reference.excursion_rows must be a list of numbers"),
+]
+
+
+@pytest.mark.parametrize("key,value,message", ONLINE_BAD, ids=[f"{k}={v!r}" for k, v, _ in ONLINE_BAD])
+def test_online_reference_out_of_range(design_dict, key, value, message):
+    with pytest.raises(DesignError) as ei:
+        load_design(_bad(design_dict, _set("reference", key, value)))
+    text = str(ei.value)
+    assert message in text and "\n" not in text and f"reference.{key}" in text
+
+
+@pytest.mark.parametrize("key,value", [("shape_factor", 1.0), ("restitution", 0.0), ("restitution", 1.0),
+                                       ("end_accel_mps2", ONLINE_REF["a_floor_mps2"]), ("te_max_s", 10.0),
+                                       ("precrash_k_sigma", 0.0), ("a_max_mps2", ONLINE_REF["a_floor_mps2"]),
+                                       ("replan_ticks", 1)])
+def test_online_reference_range_edges_are_accepted(design_dict, key, value):
+    r = load_design(_bad(design_dict, _set("reference", key, value))).reference
+    assert r.kind == "online" and getattr(r, key) == value
+
+
+def test_online_reference_loads_with_its_values(design):
+    r = design.reference
+    assert r.kind == "online"
+    for k in ONLINE_NUM_KEYS:
+        assert getattr(r, k) == ONLINE_REF[k] and type(getattr(r, k)) is type(ONLINE_REF[k])
+    assert r.excursion_rows.shape == (2, 6) and not r.excursion_rows.flags.writeable

@@ -1,5 +1,7 @@
 """Tests of rt.controller: the PI law with saturation, rate limit and anti-windup against a plain-Python
-transcription of its equations, the hold before the trigger, the release after the reference, NaN."""
+transcription of its equations, the hold before the trigger, the release when the reference says
+``done``, NaN. The reference is an input of the controller: these tests give it the table trapezoid of
+tests/rt_rig.py (TABLE_REF) and ``done`` from its end on."""
 
 from __future__ import annotations
 
@@ -9,10 +11,24 @@ import math
 
 import numpy as np
 import pytest
-from rt_rig import TS, rehash
+from rt_rig import TABLE_REF, TS, rehash
 
-from rt.config import load_design
+from rt.config import Reference, load_design
 from rt.controller import RELEASE_S, Controller
+
+TRAPEZOID = Reference(*(TABLE_REF[k] for k in ("a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s")))
+N_REF = math.ceil(TRAPEZOID.te_s / TS) + 1  # ticks of the trapezoid; done from there on
+
+
+def ref_at(n):
+    """(a_ref m/s^2, done) ``n`` ticks after detection: the trapezoid, then done."""
+    return (TRAPEZOID.a_ref_mps2(n * TS), False) if n < N_REF else (0.0, True)
+
+
+def step(ctrl, n, a, *d):
+    """The controller's tick with the trapezoid's reference."""
+    ar, done = ref_at(n)
+    return ctrl.step(n, ar, done, a, *d)
 
 
 def reference_controller(des, n0, a_chest, f0, deflection=None, kd=0.0, d_lim=math.inf):
@@ -20,15 +36,15 @@ def reference_controller(des, n0, a_chest, f0, deflection=None, kd=0.0, d_lim=ma
     c = des.controller
     ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
     integ, f_prev, out = 0.0, f0, []
-    n_ref = math.ceil(des.reference.te_s / TS) + 1
     df_rel = min(c.f_rate_max_n_per_s * TS, (c.f_max_n - c.f_min_n) * TS / RELEASE_S)
     for i, a in enumerate(a_chest):
-        if n0 + i >= n_ref:  # release: integral frozen, ramp down to the feedforward level
+        ar, done = ref_at(n0 + i)
+        if done:  # release: integral frozen, ramp down to the feedforward level
             f = f_prev if f_prev < ff else max(ff, f_prev - df_rel)
             out.append((f, integ))
             f_prev = f
             continue
-        e = a - des.reference.a_ref_mps2((n0 + i) * TS)
+        e = a - ar
         cand = integ + TS * e
         f_u = ff + c.k_n_per_mps * cand + c.kp_n_per_mps2 * e
         d = 0.0 if deflection is None else deflection[i]
@@ -61,7 +77,7 @@ def test_controller_matches_reference(design_dict, ff, kp):
     seen = {"max": False, "min": False, "rate": False}
     prev = 200.0
     for i, ai in enumerate(a):
-        f = ctrl.step(i, float(ai))
+        f = step(ctrl, i, float(ai))
         assert f == pytest.approx(ref[i][0], abs=1e-9) and ctrl.integral_mps == pytest.approx(ref[i][1])
         seen["max"] |= f == 16000.0
         seen["min"] |= f == 0.0
@@ -73,20 +89,20 @@ def test_controller_matches_reference(design_dict, ff, kp):
 def test_controller_holds_before_the_trigger_tick(design):
     ctrl = Controller(design)
     ctrl.reset(300.0)
-    assert [ctrl.step(n, -1000.0) for n in (-5, -1)] == [300.0, 300.0]
+    assert [step(ctrl, n, -1000.0) for n in (-5, -1)] == [300.0, 300.0]
     assert ctrl.integral_mps == 0.0
-    assert ctrl.step(0, -1000.0) != 300.0  # from the trigger on it controls
+    assert step(ctrl, 0, -1000.0) != 300.0  # from the trigger on it controls
 
 
 def test_controller_releases_after_the_reference(design):
     ctrl = Controller(design)
     ctrl.reset(200.0)
-    n_ref = math.ceil(design.reference.te_s / TS) + 1
+    n_ref = N_REF
     for i in range(n_ref):
-        ctrl.step(i, 0.0)  # a chest decelerating far less than the reference: the force builds up
+        step(ctrl, i, 0.0)  # a chest decelerating far less than the reference: the force builds up
     f_te, integ = ctrl.f_cmd_n, ctrl.integral_mps
     assert f_te > 1000.0
-    forces = [ctrl.step(n_ref + i, 500.0) for i in range(int(0.05 / TS))]  # rebound-like error
+    forces = [step(ctrl, n_ref + i, 500.0) for i in range(int(0.05 / TS))]  # rebound-like error
     assert ctrl.integral_mps == integ  # frozen
     assert all(b <= a for a, b in zip([f_te] + forces, forces, strict=False))  # never rises again
     ff = design.controller.f_pretension_n if design.controller.feedforward == "pretension" else 0.0
@@ -99,18 +115,18 @@ def test_controller_anti_windup_leaves_saturation_at_once(design):
     ctrl = Controller(design)
     ctrl.reset(200.0)
     for i in range(900):  # far too little deceleration: force runs to f_max and stays
-        ctrl.step(i, 0.0)
+        step(ctrl, i, 0.0)
     assert ctrl.f_cmd_n == 16000.0 and ctrl.limited
     i_sat = ctrl.integral_mps
     assert design.controller.f_pretension_n + 5e5 * i_sat <= 16000.0 + 5e5 * TS * 250.0
-    ctrl.step(900, -2000.0)  # the error changes sign: the force leaves the limit the next tick
+    step(ctrl, 900, -2000.0)  # the error changes sign: the force leaves the limit the next tick
     assert ctrl.f_cmd_n < 16000.0
 
 
 def test_controller_nan_holds(design):
     ctrl = Controller(design)
     ctrl.reset(300.0)
-    assert ctrl.step(5, math.nan) == 300.0 and ctrl.integral_mps == 0.0
+    assert step(ctrl, 5, math.nan) == 300.0 and ctrl.integral_mps == 0.0
 
 
 def _with_thorax(design, kd, d_lim=0.035):
@@ -134,7 +150,7 @@ def test_deflection_cut_matches_reference(design):
     plain = reference_controller(des, 0, a, 200.0)
     cut = False
     for i in range(n):
-        f = ctrl.step(i, float(a[i]), float(d[i]))
+        f = step(ctrl, i, float(a[i]), float(d[i]))
         assert f == pytest.approx(ref[i][0], abs=1e-9) and ctrl.integral_mps == pytest.approx(ref[i][1])
         cut |= d[i] > d_lim and f < plain[i][0] - 100.0
     assert cut  # the law was exercised: above the limit the force is lower than the plain PI's
@@ -148,7 +164,7 @@ def test_deflection_term_off_is_the_plain_law(design):
         ctrl = Controller(des)
         ctrl.reset(200.0)
         # deflection below the limit: the cut never acts, whatever k_d is
-        runs.append([ctrl.step(i, float(x), 0.02) if with_d else ctrl.step(i, float(x))
+        runs.append([step(ctrl, i, float(x), 0.02) if with_d else step(ctrl, i, float(x))
                      for i, x in enumerate(a)])
     assert runs[0] == runs[1] == runs[2]
 
@@ -158,7 +174,25 @@ def test_deflection_nan_lowers_the_force_at_the_rate_limit(design):
     ctrl = Controller(des)
     ctrl.reset(5000.0)
     df = des.controller.f_rate_max_n_per_s * TS
-    forces = [ctrl.step(i, 0.0, math.nan) for i in range(200)]
+    forces = [step(ctrl, i, 0.0, math.nan) for i in range(200)]
     assert all(math.isfinite(f) for f in forces)
     assert forces[0] == pytest.approx(max(des.controller.f_min_n, 5000.0 - df))
     assert forces[-1] == des.controller.f_min_n
+
+
+def test_controller_follows_done_not_the_tick(design):
+    """Release is the reference's ``done``, whenever it comes (the on-line plan ends when the occupant
+    has stopped), and only then: the same tick count with ``done`` False keeps integrating."""
+    runs = {}
+    for end in (300, 700):
+        ctrl = Controller(design)
+        ctrl.reset(200.0)
+        out = []
+        for n in range(1000):
+            out.append((ctrl.step(n, -250.0, n >= end, -249.9), ctrl.integral_mps))  # e = 0.1
+        runs[end] = out
+    for end, out in runs.items():
+        assert out[end][1] == out[-1][1] == out[end - 1][1]  # frozen from done on
+        assert out[end - 1][1] > out[end - 2][1]  # integrating until then
+        assert all(b[0] <= a[0] for a, b in zip(out[end:], out[end + 1:], strict=False))
+    assert runs[300][400][1] < runs[700][400][1]

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from rt_rig import Rig, reference_observer
+from rt_rig import Rig, make_design, reference_observer
 
 from rt import state_machine as smm
 from rt.codec import FrameCodec
+from rt.config import load_design
 from rt.core import MAX_CATCHUP_TICKS, ST_ENCODER_FRESH, ST_TICK_SLIP, RxBatch
 
 
@@ -73,8 +74,9 @@ def test_nan_inputs_never_leave_the_core(design, when):
     assert np.all(np.isfinite(r.core.x_hat))
 
 
-def test_step_does_not_allocate(design):
-    r = Rig(design)
+@pytest.mark.parametrize("kind", ["online", "table"])
+def test_step_does_not_allocate(kind):
+    r = Rig(load_design(make_design(3, kind=kind)))
     r.core.activate(0)
     r.core.trigger(0)
     r.a_veh = -300.0

@@ -69,7 +69,7 @@ def test_importing_rt_loads_no_forbidden_package():
     out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, check=True,
                          cwd=RT.parent)
     res = json.loads(out.stdout.strip().splitlines()[-1])
-    assert {"rt.config", "rt.core", "rt.observer", "rt.controller", "rt.state_machine",
+    assert {"rt.config", "rt.core", "rt.observer", "rt.controller", "rt.reference", "rt.state_machine",
             "rt.timing"} <= set(res["imported"])
     tops = {m.split(".")[0] for m in res["modules"]}
     assert not tops & FORBIDDEN, tops & FORBIDDEN

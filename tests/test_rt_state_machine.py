@@ -1,5 +1,6 @@
 """Tests of rt.state_machine, mostly through the core (tests/rt_rig.py): the lifecycle, crash
-detection, every fault going SAFE in its stated number of ticks, the E2E error window, latching and
+detection (velocity change in a sliding window; tests/test_rt_reference.py checks it against closed
+forms), every fault going SAFE in its stated number of ticks, the E2E error window, latching and
 recovery."""
 
 from __future__ import annotations
@@ -29,20 +30,77 @@ def test_lifecycle_and_standby_frames(design):
     assert r.core.state == smm.INIT and r.sent[-1][2] == 0
 
 
-def test_crash_detection_needs_consecutive_samples(rig):
+def test_crash_detection_is_a_velocity_change_in_a_sliding_window(rig):
+    """0.5 m/s lost within the last 10 samples (10 ms), ACTIVE 20 ticks after the sample that reached it."""
+    thr = rig.core.design.safety.crash_detect_dv_mps
+    delay = rig.core.design.safety.crash_detect_delay_ticks
+    n_win = rig.core.design.safety.crash_detect_window_ticks // rig.core.design.sensors.accel_period_ticks
+    assert (thr, delay, n_win) == (0.5, 20, 10)
     rig.step(100)
+    # a sustained 4 g (which a 3 g acceleration threshold would call a crash) loses only 0.4 m/s in
+    # any 10 ms: never a crash
     rig.a_veh = -40.0
-    rig.step(20)  # samples at 100, 110: two below
+    rig.step(2000)
+    assert rig.core.state == smm.STANDBY and rig.core._sm.dv_window_mps == pytest.approx(-0.4)
     rig.a_veh = 0.0
-    rig.step(10)  # sample at 120 resets the count
+    rig.step(100)
+    assert rig.core._sm.dv_window_mps == 0.0
+    # two 0.3 m/s blows 10 samples apart: never both in the window
+    for _ in range(2):
+        rig.a_veh = -300.0
+        rig.step(10)
+        rig.a_veh = 0.0
+        rig.step(90)
     assert rig.core.state == smm.STANDBY
-    rig.a_veh = -40.0
-    rig.step(20)  # samples at 130, 140
+    # 9 samples apart: both in the window, 0.6 m/s, the crash is decided at the second one
+    rig.a_veh = -300.0
+    rig.step(10)
+    rig.a_veh = 0.0
+    rig.step(80)
+    start = rig.tick
+    assert start % 10 == 0 and rig.core._sm.detect_tick == smm._NEVER
+    rig.a_veh = -300.0
+    rig.step(1)
+    rig.a_veh = 0.0
+    assert rig.core._sm.detect_tick == start and rig.core._sm.dv_window_mps == pytest.approx(-0.6)
+    # ... and confirmed delay ticks later, whatever the samples do in between
+    rig.step(delay - 1)
     assert rig.core.state == smm.STANDBY
-    st = rig.step(1)  # sample at 150 is the third in a row
-    assert rig.core.state == smm.ACTIVE and st & ST_TRIGGERED and rig.core.trigger_tick == 150
+    st = rig.step(1)
+    assert rig.core.state == smm.ACTIVE and st & ST_TRIGGERED and rig.core.trigger_tick == start + delay
     rig.step(2)
     assert rig.sent[-1][2] == 2
+
+
+def test_crash_detection_threshold_edge(design):
+    """A constant deceleration fires after the number of samples its velocity change per sample says."""
+    for a, n_need in ((-60.0, 9), (-100.0, 5), (-51.0, 10), (-49.0, None), (-501.0, 1)):
+        sm = smm.StateMachine(design)
+        sm.activate(0)
+        fired = None
+        for i in range(30):
+            sm.accel_sample(a, 10 * i)
+            if fired is None and sm.detect_tick != smm._NEVER:
+                fired = i + 1
+        # the rule written out: the first n with n * |a| * 1 ms >= 0.5 m/s, n <= 10 samples
+        expect = next((n for n in range(1, 11) if n * -a * 1e-3 >= 0.5 - 1e-12), None)
+        assert fired == expect == n_need, (a, fired, expect)
+
+
+def test_recovery_clears_the_detection_window(design):
+    sm = smm.StateMachine(design)
+    sm.activate(0)
+    for i in range(4):
+        sm.accel_sample(-100.0, 10 * i)  # 0.4 m/s in the window
+    assert sm.dv_window_mps == pytest.approx(-0.4)
+    sm.last_encoder_tick = sm.last_accel_tick = sm.last_actuator_tick = 39
+    assert sm.update(39, smm.FAULT_ACTUATOR) == smm.SAFE and not sm.safe_latched  # recoverable
+    for t in range(40, 40 + sm.recovery_ticks + 1):
+        sm.last_encoder_tick = sm.last_accel_tick = sm.last_actuator_tick = t
+        sm.update(t, 0)
+    assert sm.state == smm.STANDBY and sm.dv_window_mps == 0.0
+    sm.accel_sample(-100.0, 2000)  # 0.1 m/s, not 0.5: the old samples are gone
+    assert sm.detect_tick == smm._NEVER
 
 
 def test_explicit_trigger(rig):
@@ -146,7 +204,7 @@ def test_estimate_clock_and_command_faults(rig, monkeypatch):
     r3.core.activate(0)
     r3.step(10)
     r3.core.trigger(10)
-    monkeypatch.setattr(r3.core._ctrl, "step", lambda n, a, deflection_m=0.0: math.nan)
+    monkeypatch.setattr(r3.core._ctrl, "step", lambda n, ar, done, a, deflection_m=0.0: math.nan)
     r3.step(2)
     assert r3.core.state == smm.SAFE and r3.core.faults & smm.FAULT_COMMAND
     assert r3.core.f_cmd_n == 4500.0 and r3.sent[-1][1:] == (4500.0, 3)
@@ -195,7 +253,8 @@ def test_crash_during_standby_safe_latches(rig):
     rig.step(10)
     assert rig.core.state == smm.SAFE
     rig.a_veh = -100.0
-    rig.step(40)
+    rig.step(60)  # 6 samples: 0.6 m/s within the window, a crash
+    assert rig.core._sm.detect_tick != smm._NEVER
     rig.fault = 0
     rig.step(3000)
     assert rig.core.state == smm.SAFE and rig.core._sm.safe_latched
