@@ -68,8 +68,12 @@ long long ab_time_steps(long n, int single, long long *per_step)
     long long t0, t1, start;
     ab_observer_reset(&s, f, 0.0);
     ab_controller_reset(&s, f);
+    ab_reference_reset(&s, 0.0);
+    ab_reference_precrash(&s, 0.0, 0.0, 0);
     ab_observer_reset_f(&sf, (float)f, 0.0f);
     ab_controller_reset_f(&sf, (float)f);
+    ab_reference_reset_f(&sf, 0.0f);
+    ab_reference_precrash_f(&sf, 0.0f, 0.0f, 0);
     start = now_ns();
     t0 = start;
     for (k = 0; k < n; ++k) {

@@ -4,6 +4,9 @@
 equations of motion and solves the pre-crash equilibrium, and no test changes it (a test that needs
 other parameters builds its own ``DesignModel``). ``best_passive(spec)`` is the best passive belt
 on ``plant`` for a pulse spec (a sweep of load-limiter levels), run once per spec and session.
+``one_design`` is the firmware's one design (``make_design(None)`` on ``plant``, about 30 s), made once
+per session; ``per_pulse_design(spec)`` the clairvoyant design for a pulse spec (about 30-40 s each:
+the CTI search), once per spec and session. Do not change the dicts they return.
 
 ``design_dict``, ``design`` and ``rig`` are the firmware-core tests' synthetic design
 (tests/rt_rig.py): the 3-mass chain as a dict and loaded, and a fresh activated ``Rig`` per test.
@@ -38,6 +41,31 @@ def best_passive(plant):
     def get(spec: str):
         if spec not in cache:
             cache[spec] = best_passive_belt(parse_pulse(spec), plant)
+        return cache[spec]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def one_design(plant):
+    """``sim.design.design_file.make_design(None, plant=plant)``: the firmware's one design."""
+    from sim.design.design_file import make_design
+
+    return make_design(None, plant=plant)
+
+
+@pytest.fixture(scope="session")
+def per_pulse_design(plant):
+    """``per_pulse_design(spec)``: ``make_design(parse_pulse(spec), plant=plant)``, the clairvoyant
+    design with the default settings (electric, CTI objective), made once per spec and session."""
+    from sim.design.design_file import make_design
+    from sim.pulses import parse_pulse
+
+    cache: dict = {}
+
+    def get(spec: str) -> dict:
+        if spec not in cache:
+            cache[spec] = make_design(parse_pulse(spec), plant=plant)
         return cache[spec]
 
     return get

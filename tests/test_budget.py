@@ -17,16 +17,18 @@ from rt.enums import TICK_S
 
 US = F(1, 10**6)
 
-# Hand figures for this DBC: five 8-byte CAN FD frames, 11-bit IDs, bit-rate switch, 1 / 8 Mbit/s.
+# Hand figures for this DBC: six 8-byte CAN FD frames, 11-bit IDs, bit-rate switch, 1 / 8 Mbit/s.
 # Worst-case bits: nominal phase SOF..BRS 17 + 4 stuff, CRC delimiter 1, ACK 2 + EOF 7 + IFS 3 = 34;
 # data phase ESI + DLC 5, 64 data bits, 17 more dynamic stuff bits, CRC field 28 - 1 = 27 -> 113.
 C = 34 * US + F(113, 8) * US  # 48.125 us
 PERIODS = {"ActuatorCmd": 200 * US, "BeltEncoder": 200 * US, "CrashSensor": 1000 * US,
-           "ActuatorStatus": 1000 * US, "CtrlStatus": 10_000 * US}
-# Equal C for all, so blocking is C except for the lowest priority, and every busy period holds one
-# instance of each higher-priority frame (4 C < 200 us): R_m = B + (m + 1) C.
+           "ActuatorStatus": 1000 * US, "CtrlStatus": 10_000 * US, "PreCrash": 10_000 * US}
+# Equal C for all, so blocking is C except for the lowest priority (PreCrash). Up to ActuatorStatus
+# every busy period holds one instance of each higher-priority frame (4 C < 200 us): R_m = B + (m + 1) C.
+# CtrlStatus and PreCrash wait longer than 200 us (C + 4 C, resp. 5 C), so the two 200 us frames come
+# twice: queueing 7 C (C + 2 C + 2 C + C + C; for PreCrash 0 + 2 C + 2 C + C + C + C), R = 8 C.
 WCRT = {"ActuatorCmd": 2 * C, "BeltEncoder": 3 * C, "CrashSensor": 4 * C, "ActuatorStatus": 5 * C,
-        "CtrlStatus": 5 * C}
+        "CtrlStatus": 8 * C, "PreCrash": 8 * C}
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +40,7 @@ def report():
 
 def test_bus_figures_equal_the_hand_formulas(report):
     assert C == F(48125, 10**9)
-    assert report["bus_load_worst_case"] == float(sum(C / t for t in PERIODS.values())) == 0.5823125
+    assert report["bus_load_worst_case"] == float(sum(C / t for t in PERIODS.values())) == 0.587125
     assert [f["name"] for f in report["frames"]] == list(PERIODS)
     for f in report["frames"]:
         assert f["period_s"] == float(PERIODS[f["name"]])

@@ -128,7 +128,8 @@ def test_encoder_quantizes_on_its_ticks_only():
 
 
 def test_accelerometer_seeded_noise_and_schedule():
-    a1, a2, a3 = (Accelerometer(1.0, 10, seed=s) for s in (7, 7, 8))
+    # no anti-alias filter: its start-up transient is tests/test_sensors.py's
+    a1, a2, a3 = (Accelerometer(1.0, 10, seed=s, aa_cutoff_hz=None) for s in (7, 7, 8))
     s1 = [a1.step(k, -100.0) for k in range(1000)]
     s2 = [a2.step(k, -100.0) for k in range(1000)]
     s3 = [a3.step(k, -100.0) for k in range(1000)]

@@ -2,8 +2,9 @@
 
 The generated C is compiled with the real gcc at ``-std=c99 -Wall -Wextra -Werror -pedantic -O2``
 (cantools' codec included: it needs no -Wno-... with gcc 12), loaded with ctypes and driven by a
-closed-loop input sequence of 2000 ticks (tests/designs.py: a synthetic closed loop with model error)
-on a 6-state and on a 28-state synthetic design.
+closed-loop input sequence of 2000 ticks (tests/designs.py: a synthetic closed loop with model error,
+the rt core's reference and its inputs recorded) on 6- and 28-state synthetic designs with the on-line
+reference (with and without a PreCrash estimate) and on a 6-state design with the per-pulse table.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from rt.codec import FrameCodec
 from rt.config import design_hash, load_design
 from rt.core import Core
 from rt.e2e import crc8_sae_j1850, frame_crc
+from rt.enums import REF_CRASH_SENSOR, REF_PRECRASH
 from sim.codegen import c_tables, py_tables
 from sim.errors import InputError
 
@@ -46,21 +48,36 @@ SHIM = r"""
 
 int shim_nx(void) { return AB_NX; }
 
+/* fed_ar NULL: the whole step (observer, the build's own reference, controller); else observer and
+ * controller with the reference fed from fed_ar / fed_done (the recorded double reference) */
 #define SHIM_RUN(NAME, STATE, T, SFX)                                                            \
 void NAME(long n, const int *fresh, const double *y, const double *f, const double *a,          \
-          const long *nn, double f0, double *x_out, double *z_out, double *f_out, double *i_out, \
-          int *lim_out)                                                                          \
+          const long *nn, double f0, double dv0, double pc_v, double pc_sigma, int pc_ok,        \
+          const double *fed_ar, const int *fed_done, double *x_out, double *z_out,              \
+          double *f_out, double *i_out, int *lim_out, double *ar_out, int *done_out)            \
 {                                                                                                \
     STATE s;                                                                                     \
     long k;                                                                                      \
     int i;                                                                                       \
     ab_observer_reset##SFX(&s, (T)f0, (T)0);                                                     \
     ab_controller_reset##SFX(&s, (T)f0);                                                         \
+    ab_reference_reset##SFX(&s, (T)0);                                                           \
+    ab_reference_precrash##SFX(&s, (T)0, (T)0, 0);                                               \
     for (k = 0; k < n; ++k) {                                                                    \
-        if (nn[k] == 0) {                                                                        \
+        if (nn[k] == 0) { /* the trigger, in rt.core's order */                                  \
             ab_controller_reset##SFX(&s, s.f_cmd_n);                                             \
+            ab_reference_reset##SFX(&s, (T)dv0);                                                 \
+            ab_reference_precrash##SFX(&s, (T)pc_v, (T)pc_sigma, pc_ok);                         \
         }                                                                                        \
-        f_out[k] = (double)ab_step##SFX(&s, fresh[k], (T)y[k], (T)f[k], (T)a[k], nn[k]);         \
+        if (fed_ar == NULL) {                                                                    \
+            f_out[k] = (double)ab_step##SFX(&s, fresh[k], (T)y[k], (T)f[k], (T)a[k], nn[k]);     \
+            done_out[k] = nn[k] >= 0 ? s.ref.done : 0;                                           \
+        } else {                                                                                 \
+            (void)ab_observer_step##SFX(&s, fresh[k], (T)y[k], (T)f[k], (T)a[k]);                \
+            f_out[k] = nn[k] >= 0 ? (double)ab_controller_step##SFX(&s, nn[k], (T)fed_ar[k],     \
+                                                                    fed_done[k]) : s.f_cmd_n;    \
+            done_out[k] = fed_done[k];                                                           \
+        }                                                                                        \
         for (i = 0; i < AB_NX; ++i) {                                                            \
             x_out[k * AB_NX + i] = (double)s.x[i];                                               \
         }                                                                                        \
@@ -68,6 +85,7 @@ void NAME(long n, const int *fresh, const double *y, const double *f, const doub
         z_out[2 * k + 1] = (double)s.deflection_m;                                               \
         i_out[k] = (double)s.integral_mps;                                                       \
         lim_out[k] = s.limited;                                                                  \
+        ar_out[k] = nn[k] >= 0 ? (double)s.a_ref_mps2 : 0.0;                                     \
     }                                                                                            \
 }
 SHIM_RUN(shim_run, ab_state_t, double, )
@@ -160,7 +178,9 @@ def build(design_dict: dict, folder: Path) -> ctypes.CDLL:
     so = ctypes.CDLL(str(lib))
     dp, ip, lp = (np.ctypeslib.ndpointer(t, flags="C") for t in (np.float64, np.int32, np.int64))
     for fn in (so.shim_run, so.shim_run_f):
-        fn.argtypes = [ctypes.c_long, ip, dp, dp, dp, lp, ctypes.c_double, dp, dp, dp, dp, ip]
+        fn.argtypes = [ctypes.c_long, ip, dp, dp, dp, lp, ctypes.c_double, ctypes.c_double, ctypes.c_double,
+                       ctypes.c_double, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, dp, dp, dp, dp, ip,
+                       dp, ip]
         fn.restype = None
     u8 = np.ctypeslib.ndpointer(np.uint8, flags="C")
     so.shim_pack_cmd.argtypes = [ctypes.c_double, ctypes.c_double, ctypes.c_uint, u8]
@@ -172,25 +192,37 @@ def build(design_dict: dict, folder: Path) -> ctypes.CDLL:
     return so
 
 
-def run_c(so, seq, nx: int, single: bool) -> dict:
+def run_c(so, seq, nx: int, single: bool, fed: bool = False) -> dict:
+    """Run the C step over the recorded sequence; ``fed``: the controller is given the recorded
+    (double) reference instead of the build's own."""
     n = len(seq["fresh"])
     out = {"x": np.zeros((n, nx)), "z": np.zeros((n, 2)), "f": np.zeros(n), "integral": np.zeros(n),
-           "limited": np.zeros(n, np.int32)}
+           "limited": np.zeros(n, np.int32), "a_ref": np.zeros(n), "done": np.zeros(n, np.int32)}
+    fed_ar = np.ascontiguousarray(seq["a_ref"], np.float64)
+    fed_done = np.ascontiguousarray(seq["done"], np.int32)
+    v, sg, ok = seq["pc"]
     (so.shim_run_f if single else so.shim_run)(
-        n, seq["fresh"], seq["y"], seq["f_in"], seq["a_in"], seq["n"], seq["f0"],
-        out["x"], out["z"], out["f"], out["integral"], out["limited"])
+        n, seq["fresh"], seq["y"], seq["f_in"], seq["a_in"], seq["n"], seq["f0"], seq["dv0"], v, sg, int(ok),
+        fed_ar.ctypes.data if fed else None, fed_done.ctypes.data if fed else None,
+        out["x"], out["z"], out["f"], out["integral"], out["limited"], out["a_ref"], out["done"])
     return out
 
 
-@pytest.fixture(scope="module", params=[(3, None, 0.0), (14, None, 0.0), (3, 0.0, 0.0), (3, None, 2.0e5)],
-                ids=["nx6", "nx28", "nx6_kp0", "nx6_kd"])
+#: (n_mass, Kp, k_d, reference kind, PreCrash radar) of the test designs
+CASES = {"nx6": (3, None, 0.0, "online", True), "nx28": (14, None, 0.0, "online", False),
+         "nx6_kp0": (3, 0.0, 0.0, "online", True), "nx6_kd": (3, None, 2.0e5, "online", True),
+         "nx6_table": (3, None, 0.0, "table", True)}
+
+
+@pytest.fixture(scope="module", params=list(CASES.values()), ids=list(CASES))
 def case(request, tmp_path_factory):
     """(design dict, Design, compiled C, closed-loop sequence); Kp None: the synthetic design's own
     (nonzero) Kp, 0.0: the pure integral controller (the behaviour before Kp existed); k_d > 0: the
     chest-deflection limit acts (the chain's deflection output is turned to compression-positive,
-    as the real design's, so that its ~90 mm exceed the 35 mm limit)."""
-    n_mass, kp, kd = request.param
-    dd = make_design(n_mass)
+    as the real design's, so that its deflection exceeds the 35 mm limit); the on-line reference
+    with and without a PreCrash radar, and the per-pulse table."""
+    n_mass, kp, kd, kind, precrash = request.param
+    dd = make_design(n_mass, kind)
     if kp is not None:
         dd["controller"]["kp_n_per_mps2"] = kp
     if kd > 0.0:
@@ -203,9 +235,9 @@ def case(request, tmp_path_factory):
     des = load_design(dd)
     assert (des.controller.kp_n_per_mps2 > 0.0) == (kp is None)
     so = build(dd, tmp_path_factory.mktemp(f"cgen{n_mass}"))
-    seq = closed_loop_sequence(des, n_mass, N_TICKS)
+    seq = closed_loop_sequence(des, n_mass, N_TICKS, precrash=precrash)
     if kd > 0.0:  # the limit really acts in this run
-        assert seq["z"][:, 1].max() > des.thorax.deflection_limit_m + 0.02
+        assert seq["z"][:, 1].max() > des.thorax.deflection_limit_m + 0.01
     return dd, des, so, seq
 
 
@@ -224,21 +256,41 @@ def test_sequence_is_a_realistic_crash(case):
     f = seq["f"]
     assert f.max() > 5000.0 and seq["limited"].any() and not seq["limited"].all()  # limits exercised
     assert seq["a_in"].min() < -250.0 and np.abs(seq["z"][:, 0]).max() > 100.0
+    assert seq["dv0"] < -des.safety.crash_detect_dv_mps  # detected on the window's velocity change
+    done = np.nonzero(seq["done"])[0]
+    assert done.size and seq["n"][done[0]] < seq["n"].max() - 100  # the reference ends, then the release
+    if des.reference.kind == "online":
+        act = seq["n"] >= 0
+        r = des.reference
+        # re-plans change the target, the jerk limit shapes the onset, the pulse ends, the plan rides
+        # the occupant down and ends (done) before te_max_s
+        assert len(np.unique(seq["a_target"][act & (seq["replan"] == 1)])) > 20
+        step = np.abs(np.diff(seq["a_ref"]))
+        assert np.sum(np.isclose(step, r.jerk_max_mps3 * des.ts_s, rtol=1e-9)) > 50
+        assert seq["pulse_over"].any() and seq["n"][done[0]] < int(round(r.te_max_s / des.ts_s))
+        src = set(seq["source"][act & ~seq["done"].astype(bool)][1:].tolist())
+        assert src == ({REF_PRECRASH} if seq["pc"][2] else {REF_CRASH_SENSOR})
 
 
 def test_double_c_step_matches_python_rt(case):
     _, des, so, seq = case
     c = run_c(so, seq, des.nx, single=False)
-    for key in ("x", "z", "f", "integral"):
+    for key in ("x", "z", "f", "integral", "a_ref"):
         py, cc = seq[key], c[key]
         rel = np.abs(cc - py) / _scale(py)
         assert rel.max() <= 1e-9, (key, rel.max())
     assert np.array_equal(c["limited"], seq["limited"])
+    assert np.array_equal(c["done"], seq["done"])  # the same release tick
 
 
 def test_float32_delta_step_within_the_derived_bound(case):
+    """The float32 observer and controller, the controller FED the recorded double reference (rounded
+    once to float32: the bound's ``u |a_ref|``), against c_tables.float32_error_bound. The float32
+    build's own reference is bounded on its own (test_float32_online_reference_within_its_bound);
+    fed to this controller its error would add at most ``K Ts sum E_ref + Kp E_ref`` to the force
+    (first order), which the open-loop replay does not correct as the closed loop would."""
     _, des, so, seq = case
-    c = run_c(so, seq, des.nx, single=True)
+    c = run_c(so, seq, des.nx, single=True, fed=True)
     ref = reference_intermediates(des, seq)
     b = c_tables.float32_error_bound(des, ref)
     # float32 and double may take different anti-windup branches only where the bound allows it
@@ -261,6 +313,33 @@ def test_float32_delta_step_within_the_derived_bound(case):
     assert b["f"][:v].max() <= 0.01 * des.controller.f_max_n, b["f"][:v].max()
     # after v no bound is claimed; the observed force error stays tiny all the same
     assert err_f.max() <= 1e-3 * des.controller.f_max_n, err_f.max()
+    own = run_c(so, seq, des.nx, single=True)  # the whole float32 step with its own reference
+    if des.reference.kind == "table":  # its table is the same float32 numbers as the fed reference
+        for key in ("x", "z", "f", "integral", "a_ref", "limited", "done"):
+            assert np.array_equal(own[key], c[key]), key
+    assert np.abs(own["f"] - seq["f"]).max() <= 1e-3 * des.controller.f_max_n
+
+
+def test_float32_online_reference_within_its_bound(case):
+    """The float32 on-line reference (``ab_reference_step_f`` on the float32 observer state) against
+    the double run, within c_tables.online_reference_float32_bound (derived per operation, first
+    order in u; the observer state's error from float32_error_bound)."""
+    _, des, so, seq = case
+    if des.reference.kind != "online":
+        pytest.skip("a table reference is the float32 rounding of the table (the fed test covers it)")
+    c = run_c(so, seq, des.nx, single=True)
+    b = c_tables.float32_error_bound(des, reference_intermediates(des, seq))
+    rb = c_tables.online_reference_float32_bound(des, seq, b["x"])
+    v = rb["valid_ticks"]
+    act = seq["n"] >= 0
+    err = np.abs(c["a_ref"] - seq["a_ref"])
+    assert np.all(err[:v] <= rb["a_ref"][:v]), np.max(err[:v] - rb["a_ref"][:v])
+    # the bound covers the whole reference, its end included, and the decisions agree there
+    k_done = int(np.argmax(seq["done"]))
+    assert v > k_done and np.array_equal(c["done"][:v], seq["done"][:v])
+    assert np.sum(act[:v]) > 1000
+    # meaningful: below 0.1 % of the largest reference the plan may ask for
+    assert rb["a_ref"][:v].max() <= 1e-3 * des.reference.a_max_mps2, rb["a_ref"][:v].max()
 
 
 def test_kp_is_carried_and_applied_like_k(case):
@@ -275,6 +354,23 @@ def test_kp_is_carried_and_applied_like_k(case):
     for lit in (c_tables._d, c_tables._f):  # double and float32 variants
         k_lit, kp_lit = lit(des.controller.k_n_per_mps), lit(kp)
         assert f"f_u = {lit(ff)} + {k_lit} * cand + {kp_lit} * e;" in step
+
+
+def test_online_parameters_are_defines_with_units(case):
+    dd, des, _, _ = case
+    h = c_tables.render_all(dd, DBC)["ab_design.h"]
+    online = des.reference.kind == "online"
+    assert f"#define AB_REF_ONLINE {int(online)} " in h
+    assert f"#define AB_N_REF {c_tables.n_ref(des)} " in h
+    if online:
+        r = des.reference
+        for name, v in (("S_PLAN", r.s_plan_m), ("A_MAX", r.a_max_mps2), ("DA", r.jerk_max_mps3 * des.ts_s)):
+            line = next(x for x in h.splitlines() if x.startswith(f"#define AB_REF_{name} "))
+            assert line.split()[2] == c_tables._d(v) and re.search(r"(m|m/s|m/s\^2) \*/$", line), line
+        assert f"#define AB_REF_REPLAN_TICKS {r.replan_ticks} " in h and "ab_excursion_rows_f[2][AB_NX]" in h
+        assert "ab_a_ref" not in h
+    else:
+        assert "ab_a_ref_f[AB_N_REF]" in h and "AB_REF_S_PLAN" not in h
 
 
 # ------------------------------------------------------------------------ CAN codec and E2E
@@ -357,8 +453,9 @@ def test_cantools_c_codec_round_trips_against_cantools_python(case):
 # ---------------------------------------------------------------------- determinism, Python module
 
 
-def test_regeneration_gives_identical_bytes(tmp_path):
-    dd = make_design(3)
+@pytest.mark.parametrize("kind", ["online", "table"])
+def test_regeneration_gives_identical_bytes(tmp_path, kind):
+    dd = make_design(3, kind)
     a, b = generate(dd, "tests/designs.py", tmp_path / "a"), generate(dd, "tests/designs.py", tmp_path / "b")
     assert [p.name for p in a] == [p.name for p in b] and len(a) == 8
     for pa, pb in zip(a, b, strict=True):
@@ -448,6 +545,8 @@ def test_repo_design_tables_equal_a_fresh_regeneration():
         pytest.skip("rt/_generated/design_tables.py is not generated yet: the real design.json does not "
                     "exist yet (sim/design); run `python -m sim.codegen.py_tables` once it does")
     mod = _load_module(path)
+    assert mod.DESIGN_SOURCE == py_tables.ONE_DESIGN  # the firmware's one design, not a per-pulse one
     design = py_tables.design_from_source(mod.DESIGN_SOURCE)
+    assert design["reference"]["kind"] == "online" and design["meta"]["pulse"] is None
     assert path.read_text() == py_tables.render(design, mod.DESIGN_SOURCE), \
         "stale: run `python -m sim.codegen.py_tables`"

@@ -220,7 +220,7 @@ def test_design_file_errors(tmp_path, plant, design):
     del bad["controller"]["kp_n_per_mps2"]
     bad["hash"] = design_hash(bad)
     (tmp_path / "v.json").write_text(json.dumps(bad))
-    with pytest.raises(InputError, match=r"version 1 is not supported \(expected 3; regenerate it with "
+    with pytest.raises(InputError, match=r"version 1 is not supported \(expected 4; regenerate it with "
                                          r"'activebelt design'\)"):
         read_design(tmp_path / "v.json")
     tampered = copy.deepcopy(design)
@@ -257,12 +257,32 @@ def test_infeasible_reference_and_te_outside_pulse(plant, cd, monkeypatch):
 
 
 def test_detection_tick_is_the_core_rule(design):
+    """detection_tick is the tick at which the core's state machine (rt.state_machine: the vehicle
+    lost crash_detect_dv_mps within the window) first fires on the crash sensor's noise-free samples."""
+    from rt.state_machine import StateMachine
+    from sim.sensors import Accelerometer
+
     pulse = parse_pulse("ncap56")
     st = DesignSettings()
     k = detection_tick(pulse, st)
-    a = np.array([pulse.accel_at(i * TICK_S) for i in range(0, k + 1, 10)])
-    assert k % 10 == 0 and a[-1] <= st.crash_detect_accel_mps2 and a[-2] <= st.crash_detect_accel_mps2
-    assert a[-3] > st.crash_detect_accel_mps2
+    sm = StateMachine(load_design(design))
+    sm.activate(0)
+    acc = Accelerometer(0.0, st.accel_period_ticks)
+    for i in range(k + 1):
+        a = acc.step(i, float(pulse.a_mps2[i]))
+        if a is not None:
+            sm.accel_sample(a, i)
+    assert sm.detect_tick == k and k % st.accel_period_ticks == 0
+    assert -sm.dv_window_mps >= st.crash_detect_dv_mps
     assert design["meta"]["settings"]["detection_tick"] == k
+    # the confirmation delay adds to it tick for tick
+    assert detection_tick(pulse, replace(st, crash_detect_delay_ticks=50)) == k + 50
     ref = design["reference"]
-    assert ref["t0_s"] == 0.0 and ref["te_s"] == pytest.approx(pulse.te_s - k * TICK_S, abs=1e-12)
+    assert ref["kind"] == "table" and ref["t0_s"] == 0.0
+    assert ref["te_s"] == pytest.approx(pulse.te_s - k * TICK_S, abs=1e-12)
+
+
+def test_detection_does_not_fire_below_the_threshold():
+    """A pulse whose velocity change stays below crash_detect_dv_mps never fires: a one-line error."""
+    with pytest.raises(InputError, match="does not fire on it"):
+        detection_tick(parse_pulse("haversine:dv_kph=5,duration_ms=120"), DesignSettings())

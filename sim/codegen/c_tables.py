@@ -10,13 +10,20 @@ only, no date, so regenerating gives identical bytes):
     in delta-operator form (``ab_Ad_f = (A - I) / Ts``, ``ab_Bd_f = B / Ts``). At Ts = 100 us ``A``
     is close to ``I``: in float32 its entries would keep only the first digits of ``Ts * Ac``, while
     ``(A - I) / Ts`` keeps them to float32 precision and ``x + Ts * (...)`` adds the small increment
-    to the state with a single rounding. The reference table ``a_ref[n]`` is tabulated per tick.
+    to the state with a single rounding. A table design (``reference.kind = "table"``) has its
+    reference ``a_ref[n]`` tabulated per tick; an on-line design its ``excursion_rows`` (the chest
+    excursion and its rate as rows on the observer state).
 ``ab_step.c``
     The reference step in double (``ab_step``) and float32 (``ab_step_f``): observer predict /
-    correct on fresh encoder ticks / estimate z, then the controller ``F_u = F_ff + K I_c + Kp e``
-    (integral, plus the proportional term when ``Kp > 0``) with saturation, rate limit and
-    conditional-integration anti-windup, with exactly the time indexing of ``rt.observer`` and
-    ``rt.controller`` (read their docstrings; the C is unfused and sums in the same order).
+    correct on fresh encoder ticks / estimate z, then the reference (``rt.reference``: the on-line
+    plan, ``ab_reference_reset`` at the trigger with the detector's velocity change,
+    ``ab_reference_precrash`` with the PreCrash estimate the core accepted, ``ab_reference_step``
+    re-planning every ``AB_REF_REPLAN_TICKS`` from ``s->x``; or the table), then the controller
+    ``F_u = F_ff + K I_c + Kp e`` (integral, plus the proportional term when ``Kp > 0``) with
+    saturation, rate limit, conditional-integration anti-windup and the release once the reference
+    is ``done``, with exactly the time indexing of ``rt.observer``, ``rt.reference`` and
+    ``rt.controller`` (read their docstrings; the C is unfused and does the same operations in the
+    same order, so the double step agrees with the Python core to rounding).
 ``ab_e2e.h``, ``ab_e2e.c``
     Table-driven CRC8 SAE-J1850 and the frame protection of docs/ARCHITECTURE.md (data IDs from
     the DBC).
@@ -27,7 +34,8 @@ only, no date, so regenerating gives identical bytes):
     ``uint16_t``, so the caller keeps values inside the DBC range (the reference step's force is).
 
 Bad designs raise ``InputError`` (one line). :func:`float32_error_bound` is the forward error
-analysis of the float32 step that the tests check the C against.
+analysis of the float32 observer and controller, :func:`online_reference_float32_bound` that of
+the float32 on-line reference, that the tests check the C against.
 """
 
 from __future__ import annotations
@@ -40,10 +48,11 @@ from string import Template
 import numpy as np
 
 from rt.controller import RELEASE_S
+from rt.enums import REF_CRASH_SENSOR, REF_NONE, REF_PRECRASH
 from sim.errors import InputError
 
 GENERATOR = "sim/codegen/c_tables.py"
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"  # 2: the on-line reference, the controller takes a_ref and done
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 CAN_DB_NAME = "activebelt_can"
 CTRL_NODE = "CTRL"
@@ -91,10 +100,42 @@ def _banner(what: str, origin: str) -> str:
 # ------------------------------------------------------------------------------------- tables
 
 
+def is_online(design) -> bool:
+    """True for an on-line reference (``reference.kind = "online"``), False for a table."""
+    return design.reference.kind == "online"
+
+
+def n_ref(design) -> int:
+    """``AB_N_REF``: the reference is ``done`` from this many ticks after detection on (the table's
+    length; the on-line plan's ``te_max_s``, as ``rt.reference.OnlineReference``'s ``_n_max``)."""
+    if is_online(design):
+        return int(round(design.reference.te_max_s / design.ts_s))
+    return len(a_ref_table(design))
+
+
+def online_constants(design) -> list[tuple[str, float, str]]:
+    """(template name, value, unit/meaning) of the on-line reference's scalars, each the same double
+    as ``rt.reference.OnlineReference`` computes it."""
+    r, ts = design.reference, design.ts_s
+    return [
+        ("S_PLAN", r.s_plan_m, "space the plan may use, m"),
+        ("V_DESIGN", r.v_design_mps, "total velocity change assumed without PreCrash, m/s"),
+        ("E1", 1.0 + r.restitution, "1 + restitution assumed on a PreCrash closing speed"),
+        ("A_FLOOR", r.a_floor_mps2, "least vehicle deceleration assumed ahead, m/s^2"),
+        ("KAPPA", r.shape_factor, "mean over peak deceleration of the pulse ahead"),
+        ("DA", r.jerk_max_mps3 * ts, "jerk limit: reference step per tick, m/s^2"),
+        ("A_MAX", r.a_max_mps2, "largest deceleration the plan asks for, m/s^2"),
+        ("A_END", r.end_accel_mps2, "the pulse is over below this deceleration, m/s^2"),
+        ("W_END", 10.0 * r.end_accel_mps2 * r.end_ticks * ts,
+         "speed still to lose below which a PreCrash estimate no longer holds the plan open, m/s"),
+        ("K_SIGMA", r.precrash_k_sigma, "closing speed taken as v + k sigma"),
+    ]
+
+
 def a_ref_table(design) -> np.ndarray:
-    """a_ref per tick, exactly as ``rt.controller.Controller`` tabulates it."""
+    """a_ref per tick, exactly as ``rt.reference.TableReference`` tabulates it."""
     r = design.reference
-    n = int(math.ceil(r.te_s / design.ts_s)) + 1
+    n = int(-(-r.te_s // design.ts_s)) + 1  # TableReference's count (floor division is exact)
     return np.array([r.a_ref_mps2(i * design.ts_s) for i in range(n)])
 
 
@@ -143,8 +184,21 @@ def render_header(d) -> str:
         ("AB_X_BELT_MAX_M", _d(s.x_belt_range_m[1]), ""),
         ("AB_A_VEH_MIN_MPS2", _d(s.a_veh_range_mps2[0]), "plausible a_veh, m/s^2"),
         ("AB_A_VEH_MAX_MPS2", _d(s.a_veh_range_mps2[1]), ""),
-        ("AB_N_REF", str(len(a_ref_table(d))), "entries of the per-tick reference table"),
     ]
+    online = is_online(d)
+    defs += [("AB_REF_ONLINE", "1" if online else "0", "1: on-line reference (rt.reference), 0: table"),
+             ("AB_N_REF", str(n_ref(d)), "the reference is done from this tick after detection on"
+              + ("" if online else " (entries of the per-tick table)")),
+             ("AB_REF_SOURCE_NONE", str(REF_NONE), "CtrlStatus_RefSource values (DBC)"),
+             ("AB_REF_SOURCE_CRASH_SENSOR", str(REF_CRASH_SENSOR), ""),
+             ("AB_REF_SOURCE_PRECRASH", str(REF_PRECRASH), "")]
+    if online:
+        r = d.reference
+        defs += [(f"AB_REF_{name}", _d(v), why) for name, v, why in online_constants(d)]
+        defs += [("AB_REF_REPLAN_TICKS", str(r.replan_ticks), "re-plan period, ticks"),
+                 ("AB_REF_END_TICKS", str(r.end_ticks), "... held this long (ticks): the pulse is over"),
+                 ("AB_REF_PRECRASH_MAX_AGE_TICKS", str(r.precrash_max_age_ticks),
+                  "a PreCrash sample older than this at detection is not used (the caller's check)")]
     lines = [_banner("coefficient tables and reference step of the firmware core",
                      f"Design sha256 {d.hash}."),
              "#ifndef AB_DESIGN_H", "#define AB_DESIGN_H", "",
@@ -161,9 +215,41 @@ def render_header(d) -> str:
             f"extern const {t} ab_Cz{sfx}[AB_NZ][AB_NX];", f"extern const {t} ab_Dz{sfx}[AB_NZ][AB_NU];",
             f"extern const {t} ab_M{sfx}[AB_NX][AB_NY];",
             f"extern const {t} ab_u_eq{sfx}[AB_NU];", f"extern const {t} ab_y_eq{sfx}[AB_NY];",
-            f"extern const {t} ab_z_eq{sfx}[AB_NZ];", f"extern const {t} ab_a_ref{sfx}[AB_N_REF];", "",
+            f"extern const {t} ab_z_eq{sfx}[AB_NZ];",
+            f"extern const {t} ab_excursion_rows{sfx}[2][AB_NX];" if online
+            else f"extern const {t} ab_a_ref{sfx}[AB_N_REF];", "",
         ]
     for t, sfx in (("double", ""), ("float", "_f")):
+        if online:
+            lines += [
+                "typedef struct { /* rt.reference.OnlineReference */",
+                f"    {t} dv_mps;        /* vehicle velocity change since the crash began, m/s */",
+                f"    {t} v_rel_mps;     /* chest excursion rate at the last re-plan, m/s */",
+                f"    {t} x_rel_m;       /* chest excursion at the last re-plan, m */",
+                f"    {t} a_bar_mps2;    /* mean deceleration assumed ahead, m/s^2 */",
+                f"    {t} a_peak_mps2;   /* peak vehicle deceleration so far, m/s^2 */",
+                f"    {t} a_target_mps2; /* the plan's deceleration A (>= 0), m/s^2 */",
+                f"    {t} a_ref_mps2;    /* reference of the last step (<= 0), m/s^2 */",
+                f"    {t} w_mps;         /* vehicle velocity still to lose, m/s */",
+                f"    {t} pc_v_mps;      /* PreCrash closing speed, m/s */",
+                f"    {t} pc_sigma_mps;  /* its stated 1-sigma, m/s */",
+                "    int pc_ok;             /* the PreCrash estimate may be used */",
+                "    int pc_pending;        /* PreCrash says speed is still to be lost */",
+                "    int pulse_over;",
+                "    int seen_floor;        /* the deceleration has reached AB_REF_A_FLOOR */",
+                "    int quiet;             /* ticks below AB_REF_A_END (saturates at AB_REF_END_TICKS) */",
+                "    int done;              /* the reference has ended: the controller releases */",
+                "    int source;            /* AB_REF_SOURCE_* */",
+                f"}} ab_reference{sfx}_t;", "",
+            ]
+        else:
+            lines += [
+                "typedef struct { /* rt.reference.TableReference */",
+                f"    {t} a_ref_mps2;    /* reference of the last step (<= 0), m/s^2 */",
+                "    int done;              /* past the table: the controller releases */",
+                "    int source;            /* AB_REF_SOURCE_NONE */",
+                f"}} ab_reference{sfx}_t;", "",
+            ]
         lines += [
             "typedef struct {",
             f"    {t} x[AB_NX];        /* x_post(k-1), deviation from the equilibrium */",
@@ -174,11 +260,19 @@ def render_header(d) -> str:
             f"    {t} f_cmd_n;         /* last command (rate-limit origin) */",
             f"    {t} a_ref_mps2;      /* reference used in the last controller step */",
             "    int limited;           /* last output cut by saturation or rate limit */",
+            f"    ab_reference{sfx}_t ref; /* the reference's state */",
             f"}} ab_state{sfx}_t;", "",
             f"void ab_observer_reset{sfx}(ab_state{sfx}_t *s, {t} f_prev_n, {t} a_prev_mps2);",
             f"int ab_observer_step{sfx}(ab_state{sfx}_t *s, int fresh, {t} y_m, {t} f_n, {t} a_veh_mps2);",
             f"void ab_controller_reset{sfx}(ab_state{sfx}_t *s, {t} f_prev_n);",
-            f"{t} ab_controller_step{sfx}(ab_state{sfx}_t *s, long n);",
+            f"{t} ab_controller_step{sfx}(ab_state{sfx}_t *s, long n, {t} a_ref_mps2, int done);",
+            "/* at the trigger, after ab_controller_reset: the detector's window velocity change (m/s) */",
+            f"void ab_reference_reset{sfx}(ab_state{sfx}_t *s, {t} dv0_mps);",
+            "/* at the trigger: the last valid PreCrash (m/s) and whether it is fresh enough to use */",
+            f"void ab_reference_precrash{sfx}(ab_state{sfx}_t *s, {t} v_close_mps, {t} sigma_mps,"
+            " int valid);",
+            "/* a_ref (m/s^2) n ticks after detection; reads s->x (x_post of this tick) at re-plans */",
+            f"{t} ab_reference_step{sfx}(ab_state{sfx}_t *s, long n, {t} a_veh_mps2);",
             f"{t} ab_step{sfx}(ab_state{sfx}_t *s, int fresh, {t} y_m, {t} f_n, {t} a_veh_mps2, long n);",
             "",
         ]
@@ -189,21 +283,25 @@ def render_header(d) -> str:
 def render_tables(d) -> str:
     m, o = d.model, d.observer
     ad, bd = delta_form(d)
-    ref = a_ref_table(d)
+    online = is_online(d)
+    ref = np.asarray(d.reference.excursion_rows) if online else a_ref_table(d)
+    ref_key = "excursion_rows" if online else "a_ref"
     out = [_banner("coefficient tables", f"Design sha256 {d.hash}."), '#include "ab_design.h"', "",
            "/* double: the discrete model of design.json (ZOH at AB_TS_S), in deviations from the"
            " equilibrium */"]
     dims = {"A": "[AB_NX][AB_NX]", "B": "[AB_NX][AB_NU]", "C": "[AB_NY][AB_NX]", "D": "[AB_NY][AB_NU]",
             "Cz": "[AB_NZ][AB_NX]", "Dz": "[AB_NZ][AB_NU]", "M": "[AB_NX][AB_NY]", "u_eq": "[AB_NU]",
-            "y_eq": "[AB_NY]", "z_eq": "[AB_NZ]", "a_ref": "[AB_N_REF]"}
+            "y_eq": "[AB_NY]", "z_eq": "[AB_NZ]", "a_ref": "[AB_N_REF]", "excursion_rows": "[2][AB_NX]"}
     vals = {"A": m.A, "B": m.B, "C": m.C, "D": m.D, "Cz": m.Cz, "Dz": m.Dz, "M": o.M, "u_eq": m.u_eq,
-            "y_eq": m.y_eq, "z_eq": m.z_eq, "a_ref": ref}
+            "y_eq": m.y_eq, "z_eq": m.z_eq, ref_key: ref}
     for k, v in vals.items():
+        if k == "excursion_rows":
+            out.append("/* the on-line reference's rows: chest excursion (m) and its rate (m/s) from x */")
         out.append(_array("double", f"ab_{k}", v, _d, dims[k]))
     out.append("/* float32, delta form: x_prior = x + Ts (Ad x + Bd du), Ad = (A - I)/Ts, Bd = B/Ts */")
     vals_f = {**vals, "Ad": ad, "Bd": bd}
     dims_f = {**dims, "Ad": dims["A"], "Bd": dims["B"]}
-    for k in ("Ad", "Bd", "C", "D", "Cz", "Dz", "M", "u_eq", "y_eq", "z_eq", "a_ref"):
+    for k in ("Ad", "Bd", "C", "D", "Cz", "Dz", "M", "u_eq", "y_eq", "z_eq", ref_key):
         out.append(_array("float", f"ab_{k}_f", vals_f[k], _f, dims_f[k]))
     return "\n".join(out)
 
@@ -231,13 +329,22 @@ _PREDICT = {
 
 def render_step(d) -> str:
     tpl = Template((TEMPLATES / "ab_step.c.in").read_text(encoding="utf-8"))
-    parts = [_banner("reference C step (observer + controller), double and float32",
-                     f"Design sha256 {d.hash}. Mirrors rt/observer.py and rt/controller.py."),
+    online = is_online(d)
+    kind = "online" if online else "table"
+    tpl_ref = Template((TEMPLATES / f"ab_reference_{kind}.c.in").read_text(encoding="utf-8"))
+    parts = [_banner(f"reference C step (observer + {kind} reference + controller), double and float32",
+                     f"Design sha256 {d.hash}. Mirrors rt/observer.py, rt/reference.py and "
+                     "rt/controller.py."),
              "#include <math.h>", '#include "ab_design.h"', ""]
+    consts = online_constants(d) if online else []
     for t, sfx, k in (("double", "", 1), ("float", "_f", 2)):
+        lit = _d if k == 1 else _f
+        zero = "0.0" if k == 1 else "0.0f"
         subs = {n: (lit_d if k == 1 else lit_f) for n, lit_d, lit_f in _scalars(d)}
+        rsubs = {**subs, **{n: lit(v) for n, v, _ in consts}}
+        reference = tpl_ref.substitute(T=t, S=sfx, ZERO=zero, TWO=lit(2.0), **rsubs)
         parts.append(tpl.substitute(T=t, S=sfx, VARIANT="direct form" if k == 1 else "delta form",
-                                    ZERO="0.0" if k == 1 else "0.0f", PREDICT=_PREDICT[t], **subs))
+                                    ZERO=zero, PREDICT=_PREDICT[t], REFERENCE=reference, **subs))
     return "\n".join(parts)
 
 
@@ -550,3 +657,137 @@ def float32_error_bound(design, ref: dict) -> dict:
         f_prev = f_s[i]
     valid = int(np.argmax(flip)) + 1 if flip.any() else n
     return {"x": e_x, "z": e_z, "integral": di, "f": out, "flip_possible": flip, "valid_ticks": valid}
+
+
+def online_reference_float32_bound(design, seq: dict, e_x: np.ndarray) -> dict:
+    """First-order forward error bound of the float32 on-line reference (``ab_reference_step_f``)
+    against the double one, over a recorded run, given a bound ``e_x`` (nx,) on the float32
+    observer state's error (:func:`float32_error_bound`'s ``x``).
+
+    The double run is replayed with ``rt.reference.OnlineReference`` for its magnitudes. With
+    ``u = 2**-24``, ``gamma_n = n u / (1 - n u)``, every constant rounded once to float32 (``u |c|``),
+    each input rounded once (``u |a_veh|``, ``u |dv0|``, ``u |v_pc|``, ``u |sigma|``), per operation:
+
+    * ``dv += a ts``: ``E_dv,k = E_dv,k-1 + 3 u |a ts| + u |dv_k|`` (a's, ts's and the product's
+      rounding, then the sum's), ``E_dv,0 = u |dv0|`` plus the first step;
+    * ``a_peak`` is a running max of the rounded decelerations and rounding is monotone, so it is the
+      rounded double peak: ``u a_peak``; ``a_bar = max(a_floor, kappa a_peak)``: ``3 u a_bar``;
+    * the excursion rows on the float32 state: ``E_x/v = |row| e_x + (u + gamma_nnz) |row| |x|``;
+    * ``vc = E1 (v_pc + k_sigma sigma)``: ``7 u vc`` (five roundings of positive terms and the two
+      constants'); without a usable PreCrash ``u v_design``; ``w = max(vc + dv, 0)`` (max is
+      1-Lipschitz): ``E_w = E_vc + E_dv + u |vc + dv|``, 0 once the pulse is over;
+    * ``s = S - x``: ``E_s = u S + E_x + u |s|``; ``U = w + v``: ``E_U = E_w + E_v + u |U|``;
+      ``t = w^2 / (2 a_bar)``: ``E_t = (w / a_bar) E_w + (t / a_bar) E_ab + 2 u t``; ``D = t + s``:
+      ``E_D = E_t + E_s + u D``; ``A = U^2 / (2 D)``: ``E_A = (U / D) E_U + (A / D) E_D + 2 u A``
+      (its first-order differential); for ``U <= 0`` (``A = 0``) the float32 ``U`` is at most
+      ``E_U``, so ``E_A = E_U^2 / D`` (with ``E_D <= D / 2``); ``min(A, a_max)`` is 1-Lipschitz:
+      ``max(E_A, u a_max)`` where it may clip;
+    * the jerk-limited follow ``a = median(-A, a - da, a + da)`` is 1-Lipschitz in its three
+      arguments (the float32 code computes exactly that median of its rounded values), so
+      ``E_a,k = max(E_A, E_a,k-1 + u da + u (|a_k-1| + da))``; ``done`` sets an exact 0.
+
+    The comparisons are exact on the rounded values, so a discrete decision (``decel`` against
+    ``a_floor`` or ``end_accel``; at re-plans the PreCrash consistency ``-dv < vc``, the pending
+    test ``vc + dv > w_end``, ``s <= 0``, and ``v_rel <= 0`` once the pulse is over) can differ only
+    where the double value is within the sum of its two bounds of the threshold: those ticks are
+    ``flip_possible``, and the bound holds up to the first one (``valid_ticks``). ``U <= 0`` and
+    ``w < 0`` are continuous and need no margin. First order in u (products of two error bounds
+    are dropped, except in the ``U <= 0`` case, where the first-order term is zero).
+
+    Parameters
+    ----------
+    design : rt.config.Design
+        With an on-line reference.
+    seq : dict
+        The recorded double run (tests/designs.py ``closed_loop_sequence``): ``n``, ``a_in``, ``x``,
+        ``dv0``, ``pc``.
+    e_x : ndarray (nx,)
+        Bound on the float32 observer state's error over the run.
+
+    Returns
+    -------
+    dict
+        ``a_ref`` (N,) per-tick bound (m/s^2), ``flip_possible`` (N,) bool, ``valid_ticks``.
+    """
+    from rt.reference import OnlineReference
+
+    u = U32
+    r, ts = design.reference, design.ts_s
+    rows = np.asarray(r.excursion_rows)
+    g_rows = u + _gamma_v(np.count_nonzero(rows, axis=1))
+    c = dict((name, v) for name, v, _ in online_constants(design))
+    n_max = n_ref(design)
+    nn, a_in, x = np.asarray(seq["n"]), np.asarray(seq["a_in"]), np.asarray(seq["x"])
+    v_pc, s_pc, ok_pc = seq["pc"]
+    ref = OnlineReference(design)
+    n_all = len(nn)
+    e_ref = np.zeros(n_all)
+    flip = np.zeros(n_all, bool)
+    e_dv = e_ab = e_tgt = e_a = a_prev = 0.0
+
+    def near(val: float, thr: float, err: float) -> bool:
+        return abs(val - thr) <= err
+
+    for k in range(n_all):
+        n = int(nn[k])
+        if n < 0:
+            continue
+        if n == 0:
+            ref.reset(seq["dv0"])
+            ref.precrash(v_pc, s_pc, ok_pc)
+            e_dv, e_tgt, e_a, a_prev = u * abs(ref.dv_mps), 0.0, 0.0, 0.0
+        a = float(a_in[k])
+        decel = -a
+        ref.step(n, a, x[k])
+        e_dv += 3 * u * abs(a * ts) + u * abs(ref.dv_mps)
+        e_ab = 3 * u * ref.a_bar_mps2
+        flip[k] |= near(decel, r.a_floor_mps2, u * (abs(decel) + r.a_floor_mps2))
+        flip[k] |= near(decel, r.end_accel_mps2, u * (abs(decel) + r.end_accel_mps2))
+        if n % r.replan_ticks == 0:
+            xr, vr = ref.x_rel_m, ref.v_rel_mps
+            e_xv = np.abs(rows) @ e_x + g_rows * (np.abs(rows) @ np.abs(x[k]))
+            ex, ev = float(e_xv[0]), float(e_xv[1])
+            w = ref.w_mps
+            if ref.pulse_over:
+                e_w = 0.0
+                flip[k] |= near(vr, 0.0, ev)
+            else:
+                vc = c["E1"] * (v_pc + r.precrash_k_sigma * s_pc)
+                e_vc = 7 * u * vc
+                if ok_pc:
+                    flip[k] |= near(-ref.dv_mps, vc, e_dv + e_vc)
+                    flip[k] |= near(vc + ref.dv_mps, c["W_END"],
+                                    e_vc + e_dv + u * abs(vc + ref.dv_mps) + u * c["W_END"])
+                if not (ok_pc and -ref.dv_mps < vc):
+                    vc, e_vc = r.v_design_mps, u * r.v_design_mps
+                e_w = e_vc + e_dv + u * abs(vc + ref.dv_mps)
+            s_left = r.s_plan_m - xr
+            uu = w + vr
+            e_s = u * r.s_plan_m + ex + u * abs(s_left)
+            e_u = e_w + ev + u * abs(uu)
+            if uu > -e_u:
+                flip[k] |= near(s_left, 0.0, e_s)
+            if s_left <= 0.0:
+                e_aa = u * r.a_max_mps2
+            else:
+                t = w * w / (2.0 * ref.a_bar_mps2)
+                e_t = (w / ref.a_bar_mps2) * e_w + (t / ref.a_bar_mps2) * e_ab + 2 * u * t
+                dd = t + s_left
+                e_d = e_t + e_s + u * dd
+                flip[k] |= e_d > 0.5 * dd
+                if uu <= 0.0:
+                    e_aa = e_u * e_u / dd
+                else:
+                    aa = uu * uu / (2.0 * dd)
+                    e_aa = (uu / dd) * e_u + (aa / dd) * e_d + 2 * u * aa
+                if ref.a_target_mps2 + e_aa >= r.a_max_mps2:
+                    e_aa = max(e_aa, u * r.a_max_mps2)
+            e_tgt = e_aa
+        da = c["DA"]
+        e_a = max(e_tgt, e_a + u * da + u * (abs(a_prev) + da))
+        if ref.done or n >= n_max:
+            e_a = 0.0
+        a_prev = ref.a_ref_mps2
+        e_ref[k] = e_a
+    valid = int(np.argmax(flip)) if flip.any() else n_all
+    return {"a_ref": e_ref, "flip_possible": flip, "valid_ticks": valid}

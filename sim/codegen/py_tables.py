@@ -7,7 +7,8 @@ and no file at run time, and ``as_dict()`` gives back a dict that ``rt.config.lo
 content only: same design, same bytes (no date, no absolute path).
 
 Run ``python -m sim.codegen.py_tables [--design FILE] [--out PATH] [--check]``; without ``--design``
-the design is made with ``sim.design.design_file.design_for(parse_pulse("ncap56"))``.
+the design is the firmware's one design, made with ``sim.design.design_file.make_design(None)``
+(``DESIGN_SOURCE`` names it ``ONE_DESIGN``); ``design_for:PULSE`` names a per-pulse design.
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ REPO = Path(__file__).resolve().parents[2]
 OUT_PATH = REPO / "rt" / "_generated" / "design_tables.py"
 GENERATOR = "sim/codegen/py_tables.py"
 GENERATOR_VERSION = "1"
-DEFAULT_PULSE = "ncap56"
-BUILTIN_PREFIX = "design_for:"  # DESIGN_SOURCE of a design made in process from a built-in pulse
+#: DESIGN_SOURCE of the firmware's one (crash-agnostic, on-line reference) design, made in process
+ONE_DESIGN = "make_design(None)"
+BUILTIN_PREFIX = "design_for:"  # DESIGN_SOURCE of a per-pulse design made in process from a built-in pulse
 
 
 # ------------------------------------------------------------------------------ design input
@@ -73,7 +75,7 @@ def source_name(path) -> str:
 
 
 def get_design(path=None) -> tuple[dict, str]:
-    """(design dict, source name) from ``path``, or designed now for the default pulse.
+    """(design dict, source name) from ``path``, or the one design made now (``ONE_DESIGN``).
 
     Raises
     ------
@@ -83,18 +85,21 @@ def get_design(path=None) -> tuple[dict, str]:
     if path is not None:
         d = read_design_file(path)
         return d, source_name(path)
-    return design_from_source(BUILTIN_PREFIX + DEFAULT_PULSE), BUILTIN_PREFIX + DEFAULT_PULSE
+    return design_from_source(ONE_DESIGN), ONE_DESIGN
 
 
 def design_from_source(source: str) -> dict:
-    """The design a generated module's ``DESIGN_SOURCE`` names (a built-in pulse or a repo path)."""
-    if not source.startswith(BUILTIN_PREFIX):
+    """The design a generated module's ``DESIGN_SOURCE`` names: the one design, a per-pulse design
+    for a built-in pulse, or a repo path."""
+    if source != ONE_DESIGN and not source.startswith(BUILTIN_PREFIX):
         return read_design_file(REPO / source)
     try:
         from sim.design.design_file import design_for
     except ImportError:
         raise InputError("no --design given and sim.design.design_file.design_for is not available; "
                          "pass --design FILE") from None
+    if source == ONE_DESIGN:
+        return _as_plain_dict(design_for(None))
     from sim.pulses import parse_pulse
 
     return _as_plain_dict(design_for(parse_pulse(source[len(BUILTIN_PREFIX):])))
@@ -172,7 +177,7 @@ def render(design: dict, source: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim.codegen.py_tables", description=__doc__.splitlines()[0])
     ap.add_argument("--design", type=Path, default=None,
-                    help=f"design.json (default: designed now for {DEFAULT_PULSE})")
+                    help="design.json (default: the one design, made now)")
     ap.add_argument("--out", type=Path, default=OUT_PATH, help="output module (default: %(default)s)")
     ap.add_argument("--check", action="store_true", help="exit 1 if the output is not up to date")
     args = ap.parse_args(argv)

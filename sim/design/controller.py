@@ -453,7 +453,7 @@ def _candidate(design: dict, pulse, c: dict, deflection_limit_m: float) -> dict 
     except InputError:
         return None
     d = json.loads(json.dumps(design))
-    d["reference"] = {"a_opt_mps2": prof.a_opt_mps2, "t0_s": 0.0, "t1_s": prof.t1_s - t_det,
+    d["reference"] = {"kind": "table", "a_opt_mps2": prof.a_opt_mps2, "t0_s": 0.0, "t1_s": prof.t1_s - t_det,
                       "t2_s": prof.t2_s - t_det, "te_s": prof.te_s - t_det}
     d["meta"]["settings"]["profile_pulse_time"] = prof.to_dict()
     ctrl = d["controller"]

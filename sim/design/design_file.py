@@ -49,6 +49,10 @@ from sim.profile import profile_from_pulse
 from sim.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS, Accelerometer
 
 TS_S = TICK_S
+#: the pulses the one design's on-line reference was tuned on (``benchmarks/tune_online.py``); the
+#: evaluation (``sim.pulses.EVALUATION_PULSES``, ``benchmarks/bench_agnostic.py``) uses none of them
+TRAINING_PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=30,duration_ms=110",
+                   "twopeak:dv_kph=64,duration_ms=110")
 #: what a design may be made for (DesignSettings.objective)
 OBJECTIVES = ("cti", "a3ms")
 PAPER_K = 5.0e5  # van der Laan et al. 2007, section 3.5
@@ -229,6 +233,13 @@ class ControlDesign:
 
 
 _CACHE: dict = {}
+_DEFAULT_SETTINGS = DesignSettings()
+_NOT_LOOP = ("crash_detect_dv_mps", "crash_detect_window_ticks", "crash_detect_delay_ticks",
+             "s_plan_fraction", "v_design_kph", "restitution", "a_floor_g", "shape_factor",
+             "jerk_max_g_per_s", "a_max_g",
+             "replan_ticks", "end_accel_g", "end_ticks", "te_max_s", "precrash_k_sigma",
+             "precrash_max_age_ticks", "f_cap_n", "k_deflection_online_n_per_m", "s0_m", "s1_m", "te_s",
+             "objective", "deflection_limit_m", "k_deflection_n_per_m", "f_fallback_n")
 
 
 def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: float | None = None,
@@ -240,7 +251,10 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
     only with the K rule: a given K comes with the given Kp, or Kp = 0 (the pure integral loop).
     Gains from the rules must meet the margin targets on the loop built (RuntimeError).
     """
-    key = (plant.params.sha256, repr(settings), k_n_per_mps, kp_n_per_mps2)
+    # the reference, detection and force-limit knobs do not enter the loop design: leave them out
+    # of the key so that a sweep over them designs the loop once
+    loop = replace(settings, **{k: getattr(_DEFAULT_SETTINGS, k) for k in _NOT_LOOP})
+    key = (plant.params.sha256, repr(loop), k_n_per_mps, kp_n_per_mps2)
     if key in _CACHE:
         return _CACHE[key]
     st = settings

@@ -1,0 +1,81 @@
+"""Tune the one design's on-line reference over the training pulses: how its defaults were chosen.
+
+For every combination of the knobs in the grid (``--grid`` JSON, keys of
+``sim.design.design_file.DesignSettings``), the one design (``make_design(None)``) runs in the closed
+loop (electric actuator, PreCrash on) on each of ``TRAINING_PULSES`` and the production passive belt
+runs once per pulse. A combination scores ``max over pulses of CTI / CTI_production`` plus 10 per m
+of excursion above 0.2 m (the space is the hard limit); the table is printed best first. The
+evaluation pulses (``sim.pulses.EVALUATION_PULSES``) are not used here.
+
+Usage::
+
+    python benchmarks/tune_online.py                       # the default grid (~2 min on 2 cores)
+    python benchmarks/tune_online.py --grid '{"s_plan_fraction": [1.1, 1.15]}'
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from sim.baselines import production  # noqa: E402
+from sim.closed_loop import run_closed_loop  # noqa: E402
+from sim.design.design_file import TRAINING_PULSES, DesignSettings, make_design  # noqa: E402
+from sim.metrics import injury_summary  # noqa: E402
+from sim.pulses import parse_pulse  # noqa: E402
+
+S0_M = 0.2
+GRID = {"s_plan_fraction": [1.05, 1.15, 1.25], "shape_factor": [0.55, 0.65, 0.8]}
+
+
+def _summary(tr) -> dict:
+    return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
+                          tr.x_belt_m, tr.f_belt_n)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--grid", type=json.loads, default=GRID, help="JSON object: setting -> list of values")
+    args = ap.parse_args(argv)
+    base = DesignSettings()
+    bad = sorted(set(args.grid) - set(base.to_dict()))
+    if bad:
+        print(f"tune_online: error: unknown setting {bad[0]!r}", file=sys.stderr)
+        return 2
+    pulses = [parse_pulse(p) for p in TRAINING_PULSES]
+    prod = [production(p).summary for p in pulses]
+    cells = (f"{p.name} {s['cti']:.3f}" for p, s in zip(pulses, prod, strict=True))
+    print("production CTI: " + ", ".join(cells))
+    rows = []
+    t0 = time.time()
+    keys = list(args.grid)
+    for vals in itertools.product(*args.grid.values()):
+        st = replace(base, **dict(zip(keys, vals, strict=True)))
+        d = make_design(None, settings=st)
+        ss = [_summary(run_closed_loop(p, d)) for p in pulses]
+        ratio = max(s["cti"] / b["cti"] for s, b in zip(ss, prod, strict=True))
+        over = sum(max(0.0, s["chest_excursion_max_m"] - S0_M) for s in ss)
+        rows.append((ratio + 10.0 * over, dict(zip(keys, vals, strict=True)), ss))
+        print(f"{len(rows)}: {dict(zip(keys, vals, strict=True))} score {rows[-1][0]:.3f} "
+              f"({time.time() - t0:.0f} s)", flush=True)
+    rows.sort(key=lambda r: r[0])
+    print("\n| score | setting | " + " | ".join(p.name for p in pulses) + " |")
+    print("| --- | --- |" + " --- |" * len(pulses))
+    for score, setting, ss in rows[:15]:
+        cells = [f"CTI {s['cti']:.3f}, {s['chest_a3ms_g']:.1f} g, {s['chest_excursion_max_m']:.3f} m"
+                 for s in ss]
+        print(f"| {score:.3f} | {json.dumps(setting)} | " + " | ".join(cells) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
