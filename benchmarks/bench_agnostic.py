@@ -39,8 +39,6 @@ S0_M = 0.2
 A3MS_WITHIN = 0.10  # of the per-pulse design's
 REDUCTION = 0.15  # below production, on the 48-64 km/h cases
 HIGH_SPEED_KPH = (48.0, 64.0)
-BOUNDARY_DURATION_MS = 120.0
-BOUNDARY_TOL_KPH = 0.05
 
 
 def _log(msg: str) -> None:
@@ -82,28 +80,6 @@ def goals_missed(pulse, one: dict, per_pulse: dict | None, prod: dict) -> list[s
     return miss
 
 
-def fire_boundary_kph(settings, lo_kph: float = 2.0, hi_kph: float = 40.0) -> tuple[float, float]:
-    """(highest barrier speed seen not to fire, lowest seen to fire), km/h, by bisection."""
-    from sim.design.design_file import detection_tick
-    from sim.errors import InputError
-    from sim.pulses import parse_pulse
-
-    def fires(v):
-        try:
-            detection_tick(parse_pulse(f"haversine:dv_kph={v:.4f},duration_ms={BOUNDARY_DURATION_MS:g}"),
-                           settings)
-        except InputError:
-            return False
-        return True
-
-    if fires(lo_kph) or not fires(hi_kph):
-        raise RuntimeError(f"the boundary is not within {lo_kph:g}..{hi_kph:g} km/h")
-    while hi_kph - lo_kph > BOUNDARY_TOL_KPH:
-        mid = 0.5 * (lo_kph + hi_kph)
-        lo_kph, hi_kph = (lo_kph, mid) if fires(mid) else (mid, hi_kph)
-    return lo_kph, hi_kph
-
-
 def _fmt(s: dict | None) -> str:
     if s is None:
         return "- | - | - | -"
@@ -123,7 +99,7 @@ def main(argv=None) -> int:
     from rt.enums import ACTIVE
     from sim.baselines import production
     from sim.closed_loop import run_closed_loop
-    from sim.design.design_file import DesignSettings, make_design
+    from sim.design.design_file import BOUNDARY_DURATION_MS, DesignSettings, fire_boundary_kph, make_design
     from sim.pulses import EVALUATION_PULSES, MISUSE_PULSES, parse_pulse
 
     names = args.pulse or list(EVALUATION_PULSES)

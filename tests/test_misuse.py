@@ -20,45 +20,17 @@ import pytest
 
 from rt.config import load_design
 from rt.enums import ACTIVE, STANDBY
-from sim.design.design_file import DesignSettings, detection_tick
-from sim.errors import InputError
+from sim.design.design_file import BOUNDARY_DURATION_MS, DesignSettings, fire_boundary_kph
 from sim.frame_loop import FirmwareSide, build_trace, run_frame_loop
 from sim.plant_side import PlantSide
 from sim.pulses import MISUSE_PULSES, parse_pulse
 
-#: the barrier-like pulse family of the boundary (module docstring)
-BOUNDARY_DURATION_MS = 120.0
 #: the band the boundary must lie in (km/h)
 BOUNDARY_BAND_KPH = (12.0, 20.0)
-#: bisection resolution (km/h)
-BOUNDARY_TOL_KPH = 0.05
 
 
 def _barrier(v_kph: float):
     return parse_pulse(f"haversine:dv_kph={v_kph:.4f},duration_ms={BOUNDARY_DURATION_MS:g}")
-
-
-def fires(v_kph: float, settings: DesignSettings) -> bool:
-    """Whether the detection rule fires on the barrier-like pulse of ``v_kph``."""
-    try:
-        detection_tick(_barrier(v_kph), settings)
-    except InputError:
-        return False
-    return True
-
-
-def fire_boundary_kph(settings: DesignSettings, lo_kph: float = 2.0,
-                      hi_kph: float = 40.0) -> tuple[float, float]:
-    """Bisect the barrier speed between a no-fire ``lo_kph`` and a fire ``hi_kph``: (highest speed
-    seen not to fire, lowest seen to fire), ``BOUNDARY_TOL_KPH`` apart."""
-    assert not fires(lo_kph, settings) and fires(hi_kph, settings)
-    while hi_kph - lo_kph > BOUNDARY_TOL_KPH:
-        mid = 0.5 * (lo_kph + hi_kph)
-        if fires(mid, settings):
-            hi_kph = mid
-        else:
-            lo_kph = mid
-    return lo_kph, hi_kph
 
 
 def _run(pulse, design, plant, seed=1):

@@ -201,6 +201,41 @@ def detection_tick(pulse, settings: DesignSettings) -> int:
                      f"does not fire on it")
 
 
+#: the barrier-like pulse family in which the fire / no-fire boundary is stated: a haversine of this
+#: length (a spring-like front whose contact time does not depend on speed, as for the parking cases
+#: of ``sim.pulses.MISUSE_PULSES``)
+BOUNDARY_DURATION_MS = 120.0
+
+
+def fire_boundary_kph(settings: DesignSettings, lo_kph: float = 2.0, hi_kph: float = 40.0,
+                      tol_kph: float = 0.05) -> tuple[float, float]:
+    """Fire / no-fire boundary of the crash detection (:func:`detection_tick`) in km/h of
+    ``haversine:dv_kph=V,duration_ms=BOUNDARY_DURATION_MS``: (highest speed seen not to fire, lowest
+    seen to fire), ``tol_kph`` apart, by bisection from a no-fire ``lo_kph`` and a fire ``hi_kph``.
+
+    Raises
+    ------
+    InputError
+        The boundary is not inside ``[lo_kph, hi_kph]``.
+    """
+    from sim.pulses import parse_pulse
+
+    def fires(v_kph: float) -> bool:
+        try:
+            detection_tick(parse_pulse(f"haversine:dv_kph={v_kph:.4f},duration_ms={BOUNDARY_DURATION_MS:g}"),
+                           settings)
+        except InputError:
+            return False
+        return True
+
+    if fires(lo_kph) or not fires(hi_kph):
+        raise InputError(f"the fire / no-fire boundary is not within {lo_kph:g}..{hi_kph:g} km/h")
+    while hi_kph - lo_kph > tol_kph:
+        mid = 0.5 * (lo_kph + hi_kph)
+        lo_kph, hi_kph = (lo_kph, mid) if fires(mid) else (mid, hi_kph)
+    return lo_kph, hi_kph
+
+
 def online_reference(st: DesignSettings) -> dict:
     """The design file's on-line ``reference`` section (``rt.reference.OnlineReference``)."""
     return {"kind": "online", "s_plan_m": st.s_plan_fraction * st.s0_m,
