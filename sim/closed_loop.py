@@ -100,11 +100,14 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
     if side.failed_at is not None:
         raise FloatingPointError(f"plant integration failed at t = {failed_time_s(side):.4f} s")
     c = des.controller
+    truth = side.truth()
+    fired = float(truth["pyro_fired_s"][0])
     meta = {"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name, "design_hash": des.hash,
             "seed": seed, "k_n_per_mps": c.k_n_per_mps, "kp_n_per_mps2": c.kp_n_per_mps2,
             "feedback": feedback, "ref_source": REF_SOURCE_NAMES[fw.core.reference.source],
-            "trigger_tick": fw.core.trigger_tick if fw.core.trigger_tick >= 0 else None}
-    return build_trace(side.truth(), fw.records(), plant, meta)
+            "trigger_tick": fw.core.trigger_tick if fw.core.trigger_tick >= 0 else None,
+            "pyro_fired_s": None if math.isnan(fired) else fired}
+    return build_trace(truth, fw.records(), plant, meta)
 
 
 def plot_fig4(trace: Trace, path: str | Path) -> None:
