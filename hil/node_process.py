@@ -33,7 +33,7 @@ from hil.node_glue import (
 )
 from rt.config import load_design
 from sim.errors import InputError
-from sim.firmware_side import FirmwareSide
+from sim.firmware_side import CONTROLLER_ENV, CONTROLLERS, FirmwareSide, default_controller
 
 T_IMPORT = time.monotonic()  # for the wall-time report
 
@@ -50,6 +50,10 @@ def add_node_arguments(ap: argparse.ArgumentParser, *, plant: bool) -> None:
     else:
         ap.add_argument("--ticks", type=int, default=None,
                         help="real time: ticks to run (default: until interrupted)")
+    if not plant:
+        ap.add_argument("--controller", default=None, choices=CONTROLLERS,
+                        help="the core: rt's Python core or the generated C core (default: "
+                             f"${CONTROLLER_ENV}, else python)")
     ap.add_argument("--faults", default="", help="fault spec (hil/faults.py) for this node's outgoing link")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--lockstep", action="store_true", help="SilSync handshake with the peer node")
@@ -84,6 +88,11 @@ def run_node_process(role: str, args) -> int:
             if args.t_end_s is not None:
                 pulse = pulse.with_duration(args.t_end_s)
             precrash = parse_precrash(args.precrash)
+        else:  # the core (and the C core's build) before the bus: a bad compiler is a one-line error
+            controller = args.controller or default_controller()
+            if controller == "c":
+                import sim.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
+            firmware = FirmwareSide(design, budget_ns=budget_ns(not args.lockstep), controller=controller)
         bus = open_bus(spec)
     except (InputError, ValueError, OSError) as exc:
         print(f"{role} node: error: {exc}", file=sys.stderr)
@@ -100,8 +109,7 @@ def run_node_process(role: str, args) -> int:
             side = PlantBusSide(plant, port, ls.make_link(faults, "plant->ctrl", args.seed))
             n = side.node.n_ticks
         else:
-            side = CtrlBusSide(FirmwareSide(design, budget_ns=budget_ns(realtime)), port,
-                               ls.make_link(faults, "ctrl->plant", args.seed))
+            side = CtrlBusSide(firmware, port, ls.make_link(faults, "ctrl->plant", args.seed))
             n = args.ticks
         pacer = None
         t_loop = time.monotonic()

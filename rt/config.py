@@ -61,6 +61,7 @@ Schema, version 4 (SI units; matrices are lists of rows; every number finite)::
       encoder_period_ticks: int>=1 (<= encoder_timeout_ticks)
       accel_period_ticks: int>=1 (<= accel_timeout_ticks)
       encoder_resolution_m: >0, accel_noise_mps2: >=0
+      accel_delay_s: in [0, 10 accel periods]  # the crash sensor's stated delay (anti-alias filter)
     actuator:            # the device's kind and envelope (sim/actuator_kinds.py, sim/params/actuators.toml)
       kind: "ideal" | "semi-active" | "electric"
       bandwidth_hz: >0, delay_ticks: int in 0..1000            # the core adds 1 tick (see rt.core)
@@ -215,12 +216,13 @@ class Safety:
 
 @dataclass(frozen=True)
 class Sensors:
-    """Sensor rates and quality (informative for the core except the periods)."""
+    """Sensor rates and quality (informative for the core except the periods and the delay)."""
 
     encoder_period_ticks: int
     accel_period_ticks: int
     encoder_resolution_m: float
     accel_noise_mps2: float
+    accel_delay_s: float
 
 
 @dataclass(frozen=True)
@@ -323,7 +325,8 @@ _SECTIONS = {
                "encoder_timeout_ticks",
                "accel_timeout_ticks", "actuator_timeout_ticks", "e2e_error_budget", "e2e_window_ticks",
                "x_belt_range_m", "a_veh_range_mps2"},
-    "sensors": {"encoder_period_ticks", "accel_period_ticks", "encoder_resolution_m", "accel_noise_mps2"},
+    "sensors": {"encoder_period_ticks", "accel_period_ticks", "encoder_resolution_m", "accel_noise_mps2",
+                "accel_delay_s"},
     "thorax": {"deflection_limit_m", "k_deflection_n_per_m"},
 }
 _TABLE_KEYS = {"kind", "a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s"}
@@ -640,11 +643,14 @@ def _sensors(s: dict) -> Sensors:
     p = Sensors(encoder_period_ticks=_int(s, "encoder_period_ticks", w, 1),
                 accel_period_ticks=_int(s, "accel_period_ticks", w, 1),
                 encoder_resolution_m=_num(s, "encoder_resolution_m", w),
-                accel_noise_mps2=_num(s, "accel_noise_mps2", w))
+                accel_noise_mps2=_num(s, "accel_noise_mps2", w),
+                accel_delay_s=_num(s, "accel_delay_s", w))
     if p.encoder_resolution_m <= 0:
         raise DesignError("design.sensors.encoder_resolution_m must be > 0")
     if p.accel_noise_mps2 < 0:
         raise DesignError("design.sensors.accel_noise_mps2 must be >= 0")
+    if not 0.0 <= p.accel_delay_s <= 10 * p.accel_period_ticks * TS_S:
+        raise DesignError("design.sensors.accel_delay_s must be in [0, 10 accelerometer periods]")
     return p
 
 

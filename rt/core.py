@@ -36,7 +36,7 @@ from rt.enums import (
     SAFE,
     STANDBY,
 )
-from rt.observer import Observer
+from rt.observer import AccelAge, Observer
 from rt.reference import OnlineReference, TableReference
 from rt.state_machine import STREAM_ACCEL, STREAM_ACTUATOR, STREAM_ENCODER, StateMachine
 from rt.timing import BUDGET_NS, StepTimer
@@ -197,9 +197,10 @@ class Core:
 
     Per step, in this order: consume rx (decode, E2E and value checks; ``rx.count`` is set to 0),
     observer (input ``u_k`` = force of the last ActuatorCmd queued ``1 + actuator.delay_ticks``
-    ticks ago, i.e. the force held at the actuator input, and the last valid ``a_veh``; see
-    :mod:`rt.observer`), state machine (faults, crash detection, trigger), reference and controller
-    (ACTIVE only; :mod:`rt.reference`, :mod:`rt.controller`),
+    ticks ago, i.e. the force held at the actuator input, and the last valid ``a_veh`` with the
+    sensor's stated delay made up for, ``rt.observer.AccelAge``; see :mod:`rt.observer`), state
+    machine (faults, crash detection, trigger), reference and controller (ACTIVE only;
+    :mod:`rt.reference`, :mod:`rt.controller`),
     command guard, encode the frames due at this tick (``tick % cycle_ticks == 0``) into tx (cleared
     first), timing. In SAFE the observer assumes the fallback force (the limiter level): the
     estimate is then indicative only. A non-increasing tick raises the CLOCK fault, drops the rx
@@ -260,6 +261,7 @@ class Core:
         self._tx_fail = 0
 
         self._obs = Observer(d)
+        self._age = AccelAge(d.sensors.accel_delay_s, d.sensors.accel_period_ticks, d.ts_s)
         self._ctrl = Controller(d)
         self._ref = OnlineReference(d) if d.reference.kind == "online" else TableReference(d)
         self._pc_age = d.reference.precrash_max_age_ticks if d.reference.kind == "online" else 0
@@ -383,6 +385,7 @@ class Core:
         if self._kind != _KIND_IDEAL:
             self._obs.reset(self._f_dev)  # the force the device holds, not the brake's floor
         self._a_veh = 0.0
+        self._age.reset()
         self._act_fault = False
         self._prev_faults = 0
         self._pc_tick = -(1 << 62)
@@ -436,7 +439,7 @@ class Core:
                 f_in = self._f_hist[self._hist_i]
                 for i in range(missed):
                     u = f_in if self._kind == _KIND_IDEAL else self._device_input(f_in, last + 1 + i)
-                    if not self._obs.step(False, 0.0, u, self._a_veh):
+                    if not self._obs.step(False, 0.0, u, self._age.a_mps2):
                         events |= FAULT_ESTIMATE
         self._last_tick = tick
 
@@ -478,6 +481,7 @@ class Core:
                         events |= FAULT_SENSOR
                     elif self._a_lo <= a <= self._a_hi:
                         self._a_veh = a
+                        self._age.sample(a, tick)
                         sm.accel_sample(a, tick)
                         sm.last_accel_tick = tick
                     else:
@@ -530,7 +534,7 @@ class Core:
             if self._kind != _KIND_IDEAL:
                 f_in = self._device_input(f_in, tick)
             self._f_in = f_in
-            if not self._obs.step(fresh, y, f_in, self._a_veh):
+            if not self._obs.step(fresh, y, f_in, self._age.a_mps2):
                 events |= FAULT_ESTIMATE
             elif fresh and self._kind != _KIND_IDEAL:
                 self._pay_out_speed(tick)

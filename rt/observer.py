@@ -131,3 +131,43 @@ class Observer:
         self.a_chest_mps2 = a
         self.deflection_m = d
         return True
+
+
+class AccelAge:
+    """The crash-sensor sample as the observer takes it: its stated delay made up for.
+
+    The sensor's anti-alias filter delays the vehicle acceleration by its group delay
+    (``sensors.accel_delay_s``, 1.4 ms for the 2-pole 160 Hz filter of ``sim.sensors``), and the
+    design model feeds ``a_veh`` straight into the chest acceleration (a term of ``Dz``), so that
+    delay would show in the estimate at full size (about 30 m/s^2 of a 40 g pulse's rise). A
+    crash pulse is smooth on that scale, so the sample is extrapolated by the delay along the
+    slope of the last two samples: ``a + delay (a - a_prev) / dt``; exact for a ramp, and it
+    leaves the velocity change (what detection uses, from the raw samples) alone. After a gap of
+    more than ``MAX_GAP_PERIODS`` sample periods there is no slope to trust: the raw sample.
+    Scalar work only.
+    """
+
+    MAX_GAP_PERIODS = 2
+
+    def __init__(self, delay_s: float, period_ticks: int, ts_s: float) -> None:
+        self._delay = float(delay_s)
+        self._ts = ts_s
+        self._gap_max = self.MAX_GAP_PERIODS * period_ticks
+        self.reset()
+
+    def reset(self) -> None:
+        self._a_prev = 0.0
+        self._t_prev = -(1 << 62)
+        self.a_mps2 = 0.0
+
+    def sample(self, a_mps2: float, tick: int) -> float:
+        """A valid (finite) sample at ``tick``; returns (and keeps in ``a_mps2``) the value to use."""
+        dk = tick - self._t_prev
+        if 0 < dk <= self._gap_max and self._delay > 0.0:
+            a = a_mps2 + self._delay * (a_mps2 - self._a_prev) / (dk * self._ts)
+        else:
+            a = a_mps2
+        self._a_prev = a_mps2
+        self._t_prev = tick
+        self.a_mps2 = a
+        return a

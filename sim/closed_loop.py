@@ -19,7 +19,7 @@ import numpy as np
 
 from rt.config import load_design
 from rt.enums import REF_SOURCE_NAMES
-from rt.observer import Observer
+from rt.observer import AccelAge, Observer
 from sim.baselines import PASSIVE_LEVELS_N, best_passive_belt  # noqa: F401 (re-export: moved to baselines)
 from sim.errors import InputError
 from sim.frame_loop import FirmwareSide, build_trace, failed_time_s, run_frame_loop
@@ -164,6 +164,7 @@ def observe_trace(trace: Trace, design: dict, *, seed: int = 1) -> np.ndarray:
     enc = Encoder(s.encoder_resolution_m, s.encoder_period_ticks)
     acc = Accelerometer(s.accel_noise_mps2, s.accel_period_ticks, seed=seed)
     obs = Observer(des)
+    age = AccelAge(s.accel_delay_s, s.accel_period_ticks, ts)  # as the core takes the samples
     f = trace.f_belt_n
     obs.reset(f[0])
     n = len(trace.time_s)
@@ -177,7 +178,7 @@ def observe_trace(trace: Trace, design: dict, *, seed: int = 1) -> np.ndarray:
         y = enc.step(k, float(trace.x_belt_m[k]))
         a_s = acc.step(k, float(trace.a_veh_mps2[k]))
         if a_s is not None:
-            a_last = a_s
+            a_last = age.sample(a_s, k)
         obs.step(y is not None, y if y is not None else 0.0, c_k, a_last)
         out[k] = obs.a_chest_mps2, obs.deflection_m
     return out

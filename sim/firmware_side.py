@@ -2,12 +2,22 @@
 
 :class:`FirmwareSide` is what a controller node runs per tick, bus or no bus: the in-process loop
 (``sim.frame_loop``), the SIL controller node (``hil.controller_node``), replay and the budget's
-node cycle. It imports only ``rt`` and numpy, so a controller process stays light (no plant model).
+node cycle. It imports only ``rt`` and numpy, so a controller process stays light (no plant model);
+with ``controller="c"`` it runs the generated C core (``sim.c_firmware.CCore``, built with gcc on
+first use) in place of ``rt.core.Core``, through the same interface. A core other than rt's is
+registered by its module (:func:`register_core`; importing ``sim.c_firmware`` registers "c"), so
+this module never imports the code generators.
+
+Which core a ``FirmwareSide`` built without ``controller`` runs is ``$ACTIVEBELT_CONTROLLER``
+(``python`` when unset): the command line sets it for a run (:func:`use_controller`), so the node
+processes it starts inherit it.
 """
 
 from __future__ import annotations
 
+import os
 import time
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -21,6 +31,55 @@ RECORD_FIELDS = ("tick", "state", "mode", "status", "faults", "f_cmd_n", "a_ches
 _INT_FIELDS = ("tick", "state", "mode", "status", "faults")
 
 Frames = list[tuple[int, bytes]]
+
+#: the core implementations: the ``rt`` core (the reference) and the generated C core
+CONTROLLERS = ("python", "c")
+CONTROLLER_ENV = "ACTIVEBELT_CONTROLLER"
+
+
+def check_controller(name: str) -> str:
+    """``name`` if it is one of :data:`CONTROLLERS`; else ValueError (one line)."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"controller {name!r}: expected one of {', '.join(CONTROLLERS)}")
+    return name
+
+
+def default_controller() -> str:
+    """The controller of a ``FirmwareSide`` built without one: ``$ACTIVEBELT_CONTROLLER`` or python."""
+    return check_controller(os.environ.get(CONTROLLER_ENV) or "python")
+
+
+@contextmanager
+def use_controller(name: str):
+    """Within the block, ``FirmwareSide``s built without ``controller`` (in this process and in the
+    processes it starts) run ``name``; the previous setting comes back after it."""
+    check_controller(name)
+    old = os.environ.get(CONTROLLER_ENV)
+    os.environ[CONTROLLER_ENV] = name
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(CONTROLLER_ENV, None)
+        else:
+            os.environ[CONTROLLER_ENV] = old
+
+
+_CORES = {"python": Core}
+
+
+def register_core(name: str, factory) -> None:
+    """Make ``controller=name`` build ``factory(budget_ns=...)``: an unconfigured core with the
+    interface of ``rt.core.Core``."""
+    _CORES[check_controller(name)] = factory
+
+
+def make_core(controller: str, budget_ns: int):
+    """An unconfigured core of the named implementation."""
+    factory = _CORES.get(check_controller(controller))
+    if factory is None:
+        raise ValueError(f"controller {controller!r} is not loaded: import sim.c_firmware first")
+    return factory(budget_ns=budget_ns)
 
 
 class FirmwareSide:
@@ -39,6 +98,9 @@ class FirmwareSide:
         Frames the core takes per tick; more are dropped and counted (``rx.dropped``).
     start_tick : int
         Tick of ``Core.activate`` (the first cycle may run at this tick).
+    controller : {"python", "c"} or None
+        The core: ``rt.core.Core``, or the generated C core (``sim.c_firmware.CCore``, the same
+        interface; a missing or failing gcc is an ``InputError``); None: :func:`default_controller`.
 
     Contract of :meth:`cycle` (the hot path): no I/O, no locks, never raises for any frame (ids,
     lengths, contents: ``RxBatch.push`` refuses what it cannot hold and the core checks everything
@@ -47,10 +109,11 @@ class FirmwareSide:
     """
 
     def __init__(self, design, *, budget_ns: int | None = None, record_ticks: int = 1 << 16,
-                 rx_capacity: int = 32, start_tick: int = 0) -> None:
+                 rx_capacity: int = 32, start_tick: int = 0, controller: str | None = None) -> None:
         des = design if isinstance(design, Design) else load_design(design)
         self.design = des
-        self.core = Core(budget_ns=UNLIMITED_BUDGET_NS if budget_ns is None else budget_ns)
+        self.controller = check_controller(controller) if controller is not None else default_controller()
+        self.core = make_core(self.controller, UNLIMITED_BUDGET_NS if budget_ns is None else budget_ns)
         self.core.configure(des)
         self.rx = RxBatch(rx_capacity)
         self.tx = TxBatch(8)
@@ -115,4 +178,5 @@ class FirmwareSide:
                 "faults_seen": core.faults_seen, "rx_rejected": self.rx_rejected + self.rx.rejected,
                 "rx_dropped": self.rx.dropped, "precrash_rejected": core.precrash_rejected,
                 # what the reference used (CtrlStatus_RefSource): the last plan's, NONE if no crash
-                "ref_source": REF_SOURCE_NAMES[core.reference.source]}
+                "ref_source": REF_SOURCE_NAMES[core.reference.source],
+                "controller_impl": self.controller}

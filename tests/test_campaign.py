@@ -286,7 +286,7 @@ def test_ctrl_c_leaves_a_consistent_store_and_a_rerun_runs_only_the_missing(tmp_
     assert all(row["status"] == "ok" and row["chest_a3ms_g"] > 0 for row in rows if row not in failed)
     report = (out / "report.md").read_text()
     assert "## Failed cases" in report and "activebelt simulate --pulse" in report
-    assert (out / "histograms.png").stat().st_size > 0
+    assert "![histograms](t-histograms.png)" in report and (out / "t-histograms.png").stat().st_size > 0
 
 
 def test_limit_runs_part_and_the_rerun_completes(tmp_path):
@@ -309,3 +309,167 @@ def test_limit_runs_part_and_the_rerun_completes(tmp_path):
     assert rr.returncode == 0, rr.stderr
     assert json.loads((alone / "summary.json").read_text())["chest_a3ms_g"] == row["chest_a3ms_g"]
     assert os.path.isdir(out / "runs" / row["key"])
+
+
+# ------------------------------------------------------------------ designs, runners, pre-crash
+
+
+def _spec_of(tmp_path: Path, text: str):
+    from activebelt.campaign.spec import load_spec
+
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return load_spec(str(p))
+
+
+def test_controlled_cases_get_the_campaign_design_and_passive_ones_drop_what_they_do_not_use(tmp_path):
+    from activebelt.campaign.cases import make_cases, one_design_path, one_designs_needed
+
+    spec = _spec_of(
+        tmp_path,
+        '[factors]\npulse = "fw50"\nseed = [1, 2]\nprecrash = ["on", "off"]\n'
+        'actuator = ["electric", "semi-active"]\nrestraint = ["controlled", "passive"]\n',
+    )
+    assert spec.design == "one" and spec.runner == "simulate"
+    cases = make_cases(spec, sampling.samples(spec), tmp_path / "designs")
+    assert len(cases) == 16
+    controlled = [c for c in cases if c.factors["restraint"] == "controlled"]
+    passive = [c for c in cases if c.factors["restraint"] == "passive"]
+    for c in controlled:
+        a = c.argv
+        design = a[a.index("--design") + 1]
+        assert design == one_design_path(tmp_path / "designs", c.factors["actuator"])
+        assert a[a.index("--precrash") + 1] == c.factors["precrash"]
+        assert a[a.index("--seed") + 1] == str(c.factors["seed"])
+    assert len({c.key for c in controlled}) == 8
+    # a passive belt has no sensors, actuator or design: its 8 samples are one run
+    assert all(not {"--seed", "--design", "--precrash", "--actuator"} & set(c.argv) for c in passive)
+    assert len({c.key for c in passive}) == 1
+    needed = one_designs_needed(cases)
+    assert sorted(needed.values()) == ["electric", "semi-active"] and len(set(needed)) == 2
+
+
+def test_per_pulse_and_file_designs_and_the_sil_runner(tmp_path):
+    from activebelt.campaign.cases import make_cases
+
+    common = '[factors]\npulse = ["fw50", "ncap56"]\nrestraint = "controlled"\n'
+    per = _spec_of(tmp_path, '[campaign]\ndesign = "per-pulse"\n' + common)
+    assert all("--design-per-pulse" in c.argv and "--design" not in c.argv for c in make_cases(
+        per, sampling.samples(per), tmp_path / "d"))
+    (tmp_path / "mine.json").write_text("{}")
+    mine = _spec_of(tmp_path, '[campaign]\ndesign = "mine.json"\n' + common)
+    assert {c.argv[c.argv.index("--design") + 1] for c in make_cases(mine, sampling.samples(mine))} == {
+        str(tmp_path / "mine.json")
+    }
+    sil = _spec_of(tmp_path, '[campaign]\nrunner = "sil"\n[factors]\npulse = "fw50"\nseed = [1, 2]\n')
+    argvs = [c.argv for c in make_cases(sil, sampling.samples(sil), tmp_path / "d")]
+    assert all(a[:6] == ("sil", "--bus", "virtual", "--mode", "lockstep", "--pulse") for a in argvs)
+    assert all("--restraint" not in a and "--model" not in a and "--design" in a for a in argvs)
+
+
+def test_a_key_hashes_the_design_file_not_where_the_campaign_folder_is(tmp_path):
+    from activebelt.campaign.cases import case_key
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        d.mkdir()
+        (d / "one.json").write_text('{"same": 1}')
+    argv = ["simulate", "--pulse", "fw50", "--restraint", "controlled", "--design"]
+    assert case_key([*argv, str(a / "one.json")], "v") == case_key([*argv, str(b / "one.json")], "v")
+    (b / "one.json").write_text('{"same": 2}')
+    assert case_key([*argv, str(a / "one.json")], "v") != case_key([*argv, str(b / "one.json")], "v")
+
+
+@pytest.mark.parametrize(
+    "campaign, factors, message",
+    [
+        ('runner = "hil"', "", "runner 'hil' is not one of simulate, sil"),
+        ('runner = "sil"', "occupant_mass = 1.1", "factor 'occupant_mass' needs --plant-param"),
+        ('runner = "sil"', 'restraint = ["controlled", "passive"]', "runs the controlled belt only"),
+        ('design = "nowhere.json"', "", "design file 'nowhere.json' does not exist"),
+        ("", 'restraint = "controlled"\nprecrash = "maybe"', "case 0:"),
+    ],
+)
+def test_bad_runner_design_or_precrash_is_one_line_and_exit_2(tmp_path, campaign, factors, message):
+    p = tmp_path / "s.toml"
+    p.write_text(f'[campaign]\n{campaign}\n[factors]\npulse = "fw50"\n{factors}\n')
+    r = cli("campaign", p, "--out", tmp_path / "out", "--workers", "1")
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("activebelt: error: ") and r.stderr.count("\n") == 1, r.stderr
+    assert message in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_sil_campaign_makes_the_one_design_once_and_runs_each_case_over_the_virtual_bus(tmp_path):
+    spec = tmp_path / "sil.toml"
+    spec.write_text(
+        '[campaign]\nrunner = "sil"\n[factors]\nshape = "haversine"\ndv_kph = 30\nduration_ms = 70\n'
+        "seed = [1, 2]\n"
+    )
+    out = tmp_path / "out"
+    r = cli("campaign", spec, "--out", out, "--workers", "1", timeout=400)
+    assert r.returncode == 0, r.stderr
+    design = out / "designs" / "one-electric.json"
+    assert design.is_file() and "making the one design" in r.stderr
+    rows = read_rows(out)
+    assert len(rows) == 2 and all(row["status"] == "ok" for row in rows), rows
+    assert len({row["key"] for row in rows}) == 2
+    for row in rows:
+        assert row["bus"] == "virtual:activebelt" and row["mode"] == "lockstep"
+        assert row["design_kind"] == "one design" and row["chest_a3ms_g"] > 0
+        run = out / "runs" / row["key"]
+        assert (run / "design.json").read_text() == design.read_text()  # the campaign's design ran
+        assert (run / "frames.log").is_file() and json.loads((run / "summary.json").read_text())["complete"]
+    meta = json.loads((out / "campaign.json").read_text())
+    assert meta["runner"] == "sil" and meta["design"] == "one" and meta["complete"]
+    report = (out / "report.md").read_text()
+    assert report.startswith(f"Made by `activebelt campaign {spec} --out {out} --workers 1`")
+    # a rerun reuses the design and the stored cases
+    mtime = design.stat().st_mtime_ns
+    r2 = cli("campaign", spec, "--out", out, "--workers", "1")
+    assert r2.returncode == 0, r2.stderr
+    assert design.stat().st_mtime_ns == mtime and "making the one design" not in r2.stderr
+    assert json.loads((out / "campaign.json").read_text())["counts"]["run_now"] == 0
+    # a case's rerun command is an ordinary sil run that gives the same figures
+    cmd = rows[1]["command"].split()
+    assert cmd[:5] == ["activebelt", "sil", "--bus", "virtual", "--mode"]
+    rr = cli(*cmd[1:-1], tmp_path / "alone")
+    assert rr.returncode == 0, rr.stderr
+    alone = json.loads((tmp_path / "alone" / "summary.json").read_text())
+    assert alone["chest_a3ms_g"] == rows[1]["chest_a3ms_g"]
+
+
+def test_the_report_says_which_design_ran_and_counts_the_criteria_per_restraint(tmp_path):
+    from activebelt.campaign.report import write_report
+
+    base = '[report]\nexcursion_limit_m = 0.2\nbaseline = "passive"\ncompare = "cti"\n'
+    factors = '[factors]\npulse = "fw50"\nseed = [1, 2]\nrestraint = ["controlled", "passive"]\n'
+
+    def row(case, restraint, seed, key, cti, exc):
+        return {"case": case, "key": key, "status": "ok", "error": None, "factor.pulse": "fw50",
+                "factor.seed": seed, "factor.restraint": restraint, "cti": cti,
+                "chest_excursion_max_m": exc, "chest_a3ms_g": 30.0, "command": f"activebelt simulate {key}"}
+
+    rows = [row(0, "controlled", 1, "c1", 0.5, 0.19), row(1, "controlled", 2, "c2", 0.9, 0.21),
+            row(2, "passive", 1, "p", 0.7, 0.1), row(3, "passive", 2, "p", 0.7, 0.1)]
+    meta = {"counts": {"cases": 4, "unique": 3, "ok": 4, "failed": 0, "missing": 0},
+            "spec_sha256": "0" * 64, "code_version": "v"}
+    for design, clairvoyant in (("per-pulse", True), ("one", False)):
+        spec = _spec_of(tmp_path, f'[campaign]\ndesign = "{design}"\n{factors}{base}')
+        write_report(tmp_path / "r.md", spec, rows, meta, command="activebelt campaign s.toml --out o")
+        text = (tmp_path / "r.md").read_text()
+        assert text.splitlines()[0] == "Made by `activebelt campaign s.toml --out o`"
+        assert ("clairvoyant" in text) == clairvoyant and ("one crash-agnostic design" in text) != clairvoyant
+        # controlled: 2 cases, 2 runs, 1 meets 0.2 m, 2 compared, 1 beats the passive CTI, 1 both
+        assert "| 2 | 2 | 1 | 2 | 1 | 1 |" in text
+        assert "| `passive` | 2 | 1 | 2 | 0 | 0 | 0 |" in text
+
+
+def test_an_unreachable_scheduler_is_refused_before_the_one_design_is_made(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text('[factors]\npulse = "fw50"\nrestraint = "controlled"\n')
+    out = tmp_path / "out"
+    r = cli("campaign", p, "--out", out, "--scheduler", f"tcp://127.0.0.1:{free_port()}")
+    assert r.returncode == 2 and r.stderr.startswith("activebelt: error: cannot reach the dask scheduler")
+    assert r.stderr.count("\n") == 1 and "making the one design" not in r.stderr
+    assert not (out / "designs").exists()

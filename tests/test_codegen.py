@@ -457,7 +457,7 @@ def test_cantools_c_codec_round_trips_against_cantools_python(case):
 def test_regeneration_gives_identical_bytes(tmp_path, kind):
     dd = make_design(3, kind)
     a, b = generate(dd, "tests/designs.py", tmp_path / "a"), generate(dd, "tests/designs.py", tmp_path / "b")
-    assert [p.name for p in a] == [p.name for p in b] and len(a) == 8
+    assert [p.name for p in a] == [p.name for p in b] and len(a) == 9
     for pa, pb in zip(a, b, strict=True):
         assert pa.read_bytes() == pb.read_bytes(), pa.name
     # key order of the input does not matter either
@@ -534,8 +534,8 @@ def test_cli_writes_all_files(tmp_path):
                           "--out", str(tmp_path / "out")], capture_output=True, text=True, cwd=REPO)
     assert res.returncode == 0, res.stderr
     names = sorted(p.name for p in (tmp_path / "out").iterdir())
-    assert names == ["ab_design.c", "ab_design.h", "ab_e2e.c", "ab_e2e.h", "ab_step.c", "activebelt_can.c",
-                     "activebelt_can.h", "design_tables.py"]
+    assert names == ["ab_core.c", "ab_design.c", "ab_design.h", "ab_e2e.c", "ab_e2e.h", "ab_step.c",
+                     "activebelt_can.c", "activebelt_can.h", "design_tables.py"]
     assert "DESIGN_SOURCE = 'd.json'" in (tmp_path / "out" / "design_tables.py").read_text()
 
 

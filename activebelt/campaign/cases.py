@@ -1,8 +1,10 @@
-"""Cases: each sample as the command line of one ordinary ``activebelt simulate`` run, and its key.
+"""Cases: each sample as the command line of one ordinary ``activebelt simulate`` run (or ``activebelt
+sil --bus virtual --mode lockstep`` with ``runner = "sil"``), and its key.
 
-A case's key is a hash of its command line (without ``--out``), of the contents of the files it reads
-(a ``--design`` file, an ``open-loop:FILE.csv`` force history) and of the code version, so a stored
-result is reused only for the very same run of the very same code.
+A case's key is a hash of its command line (without ``--out``; each file it reads, a ``--design``
+file or an ``open-loop:FILE.csv`` force history, replaced by the hash of its contents, so a moved
+campaign folder keeps its keys) and of the code version, so a stored result is reused only for the
+very same run of the very same code.
 
 The code version is the package version and a hash of the source tree (every file the runs execute
 or read: rt, sim, hil, activebelt, can_dbc); ``git describe`` is recorded beside it when the tree is a
@@ -17,12 +19,20 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import re
 import shlex
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from activebelt.campaign.spec import DUMMY_BODIES, Spec, canonical_json
+from activebelt.campaign.spec import (
+    DESIGN_ONE,
+    DESIGN_PER_PULSE,
+    DUMMY_BODIES,
+    Spec,
+    canonical_json,
+    is_controlled,
+)
 from sim.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -42,8 +52,20 @@ class Case:
     key: str
 
     def command(self, out_dir: str) -> str:
-        """The shell command that reruns this case alone into ``out_dir``."""
-        return shlex.join(["activebelt", *self.argv, "--out", out_dir])
+        """The shell command that reruns this case alone into ``out_dir`` (paths under the current
+        folder written relative to it: the command reads as one types it in the checkout)."""
+        return shlex.join(["activebelt", *map(_shown, self.argv), "--out", _shown(out_dir)])
+
+
+def _shown(arg: str) -> str:
+    """``arg`` relative to the current folder if it is an absolute path under it, else as it is."""
+    if not os.path.isabs(arg):
+        return arg
+    try:
+        rel = os.path.relpath(arg)
+    except ValueError:  # another drive
+        return arg
+    return arg if rel.startswith("..") else rel
 
 
 @functools.cache
@@ -85,18 +107,6 @@ def git_describe() -> str | None:
     return r.stdout.strip() or None if r.returncode == 0 else None
 
 
-def simulate_options() -> set[str]:
-    """The option strings ``activebelt simulate`` takes (from its own parser)."""
-    import argparse
-
-    from activebelt.subparsers import simulate
-
-    ap = argparse.ArgumentParser(prog="activebelt")
-    simulate.add_parser(ap.add_subparsers(dest="command"))
-    sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction)).choices["simulate"]
-    return {s for a in sub._actions for s in a.option_strings}
-
-
 def _text(v) -> str:
     return f"{v:.10g}" if isinstance(v, float) else str(v)
 
@@ -118,23 +128,68 @@ def plant_changes(sample: dict, relative: dict[str, bool]) -> list[str]:
     return out
 
 
-def is_controlled(restraint: str) -> bool:
-    return restraint.strip().lower() == "controlled"
+def one_design_path(design_dir: str | os.PathLike, actuator: str | None) -> str:
+    """Where the campaign keeps the one design for ``actuator`` (an --actuator text, None: the default).
+
+    The name is the actuator's label when that is a plain file name, else the label made one plus a
+    hash of it (two actuators never share a file)."""
+    from activebelt.options import resolve_actuator
+
+    label = resolve_actuator(actuator, None).label
+    tag = re.sub(r"[^A-Za-z0-9._=-]+", "_", label)
+    if tag != label:
+        tag += "-" + hashlib.sha256(label.encode()).hexdigest()[:8]
+    return str(Path(design_dir).resolve() / f"one-{tag}.json")
 
 
-def case_argv(sample: dict, spec: Spec, relative: dict[str, bool]) -> list[str]:
-    """simulate's argv for one sample (everything but ``--out``)."""
-    restraint = sample.get("restraint", "passive")
-    argv = ["simulate", "--pulse", pulse_of(sample), "--restraint", restraint, "--model", spec.model]
-    if "seed" in sample:
-        argv += ["--seed", str(sample["seed"])]
-    if spec.design is not None and is_controlled(restraint):
-        argv += ["--design", spec.design]
-    if "actuator" in sample:
-        argv += ["--actuator", sample["actuator"]]
+def _design_args(sample: dict, spec: Spec, design_dir) -> list[str]:
+    """The design options of a controlled case: ``--design FILE`` (the campaign's one design for the
+    case's actuator, or the spec's file) or ``--design-per-pulse``."""
+    if spec.design == DESIGN_PER_PULSE:
+        return ["--design-per-pulse"]
+    if spec.design == DESIGN_ONE:
+        if design_dir is None:
+            return []  # sensitivity: no controlled cases
+        return ["--design", one_design_path(design_dir, sample.get("actuator"))]
+    return ["--design", spec.design]
+
+
+def case_argv(sample: dict, spec: Spec, relative: dict[str, bool], design_dir=None) -> list[str]:
+    """The argv of one sample's run (everything but ``--out``): ``simulate ...`` or, for
+    ``runner = "sil"``, ``sil --bus virtual --mode lockstep ...``.
+
+    The options only a controlled run takes (design, actuator, pre-crash sensor, sensor-noise seed)
+    are given to controlled cases only: passive cases that differ in them alone are one run."""
+    if spec.runner == "sil":
+        argv = ["sil", "--bus", "virtual", "--mode", "lockstep", "--pulse", pulse_of(sample)]
+        controlled = True
+    else:
+        restraint = sample.get("restraint", "passive")
+        controlled = is_controlled(restraint)
+        argv = ["simulate", "--pulse", pulse_of(sample), "--restraint", restraint, "--model", spec.model]
+    if controlled:
+        if "seed" in sample:
+            argv += ["--seed", str(sample["seed"])]
+        argv += _design_args(sample, spec, design_dir)
+        if "actuator" in sample:
+            argv += ["--actuator", sample["actuator"]]
+        if "precrash" in sample:
+            argv += ["--precrash", sample["precrash"]]
     for change in plant_changes(sample, relative):
         argv += ["--plant-param", change]
     return argv
+
+
+def one_designs_needed(cases: list[Case]) -> dict[str, str | None]:
+    """``{design path: actuator text or None}`` of the campaign's one designs that ``cases`` use."""
+    out: dict[str, str | None] = {}
+    for c in cases:
+        a = c.argv
+        if "--design" in a and "--actuator" in a:
+            out.setdefault(a[a.index("--design") + 1], a[a.index("--actuator") + 1])
+        elif "--design" in a:
+            out.setdefault(a[a.index("--design") + 1], None)
+    return out
 
 
 @functools.cache
@@ -159,53 +214,72 @@ def inputs_of(argv: list[str] | tuple[str, ...]) -> dict[str, str]:
     return {p: file_digest(p) for p in files if os.path.isfile(p)}
 
 
+def keyed_argv(argv) -> list[str]:
+    """``argv`` with each file it reads (``inputs_of``) replaced by ``@sha256:<its digest>``: a key
+    says what ran, not where the campaign folder was (a folder moved or copied keeps its keys)."""
+    inputs = inputs_of(argv)
+    out = []
+    for a in argv:
+        if a in inputs:
+            out.append(f"@sha256:{inputs[a]}")
+        elif a.startswith("open-loop:") and a.partition(":")[2] in inputs:
+            out.append(f"open-loop:@sha256:{inputs[a.partition(':')[2]]}")
+        else:
+            out.append(a)
+    return out
+
+
 def case_key(argv, version: str) -> str:
-    text = canonical_json({"argv": list(argv), "inputs": sorted(inputs_of(argv).values()), "code": version})
+    text = canonical_json({"argv": keyed_argv(argv), "code": version})
     return hashlib.sha256(text.encode()).hexdigest()[:KEY_CHARS]
 
 
-def make_cases(spec: Spec, samples: list[dict]) -> list[Case]:
-    """The cases of ``samples`` in order (equal samples give equal keys: run once, listed twice)."""
+def make_cases(spec: Spec, samples: list[dict], design_dir=None) -> list[Case]:
+    """The cases of ``samples`` in order (equal samples give equal keys: run once, listed twice).
+
+    ``design_dir`` is where the campaign keeps its one designs (``design = "one"``); a case's key
+    hashes its design file, so the keys are final once those files exist."""
     relative = {f.name: f.relative for f in spec.factors}
     version = code_version()
     out = []
     for i, s in enumerate(samples):
-        argv = tuple(case_argv(s, spec, relative))
+        argv = tuple(case_argv(s, spec, relative, design_dir))
         out.append(Case(index=i, factors=s, argv=argv, key=case_key(argv, version)))
     return out
 
 
 def check_cases(cases: list[Case], spec: Spec) -> None:
-    """Refuse (InputError, one line) what ``simulate`` would refuse in every case, before any runs.
-
-    Every distinct pulse and restraint is parsed as simulate parses it, every distinct set of plant
-    changes is checked against the nominal parameters, and an actuator factor needs simulate's
-    ``--actuator``.
-    """
+    """Refuse (InputError, one line) what ``simulate`` or ``sil`` would refuse in any case, before any
+    runs: every distinct pulse, restraint, actuator and pre-crash sensor is parsed as the command
+    parses it, and every distinct set of plant changes is checked against the nominal parameters."""
+    from sim.actuator_kinds import parse_actuator
     from sim.model.params import load_params
     from sim.plant_variation import parse_plant_changes
+    from sim.precrash import parse_precrash
     from sim.pulses import parse_pulse
     from sim.restraint import parse_restraint
 
+    parsers = {
+        "--pulse": parse_pulse,
+        "--restraint": parse_restraint,
+        "--actuator": parse_actuator,
+        "--precrash": parse_precrash,
+    }
     where = f"campaign file {spec.path}"
-    if spec.factor("actuator") is not None and "--actuator" not in simulate_options():
-        raise InputError(f"{where}: factor 'actuator': this activebelt's simulate has no --actuator")
     base = load_params()
     seen: set = set()
     for c in cases:
         a = c.argv
-        pulse, restraint = a[a.index("--pulse") + 1], a[a.index("--restraint") + 1]
-        changes = tuple(v for o, v in zip(a, a[1:], strict=False) if o == "--plant-param")
-        for kind, item in (("pulse", pulse), ("restraint", restraint), ("plant", changes)):
+        items = [(o, v) for o, v in zip(a, a[1:], strict=False) if o in parsers]
+        items.append(("plant", tuple(v for o, v in zip(a, a[1:], strict=False) if o == "--plant-param")))
+        for kind, item in items:
             if (kind, item) in seen:
                 continue
             seen.add((kind, item))
             try:
-                if kind == "pulse":
-                    parse_pulse(item)
-                elif kind == "restraint":
-                    parse_restraint(item)
-                else:
+                if kind == "plant":
                     parse_plant_changes(list(item), base)
+                else:
+                    parsers[kind](item)
             except InputError as exc:
                 raise InputError(f"{where}: case {c.index}: {exc}") from None

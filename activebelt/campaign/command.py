@@ -8,16 +8,25 @@ KeyboardInterrupt is re-raised for the exit status 130).
 from __future__ import annotations
 
 import json
+import shlex
 import time
 from dataclasses import dataclass
 
 from activebelt.campaign import sampling
-from activebelt.campaign.cases import Case, check_cases, code_version, git_describe, make_cases
-from activebelt.campaign.report import HIST_KEYS, plot_histograms, write_report
+from activebelt.campaign.cases import (
+    Case,
+    check_cases,
+    code_version,
+    git_describe,
+    make_cases,
+    one_designs_needed,
+)
+from activebelt.campaign.designs import DESIGNS_DIR, ensure_one_designs
+from activebelt.campaign.report import HIST_KEYS, histograms_name, plot_histograms, write_report
 from activebelt.campaign.results import rows as result_rows
 from activebelt.campaign.results import write_parquet
-from activebelt.campaign.runner import connect, run_cases
-from activebelt.campaign.spec import load_spec
+from activebelt.campaign.runner import check_scheduler_address, connect, probe_scheduler, run_cases
+from activebelt.campaign.spec import DESIGN_ONE, load_spec
 from activebelt.campaign.store import Store, write_atomic
 
 
@@ -84,6 +93,8 @@ def execute(
         "spec_file": spec.path,
         "spec_sha256": spec.sha256,
         "spec": spec.raw,
+        "runner": spec.runner,
+        "design": spec.design,
         "code_version": code_version(),
         "git_describe": git_describe(),
         "cluster": where,
@@ -99,13 +110,40 @@ def execute(
     return Outcome(rows=table, meta=meta)
 
 
+def command_line(args) -> str:
+    """The ``activebelt campaign`` command of ``args`` as one would type it (report.md's first line)."""
+    argv = ["activebelt", "campaign", args.spec, "--out", args.out]
+    if args.scheduler is not None:
+        argv += ["--scheduler", args.scheduler]
+    elif args.workers is not None:
+        argv += ["--workers", str(args.workers)]
+    if args.limit is not None:
+        argv += ["--limit", str(args.limit)]
+    if args.retry_failed:
+        argv.append("--retry-failed")
+    return shlex.join(argv)
+
+
 def run(args) -> int:
-    """The ``campaign`` subcommand (``args``: spec, out, workers, scheduler, limit, retry_failed)."""
+    """The ``campaign`` subcommand (``args``: spec, out, workers, scheduler, limit, retry_failed).
+
+    Every check (spec, cases, folder) comes before the one design is made, and the design before the
+    cases' keys are final (a key hashes the design file)."""
     spec = load_spec(args.spec)
-    cases = make_cases(spec, sampling.samples(spec))
-    check_cases(cases, spec)
+    samples = sampling.samples(spec)
     store = Store(args.out)
+    design_dir = store.root / DESIGNS_DIR
+    cases = make_cases(spec, samples, design_dir)
+    check_cases(cases, spec)
+    if args.scheduler is not None:
+        check_scheduler_address(args.scheduler)
     store.check_writable()
+    needed = one_designs_needed(cases) if spec.design == DESIGN_ONE else {}
+    if needed and args.scheduler is not None:
+        probe_scheduler(args.scheduler)
+    if needed:
+        ensure_one_designs(needed, code_version())
+        cases = make_cases(spec, samples, design_dir)
     outcome = execute(
         spec,
         cases,
@@ -126,8 +164,10 @@ def run(args) -> int:
             store.root / "campaign.json",
             json.dumps(outcome.meta, indent=2, sort_keys=True, default=str) + "\n",
         )
-    plot_histograms(outcome.rows, store.root / "histograms.png", title=spec.name)
-    write_report(store.root / "report.md", spec, outcome.rows, outcome.meta, sobol=sobol)
+    plot_histograms(outcome.rows, store.root / histograms_name(spec), title=spec.name)
+    write_report(
+        store.root / "report.md", spec, outcome.rows, outcome.meta, sobol=sobol, command=command_line(args)
+    )
     print(
         json.dumps(
             {"out": str(store.root), **outcome.meta["counts"], "wall_s": round(outcome.meta["wall_s"], 3)}

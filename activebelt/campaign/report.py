@@ -1,4 +1,6 @@
-"""report.md and histograms.png of a campaign: figures over the cases, the criteria, the worst cases.
+"""report.md and <name>-histograms.png of a campaign: figures over the cases, the criteria, the worst
+cases. The plot is named after the campaign so that report.md and its plot can be copied side by side
+into a folder of results (docs/results/) and the report's link still holds.
 
 The criteria of ``[report]`` in the spec: ``excursion_limit_m`` (a case meets it when
 ``chest_excursion_max_m`` is at most the limit) and ``baseline`` (a restraint level of the factor
@@ -10,6 +12,7 @@ match when no baseline has the same seed, a passive belt having no sensors).
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -63,8 +66,9 @@ def compare_with_baseline(rows: list[dict], baseline: str, metric: str) -> list[
 
 
 def criteria(rows: list[dict], report: dict) -> dict:
-    """The criteria's counts, per restraint level: cases, meeting the excursion limit, beating the
-    baseline, both."""
+    """The criteria's counts, per restraint level: cases, distinct runs (cases that differ only in
+    what a restraint does not use are one run), meeting the excursion limit, beating the baseline,
+    both."""
     limit = report.get("excursion_limit_m")
     baseline = report.get("baseline")
     metric = report.get("compare", "chest_a3ms_g")
@@ -73,9 +77,12 @@ def criteria(rows: list[dict], report: dict) -> dict:
     for r in _ok(rows):
         level = _restraint_of(r) or "(fixed)"
         c = out.setdefault(
-            level, {"cases": 0, "meet_excursion": 0, "compared": 0, "beat_baseline": 0, "meet_and_beat": 0}
+            level,
+            {"cases": 0, "runs": set(), "meet_excursion": 0, "compared": 0, "beat_baseline": 0,
+             "meet_and_beat": 0},
         )
         c["cases"] += 1
+        c["runs"].add(r["key"])
         meets = limit is not None and _num(r.get("chest_excursion_max_m")) <= limit
         c["meet_excursion"] += int(meets)
         comp = comps.get(id(r))
@@ -83,6 +90,8 @@ def criteria(rows: list[dict], report: dict) -> dict:
             c["compared"] += 1
             c["beat_baseline"] += int(comp["beats"])
             c["meet_and_beat"] += int(comp["beats"] and meets)
+    for c in out.values():
+        c["runs"] = len(c["runs"])
     return {"excursion_limit_m": limit, "baseline": baseline, "compare": metric, "by_restraint": out}
 
 
@@ -123,17 +132,53 @@ def plot_histograms(rows: list[dict], path: str | Path, title: str = "") -> None
     tmp.replace(path)
 
 
-def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: dict | None = None) -> None:
-    """report.md of the campaign (``meta``: campaign.json's content)."""
+def histograms_name(spec) -> str:
+    """The file name of the campaign's histograms: ``<name>-histograms.png`` (name made file-safe)."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", spec.name).strip("._") + "-histograms.png"
+
+
+def design_text(spec) -> str:
+    """What the controlled cases of ``spec`` ran, in words (report.md)."""
+    from activebelt.campaign.spec import DESIGN_ONE, DESIGN_PER_PULSE
+
+    if spec.design == DESIGN_ONE:
+        return ("the firmware's one crash-agnostic design (reference planned on line), made once for the "
+                "campaign (`designs/` in the campaign folder)")
+    if spec.design == DESIGN_PER_PULSE:
+        return ("a per-pulse design for each case's pulse, known in advance: **clairvoyant**, a "
+                "yardstick rather than what a firmware could do")
+    return f"the design file `{Path(spec.design).name}`"
+
+
+def level_label(level: str, spec) -> str:
+    """A restraint level as the report shows it (the controlled belt says which design it ran)."""
+    from activebelt.campaign.spec import DESIGN_PER_PULSE, is_controlled
+
+    if is_controlled(level) and spec.design == DESIGN_PER_PULSE:
+        return f"`{level}` (per-pulse design, clairvoyant)"
+    return f"`{level}`"
+
+
+def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: dict | None = None,
+                 command: str | None = None) -> None:
+    """report.md of the campaign (``meta``: campaign.json's content; ``command``: the command line
+    that made it, the report's first line)."""
     from activebelt.campaign.store import write_atomic
 
     ok, failed = _ok(rows), [r for r in rows if r["status"] == "failed"]
     counts = meta["counts"]
-    lines = [
+    runner = getattr(spec, "runner", "simulate")
+    lines = [f"Made by `{command}`", ""] if command else []
+    lines += [
         f"# Campaign {spec.name}",
         "",
         f"Spec `{Path(spec.path).name}` (sha256 {meta['spec_sha256'][:12]}), sampling {spec.sampling}, "
         f"code {meta['code_version']}.",
+        "",
+        "Each case is one `activebelt "
+        + ("sil --bus virtual --mode lockstep` run (the SIL over python-can's virtual bus)"
+           if runner == "sil" else "simulate` run")
+        + f"; the controlled cases ran {design_text(spec)}.",
         "",
         f"Cases: {counts['cases']} ({counts['unique']} distinct runs): {counts['ok']} ok, "
         f"{counts['failed']} failed, {counts['missing']} missing"
@@ -154,7 +199,7 @@ def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: di
         v = v[np.isfinite(v)]
         if v.size:
             lines.append(f"| {k} | {v.size} | {v.min():.4g} | {np.median(v):.4g} | {v.max():.4g} |")
-    lines += ["", "![histograms](histograms.png)", ""]
+    lines += ["", f"![histograms]({histograms_name(spec)})", ""]
     crit = criteria(rows, spec.report)
     if crit["excursion_limit_m"] is not None or crit["baseline"]:
         lines += ["## Criteria", ""]
@@ -167,29 +212,35 @@ def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: di
             )
         lines += [
             "",
-            "| restraint | cases | meet | compared | beat | meet and beat |",
-            "| --- | --- | --- | --- | --- | --- |",
+            "| restraint | cases | distinct runs | meet | compared | beat | meet and beat |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
         ]
         for lv, c in crit["by_restraint"].items():
             lines.append(
-                f"| `{lv}` | {c['cases']} | {c['meet_excursion']} | {c['compared']} | "
+                f"| {level_label(lv, spec)} | {c['cases']} | {c['runs']} | {c['meet_excursion']} | "
+                f"{c['compared']} | "
                 f"{c['beat_baseline']} | {c['meet_and_beat']} |"
             )
         lines.append("")
     if sobol:
         lines += sobol_table(sobol, "output", "a case failed or the output is constant") + [""]
     worst = int(spec.report.get("worst", DEFAULT_WORST))
-    for key in ("chest_a3ms_g", "chest_excursion_max_m"):
+    compared = spec.report.get("compare", "chest_a3ms_g")
+    worst_keys = dict.fromkeys(("chest_a3ms_g", compared, "chest_excursion_max_m"))
+    for key in worst_keys:
         ranked = sorted((r for r in ok if math.isfinite(_num(r.get(key)))), key=lambda r: -_num(r[key]))
         if not ranked:
             continue
         lines += [
             f"## Worst {min(worst, len(ranked))} cases by {key}",
             "",
-            f"| case | {key} | rerun alone |",
-            "| --- | --- | --- |",
+            f"| case | restraint | {key} | rerun alone |",
+            "| --- | --- | --- | --- |",
         ]
-        lines += [f"| {r['case']} | {_fmt(r[key])} | `{r['command']}` |" for r in ranked[:worst]]
+        lines += [
+            f"| {r['case']} | {_fmt(_restraint_of(r) or '(fixed)')} | {_fmt(r[key])} | `{r['command']}` |"
+            for r in ranked[:worst]
+        ]
         lines.append("")
     if failed:
         lines += ["## Failed cases", "", "| case | error | rerun alone |", "| --- | --- | --- |"]

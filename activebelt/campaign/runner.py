@@ -1,7 +1,8 @@
 """Running cases on dask.distributed: a local cluster of worker processes, or any existing scheduler.
 
-Each case is one ordinary ``activebelt simulate`` run in a worker: simulate's own parser and ``run``
-(``activebelt.subparsers.simulate``, what ``activebelt simulate`` executes) with the case's
+Each case is one ordinary ``activebelt simulate`` (or ``activebelt sil --bus virtual``) run in a
+worker: the command's own parser and ``run`` (``activebelt.subparsers.simulate`` / ``.sil``, what
+the command executes; a sil case is the lock-step in-process SIL of ``make sil``) with the case's
 ``--out`` folder, then its ``summary.json`` read back. The client stores each case's record as its
 future completes (``activebelt.campaign.store``), so an interruption loses no finished case.
 
@@ -59,13 +60,16 @@ def _error_text(exc: BaseException, stderr: str) -> str:
 
 
 def simulate_once(argv: list[str]) -> str | None:
-    """Run ``activebelt <argv>`` (a simulate command line) in this process; None or the error (one line)."""
+    """Run ``activebelt <argv>`` (a ``simulate`` or ``sil`` command line) in this process, as the
+    command runs it (its own parser and ``run``); None or the error (one line)."""
     import argparse
 
-    from activebelt.subparsers import simulate
+    from activebelt.subparsers import sil, simulate
 
     ap = argparse.ArgumentParser(prog="activebelt")
-    simulate.add_parser(ap.add_subparsers(dest="command", required=True))
+    sub = ap.add_subparsers(dest="command", required=True)
+    simulate.add_parser(sub)
+    sil.add_parser(sub)
     err = io.StringIO()
     try:
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
@@ -79,12 +83,12 @@ def simulate_once(argv: list[str]) -> str | None:
 
 
 def run_case(argv: list[str], out_dir: str, post=None) -> dict:
-    """The worker's task: one simulate run into ``out_dir`` and its summary.
+    """The worker's task: one simulate (or sil) run into ``out_dir`` and its summary.
 
     Parameters
     ----------
     argv : list of str
-        simulate's command line without ``--out``.
+        The run's command line (``simulate ...`` or ``sil ...``) without ``--out``.
     out_dir : str
         The case's run folder (absolute).
     post : callable, optional
@@ -122,11 +126,32 @@ def warm_up() -> str:
     """Import what a case needs (run once on every worker before the cases: the first case's time is
     then a run's, not an import's)."""
     import activebelt.reporting  # noqa: F401
+    import activebelt.sil_run  # noqa: F401
+    import activebelt.subparsers.sil  # noqa: F401
     import activebelt.subparsers.simulate  # noqa: F401
     import sim.closed_loop  # noqa: F401
     import sim.simulate  # noqa: F401
 
     return code_version()
+
+
+def check_scheduler_address(scheduler: str) -> None:
+    """InputError (one line) unless ``scheduler`` looks like a dask address (checked before any work)."""
+    if not scheduler.startswith(SCHEMES):
+        raise InputError(f"--scheduler {scheduler!r}: expected an address such as tcp://HOST:PORT")
+
+
+def probe_scheduler(scheduler: str) -> None:
+    """InputError (one line, as :func:`connect` words it) if nothing listens at a ``tcp://HOST:PORT``
+    scheduler: checked before the campaign's one design is made (half a minute), not after it."""
+    if not scheduler.startswith("tcp://"):
+        return  # other schemes: connect() tells
+    host, _, port = scheduler[len("tcp://"):].rstrip("/").rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot reach the dask scheduler at {scheduler}: {_one_line(str(exc))}") from None
 
 
 @contextlib.contextmanager
@@ -136,8 +161,7 @@ def connect(workers: int | None, scheduler: str | None):
     from dask.distributed import Client, LocalCluster
 
     if scheduler is not None:
-        if not scheduler.startswith(SCHEMES):
-            raise InputError(f"--scheduler {scheduler!r}: expected an address such as tcp://HOST:PORT")
+        check_scheduler_address(scheduler)
         try:
             client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
         except (OSError, TimeoutError, ValueError) as exc:

@@ -3,10 +3,12 @@
 A factor is a scalar (fixed for every case), a list of levels, or a range table
 ``{ min = .., max = .., levels = .. }`` (``levels`` evenly spaced values for the full grid; random and
 Sobol sampling draw from [min, max]; an integer range without ``levels`` means every integer of it).
-The factors a case can have (``FACTOR_DOC``) map onto the options of ``activebelt simulate``; plant
-parameters are the flattened names ``--plant-param`` takes, under ``[factors.plant]``, with values in
-SI units or ``"xFACTOR"`` strings (relative to the nominal value). ``examples/campaign_small.toml``
-documents every key.
+The factors a case can have (``FACTOR_DOC``) map onto the options of ``activebelt simulate`` (or of
+``activebelt sil`` with ``runner = "sil"``); plant parameters are the flattened names
+``--plant-param`` takes, under ``[factors.plant]``, with values in SI units or ``"xFACTOR"`` strings
+(relative to the nominal value). ``design`` is ``"one"`` (the firmware's one design, made once per
+campaign), ``"per-pulse"`` (clairvoyant) or a design.json path. ``examples/campaign_small.toml``
+documents every key, docs/CAMPAIGNS.md is the reference.
 
 Every problem is an :class:`sim.errors.InputError` with one line naming the file, found before any
 case runs: unknown tables, keys or factors, an empty range or list, a pulse, restraint or plant change
@@ -25,6 +27,11 @@ from sim.errors import InputError
 
 SAMPLINGS = ("grid", "random", "sobol")
 MODELS = ("nonlinear", "linear")
+#: what runs each case: ``activebelt simulate`` or ``activebelt sil --bus virtual`` (lock-step)
+RUNNERS = ("simulate", "sil")
+#: ``design = "one"``: the firmware's one design, made once per campaign (per actuator level) into the
+#: campaign folder; ``"per-pulse"``: each controlled case designs for its own pulse (clairvoyant)
+DESIGN_ONE, DESIGN_PER_PULSE = "one", "per-pulse"
 FACTOR_DOC = {
     "pulse": "full pulse specs (built-in name, shape:dv_kph=..,duration_ms=.., file); excludes shape/dv_kph/"
     "duration_ms",
@@ -33,12 +40,16 @@ FACTOR_DOC = {
     "duration_ms": "pulse duration, ms",
     "seed": "sensor-noise seed (integer >= 0)",
     "restraint": "restraint spec as --restraint takes it",
-    "actuator": "actuator kind as --actuator takes it (only if activebelt simulate has --actuator)",
+    "actuator": "actuator kind as --actuator takes it (controlled cases)",
+    "precrash": "pre-crash sensor as --precrash takes it: off | on[:scale=..,sigma_mps=..,...] "
+    "(controlled cases)",
     "occupant_mass": "factor on the mass of every dummy body (x0.8..1.2: a lighter or heavier occupant)",
     "plant": 'table: flattened plant parameter -> value (SI) or "xFACTOR", as --plant-param takes',
 }
 NUMERIC = {"dv_kph", "duration_ms", "seed", "occupant_mass"}
-STRINGS = {"pulse", "shape", "restraint", "actuator"}
+STRINGS = {"pulse", "shape", "restraint", "actuator", "precrash"}
+#: the factors a sil case cannot take (activebelt sil runs the nominal plant, controlled)
+NOT_SIL = ("occupant_mass", "plant.")
 #: the dummy's bodies (``occupant_mass`` scales these; the spool is part of the retractor)
 DUMMY_BODIES = (
     "pelvis",
@@ -53,7 +64,7 @@ DUMMY_BODIES = (
     "lower_leg",
 )
 _TABLES = {"campaign", "factors", "report", "sensitivity"}
-_CAMPAIGN_KEYS = {"name", "sampling", "samples", "seed", "model", "design", "keep"}
+_CAMPAIGN_KEYS = {"name", "sampling", "samples", "seed", "model", "design", "keep", "runner"}
 _REPORT_KEYS = {"excursion_limit_m", "baseline", "compare", "worst"}
 DEFAULT_SEED = 1
 
@@ -105,7 +116,9 @@ class Spec:
     samples: int | None = None
     seed: int = DEFAULT_SEED
     model: str = "nonlinear"
-    design: str | None = None  # None: designed per pulse by simulate; else an absolute design.json path
+    #: DESIGN_ONE, DESIGN_PER_PULSE or the absolute path of a design.json for every controlled case
+    design: str = DESIGN_ONE
+    runner: str = "simulate"
     keep: tuple[str, ...] = ()
     report: dict = field(default_factory=dict)
     name: str = "campaign"
@@ -250,17 +263,38 @@ def _positive_int(v, where: str, what: str) -> int:
     return v
 
 
-def _design_path(v, path: str, where: str) -> str | None:
-    if v is None or v == "per-pulse":
-        return None
+def _design_path(v, path: str, where: str) -> str:
+    if v is None or v in (DESIGN_ONE, DESIGN_PER_PULSE):
+        return DESIGN_ONE if v is None else v
     if not isinstance(v, str) or not v.strip():
-        raise InputError(f'{where}: design must be "per-pulse" or a design.json path')
+        raise InputError(f'{where}: design must be "one", "per-pulse" or a design.json path')
     p = v if os.path.isabs(v) else os.path.join(os.path.dirname(os.path.abspath(path)), v)
     if not os.path.isfile(p):
         raise InputError(
             f"{where}: design file {v!r} does not exist (paths are relative to the campaign file)"
         )
     return os.path.abspath(p)
+
+
+def _check_sil(factors: tuple[Factor, ...], model: str, where: str) -> None:
+    """What ``runner = "sil"`` refuses: a varied plant, a restraint other than controlled, the linear
+    model (``activebelt sil`` runs the controlled belt on the nominal nonlinear plant)."""
+    if model != "nonlinear":
+        raise InputError(f'{where}: runner "sil" runs the nonlinear plant only (model = {model!r})')
+    for f in factors:
+        if f.name.startswith(NOT_SIL):
+            raise InputError(
+                f'{where}: runner "sil": factor {f.name!r} needs --plant-param, which activebelt sil '
+                f'does not take (use runner = "simulate")'
+            )
+        if f.name == "restraint" and any(not is_controlled(str(v)) for v in f.levels):
+            raise InputError(
+                f'{where}: runner "sil" runs the controlled belt only (restraint = "controlled")'
+            )
+
+
+def is_controlled(restraint: str) -> bool:
+    return restraint.strip().lower() == "controlled"
 
 
 def load_spec(path: str, allowed_tables: set[str] | None = None, plain_factors: bool = True) -> Spec:
@@ -311,7 +345,12 @@ def load_spec(path: str, allowed_tables: set[str] | None = None, plain_factors: 
             raise InputError(f"{where}: [report] excursion_limit_m must be > 0")
     if "worst" in report:
         _positive_int(report["worst"], where, "[report] worst")
+    runner = c.get("runner", "simulate")
+    if runner not in RUNNERS:
+        raise InputError(f"{where}: runner {runner!r} is not one of {', '.join(RUNNERS)}")
     factors = parse_factors(raw.get("factors", {}), where) if plain_factors else ()
+    if runner == "sil":
+        _check_sil(factors, model, where)
     return Spec(
         path=os.path.abspath(path),
         raw=raw,
@@ -321,6 +360,7 @@ def load_spec(path: str, allowed_tables: set[str] | None = None, plain_factors: 
         seed=seed,
         model=model,
         design=_design_path(c.get("design"), path, where),
+        runner=runner,
         keep=tuple(keep),
         report=report,
         name=name,

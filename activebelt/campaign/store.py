@@ -60,6 +60,7 @@ def write_atomic(path: Path, text: str) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".tmp-{path.name}-")
     try:
+        os.fchmod(fd, 0o644)  # mkstemp's 0600 would hide the files from the other users of a shared folder
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()

@@ -1,4 +1,5 @@
-"""``activebelt campaign``: many simulate runs over sampled factors on dask -> results.parquet, report.md."""
+"""``activebelt campaign``: many simulate (or sil) runs over sampled factors on dask -> results.parquet,
+report.md (docs/CAMPAIGNS.md)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,9 @@ from activebelt.campaign.options import add_run_options
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("campaign", help="many simulate runs over sampled factors, on dask.distributed")
+    p = subparsers.add_parser(
+        "campaign", help="many simulate or sil runs over sampled factors, on dask.distributed"
+    )
     add_run_options(p)
     p.set_defaults(func=run)
 

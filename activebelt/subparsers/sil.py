@@ -11,6 +11,7 @@ from pathlib import Path
 
 from activebelt.options import add_actuator, add_precrash, resolve_actuator, seed
 from hil.bus import SPEC_HELP
+from sim.firmware_side import CONTROLLERS
 
 
 def add_parser(subparsers) -> None:
@@ -26,6 +27,9 @@ def add_parser(subparsers) -> None:
     add_precrash(p)
     p.add_argument("--faults", default="", help="fault injection spec (see hil/faults.py)")
     p.add_argument("--seed", type=seed, default=1, help="sensor-noise seed (integer >= 0)")
+    p.add_argument("--controller", default="python", choices=CONTROLLERS,
+                   help="the controller node's core: the rt Python core or the generated C core (built with "
+                        "gcc on first use); summary.json names it (controller.controller_impl)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=run)
 
@@ -47,15 +51,22 @@ def run(args) -> int:
     from hil.runner import SilRun, absolute_pulse_spec
     from sim.design.design_file import design_actuator, design_for, design_text
     from sim.errors import InputError
+    from sim.firmware_side import use_controller
     from sim.model.plant import DesignModel
     from sim.pulses import parse_pulse
     from sim.run_folder import RunFolder
 
+    controller = getattr(args, "controller", "python")  # callers that build args by hand may omit it
+    if controller == "c":
+        import sim.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
     pulse_spec, design_arg = absolute_pulse_spec(args.pulse), _absolute(args.design)
     folder = RunFolder(_absolute(args.out))  # checks the path only: a failed check leaves nothing
     if args.mode not in ("lockstep", "realtime"):
         raise InputError(f"--mode {args.mode!r}: expected lockstep or realtime")
     spec = parse_bus_spec(args.bus)
+    if spec.kind == "vm" and controller != "python":
+        raise InputError("--bus vm runs the Python core in the guest; --controller c runs in-process or "
+                         "in node processes (--bus virtual, socketcan:..., ipc)")
     if spec.notice:
         print(f"activebelt: {spec.notice}")
     faults = parse_faults(args.faults)  # bad specs fail before the (slow) design and any file
@@ -73,12 +84,16 @@ def run(args) -> int:
         design_path = folder.write_text("design.json", design_text(design))  # the node processes load it
         run = SilRun(pulse_spec, design, design_path=design_path, faults_spec=args.faults, seed=args.seed,
                      mode=args.mode, bus=spec.describe(), precrash=precrash.text)
-        _trace, s = run_sil(run, folder, bus_kind=spec.kind, bus_text=spec.describe(),
-                            plant_model=plant_model)
+        # the controller node's FirmwareSide runs this core, in this process or in the node processes
+        # (they inherit the setting)
+        with use_controller(controller):
+            _trace, s = run_sil(run, folder, bus_kind=spec.kind, bus_text=spec.describe(),
+                                plant_model=plant_model)
     keys = ("bus", "mode", "peak_chest_accel_g", "chest_a3ms_g", "chest_excursion_max_m", "belt_force_max_n",
             "wall_s")
     brief = {"actuator": actuator.label, "design_kind": kind, "precrash": precrash.text,
              **{k: s[k] for k in keys if k in s}}
     brief["final_state"] = s["controller"]["final_state"]
+    brief["controller_impl"] = s["controller"].get("controller_impl", controller)
     print(json.dumps(brief))
     return 0

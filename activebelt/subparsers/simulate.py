@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from activebelt.options import add_actuator, add_precrash, resolve_actuator, seed
+from sim.firmware_side import CONTROLLERS
 
 
 def add_parser(subparsers) -> None:
@@ -29,6 +30,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--feedback", default="estimate", choices=("estimate", "true"),
                    help="controlled: integrate the observer's estimate (firmware) or the plant's true "
                         "chest acceleration (diagnosis)")
+    p.add_argument("--controller", default="python", choices=CONTROLLERS,
+                   help="controlled: the firmware core that runs, the rt Python core or the generated C core "
+                        "(built with gcc on first use)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=run)
 
@@ -40,6 +44,7 @@ def run(args) -> int:
     from sim.closed_loop import run_closed_loop
     from sim.design.design_file import design_actuator, design_for
     from sim.errors import InputError
+    from sim.firmware_side import use_controller
     from sim.model.plant import DesignModel
     from sim.plant_variation import varied_plant
     from sim.pulses import parse_pulse
@@ -47,11 +52,18 @@ def run(args) -> int:
     from sim.run_folder import RunFolder
     from sim.simulate import simulate
 
+    controller = getattr(args, "controller", "python")  # callers that build args by hand may omit it
+    if controller == "c":
+        import sim.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
     pulse = parse_pulse(args.pulse)
     restraint = parse_restraint(args.restraint)
     controlled = isinstance(restraint, Controlled)
     if args.feedback != "estimate" and not controlled:
         raise InputError("--feedback applies to --restraint controlled only")
+    if controller != "python" and not controlled:
+        raise InputError("--controller applies to --restraint controlled only")
+    if controller == "c" and args.feedback != "estimate":
+        raise InputError("--feedback true needs --controller python (the C core has no feedback override)")
     if args.design is not None and not controlled:
         raise InputError("--design applies to --restraint controlled only")
     if args.actuator is not None and not controlled:
@@ -78,8 +90,9 @@ def run(args) -> int:
         kind = design_kind(design, pulse.name)
     try:
         if controlled:
-            trace = run_closed_loop(pulse, design, plant=run_plant, seed=args.seed, feedback=args.feedback,
-                                    precrash=precrash)
+            with use_controller(controller):  # the loop's FirmwareSide runs this core
+                trace = run_closed_loop(pulse, design, plant=run_plant, seed=args.seed,
+                                        feedback=args.feedback, precrash=precrash)
         else:
             trace = simulate(pulse, restraint, model=args.model, plant=run_plant)
     except FloatingPointError as exc:
@@ -90,9 +103,10 @@ def run(args) -> int:
     if varied is not None:
         trace.meta["plant_changes"] = varied[1]
     if controlled:
-        trace.meta.update(actuator=actuator.label, precrash=precrash.text, design_kind=kind)
+        trace.meta.update(actuator=actuator.label, precrash=precrash.text, design_kind=kind,
+                          controller_impl=controller)
     summary = run_summary(trace, pulse)
     title = f"{pulse.name}, {restraint.spec}" + (f", actuator {actuator.label}, {kind}" if controlled else "")
     write_run(folder, trace, summary, plant=run_plant, title=title)  # drawn with the geometry that ran
-    print(brief(summary, (*BRIEF_KEYS, "design_kind", "precrash")))
+    print(brief(summary, (*BRIEF_KEYS, "design_kind", "precrash", "controller_impl")))
     return 0

@@ -32,6 +32,9 @@ only, no date, so regenerating gives identical bytes):
     rest), with ``use_round`` so it rounds like cantools' Python ``encode``. Its banner date is
     replaced by the DBC's sha256. Its encoders do NOT saturate: ``f_cmd_n`` is cast straight to
     ``uint16_t``, so the caller keeps values inside the DBC range (the reference step's force is).
+``ab_core.c``
+    The whole firmware step of ``rt.core.Core`` (double; ``sim.codegen.c_core``): tick checks,
+    decode and E2E, value checks, state machine, device model, the step above, command guard, tx.
 
 Bad designs raise ``InputError`` (one line). :func:`float32_error_bound` is the forward error
 analysis of the float32 observer and controller, :func:`online_reference_float32_bound` that of
@@ -451,7 +454,10 @@ def render_all(design: dict, dbc_path=None) -> dict[str, str]:
     from sim.codegen.py_tables import validate
 
     d = validate(design)
-    files = {"ab_design.h": render_header(d), "ab_design.c": render_tables(d), "ab_step.c": render_step(d)}
+    from sim.codegen.c_core import render_core
+
+    files = {"ab_design.h": render_header(d), "ab_design.c": render_tables(d), "ab_step.c": render_step(d),
+             "ab_core.c": render_core(d)}
     files.update(render_e2e(dbc_path))
     files.update(render_can(dbc_path))
     return files

@@ -92,6 +92,12 @@ class DesignSettings:
         loses 0.31 m/s, a 50 g, 0.5 ms hammer blow 0.16 m/s, an 8 km/h parking bump at most about
         0.7 m/s in any 20 ms) and every crash from about 12 km/h up does (``benchmarks/bench_agnostic.py``
         states the boundary).
+    per_pulse_detect_dv_mps, per_pulse_detect_window_ticks :
+        The same rule in a per-pulse (clairvoyant) design: 0.04 m/s in 2 ms, a mean 2 g over two
+        samples (the rule of earlier versions, -2 g on two consecutive samples). The yardstick knows
+        the crash is coming, so it need not tell it from misuse: its reference starts within a
+        couple of milliseconds of contact, as the paper's does, where the one design's detection
+        takes 12-30 ms (a real ECU's time to fire).
     s_plan_fraction, v_design_kph, restitution, a_floor_g, shape_factor, jerk_max_g_per_s, a_max_g,
     replan_ticks, end_accel_g, end_ticks, te_max_s, precrash_k_sigma, precrash_max_age_ticks :
         The on-line reference of the one design (``rt.reference``): planned space ``s_plan_fraction
@@ -127,6 +133,8 @@ class DesignSettings:
     crash_detect_dv_mps: float = 1.5
     crash_detect_window_ticks: int = 200
     crash_detect_delay_ticks: int = 0
+    per_pulse_detect_dv_mps: float = 0.04
+    per_pulse_detect_window_ticks: int = 20
     s_plan_fraction: float = 1.15
     v_design_kph: float = 64.0
     restitution: float = 0.1
@@ -270,7 +278,8 @@ class ControlDesign:
 _CACHE: dict = {}
 _DEFAULT_SETTINGS = DesignSettings()
 _NOT_LOOP = ("crash_detect_dv_mps", "crash_detect_window_ticks", "crash_detect_delay_ticks",
-             "s_plan_fraction", "v_design_kph", "restitution", "a_floor_g", "shape_factor",
+             "per_pulse_detect_dv_mps", "per_pulse_detect_window_ticks", "s_plan_fraction",
+             "v_design_kph", "restitution", "a_floor_g", "shape_factor",
              "jerk_max_g_per_s", "a_max_g",
              "replan_ticks", "end_accel_g", "end_ticks", "te_max_s", "precrash_k_sigma",
              "precrash_max_age_ticks", "f_cap_n", "k_deflection_online_n_per_m", "s0_m", "s1_m", "te_s",
@@ -374,6 +383,8 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
     om, kd, k, rule = cd.om, cd.kd, cd.k_n_per_mps, cd.rule
     mg, mg_sweep, paper = cd.margins, cd.margins_sweep, cd.paper_margins
     if pulse is not None:
+        st = replace(st, crash_detect_dv_mps=st.per_pulse_detect_dv_mps,
+                     crash_detect_window_ticks=st.per_pulse_detect_window_ticks)
         k_det = detection_tick(pulse, st)
         t_det = k_det * TS_S
         kw = {} if st.te_s is None else {"te_s": st.te_s}
@@ -414,7 +425,9 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
         "sensors": {"encoder_period_ticks": st.encoder_period_ticks,
                     "accel_period_ticks": st.accel_period_ticks,
                     "encoder_resolution_m": st.noise.encoder_resolution_m,
-                    "accel_noise_mps2": st.accel_noise_mps2},
+                    "accel_noise_mps2": st.accel_noise_mps2,
+                    # the group delay of the crash sensor's anti-alias filter (rt.observer.AccelAge)
+                    "accel_delay_s": Accelerometer(0.0, st.accel_period_ticks).aa_group_delay_s},
         "actuator": {**act.to_design(), "delay_ticks": st.actuator_delay_ticks},
         "thorax": {"deflection_limit_m": st.deflection_limit_m,
                    "k_deflection_n_per_m": st.k_deflection_n_per_m},

@@ -1,0 +1,61 @@
+"""The campaign's one design: made once per campaign (per actuator level) into ``DIR/designs/``.
+
+With ``design = "one"`` (the default) every controlled case runs the firmware's one crash-agnostic
+design (``make_design(None)``), as the firmware would: it is made here once, before the cases, and
+each case gets it as ``--design FILE`` instead of redoing the ~30 s design. A case's key hashes that
+file, so a rerun into the same folder reuses the file (and the stored cases) as long as the code
+version it was made with is the campaign's; a new code version makes it again.
+
+``one-<actuator>.json`` is the design; ``one-<actuator>.json.version`` the code version that made it.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from activebelt.campaign.store import write_atomic
+
+DESIGNS_DIR = "designs"
+
+
+def version_file(path: Path) -> Path:
+    return path.with_name(path.name + ".version")
+
+
+def is_current(path: Path, version: str) -> bool:
+    """Whether ``path`` holds a readable design made by code ``version`` for the nominal plant."""
+    from sim.design.design_file import read_design
+    from sim.errors import InputError
+
+    try:
+        if version_file(path).read_text().strip() != version:
+            return False
+        read_design(path)
+    except (OSError, InputError):
+        return False
+    return True
+
+
+def ensure_one_designs(needed: dict[str, str | None], version: str) -> list[str]:
+    """Make each design of ``needed`` (``{path: actuator text or None}``) that is missing or was made
+    by another code version; returns the paths made now (the others are reused)."""
+    from activebelt.options import resolve_actuator
+    from sim.design.design_file import make_design, write_design
+
+    made = []
+    for path_text, actuator_text in needed.items():
+        path = Path(path_text)
+        if is_current(path, version):
+            continue
+        actuator = resolve_actuator(actuator_text, None)
+        print(
+            f"activebelt: making the one design for actuator {actuator.label} (once per campaign, "
+            f"about half a minute) -> {path}",
+            file=sys.stderr,
+        )
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_design(path, make_design(None, actuator=actuator))
+        write_atomic(version_file(path), version + "\n")
+        made.append(path_text)
+    return made

@@ -1,0 +1,102 @@
+"""Time per step of the generated C core (``sim.c_firmware.CCore``: ctypes call included) against the
+Python core (``rt.core.Core``), in process, on the 28-state synthetic design (tests/designs.py) with
+the on-line reference: frames on the DBC schedule, episodes of STANDBY then a triggered crash (a
+half-sine a_veh, the plan re-planning), as a controller node sees them.
+
+Prints, per core, the median, p99 and p99.9 of the core step (each core's own timer, around the whole
+step) and of the node cycle (``FirmwareSide.cycle``: pushes, step, tx bytes), with the machine's load
+before and after. Runs a few seconds. Not a test (no wall-clock thresholds in tests).
+"""
+
+import gc
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path[:0] = [str(Path(__file__).resolve().parents[1] / "tests"), str(Path(__file__).resolve().parents[1])]
+
+from designs import make_design  # noqa: E402
+
+from rt.enums import PRECRASH_VALID  # noqa: E402
+from rt.timing import summarize  # noqa: E402
+from sim import c_firmware  # noqa: E402, F401 (registers the C core)
+from sim.firmware_side import CONTROLLERS, FirmwareSide  # noqa: E402
+from sim.plant_side import PlantFrames  # noqa: E402
+from sim.sensors import FRAME_CYCLE_TICKS  # noqa: E402
+
+N_MASS = 14  # 28 states
+EPISODE_TICKS, EPISODES, TRIGGER_AT = 1500, 20, 200
+
+
+def frames_per_tick(design) -> list[list[tuple[int, bytes]]]:
+    """One episode's plant frames (encoded once, so both cores time only their own work)."""
+    pf = PlantFrames()
+    out = []
+    for k in range(EPISODE_TICKS):
+        t = max(k - TRIGGER_AT, 0) * design.ts_s
+        a = -300.0 * math.sin(math.pi * t / 0.08) if 0.0 < t < 0.08 else 0.0
+        fr = []
+        if k % design.sensors.encoder_period_ticks == 0:
+            fr.append(pf.encoder(round(0.002 * math.sin(k / 60.0) / 1e-5) * 1e-5))
+        if k % design.sensors.accel_period_ticks == 0:
+            fr.append(pf.accel(a))
+        if k % FRAME_CYCLE_TICKS["ActuatorStatus"] == 0:
+            fr.append(pf.status(800.0, 2, 0))
+        if k % FRAME_CYCLE_TICKS["PreCrash"] == 0:
+            fr.append(pf.precrash(PRECRASH_VALID, 15.0, 0.5))
+        out.append(fr)
+    return out
+
+
+def run(controller: str, design, episode) -> dict:
+    fw = FirmwareSide(design, budget_ns=10**9, record_ticks=EPISODE_TICKS * EPISODES, controller=controller)
+    core = fw.core
+    steps = []
+    gc.collect()
+    gc.disable()
+    try:
+        tick = 0
+        for _ in range(EPISODES):
+            core.deactivate()
+            core.activate(tick)
+            for k, fr in enumerate(episode):
+                if k == TRIGGER_AT:
+                    core.trigger(tick)
+                fw.cycle(tick, fr)
+                tick += 1
+            steps.append(core.timer.samples())
+    finally:
+        gc.enable()
+    st = summarize(np.concatenate(steps))
+    cy = summarize(fw.records()["t_step_ns"])
+    us = lambda s: {k: round(s[f"{k}_ns"] / 1e3, 2) for k in ("median", "p99", "p999")}  # noqa: E731
+    return {"controller": controller, "steps": st["n"], "core_step_us": us(st), "node_cycle_us": us(cy),
+            "active_ticks": int((fw.records()["state"] == 2).sum())}
+
+
+def main() -> int:
+    from rt.config import load_design
+
+    design = load_design(make_design(N_MASS, "online"))
+    episode = frames_per_tick(design)
+    FirmwareSide(design, controller="c")  # build (or load) the C core before timing
+    load0 = os.getloadavg()
+    t0 = time.monotonic()
+    res = [run(c, design, episode) for c in CONTROLLERS]
+    load1 = os.getloadavg()
+    py, c = res
+    ratio = {k: round(py["core_step_us"][k] / c["core_step_us"][k], 1) for k in py["core_step_us"]}
+    load = {"start": [round(x, 2) for x in load0], "end": [round(x, 2) for x in load1]}
+    print(json.dumps({"bench": "c_core", "design": f"synthetic, {design.nx} states, on-line reference",
+                      "results": res, "python_over_c_core_step": ratio, "load_avg_1_5_15": load,
+                      "cpus": os.cpu_count(), "wall_s": round(time.monotonic() - t0, 2)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

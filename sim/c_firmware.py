@@ -1,0 +1,331 @@
+"""The generated C core (``ab_core.c``, double) behind the interface of ``rt.core.Core``.
+
+:class:`CCore` is what ``sim.firmware_side.FirmwareSide(controller="c")`` runs in place of the
+Python core: the design's C files (``sim.codegen``: tables, observer/reference/controller step,
+E2E, cantools' codec, the core step) are compiled with the system gcc at run time into a shared
+library, cached by the hash of the sources and flags in ``sim.model.clib.cache_dir()`` (as the
+plant's C is), and called through ctypes. The C keeps its whole state in one caller-owned buffer,
+so several cores share one library. The step's execution time is taken here, around the call (the
+C does no I/O and reads no clock), into an ``rt.timing.StepTimer``; the overruns so far go into the
+C step for CtrlStatus, as in ``rt.core``.
+
+Not in the C: ``Core.override_feedback`` (a diagnosis input no frame carries) and a caller's codec.
+Importing this module registers the C core as ``FirmwareSide(controller="c")``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rt.config import Design, load_design
+from rt.core import ST_NOT_CONFIGURED, ST_OVERRUN, RxBatch, TxBatch
+from rt.enums import FAULT_OVERRUN, INIT
+from rt.timing import BUDGET_NS, StepTimer
+from sim.errors import InputError
+from sim.firmware_side import register_core
+from sim.model.clib import cache_dir
+
+CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off")
+SOURCES = ("ab_design.c", "ab_step.c", "ab_core.c", "ab_e2e.c", "activebelt_can.c")
+
+_D, _I = ctypes.c_double, ctypes.c_int64
+
+
+class _Out(ctypes.Structure):
+    """``ab_core_out_t`` of ab_core.c.in (same order; checked against the C's size at load)."""
+
+    _fields_ = [(n, _D) for n in ("f_cmd_n", "a_chest_mps2", "deflection_m", "a_ref_mps2", "integral_mps",
+                                  "f_in_n", "a_veh_mps2", "x_belt_m", "f_meas_n", "f_held_n", "pc_v_mps",
+                                  "pc_sigma_mps")]
+    _fields_ += [(n, _I) for n in ("pc_tick", "state", "mode", "faults", "faults_active", "faults_seen",
+                                   "trigger_tick", "ref_source", "ref_done", "limited", "rx_e2e_errors",
+                                   "rx_repeated", "rx_ignored", "tx_errors", "tick_slips",
+                                   "precrash_rejected")]
+
+
+def render_sources(design: Design) -> dict[str, str]:
+    """The C files of ``design`` (name -> text), from a loaded design (which may be a
+    ``dataclasses.replace`` of a file's: the sources, not the hash, say what is built)."""
+    from sim.codegen import c_tables
+    from sim.codegen.c_core import render_core
+
+    files = {"ab_design.h": c_tables.render_header(design), "ab_design.c": c_tables.render_tables(design),
+             "ab_step.c": c_tables.render_step(design), "ab_core.c": render_core(design)}
+    files.update(c_tables.render_e2e())
+    files.update(c_tables.render_can())
+    return files
+
+
+_LIBS: dict[str, ctypes.CDLL] = {}
+
+
+def build(design: Design) -> ctypes.CDLL:
+    """Compile (or take from the cache) and load the C core of ``design``.
+
+    Raises
+    ------
+    InputError
+        No C compiler (``$CC``, default gcc) on PATH, or the compiler failed (one line).
+    """
+    files = render_sources(design)
+    h = hashlib.sha256()
+    for name in sorted(files):
+        h.update(name.encode() + b"\0" + files[name].encode() + b"\0")
+    h.update(" ".join(CFLAGS).encode())
+    key = h.hexdigest()[:16]
+    if key in _LIBS:
+        return _LIBS[key]
+    out = cache_dir() / f"libabcore-{key}.so"
+    if not out.exists():
+        cc_name = os.environ.get("CC", "gcc")
+        cc = shutil.which(cc_name)
+        if cc is None:
+            raise InputError(f"--controller c needs a C compiler: {cc_name} not found on PATH "
+                             "(install gcc, or set CC)")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+            for name, text in files.items():
+                (Path(tmp) / name).write_text(text, encoding="utf-8")
+            tmp_so = Path(tmp) / out.name
+            proc = subprocess.run([cc, *CFLAGS, "-I", tmp, *(str(Path(tmp) / s) for s in SOURCES),
+                                   "-o", str(tmp_so), "-lm"], capture_output=True, text=True)
+            if proc.returncode != 0:
+                first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), proc.stderr.strip())
+                raise InputError(f"compiling the C core with {cc_name} failed: {first.strip()[:300]}")
+            os.replace(tmp_so, out)  # atomic: parallel builds never see half a file
+    lib = ctypes.CDLL(str(out))
+    vp = ctypes.c_void_p
+    sig = {"ab_core_size": (ctypes.c_size_t, []), "ab_core_out_size": (ctypes.c_size_t, []),
+           "ab_core_design_hash": (ctypes.c_char_p, []), "ab_core_x_hat": (vp, [vp]),
+           "ab_core_configure": (None, [vp]), "ab_core_activate": (None, [vp, _I]),
+           "ab_core_deactivate": (None, [vp]), "ab_core_trigger": (ctypes.c_int, [vp, _I]),
+           "ab_core_step": (_I, [vp, _I, vp, vp, vp, _I, _I, vp, vp, vp, _I, vp, _I])}
+    for name, (res, args) in sig.items():
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = res, args
+    if lib.ab_core_out_size() != ctypes.sizeof(_Out):
+        raise InputError(f"the C core's output struct has {lib.ab_core_out_size()} bytes, "
+                         f"sim/c_firmware.py expects {ctypes.sizeof(_Out)}: regenerate")
+    _LIBS[key] = lib
+    return lib
+
+
+class _RefView:
+    """The reference's values that callers of ``Core.reference`` read (``source``, ``done``)."""
+
+    def __init__(self, out: _Out) -> None:
+        self._o = out
+
+    @property
+    def source(self) -> int:
+        return self._o.ref_source
+
+    @property
+    def done(self) -> bool:
+        return bool(self._o.ref_done)
+
+
+class CCore:
+    """The generated C core with the interface of :class:`rt.core.Core` that the glue uses.
+
+    ``configure(design)`` builds (or loads) the library and resets the C state; ``activate``,
+    ``deactivate``, ``trigger`` and ``step(tick, rx, tx)`` on ``rt.core``'s batches behave as
+    ``rt.core.Core``'s (same ``ST_*`` bits, same frames); the views (``state``, ``mode``,
+    ``f_cmd_n``, ``faults``, ``a_chest_est_mps2``, counters, ...) read the C state after a step.
+    """
+
+    implementation = "c"
+
+    def __init__(self, budget_ns: int = BUDGET_NS, timing_samples: int = 1 << 16) -> None:
+        self._configured = False
+        self.timer = StepTimer(timing_samples, budget_ns)
+        self._bufs = None
+
+    # ----------------------------------------------------------------------------- lifecycle
+
+    def configure(self, design: Design | dict | str | Path, codec=None) -> None:
+        """Load the design, build the C core (InputError if that fails) and reset its state."""
+        if codec is not None:
+            raise InputError("the C core has its own generated codec: a caller's codec cannot be used")
+        if self._configured and self.state != INIT:
+            raise RuntimeError("configure() while active: call deactivate() first")
+        d = design if isinstance(design, Design) else load_design(design)
+        lib = build(d)
+        self.design = d
+        self._lib = lib
+        self._mem = np.zeros(-(-lib.ab_core_size() // 8), dtype=np.float64)  # 8-byte aligned state
+        self._c = self._mem.ctypes.data
+        self._out = _Out.from_address(self._c)
+        self._ref = _RefView(self._out)
+        self._ntx = ctypes.c_int64(0)
+        self._p_ntx = ctypes.addressof(self._ntx)
+        self._step = lib.ab_core_step
+        lib.ab_core_configure(self._c)
+        x = ctypes.cast(lib.ab_core_x_hat(self._c), ctypes.POINTER(ctypes.c_double))
+        self._x = np.ctypeslib.as_array(x, shape=(d.nx,))
+        self._x_ro = self._x.view()
+        self._x_ro.flags.writeable = False
+        self._configured = True
+
+    def activate(self, tick: int) -> None:
+        """INIT -> STANDBY at ``tick`` (the first step may be at ``tick``); timers start now."""
+        if not self._configured:
+            raise RuntimeError("activate() before configure()")
+        self._lib.ab_core_activate(self._c, tick)
+        self.timer.reset()
+
+    def deactivate(self) -> None:
+        """Any state -> INIT: OFF commands from the next step on; clears the SAFE latch."""
+        if self._configured:
+            self._lib.ab_core_deactivate(self._c)
+
+    def trigger(self, tick: int) -> bool:
+        """Request ACTIVE with the reference starting at ``tick`` (acts at the next step)."""
+        return self._configured and bool(self._lib.ab_core_trigger(self._c, tick))
+
+    def override_feedback(self, a_chest_mps2: float) -> None:
+        """Not in the C core (a diagnosis input no frame carries): InputError."""
+        raise InputError("the C core has no feedback override: use --controller python for --feedback true")
+
+    def clear_feedback_override(self) -> None:
+        """Nothing to clear (see :meth:`override_feedback`)."""
+
+    # ----------------------------------------------------------------------------- hot path
+
+    def _pointers(self, rx: RxBatch, tx: TxBatch) -> tuple:
+        b = self._bufs
+        if b is None or b[0] is not rx or b[1] is not tx:
+            if not (rx.data.flags.c_contiguous and tx.data.flags.c_contiguous):
+                raise ValueError("frame batches must hold C-contiguous arrays")
+            b = (rx, tx, rx.ids.ctypes.data, rx.lengths.ctypes.data, rx.data.ctypes.data, rx.capacity,
+                 tx.ids.ctypes.data, tx.lengths.ctypes.data, tx.data.ctypes.data, tx.capacity)
+            self._bufs = b
+        return b
+
+    def step(self, tick: int, rx: RxBatch, tx: TxBatch) -> int:
+        """Run one tick of the C core; returns ``rt.core``'s ``ST_*`` bits."""
+        if not self._configured:
+            return ST_NOT_CONFIGURED
+        t_start = time.perf_counter_ns()
+        _, _, ri, rl, rd, rc, ti, tl, td, tc = self._pointers(rx, tx)
+        n = rx.count
+        if type(n) is not int:
+            n = -1  # the C flags it (ST_RX_BAD_BATCH) and takes no frame, as rt.core
+        status = self._step(self._c, tick, ri, rl, rd, n, rc, ti, tl, td, tc, self._p_ntx,
+                            self.timer.overruns)
+        rx.count = 0
+        tx.count = self._ntx.value
+        if self.timer.record(time.perf_counter_ns() - t_start):
+            status |= ST_OVERRUN
+        return status
+
+    # ----------------------------------------------------------------------------- views
+
+    @property
+    def state(self) -> int:
+        return self._out.state if self._configured else INIT
+
+    @property
+    def mode(self) -> int:
+        return self._out.mode
+
+    @property
+    def f_cmd_n(self) -> float:
+        return self._out.f_cmd_n
+
+    @property
+    def faults(self) -> int:
+        """As CtrlStatus_Faults: latched | active now | OVERRUN if any step overran since activate()."""
+        if not self._configured:
+            return 0
+        o = self._out
+        return o.faults | o.faults_active | (FAULT_OVERRUN if self.timer.overruns else 0)
+
+    @property
+    def faults_active(self) -> int:
+        return self._out.faults_active if self._configured else 0
+
+    @property
+    def faults_seen(self) -> int:
+        return self._out.faults_seen if self._configured else 0
+
+    @property
+    def a_chest_est_mps2(self) -> float:
+        return self._out.a_chest_mps2
+
+    @property
+    def deflection_est_m(self) -> float:
+        return self._out.deflection_m
+
+    @property
+    def a_ref_mps2(self) -> float:
+        return self._out.a_ref_mps2
+
+    @property
+    def reference(self) -> _RefView:
+        return self._ref
+
+    @property
+    def precrash_mps(self) -> tuple[float, float, int]:
+        o = self._out
+        return o.pc_v_mps, o.pc_sigma_mps, o.pc_tick
+
+    @property
+    def integral_mps(self) -> float:
+        return self._out.integral_mps
+
+    @property
+    def x_hat(self) -> np.ndarray:
+        """Read-only view of the C observer state (deviation from equilibrium)."""
+        return self._x_ro
+
+    @property
+    def f_in_n(self) -> float:
+        return self._out.f_in_n
+
+    @property
+    def a_veh_mps2(self) -> float:
+        return self._out.a_veh_mps2
+
+    @property
+    def x_belt_m(self) -> float:
+        return self._out.x_belt_m
+
+    @property
+    def f_meas_n(self) -> float:
+        return self._out.f_meas_n
+
+    @property
+    def f_held_n(self) -> float:
+        return self._out.f_held_n
+
+    @property
+    def trigger_tick(self) -> int:
+        return self._out.trigger_tick
+
+    @property
+    def overruns(self) -> int:
+        return self.timer.overruns
+
+    @property
+    def limited(self) -> bool:
+        return bool(self._out.limited)
+
+    rx_e2e_errors = property(lambda self: self._out.rx_e2e_errors)
+    rx_repeated = property(lambda self: self._out.rx_repeated)
+    rx_ignored = property(lambda self: self._out.rx_ignored)
+    tx_errors = property(lambda self: self._out.tx_errors)
+    tick_slips = property(lambda self: self._out.tick_slips)
+    precrash_rejected = property(lambda self: self._out.precrash_rejected)
+
+
+register_core("c", CCore)

@@ -1,0 +1,259 @@
+"""Generate ``ab_core.c``: the whole firmware step of ``rt.core.Core`` in C (double build).
+
+The file is ``templates/ab_core.c.in`` with three parts filled in from the design, the DBC's frame
+tables and the ``rt`` modules that define each number (no number is copied by hand):
+
+* ``#define``s: the ``ST_*`` step bits, ``MAX_CATCHUP_TICKS``, ``V_HOLD_MPS`` and the PreCrash
+  plausibility limits (``rt.core``), states, modes, fault bits, pyro and PreCrash values
+  (``rt.enums``, the DBC's value tables), the E2E statuses (``rt.e2e``) and the alive-counter window
+  of ``rt.codec.FrameCodec``'s default, the rx streams (``rt.state_machine``), and the design's
+  safety, sensor and actuator numbers, each computed with the same double expression as the ``rt``
+  class that uses it;
+* the codec of the frames the core uses (``rt.core``'s signal lists): per rx frame the E2E check of
+  ``rt.codec`` (length, CRC8, alive counter) and the physical values from cantools' C unpacker with
+  the scaling ``rt.codec`` applies (``raw / (1/scale)`` where 1/scale is an integer), per tx frame
+  the raw values rounded half to even and saturated as ``rt.codec`` does (cantools' encoders do
+  not saturate), packed by cantools and protected by ``ab_e2e_protect``.
+
+The C entry points (``ab_core_configure``, ``ab_core_activate``, ``ab_core_deactivate``,
+``ab_core_trigger``, ``ab_core_step``) and their contract are in the template; ``sim.c_firmware``
+builds and calls them.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from pathlib import Path
+from string import Template
+
+from rt import core as rt_core
+from rt import e2e, enums
+from rt import observer as rt_observer
+from rt import state_machine as rt_sm
+from rt.codec import FrameCodec, _raw_limits
+from sim.errors import InputError
+
+GENERATOR = "sim/codegen/c_core.py"
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+
+_KINDS = {"ideal": 0, "semi-active": 1}  # anything else is a motor (rt.core)
+
+
+def _d(x: float) -> str:
+    """C double literal, exact (repr round-trips; C parses decimal correctly rounded)."""
+    x = float(x)
+    if not math.isfinite(x):
+        raise InputError(f"non-finite constant {x!r} in the C core")
+    s = repr(x)
+    return f"({s})" if s.startswith("-") else s
+
+
+def _lit(x: float) -> str:
+    """C double literal; infinities as math.h's INFINITY (an actuator limit the kind does not have)."""
+    x = float(x)
+    if math.isinf(x):
+        return "INFINITY" if x > 0 else "(-INFINITY)"
+    return _d(x)
+
+
+def _snake(name: str) -> str:
+    """cantools' C name of a frame or signal (the same function its generator uses)."""
+    from cantools.database.can.c_source import camel_to_snake_case
+
+    return camel_to_snake_case(name)
+
+
+def _ctype(sig: tuple) -> str:
+    """The cantools struct field type of a signal (its length rounded up to 8/16/32/64 bits)."""
+    n = next(b for b in (8, 16, 32, 64) if sig[2] <= b)
+    return f"{'int' if sig[3] else 'uint'}{n}_t"
+
+
+def _frames() -> dict[str, dict]:
+    from rt._generated.frames import FRAMES
+
+    return {f["name"]: f for f in FRAMES}
+
+
+def _defines(d) -> list[tuple[str, str, str]]:
+    s, sen, act, c = d.safety, d.sensors, d.actuator, d.controller
+    frames = _frames()
+    online = d.reference.kind == "online"
+    max_lost = inspect.signature(FrameCodec).parameters["max_lost"].default
+    out = [(f"AB_{k}", str(getattr(rt_core, k)), "rt.core step bit" if i == 0 else "")
+           for i, k in enumerate(sorted((k for k in vars(rt_core) if k.startswith("ST_")),
+                                        key=lambda k: getattr(rt_core, k)))]
+    out += [("AB_CORE_MAX_CATCHUP_TICKS", str(rt_core.MAX_CATCHUP_TICKS), "missed ticks predicted across"),
+            ("AB_CORE_FRAME_BYTES", str(rt_core.FRAME_BYTES), "bytes per rx/tx row"),
+            ("AB_CORE_V_HOLD_MPS", _lit(rt_core.V_HOLD_MPS), "a brake below this pay-out speed holds, m/s"),
+            ("AB_CORE_V_CLOSE_MAX_MPS", _lit(rt_core.V_CLOSE_MAX_MPS), "plausible PreCrash speed, m/s"),
+            ("AB_CORE_SIGMA_MAX_MPS", _lit(rt_core.SIGMA_MAX_MPS), "plausible PreCrash sigma, m/s")]
+    for name in ("INIT", "STANDBY", "ACTIVE", "SAFE"):
+        out.append((f"AB_STATE_{name}", str(getattr(enums, name)), "CtrlStatus_State" * (name == "INIT")))
+    for name in ("OFF", "STANDBY", "ACTIVE", "SAFE"):
+        out.append((f"AB_MODE_{name}", str(getattr(enums, f"MODE_{name}")), ""))
+    out += [("AB_PYRO_HOLD", str(enums.PYRO_HOLD), ""), ("AB_PYRO_FIRE", str(enums.PYRO_FIRE), ""),
+            ("AB_PRECRASH_VALID", str(enums.PRECRASH_VALID), "PreCrash_Status")]
+    for i, name in enumerate(enums.FAULT_NAMES):
+        bit = getattr(enums, "FAULT_" + name)
+        out.append((f"AB_FAULT_{name}", f"{bit}LL", "CtrlStatus_Faults" * (i == 0)))
+    out.append(("AB_FAULTS_INFO", f"{rt_sm.FAULTS_INFO}LL", "faults reported only (no SAFE)"))
+    for name in ("OK", "REPEATED", "OK_SOME_LOST", "WRONG_SEQUENCE", "ERROR_CRC", "ERROR_LENGTH"):
+        out.append((f"AB_E2E_{name}", str(getattr(e2e, f"E2E_{name}")), "rt.e2e" if name == "OK" else ""))
+    out += [("AB_CORE_MAX_DELTA", str(1 + int(max_lost)), "alive-counter step still OK_SOME_LOST"),
+            ("AB_STREAM_ACCEL", str(rt_sm.STREAM_ACCEL), "rx streams"),
+            ("AB_STREAM_ENCODER", str(rt_sm.STREAM_ENCODER), ""),
+            ("AB_STREAM_ACTUATOR", str(rt_sm.STREAM_ACTUATOR), ""),
+            ("AB_STREAM_PRECRASH", str(rt_core.STREAM_PRECRASH), ""),
+            ("AB_CORE_N_STREAMS", str(1 + max(rt_sm.STREAM_ACCEL, rt_sm.STREAM_ENCODER, rt_sm.STREAM_ACTUATOR,
+                                              rt_core.STREAM_PRECRASH)), ""),
+            ("AB_CORE_MAX_RX_SIGNALS", str(max(len(v) for v in rt_core._RX_SIGNALS.values())), "")]
+    for name in ("ActuatorCmd", "CtrlStatus"):
+        up = _snake(name).upper()
+        cyc = int(frames[name]["cycle_ticks"])
+        if cyc < 1:
+            raise InputError(f"frame {name!r} has cycle_ticks {cyc}, needs >= 1")
+        out += [(f"AB_CORE_CYCLE_{up}", str(cyc), f"{name} every ... ticks"),
+                (f"AB_CORE_LENGTH_{up}", str(int(frames[name]["length"])), "bytes")]
+    # the state machine's numbers, as rt.state_machine.StateMachine computes them
+    out += [("AB_CORE_DETECT_DV_MPS", _lit(s.crash_detect_dv_mps), "crash: velocity change in window, m/s"),
+            ("AB_CORE_N_WIN", str(s.crash_detect_window_ticks // sen.accel_period_ticks), "a_veh samples"),
+            ("AB_CORE_ACCEL_PERIOD_S", _lit(sen.accel_period_ticks * d.ts_s), "a_veh sample period, s"),
+            ("AB_CORE_DETECT_DELAY_TICKS", str(s.crash_detect_delay_ticks), ""),
+            # rt.observer.AccelAge: the crash sensor's stated delay made up for
+            ("AB_CORE_ACCEL_DELAY_S", _lit(sen.accel_delay_s), "crash sensor's stated delay, s"),
+            ("AB_CORE_AGE_GAP_TICKS", str(rt_observer.AccelAge.MAX_GAP_PERIODS * sen.accel_period_ticks),
+             "longest sample gap with a slope, ticks"),
+            ("AB_CORE_ENCODER_TIMEOUT_TICKS", str(s.encoder_timeout_ticks), ""),
+            ("AB_CORE_ACCEL_TIMEOUT_TICKS", str(s.accel_timeout_ticks), ""),
+            ("AB_CORE_ACTUATOR_TIMEOUT_TICKS", str(s.actuator_timeout_ticks), ""),
+            ("AB_CORE_E2E_WINDOW_TICKS", f"{s.e2e_window_ticks}LL", ""),
+            ("AB_CORE_RING_N", str(s.e2e_error_budget + 1), "E2E errors kept per stream (budget + 1)"),
+            ("AB_CORE_RECOVERY_TICKS", str(max(s.encoder_timeout_ticks, s.accel_timeout_ticks,
+                                                s.actuator_timeout_ticks, s.e2e_window_ticks)),
+             "fault-free ticks before SAFE recovers to STANDBY")]
+    # the core's own numbers (rt.core.Core.configure)
+    kind = _KINDS.get(act.kind, 2)
+    out += [("AB_CORE_KIND_IDEAL", "0", "actuator kinds"), ("AB_CORE_KIND_BRAKE", "1", ""),
+            ("AB_CORE_KIND_MOTOR", "2", ""), ("AB_CORE_KIND", str(kind), f"this design's: {act.kind}"),
+            ("AB_CORE_F_MEAS_MIN_N", _lit(0.0), "plausible load-cell reading, N"),
+            ("AB_CORE_F_MEAS_MAX_N", _lit(1.25 * c.f_max_n), ""),
+            ("AB_CORE_ALPHA", _lit(math.exp(-2.0 * math.pi * act.bandwidth_hz * d.ts_s)), "device lag/tick"),
+            ("AB_CORE_DF_DEV_N", _lit(act.f_rate_max_n_per_s * d.ts_s), "device rate limit per tick, N"),
+            ("AB_CORE_ACT_F_MIN_N", _lit(act.f_min_n), "device range, N"),
+            ("AB_CORE_ACT_F_MAX_N", _lit(act.f_max_n), ""),
+            ("AB_CORE_P_MAX_W", _lit(act.p_max_w), "motor power, W"),
+            ("AB_CORE_V_MAX_MPS", _lit(act.v_max_mps), "motor no-load speed, m/s"),
+            ("AB_CORE_HAS_PYRO", "1" if act.has_pyro else "0", "a pretensioner fired at detection"),
+            ("AB_CORE_PYRO_TICKS", str(int(round(act.pyro_time_s / d.ts_s)) if act.has_pyro else 0), ""),
+            ("AB_CORE_PYRO_STALL_N", _lit(act.pyro_stall_n), "pretensioner stall force, N"),
+            ("AB_CORE_F_REWIND_N", _lit(float(d.model.u_eq[0])), "the rewind spring's pull, N"),
+            ("AB_CORE_PRECRASH_MAX_AGE_TICKS",
+             f"{d.reference.precrash_max_age_ticks if online else 0}LL", "PreCrash used if this recent")]
+    return out
+
+
+def _decoder(name: str, f: dict) -> str:
+    """``ab_core_decode_<frame>``: rt.codec's E2E check, then the core's signals into v[]."""
+    sn = _snake(name)
+    sigs = {s[0]: s for s in f["signals"]}
+    lines = [f"static int ab_core_decode_{sn}(ab_core_t *c, const uint8_t *data, int64_t ln, double *v)",
+             "{",
+             f"    struct activebelt_can_{sn}_t m;",
+             f"    int st = ab_core_e2e_check(c, AB_STREAM_{_STREAM[name]}, AB_E2E_DATA_ID_{sn.upper()}, "
+             f"{int(f['length'])}u, data, ln);",
+             "    if (st == AB_E2E_OK || st == AB_E2E_OK_SOME_LOST) {",
+             f"        (void)activebelt_can_{sn}_unpack(&m, data, {int(f['length'])}u);"]
+    for k, sname in enumerate(rt_core._RX_SIGNALS[name]):
+        if sname not in sigs:
+            raise InputError(f"frame {name!r} has no signal {sname!r}")
+        _n, _start, _nbits, _signed, scale, offset, *_ = sigs[sname]
+        x = f"(double)m.{_snake(sname)}"
+        inv = round(1 / scale) if scale else 0
+        if scale == 1:
+            expr = x
+        elif inv and float(inv) * scale == 1.0 and abs(1 / scale - inv) < 1e-9 * inv:
+            expr = f"{x} / {_d(float(inv))}"  # as rt.codec: a raw limit decodes to the DBC's literal
+        else:
+            expr = f"{x} * {_d(float(scale))}"
+        if offset != 0:
+            expr += f" + {_d(float(offset))}"
+        lines.append(f"        v[{k}] = {expr};")
+    lines += ["    }", "    return st;", "}", ""]
+    return "\n".join(lines)
+
+
+def _encoder(name: str, f: dict, tx_index: int) -> str:
+    """``ab_core_encode_<frame>``: rt.codec's rounding and saturation, cantools' pack, E2E protect."""
+    sn = _snake(name)
+    used = rt_core._TX_SIGNALS[name]
+    e2e_sigs = (f"{name}_CRC", f"{name}_Counter")
+    for s in f["signals"]:
+        if s[0] not in used and s[0] not in e2e_sigs:
+            raise InputError(f"frame {name!r}: signal {s[0]!r} is not set by the core")
+    args = ", ".join(f"double v{k}" for k in range(len(used)))
+    lines = [f"static void ab_core_encode_{sn}(ab_core_t *c, {args}, uint8_t *out)", "{",
+             f"    struct activebelt_can_{sn}_t m;", f"    uint8_t ctr = c->tx_counter[{tx_index}];",
+             "    int64_t r;", f"    (void)activebelt_can_{sn}_init(&m);"]
+    sigs = {s[0]: s for s in f["signals"]}
+    for k, sname in enumerate(used):
+        if sname not in sigs:
+            raise InputError(f"frame {name!r} has no signal {sname!r}")
+        _n, _start, _nbits, _signed, scale, offset, lo, hi, _unit = sigs[sname]
+        raw_lo, raw_hi = _raw_limits(lo, hi, scale, offset)
+        v = f"v{k}"
+        expr = v if offset == 0 else f"({v} - {_d(float(offset))})"
+        if scale != 1:
+            expr = f"{expr} / {_d(float(scale))}"
+        lines += [
+            f"    if ({_d(float(lo) - abs(scale))} <= {v} && {v} <= {_d(float(hi) + abs(scale))}) {{",
+            f"        r = (int64_t)nearbyint({expr}); /* half to even, as Python's round */",
+            f"        r = r < {raw_lo}LL ? {raw_lo}LL : r > {raw_hi}LL ? {raw_hi}LL : r;",
+            f"    }} else if ({v} != {v}) {{",
+            f"        r = {raw_lo}LL;",
+            "    } else {",
+            f"        r = {v} < {_d(float(lo))} ? {raw_lo}LL : {raw_hi}LL;",
+            "    }",
+            f"    m.{_snake(sname)} = ({_ctype(sigs[sname])})r;",
+        ]
+    n = int(f["length"])
+    lines += [f"    m.{_snake(name + '_Counter')} = ctr;",
+              f"    (void)activebelt_can_{sn}_pack(out, &m, {n}u);",
+              f"    ab_e2e_protect(AB_E2E_DATA_ID_{sn.upper()}, out, {n}u, ctr);",
+              f"    c->tx_counter[{tx_index}] = (uint8_t)(ctr + 1u < AB_E2E_COUNTER_MODULO ? ctr + 1u : 0u);",
+              "}", ""]
+    return "\n".join(lines)
+
+
+_STREAM = {"BeltEncoder": "ENCODER", "CrashSensor": "ACCEL", "ActuatorStatus": "ACTUATOR",
+           "PreCrash": "PRECRASH"}
+
+
+def render_core(d) -> str:
+    """``ab_core.c`` for a validated design (``rt.config.Design``)."""
+    frames = _frames()
+    for name in (*rt_core._RX_SIGNALS, *rt_core._TX_SIGNALS):
+        if name not in frames:
+            raise InputError(f"the DBC has no frame {name!r}")
+    if set(rt_core._RX_SIGNALS) != set(_STREAM):
+        raise InputError(f"rt.core's rx frames {sorted(rt_core._RX_SIGNALS)} differ from ab_core.c's")
+    defs = "\n".join(f"#define {n} {v}" + (f" /* {why} */" if why else "") for n, v, why in _defines(d))
+    codec = "\n".join([*(_decoder(n, frames[n]) for n in rt_core._RX_SIGNALS),
+                       *(_encoder(n, frames[n], i) for i, n in enumerate(rt_core._TX_SIGNALS))])
+    banner = (f"/* Generated by {GENERATOR}: the firmware step of rt.core.Core in C (double).\n"
+              f" * Design sha256 {d.hash}. Mirrors rt/core.py, rt/state_machine.py and rt/codec.py.\n"
+              " * Do not edit: regenerate with `activebelt codegen --design FILE --out DIR`. */")
+    tpl = Template((TEMPLATES / "ab_core.c.in").read_text(encoding="utf-8"))
+    return tpl.substitute(BANNER=banner, DEFINES=defs, CODEC=codec, FUSED=_fused(d))
+
+
+def _fused(d) -> str:
+    """The observer's two fused matrices exactly as ``rt.observer.Observer`` builds them (one product
+    per step, as the Python core computes it; ab_step.c keeps the unfused form)."""
+    obs = rt_observer.Observer(d)
+    rows = []
+    for name, g in (("ab_core_g_pred", obs._g_pred), ("ab_core_g_corr", obs._g_corr)):
+        body = ",\n".join("    {" + ", ".join(repr(float(x)) for x in r) + "}" for r in g)
+        rows.append(f"static const double {name}[AB_NX + AB_NZ][AB_CORE_NV] = {{\n{body}\n}};")
+    return f"#define AB_CORE_NV {obs._g_pred.shape[1]} /* [x; du_prev; du; dy; 1] */\n" + "\n".join(rows)

@@ -1,0 +1,357 @@
+"""The generated C core (sim/codegen/c_core.py, sim/c_firmware.py) against the Python core (rt.core).
+
+Closed loops, each core in its own run: the real plant on ncap56 with the one design (an electric
+actuator, so the device-input model runs), and the synthetic chain of tests/designs.py behind the
+plant's frames. Fault cases feed both cores the same frames tick by tick ("twins") and compare the
+step bits, states, fault bits and transmitted bytes at every tick.
+
+The synthetic design's loop is ill-conditioned once ACTIVE: its gains are high enough that the
+core's own loop (command -> observer input -> estimate -> integral, at the rate limit) amplifies a
+rounding difference tenfold every ten ticks or so; the Python core with K changed by one ulp departs
+from itself that way (a test shows it). Its closed loop is compared with the integral gain cut to
+TAME_K of the design's, where the loop does not amplify; the one design's loop is compared as it
+ships.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+from collections import deque
+
+import numpy as np
+import pytest
+from designs import PRECRASH_SIGMA_MPS, PRECRASH_V_MPS, chain_model, make_design, pulse_a_veh
+
+from rt.codec import FrameCodec
+from rt.config import design_hash, load_design
+from rt.core import ST_OVERRUN, ST_RX_BAD_BATCH, ST_TX_FULL, Core, RxBatch, TxBatch
+from rt.enums import (
+    ACTIVE,
+    FAULT_CLOCK,
+    FAULT_ENCODER_E2E,
+    FAULT_ENCODER_STALE,
+    FAULT_RANGE,
+    FAULT_SENSOR,
+    PRECRASH_NO_TARGET,
+    PRECRASH_VALID,
+    SAFE,
+    STANDBY,
+    TICK_S,
+)
+from sim import c_firmware
+from sim.c_firmware import CCore
+from sim.errors import InputError
+from sim.firmware_side import FirmwareSide, use_controller
+from sim.plant_side import PlantFrames
+from sim.sensors import FRAME_CYCLE_TICKS
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+
+TOL = 1e-9  # the agreement asked of the double build: m/s^2 for a_chest, N for the force (RMSE)
+FIELDS = ("f_cmd_n", "a_chest_est_mps2", "a_ref_mps2")
+
+
+def _rmse(a, b) -> float:
+    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2))) if len(a) else 0.0
+
+
+def _redo(des: dict) -> dict:
+    des["hash"] = design_hash(des)
+    return des
+
+
+# ------------------------------------------------------------------------- closed loops
+
+
+def synthetic_loop(des: dict, controller: str, n_ticks: int = 2000, n_mass: int = 3):
+    """tests/designs.py's closed loop (truth chain 15 % stiffer, half-sine crash, PreCrash radar until
+    contact) with the named core; returns (records, tx frames per tick)."""
+    design = load_design(des)
+    at, bt, ct, *_ = chain_model(n_mass, stiff=1.15, k_seat=3.0e4)
+    run = dataclasses.replace(design, safety=dataclasses.replace(design.safety, x_belt_range_m=(-0.5, 0.5)))
+    fw = FirmwareSide(run, record_ticks=n_ticks, controller=controller)
+    frames, rng = PlantFrames(), np.random.default_rng(1)
+    f_pre = design.controller.f_pretension_n
+    a_true = pulse_a_veh(np.arange(n_ticks) * TICK_S)
+    k_contact = int(np.argmax(a_true != 0.0))
+    res = design.sensors.encoder_resolution_m
+    xt = np.zeros(at.shape[0])
+    line = deque([f_pre] * design.actuator.delay_ticks)
+    f_act, mode_act, to_plant, txs = f_pre, 1, [], []
+    for k in range(n_ticks):
+        for fid, data in to_plant:
+            if fid == frames.cmd_id:
+                _st, mode_act, f_cmd = frames.decode_command(data)
+                line.append(f_cmd)
+                f_act = line.popleft()
+        to_ctrl = []
+        if k % design.sensors.encoder_period_ticks == 0:
+            to_ctrl.append(frames.encoder(round(float(ct[0] @ xt) / res) * res))
+        if k % design.sensors.accel_period_ticks == 0:
+            noise = design.sensors.accel_noise_mps2 * rng.standard_normal()
+            to_ctrl.append(frames.accel(float(a_true[k] + noise)))
+        if k % FRAME_CYCLE_TICKS["ActuatorStatus"] == 0:
+            to_ctrl.append(frames.status(f_act, mode_act, 0))
+        if k % FRAME_CYCLE_TICKS["PreCrash"] == 0:
+            to_ctrl.append(frames.precrash(PRECRASH_VALID, PRECRASH_V_MPS, PRECRASH_SIGMA_MPS)
+                           if k < k_contact else frames.precrash(PRECRASH_NO_TARGET, 0.0, 0.0))
+        to_plant = fw.cycle(k, to_ctrl)
+        txs.append(to_plant)
+        xt = at @ xt + bt @ np.array([f_act - design.model.u_eq[0], a_true[k]])
+    return fw.records().copy(), txs
+
+
+#: the synthetic design's integral gain is cut to this fraction (and Kp to 1 N/(m/s^2)) for the closed
+#: loop: with the full gains its ACTIVE loop is a rate-limited limit cycle (see the next test)
+TAME_K, TAME_KP = 0.03, 1.0
+
+
+def test_synthetic_design_at_full_gain_amplifies_one_ulp():
+    """Why the closed-loop comparison tames the synthetic gains: the Python core against itself with K
+    changed by one ulp departs by more than the asked agreement within the run."""
+    des = make_design(3, "online")
+    nudged = make_design(3, "online")
+    nudged["controller"]["k_n_per_mps"] = math.nextafter(nudged["controller"]["k_n_per_mps"], math.inf)
+    rp, _ = synthetic_loop(des, "python")
+    rn, _ = synthetic_loop(_redo(nudged), "python")
+    assert _rmse(rp["f_cmd_n"], rn["f_cmd_n"]) > TOL
+
+
+def test_synthetic_closed_loop_agrees():
+    des = make_design(3, "online")
+    des["controller"]["k_n_per_mps"] *= TAME_K
+    des["controller"]["kp_n_per_mps2"] = TAME_KP
+    rp, tp = synthetic_loop(_redo(des), "python")
+    rc, tc = synthetic_loop(des, "c")
+    assert (rp["state"] == ACTIVE).any()
+    for f in FIELDS:
+        assert _rmse(rp[f], rc[f]) <= TOL, f
+    for f in ("state", "mode", "status", "faults"):
+        assert np.array_equal(rp[f], rc[f]), f
+    assert tp == tc
+
+
+def test_one_design_closed_loop_on_the_real_plant_agrees(one_design, plant):
+    from sim.frame_loop import run_frame_loop
+    from sim.plant_side import PlantSide
+    from sim.pulses import parse_pulse
+
+    d = load_design(one_design)
+    assert d.actuator.kind != "ideal", "the one design is meant to run the device-input model"
+    out = {}
+    for ctl in ("python", "c"):
+        side = PlantSide(parse_pulse("ncap56"), d, plant=plant, seed=1)
+        fw = FirmwareSide(d, record_ticks=side.n_ticks, controller=ctl)
+        txs, cycle = [], fw.cycle
+
+        def rec(k, frames, cycle=cycle, txs=txs):
+            sent = cycle(k, frames)
+            txs.append(sent)
+            return sent
+
+        fw.cycle = rec
+        run_frame_loop(side, fw)
+        out[ctl] = (fw.records().copy(), txs, fw.counters())
+    (rp, tp, cp), (rc, tc, cc) = out["python"], out["c"]
+    assert (rp["state"] == ACTIVE).any()
+    for f in FIELDS:
+        assert _rmse(rp[f], rc[f]) <= TOL, f
+    for f in ("state", "mode", "status", "faults"):
+        assert np.array_equal(rp[f], rc[f]), f
+    assert tp == tc  # byte-identical frames to the plant
+    assert cc.pop("controller_impl") == "c" and cp.pop("controller_impl") == "python"
+    assert cp == cc
+
+
+# ------------------------------------------------------------------------------ twins
+
+
+class Twins:
+    """The Python core and the C core fed the same frames; every step compared."""
+
+    def __init__(self, des: dict, tx_capacity: int = 8) -> None:
+        self.py, self.c = Core(budget_ns=10**9), CCore(budget_ns=10**9)
+        for core in (self.py, self.c):
+            core.configure(des)
+            core.activate(0)
+        self.rx = (RxBatch(16), RxBatch(16))
+        self.tx = (TxBatch(tx_capacity), TxBatch(tx_capacity))
+        self.plant = FrameCodec()
+        self.ids = {n: self.plant.frame_id(self.plant.names.index(n)) for n in self.plant.names}
+        self.buf = bytearray(64)
+        self.x_belt, self.a_veh, self.f_meas, self.enc_status = 0.0, 0.0, 200.0, 0
+        self.send = {"BeltEncoder": True, "CrashSensor": True, "ActuatorStatus": True, "PreCrash": False}
+        self.corrupt, self.extra = set(), []
+        self.states, self.faults_seen = [], 0
+
+    def frame(self, name: str, values: dict) -> None:
+        idx = self.plant.names.index(name)
+        v = np.array([values.get(s, 0.0) for s in self.plant.signal_names(idx)])
+        self.plant.encode(idx, v, self.buf)
+        data = bytearray(self.buf[:8])
+        if name in self.corrupt:
+            data[3] ^= 0x40
+        for rx in self.rx:
+            rx.push(self.ids[name], data, 8)
+
+    def step(self, tick: int, rx_count=None) -> int:
+        if tick % 2 == 0 and self.send["BeltEncoder"]:
+            self.frame("BeltEncoder", {"x_belt_m": self.x_belt, "BeltEncoder_Status": self.enc_status})
+        if tick % 10 == 0 and self.send["CrashSensor"]:
+            self.frame("CrashSensor", {"a_veh_mps2": self.a_veh})
+        if tick % 10 == 5 and self.send["ActuatorStatus"]:
+            self.frame("ActuatorStatus", {"f_meas_n": self.f_meas, "ActuatorStatus_Mode": 1})
+        if tick % 100 == 0 and self.send["PreCrash"]:
+            self.frame("PreCrash", {"v_close_mps": 15.0, "v_close_sigma_mps": 0.5, "PreCrash_Status": 1})
+        for fid, data in self.extra:
+            for rx in self.rx:
+                rx.push(fid, data, len(data))
+        self.extra = []
+        if rx_count is not None:
+            for rx in self.rx:
+                rx.count = rx_count
+        py, c = self.py, self.c
+        st = [core.step(tick, rx, tx) & ~ST_OVERRUN
+              for core, rx, tx in zip((py, c), self.rx, self.tx, strict=True)]
+        assert st[0] == st[1], (tick, st)
+        views = ("state", "mode", "faults", "faults_seen")
+        assert [getattr(py, v) for v in views] == [getattr(c, v) for v in views], tick
+        assert [self.tx[0].frame(i) for i in range(self.tx[0].count)] == \
+               [self.tx[1].frame(i) for i in range(self.tx[1].count)], tick
+        assert self.rx[0].count == self.rx[1].count == 0
+        for name in ("a_chest_est_mps2", "f_cmd_n", "deflection_est_m"):
+            assert abs(getattr(py, name) - getattr(c, name)) <= TOL, (tick, name)
+        for name in ("rx_e2e_errors", "rx_repeated", "rx_ignored", "tx_errors", "tick_slips",
+                     "precrash_rejected", "trigger_tick"):
+            assert getattr(py, name) == getattr(c, name), (tick, name)
+        assert py.reference.source == c.reference.source
+        self.states.append(py.state)
+        self.faults_seen |= py.faults_seen
+        return st[0]
+
+    def run(self, ticks) -> None:
+        for k in ticks:
+            self.step(k)
+
+
+@pytest.fixture(scope="module")
+def synth():
+    return make_design(3, "online")
+
+
+def test_burst_of_bad_crcs_gives_the_same_safe_and_recovery(synth):
+    t = Twins(synth)
+    t.run(range(0, 100))
+    t.corrupt.add("BeltEncoder")
+    t.run(range(100, 120))
+    t.corrupt.clear()
+    t.run(range(120, 2300))  # the E2E fault holds for the window, then recovery_ticks fault-free
+    assert SAFE in t.states and t.states[-1] == STANDBY
+    assert t.faults_seen & FAULT_ENCODER_E2E
+
+
+def test_stale_encoder_gives_the_same_fault(synth):
+    t = Twins(synth)
+    t.run(range(0, 50))
+    t.send["BeltEncoder"] = False
+    t.run(range(50, 120))
+    assert t.states[-1] == SAFE and t.faults_seen & FAULT_ENCODER_STALE
+
+
+def test_bad_ticks_and_slips_give_the_same_clock_reaction(synth):
+    t = Twins(synth)
+    t.run(range(0, 30))
+    t.step(29)  # not after the previous tick: CLOCK, SAFE, only the SAFE command
+    t.run(range(30, 40))
+    t.run(range(45, 60))  # 4 missed ticks: predicted across
+    t.run(range(80, 90))  # 19 missed: CLOCK
+    assert SAFE in t.states and t.faults_seen & FAULT_CLOCK
+
+
+def test_active_then_a_fault_latches_safe_the_same_way(synth):
+    t = Twins(synth)
+    t.send["PreCrash"] = True
+    t.run(range(0, 150))
+    assert t.py.trigger(150) and t.c.trigger(150)
+    for k in range(150, 260):
+        t.x_belt, t.a_veh = 2e-4 * (k - 150), -200.0
+        t.step(k)
+    t.send["ActuatorStatus"] = False
+    t.run(range(260, 360))
+    assert ACTIVE in t.states and t.states[-1] == SAFE
+
+
+def test_value_checks_and_batch_misuse_give_the_same_bits(synth):
+    t = Twins(synth, tx_capacity=1)  # both frames due at tick % 100 == 0: one does not fit
+    t.run(range(0, 20))
+    t.enc_status = 1  # the sensor flags its sample
+    t.run(range(20, 24))
+    t.enc_status, t.x_belt = 0, 5.0  # outside the design range
+    t.run(range(24, 28))
+    t.x_belt = 0.0
+    enc = t.ids["BeltEncoder"]
+    t.extra = [(enc, bytes(7)), (0x7FF, bytes(8))]  # wrong length, unknown id
+    t.step(28)
+    st = t.step(29, rx_count=-3)
+    assert st & ST_RX_BAD_BATCH
+    t.run(range(30, 101))
+    assert t.faults_seen & FAULT_SENSOR and t.faults_seen & FAULT_RANGE
+    assert t.py.tx_errors > 0 and t.step(200) & ST_TX_FULL
+
+
+@pytest.mark.parametrize("kind", ["semi-active", "electric"])
+def test_device_input_model_matches(synth, kind):
+    des = dict(synth, actuator=dict(synth["actuator"], kind=kind, pyro_stroke_m=0.05, pyro_time_s=0.004,
+                                    pyro_stall_n=2500.0))
+    if kind == "electric":
+        des["actuator"].update(p_max_w=3000.0, v_max_mps=4.0)
+    t = Twins(_redo(des))
+    t.run(range(0, 100))
+    assert t.py.trigger(100) and t.c.trigger(100)
+    for k in range(100, 400):  # pay-out in, out and holding: every branch of the brake's force
+        t.x_belt = 0.01 * math.sin((k - 100) / 40.0)
+        t.a_veh = -150.0
+        t.step(k)
+    assert t.states[-1] == ACTIVE
+
+
+# --------------------------------------------------------------------------- the build
+
+
+def test_missing_compiler_is_a_one_line_input_error(synth, tmp_path, monkeypatch):
+    monkeypatch.setenv("ACTIVEBELT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("PATH", str(tmp_path))  # no gcc here
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setattr(c_firmware, "_LIBS", {})
+    with pytest.raises(InputError) as err:
+        FirmwareSide(synth, controller="c")
+    assert "\n" not in str(err.value) and "gcc" in str(err.value)
+
+
+def test_failing_compiler_is_a_one_line_input_error(synth, tmp_path, monkeypatch):
+    cc = tmp_path / "badcc"
+    cc.write_text("#!/bin/sh\necho 'ab_core.c:1: error: refused' >&2\nexit 1\n")
+    cc.chmod(0o755)
+    monkeypatch.setenv("ACTIVEBELT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(cc))
+    monkeypatch.setattr(c_firmware, "_LIBS", {})
+    with pytest.raises(InputError) as err:
+        CCore().configure(synth)
+    assert "\n" not in str(err.value) and "refused" in str(err.value)
+
+
+def test_default_controller_follows_the_run_setting(synth):
+    with use_controller("c"):
+        fw = FirmwareSide(synth)
+    assert fw.controller == "c" and isinstance(fw.core, CCore) and fw.counters()["controller_impl"] == "c"
+    assert FirmwareSide(synth).controller == "python"
+    with pytest.raises(ValueError):
+        FirmwareSide(synth, controller="fortran")
+
+
+def test_the_c_core_refuses_the_feedback_override(synth):
+    fw = FirmwareSide(synth, controller="c")
+    with pytest.raises(InputError):
+        fw.core.override_feedback(0.0)
