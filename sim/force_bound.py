@@ -153,8 +153,10 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
     deflection_max_m : float, optional
         Chest deflection limit (m), penalized like the excursion; None: free.
     t_start_s : float, optional
-        Pulse time (s) from which the force may change; default: the firmware's crash-detection
-        tick (``sim.design.design_file.detection_tick``; a pulse it never detects is an InputError).
+        Pulse time (s) from which the force may change; default: the crash-detection tick of the
+        per-pulse (clairvoyant) design, which knows the crash as this bound does
+        (``sim.design.design_file.per_pulse_detection_tick``; a pulse it never detects is an
+        InputError).
     f_start_n : float, optional
         Standby force held until then (N), in ``[0, f_max_n]``; default: the plant's pretension.
     warm_starts : list of (time_s, f_belt_n), optional
@@ -172,9 +174,9 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
     plant = plant if plant is not None else DesignModel()
     t0, t_end = float(pulse.t_s[0]), float(pulse.t_s[-1])
     if t_start_s is None:
-        from sim.design.design_file import TS_S, DesignSettings, detection_tick
+        from sim.design.design_file import TS_S, per_pulse_detection_tick
 
-        t_start_s = t0 + detection_tick(pulse, DesignSettings()) * TS_S
+        t_start_s = t0 + per_pulse_detection_tick(pulse) * TS_S
     t_start = float(t_start_s)
     if not (math.isfinite(t_start) and t0 <= t_start < t_end - knot_s):
         raise InputError(f"force bound: t_start_s must leave at least one knot inside the pulse "

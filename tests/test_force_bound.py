@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from activebelt.__main__ import main
-from sim.design.design_file import TS_S, DesignSettings, detection_tick
+from sim.design.design_file import TS_S, per_pulse_detection_tick
 from sim.errors import InputError
 from sim.force_bound import force_bound
 from sim.metrics import injury_summary
@@ -47,9 +47,10 @@ def test_search_improves_on_the_passive_warm_start_within_the_limits(bound, best
 
 
 def test_force_waits_for_crash_detection(plant, bound):
-    """Before the firmware's detection tick the belt holds the standby force: no foresight there."""
+    """Before the per-pulse design's detection tick the belt holds the standby force: no foresight
+    there (the bound knows the crash as that design does, so it starts when that design does)."""
     pulse = parse_pulse(SPEC)
-    t_det = detection_tick(pulse, DesignSettings()) * TS_S
+    t_det = per_pulse_detection_tick(pulse) * TS_S
     f_pre = plant.equilibrium().f_belt_n
     assert t_det > 0.0
     head = bound.time_s <= t_det + 1e-12
@@ -132,7 +133,7 @@ def test_cli_writes_a_force_file_that_simulate_takes(tmp_path, capsys):
 
 
 def test_pulse_without_crash_detection_is_an_input_error(plant):
-    with pytest.raises(InputError, match="never reaches the crash-detection threshold"):
+    with pytest.raises(InputError, match="the crash detection does not fire"):
         force_bound(parse_pulse("halfsine:dv_kph=1,duration_ms=80"), plant=plant, max_evals=5)
 
 

@@ -238,8 +238,8 @@ def test_can_timing_leaves_sil_only_frames_out():
 
     res = analyse_dbc()
     names = [f["name"] for f in res["frames"]]
-    assert "SilSyncPlant" not in names and "SilSyncCtrl" not in names and len(names) == 5
-    assert res["bus_load_worst_case"] == 0.5823125
+    assert "SilSyncPlant" not in names and "SilSyncCtrl" not in names and len(names) == 6
+    assert res["bus_load_worst_case"] == 0.587125  # tests/test_budget.py derives it by hand
 
 
 def test_bad_input_is_a_one_line_input_error(tmp_path, designs):
@@ -249,7 +249,7 @@ def test_bad_input_is_a_one_line_input_error(tmp_path, designs):
 
     des, path = designs["ncap56"]
     base = dict(pulse="ncap56", bus="virtual", mode="lockstep", design=str(path), faults="", seed=1,
-                actuator=None,
+                actuator=None, precrash="on", design_per_pulse=False, controller="python",
                 out=str(tmp_path))
     cases = [({"bus": "nope:1"}, "unknown interface"), ({"faults": "drop:rate=2"}, "probability"),
              ({"bus": "vm", "mode": "realtime"}, "lock-step only")]

@@ -47,7 +47,7 @@ def run(args) -> int:
     from sim.actuator_kinds import parse_actuator
     from sim.baselines import best_adaptive, best_passive_belt, production
     from sim.closed_loop import run_closed_loop
-    from sim.design.design_file import DesignSettings, detection_tick, make_design
+    from sim.design.design_file import DesignSettings, make_design, per_pulse_detection_tick
     from sim.errors import InputError
     from sim.force_bound import check_options, force_bound
     from sim.metrics import G0
@@ -64,8 +64,9 @@ def run(args) -> int:
     check_options(pulse, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
                   deflection_max_m=d_max, objective=args.objective)
     settings = DesignSettings(s0_m=args.s0)
-    # the force may change from the firmware's detection tick on (a pulse it never detects: error)
-    t_det = float(pulse.t_s[0]) + detection_tick(pulse, settings) * TICK_S
+    # the force may change from the per-pulse design's detection tick on (the bound knows the crash
+    # as that design does; a pulse it never detects: error)
+    t_det = float(pulse.t_s[0]) + per_pulse_detection_tick(pulse, settings) * TICK_S
     try:  # the design's a_opt (reference from the detection tick), as the closed-loop criteria use
         a_opt_g = profile_from_pulse(pulse, s0_m=args.s0, t0_s=t_det).a_opt_mps2 / G0
     except InputError:  # no feasible reference in this space: no controller start either
