@@ -59,7 +59,6 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, sosfilt
 
 from rt.enums import TICK_S
 from rt.files import MAX_CSV_BYTES, MAX_MME_BYTES, decode_text, read_bytes
@@ -566,6 +565,8 @@ def _roughroad(spec: str, k: dict[str, float], dt_s: float, bad) -> Pulse:
     # a lead-in of 10 / band_hz (some 40 time constants of the slowest pole) so the filter's start-up
     # transient is gone when the window begins: the noise is stationary over the window
     lead = int(math.ceil(10.0 / (band_hz * dt_s)))
+    from scipy.signal import butter, sosfilt  # here: only a rough-road pulse pays for the import
+
     rng = np.random.Generator(np.random.PCG64(int(seed)))
     sos = butter(ROUGHROAD_ORDER, band_hz, fs=1.0 / dt_s, output="sos")
     w = sosfilt(sos, rng.standard_normal(lead + n))[lead:]

@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter
 
 from rt._generated.frames import FRAMES
 from rt.enums import TICK_S, TICKS_PER_S
@@ -99,10 +98,10 @@ class Accelerometer:
     :meth:`step` must be called at every tick, in tick order (the plant does): the filter runs on the
     100 us grid of the true acceleration; a reading comes out on the sampling ticks only. The filter
     is a 2-pole Butterworth low-pass, bilinear transform at the tick with the cutoff pre-warped
-    (``scipy.signal.butter`` at construction), run as one scalar biquad (transposed direct form II,
-    no allocation per call), starting at rest (the vehicle is at rest before the pulse). Noise,
-    rounding and clipping follow the filter, as the sensor's electronics add them after its
-    low-pass.
+    (the closed form of ``scipy.signal.butter``, at construction), run as one scalar biquad
+    (transposed direct form II, no allocation per call), starting at rest (the vehicle is at rest
+    before the pulse). Noise, rounding and clipping follow the filter, as the sensor's electronics
+    add them after its low-pass.
 
     Parameters
     ----------
@@ -187,8 +186,16 @@ def _anti_alias(cutoff_hz) -> tuple[float | None, Biquad | None]:
             or not (math.isfinite(cutoff_hz) and 0 < cutoff_hz < nyquist_hz)):
         raise InputError(f"accelerometer: aa_cutoff_hz must be None, 0 or within (0, {nyquist_hz:g}) Hz, "
                          f"got {cutoff_hz!r}")
-    b, a = butter(2, float(cutoff_hz), btype="low", fs=TICKS_PER_S)
-    return float(cutoff_hz), (tuple(float(v) for v in b), tuple(float(v) for v in a))
+    # the bilinear transform of 1 / (s^2 + sqrt(2) s + 1) at the pre-warped cutoff, in closed form
+    # (what scipy.signal.butter(2, fc, fs=...) gives, tests/test_sensors.py checks; no scipy import
+    # here, so a node process in the QEMU guest does not pay for it)
+    k = math.tan(math.pi * float(cutoff_hz) / TICKS_PER_S)
+    r2 = math.sqrt(2.0)
+    norm = 1.0 / (1.0 + r2 * k + k * k)
+    b0 = k * k * norm
+    b = (b0, 2.0 * b0, b0)
+    a = (1.0, 2.0 * (k * k - 1.0) * norm, (1.0 - r2 * k + k * k) * norm)
+    return float(cutoff_hz), (b, a)
 
 
 @dataclass
