@@ -261,7 +261,8 @@ def parse_pulse(spec: str, *, dt_s: float = DT_S, t_end_s: float | None = None) 
     Parameters
     ----------
     spec : str
-        ``ncap56`` | ``halfsine:dv_kph=56,duration_ms=90`` | ``path/to/pulse.csv`` | ISO-MME channel path.
+        ``ncap56`` | ``halfsine:dv_kph=56,duration_ms=90`` | ``path/to/pulse.csv`` | ISO-MME channel path
+        | a name of :data:`EVALUATION_PULSES` or :data:`MISUSE_PULSES` (``hs30``, ``hammer_50g``...).
 
         Crash shapes (:data:`CRASH_SHAPES`): ``dv_kph`` (> 0, the impact (closing) speed) and
         ``duration_ms`` (5..1000) are required; ``delay_ms`` (>= 0, default 0) and ``rebound_pct``
@@ -315,6 +316,8 @@ def parse_pulse(spec: str, *, dt_s: float = DT_S, t_end_s: float | None = None) 
     if not (isinstance(dt_s, int | float) and math.isfinite(dt_s) and 1e-6 <= dt_s <= 1e-3):
         raise InputError(f"pulse {spec!r}: grid step dt_s={dt_s!r} must be within 1e-6..1e-3 s")
     spec = spec.strip()
+    # a catalogue name stands for its spec (the spec is the pulse's name, so outputs show the shape)
+    spec = EVALUATION_PULSES.get(spec, MISUSE_PULSES.get(spec, spec))
     head = spec.split(":", 1)[0].strip().lower()
     if spec in _BUILTINS:
         pulse = _builtin(spec, dt_s)
@@ -326,7 +329,8 @@ def parse_pulse(spec: str, *, dt_s: float = DT_S, t_end_s: float | None = None) 
         raise InputError(f"pulse file {spec!r}: no such file")
     else:
         raise InputError(
-            f"unknown pulse {spec!r}: expected one of {', '.join(_BUILTINS)}, a parametric spec "
+            f"unknown pulse {spec!r}: expected one of {', '.join(_BUILTINS)}, a catalogue name "
+            f"(sim.pulses.EVALUATION_PULSES, MISUSE_PULSES), a parametric spec "
             f"shape:dv_kph=..,duration_ms=.. with shape in {', '.join(PARAMETRIC_SHAPES)}, "
             "or a CSV/ISO-MME file")
     return pulse if t_end_s is None else pulse.with_duration(t_end_s)
