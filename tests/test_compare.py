@@ -33,24 +33,25 @@ GOALS = ("cti_vs_production", "a3ms_vs_production", "deflection_vs_production", 
 #: held is 27.2 g against the goal's 26.9 g, so the a3ms goal there is out of reach for any belt
 #: force; the 2 kN adaptive limiter with pretensioner is within 6 % of the CTI bound, and the
 #: controller, which follows an acceleration reference under a force cap, stays 0.08 above it.
+#: Re-measured with the ECU crash sensor (issue 11: a 160 Hz anti-alias filter ahead of the 1 kHz
+#: samples, its 1.4 ms made up for in the observer's input): the a3ms misses grew by 0.2-0.5 g, the
+#: ncap56 semi-active excursion and the fw50 electric CTI-against-adaptive goals are now met.
 KNOWN_MISSES: dict[tuple[str, str, str], float] = {
-    ("ncap56", "electric", "a3ms_vs_production"): -2.0,
+    ("ncap56", "electric", "a3ms_vs_production"): -2.45,
     ("ncap56", "electric", "excursion"): -0.007,
-    ("ncap56", "electric", "cti_vs_best_adaptive"): -0.08,
+    ("ncap56", "electric", "cti_vs_best_adaptive"): -0.086,
     ("ncap56", "semi-active", "a3ms_vs_production"): -2.8,
-    ("ncap56", "semi-active", "excursion"): -0.0005,
     ("ncap56", "semi-active", "cti_vs_best_adaptive"): -0.08,
     ("odb64", "electric", "cti_vs_production"): -0.062,
     ("odb64", "electric", "a3ms_vs_production"): -3.3,
-    ("odb64", "electric", "excursion"): -0.003,
+    ("odb64", "electric", "excursion"): -0.0032,
     ("odb64", "electric", "cti_vs_best_adaptive"): -0.175,
-    ("odb64", "semi-active", "cti_vs_production"): -0.034,
-    ("odb64", "semi-active", "a3ms_vs_production"): -3.8,
+    ("odb64", "semi-active", "cti_vs_production"): -0.041,
+    ("odb64", "semi-active", "a3ms_vs_production"): -4.0,
     ("odb64", "semi-active", "excursion"): -0.006,
-    ("odb64", "semi-active", "cti_vs_best_adaptive"): -0.15,
-    ("fw50", "electric", "a3ms_vs_production"): -0.2,
-    ("fw50", "electric", "cti_vs_best_adaptive"): -0.004,
-    ("fw50", "semi-active", "a3ms_vs_production"): -0.8,
+    ("odb64", "semi-active", "cti_vs_best_adaptive"): -0.153,
+    ("fw50", "electric", "a3ms_vs_production"): -0.5,
+    ("fw50", "semi-active", "a3ms_vs_production"): -1.03,
     ("trapezoid:dv_kph=56,duration_ms=100", "semi-active", "a3ms_vs_production"): -0.95,
 }
 
