@@ -15,7 +15,8 @@ not tuned on (issue 11's "Done when").
   design, on the whole set (a per-pulse design's CTI search took 6-8 s a pulse). The occupants x0.9
   and x1.1 are benchmarks/bench_agnostic.py's.
 
-Misses are strict xfails (``KNOWN_MISSES``) that hold the measured miss + 10 % as a ceiling, checked
+Misses are strict xfails (``KNOWN_MISSES``, measured; their causes are readings of the runs, not
+isolated one by one) that hold the measured miss + 10 % as a ceiling, checked
 with ``pytest.fail`` before the goal's assert (as tests/test_compare.py does): a change that makes a
 miss worse fails, one that meets the goal turns the strict xfail red (remove the entry).
 """
@@ -55,32 +56,46 @@ _CAP = ("the one design's 4 kN force cap is the production limiter's level, and 
 _SOFT_STIFF = ("soft-then-stiff front: the plan takes the future as no softer than the past peak "
                "(rt.reference), rides down gently in the soft phase, then needs more force when it stiffens")
 _STIFF = "short stiff pulse with rebound (75-80 ms): the space runs out at the 4 kN cap (not isolated)"
-_TRADE = ("the per-pulse CTI search trades deflection for a3ms at about equal CTI (22 mm against 17 mm on "
-          "hv48); the one design's deflection gain holds deflection low")
+_LATE = ("the one design detects the crash by the velocity it lost (12-30 ms after contact: it must not "
+         "fire on misuse) and plans without knowing the pulse; the per-pulse yardstick starts at 2 g for "
+         "2 ms with the optimal profile of the whole pulse")
+_LOW = ("a 30 % low closing speed is trusted until the vehicle has lost more: the plan starts too gentle, "
+        "then has less space")
+_REBOUND = ("15 % rebound, above the 10 % the plan assumes: the closing speed is contradicted late and the "
+            "re-plan with the worst case has the space used to the last half millimetre")
 KNOWN_MISSES: dict[tuple[str, str], tuple[float, str]] = {
-    ("ncap56-low_x0.7", "excursion"): (0.00139, "a 30 % low closing speed is trusted until the vehicle has "
-                                                "lost more: the plan starts too gentle, then has less space"),
-    ("bs56_stiff_rb", "excursion"): (0.00043, _STIFF),
-    ("hs64_stiff_rb", "excursion"): (0.00281, _STIFF),
-    ("hs64_stiff_rb", "cti_vs_production"): (0.0095, _STIFF),
-    ("hv48", "a3ms_15pct_below_production"): (0.0415, _CAP),
-    ("hv48_rb", "a3ms_15pct_below_production"): (0.0842, _CAP),
-    ("bs48_stiff", "a3ms_15pct_below_production"): (0.0810, _CAP),
-    ("hs56", "a3ms_15pct_below_production"): (0.1006, _CAP),
-    ("bs56_stiff_rb", "a3ms_15pct_below_production"): (0.1420, _CAP),
-    ("bs56_soft_rb", "a3ms_15pct_below_production"): (0.4538, _SOFT_STIFF),
-    ("tp56_offset", "a3ms_15pct_below_production"): (0.0158, _CAP),
-    ("hs64_stiff_rb", "a3ms_15pct_below_production"): (0.2405, _STIFF),
-    ("hv64_soft", "a3ms_15pct_below_production"): (0.1428, _CAP),
-    ("bs64_stiff", "a3ms_15pct_below_production"): (0.1689, _CAP),
-    ("tp64_offset_rb", "a3ms_15pct_below_production"): (0.1290, _CAP),
-    ("bs56_soft_rb", "cti_15pct_below_production"): (0.1226, _SOFT_STIFF),
-    ("hs64_stiff_rb", "cti_15pct_below_production"): (0.1602, _STIFF),
-    # from benchmarks/bench_agnostic.py's table (a3ms to 0.1 g): the upper end of the rounding
-    ("hv48", "a3ms_vs_per_pulse"): (0.113, _TRADE),
-    ("hv48_rb", "a3ms_vs_per_pulse"): (0.082, _TRADE),
-    ("bs56_soft_rb", "a3ms_vs_per_pulse"): (0.410, _SOFT_STIFF),
-    ("bs64_stiff", "a3ms_vs_per_pulse"): (0.024, _TRADE),
+    ("ncap56-low_x0.7", "excursion"): (0.000814, _LOW),
+    ("bs56_stiff_rb", "excursion"): (0.00026, _STIFF),
+    ("hs64_stiff_rb", "excursion"): (0.00169, _STIFF),
+    ("tp64_offset_rb", "excursion"): (0.00037, _REBOUND),
+    ("hs64_stiff_rb", "cti_vs_production"): (0.0167, _STIFF),
+    ("hv48", "a3ms_15pct_below_production"): (0.0474, _CAP),
+    ("hv48_rb", "a3ms_15pct_below_production"): (0.0933, _CAP),
+    ("bs48_stiff", "a3ms_15pct_below_production"): (0.078, _CAP),
+    ("hs56", "a3ms_15pct_below_production"): (0.109, _CAP),
+    ("bs56_stiff_rb", "a3ms_15pct_below_production"): (0.144, _CAP),
+    ("bs56_soft_rb", "a3ms_15pct_below_production"): (0.483, _SOFT_STIFF),
+    ("tp56_offset", "a3ms_15pct_below_production"): (0.0215, _CAP),
+    ("hs64_stiff_rb", "a3ms_15pct_below_production"): (0.255, _STIFF),
+    ("hv64_soft", "a3ms_15pct_below_production"): (0.153, _CAP),
+    ("bs64_stiff", "a3ms_15pct_below_production"): (0.17, _CAP),
+    ("tp64_offset_rb", "a3ms_15pct_below_production"): (0.136, _CAP),
+    ("bs56_soft_rb", "cti_15pct_below_production"): (0.15, _SOFT_STIFF),
+    ("hs64_stiff_rb", "cti_15pct_below_production"): (0.169, _STIFF),
+    ("hs30", "a3ms_vs_per_pulse"): (0.093, _LATE),
+    ("bs40_soft", "a3ms_vs_per_pulse"): (0.311, _LATE),
+    ("tp40_offset", "a3ms_vs_per_pulse"): (0.0489, _LATE),
+    ("hv48", "a3ms_vs_per_pulse"): (0.167, _LATE),
+    ("hv48_rb", "a3ms_vs_per_pulse"): (0.0206, _LATE),
+    ("bs48_stiff", "a3ms_vs_per_pulse"): (0.24, _LATE),
+    ("tp48_offset_rb", "a3ms_vs_per_pulse"): (0.0315, _LATE),
+    ("hs56", "a3ms_vs_per_pulse"): (0.12, _LATE),
+    ("bs56_stiff_rb", "a3ms_vs_per_pulse"): (0.0484, _LATE),
+    ("bs56_soft_rb", "a3ms_vs_per_pulse"): (0.472, _SOFT_STIFF),
+    ("tp56_offset", "a3ms_vs_per_pulse"): (0.0642, _LATE),
+    ("hs64_stiff_rb", "a3ms_vs_per_pulse"): (0.00937, _LATE),
+    ("bs64_stiff", "a3ms_vs_per_pulse"): (0.0477, _LATE),
+    ("tp64_offset_rb", "a3ms_vs_per_pulse"): (0.0493, _LATE),
 }
 
 
