@@ -5,8 +5,9 @@ Targets: >= 1.7x the cases per second with 2 workers as with 1 (on a 2-core mach
 overhead of the campaign machinery (task, store, records) of <= 5 % of a bare run. The bare run is
 what ``activebelt simulate`` executes, in a warm process (``runner.simulate_once``: simulate's parser
 and ``run``, writing summary.json, trace.csv and plot.png); the campaign's cases write the same files.
-Cluster start-up and the workers' first imports are timed apart (``start_s``): they are paid once per
-campaign, not per case. Prints each figure with the machine's load average (``os.getloadavg``) when
+Cluster start-up, the workers' first imports and one warm-up run per worker (the bare run has one
+too) are timed apart (``start_s``): they are paid once per campaign, not per case. Prints each
+figure with the machine's load average (``os.getloadavg``) when
 it was measured, since a 2-core machine shared with other work cannot show a 2x speed-up; not a test.
 ``--cases N`` (default 12).
 """
@@ -62,6 +63,10 @@ def campaign(cs: list[Case], root: Path, workers: int) -> tuple[float, float]:
     t0 = time.perf_counter()
     with connect(workers, None) as (client, _):
         client.run(warm_up)
+        # one throw-away run on every worker, as the bare run has one: a process's first run pays for
+        # the first figure, the plant library's load and the caches, once per worker and campaign
+        warm = str(root / "warm")
+        client.run(lambda: simulate_once([*cs[0].argv, "--out", f"{warm}-{os.getpid()}"]))
         t1 = time.perf_counter()
         counts = run_cases(client, cs, store)
         t2 = time.perf_counter()
