@@ -21,6 +21,7 @@ from sim.design.design_file import (
     control_design,
     detection_tick,
     make_design,
+    per_pulse_detection_tick,
     read_design,
     write_design,
 )
@@ -256,27 +257,34 @@ def test_infeasible_reference_and_te_outside_pulse(plant, cd, monkeypatch):
         make_design(pulse, plant=plant, settings=DesignSettings(te_s=5.0))
 
 
-def test_detection_tick_is_the_core_rule(design):
+def test_detection_tick_is_the_core_rule(design, one_design):
     """detection_tick is the tick at which the core's state machine (rt.state_machine: the vehicle
-    lost crash_detect_dv_mps within the window) first fires on the crash sensor's noise-free samples."""
+    lost crash_detect_dv_mps within the window) first fires on the crash sensor's noise-free samples:
+    with the per-pulse (clairvoyant) rule the per-pulse design carries, and with the one design's."""
     from rt.state_machine import StateMachine
     from sim.sensors import Accelerometer
 
     pulse = parse_pulse("ncap56")
     st = DesignSettings()
-    k = detection_tick(pulse, st)
-    sm = StateMachine(load_design(design))
-    sm.activate(0)
-    acc = Accelerometer(0.0, st.accel_period_ticks)
-    for i in range(k + 1):
-        a = acc.step(i, float(pulse.a_mps2[i]))
-        if a is not None:
-            sm.accel_sample(a, i)
-    assert sm.detect_tick == k and k % st.accel_period_ticks == 0
-    assert -sm.dv_window_mps >= st.crash_detect_dv_mps
-    assert design["meta"]["settings"]["detection_tick"] == k
-    # the confirmation delay adds to it tick for tick
-    assert detection_tick(pulse, replace(st, crash_detect_delay_ticks=50)) == k + 50
+    st_pp = replace(st, crash_detect_dv_mps=st.per_pulse_detect_dv_mps,
+                    crash_detect_window_ticks=st.per_pulse_detect_window_ticks)
+    k_pp = per_pulse_detection_tick(pulse)
+    assert k_pp == detection_tick(pulse, st_pp)
+    for d, rule, k in ((design, st_pp, k_pp), (one_design, st, detection_tick(pulse, st))):
+        sm = StateMachine(load_design(d))
+        sm.activate(0)
+        acc = Accelerometer(0.0, st.accel_period_ticks)
+        for i in range(k + 1):
+            a = acc.step(i, float(pulse.a_mps2[i]))
+            if a is not None:
+                sm.accel_sample(a, i)
+        assert sm.detect_tick == k and k % st.accel_period_ticks == 0
+        assert -sm.dv_window_mps >= rule.crash_detect_dv_mps
+        # the confirmation delay adds to it tick for tick
+        assert detection_tick(pulse, replace(rule, crash_detect_delay_ticks=50)) == k + 50
+    assert k_pp < detection_tick(pulse, st)  # the yardstick knows the crash is coming
+    assert design["meta"]["settings"]["detection_tick"] == k_pp
+    k = k_pp
     ref = design["reference"]
     assert ref["kind"] == "table" and ref["t0_s"] == 0.0
     assert ref["te_s"] == pytest.approx(pulse.te_s - k * TICK_S, abs=1e-12)
