@@ -67,8 +67,6 @@ import numpy as np
 from rt.config import Design
 from rt.enums import REF_CRASH_SENSOR, REF_NONE, REF_PRECRASH
 
-_NEVER = -(1 << 62)
-
 
 class TableReference:
     """The per-pulse trapezoid of ``design.reference`` (``kind = "table"``), tabulated at configure time.

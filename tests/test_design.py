@@ -22,6 +22,7 @@ from sim.design.design_file import (
     detection_tick,
     make_design,
     per_pulse_detection_tick,
+    per_pulse_rule,
     read_design,
     write_design,
 )
@@ -266,8 +267,7 @@ def test_detection_tick_is_the_core_rule(design, one_design):
 
     pulse = parse_pulse("ncap56")
     st = DesignSettings()
-    st_pp = replace(st, crash_detect_dv_mps=st.per_pulse_detect_dv_mps,
-                    crash_detect_window_ticks=st.per_pulse_detect_window_ticks)
+    st_pp = per_pulse_rule(st)
     k_pp = per_pulse_detection_tick(pulse)
     assert k_pp == detection_tick(pulse, st_pp)
     for d, rule, k in ((design, st_pp, k_pp), (one_design, st, detection_tick(pulse, st))):

@@ -32,21 +32,13 @@ from rt import e2e, enums
 from rt import observer as rt_observer
 from rt import state_machine as rt_sm
 from rt.codec import FrameCodec, _raw_limits
+from sim.codegen.c_literals import c_double as _d
 from sim.errors import InputError
 
 GENERATOR = "sim/codegen/c_core.py"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 
 _KINDS = {"ideal": 0, "semi-active": 1}  # anything else is a motor (rt.core)
-
-
-def _d(x: float) -> str:
-    """C double literal, exact (repr round-trips; C parses decimal correctly rounded)."""
-    x = float(x)
-    if not math.isfinite(x):
-        raise InputError(f"non-finite constant {x!r} in the C core")
-    s = repr(x)
-    return f"({s})" if s.startswith("-") else s
 
 
 def _lit(x: float) -> str:

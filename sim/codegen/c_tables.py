@@ -43,7 +43,6 @@ the float32 on-line reference, that the tests check the C against.
 
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
 from string import Template
@@ -52,6 +51,7 @@ import numpy as np
 
 from rt.controller import RELEASE_S
 from rt.enums import REF_CRASH_SENSOR, REF_NONE, REF_PRECRASH
+from sim.codegen.c_literals import c_double as _d
 from sim.errors import InputError
 
 GENERATOR = "sim/codegen/c_tables.py"
@@ -63,15 +63,6 @@ U32 = 2.0 ** -24  # float32 unit roundoff (round to nearest)
 
 
 # ------------------------------------------------------------------------------------ literals
-
-
-def _d(x: float) -> str:
-    """C double literal, exact (repr round-trips; C parses decimal correctly rounded)."""
-    x = float(x)
-    if not math.isfinite(x):
-        raise InputError(f"non-finite coefficient {x!r}")
-    s = repr(x)
-    return f"({s})" if s.startswith("-") else s
 
 
 def _f(x: float) -> str:

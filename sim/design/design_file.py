@@ -244,12 +244,17 @@ def fire_boundary_kph(settings: DesignSettings, lo_kph: float = 2.0, hi_kph: flo
     return lo_kph, hi_kph
 
 
+def per_pulse_rule(settings: DesignSettings) -> DesignSettings:
+    """``settings`` with the per-pulse (clairvoyant) detection rule (``per_pulse_detect_*``) in force."""
+    return replace(settings, crash_detect_dv_mps=settings.per_pulse_detect_dv_mps,
+                   crash_detect_window_ticks=settings.per_pulse_detect_window_ticks)
+
+
 def per_pulse_detection_tick(pulse, settings: DesignSettings | None = None) -> int:
     """:func:`detection_tick` with the per-pulse (clairvoyant) rule (``per_pulse_detect_*``): when the
     references and bounds that know the crash in advance start."""
     st = settings if settings is not None else DesignSettings()
-    return detection_tick(pulse, replace(st, crash_detect_dv_mps=st.per_pulse_detect_dv_mps,
-                                         crash_detect_window_ticks=st.per_pulse_detect_window_ticks))
+    return detection_tick(pulse, per_pulse_rule(st))
 
 
 def online_reference(st: DesignSettings) -> dict:
@@ -391,9 +396,8 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
     om, kd, k, rule = cd.om, cd.kd, cd.k_n_per_mps, cd.rule
     mg, mg_sweep, paper = cd.margins, cd.margins_sweep, cd.paper_margins
     if pulse is not None:
-        k_det = per_pulse_detection_tick(pulse, st)
-        st = replace(st, crash_detect_dv_mps=st.per_pulse_detect_dv_mps,
-                     crash_detect_window_ticks=st.per_pulse_detect_window_ticks)
+        st = per_pulse_rule(st)
+        k_det = detection_tick(pulse, st)
         t_det = k_det * TS_S
         kw = {} if st.te_s is None else {"te_s": st.te_s}
         prof = profile_from_pulse(pulse, s0_m=st.s0_m, s1_m=st.s1_m, t0_s=t_det, **kw)
