@@ -245,3 +245,9 @@ class Authenticator:
             return SECOC_OK
         except _CAUGHT:
             return SECOC_ERROR_ARGUMENT
+
+
+def secured_data_ids(frames) -> dict[int, int]:
+    """Secured CAN ID -> data ID, from frame tables in the form of ``rt._generated.frames.FRAMES``
+    (a frame is secured when its table has ``secured`` true: the DBC's ``SecOC`` attribute)."""
+    return {int(f["frame_id"]): int(f["e2e_data_id"]) for f in frames if f.get("secured")}
