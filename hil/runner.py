@@ -11,7 +11,10 @@ Ways to run (``SilRun.bus``):
   or each on its own absolute deadlines (real time), then each pinned to its own core and at
   ``SCHED_FIFO`` where the host grants it (``hil.node_glue.realtime_host``).
 * ``vm``: the two-process lock-step run inside the QEMU guest on its real vcan0 (``hil.vm``); the
-  guest writes the node files into the out folder and the host assembles them.
+  guest writes the node files into the out folder and the host assembles them. With the C
+  controller the controller node is the generated C core as a static SocketCAN program
+  (``sim.codegen.c_main``, built on the host and carried in the guest's initramfs) in place of
+  ``python -m hil.controller_node``; its record file becomes the same node result.
 
 Each node leaves its records (truth or controller cycles, every frame it saw, counters) as a
 ``hil.node_glue.NodeResult``; the pair becomes the trace, the summary figures and frames.log/BLF the
@@ -35,12 +38,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import can
+import numpy as np
 
 from hil import lockstep as ls
-from hil.bus import IPC_INTERFACE, parse_bus_spec
+from hil.bus import IPC_INTERFACE, RX_MAX_FRAMES_PER_CALL, parse_bus_spec
 from hil.faults import actuator_fault_tick, parse_faults
 from hil.framelog import read_log
 from hil.node_glue import (
+    LOCKSTEP_TIMEOUT_S,
+    READY_PERIOD_S,
     RT_PRIORITY,
     CtrlBusSide,
     NodeResult,
@@ -54,8 +60,10 @@ from sim.errors import InputError
 from sim.firmware_side import FirmwareSide
 
 REPO = Path(__file__).resolve().parents[1]
-REALTIME_START_S = 3.0  # two processes: both import numpy/scipy before the common start time
+REALTIME_START_S = 6.0  # two processes: both import numpy/scipy before the common start time (a loaded
+# 2-core host needs more than 3 s: a node that starts late runs its ticks after its peer has gone)
 PEER_EXIT_GRACE_S = 5.0  # after one node process failed, the other gets this long before it is killed
+FIRMWARE_START_FACTOR = 3  # the C firmware's patience for a slow plant start, in LOCKSTEP_TIMEOUT_S
 ONE_THREAD_MODE = "one thread: both nodes on one schedule in this process (virtual bus)"
 TWO_PROCESS_MODE = "two processes: each node on its own core and its own schedule"
 
@@ -172,10 +180,13 @@ def absolute_pulse_spec(spec: str) -> str:
     return str(p.resolve()) if p.exists() else spec
 
 
-def run_processes(run: SilRun, out: Path, bus: str, *,
-                  timeout_s: float = 600.0) -> tuple[NodeResult, NodeResult]:
+def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
+                  firmware: Path | None = None) -> tuple[NodeResult, NodeResult]:
     """The two nodes as separate processes on ``bus`` (python-can spec, e.g. ``socketcan:vcan0``,
     ``ipc:NAME``; a bare ``ipc`` gets a private name for this run).
+
+    ``firmware``: the C firmware program (``sim.codegen.c_main``) runs as the controller node in
+    place of ``python -m hil.controller_node`` (SocketCAN buses only: it opens a raw CAN socket).
 
     Real time: each node pinned to its own core (``node_cpus``) at ``SCHED_FIFO run.rt_priority``
     where the host grants it; what was granted is in each result's ``info["host"]``. If one node
@@ -185,12 +196,14 @@ def run_processes(run: SilRun, out: Path, bus: str, *,
     if run.design_path is None:
         raise ValueError("run_processes needs run.design_path")
     spec = parse_bus_spec(bus)
+    if firmware is not None and (spec.kind != "socketcan" or not spec.channel):
+        raise InputError(f"the C firmware speaks SocketCAN only (socketcan:CHANNEL), not {bus!r}")
     if spec.kind == IPC_INTERFACE and spec.channel is None:
         bus = f"{IPC_INTERFACE}:activebelt-sil-{uuid.uuid4().hex[:8]}"  # concurrent runs must not meet
     out = Path(out).expanduser().resolve()
     out.mkdir(parents=True, exist_ok=True)
-    for role in ("plant", "ctrl"):
-        (out / f"{role}.npz").unlink(missing_ok=True)
+    for name in ("plant.npz", "ctrl.npz", "ctrl.bin"):
+        (out / name).unlink(missing_ok=True)
     common = ["--bus", bus, "--design", str(Path(run.design_path).expanduser().resolve()),
               "--faults", run.faults_spec,
               "--seed", str(run.seed), "--out", str(out)]
@@ -212,16 +225,88 @@ def run_processes(run: SilRun, out: Path, bus: str, *,
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     # stderr to files, not pipes: a node that writes much while nobody reads must not block
     logs = {role: tempfile.TemporaryFile(mode="w+") for role in ("ctrl", "plant")}
+    ctrl_cmd = [sys.executable, "-m", "hil.controller_node", *common, *ctrl_args]
+    if firmware is not None:
+        ctrl_cmd = [str(firmware), *_firmware_args(common + ctrl_args, spec.channel, out / "ctrl.bin")]
     procs = {
-        "ctrl": subprocess.Popen([sys.executable, "-m", "hil.controller_node", *common, *ctrl_args],
-                                 env=env, stderr=logs["ctrl"], text=True),
+        "ctrl": subprocess.Popen(ctrl_cmd, env=env, stderr=logs["ctrl"], text=True),
         "plant": subprocess.Popen([sys.executable, "-m", "hil.plant_node", *common, *plant_args],
                                   env=env, stderr=logs["plant"], text=True),
     }
     errors = _wait_nodes(procs, logs, timeout_s)
     if errors:
         raise InputError("; ".join(errors))
+    if firmware is not None:
+        firmware_result(out / "ctrl.bin", run).save(out / "ctrl.npz")
     return NodeResult.load(out / "plant.npz"), NodeResult.load(out / "ctrl.npz")
+
+
+def _firmware_args(node_args: list[str], channel: str, record: Path) -> list[str]:
+    """The C firmware's options for a controller node's ``node_args`` (hil.node_process's options);
+    the glue's lock-step numbers are passed, so the program and the Python node wait alike."""
+    # the peer-silence limit covers the plant's start-up too: in a TCG guest on a loaded host its
+    # imports alone can pass LOCKSTEP_TIMEOUT_S, so the program waits FIRMWARE_START_FACTOR times longer
+    args = ["--iface", channel, "--out", str(record),
+            "--timeout-s", repr(FIRMWARE_START_FACTOR * LOCKSTEP_TIMEOUT_S),
+            "--ready-period-s", repr(READY_PERIOD_S), "--rx-max", str(RX_MAX_FRAMES_PER_CALL)]
+    it = iter(node_args)
+    for a in it:
+        if a == "--lockstep":
+            args.append(a)
+        elif a in ("--ticks", "--start-ns", "--phase-us", "--cpu", "--rt-priority"):
+            args += [a, next(it)]
+        else:
+            next(it)  # --bus, --design, --faults, --seed, --out: the program's own or not its business
+    return args
+
+
+def firmware_result(path: Path, run: SilRun) -> NodeResult:
+    """The C firmware's record file (``sim.codegen.c_main.read_records``) as the controller node's
+    result: the arrays and counters of ``CtrlBusSide.result``, the frame rows on its channels."""
+    from rt.enums import REF_SOURCE_NAMES
+    from sim.codegen.c_main import REC_RX, read_records
+    from sim.firmware_side import RECORD_FIELDS
+
+    rec = read_records(path)
+    cyc, rows, cnt = rec["cycles"], rec["rows"], rec["counters"]
+    arrays = {f"ctrl_{k}": cyc[k].copy() for k in RECORD_FIELDS}
+    arrays["core_step_ns"] = cyc["core_step_ns"].copy()
+    arrays.update({"frame_tick": rows["tick"].copy(),
+                   "frame_channel": np.where(rows["channel"] == REC_RX, ls.CTRL_RX,
+                                             ls.CTRL_TX).astype(np.int8),
+                   "frame_id": rows["frame_id"].copy(), "frame_len": rows["length"].copy(),
+                   "frame_data": rows["data"].copy()})
+    link = ls.make_link(run.faults(), "ctrl->plant", run.seed)
+    ref = cnt["ref_source"]
+    core = {k: cnt[k] for k in ("rx_e2e_errors", "rx_repeated", "rx_ignored", "tx_errors", "tick_slips",
+                                "overruns", "faults_seen", "rx_dropped", "precrash_rejected")}
+    core.update(rx_rejected=0, controller_impl="c",
+                ref_source=REF_SOURCE_NAMES[ref] if 0 <= ref < len(REF_SOURCE_NAMES) else str(ref))
+    info = {"role": "ctrl", "link": dict(link.counts) if link is not None else {},
+            "bus_stats": {"tx": cnt["bus_tx"], "rx": cnt["bus_rx"], "errors": cnt["bus_errors"],
+                          "last_error": rec["last_error"], "rx_limited": cnt["bus_rx_limited"]},
+            "core": core, "pending_delayed": 0,
+            "node": "the C firmware program (sim.codegen.c_main: the C core on a raw CAN FD socket)"}
+    if run.mode == "realtime":
+        pacer = ls.Pacer(0, max(len(cyc), 1))
+        pacer.lateness_ns[: len(cyc)] = cyc["lateness_ns"]
+        pacer.count, pacer.overruns = cnt["ticks"], cnt["deadline_overruns"]
+        info["pacer"] = pacer.figures()
+        cpu, fifo = cnt["cpu"], cnt["fifo"]  # the program's: core or -1 - errno, priority or -errno
+        note = f"pinned to core {cpu}" if cpu >= 0 else "unchanged" if cpu == -1 else \
+            f"pinning refused (errno {-1 - cpu})"
+        prio = f"SCHED_FIFO {fifo}" if fifo > 0 else "SCHED_OTHER (FIFO not asked)" if fifo == 0 else \
+            f"SCHED_OTHER, FIFO refused (errno {-fifo})"
+        info["host"] = {"affinity": [cpu] if cpu >= 0 else [], "affinity_note": note, "priority": prio}
+    return NodeResult(arrays, info)
+
+
+def _refuse_ctrl_faults(run: SilRun) -> None:
+    """The C firmware injects no faults on its outgoing link: a run that asks for one is refused."""
+    link = ls.make_link(run.faults(), "ctrl->plant", run.seed)
+    if link is not None and link.active:
+        raise InputError("--controller c with --bus vm: the C firmware injects no faults on the ctrl->plant "
+                         "link; use --bus virtual (or faults on plant->ctrl frames only)")
 
 
 def _wait_nodes(procs: dict[str, subprocess.Popen], logs: dict, timeout_s: float) -> list[str]:
@@ -255,12 +340,26 @@ def _wait_nodes(procs: dict[str, subprocess.Popen], logs: dict, timeout_s: float
 
 
 def run_vm(run: SilRun, out: Path, *, timeout_s: float = 600.0) -> tuple[NodeResult, NodeResult, dict]:
-    """The two-process lock-step run inside the QEMU guest on its vcan0; returns results + guest info."""
-    from hil.vm import VmUnavailable, run_in_vm
+    """The two-process lock-step run inside the QEMU guest on its vcan0; returns results + guest info.
+
+    With the C controller (``sim.firmware_side.default_controller()``, as ``activebelt sil
+    --controller c`` sets it) the controller node is the C firmware program: built here (a missing
+    or failing compiler is a one-line InputError before any boot) and carried in the initramfs.
+    """
+    from hil.vm import GUEST_BIN, VmUnavailable, run_in_vm
+    from sim.firmware_side import default_controller
     from sim.model.clib import load
 
     if run.design_path is None:
         raise ValueError("run_vm needs run.design_path")
+    programs, fw_args = {}, []
+    if default_controller() == "c":
+        from rt.config import load_design
+        from sim.codegen.c_main import PROGRAM, build_firmware
+
+        _refuse_ctrl_faults(run)
+        programs[PROGRAM] = build_firmware(load_design(run.design_path))
+        fw_args = ["--firmware", f"{GUEST_BIN}/{PROGRAM}"]
     load()  # the guest's root is read-only: the plant library must already be built on the host
     raw = Path(out).resolve() / "vm_nodes"
     raw.mkdir(parents=True, exist_ok=True)
@@ -269,14 +368,17 @@ def run_vm(run: SilRun, out: Path, *, timeout_s: float = 600.0) -> tuple[NodeRes
             "--seed", str(run.seed), "--mode", run.mode, "--precrash", run.precrash, "--out", str(raw)]
     if run.t_end_s is not None:
         argv += ["--t-end-s", repr(run.t_end_s)]
+    argv += fw_args
     try:
-        res = run_in_vm(argv, cwd=str(REPO), env=_guest_env(), out_dir=raw, timeout_s=timeout_s)
+        res = run_in_vm(argv, cwd=str(REPO), env=_guest_env(), out_dir=raw, timeout_s=timeout_s,
+                        programs=programs)
     except VmUnavailable as exc:
         raise InputError(f"--bus vm: {exc}") from None
     if res.returncode:
         raise InputError(f"--bus vm: the guest run failed (exit {res.returncode}): "
                          f"{(res.stderr_text or res.stdout_text).strip()[-600:]}")
-    info = {"kernel": res.kernel_version, "guest_wall_s": round(res.wall_s, 2)}
+    info = {"kernel": res.kernel_version, "guest_wall_s": round(res.wall_s, 2),
+            "controller_node": "C firmware program" if programs else "python -m hil.controller_node"}
     return NodeResult.load(raw / "plant.npz"), NodeResult.load(raw / "ctrl.npz"), info
 
 
@@ -302,11 +404,13 @@ def _guest_main(argv: list[str]) -> int:
     ap.add_argument("--t-end-s", type=float, default=None)
     ap.add_argument("--precrash", default="on")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--firmware", default=None, help="the C firmware program as the controller node")
     a = ap.parse_args(argv)
     run = SilRun(a.pulse, design={}, design_path=Path(a.design), faults_spec=a.faults, seed=a.seed,
                  mode=a.mode, t_end_s=a.t_end_s, precrash=a.precrash)
     try:
-        run_processes(run, Path(a.out), "socketcan:vcan0")
+        run_processes(run, Path(a.out), "socketcan:vcan0",
+                      firmware=Path(a.firmware) if a.firmware else None)
     except InputError as exc:
         print(f"guest: {exc}", file=sys.stderr)
         return 2

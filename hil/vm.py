@@ -41,6 +41,7 @@ INIT_TEMPLATE = Path(__file__).with_name("vm_init.sh")
 # Top-level modules the guest needs; their dependencies are read from each .ko's modinfo.
 WANTED_MODULES = ("virtio_pci", "9pnet_virtio", "9p", "can_raw", "can_bcm", "vcan")
 GUEST_RUN = "/run/activebelt"  # scratch tmpfs inside the chroot (see vm_init.sh)
+GUEST_BIN = f"{GUEST_RUN}/bin"  # programs the run carries in its initramfs, inside the chroot
 APT_HINT = "apt-get install -y --no-install-recommends qemu-system-x86 busybox-static"
 
 
@@ -330,6 +331,7 @@ def run_in_vm(
     smp: int = 2,
     mem_mb: int = 1024,
     cpu: str = "max",
+    programs: dict[str, Path] | None = None,
 ) -> VmResult:
     """Boot the guest, run ``argv`` in ``cwd`` inside a chroot of the host root, power off.
 
@@ -338,6 +340,10 @@ def run_in_vm(
 
     ``out_dir`` (created if missing) is writable inside the guest at the same path; everything
     else of the host is read-only. A writable scratch tmpfs is at /run/activebelt (TMPDIR, HOME).
+    ``programs`` (name -> host file) are carried in the guest's initramfs (an archive appended to
+    the cached one for this run only) and are at ``GUEST_BIN/name`` inside the chroot, executable:
+    a static program (the C firmware) runs there without anything of the host.
+
     Returns the exit status and output; raises VmUnavailable if the guest cannot boot, fails to
     set up, or does not finish within ``timeout_s`` (boot included).
     """
@@ -356,13 +362,14 @@ def run_in_vm(
         (job / "run.sh").write_text(
             f"cd {shlex.quote(cwd)} || exit 125\nexec env -i {assigns} {shlex.join(argv)}\n"
         )
+        initrd = _with_programs(assets.initrd, programs or {}, Path(tmp))
         console = Path(tmp) / "console.log"
         virtfs = "local,security_model=none,multidevs=remap"
         job_opt, out_opt = (str(p).replace(",", ",,") for p in (job, out_dir))  # QEMU escapes commas
         cmd = [
             _qemu(), "-accel", "tcg,thread=multi", "-cpu", cpu, "-m", str(mem_mb), "-smp", str(smp),
             "-nographic", "-no-reboot", "-nic", "none",
-            "-kernel", str(assets.kernel), "-initrd", str(assets.initrd),
+            "-kernel", str(assets.kernel), "-initrd", str(initrd),
             "-append", "console=ttyS0 panic=-1 quiet",
             "-virtfs", f"{virtfs},path=/,mount_tag=hostroot,readonly=on",
             "-virtfs", f"{virtfs},path={job_opt},mount_tag=job",
@@ -396,6 +403,24 @@ def run_in_vm(
             stderr_text=(job / "stderr").read_text(errors="replace"),
             console_text=console_text,
         )
+
+
+def _with_programs(initrd: Path, programs: dict[str, Path], tmp: Path) -> Path:
+    """``initrd`` with a second gzip'd cpio archive holding ``programs`` as ``firmware/NAME``
+    appended (the kernel unpacks concatenated archives in order); ``initrd`` itself if none."""
+    if not programs:
+        return initrd
+    entries = [("firmware", 0o40755, b"", 0, 0)]
+    for name, path in programs.items():
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+            raise ValueError(f"program name {name!r}: letters, digits, '_', '.', '-' only")
+        try:
+            entries.append((f"firmware/{name}", 0o100755, Path(path).read_bytes(), 0, 0))
+        except OSError as exc:
+            raise VmUnavailable(f"program {name} for the guest: {exc}") from None
+    out = tmp / "initrd-run.gz"
+    out.write_bytes(initrd.read_bytes() + gzip.compress(_cpio_newc(entries), compresslevel=1))
+    return out
 
 
 # The --check probe: stdlib sockets only, two sockets on vcan0, one classical and one FD+BRS frame.

@@ -34,6 +34,13 @@ mount -t tmpfs -o mode=755 run /host/run || fail "tmpfs on /host/run"
 J=/host/run/activebelt/job
 mkdir -p $J /host/run/activebelt/tmp /host/run/activebelt/home
 chmod 1777 /host/run/activebelt/tmp
+# Programs the run carries in the initramfs (hil.vm.run_in_vm's programs: the C firmware) go where
+# the chroot sees them; the host root holds no build of them for the guest.
+if [ -d /firmware ]; then
+    mkdir -p /host/run/activebelt/bin
+    cp /firmware/* /host/run/activebelt/bin/ || fail "copy of the run's programs"
+    chmod 755 /host/run/activebelt/bin/*
+fi
 mount -t 9p -o "$NINEP" job $J || fail "mount of the job share (9p)"
 . $J/config
 # The output folder keeps its host path inside the chroot (mkdir only matters below /run).

@@ -88,3 +88,21 @@ def test_a_failed_node_process_does_not_leave_its_peer_waiting(monkeypatch, tmp_
     errors = hr._wait_nodes(procs, logs, timeout_s=120)
     assert all(p.poll() is not None for p in procs.values())  # the waiting one was ended
     assert any(e.startswith("plant node exit 1") and "boom" in e for e in errors)
+
+
+@pytest.mark.skipif(__import__("shutil").which("gcc") is None, reason="gcc not installed")
+def test_realtime_with_the_c_step_in_the_controller_node(design, plant, tmp_path):
+    """``sil --mode realtime --controller c`` over ipc: the controller process runs the C core (the
+    node inherits the choice), on its own schedule, and says so; the loop still closes."""
+    import sim.c_firmware  # noqa: F401 (registers the C core)
+    from sim.firmware_side import use_controller
+
+    des, path = design
+    run = SilRun("ncap56", des, design_path=path, mode="realtime", t_end_s=0.05, bus="ipc")
+    with use_controller("c"):
+        _trace, s = run_sil(run, tmp_path, bus_kind="ipc", bus_text="ipc", plant_model=plant)
+    assert s["controller"]["controller_impl"] == "c"
+    assert s["realtime_mode"].startswith("two processes")
+    assert s["ticks"] == s["ticks_plant"] == 501
+    assert s["step_time_core"]["n"] == s["ticks_controller"] == 501
+    assert s["bus_stats"]["ctrl"]["rx"] > 0 and s["bus_stats"]["plant"]["rx"] > 0

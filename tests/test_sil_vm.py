@@ -1,6 +1,12 @@
 """Lock-step SIL over the real kernel vcan0 of the QEMU guest, two processes (``--bus vm``), against
 the same run over python-can's virtual bus: the traces and the frame logs must be IDENTICAL.
 
+With ``--controller c`` the guest's controller node is the C firmware program (the generated C core
+behind a raw CAN FD socket, ``sim.codegen.c_main``), against the Python plant node: it must agree
+with the Python core over the same loop (a_chest estimate and force RMSE <= 1e-9, the same state
+transitions) and give the in-process C core's run byte for byte. A missing or failing compiler is a
+one-line error before any guest boots (those tests are cheap and not marked vm).
+
 One guest boot, the full 0.2 s ncap56 run (2001 ticks; about a minute under TCG). Runs on CI; set
 ACTIVEBELT_SKIP_VM=1 to skip. Both runs go through ``activebelt sil`` with OpenBLAS pinned to its
 AVX2 kernels (as ``hil.runner`` pins them in the guest): its kernel choice depends on the CPU, and
@@ -9,6 +15,7 @@ identical traces need identical rounding.
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -18,34 +25,53 @@ import numpy as np
 import pytest
 
 from sim.design.design_file import design_for, write_design
+from sim.errors import InputError
 from sim.pulses import parse_pulse
 from sim.trace import read_trace_csv
 
-pytestmark = pytest.mark.vm
+vm = pytest.mark.vm
 REPO = Path(__file__).resolve().parents[1]
+TOL = 1e-9  # the agreement asked of the double C build: m/s^2 for a_chest, N for the force RMSE
+needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 
 
-def _sil(out: Path, bus: str, design: Path) -> float:
+def _sil(out: Path, bus: str, design: Path, controller: str = "python") -> float:
     env = dict(os.environ, OPENBLAS_CORETYPE="Haswell")
     t0 = time.monotonic()
     proc = subprocess.run([sys.executable, "-m", "activebelt", "sil", "--pulse", "ncap56", "--bus", bus,
-                           "--design", str(design), "--out", str(out)], cwd=REPO, env=env,
-                          capture_output=True, text=True, timeout=600)
+                           "--design", str(design), "--controller", controller, "--out", str(out)],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return time.monotonic() - t0
 
 
 @pytest.fixture(scope="module")
-def both(tmp_path_factory, plant):
+def vm_design(tmp_path_factory, plant):
     if os.environ.get("ACTIVEBELT_SKIP_VM") == "1":
         pytest.skip("ACTIVEBELT_SKIP_VM=1")
     d = tmp_path_factory.mktemp("sil_vm")
-    design = write_design(d / "design.json", design_for(parse_pulse("ncap56"), plant=plant))
-    walls = {bus: _sil(d / bus, bus, design) for bus in ("virtual", "vm")}
+    return write_design(d / "design.json", design_for(parse_pulse("ncap56"), plant=plant))
+
+
+@pytest.fixture(scope="module")
+def both(vm_design):
+    d = vm_design.parent
+    walls = {bus: _sil(d / bus, bus, vm_design) for bus in ("virtual", "vm")}
     print(f"\nSIL wall: virtual {walls['virtual']:.1f} s, vm {walls['vm']:.1f} s")
     return d
 
 
+@pytest.fixture(scope="module")
+def c_runs(vm_design):
+    """The C firmware in the guest, the in-process C core and the Python core (virtual bus)."""
+    d = vm_design.parent / "c"
+    runs = {"vm-c": ("vm", "c"), "virtual-c": ("virtual", "c"), "virtual-python": ("virtual", "python")}
+    walls = {name: _sil(d / name, bus, vm_design, ctrl) for name, (bus, ctrl) in runs.items()}
+    print("\nSIL wall: " + ", ".join(f"{k} {v:.1f} s" for k, v in walls.items()))
+    return d
+
+
+@vm
 def test_vm_and_virtual_traces_are_identical(both):
     a = (both / "virtual" / "trace.csv").read_bytes()
     b = (both / "vm" / "trace.csv").read_bytes()
@@ -56,10 +82,12 @@ def test_vm_and_virtual_traces_are_identical(both):
     assert a == b
 
 
+@vm
 def test_vm_and_virtual_frame_logs_are_identical(both):
     assert (both / "virtual" / "frames.log").read_bytes() == (both / "vm" / "frames.log").read_bytes()
 
 
+@vm
 def test_vm_run_used_real_socketcan_in_two_processes(both):
     s = json.loads((both / "vm" / "summary.json").read_text())
     assert s["bus"] == "vm" and s["mode"] == "lockstep"
@@ -69,3 +97,113 @@ def test_vm_run_used_real_socketcan_in_two_processes(both):
     assert s["bus_stats"]["ctrl"]["rx"] >= s["frames"]["BeltEncoder"]["rx"] + s["ticks_plant"]
     sv = json.loads((both / "virtual" / "summary.json").read_text())
     assert s["controller"]["transitions"] == sv["controller"]["transitions"]
+
+
+@vm
+@needs_gcc
+def test_c_firmware_in_guest_agrees_with_the_python_core(c_runs):
+    """The C firmware closes the loop in the guest over vcan0 against the Python plant node; the
+    Python core over the same (deterministic) loop gives the same estimate, force and transitions."""
+    fw, py = (read_trace_csv(c_runs / n / "trace.csv") for n in ("vm-c", "virtual-python"))
+    assert len(fw["time_s"]) == len(py["time_s"]) == 2001
+    assert np.max(np.abs(fw["a_chest_est_mps2"] - py["a_chest_est_mps2"])) <= TOL
+    for force in ("f_cmd_n", "f_belt_n"):
+        assert float(np.sqrt(np.mean((fw[force] - py[force]) ** 2))) <= TOL, force
+    assert np.array_equal(fw["state"], py["state"])
+    s_fw, s_py = (json.loads((c_runs / n / "summary.json").read_text()) for n in ("vm-c", "virtual-python"))
+    assert s_fw["controller"]["transitions"] == s_py["controller"]["transitions"]
+    assert any(t["to"] == "ACTIVE" for t in s_fw["controller"]["transitions"])  # the loop did close
+    assert s_fw["controller"]["controller_impl"] == "c" and s_py["controller"]["controller_impl"] == "python"
+    assert s_fw["vm"]["controller_node"] == "C firmware program"
+    # two processes on the kernel bus: each side counted the other's frames on its own socket
+    assert s_fw["bus_stats"]["ctrl"]["rx"] >= s_fw["frames"]["BeltEncoder"]["rx"] + s_fw["ticks_plant"]
+    assert s_fw["bus_stats"]["plant"]["rx"] >= s_fw["frames"]["ActuatorCmd"]["rx"] + s_fw["ticks_plant"]
+    assert s_fw["bus_stats"]["ctrl"]["errors"] == 0
+
+
+@vm
+@needs_gcc
+def test_c_firmware_in_guest_equals_the_in_process_c_core(c_runs):
+    """Same C core, same loop: the firmware's SilSync handshake and records give the in-process C run's
+    trace and frame log byte for byte (every SilSync counter, tick and frame count included)."""
+    for name in ("trace.csv", "frames.log"):
+        assert (c_runs / "vm-c" / name).read_bytes() == (c_runs / "virtual-c" / name).read_bytes(), name
+
+
+# ------------------------------------------------------------------ cheap: no guest is booted
+
+
+@pytest.fixture
+def small_design(tmp_path, design_dict):
+    return write_design(tmp_path / "design.json", design_dict)
+
+
+def _vm_run(design_path):
+    from hil.runner import SilRun
+
+    return SilRun("ncap56", design={}, design_path=design_path, bus="vm", t_end_s=0.01)
+
+
+def test_missing_compiler_fails_in_one_line_before_any_boot(small_design, tmp_path, monkeypatch):
+    """No gcc on PATH (and an empty firmware cache): ``run_vm`` with the C controller raises the
+    compiler's one-line InputError at once; the guest is never started."""
+    import hil.vm
+    from hil.runner import run_vm
+    from sim.codegen import c_main
+    from sim.firmware_side import use_controller
+
+    monkeypatch.setattr(c_main, "cache_dir", lambda: tmp_path / "cache")
+    monkeypatch.setenv("PATH", str(tmp_path / "empty-bin"))
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setattr(hil.vm, "run_in_vm", lambda *a, **k: pytest.fail("the guest was started"))
+    with use_controller("c"), pytest.raises(InputError, match="gcc not found on PATH") as exc:
+        run_vm(_vm_run(small_design), tmp_path / "out")
+    assert "\n" not in str(exc.value)
+
+
+@needs_gcc
+def test_failing_compiler_and_ctrl_faults_fail_in_one_line(small_design, tmp_path, monkeypatch):
+    from hil.runner import SilRun, run_vm
+    from rt.config import load_design
+    from sim.codegen import c_main
+    from sim.firmware_side import use_controller
+
+    monkeypatch.setenv("CC", "false")  # a "compiler" that fails without a word
+    with pytest.raises(InputError, match="compiling the C firmware with false failed") as exc:
+        c_main.build_firmware(load_design(small_design), cache=tmp_path / "cache")
+    assert "\n" not in str(exc.value)
+    run = SilRun("ncap56", design={}, design_path=small_design, bus="vm",
+                 faults_spec="drop:rate=0.5;frame=ActuatorCmd")
+    with use_controller("c"), pytest.raises(InputError, match="injects no faults on the ctrl->plant"):
+        run_vm(run, tmp_path / "out")
+
+
+@needs_gcc
+def test_firmware_program_is_static_and_refuses_bad_use_in_one_line(small_design, tmp_path):
+    """The program links statically (the busybox guest has no libc of its own) and a missing CAN
+    interface or a bad option ends it at once with one error line and exit 2, never a wait."""
+    from rt.config import load_design
+    from sim.codegen import c_main
+
+    exe = c_main.build_firmware(load_design(small_design), cache=tmp_path / "cache")
+    assert exe == c_main.build_firmware(load_design(small_design), cache=tmp_path / "cache")  # cached
+    from hil.vm import _is_static_elf
+
+    assert _is_static_elf(exe)
+    for args in (["--iface", "abnocan0", "--out", str(tmp_path / "r.bin"), "--lockstep"],
+                 ["--iface", "vcan0", "--lockstep", "--ticks", "5", "--out", "x"], ["--frobnicate"]):
+        proc = subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=30)
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert proc.stderr.startswith("ab_firmware: error: "), proc.stderr
+    assert not (tmp_path / "r.bin").exists()
+
+
+def test_firmware_record_reader_refuses_other_files(tmp_path):
+    from sim.codegen.c_main import read_records
+
+    bad = tmp_path / "ctrl.bin"
+    bad.write_bytes(b"not a record")
+    with pytest.raises(InputError, match="not a version"):
+        read_records(bad)
+    with pytest.raises(InputError, match="missing or unreadable"):
+        read_records(tmp_path / "none.bin")

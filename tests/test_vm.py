@@ -154,3 +154,21 @@ def test_timeout_raises_and_leaves_no_guest_behind(vm_assets, tmp_path, monkeypa
     qemu = [p for p in started if "qemu" in Path(str(p.args[0])).name]
     assert len(qemu) == 1, [p.args[0] for p in started]
     assert qemu[0].poll() is not None  # killed and reaped, not left running
+
+
+def test_programs_ride_in_the_initramfs(vm_assets, tmp_path):
+    """A program given to ``run_in_vm`` is carried in this run's initramfs (not read from the host
+    root) and runs inside the chroot from ``GUEST_BIN``; the cached initramfs is left as it was."""
+    from hil.vm import GUEST_BIN
+
+    before = vm_assets.initrd.read_bytes()
+    res = run_in_vm([f"{GUEST_BIN}/busybox", "echo", "carried ok"], cwd=REPO, out_dir=tmp_path, timeout_s=180,
+                    programs={"busybox": Path("/bin/busybox")})  # static: needs nothing of the host
+    assert res.returncode == 0, res.stderr_text + res.console_text[-2000:]
+    assert res.stdout_text == "carried ok\n"
+    assert vm_assets.initrd.read_bytes() == before
+
+
+def test_unreadable_program_fails_before_boot(vm_assets, tmp_path):
+    with pytest.raises(VmUnavailable, match="program missing for the guest"):
+        run_in_vm(["true"], cwd=REPO, out_dir=tmp_path, timeout_s=30, programs={"missing": tmp_path / "none"})

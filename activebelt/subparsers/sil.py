@@ -64,9 +64,6 @@ def run(args) -> int:
     if args.mode not in ("lockstep", "realtime"):
         raise InputError(f"--mode {args.mode!r}: expected lockstep or realtime")
     spec = parse_bus_spec(args.bus)
-    if spec.kind == "vm" and controller != "python":
-        raise InputError("--bus vm runs the Python core in the guest; --controller c runs in-process or "
-                         "in node processes (--bus virtual, socketcan:..., ipc)")
     if spec.notice:
         print(f"activebelt: {spec.notice}")
     faults = parse_faults(args.faults)  # bad specs fail before the (slow) design and any file

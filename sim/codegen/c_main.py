@@ -1,0 +1,208 @@
+"""The generated C core as a standalone firmware program on SocketCAN (``ab_firmware``).
+
+``templates/ab_main.c.in`` is a small hand-written main around the C core of ``sim.c_firmware``
+(tables, step, codec, E2E: the same sources, the same floating-point flags): it opens a raw CAN FD
+socket (``CAN_RAW_FD_FRAMES``) on the interface named on its command line and runs the core either
+
+* lock-step with the SIL plant node: the SilSync handshake of ``hil.lockstep`` /
+  ``hil.node_glue.ctrl_lockstep`` (READY until the plant's tick 0, then per tick the plant's frames,
+  one core step, the command frames and SilSyncCtrl, until END), so ``sil --bus vm --controller c``
+  closes the loop against the Python plant node over the guest's vcan0; or
+* free-running for ``--ticks N`` on absolute 100 us deadlines (``clock_nanosleep`` with
+  ``TIMER_ABSTIME`` on ``CLOCK_MONOTONIC``), pinned and at ``SCHED_FIFO`` where granted, recording
+  each tick's lateness and the ticks that ended after the next deadline (for a real host or hardware;
+  in an emulated guest the timing means nothing).
+
+Either way it writes a record file at the end (:func:`read_records`): what the Python controller
+node leaves in its ``ctrl.npz`` (the cycle records of ``sim.firmware_side.FirmwareSide``, every
+frame it saw, the core's and the bus's counters), from which ``hil.runner`` builds the same node
+result. The program is linked statically (``-static``) so a busybox guest runs it as it is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from string import Template
+
+import numpy as np
+
+from rt import core as rt_core
+from rt import enums
+from rt.config import Design
+from rt.enums import TICK_NS
+from rt.timing import BUDGET_NS
+from sim import c_firmware
+from sim.errors import InputError
+from sim.firmware_side import FirmwareSide
+from sim.model.clib import cache_dir
+
+GENERATOR = "sim/codegen/c_main.py"
+TEMPLATE = Path(__file__).resolve().parent / "templates" / "ab_main.c.in"
+MAIN_SOURCE = "ab_main.c"
+PROGRAM = "ab_firmware"
+#: the core's floating-point flags without the shared-library ones, and a static program
+CFLAGS = (*(f for f in c_firmware.CFLAGS if f not in ("-shared", "-fPIC")), "-static")
+#: libraries the core's build links (the core's own list once it has one: SecOC adds -lcrypto)
+LDLIBS = tuple(getattr(c_firmware, "LDLIBS", ("-lm",)))
+
+#: defaults of the program for use on its own; the SIL runner passes hil.node_glue's values
+DEFAULT_TIMEOUT_S = 60.0
+DEFAULT_READY_PERIOD_S = 0.05
+DEFAULT_RX_MAX = 256
+TX_CAPACITY = 8  # sim.firmware_side.FirmwareSide's TxBatch
+PENDING_MAX = 1024  # frames held between two core steps; more are dropped and counted
+ERROR_CHARS = 128
+
+REC_MAGIC = b"ABFWREC1"
+REC_VERSION = 1
+REC_RX, REC_TX = 0, 1  # record channels of the program (hil.runner maps them to the node's)
+#: the program's counters, in file order (AB_CNT_<NAME> in the C)
+COUNTERS = ("rx_e2e_errors", "rx_repeated", "rx_ignored", "tx_errors", "tick_slips", "overruns",
+            "faults_seen", "rx_dropped", "precrash_rejected", "ref_source", "bus_tx", "bus_rx",
+            "bus_errors", "bus_rx_limited", "ticks", "deadline_overruns", "unrecorded",
+            "rows_unrecorded", "cpu", "fifo")
+CYCLE_DTYPE = np.dtype([(n, np.int64) for n in ("tick", "state", "mode", "status", "faults")]
+                       + [(n, np.float64) for n in ("f_cmd_n", "a_chest_est_mps2", "a_ref_mps2",
+                                                     "deflection_est_m")]
+                       + [(n, np.int64) for n in ("t_rx_ns", "t_step_ns", "t_tx_ns", "core_step_ns",
+                                                   "lateness_ns")])
+ROW_DTYPE = np.dtype([("tick", np.int64), ("channel", np.int64), ("frame_id", np.int64),
+                      ("length", np.int64), ("data", np.uint8, (rt_core.FRAME_BYTES,))])
+
+
+def _out_struct() -> str:
+    """``ab_main_out_t``: the C core's output struct, from the one mirror of it in sim.c_firmware."""
+    ctype = {c_firmware._D: "double", c_firmware._I: "int64_t"}
+    body = "\n".join(f"    {ctype[t]} {name};" for name, t in c_firmware._Out._fields_)
+    return f"typedef struct {{\n{body}\n}} ab_main_out_t;"
+
+
+def _defines() -> list[tuple[str, str, str]]:
+    rx_capacity = inspect.signature(FirmwareSide).parameters["rx_capacity"].default
+    out = [("AB_MAIN_FRAME_BYTES", str(rt_core.FRAME_BYTES), "bytes per frame row (rt.core)"),
+           ("AB_MAIN_RX_CAPACITY", str(rx_capacity), "frames per core step (FirmwareSide's RxBatch)"),
+           ("AB_MAIN_TX_CAPACITY", str(TX_CAPACITY), ""),
+           ("AB_MAIN_PENDING_MAX", str(PENDING_MAX), "frames held between two steps"),
+           ("AB_MAIN_ERROR_CHARS", str(ERROR_CHARS), ""),
+           ("AB_MAIN_TICK_NS", f"{TICK_NS}LL", "the core's tick (rt.enums)"),
+           ("AB_MAIN_BUDGET_NS", f"{BUDGET_NS}LL", "core step budget in real time (rt.timing)"),
+           ("AB_MAIN_START_DELAY_NS", "100000000LL", "free-running without --start-ns: tick 0 in 0.1 s"),
+           ("AB_MAIN_TIMEOUT_S", repr(DEFAULT_TIMEOUT_S), "lock-step: peer silence that ends the run, s"),
+           ("AB_MAIN_READY_PERIOD_S", repr(DEFAULT_READY_PERIOD_S), "READY repeat period, s"),
+           ("AB_MAIN_RX_MAX", str(DEFAULT_RX_MAX), "bus reads per receive call"),
+           ("AB_MAIN_INITIAL_TICKS", "4096", "lock-step record buffers, grown as needed"),
+           ("AB_MAIN_ROWS_PER_TICK", "8", "frame rows reserved per tick"),
+           ("AB_ST_OVERRUN", f"{rt_core.ST_OVERRUN}LL", "rt.core step bit"),
+           ("AB_FAULT_OVERRUN", f"{enums.FAULT_OVERRUN}LL", "CtrlStatus_Faults bit"),
+           ("AB_STATE_ACTIVE", str(enums.ACTIVE), "CtrlStatus_State")]
+    out += [(f"AB_PHASE_{n}", str(getattr(enums, f"PHASE_{n}")), "SilSync*_Phase" * (n == "RUN"))
+            for n in ("RUN", "END", "ABORT", "READY")]
+    out += [("AB_REC_MAGIC", '"' + REC_MAGIC.decode() + '"', "record file"),
+            ("AB_REC_VERSION", f"{REC_VERSION}LL", ""), ("AB_REC_RX", str(REC_RX), "record channels"),
+            ("AB_REC_TX", str(REC_TX), "")]
+    out += [(f"AB_CNT_{n.upper()}", str(i), "counters, file order" * (i == 0))
+            for i, n in enumerate(COUNTERS)]
+    out.append(("AB_CNT_N", str(len(COUNTERS)), ""))
+    return out
+
+
+def render_main(design: Design) -> str:
+    """``ab_main.c`` (it does not depend on the design: the tables are the core's)."""
+    defs = "\n".join(f"#define {n} {v}" + (f" /* {why} */" if why else "") for n, v, why in _defines())
+    banner = (f"/* Generated by {GENERATOR}: the C core as a SocketCAN CAN FD node (lock-step SIL or\n"
+              " * free-running on absolute deadlines). Do not edit: edit templates/ab_main.c.in. */")
+    return Template(TEMPLATE.read_text(encoding="utf-8")).substitute(
+        BANNER=banner, DEFINES=defs, OUT_STRUCT=_out_struct())
+
+
+def render_sources(design: Design) -> dict[str, str]:
+    """Every C file of the firmware program: the core's (``sim.c_firmware``) plus ``ab_main.c``."""
+    files = c_firmware.render_sources(design)
+    files[MAIN_SOURCE] = render_main(design)
+    return files
+
+
+def build_firmware(design: Design, *, cache: Path | None = None) -> Path:
+    """Compile (or take from the cache) the static firmware program of ``design``; its path.
+
+    Raises
+    ------
+    InputError
+        No C compiler (``$CC``, default gcc) on PATH, or the compile or the static link failed (one
+        line: the first error).
+    """
+    files = render_sources(design)
+    h = hashlib.sha256()
+    for name in sorted(files):
+        h.update(name.encode() + b"\0" + files[name].encode() + b"\0")
+    h.update(" ".join((*CFLAGS, *LDLIBS)).encode())
+    out = Path(cache or cache_dir()) / f"{PROGRAM}-{h.hexdigest()[:16]}"
+    if out.exists():
+        return out
+    cc_name = os.environ.get("CC", "gcc")
+    cc = shutil.which(cc_name)
+    if cc is None:
+        raise InputError(f"the C firmware needs a C compiler: {cc_name} not found on PATH "
+                         "(install gcc, or set CC)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    sources = (*c_firmware.SOURCES, MAIN_SOURCE)
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+        for name, text in files.items():
+            (Path(tmp) / name).write_text(text, encoding="utf-8")
+        tmp_exe = Path(tmp) / PROGRAM
+        try:
+            proc = subprocess.run([cc, *CFLAGS, "-I", tmp, *(str(Path(tmp) / s) for s in sources),
+                                   "-o", str(tmp_exe), *LDLIBS], capture_output=True, text=True, timeout=300)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise InputError(f"compiling the C firmware with {cc_name} failed: {exc}") from None
+        if proc.returncode != 0:
+            lines = proc.stderr.splitlines()
+            first = next((ln for ln in lines if "error" in ln),
+                         proc.stderr.strip() or f"exit {proc.returncode}")
+            raise InputError(f"compiling the C firmware with {cc_name} failed: {first.strip()[:300]}")
+        os.replace(tmp_exe, out)  # atomic: parallel builds never see half a file
+    return out
+
+
+def read_records(path: Path) -> dict:
+    """The record file of one firmware run.
+
+    Returns
+    -------
+    dict
+        ``cycles`` (structured array, :data:`CYCLE_DTYPE`: per core step the fields of
+        ``sim.firmware_side.RECORD_FIELDS`` plus ``core_step_ns`` and ``lateness_ns``, ns),
+        ``rows`` (:data:`ROW_DTYPE`: every frame seen, channel :data:`REC_RX` / :data:`REC_TX`),
+        ``counters`` (name -> int, :data:`COUNTERS`) and ``last_error`` (the bus's latest error).
+
+    Raises
+    ------
+    InputError
+        Missing, truncated or of another format version.
+    """
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise InputError(f"C firmware record {path} missing or unreadable: {exc}") from None
+    head = np.frombuffer(raw, dtype=np.int64, count=5, offset=8) if len(raw) >= 48 else None
+    if head is None or raw[:8] != REC_MAGIC or int(head[0]) != REC_VERSION or int(head[1]) != len(COUNTERS):
+        raise InputError(f"C firmware record {path}: not a version {REC_VERSION} record of this build")
+    n_cyc, n_rows, n_err = (int(x) for x in head[2:5])
+    at = 48
+    counters = np.frombuffer(raw, dtype=np.int64, count=len(COUNTERS), offset=at)
+    at += 8 * len(COUNTERS)
+    last_error = raw[at:at + n_err].split(b"\0", 1)[0].decode(errors="replace")
+    at += n_err
+    if len(raw) != at + n_cyc * CYCLE_DTYPE.itemsize + n_rows * ROW_DTYPE.itemsize:
+        raise InputError(f"C firmware record {path} is truncated")
+    cycles = np.frombuffer(raw, dtype=CYCLE_DTYPE, count=n_cyc, offset=at)
+    rows = np.frombuffer(raw, dtype=ROW_DTYPE, count=n_rows, offset=at + n_cyc * CYCLE_DTYPE.itemsize)
+    return {"cycles": cycles.copy(), "rows": rows.copy(),
+            "counters": {k: int(v) for k, v in zip(COUNTERS, counters, strict=True)},
+            "last_error": last_error}
