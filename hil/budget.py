@@ -2,7 +2,7 @@
 
 Figures, all against the 100 us tick:
 
-* bus: worst-case load and response times of the DBC schedule (``hil.can_timing.analyse_dbc``);
+* bus: worst-case load and response times of the DBC schedule (``sim.design.can_timing.analyse_dbc``);
 * ``step_time_us``: ``rt.core.Core.step`` as timed by the core itself (``rt.timing``), with
   realistic rx frames encoded by ``rt.codec`` on the DBC schedule (BeltEncoder every 2 ticks,
   CrashSensor and ActuatorStatus every 10, PreCrash every 100: VALID during the first 5 ms of each
@@ -14,9 +14,13 @@ Figures, all against the 100 us tick:
   gcc -O2 and timed inside C with ``clock_gettime`` per step (no ctypes overhead; each sample
   includes one clock read, ``clock_overhead_us``); ``c_step_f32_us``: the float32 delta-form step;
 * ``latency_chain``: encoder sample at tick k -> BeltEncoder frame (WCRT) -> the core at the first
-  tick boundary after arrival -> ActuatorCmd queued at the end of the node cycle (p99.9) -> frame
-  (WCRT) -> the actuator applies it at the next tick boundary, compared with the command delay the
-  design assumes (``actuator.delay_ticks + 1``, rt.core).
+  tick boundary after arrival -> ActuatorCmd queued at the end of the node's STATED execution budget
+  (the design's ``schedule.exec_budget_us``) -> frame (WCRT) -> the actuator applies it at the next
+  tick boundary; the measurement age and the command delay are compared with those the design
+  assumes (``sensors.encoder_age_ticks``; ``actuator.delay_ticks + 1``, rt.core). ``ok`` is the
+  chain's verdict: a function of the design and the DBC only, never of the machine;
+* ``exec_budget``: whether this machine's measured node cycle (p99.9) fits the stated budget: a
+  benchmark figure, printed, not asserted (``fits``).
 
 The design is ``design_for(parse_pulse("ncap56"))`` (sim.design).
 """
@@ -288,29 +292,47 @@ def c_step_times(design_dict: dict, steps: int) -> dict:
 # ------------------------------------------------------------------------------------ latency
 
 
-def latency_chain(design, bus: dict, node_p999_us: float) -> dict:
-    """Worst-case sample -> actuator chain in ticks and seconds (see the module docstring)."""
+def latency_chain(design, bus: dict) -> dict:
+    """Worst-case sample -> actuator chain in ticks and seconds (see the module docstring), with the
+    design's stated execution budget: the same figures on every machine.
+
+    ``design`` is a validated ``rt.config.Design``; ``bus`` is ``analyse_dbc()`` (the schedule the
+    design must meet, which may have changed since the design was made: then a delay can exceed the
+    one assumed, and ``ok`` is False).
+    """
+    from rt.config import ticks_for
+
     frames = {f["name"]: f for f in bus["frames"]}
     w_enc, w_cmd = frames["BeltEncoder"]["wcrt_s"], frames["ActuatorCmd"]["wcrt_s"]
-    exec_s = node_p999_us * 1e-6
-    eps = 1e-12  # a frame that arrives exactly at a boundary is read at that boundary
-    sensor_ticks = math.ceil(w_enc / TS_S - eps)
-    cmd_ticks = math.ceil((exec_s + w_cmd) / TS_S - eps)
-    assumed = design.actuator.delay_ticks + 1
+    budget_us = design.schedule.exec_budget_us
+    sensor_ticks = ticks_for(w_enc * 1e6)  # a frame that arrives exactly at a boundary is read there
+    cmd_ticks = max(1, ticks_for(budget_us + w_cmd * 1e6))
+    assumed_cmd = design.actuator.delay_ticks + 1
+    assumed_age = design.sensors.encoder_age_ticks
     return {
         "sample_tick": 0,
         "encoder_frame_wcrt_s": w_enc,
         "core_tick": sensor_ticks,
-        "measurement_age_ticks": sensor_ticks,  # not modelled by the observer (it takes y_k as of tick k)
-        "node_cycle_p999_s": exec_s,
+        "measurement_age_ticks": sensor_ticks,
+        "assumed_measurement_age_ticks": assumed_age,  # the observer's model holds this age
+        "measurement_age_ok": sensor_ticks == assumed_age,  # older or younger: the model is wrong
+        "exec_budget_us": budget_us,
         "command_frame_wcrt_s": w_cmd,
         "command_delay_ticks": cmd_ticks,  # core tick -> actuator applies
-        "assumed_command_delay_ticks": assumed,
-        "command_delay_ok": cmd_ticks <= assumed,
+        "assumed_command_delay_ticks": assumed_cmd,
+        "command_delay_ok": cmd_ticks <= assumed_cmd,
+        "ok": sensor_ticks == assumed_age and cmd_ticks <= assumed_cmd,
         "actuator_tick": sensor_ticks + cmd_ticks,
         "end_to_end_s": (sensor_ticks + cmd_ticks) * TS_S,
         "command_cycle_wait_ticks_max": frames["ActuatorCmd"]["period_s"] / TS_S - 1,  # odd-tick command
     }
+
+
+def exec_budget_fit(design, node_p999_us: float) -> dict:
+    """This machine's node cycle (p99.9, us) against the design's stated budget: a benchmark figure."""
+    stated = design.schedule.exec_budget_us
+    return {"stated_us": stated, "node_cycle_p999_us": node_p999_us, "fits": node_p999_us <= stated,
+            "note": "benchmark figure of this machine, not a test: the design's delays use the stated budget"}
 
 
 # -------------------------------------------------------------------------------------- report
@@ -319,8 +341,8 @@ def latency_chain(design, bus: dict, node_p999_us: float) -> dict:
 def run_budget(steps: int = 100_000, design: tuple[dict, str] | None = None,
                c_steps: int | None = None) -> dict:
     """Every figure of the budget as a JSON-ready dict."""
-    from hil.can_timing import analyse_dbc
     from sim.codegen.py_tables import validate
+    from sim.design.can_timing import analyse_dbc
 
     if not isinstance(steps, int) or not MIN_STEPS <= steps <= MAX_STEPS:
         raise InputError(f"--steps {steps} must be an integer in [{MIN_STEPS}, {MAX_STEPS}]")
@@ -346,7 +368,8 @@ def run_budget(steps: int = 100_000, design: tuple[dict, str] | None = None,
         "c_step_us": {**_stats_us(c["double"][0]), "loop_mean": round(c["double"][1] / 1e3, 4),
                       "clock_overhead_us": round(c["clock_ns"] / 1e3, 4)},
         "c_step_f32_us": {**_stats_us(c["float32"][0]), "loop_mean": round(c["float32"][1] / 1e3, 4)},
-        "latency_chain": latency_chain(des, bus, node_s["p999"]),
+        "latency_chain": latency_chain(des, bus),
+        "exec_budget": exec_budget_fit(des, node_s["p999"]),
     }
     report["fraction_of_period"] = {k: round(report[k]["p999"] / PERIOD_US, 4)
                                     for k in ("step_time_us", "node_cycle_us", "c_step_us")}

@@ -3,11 +3,12 @@
 The control-design work (``sim/design``) writes ``design.json``; the core reads it once, at configure
 time, through :func:`load_design`, which checks everything so that the real-time step never has to.
 
-Schema, version 4 (SI units; matrices are lists of rows; every number finite)::
+Schema, version 5 (SI units; matrices are lists of rows; every number finite)::
 
     format: "activebelt-design"
-    version: 4           # 2 added controller.kp_n_per_mps2; 3 the actuator's kind and envelope, thorax;
-                         # 4 the on-line reference and velocity-change crash detection
+    version: 5           # 2 added controller.kp_n_per_mps2; 3 the actuator's kind and envelope, thorax;
+                         # 4 the on-line reference and velocity-change crash detection;
+                         # 5 the schedule section and the sensors' transport ages
     hash: str            # lowercase hex sha256, see design_hash()
     generator: str       # who made the file (free text)
     ts_s: 1e-4           # the tick; the model is discretized (ZOH) at this period
@@ -61,14 +62,23 @@ Schema, version 4 (SI units; matrices are lists of rows; every number finite)::
       encoder_period_ticks: int>=1 (<= encoder_timeout_ticks)
       accel_period_ticks: int>=1 (<= accel_timeout_ticks)
       encoder_resolution_m: >0, accel_noise_mps2: >=0
-      accel_delay_s: in [0, 10 accel periods]  # the crash sensor's stated delay (anti-alias filter)
+      accel_delay_s: in [0, 10 accel periods]  # the crash sensor's stated delay (anti-alias filter
+                                               # and frame age): >= accel_age_ticks ticks
+      encoder_age_ticks: int>=0  # = ceil(schedule.encoder_wcrt_us / tick): the sample the core gets at
+                                 # tick k was taken at k - age (the observer's model holds the age)
+      accel_age_ticks: int>=0    # = ceil(schedule.accel_wcrt_us / tick)
     actuator:            # the device's kind and envelope (sim/actuator_kinds.py, sim/params/actuators.toml)
       kind: "ideal" | "semi-active" | "electric"
-      bandwidth_hz: >0, delay_ticks: int in 0..1000            # the core adds 1 tick (see rt.core)
+      bandwidth_hz: >0, delay_ticks: int in 0..1000            # the core adds 1 tick (see rt.core);
+                         # 1 + delay_ticks = max(1, ceil((exec_budget_us + command_wcrt_us) / tick))
       f_min_n: >=0, f_max_n: >f_min_n, f_rate_max_n_per_s: >0  # the device's force range and rate
       pyro_stroke_m, pyro_time_s, pyro_stall_n: >0     # semi-active and electric only: pretensioner
       p_max_w, v_max_mps: >0                           # electric only: reel-in power and speed limits
     thorax: {deflection_limit_m: >0, k_deflection_n_per_m: >=0}   # chest-deflection limit and gain
+    schedule:            # what the delays are derived from (sim/design/schedule.py), us
+      exec_budget_us: in (0, one tick]   # the controller node's STATED execution budget per tick
+      encoder_wcrt_us, accel_wcrt_us, command_wcrt_us: in [0, 10 ms]   # WCRTs of BeltEncoder,
+                                         # CrashSensor, ActuatorCmd on the DBC schedule
     meta: {...}          # optional object, free-form inside, covered by the hash, ignored by the core
 
 ``load_design`` takes the dict, a path (str or Path) to the JSON file, or the generated table
@@ -87,12 +97,12 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from rt.enums import TICK_S
+from rt.enums import TICK_S, TICK_US
 from rt.errors import InputError
 from rt.files import MAX_JSON_BYTES, read_json
 
 FORMAT = "activebelt-design"
-VERSION = 4
+VERSION = 5
 #: the actuator kinds (sim/actuator_kinds.py holds their envelopes) and the extra keys each one has
 ACTUATOR_KINDS = ("ideal", "semi-active", "electric")
 _PYRO_KEYS = ("pyro_stroke_m", "pyro_time_s", "pyro_stall_n")
@@ -101,6 +111,8 @@ _ACTUATOR_EXTRA = {"ideal": (), "semi-active": _PYRO_KEYS, "electric": _PYRO_KEY
 TS_S = TICK_S
 #: longest reference (s); bounds the a_ref table the controller allocates at configure time
 TE_MAX_S = 10.0
+#: longest WCRT a schedule section may state (us)
+WCRT_MAX_US = 10_000.0
 
 
 class DesignError(InputError):
@@ -223,6 +235,8 @@ class Sensors:
     encoder_resolution_m: float
     accel_noise_mps2: float
     accel_delay_s: float
+    encoder_age_ticks: int = 0
+    accel_age_ticks: int = 0
 
 
 @dataclass(frozen=True)
@@ -260,6 +274,23 @@ class Thorax:
 
 
 @dataclass(frozen=True)
+class Schedule:
+    """What the design's delays come from (us): the controller node's stated execution budget and
+    the worst-case response times of the frames the delays are made of."""
+
+    exec_budget_us: float
+    encoder_wcrt_us: float
+    accel_wcrt_us: float
+    command_wcrt_us: float
+
+
+def ticks_for(time_us: float) -> int:
+    """Whole ticks to cover ``time_us`` (>= 0): the first tick boundary at or after it (a float sum
+    within 1e-9 tick of a boundary counts as the boundary; ``sim.design.schedule`` rounds the same way)."""
+    return max(0, math.ceil(time_us / TICK_US - 1e-9))
+
+
+@dataclass(frozen=True)
 class Design:
     """A validated design. Build it with :func:`load_design` only."""
 
@@ -278,6 +309,7 @@ class Design:
     sensors: Sensors
     actuator: Actuator
     thorax: Thorax
+    schedule: Schedule
 
 
 # ------------------------------------------------------------------------------------------ hashing
@@ -314,7 +346,7 @@ def design_hash(obj: dict) -> str:
 # --------------------------------------------------------------------------------------- validation
 
 _TOP = {"format", "version", "hash", "generator", "ts_s", "sizes", "model", "observer", "controller",
-        "reference", "safety", "sensors", "actuator", "thorax"}
+        "reference", "safety", "sensors", "actuator", "thorax", "schedule"}
 _SECTIONS = {
     "sizes": {"nx", "nu", "ny", "nz"},
     "model": set(MODEL_FIELDS),
@@ -326,8 +358,9 @@ _SECTIONS = {
                "accel_timeout_ticks", "actuator_timeout_ticks", "e2e_error_budget", "e2e_window_ticks",
                "x_belt_range_m", "a_veh_range_mps2"},
     "sensors": {"encoder_period_ticks", "accel_period_ticks", "encoder_resolution_m", "accel_noise_mps2",
-                "accel_delay_s"},
+                "accel_delay_s", "encoder_age_ticks", "accel_age_ticks"},
     "thorax": {"deflection_limit_m", "k_deflection_n_per_m"},
+    "schedule": {f.name for f in fields(Schedule)},
 }
 _TABLE_KEYS = {"kind", "a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s"}
 _ONLINE_INTS = ("replan_ticks", "end_ticks", "precrash_max_age_ticks")
@@ -521,9 +554,31 @@ def load_design(obj) -> Design:
         raise DesignError(f"design.thorax.deflection_limit_m = {thorax.deflection_limit_m} must be > 0")
     if thorax.k_deflection_n_per_m < 0:
         raise DesignError(f"design.thorax.k_deflection_n_per_m = {thorax.k_deflection_n_per_m} must be >= 0")
+    sched = _schedule(d["schedule"], sensors, act)
     return Design(hash=h, generator=d["generator"], ts_s=TS_S, nx=nx, nu=nu, ny=ny, nz=nz, model=model,
                   observer=obs, controller=ctrl, reference=ref, safety=safety, sensors=sensors,
-                  actuator=act, thorax=thorax)
+                  actuator=act, thorax=thorax, schedule=sched)
+
+
+def _schedule(s: dict, sensors: Sensors, act: Actuator) -> Schedule:
+    """The schedule section, and the delays derived from it as the design file states them."""
+    w = "schedule"
+    p = Schedule(**{f.name: _num(s, f.name, w) for f in fields(Schedule)})
+    if not 0.0 < p.exec_budget_us <= TICK_US:
+        raise DesignError(f"design.schedule.exec_budget_us = {p.exec_budget_us} must be in (0, {TICK_US}] "
+                          f"(one tick)")
+    for k in ("encoder_wcrt_us", "accel_wcrt_us", "command_wcrt_us"):
+        if not 0.0 <= getattr(p, k) <= WCRT_MAX_US:
+            raise DesignError(f"design.schedule.{k} = {getattr(p, k)} must be in [0, {WCRT_MAX_US:g}] us")
+    for k, wcrt in (("encoder_age_ticks", p.encoder_wcrt_us), ("accel_age_ticks", p.accel_wcrt_us)):
+        if getattr(sensors, k) != ticks_for(wcrt):
+            raise DesignError(f"design.sensors.{k} = {getattr(sensors, k)} but the schedule gives "
+                              f"{ticks_for(wcrt)} (ceil of the WCRT over the tick)")
+    cmd = max(1, ticks_for(p.exec_budget_us + p.command_wcrt_us))
+    if act.delay_ticks + 1 != cmd:
+        raise DesignError(f"design.actuator.delay_ticks = {act.delay_ticks} but the schedule gives a command "
+                          f"delay of {cmd} ticks (delay_ticks {cmd - 1})")
+    return p
 
 
 def _actuator(a) -> Actuator:
@@ -644,13 +699,17 @@ def _sensors(s: dict) -> Sensors:
                 accel_period_ticks=_int(s, "accel_period_ticks", w, 1),
                 encoder_resolution_m=_num(s, "encoder_resolution_m", w),
                 accel_noise_mps2=_num(s, "accel_noise_mps2", w),
-                accel_delay_s=_num(s, "accel_delay_s", w))
+                accel_delay_s=_num(s, "accel_delay_s", w),
+                encoder_age_ticks=_int(s, "encoder_age_ticks", w, 0),
+                accel_age_ticks=_int(s, "accel_age_ticks", w, 0))
     if p.encoder_resolution_m <= 0:
         raise DesignError("design.sensors.encoder_resolution_m must be > 0")
     if p.accel_noise_mps2 < 0:
         raise DesignError("design.sensors.accel_noise_mps2 must be >= 0")
     if not 0.0 <= p.accel_delay_s <= 10 * p.accel_period_ticks * TS_S:
         raise DesignError("design.sensors.accel_delay_s must be in [0, 10 accelerometer periods]")
+    if p.accel_delay_s < p.accel_age_ticks * TS_S - 1e-12:
+        raise DesignError("design.sensors.accel_delay_s is shorter than the frame age accel_age_ticks")
     return p
 
 

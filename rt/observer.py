@@ -8,7 +8,12 @@ Time indexing (tick k = ``k * ts_s``; all in deviations from the equilibrium, ``
               x_post(k)  = x_prior(k)                                          encoder sample y_k
     estimate  z(k)       = z_eq + Cz x_post(k) + Dz du_k
 
-so :meth:`Observer.step` at tick k takes ``u_k`` (what the core knows is acting now: the force sent
+The encoder sample that arrives at tick k is ``sensors.encoder_age_ticks`` ticks old (its frame's
+WCRT): the design's model carries that age as output-delay states (``sim.design.observer``), so
+``y_k`` above is the model's output at tick k and nothing here depends on the age (``C x`` is the
+aged pay-out).
+
+So :meth:`Observer.step` at tick k takes ``u_k`` (what the core knows is acting now: the force sent
 ``1 + actuator.delay_ticks`` ticks ago and the latest vehicle acceleration sample) and remembers it
 as ``u_{k-1}`` for the next call. The first call after :meth:`Observer.reset` predicts from
 ``x = 0`` with the ``u_{k-1}`` given to reset.
@@ -136,8 +141,9 @@ class Observer:
 class AccelAge:
     """The crash-sensor sample as the observer takes it: its stated delay made up for.
 
-    The sensor's anti-alias filter delays the vehicle acceleration by its group delay
-    (``sensors.accel_delay_s``, 1.4 ms for the 2-pole 160 Hz filter of ``sim.sensors``), and the
+    The sensor's anti-alias filter delays the vehicle acceleration by its group delay (1.4 ms for the
+    2-pole 160 Hz filter of ``sim.sensors``) and its frame by its age (``sensors.accel_age_ticks``,
+    the CrashSensor WCRT in ticks); ``sensors.accel_delay_s`` states the sum (1.6 ms), and the
     design model feeds ``a_veh`` straight into the chest acceleration (a term of ``Dz``), so that
     delay would show in the estimate at full size (about 30 m/s^2 of a 40 g pulse's rise). A
     crash pulse is smooth on that scale, so the sample is extrapolated by the delay along the

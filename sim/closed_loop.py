@@ -161,8 +161,8 @@ def observe_trace(trace: Trace, design: dict, *, seed: int = 1) -> np.ndarray:
     ts = des.ts_s
     alpha = math.exp(-2.0 * math.pi * des.actuator.bandwidth_hz * ts)
     s = des.sensors
-    enc = Encoder(s.encoder_resolution_m, s.encoder_period_ticks)
-    acc = Accelerometer(s.accel_noise_mps2, s.accel_period_ticks, seed=seed)
+    enc = Encoder(s.encoder_resolution_m, s.encoder_period_ticks, age_ticks=s.encoder_age_ticks)
+    acc = Accelerometer(s.accel_noise_mps2, s.accel_period_ticks, seed=seed, age_ticks=s.accel_age_ticks)
     obs = Observer(des)
     age = AccelAge(s.accel_delay_s, s.accel_period_ticks, ts)  # as the core takes the samples
     f = trace.f_belt_n

@@ -157,8 +157,9 @@ class PlantSide:
         if abs(pulse.dt_s - ts) > 1e-12:
             raise ValueError(f"pulse step {pulse.dt_s} s differs from the design tick {ts} s")
         c, s = des.controller, des.sensors
-        self.encoder = Encoder(s.encoder_resolution_m, s.encoder_period_ticks)
-        self.accel = Accelerometer(s.accel_noise_mps2, s.accel_period_ticks, seed=seed)
+        self.encoder = Encoder(s.encoder_resolution_m, s.encoder_period_ticks, age_ticks=s.encoder_age_ticks)
+        self.accel = Accelerometer(s.accel_noise_mps2, s.accel_period_ticks, seed=seed,
+                                   age_ticks=s.accel_age_ticks)
         self.stepper = Stepper(self.plant, dt_s=ts)
         eq = self.plant.equilibrium()
         # the device of the design's kind: it gives only the force its envelope allows

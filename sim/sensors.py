@@ -13,11 +13,19 @@ node.
   at every tick (2-pole Butterworth, :data:`AA_CUTOFF_HZ`), is sampled every ``period_ticks``
   ticks (default 10: 1 kHz, the CrashSensor frame cycle), gets white Gaussian noise (seeded), and
   is rounded to the DBC LSB of 0.05 m/s^2 and clipped to the DBC range.
+
+Transport: each sensor's frame reaches the core ``age_ticks`` ticks after its sample (default 0).
+The design states the age as the frame's worst-case response time on the bus in whole ticks
+(``sim.design.schedule``: 2 ticks for BeltEncoder and CrashSensor on the DBC schedule) and its
+observer is made for it (``sensors.encoder_age_ticks``, ``sensors.accel_age_ticks``); the plant
+gives these sensors the design's ages, so the loop simulated is the loop designed. The sample
+taken at tick k is returned by ``step(k + age_ticks, ...)``.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +44,8 @@ ACCEL_RANGE_MPS2 = (-1000.0, 1000.0)  # DBC a_veh_mps2 range
 #: [E] crash accelerometer noise at the sampled output, 1 m/s^2 RMS (about 0.1 g: a +-100 g MEMS
 #: sensor); adjustable
 ACCEL_NOISE_MPS2 = 1.0
+#: longest transport age a sensor accepts (ticks): 10 ms, far beyond any schedulable frame's WCRT
+MAX_AGE_TICKS = 100
 #: Anti-alias cutoff (Hz) of the crash sensor's 2-pole Butterworth, chosen for the 1 kHz sample stream:
 #: (a) at its 500 Hz Nyquist frequency the response is 20.0 dB down (at least 12 dB is the aim), and
 #: (b) the Riemann sum of the samples (sum * 1 ms) of a 50 g, 0.5 ms half-sine spike (a hammer blow)
@@ -47,11 +57,34 @@ ACCEL_NOISE_MPS2 = 1.0
 AA_CUTOFF_HZ = 160.0
 
 
-def _check_period(period_ticks: int, phase: int, what: str) -> None:
+def _check_period(period_ticks: int, phase: int, what: str, age_ticks: int = 0) -> None:
     if isinstance(period_ticks, bool) or not isinstance(period_ticks, int) or period_ticks < 1:
         raise InputError(f"{what}: period_ticks must be an integer >= 1, got {period_ticks!r}")
     if isinstance(phase, bool) or not isinstance(phase, int) or not 0 <= phase < period_ticks:
         raise InputError(f"{what}: phase must be an integer in [0, {period_ticks}), got {phase!r}")
+    if isinstance(age_ticks, bool) or not isinstance(age_ticks, int) or not 0 <= age_ticks <= MAX_AGE_TICKS:
+        raise InputError(f"{what}: age_ticks must be an integer in [0, {MAX_AGE_TICKS}], got {age_ticks!r}")
+
+
+class _Transport:
+    """Samples in flight: each leaves ``age_ticks`` after it was taken (FIFO; a fixed age keeps order)."""
+
+    def __init__(self, age_ticks: int) -> None:
+        self.age_ticks = age_ticks
+        self._q: deque = deque()
+
+    def pass_on(self, tick: int, sample: float | None) -> float | None:
+        """Put ``sample`` (taken at ``tick``, None: none) in flight; the one that arrives now, or None."""
+        if self.age_ticks == 0:
+            return sample
+        q = self._q
+        if sample is not None:
+            q.append((tick + self.age_ticks, sample))
+        while q and q[0][0] < tick:  # a skipped tick: what was due then is gone
+            q.popleft()
+        if q and q[0][0] == tick:
+            return q.popleft()[1]
+        return None
 
 
 class Encoder:
@@ -65,16 +98,21 @@ class Encoder:
         Sample period in core ticks.
     phase : int
         Sampling ticks are those with ``tick % period_ticks == phase``.
+    age_ticks : int
+        Transport age (module docstring): the reading of the sample at tick k comes out at
+        ``k + age_ticks``; :meth:`step` must then be called at every tick.
     """
 
     def __init__(self, resolution_m: float = ENCODER_RESOLUTION_M, period_ticks: int = ENCODER_PERIOD_TICKS,
-                 phase: int = 0) -> None:
+                 phase: int = 0, age_ticks: int = 0) -> None:
         if not (math.isfinite(resolution_m) and resolution_m > 0):
             raise InputError(f"encoder: resolution_m must be > 0, got {resolution_m!r}")
-        _check_period(period_ticks, phase, "encoder")
+        _check_period(period_ticks, phase, "encoder", age_ticks)
         self.resolution_m = float(resolution_m)
         self.period_ticks = period_ticks
         self.phase = phase
+        self.age_ticks = age_ticks
+        self._link = _Transport(age_ticks)
 
     @property
     def noise_var_m2(self) -> float:
@@ -85,11 +123,13 @@ class Encoder:
         return tick % self.period_ticks == self.phase
 
     def step(self, tick: int, x_belt_m: float) -> float | None:
-        """Sample at ``tick`` (true pay-out in m): the quantized reading, or None if not due."""
-        if tick % self.period_ticks != self.phase:
-            return None
-        q = self.resolution_m
-        return round(x_belt_m / q) * q
+        """One tick (true pay-out in m): the quantized reading that arrives now (sampled
+        ``age_ticks`` ago), or None."""
+        y = None
+        if tick % self.period_ticks == self.phase:
+            q = self.resolution_m
+            y = round(x_belt_m / q) * q
+        return self._link.pass_on(tick, y)
 
 
 class Accelerometer:
@@ -116,6 +156,8 @@ class Accelerometer:
     aa_cutoff_hz : float or None
         Anti-alias cutoff (Hz), within (0, 5000) (below the tick's Nyquist frequency); None or 0 for
         no filter (the true acceleration is sampled directly). Default :data:`AA_CUTOFF_HZ`.
+    age_ticks : int
+        Transport age, as :class:`Encoder`'s.
 
     Attributes
     ----------
@@ -130,12 +172,14 @@ class Accelerometer:
 
     def __init__(self, noise_mps2: float = ACCEL_NOISE_MPS2, period_ticks: int = ACCEL_PERIOD_TICKS,
                  phase: int = 0, seed: int = 1, lsb_mps2: float = ACCEL_LSB_MPS2,
-                 aa_cutoff_hz: float | None = AA_CUTOFF_HZ) -> None:
+                 aa_cutoff_hz: float | None = AA_CUTOFF_HZ, age_ticks: int = 0) -> None:
         if not (math.isfinite(noise_mps2) and noise_mps2 >= 0):
             raise InputError(f"accelerometer: noise_mps2 must be >= 0, got {noise_mps2!r}")
         if not (math.isfinite(lsb_mps2) and lsb_mps2 >= 0):
             raise InputError(f"accelerometer: lsb_mps2 must be >= 0, got {lsb_mps2!r}")
-        _check_period(period_ticks, phase, "accelerometer")
+        _check_period(period_ticks, phase, "accelerometer", age_ticks)
+        self.age_ticks = age_ticks
+        self._link = _Transport(age_ticks)
         self.noise_mps2 = float(noise_mps2)
         self.period_ticks = period_ticks
         self.phase = phase
@@ -158,7 +202,8 @@ class Accelerometer:
         return tick % self.period_ticks == self.phase
 
     def step(self, tick: int, a_veh_mps2: float) -> float | None:
-        """One tick (true vehicle acceleration, m/s^2): the reading if a sample is due, else None."""
+        """One tick (true vehicle acceleration, m/s^2): the reading that arrives now (sampled
+        ``age_ticks`` ago), or None."""
         a = a_veh_mps2
         if self.aa_ba is not None:
             x = a
@@ -166,12 +211,12 @@ class Accelerometer:
             self._z1 = self._b1 * x - self._a1 * a + self._z2
             self._z2 = self._b2 * x - self._a2 * a
         if tick % self.period_ticks != self.phase:
-            return None
+            return self._link.pass_on(tick, None)
         a = a + self.noise_mps2 * float(self._rng.standard_normal())
         if self.lsb_mps2 > 0:
             a = round(a / self.lsb_mps2) * self.lsb_mps2
         lo, hi = ACCEL_RANGE_MPS2
-        return min(max(a, lo), hi)
+        return self._link.pass_on(tick, min(max(a, lo), hi))
 
 
 Biquad = tuple[tuple[float, float, float], tuple[float, float, float]]  # (b0, b1, b2), (1, a1, a2)
@@ -210,6 +255,15 @@ class SensorSet:
 
     encoder: Encoder
     accel: Accelerometer
+
+    @classmethod
+    def for_design(cls, sensors, seed: int = 1) -> SensorSet:
+        """The sensors a design states (``rt.config.Sensors``: periods, resolution, noise and the
+        transport ages its observer is made for)."""
+        return cls(Encoder(sensors.encoder_resolution_m, sensors.encoder_period_ticks,
+                           age_ticks=sensors.encoder_age_ticks),
+                   Accelerometer(sensors.accel_noise_mps2, sensors.accel_period_ticks, seed=seed,
+                                 age_ticks=sensors.accel_age_ticks))
 
     @classmethod
     def default(cls, seed: int = 1, **kw) -> SensorSet:

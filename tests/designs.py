@@ -126,7 +126,7 @@ def make_design(n_mass: int = 3, reference: str = "online") -> dict:
         raise ValueError(f"reference {reference!r}: expected 'online' or 'table'")
     des = {
         "format": "activebelt-design",
-        "version": 4,
+        "version": 5,
         "generator": "tests/designs.py",
         "ts_s": TS,
         "sizes": {"nx": a.shape[0], "nu": 2, "ny": 1, "nz": 2},
@@ -144,10 +144,15 @@ def make_design(n_mass: int = 3, reference: str = "online") -> dict:
                    "e2e_window_ticks": 1000, "x_belt_range_m": [-0.1, 0.4],
                    "a_veh_range_mps2": [-900.0, 900.0]},
         "sensors": {"encoder_period_ticks": 2, "accel_period_ticks": 10, "encoder_resolution_m": 1e-5,
-                    "accel_noise_mps2": 1.0, "accel_delay_s": 0.0},
+                    "accel_noise_mps2": 1.0, "accel_delay_s": 0.0, "encoder_age_ticks": 0,
+                    "accel_age_ticks": 0},
         "actuator": {"kind": "ideal", "bandwidth_hz": 100.0, "delay_ticks": 1, "f_min_n": 0.0,
                      "f_max_n": 16000.0, "f_rate_max_n_per_s": 2.0e6},
         "thorax": {"deflection_limit_m": 0.035, "k_deflection_n_per_m": 0.0},
+        # the chain's own schedule: its frames arrive within the tick (no measurement age: the model has
+        # no delay states), its command within 2 ticks (delay_ticks 1)
+        "schedule": {"exec_budget_us": 50.0, "encoder_wcrt_us": 0.0, "accel_wcrt_us": 0.0,
+                     "command_wcrt_us": 96.25},
         "meta": {"note": "synthetic chain-of-masses design for tests", "n_mass": n_mass},
     }
     des["hash"] = design_hash(des)

@@ -44,11 +44,11 @@ def excursion_rows(n_mass: int) -> list[list[float]]:
 
 
 def make_design(n_mass: int = 3, kind: str = "online", **over) -> dict:
-    """The synthetic chain-of-masses design of tests/designs.py at schema v4, its reference
+    """The synthetic chain-of-masses design of tests/designs.py at schema v5, its reference
     ``kind`` "online" (the firmware's) or "table", with ``section__key=value`` overrides."""
     des = _chain_design(n_mass)
     des.pop("hash")
-    des["version"] = 4
+    des["version"] = 5
     if kind == "online":
         des["reference"] = {**ONLINE_REF, "excursion_rows": excursion_rows(n_mass)}
     elif kind == "table":

@@ -68,15 +68,51 @@ def test_execution_time_figures_are_complete(report):
 
 
 def test_latency_chain_by_hand(report):
+    """The chain uses the design's stated budget (50 us), not the measured node cycle; the synthetic
+    design states no measurement age, the bus gives 2 ticks: the chain says so."""
     lc = report["latency_chain"]
     des = load_design(make_design(14))
     # BeltEncoder WCRT 144.375 us: read at the tick boundary 200 us after the sample
-    assert lc["core_tick"] == 2 == math.ceil(3 * 48.125 / 100)
-    exec_us = report["node_cycle_us"]["p999"]
-    assert lc["command_delay_ticks"] == math.ceil((exec_us + 96.25) / 100)
+    assert lc["core_tick"] == lc["measurement_age_ticks"] == 2 == math.ceil(3 * 48.125 / 100)
+    assert lc["assumed_measurement_age_ticks"] == des.sensors.encoder_age_ticks == 0
+    assert not lc["measurement_age_ok"]
+    assert lc["exec_budget_us"] == des.schedule.exec_budget_us == 50.0
+    assert lc["command_delay_ticks"] == math.ceil((50 + 96.25) / 100) == 2
     assert lc["assumed_command_delay_ticks"] == des.actuator.delay_ticks + 1 == 2
-    assert lc["command_delay_ok"] == (lc["command_delay_ticks"] <= 2)
+    assert lc["command_delay_ok"]
+    assert not lc["ok"]
     assert lc["end_to_end_s"] == pytest.approx((lc["core_tick"] + lc["command_delay_ticks"]) * TICK_S)
+
+
+def test_measured_node_cycle_is_a_figure_against_the_stated_budget(report):
+    e = report["exec_budget"]
+    assert e["stated_us"] == 50.0 and e["node_cycle_p999_us"] == report["node_cycle_us"]["p999"]
+    assert e["fits"] == (e["node_cycle_p999_us"] <= 50.0)  # either way: a benchmark figure, no verdict
+
+
+def test_shipped_design_passes_the_latency_chain():
+    from rt._generated import design_tables
+    from sim.design.can_timing import analyse_dbc
+
+    des = load_design(design_tables)
+    lc = budget.latency_chain(des, analyse_dbc())
+    assert lc["measurement_age_ok"] and lc["command_delay_ok"] and lc["ok"], lc
+    assert lc["measurement_age_ticks"] == des.sensors.encoder_age_ticks >= 1
+
+
+def test_a_design_made_for_a_faster_bus_is_exceeded():
+    """A design whose schedule states a 0 us ActuatorCmd WCRT (delay_ticks 0, a command within one
+    tick) and no encoder age, checked against this DBC's schedule: both delays are exceeded."""
+    from rt.config import design_hash
+    from sim.design.can_timing import analyse_dbc
+
+    d = make_design(14)
+    d["schedule"]["command_wcrt_us"] = 0.0
+    d["actuator"]["delay_ticks"] = 0
+    d["hash"] = design_hash(d)
+    lc = budget.latency_chain(load_design(d), analyse_dbc())
+    assert lc["command_delay_ticks"] == 2 > lc["assumed_command_delay_ticks"] == 1
+    assert not lc["command_delay_ok"] and not lc["ok"]
 
 
 def test_steps_below_the_minimum_is_an_input_error():

@@ -197,17 +197,18 @@ def test_crash_detection_and_command_timeline(results):
     assert state[k_det - 1] == 1 and state[k_det] == 2  # STANDBY -> ACTIVE at the predicted tick
     f_cmd = tr.extra["f_cmd_n"]
     assert np.all(f_cmd[:k_det] == d["controller"]["f_pretension_n"])
-    # the first command that differs from the standby force reaches the belt one tick later
+    # the first command that differs from the standby force reaches the belt 1 + delay_ticks later
     k1 = k_det + int(np.argmax(f_cmd[k_det:] != f_cmd[k_det - 1]))
     k_sent = k1 + (k1 % 2)  # sent on ActuatorCmd ticks
+    k_acts = k_sent + 1 + d["actuator"]["delay_ticks"]
     al = lag_alpha(d["actuator"]["bandwidth_hz"], TICK_S)
     f_pre = d["controller"]["f_pretension_n"]
-    assert tr.f_belt_n[k_sent + 1] == pytest.approx(f_pre, abs=1e-9)  # force over [t_k, t_k+1) of tick k
+    assert tr.f_belt_n[k_acts] == pytest.approx(f_pre, abs=1e-9)  # force over [t_k, t_k+1) of tick k
     # the plant obeys the command as the ActuatorCmd frame carries it: rounded to the f_cmd_n LSB
     lsb = next(s[4] for f in FRAMES if f["name"] == "ActuatorCmd" for s in f["signals"] if s[0] == "f_cmd_n")
     f_sent = round(f_cmd[k_sent] / lsb) * lsb
     assert abs(f_sent - f_cmd[k_sent]) <= lsb / 2
-    assert tr.f_belt_n[k_sent + 2] == pytest.approx(al * f_pre + (1 - al) * f_sent, rel=1e-12)
+    assert tr.f_belt_n[k_acts + 1] == pytest.approx(al * f_pre + (1 - al) * f_sent, rel=1e-12)
     assert np.all(tr.extra["a_ref_mps2"][:k_det] == 0.0)
     assert tr.extra["a_ref_mps2"][k_det + 1] < 0.0
 
@@ -222,9 +223,11 @@ def test_encoder_loss_goes_safe_with_continuous_force(plant):
     t_timeout = 0.03 + d["safety"]["encoder_timeout_ticks"] * TICK_S
     assert tr.time_s[k_safe] == pytest.approx(t_timeout, abs=3e-4)
     assert np.max(np.abs(np.diff(tr.f_belt_n[k_safe - 20:k_safe + 1]))) < 300.0  # rate-limited before
-    # ActuatorCmd goes out on even ticks and applies at the next one: trace row k_cmd + 2 on
+    # ActuatorCmd goes out on even ticks and applies 1 + delay_ticks later: trace row k_cmd + 2 + delay on
     k_cmd = k_safe + (k_safe % 2)
-    assert np.max(tr.f_belt_n[k_cmd + 2:]) <= d["controller"]["f_fallback_n"] + 1e-6
+    k_on = k_cmd + 2 + d["actuator"]["delay_ticks"]
+    assert np.max(tr.f_belt_n[k_on:]) <= d["controller"]["f_fallback_n"] + 1e-6
+    assert np.max(tr.f_belt_n[k_on - 1]) > d["controller"]["f_fallback_n"]  # not a tick earlier
     with pytest.raises(InputError, match="unknown fault key"):
         run_closed_loop(pulse, d, plant=plant, faults={"bogus": 1})
 

@@ -41,7 +41,8 @@ def cd(plant):
 
 @pytest.fixture(scope="module", params=["plain", "payout-bias"])
 def cdx(request, plant):
-    """Both observer variants: 29 states, and 30 with the pay-out bias (plant side of the loop 29)."""
+    """Both observer variants: 31 states (29 and the encoder's 2-tick measurement age), and 32 with the
+    pay-out bias (plant side of the loop 31)."""
     if request.param == "plain":
         return control_design(plant, DesignSettings())
     return control_design(plant, DesignSettings(noise=NoiseModel(sigma_bias_m=1e-3)))
@@ -107,6 +108,73 @@ def test_plant_part_of_the_bias_model_is_the_plain_model(plant):
     assert plain.plant is plain
 
 
+def test_measurement_age_states_delay_the_output(plant):
+    """With age a, the model's y is the pay-out of a ticks ago: the age states shift C x along, they
+    enter neither z nor the inputs, and the bias model's plant part keeps them."""
+    from sim.design.observer import observer_model
+    from sim.linear import linearize
+
+    lti = linearize(plant)
+    plain = observer_model(lti)
+    for age in (1, 2, 3):
+        om = observer_model(lti, age_ticks=age)
+        assert om.nx == plain.nx + age and om.n_age == age
+        assert np.array_equal(om.A[:29, :29], plain.A) and np.array_equal(om.B[:29], plain.B)
+        assert not np.any(om.B[29:]) and not np.any(om.Cz[:, 29:]) and not np.any(om.A[:29, 29:])
+        rng = np.random.default_rng(age)
+        x, xs = np.zeros(om.nx), []
+        for _ in range(12):
+            xs.append(x[:29].copy())
+            x = om.A @ x + om.B @ (rng.normal(size=2) * np.array([100.0, 50.0]))
+        xs.append(x[:29].copy())
+        assert float(om.C @ x) == pytest.approx(float(plain.C @ xs[-1 - age]), rel=1e-12, abs=1e-15)
+        bias = observer_model(lti, age_ticks=age, bias=True)
+        assert bias.nx == om.nx + 1 and bias.plant.nx == om.nx and bias.C[0, -1] == 1.0
+        assert np.array_equal(bias.plant.C, om.C)
+
+
+def test_design_uses_the_delays_of_the_schedule():
+    """The one design's delays are the schedule's (sim.design.schedule), recorded in the file; its
+    margins are of the loop with them and meet the targets; a larger stated budget lengthens the
+    command delay (a different loop, smaller margins at the same gains)."""
+    from rt._generated import design_tables
+    from sim.design.can_timing import analyse_dbc
+    from sim.design.schedule import schedule_delays
+
+    d = design_tables.as_dict()
+    dl = schedule_delays(d["schedule"]["exec_budget_us"])
+    assert d["schedule"] == dl.to_design()
+    # by hand from the DBC's response times: the first tick boundary at or after the arrival
+    wcrt_us = {f["name"]: f["wcrt_s"] * 1e6 for f in analyse_dbc()["frames"]}
+    by_hand = {k: math.ceil(wcrt_us[k] / 100.0 - 1e-9) for k in ("BeltEncoder", "CrashSensor")}
+    cmd_ticks = math.ceil((d["schedule"]["exec_budget_us"] + wcrt_us["ActuatorCmd"]) / 100.0 - 1e-9)
+    assert d["sensors"]["encoder_age_ticks"] == dl.encoder_age_ticks == by_hand["BeltEncoder"]
+    assert d["sensors"]["accel_age_ticks"] == dl.accel_age_ticks == by_hand["CrashSensor"]
+    assert d["actuator"]["delay_ticks"] == dl.actuator_delay_ticks == cmd_ticks - 1
+    m = d["meta"]["settings"]["margins"]
+    assert m["stable"] and m["gm_db"] >= 6.0 and m["pm_deg"] >= 40.0
+    assert schedule_delays(99.0).command_delay_ticks == 2 and schedule_delays(3.75).command_delay_ticks == 1
+    with pytest.raises(InputError, match="execution budget"):
+        schedule_delays(0.0)
+
+
+def test_command_delay_costs_gain_margin(plant):
+    """The same gains on the loop with one more tick of command delay: less gain margin (the loop the
+    margins are of is the delayed one)."""
+    from sim.design.controller import margins_control
+    from sim.design.observer import kalman_gains, observer_model
+    from sim.linear import linearize
+
+    lti = linearize(plant)
+    st = DesignSettings()
+    k, kp = 4000.0, 10.0
+    gm = []
+    for d in (0, 1, 2):
+        om = observer_model(lti, bandwidth_hz=st.bandwidth_hz, age_ticks=2, delay_ticks=d)
+        gm.append(margins_control(om, kalman_gains(om, st.noise, 2).M, k, kp).gm_db)
+    assert gm[0] > gm[1] > gm[2]
+
+
 def test_chosen_k_meets_margins_two_ways(cdx, cd):
     """K rule, on the pure integral loop (Kp = 0)."""
     a = margins_control(cdx.om, cdx.kd.M, cdx.k_n_per_mps)
@@ -160,7 +228,7 @@ def test_given_gains_are_taken_as_given(plant, cd):
     assert cg.margins == margins_control(cd.om, cd.kd.M, cd.k_n_per_mps, 40.0)
     # a bias design with a given K takes no Kp rule on the bias loop either
     cb = control_design(plant, DesignSettings(noise=NoiseModel(sigma_bias_m=1e-3)), k_n_per_mps=2000.0)
-    assert cb.kp_n_per_mps2 == 0.0 and cb.om.nx == 30
+    assert cb.kp_n_per_mps2 == 0.0 and cb.om.nx == 32
 
 
 def test_integral_only_setting_gives_kp_zero(plant, cd):
@@ -204,7 +272,9 @@ def test_design_json_round_trip(tmp_path, plant, design):
     p = write_design(tmp_path / "design.json", design)
     d = load_design(p)
     assert d.hash == design["hash"] == design_hash(json.loads(p.read_text()))
-    assert d.nx == 29 and d.sensors.encoder_period_ticks == 2 and d.sensors.encoder_resolution_m == 1e-5
+    age = d.sensors.encoder_age_ticks
+    assert age == DesignSettings().delays.encoder_age_ticks == 2
+    assert d.nx == 29 + age and d.sensors.encoder_period_ticks == 2 and d.sensors.encoder_resolution_m == 1e-5
     assert read_design(p, plant=plant)["hash"] == design["hash"]
     meta = design["meta"]
     assert meta["plant_sha256"] == plant.params.sha256
@@ -222,7 +292,7 @@ def test_design_file_errors(tmp_path, plant, design):
     del bad["controller"]["kp_n_per_mps2"]
     bad["hash"] = design_hash(bad)
     (tmp_path / "v.json").write_text(json.dumps(bad))
-    with pytest.raises(InputError, match=r"version 1 is not supported \(expected 4; regenerate it with "
+    with pytest.raises(InputError, match=r"version 1 is not supported \(expected 5; regenerate it with "
                                          r"'activebelt design'\)"):
         read_design(tmp_path / "v.json")
     tampered = copy.deepcopy(design)
@@ -273,12 +343,13 @@ def test_detection_tick_is_the_core_rule(design, one_design):
     for d, rule, k in ((design, st_pp, k_pp), (one_design, st, detection_tick(pulse, st))):
         sm = StateMachine(load_design(d))
         sm.activate(0)
-        acc = Accelerometer(0.0, st.accel_period_ticks)
+        age = st.delays.accel_age_ticks  # the core sees a sample this many ticks late
+        acc = Accelerometer(0.0, st.accel_period_ticks, age_ticks=age)
         for i in range(k + 1):
             a = acc.step(i, float(pulse.a_mps2[i]))
             if a is not None:
                 sm.accel_sample(a, i)
-        assert sm.detect_tick == k and k % st.accel_period_ticks == 0
+        assert sm.detect_tick == k and (k - age) % st.accel_period_ticks == 0
         assert -sm.dv_window_mps >= rule.crash_detect_dv_mps
         # the confirmation delay adds to it tick for tick
         assert detection_tick(pulse, replace(rule, crash_detect_delay_ticks=50)) == k + 50

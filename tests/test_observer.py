@@ -66,7 +66,7 @@ def _case(plant, spec: str, run: str, scale: float = 1.0, settings: DesignSettin
         tr = simulate(pulse, Passive(load_limit_n=4000.0), plant=plant)
         est = observe_trace(tr, design, seed=1)[:, 0]
     e_inf, e_rms = estimation_error(tr.a_chest_mps2, est, tr.time_s, pulse.te_s)
-    obs = "bias" if design["sizes"]["nx"] == 30 else "plain"
+    obs = "bias" if design["meta"]["settings"]["noise"]["sigma_bias_m"] > 0 else "plain"
     line = (f"{pulse.name:45s} {run:12s} {obs:5s} te {pulse.te_s * 1e3:6.1f} ms  |e|inf {e_inf:7.1f}  "
             f"RMSE {e_rms:6.1f} m/s^2")
     print("\n" + line)

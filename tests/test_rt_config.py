@@ -62,9 +62,9 @@ def _unstable(d):
 
 
 BAD_CASES = [
-    (_set(None, "version", 5), False, "design file version 5 is not supported (expected 4; regenerate it "
+    (_set(None, "version", 6), False, "design file version 6 is not supported (expected 5; regenerate it "
      "with 'activebelt design')"),
-    (_set(None, "version", 3), True, "design file version 3 is not supported (expected 4; regenerate it with "
+    (_set(None, "version", 3), True, "design file version 3 is not supported (expected 5; regenerate it with "
      "'activebelt design')"),
     (_set(None, "format", "other"), False, "not an activebelt design"),
     (_set("controller", "f_max_n", 17000.0), False, "design hash mismatch: file says "),
@@ -108,7 +108,46 @@ BAD_CASES = [
     (_unstable, True, "observer is unstable: spectral radius of (I - M C) A is 1.01 >= 1"),
     (lambda d: d["model"]["u_eq"].__setitem__(1, 1.0), True, "u_eq[1] (a_veh at equilibrium) = 1.0"),
     (_set("actuator", "delay_ticks", -1), True, "design.actuator.delay_ticks = -1 must be >= 0"),
+    # the schedule section and the delays the design derives from it (sim/design/schedule.py)
+    (_del(None, "schedule"), True, "design is missing key 'schedule'"),
+    (_del("schedule", "exec_budget_us"), True, "design.schedule is missing key 'exec_budget_us'"),
+    (_set("schedule", "exec_budget_us", 0.0), True,
+     "design.schedule.exec_budget_us = 0.0 must be in (0, 100]"),
+    (_set("schedule", "exec_budget_us", 150.0), True, "exec_budget_us = 150.0 must be in (0, 100]"),
+    (_set("schedule", "command_wcrt_us", -1.0), True,
+     "design.schedule.command_wcrt_us = -1.0 must be in [0, "),
+    (_set("schedule", "encoder_wcrt_us", float("nan")), True,
+     "design.schedule.encoder_wcrt_us is not finite"),
+    # a delay that does not follow from the figures: the model would be of another loop
+    (_set("actuator", "delay_ticks", 0), True,
+     "design.actuator.delay_ticks = 0 but the schedule gives a command delay of 2 ticks (delay_ticks 1)"),
+    (_set("schedule", "exec_budget_us", 3.75), True, "design.actuator.delay_ticks = 1 but the schedule gives "
+     "a command delay of 1 ticks (delay_ticks 0)"),
+    (_set("schedule", "encoder_wcrt_us", 144.375), True,
+     "design.sensors.encoder_age_ticks = 0 but the schedule gives 2"),
+    (_set("sensors", "encoder_age_ticks", 1), True,
+     "design.sensors.encoder_age_ticks = 1 but the schedule gives 0"),
+    (_set("sensors", "encoder_age_ticks", -1), True, "design.sensors.encoder_age_ticks = -1 must be >= 0"),
+    (_set("sensors", "encoder_age_ticks", 2.0), True, "design.sensors.encoder_age_ticks must be an integer"),
+    (_del("sensors", "accel_age_ticks"), True, "design.sensors is missing key 'accel_age_ticks'"),
 ]
+
+
+def test_schedule_delays_at_a_tick_boundary(design_dict):
+    """A budget and WCRT that sum to exactly one tick give a one-tick command delay; a hair more, two."""
+    ok = _bad(design_dict, lambda d: (d["schedule"].__setitem__("exec_budget_us", 3.75),
+                                      d["actuator"].__setitem__("delay_ticks", 0)))
+    assert load_design(ok).actuator.delay_ticks == 0
+    d = _bad(design_dict, lambda d: (d["schedule"].__setitem__("encoder_wcrt_us", 200.0),
+                                     d["schedule"].__setitem__("accel_wcrt_us", 200.5),
+                                     d["sensors"].__setitem__("encoder_age_ticks", 2),
+                                     d["sensors"].__setitem__("accel_age_ticks", 3),
+                                     d["sensors"].__setitem__("accel_delay_s", 3e-4)))
+    des = load_design(d)
+    assert (des.sensors.encoder_age_ticks, des.sensors.accel_age_ticks) == (2, 3)
+    short = _bad(d, lambda d: d["sensors"].__setitem__("accel_delay_s", 2e-4))
+    with pytest.raises(DesignError, match="accel_delay_s is shorter than the frame age"):
+        load_design(short)
 
 
 @pytest.mark.parametrize("mutate,fix_hash,message", BAD_CASES)

@@ -171,3 +171,46 @@ def test_bad_cutoff(bad):
     with pytest.raises(InputError, match="aa_cutoff_hz") as err:
         Accelerometer(aa_cutoff_hz=bad)
     assert "\n" not in str(err.value)
+
+
+# ------------------------------------------------------------------------------ transport age
+
+
+@pytest.mark.parametrize("age", [1, 2, 3, 5])
+def test_encoder_reading_arrives_age_ticks_after_its_sample(age):
+    from sim.sensors import Encoder
+
+    x = np.linspace(0.0, 0.01, 40)
+    fresh, aged = Encoder(1e-5, 2), Encoder(1e-5, 2, age_ticks=age)
+    now = [fresh.step(k, float(x[k])) for k in range(len(x))]
+    late = [aged.step(k, float(x[k])) for k in range(len(x))]
+    assert late[:age] == [None] * age  # nothing has arrived yet
+    assert late[age:] == now[:len(x) - age]  # the same readings, age ticks later
+
+
+def test_accelerometer_age_delays_the_readings_not_the_noise_or_filter():
+    a = np.sin(np.linspace(0.0, 6.0, 300)) * 200.0
+    fresh, aged = Accelerometer(0.7, 10, seed=3), Accelerometer(0.7, 10, seed=3, age_ticks=2)
+    now = [fresh.step(k, float(a[k])) for k in range(len(a))]
+    late = [aged.step(k, float(a[k])) for k in range(len(a))]
+    assert late[:2] == [None, None] and late[2:] == now[:-2]
+
+
+def test_sensor_set_for_design_takes_the_design_ages():
+    from rt._generated import design_tables
+    from rt.config import load_design
+
+    s = load_design(design_tables).sensors
+    ss = SensorSet.for_design(s, seed=2)
+    assert (ss.encoder.age_ticks, ss.accel.age_ticks) == (s.encoder_age_ticks, s.accel_age_ticks)
+    assert s.encoder_age_ticks >= 1  # the shipped schedule's BeltEncoder WCRT exceeds one tick
+
+
+@pytest.mark.parametrize("bad", [-1, 101, 1.0, True, "2"])
+def test_bad_age(bad):
+    from sim.sensors import Encoder
+
+    for make in (lambda: Encoder(age_ticks=bad), lambda: Accelerometer(age_ticks=bad)):
+        with pytest.raises(InputError, match="age_ticks") as err:
+            make()
+        assert "\n" not in str(err.value)

@@ -27,12 +27,17 @@ def _text(r: dict) -> str:
         s = r[key]
         lines.append(f"{label:<26}{s['median']:9.3f}{s['p99']:9.3f}{s['p999']:9.3f}{s['max']:9.2f}"
                      f"  {s['p999'] / r['period_us']:.1%}")
-    lc = r["latency_chain"]
-    lines.append(f"latency: sample -> core {lc['core_tick']} ticks, "
-                 f"core -> actuator {lc['command_delay_ticks']} "
-                 f"ticks (design assumes {lc['assumed_command_delay_ticks']}: "
+    lc, e = r["latency_chain"], r["exec_budget"]
+    lines.append(f"latency: sample -> core {lc['core_tick']} ticks (design assumes "
+                 f"{lc['assumed_measurement_age_ticks']}: {'ok' if lc['measurement_age_ok'] else 'WRONG'}), "
+                 f"core -> actuator {lc['command_delay_ticks']} ticks with the stated "
+                 f"{lc['exec_budget_us']:g} us node budget "
+                 f"(design assumes {lc['assumed_command_delay_ticks']}: "
                  f"{'ok' if lc['command_delay_ok'] else 'EXCEEDED'}), "
                  f"end to end {lc['end_to_end_s'] * 1e6:.0f} us")
+    lines.append(f"measured node cycle p99.9 {e['node_cycle_p999_us']:.1f} us vs stated budget "
+                 f"{e['stated_us']:g} us: {'fits' if e['fits'] else 'does not fit'} "
+                 "(a figure of this machine)")
     return "\n".join(lines)
 
 

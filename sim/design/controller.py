@@ -6,9 +6,11 @@ margins, reference, vehicle acceleration and the limits drop out and the loop is
 2-periodic (encoder sample and ActuatorCmd frame every 2 ticks).
 Per tick k, in the order of ``sim.closed_loop`` and ``rt.core`` (deviations from the equilibrium)::
 
-    c_k      = command the actuator took at the start of tick k (the core's f_held of step k-1)
-    y_k      = x_belt(t_k)                                            (even k: fresh encoder sample)
-    observer : u_k = f_held(k-1); x_prior = A x_post + B [u_{k-1}, 0]; even k: + M (y_k - C x_prior)
+    c_k      = command the actuator took at the start of tick k (the core's f_held of step k-1-d,
+               d = actuator.delay_ticks, ``ObserverModel.delay_ticks``)
+    y_k      = x_belt(t_{k-age})                          (even k: fresh encoder sample, age ticks old;
+               the age is in the model: ``ObserverModel.n_age`` output-delay states)
+    observer : u_k = f_held(k-1-d); x_prior = A x_post + B [u_{k-1}, 0]; even k: + M (y_k - C x_prior)
     control  : I += ts * a_chest_est;  f_cmd = K I + Kp a_chest_est   (F_ff = pretension = u_eq)
     even k   : f_held = f_cmd                                         (ActuatorCmd sent)
     plant    : x(k+1) = A x(k) + B [c_k, 0]                           (actuator lag inside A, B)
@@ -98,98 +100,116 @@ def lifted_loop(om: ObserverModel, M: np.ndarray, k: float,
     """Monolithic lifted loop ``(Phi, Gamma, H)`` (module docstring) for gains ``k`` (N/(m/s)) and
     ``kp`` (N/(m/s^2)).
 
-    State ``s = [x (plant+actuator), pend, x_obs, u_obs, I, f_held]``; each quantity is propagated as
-    a matrix of coefficients over ``[s_j; v_j]`` through the two ticks of the period. The plant part
-    is ``om.plant`` (no pay-out bias: the bias is the observer's model of the linearization error,
-    and the loop analysis is of the linear plant itself).
+    State ``s = [x (plant+actuator+measurement delay), cmd line (1 + d), x_obs, u_obs, obs line (d),
+    I, f_held]`` with ``d = om.delay_ticks``: the actuator takes the command sent ``1 + d`` ticks
+    earlier, and the observer's input is the controller's own command as old (``rt.core``'s
+    history). Each quantity is propagated as a matrix of coefficients over ``[s_j; v_j]`` through the
+    two ticks of the period. The plant part is ``om.plant`` (no pay-out bias: the bias is the
+    observer's model of the linearization error, and the loop analysis is of the linear plant itself).
     """
     n, A, b0, C, cz, _ = _blocks(om, M)
     pl = om.plant
     npl, Apl, bpl, Cpl = pl.nx, pl.A, pl.B[:, :1], pl.C
+    d = om.delay_ticks
     ts = om.ts_s
-    ns = npl + n + 4
-    ix, ip, io, iu, ii, ih = 0, npl, npl + 1, npl + n + 1, npl + n + 2, npl + n + 3
+    ns = npl + (1 + d) + n + 1 + d + 2
+    ip = npl
+    io = ip + 1 + d
+    iu = io + n
+    il = iu + 1
+    ii = il + d
+    ih = ii + 1
     S = np.eye(ns, ns + 1)  # rows: state components as functions of [s_j; v_j]
     vrow = np.zeros((1, ns + 1))
     vrow[0, ns] = 1.0
     H = None
     for tick in range(PERIOD):
         fresh = tick == 0
-        x, pend, xo, uo, integ, fh = (S[ix:ip], S[ip:io], S[io:iu], S[iu:ii], S[ii:ih], S[ih:])
-        c = pend
+        x, line, xo, uo, oline, integ, fh = (S[:ip], S[ip:io], S[io:iu], S[iu:il], S[il:ii], S[ii:ih],
+                                             S[ih:])
+        c = line[:1]
         prior = A @ xo + b0 @ uo
         post = prior + M @ (Cpl @ x - C @ prior) if fresh else prior
-        uo_new = fh
+        uo_new = oline[:1] if d else fh
+        oline_new = np.vstack([oline[1:], fh]) if d else oline
         integ_new = integ + ts * (cz @ post)
         f_cmd = k * integ_new + kp * (cz @ post)
         fh_new = f_cmd if fresh else fh
         if fresh:
             H = f_cmd[:, :ns].copy()
         x_new = Apl @ x + bpl @ c
-        S = np.vstack([x_new, vrow, post, uo_new, integ_new, fh_new])
+        S = np.vstack([x_new, line[1:], vrow, post, uo_new, oline_new, integ_new, fh_new])
     return S[:, :ns], S[:, ns:], H
 
 
 def plant_lifted(om: ObserverModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Plant side alone: ``v_j -> y_j`` with state ``[x, pend]`` (for the independent sweep); the
-    model is ``om.plant`` (no pay-out bias state)."""
+    """Plant side alone: ``v_j -> y_j`` with state ``[x, cmd line (1 + om.delay_ticks)]`` (for the
+    independent sweep); the model is ``om.plant`` (no pay-out bias state). One tick is the affine map
+    ``T = [T_s | T_v]`` (the plant takes the oldest command, the line shifts, ``v`` enters it); the
+    period is two of them with ``v`` held."""
     pl = om.plant
     n, A, b0, C = pl.nx, pl.A, pl.B[:, :1], pl.C
-    Ap = np.zeros((n + 1, n + 1))
-    Ap[:n, :n] = A @ A
-    Ap[:n, n:] = A @ b0
-    Bp = np.zeros((n + 1, 1))
-    Bp[:n] = b0
-    Bp[n, 0] = 1.0
-    Cp = np.zeros((1, n + 1))
+    nl = 1 + om.delay_ticks
+    ns = n + nl
+    Ts = np.zeros((ns, ns))
+    Ts[:n, :n] = A
+    Ts[:n, n:n + 1] = b0
+    for i in range(1, nl):
+        Ts[n + i - 1, n + i] = 1.0
+    Tv = np.zeros((ns, 1))
+    Tv[ns - 1, 0] = 1.0
+    Ap = Ts @ Ts
+    Bp = Ts @ Tv + Tv
+    Cp = np.zeros((1, ns))
     Cp[0, :n] = C
     return Ap, Bp, Cp
 
 
 def compensator_lifted(om: ObserverModel, M: np.ndarray, k: float, kp: float = 0.0):
-    """Observer + PI controller alone: ``y_j -> w_j`` with state ``[x_obs, u_obs, I, f_held]``.
+    """Observer + PI controller alone: ``y_j -> w_j`` with state ``[x_obs, u_obs, obs line (d), I,
+    f_held]`` (``d = om.delay_ticks``).
 
-    Written out by hand (not by the coefficient propagation of :func:`lifted_loop`) so that the two
-    margin computations share no code past the design model.
+    Written as two per-tick maps (fresh: on ``[state; y]``, stale: on the state), not by the
+    coefficient propagation of :func:`lifted_loop`, so that the two margin computations share no
+    code past the design model.
     """
     n, A, b0, C, cz, imc = _blocks(om, M)
+    d = om.delay_ticks
     ts = om.ts_s
-    nc = n + 3
-    # tick 0 (fresh): post0 = imc (A xo + b0 uo) + M y ; uo1 = fh ; I1 = I + ts cz post0 ;
-    #                 fh1 = k I1 + kp cz post0
-    # tick 1 (stale): post1 = A post0 + b0 fh ; uo2 = fh1 ; I2 = I1 + ts cz post1 ; fh2 = fh1
-    P0x, P0u, P0y = imc @ A, imc @ b0, M
-    G1 = np.zeros((1, nc))  # I1 as a function of the state ...
-    G1[0, :n] = ts * (cz @ P0x)[0]
-    G1[0, n] = ts * (cz @ P0u)[0, 0]
-    G1[0, n + 1] = 1.0
-    g1y = ts * float((cz @ P0y)[0, 0])  # ... and of y
-    F1 = k * G1  # fh1 as a function of the state ...
-    F1[0, :n] += kp * (cz @ P0x)[0]
-    F1[0, n] += kp * float((cz @ P0u)[0, 0])
-    f1y = k * g1y + kp * float((cz @ P0y)[0, 0])  # ... and of y
-    Ac = np.zeros((nc, nc))
-    Bc = np.zeros((nc, 1))
-    # x_obs(j+1) = post1
-    Ac[:n, :n] = A @ P0x
-    Ac[:n, n:n + 1] = A @ P0u
-    Ac[:n, n + 2:n + 3] = b0
-    Bc[:n] = A @ P0y
-    # u_obs(j+1) = fh1
-    Ac[n] = F1[0]
-    Bc[n, 0] = f1y
-    # I(j+1) = I1 + ts cz post1
-    cA = ts * (cz @ A)
-    Ac[n + 1] = G1[0]
-    Ac[n + 1, :n] += (cA @ P0x)[0]
-    Ac[n + 1, n] += float((cA @ P0u)[0, 0])
-    Ac[n + 1, n + 2] += ts * float((cz @ b0)[0, 0])
-    Bc[n + 1, 0] = g1y + float((cA @ P0y)[0, 0])
-    # f_held(j+1) = fh1
-    Ac[n + 2] = F1[0]
-    Bc[n + 2, 0] = f1y
-    Cc = F1
-    Dc = np.array([[f1y]])
+    iu, il = n, n + 1
+    ii = il + d
+    ih = ii + 1
+    nc = ih + 1
+
+    def tick_map(fresh: bool) -> np.ndarray:
+        T = np.zeros((nc, nc + 1))  # last column: y (fresh tick only)
+        post = np.zeros((n, nc + 1))  # post as a function of [state; y]
+        post[:, :n] = imc @ A if fresh else A
+        post[:, iu:iu + 1] = imc @ b0 if fresh else b0
+        if fresh:
+            post[:, nc:] = M
+        T[:n] = post
+        if d:
+            T[iu, il] = 1.0  # u_obs <- oldest of the line
+            for i in range(d - 1):
+                T[il + i, il + i + 1] = 1.0
+            T[il + d - 1, ih] = 1.0  # the line takes f_held
+        else:
+            T[iu, ih] = 1.0
+        czp = cz @ post
+        T[ii] = ts * czp[0]
+        T[ii, ii] += 1.0
+        if fresh:
+            T[ih] = k * T[ii] + kp * czp[0]  # the command sent at the even tick
+        else:
+            T[ih, ih] = 1.0  # held
+        return T
+
+    T0, T1 = tick_map(True), tick_map(False)[:, :nc]
+    Ac = T1 @ T0[:, :nc]
+    Bc = T1 @ T0[:, nc:]
+    Cc = T0[ih:ih + 1, :nc].copy()
+    Dc = T0[ih:ih + 1, nc:].copy()
     return Ac, Bc, Cc, Dc
 
 

@@ -1,9 +1,14 @@
-"""Assemble, write and read ``design.json`` (the ``rt.config`` schema, version 4).
+"""Assemble, write and read ``design.json`` (the ``rt.config`` schema, version 5).
 
 What goes where (schema in ``rt/config.py``):
 
-* ``model``: the observer's augmented discrete model (``sim.design.observer``), nx = 29 (28 plant
-  states and the actuator lag), 30 with the pay-out bias state (``noise.sigma_bias_m > 0``).
+* ``model``: the observer's augmented discrete model (``sim.design.observer``), nx = 29 + age (28
+  plant states, the actuator lag and one output-delay state per tick of the encoder's measurement
+  age: 31 on the DBC schedule), one more with the pay-out bias state (``noise.sigma_bias_m > 0``).
+* ``schedule``: the controller node's stated execution budget and the WCRTs the delays are derived
+  from (``sim.design.schedule``): ``sensors.encoder_age_ticks`` / ``accel_age_ticks`` and
+  ``actuator.delay_ticks``; the crash sensor's frame age adds to its filter's group delay in
+  ``sensors.accel_delay_s`` (``rt.observer.AccelAge`` extrapolates the sample by both).
 * ``observer``: M (filter gain at the encoder instants, lifted design) and ``L = A M``.
 * ``controller``: K and Kp by the rules of ``sim.design.controller`` (Kp = 0 with
   ``proportional=False``: the paper's pure integral controller); force range and rate of the
@@ -41,6 +46,7 @@ from sim.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
 from sim.design.controller import choose_gain, choose_kp, choose_thorax, margins_control, margins_sweep
 from sim.design.json_file import read_design_file
 from sim.design.observer import NoiseModel, kalman_gains, observer_model
+from sim.design.schedule import EXEC_BUDGET_US, ScheduleDelays, schedule_delays
 from sim.errors import InputError
 from sim.linear import linearize
 from sim.metrics import G0
@@ -75,8 +81,11 @@ class DesignSettings:
         SAFE load-limiter level (N), clipped into the actuator's range.
     deflection_limit_m, k_deflection_n_per_m : float
         The design file's ``thorax`` section: chest-deflection limit (m) and deflection gain (N/m).
-    actuator_delay_ticks : int
-        Actuator pure delay beyond the core's one tick.
+    exec_budget_us : float
+        The controller node's stated execution budget per tick (us; ``sim.design.schedule``, which
+        says why 50 us): with the DBC schedule's WCRTs it sets the command delay
+        (``actuator.delay_ticks``) and, with them alone, the sensors' measurement ages. A stated
+        figure, not a measurement: the design is reproducible byte for byte.
     gm_min_db, pm_min_deg : float
         Margin targets of the K and Kp rules.
     proportional : bool
@@ -123,7 +132,7 @@ class DesignSettings:
     f_fallback_n: float = 4000.0
     deflection_limit_m: float = 0.035
     k_deflection_n_per_m: float = 0.0
-    actuator_delay_ticks: int = 0
+    exec_budget_us: float = EXEC_BUDGET_US
     gm_min_db: float = 6.0
     pm_min_deg: float = 40.0
     proportional: bool = True
@@ -178,6 +187,11 @@ class DesignSettings:
             return self.objective
         return "a3ms" if self.actuator.kind == "ideal" else "cti"
 
+    @property
+    def delays(self) -> ScheduleDelays:
+        """The delays derived from the DBC schedule and ``exec_budget_us``."""
+        return schedule_delays(self.exec_budget_us)
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["noise"]["r_m2"] = self.noise.r_m2
@@ -191,7 +205,7 @@ def detection_tick(pulse, settings: DesignSettings) -> int:
     anti-alias filter, sampling and LSB as the plant has them, ``sim.sensors.Accelerometer``), plus
     the confirmation delay."""
     p = settings.accel_period_ticks
-    acc = Accelerometer(0.0, p)
+    acc = Accelerometer(0.0, p, age_ticks=settings.delays.accel_age_ticks)  # the core sees it this late
     n = int(round(pulse.dt_s * (len(pulse.t_s) - 1) / TS_S))
     n_win = settings.crash_detect_window_ticks // p
     win = [0.0] * n_win
@@ -317,7 +331,9 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
     st = settings
     lti = linearize(plant)
     bias = st.noise.sigma_bias_m > 0
-    om = observer_model(lti, ts_s=TS_S, bandwidth_hz=st.bandwidth_hz, bias=bias)
+    dl = st.delays
+    om = observer_model(lti, ts_s=TS_S, bandwidth_hz=st.bandwidth_hz, bias=bias,
+                        age_ticks=dl.encoder_age_ticks, delay_ticks=dl.actuator_delay_ticks)
     kd = kalman_gains(om, st.noise, st.encoder_period_ticks)
     mg = mg_int = None  # margins the rules computed already (loop with both gains / with Kp = 0)
     if k_n_per_mps is None and bias:
@@ -393,6 +409,7 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
     act = st.actuator
     plant = plant if plant is not None else DesignModel()
     cd = control_design(plant, st, k_n_per_mps, kp_n_per_mps2)
+    dl = st.delays
     om, kd, k, rule = cd.om, cd.kd, cd.k_n_per_mps, cd.rule
     mg, mg_sweep, paper = cd.margins, cd.margins_sweep, cd.paper_margins
     if pulse is not None:
@@ -416,7 +433,7 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
     f_fb = min(max(st.f_fallback_n, act.f_min_n), act.f_max_n)
     d = {
         "format": "activebelt-design",
-        "version": 4,
+        "version": 5,
         "generator": "sim/design (activebelt design)",
         "ts_s": TS_S,
         "sizes": {"nx": om.nx, "nu": 2, "ny": 1, "nz": 2},
@@ -438,9 +455,13 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
                     "accel_period_ticks": st.accel_period_ticks,
                     "encoder_resolution_m": st.noise.encoder_resolution_m,
                     "accel_noise_mps2": st.accel_noise_mps2,
-                    # the group delay of the crash sensor's anti-alias filter (rt.observer.AccelAge)
-                    "accel_delay_s": Accelerometer(0.0, st.accel_period_ticks).aa_group_delay_s},
-        "actuator": {**act.to_design(), "delay_ticks": st.actuator_delay_ticks},
+                    # the group delay of the crash sensor's anti-alias filter plus its frame's age
+                    # (rt.observer.AccelAge makes up for both)
+                    "accel_delay_s": (Accelerometer(0.0, st.accel_period_ticks).aa_group_delay_s
+                                      + dl.accel_age_ticks * TS_S),
+                    "encoder_age_ticks": dl.encoder_age_ticks, "accel_age_ticks": dl.accel_age_ticks},
+        "actuator": {**act.to_design(), "delay_ticks": dl.actuator_delay_ticks},
+        "schedule": dl.to_design(),
         "thorax": {"deflection_limit_m": st.deflection_limit_m,
                    "k_deflection_n_per_m": st.k_deflection_n_per_m},
         "meta": {
@@ -458,7 +479,8 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
                 "paper_k_margins": paper.to_dict(),
                 "observer_rho_per_encoder_period": kd.rho,
                 **per_pulse,
-                "margin_definitions": "loop broken at the actuator input, lifted to 200 us; GM = smallest "
+                "margin_definitions": "loop broken at the actuator input, with the design's command delay "
+                                      "and measurement age, lifted to 200 us; GM = smallest "
                                       "|20 log10|L|| at a -180 deg crossing, PM = smallest |180 + arg L| at "
                                       "|L| = 1, over 0.1 rad/s .. Nyquist; the neutral closed-loop "
                                       "eigenvalue "

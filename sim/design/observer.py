@@ -15,6 +15,17 @@ sample)::
     z_k         = [a_chest(t_k-), deflection(t_k)]
                 = [C_a x_p(k) + D_af F_prev(k) + D_aa a_k,  C_d x_p(k)]     (b does not enter z)
 
+Measurement age (``age`` = ``sensors.encoder_age_ticks``, the BeltEncoder frame's WCRT in whole
+ticks, ``sim.design.schedule``): the sample the core takes at tick k was taken at tick k - age. The
+model carries it as ``age`` output-delay states after ``F_prev``, so the Kalman gain is designed for
+the measurement the core actually gets, and the core, the C step and the loop analysis stay
+generic in nx::
+
+    d_1(k+1) = C_x x_p(k),   d_i(k+1) = d_{i-1}(k),   y_k = d_age(k) + b(k)    (age >= 1)
+
+The delay states are part of the plant side of the loop too (the transport is), enter neither z nor
+the excursion rows, and get no process noise (the regularization ``eps`` only).
+
 Why the bias state: the belt path length is second order in the pose (the shoulder and lap segments
 swing through large angles), so at crash severity the LTI model's pay-out misses the nonlinear
 plant's by 40-50 mm for the same inputs while its chest acceleration stays within 11-16 m/s^2.
@@ -93,7 +104,7 @@ class ObserverModel:
     Attributes
     ----------
     A (nx, nx), B (nx, 2), C (1, nx), D (1, 2), Cz (2, nx), Dz (2, 2) : ndarray
-        ``x = [x_p (28), F_prev (1), b (n_bias)]``, ``u = [force command N, a_veh m/s^2]``,
+        ``x = [x_p (28), F_prev (1), d (n_age), b (n_bias)]``, ``u = [force command N, a_veh m/s^2]``,
         ``y = [x_belt m]``, ``z = [a_chest m/s^2, chest_deflection m]``.
     u_eq, y_eq, z_eq : ndarray
         Equilibrium input [pretension N, 0], output [0 m] and estimates [a_chest, deflection].
@@ -114,6 +125,10 @@ class ObserverModel:
     alpha: float
     ts_s: float
     n_bias: int = 0
+    n_age: int = 0
+    #: the actuator's command delay beyond the core's tick (``actuator.delay_ticks``): not in the
+    #: matrices (the core feeds the observer the command as old), but in the loop the margins are of
+    delay_ticks: int = 0
 
     @property
     def nx(self) -> int:
@@ -131,7 +146,7 @@ class ObserverModel:
         n = self.nx - self.n_bias
         return ObserverModel(A=self.A[:n, :n], B=self.B[:n], C=self.C[:, :n], D=self.D, Cz=self.Cz[:, :n],
                              Dz=self.Dz, u_eq=self.u_eq, y_eq=self.y_eq, z_eq=self.z_eq, alpha=self.alpha,
-                             ts_s=self.ts_s, n_bias=0)
+                             ts_s=self.ts_s, n_bias=0, n_age=self.n_age, delay_ticks=self.delay_ticks)
 
 
 @dataclass(frozen=True)
@@ -198,7 +213,8 @@ class KalmanDesign:
 
 
 def observer_model(lti: LinearModel, *, ts_s: float = TICK_S, bandwidth_hz: float = 100.0,
-                   a_chest_eq_mps2: float = 0.0, bias: bool = False) -> ObserverModel:
+                   a_chest_eq_mps2: float = 0.0, bias: bool = False, age_ticks: int = 0,
+                   delay_ticks: int = 0) -> ObserverModel:
     """Augmented discrete model of plant and actuator lag (module docstring).
 
     Parameters
@@ -213,9 +229,17 @@ def observer_model(lti: LinearModel, *, ts_s: float = TICK_S, bandwidth_hz: floa
         Chest accelerometer reading at the equilibrium (0: gravity excluded).
     bias : bool
         Append the pay-out bias state (module docstring).
+    age_ticks : int
+        Measurement age in ticks: that many output-delay states (module docstring).
+    delay_ticks : int
+        The actuator's command delay beyond the core's tick (recorded for the loop analysis).
     """
     if not bandwidth_hz > 0:
         raise InputError(f"actuator bandwidth must be > 0 Hz, got {bandwidth_hz!r}")
+    if isinstance(age_ticks, bool) or not isinstance(age_ticks, int) or not 0 <= age_ticks <= 100:
+        raise InputError(f"measurement age must be an integer in [0, 100] ticks, got {age_ticks!r}")
+    if isinstance(delay_ticks, bool) or not isinstance(delay_ticks, int) or not 0 <= delay_ticks <= 100:
+        raise InputError(f"command delay must be an integer in [0, 100] ticks, got {delay_ticks!r}")
     sysd = lti.discrete(ts_s)
     ad, bd = np.asarray(sysd.A), np.asarray(sysd.B)
     n = ad.shape[0]
@@ -238,6 +262,16 @@ def observer_model(lti: LinearModel, *, ts_s: float = TICK_S, bandwidth_hz: floa
     Cz[1, :n] = lti.C[2]
     Dz = np.zeros((2, 2))
     Dz[0, 1] = lti.D[0, 1]
+    if age_ticks:
+        m, na = n + 1, age_ticks
+        A = np.pad(A, ((0, na), (0, na)))
+        A[m, :m] = C[0]  # d_1(k+1) = C x(k)
+        for i in range(1, na):
+            A[m + i, m + i - 1] = 1.0  # d_i(k+1) = d_{i-1}(k)
+        B = np.pad(B, ((0, na), (0, 0)))
+        C = np.zeros((1, m + na))
+        C[0, -1] = 1.0  # y_k = d_age(k)
+        Cz = np.pad(Cz, ((0, 0), (0, na)))
     if bias:
         A = np.pad(A, ((0, 1), (0, 1)))
         A[-1, -1] = 1.0
@@ -246,7 +280,7 @@ def observer_model(lti: LinearModel, *, ts_s: float = TICK_S, bandwidth_hz: floa
         Cz = np.pad(Cz, ((0, 0), (0, 1)))
     return ObserverModel(A=A, B=B, C=C, D=D, Cz=Cz, Dz=Dz, u_eq=np.array([lti.u_eq[0], 0.0]),
                          y_eq=np.zeros(1), z_eq=np.array([a_chest_eq_mps2, 0.0]), alpha=alpha, ts_s=ts_s,
-                         n_bias=int(bias))
+                         n_bias=int(bias), n_age=age_ticks, delay_ticks=delay_ticks)
 
 
 def process_noise(model: ObserverModel, noise: NoiseModel) -> np.ndarray:
