@@ -26,6 +26,7 @@ at the slower nominal rate):
   bits (CRC field - 1).
 
 8 bytes, 11-bit ID: 147 bits = 34 nominal + 113 data; at 1 Mbit/s / 8 Mbit/s C = 48.125 us.
+12 bytes (the SecOC-secured frames, DLC 9): 187 bits = 34 nominal + 153 data; C = 53.125 us.
 Without BRS (``CANFD_BRS`` 0) every bit runs at the nominal rate.
 
 Response-time analysis (Davis et al. 2007, Real-Time Systems 35:239-272, eqs. 2-9; the correction of
@@ -48,27 +49,32 @@ inversion (non-abortable transmit buffers, FIFO queues), clock drift.
 The schedule (DBC ``GenMsgCycleTimeUs``) and why
 -------------------------------------------------
 The core runs at 10 kHz (100 us). An 8-byte classical CAN frame takes 135 us at 1 Mbit/s, so no
-10 kHz frame fits classical CAN. On CAN FD at 1/8 Mbit/s an 8-byte frame takes 48.125 us, of which
-34 us are the nominal-rate bits: two 10 kHz frames alone would load the bus 96 %. Chosen, on ONE
-CAN FD bus at nominal 1 Mbit/s, data 8 Mbit/s (deadline-monotonic IDs)::
+10 kHz frame fits classical CAN. The frames that move the belt or start a crash carry a SecOC
+authenticator (``rt.secoc``: 8 authentic bytes, 1 freshness byte, 3 MAC bytes; the DBC attribute
+``SecOC 1``), 12 bytes: on CAN FD at 1/8 Mbit/s one takes 53.125 us, of which 34 us are the
+nominal-rate bits: two 10 kHz frames alone would load the bus 106 %. Chosen, on ONE CAN FD bus at
+nominal 1 Mbit/s, data 8 Mbit/s (deadline-monotonic IDs)::
 
-    frame           ID     period   C          WCRT
-    ActuatorCmd     0x010  200 us   48.125 us   96.250 us
-    BeltEncoder     0x020  200 us   48.125 us  144.375 us
-    CrashSensor     0x030    1 ms   48.125 us  192.500 us
-    ActuatorStatus  0x040    1 ms   48.125 us  240.625 us
-    CtrlStatus      0x050   10 ms   48.125 us  385.000 us
-    PreCrash        0x060   10 ms   48.125 us  385.000 us
-    worst-case load 58.71 %  (<= 70 %), every WCRT within its period
+    frame           ID     period  bytes  C          WCRT
+    ActuatorCmd     0x010  200 us  12     53.125 us  106.250 us
+    BeltEncoder     0x020  200 us  12     53.125 us  159.375 us
+    CrashSensor     0x030    1 ms  12     53.125 us  212.500 us
+    ActuatorStatus  0x040    1 ms  12     53.125 us  371.875 us
+    CtrlStatus      0x050   10 ms   8     48.125 us  420.000 us
+    PreCrash        0x060   10 ms  12     53.125 us  420.000 us
+    worst-case load 64.76 %  (<= 70 %), every WCRT within its period
 
-CtrlStatus and PreCrash (the radar's closing-speed estimate) share the longest period, so they come
-last, CtrlStatus first by ID; each can find a second ActuatorCmd and BeltEncoder instance in its
-busy window (5 C = 240.6 us > 200 us), and CtrlStatus can be blocked by a PreCrash frame already on
-the bus: both get R = 8 C = 385 us. The observer still runs at 10 kHz with a measurement update only
-when a fresh BeltEncoder frame arrived (every 2nd tick) and holds a_veh for the 10 ticks between
-CrashSensor frames. The schedule needs a data rate of at least 5 Mbit/s at 1 Mbit/s nominal to stay
-within 70 % (5 Mbit/s: 69.1 %; 4 Mbit/s: 75.9 %);
-at 500 kbit/s / 2 Mbit/s it is not schedulable at all (124.5 us per frame, load > 100 %). 8 Mbit/s
+With A = 53.125 us: ActuatorStatus finds a second ActuatorCmd and BeltEncoder instance in its busy
+window (blocking A + 3 A = 212.5 us > 200 us): R = 7 A. CtrlStatus and PreCrash (the radar's
+closing-speed estimate) share the longest period, so they come last, CtrlStatus first by ID; both
+see two instances of each 200 us frame, CtrlStatus blocked by a PreCrash frame already on the bus:
+both get R = 7 A + 48.125 us = 420 us. (Before SecOC, with 8-byte frames: 58.7 %, 96.25 .. 385 us.)
+A 32-bit MAC would need 16-byte frames (58.125 us): 70.8 %, over the rule; hence SecOC profile 1's
+24 bits. The observer still runs at 10 kHz with a measurement update only when a fresh BeltEncoder
+frame arrived (every 2nd tick) and holds a_veh for the 10 ticks between CrashSensor frames. The
+schedule needs a data rate of at least 7 Mbit/s at 1 Mbit/s nominal to stay within 70 % (7 Mbit/s:
+68.1 %; 6 Mbit/s: 72.5 %; 5 Mbit/s: 78.7 %);
+at 500 kbit/s / 2 Mbit/s it is not schedulable at all (144.5 us per secured frame, load > 100 %). 8 Mbit/s
 data phases need a short bus with CAN SIC transceivers: a private restraint bus (ACU, retractor,
 controller) qualifies; a second bus would halve the load but add a node interface for no gain here.
 """
@@ -274,3 +280,20 @@ def analyse_dbc(path=None, nominal_bps=1e6, data_bps=8e6, jitter_s=0.0) -> dict:
         "data_bps": float(data_bps),
         "frames": frames,
     }
+
+
+def format_table(res: dict) -> str:
+    """The analysis as the module docstring's table (times in us)."""
+    lines = [f"{'frame':16s}{'ID':7s}{'period':>9s}{'C':>11s}{'WCRT':>12s}"]
+    for f in res["frames"]:
+        late = "" if f["ok"] else "  LATE"
+        lines.append(f"{f['name']:16s}0x{f['frame_id']:03X}  {f['period_s'] * 1e6:7g} us"
+                     f"{f['tx_time_s'] * 1e6:9.3f} us{f['wcrt_s'] * 1e6:9.3f} us{late}")
+    lines.append(f"worst-case load {100 * res['bus_load_worst_case']:.2f} % (<= {100 * LOAD_LIMIT:.0f} %), "
+                 f"{'schedulable' if res['schedulable'] else 'NOT schedulable'} at "
+                 f"{res['nominal_bps'] / 1e6:g}/{res['data_bps'] / 1e6:g} Mbit/s")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(format_table(analyse_dbc()))

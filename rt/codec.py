@@ -8,7 +8,13 @@ little-endian payload, write through a cached ``memoryview`` of the caller's flo
 half the cost of numpy item assignment), never raise, and return status codes.
 
 Frame layout (docs/ARCHITECTURE.md): byte 0 CRC8 SAE-J1850 over the 16-bit E2E data ID (low byte
-first) then bytes 1..length-1; byte 1 bits 0..3 alive counter 0..14; Intel signals.
+first) then bytes 1..e2e_length-1; byte 1 bits 0..3 alive counter 0..14; Intel signals. For an
+unsecured frame ``e2e_length`` is its length; a secured frame (table ``secured``, the DBC's
+``SecOC 1``) is 12 bytes whose CRC covers the authentic PDU, bytes 0..7 (``e2e_length`` 8), and
+whose bytes 8..11 hold the SecOC freshness and MAC. The codec does not do SecOC (``rt.secoc`` does:
+verify before decode, sign after encode): encode leaves bytes 8..11 zero and does not take the
+``<Frame>_Freshness`` / ``<Frame>_MAC`` values; decode requires the full 12 bytes and reports
+those two signals' raw values like any other.
 
 E2E receive check, after AUTOSAR E2E profile 1 (``E2E_P01Check``), per frame, with
 ``delta = (counter - last_counter) mod 15``:
@@ -67,6 +73,7 @@ from rt.e2e import (  # noqa: F401 (the status codes are re-exported: rt.codec i
 
 COUNTER_MODULO = 15  # alive counter 0..14; 15 is never sent
 _U64 = struct.Struct("<Q")
+_U64_ZERO32 = struct.Struct("<QI")  # a secured frame: the authentic PDU, then bytes 8..11 zero
 _CAUGHT = (TypeError, ValueError, IndexError, OverflowError, AttributeError, KeyError)
 
 
@@ -88,9 +95,20 @@ def _raw_limits(lo, hi, scale, offset) -> tuple[int, int]:
     return math.ceil(a - 1e-9), math.floor(b + 1e-9)
 
 
+def _e2e_length(f: dict) -> int:
+    """Bytes the CRC covers (tables without the key, e.g. a test's, are unsecured: the length)."""
+    return int(f.get("e2e_length", f["length"]))
+
+
+def _secoc_signals(f: dict) -> tuple[str, ...]:
+    """Names of the SecOC signals of a secured frame (left to ``rt.secoc`` on encode)."""
+    return (f"{f['name']}_Freshness", f"{f['name']}_MAC") if f.get("secured") else ()
+
+
 def _decoder_source(f: dict, idx: int, max_delta: int) -> str:
     """Source of ``dec_<idx>(data, length, out) -> status`` for frame ``f`` (out: float64 memoryview)."""
     n, sigs, name = f["length"], f["signals"], f["name"]
+    ne = _e2e_length(f)
     c0 = data_id_state(f["e2e_data_id"])
     lines = [
         f"def dec_{idx}(data, length, out, rx=rx, t=TABLE):",
@@ -103,7 +121,7 @@ def _decoder_source(f: dict, idx: int, max_delta: int) -> str:
         f"        return {E2E_ERROR_ARGUMENT}",
         f"    c = t[{c0} ^ data[1]]",
     ]
-    lines += [f"    c = t[c ^ data[{i}]]" for i in range(2, n)]
+    lines += [f"    c = t[c ^ data[{i}]]" for i in range(2, ne)]
     lines += [
         f"    c ^= {XOR_OUT}",
         "    if c != data[0]:",
@@ -152,9 +170,11 @@ def _decoder_source(f: dict, idx: int, max_delta: int) -> str:
 def _encoder_source(f: dict, idx: int) -> str:
     """Source of ``enc_<idx>(values, out) -> status`` for frame ``f`` (values: float64 memoryview)."""
     n, sigs, name = f["length"], f["signals"], f["name"]
+    ne = _e2e_length(f)
+    skip = (f"{name}_CRC", f"{name}_Counter", *_secoc_signals(f))
     c0 = data_id_state(f["e2e_data_id"])
     lines = [
-        f"def enc_{idx}(values, out, tx=tx, t=TABLE, pack=pack):",
+        f"def enc_{idx}(values, out, tx=tx, t=TABLE, pack=pack, pack12=pack12):",
         f"    if len(out) < {n} or len(values) < {len(sigs)}:",
         f"        return {ENC_ERROR_ARGUMENT}",
         f"    st = {ENC_OK}",
@@ -162,7 +182,7 @@ def _encoder_source(f: dict, idx: int) -> str:
         "    w = ctr << 8",
     ]
     for k, (sname, start, nbits, _signed, scale, offset, lo, hi, _unit) in enumerate(sigs):
-        if sname in (f"{name}_CRC", f"{name}_Counter"):
+        if sname in skip:
             continue
         raw_lo, raw_hi = _raw_limits(lo, hi, scale, offset)
         expr = "v" if offset == 0 else f"(v - {float(offset)!r})"
@@ -189,9 +209,14 @@ def _encoder_source(f: dict, idx: int) -> str:
             f"    w |= (r & {(1 << nbits) - 1}) << {start}",
         ]
     lines.append(f"    c = t[{c0} ^ ((w >> 8) & 255)]")
-    lines += [f"    c = t[c ^ ((w >> {8 * i}) & 255)]" for i in range(2, n)]
+    lines += [f"    c = t[c ^ ((w >> {8 * i}) & 255)]" for i in range(2, ne)]
     lines.append(f"    w |= c ^ {XOR_OUT}")
-    lines.append("    pack(out, 0, w)" if n == 8 else f"    out[:{n}] = w.to_bytes({n}, 'little')")
+    if n == 8:
+        lines.append("    pack(out, 0, w)")
+    elif n == 12 and ne == 8:  # secured: w holds the authentic PDU only, bytes 8..11 become zero
+        lines.append("    pack12(out, 0, w, 0)")
+    else:
+        lines.append(f"    out[:{n}] = w.to_bytes({n}, 'little')")
     lines.append(f"    tx[{idx}] = ctr + 1 if ctr < {COUNTER_MODULO - 1} else 0")
     lines.append(f"    return {ENC_NAN} if st & {ENC_NAN} else st")
     return "\n".join(lines) + "\n"
@@ -227,6 +252,13 @@ class FrameCodec:
                 raise ValueError(f"frame ID 0x{fid:X} appears twice")
             if int(f["length"]) < 2:
                 raise ValueError(f"frame {f['name']}: length {f['length']} leaves no room for CRC, counter")
+            if not 2 <= _e2e_length(f) <= int(f["length"]):
+                raise ValueError(f"frame {f['name']}: e2e_length {_e2e_length(f)} not in 2..{f['length']}")
+            ne = _e2e_length(f)
+            own = _secoc_signals(f)
+            for s in f["signals"]:
+                if s[0] not in own and s[1] + s[2] > 8 * ne:
+                    raise ValueError(f"signal {s[0]} lies outside the E2E-protected bytes of {f['name']}")
             names = [s[0] for s in f["signals"]]
             for need in (f"{f['name']}_CRC", f"{f['name']}_Counter"):
                 if need not in names:
@@ -238,13 +270,16 @@ class FrameCodec:
         self._ids = tuple(int(f["frame_id"]) for f in frames)
         self._len = tuple(int(f["length"]) for f in frames)
         self._cycle = tuple(int(f["cycle_ticks"]) for f in frames)
+        self._secured = tuple(bool(f.get("secured", False)) for f in frames)
+        self._e2e_len = tuple(_e2e_length(f) for f in frames)
         self._signames = tuple(tuple(s[0] for s in f["signals"]) for f in frames)
         # tolerance 1e-6 LSB: float fuzz only, a raw value one LSB outside is still caught
         self._limits = tuple(tuple((float(s[6]) - 1e-6 * abs(s[4]), float(s[7]) + 1e-6 * abs(s[4]))
                                    for s in f["signals"]) for f in frames)
         self._rx = [-1] * len(frames)  # last received counter per frame, -1: waiting for the first
         self._tx = [0] * len(frames)  # next counter to send per frame
-        ns = {"rx": self._rx, "tx": self._tx, "TABLE": TABLE, "pack": _U64.pack_into}
+        ns = {"rx": self._rx, "tx": self._tx, "TABLE": TABLE, "pack": _U64.pack_into,
+              "pack12": _U64_ZERO32.pack_into}
         src = "".join(_decoder_source(f, i, 1 + int(max_lost)) + _encoder_source(f, i)
                       for i, f in enumerate(frames))
         exec(compile(src, f"<rt.codec tables for {len(frames)} frames>", "exec"), ns)
@@ -285,6 +320,14 @@ class FrameCodec:
     def cycle_ticks(self, frame_idx: int) -> int:
         """Transmission period in 100 us core ticks."""
         return self._cycle[frame_idx]
+
+    def secured(self, frame_idx: int) -> bool:
+        """True if the frame carries a SecOC authenticator (the DBC's ``SecOC 1``)."""
+        return self._secured[frame_idx]
+
+    def e2e_length(self, frame_idx: int) -> int:
+        """Bytes the E2E CRC covers (8 for a secured frame: the authentic PDU)."""
+        return self._e2e_len[frame_idx]
 
     def reset(self) -> None:
         """Forget received counters (the next frame counts as the first) and restart sending at 0."""
@@ -346,9 +389,11 @@ class FrameCodec:
             Frame index (``index_of``).
         values : numpy.ndarray, 1-D float64
             Physical values in DBC signal order (``signal_names``), signal units; the CRC and
-            counter entries are ignored (the codec sets them).
+            counter entries are ignored (the codec sets them), and so are a secured frame's
+            Freshness and MAC entries (``rt.secoc`` signs the encoded frame).
         out : bytearray
-            At least ``length(frame_idx)`` bytes; only those are written.
+            At least ``length(frame_idx)`` bytes; only those are written (a secured frame's bytes
+            8..11 are written zero).
 
         Returns
         -------

@@ -3,6 +3,13 @@
 The glue code (``hil``) owns the bus and the clock. Per tick it pushes the frames received since
 the last tick into an :class:`RxBatch`, calls :meth:`Core.step` and sends what is in the
 :class:`TxBatch`.
+
+SecOC (``rt.secoc``): the core verifies every secured frame it receives (BeltEncoder, CrashSensor,
+ActuatorStatus, PreCrash) with its own tick before the E2E check, and signs the ActuatorCmd it
+sends after encoding it. A frame that fails verification is dropped: no decode, no state change,
+no E2E counter update; it is counted (``auth_rejected``, ``auth_rejected_by``) and raises the AUTH
+fault bit for that step (reported only: ``rt.state_machine``). So crash detection, the observer and
+the state machine only ever see authenticated frames.
 """
 
 from __future__ import annotations
@@ -13,12 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
+from rt._generated.frames import FRAMES
 from rt.config import Design, load_design
 from rt.controller import Controller
 from rt.e2e import E2E_ERROR_LENGTH, E2E_OK, E2E_OK_SOME_LOST, E2E_REPEATED, ENC_CLAMPED, ENC_NAN, ENC_OK
 from rt.enums import (
     ACTIVE,
     FAULT_ACTUATOR,
+    FAULT_AUTH,
     FAULT_CLOCK,
     FAULT_COMMAND,
     FAULT_ESTIMATE,
@@ -38,6 +47,7 @@ from rt.enums import (
 )
 from rt.observer import AccelAge, Observer
 from rt.reference import OnlineReference, TableReference
+from rt.secoc import SECOC_OK, STATUS_NAMES, TEST_KEY, Authenticator, secured_data_ids
 from rt.state_machine import STREAM_ACCEL, STREAM_ACTUATOR, STREAM_ENCODER, StateMachine
 from rt.timing import BUDGET_NS, StepTimer
 
@@ -61,6 +71,7 @@ MAX_CATCHUP_TICKS = 10      # missed ticks the observer predicts across; more is
 ST_BAD_TICK = 1 << 11       # tick not after the previous one: CLOCK fault, only SAFE sent
 ST_LIMITED = 1 << 12        # controller output cut by saturation or rate limit
 ST_TRIGGERED = 1 << 13      # entered ACTIVE in this step
+ST_RX_AUTH = 1 << 14        # a secured rx frame failed SecOC verification (dropped) in this step
 
 #: [E] pay-out speed (m/s) below which a brake is taken as holding (its force is then the belt's, read
 #: from the load cell): ten encoder counts (10 um) per encoder period (200 us) is 0.05 m/s
@@ -186,7 +197,7 @@ class Core:
       :meth:`configure`; Python floats and ints are transient); no I/O, no logging, no locks;
     - never raises for any content of the rx batch (ids, lengths, bytes, count) or any int tick;
       there is no try/except: every value is checked before use (NaN compares false);
-    - bounded work: at most ``rx.capacity`` decodes and two encodes;
+    - bounded work: at most ``rx.capacity`` verifications and decodes, two encodes, one signature;
     - the force that leaves the core is finite and in ``[f_min_n, f_max_n]``, whatever happens
       upstream (a last guard clamps it and raises the COMMAND fault);
     - returns a bit field of ``ST_*`` flags (0 = nominal); the mode is in :attr:`state`.
@@ -195,7 +206,8 @@ class Core:
     ``activate``, ``deactivate`` and ``trigger`` are cheap and do not allocate either, but are not
     meant for the tick loop. The core is not thread-safe: one thread calls everything.
 
-    Per step, in this order: consume rx (decode, E2E and value checks; ``rx.count`` is set to 0),
+    Per step, in this order: consume rx (SecOC verification of the secured frames, then decode,
+    E2E and value checks; ``rx.count`` is set to 0),
     observer (input ``u_k`` = force of the last ActuatorCmd queued ``1 + actuator.delay_ticks``
     ticks ago, i.e. the force held at the actuator input, and the last valid ``a_veh`` with the
     sensor's stated delay made up for, ``rt.observer.AccelAge``; see :mod:`rt.observer`), state
@@ -216,8 +228,19 @@ class Core:
 
     # ----------------------------------------------------------------------------- lifecycle
 
-    def configure(self, design: Design | dict | str | Path, codec=None) -> None:
+    def configure(self, design: Design | dict | str | Path, codec=None, *, key: bytes = TEST_KEY) -> None:
         """Load and check the design, build (or take) the frame codec and allocate everything.
+
+        Parameters
+        ----------
+        design : Design, dict or path
+            The design (``rt.config``).
+        codec : FrameCodec, optional
+            A frame codec (default: one of the generated tables).
+        key : bytes
+            The SecOC key, 16 or 32 bytes (``rt.secoc``); the default is the published, insecure
+            :data:`rt.secoc.TEST_KEY` (:attr:`key_insecure` says so). The core keeps only the
+            HMAC state derived from it.
 
         Raises
         ------
@@ -225,18 +248,25 @@ class Core:
             Bad design (see :func:`rt.config.load_design`).
         ConfigureError
             The codec lacks a frame or signal the core needs, or a cycle is not >= 1 tick.
+        InputError
+            The key is not 16 or 32 bytes (the message does not hold the key).
         RuntimeError
             Called while active (deactivate first).
         """
         if self._configured and self._sm.state != INIT:
             raise RuntimeError("configure() while active: call deactivate() first")
         d = design if isinstance(design, Design) else load_design(design)
+        # the secured frames are the DBC's (SecOC 1), whatever codec the caller brings
+        auth = Authenticator(key, secured_data_ids(FRAMES))
         if codec is None:
             from rt.codec import FrameCodec  # imported here: the codec module is optional for tests
 
             codec = FrameCodec()
         self.design = d
         self.codec = codec
+        self._auth = auth
+        #: True when the core runs the published test key (every output must say so)
+        self.key_insecure = auth.insecure
         self._idx, self._pos, self._nsig = {}, {}, {}
         for name, sigs in {**_RX_SIGNALS, **_TX_SIGNALS}.items():
             self._lookup(name, sigs)
@@ -324,6 +354,12 @@ class Core:
                            int(codec.frame_id(self._idx["ActuatorStatus"])): STREAM_ACTUATOR,
                            int(codec.frame_id(self._idx["PreCrash"])): STREAM_PRECRASH}
         self._decode = codec.decode
+        self._verify = self._auth.verify
+        self._sign = self._auth.sign
+        # rx streams whose frames carry an authenticator; ActuatorCmd is signed
+        self._secured_rx = frozenset(fid for fid in self._stream_of if self._auth.secured(fid))
+        self._sign_cmd = self._auth.secured(self._tx["ActuatorCmd"][3])
+        self._sign_stat = self._auth.secured(self._tx["CtrlStatus"][3])
         self._tx_cmd, self._tx_stat = (self._tx[n] for n in _TX_SIGNALS)
         self._p_enc, self._p_acc, self._p_act, self._p_pc = (self._pos[n] for n in _RX_SIGNALS)
         self._p_cmd, self._p_stat = (self._pos[n] for n in _TX_SIGNALS)
@@ -359,6 +395,17 @@ class Core:
         self.rx_ignored = 0
         self.tx_errors = 0
         self.tick_slips = 0
+        self._restart_auth()
+
+    def _restart_auth(self) -> None:
+        """A restart of SecOC: forget the accepted freshness values (the next genuine frame of each
+        stream re-synchronises) and the rejection counts."""
+        self._auth.reset()
+        self.auth_rejected = 0
+        #: rejections per rt.secoc status (index = status; 0 unused)
+        self._auth_by = [0] * len(STATUS_NAMES)
+        self.auth_sign_errors = 0
+        self._fv_sent = -1  # freshness of the last signed frame: a sender never repeats one
 
     def activate(self, tick: int) -> None:
         """INIT -> STANDBY at ``tick`` (the first step may be at ``tick``); timers start now."""
@@ -391,6 +438,7 @@ class Core:
         self._pc_tick = -(1 << 62)
         self._ref.reset(0.0)
         self.timer.reset()
+        self._restart_auth()
 
     def deactivate(self) -> None:
         """Any state -> INIT: OFF commands from the next step on; clears the SAFE latch."""
@@ -426,7 +474,7 @@ class Core:
         tx.count = 0
         last = self._last_tick
         if last is not None and not tick > last:
-            return self._bad_tick(rx, tx, t_start)
+            return self._bad_tick(rx, tx, t_start, tick)
         events = 0
         if last is not None and tick - last > 1:
             status |= ST_TICK_SLIP
@@ -452,6 +500,7 @@ class Core:
             n = 0 if type(n) is not int or n < 0 else rx.capacity
         decode = self._decode
         stream_of = self._stream_of.get
+        secured = self._secured_rx
         ids, lens, rows = rx.ids, rx.lengths, rx.views
         vals = self._v_rx
         for j in range(n):
@@ -461,6 +510,16 @@ class Core:
                 self.rx_ignored += 1  # other traffic, our own tx echoed, unknown ids
                 continue
             ln = lens.item(j)
+            if fid in secured:
+                # SecOC first: a forged, replayed or stale frame never reaches the decoder, so it
+                # changes no value, no E2E counter and no fault window
+                a = self._verify(fid, rows[j], ln, tick)
+                if a != SECOC_OK:
+                    self.auth_rejected += 1
+                    self._auth_by[a] += 1
+                    events |= FAULT_AUTH
+                    status |= ST_RX_AUTH
+                    continue
             e2e = decode(fid, rows[j], ln, vals) if 0 <= ln <= FRAME_BYTES else E2E_ERROR_LENGTH
             if e2e == E2E_OK or e2e == E2E_OK_SOME_LOST:
                 if stream == STREAM_ENCODER:
@@ -582,7 +641,7 @@ class Core:
             v[p[0]] = f
             v[p[1]] = mode
             v[p[2]] = self._pyro
-            if self._put(tx, self._tx_cmd, v):
+            if self._put(tx, self._tx_cmd, v, tick, self._sign_cmd):
                 self._f_held = f if mode != MODE_OFF else 0.0
                 if self._pyro == PYRO_FIRE and self._pyro_tick < 0:
                     self._pyro_tick = tick  # the device fires it 1 + delay_ticks ticks from now
@@ -596,7 +655,7 @@ class Core:
             v[p[2]] = self.timer.overruns
             v[p[3]] = self.faults
             v[p[4]] = self._ref.source if state == ACTIVE else 0
-            if not self._put(tx, self._tx_stat, v):
+            if not self._put(tx, self._tx_stat, v, tick, self._sign_stat):
                 status |= self._tx_fail
         if state != INIT:
             self._f_hist[self._hist_i] = self._f_held
@@ -669,8 +728,12 @@ class Core:
         self._y_prev = yh
         self._t_prev = tick
 
-    def _put(self, tx: TxBatch, frame: tuple, values: np.ndarray) -> bool:
-        """Encode ``frame`` (a ``self._tx`` entry) into tx; on failure the reason is in ``_tx_fail``."""
+    def _put(self, tx: TxBatch, frame: tuple, values: np.ndarray, tick: int, sign: bool) -> bool:
+        """Encode ``frame`` (a ``self._tx`` entry) into tx, and sign it if ``sign``; on failure the
+        reason is in ``_tx_fail``.
+
+        The freshness value is the step's tick, or one after the last signed value if the tick did
+        not advance (the CLOCK reaction's SAFE command): a receiver takes each value once only."""
         n = tx.count
         if not 0 <= n < tx.capacity:
             self._tx_fail = ST_TX_FULL
@@ -682,13 +745,21 @@ class Core:
             self._tx_fail = ST_TX_ENCODE  # nothing was written
             self.tx_errors += 1
             return False
+        if sign:
+            fv = tick if tick > self._fv_sent else self._fv_sent + 1
+            if self._sign(fid, buf, fv) != SECOC_OK:  # an unsigned frame would only be dropped
+                self._tx_fail = ST_TX_ENCODE
+                self.tx_errors += 1
+                self.auth_sign_errors += 1
+                return False
+            self._fv_sent = fv
         np.copyto(tx.rows[n], npv)
         tx.ids[n] = fid
         tx.lengths[n] = ln
         tx.count = n + 1
         return True
 
-    def _bad_tick(self, rx: RxBatch, tx: TxBatch, t_start: int) -> int:
+    def _bad_tick(self, rx: RxBatch, tx: TxBatch, t_start: int, tick: int) -> int:
         """Tick not after the previous one: CLOCK fault, SAFE, send only the SAFE command now."""
         rx.count = 0
         sm = self._sm
@@ -705,7 +776,7 @@ class Core:
         v[p[0]] = f
         v[p[1]] = mode
         v[p[2]] = self._pyro
-        if not self._put(tx, self._tx_cmd, v):
+        if not self._put(tx, self._tx_cmd, v, tick, self._sign_cmd):
             status |= self._tx_fail
         if self.timer.record(time.perf_counter_ns() - t_start):
             status |= ST_OVERRUN
@@ -801,6 +872,14 @@ class Core:
     def trigger_tick(self) -> int:
         """Tick at which ACTIVE started (reference time origin); very negative if never."""
         return self._sm.trigger_tick
+
+    @property
+    def auth_rejected_by(self) -> dict[str, int]:
+        """Secured frames dropped since configure/activate, per reason: ``mac`` (forged, corrupted or
+        another key), ``replay`` (freshness not after the last accepted), ``stale`` (older than the
+        acceptance window), ``length``, ``error_argument`` (``rt.secoc`` statuses). Allocates: not
+        for the tick loop."""
+        return {name.lower(): self._auth_by[k] for k, name in enumerate(STATUS_NAMES) if k}
 
     @property
     def overruns(self) -> int:

@@ -10,8 +10,8 @@ Names (all dimensionless integers)::
     INIT, STANDBY, ACTIVE, SAFE           CtrlStatus_State; STATE_NAMES[value]
     MODE_OFF .. MODE_SAFE                 ActuatorCmd_Mode (== ActuatorStatus_Mode); MODE_NAMES[value]
     PYRO_HOLD, PYRO_FIRE                  ActuatorCmd_Pyro (fire the pretensioner; latched by the device)
-    FAULT_ACCEL_E2E .. FAULT_COMMAND      CtrlStatus_Faults bit masks; FAULT_NAMES[bit], fault_names(bits)
-    ACT_FAULT_OVERCURRENT .. _CMD_INVALID ActuatorStatus_Fault bit masks; ACT_FAULT_NAMES[bit]
+    FAULT_ACCEL_E2E .. FAULT_AUTH         CtrlStatus_Faults bit masks; FAULT_NAMES[bit], fault_names(bits)
+    ACT_FAULT_OVERCURRENT .. _CMD_AUTH    ActuatorStatus_Fault bit masks; ACT_FAULT_NAMES[bit]
     SENSOR_OK, SENSOR_FAULT               BeltEncoder_Status (== CrashSensor_Status)
     PHASE_RUN .. PHASE_READY              SilSyncPlant_Phase (== SilSyncCtrl_Phase); PHASE_NAMES[value]
     PRECRASH_NO_TARGET, PRECRASH_VALID    PreCrash_Status (the radar's closing-speed estimate); PRECRASH_NAMES
@@ -105,6 +105,8 @@ FAULT_OVERRUN = _get(_FAULT, "OVERRUN", "CtrlStatus_Faults")
 FAULT_ESTIMATE = _get(_FAULT, "ESTIMATE", "CtrlStatus_Faults")
 FAULT_CLOCK = _get(_FAULT, "CLOCK", "CtrlStatus_Faults")
 FAULT_COMMAND = _get(_FAULT, "COMMAND", "CtrlStatus_Faults")
+#: a secured frame failed SecOC verification in this step (reported only: not a SAFE cause)
+FAULT_AUTH = _get(_FAULT, "AUTH", "CtrlStatus_Faults")
 
 
 def fault_names(bits: int) -> list[str]:
@@ -122,6 +124,8 @@ ACT_FAULT_SUPPLY_UNDERVOLTAGE = _get(_ACT_FAULT, "SUPPLY_UNDERVOLTAGE", "Actuato
 ACT_FAULT_CMD_TIMEOUT = _get(_ACT_FAULT, "CMD_TIMEOUT", "ActuatorStatus_Fault")
 ACT_FAULT_CMD_E2E = _get(_ACT_FAULT, "CMD_E2E", "ActuatorStatus_Fault")
 ACT_FAULT_CMD_INVALID = _get(_ACT_FAULT, "CMD_INVALID", "ActuatorStatus_Fault")
+#: the actuator locked (latched) after too many ActuatorCmd frames failed SecOC verification
+ACT_FAULT_CMD_AUTH = _get(_ACT_FAULT, "CMD_AUTH", "ActuatorStatus_Fault")
 
 # --- sensor status (BeltEncoder_Status; CrashSensor_Status has the same table) ---
 _SENSOR = _table("BeltEncoder", "BeltEncoder_Status", same_as=("CrashSensor", "CrashSensor_Status"))

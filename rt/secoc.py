@@ -33,9 +33,11 @@ values (:meth:`Authenticator.reset`) and takes the next genuine frame, since gen
 the time base; a restarted sender resumes at the time base's tick, after every value it sent. A
 sender sends one frame per ID per tick at most (the DBC's cycles are >= 2 ticks).
 
-Cost. The key's inner and outer SHA-256 states are computed once (``hmac.new`` at configure time);
-each MAC copies that state (``HMACObject.copy``) and hashes 18 bytes: about 1 us in CPython, a
-few temporary bytes objects and no growth. Cheap checks (length, window, replay) run before the
+Cost. The key's inner and outer SHA-256 states of HMAC (RFC 2104: H(K ^ opad | H(K ^ ipad | m)),
+keys up to the 64-byte block zero-padded) are computed once, at configure time; each MAC copies
+the two states (``hashlib`` objects) and hashes 18 + 32 bytes: about 1 us in CPython (a quarter
+less than copying an ``hmac`` object, which carries the same two states in one OpenSSL context),
+a few temporary objects and no growth. Cheap checks (length, window, replay) run before the
 MAC, so old or repeated frames cost no hash. Nothing here raises at run time: :meth:`verify` and
 :meth:`sign` return a status.
 
@@ -60,7 +62,7 @@ SECURED_LENGTH = 12
 AUTHENTIC_LENGTH = 8
 FV_OFFSET = 8
 MAC_OFFSET = 9
-MAC_BYTES = 3
+MAC_BYTES = 3  # sign and verify handle the three bytes one by one (no temporaries)
 FV_TRUNC_BITS = 8
 _FV_MASK = (1 << FV_TRUNC_BITS) - 1
 #: how far (ticks) a sender's clock may run ahead of the receiver's: the two nodes' ticks are one
@@ -89,7 +91,11 @@ SECOC_LENGTH = 4
 SECOC_ERROR_ARGUMENT = 5
 STATUS_NAMES = ("OK", "MAC", "REPLAY", "STALE", "LENGTH", "ERROR_ARGUMENT")
 
+_BLOCK = 64  # SHA-256 block size (bytes)
 _FV = struct.Struct(">Q")
+#: the authentic PDU as one 64-bit word: copied into the MAC input through an int, not a slice (a
+#: memoryview slice is a ~200-byte temporary; the word is one small int and a 1-tuple)
+_PDU = struct.Struct("<Q")
 _CAUGHT = (TypeError, ValueError, IndexError, OverflowError, AttributeError, KeyError, struct.error)
 
 
@@ -143,14 +149,16 @@ class Authenticator:
         True when the key is :data:`TEST_KEY`.
     """
 
-    __slots__ = ("insecure", "_h0", "_last", "_msg", "_ids")
+    __slots__ = ("insecure", "_inner", "_outer", "_last", "_msg", "_ids")
 
     def __init__(self, key: bytes, data_ids) -> None:
         key = bytes(key)
         if len(key) not in KEY_LENGTHS:
             raise InputError(f"SecOC key: {len(key)} bytes; 16 or 32 needed")
         self.insecure = hmac.compare_digest(key, TEST_KEY)
-        self._h0 = hmac.new(key, digestmod=hashlib.sha256)
+        block = key.ljust(_BLOCK, b"\0")  # 16 or 32 bytes: shorter than SHA-256's block, padded
+        self._inner = hashlib.sha256(bytes(b ^ 0x36 for b in block))
+        self._outer = hashlib.sha256(bytes(b ^ 0x5C for b in block))
         self._ids = {}
         self._last = {}
         self._msg = {}
@@ -181,9 +189,12 @@ class Authenticator:
         return self._last.get(frame_id, -1)
 
     def _tag(self, msg: bytearray) -> bytes:
-        h = self._h0.copy()
-        h.update(msg)
-        return h.digest()
+        """HMAC-SHA-256 of ``msg`` from the precomputed states (sign and verify inline the same)."""
+        i = self._inner.copy()
+        i.update(msg)
+        o = self._outer.copy()
+        o.update(i.digest())
+        return o.digest()
 
     def sign(self, frame_id: int, buf, tick: int) -> int:
         """Write freshness byte and MAC into ``buf[8:12]`` for a frame built at ``tick``.
@@ -196,11 +207,17 @@ class Authenticator:
             msg = self._msg.get(frame_id)
             if msg is None or tick < 0 or len(buf) < SECURED_LENGTH:
                 return SECOC_ERROR_ARGUMENT
-            msg[2:10] = buf[0:AUTHENTIC_LENGTH]
-            _FV.pack_into(msg, 10, tick)
-            tag = self._tag(msg)
+            _FV.pack_into(msg, 10, tick)  # first: a tick beyond 64 bits fails before anything is written
+            _PDU.pack_into(msg, 2, _PDU.unpack_from(buf, 0)[0])
+            i = self._inner.copy()
+            i.update(msg)
+            o = self._outer.copy()
+            o.update(i.digest())
+            tag = o.digest()
             buf[FV_OFFSET] = tick & _FV_MASK
-            buf[MAC_OFFSET:SECURED_LENGTH] = tag[:MAC_BYTES]
+            buf[MAC_OFFSET] = tag[0]
+            buf[MAC_OFFSET + 1] = tag[1]
+            buf[MAC_OFFSET + 2] = tag[2]
             return SECOC_OK
         except _CAUGHT:
             return SECOC_ERROR_ARGUMENT
@@ -236,12 +253,25 @@ class Authenticator:
                 return SECOC_STALE
             if fv <= self._last[frame_id]:
                 return SECOC_REPLAY
-            msg[2:10] = data[0:AUTHENTIC_LENGTH]
+            _PDU.pack_into(msg, 2, _PDU.unpack_from(data, 0)[0])
             _FV.pack_into(msg, 10, fv)
-            tag = self._tag(msg)
-            if not hmac.compare_digest(tag[:MAC_BYTES], bytes(data[MAC_OFFSET:SECURED_LENGTH])):
+            i = self._inner.copy()
+            i.update(msg)
+            o = self._outer.copy()
+            o.update(i.digest())
+            tag = o.digest()
+            # constant time as hmac.compare_digest: all three bytes are compared, no early exit
+            # (and no temporary bytes objects, which the allocation-bounded step counts)
+            m = MAC_OFFSET
+            if (tag[0] ^ data[m]) | (tag[1] ^ data[m + 1]) | (tag[2] ^ data[m + 2]):
                 return SECOC_MAC
             self._last[frame_id] = fv
             return SECOC_OK
         except _CAUGHT:
             return SECOC_ERROR_ARGUMENT
+
+
+def secured_data_ids(frames) -> dict[int, int]:
+    """Secured CAN ID -> data ID, from frame tables in the form of ``rt._generated.frames.FRAMES``
+    (a frame is secured when its table has ``secured`` true: the DBC's ``SecOC`` attribute)."""
+    return {int(f["frame_id"]): int(f["e2e_data_id"]) for f in frames if f.get("secured")}

@@ -51,9 +51,15 @@ detection delay counted from the cause::
     CLOCK           2048 step tick not after the previous one, or more than MAX_CATCHUP_TICKS (10)
                          ticks skipped (that step)
     COMMAND         4096 the final command guard caught a non-finite or out-of-range force (that step)
+    AUTH            8192 a secured frame failed SecOC verification (rt.secoc; that step): reported
+                         only, no SAFE (see below)
 
 OVERRUN does not lead to SAFE: in this prototype the core runs on a desktop OS in CPython, where a
 late step (GC, scheduler) says nothing about the estimate; a target build would add a watchdog.
+AUTH does not lead to SAFE either: the core drops the frame before its E2E check, so it changes
+nothing, and a fault an attacker could raise at will by sending forged frames must not be able to
+force the restraint out of service. A flood that keeps the genuine frames away reaches SAFE through
+the STALE timeouts.
 """
 
 from __future__ import annotations
@@ -69,6 +75,7 @@ from rt.enums import (  # noqa: F401
     FAULT_ACTUATOR,
     FAULT_ACTUATOR_E2E,
     FAULT_ACTUATOR_STALE,
+    FAULT_AUTH,
     FAULT_CLOCK,
     FAULT_COMMAND,
     FAULT_ENCODER_E2E,
@@ -86,7 +93,7 @@ from rt.enums import (  # noqa: F401
 )
 
 #: faults that do not change the mode (reported only)
-FAULTS_INFO = FAULT_OVERRUN
+FAULTS_INFO = FAULT_OVERRUN | FAULT_AUTH
 #: rx streams for :meth:`StateMachine.e2e_error`
 STREAM_ACCEL, STREAM_ENCODER, STREAM_ACTUATOR = 0, 1, 2
 _STREAM_FAULT = (FAULT_ACCEL_E2E, FAULT_ENCODER_E2E, FAULT_ACTUATOR_E2E)

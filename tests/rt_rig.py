@@ -15,10 +15,12 @@ import math
 import numpy as np
 from designs import make_design as _chain_design
 
+from rt._generated.frames import FRAMES
 from rt.codec import FrameCodec
 from rt.config import design_hash
 from rt.core import Core, RxBatch, TxBatch
 from rt.enums import PRECRASH_NO_TARGET, TICK_S
+from rt.secoc import SECOC_OK, TEST_KEY, Authenticator, secured_data_ids
 
 TS = TICK_S
 
@@ -91,13 +93,18 @@ def reference_observer(des, fresh, y, u):
 
 
 class Rig:
-    """Core plus a plant-side codec that sends sensor frames on the DBC schedule."""
+    """Core plus a plant-side codec that sends sensor frames on the DBC schedule, signed as the plant
+    node signs them (SecOC, ``rt.secoc``, with the plant's tick = the core's), and checks the core's
+    ActuatorCmd signatures. ``forge`` names frames sent with a wrong MAC (an attacker without the key)."""
 
-    def __init__(self, des, codec=None, budget_ns=10**9):
+    def __init__(self, des, codec=None, budget_ns=10**9, key=TEST_KEY):
         # a 1 s execution budget by default: these are functional tests, and a step preempted on a
         # loaded machine must not raise the overrun fault here (tests/test_rt_timing.py sets its own)
         self.core = Core(budget_ns=budget_ns)
-        self.core.configure(des, codec=codec)
+        self.core.configure(des, codec=codec, key=key)
+        self.auth = Authenticator(key, secured_data_ids(FRAMES))  # the plant's
+        self.cmd_auth = []  # SecOC status of each ActuatorCmd the core sent
+        self.forge = set()
         self.plant = FrameCodec()
         self.ids = {n: self.plant.frame_id(self.plant.names.index(n)) for n in self.plant.names}
         self.rx, self.tx = RxBatch(16), TxBatch(8)
@@ -119,10 +126,17 @@ class Rig:
         for k, s in enumerate(self.plant.signal_names(idx)):
             v[k] = values.get(s, 0.0)
         assert self.plant.encode(idx, v, self.buf) in (0, 1)
-        data = bytearray(self.buf[:8])
+        fid, n = self.ids[name], self.plant.length(idx)
+        if self.auth.secured(fid):
+            assert self.auth.sign(fid, self.buf, self.tick) == SECOC_OK
+        data = bytearray(self.buf[:n])
         if name in self.corrupt:
             data[3] ^= 0x40
-        self.rx.push(self.ids[name], data, 8)
+            if self.auth.secured(fid):  # a corrupted frame with a valid MAC: the E2E check's job
+                self.auth.sign(fid, data, self.tick)
+        if name in self.forge:
+            data[9] ^= 0x5A  # no key: the MAC is wrong
+        self.rx.push(fid, data, n)
 
     def step(self, n=1):
         st = 0
@@ -145,10 +159,12 @@ class Rig:
         return st
 
     def check_tx(self):
-        out = np.zeros(8)
+        out = np.zeros(16)
         for i in range(self.tx.count):
             fid, data = self.tx.frame(i)
             idx = self.plant.index_of(fid)
+            if self.auth.secured(fid):
+                self.cmd_auth.append(self.auth.verify(fid, data, len(data), self.tick))
             assert self.plant.decode(fid, data, len(data), out) in (0, 2)
             names = self.plant.signal_names(idx)
             if self.plant.names[idx] == "ActuatorCmd":

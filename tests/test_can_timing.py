@@ -64,6 +64,18 @@ def test_fd_8_bytes_worked_by_hand():
     assert frame_time_s(8, is_fd=True, brs=False) == 147 * US
 
 
+def test_fd_12_bytes_worked_by_hand():
+    # the SecOC-secured frames (8 authentic bytes + freshness + MAC), 11-bit ID, worst-case stuffing:
+    #   header 22 + data 96 = 118 bits, dynamic stuff floor(117/4) = 29 -> 147
+    #   CRC field 28 (n <= 16), ACK+EOF 9, IFS 3 -> 187 bits; nominal 34 as for 8 bytes, data 153
+    # at 1 Mbit/s / 8 Mbit/s: 34 us + 153/8 us = 53.125 us (5 us more than an 8-byte frame)
+    assert fd_frame_bits(12) == (34, 153)
+    assert frame_time_s(12, is_fd=True, nominal_bps=1_000_000, data_bps=8_000_000) == F(53125, 10**9)
+    # 16 bytes (a 32-bit MAC would need them): 22 + 128 + floor(149/4) = 187, + 40 -> 227; data 193
+    assert fd_frame_bits(16) == (34, 193)
+    assert frame_time_s(16, is_fd=True) == F(58125, 10**9)
+
+
 def test_fd_64_bytes_worked_by_hand():
     # 22 + 512 = 534, + floor(533/4) = 133 -> 667; CRC21 field 33; + 12 -> 712
     # nominal 34 as above; data 667 - 21 + 32 = 678
@@ -120,46 +132,52 @@ def test_wcrt_overload_is_infinite():
 # ------------------------------------------------------------------------------ the real DBC
 def test_dbc_schedule_exact_figures():
     res = analyse_dbc(DBC)
-    c = F(48125, 10**9)
-    # WCRTs worked by hand (module docstring / DBC comment); every frame has C = 48.125 us, tau = 1 us:
-    #   ActuatorCmd: w = B = C; R = 2C
-    #   BeltEncoder: w = B + Cmd = 2C; R = 3C;  CrashSensor: w = 3C, R = 4C
-    #   ActuatorStatus: w = B + 3C = 4C = 192.5 us, + tau < 200 us: one instance of each hp frame; R = 5C
-    #   CtrlStatus: w = B + 4C = 5C = 240.625 us > 200 us: a second Cmd and Encoder instance,
-    #     w = C + 2C + 2C + C + C = 7C = 336.875 us (+ tau < 400 us: stable); R = 8C = 385 us
-    #   PreCrash (lowest, no blocking): w = 2C + 2C + C + C + C (CtrlStatus) = 7C; R = 8C
-    #   busy periods stay far below 10 ms, so one instance (q = 0) of each 1 ms / 10 ms frame counts
-    expect = [  # name, id, period, WCRT
-        ("ActuatorCmd", 0x010, 200 * US, 2 * c),
-        ("BeltEncoder", 0x020, 200 * US, 3 * c),
-        ("CrashSensor", 0x030, 1000 * US, 4 * c),
-        ("ActuatorStatus", 0x040, 1000 * US, 5 * c),
-        ("CtrlStatus", 0x050, 10000 * US, 8 * c),
-        ("PreCrash", 0x060, 10000 * US, 8 * c),
+    a, s = F(53125, 10**9), F(48125, 10**9)
+    # WCRTs worked by hand (module docstring / DBC comment); the five SecOC frames are 12 bytes,
+    # A = 53.125 us, CtrlStatus 8 bytes, S = 48.125 us; tau = 1 us; a PreCrash frame (A) blocks all
+    # but PreCrash itself:
+    #   ActuatorCmd: w = B = A; R = 2A = 106.25 us
+    #   BeltEncoder: w = B + Cmd = 2A; R = 3A;  CrashSensor: w = 3A (+ tau < 200 us), R = 4A = 212.5 us
+    #   ActuatorStatus: w = B + 3A = 4A = 212.5 us > 200 us: a second Cmd and Encoder instance,
+    #     w = A + 2A + 2A + A = 6A = 318.75 us (+ tau < 400 us: stable); R = 7A = 371.875 us
+    #   CtrlStatus: w = B + 2A + 2A + A + A = 7A = 371.875 us (+ tau < 400 us); R = 7A + S = 420 us
+    #   PreCrash (lowest, no blocking): w = 2A + 2A + A + A + S (CtrlStatus) = 6A + S; R = 7A + S
+    #   busy periods stay far below 1 ms, so one instance (q = 0) of each 1 ms / 10 ms frame counts
+    expect = [  # name, id, period, C, WCRT
+        ("ActuatorCmd", 0x010, 200 * US, a, 2 * a),
+        ("BeltEncoder", 0x020, 200 * US, a, 3 * a),
+        ("CrashSensor", 0x030, 1000 * US, a, 4 * a),
+        ("ActuatorStatus", 0x040, 1000 * US, a, 7 * a),
+        ("CtrlStatus", 0x050, 10000 * US, s, 7 * a + s),
+        ("PreCrash", 0x060, 10000 * US, a, 7 * a + s),
     ]
     assert [f["name"] for f in res["frames"]] == [e[0] for e in expect]
-    for f, (_name, fid, period, wcrt) in zip(res["frames"], expect, strict=True):
+    for f, (_name, fid, period, c, wcrt) in zip(res["frames"], expect, strict=True):
         assert f["frame_id"] == fid
         assert f["period_s"] == float(period) == f["deadline_s"]
         assert f["tx_time_s"] == float(c)
         assert f["wcrt_s"] == float(wcrt)
         assert f["ok"] and f["wcrt_s"] <= f["period_s"]
-    load = c * (F(2, 200) + F(2, 1000) + F(2, 10000)) / US
-    assert res["bus_load_worst_case"] == float(load) == 0.587125
+    load = (a * (F(2, 200) + F(2, 1000) + F(1, 10000)) + s * F(1, 10000)) / US
+    assert res["bus_load_worst_case"] == float(load) == 0.647625
     assert res["bus_load_worst_case"] <= 0.70
     assert res["schedulable"] is True
     assert (res["nominal_bps"], res["data_bps"]) == (1e6, 8e6)
 
 
 def test_dbc_schedule_sensitivity_to_data_rate():
-    fast = analyse_dbc(DBC, data_bps=5e6)
+    # with the 12-byte SecOC frames the data phase must run at >= 7 Mbit/s (8-byte frames: 5 Mbit/s)
+    fast = analyse_dbc(DBC, data_bps=7e6)
     assert fast["schedulable"]
-    slow = analyse_dbc(DBC, data_bps=4e6)
+    slow = analyse_dbc(DBC, data_bps=6e6)
     assert slow["bus_load_worst_case"] > 0.70 and not slow["schedulable"]
-    # C = 34 us nominal + 113 data bits: at 5 Mbit/s 56.6 us, at 4 Mbit/s 62.25 us; load = C * sum 1/T
-    rate = F(2, 200) + F(2, 1000) + F(2, 10000)
-    assert fast["bus_load_worst_case"] == float((34 + F(113, 5)) * rate) == 0.69052
-    assert slow["bus_load_worst_case"] == float((34 + F(113, 4)) * rate) == 0.75945
+    # C = 34 us nominal + 153 (12 bytes) / 113 (8 bytes, CtrlStatus) data bits; load = sum C / T
+    def load(mbps):
+        secured = (34 + F(153, mbps)) * (F(2, 200) + F(2, 1000) + F(1, 10000))
+        return secured + (34 + F(113, mbps)) * F(1, 10000)
+    assert fast["bus_load_worst_case"] == float(load(7))  # 68.1 %
+    assert slow["bus_load_worst_case"] == float(load(6))  # 72.5 %
+    assert 0.68 < float(load(7)) < 0.70 < float(load(6)) < 0.73
 
 
 def test_vehicle_frames_only_sil_frames_left_out():

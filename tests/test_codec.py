@@ -35,6 +35,7 @@ from rt.e2e import TABLE, crc8_sae_j1850, frame_crc
 
 ROOT = Path(__file__).resolve().parents[1]
 DB = cantools.database.load_file(str(ROOT / "can_dbc" / "activebelt.dbc"), strict=True, sort_signals=None)
+SECURED = [i for i, f in enumerate(FRAMES) if f["secured"]]
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -60,6 +61,10 @@ def test_frame_crc_is_crc_over_data_id_then_bytes_1_to_7(data_id, data):
 
 
 # ------------------------------------------------------------------- round trip vs cantools
+def _secoc_names(f: dict) -> tuple[str, ...]:
+    return (f"{f['name']}_Freshness", f"{f['name']}_MAC") if f["secured"] else ()
+
+
 def _raw_range(sig):
     a = math.ceil((sig[6] - sig[5]) / sig[4] - 1e-9)
     b = math.floor((sig[7] - sig[5]) / sig[4] + 1e-9)
@@ -71,7 +76,7 @@ def _cantools_bytes(frame: dict, phys: dict, counter: int) -> bytes:
     name = frame["name"]
     d = dict(phys, **{f"{name}_Counter": counter, f"{name}_CRC": 0})
     raw = DB.encode_message(name, d, strict=True)
-    crc = Crc8SaeJ1850.calc(frame["e2e_data_id"].to_bytes(2, "little") + raw[1:8])
+    crc = Crc8SaeJ1850.calc(frame["e2e_data_id"].to_bytes(2, "little") + raw[1:frame["e2e_length"]])
     d[f"{name}_CRC"] = crc
     return DB.encode_message(name, d, strict=True)
 
@@ -90,19 +95,24 @@ def test_encode_decode_match_cantools(fr, n_before):
     idx, raws = fr
     f = FRAMES[idx]
     c = FrameCodec()
-    buf = bytearray(8)
+    n = f["length"]
+    buf = bytearray(b"\x5a" * n)  # old bytes: a secured frame's 8..11 must come out zero
     vals = np.array([r * s[4] + s[5] for r, s in zip(raws, f["signals"], strict=True)], dtype=np.float64)
     for _ in range(n_before):  # advance the alive counter, exercising the 14 -> 0 wrap
         c.encode(idx, vals, buf)
     st_enc = c.encode(idx, vals, buf)
     assert st_enc == ENC_OK
     names = c.signal_names(idx)
-    phys = {n: float(v) for n, v in zip(names, vals, strict=True) if not n.endswith(("_CRC", "_Counter"))}
+    # the codec leaves SecOC's freshness and MAC to rt.secoc: whatever values it is given, zero
+    phys = {n: (0.0 if n in _secoc_names(f) else float(v)) for n, v in zip(names, vals, strict=True)
+            if not n.endswith(("_CRC", "_Counter"))}
     expect = _cantools_bytes(f, phys, n_before % 15)
     assert bytes(buf) == expect
+    if f["secured"]:
+        assert len(buf) == 12 and buf[8:12] == bytes(4)
     # decode: ours vs cantools' within half an LSB; first frame after configure is OK
-    out = np.full(8, np.nan)
-    assert FrameCodec().decode(f["frame_id"], bytes(buf), 8, out) == E2E_OK
+    out = np.full(16, np.nan)
+    assert FrameCodec().decode(f["frame_id"], bytes(buf), n, out) == E2E_OK
     ref = DB.decode_message(f["frame_id"], bytes(buf), decode_choices=False, scaling=True)
     for k, s in enumerate(f["signals"]):
         assert abs(out[k] - ref[s[0]]) <= 0.5 * s[4], s[0]
@@ -115,7 +125,7 @@ def _frames_with_counters(idx, counters):
     """Valid frames of frame ``idx`` carrying the given alive counters (15 allowed, never sent)."""
     f = FRAMES[idx]
     c = FrameCodec()
-    buf = bytearray(8)
+    buf = bytearray(f["length"])
     vals = np.zeros(len(f["signals"]))
     c.encode(idx, vals, buf)
     out = []
@@ -143,39 +153,63 @@ def _frames_with_counters(idx, counters):
 def test_counter_check(counters, max_lost, expect):
     fid, frames = _frames_with_counters(1, counters)
     c = FrameCodec(max_lost=max_lost)
-    out = np.zeros(8)
-    assert [c.decode(fid, b, 8, out) for b in frames] == expect
+    out = np.zeros(16)
+    assert [c.decode(fid, b, len(b), out) for b in frames] == expect
     c.reset()
-    assert c.decode(fid, frames[-1], 8, out) == E2E_OK
+    assert c.decode(fid, frames[-1], len(frames[-1]), out) == E2E_OK
 
 
-def test_crc_length_unknown_errors_leave_out_untouched():
-    fid, (good,) = _frames_with_counters(2, [0])
+@pytest.mark.parametrize("idx", [2, 4], ids=["CrashSensor (secured)", "CtrlStatus"])
+def test_crc_length_unknown_errors_leave_out_untouched(idx):
+    fid, (good,) = _frames_with_counters(idx, [0])
+    n = len(good)
+    assert n == FRAMES[idx]["length"] == (12 if FRAMES[idx]["secured"] else 8)
     c = FrameCodec()
-    out = np.full(8, -7.0)
-    for i in range(8):
+    out = np.full(16, -7.0)
+    for i in range(8):  # the authentic PDU: every bit is under the CRC
         for bit in range(8):
             bad = bytearray(good)
             bad[i] ^= 1 << bit
-            assert c.decode(fid, bytes(bad), 8, out) == E2E_ERROR_CRC
-    assert c.decode(fid, good, 7, out) == E2E_ERROR_LENGTH
-    assert c.decode(fid, good[:7], 8, out) == E2E_ERROR_LENGTH
-    assert c.decode(fid, good + bytes(4), 12, out) == E2E_ERROR_LENGTH
-    assert c.decode(0x7FF, good, 8, out) == E2E_UNKNOWN_ID
-    assert c.decode(fid, good, 8, np.zeros(2)) == E2E_ERROR_ARGUMENT  # out too short
-    assert c.decode(fid, good, 8, np.zeros(8, np.float32)) == E2E_ERROR_ARGUMENT
+            assert c.decode(fid, bytes(bad), n, out) == E2E_ERROR_CRC
+    assert c.decode(fid, good, n - 1, out) == E2E_ERROR_LENGTH
+    assert c.decode(fid, good[:n - 1], n, out) == E2E_ERROR_LENGTH
+    assert c.decode(fid, good + bytes(4), n + 4, out) == E2E_ERROR_LENGTH
+    if n == 12:  # a secured frame sent without its authenticator
+        assert c.decode(fid, good[:8], 8, out) == E2E_ERROR_LENGTH
+    assert c.decode(0x7FF, good, n, out) == E2E_UNKNOWN_ID
+    assert c.decode(fid, good, n, np.zeros(2)) == E2E_ERROR_ARGUMENT  # out too short
+    assert c.decode(fid, good, n, np.zeros(16, np.float32)) == E2E_ERROR_ARGUMENT
     assert (out == -7.0).all()
     # the errors did not disturb the counter state: the good frame is still the first
-    assert c.decode(fid, good, 8, out) == E2E_OK
+    assert c.decode(fid, good, n, out) == E2E_OK
+
+
+def test_secured_frame_crc_covers_bytes_0_to_7_only():
+    """Bytes 8..11 (SecOC freshness and MAC) are outside the E2E CRC: the codec decodes them as raw
+    values and leaves their check to rt.secoc."""
+    for idx in SECURED:
+        f = FRAMES[idx]
+        fid, (good,) = _frames_with_counters(idx, [4])
+        assert f["e2e_length"] == 8 and len(good) == 12 and good[8:] == bytes(4)
+        bad = bytearray(good)
+        bad[8:12] = b"\x9c\x01\x02\x03"
+        out = np.zeros(16)
+        assert FrameCodec().decode(fid, bytes(bad), 12, out) == E2E_OK
+        names = FrameCodec().signal_names(idx)
+        assert out[names.index(f"{f['name']}_Freshness")] == 0x9C
+        assert out[names.index(f"{f['name']}_MAC")] == 0x030201  # bytes 9..11, little-endian raw
+        ref = DB.decode_message(fid, bytes(bad), decode_choices=False)
+        assert ref[f"{f['name']}_MAC"] == 0x030201 and ref[f"{f['name']}_Freshness"] == 0x9C
 
 
 def test_decode_accepts_numpy_rows_and_longer_buffers():
     fid, (good,) = _frames_with_counters(3, [5])
+    n = len(good)
     rows = np.zeros((2, 64), np.uint8)
-    rows[1, :8] = np.frombuffer(good, np.uint8)
-    a, b = np.zeros(8), np.zeros(8)
-    assert FrameCodec().decode(fid, rows[1], 8, a) == E2E_OK
-    assert FrameCodec().decode(fid, good, 8, b) == E2E_OK
+    rows[1, :n] = np.frombuffer(good, np.uint8)
+    a, b = np.zeros(16), np.zeros(16)
+    assert FrameCodec().decode(fid, rows[1], n, a) == E2E_OK
+    assert FrameCodec().decode(fid, good, n, b) == E2E_OK
     assert (a == b).all()
 
 
@@ -189,7 +223,7 @@ def test_encode_saturates_and_nan():
     c = FrameCodec()
     k = _name_index(idx, "f_cmd_n")
     n = c.n_signals(idx)
-    buf, out = bytearray(8), np.zeros(n)
+    buf, out = bytearray(c.length(idx)), np.zeros(n)
     dec = FrameCodec()
     for v, want_status, want in [(25000.0, ENC_CLAMPED, 20000.0), (-3.0, ENC_CLAMPED, 0.0),
                                  (math.inf, ENC_CLAMPED, 20000.0), (math.nan, ENC_NAN, 0.0),
@@ -197,7 +231,7 @@ def test_encode_saturates_and_nan():
         vals = np.zeros(n)
         vals[k] = v
         assert c.encode(idx, vals, buf) == want_status
-        assert dec.decode(c.frame_id(idx), bytes(buf), 8, out) in (E2E_OK,)
+        assert dec.decode(c.frame_id(idx), bytes(buf), len(buf), out) in (E2E_OK,)
         assert out[k] == want
     vals = np.zeros(n)
     vals[k], vals[_name_index(idx, "ActuatorCmd_Mode")] = math.nan, 9.0
@@ -205,8 +239,9 @@ def test_encode_saturates_and_nan():
 
 
 def test_encode_counter_runs_0_to_14():
-    c, buf = FrameCodec(), bytearray(8)
-    vals = np.zeros(4)
+    c = FrameCodec()
+    buf = bytearray(c.length(1))
+    vals = np.zeros(c.n_signals(1))
     seen = []
     for _ in range(32):
         assert c.encode(1, vals, buf) == ENC_OK
@@ -220,14 +255,17 @@ def test_encode_counter_runs_0_to_14():
 def test_encode_bad_arguments_write_nothing():
     c = FrameCodec()
     n = c.n_signals(0)  # ActuatorCmd
-    buf = bytearray(b"\xaa" * 8)
+    ln = c.length(0)
+    assert ln == 12  # secured
+    buf = bytearray(b"\xaa" * ln)
     assert c.encode(-1, np.zeros(n), buf) == ENC_ERROR_ARGUMENT
     assert c.encode(99, np.zeros(n), buf) == ENC_ERROR_ARGUMENT
     assert c.encode(0, np.zeros(2), buf) == ENC_ERROR_ARGUMENT
     assert c.encode(0, np.zeros(n, np.int64), buf) == ENC_ERROR_ARGUMENT
-    assert c.encode(0, np.zeros(n), bytearray(7)) == ENC_ERROR_ARGUMENT
-    assert c.encode(0, np.zeros(n), bytes(8)) == ENC_ERROR_ARGUMENT
-    assert buf == bytearray(b"\xaa" * 8)
+    assert c.encode(0, np.zeros(n), bytearray(ln - 1)) == ENC_ERROR_ARGUMENT
+    assert c.encode(0, np.zeros(n), bytearray(8)) == ENC_ERROR_ARGUMENT  # the authentic PDU alone
+    assert c.encode(0, np.zeros(n), bytes(ln)) == ENC_ERROR_ARGUMENT
+    assert buf == bytearray(b"\xaa" * ln)
     c.encode(0, np.zeros(n), buf)
     assert buf[1] & 0xF == 0  # failed calls did not advance the counter
 
@@ -235,7 +273,8 @@ def test_encode_bad_arguments_write_nothing():
 def test_in_range():
     c = FrameCodec()
     idx = c.index_of(0x020)
-    out = np.array([0.0, 0.0, 0.0, 0.2])
+    out = np.zeros(c.n_signals(idx))
+    out[3] = 0.2
     assert c.in_range(idx, out)
     out[3] = 0.6
     assert not c.in_range(idx, out)
@@ -249,7 +288,9 @@ def test_queries():
     assert c.names == tuple(f["name"] for f in FRAMES) and c.n_frames == len(FRAMES)
     for i, f in enumerate(FRAMES):
         assert c.index_of(f["frame_id"]) == i and c.frame_id(i) == f["frame_id"]
-        assert c.frame_name(i) == f["name"] and c.length(i) == 8
+        assert c.frame_name(i) == f["name"] and c.length(i) == f["length"]
+        assert c.secured(i) is f["secured"] and c.e2e_length(i) == f["e2e_length"] == 8
+        assert c.length(i) == (12 if f["secured"] else 8)
         assert c.cycle_ticks(i) == f["cycle_ticks"] and c.n_signals(i) == len(f["signals"])
         assert c.signal_names(i) == tuple(s[0] for s in f["signals"])
     assert c.index_of(0x7FF) == -1
@@ -261,7 +302,7 @@ def test_queries():
        st.integers(0, 64), st.binary(max_size=64))
 def test_decode_never_raises(frame_id, length, data):
     c = FrameCodec()
-    out = np.full(8, -9.0)
+    out = np.full(16, -9.0)
     status = c.decode(frame_id, data, length, out)
     assert status in range(0, 9) and status != 7
     if status >= E2E_ERROR_CRC:
@@ -271,13 +312,15 @@ def test_decode_never_raises(frame_id, length, data):
 
 
 @FUZZ
-@given(st.sampled_from(range(len(FRAMES))), st.binary(min_size=7, max_size=7), st.integers(0, 8))
+@given(st.sampled_from(range(len(FRAMES))), st.binary(min_size=11, max_size=11), st.integers(0, 8))
 def test_decode_valid_crc_random_payload(idx, payload, length_delta):
     # random payloads with a correct CRC reach the signal path: any bit pattern decodes finitely
     f = FRAMES[idx]
-    data = bytes([frame_crc(f["e2e_data_id"], b"\0" + payload)]) + payload
-    out = np.full(8, -9.0)
-    status = FrameCodec().decode(f["frame_id"], data, 8 + length_delta, out)
+    data = bytes([frame_crc(f["e2e_data_id"], b"\0" + payload[:7])]) + payload[:7]
+    data += payload[7:7 + f["length"] - 8]  # a secured frame's bytes 8..11: outside the CRC
+    assert len(data) == f["length"]
+    out = np.full(16, -9.0)
+    status = FrameCodec().decode(f["frame_id"], data, f["length"] + length_delta, out)
     if length_delta:
         assert status == E2E_ERROR_LENGTH and (out == -9.0).all()
     else:
@@ -290,25 +333,27 @@ def test_decode_valid_crc_random_payload(idx, payload, length_delta):
        st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=8, max_size=8))
 def test_encode_any_float_saturates(idx, values):
     # any float64 input: a defined status, a valid frame, every decoded value inside its DBC range
-    n = len(FRAMES[idx]["signals"])
+    f = FRAMES[idx]
+    n = len(f["signals"])
     vals = np.array(values[:n], dtype=np.float64)
-    c, buf, out = FrameCodec(), bytearray(8), np.zeros(8)
+    c, buf, out = FrameCodec(), bytearray(f["length"]), np.zeros(16)
     status = c.encode(idx, vals, buf)
     assert status in (ENC_OK, ENC_CLAMPED, ENC_NAN)
-    assert (status == ENC_NAN) == bool(np.isnan(vals[2:]).any())
-    assert FrameCodec().decode(FRAMES[idx]["frame_id"], bytes(buf), 8, out) == E2E_OK
+    encoded = [k for k, s in enumerate(f["signals"]) if k >= 2 and s[0] not in _secoc_names(f)]
+    assert (status == ENC_NAN) == bool(np.isnan(vals[encoded]).any())
+    assert FrameCodec().decode(f["frame_id"], bytes(buf), f["length"], out) == E2E_OK
     assert c.in_range(idx, out) and np.isfinite(out).all()
 
 
 @pytest.mark.parametrize("args", [
-    (None, b"", 0), ("x", b"\0" * 8, 8), (0x10, None, 8), (0x10, "abcdefgh", 8), (0x10, [1] * 8, 8),
-    (0x10, b"\0" * 8, None), (0x10, b"\0" * 8, 8.0), ([0x10], b"", 0),
+    (None, b"", 0), ("x", b"\0" * 12, 12), (0x10, None, 12), (0x10, "abcdefghijkl", 12),
+    (0x10, [1] * 12, 12), (0x10, b"\0" * 12, None), (0x10, b"\0" * 12, 12.0), ([0x10], b"", 0),
 ])
 def test_decode_garbage_arguments(args):
     out = np.zeros(8)
     assert FrameCodec().decode(*args, out) in (E2E_UNKNOWN_ID, E2E_ERROR_LENGTH, E2E_ERROR_ARGUMENT,
                                                E2E_ERROR_CRC)
-    assert FrameCodec().decode(0x10, b"\0" * 8, 8, None) == E2E_ERROR_ARGUMENT
+    assert FrameCodec().decode(0x10, b"\0" * 12, 12, None) == E2E_ERROR_ARGUMENT
 
 
 # ------------------------------------------------------------------------- rt import rule
@@ -353,19 +398,19 @@ def test_status_codes_defined_once_in_e2e():
 def test_print_speed_vs_cantools():
     """Prints per-frame timings (not an assertion: the machines are shared and noisy)."""
     c = FrameCodec()
-    buf, out = bytearray(8), np.zeros(8)
+    buf, out = bytearray(12), np.zeros(16)
     lines = []
     for i, f in enumerate(FRAMES):
         vals = np.zeros(len(f["signals"]))
         c.encode(i, vals, buf)
-        data, fid = bytes(buf), f["frame_id"]
+        data, fid = bytes(buf[:f["length"]]), f["frame_id"]
         msg = DB.get_message_by_frame_id(fid)
         d = msg.decode(data)
 
         def best(fn, n=2000):
             return min(timeit.repeat(fn, number=n, repeat=5)) / n * 1e6
         ours_e = best(lambda: c.encode(i, vals, buf))  # noqa: B023
-        ours_d = best(lambda: c.decode(fid, data, 8, out))  # noqa: B023
+        ours_d = best(lambda: c.decode(fid, data, len(data), out))  # noqa: B023
         ct_e, ct_d = best(lambda: msg.encode(d)), best(lambda: msg.decode(data))  # noqa: B023
         lines.append(f"{f['name']:15s} ours enc {ours_e:5.2f} us dec {ours_d:5.2f} us (incl. E2E) | "
                      f"cantools enc {ct_e:5.2f} us dec {ct_d:5.2f} us")

@@ -18,19 +18,31 @@ GENERATED = ROOT / "rt" / "_generated" / "frames.py"
 DB = cantools.database.load_file(str(DBC), strict=True, sort_signals=None)
 
 EXPECTED = {  # name: (frame ID, sender, cycle us, payload signals) -- other modules code against these
-    "ActuatorCmd": (0x010, "CTRL", 200, ["ActuatorCmd_Mode", "f_cmd_n", "ActuatorCmd_Pyro"]),
-    "BeltEncoder": (0x020, "PLANT", 200, ["BeltEncoder_Status", "x_belt_m"]),
-    "CrashSensor": (0x030, "PLANT", 1000, ["CrashSensor_Status", "a_veh_mps2"]),
-    "ActuatorStatus": (0x040, "PLANT", 1000, ["ActuatorStatus_Mode", "f_meas_n", "ActuatorStatus_Fault"]),
+    "ActuatorCmd": (0x010, "CTRL", 200, ["ActuatorCmd_Mode", "f_cmd_n", "ActuatorCmd_Pyro",
+                                         "ActuatorCmd_Freshness", "ActuatorCmd_MAC"]),
+    "BeltEncoder": (0x020, "PLANT", 200, ["BeltEncoder_Status", "x_belt_m", "BeltEncoder_Freshness",
+                                          "BeltEncoder_MAC"]),
+    "CrashSensor": (0x030, "PLANT", 1000, ["CrashSensor_Status", "a_veh_mps2", "CrashSensor_Freshness",
+                                           "CrashSensor_MAC"]),
+    "ActuatorStatus": (0x040, "PLANT", 1000, ["ActuatorStatus_Mode", "f_meas_n", "ActuatorStatus_Fault",
+                                              "ActuatorStatus_Freshness", "ActuatorStatus_MAC"]),
     "CtrlStatus": (0x050, "CTRL", 10000,
                    ["CtrlStatus_State", "a_chest_est_mps2", "CtrlStatus_Overruns", "CtrlStatus_Faults",
                     "CtrlStatus_RefSource"]),
-    "PreCrash": (0x060, "PLANT", 10000, ["PreCrash_Status", "v_close_mps", "v_close_sigma_mps"]),
+    "PreCrash": (0x060, "PLANT", 10000, ["PreCrash_Status", "v_close_mps", "v_close_sigma_mps",
+                                         "PreCrash_Freshness", "PreCrash_MAC"]),
     # SIL test-rig frames (SilOnly 1): the lock-step handshake of hil/lockstep.py, not on a vehicle
     "SilSyncPlant": (0x7F0, "PLANT", 100, ["SilSyncPlant_Phase", "SilSyncPlant_Tick", "SilSyncPlant_Frames"]),
     "SilSyncCtrl": (0x7F1, "CTRL", 100, ["SilSyncCtrl_Phase", "SilSyncCtrl_Tick", "SilSyncCtrl_Frames"]),
 }
 SIL_ONLY = {"SilSyncPlant", "SilSyncCtrl"}
+#: frames with a SecOC authenticator (attribute SecOC 1): those that move the belt or start a crash
+SECURED = {"ActuatorCmd", "BeltEncoder", "CrashSensor", "ActuatorStatus", "PreCrash"}
+
+
+def _secured(m) -> bool:
+    a = m.dbc.attributes
+    return "SecOC" in a and a["SecOC"].value == 1
 
 
 def test_frames_and_nodes():
@@ -45,7 +57,7 @@ def test_frames_and_nodes():
 @pytest.mark.parametrize("m", DB.messages, ids=lambda m: m.name)
 def test_every_frame_is_complete(m):
     attrs = {k: a.value for k, a in m.dbc.attributes.items()}
-    assert m.is_fd and m.length == 8
+    assert m.is_fd and m.length == (12 if m.name in SECURED else 8)
     assert attrs["VFrameFormat"] == 14 and attrs["CANFD_BRS"] == 1
     us = attrs["GenMsgCycleTimeUs"]
     assert us == EXPECTED[m.name][2] and us % 100 == 0
@@ -63,6 +75,33 @@ def test_every_frame_is_complete(m):
     # status / mode nibble in byte 1 bits 4..7, physical signals from bit 16
     assert m.signals[2].start == 12 and m.signals[2].length == 4 and m.signals[2].choices
     assert all(s.start >= 16 for s in m.signals[3:])
+    # no two signals share a bit; all but SecOC's inside the authentic PDU (bytes 0..7)
+    bits = [b for s in m.signals for b in range(s.start, s.start + s.length)]
+    assert len(bits) == len(set(bits))
+    assert all(s.start + s.length <= 64 for s in m.signals if not s.name.endswith(("_Freshness", "_MAC")))
+
+
+def test_secoc_frames_and_layout():
+    """SecOC 1 exactly on the five safety frames: 12 bytes (CAN FD DLC 9), Freshness in byte 8, MAC in
+    bytes 9..11 (rt.secoc's layout); CtrlStatus and the SIL frames 8 bytes, unsecured."""
+    from rt import secoc
+
+    defs = DB.dbc.attribute_definitions
+    assert defs["SecOC"].kind == "BO_" and defs["SecOC"].default_value == 0
+    assert (defs["SecOC"].minimum, defs["SecOC"].maximum) == (0, 1)
+    assert {m.name for m in DB.messages if _secured(m)} == SECURED
+    for m in DB.messages:
+        if m.name not in SECURED:
+            assert m.length == 8 and not any(s.name.endswith(("_Freshness", "_MAC")) for s in m.signals)
+            continue
+        assert m.length == secoc.SECURED_LENGTH
+        fv, mac = m.get_signal_by_name(f"{m.name}_Freshness"), m.get_signal_by_name(f"{m.name}_MAC")
+        assert (fv.start, fv.length, fv.is_signed) == (8 * secoc.FV_OFFSET, secoc.FV_TRUNC_BITS, False)
+        assert (mac.start, mac.length, mac.is_signed) == (8 * secoc.MAC_OFFSET, 8 * secoc.MAC_BYTES, False)
+        assert (fv.minimum, fv.maximum, mac.minimum, mac.maximum) == (0, 255, 0, (1 << 24) - 1)
+        assert fv.receivers == mac.receivers == m.signals[0].receivers
+        assert "HMAC-SHA-256" in mac.comment and "tick" in fv.comment
+        assert "SecOC" in DB.get_message_by_name(m.name).comment or m.name != "ActuatorCmd"
 
 
 def test_data_ids_unique():
@@ -103,9 +142,10 @@ def test_precrash_frame_and_ref_source_layout():
     ref = DB.get_message_by_name("CtrlStatus").get_signal_by_name("CtrlStatus_RefSource")
     assert (ref.start, ref.length, ref.is_signed) == (56, 4, False)
     assert {k: str(x) for k, x in ref.choices.items()} == {0: "NONE", 1: "CRASH_SENSOR", 2: "PRECRASH"}
-    # the frame's signals do not overlap
+    # the frame's signals do not overlap; the data lie in the authentic PDU (SecOC's bytes follow)
     for frame in (m, DB.get_message_by_name("CtrlStatus")):
-        bits = [b for s in frame.signals for b in range(s.start, s.start + s.length)]
+        bits = [b for s in frame.signals if not s.name.endswith(("_Freshness", "_MAC"))
+                for b in range(s.start, s.start + s.length)]
         assert len(bits) == len(set(bits)) and max(bits) < 64
 
 
@@ -149,6 +189,8 @@ def test_generated_tables_agree_with_cantools():
         assert f["e2e_data_id"] == m.dbc.attributes["E2EDataId"].value
         assert f["senders"] == tuple(m.senders)
         assert f["sil_only"] is (m.name in SIL_ONLY)
+        assert f["secured"] is _secured(m) is (m.name in SECURED)
+        assert f["e2e_length"] == 8  # the authentic PDU of a secured frame, the whole of the others
         for row, s in zip(f["signals"], m.signals, strict=True):
             assert dict(zip(gen.SIGNAL_FIELDS, row, strict=True)) == {
                 "name": s.name, "start_bit": s.start, "length": s.length, "is_signed": s.is_signed,
@@ -192,6 +234,18 @@ def test_generator_rejects_fractional_tick(tmp_path):
 def test_generator_rejects_missing_data_id(tmp_path):
     p = _variant(tmp_path, 'BA_ "E2EDataId" BO_ 32 4354;\n', "")
     with pytest.raises(InputError, match="BeltEncoder: attribute E2EDataId missing"):
+        codegen.render(p)
+
+
+@pytest.mark.parametrize("old,new,match", [
+    ("BO_ 48 CrashSensor: 12 PLANT", "BO_ 48 CrashSensor: 16 PLANT", "CrashSensor: SecOC 1 needs a 12-byte"),
+    (" SG_ CrashSensor_MAC : 72|24@1+", " SG_ CrashSensor_MAC : 72|16@1+",
+     "CrashSensor_MAC must be unsigned"),
+    ('BA_ "SecOC" BO_ 48 1;\n', "", "CrashSensor_Freshness in a frame without SecOC 1"),
+])
+def test_generator_rejects_a_bad_secoc_layout(tmp_path, old, new, match):
+    p = _variant(tmp_path, old, new)
+    with pytest.raises(InputError, match=match):
         codegen.render(p)
 
 
@@ -263,8 +317,21 @@ def test_fault_comment_names_every_bit_of_the_value_table():
             assert re.search(rf"\bbit{value.bit_length() - 1} {label}\b", text), f"{signal}: {label}"
         top = max(flags.values()).bit_length()
         last = sig.length - 1
+        if top > last:  # every bit is used
+            assert "reserved" not in text, f"{signal}: no bit is left to reserve"
+            continue
         reserved = rf"bit{top} reserved" if top == last else rf"bits {top}\.\.{last} reserved"
         assert re.search(reserved, text), f"{signal}: reserved bits"
+
+
+def test_secoc_fault_bits():
+    """AUTH (CtrlStatus_Faults bit13) and CMD_AUTH (ActuatorStatus_Fault bit7), from the DBC via rt.enums."""
+    import rt.enums as en
+
+    assert _dbc_table("CtrlStatus", "CtrlStatus_Faults")["AUTH"] == en.FAULT_AUTH == 1 << 13
+    assert _dbc_table("ActuatorStatus", "ActuatorStatus_Fault")["CMD_AUTH"] == en.ACT_FAULT_CMD_AUTH == 1 << 7
+    assert en.FAULT_NAMES[13] == "AUTH" and en.ACT_FAULT_NAMES[7] == "CMD_AUTH"
+    assert en.fault_names(en.FAULT_AUTH | en.FAULT_OVERRUN) == ["OVERRUN", "AUTH"]
 
 
 def test_old_modules_reexport_the_enums():

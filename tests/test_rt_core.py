@@ -84,6 +84,7 @@ def test_step_does_not_allocate(kind):
     # pre-encode the sensor frames of ticks 200..1199 on the DBC schedule (valid CRCs and counters)
     frames = []
     for k in range(200, 1200):
+        r.tick = k  # each frame signed with its own tick (SecOC freshness), as the plant would
         r.x_belt = 0.01 + 1e-6 * k
         if k % 2 == 0:
             r.frame("BeltEncoder", {"x_belt_m": r.x_belt})

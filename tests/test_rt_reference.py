@@ -530,6 +530,7 @@ def test_core_step_does_not_allocate_through_detection_and_replans():
     length, t_crash = 1500, 400
     frames = []
     for k in range(2 * length):
+        r.tick = k  # each frame signed with its own tick (SecOC freshness), as the plant would
         kk = k % length
         a_veh = -300.0 if kk >= t_crash else 0.0
         x_belt = 0.01 + 1e-5 * max(0, kk - t_crash)

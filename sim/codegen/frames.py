@@ -12,7 +12,11 @@ Rules enforced here (an ``InputError`` names the offending frame or signal):
 Intel byte order only (Motorola is rejected: the codec packs one little-endian word), integer
 signals only (no float, no multiplexing), ``<Frame>_CRC`` at bits 0..7 and ``<Frame>_Counter`` at
 bits 8..11, a ``GenMsgCycleTimeUs`` that is a whole number of 100 us core ticks, an ``E2EDataId``
-in 0..65535, and DBC min/max representable in the signal's raw bits.
+in 0..65535, and DBC min/max representable in the signal's raw bits. A frame with the attribute
+``SecOC`` 1 (``secured``) must be ``SECURED_LENGTH`` (12) bytes with ``<Frame>_Freshness`` at bits
+64..71 and ``<Frame>_MAC`` at bits 72..95 (unsigned Intel), so every other signal lies in the
+authentic PDU, bytes 0..7 (``e2e_length``: the bytes the E2E CRC covers; the frame length for unsecured
+frames, which must not have those two signals).
 """
 
 from __future__ import annotations
@@ -30,6 +34,12 @@ DBC_PATH = REPO / "can_dbc" / "activebelt.dbc"
 OUT_PATH = REPO / "rt" / "_generated" / "frames.py"
 GENERATOR = "sim/codegen/frames.py"
 TICK_US = 100  # the firmware core's fixed step: 10 kHz
+
+#: rt.secoc's layout (the generator runs at build time and must not import rt): authentic PDU
+#: bytes 0..7, freshness byte 8, MAC bytes 9..11
+SECURED_LENGTH = 12
+AUTHENTIC_LENGTH = 8
+SECOC_SIGNALS = (("Freshness", 64, 8), ("MAC", 72, 24))
 
 SIGNAL_FIELDS = ("name", "start_bit", "length", "is_signed", "scale", "offset", "minimum", "maximum", "unit")
 
@@ -72,6 +82,8 @@ def _frame_table(msg) -> dict:
         s = msg.get_signal_by_name(want)
         if (s.start, s.length, s.is_signed, s.byte_order) != (start, length, False, "little_endian"):
             raise InputError(f"frame {msg.name}: {want} must be unsigned Intel at bit {start}, {length} bits")
+    secured = _secured(msg)
+    e2e_length = _check_secoc(msg, names, secured)
     signals = []
     for s in msg.signals:
         if s.byte_order != "little_endian":
@@ -102,6 +114,8 @@ def _frame_table(msg) -> dict:
         "e2e_data_id": data_id,
         "senders": tuple(msg.senders),
         "sil_only": _sil_only(msg),
+        "secured": secured,
+        "e2e_length": e2e_length,
         "signals": tuple(signals),
     }
 
@@ -110,6 +124,33 @@ def _sil_only(msg) -> bool:
     """Attribute ``SilOnly`` 1: a SIL test-rig frame, never on a vehicle bus (absent means 0)."""
     attrs = msg.dbc.attributes if msg.dbc is not None else {}
     return "SilOnly" in attrs and int(attrs["SilOnly"].value) == 1
+
+
+def _secured(msg) -> bool:
+    """Attribute ``SecOC`` 1: the frame carries a SecOC authenticator (absent means 0)."""
+    attrs = msg.dbc.attributes if msg.dbc is not None else {}
+    return "SecOC" in attrs and int(attrs["SecOC"].value) == 1
+
+
+def _check_secoc(msg, names: list[str], secured: bool) -> int:
+    """The SecOC layout rules (module docstring); returns the E2E-protected length in bytes."""
+    own = [f"{msg.name}_{suffix}" for suffix, _, _ in SECOC_SIGNALS]
+    if not secured:
+        for want in own:
+            if want in names:
+                raise InputError(f"frame {msg.name}: signal {want} in a frame without SecOC 1")
+        return msg.length
+    if msg.length != SECURED_LENGTH:
+        raise InputError(f"frame {msg.name}: SecOC 1 needs a {SECURED_LENGTH}-byte payload, not {msg.length}")
+    for want, (_suffix, start, length) in zip(own, SECOC_SIGNALS, strict=True):
+        if want not in names:
+            raise InputError(f"frame {msg.name}: SecOC 1 needs signal {want}")
+        s = msg.get_signal_by_name(want)
+        if (s.start, s.length, s.is_signed, s.byte_order) != (start, length, False, "little_endian"):
+            raise InputError(f"frame {msg.name}: {want} must be unsigned Intel at bit {start}, {length} bits")
+    # every other signal then lies in bytes 0..7: the two fill bytes 8..11, and cantools' strict
+    # load refuses overlapping signals
+    return AUTHENTIC_LENGTH
 
 
 def _choices(msg) -> dict:
@@ -151,6 +192,8 @@ def render(dbc_path: Path = DBC_PATH) -> str:
         "FRAMES: one dict per frame, sorted by frame ID; ``signals`` in DBC order, each a tuple",
         f"{SIGNAL_FIELDS!r}.",
         "``sil_only``: the DBC attribute SilOnly 1 (a SIL test-rig frame, never on a vehicle bus).",
+        "``secured``: the DBC attribute SecOC 1 (a SecOC authenticator in bytes 8..11, ``rt.secoc``);",
+        "``e2e_length``: the bytes the E2E CRC covers (the authentic PDU; the length if not secured).",
         "Units: scale/offset/minimum/maximum in the signal's unit; cycle_time_us in microseconds;",
         f"cycle_ticks in {TICK_US} us core ticks. CHOICES: frame -> signal -> ((raw value, label), ...).",
         '"""',
@@ -166,7 +209,7 @@ def render(dbc_path: Path = DBC_PATH) -> str:
     for f in frames:
         lines.append("    {")
         for key in ("name", "frame_id", "is_fd", "length", "cycle_time_us", "cycle_ticks", "e2e_data_id",
-                    "senders", "sil_only"):
+                    "senders", "sil_only", "secured", "e2e_length"):
             val = f[key]
             if key == "frame_id":
                 text = f"0x{val:03X}"
