@@ -1,7 +1,10 @@
 """Time per step of the generated C core (``sim.c_firmware.CCore``: ctypes call included) against the
 Python core (``rt.core.Core``), in process, on the 28-state synthetic design (tests/designs.py) with
 the on-line reference: frames on the DBC schedule, episodes of STANDBY then a triggered crash (a
-half-sine a_veh, the plan re-planning), as a controller node sees them.
+half-sine a_veh, the plan re-planning), as a controller node sees them. SecOC is on in both cores
+(``rt.secoc.TEST_KEY``): every secured frame is verified (HMAC-SHA-256; the C's through OpenSSL
+libcrypto) and every ActuatorCmd signed; the frames are signed once beforehand with the tick they are
+sent at, so the cores time only their own work.
 
 Prints, per core, the median, p99 and p99.9 of the core step (each core's own timer, around the whole
 step) and of the node cycle (``FirmwareSide.cycle``: pushes, step, tx bytes), with the machine's load
@@ -22,6 +25,7 @@ sys.path[:0] = [str(Path(__file__).resolve().parents[1] / "tests"), str(Path(__f
 
 from designs import make_design  # noqa: E402
 
+from rt._generated.frames import FRAMES  # noqa: E402
 from rt.enums import PRECRASH_VALID  # noqa: E402
 from rt.timing import summarize  # noqa: E402
 from sim import c_firmware  # noqa: E402, F401 (registers the C core)
@@ -34,10 +38,13 @@ EPISODE_TICKS, EPISODES, TRIGGER_AT = 1500, 20, 200
 
 
 def frames_per_tick(design) -> list[list[tuple[int, bytes]]]:
-    """One episode's plant frames (encoded once, so both cores time only their own work)."""
+    """The run's plant frames, per tick, signed at that tick (encoded once, so both cores time only
+    their own work); every episode the same physics."""
     pf = PlantFrames()
     out = []
-    for k in range(EPISODE_TICKS):
+    for tick in range(EPISODE_TICKS * EPISODES):
+        k = tick % EPISODE_TICKS
+        pf.tick = tick  # the freshness value the plant signs with
         t = max(k - TRIGGER_AT, 0) * design.ts_s
         a = -300.0 * math.sin(math.pi * t / 0.08) if 0.0 < t < 0.08 else 0.0
         fr = []
@@ -53,7 +60,7 @@ def frames_per_tick(design) -> list[list[tuple[int, bytes]]]:
     return out
 
 
-def run(controller: str, design, episode) -> dict:
+def run(controller: str, design, frames) -> dict:
     fw = FirmwareSide(design, budget_ns=10**9, record_ticks=EPISODE_TICKS * EPISODES, controller=controller)
     core = fw.core
     steps = []
@@ -64,10 +71,10 @@ def run(controller: str, design, episode) -> dict:
         for _ in range(EPISODES):
             core.deactivate()
             core.activate(tick)
-            for k, fr in enumerate(episode):
+            for k in range(EPISODE_TICKS):
                 if k == TRIGGER_AT:
                     core.trigger(tick)
-                fw.cycle(tick, fr)
+                fw.cycle(tick, frames[tick])
                 tick += 1
             steps.append(core.timer.samples())
     finally:
@@ -75,6 +82,9 @@ def run(controller: str, design, episode) -> dict:
     st = summarize(np.concatenate(steps))
     cy = summarize(fw.records()["t_step_ns"])
     us = lambda s: {k: round(s[f"{k}_ns"] / 1e3, 2) for k in ("median", "p99", "p999")}  # noqa: E731
+    counters = fw.counters()
+    if counters["auth_rejected"]:
+        raise RuntimeError(f"{controller} core rejected genuine frames: {counters['auth_rejected_by']}")
     return {"controller": controller, "steps": st["n"], "core_step_us": us(st), "node_cycle_us": us(cy),
             "active_ticks": int((fw.records()["state"] == 2).sum())}
 
@@ -83,16 +93,21 @@ def main() -> int:
     from rt.config import load_design
 
     design = load_design(make_design(N_MASS, "online"))
-    episode = frames_per_tick(design)
+    frames = frames_per_tick(design)
+    secured = {f["frame_id"] for f in FRAMES if f.get("secured")}
+    cmd = next(f for f in FRAMES if f["name"] == "ActuatorCmd")
+    macs = (sum(fid in secured for fr in frames for fid, _ in fr) / len(frames)
+            + (1.0 / cmd["cycle_ticks"] if cmd.get("secured") else 0.0))
     FirmwareSide(design, controller="c")  # build (or load) the C core before timing
     load0 = os.getloadavg()
     t0 = time.monotonic()
-    res = [run(c, design, episode) for c in CONTROLLERS]
+    res = [run(c, design, frames) for c in CONTROLLERS]
     load1 = os.getloadavg()
     py, c = res
     ratio = {k: round(py["core_step_us"][k] / c["core_step_us"][k], 1) for k in py["core_step_us"]}
     load = {"start": [round(x, 2) for x in load0], "end": [round(x, 2) for x in load1]}
     print(json.dumps({"bench": "c_core", "design": f"synthetic, {design.nx} states, on-line reference",
+                      "secoc": "on, TEST KEY (insecure)", "macs_per_step": round(macs, 3),
                       "results": res, "python_over_c_core_step": ratio, "load_avg_1_5_15": load,
                       "cpus": os.cpu_count(), "wall_s": round(time.monotonic() - t0, 2)}))
     return 0

@@ -9,6 +9,14 @@ so several cores share one library. The step's execution time is taken here, aro
 C does no I/O and reads no clock), into an ``rt.timing.StepTimer``; the overruns so far go into the
 C step for CtrlStatus, as in ``rt.core``.
 
+SecOC (``rt.secoc``) is in the C too: the secured rx frames are verified before their E2E decode and
+ActuatorCmd is signed after its encode, with HMAC-SHA-256 from OpenSSL 3's libcrypto (the build links
+:data:`C_LINK_FLAGS`; a missing libcrypto or its headers is a one-line ``InputError``). The key is set
+once per configure (``ab_core_set_key``); each MAC re-initialises libcrypto's HMAC context with the key
+kept. That context is libcrypto's: OpenSSL 3.0 copies its digest state with a malloc/free pair at
+each re-initialisation and each final (two per MAC, measured with ``CRYPTO_set_mem_functions``); the
+core's own step allocates nothing.
+
 Not in the C: ``Core.override_feedback`` (a diagnosis input no frame carries) and a caller's codec.
 Importing this module registers the C core as ``FirmwareSide(controller="c")``.
 """
@@ -17,11 +25,13 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import hmac
 import os
 import shutil
 import subprocess
 import tempfile
 import time
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -29,13 +39,18 @@ import numpy as np
 from rt.config import Design, load_design
 from rt.core import ST_NOT_CONFIGURED, ST_OVERRUN, RxBatch, TxBatch
 from rt.enums import FAULT_OVERRUN, INIT
+from rt.secoc import KEY_LENGTHS, STATUS_NAMES, TEST_KEY
 from rt.timing import BUDGET_NS, StepTimer
+from sim.codegen.c_core import KEY_STATUS
 from sim.errors import InputError
 from sim.firmware_side import register_core
 from sim.model.clib import cache_dir
 
 CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off")
 SOURCES = ("ab_design.c", "ab_step.c", "ab_core.c", "ab_e2e.c", "activebelt_can.c")
+#: libraries the C core links, after the sources (SecOC's HMAC-SHA-256: OpenSSL 3 libcrypto); for every
+#: build of ab_core.c
+C_LINK_FLAGS = ("-lcrypto", "-lm")
 
 _D, _I = ctypes.c_double, ctypes.c_int64
 
@@ -49,7 +64,8 @@ class _Out(ctypes.Structure):
     _fields_ += [(n, _I) for n in ("pc_tick", "state", "mode", "faults", "faults_active", "faults_seen",
                                    "trigger_tick", "ref_source", "ref_done", "limited", "rx_e2e_errors",
                                    "rx_repeated", "rx_ignored", "tx_errors", "tick_slips",
-                                   "precrash_rejected")]
+                                   "precrash_rejected", "auth_rejected")]
+    _fields_ += [("auth_by_status", _I * len(STATUS_NAMES)), ("auth_sign_errors", _I)]
 
 
 def render_sources(design: Design) -> dict[str, str]:
@@ -68,6 +84,17 @@ def render_sources(design: Design) -> dict[str, str]:
 _LIBS: dict[str, ctypes.CDLL] = {}
 
 
+def compile_error(cc_name: str, stderr: str) -> str:
+    """One line for a failed build of the C core; libcrypto's headers or library missing named as such."""
+    lines = stderr.splitlines()
+    if any("openssl/" in ln and "No such file" in ln for ln in lines) or any(
+            "cannot find -lcrypto" in ln for ln in lines):
+        return ("the C core needs OpenSSL 3 libcrypto and its headers for SecOC "
+                "(Debian/Ubuntu: apt-get install libssl-dev)")
+    first = next((ln for ln in lines if "error" in ln), stderr.strip())
+    return f"compiling the C core with {cc_name} failed: {first.strip()[:300]}"
+
+
 def build(design: Design) -> ctypes.CDLL:
     """Compile (or take from the cache) and load the C core of ``design``.
 
@@ -80,7 +107,7 @@ def build(design: Design) -> ctypes.CDLL:
     h = hashlib.sha256()
     for name in sorted(files):
         h.update(name.encode() + b"\0" + files[name].encode() + b"\0")
-    h.update(" ".join(CFLAGS).encode())
+    h.update(" ".join((*CFLAGS, *C_LINK_FLAGS)).encode())
     key = h.hexdigest()[:16]
     if key in _LIBS:
         return _LIBS[key]
@@ -97,10 +124,9 @@ def build(design: Design) -> ctypes.CDLL:
                 (Path(tmp) / name).write_text(text, encoding="utf-8")
             tmp_so = Path(tmp) / out.name
             proc = subprocess.run([cc, *CFLAGS, "-I", tmp, *(str(Path(tmp) / s) for s in SOURCES),
-                                   "-o", str(tmp_so), "-lm"], capture_output=True, text=True)
+                                   "-o", str(tmp_so), *C_LINK_FLAGS], capture_output=True, text=True)
             if proc.returncode != 0:
-                first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), proc.stderr.strip())
-                raise InputError(f"compiling the C core with {cc_name} failed: {first.strip()[:300]}")
+                raise InputError(compile_error(cc_name, proc.stderr))
             os.replace(tmp_so, out)  # atomic: parallel builds never see half a file
     lib = ctypes.CDLL(str(out))
     vp = ctypes.c_void_p
@@ -108,7 +134,10 @@ def build(design: Design) -> ctypes.CDLL:
            "ab_core_design_hash": (ctypes.c_char_p, []), "ab_core_x_hat": (vp, [vp]),
            "ab_core_configure": (None, [vp]), "ab_core_activate": (None, [vp, _I]),
            "ab_core_deactivate": (None, [vp]), "ab_core_trigger": (ctypes.c_int, [vp, _I]),
-           "ab_core_step": (_I, [vp, _I, vp, vp, vp, _I, _I, vp, vp, vp, _I, vp, _I])}
+           "ab_core_step": (_I, [vp, _I, vp, vp, vp, _I, _I, vp, vp, vp, _I, vp, _I]),
+           "ab_core_set_key": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_size_t]),
+           "ab_core_release": (None, [vp]),
+           "ab_core_mac": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_size_t, vp])}
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = res, args
@@ -137,7 +166,8 @@ class _RefView:
 class CCore:
     """The generated C core with the interface of :class:`rt.core.Core` that the glue uses.
 
-    ``configure(design)`` builds (or loads) the library and resets the C state; ``activate``,
+    ``configure(design, key=...)`` builds (or loads) the library, resets the C state and sets the SecOC
+    key (as ``rt.core.Core.configure``; default ``rt.secoc.TEST_KEY``); ``activate``,
     ``deactivate``, ``trigger`` and ``step(tick, rx, tx)`` on ``rt.core``'s batches behave as
     ``rt.core.Core``'s (same ``ST_*`` bits, same frames); the views (``state``, ``mode``,
     ``f_cmd_n``, ``faults``, ``a_chest_est_mps2``, counters, ...) read the C state after a step.
@@ -149,21 +179,37 @@ class CCore:
         self._configured = False
         self.timer = StepTimer(timing_samples, budget_ns)
         self._bufs = None
+        self._free = None
+        self.key_insecure = False
 
     # ----------------------------------------------------------------------------- lifecycle
 
-    def configure(self, design: Design | dict | str | Path, codec=None) -> None:
-        """Load the design, build the C core (InputError if that fails) and reset its state."""
+    def configure(self, design: Design | dict | str | Path, codec=None, *, key: bytes = TEST_KEY) -> None:
+        """Load the design, build the C core (InputError if that fails), reset its state, set the key.
+
+        Raises
+        ------
+        InputError
+            A caller's codec, a failed build, a key not 16 or 32 bytes, or libcrypto refusing it.
+        """
         if codec is not None:
             raise InputError("the C core has its own generated codec: a caller's codec cannot be used")
         if self._configured and self.state != INIT:
             raise RuntimeError("configure() while active: call deactivate() first")
+        key = bytes(key)
+        if len(key) not in KEY_LENGTHS:
+            raise InputError(f"SecOC key: {len(key)} bytes; 16 or 32 needed")
         d = design if isinstance(design, Design) else load_design(design)
         lib = build(d)
+        if self._free is not None:
+            self._free()  # the previous state's libcrypto objects
+            self._configured = False
         self.design = d
         self._lib = lib
         self._mem = np.zeros(-(-lib.ab_core_size() // 8), dtype=np.float64)  # 8-byte aligned state
         self._c = self._mem.ctypes.data
+        # the finalizer holds the library and the buffer, not self: libcrypto's objects go with the core
+        self._free = weakref.finalize(self, lib.ab_core_release, self._mem.ctypes.data_as(ctypes.c_void_p))
         self._out = _Out.from_address(self._c)
         self._ref = _RefView(self._out)
         self._ntx = ctypes.c_int64(0)
@@ -174,7 +220,23 @@ class CCore:
         self._x = np.ctypeslib.as_array(x, shape=(d.nx,))
         self._x_ro = self._x.view()
         self._x_ro.flags.writeable = False
+        rc = lib.ab_core_set_key(self._c, key, len(key))
+        if rc != KEY_STATUS.index("OK"):
+            self._free()
+            why = KEY_STATUS[rc] if 0 <= rc < len(KEY_STATUS) else rc
+            raise InputError(f"the C core could not set the SecOC key ({why}): libcrypto failed to set up "
+                             "HMAC-SHA-256 with a re-usable key (OpenSSL >= 3.0.3 needed)")
+        self.key_insecure = hmac.compare_digest(key, TEST_KEY)
         self._configured = True
+
+    def mac(self, msg: bytes) -> bytes:
+        """HMAC-SHA-256 of ``msg`` with the core's key, computed by the C (for tests against a reference)."""
+        if not self._configured:
+            raise RuntimeError("mac() before configure()")
+        tag = ctypes.create_string_buffer(32)
+        if self._lib.ab_core_mac(self._c, bytes(msg), len(msg), tag) != 0:
+            raise InputError("libcrypto failed to compute an HMAC")
+        return tag.raw
 
     def activate(self, tick: int) -> None:
         """INIT -> STANDBY at ``tick`` (the first step may be at ``tick``); timers start now."""
@@ -326,6 +388,13 @@ class CCore:
     tx_errors = property(lambda self: self._out.tx_errors)
     tick_slips = property(lambda self: self._out.tick_slips)
     precrash_rejected = property(lambda self: self._out.precrash_rejected)
+    auth_rejected = property(lambda self: self._out.auth_rejected)
+    auth_sign_errors = property(lambda self: self._out.auth_sign_errors)
+
+    @property
+    def auth_rejected_by(self) -> dict[str, int]:
+        """Rejected secured frames per ``rt.secoc`` status name (lower case; OK left out)."""
+        return {n.lower(): int(self._out.auth_by_status[k]) for k, n in enumerate(STATUS_NAMES) if k}
 
 
 register_core("c", CCore)

@@ -214,6 +214,7 @@ def closed_loop_sequence(design: Design, n_mass: int, n_ticks: int = 2000, seed:
     line = deque([f_pre] * design.actuator.delay_ticks)
     f_act, mode_act, to_plant = f_pre, MODE_STANDBY, []
     for k in range(n_ticks):
+        frames.tick = k  # the plant's tick: the freshness value its frames are signed with
         for fid, data in to_plant:
             if fid == frames.cmd_id:
                 st, mode_act, f_cmd = frames.decode_command(data)

@@ -3,7 +3,12 @@
 Closed loops, each core in its own run: the real plant on ncap56 with the one design (an electric
 actuator, so the device-input model runs), and the synthetic chain of tests/designs.py behind the
 plant's frames. Fault cases feed both cores the same frames tick by tick ("twins") and compare the
-step bits, states, fault bits and transmitted bytes at every tick.
+step bits, states, fault bits and transmitted bytes at every tick. SecOC is on throughout (the
+secured frames signed by the plant's ``rt.secoc.Authenticator``, ActuatorCmd by each core, checked by
+the plant): the transmitted bytes compared include the freshness and MAC bytes, and an attack
+sequence (forged, replayed, stale, wrong-key, wrong-length frames) gives both cores the same
+statuses, counters and fault words. The C's HMAC (OpenSSL libcrypto) is checked against the
+standard library's and the openssl command's.
 
 The synthetic design's loop is ill-conditioned once ACTIVE: its gains are high enough that the
 core's own loop (command -> observer input -> estimate -> integral, at the rate limit) amplifies a
@@ -16,19 +21,24 @@ ships.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import hmac
 import math
 import shutil
+import subprocess
 from collections import deque
 
 import numpy as np
 import pytest
 from designs import PRECRASH_SIGMA_MPS, PRECRASH_V_MPS, chain_model, make_design, pulse_a_veh
 
+from rt._generated.frames import FRAMES
 from rt.codec import FrameCodec
 from rt.config import design_hash, load_design
-from rt.core import ST_OVERRUN, ST_RX_BAD_BATCH, ST_TX_FULL, Core, RxBatch, TxBatch
+from rt.core import ST_NOT_CONFIGURED, ST_OVERRUN, ST_RX_BAD_BATCH, ST_TX_FULL, Core, RxBatch, TxBatch
 from rt.enums import (
     ACTIVE,
+    FAULT_AUTH,
     FAULT_CLOCK,
     FAULT_ENCODER_E2E,
     FAULT_ENCODER_STALE,
@@ -40,10 +50,12 @@ from rt.enums import (
     STANDBY,
     TICK_S,
 )
+from rt.secoc import SECOC_OK, TEST_KEY, Authenticator, secured_data_ids
 from sim import c_firmware
 from sim.c_firmware import CCore
+from sim.codegen.c_core import KEY_STATUS
 from sim.errors import InputError
-from sim.firmware_side import FirmwareSide, use_controller
+from sim.firmware_side import FirmwareSide, auth_counters, use_controller
 from sim.plant_side import PlantFrames
 from sim.sensors import FRAME_CYCLE_TICKS
 
@@ -81,8 +93,10 @@ def synthetic_loop(des: dict, controller: str, n_ticks: int = 2000, n_mass: int 
     line = deque([f_pre] * design.actuator.delay_ticks)
     f_act, mode_act, to_plant, txs = f_pre, 1, [], []
     for k in range(n_ticks):
+        frames.tick = k  # the plant's freshness value
         for fid, data in to_plant:
             if fid == frames.cmd_id:
+                assert frames.verify_command(data, k) == SECOC_OK, k  # the core's signature holds
                 _st, mode_act, f_cmd = frames.decode_command(data)
                 line.append(f_cmd)
                 f_act = line.popleft()
@@ -169,7 +183,8 @@ def test_one_design_closed_loop_on_the_real_plant_agrees(one_design, plant):
 
 
 class Twins:
-    """The Python core and the C core fed the same frames; every step compared."""
+    """The Python core and the C core fed the same frames; every step compared. The plant's frames
+    are signed with ``rt.secoc.TEST_KEY`` at the step's tick (the plant's clock is the cores')."""
 
     def __init__(self, des: dict, tx_capacity: int = 8) -> None:
         self.py, self.c = Core(budget_ns=10**9), CCore(budget_ns=10**9)
@@ -181,22 +196,34 @@ class Twins:
         self.plant = FrameCodec()
         self.ids = {n: self.plant.frame_id(self.plant.names.index(n)) for n in self.plant.names}
         self.buf = bytearray(64)
+        self.auth = Authenticator(TEST_KEY, secured_data_ids(FRAMES))
+        self.tick, self.sent = 0, []  # the plant's tick; every plant frame sent, in order
         self.x_belt, self.a_veh, self.f_meas, self.enc_status = 0.0, 0.0, 200.0, 0
         self.send = {"BeltEncoder": True, "CrashSensor": True, "ActuatorStatus": True, "PreCrash": False}
         self.corrupt, self.extra = set(), []
         self.states, self.faults_seen = [], 0
 
-    def frame(self, name: str, values: dict) -> None:
+    def encode(self, name: str, values: dict, auth: Authenticator | None = None, lag: int = 0,
+               corrupt: bool = False, codec: FrameCodec | None = None) -> bytes:
+        """A plant frame as the plant sends it: encoded, then signed ``lag`` ticks before this one;
+        ``corrupt``: a bit flipped between the two (a sender fault: authentic, but a CRC error);
+        ``codec``: another sender's alive counters (an attacker's), not the plant's."""
         idx = self.plant.names.index(name)
         v = np.array([values.get(s, 0.0) for s in self.plant.signal_names(idx)])
-        self.plant.encode(idx, v, self.buf)
-        data = bytearray(self.buf[:8])
-        if name in self.corrupt:
-            data[3] ^= 0x40
+        (codec or self.plant).encode(idx, v, self.buf)
+        if corrupt:
+            self.buf[3] ^= 0x40
+        (auth or self.auth).sign(self.ids[name], self.buf, self.tick - lag)
+        return bytes(self.buf[:self.plant.length(idx)])
+
+    def frame(self, name: str, values: dict) -> None:
+        data = self.encode(name, values, corrupt=name in self.corrupt)
+        self.sent.append((self.ids[name], data))
         for rx in self.rx:
-            rx.push(self.ids[name], data, 8)
+            rx.push(self.ids[name], data, len(data))
 
     def step(self, tick: int, rx_count=None) -> int:
+        self.tick = tick
         if tick % 2 == 0 and self.send["BeltEncoder"]:
             self.frame("BeltEncoder", {"x_belt_m": self.x_belt, "BeltEncoder_Status": self.enc_status})
         if tick % 10 == 0 and self.send["CrashSensor"]:
@@ -226,6 +253,7 @@ class Twins:
         for name in ("rx_e2e_errors", "rx_repeated", "rx_ignored", "tx_errors", "tick_slips",
                      "precrash_rejected", "trigger_tick"):
             assert getattr(py, name) == getattr(c, name), (tick, name)
+        assert auth_counters(py) == auth_counters(c), tick
         assert py.reference.source == c.reference.source
         self.states.append(py.state)
         self.faults_seen |= py.faults_seen
@@ -315,6 +343,137 @@ def test_device_input_model_matches(synth, kind):
         t.a_veh = -150.0
         t.step(k)
     assert t.states[-1] == ACTIVE
+
+
+# -------------------------------------------------------------------------------- SecOC
+
+
+def test_attacks_give_the_same_statuses_counters_and_faults(synth):
+    """Forged (random and zero MAC, valid E2E), wrong-key, replayed, stale, early and wrong-length
+    frames among the genuine ones, then a restart: both cores reject the same frames for the same
+    reasons, keep STANDBY (AUTH is reported, not a SAFE cause; genuine frames keep the streams
+    fresh), never trigger on the forged crash pulse, and re-synchronise after the restart."""
+    t = Twins(synth)
+    rng = np.random.default_rng(15)
+    other = Authenticator(bytes(range(100, 132)), secured_data_ids(FRAMES))
+    forger = FrameCodec()  # valid CRCs and counters of its own (the plant's streams are not disturbed)
+    crash = {"a_veh_mps2": -400.0}
+    t.run(range(0, 100))
+    for k in range(100, 400):
+        t.tick = k
+        kind = k % 8
+        name = ("CrashSensor", "BeltEncoder", "ActuatorStatus", "PreCrash")[(k // 8) % 4]
+        vals = crash if name == "CrashSensor" else {"x_belt_m": 0.3, "f_meas_n": 5000.0, "v_close_mps": 40.0,
+                                                    "v_close_sigma_mps": 0.1, "PreCrash_Status": 1}
+        if kind == 0:  # forged: a plausible frame with a random MAC
+            data = bytearray(t.encode(name, vals, codec=forger))
+            data[9:12] = rng.bytes(3)
+        elif kind == 1:  # forged with the freshness byte and MAC zero (an attacker without SecOC)
+            data = bytearray(t.encode(name, vals, codec=forger))
+            data[8:12] = bytes(4)
+        elif kind == 2:  # signed with another key
+            data = t.encode(name, vals, codec=forger, auth=other)
+        elif kind == 3:  # a genuine frame sent again a few ticks later
+            data = next(d for fid, d in reversed(t.sent) if fid == t.ids["BeltEncoder"])
+            name = "BeltEncoder"
+        elif kind == 4:  # genuine but held back past the acceptance window
+            data = t.encode(name, vals, codec=forger, lag=40)
+        elif kind == 5:  # signed for a tick too far ahead
+            data = t.encode(name, vals, codec=forger, lag=-6)
+        elif kind == 6:  # the 8-byte layout of a DBC without SecOC
+            data = t.encode(name, vals, codec=forger)[:8]
+        else:
+            data = b""
+        if data:
+            t.extra = [(t.ids[name], bytes(data))]
+        t.step(k)
+    assert set(t.states[100:]) == {STANDBY}
+    assert t.faults_seen & FAULT_AUTH
+    by = auth_counters(t.c)["auth_rejected_by"]
+    assert all(by[r] > 0 for r in ("mac", "replay", "stale", "length")), by
+    for core in (t.py, t.c):  # a restart: the freshness state is forgotten
+        core.deactivate()
+        core.activate(400)
+    old = next(d for fid, d in reversed(t.sent) if fid == t.ids["CrashSensor"])
+    t.run(range(400, 420))
+    t.extra = [(t.ids["CrashSensor"], old)]  # recorded before the restart: stale now
+    t.run(range(420, 600))
+    assert set(t.states[-150:]) == {STANDBY} and not t.py.faults_active & FAULT_AUTH
+    t.a_veh = -400.0  # the genuine crash pulse triggers
+    t.run(range(600, 700))
+    assert t.states[-1] == ACTIVE
+
+
+@pytest.mark.parametrize("n_key", [16, 32])
+def test_the_c_hmac_is_the_standard_librarys_and_openssls(synth, n_key):
+    rng = np.random.default_rng(n_key)
+    key = rng.bytes(n_key)
+    c = CCore()
+    c.configure(synth, key=key)
+    assert not c.key_insecure
+    msgs = [rng.bytes(n) for n in (0, 1, 18, 55, 56, 64, 65, 200)]
+    for msg in msgs:
+        assert c.mac(msg) == hmac.new(key, msg, hashlib.sha256).digest(), len(msg)
+    if shutil.which("openssl") is None:
+        return
+    for msg in msgs[1:4]:
+        cmd = ["openssl", "mac", "-digest", "SHA256", "-macopt", f"hexkey:{key.hex()}", "HMAC"]
+        res = subprocess.run(cmd, input=msg, capture_output=True, check=True)
+        assert c.mac(msg) == bytes.fromhex(res.stdout.decode().strip())
+
+
+def test_the_c_core_signs_with_the_configured_key(synth):
+    """Another key gives other MAC bytes, which the plant's Authenticator with that key accepts."""
+    key = bytes(range(50, 66))
+    py, c = Core(), CCore()
+    rx, tx = RxBatch(4), TxBatch(4)
+    sent = []
+    for core in (py, c):
+        core.configure(synth, key=key)
+        core.activate(0)
+        core.step(0, rx, tx)
+        sent.append(tx.frame(0))
+    assert sent[0] == sent[1]
+    plant = Authenticator(key, secured_data_ids(FRAMES))
+    fid, data = sent[1]
+    assert plant.verify(fid, data, len(data), 1) == SECOC_OK
+    assert Authenticator(TEST_KEY, secured_data_ids(FRAMES)).verify(fid, data, len(data), 1) != SECOC_OK
+
+
+def test_the_key_is_checked_and_a_core_without_one_does_nothing(synth):
+    c = CCore()
+    for bad in (b"", bytes(15), bytes(24), bytes(33)):
+        with pytest.raises(InputError) as err:
+            c.configure(synth, key=bad)
+        assert "\n" not in str(err.value)
+    c.configure(synth)
+    assert c.key_insecure
+    rx, tx = RxBatch(4), TxBatch(4)
+    c._lib.ab_core_configure(c._c)  # the C state reset: its key released
+    c.activate(0)
+    assert c.step(0, rx, tx) & ST_NOT_CONFIGURED
+    assert c._lib.ab_core_set_key(c._c, bytes(24), 24) == KEY_STATUS.index("LENGTH")
+    assert c.step(1, rx, tx) & ST_NOT_CONFIGURED
+    assert c._lib.ab_core_set_key(c._c, bytes(32), 32) == KEY_STATUS.index("OK")
+    c._lib.ab_core_configure(c._c)
+    assert c._lib.ab_core_set_key(c._c, bytes(32), 32) == KEY_STATUS.index("OK")
+    c.activate(2)
+    assert not c.step(2, rx, tx) & ST_NOT_CONFIGURED
+    fid, data = tx.frame(0)  # the ActuatorCmd, signed with the key set last
+    assert Authenticator(bytes(32), secured_data_ids(FRAMES)).verify(fid, data, len(data), 2) == SECOC_OK
+
+
+def test_missing_libcrypto_is_a_one_line_input_error(synth, tmp_path, monkeypatch):
+    cc = tmp_path / "nossl"
+    cc.write_text("#!/bin/sh\necho 'ab_core.c:7:10: fatal error: openssl/evp.h: No such file or directory'"
+                  " >&2\nexit 1\n")
+    cc.chmod(0o755)
+    monkeypatch.setenv("ACTIVEBELT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(cc))
+    monkeypatch.setattr(c_firmware, "_LIBS", {})
+    with pytest.raises(InputError) as err:
+        CCore().configure(synth)
+    assert "\n" not in str(err.value) and "libcrypto" in str(err.value) and "libssl-dev" in str(err.value)
 
 
 # --------------------------------------------------------------------------- the build

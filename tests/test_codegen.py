@@ -24,6 +24,7 @@ import pytest
 from designs import closed_loop_sequence, make_design, reference_intermediates
 
 from activebelt.subparsers.codegen import generate
+from rt._generated.frames import FRAMES
 from rt.codec import FrameCodec
 from rt.config import design_hash, load_design
 from rt.core import Core
@@ -98,8 +99,8 @@ int shim_pack_cmd(double f, double mode, unsigned counter, uint8_t *out)
     (void)activebelt_can_actuator_cmd_init(&m);
     m.f_cmd_n = activebelt_can_actuator_cmd_f_cmd_n_encode(f);
     m.actuator_cmd_mode = activebelt_can_actuator_cmd_actuator_cmd_mode_encode(mode);
-    rc = activebelt_can_actuator_cmd_pack(out, &m, 8u);
-    ab_e2e_protect(AB_E2E_DATA_ID_ACTUATOR_CMD, out, 8u, (uint8_t)counter);
+    rc = activebelt_can_actuator_cmd_pack(out, &m, ACTIVEBELT_CAN_ACTUATOR_CMD_LENGTH);
+    ab_e2e_protect(AB_E2E_DATA_ID_ACTUATOR_CMD, out, SHIM_E2E_ACTUATOR_CMD, (uint8_t)counter);
     return rc;
 }
 
@@ -112,8 +113,8 @@ int shim_pack_status(double a, double state, double overruns, double faults, uns
     m.ctrl_status_state = activebelt_can_ctrl_status_ctrl_status_state_encode(state);
     m.ctrl_status_overruns = activebelt_can_ctrl_status_ctrl_status_overruns_encode(overruns);
     m.ctrl_status_faults = activebelt_can_ctrl_status_ctrl_status_faults_encode(faults);
-    rc = activebelt_can_ctrl_status_pack(out, &m, 8u);
-    ab_e2e_protect(AB_E2E_DATA_ID_CTRL_STATUS, out, 8u, (uint8_t)counter);
+    rc = activebelt_can_ctrl_status_pack(out, &m, ACTIVEBELT_CAN_CTRL_STATUS_LENGTH);
+    ab_e2e_protect(AB_E2E_DATA_ID_CTRL_STATUS, out, SHIM_E2E_CTRL_STATUS, (uint8_t)counter);
     return rc;
 }
 
@@ -121,10 +122,10 @@ int shim_pack_status(double a, double state, double overruns, double faults, uns
 int shim_unpack_encoder(const uint8_t *data, double *out)
 {
     struct activebelt_can_belt_encoder_t m;
-    if (!ab_e2e_crc_ok(AB_E2E_DATA_ID_BELT_ENCODER, data, 8u)) {
+    if (!ab_e2e_crc_ok(AB_E2E_DATA_ID_BELT_ENCODER, data, SHIM_E2E_BELT_ENCODER)) {
         return -1;
     }
-    if (activebelt_can_belt_encoder_unpack(&m, data, 8u) != 0) {
+    if (activebelt_can_belt_encoder_unpack(&m, data, ACTIVEBELT_CAN_BELT_ENCODER_LENGTH) != 0) {
         return -2;
     }
     out[0] = activebelt_can_belt_encoder_x_belt_m_decode(m.x_belt_m);
@@ -136,10 +137,10 @@ int shim_unpack_encoder(const uint8_t *data, double *out)
 int shim_unpack_crash(const uint8_t *data, double *out)
 {
     struct activebelt_can_crash_sensor_t m;
-    if (!ab_e2e_crc_ok(AB_E2E_DATA_ID_CRASH_SENSOR, data, 8u)) {
+    if (!ab_e2e_crc_ok(AB_E2E_DATA_ID_CRASH_SENSOR, data, SHIM_E2E_CRASH_SENSOR)) {
         return -1;
     }
-    if (activebelt_can_crash_sensor_unpack(&m, data, 8u) != 0) {
+    if (activebelt_can_crash_sensor_unpack(&m, data, ACTIVEBELT_CAN_CRASH_SENSOR_LENGTH) != 0) {
         return -2;
     }
     out[0] = activebelt_can_crash_sensor_a_veh_mps2_decode(m.a_veh_mps2);
@@ -150,10 +151,10 @@ int shim_unpack_crash(const uint8_t *data, double *out)
 int shim_unpack_actstatus(const uint8_t *data, double *out)
 {
     struct activebelt_can_actuator_status_t m;
-    if (!ab_e2e_crc_ok(AB_E2E_DATA_ID_ACTUATOR_STATUS, data, 8u)) {
+    if (!ab_e2e_crc_ok(AB_E2E_DATA_ID_ACTUATOR_STATUS, data, SHIM_E2E_ACTUATOR_STATUS)) {
         return -1;
     }
-    if (activebelt_can_actuator_status_unpack(&m, data, 8u) != 0) {
+    if (activebelt_can_actuator_status_unpack(&m, data, ACTIVEBELT_CAN_ACTUATOR_STATUS_LENGTH) != 0) {
         return -2;
     }
     out[0] = activebelt_can_actuator_status_f_meas_n_decode(m.f_meas_n);
@@ -169,7 +170,10 @@ unsigned shim_crc8(const uint8_t *data, size_t n) { return ab_crc8_sae_j1850(dat
 def build(design_dict: dict, folder: Path) -> ctypes.CDLL:
     """Generate, compile with the strict flags, load."""
     generate(design_dict, "tests/designs.py", folder)
-    (folder / "shim.c").write_text(SHIM)
+    # the bytes each frame's CRC covers (the authentic PDU of a secured frame), from the frame table
+    e2e = "".join(f"#define SHIM_E2E_{re.sub(r'(?<!^)(?=[A-Z])', '_', f['name']).upper()} "
+                  f"{int(f.get('e2e_length', f['length']))}u\n" for f in FRAMES)
+    (folder / "shim.c").write_text(e2e + SHIM)
     srcs = ["ab_design.c", "ab_step.c", "ab_e2e.c", "activebelt_can.c", "shim.c"]
     lib = folder / "libab.so"
     res = subprocess.run(["gcc", *CFLAGS, "-I", str(folder), *(str(folder / s) for s in srcs), "-o", str(lib),
@@ -392,7 +396,17 @@ def test_cantools_c_codec_round_trips_against_cantools_python(case):
     codec = FrameCodec()
     idx = {n: codec.names.index(n) for n in codec.names}
     rng = np.random.default_rng(7)
-    out = np.zeros(8, np.uint8)
+    tab = {f["name"]: f for f in FRAMES}
+    n_cmd, n_stat = int(tab["ActuatorCmd"]["length"]), int(tab["CtrlStatus"]["length"])
+    ne = {n: int(f.get("e2e_length", f["length"])) for n, f in tab.items()}  # the CRC'd bytes
+    # a secured frame's SecOC bytes (zero from the codecs; random on receive: the C must not use them)
+    secoc = {n: {f"{n}_Freshness": 0, f"{n}_MAC": 0} if f.get("secured") else {} for n, f in tab.items()}
+
+    def sec_rx(name: str) -> dict:
+        return {k: int(rng.integers(0, 256 if k.endswith("Freshness") else 1 << 24)) for k in secoc[name]}
+
+    out = np.zeros(n_cmd, np.uint8)
+    out_st = np.zeros(n_stat, np.uint8)
     got = np.zeros(4)
     for i in range(500):
         # C packs (controller tx) -> cantools Python decodes; bytes equal rt.codec's (CRC included)
@@ -401,12 +415,13 @@ def test_cantools_c_codec_round_trips_against_cantools_python(case):
             f = round(f * 2) / 2  # exactly on the LSB grid
         mode = int(rng.integers(0, 4))
         ctr = i % 15
-        assert so.shim_pack_cmd(f, mode, ctr, out) == 8
+        assert so.shim_pack_cmd(f, mode, ctr, out) == n_cmd
         dec = db.decode_message("ActuatorCmd", out.tobytes(), scaling=True, decode_choices=False)
         assert dec["f_cmd_n"] == round(f / 0.5) * 0.5 and dec["ActuatorCmd_Mode"] == mode
         assert dec["ActuatorCmd_Counter"] == ctr
-        assert dec["ActuatorCmd_CRC"] == frame_crc(0x1101, out.tobytes())
-        buf = bytearray(8)
+        assert dec["ActuatorCmd_CRC"] == frame_crc(0x1101, out.tobytes(), ne["ActuatorCmd"])
+        assert all(dec[k] == 0 for k in secoc["ActuatorCmd"])  # left to SecOC
+        buf = bytearray(n_cmd)
         codec._tx[idx["ActuatorCmd"]] = ctr
         cmd = np.zeros(codec.n_signals(idx["ActuatorCmd"]))  # by name: the frame may grow signals
         names = codec.signal_names(idx["ActuatorCmd"])
@@ -416,16 +431,17 @@ def test_cantools_c_codec_round_trips_against_cantools_python(case):
 
         a, st, ov, fl = float(rng.uniform(-1000, 1000)), int(rng.integers(0, 4)), int(rng.integers(0, 256)), \
             int(rng.integers(0, 65536))
-        assert so.shim_pack_status(a, st, ov, fl, ctr, out) == 8
-        dec = db.decode_message("CtrlStatus", out.tobytes(), decode_choices=False)
+        assert so.shim_pack_status(a, st, ov, fl, ctr, out_st) == n_stat
+        dec = db.decode_message("CtrlStatus", out_st.tobytes(), decode_choices=False)
         assert dec["a_chest_est_mps2"] == pytest.approx(round(a / 0.05) * 0.05, abs=1e-9)
         assert (dec["CtrlStatus_State"], dec["CtrlStatus_Overruns"], dec["CtrlStatus_Faults"]) == (st, ov, fl)
 
         # cantools Python encodes (plant tx, CRC by rt.e2e) -> C unpacks and checks the CRC
         x = float(rng.uniform(-0.15, 0.5))
         data = bytearray(db.encode_message("BeltEncoder", {"BeltEncoder_CRC": 0, "BeltEncoder_Counter": ctr,
-                                                            "BeltEncoder_Status": i % 2, "x_belt_m": x}))
-        data[0] = frame_crc(0x1102, data)
+                                                            "BeltEncoder_Status": i % 2, "x_belt_m": x,
+                                                            **sec_rx("BeltEncoder")}))
+        data[0] = frame_crc(0x1102, data, ne["BeltEncoder"])
         arr = np.frombuffer(bytes(data), np.uint8).copy()
         assert so.shim_unpack_encoder(arr, got) == 0
         ref = db.decode_message("BeltEncoder", bytes(data), decode_choices=False)
@@ -435,16 +451,17 @@ def test_cantools_c_codec_round_trips_against_cantools_python(case):
 
         av = float(rng.uniform(-1000, 1000))
         data = bytearray(db.encode_message("CrashSensor", {"CrashSensor_CRC": 0, "CrashSensor_Counter": ctr,
-                                                            "CrashSensor_Status": 0, "a_veh_mps2": av}))
-        data[0] = frame_crc(0x1103, data)
+                                                            "CrashSensor_Status": 0, "a_veh_mps2": av,
+                                                            **sec_rx("CrashSensor")}))
+        data[0] = frame_crc(0x1103, data, ne["CrashSensor"])
         assert so.shim_unpack_crash(np.frombuffer(bytes(data), np.uint8).copy(), got) == 0
         assert got[0] == pytest.approx(db.decode_message("CrashSensor", bytes(data))["a_veh_mps2"], abs=1e-12)
 
         fm, fault = float(rng.uniform(0, 20000)), int(rng.integers(0, 64))
         data = bytearray(db.encode_message("ActuatorStatus", {
             "ActuatorStatus_CRC": 0, "ActuatorStatus_Counter": ctr, "ActuatorStatus_Mode": 2,
-            "f_meas_n": fm, "ActuatorStatus_Fault": fault}))
-        data[0] = frame_crc(0x1104, data)
+            "f_meas_n": fm, "ActuatorStatus_Fault": fault, **sec_rx("ActuatorStatus")}))
+        data[0] = frame_crc(0x1104, data, ne["ActuatorStatus"])
         assert so.shim_unpack_actstatus(np.frombuffer(bytes(data), np.uint8).copy(), got) == 0
         ref = db.decode_message("ActuatorStatus", bytes(data), decode_choices=False)
         assert (got[0], got[1], got[2]) == (pytest.approx(ref["f_meas_n"]), 2, fault)

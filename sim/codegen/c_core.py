@@ -15,13 +15,19 @@ tables and the ``rt`` modules that define each number (no number is copied by ha
   the raw values rounded half to even and saturated as ``rt.codec`` does (cantools' encoders do
   not saturate), packed by cantools and protected by ``ab_e2e_protect``.
 
-The C entry points (``ab_core_configure``, ``ab_core_activate``, ``ab_core_deactivate``,
+* SecOC (``templates/ab_core_secoc.c.in``, ``rt.secoc``'s layout, freshness rule and statuses as
+  defines, the secured frames and data IDs from the frame tables): verify before the E2E decode,
+  sign after the encode, HMAC-SHA-256 from OpenSSL 3 libcrypto with the key set once
+  (``ab_core_set_key``).
+
+The C entry points (``ab_core_configure``, ``ab_core_set_key``, ``ab_core_activate``, ``ab_core_deactivate``,
 ``ab_core_trigger``, ``ab_core_step``) and their contract are in the template; ``sim.c_firmware``
 builds and calls them.
 """
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import math
 from pathlib import Path
@@ -30,6 +36,7 @@ from string import Template
 from rt import core as rt_core
 from rt import e2e, enums
 from rt import observer as rt_observer
+from rt import secoc as rt_secoc
 from rt import state_machine as rt_sm
 from rt.codec import FrameCodec, _raw_limits
 from sim.codegen.c_literals import c_double as _d
@@ -39,6 +46,8 @@ GENERATOR = "sim/codegen/c_core.py"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 
 _KINDS = {"ideal": 0, "semi-active": 1}  # anything else is a motor (rt.core)
+#: ab_core_set_key's return codes (index = value; sim.c_firmware reads them from here)
+KEY_STATUS = ("OK", "LENGTH", "CRYPTO")
 
 
 def _lit(x: float) -> str:
@@ -68,6 +77,95 @@ def _frames() -> dict[str, dict]:
     return {f["name"]: f for f in FRAMES}
 
 
+def _e2e_length(f: dict) -> int:
+    """Bytes the frame's E2E CRC covers (the table's ``e2e_length``; the length if it has none)."""
+    return int(f.get("e2e_length", f["length"]))
+
+
+def _secoc_signals(f: dict) -> tuple[str, ...]:
+    """A secured frame's freshness and MAC signals (written by SecOC after the encode, not the core)."""
+    return (f"{f['name']}_Freshness", f"{f['name']}_MAC") if f.get("secured") else ()
+
+
+#: the core's frames in slot order: rx streams first (rt.core._RX_SIGNALS), then its tx frames
+def _core_frames() -> tuple[str, ...]:
+    return (*rt_core._RX_SIGNALS, *rt_core._TX_SIGNALS)
+
+
+def _secoc_slots(frames: dict) -> dict[str, int]:
+    """Secured frame of the core -> its slot (index into the C's freshness state), checked against
+    rt.secoc's layout: SECURED_LENGTH bytes, the CRC over the authentic PDU, the freshness and MAC
+    signals where rt.secoc reads and writes them, a 16-bit data ID."""
+    s = rt_secoc
+    ids = rt_secoc.secured_data_ids(frames.values())
+    slots = {}
+    for name in _core_frames():
+        f = frames[name]
+        if int(f["frame_id"]) not in ids:
+            continue
+        sigs = {g[0]: g for g in f["signals"]}
+        fv, mac = _secoc_signals(f)
+        want = {fv: (8 * s.FV_OFFSET, s.FV_TRUNC_BITS), mac: (8 * s.MAC_OFFSET, 8 * s.MAC_BYTES)}
+        got = {k: (sigs[k][1], sigs[k][2]) if k in sigs else None for k in want}
+        if int(f["length"]) != s.SECURED_LENGTH or _e2e_length(f) != s.AUTHENTIC_LENGTH or got != want:
+            raise InputError(f"secured frame {name!r}: length {f['length']}, e2e_length {_e2e_length(f)}, "
+                             f"SecOC signals {got}; rt.secoc needs {s.SECURED_LENGTH}, "
+                             f"{s.AUTHENTIC_LENGTH}, {want}")
+        slots[name] = len(slots)
+    return slots
+
+
+def _secoc_defines(frames: dict) -> list[tuple[str, str, str]]:
+    """rt.secoc's layout, freshness rule and statuses; the core's secured slots."""
+    s = rt_secoc
+    did, pdu, fv = 0x1234, bytes(range(1, 1 + s.AUTHENTIC_LENGTH)), 0x0102030405060708
+    msg = s.mac_input(did, pdu, fv)
+    fv_bytes = len(msg) - 2 - s.AUTHENTIC_LENGTH
+    if msg != did.to_bytes(2, "big") + pdu + fv.to_bytes(fv_bytes, "big"):
+        raise InputError("rt.secoc's MAC input is no longer data ID | PDU | freshness, big-endian: "
+                         "update ab_core_secoc.c.in")
+    slots = _secoc_slots(frames)
+    out = [("AB_SECOC_SECURED_LENGTH", str(s.SECURED_LENGTH), "rt.secoc: bytes of a secured frame"),
+           ("AB_SECOC_AUTHENTIC_LENGTH", str(s.AUTHENTIC_LENGTH), "the E2E-protected PDU"),
+           ("AB_SECOC_FV_OFFSET", str(s.FV_OFFSET), "truncated freshness byte"),
+           ("AB_SECOC_FV_MASK", f"{(1 << s.FV_TRUNC_BITS) - 1}u", "its bits"),
+           ("AB_SECOC_MAC_OFFSET", str(s.MAC_OFFSET), "truncated MAC"),
+           ("AB_SECOC_MAC_BYTES", str(s.MAC_BYTES), ""),
+           ("AB_SECOC_FV_BYTES", str(fv_bytes), "full freshness value in the MAC input"),
+           ("AB_SECOC_MSG_BYTES", str(len(msg)), "MAC input: data ID, PDU, freshness"),
+           ("AB_SECOC_TAG_BYTES", str(hashlib.sha256().digest_size), "HMAC-SHA-256 tag"),
+           ("AB_SECOC_FV_AHEAD_TICKS", f"{s.FV_AHEAD_TICKS}LL", "sender's clock ahead of ours, ticks"),
+           ("AB_SECOC_ACCEPT_TICKS", f"{s.ACCEPT_TICKS}LL", "oldest accepted frame, ticks back"),
+           ("AB_SECOC_KEY_LENGTH_A", f"{s.KEY_LENGTHS[0]}u", "key bytes"),
+           ("AB_SECOC_KEY_LENGTH_B", f"{s.KEY_LENGTHS[-1]}u", ""),
+           ("AB_SECOC_N_STATUS", str(len(s.STATUS_NAMES)), "")]
+    if len(s.KEY_LENGTHS) not in (1, 2):
+        raise InputError(f"rt.secoc.KEY_LENGTHS {s.KEY_LENGTHS}: ab_core_set_key takes one or two lengths")
+    for k, name in enumerate(s.STATUS_NAMES):
+        if getattr(s, f"SECOC_{name}") != k:
+            raise InputError(f"rt.secoc.STATUS_NAMES[{k}] is {name!r} but SECOC_{name} is not {k}")
+        out.append((f"AB_SECOC_{name}", str(k), "verify/sign statuses" * (k == 0)))
+    out += [(f"AB_KEY_{n}", str(k), "ab_core_set_key" * (k == 0)) for k, n in enumerate(KEY_STATUS)]
+    out.append(("AB_SECOC_N_SLOTS", str(max(1, len(slots))), "secured frames of the core (>= 1 for C)"))
+    out += [(f"AB_SECOC_SLOT_{_snake(n).upper()}", str(slots.get(n, "(-1)")), "-1: not secured" * (i == 0))
+            for i, n in enumerate(_core_frames())]
+    return out
+
+
+def _secoc(frames: dict) -> str:
+    """The SecOC part of ab_core.c (its template) and the rx stream -> slot table."""
+    slots = _secoc_slots(frames)
+    ids = [int(frames[n]["e2e_data_id"]) for n in slots] or [0]
+    tpl = Template((TEMPLATES / "ab_core_secoc.c.in").read_text(encoding="utf-8"))
+    by_stream = {v: n for n, v in _stream_values().items()}
+    if sorted(by_stream) != list(range(len(by_stream))):
+        raise InputError(f"rx streams {sorted(by_stream)} are not 0..{len(by_stream) - 1}")
+    row = ", ".join(f"AB_SECOC_SLOT_{_snake(by_stream[k]).upper()}" for k in sorted(by_stream))
+    return (tpl.substitute(SECOC_DATA_IDS=", ".join(f"0x{i:04X}u" for i in ids))
+            + f"\n/* rx stream (AB_STREAM_*) -> its SecOC slot, -1: not secured */\n"
+            f"static const int ab_core_stream_slot[AB_CORE_N_STREAMS] = {{{row}}};\n")
+
+
 def _defines(d) -> list[tuple[str, str, str]]:
     s, sen, act, c = d.safety, d.sensors, d.actuator, d.controller
     frames = _frames()
@@ -91,6 +189,7 @@ def _defines(d) -> list[tuple[str, str, str]]:
         bit = getattr(enums, "FAULT_" + name)
         out.append((f"AB_FAULT_{name}", f"{bit}LL", "CtrlStatus_Faults" * (i == 0)))
     out.append(("AB_FAULTS_INFO", f"{rt_sm.FAULTS_INFO}LL", "faults reported only (no SAFE)"))
+    out += _secoc_defines(frames)
     for name in ("OK", "REPEATED", "OK_SOME_LOST", "WRONG_SEQUENCE", "ERROR_CRC", "ERROR_LENGTH"):
         out.append((f"AB_E2E_{name}", str(getattr(e2e, f"E2E_{name}")), "rt.e2e" if name == "OK" else ""))
     out += [("AB_CORE_MAX_DELTA", str(1 + int(max_lost)), "alive-counter step still OK_SOME_LOST"),
@@ -154,7 +253,7 @@ def _decoder(name: str, f: dict) -> str:
              "{",
              f"    struct activebelt_can_{sn}_t m;",
              f"    int st = ab_core_e2e_check(c, AB_STREAM_{_STREAM[name]}, AB_E2E_DATA_ID_{sn.upper()}, "
-             f"{int(f['length'])}u, data, ln);",
+             f"{int(f['length'])}u, {_e2e_length(f)}u, data, ln);",
              "    if (st == AB_E2E_OK || st == AB_E2E_OK_SOME_LOST) {",
              f"        (void)activebelt_can_{sn}_unpack(&m, data, {int(f['length'])}u);"]
     for k, sname in enumerate(rt_core._RX_SIGNALS[name]):
@@ -180,7 +279,7 @@ def _encoder(name: str, f: dict, tx_index: int) -> str:
     """``ab_core_encode_<frame>``: rt.codec's rounding and saturation, cantools' pack, E2E protect."""
     sn = _snake(name)
     used = rt_core._TX_SIGNALS[name]
-    e2e_sigs = (f"{name}_CRC", f"{name}_Counter")
+    e2e_sigs = (f"{name}_CRC", f"{name}_Counter", *_secoc_signals(f))  # the codec's and SecOC's
     for s in f["signals"]:
         if s[0] not in used and s[0] not in e2e_sigs:
             raise InputError(f"frame {name!r}: signal {s[0]!r} is not set by the core")
@@ -212,10 +311,16 @@ def _encoder(name: str, f: dict, tx_index: int) -> str:
     n = int(f["length"])
     lines += [f"    m.{_snake(name + '_Counter')} = ctr;",
               f"    (void)activebelt_can_{sn}_pack(out, &m, {n}u);",
-              f"    ab_e2e_protect(AB_E2E_DATA_ID_{sn.upper()}, out, {n}u, ctr);",
+              f"    ab_e2e_protect(AB_E2E_DATA_ID_{sn.upper()}, out, {_e2e_length(f)}u, ctr);",
               f"    c->tx_counter[{tx_index}] = (uint8_t)(ctr + 1u < AB_E2E_COUNTER_MODULO ? ctr + 1u : 0u);",
               "}", ""]
     return "\n".join(lines)
+
+
+def _stream_values() -> dict[str, int]:
+    """rx frame -> its stream number (rt.state_machine's, rt.core's for PreCrash)."""
+    return {n: rt_core.STREAM_PRECRASH if k == "PRECRASH" else getattr(rt_sm, f"STREAM_{k}")
+            for n, k in _STREAM.items()}
 
 
 _STREAM = {"BeltEncoder": "ENCODER", "CrashSensor": "ACCEL", "ActuatorStatus": "ACTUATOR",
@@ -237,7 +342,7 @@ def render_core(d) -> str:
               f" * Design sha256 {d.hash}. Mirrors rt/core.py, rt/state_machine.py and rt/codec.py.\n"
               " * Do not edit: regenerate with `activebelt codegen --design FILE --out DIR`. */")
     tpl = Template((TEMPLATES / "ab_core.c.in").read_text(encoding="utf-8"))
-    return tpl.substitute(BANNER=banner, DEFINES=defs, CODEC=codec, FUSED=_fused(d))
+    return tpl.substitute(BANNER=banner, DEFINES=defs, SECOC=_secoc(frames), CODEC=codec, FUSED=_fused(d))
 
 
 def _fused(d) -> str:
