@@ -90,3 +90,32 @@ def design_kind(design: dict, pulse_name: str) -> str:
     if made_for is None:
         return DESIGN_ONE
     return DESIGN_PER_PULSE if made_for == pulse_name else f"design for {made_for}"
+
+
+KEY_HELP = ("SecOC key file: 32 or 64 hex digits (a 16- or 32-byte key); node processes get the path, never "
+            "the key; default: the published TEST KEY (insecure), named so in every output")
+
+
+def add_key(p) -> None:
+    """The ``--key FILE`` option (read by :func:`resolve_key`: one-line errors, before anything runs)."""
+    p.add_argument("--key", default=None, metavar="FILE", help=KEY_HELP)
+
+
+def resolve_key(path: str | None):
+    """``(key bytes, absolute path or None, label)`` of ``--key``: the file read and checked now (a
+    bad one is a one-line ``InputError`` that never shows the key); without it ``rt.secoc.TEST_KEY``
+    and the label ``TEST KEY (insecure)``."""
+    from pathlib import Path
+
+    from rt.secoc import TEST_KEY, load_key
+    from sim.firmware_side import key_label
+
+    if path is None:
+        return TEST_KEY, None, key_label(None)
+    if not path.strip():
+        from sim.errors import InputError
+
+        raise InputError("--key: empty path")
+    p = Path(path).expanduser().resolve()
+    key = load_key(p)
+    return key, p, key_label(key, p)

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hil import lockstep as ls
+from rt._generated.frames import FRAMES
 from rt.codec import (
     E2E_ERROR_CRC,
     E2E_ERROR_LENGTH,
@@ -24,6 +25,16 @@ from rt.codec import (
     FrameCodec,
 )
 from rt.enums import STATE_NAMES, fault_names
+from rt.secoc import (
+    SECOC_LENGTH,
+    SECOC_MAC,
+    SECOC_OK,
+    SECOC_REPLAY,
+    SECOC_STALE,
+    TEST_KEY,
+    Authenticator,
+    secured_data_ids,
+)
 from sim.metrics import actuator_summary, injury_summary
 from sim.plot import plot_run
 from sim.run_folder import RunFolder
@@ -117,33 +128,68 @@ def transitions(ticks: np.ndarray, states: np.ndarray) -> list[dict]:
     return out
 
 
-def frame_counters(rows) -> dict:
-    """Per frame name: tx (produced by the sender), rx (received), lost, and the E2E statuses the
-    receiver's check gives (a fresh codec over the received frames in order: the same sequence of
-    decodes as the node's own codec)."""
+#: the secured frames each receiver verifies (rt.core: the sensors' and the actuator's; the
+#: actuator node: its commands)
+_VERIFIED_BY = {ls.CTRL_RX: ("BeltEncoder", "CrashSensor", "ActuatorStatus", "PreCrash"),
+                ls.PLANT_RX: ("ActuatorCmd",)}
+_AUTH_KEYS = {SECOC_MAC: "auth_mac", SECOC_REPLAY: "auth_replay", SECOC_STALE: "auth_stale",
+              SECOC_LENGTH: "auth_length"}
+
+
+def frame_counters(rows, key: bytes = TEST_KEY) -> dict:
+    """Per frame name: tx (produced by the sender), on_bus (genuine frames the bus recorder saw,
+    after the link's faults), attack (an attacker's frames on the bus), rx (received, attack
+    frames included), lost (tx - on_bus, not below 0), the SecOC rejections of the receiver
+    (``auth_mac``, ``auth_replay``, ``auth_stale``, ``auth_length``: a fresh ``rt.secoc``
+    Authenticator per receiver with the run's ``key``, at the tick the receiver took the frame)
+    and the E2E statuses its check gives the frames that passed (a fresh codec over them in order:
+    the same sequence of decodes as the node's own codec)."""
     codecs = {ls.PLANT_RX: FrameCodec(), ls.CTRL_RX: FrameCodec()}
+    ids = secured_data_ids(FRAMES)
+    auths = {ch: Authenticator(key, ids) for ch in codecs}
+    verified = {ch: {f["frame_id"] for f in FRAMES if f["name"] in names and f["frame_id"] in ids}
+                for ch, names in _VERIFIED_BY.items()}
     out: dict[str, dict] = {}
     vals = np.zeros(16)
-    for _tick, ch, fid, data in rows:
+    for tick, ch, fid, data in rows:
         codec = codecs[ls.PLANT_RX]
         idx = codec.index_of(fid)
         name = codec.frame_name(idx) if idx >= 0 else f"0x{fid:03X}"
-        c = out.setdefault(name, {"tx": 0, "rx": 0, "lost": 0, "crc_errors": 0, "sequence_errors": 0,
-                                  "repeated": 0, "some_lost": 0, "length_errors": 0})
+        c = out.setdefault(name, {"tx": 0, "on_bus": 0, "attack": 0, "rx": 0, "lost": 0, "crc_errors": 0,
+                                  "sequence_errors": 0, "repeated": 0, "some_lost": 0, "length_errors": 0,
+                                  **dict.fromkeys(_AUTH_KEYS.values(), 0)})
         if ch in (ls.PLANT_TX, ls.CTRL_TX):
             c["tx"] += 1
+            continue
+        if ch in (ls.BUS, ls.ATTACK):
+            c["on_bus" if ch == ls.BUS else "attack"] += 1
             continue
         c["rx"] += 1
         if fid in ls.SYNC_IDS:
             continue
+        if fid in verified[ch]:
+            auth = auths[ch].verify(fid, data, len(data), tick)
+            if auth != SECOC_OK:
+                c[_AUTH_KEYS.get(auth, "auth_length")] += 1
+                continue  # dropped before the E2E check, as the receiver does
         st = codecs[ch].decode(fid, data, len(data), vals)
         key = {E2E_ERROR_CRC: "crc_errors", E2E_WRONG_SEQUENCE: "sequence_errors", E2E_REPEATED: "repeated",
                E2E_OK_SOME_LOST: "some_lost", E2E_ERROR_LENGTH: "length_errors"}.get(st)
         if key:
             c[key] += 1
     for c in out.values():
-        c["lost"] = max(c["tx"] - c["rx"], 0)
+        c["lost"] = max(c["tx"] - c["on_bus"], 0)
     return out
+
+
+def rejected_frames(plant: NodeResult, ctrl: NodeResult) -> dict:
+    """The secured frames the receivers dropped, per side and reason: the core's counters
+    (``controller``) and the actuator node's (``actuator``), with whether the actuator locked."""
+    core = ctrl.info["core"]
+    cmd = plant.info["cmd_rx"]
+    return {"controller": {"total": int(core.get("auth_rejected", 0)), **core.get("auth_rejected_by", {})},
+            "actuator": {"total": int(cmd.get("auth_rejected", 0)), **cmd.get("auth_rejected_by", {}),
+                         "locked_at_tick": cmd.get("auth_locked_at")}}
 
 
 def _ns_figures(samples: np.ndarray) -> dict:
@@ -164,9 +210,11 @@ def sil_summary(run: SilRun, plant: NodeResult, ctrl: NodeResult, rows, bus: str
         "mode": run.mode,
         "faults_spec": run.faults_spec,
         "seed": run.seed,
+        "key": run.key_label(),
         "ticks_plant": int(len(plant.arrays["time_s"])),
         "ticks_controller": int(len(ticks)),
-        "frames": frame_counters(rows),
+        "frames": frame_counters(rows, run.key()),
+        "rejected_frames": rejected_frames(plant, ctrl),
         "fault_counters": {"plant->ctrl": plant.info["link"], "ctrl->plant": ctrl.info["link"],
                            "delayed_undelivered": (plant.info["pending_delayed"]
                                                    + ctrl.info["pending_delayed"])},

@@ -76,7 +76,7 @@ def run_sil(run: SilRun, out: Path | RunFolder, *, bus_kind: str, bus_text: str,
         if run.mode == "realtime":  # deadline figures mean little without how busy the host was
             extra["load_avg"] = {"start": load_start, "end": _load_avg(), "cpus": os.cpu_count()}
         rows = merged_rows(plant, ctrl)
-        write_frames(rows, folder.path / "frames")
+        write_frames(rows, folder.path / "frames", key_label=run.key_label())
         pulse = run.pulse()
         label = design_actuator(run.design).label
         meta = {"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name,

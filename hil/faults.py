@@ -31,7 +31,37 @@ value          signal, value (frame, start_ms, len_ms)     sender puts a bad phy
                                                            encode hook; CRC recomputed
 actuator_fault start_ms                                    the plant node raises its actuator fault
                                                            flag (exposed, not applied here)
+spoof          id, signal, value (rate_hz, mac, start_ms,   an attacker's forged frames of ``id``: the
+               len_ms)                                     last genuine payload with ``signal`` set,
+                                                           the next alive counter, a valid CRC and a
+                                                           plausible freshness byte, but a MAC without
+                                                           the key (``mac=random``, default; ``zero``;
+                                                           ``none``: an 8-byte frame, no SecOC at all)
+replay         delay_ms (frame, id, start_ms, len_ms)      genuine frames recorded on the bus and sent
+                                                           again ``delay_ms`` later, byte for byte
+flood          id, rate_hz (start_ms, len_ms)              8-byte frames of ``id`` at ``rate_hz``; the
+                                                           frames of lower priority wait for the bus
+                                                           (see Flood) and a waiting frame is dropped
+                                                           when its next instance is due
+keyguess       (id, rate_hz, start_ms, len_ms)             spoof with random MACs of the last genuine
+                                                           payload (an online key/MAC search; default
+                                                           ActuatorCmd at 5 kHz)
 =============  ==========================================  ===========================================
+
+Attacks (spoof, replay, flood, keyguess) add frames to the bus; their frames are marked
+(:attr:`FaultInjector.attack_flags`, and the ``attack`` channel of frames.log). Source faults that
+change a secured frame's authentic bytes (``value``, ``wrong_counter``, ``stale``) are faults of the
+sender's application, so the sender's SecOC layer signs the changed frame (the caller's ``signer``);
+link faults (``corrupt_crc``, ``duplicate``, ``delay``) and attacks never hold the key.
+
+Flood. The in-process bus has no arbitration, so the injector models it: per tick the flood sends
+``rate_hz * 100 us`` frames (accumulated; at most what fits in a tick, then the bus is saturated) and
+holds the bus for their frame time (``hil.can_timing.frame_time_s``, CAN FD at 1/8 Mbit/s); the
+frames of this direction (every ID is of lower priority than a flood of 0x000) then go in ID order
+while the rest of the tick has room for their frame time; the others wait, and a waiting frame
+whose next instance (same ID) is due is dropped (a transmit mailbox holds one). Each direction
+models this against the flood alone (the other direction's frames are not counted); the flood's
+frames go to the controller (``plant->ctrl``) only: one bus, logged once.
 
 Times are in ms of simulation time and become ticks by rounding to the nearest 100 us; a window is
 ``[start_ms, start_ms + len_ms)`` (default: to the end of the run). Without ``frame=`` a fault hits
@@ -57,8 +87,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hil.can_timing import frame_time_s
 from rt._generated.frames import FRAMES
-from rt.enums import TICKS_PER_S
+from rt.enums import TICK_S, TICKS_PER_S
 from sim.errors import InputError
 
 TICKS_PER_MS = TICKS_PER_S // 1000  # the core's tick divides a millisecond
@@ -70,6 +101,7 @@ _FRAME_BY_NAME = {f["name"]: f for f in FRAMES}
 #: SIL test-rig frames (DBC attribute SilOnly 1, e.g. the lock-step handshake): never faulted, they
 #: are the rig's own protocol, not part of the link under test
 SIL_ONLY_FRAMES = frozenset(f["name"] for f in FRAMES if f.get("sil_only"))
+_SIL_ONLY_IDS = frozenset(int(f["frame_id"]) for f in FRAMES if f.get("sil_only"))
 
 # kind -> (required keys, optional keys)
 KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -82,10 +114,34 @@ KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "stale": (("start_ms",), ("frame", "len_ms")),
     "value": (("signal", "value"), ("frame", "start_ms", "len_ms")),
     "actuator_fault": (("start_ms",), ()),
+    "spoof": (("id", "signal", "value"), ("rate_hz", "mac", "start_ms", "len_ms")),
+    "replay": (("delay_ms",), ("frame", "id", "start_ms", "len_ms")),
+    "flood": (("id", "rate_hz"), ("start_ms", "len_ms")),
+    "keyguess": ((), ("id", "rate_hz", "start_ms", "len_ms")),
 }
+#: kinds that add an attacker's frames to the bus
+ATTACKS = ("spoof", "replay", "flood", "keyguess")
+MAC_MODES = ("random", "zero", "none")
+MAX_RATE_HZ = 1e6
+#: bytes of a flood frame (a typical payload; shorter frames would not change the picture: two 8-byte
+#: frames already fill a 100 us tick at 1/8 Mbit/s)
+FLOOD_LENGTH = 8
+#: keyguess defaults: the frame that moves the belt, one guess per 2 ticks
+KEYGUESS_DEFAULT_ID = 0x010
+KEYGUESS_DEFAULT_RATE_HZ = 5000.0
+SPOOF_DEFAULT_RATE_HZ = 1000.0
+#: counters the injector keeps besides one per kind
+EXTRA_COUNTS = ("flood_delayed", "flood_dropped")
 
 CrcFn = Callable[[bytes], int]
 EncodeOverride = Callable[[str, str, float, bytes], bytes]
+Signer = Callable[[int, bytearray, int], int]
+_LENGTHS = {int(f["frame_id"]): int(f["length"]) for f in FRAMES}
+#: bytes the E2E CRC covers (the authentic PDU of a secured frame)
+_E2E_LENGTHS = {int(f["frame_id"]): int(f.get("e2e_length", f["length"])) for f in FRAMES}
+#: the direction whose receiver (the controller) gets the flood's frames: one bus, logged once
+FLOOD_DIRECTION = "plant->ctrl"
+_FLOOD_FRAME_S = float(frame_time_s(FLOOD_LENGTH, is_fd=True))
 
 
 @dataclass(frozen=True)
@@ -105,6 +161,15 @@ class Fault:
     offset: int = 5
     signal: str | None = None
     value: float = math.nan
+    #: attacks: target CAN id (``id=``), rate (Hz), MAC mode, replay delay (ms)
+    can_id: int | None = None
+    rate_hz: float = 0.0
+    mac: str = "random"
+    delay_ms: float = 0.0
+
+    @property
+    def delay_ticks(self) -> int:
+        return max(1, round(self.delay_ms * TICKS_PER_MS))
 
     @property
     def start_tick(self) -> int:
@@ -156,6 +221,25 @@ def _convert(where: str, key: str, text: str):
         return v
     if key == "value":
         return _number(where, key, text)  # nan, inf, -inf and 1e9 are all meant
+    if key == "id":
+        try:
+            v = int(text, 0)
+        except ValueError:
+            raise InputError(f"{where}: id={text!r} is not a CAN id (e.g. 0x010)") from None
+        if not 0 <= v <= 0x7FF:
+            raise InputError(f"{where}: id={text!r} is not an 11-bit CAN id (0x000..0x7FF)")
+        return v
+    if key == "rate_hz":
+        v = _number(where, key, text)
+        if not 0.0 < v <= MAX_RATE_HZ:
+            raise InputError(f"{where}: rate_hz={text!r} must be > 0 and at most {MAX_RATE_HZ:g}")
+        return v
+    if key == "delay_ms":
+        return _ms(where, key, text, positive=True)
+    if key == "mac":
+        if text.lower() not in MAC_MODES:
+            raise InputError(f"{where}: mac={text!r}: expected one of {', '.join(MAC_MODES)}")
+        return text.lower()
     if key in ("frame", "signal"):
         if not _NAME.match(text):
             raise InputError(f"{where}: {key}={text!r} is not a frame/signal name")
@@ -192,6 +276,19 @@ def _parse_one(text: str) -> Fault:
                          f"link: faults cannot target it")
     if "at_ms" in values:  # wrong_counter hits one frame: store as the window start
         values["start_ms"] = values.pop("at_ms")
+    if "id" in values:
+        values["can_id"] = values.pop("id")
+    if "frame" in values and "can_id" in values:
+        raise InputError(f"{where}: give frame or id, not both")
+    if kind == "keyguess":
+        values.setdefault("can_id", KEYGUESS_DEFAULT_ID)
+        values.setdefault("rate_hz", KEYGUESS_DEFAULT_RATE_HZ)
+        values["mac"] = "random"
+    if kind == "spoof":
+        values.setdefault("rate_hz", SPOOF_DEFAULT_RATE_HZ)
+    if kind in ("spoof", "keyguess", "replay") and values.get("can_id") in _SIL_ONLY_IDS:
+        raise InputError(f"{where}: id {values['can_id']:#05x} is a SIL test-rig frame (SilOnly), not part "
+                         f"of the link: faults cannot target it")
     return Fault(kind=kind, text=text.strip(), **values)
 
 
@@ -289,6 +386,17 @@ class _Active:
     uniforms: _Uniforms
     done_ids: set[int] = field(default_factory=set)  # wrong_counter: ids already hit
     frozen: dict[int, bytes] = field(default_factory=dict)  # stale: id -> frozen payload
+    last: dict[int, bytes] = field(default_factory=dict)  # spoof/keyguess: last genuine payload seen
+    sent: int = 0  # spoof/keyguess/flood: frames sent so far (the rate's schedule)
+
+    def due(self, tick: int) -> int:
+        """Attack frames due in ``tick`` by the rate: floor((k + 1) * rate / 10 kHz) minus those sent."""
+        f = self.fault
+        if not f.start_tick <= tick < f.end_tick:
+            return 0
+        total = math.floor((tick - f.start_tick + 1) * f.rate_hz / TICKS_PER_S + 1e-9)
+        n, self.sent = total - self.sent, total
+        return n
 
     def hits(self, tick: int, frame_id: int) -> bool:
         f = self.fault
@@ -323,11 +431,19 @@ class FaultInjector:
         Required by ``value`` faults; see the module docstring for NaN in fixed-point signals.
     signal_frames : mapping str -> str, optional
         Signal name -> frame name, for ``value`` faults given without ``frame=``.
+    signer : callable(frame_id, buf, tick) -> int, optional
+        The sender's SecOC signer (``rt.secoc.Authenticator.sign``): re-signs a secured frame a
+        source fault changed (the sender's application made it; its SecOC layer signs it).
 
     Attributes
     ----------
     counts : dict str -> int
-        How many frames each kind changed (``duplicate``: copies added; ``delay``: frames held).
+        How many frames each kind changed (``duplicate``: copies added; ``delay``: frames held;
+        ``spoof``, ``replay``, ``flood``, ``keyguess``: attack frames sent; ``flood_delayed``:
+        frames that waited for the flooded bus, ``flood_dropped``: those dropped for their next
+        instance).
+    attack_flags : list of bool
+        Per frame of the last :meth:`apply` result: True for an attacker's frame.
     actuator_fault_from_tick : int or None
         Tick from which the plant node raises the actuator fault flag.
 
@@ -349,6 +465,7 @@ class FaultInjector:
         directions: Mapping[str, Collection[str | int]] | None = None,
         encode_override: EncodeOverride | None = None,
         signal_frames: Mapping[str, str] | None = None,
+        signer: Signer | None = None,
     ):
         faults = list(faults)
         self.direction = direction
@@ -358,12 +475,17 @@ class FaultInjector:
         self.data_ids = dict(data_ids or {})
         self.encode_override = encode_override
         self.carries = self._carried(directions)
+        self.directions = directions
         #: frames either direction carries; a fault on any other frame is refused
         self.on_link = self.carries if directions is None else frozenset(
             item if isinstance(item, int) else self._frame_id(item, "directions")
             for items in directions.values() for item in items)
         self.actuator_fault_from_tick = actuator_fault_tick(faults)
-        self.counts: dict[str, int] = dict.fromkeys(KINDS, 0)
+        self.counts: dict[str, int] = dict.fromkeys((*KINDS, *EXTRA_COUNTS), 0)
+        self.signer = signer
+        self.attack_flags: list[bool] = []
+        self._replays: dict[int, list[tuple[int, bytes]]] = {}  # due tick -> replayed frames
+        self._backlog: list[tuple[int, bytes, bool, bool]] = []  # flood: (id, data, attack, waited)
         if isinstance(seed, np.random.Generator):
             rngs = seed.spawn(len(faults))
         else:
@@ -372,7 +494,8 @@ class FaultInjector:
         self.active: list[_Active] = []
         for f, rng in zip(faults, rngs, strict=True):
             fid = self._resolve(f, signal_frames or {})
-            if f.kind == "actuator_fault" or (fid is not None and fid not in self.carries):
+            elsewhere = f.kind != "flood" and fid is not None and fid not in self.carries
+            if f.kind == "actuator_fault" or elsewhere:
                 continue
             self.active.append(_Active(f, fid, _Uniforms(rng)))
         self._by_kind = {k: [a for a in self.active if a.fault.kind == k] for k in KINDS}
@@ -398,6 +521,16 @@ class FaultInjector:
     def _resolve(self, f: Fault, signal_frames: Mapping[str, str]) -> int | None:
         where = f"--faults {f.text!r}"
         frame = f.frame
+        if f.kind == "flood":
+            return f.can_id  # any id: the flood need not be a frame of the link
+        if f.can_id is not None:
+            if f.can_id not in self.frame_names:
+                raise InputError(f"{where}: id {f.can_id:#05x} is no frame of the DBC")
+            frame = self.frame_names[f.can_id]
+        if f.kind == "spoof":
+            sig = _FRAME_BY_NAME.get(frame, {}).get("signals", ())
+            if f.signal not in {s[0] for s in sig}:
+                raise InputError(f"{where}: frame {frame} has no signal {f.signal!r}")
         if f.kind == "value":
             if frame is None:
                 if f.signal not in signal_frames:
@@ -422,10 +555,18 @@ class FaultInjector:
             data_id = self.data_ids[fid]
         except KeyError:
             raise ValueError(f"fault injector: no E2E data ID for frame {fid:#05x}") from None
-        return frame_crc(self.crc_fn, data_id, data)
+        return frame_crc(self.crc_fn, data_id, data[: _E2E_LENGTHS.get(fid, len(data))])
 
     def _with_crc(self, fid: int, data: bytes) -> bytes:
         return bytes((self._crc(fid, data),)) + data[1:]
+
+    def _signed(self, tick: int, fid: int, data: bytes) -> bytes:
+        """``data`` signed by the sender at ``tick`` (as it is without a signer or for an unsecured frame)."""
+        if self.signer is None:
+            return data
+        buf = bytearray(data)
+        self.signer(fid, buf, tick)
+        return bytes(buf)
 
     def apply(self, tick: int, frames: Iterable[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
         """Frames to deliver at ``tick`` (100 us): earlier delayed frames now due, then this tick's.
@@ -437,13 +578,109 @@ class FaultInjector:
         frames : iterable of (frame_id, payload)
             Frames sent in this tick, in send order.
         """
-        out: list[tuple[int, bytes]] = []
+        out: list[tuple[int, bytes, bool]] = []
         if self._pending:  # all due, also if the caller skipped a tick
             for due in sorted(t for t in self._pending if t <= tick):
-                out.extend(self._pending.pop(due))
+                out.extend((fid, d, False) for fid, d in self._pending.pop(due))
+        if self._replays:
+            for due in sorted(t for t in self._replays if t <= tick):
+                out.extend((fid, d, True) for fid, d in self._replays.pop(due))
+        sniffers = self._by_kind["spoof"] + self._by_kind["keyguess"]
         for fid, data in frames:
             data = self._source_faults(tick, fid, bytes(data))
-            out.extend((fid, copy) for copy in self._link_faults(tick, fid, data))
+            for a in sniffers:
+                if fid == a.frame_id:
+                    a.last[fid] = data  # the attacker reads the bus
+            out.extend((fid, copy, False) for copy in self._link_faults(tick, fid, data))
+        if self._by_kind["replay"] or sniffers:
+            out.extend(self._attacks(tick, out))
+        if self._by_kind["flood"] or self._backlog:
+            out = self._arbitrate(tick, out)
+        self.attack_flags = [att for _f, _d, att in out]
+        return [(fid, d) for fid, d, _att in out]
+
+    def _attacks(self, tick: int, wire) -> list[tuple[int, bytes, bool]]:
+        """Record genuine frames for later replay; the forged frames due in this tick."""
+        for a in self._by_kind["replay"]:
+            for fid, d, att in wire:
+                if not att and a.hits(tick, fid):
+                    self._replays.setdefault(tick + a.fault.delay_ticks, []).append((fid, d))
+                    self.counts["replay"] += 1
+        forged = []
+        for kind in ("spoof", "keyguess"):
+            for a in self._by_kind[kind]:
+                for _ in range(a.due(tick)):
+                    forged.append((a.frame_id, self._forge(a, tick), True))
+                    self.counts[kind] += 1
+        return forged
+
+    def _forge(self, a: _Active, tick: int) -> bytes:
+        """A forged frame: the last genuine payload (zeros before any), the spoofed signal, the next
+        alive counter and a right CRC (both public), a freshness byte the receiver takes as new
+        (the time base is public too) and a MAC made without the key."""
+        f, fid = a.fault, a.frame_id
+        data = bytearray(a.last.get(fid) or bytes(_LENGTHS.get(fid, 8)))
+        n_auth = _E2E_LENGTHS.get(fid, len(data))
+        if f.kind == "spoof":
+            name = self.frame_names.get(fid, str(fid))
+            data[:n_auth] = value_override(name, f.signal, f.value, bytes(data[:n_auth]))
+        if len(data) > 1:
+            data[1] = (data[1] & 0xF0) | (((data[1] & 0x0F) + 1) % COUNTER_MODULO)
+        if fid in self.data_ids:
+            data[0] = self._crc(fid, bytes(data))
+        if len(data) > n_auth:  # a secured frame: freshness byte and MAC
+            data[n_auth] = (tick + 1) & 0xFF  # ahead of the genuine frame of this tick: not a replay
+            mac = 0 if f.mac == "zero" else int(a.uniforms.next() * (1 << 24))
+            data[n_auth + 1:n_auth + 4] = mac.to_bytes(3, "little")
+        if f.mac == "none":
+            data = data[:n_auth]
+        return bytes(data)
+
+    def _arbitrate(self, tick: int, wire) -> list[tuple[int, bytes, bool]]:
+        """The flooded bus of this tick (module docstring, Flood): which frames get through now."""
+        floods = [a for a in self._by_kind["flood"] if a.fault.start_tick <= tick < a.fault.end_tick]
+        cand = [(fid, d, att, waited) for fid, d, att, waited in self._backlog]
+        cand += [(fid, d, att, False) for fid, d, att in wire]
+        self._backlog = []
+        if not floods:
+            return [(fid, d, att) for fid, d, att, _w in cand]
+        newest = {}
+        for i, (fid, _d, att, _w) in enumerate(cand):
+            if not att:
+                newest[fid] = i
+        keep = []
+        for i, c in enumerate(cand):
+            if not c[2] and newest[c[0]] != i:  # a waiting frame whose next instance is due
+                self.counts["flood_dropped"] += 1
+                continue
+            keep.append(c)
+        flood_id = min(a.fault.can_id for a in floods)
+        room = TICK_S
+        order = sorted(keep, key=lambda c: c[0])  # stable: one ID keeps its send order
+        out: list[tuple[int, bytes, bool]] = []
+        waiting = []
+        high = [c for c in order if c[0] < flood_id]
+        for c in high:  # they win the arbitration against the flood
+            room -= float(frame_time_s(len(c[1]), is_fd=True))
+            out.append(c[:3])
+        for a in floods:
+            n = min(a.due(tick), max(int(room // _FLOOD_FRAME_S), 0))
+            room -= n * _FLOOD_FRAME_S
+            if self.direction == FLOOD_DIRECTION or self.direction not in (self.directions or ()):
+                out.extend((a.fault.can_id, bytes(FLOOD_LENGTH), True) for _ in range(n))
+                self.counts["flood"] += n
+        for c in order:
+            if c[0] < flood_id:
+                continue
+            t = float(frame_time_s(len(c[1]), is_fd=True))
+            if t <= room:
+                room -= t
+                out.append(c[:3])
+            else:
+                if not c[3]:
+                    self.counts["flood_delayed"] += 1
+                waiting.append((c[0], c[1], c[2], True))
+        self._backlog = waiting
         return out
 
     def _source_faults(self, tick: int, fid: int, data: bytes) -> bytes:
@@ -456,7 +693,7 @@ class FaultInjector:
                         self.frame_names.get(fid, str(fid)), a.fault.signal, a.fault.value, data
                     )
                 )
-                data = self._with_crc(fid, hooked)
+                data = self._signed(tick, fid, self._with_crc(fid, hooked))
                 self.counts["value"] += 1
         for a in self._by_kind["stale"]:
             if a.frame_id is not None and fid != a.frame_id:
@@ -466,7 +703,8 @@ class FaultInjector:
                     a.frozen[fid] = data  # the last payload before the freeze
                 continue
             if fid in a.frozen:
-                data = a.frozen[fid]
+                # the frozen application repeats its payload (counter, CRC); its SecOC layer signs it
+                data = self._signed(tick, fid, a.frozen[fid])
                 self.counts["stale"] += 1
             else:  # nothing sent before the window: freeze the first one sent in it
                 a.frozen[fid] = data
@@ -475,6 +713,7 @@ class FaultInjector:
                 a.done_ids.add(fid)
                 counter = ((data[1] & 0x0F) + a.fault.offset) % COUNTER_MODULO
                 data = self._with_crc(fid, data[:1] + bytes(((data[1] & 0xF0) | counter,)) + data[2:])
+                data = self._signed(tick, fid, data)
                 self.counts["wrong_counter"] += 1
         return data
 

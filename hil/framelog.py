@@ -9,6 +9,8 @@ Format facts this relies on (python-can 4.6 sources, checked by tests/test_frame
 
 - candump ``.log`` writes CAN FD as ``ID##F<data>`` with F the flags nibble (BRS 1, ESI 2), and the
   timestamp with ``%f``: 1 us resolution, enough for 100 us ticks.
+- candump ``.log`` has no header; ``header`` is written as one ``#`` comment line first (it names
+  the SecOC key a run used), which :func:`read_log` skips (python-can's reader does not).
 - BLF stores channels as integers, so named channels are numbered (``channel_numbers``; the four
   names of ``DEFAULT_CHANNELS`` always get 0..3). Object timestamps are relative to the file's
   start time, which python-can takes from the first frame rounded down to 1 ms and stores in the
@@ -18,6 +20,7 @@ Format facts this relies on (python-can 4.6 sources, checked by tests/test_frame
 
 from __future__ import annotations
 
+import io
 import struct
 import zlib
 from collections.abc import Iterable, Mapping
@@ -51,6 +54,9 @@ class FrameLogger:
     channels : iterable of str
         Channel names numbered first for BLF (default ``DEFAULT_CHANNELS``); other names get the
         next numbers in order of first use.
+    header : str, optional
+        One line written as a ``#`` comment at the top of the ``.log`` (one line: newlines become
+        spaces).
     """
 
     def __init__(
@@ -59,6 +65,7 @@ class FrameLogger:
         formats: Iterable[str] = FORMATS,
         *,
         channels: Iterable[str] = DEFAULT_CHANNELS,
+        header: str | None = None,
     ):
         formats = tuple(formats)
         bad = [f for f in formats if f not in FORMATS]
@@ -75,6 +82,8 @@ class FrameLogger:
             if "log" in self.paths:
                 self._log = can.CanutilsLogWriter(self.paths["log"])
                 self._writers.append(self._log)
+                if header:
+                    self._log.file.write("# " + " ".join(str(header).split()) + "\n")
             else:
                 self._log = None
             if "blf" in self.paths:
@@ -167,7 +176,9 @@ def read_log(path: str | Path, *, channel_names: Mapping[int, str] | None = None
     suffix = p.suffix.lower()
     try:
         if suffix == ".log":
-            with can.LogReader(p) as reader:
+            text = p.read_text(encoding="ascii", errors="replace")
+            lines = "".join(ln for ln in text.splitlines(keepends=True) if not ln.lstrip().startswith("#"))
+            with can.CanutilsLogReader(io.StringIO(lines)) as reader:
                 return list(reader)
         if suffix == ".blf":
             names = dict(enumerate(DEFAULT_CHANNELS)) if channel_names is None else dict(channel_names)

@@ -160,11 +160,14 @@ def wait_ready(recv, sync: SyncCodec, *, timeout_s: float, clock=time.monotonic)
 # ------------------------------------------------------------------------------------ bus glue
 
 #: record channels, in the order frames of one tick are merged into frames.log (the plant consumes
-#: the controller's step k-1 output, then sends; the controller receives, then sends)
-PLANT_RX, PLANT_TX, CTRL_RX, CTRL_TX = 0, 1, 2, 3
-CHANNEL_NAMES = ("plant_rx", "plant_tx", "ctrl_rx", "ctrl_tx")
+#: the controller's step k-1 output, then sends; the controller receives, then sends). The node
+#: channels are what a node produced (tx, before link faults) and took in (rx); ``bus`` and
+#: ``attack`` are the bus recorder's: every frame put on the bus in that tick (after the link's
+#: faults), the attacker's frames (``hil.faults`` attacks) on ``attack``
+PLANT_RX, PLANT_TX, CTRL_RX, CTRL_TX, BUS, ATTACK = 0, 1, 2, 3, 4, 5
+CHANNEL_NAMES = ("plant_rx", "plant_tx", "ctrl_rx", "ctrl_tx", "bus", "attack")
 #: which link (fault-injection direction) carries which frame; SilSync frames are on neither
-DIRECTIONS = {"plant->ctrl": ("BeltEncoder", "CrashSensor", "ActuatorStatus"),
+DIRECTIONS = {"plant->ctrl": ("BeltEncoder", "CrashSensor", "ActuatorStatus", "PreCrash"),
               "ctrl->plant": ("ActuatorCmd", "CtrlStatus")}
 
 
@@ -275,11 +278,13 @@ class BusPort:
         return n
 
 
-def make_link(faults, direction: str, seed: int):
+def make_link(faults, direction: str, seed: int, key: bytes | None = None):
     """The fault injector of one link direction (``hil.faults``), or None when no fault acts on it.
 
     Seeds: direction ``plant->ctrl`` draws from SeedSequence([seed, 1]), ``ctrl->plant`` from
-    [seed, 2]: independent of the sensor noise (seed) and of each other.
+    [seed, 2]: independent of the sensor noise (seed) and of each other. ``key`` is the sending
+    node's SecOC key (None: ``sim.firmware_side.default_key()``): a source fault's changed frame is
+    signed by its sender.
     """
     from hil.faults import FaultInjector, value_override
     from rt.e2e import crc8_sae_j1850
@@ -294,9 +299,13 @@ def make_link(faults, direction: str, seed: int):
 
     data_ids = {f["frame_id"]: f["e2e_data_id"] for f in FRAMES}
     signal_frames = {s[0]: f["name"] for f in FRAMES for s in f["signals"]}
+    from rt.secoc import Authenticator, secured_data_ids
+    from sim.firmware_side import default_key
+
+    signer = Authenticator(default_key() if key is None else key, secured_data_ids(FRAMES)).sign
     ss = np.random.SeedSequence([seed, 1 if direction == "plant->ctrl" else 2])
     return FaultInjector(faults, ids, direction, ss, crc8_sae_j1850, data_ids, directions=DIRECTIONS,
-                         encode_override=hook, signal_frames=signal_frames)
+                         encode_override=hook, signal_frames=signal_frames, signer=signer)
 
 
 class Pacer:

@@ -91,11 +91,21 @@ class _Side:
         return rx
 
     def send(self, tick: int, produced, *, sync_phase: int | None) -> int:
-        """Log ``produced``, apply the link's faults, send; then the SilSync (lock-step)."""
+        """Log ``produced``, apply the link's faults, send; then the SilSync (lock-step).
+
+        The bus recorder's rows (channels ``bus`` and ``attack``) are every frame this side puts
+        on the bus, as it goes out: the log does not depend on what a receiver had room for.
+        """
         self.record.add(tick, self.tx_ch, produced)
-        wire = self.link.apply(tick, produced) if self.link is not None else produced
-        for fid, data in wire:
-            self.port.send(fid, data)
+        if self.link is not None:
+            wire = self.link.apply(tick, produced)
+            flags = self.link.attack_flags
+        else:
+            wire, flags = produced, ()
+        rows, port = self.record.rows, self.port
+        for i, (fid, data) in enumerate(wire):
+            rows.append((tick, ls.ATTACK if flags and flags[i] else ls.BUS, fid, data))
+            port.send(fid, data)
         if sync_phase is not None:
             s = self.sync.encode(tick, sync_phase, len(wire))
             self.record.rows.append((tick, self.tx_ch, self.sync.own_id, s))
@@ -131,6 +141,7 @@ class PlantBusSide(_Side):
         n = self.node
         arrays = dict(n.truth(), **self.record.arrays())
         info = {"role": "plant", "cmd_rx": n.cmd_rx, "failed_at": n.failed_at, "link": self.link_counts(),
+                "key": "TEST KEY (insecure)" if n.frames.auth.insecure else "key set",
                 "clamped_encodes": n.clamped,
                 "bus_stats": vars(self.port.stats), "pending_delayed": self.link.pending if self.link else 0}
         if pacer is not None:
@@ -301,9 +312,11 @@ def merged_rows(plant: NodeResult, ctrl: NodeResult) -> list[tuple[int, int, int
     return [rows[i] for i in order]
 
 
-def write_frames(rows, base: Path) -> None:
-    """``<base>.log`` (candump) and ``<base>.blf`` of the rows (timestamps = tick * 100 us)."""
-    with FrameLogger(base, channels=ls.CHANNEL_NAMES) as log:
+def write_frames(rows, base: Path, *, key_label: str = "TEST KEY (insecure)") -> None:
+    """``<base>.log`` (candump) and ``<base>.blf`` of the rows (timestamps = tick * 100 us); the
+    .log's header line names the SecOC key the run used (``key_label``: never the key itself)."""
+    header = f"activebelt SIL frames; SecOC key: {key_label}; channels: {', '.join(ls.CHANNEL_NAMES)}"
+    with FrameLogger(base, channels=ls.CHANNEL_NAMES, header=header) as log:
         for tick, ch, fid, data in rows:
             log.log(tick, ls.CHANNEL_NAMES[ch], fid, data, is_rx=ch in (ls.PLANT_RX, ls.CTRL_RX))
 

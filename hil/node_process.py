@@ -32,8 +32,9 @@ from hil.node_glue import (
     write_frames,
 )
 from rt.config import load_design
+from rt.secoc import TEST_KEY, load_key
 from sim.errors import InputError
-from sim.firmware_side import CONTROLLER_ENV, CONTROLLERS, FirmwareSide, default_controller
+from sim.firmware_side import CONTROLLER_ENV, CONTROLLERS, FirmwareSide, default_controller, key_label
 
 T_IMPORT = time.monotonic()  # for the wall-time report
 
@@ -55,6 +56,8 @@ def add_node_arguments(ap: argparse.ArgumentParser, *, plant: bool) -> None:
                         help="the core: rt's Python core or the generated C core (default: "
                              f"${CONTROLLER_ENV}, else python)")
     ap.add_argument("--faults", default="", help="fault spec (hil/faults.py) for this node's outgoing link")
+    ap.add_argument("--key", default=None, metavar="FILE",
+                    help="SecOC key file (32 or 64 hex digits); default: the published TEST KEY (insecure)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--lockstep", action="store_true", help="SilSync handshake with the peer node")
     ap.add_argument("--start-ns", type=int, default=None,
@@ -73,6 +76,7 @@ def run_node_process(role: str, args) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         design = load_design(args.design)
+        key = TEST_KEY if args.key is None else load_key(args.key)  # the path came, never the key
         faults = parse_faults(args.faults)
         spec = parse_bus_spec(args.bus)
         if spec.kind in ("vm", "virtual"):
@@ -92,7 +96,8 @@ def run_node_process(role: str, args) -> int:
             controller = args.controller or default_controller()
             if controller == "c":
                 import sim.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
-            firmware = FirmwareSide(design, budget_ns=budget_ns(not args.lockstep), controller=controller)
+            firmware = FirmwareSide(design, budget_ns=budget_ns(not args.lockstep), controller=controller,
+                                    key=key)
         bus = open_bus(spec)
     except (InputError, ValueError, OSError) as exc:
         print(f"{role} node: error: {exc}", file=sys.stderr)
@@ -105,11 +110,11 @@ def run_node_process(role: str, args) -> int:
             from sim.plant_side import PlantSide  # the model: only the plant process pays for it
 
             plant = PlantSide(pulse, design, seed=args.seed, fault_from_tick=actuator_fault_tick(faults),
-                              precrash=precrash)
-            side = PlantBusSide(plant, port, ls.make_link(faults, "plant->ctrl", args.seed))
+                              precrash=precrash, key=key)
+            side = PlantBusSide(plant, port, ls.make_link(faults, "plant->ctrl", args.seed, key))
             n = side.node.n_ticks
         else:
-            side = CtrlBusSide(firmware, port, ls.make_link(faults, "ctrl->plant", args.seed))
+            side = CtrlBusSide(firmware, port, ls.make_link(faults, "ctrl->plant", args.seed, key))
             n = args.ticks
         pacer = None
         t_loop = time.monotonic()
@@ -133,7 +138,8 @@ def run_node_process(role: str, args) -> int:
         res.info["process_wall_s"] = round(time.monotonic() - T_IMPORT, 3)
         res.save(out / f"{role}.npz")
         if role == "ctrl" and not args.lockstep:
-            write_frames(side.record.rows, out / "frames")  # a stand-alone controller keeps its own log
+            # a stand-alone controller keeps its own log
+            write_frames(side.record.rows, out / "frames", key_label=key_label(key, args.key))
     except ls.LockstepError as exc:
         print(f"{role} node: lock-step error: {exc}", file=sys.stderr)
         return 3

@@ -76,6 +76,20 @@ class SilRun:
     rt_priority: int = RT_PRIORITY
     #: the plant's pre-crash sensor, as ``--precrash`` takes it (``sim.precrash.parse_precrash``)
     precrash: str = "on"
+    #: SecOC key file (``--key``; None: ``rt.secoc.TEST_KEY``): node processes get this path, never the key
+    key_path: Path | None = None
+
+    def key(self) -> bytes:
+        """The key bytes (read from ``key_path`` now; one-line ``InputError`` for a bad file)."""
+        from rt.secoc import TEST_KEY, load_key
+
+        return TEST_KEY if self.key_path is None else load_key(self.key_path)
+
+    def key_label(self) -> str:
+        """How outputs name the key: ``TEST KEY (insecure)`` or ``key file <path>``."""
+        from sim.firmware_side import key_label
+
+        return key_label(self.key(), self.key_path)
 
     def pulse(self):
         from sim.pulses import parse_pulse  # the model's imports: not for the guest's launcher
@@ -99,15 +113,15 @@ def run_in_process(run: SilRun, plant=None) -> tuple[NodeResult, NodeResult]:
     """
     from sim.plant_side import PlantSide
 
-    pulse, faults = run.pulse(), run.faults()
+    pulse, faults, key = run.pulse(), run.faults(), run.key()
     chan = f"activebelt-sil-{uuid.uuid4().hex[:8]}"  # concurrent runs must not hear each other
     with can.Bus(interface="virtual", channel=chan) as bp, can.Bus(interface="virtual", channel=chan) as bc:
         side = PlantSide(pulse, run.design, plant=plant, seed=run.seed,
-                         fault_from_tick=actuator_fault_tick(faults), precrash=run.precrash_spec())
-        plant_bus = PlantBusSide(side, ls.BusPort(bp), ls.make_link(faults, "plant->ctrl", run.seed))
+                         fault_from_tick=actuator_fault_tick(faults), precrash=run.precrash_spec(), key=key)
+        plant_bus = PlantBusSide(side, ls.BusPort(bp), ls.make_link(faults, "plant->ctrl", run.seed, key))
         realtime = run.mode == "realtime"
-        ctrl = CtrlBusSide(FirmwareSide(run.design, budget_ns=budget_ns(realtime)), ls.BusPort(bc),
-                           ls.make_link(faults, "ctrl->plant", run.seed))
+        ctrl = CtrlBusSide(FirmwareSide(run.design, budget_ns=budget_ns(realtime), key=key), ls.BusPort(bc),
+                           ls.make_link(faults, "ctrl->plant", run.seed, key))
         n = side.n_ticks
         if not realtime:
             for k in range(n):
@@ -194,6 +208,8 @@ def run_processes(run: SilRun, out: Path, bus: str, *,
     common = ["--bus", bus, "--design", str(Path(run.design_path).expanduser().resolve()),
               "--faults", run.faults_spec,
               "--seed", str(run.seed), "--out", str(out)]
+    if run.key_path is not None:  # the path, never the key
+        common += ["--key", str(Path(run.key_path).expanduser().resolve())]
     plant_args = ["--pulse", absolute_pulse_spec(run.pulse_spec), "--precrash", run.precrash]
     if run.t_end_s is not None:
         plant_args += ["--t-end-s", repr(run.t_end_s)]
@@ -267,6 +283,8 @@ def run_vm(run: SilRun, out: Path, *, timeout_s: float = 600.0) -> tuple[NodeRes
     argv = [sys.executable, "-m", "hil.runner", "guest", "--pulse", absolute_pulse_spec(run.pulse_spec),
             "--design", str(Path(run.design_path).resolve()), "--faults", run.faults_spec,
             "--seed", str(run.seed), "--mode", run.mode, "--precrash", run.precrash, "--out", str(raw)]
+    if run.key_path is not None:
+        argv += ["--key", str(Path(run.key_path).expanduser().resolve())]
     if run.t_end_s is not None:
         argv += ["--t-end-s", repr(run.t_end_s)]
     try:
@@ -301,10 +319,12 @@ def _guest_main(argv: list[str]) -> int:
     ap.add_argument("--mode", default="lockstep")
     ap.add_argument("--t-end-s", type=float, default=None)
     ap.add_argument("--precrash", default="on")
+    ap.add_argument("--key", default=None)
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     run = SilRun(a.pulse, design={}, design_path=Path(a.design), faults_spec=a.faults, seed=a.seed,
-                 mode=a.mode, t_end_s=a.t_end_s, precrash=a.precrash)
+                 mode=a.mode, t_end_s=a.t_end_s, precrash=a.precrash,
+                 key_path=None if a.key is None else Path(a.key))
     try:
         run_processes(run, Path(a.out), "socketcan:vcan0")
     except InputError as exc:
@@ -316,8 +336,10 @@ def _guest_main(argv: list[str]) -> int:
 # ------------------------------------------------------------------------------- results
 
 
-def replay(log_path, design) -> list[tuple[int, int, bytes]]:
-    """Feed the logged plant->controller frames (``ctrl_rx``) through a fresh controller node.
+def replay(log_path, design, key: bytes | None = None) -> list[tuple[int, int, bytes]]:
+    """Feed the logged plant->controller frames (``ctrl_rx``) through a fresh controller node
+    running the run's SecOC ``key`` (None: ``rt.secoc.TEST_KEY``; a run with ``--key`` replays
+    with the same key: it verifies the frames the same way and signs its commands the same).
 
     Parameters
     ----------
@@ -341,7 +363,9 @@ def replay(log_path, design) -> list[tuple[int, int, bytes]]:
             last = max(last, tick)
         if m.channel == "ctrl_rx" and m.arbitration_id not in ls.SYNC_IDS:
             by_tick.setdefault(tick, []).append((m.arbitration_id, bytes(m.data)))
-    node = FirmwareSide(design, record_ticks=last + 1)
+    from rt.secoc import TEST_KEY
+
+    node = FirmwareSide(design, record_ticks=last + 1, key=TEST_KEY if key is None else key)
     out = []
     for k in range(last + 1):
         out.extend((k, fid, data) for fid, data in node.cycle(k, by_tick.get(k, ())))

@@ -11,6 +11,11 @@ this module never imports the code generators.
 Which core a ``FirmwareSide`` built without ``controller`` runs is ``$ACTIVEBELT_CONTROLLER``
 (``python`` when unset): the command line sets it for a run (:func:`use_controller`), so the node
 processes it starts inherit it.
+
+The SecOC key (``rt.secoc``) of a ``FirmwareSide`` or ``sim.plant_side.PlantSide`` built without
+``key`` is the one :func:`use_key` sets for the block (``rt.secoc.TEST_KEY`` outside one): the key
+bytes stay in this process; a node process gets the key file's path (``--key FILE``) and reads it
+itself, so the key is never in an argument list or the environment.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import numpy as np
 from rt.config import Design, load_design
 from rt.core import Core, RxBatch, TxBatch
 from rt.enums import ACTIVE, REF_SOURCE_NAMES
+from rt.secoc import TEST_KEY
 
 UNLIMITED_BUDGET_NS = 1 << 62
 RECORD_FIELDS = ("tick", "state", "mode", "status", "faults", "f_cmd_n", "a_chest_est_mps2", "a_ref_mps2",
@@ -65,6 +71,37 @@ def use_controller(name: str):
             os.environ[CONTROLLER_ENV] = old
 
 
+#: how every output names the published test key
+TEST_KEY_LABEL = "TEST KEY (insecure)"
+_KEY = [TEST_KEY]
+
+
+def default_key() -> bytes:
+    """The key of a ``FirmwareSide`` / ``PlantSide`` built without one (:func:`use_key`)."""
+    return _KEY[0]
+
+
+@contextmanager
+def use_key(key: bytes | None):
+    """Within the block, ``FirmwareSide``s and ``PlantSide``s built without ``key`` use ``key``
+    (None: ``rt.secoc.TEST_KEY``); the previous key comes back after it. In this process only."""
+    old = _KEY[0]
+    _KEY[0] = TEST_KEY if key is None else bytes(key)
+    try:
+        yield
+    finally:
+        _KEY[0] = old
+
+
+def key_label(key: bytes | None, path=None) -> str:
+    """What outputs say about the key: ``TEST KEY (insecure)`` or ``key file <path>`` (never the key)."""
+    import hmac
+
+    if key is None or hmac.compare_digest(bytes(key), TEST_KEY):
+        return TEST_KEY_LABEL
+    return f"key file {path}" if path is not None else "key set"
+
+
 _CORES = {"python": Core}
 
 
@@ -75,7 +112,8 @@ def register_core(name: str, factory) -> None:
 
 
 def make_core(controller: str, budget_ns: int):
-    """An unconfigured core of the named implementation."""
+    """An unconfigured core of the named implementation (``configure(design, key=...)`` takes the
+    SecOC key, the same for every implementation)."""
     factory = _CORES.get(check_controller(controller))
     if factory is None:
         raise ValueError(f"controller {controller!r} is not loaded: import sim.c_firmware first")
@@ -101,6 +139,8 @@ class FirmwareSide:
     controller : {"python", "c"} or None
         The core: ``rt.core.Core``, or the generated C core (``sim.c_firmware.CCore``, the same
         interface; a missing or failing gcc is an ``InputError``); None: :func:`default_controller`.
+    key : bytes or None
+        The SecOC key (16 or 32 bytes) the core verifies and signs with; None: :func:`default_key`.
 
     Contract of :meth:`cycle` (the hot path): no I/O, no locks, never raises for any frame (ids,
     lengths, contents: ``RxBatch.push`` refuses what it cannot hold and the core checks everything
@@ -109,12 +149,16 @@ class FirmwareSide:
     """
 
     def __init__(self, design, *, budget_ns: int | None = None, record_ticks: int = 1 << 16,
-                 rx_capacity: int = 32, start_tick: int = 0, controller: str | None = None) -> None:
+                 rx_capacity: int = 32, start_tick: int = 0, controller: str | None = None,
+                 key: bytes | None = None) -> None:
         des = design if isinstance(design, Design) else load_design(design)
         self.design = des
         self.controller = check_controller(controller) if controller is not None else default_controller()
         self.core = make_core(self.controller, UNLIMITED_BUDGET_NS if budget_ns is None else budget_ns)
-        self.core.configure(des)
+        key = default_key() if key is None else bytes(key)
+        self.core.configure(des, key=key)
+        #: True when the core runs the published test key
+        self.key_insecure = key == TEST_KEY
         self.rx = RxBatch(rx_capacity)
         self.tx = TxBatch(8)
         self.rec = np.zeros(record_ticks, dtype=[(f, np.int64 if f in _INT_FIELDS or f.startswith("t_")
@@ -179,4 +223,20 @@ class FirmwareSide:
                 "rx_dropped": self.rx.dropped, "precrash_rejected": core.precrash_rejected,
                 # what the reference used (CtrlStatus_RefSource): the last plan's, NONE if no crash
                 "ref_source": REF_SOURCE_NAMES[core.reference.source],
-                "controller_impl": self.controller}
+                "controller_impl": self.controller, **auth_counters(core),
+                "key": TEST_KEY_LABEL if self.key_insecure else "key set"}
+
+
+#: the reasons a secured frame is rejected (``rt.secoc`` statuses), as the counters name them
+AUTH_REASONS = ("mac", "replay", "stale", "length")
+
+
+def auth_counters(core) -> dict:
+    """``auth_rejected`` (total) and ``auth_rejected_by`` {mac, replay, stale, length} of a core
+    (zeros for a core without SecOC counters)."""
+    by = getattr(core, "auth_rejected_by", None)
+    if isinstance(by, dict):
+        by = {k: int(by.get(k, 0)) for k in AUTH_REASONS}
+    else:
+        by = {k: int(getattr(core, f"auth_rejected_{k}", 0)) for k in AUTH_REASONS}
+    return {"auth_rejected": int(getattr(core, "auth_rejected", sum(by.values()))), "auth_rejected_by": by}

@@ -7,6 +7,17 @@ are the same loop; the tick timeline is written once, in docs/ARCHITECTURE.md. I
 pre-crash sensor too (``sim.precrash``: the PreCrash frame).
 :class:`PlantFrames` is its frame I/O alone (the DBC's plant frames through ``rt.codec``), for test
 plants that are not the design model.
+
+SecOC (``rt.secoc``): the plant signs its secured frames (BeltEncoder, CrashSensor, ActuatorStatus,
+PreCrash) with its own tick as the freshness value and verifies every ActuatorCmd with its tick
+before the E2E check. A command that fails verification is dropped (the actuator keeps its last
+authenticated command; the command timeout runs on) and counted per reason; more than
+:data:`CMD_AUTH_BUDGET` forged commands (wrong MAC or no authenticator: frames nobody with the key
+made) within :data:`CMD_AUTH_WINDOW_TICKS` lock the actuator at its load-limiter level (SAFE),
+latched, with ACT_FAULT_CMD_AUTH in every ActuatorStatus from then on. Old genuine frames (REPLAY,
+STALE: a duplicating or delaying gateway, a replay) are dropped and counted but do not count
+toward the lock: they cannot make the actuator do anything, and a late command stream is the
+command timeout's case.
 """
 
 from __future__ import annotations
@@ -20,6 +31,7 @@ from rt._generated.frames import FRAMES
 from rt.codec import E2E_OK, E2E_OK_SOME_LOST, E2E_REPEATED, ENC_OK, FrameCodec
 from rt.config import Design, load_design
 from rt.enums import (
+    ACT_FAULT_CMD_AUTH,
     ACT_FAULT_CMD_E2E,
     ACT_FAULT_CMD_INVALID,
     ACT_FAULT_CMD_TIMEOUT,
@@ -29,6 +41,16 @@ from rt.enums import (
     MODE_STANDBY,
     SENSOR_OK,
 )
+from rt.secoc import (
+    SECOC_LENGTH,
+    SECOC_MAC,
+    SECOC_OK,
+    SECOC_REPLAY,
+    SECOC_STALE,
+    TEST_KEY,
+    Authenticator,
+    secured_data_ids,
+)
 from sim.actuator import make_actuator
 from sim.model.plant import IDX, DesignModel, Stepper
 from sim.precrash import DEFAULT as PRECRASH_DEFAULT
@@ -37,6 +59,18 @@ from sim.sensors import FRAME_CYCLE_TICKS, Accelerometer, Encoder
 
 #: [E] the actuator locks (SAFE) when no valid ActuatorCmd came for this long: 5 command periods (1 ms)
 CMD_TIMEOUT_TICKS = 10
+#: [E] forged ActuatorCmd frames (MAC or LENGTH failures) the actuator tolerates within
+#: CMD_AUTH_WINDOW_TICKS; one more locks it (SAFE, latched, CMD_AUTH). 100 ticks (10 ms) hold 50
+#: genuine commands; a genuine but corrupted command stream the E2E budget still tolerates (a few
+#: errors per window) stays far below 8, so only forged traffic locks. A forger at 1 kHz (one
+#: frame per 10 ticks) is locked at its 9th frame, 9 ms in; a faster one sooner. The lock is the
+#: belt of a passive car: the fallback, never a force the attacker chose (no forged command was
+#: obeyed).
+CMD_AUTH_BUDGET = 8
+CMD_AUTH_WINDOW_TICKS = 100
+_AUTH_REASONS = {SECOC_MAC: "mac", SECOC_REPLAY: "replay", SECOC_STALE: "stale", SECOC_LENGTH: "length"}
+#: the failures that count toward CMD_AUTH_BUDGET: frames made without the key
+_FORGED = frozenset((SECOC_MAC, SECOC_LENGTH))
 #: the ActuatorStatus fault bit an injected actuator fault raises
 ACT_FAULT_INJECTED = ACT_FAULT_OVERCURRENT
 STATUS_CYCLE_TICKS = FRAME_CYCLE_TICKS["ActuatorStatus"]
@@ -50,15 +84,25 @@ class PlantFrames:
     """The plant's frames through the DBC codec: ActuatorCmd in; BeltEncoder, CrashSensor,
     ActuatorStatus and PreCrash out. One encode buffer; :meth:`encode_*` return ``(frame_id, bytes)``.
 
+    Parameters
+    ----------
+    key : bytes
+        SecOC key (16 or 32 bytes): secured frames are signed with it, ActuatorCmd verified.
+
     Attributes
     ----------
     clamped : dict
         Per frame name, the encodes whose value saturated at the DBC range (the frame then
         carries a different value than the float signal).
+    tick : int
+        The sender's tick (100 us) the next frames are signed with (their freshness value); the
+        caller sets it before encoding a tick's frames.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, key: bytes = TEST_KEY) -> None:
         cd = self.codec = FrameCodec()
+        self.auth = Authenticator(key, secured_data_ids(FRAMES))
+        self.tick = 0
         self._i_cmd, self._i_enc, self._i_acc, self._i_st, self._i_pre = (
             cd.names.index(n) for n in ("ActuatorCmd", "BeltEncoder", "CrashSensor", "ActuatorStatus",
                                         "PreCrash"))
@@ -79,6 +123,17 @@ class PlantFrames:
         pre = names[self._i_pre]
         self._p_pre = (pre.index("v_close_mps"), pre.index("v_close_sigma_mps"), pre.index("PreCrash_Status"))
         self.clamped = {"BeltEncoder": 0, "CrashSensor": 0, "ActuatorStatus": 0, "PreCrash": 0}
+
+    def verify_command(self, data, tick: int) -> int:
+        """SecOC status (``rt.secoc.SECOC_*``) of an ActuatorCmd payload received at ``tick``;
+        ``SECOC_OK`` also for an unsecured ActuatorCmd (a DBC without SecOC)."""
+        if not self.auth.secured(self.cmd_id):
+            return SECOC_OK
+        try:
+            n = len(data)
+        except TypeError:
+            return SECOC_LENGTH
+        return self.auth.verify(self.cmd_id, data, n, tick)
 
     def decode_command(self, data) -> tuple[int, int, float]:
         """``(e2e_status, mode, f_cmd_n)`` of an ActuatorCmd payload (mode and force valid only
@@ -116,7 +171,10 @@ class PlantFrames:
     def _send(self, i: int) -> tuple[int, bytes]:
         if self.codec.encode(i, self._v[i], self._buf) != ENC_OK:
             self.clamped[self.codec.frame_name(i)] += 1
-        return self.codec.frame_id(i), bytes(self._buf[:self.codec.length(i)])
+        fid = self.codec.frame_id(i)
+        if self.auth.secured(fid):
+            self.auth.sign(fid, self._buf, self.tick)
+        return fid, bytes(self._buf[:self.codec.length(i)])
 
 
 class PlantSide:
@@ -141,6 +199,9 @@ class PlantSide:
         The pre-crash sensor (the PreCrash frame every 10 ms); default ``sim.precrash.DEFAULT``
         (on, as ``--precrash``); ``sim.precrash.OFF``: no sensor, no frame. Its noise is seeded
         from ``seed``.
+    key : bytes, optional
+        SecOC key (16 or 32 bytes); None: ``sim.firmware_side.default_key()`` (``TEST_KEY``
+        unless ``use_key`` set another).
 
     Contract of :meth:`step`: no I/O, no blocking, no exception for any frame content (ids,
     lengths, bytes); bounded work (one decode per received frame, at most four encodes and one
@@ -149,7 +210,7 @@ class PlantSide:
 
     def __init__(self, pulse, design, *, plant: DesignModel | None = None, seed: int = 1,
                  fault_from_tick: int | None = None, cmd_timeout_ticks: int = CMD_TIMEOUT_TICKS,
-                 precrash: PreCrashSpec | None = None) -> None:
+                 precrash: PreCrashSpec | None = None, key: bytes | None = None) -> None:
         des = design if isinstance(design, Design) else load_design(design)
         self.design, self.pulse = des, pulse
         self.plant = plant if plant is not None else DesignModel()
@@ -165,7 +226,11 @@ class PlantSide:
         self.actuator = make_actuator(des.actuator, f_fallback_n=c.f_fallback_n,
                                       delay_ticks=des.actuator.delay_ticks, ts_s=ts, f0_n=c.f_pretension_n,
                                       f_start_n=float(eq.f_belt_n))
-        self.frames = PlantFrames()
+        if key is None:
+            from sim.firmware_side import default_key  # the one per-process default of both sides
+
+            key = default_key()
+        self.frames = PlantFrames(key)
         #: the pre-crash sensor (radar) and what it reports
         self.precrash = PreCrashRadar(PRECRASH_DEFAULT if precrash is None else precrash, pulse, seed=seed)
         self.f_fallback_n = c.f_fallback_n
@@ -187,7 +252,11 @@ class PlantSide:
         #: true chest acceleration at the current tick's time (m/s^2), for diagnosis runs
         self.a_chest_mps2 = self.plant.chest_accel(eq.x, self.plant.xdot(eq.x, eq.f_belt_n, a0), a0)
         self.last_cmd_tick = 0  # grace from the start, as the core's timeouts
-        self.cmd_rx = {"ok": 0, "repeated": 0, "e2e_errors": 0, "timeouts": 0, "refused": 0}
+        self.cmd_rx = {"ok": 0, "repeated": 0, "e2e_errors": 0, "timeouts": 0, "refused": 0,
+                       "auth_rejected": 0, "auth_rejected_by": dict.fromkeys(_AUTH_REASONS.values(), 0),
+                       "auth_locked_at": None}
+        self._auth_ticks: deque[int] = deque()
+        self.auth_locked = False  # too many forged commands: locked at the limiter, latched
         self.timed_out = False
         self.refused = False  # an invalid command was refused: locked at the limiter, latched
         self.failed_at: int | None = None
@@ -219,10 +288,12 @@ class PlantSide:
         """
         act = self.actuator
         cmd_id = self.frames.cmd_id
+        self.frames.tick = tick
         for fid, data in rx_frames:
             if fid == cmd_id:
                 self._command(tick, data)
-        if tick - self.last_cmd_tick > self.cmd_timeout_ticks and not self.timed_out and not self.refused:
+        if (tick - self.last_cmd_tick > self.cmd_timeout_ticks and not self.timed_out and not self.refused
+                and not self.auth_locked):
             self.timed_out = True  # the controller is gone: lock the retractor at the fallback level
             self.cmd_rx["timeouts"] += 1
             act.f_fallback_n = self.f_fallback_n
@@ -257,11 +328,17 @@ class PlantSide:
         return out
 
     def _command(self, tick: int, data) -> None:
+        auth = self.frames.verify_command(data, tick)
+        if auth != SECOC_OK:
+            self._auth_failed(tick, auth)
+            return
         st, mode, f = self.frames.decode_command(data)
         if st == E2E_OK or st == E2E_OK_SOME_LOST:
             self.last_cmd_tick = tick - 1  # sent in the controller's previous step: not silent
             self.timed_out = False
             lo, hi = F_CMD_RANGE_N
+            if self.auth_locked:
+                return  # latched at the limiter: authenticated commands keep the timeout quiet only
             if self.refused or not (0 <= mode < _N_MODES and lo <= f <= hi):  # false for NaN
                 self._refuse()
                 return
@@ -274,6 +351,25 @@ class PlantSide:
         else:
             self.cmd_rx["e2e_errors"] += 1
             self._e2e_ticks.append(tick)
+
+    def _auth_failed(self, tick: int, status: int) -> None:
+        """A command that failed SecOC verification: ignored, counted; past the budget the actuator
+        locks at its load-limiter level, latched (module docstring)."""
+        rx = self.cmd_rx
+        rx["auth_rejected"] += 1
+        reason = _AUTH_REASONS.get(status, "length")
+        rx["auth_rejected_by"][reason] += 1
+        if status not in _FORGED:
+            return  # an old genuine frame: dropped, no reason to distrust the link
+        q = self._auth_ticks
+        q.append(tick)
+        while q and q[0] <= tick - CMD_AUTH_WINDOW_TICKS:
+            q.popleft()
+        if len(q) > CMD_AUTH_BUDGET and not self.auth_locked:
+            self.auth_locked = True
+            rx["auth_locked_at"] = tick
+            self.actuator.f_fallback_n = self.f_fallback_n
+            self.actuator.command(MODE_SAFE, self.f_fallback_n)
 
     def _refuse(self) -> None:
         """A valid frame with a command no driver would take (a force outside the DBC range or
@@ -288,6 +384,8 @@ class PlantSide:
 
     def _status_fault(self, tick: int) -> int:
         bits = ACT_FAULT_CMD_INVALID if self.refused else 0
+        if self.auth_locked:
+            bits |= ACT_FAULT_CMD_AUTH
         if self.fault_from_tick is not None and tick >= self.fault_from_tick:
             bits |= ACT_FAULT_INJECTED
         if self.timed_out:

@@ -350,3 +350,49 @@ def test_the_precrash_spec_reaches_the_guest_run(tmp_path, monkeypatch):
     assert runner._guest_main(["--pulse", "fw50", "--design", str(tmp_path / "d.json"), "--precrash", "off",
                                "--out", str(tmp_path)]) == 0
     assert seen["run"].precrash == "off" and seen["bus"] == "socketcan:vcan0"
+
+
+@pytest.mark.parametrize("content,expect", [
+    (None, "cannot"),  # no such file
+    ("not hex at all", "not a key: expected 32 or 64 hex digits"),
+    ("00112233445566778899aabbccddeeff00", "a 17-byte key"),
+])
+@pytest.mark.parametrize("command", [("sil", "--bus", "virtual"), ("simulate", "--restraint", "controlled")])
+def test_a_bad_key_file_is_a_one_line_error_before_anything_runs(tmp_path, content, expect, command):
+    key = tmp_path / "k.key"
+    if content is not None:
+        key.write_text(content)
+    out = tmp_path / "o"
+    r = run(*command, "--pulse", "ncap56", "--key", str(key), "--out", str(out))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert expect in r.stderr and r.stderr.count("\n") == 1
+    assert not out.exists()
+    if content is not None:
+        assert content.split()[0] not in r.stderr or content.startswith("not")  # the digits never shown
+
+
+def test_key_applies_to_controlled_runs_only(tmp_path):
+    key = tmp_path / "k.key"
+    key.write_text("ab" * 16)
+    r = run("simulate", "--pulse", "ncap56", "--key", str(key), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "--key applies to --restraint controlled only" in r.stderr
+
+
+def test_sil_names_the_test_key_as_insecure_and_a_key_file_by_its_path(tmp_path):
+    r = run("sil", "--pulse", "ncap56", "--bus", "virtual", "--out", str(tmp_path / "t"))
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout.splitlines()[-1])["key"] == "TEST KEY (insecure)"
+    s = json.loads((tmp_path / "t" / "summary.json").read_text())
+    assert s["key"] == "TEST KEY (insecure)"
+    assert "TEST KEY (insecure)" in (tmp_path / "t" / "frames.log").read_text().splitlines()[0]
+    key = tmp_path / "k.key"
+    digits = "5a" * 32
+    key.write_text(digits)
+    r = run("sil", "--pulse", "ncap56", "--bus", "virtual", "--key", str(key), "--out", str(tmp_path / "k"))
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout.splitlines()[-1])["key"] == f"key file {key}"
+    for f in ("summary.json", "frames.log", "trace.csv", "design.json"):
+        assert digits not in (tmp_path / "k" / f).read_text()
+    s = json.loads((tmp_path / "k" / "summary.json").read_text())
+    assert s["rejected_frames"]["controller"]["total"] == 0  # both nodes ran the file's key
+    assert s["controller"]["final_state"] == "ACTIVE"

@@ -430,3 +430,83 @@ def test_seeded_runs_are_identical_and_faults_are_independent():
         return [t for t, (s, o) in enumerate(run(inj, 5000, every_tick=True)) if not o]
 
     assert dropped("drop:rate=0.1") == dropped("drop:rate=0.1,duplicate:rate=0.3")
+
+
+# ------------------------------------------------------------------------------------- attacks
+
+
+@pytest.mark.parametrize("spec,expect", [
+    ("spoof:id=0x010;signal=f_cmd_n", "spoof needs value"),
+    ("spoof:id=0x900;signal=f_cmd_n;value=1", "not an 11-bit CAN id"),
+    ("spoof:id=zz;signal=f_cmd_n;value=1", "is not a CAN id"),
+    ("spoof:id=0x010;signal=f_cmd_n;value=1;mac=maybe", "expected one of random, zero, none"),
+    ("flood:id=0x000;rate_hz=0", "rate_hz='0' must be > 0"),
+    ("flood:rate_hz=100", "flood needs id"),
+    ("replay:delay_ms=0", "delay_ms='0' must be > 0"),
+    ("replay:delay_ms=1;frame=BeltEncoder;id=0x020", "give frame or id, not both"),
+    ("keyguess:id=0x7F0", "SIL test-rig frame"),
+])
+def test_bad_attack_specs_are_one_line_errors(spec, expect):
+    with pytest.raises(InputError, match=expect.replace("(", r"\(")) as e:
+        parse_faults(spec)
+    assert "\n" not in str(e.value)
+
+
+def test_spoof_needs_a_signal_of_its_frame():
+    with pytest.raises(InputError, match="has no signal"):
+        injector("spoof:id=0x010;signal=x_belt_m;value=1", direction="ctrl->plant")
+
+
+def test_spoof_forges_the_next_counter_with_a_right_crc_at_its_rate():
+    inj = injector("spoof:id=0x020;signal=x_belt_m;value=0.1;rate_hz=1000")
+    traffic, forged, last = Traffic([BE]), [], None
+    for k in range(100):
+        out = inj.apply(k, traffic.frames(k))
+        for (_fid, d), att in zip(out, inj.attack_flags, strict=True):
+            if att:
+                forged.append(d)
+                assert crc_ok(BE, d) and counter(d) == (counter(last) + 1) % 15  # plausible to E2E
+                assert value_override("BeltEncoder", "x_belt_m", 0.1, d)[:8] == d[:8]
+            else:
+                last = d
+    assert len(forged) == 10 == inj.counts["spoof"]  # 1 kHz over 10 ms
+
+
+def test_replay_sends_the_recorded_frames_again_byte_for_byte():
+    inj = injector("replay:delay_ms=0.5;frame=BeltEncoder")
+    traffic, seen, replayed = Traffic([BE]), {}, []
+    for k in range(40):
+        sent = traffic.frames(k)
+        for _fid, d in sent:
+            seen[d] = k
+        out = inj.apply(k, sent)
+        replayed += [(k, d) for (_f, d), att in zip(out, inj.attack_flags, strict=True) if att]
+    assert replayed and all(k - seen[d] == 5 for k, d in replayed)
+
+
+def test_a_saturating_flood_keeps_every_lower_priority_frame_off_the_bus():
+    inj = injector("flood:id=0x000;rate_hz=20000;start_ms=1")
+    traffic = Traffic([BE])
+    genuine_after = 0
+    for k in range(60):
+        out = inj.apply(k, traffic.frames(k))
+        genuine = [f for f, att in zip(out, inj.attack_flags, strict=True) if not att]
+        if k >= 10:
+            genuine_after += len(genuine)
+            assert sum(inj.attack_flags) == 2  # two 8-byte frames fill a 100 us tick at 1/8 Mbit/s
+    assert genuine_after == 0 and inj.counts["flood_dropped"] > 0
+
+
+def test_a_partial_flood_delays_but_delivers():
+    inj = injector("flood:id=0x000;rate_hz=5000")  # one frame every second tick: room for the rest
+    traffic, got = Traffic([BE]), 0
+    for k in range(100):
+        inj.apply(k, traffic.frames(k))
+        got += sum(1 for att in inj.attack_flags if not att)
+    assert got == 50 and inj.counts["flood"] == 50 and inj.counts["flood_dropped"] == 0
+
+
+def test_the_flood_frames_go_to_the_controller_only():
+    inj = injector("flood:id=0x000;rate_hz=20000", direction="ctrl->plant")
+    out = inj.apply(0, [])
+    assert out == [] and inj.counts["flood"] == 0

@@ -18,6 +18,7 @@ from hil.runner import SilRun
 from rt.codec import E2E_ERROR_CRC, E2E_OK, E2E_WRONG_SEQUENCE, FrameCodec
 from rt.enums import TICK_S
 from sim.design.design_file import design_for, write_design
+from sim.plant_side import CMD_AUTH_BUDGET, CMD_AUTH_WINDOW_TICKS
 from sim.pulses import parse_pulse
 
 # case: (spec, must enter SAFE?, largest detection time in ticks after the fault start or None)
@@ -29,7 +30,9 @@ CASES = {
     "delay 0.3 ms": ("delay:ticks=3", False, None),  # below every timeout: tolerated
     "delay 1.5 ms": ("delay:ticks=15;start_ms=50", True, 10 + 2 + 1),  # gap > encoder timeout
     "duplicate 20%": ("duplicate:rate=0.2", False, None),  # REPEATED: no new data, no error
-    "corrupt CRC 2%": ("corrupt_crc:rate=0.02;frame=BeltEncoder", True, None),  # exact tick checked
+    # a corrupted byte 0 breaks the SecOC MAC too, and verification comes first: the core drops
+    # the frame (AUTH, counted) like a lost one; the E2E sequence check sees the gap
+    "corrupt CRC 2%": ("corrupt_crc:rate=0.02;frame=BeltEncoder", None, None),
     "wrong counter": ("wrong_counter:at_ms=50;frame=BeltEncoder", False, None),  # 2 errors <= budget 3
     "stale encoder": ("stale:frame=BeltEncoder;start_ms=50", True, 10 + 1),  # timeout + 1
     "NaN x_belt": ("value:signal=x_belt_m;value=nan;start_ms=50;len_ms=1", True, 2),  # next frame
@@ -145,7 +148,7 @@ def _errors(d, fid, status):
     return out
 
 
-@pytest.mark.parametrize("case,status", [("corrupt CRC 2%", E2E_ERROR_CRC), ("drop 10%", None)])
+@pytest.mark.parametrize("case,status", [("drop 10%", None)])
 def test_e2e_budget_detection_tick_is_exact(case, status, runs, setup):
     """rt/state_machine.py: E2E fault in 'the step that decodes the error too many' (more than
     e2e_error_budget errors within e2e_window_ticks)."""
@@ -167,10 +170,22 @@ def test_e2e_budget_detection_tick_is_exact(case, status, runs, setup):
 
 
 def test_duplicates_change_nothing(runs):
+    """A second copy carries the freshness value already accepted: SecOC drops it as a replay
+    (before the E2E check, which would call it REPEATED), on both receivers; no actuator lock."""
     _d0, nominal, _ = runs["nominal"]
     _d1, dup, s = runs["duplicate 20%"]
-    assert s["frames"]["BeltEncoder"]["repeated"] > 0
+    assert s["frames"]["BeltEncoder"]["auth_replay"] > 0 and s["frames"]["BeltEncoder"]["repeated"] == 0
+    rej = s["rejected_frames"]
+    assert rej["controller"]["replay"] > 0 and rej["actuator"]["replay"] > 0
+    assert rej["actuator"]["locked_at_tick"] is None
     assert np.array_equal(nominal.f_belt_n, dup.f_belt_n)
+
+
+def test_corrupted_frames_are_dropped_by_secoc(runs):
+    _d, _tr, s = runs["corrupt CRC 2%"]
+    n = s["fault_counters"]["plant->ctrl"]["corrupt_crc"]
+    assert n > 0 and s["frames"]["BeltEncoder"]["auth_mac"] == n
+    assert s["controller"]["auth_rejected_by"]["mac"] == n and s["frames"]["BeltEncoder"]["crc_errors"] == 0
 
 
 def test_wrong_counter_costs_two_sequence_errors(runs):
@@ -221,3 +236,122 @@ def test_actuator_refuses_commands_it_cannot_hold(setup, tmp_path):
     # locked from the first command on: the belt force is the limiter's at most (never 16 kN)
     assert tr.f_belt_n.max() <= f_limiter * 1.001, tr.f_belt_n.max()
     assert s["controller"]["final_state"] == "SAFE" and "ACTUATOR" in s["controller"]["faults_seen"]
+
+
+# ------------------------------------------------------------------------------------- attacks
+# The SecOC attack table (README): ncap56 to 120 ms, each attack against the same run without it.
+# case: (spec, the forged/replayed frame's receiver: "ctrl" or "plant")
+T_ATTACK_S = 0.12
+ATTACK_CASES = {
+    "spoof ActuatorCmd 500 Hz": "spoof:id=0x010;signal=f_cmd_n;value=16000;rate_hz=500",  # under the budget
+    "spoof ActuatorCmd 1 kHz": "spoof:id=0x010;signal=f_cmd_n;value=16000;rate_hz=1000",  # over it: lock
+    "spoof no MAC": "spoof:id=0x010;signal=f_cmd_n;value=16000;rate_hz=500;mac=none",
+    "replay all 0.5 ms": "replay:delay_ms=0.5",
+    "replay ActuatorCmd 5 ms": "replay:frame=ActuatorCmd;delay_ms=5;start_ms=50;len_ms=1",
+    "replay BeltEncoder 30 ms": "replay:frame=BeltEncoder;delay_ms=30;start_ms=20",
+    "keyguess": "keyguess",
+    "flood 0x000": "flood:id=0x000;rate_hz=20000;start_ms=50",
+}
+
+
+@pytest.fixture(scope="module")
+def attacks(setup, tmp_path_factory):
+    plant, des, path = setup
+    out = {}
+    for case, spec in {"none": "", **ATTACK_CASES}.items():
+        d = tmp_path_factory.mktemp("attack")
+        run = SilRun("ncap56", des, design_path=path, faults_spec=spec, seed=1, t_end_s=T_ATTACK_S)
+        trace, summary = run_sil(run, d, bus_kind="virtual", bus_text="virtual", plant_model=plant)
+        out[case] = (d, trace, summary)
+    print(f"\n{'attack':26} {'force = none?':13} {'lock tick':9} {'SAFE tick':9} rejected (ctrl / actuator)")
+    for case, (_d, tr, s) in out.items():
+        rej = s["rejected_frames"]
+        print(f"{case:26} {str(np.array_equal(tr.f_belt_n, out['none'][1].f_belt_n)):13} "
+              f"{str(rej['actuator']['locked_at_tick']):9} {str(_safe_tick(s)):9} "
+              f"{rej['controller']['total']} / {rej['actuator']['total']}")
+    return out
+
+
+def _rows(d):
+    from hil.framelog import read_log
+
+    return read_log(d / "frames.log", channel_names=dict(enumerate(ls.CHANNEL_NAMES)))
+
+
+@pytest.mark.parametrize("case", ["spoof ActuatorCmd 500 Hz", "spoof no MAC", "replay all 0.5 ms",
+                                  "replay ActuatorCmd 5 ms", "replay BeltEncoder 30 ms"])
+def test_the_belt_force_never_follows_a_forged_or_replayed_command(case, attacks):
+    _d0, none, _ = attacks["none"]
+    _d, tr, s = attacks[case]
+    assert np.array_equal(tr.f_belt_n, none.f_belt_n)
+    assert np.array_equal(tr.extra["f_cmd_n"], none.extra["f_cmd_n"])
+    assert s["rejected_frames"]["actuator"]["locked_at_tick"] is None
+    kind = ATTACK_CASES[case].split(":")[0]
+    sent = sum(s["fault_counters"][k].get(kind, 0) for k in ("plant->ctrl", "ctrl->plant"))
+    assert sent > 0
+    # the summary counts what the receivers dropped, and it is what the log analysis finds
+    rej = s["rejected_frames"]
+    logged = sum(c[k] for c in s["frames"].values() for k in ("auth_mac", "auth_replay", "auth_stale",
+                                                              "auth_length"))
+    assert rej["controller"]["total"] + rej["actuator"]["total"] == logged > 0
+    attack_rows = sum(1 for m in _rows(_d) if m.channel == "attack")
+    assert attack_rows == sum(c["attack"] for c in s["frames"].values()) > 0
+
+
+def test_forged_commands_beyond_the_budget_lock_the_actuator_at_the_limiter(attacks, setup):
+    _plant, des, _ = setup
+    _d0, none, _ = attacks["none"]
+    _d, tr, s = attacks["spoof ActuatorCmd 1 kHz"]
+    rej = s["rejected_frames"]["actuator"]
+    lock = rej["locked_at_tick"]
+    # the 1 kHz forger's frames arrive every 10 ticks (from tick 10): the lock at the (budget + 1)th
+    assert lock is not None and rej["mac"] > CMD_AUTH_BUDGET
+    assert lock == 10 * (CMD_AUTH_BUDGET + 1) < CMD_AUTH_WINDOW_TICKS
+    assert np.array_equal(tr.f_belt_n[: lock + 1], none.f_belt_n[: lock + 1])  # obeyed nothing forged
+    assert tr.f_belt_n.max() <= des["controller"]["f_fallback_n"] * 1.001 < 16000
+    assert "ACTUATOR" in s["controller"]["faults_seen"] and s["controller"]["final_state"] == "SAFE"
+
+
+def test_keyguess_never_gets_a_command_through(attacks, setup):
+    _plant, des, _ = setup
+    _d, tr, s = attacks["keyguess"]
+    rej = s["rejected_frames"]["actuator"]
+    assert rej["mac"] == s["frames"]["ActuatorCmd"]["auth_mac"] > CMD_AUTH_BUDGET
+    assert rej["locked_at_tick"] is not None
+    assert tr.f_belt_n.max() <= des["controller"]["f_fallback_n"] * 1.001
+
+
+def test_flood_reaches_safe_within_the_stale_timeout_and_the_log_loses_nothing(attacks, setup):
+    _plant, des, _ = setup
+    d, _tr, s = attacks["flood 0x000"]
+    start = _fault_start(ATTACK_CASES["flood 0x000"])
+    t_safe = _safe_tick(s)
+    # the genuine frames cannot get on the saturated bus: the encoder's STALE timeout (10 ticks)
+    # plus its cycle and the detecting step, as the burst case
+    assert t_safe is not None and 0 <= t_safe - start <= 10 + 2 + 1
+    link = s["fault_counters"]["plant->ctrl"]
+    assert link["flood"] > 0 and link["flood_dropped"] > 0
+    msgs = _rows(d)
+    on_bus = [m for m in msgs if m.channel in ("bus", "attack")]
+    received = [m for m in msgs
+                if m.channel in ("plant_rx", "ctrl_rx") and m.arbitration_id not in ls.SYNC_IDS]
+    # every frame on the bus is in the log, and every one was received: nothing lost
+    assert len(on_bus) == len(received)
+    assert sum(1 for m in on_bus if m.channel == "attack") == link["flood"]
+    assert sorted((m.arbitration_id, bytes(m.data)) for m in on_bus) == sorted(
+        (m.arbitration_id, bytes(m.data)) for m in received)
+
+
+def test_a_spoofed_crash_signal_never_triggers_active(setup, tmp_path):
+    """No crash (the car brakes gently, 2 m/s^2), a forger sends CrashSensor a_veh = -400 m/s^2 at 1 kHz."""
+    plant, des, path = setup
+    quiet = tmp_path / "quiet.csv"
+    t = np.arange(0, 0.1 + 1e-9, TICK_S)
+    quiet.write_text("time_s,accel_mps2\n" + "\n".join(f"{x:.4f},-2.0" for x in t))
+    spec = "spoof:id=0x030;signal=a_veh_mps2;value=-400;rate_hz=1000"
+    run = SilRun(str(quiet), des, design_path=path, faults_spec=spec, seed=1)
+    _tr, s = run_sil(run, tmp_path / "out", bus_kind="virtual", bus_text="virtual", plant_model=plant)
+    assert s["controller"]["transitions"] == [] and s["controller"]["final_state"] == "STANDBY"
+    forged = s["fault_counters"]["plant->ctrl"]["spoof"]
+    assert forged > 0 and s["rejected_frames"]["controller"]["mac"] == forged
+    assert "AUTH" in s["controller"]["faults_seen"]

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from activebelt.options import add_actuator, add_precrash, resolve_actuator, seed
+from activebelt.options import add_actuator, add_key, add_precrash, resolve_actuator, seed
 from hil.bus import SPEC_HELP
 from sim.firmware_side import CONTROLLERS
 
@@ -30,6 +30,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--controller", default="python", choices=CONTROLLERS,
                    help="the controller node's core: the rt Python core or the generated C core (built with "
                         "gcc on first use); summary.json names it (controller.controller_impl)")
+    add_key(p)
     p.add_argument("--out", required=True)
     p.set_defaults(func=run)
 
@@ -43,7 +44,7 @@ def run(args) -> int:
     """Design (or read ``args.design``), run the SIL on ``args.bus``, write the files, print the brief."""
     import json
 
-    from activebelt.options import design_kind, design_target, resolve_precrash
+    from activebelt.options import design_kind, design_target, resolve_key, resolve_precrash
     from activebelt.sil_run import run_sil
     from hil import lockstep as ls
     from hil.bus import parse_bus_spec
@@ -69,9 +70,10 @@ def run(args) -> int:
                          "in node processes (--bus virtual, socketcan:..., ipc)")
     if spec.notice:
         print(f"activebelt: {spec.notice}")
+    key, key_path, key_text = resolve_key(getattr(args, "key", None))  # before anything runs
     faults = parse_faults(args.faults)  # bad specs fail before the (slow) design and any file
     for direction in ls.DIRECTIONS:  # frame and signal names are checked by the injectors
-        ls.make_link(faults, direction, args.seed)
+        ls.make_link(faults, direction, args.seed, key)
     actuator = resolve_actuator(args.actuator, design_arg)  # a bad spec fails before the (slow) design
     precrash = resolve_precrash(args.precrash)
     pulse = parse_pulse(pulse_spec)
@@ -83,7 +85,7 @@ def run(args) -> int:
     with folder:
         design_path = folder.write_text("design.json", design_text(design))  # the node processes load it
         run = SilRun(pulse_spec, design, design_path=design_path, faults_spec=args.faults, seed=args.seed,
-                     mode=args.mode, bus=spec.describe(), precrash=precrash.text)
+                     mode=args.mode, bus=spec.describe(), precrash=precrash.text, key_path=key_path)
         # the controller node's FirmwareSide runs this core, in this process or in the node processes
         # (they inherit the setting)
         with use_controller(controller):
@@ -95,5 +97,6 @@ def run(args) -> int:
              **{k: s[k] for k in keys if k in s}}
     brief["final_state"] = s["controller"]["final_state"]
     brief["controller_impl"] = s["controller"].get("controller_impl", controller)
+    brief["key"] = key_text
     print(json.dumps(brief))
     return 0

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from activebelt.options import add_actuator, add_precrash, resolve_actuator, seed
+from activebelt.options import add_actuator, add_key, add_precrash, resolve_actuator, seed
 from sim.firmware_side import CONTROLLERS
 
 
@@ -33,18 +33,19 @@ def add_parser(subparsers) -> None:
     p.add_argument("--controller", default="python", choices=CONTROLLERS,
                    help="controlled: the firmware core that runs, the rt Python core or the generated C core "
                         "(built with gcc on first use)")
+    add_key(p)
     p.add_argument("--out", required=True)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     """Run ``args.pulse`` with ``args.restraint`` on the nominal or varied plant; print the brief figures."""
-    from activebelt.options import design_kind, design_target, resolve_precrash
+    from activebelt.options import design_kind, design_target, resolve_key, resolve_precrash
     from activebelt.reporting import BRIEF_KEYS, brief, run_summary, write_run
     from sim.closed_loop import run_closed_loop
     from sim.design.design_file import design_actuator, design_for
     from sim.errors import InputError
-    from sim.firmware_side import use_controller
+    from sim.firmware_side import use_controller, use_key
     from sim.model.plant import DesignModel
     from sim.plant_variation import varied_plant
     from sim.pulses import parse_pulse
@@ -69,10 +70,12 @@ def run(args) -> int:
     if args.actuator is not None and not controlled:
         raise InputError("--actuator applies to --restraint controlled only (a passive belt has its own "
                          "retractor, an open-loop force history an ideal force source)")
+    key_arg = getattr(args, "key", None)  # callers that build args by hand may omit it
     for given, option in ((args.precrash is not None, "--precrash"),
-                          (args.design_per_pulse, "--design-per-pulse")):
+                          (args.design_per_pulse, "--design-per-pulse"), (key_arg is not None, "--key")):
         if given and not controlled:
             raise InputError(f"{option} applies to --restraint controlled only")
+    key, _key_path, key_text = resolve_key(key_arg) if controlled else (None, None, None)
     actuator = resolve_actuator(args.actuator, args.design) if controlled else None
     precrash = resolve_precrash(args.precrash) if controlled else None
     target = design_target(pulse, args.design, args.design_per_pulse) if controlled else None
@@ -90,7 +93,8 @@ def run(args) -> int:
         kind = design_kind(design, pulse.name)
     try:
         if controlled:
-            with use_controller(controller):  # the loop's FirmwareSide runs this core
+            # the loop's FirmwareSide runs this core; both sides sign and verify with this key
+            with use_controller(controller), use_key(key):
                 trace = run_closed_loop(pulse, design, plant=run_plant, seed=args.seed,
                                         feedback=args.feedback, precrash=precrash)
         else:
@@ -104,9 +108,9 @@ def run(args) -> int:
         trace.meta["plant_changes"] = varied[1]
     if controlled:
         trace.meta.update(actuator=actuator.label, precrash=precrash.text, design_kind=kind,
-                          controller_impl=controller)
+                          controller_impl=controller, key=key_text)
     summary = run_summary(trace, pulse)
     title = f"{pulse.name}, {restraint.spec}" + (f", actuator {actuator.label}, {kind}" if controlled else "")
     write_run(folder, trace, summary, plant=run_plant, title=title)  # drawn with the geometry that ran
-    print(brief(summary, (*BRIEF_KEYS, "design_kind", "precrash", "controller_impl")))
+    print(brief(summary, (*BRIEF_KEYS, "design_kind", "precrash", "controller_impl", "key")))
     return 0
