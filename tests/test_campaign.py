@@ -193,6 +193,32 @@ def test_unreachable_scheduler_and_unwritable_out_are_one_line_errors(tmp_path):
 # ---------------------------------------------------------------------- runs on real clusters
 
 
+def test_the_local_cluster_runs_its_workers_without_the_profiler_and_dask_malloc_trim(monkeypatch):
+    """The campaign's own LocalCluster turns off what slows a CPU-bound case in a worker thread (the
+    statistical profiler, the 20 ms tick, dask's MALLOC_TRIM_THRESHOLD_) for its workers only: the
+    client's dask settings are as they were."""
+    import dask
+    import dask.distributed  # noqa: F401  (loads the distributed settings)
+
+    from activebelt.campaign.runner import connect
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    before = dask.config.get("distributed.worker.profile.enabled")
+
+    def settings(dask_worker):
+        return {
+            "profiler": "profile" in dask_worker.periodic_callbacks,
+            "tick_s": dask_worker._tick_interval,
+            "trim": os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+            "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+        }
+
+    with connect(1, None) as (client, _):
+        seen = list(client.run(settings).values())
+    assert seen == [{"profiler": False, "tick_s": 0.5, "trim": None, "blas_threads": "1"}]
+    assert dask.config.get("distributed.worker.profile.enabled") == before
+
+
 def test_scheduler_with_two_workers_gives_the_rows_of_one_local_worker(tmp_path, dask_cluster):
     spec = write_spec(tmp_path)
     addr, _ = dask_cluster(2)

@@ -35,6 +35,25 @@ CONNECT_TIMEOUT_S = 10  # to reach a given scheduler
 WORKER_WAIT_S = 60  # for the first worker of a given scheduler
 SCHEMES = ("tcp://", "tls://", "inproc://", "ucx://", "ws://", "wss://")
 
+# The campaign's own LocalCluster runs with these settings (its scheduler, nannies and workers; a given
+# --scheduler's workers keep theirs: docs/CAMPAIGNS.md). Dask's defaults suit data-parallel work; for a
+# CPU-bound case of ~0.6 s in a worker thread they cost 8-10 % against the same run in a plain process:
+# - the worker's statistical profiler walks the task thread's stack every 10 ms on the event loop,
+#   holding the GIL (the dashboard's profile; the campaign has no dashboard);
+# - the event-loop health tick every 20 ms and the host metrics (psutil) every 500 ms wake the loop
+#   thread, which takes the GIL from the case each time (dask's own tests use 500 ms for the tick);
+# - MALLOC_TRIM_THRESHOLD_ (set for the worker processes to give freed memory back to the system)
+#   also fixes glibc's mmap threshold, so every large array of a run is a fresh mmap and its pages
+#   fault in again (~3000 page faults a case); a case's worker holds no data, so it keeps glibc's
+#   defaults, as the ordinary command's process has them.
+# The memory monitor (spill, pause, the nanny's terminate) and the heartbeats are unchanged.
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+}
+
 # one case at a time per worker process: simulate's output is captured by swapping sys.stdout and
 # sys.stderr, which are per process (a worker with several threads would mix the cases' messages)
 _CASE_LOCK = threading.Lock()
@@ -158,6 +177,7 @@ def probe_scheduler(scheduler: str) -> None:
 def connect(workers: int | None, scheduler: str | None):
     """``(client, where)``: a new LocalCluster of ``workers`` processes (one thread each), or a client of
     the existing ``scheduler``. InputError (one line) if the scheduler cannot be reached."""
+    import dask
     from dask.distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -179,14 +199,16 @@ def connect(workers: int | None, scheduler: str | None):
         finally:
             client.close()
         return
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    )
+    # the settings are read when the servers are made (a nanny keeps them for a worker it restarts)
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
     try:
         client = Client(cluster)
         try:
