@@ -136,8 +136,8 @@ def budget_design() -> tuple[dict, str]:
 
 
 class _Plant:
-    """Sensor frames on the DBC schedule, encoded as the plant side encodes them
-    (``sim.plant_side.PlantFrames``): a crash pulse, then steady."""
+    """Sensor frames on the DBC schedule, encoded and signed as the plant side does
+    (``sim.plant_side.PlantFrames``, the test key): a crash pulse, then steady."""
 
     def __init__(self, design) -> None:
         from sim.plant_side import PlantFrames
@@ -153,6 +153,7 @@ class _Plant:
         """(frame id, payload bytes) due at tick k."""
         t = (k % 2000) * TS_S
         pf = self.frames_out
+        pf.tick = k  # the freshness value the frames are signed with (rt.secoc)
         out = []
         if k % 2 == 0:
             out.append(pf.encoder(self.x_amp * math.sin(30.0 * t)))

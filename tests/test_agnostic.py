@@ -50,7 +50,9 @@ INFO_CASES = {"absent": OFF, "low_x0.7": PreCrashSpec(scale=0.7), "high_x1.3": P
 DECISIVE_MPS = 1.0
 
 #: (case, goal) -> (the measured miss in the goal's unit: m, CTI, or a fraction of the yardstick; its
-#: cause). The miss + 10 % is the ceiling.
+#: cause). The miss + 10 % is the ceiling. Re-measured with the delay-aware design (issue 13: command
+#: delay 2 ticks, belt-encoder age 2 ticks, crash-sensor frame age 3 ticks, all in the design's model):
+#: the a3ms misses grew (the loop acts later), three excursion misses are gone.
 _CAP = ("the one design's 4 kN force cap is the production limiter's level, and the chest's a3ms "
         "plateau is set by that same belt force: the controller lowers the deflection (CTI) well, not a3ms")
 _SOFT_STIFF = ("soft-then-stiff front: the plan takes the future as no softer than the past peak "
@@ -64,38 +66,37 @@ _LOW = ("a 30 % low closing speed is trusted until the vehicle has lost more: th
 _REBOUND = ("15 % rebound, above the 10 % the plan assumes: the closing speed is contradicted late and the "
             "re-plan with the worst case has the space used to the last half millimetre")
 KNOWN_MISSES: dict[tuple[str, str], tuple[float, str]] = {
-    ("ncap56-low_x0.7", "excursion"): (0.000814, _LOW),
-    ("bs56_stiff_rb", "excursion"): (0.00026, _STIFF),
-    ("hs64_stiff_rb", "excursion"): (0.00169, _STIFF),
-    ("tp64_offset_rb", "excursion"): (0.00037, _REBOUND),
-    ("hs64_stiff_rb", "cti_vs_production"): (0.0167, _STIFF),
-    ("hv48", "a3ms_15pct_below_production"): (0.0474, _CAP),
-    ("hv48_rb", "a3ms_15pct_below_production"): (0.0933, _CAP),
-    ("bs48_stiff", "a3ms_15pct_below_production"): (0.078, _CAP),
-    ("hs56", "a3ms_15pct_below_production"): (0.109, _CAP),
-    ("bs56_stiff_rb", "a3ms_15pct_below_production"): (0.144, _CAP),
-    ("bs56_soft_rb", "a3ms_15pct_below_production"): (0.483, _SOFT_STIFF),
-    ("tp56_offset", "a3ms_15pct_below_production"): (0.0215, _CAP),
-    ("hs64_stiff_rb", "a3ms_15pct_below_production"): (0.255, _STIFF),
-    ("hv64_soft", "a3ms_15pct_below_production"): (0.153, _CAP),
-    ("bs64_stiff", "a3ms_15pct_below_production"): (0.17, _CAP),
-    ("tp64_offset_rb", "a3ms_15pct_below_production"): (0.136, _CAP),
-    ("bs56_soft_rb", "cti_15pct_below_production"): (0.15, _SOFT_STIFF),
-    ("hs64_stiff_rb", "cti_15pct_below_production"): (0.169, _STIFF),
-    ("hs30", "a3ms_vs_per_pulse"): (0.093, _LATE),
-    ("bs40_soft", "a3ms_vs_per_pulse"): (0.311, _LATE),
-    ("tp40_offset", "a3ms_vs_per_pulse"): (0.0489, _LATE),
-    ("hv48", "a3ms_vs_per_pulse"): (0.167, _LATE),
-    ("hv48_rb", "a3ms_vs_per_pulse"): (0.0206, _LATE),
-    ("bs48_stiff", "a3ms_vs_per_pulse"): (0.24, _LATE),
-    ("tp48_offset_rb", "a3ms_vs_per_pulse"): (0.0315, _LATE),
+    ("hs64_stiff_rb", "excursion"): (0.00305, _STIFF),
+    ("hs64_stiff_rb", "cti_vs_production"): (0.0303, _STIFF),
+    ("bs56_soft_rb", "cti_vs_production"): (0.00557, _SOFT_STIFF),
+    ("hv48", "a3ms_15pct_below_production"): (0.0632, _CAP),
+    ("hv48_rb", "a3ms_15pct_below_production"): (0.109, _CAP),
+    ("bs48_stiff", "a3ms_15pct_below_production"): (0.0965, _CAP),
+    ("hs56", "a3ms_15pct_below_production"): (0.117, _CAP),
+    ("bs56_stiff_rb", "a3ms_15pct_below_production"): (0.163, _CAP),
+    ("bs56_soft_rb", "a3ms_15pct_below_production"): (0.498, _SOFT_STIFF),
+    ("tp56_offset", "a3ms_15pct_below_production"): (0.0249, _CAP),
+    ("hs64_stiff_rb", "a3ms_15pct_below_production"): (0.28, _STIFF),
+    ("hv64_soft", "a3ms_15pct_below_production"): (0.162, _CAP),
+    ("bs64_stiff", "a3ms_15pct_below_production"): (0.188, _CAP),
+    ("tp64_offset_rb", "a3ms_15pct_below_production"): (0.144, _CAP),
+    ("bs56_soft_rb", "cti_15pct_below_production"): (0.159, _SOFT_STIFF),
+    ("hs64_stiff_rb", "cti_15pct_below_production"): (0.183, _STIFF),
+    ("hs30", "a3ms_vs_per_pulse"): (0.108, _LATE),
+    ("bs40_soft", "a3ms_vs_per_pulse"): (0.338, _LATE),
+    ("tp40_offset", "a3ms_vs_per_pulse"): (0.0664, _LATE),
+    ("hv48", "a3ms_vs_per_pulse"): (0.126, _LATE),
+    ("hv48_rb", "a3ms_vs_per_pulse"): (0.0386, _LATE),
+    ("bs48_stiff", "a3ms_vs_per_pulse"): (0.255, _LATE),
+    ("tp48_offset_rb", "a3ms_vs_per_pulse"): (0.0374, _LATE),
     ("hs56", "a3ms_vs_per_pulse"): (0.12, _LATE),
-    ("bs56_stiff_rb", "a3ms_vs_per_pulse"): (0.0484, _LATE),
-    ("bs56_soft_rb", "a3ms_vs_per_pulse"): (0.472, _SOFT_STIFF),
-    ("tp56_offset", "a3ms_vs_per_pulse"): (0.0642, _LATE),
-    ("hs64_stiff_rb", "a3ms_vs_per_pulse"): (0.00937, _LATE),
-    ("bs64_stiff", "a3ms_vs_per_pulse"): (0.0477, _LATE),
-    ("tp64_offset_rb", "a3ms_vs_per_pulse"): (0.0493, _LATE),
+    ("bs56_stiff_rb", "a3ms_vs_per_pulse"): (0.213, _LATE),
+    ("bs56_soft_rb", "a3ms_vs_per_pulse"): (0.489, _SOFT_STIFF),
+    ("tp56_offset", "a3ms_vs_per_pulse"): (0.161, _LATE),
+    ("hs64_stiff_rb", "a3ms_vs_per_pulse"): (0.0386, _LATE),
+    ("bs64_stiff", "a3ms_vs_per_pulse"): (0.0586, _LATE),
+    ("tp64_offset_rb", "a3ms_vs_per_pulse"): (0.0422, _LATE),
+    ("hv64_soft", "a3ms_vs_per_pulse"): (0.00288, _LATE),
 }
 
 

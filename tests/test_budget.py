@@ -17,18 +17,22 @@ from rt.enums import TICK_S
 
 US = F(1, 10**6)
 
-# Hand figures for this DBC: six 8-byte CAN FD frames, 11-bit IDs, bit-rate switch, 1 / 8 Mbit/s.
-# Worst-case bits: nominal phase SOF..BRS 17 + 4 stuff, CRC delimiter 1, ACK 2 + EOF 7 + IFS 3 = 34;
-# data phase ESI + DLC 5, 64 data bits, 17 more dynamic stuff bits, CRC field 28 - 1 = 27 -> 113.
-C = 34 * US + F(113, 8) * US  # 48.125 us
+# Hand figures for this DBC: CAN FD, 11-bit IDs, bit-rate switch, 1 / 8 Mbit/s; the five SecOC-secured
+# frames are 12 bytes, CtrlStatus 8. Worst-case bits: nominal phase SOF..BRS 17 + 4 stuff, CRC delimiter 1,
+# ACK 2 + EOF 7 + IFS 3 = 34; data phase ESI + DLC 5, 8 n data bits, floor((22 + 8 n - 1) / 4) - 4 more
+# dynamic stuff bits, CRC field 28 - 1 = 27: 113 bits for n = 8 (64 + 17), 153 for n = 12 (96 + 25).
+S = 34 * US + F(113, 8) * US  # 48.125 us, 8 bytes
+A = 34 * US + F(153, 8) * US  # 53.125 us, 12 bytes
 PERIODS = {"ActuatorCmd": 200 * US, "BeltEncoder": 200 * US, "CrashSensor": 1000 * US,
            "ActuatorStatus": 1000 * US, "CtrlStatus": 10_000 * US, "PreCrash": 10_000 * US}
-# Equal C for all, so blocking is C except for the lowest priority (PreCrash). Up to ActuatorStatus
-# every busy period holds one instance of each higher-priority frame (4 C < 200 us): R_m = B + (m + 1) C.
-# CtrlStatus and PreCrash wait longer than 200 us (C + 4 C, resp. 5 C), so the two 200 us frames come
-# twice: queueing 7 C (C + 2 C + 2 C + C + C; for PreCrash 0 + 2 C + 2 C + C + C + C), R = 8 C.
-WCRT = {"ActuatorCmd": 2 * C, "BeltEncoder": 3 * C, "CrashSensor": 4 * C, "ActuatorStatus": 5 * C,
-        "CtrlStatus": 8 * C, "PreCrash": 8 * C}
+TX = {name: (S if name == "CtrlStatus" else A) for name in PERIODS}
+# Blocking is A (a 12-byte frame already on the bus) except for the lowest priority (PreCrash). Up to
+# CrashSensor a busy period holds one instance of each higher-priority frame: R = A + (m + 1) A.
+# ActuatorStatus queues A + 3 A = 212.5 us > 200 us, so the two 200 us frames come twice: queueing
+# A + 2 A + 2 A + A = 6 A, R = 7 A. CtrlStatus (blocked by PreCrash) queues A + 2 A + 2 A + A + A = 7 A,
+# PreCrash 0 + 2 A + 2 A + A + A + S = 6 A + S: both R = 7 A + S.
+WCRT = {"ActuatorCmd": 2 * A, "BeltEncoder": 3 * A, "CrashSensor": 4 * A, "ActuatorStatus": 7 * A,
+        "CtrlStatus": 7 * A + S, "PreCrash": 7 * A + S}
 
 
 @pytest.fixture(scope="module")
@@ -39,12 +43,12 @@ def report():
 
 
 def test_bus_figures_equal_the_hand_formulas(report):
-    assert C == F(48125, 10**9)
-    assert report["bus_load_worst_case"] == float(sum(C / t for t in PERIODS.values())) == 0.587125
+    assert S == F(48125, 10**9) and A == F(53125, 10**9)
+    assert report["bus_load_worst_case"] == float(sum(TX[n] / t for n, t in PERIODS.items())) == 0.647625
     assert [f["name"] for f in report["frames"]] == list(PERIODS)
     for f in report["frames"]:
         assert f["period_s"] == float(PERIODS[f["name"]])
-        assert f["tx_time_s"] == float(C)
+        assert f["tx_time_s"] == float(TX[f["name"]])
         assert f["wcrt_s"] == float(WCRT[f["name"]]), f["name"]
     assert report["schedulable"]
 

@@ -36,23 +36,25 @@ GOALS = ("cti_vs_production", "a3ms_vs_production", "deflection_vs_production", 
 #: Re-measured with the ECU crash sensor (issue 11: a 160 Hz anti-alias filter ahead of the 1 kHz
 #: samples, its 1.4 ms made up for in the observer's input): the a3ms misses grew by 0.2-0.5 g, the
 #: ncap56 semi-active excursion and the fw50 electric CTI-against-adaptive goals are now met.
+#: Re-measured with the delay-aware design (issue 13: the loop's real command delay and measurement
+#: ages): the ncap56 electric and odb64 semi-active excursion goals are met, the ncap56 semi-active
+#: one is missed by 1.5 mm; most a3ms and CTI margins grew by 2-25 %.
 KNOWN_MISSES: dict[tuple[str, str, str], float] = {
-    ("ncap56", "electric", "a3ms_vs_production"): -2.45,
-    ("ncap56", "electric", "excursion"): -0.007,
-    ("ncap56", "electric", "cti_vs_best_adaptive"): -0.086,
-    ("ncap56", "semi-active", "a3ms_vs_production"): -2.8,
-    ("ncap56", "semi-active", "cti_vs_best_adaptive"): -0.08,
-    ("odb64", "electric", "cti_vs_production"): -0.062,
-    ("odb64", "electric", "a3ms_vs_production"): -3.3,
-    ("odb64", "electric", "excursion"): -0.0032,
-    ("odb64", "electric", "cti_vs_best_adaptive"): -0.175,
-    ("odb64", "semi-active", "cti_vs_production"): -0.041,
-    ("odb64", "semi-active", "a3ms_vs_production"): -4.0,
-    ("odb64", "semi-active", "excursion"): -0.006,
-    ("odb64", "semi-active", "cti_vs_best_adaptive"): -0.153,
-    ("fw50", "electric", "a3ms_vs_production"): -0.5,
-    ("fw50", "semi-active", "a3ms_vs_production"): -1.03,
-    ("trapezoid:dv_kph=56,duration_ms=100", "semi-active", "a3ms_vs_production"): -0.95,
+    ("ncap56", "electric", "a3ms_vs_production"): -2.83,
+    ("ncap56", "electric", "cti_vs_best_adaptive"): -0.092,
+    ("ncap56", "semi-active", "a3ms_vs_production"): -1.61,
+    ("ncap56", "semi-active", "excursion"): -0.00151,
+    ("ncap56", "semi-active", "cti_vs_best_adaptive"): -0.0473,
+    ("odb64", "electric", "cti_vs_production"): -0.0667,
+    ("odb64", "electric", "a3ms_vs_production"): -3.39,
+    ("odb64", "electric", "excursion"): -0.000168,
+    ("odb64", "electric", "cti_vs_best_adaptive"): -0.179,
+    ("odb64", "semi-active", "cti_vs_production"): -0.0525,
+    ("odb64", "semi-active", "a3ms_vs_production"): -4.31,
+    ("odb64", "semi-active", "cti_vs_best_adaptive"): -0.165,
+    ("fw50", "electric", "a3ms_vs_production"): -0.627,
+    ("fw50", "semi-active", "a3ms_vs_production"): -1.17,
+    ("trapezoid:dv_kph=56,duration_ms=100", "semi-active", "a3ms_vs_production"): -0.901,
 }
 
 

@@ -127,7 +127,7 @@ def test_measurement_age_states_delay_the_output(plant):
             xs.append(x[:29].copy())
             x = om.A @ x + om.B @ (rng.normal(size=2) * np.array([100.0, 50.0]))
         xs.append(x[:29].copy())
-        assert float(om.C @ x) == pytest.approx(float(plain.C @ xs[-1 - age]), rel=1e-12, abs=1e-15)
+        assert float((om.C @ x)[0]) == pytest.approx(float((plain.C @ xs[-1 - age])[0]), rel=1e-12, abs=1e-15)
         bias = observer_model(lti, age_ticks=age, bias=True)
         assert bias.nx == om.nx + 1 and bias.plant.nx == om.nx and bias.C[0, -1] == 1.0
         assert np.array_equal(bias.plant.C, om.C)
@@ -153,7 +153,10 @@ def test_design_uses_the_delays_of_the_schedule():
     assert d["actuator"]["delay_ticks"] == dl.actuator_delay_ticks == cmd_ticks - 1
     m = d["meta"]["settings"]["margins"]
     assert m["stable"] and m["gm_db"] >= 6.0 and m["pm_deg"] >= 40.0
-    assert schedule_delays(99.0).command_delay_ticks == 2 and schedule_delays(3.75).command_delay_ticks == 1
+    # a command that reaches the actuator exactly at a tick boundary is applied there; a hair later, a tick on
+    edge_us = 200.0 - wcrt_us["ActuatorCmd"]
+    assert schedule_delays(edge_us).command_delay_ticks == 2
+    assert schedule_delays(edge_us + 0.5).command_delay_ticks == 3
     with pytest.raises(InputError, match="execution budget"):
         schedule_delays(0.0)
 

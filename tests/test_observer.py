@@ -73,20 +73,21 @@ def _case(plant, spec: str, run: str, scale: float = 1.0, settings: DesignSettin
     return e_inf, e_rms
 
 
-# The (pulse, run) pairs outside the paper's bounds today, with their measured |e|inf and RMSE (m/s^2):
+# The (pulse, run) pairs outside the paper's bounds today, with their measured |e|inf and RMSE (m/s^2;
+# re-measured with the delay-aware design, whose observer models the measurement ages):
 # strict xfails. The ceiling is 10 % above each measured figure: a result worse than that is a
 # regression, and pytest.fail (not an AssertionError) turns the xfail red; one inside the bounds too.
 CEILING = 1.10
 _MISSES = {
-    ("ncap56", "closed-loop"): (30.32, 20.30),
-    ("ncap56", "passive-4kN"): (35.02, 17.78),
-    ("odb64", "closed-loop"): (38.13, 13.52),
-    ("odb64", "passive-4kN"): (25.95, 12.44),
-    ("fw50", "closed-loop"): (26.34, 18.24),
-    ("fw50", "passive-4kN"): (32.23, 16.09),
-    ("halfsine:dv_kph=50,duration_ms=90", "closed-loop"): (18.47, 10.50),
-    ("halfsine:dv_kph=50,duration_ms=90", "passive-4kN"): (20.01, 9.99),
-    ("trapezoid:dv_kph=56,duration_ms=100,rise_ms=20", "closed-loop"): (20.49, 12.78),
+    ("ncap56", "closed-loop"): (28.62, 19.12),
+    ("ncap56", "passive-4kN"): (36.31, 17.89),
+    ("odb64", "closed-loop"): (36.89, 13.25),
+    ("odb64", "passive-4kN"): (25.46, 12.49),
+    ("fw50", "closed-loop"): (24.25, 17.20),
+    ("fw50", "passive-4kN"): (33.33, 16.12),
+    ("halfsine:dv_kph=50,duration_ms=90", "passive-4kN"): (20.41, 10.14),
+    ("trapezoid:dv_kph=56,duration_ms=100,rise_ms=20", "closed-loop"): (19.00, 11.82),
+    ("trapezoid:dv_kph=56,duration_ms=100,rise_ms=20", "passive-4kN"): (19.46, 10.02),
 }
 
 
