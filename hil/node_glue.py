@@ -26,6 +26,10 @@ from sim.errors import InputError
 
 LOCKSTEP_TIMEOUT_S = 60.0  # silence after which a lock-step peer counts as gone (TCG guests are slow)
 READY_PERIOD_S = 0.05
+#: a peer's start-up is waited for this many times the lock-step timeout: in a TCG guest on a loaded
+#: host a Python node's imports alone can take longer than LOCKSTEP_TIMEOUT_S (silence once running is
+#: still a gone peer after timeout_s)
+START_TIMEOUT_FACTOR = 3
 
 
 def budget_ns(realtime: bool) -> int | None:
@@ -182,7 +186,7 @@ class CtrlBusSide(_Side):
 
 def plant_lockstep(side: PlantBusSide, timeout_s: float = LOCKSTEP_TIMEOUT_S) -> None:
     """Two-process plant loop: wait for READY, then per tick step, send, wait for SilSyncCtrl(k)."""
-    ls.wait_ready(side.port.recv, side.sync, timeout_s=timeout_s)
+    ls.wait_ready(side.port.recv, side.sync, timeout_s=START_TIMEOUT_FACTOR * timeout_s)
     n = side.node.n_ticks
     for k in range(n):
         side.tick(k, lockstep=True)
@@ -191,8 +195,9 @@ def plant_lockstep(side: PlantBusSide, timeout_s: float = LOCKSTEP_TIMEOUT_S) ->
 
 
 def ctrl_lockstep(side: CtrlBusSide, timeout_s: float = LOCKSTEP_TIMEOUT_S) -> None:
-    """Two-process controller loop: announce READY until tick 0 arrives, then run until END."""
-    t_end = time.monotonic() + timeout_s
+    """Two-process controller loop: announce READY until tick 0 arrives (the plant's start-up: up to
+    ``START_TIMEOUT_FACTOR * timeout_s``), then run until END."""
+    t_end = time.monotonic() + START_TIMEOUT_FACTOR * timeout_s
     while True:
         # a throw-away codec: READY repeats a variable number of times and must not move the
         # SilSync counter (the logs of two runs must be identical)

@@ -48,6 +48,7 @@ from hil.node_glue import (
     LOCKSTEP_TIMEOUT_S,
     READY_PERIOD_S,
     RT_PRIORITY,
+    START_TIMEOUT_FACTOR,
     CtrlBusSide,
     NodeResult,
     PlantBusSide,
@@ -63,7 +64,6 @@ REPO = Path(__file__).resolve().parents[1]
 REALTIME_START_S = 6.0  # two processes: both import numpy/scipy before the common start time (a loaded
 # 2-core host needs more than 3 s: a node that starts late runs its ticks after its peer has gone)
 PEER_EXIT_GRACE_S = 5.0  # after one node process failed, the other gets this long before it is killed
-FIRMWARE_START_FACTOR = 3  # the C firmware's patience for a slow plant start, in LOCKSTEP_TIMEOUT_S
 ONE_THREAD_MODE = "one thread: both nodes on one schedule in this process (virtual bus)"
 TWO_PROCESS_MODE = "two processes: each node on its own core and its own schedule"
 
@@ -259,17 +259,16 @@ def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
 
 def _firmware_args(node_args: list[str], channel: str, record: Path) -> list[str]:
     """The C firmware's options for a controller node's ``node_args`` (hil.node_process's options);
-    the glue's lock-step numbers are passed, so the program and the Python node wait alike."""
-    # the peer-silence limit covers the plant's start-up too: in a TCG guest on a loaded host its
-    # imports alone can pass LOCKSTEP_TIMEOUT_S, so the program waits FIRMWARE_START_FACTOR times longer
-    args = ["--iface", channel, "--out", str(record),
-            "--timeout-s", repr(FIRMWARE_START_FACTOR * LOCKSTEP_TIMEOUT_S),
+    the glue's lock-step numbers are passed, so the program and the Python node wait alike. The SecOC
+    key travels as the Python nodes get it: ``--key PATH`` (the program reads the file), never the key."""
+    args = ["--iface", channel, "--out", str(record), "--timeout-s", repr(LOCKSTEP_TIMEOUT_S),
+            "--start-timeout-s", repr(START_TIMEOUT_FACTOR * LOCKSTEP_TIMEOUT_S),
             "--ready-period-s", repr(READY_PERIOD_S), "--rx-max", str(RX_MAX_FRAMES_PER_CALL)]
     it = iter(node_args)
     for a in it:
         if a == "--lockstep":
             args.append(a)
-        elif a in ("--ticks", "--start-ns", "--phase-us", "--cpu", "--rt-priority"):
+        elif a in ("--ticks", "--start-ns", "--phase-us", "--cpu", "--rt-priority", "--key"):
             args += [a, next(it)]
         else:
             next(it)  # --bus, --design, --faults, --seed, --out: the program's own or not its business
@@ -280,16 +279,17 @@ def firmware_result(path: Path, run: SilRun) -> NodeResult:
     """The C firmware's record file (``sim.codegen.c_main.read_records``) as the controller node's
     result: the arrays and counters of ``CtrlBusSide.result``, the frame rows on its channels."""
     from rt.enums import REF_SOURCE_NAMES
-    from sim.codegen.c_main import REC_RX, read_records
-    from sim.firmware_side import RECORD_FIELDS
+    from sim.codegen.c_main import REC_BUS, REC_RX, REC_TX, read_records
+    from sim.firmware_side import AUTH_REASONS, RECORD_FIELDS, TEST_KEY_LABEL
 
     rec = read_records(path)
     cyc, rows, cnt = rec["cycles"], rec["rows"], rec["counters"]
     arrays = {f"ctrl_{k}": cyc[k].copy() for k in RECORD_FIELDS}
     arrays["core_step_ns"] = cyc["core_step_ns"].copy()
     arrays.update({"frame_tick": rows["tick"].copy(),
-                   "frame_channel": np.where(rows["channel"] == REC_RX, ls.CTRL_RX,
-                                             ls.CTRL_TX).astype(np.int8),
+                   "frame_channel": np.select([rows["channel"] == REC_RX, rows["channel"] == REC_TX,
+                                               rows["channel"] == REC_BUS], [ls.CTRL_RX, ls.CTRL_TX, ls.BUS],
+                                              -1).astype(np.int8),
                    "frame_id": rows["frame_id"].copy(), "frame_len": rows["length"].copy(),
                    "frame_data": rows["data"].copy()})
     link = ls.make_link(run.faults(), "ctrl->plant", run.seed)
@@ -297,7 +297,11 @@ def firmware_result(path: Path, run: SilRun) -> NodeResult:
     core = {k: cnt[k] for k in ("rx_e2e_errors", "rx_repeated", "rx_ignored", "tx_errors", "tick_slips",
                                 "overruns", "faults_seen", "rx_dropped", "precrash_rejected")}
     core.update(rx_rejected=0, controller_impl="c",
-                ref_source=REF_SOURCE_NAMES[ref] if 0 <= ref < len(REF_SOURCE_NAMES) else str(ref))
+                ref_source=REF_SOURCE_NAMES[ref] if 0 <= ref < len(REF_SOURCE_NAMES) else str(ref),
+                # which key the program ran, as sim.firmware_side.FirmwareSide.counters names it
+                key=TEST_KEY_LABEL if cnt["key_insecure"] else "key set",
+                auth_rejected=cnt["auth_rejected"],
+                auth_rejected_by={k: cnt.get(f"auth_{k}", 0) for k in AUTH_REASONS})
     info = {"role": "ctrl", "link": dict(link.counts) if link is not None else {},
             "bus_stats": {"tx": cnt["bus_tx"], "rx": cnt["bus_rx"], "errors": cnt["bus_errors"],
                           "last_error": rec["last_error"], "rx_limited": cnt["bus_rx_limited"]},

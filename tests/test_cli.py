@@ -342,14 +342,21 @@ def test_the_precrash_spec_reaches_the_plant_node_process(tmp_path, monkeypatch)
 
 
 def test_the_precrash_spec_reaches_the_guest_run(tmp_path, monkeypatch):
-    """``--bus vm``: the guest's launcher takes ``--precrash`` and hands it to its node processes."""
+    """``--bus vm``: the guest's launcher takes ``--precrash``, the key file's path and the firmware
+    program and hands them to its node processes (the C firmware, when given, as the controller)."""
     import hil.runner as runner
 
     seen = {}
-    monkeypatch.setattr(runner, "run_processes", lambda run, out, bus: seen.update(run=run, bus=bus))
+    monkeypatch.setattr(runner, "run_processes",
+                        lambda run, out, bus, firmware=None: seen.update(run=run, bus=bus, firmware=firmware))
     assert runner._guest_main(["--pulse", "fw50", "--design", str(tmp_path / "d.json"), "--precrash", "off",
                                "--out", str(tmp_path)]) == 0
     assert seen["run"].precrash == "off" and seen["bus"] == "socketcan:vcan0"
+    assert seen["run"].key_path is None and seen["firmware"] is None
+    key, fw = tmp_path / "k.hex", tmp_path / "ab_firmware"
+    assert runner._guest_main(["--pulse", "fw50", "--design", str(tmp_path / "d.json"), "--key", str(key),
+                               "--firmware", str(fw), "--out", str(tmp_path)]) == 0
+    assert seen["run"].key_path == key and seen["firmware"] == fw
 
 
 @pytest.mark.parametrize("content,expect", [

@@ -9,6 +9,7 @@ part is cached per plant inside this pytest process, so only the first design co
 
 import json
 import math
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from hypothesis import strategies as st
 from activebelt.sil_run import build_trace, run_sil
 from hil import lockstep as ls
 from hil.runner import SilRun, run_in_process
+from rt._generated.frames import FRAMES
 from rt.codec import E2E_OK, FrameCodec
 from rt.enums import TICK_S
 from sim.closed_loop import run_closed_loop
@@ -34,6 +36,8 @@ COLUMNS = ["time_s", "a_veh_mps2", "a_chest_mps2", "x_belt_m", "chest_deflection
 #: the acceptance bound on the chest acceleration (m/s^2): one code path, so anything but rounding
 #: noise is a defect; in practice the traces are bit-identical
 RMSE_BOUND_MPS2 = 0.01
+#: frame ID -> its DBC length (bytes)
+DBC_LENGTH = {f["frame_id"]: f["length"] for f in FRAMES}
 
 
 @pytest.fixture(scope="module")
@@ -111,8 +115,9 @@ def test_lockstep_is_deterministic(designs):
                 assert np.array_equal(x.arrays[k], y.arrays[k]), k
 
 
-def test_run_files_and_summary(lockstep_run):
+def test_run_files_and_summary(lockstep_run, designs):
     out, trace, s = lockstep_run
+    sensors = designs["ncap56"][0]["sensors"]
     for name in ("summary.json", "trace.csv", "frames.log", "frames.blf", "plot.png", "design.json"):
         assert (out / name).stat().st_size > 0, name
     cols = read_trace_csv(out / "trace.csv")
@@ -126,11 +131,21 @@ def test_run_files_and_summary(lockstep_run):
         assert math.isfinite(s[k])
     fr = s["frames"]
     n = s["ticks_plant"]
-    assert fr["BeltEncoder"]["tx"] == fr["BeltEncoder"]["rx"] == (n + 1) // 2
+    # the encoder samples at ticks 0, p, 2p, ... and its frame leaves `age` ticks later (the design's
+    # BeltEncoder WCRT in ticks, sim.sensors): a sample of the last `age` ticks is still in flight at the end
+    age, p = sensors["encoder_age_ticks"], sensors["encoder_period_ticks"]
+    assert age >= 1 and fr["BeltEncoder"]["tx"] == fr["BeltEncoder"]["rx"] == len(range(0, n - age, p))
     assert fr["ActuatorCmd"]["tx"] == fr["ActuatorCmd"]["rx"] == (n + 1) // 2
     assert fr["SilSyncPlant"]["tx"] == fr["SilSyncCtrl"]["tx"] == n
     for name, c in fr.items():
-        assert c["lost"] == c["crc_errors"] == c["sequence_errors"] == 0, name
+        assert c["crc_errors"] == c["sequence_errors"] == 0, name
+        # the bus recorder (channel bus) holds the data frames, all of them; the rig's SilSync frames are
+        # not on it: theirs is lost when their one receiver missed it
+        if name.startswith("SilSync"):
+            assert c["on_bus"] == 0 and c["rx"] == n, name
+        else:
+            assert c["on_bus"] == c["tx"], name
+        assert c["lost"] == 0, name
     ctl = s["controller"]
     assert ctl["final_state"] == "ACTIVE" and ctl["transitions"][0]["to"] == "ACTIVE"
     assert ctl["rx_e2e_errors"] == 0 and ctl["faults_seen"] == []
@@ -141,9 +156,13 @@ def test_run_files_and_summary(lockstep_run):
 
 def test_frames_log_has_both_nodes_and_sim_time(lockstep_run):
     out, _trace, s = lockstep_run
-    lines = (out / "frames.log").read_text().splitlines()
+    header, *lines = (out / "frames.log").read_text().splitlines()
+    # one comment line first: it names the key the run used (never the key itself) and the channels
+    assert header.startswith("# ") and f"SecOC key: {s['key']};" in header
+    assert s["key"] == "TEST KEY (insecure)"
+    assert not any(ln.startswith("#") for ln in lines)
     chans = {ln.split()[1] for ln in lines}
-    assert chans == set(ls.CHANNEL_NAMES)
+    assert chans == set(ls.CHANNEL_NAMES) - {"attack"}  # the bus recorder's attack channel: no attack here
     last_t = float(lines[-1].split()[0].strip("()"))
     assert last_t == pytest.approx(s["ticks_plant"] * TICK_S)  # tick n+1: the controller's last output
 
@@ -183,12 +202,12 @@ def test_fuzzed_frames_never_raise_out_of_the_controller_node(fuzz_node, frames)
     tick = node.n
     out = node.cycle(tick, frames)
     codec = FrameCodec()
-    vals = np.zeros(8)
+    vals = np.zeros(16)
     c = node.design.controller
     for fid, data in out:
-        assert len(data) == 8
+        assert len(data) == DBC_LENGTH[fid]  # 12 bytes for the SecOC-secured ActuatorCmd, 8 for CtrlStatus
         if fid == 0x010:
-            assert codec.decode(fid, data, 8, vals) == E2E_OK
+            assert codec.decode(fid, data, len(data), vals) == E2E_OK
             codec.reset()
             assert c.f_min_n <= vals[3] <= c.f_max_n and 0 <= vals[2] <= 3
     assert math.isfinite(node.core.f_cmd_n) and c.f_min_n <= node.core.f_cmd_n <= c.f_max_n
@@ -239,7 +258,14 @@ def test_can_timing_leaves_sil_only_frames_out():
     res = analyse_dbc()
     names = [f["name"] for f in res["frames"]]
     assert "SilSyncPlant" not in names and "SilSyncCtrl" not in names and len(names) == 6
-    assert res["bus_load_worst_case"] == 0.587125  # tests/test_budget.py derives it by hand
+    # by hand, as tests/test_budget.py: CAN FD at 1/8 Mbit/s, 34 bits at the nominal rate and the rest at
+    # the data rate; A: a 12-byte (SecOC) frame, 153 data-phase bits; S: the 8-byte CtrlStatus, 113
+    us = Fraction(1, 10**6)
+    a, s = 34 * us + Fraction(153, 8) * us, 34 * us + Fraction(113, 8) * us
+    assert (a, s) == (Fraction(53125, 10**9), Fraction(48125, 10**9))
+    # periods: ActuatorCmd, BeltEncoder 200 us; CrashSensor, ActuatorStatus 1 ms; PreCrash, CtrlStatus 10 ms
+    load = a * (2 / (200 * us) + 2 / (1000 * us) + 1 / (10_000 * us)) + s / (10_000 * us)
+    assert res["bus_load_worst_case"] == float(load) == 0.647625
 
 
 def test_bad_input_is_a_one_line_input_error(tmp_path, designs):

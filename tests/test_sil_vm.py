@@ -4,8 +4,11 @@ the same run over python-can's virtual bus: the traces and the frame logs must b
 With ``--controller c`` the guest's controller node is the C firmware program (the generated C core
 behind a raw CAN FD socket, ``sim.codegen.c_main``), against the Python plant node: it must agree
 with the Python core over the same loop (a_chest estimate and force RMSE <= 1e-9, the same state
-transitions) and give the in-process C core's run byte for byte. A missing or failing compiler is a
-one-line error before any guest boots (those tests are cheap and not marked vm).
+transitions) and give the in-process C core's run byte for byte. These runs use a SecOC key file
+(not the test key): the firmware reads it from the path the guest run passes, and the plant verifies
+what it signs, so the byte identity also shows that the C parsed the file to the key the Python nodes
+use. A missing or failing compiler is a one-line error before any guest boots, and the program's key
+reading agrees with ``rt.secoc.parse_key`` (those tests are cheap and not marked vm).
 
 One guest boot, the full 0.2 s ncap56 run (2001 ticks; about a minute under TCG). Runs on CI; set
 ACTIVEBELT_SKIP_VM=1 to skip. Both runs go through ``activebelt sil`` with OpenBLAS pinned to its
@@ -32,14 +35,16 @@ from sim.trace import read_trace_csv
 vm = pytest.mark.vm
 REPO = Path(__file__).resolve().parents[1]
 TOL = 1e-9  # the agreement asked of the double C build: m/s^2 for a_chest, N for the force RMSE
+KEY = bytes(range(0xA0, 0xC0))  # a 32-byte SecOC key that is not rt.secoc.TEST_KEY
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 
 
-def _sil(out: Path, bus: str, design: Path, controller: str = "python") -> float:
+def _sil(out: Path, bus: str, design: Path, controller: str = "python", key: Path | None = None) -> float:
     env = dict(os.environ, OPENBLAS_CORETYPE="Haswell")
     t0 = time.monotonic()
     proc = subprocess.run([sys.executable, "-m", "activebelt", "sil", "--pulse", "ncap56", "--bus", bus,
-                           "--design", str(design), "--controller", controller, "--out", str(out)],
+                           "--design", str(design), "--controller", controller, "--out", str(out),
+                           *(["--key", str(key)] if key is not None else [])],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return time.monotonic() - t0
@@ -63,12 +68,32 @@ def both(vm_design):
 
 @pytest.fixture(scope="module")
 def c_runs(vm_design):
-    """The C firmware in the guest, the in-process C core and the Python core (virtual bus)."""
+    """The C firmware in the guest, the in-process C core and the Python core (virtual bus), all with
+    one key file holding a key that is not the test key (in whitespace-split hex, as people write it)."""
     d = vm_design.parent / "c"
+    d.mkdir()
+    key = d / "secoc.key"
+    key.write_text(" ".join(f"{b:02X}" for b in KEY) + "\n")
     runs = {"vm-c": ("vm", "c"), "virtual-c": ("virtual", "c"), "virtual-python": ("virtual", "python")}
-    walls = {name: _sil(d / name, bus, vm_design, ctrl) for name, (bus, ctrl) in runs.items()}
+    walls = {name: _sil(d / name, bus, vm_design, ctrl, key) for name, (bus, ctrl) in runs.items()}
     print("\nSIL wall: " + ", ".join(f"{k} {v:.1f} s" for k, v in walls.items()))
     return d
+
+
+def _full_precision(c_runs: Path, design: Path, plant):
+    """Traces (double) of the guest's C firmware run (its node results) and of the same loop with the
+    Python core in this process, with the runs' key file."""
+    from activebelt.sil_run import build_trace
+    from hil.node_glue import NodeResult
+    from hil.runner import SilRun, run_in_process
+    from sim.firmware_side import use_controller
+
+    raw = c_runs / "vm-c" / "vm_nodes"
+    fw = build_trace(NodeResult.load(raw / "plant.npz"), NodeResult.load(raw / "ctrl.npz"), plant, {})
+    run = SilRun("ncap56", json.loads(design.read_text()), design_path=design, key_path=c_runs / "secoc.key")
+    with use_controller("python"):
+        py = build_trace(*run_in_process(run, plant=plant), plant, {})
+    return fw, py
 
 
 @vm
@@ -101,20 +126,29 @@ def test_vm_run_used_real_socketcan_in_two_processes(both):
 
 @vm
 @needs_gcc
-def test_c_firmware_in_guest_agrees_with_the_python_core(c_runs):
+def test_c_firmware_in_guest_agrees_with_the_python_core(c_runs, vm_design, plant):
     """The C firmware closes the loop in the guest over vcan0 against the Python plant node; the
     Python core over the same (deterministic) loop gives the same estimate, force and transitions."""
-    fw, py = (read_trace_csv(c_runs / n / "trace.csv") for n in ("vm-c", "virtual-python"))
-    assert len(fw["time_s"]) == len(py["time_s"]) == 2001
-    assert np.max(np.abs(fw["a_chest_est_mps2"] - py["a_chest_est_mps2"])) <= TOL
-    for force in ("f_cmd_n", "f_belt_n"):
-        assert float(np.sqrt(np.mean((fw[force] - py[force]) ** 2))) <= TOL, force
-    assert np.array_equal(fw["state"], py["state"])
+    fw_csv, py_csv = (read_trace_csv(c_runs / n / "trace.csv") for n in ("vm-c", "virtual-python"))
+    assert len(fw_csv["time_s"]) == len(py_csv["time_s"]) == 2001
+    # at full precision: trace.csv has 9 significant digits (a quantum of 1e-8 at 10 m/s^2), too coarse
+    # for TOL; the guest's node results against the same loop with the Python core in this process
+    fw, py = _full_precision(c_runs, vm_design, plant)
+    assert np.max(np.abs(fw.extra["a_chest_est_mps2"] - py.extra["a_chest_est_mps2"])) <= TOL
+    for name, a, b in (("f_cmd_n", fw.extra["f_cmd_n"], py.extra["f_cmd_n"]),
+                       ("f_belt_n", fw.f_belt_n, py.f_belt_n)):
+        assert a.shape == b.shape and float(np.sqrt(np.mean((a - b) ** 2))) <= TOL, name
+    assert np.array_equal(fw.extra["state"], py.extra["state"])
+    assert np.array_equal(fw_csv["state"], py_csv["state"])
     s_fw, s_py = (json.loads((c_runs / n / "summary.json").read_text()) for n in ("vm-c", "virtual-python"))
     assert s_fw["controller"]["transitions"] == s_py["controller"]["transitions"]
     assert any(t["to"] == "ACTIVE" for t in s_fw["controller"]["transitions"])  # the loop did close
     assert s_fw["controller"]["controller_impl"] == "c" and s_py["controller"]["controller_impl"] == "python"
     assert s_fw["vm"]["controller_node"] == "C firmware program"
+    # the program reports the key it ran; a wrong key would have locked the actuator (no ACTIVE force)
+    assert s_fw["controller"]["key"] == s_py["controller"]["key"] == "key set"
+    assert s_fw["key"].startswith("key file ") and s_fw["rejected_frames"]["actuator"]["total"] == 0
+    assert s_fw["rejected_frames"] == s_py["rejected_frames"]
     # two processes on the kernel bus: each side counted the other's frames on its own socket
     assert s_fw["bus_stats"]["ctrl"]["rx"] >= s_fw["frames"]["BeltEncoder"]["rx"] + s_fw["ticks_plant"]
     assert s_fw["bus_stats"]["plant"]["rx"] >= s_fw["frames"]["ActuatorCmd"]["rx"] + s_fw["ticks_plant"]
@@ -196,6 +230,48 @@ def test_firmware_program_is_static_and_refuses_bad_use_in_one_line(small_design
         assert proc.returncode == 2, (args, proc.stderr)
         assert proc.stderr.startswith("ab_firmware: error: "), proc.stderr
     assert not (tmp_path / "r.bin").exists()
+
+
+@needs_gcc
+def test_firmware_reads_key_files_as_rt_secoc_does(small_design, tmp_path):
+    """``--key FILE`` in C takes and refuses what ``rt.secoc.load_key`` does (its error line, exit 2,
+    never the key); no ``--key`` and a file holding the test key both run the test key, which the C
+    takes from the generated constants; the SIL runner hands the program the path, not the key."""
+    from hil.runner import _firmware_args
+    from rt.config import load_design
+    from rt.secoc import TEST_KEY, load_key
+    from sim.codegen import c_main
+
+    exe = c_main.build_firmware(load_design(small_design), cache=tmp_path / "cache")
+    texts = {"test": TEST_KEY.hex(), "test-0x": "0x" + TEST_KEY.hex().upper(), "spaced": " ".join(
+        f"{b:02x}" for b in KEY) + "\n", "tabs": "\t" + KEY.hex()[:10] + "\x1c\r\n" + KEY.hex()[10:],
+        "odd": KEY.hex()[:-1], "short": KEY.hex()[:40], "long": KEY.hex() * 2, "empty": "", "0x only": "0x",
+        "not hex": "zz" * 16, "inner 0x": KEY.hex()[:16] + "0x" + KEY.hex()[16:],
+        "nul": TEST_KEY.hex() + "\0", "non-ascii": "\xe9" * 32}
+    for i, (name, text) in enumerate(texts.items()):
+        path = tmp_path / f"k{i}.key"
+        path.write_text(text, encoding="latin-1")
+        try:
+            key, why = load_key(path), None
+        except InputError as exc:
+            key, why = None, str(exc)
+        proc = subprocess.run([str(exe), "--check-key", "--key", str(path)], capture_output=True, text=True,
+                              timeout=30)
+        if why is not None:  # the same one line as rt.secoc's (it names the path, never the content)
+            assert (proc.returncode, proc.stderr) == (2, f"ab_firmware: error: {why}\n"), name
+        else:
+            want = "TEST KEY (insecure)" if key == TEST_KEY else f"key file {path}"
+            assert (proc.returncode, proc.stdout) == (0, f"SecOC key: {want}\n"), (name, proc.stderr)
+    proc = subprocess.run([str(exe), "--check-key"], capture_output=True, text=True, timeout=30)
+    assert (proc.returncode, proc.stdout) == (0, "SecOC key: TEST KEY (insecure)\n")
+    for bad in (tmp_path / "none.key", tmp_path):
+        proc = subprocess.run([str(exe), "--check-key", "--key", str(bad)], capture_output=True, text=True,
+                              timeout=30)
+        assert proc.returncode == 2 and proc.stderr.startswith("ab_firmware: error: ") and \
+            proc.stderr.count("\n") == 1
+    args = _firmware_args(["--bus", "socketcan:vcan0", "--key", "/k/secoc.key", "--lockstep"], "vcan0",
+                          tmp_path / "ctrl.bin")
+    assert args[args.index("--key") + 1] == "/k/secoc.key" and "--lockstep" in args
 
 
 def test_firmware_record_reader_refuses_other_files(tmp_path):

@@ -16,13 +16,21 @@ socket (``CAN_RAW_FD_FRAMES``) on the interface named on its command line and ru
 Either way it writes a record file at the end (:func:`read_records`): what the Python controller
 node leaves in its ``ctrl.npz`` (the cycle records of ``sim.firmware_side.FirmwareSide``, every
 frame it saw, the core's and the bus's counters), from which ``hil.runner`` builds the same node
-result. The program is linked statically (``-static``) so a busybox guest runs it as it is.
+result. The program is linked statically (``-static``, libcrypto included) so a busybox guest runs it
+as it is.
+
+SecOC: the core is keyed once before the bus opens, from ``--key FILE`` (read as ``rt.secoc.load_key``
+reads it: a regular file of hex text, whitespace and one ``0x`` allowed, 16 or 32 bytes; a bad file is
+one error line, exit 2, naming the path and never the content) or, without it, ``rt.secoc.TEST_KEY``
+from the generated defines. The record's ``key_insecure`` counter says which ran (by value, as
+``sim.firmware_side.key_label``); ``--check-key`` keys the core, prints that and exits.
 """
 
 from __future__ import annotations
 
 import hashlib
 import inspect
+import json
 import os
 import shutil
 import subprocess
@@ -33,13 +41,14 @@ from string import Template
 import numpy as np
 
 from rt import core as rt_core
-from rt import enums
+from rt import enums, secoc
 from rt.config import Design
 from rt.enums import TICK_NS
 from rt.timing import BUDGET_NS
 from sim import c_firmware
+from sim.codegen.c_core import KEY_STATUS
 from sim.errors import InputError
-from sim.firmware_side import FirmwareSide
+from sim.firmware_side import TEST_KEY_LABEL, FirmwareSide
 from sim.model.clib import cache_dir
 
 GENERATOR = "sim/codegen/c_main.py"
@@ -48,11 +57,13 @@ MAIN_SOURCE = "ab_main.c"
 PROGRAM = "ab_firmware"
 #: the core's floating-point flags without the shared-library ones, and a static program
 CFLAGS = (*(f for f in c_firmware.CFLAGS if f not in ("-shared", "-fPIC")), "-static")
-#: libraries the core's build links (the core's own list once it has one: SecOC adds -lcrypto)
-LDLIBS = tuple(getattr(c_firmware, "LDLIBS", ("-lm",)))
+#: libraries after the sources: the core's (SecOC's libcrypto, libm). Static libcrypto 3 needs no
+#: -lpthread / -ldl on glibc >= 2.34 (both are in libc.a there); they are harmless where they exist
+LDLIBS = (*c_firmware.C_LINK_FLAGS, "-lpthread", "-ldl")
 
 #: defaults of the program for use on its own; the SIL runner passes hil.node_glue's values
 DEFAULT_TIMEOUT_S = 60.0
+DEFAULT_START_TIMEOUT_S = 180.0
 DEFAULT_READY_PERIOD_S = 0.05
 DEFAULT_RX_MAX = 256
 TX_CAPACITY = 8  # sim.firmware_side.FirmwareSide's TxBatch
@@ -60,13 +71,17 @@ PENDING_MAX = 1024  # frames held between two core steps; more are dropped and c
 ERROR_CHARS = 128
 
 REC_MAGIC = b"ABFWREC1"
-REC_VERSION = 1
-REC_RX, REC_TX = 0, 1  # record channels of the program (hil.runner maps them to the node's)
+REC_VERSION = 2  # 2: SecOC's counters (key_insecure, auth_*) and the bus channel
+#: record channels of the program (hil.runner maps them to the node's and the bus recorder's): what the
+#: core took in, what it produced, and the data frames the program put on the bus (no faults: the same)
+REC_RX, REC_TX, REC_BUS = 0, 1, 2
 #: the program's counters, in file order (AB_CNT_<NAME> in the C)
 COUNTERS = ("rx_e2e_errors", "rx_repeated", "rx_ignored", "tx_errors", "tick_slips", "overruns",
             "faults_seen", "rx_dropped", "precrash_rejected", "ref_source", "bus_tx", "bus_rx",
             "bus_errors", "bus_rx_limited", "ticks", "deadline_overruns", "unrecorded",
-            "rows_unrecorded", "cpu", "fifo")
+            "rows_unrecorded", "cpu", "fifo", "key_insecure", "auth_rejected", "auth_sign_errors",
+            # the core's rejections per rt.secoc status (OK is no rejection), as CCore.auth_rejected_by
+            *(f"auth_{n.lower()}" for n in secoc.STATUS_NAMES[1:]))
 CYCLE_DTYPE = np.dtype([(n, np.int64) for n in ("tick", "state", "mode", "status", "faults")]
                        + [(n, np.float64) for n in ("f_cmd_n", "a_chest_est_mps2", "a_ref_mps2",
                                                      "deflection_est_m")]
@@ -77,9 +92,17 @@ ROW_DTYPE = np.dtype([("tick", np.int64), ("channel", np.int64), ("frame_id", np
 
 
 def _out_struct() -> str:
-    """``ab_main_out_t``: the C core's output struct, from the one mirror of it in sim.c_firmware."""
+    """``ab_main_out_t``: the C core's output struct, from the one mirror of it in sim.c_firmware
+    (scalars and fixed-length arrays of double or int64; anything else is a generator error)."""
     ctype = {c_firmware._D: "double", c_firmware._I: "int64_t"}
-    body = "\n".join(f"    {ctype[t]} {name};" for name, t in c_firmware._Out._fields_)
+    lines = []
+    for name, t in c_firmware._Out._fields_:
+        n = getattr(t, "_length_", None)
+        base = t._type_ if n is not None else t
+        if base not in ctype:
+            raise InputError(f"sim.c_firmware._Out.{name}: type {t.__name__} has no C mirror in {GENERATOR}")
+        lines.append(f"    {ctype[base]} {name}" + (f"[{n}];" if n is not None else ";"))
+    body = "\n".join(lines)
     return f"typedef struct {{\n{body}\n}} ab_main_out_t;"
 
 
@@ -95,20 +118,32 @@ def _defines() -> list[tuple[str, str, str]]:
            ("AB_MAIN_START_DELAY_NS", "100000000LL", "free-running without --start-ns: tick 0 in 0.1 s"),
            ("AB_MAIN_TIMEOUT_S", repr(DEFAULT_TIMEOUT_S), "lock-step: peer silence that ends the run, s"),
            ("AB_MAIN_READY_PERIOD_S", repr(DEFAULT_READY_PERIOD_S), "READY repeat period, s"),
+           ("AB_MAIN_START_TIMEOUT_S", repr(DEFAULT_START_TIMEOUT_S), "lock-step: the plant's start-up, s"),
            ("AB_MAIN_RX_MAX", str(DEFAULT_RX_MAX), "bus reads per receive call"),
            ("AB_MAIN_INITIAL_TICKS", "4096", "lock-step record buffers, grown as needed"),
-           ("AB_MAIN_ROWS_PER_TICK", "8", "frame rows reserved per tick"),
+           ("AB_MAIN_ROWS_PER_TICK", "12", "frame rows reserved per tick (rx, tx, bus)"),
            ("AB_ST_OVERRUN", f"{rt_core.ST_OVERRUN}LL", "rt.core step bit"),
            ("AB_FAULT_OVERRUN", f"{enums.FAULT_OVERRUN}LL", "CtrlStatus_Faults bit"),
            ("AB_STATE_ACTIVE", str(enums.ACTIVE), "CtrlStatus_State")]
+    # SecOC key: the published test key and the key-file rules of rt.secoc (parse_key, load_key)
+    out += [("AB_MAIN_TEST_KEY", "{" + ", ".join(f"0x{b:02x}u" for b in secoc.TEST_KEY) + "}",
+             "rt.secoc.TEST_KEY: published, insecure"),
+            ("AB_MAIN_TEST_KEY_LABEL", json.dumps(TEST_KEY_LABEL), "how outputs name it (sim.firmware_side)"),
+            ("AB_MAIN_KEY_LENGTHS", "{" + ", ".join(f"{n}u" for n in secoc.KEY_LENGTHS) + "}", "key bytes"),
+            ("AB_MAIN_KEY_MAX", f"{max(secoc.KEY_LENGTHS)}u", ""),
+            ("AB_MAIN_KEY_FILE_MAX", str(secoc.MAX_KEY_FILE_BYTES), "bytes of a key file"),
+            ("AB_MAIN_KEY_OK", str(KEY_STATUS.index("OK")), "ab_core_set_key's success")]
     out += [(f"AB_PHASE_{n}", str(getattr(enums, f"PHASE_{n}")), "SilSync*_Phase" * (n == "RUN"))
             for n in ("RUN", "END", "ABORT", "READY")]
     out += [("AB_REC_MAGIC", '"' + REC_MAGIC.decode() + '"', "record file"),
             ("AB_REC_VERSION", f"{REC_VERSION}LL", ""), ("AB_REC_RX", str(REC_RX), "record channels"),
-            ("AB_REC_TX", str(REC_TX), "")]
+            ("AB_REC_TX", str(REC_TX), ""), ("AB_REC_BUS", str(REC_BUS), "")]
     out += [(f"AB_CNT_{n.upper()}", str(i), "counters, file order" * (i == 0))
             for i, n in enumerate(COUNTERS)]
     out.append(("AB_CNT_N", str(len(COUNTERS)), ""))
+    first = COUNTERS.index(f"auth_{secoc.STATUS_NAMES[1].lower()}")
+    out += [("AB_CNT_AUTH_BY_STATUS", str(first), "counter of rt.secoc status 1; the others follow"),
+            ("AB_MAIN_N_STATUS", str(len(secoc.STATUS_NAMES)), "rt.secoc statuses")]
     return out
 
 
@@ -163,6 +198,10 @@ def build_firmware(design: Design, *, cache: Path | None = None) -> Path:
             raise InputError(f"compiling the C firmware with {cc_name} failed: {exc}") from None
         if proc.returncode != 0:
             lines = proc.stderr.splitlines()
+            if any("openssl/" in ln and "No such file" in ln for ln in lines) or any(
+                    "cannot find -lcrypto" in ln for ln in lines):
+                raise InputError("the C firmware needs OpenSSL 3 libcrypto's headers and static library "
+                                 "(libcrypto.a) for SecOC (Debian/Ubuntu: apt-get install libssl-dev)")
             first = next((ln for ln in lines if "error" in ln),
                          proc.stderr.strip() or f"exit {proc.returncode}")
             raise InputError(f"compiling the C firmware with {cc_name} failed: {first.strip()[:300]}")
@@ -178,7 +217,8 @@ def read_records(path: Path) -> dict:
     dict
         ``cycles`` (structured array, :data:`CYCLE_DTYPE`: per core step the fields of
         ``sim.firmware_side.RECORD_FIELDS`` plus ``core_step_ns`` and ``lateness_ns``, ns),
-        ``rows`` (:data:`ROW_DTYPE`: every frame seen, channel :data:`REC_RX` / :data:`REC_TX`),
+        ``rows`` (:data:`ROW_DTYPE`: every frame seen, channel :data:`REC_RX` / :data:`REC_TX` /
+        :data:`REC_BUS`),
         ``counters`` (name -> int, :data:`COUNTERS`) and ``last_error`` (the bus's latest error).
 
     Raises
