@@ -139,7 +139,8 @@ _AUTH_KEYS = {SECOC_MAC: "auth_mac", SECOC_REPLAY: "auth_replay", SECOC_STALE: "
 def frame_counters(rows, key: bytes = TEST_KEY) -> dict:
     """Per frame name: tx (produced by the sender), on_bus (genuine frames the bus recorder saw,
     after the link's faults), attack (an attacker's frames on the bus), rx (received, attack
-    frames included), lost (tx - on_bus, not below 0), the SecOC rejections of the receiver
+    frames included), lost (tx - on_bus, not below 0; tx - rx for the SIL's sync frames, which the
+    bus recorder does not log), the SecOC rejections of the receiver
     (``auth_mac``, ``auth_replay``, ``auth_stale``, ``auth_length``: a fresh ``rt.secoc``
     Authenticator per receiver with the run's ``key``, at the tick the receiver took the frame)
     and the E2E statuses its check gives the frames that passed (a fresh codec over them in order:
@@ -177,8 +178,10 @@ def frame_counters(rows, key: bytes = TEST_KEY) -> dict:
                E2E_OK_SOME_LOST: "some_lost", E2E_ERROR_LENGTH: "length_errors"}.get(st)
         if key:
             c[key] += 1
-    for c in out.values():
-        c["lost"] = max(c["tx"] - c["on_bus"], 0)
+    sync_names = {codecs[ls.PLANT_RX].frame_name(codecs[ls.PLANT_RX].index_of(i)) for i in ls.SYNC_IDS}
+    for name, c in out.items():
+        # the bus recorder logs data frames only: a sync frame is lost if its one receiver missed it
+        c["lost"] = max(c["tx"] - (c["rx"] if name in sync_names else c["on_bus"]), 0)
     return out
 
 
