@@ -10,7 +10,9 @@ the priority granted, and the host's load average before and after the run.
 
 Goal (issue 13), for the C step in the controller node: lateness p99 <= 50 us and overruns <= 1 %
 over 10 s. The figures depend on what else runs on the host: on a shared machine they are a bound of
-what the rig does under that load, not of the firmware.
+what the rig does under that load, not of the firmware. The first line is the host's floor: a C loop
+that only sleeps to the same absolute deadlines on the controller's core (``_FLOOR_C``); where its
+wake-ups are already later than the goal (a virtual machine's timer), no node code can meet it there.
 
     python benchmarks/bench_realtime.py [--controller c|python|both] [--seconds S]
 """
@@ -19,6 +21,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -36,6 +40,66 @@ from sim.pulses import parse_pulse
 T_RUN_S = 10.0
 GOAL_P99_US = 50.0
 GOAL_OVERRUN_FRACTION = 0.01
+
+# The host's floor: a C loop that only sleeps to absolute 100 us deadlines (clock_nanosleep, pinned,
+# SCHED_FIFO where granted) and reads the clock on waking. No node can start its tick earlier than
+# this loop wakes, so its lateness bounds what any node code can reach on this host.
+_FLOOR_C = r"""
+#define _GNU_SOURCE
+#include <sched.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+static long long ns(struct timespec t) { return (long long)t.tv_sec * 1000000000LL + t.tv_nsec; }
+static int cmp(const void *a, const void *b)
+{
+    long long x = *(const long long *)a, y = *(const long long *)b;
+    return x < y ? -1 : x > y;
+}
+int main(int argc, char **argv)
+{
+    long n = atol(argv[1]), over = 0, k;
+    int cpu = atoi(argv[2]);
+    long long *late = malloc((size_t)n * sizeof *late), d;
+    cpu_set_t set;
+    struct sched_param prio = {.sched_priority = 10};
+    struct timespec t, dl;
+    CPU_ZERO(&set);
+    CPU_SET(cpu, &set);
+    int aff = sched_setaffinity(0, sizeof set, &set) == 0;
+    int fifo = sched_setscheduler(0, SCHED_FIFO, &prio) == 0;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    d = ns(t) + 1000000;
+    for (k = 0; k < n; ++k) {
+        d += 100000;
+        dl.tv_sec = d / 1000000000LL;
+        dl.tv_nsec = d % 1000000000LL;
+        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &dl, NULL);
+        clock_gettime(CLOCK_MONOTONIC, &t);
+        late[k] = ns(t) - d;
+        over += late[k] > 100000;
+    }
+    qsort(late, (size_t)n, sizeof *late, cmp);
+    printf("%d %d %.3f %.3f %.3f %.3f %ld %ld\n", aff, fifo, late[n / 2] / 1e3, late[n * 99 / 100] / 1e3,
+           late[n * 999 / 1000] / 1e3, late[n - 1] / 1e3, over, n);
+    return 0;
+}
+"""
+
+
+def host_floor(seconds: float, cpu: int) -> dict | None:
+    """Lateness of the bare sleep loop (``_FLOOR_C``) on ``cpu`` for ``seconds``; None without gcc."""
+    if shutil.which("gcc") is None:
+        return None
+    with tempfile.TemporaryDirectory(prefix="bench_rt_floor_") as tmp:
+        src, exe = Path(tmp) / "floor.c", Path(tmp) / "floor"
+        src.write_text(_FLOOR_C)
+        subprocess.run(["gcc", "-O2", "-std=c99", "-o", str(exe), str(src)], check=True, capture_output=True)
+        out = subprocess.run([str(exe), str(int(seconds * 10_000)), str(cpu)], check=True,
+                             capture_output=True, text=True).stdout.split()
+    aff, fifo, p50, p99, p999, mx, over, n = out
+    return {"affinity": aff == "1", "fifo": fifo == "1", "median": float(p50), "p99": float(p99),
+            "p999": float(p999), "max": float(mx), "overruns": int(over), "ticks": int(n)}
 
 
 def _node_line(role: str, node: dict) -> str:
@@ -97,6 +161,16 @@ def main(argv: list[str] | None = None) -> int:
     controllers = ("c", "python") if args.controller == "both" else (args.controller,)
     print(f"bench_realtime: load average before {[round(x, 2) for x in os.getloadavg()]}, "
           f"{os.cpu_count()} cores")
+    cpu = min(1, (os.cpu_count() or 1) - 1)  # the controller node's core
+    fl = host_floor(args.seconds, cpu)
+    if fl is None:
+        print("host floor: no gcc, not measured")
+    else:
+        print(f"host floor (a C loop that only sleeps to absolute 100 us deadlines, core {cpu}, "
+              f"{'SCHED_FIFO 10' if fl['fifo'] else 'SCHED_OTHER'}): lateness p50 {fl['median']:.1f} us  "
+              f"p99 {fl['p99']:.1f} us  p99.9 {fl['p999']:.1f} us  max {fl['max']:.1f} us  woke after the "
+              f"next deadline {fl['overruns']}/{fl['ticks']} ({100.0 * fl['overruns'] / fl['ticks']:.2f} %): "
+              f"no node on this host can do better")
     for controller in controllers:
         with tempfile.TemporaryDirectory(prefix="bench_realtime_") as tmp:
             t0 = time.monotonic()
