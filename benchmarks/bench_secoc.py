@@ -1,11 +1,11 @@
 """What SecOC costs the firmware step: ``Core.step`` with authentication against the same core without.
 
-"Without" is the firmware of the revision before SecOC (the parent of the commit that added
-``rt/secoc.py``, exported with ``git archive``; override with ``--base-rev``): 8-byte unsigned frames,
-no verification, no signature. "With" is this tree's: 12-byte frames, the four secured rx streams
-verified (HMAC-SHA-256), ActuatorCmd signed. Both run the same design (the 28-state synthetic design
-of tests/designs.py, as benchmarks/bench_budget.py), in ACTIVE (triggered at tick 0, the full step:
-observer, reference, controller), on the DBC's schedule of frames as ``hil.budget``'s plant sends
+"Without" is the firmware of the revision before SecOC (the first parent of the first commit whose frame
+tables are secured, exported with ``git archive``; override with ``--base-rev``): 8-byte unsigned
+frames, no verification, no signature. "With" is this tree's: 12-byte frames, the four secured rx
+streams verified (HMAC-SHA-256), ActuatorCmd signed. Both run the same design (the 28-state synthetic
+design of tests/designs.py, as benchmarks/bench_budget.py), in ACTIVE (triggered at tick 0, the full
+step: observer, reference, controller), on the DBC's schedule of frames as ``hil.budget``'s plant sends
 them (BeltEncoder every 2 ticks, CrashSensor every 10, ActuatorStatus every 10 at phase 5, PreCrash
 every 100), built and signed before the timed loop; only ``core.step`` is timed.
 
@@ -109,11 +109,17 @@ def _export_base(rev: str, dest: Path) -> None:
 
 
 def _base_rev() -> str:
-    first = subprocess.run(["git", "-C", str(ROOT), "log", "--diff-filter=A", "--format=%H", "--",
-                            "rt/secoc.py"], check=True, capture_output=True, text=True).stdout.split()
-    if not first:
-        raise SystemExit("bench_secoc: no commit adds rt/secoc.py; pass --base-rev")
-    return first[-1] + "^"
+    """The first parent of the first commit, on this branch's first-parent history, whose frame tables
+    are secured: the same code without SecOC (and the design schema of its time)."""
+    cmd = ["git", "-C", str(ROOT), "log", "--first-parent", "--reverse", "--format=%H", "--",
+           "rt/_generated/frames.py"]
+    revs = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split()
+    for rev in revs:
+        tables = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:rt/_generated/frames.py"],
+                                capture_output=True, text=True).stdout
+        if "'secured': True" in tables:
+            return rev + "^1"
+    raise SystemExit("bench_secoc: no commit secures the frame tables; pass --base-rev")
 
 
 def _run(root: Path, steps: int, design: Path) -> dict:
