@@ -195,8 +195,8 @@ def test_unreachable_scheduler_and_unwritable_out_are_one_line_errors(tmp_path):
 
 def test_the_local_cluster_runs_its_workers_without_the_profiler_and_dask_malloc_trim(monkeypatch):
     """The campaign's own LocalCluster turns off what slows a CPU-bound case in a worker thread (the
-    statistical profiler, the 20 ms tick, dask's MALLOC_TRIM_THRESHOLD_) for its workers only: the
-    client's dask settings are as they were."""
+    statistical profiler, the 20 ms tick, the 100 ms memory check, dask's MALLOC_TRIM_THRESHOLD_) for
+    its workers only: the client's dask settings are as they were."""
     import dask
     import dask.distributed  # noqa: F401  (loads the distributed settings)
 
@@ -209,13 +209,15 @@ def test_the_local_cluster_runs_its_workers_without_the_profiler_and_dask_malloc
         return {
             "profiler": "profile" in dask_worker.periodic_callbacks,
             "tick_s": dask_worker._tick_interval,
+            "memory_check_s": dask_worker.memory_manager.memory_monitor_interval,
             "trim": os.environ.get("MALLOC_TRIM_THRESHOLD_"),
             "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         }
 
     with connect(1, None) as (client, _):
         seen = list(client.run(settings).values())
-    assert seen == [{"profiler": False, "tick_s": 0.5, "trim": None, "blas_threads": "1"}]
+    assert seen == [{"profiler": False, "tick_s": 0.5, "memory_check_s": 1.0, "trim": None,
+                     "blas_threads": "1"}]
     assert dask.config.get("distributed.worker.profile.enabled") == before
 
 

@@ -46,11 +46,15 @@ SCHEMES = ("tcp://", "tls://", "inproc://", "ucx://", "ws://", "wss://")
 #   also fixes glibc's mmap threshold, so every large array of a run is a fresh mmap and its pages
 #   fault in again (~3000 page faults a case); a case's worker holds no data, so it keeps glibc's
 #   defaults, as the ordinary command's process has them.
-# The memory monitor (spill, pause, the nanny's terminate) and the heartbeats are unchanged.
+# - the memory monitor (spill, pause; the nanny's terminate) checks every 100 ms, each check a psutil
+#   read on the loop thread: every 1 s still catches a case growing towards the limit (a case
+#   allocates some 200 MB in all), at a tenth of the GIL hand-overs. Its thresholds and the heartbeats
+#   are unchanged.
 LOCAL_CLUSTER_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "500ms",
     "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
 }
 
