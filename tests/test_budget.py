@@ -76,12 +76,12 @@ def test_latency_chain_by_hand(report):
     design states no measurement age, the bus gives 2 ticks: the chain says so."""
     lc = report["latency_chain"]
     des = load_design(make_design(14))
-    # BeltEncoder WCRT 144.375 us: read at the tick boundary 200 us after the sample
-    assert lc["core_tick"] == lc["measurement_age_ticks"] == 2 == math.ceil(3 * 48.125 / 100)
+    # BeltEncoder WCRT 3 A = 159.375 us: read at the tick boundary 200 us after the sample
+    assert lc["core_tick"] == lc["measurement_age_ticks"] == 2 == math.ceil(WCRT["BeltEncoder"] / (100 * US))
     assert lc["assumed_measurement_age_ticks"] == des.sensors.encoder_age_ticks == 0
     assert not lc["measurement_age_ok"]
     assert lc["exec_budget_us"] == des.schedule.exec_budget_us == 50.0
-    assert lc["command_delay_ticks"] == math.ceil((50 + 96.25) / 100) == 2
+    assert lc["command_delay_ticks"] == math.ceil((50 * US + WCRT["ActuatorCmd"]) / (100 * US)) == 2
     assert lc["assumed_command_delay_ticks"] == des.actuator.delay_ticks + 1 == 2
     assert lc["command_delay_ok"]
     assert not lc["ok"]

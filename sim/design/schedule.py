@@ -35,7 +35,7 @@ ENCODER_FRAME, ACCEL_FRAME, COMMAND_FRAME = "BeltEncoder", "CrashSensor", "Actua
 #: 0.35 us median on a desktop core (``activebelt budget``), a few us on a 200 MHz MCU; the node's
 #: glue around it (read the CAN FD receive FIFO, E2E checks, encode and queue the ActuatorCmd) is
 #: tens of us on an MCU. 50 us is half the tick: that fits with margin, and with the
-#: ActuatorCmd's WCRT (96 us) it keeps the command within 2 ticks of the core's tick.
+#: ActuatorCmd's WCRT (106.25 us for its 12-byte SecOC frame) it keeps the command within 2 ticks.
 EXEC_BUDGET_US = 50.0
 
 
