@@ -213,7 +213,7 @@ def sil_summary(run: SilRun, plant: NodeResult, ctrl: NodeResult, rows, bus: str
         "mode": run.mode,
         "faults_spec": run.faults_spec,
         "seed": run.seed,
-        "key": run.key_label(),
+        "secoc_key": run.key_label(),
         "ticks_plant": int(len(plant.arrays["time_s"])),
         "ticks_controller": int(len(ticks)),
         "frames": frame_counters(rows, run.key()),

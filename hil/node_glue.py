@@ -145,7 +145,7 @@ class PlantBusSide(_Side):
         n = self.node
         arrays = dict(n.truth(), **self.record.arrays())
         info = {"role": "plant", "cmd_rx": n.cmd_rx, "failed_at": n.failed_at, "link": self.link_counts(),
-                "key": "TEST KEY (insecure)" if n.frames.auth.insecure else "key set",
+                "secoc_key": "TEST KEY (insecure)" if n.frames.auth.insecure else "key set",
                 "clamped_encodes": n.clamped,
                 "bus_stats": vars(self.port.stats), "pending_delayed": self.link.pending if self.link else 0}
         if pacer is not None:

@@ -299,7 +299,7 @@ def firmware_result(path: Path, run: SilRun) -> NodeResult:
     core.update(rx_rejected=0, controller_impl="c",
                 ref_source=REF_SOURCE_NAMES[ref] if 0 <= ref < len(REF_SOURCE_NAMES) else str(ref),
                 # which key the program ran, as sim.firmware_side.FirmwareSide.counters names it
-                key=TEST_KEY_LABEL if cnt["key_insecure"] else "key set",
+                secoc_key=TEST_KEY_LABEL if cnt["key_insecure"] else "key set",
                 auth_rejected=cnt["auth_rejected"],
                 auth_rejected_by={k: cnt.get(f"auth_{k}", 0) for k in AUTH_REASONS})
     info = {"role": "ctrl", "link": dict(link.counts) if link is not None else {},

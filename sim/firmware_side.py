@@ -224,7 +224,7 @@ class FirmwareSide:
                 # what the reference used (CtrlStatus_RefSource): the last plan's, NONE if no crash
                 "ref_source": REF_SOURCE_NAMES[core.reference.source],
                 "controller_impl": self.controller, **auth_counters(core),
-                "key": TEST_KEY_LABEL if self.key_insecure else "key set"}
+                "secoc_key": TEST_KEY_LABEL if self.key_insecure else "key set"}
 
 
 #: the reasons a secured frame is rejected (``rt.secoc`` statuses), as the counters name them

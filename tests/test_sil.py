@@ -158,8 +158,8 @@ def test_frames_log_has_both_nodes_and_sim_time(lockstep_run):
     out, _trace, s = lockstep_run
     header, *lines = (out / "frames.log").read_text().splitlines()
     # one comment line first: it names the key the run used (never the key itself) and the channels
-    assert header.startswith("# ") and f"SecOC key: {s['key']};" in header
-    assert s["key"] == "TEST KEY (insecure)"
+    assert header.startswith("# ") and f"SecOC key: {s['secoc_key']};" in header
+    assert s["secoc_key"] == "TEST KEY (insecure)"
     assert not any(ln.startswith("#") for ln in lines)
     chans = {ln.split()[1] for ln in lines}
     assert chans == set(ls.CHANNEL_NAMES) - {"attack"}  # the bus recorder's attack channel: no attack here

@@ -146,8 +146,8 @@ def test_c_firmware_in_guest_agrees_with_the_python_core(c_runs, vm_design, plan
     assert s_fw["controller"]["controller_impl"] == "c" and s_py["controller"]["controller_impl"] == "python"
     assert s_fw["vm"]["controller_node"] == "C firmware program"
     # the program reports the key it ran; a wrong key would have locked the actuator (no ACTIVE force)
-    assert s_fw["controller"]["key"] == s_py["controller"]["key"] == "key set"
-    assert s_fw["key"].startswith("key file ") and s_fw["rejected_frames"]["actuator"]["total"] == 0
+    assert s_fw["controller"]["secoc_key"] == s_py["controller"]["secoc_key"] == "key set"
+    assert s_fw["secoc_key"].startswith("key file ") and s_fw["rejected_frames"]["actuator"]["total"] == 0
     assert s_fw["rejected_frames"] == s_py["rejected_frames"]
     # two processes on the kernel bus: each side counted the other's frames on its own socket
     assert s_fw["bus_stats"]["ctrl"]["rx"] >= s_fw["frames"]["BeltEncoder"]["rx"] + s_fw["ticks_plant"]

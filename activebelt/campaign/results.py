@@ -31,7 +31,10 @@ def rows(cases: list[Case], store: Store, keep: tuple[str, ...] = ()) -> list[di
         }
         row.update({FACTOR_PREFIX + k: v for k, v in c.factors.items()})
         summary = rec.get("summary") or {}
-        row.update({k: v for k, v in summary.items() if not keep or k in keep})
+        # a summary key that names one of the row's own columns keeps its value under "summary."
+        own = set(row)
+        row.update({("summary." + k if k in own else k): v for k, v in summary.items()
+                    if not keep or k in keep})
         row.update(rec.get("extra") or {})
         row["wall_s"] = rec.get("wall_s")
         row["worker"] = rec.get("worker")

@@ -94,6 +94,6 @@ def run(args) -> int:
              **{k: s[k] for k in keys if k in s}}
     brief["final_state"] = s["controller"]["final_state"]
     brief["controller_impl"] = s["controller"].get("controller_impl", controller)
-    brief["key"] = key_text
+    brief["secoc_key"] = key_text
     print(json.dumps(brief))
     return 0

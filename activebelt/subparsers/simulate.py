@@ -108,9 +108,9 @@ def run(args) -> int:
         trace.meta["plant_changes"] = varied[1]
     if controlled:
         trace.meta.update(actuator=actuator.label, precrash=precrash.text, design_kind=kind,
-                          controller_impl=controller, key=key_text)
+                          controller_impl=controller, secoc_key=key_text)
     summary = run_summary(trace, pulse)
     title = f"{pulse.name}, {restraint.spec}" + (f", actuator {actuator.label}, {kind}" if controlled else "")
     write_run(folder, trace, summary, plant=run_plant, title=title)  # drawn with the geometry that ran
-    print(brief(summary, (*BRIEF_KEYS, "design_kind", "precrash", "controller_impl", "key")))
+    print(brief(summary, (*BRIEF_KEYS, "design_kind", "precrash", "controller_impl", "secoc_key")))
     return 0
