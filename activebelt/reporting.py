@@ -25,16 +25,7 @@ from rt.codec import (
     FrameCodec,
 )
 from rt.enums import STATE_NAMES, fault_names
-from rt.secoc import (
-    SECOC_LENGTH,
-    SECOC_MAC,
-    SECOC_OK,
-    SECOC_REPLAY,
-    SECOC_STALE,
-    TEST_KEY,
-    Authenticator,
-    secured_data_ids,
-)
+from rt.secoc import REJECT_REASONS, SECOC_OK, TEST_KEY, Authenticator, reject_reason, secured_data_ids
 from sim.metrics import actuator_summary, injury_summary
 from sim.plot import plot_run
 from sim.run_folder import RunFolder
@@ -132,8 +123,6 @@ def transitions(ticks: np.ndarray, states: np.ndarray) -> list[dict]:
 #: actuator node: its commands)
 _VERIFIED_BY = {ls.CTRL_RX: ("BeltEncoder", "CrashSensor", "ActuatorStatus", "PreCrash"),
                 ls.PLANT_RX: ("ActuatorCmd",)}
-_AUTH_KEYS = {SECOC_MAC: "auth_mac", SECOC_REPLAY: "auth_replay", SECOC_STALE: "auth_stale",
-              SECOC_LENGTH: "auth_length"}
 
 
 def frame_counters(rows, key: bytes = TEST_KEY) -> dict:
@@ -158,7 +147,7 @@ def frame_counters(rows, key: bytes = TEST_KEY) -> dict:
         name = codec.frame_name(idx) if idx >= 0 else f"0x{fid:03X}"
         c = out.setdefault(name, {"tx": 0, "on_bus": 0, "attack": 0, "rx": 0, "lost": 0, "crc_errors": 0,
                                   "sequence_errors": 0, "repeated": 0, "some_lost": 0, "length_errors": 0,
-                                  **dict.fromkeys(_AUTH_KEYS.values(), 0)})
+                                  **{f"auth_{r}": 0 for r in REJECT_REASONS}})
         if ch in (ls.PLANT_TX, ls.CTRL_TX):
             c["tx"] += 1
             continue
@@ -171,7 +160,7 @@ def frame_counters(rows, key: bytes = TEST_KEY) -> dict:
         if fid in verified[ch]:
             auth = auths[ch].verify(fid, data, len(data), tick)
             if auth != SECOC_OK:
-                c[_AUTH_KEYS.get(auth, "auth_length")] += 1
+                c[f"auth_{reject_reason(auth)}"] += 1
                 continue  # dropped before the E2E check, as the receiver does
         st = codecs[ch].decode(fid, data, len(data), vals)
         key = {E2E_ERROR_CRC: "crc_errors", E2E_WRONG_SEQUENCE: "sequence_errors", E2E_REPEATED: "repeated",

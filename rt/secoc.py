@@ -90,6 +90,14 @@ SECOC_LENGTH = 4
 #: frame ID not secured, or unusable buffers
 SECOC_ERROR_ARGUMENT = 5
 STATUS_NAMES = ("OK", "MAC", "REPLAY", "STALE", "LENGTH", "ERROR_ARGUMENT")
+#: the reasons a node's summary counts rejected frames under: the statuses' names in lower case
+REJECT_REASONS = tuple(n.lower() for n in STATUS_NAMES[SECOC_MAC:SECOC_LENGTH + 1])
+
+
+def reject_reason(status: int) -> str:
+    """The :data:`REJECT_REASONS` entry of a rejection status; ``ERROR_ARGUMENT`` (a buffer the
+    verifier could not read) counts as ``length``: to the receiver both are a frame it cannot check."""
+    return STATUS_NAMES[status].lower() if SECOC_MAC <= status <= SECOC_LENGTH else "length"
 
 _BLOCK = 64  # SHA-256 block size (bytes)
 _FV = struct.Struct(">Q")

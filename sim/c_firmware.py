@@ -95,6 +95,15 @@ def compile_error(cc_name: str, stderr: str) -> str:
     return f"compiling the C core with {cc_name} failed: {first.strip()[:300]}"
 
 
+def find_compiler(what: str) -> tuple[str, str]:
+    """``(name, path)`` of the C compiler (``$CC``, default gcc); ``InputError`` naming ``what`` needs it."""
+    cc_name = os.environ.get("CC", "gcc")
+    cc = shutil.which(cc_name)
+    if cc is None:
+        raise InputError(f"{what} needs a C compiler: {cc_name} not found on PATH (install gcc, or set CC)")
+    return cc_name, cc
+
+
 def build(design: Design) -> ctypes.CDLL:
     """Compile (or take from the cache) and load the C core of ``design``.
 
@@ -113,11 +122,7 @@ def build(design: Design) -> ctypes.CDLL:
         return _LIBS[key]
     out = cache_dir() / f"libabcore-{key}.so"
     if not out.exists():
-        cc_name = os.environ.get("CC", "gcc")
-        cc = shutil.which(cc_name)
-        if cc is None:
-            raise InputError(f"--controller c needs a C compiler: {cc_name} not found on PATH "
-                             "(install gcc, or set CC)")
+        cc_name, cc = find_compiler("--controller c")
         out.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
             for name, text in files.items():

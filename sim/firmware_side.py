@@ -29,7 +29,7 @@ import numpy as np
 from rt.config import Design, load_design
 from rt.core import Core, RxBatch, TxBatch
 from rt.enums import ACTIVE, REF_SOURCE_NAMES
-from rt.secoc import TEST_KEY
+from rt.secoc import REJECT_REASONS, TEST_KEY
 
 UNLIMITED_BUDGET_NS = 1 << 62
 RECORD_FIELDS = ("tick", "state", "mode", "status", "faults", "f_cmd_n", "a_chest_est_mps2", "a_ref_mps2",
@@ -228,7 +228,7 @@ class FirmwareSide:
 
 
 #: the reasons a secured frame is rejected (``rt.secoc`` statuses), as the counters name them
-AUTH_REASONS = ("mac", "replay", "stale", "length")
+AUTH_REASONS = REJECT_REASONS
 
 
 def auth_counters(core) -> dict:

@@ -42,13 +42,13 @@ from rt.enums import (
     SENSOR_OK,
 )
 from rt.secoc import (
+    REJECT_REASONS,
     SECOC_LENGTH,
     SECOC_MAC,
     SECOC_OK,
-    SECOC_REPLAY,
-    SECOC_STALE,
     TEST_KEY,
     Authenticator,
+    reject_reason,
     secured_data_ids,
 )
 from sim.actuator import make_actuator
@@ -68,7 +68,6 @@ CMD_TIMEOUT_TICKS = 10
 #: obeyed).
 CMD_AUTH_BUDGET = 8
 CMD_AUTH_WINDOW_TICKS = 100
-_AUTH_REASONS = {SECOC_MAC: "mac", SECOC_REPLAY: "replay", SECOC_STALE: "stale", SECOC_LENGTH: "length"}
 #: the failures that count toward CMD_AUTH_BUDGET: frames made without the key
 _FORGED = frozenset((SECOC_MAC, SECOC_LENGTH))
 #: the ActuatorStatus fault bit an injected actuator fault raises
@@ -254,7 +253,7 @@ class PlantSide:
         self.a_chest_mps2 = self.plant.chest_accel(eq.x, self.plant.xdot(eq.x, eq.f_belt_n, a0), a0)
         self.last_cmd_tick = 0  # grace from the start, as the core's timeouts
         self.cmd_rx = {"ok": 0, "repeated": 0, "e2e_errors": 0, "timeouts": 0, "refused": 0,
-                       "auth_rejected": 0, "auth_rejected_by": dict.fromkeys(_AUTH_REASONS.values(), 0),
+                       "auth_rejected": 0, "auth_rejected_by": dict.fromkeys(REJECT_REASONS, 0),
                        "auth_locked_at": None}
         self._auth_ticks: deque[int] = deque()
         self.auth_locked = False  # too many forged commands: locked at the limiter, latched
@@ -358,8 +357,7 @@ class PlantSide:
         locks at its load-limiter level, latched (module docstring)."""
         rx = self.cmd_rx
         rx["auth_rejected"] += 1
-        reason = _AUTH_REASONS.get(status, "length")
-        rx["auth_rejected_by"][reason] += 1
+        rx["auth_rejected_by"][reject_reason(status)] += 1
         if status not in _FORGED:
             return  # an old genuine frame: dropped, no reason to distrust the link
         q = self._auth_ticks

@@ -32,7 +32,6 @@ import hashlib
 import inspect
 import json
 import os
-import shutil
 import subprocess
 import tempfile
 from pathlib import Path
@@ -180,11 +179,7 @@ def build_firmware(design: Design, *, cache: Path | None = None) -> Path:
     out = Path(cache or cache_dir()) / f"{PROGRAM}-{h.hexdigest()[:16]}"
     if out.exists():
         return out
-    cc_name = os.environ.get("CC", "gcc")
-    cc = shutil.which(cc_name)
-    if cc is None:
-        raise InputError(f"the C firmware needs a C compiler: {cc_name} not found on PATH "
-                         "(install gcc, or set CC)")
+    cc_name, cc = c_firmware.find_compiler("the C firmware")
     out.parent.mkdir(parents=True, exist_ok=True)
     sources = (*c_firmware.SOURCES, MAIN_SOURCE)
     with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
