@@ -45,6 +45,7 @@ from rt.enums import (
     SAFE,
     STANDBY,
 )
+from rt.linalg import RowDot
 from rt.observer import AccelAge, Observer
 from rt.reference import OnlineReference, TableReference
 from rt.secoc import SECOC_OK, STATUS_NAMES, TEST_KEY, Authenticator, secured_data_ids
@@ -321,7 +322,7 @@ class Core:
         self._ts = d.ts_s
         self._enc_p = d.sensors.encoder_period_ticks
         self._yh = np.zeros(1)  # the observer's pay-out estimate (one-element product buffer)
-        self._c_row = np.ascontiguousarray(d.model.C[:1])
+        self._c_row = RowDot(d.model.C[:1])
         self._flatten()
         self._configured = True
         self._go_init()
@@ -718,7 +719,7 @@ class Core:
     def _pay_out_speed(self, tick: int) -> None:
         """Pay-out speed (m/s) from the observer's pay-out estimate ``C x`` between two encoder
         corrections (the estimate follows the encoder at those ticks)."""
-        np.dot(self._c_row, self._obs.x, out=self._yh)
+        self._c_row(self._obs.x, self._yh)
         yh = self._yh.item(0)
         dt = (tick - self._t_prev) * self._ts
         if 0 < tick - self._t_prev <= 4 * self._enc_p:

@@ -20,8 +20,10 @@ as ``u_{k-1}`` for the next call. The first call after :meth:`Observer.reset` pr
 
 All three lines are fused at configure time into one matrix per case (fresh / not fresh) acting on
 the stacked vector ``v = [x_post(k-1); du_{k-1}; du_k; dy_k; 1]`` and returning ``[x_post(k); z(k)]``,
-so a step is one ``np.dot(G, v, out=w)`` plus a few scalar writes. The fusion changes rounding only
-(about 1e-15 relative per step; the observer is stable, so it does not accumulate).
+so a step is one product ``w = G v`` plus a few scalar writes. The fusion changes rounding only
+(about 1e-15 relative per step; the observer is stable, so it does not accumulate). Both the fused
+matrices and the product are summed in index order without BLAS (``rt.linalg``): the bits are the
+same on every CPU and the generated C core's.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import math
 import numpy as np
 
 from rt.config import Design
+from rt.linalg import RowDot, matmul
 
 
 class Observer:
@@ -57,17 +60,18 @@ class Observer:
         f_pred = np.zeros((nx, nv))
         f_pred[:, :nx] = m.A
         f_pred[:, i_u1:i_u2] = m.B
-        imc = np.eye(nx) - M @ m.C
+        imc = np.eye(nx) - matmul(M, m.C)
         f_corr = np.zeros((nx, nv))
-        f_corr[:, :nx] = imc @ m.A
-        f_corr[:, i_u1:i_u2] = imc @ m.B
-        f_corr[:, i_u2:i_y] = -M @ m.D
+        f_corr[:, :nx] = matmul(imc, m.A)
+        f_corr[:, i_u1:i_u2] = matmul(imc, m.B)
+        f_corr[:, i_u2:i_y] = -matmul(M, m.D)
         f_corr[:, i_y:i_1] = M
         zd = np.zeros((nz, nv))  # the part of z that does not go through x_post
         zd[:, i_u2:i_y] = m.Dz
         zd[:, i_1] = m.z_eq
-        self._g_pred = np.ascontiguousarray(np.vstack([f_pred, m.Cz @ f_pred + zd]))
-        self._g_corr = np.ascontiguousarray(np.vstack([f_corr, m.Cz @ f_corr + zd]))
+        self._g_pred = np.ascontiguousarray(np.vstack([f_pred, matmul(m.Cz, f_pred) + zd]))
+        self._g_corr = np.ascontiguousarray(np.vstack([f_corr, matmul(m.Cz, f_corr) + zd]))
+        self._dot_pred, self._dot_corr = RowDot(self._g_pred), RowDot(self._g_corr)
         # Two stacked vectors, used in turn: the product for tick k is written straight into the
         # head of the other one, so x_post(k) lands where the next step reads x_post(k-1), and z(k)
         # lands in the du_{k-1} slots (nz == nu == 2), where it is read and then overwritten by du_k.
@@ -120,7 +124,7 @@ class Observer:
         v[i + 1] = du_a
         # 0, not y, when stale: a NaN times a zero column would still poison the product
         v[self._i_y] = (y_m - self._y_eq) if fresh else 0.0
-        np.dot(self._g_corr if fresh else self._g_pred, v, out=self._out[nxt])
+        (self._dot_corr if fresh else self._dot_pred)(v, self._out[nxt])
         w = self._vb[nxt]
         nx = self.nx
         a = w.item(nx)

@@ -66,6 +66,7 @@ import numpy as np
 
 from rt.config import Design
 from rt.enums import REF_CRASH_SENSOR, REF_NONE, REF_PRECRASH
+from rt.linalg import RowDot
 
 
 class TableReference:
@@ -139,7 +140,7 @@ class OnlineReference:
         self._w_end = 10.0 * r.end_accel_mps2 * r.end_ticks * design.ts_s
         self._n_max = int(round(r.te_max_s / design.ts_s))
         self._k_sigma = r.precrash_k_sigma
-        self._ce = np.ascontiguousarray(r.excursion_rows)
+        self._ce = RowDot(r.excursion_rows)
         self._e2 = np.zeros(2)  # product buffer of the two rows
         self._pc_ok = False
         self._pc_v = 0.0
@@ -196,7 +197,7 @@ class OnlineReference:
                 if decel >= self._a_floor:
                     self.pulse_over = False  # it was a pause between two humps: plan again
         if n % self._replan == 0:
-            np.dot(self._ce, x_obs, out=self._e2)
+            self._ce(x_obs, self._e2)
             x = self._e2.item(0)
             v = self._e2.item(1)
             if x == x and v == v:  # the core resets a non-finite observer; keep the last values then

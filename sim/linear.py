@@ -19,6 +19,7 @@ import control
 import numpy as np
 
 from rt.enums import TICK_S
+from sim.exact_linalg import inv, matmul
 from sim.model.derive import NQ
 from sim.model.plant import IDX, NX, DesignModel
 
@@ -53,7 +54,8 @@ class LinearModel:
                           name="activebelt_lti")
 
     def discrete(self, dt_s: float = TICK_S) -> control.StateSpace:
-        """Zero-order-hold discretization (python-control ``sample_system``)."""
+        """Zero-order-hold discretization (python-control ``sample_system``; the design uses
+        ``sim.exact_linalg.zoh``, the same matrices within rounding and the same bits on every CPU)."""
         return control.sample_system(self.ss, dt_s, method="zoh")
 
     @property
@@ -81,20 +83,21 @@ def linearize(model: DesignModel) -> LinearModel:
     q = x_eq[:NQ]
     M = model.mass_matrix(x_eq)
     dq, dqd, du = model.jacobians(q)
-    Minv = np.linalg.inv(M)
+    # sim.exact_linalg, not LAPACK/BLAS: the same bits on every CPU (the design is hashed)
+    Minv = inv(M)
     A = np.zeros((NX, NX))
     A[:NQ, NQ:] = np.eye(NQ)
-    A[NQ:, :NQ] = Minv @ dq
-    A[NQ:, NQ:] = Minv @ dqd
+    A[NQ:, :NQ] = matmul(Minv, dq)
+    A[NQ:, NQ:] = matmul(Minv, dqd)
     B = np.zeros((NX, 2))
-    B[NQ:, :] = Minv @ du
+    B[NQ:, :] = matmul(Minv, du)
     Js, _, axis = model.sensor(x_eq)
     # a_chest = axis . (Js qdd + vp) + a_veh * axis_x; at rest qdd = 0 and vp is quadratic in qd
-    row = axis @ Js
+    row = matmul(axis[None, :], Js)
     C = np.zeros((4, NX))
     D = np.zeros((4, 2))
-    C[0] = row @ A[NQ:, :]
-    D[0] = row @ B[NQ:, :] + np.array([0.0, axis[0]])
+    C[0] = matmul(row, A[NQ:, :])[0]
+    D[0] = matmul(row, B[NQ:, :])[0] + np.array([0.0, axis[0]])
     C[1, IDX["x_s"]] = 1.0
     C[2, IDX["s_st"]] = -1.0
     C[3] = _excursion_row(model, x_eq)

@@ -11,6 +11,7 @@ spells them.
 from __future__ import annotations
 
 import math
+import tracemalloc
 
 import numpy as np
 from designs import make_design as _chain_design
@@ -35,6 +36,33 @@ TABLE_REF = {"kind": "table", "a_opt_mps2": 250.0, "t0_s": 0.0, "t1_s": 0.02, "t
 #: velocity-change crash detection: 0.5 m/s lost within 10 ms (10 samples of the 1 ms crash
 #: sensor), confirmed 20 ticks later
 DETECTION = {"crash_detect_dv_mps": 0.5, "crash_detect_window_ticks": 100, "crash_detect_delay_ticks": 20}
+
+
+def step_alloc_bound() -> int:
+    """The largest transient allocation (bytes) a core step may make without an array temporary.
+
+    Two things allocate briefly inside a step and are freed before it returns: CPython's int and
+    float objects of the codec arithmetic (200-500 bytes a step with one decode and one encode), and
+    numpy's bookkeeping of one ``np.matmul`` call (``rt.linalg.RowDot``, the BLAS-free product),
+    measured here on the numpy installed (416 bytes on numpy 2.4). They are not live at the same
+    time. The bound is the larger of 600 and the bookkeeping plus 300 bytes of floats: the smallest
+    array temporary of a step (a 29-vector, 344 bytes) on top of either would exceed it.
+    """
+    from rt.linalg import RowDot
+
+    prod = RowDot(np.ones((33, 38)))
+    v, out = np.ones(38), np.empty(33)
+    for _ in range(3):
+        prod(v, out)
+    tracemalloc.start()
+    worst = 0
+    for _ in range(20):
+        cur = tracemalloc.get_traced_memory()[0]
+        tracemalloc.reset_peak()
+        prod(v, out)
+        worst = max(worst, tracemalloc.get_traced_memory()[1] - cur)
+    tracemalloc.stop()
+    return max(600, worst + 300)
 
 
 def excursion_rows(n_mass: int) -> list[list[float]]:

@@ -10,12 +10,15 @@ sequence (forged, replayed, stale, wrong-key, wrong-length frames) gives both co
 statuses, counters and fault words. The C's HMAC (OpenSSL libcrypto) is checked against the
 standard library's and the openssl command's.
 
-The synthetic design's loop is ill-conditioned once ACTIVE: its gains are high enough that the
-core's own loop (command -> observer input -> estimate -> integral, at the rate limit) amplifies a
-rounding difference tenfold every ten ticks or so; the Python core with K changed by one ulp departs
-from itself that way (a test shows it). Its closed loop is compared with the integral gain cut to
-TAME_K of the design's, where the loop does not amplify; the one design's loop is compared as it
-ships.
+The two cores do the same arithmetic, so every comparison is exact: the C core's fused observer
+matrices are the Python core's (``rt.observer.Observer``, built in a fixed order by
+``rt.linalg.matmul``), both sum every product left to right from 0.0 (``rt.linalg.RowDot``, the C
+loops) without BLAS, and the C is built with ``-ffp-contract=off`` (one rounding per operation, as
+Python's floats). ``tests/test_reproducible.py`` runs these twins under every OpenBLAS kernel the CPU
+has. Exactness is what makes the comparison possible at all on the synthetic design's loop at full
+gain: it amplifies a rounding difference tenfold every ten ticks or so (the Python core with K
+changed by one ulp departs from itself by far more than 1e-9 within the run, a test shows), so no
+tolerance would be derived from rounding there.
 """
 
 from __future__ import annotations
@@ -61,7 +64,9 @@ from sim.sensors import FRAME_CYCLE_TICKS
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 
-TOL = 1e-9  # the agreement asked of the double build: m/s^2 for a_chest, N for the force (RMSE)
+#: what one ulp of K becomes in the synthetic loop at full gain (RMSE of the force, N): far above
+#: any rounding bound, the reason the twins are compared exactly
+AMPLIFIED_N = 1e-9
 FIELDS = ("f_cmd_n", "a_chest_est_mps2", "a_ref_mps2")
 
 
@@ -130,7 +135,7 @@ def test_synthetic_design_at_full_gain_amplifies_one_ulp():
     nudged["controller"]["k_n_per_mps"] = math.nextafter(nudged["controller"]["k_n_per_mps"], math.inf)
     rp, _ = synthetic_loop(des, "python")
     rn, _ = synthetic_loop(_redo(nudged), "python")
-    assert _rmse(rp["f_cmd_n"], rn["f_cmd_n"]) > TOL
+    assert _rmse(rp["f_cmd_n"], rn["f_cmd_n"]) > AMPLIFIED_N
 
 
 def test_synthetic_closed_loop_agrees():
@@ -141,9 +146,20 @@ def test_synthetic_closed_loop_agrees():
     rc, tc = synthetic_loop(des, "c")
     assert (rp["state"] == ACTIVE).any()
     for f in FIELDS:
-        assert _rmse(rp[f], rc[f]) <= TOL, f
+        assert np.array_equal(rp[f], rc[f]), (f, _rmse(rp[f], rc[f]))
     for f in ("state", "mode", "status", "faults"):
         assert np.array_equal(rp[f], rc[f]), f
+    assert tp == tc
+
+
+def test_synthetic_closed_loop_at_full_gain_agrees():
+    """The loop that amplifies one ulp tenfold every ten ticks: the twins stay bit-identical."""
+    des = make_design(3, "online")
+    rp, tp = synthetic_loop(des, "python")
+    rc, tc = synthetic_loop(des, "c")
+    assert (rp["state"] == ACTIVE).any()
+    for f in FIELDS:
+        assert np.array_equal(rp[f], rc[f]), (f, _rmse(rp[f], rc[f]))
     assert tp == tc
 
 
@@ -171,7 +187,7 @@ def test_one_design_closed_loop_on_the_real_plant_agrees(one_design, plant):
     (rp, tp, cp), (rc, tc, cc) = out["python"], out["c"]
     assert (rp["state"] == ACTIVE).any()
     for f in FIELDS:
-        assert _rmse(rp[f], rc[f]) <= TOL, f
+        assert np.array_equal(rp[f], rc[f]), (f, _rmse(rp[f], rc[f]))
     for f in ("state", "mode", "status", "faults"):
         assert np.array_equal(rp[f], rc[f]), f
     assert tp == tc  # byte-identical frames to the plant
@@ -249,7 +265,7 @@ class Twins:
                [self.tx[1].frame(i) for i in range(self.tx[1].count)], tick
         assert self.rx[0].count == self.rx[1].count == 0
         for name in ("a_chest_est_mps2", "f_cmd_n", "deflection_est_m"):
-            assert abs(getattr(py, name) - getattr(c, name)) <= TOL, (tick, name)
+            assert getattr(py, name) == getattr(c, name), (tick, name, getattr(py, name) - getattr(c, name))
         for name in ("rx_e2e_errors", "rx_repeated", "rx_ignored", "tx_errors", "tick_slips",
                      "precrash_rejected", "trigger_tick"):
             assert getattr(py, name) == getattr(c, name), (tick, name)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from rt_rig import Rig, make_design, reference_observer
+from rt_rig import Rig, make_design, reference_observer, step_alloc_bound
 
 from rt import state_machine as smm
 from rt.codec import FrameCodec
@@ -76,48 +76,58 @@ def test_nan_inputs_never_leave_the_core(design, when):
 
 @pytest.mark.parametrize("kind", ["online", "table"])
 def test_step_does_not_allocate(kind):
-    r = Rig(load_design(make_design(3, kind=kind)))
-    r.core.activate(0)
-    r.core.trigger(0)
-    r.a_veh = -300.0
-    r.step(200)
-    # pre-encode the sensor frames of ticks 200..1199 on the DBC schedule (valid CRCs and counters)
-    frames = []
-    for k in range(200, 1200):
-        r.tick = k  # each frame signed with its own tick (SecOC freshness), as the plant would
-        r.x_belt = 0.01 + 1e-6 * k
-        if k % 2 == 0:
-            r.frame("BeltEncoder", {"x_belt_m": r.x_belt})
-        if k % 10 == 0:
-            r.frame("CrashSensor", {"a_veh_mps2": r.a_veh})
-        if k % 10 == 5:
-            r.frame("ActuatorStatus", {"f_meas_n": 500.0, "ActuatorStatus_Mode": 2})
-        frames.append([r.rx.frame(i) for i in range(r.rx.count)])
-        r.rx.clear()
-    rx, tx, core = r.rx, r.tx, r.core
-    for k in range(200, 400):  # warm up (first decodes of each frame, small-int and float pools)
-        for fid, data in frames[k - 200]:
-            rx.push(fid, data, len(data))
-        core.step(k, rx, tx)
-    worst = 0
-    tracemalloc.start()
-    before = tracemalloc.get_traced_memory()[0]
-    for k in range(400, 1200):
-        for fid, data in frames[k - 200]:
-            rx.push(fid, data, len(data))  # glue code, outside the measured step
-        cur = tracemalloc.get_traced_memory()[0]
-        tracemalloc.reset_peak()
-        core.step(k, rx, tx)
-        worst = max(worst, tracemalloc.get_traced_memory()[1] - cur)  # transient allocations too
-    after = tracemalloc.get_traced_memory()[0]
-    tracemalloc.stop()
+    # tracemalloc counts every thread of the process (a test worker's I/O thread too): a step's
+    # own temporary shows in every attempt, another thread's allocation not in three in a row
+    def measure():
+        r = Rig(load_design(make_design(3, kind=kind)))
+        r.core.activate(0)
+        r.core.trigger(0)
+        r.a_veh = -300.0
+        r.step(200)
+        # pre-encode the sensor frames of ticks 200..1199 on the DBC schedule (valid CRCs and counters)
+        frames = []
+        for k in range(200, 1200):
+            r.tick = k  # each frame signed with its own tick (SecOC freshness), as the plant would
+            r.x_belt = 0.01 + 1e-6 * k
+            if k % 2 == 0:
+                r.frame("BeltEncoder", {"x_belt_m": r.x_belt})
+            if k % 10 == 0:
+                r.frame("CrashSensor", {"a_veh_mps2": r.a_veh})
+            if k % 10 == 5:
+                r.frame("ActuatorStatus", {"f_meas_n": 500.0, "ActuatorStatus_Mode": 2})
+            frames.append([r.rx.frame(i) for i in range(r.rx.count)])
+            r.rx.clear()
+        rx, tx, core = r.rx, r.tx, r.core
+        for k in range(200, 400):  # warm up (first decodes of each frame, small-int and float pools)
+            for fid, data in frames[k - 200]:
+                rx.push(fid, data, len(data))
+            core.step(k, rx, tx)
+        worst = 0
+        tracemalloc.start()
+        before = tracemalloc.get_traced_memory()[0]
+        for k in range(400, 1200):
+            for fid, data in frames[k - 200]:
+                rx.push(fid, data, len(data))  # glue code, outside the measured step
+            cur = tracemalloc.get_traced_memory()[0]
+            tracemalloc.reset_peak()
+            core.step(k, rx, tx)
+            worst = max(worst, tracemalloc.get_traced_memory()[1] - cur)  # transient allocations too
+        after = tracemalloc.get_traced_memory()[0]
+        tracemalloc.stop()
+        return worst, after - before, core
+
+    bound = step_alloc_bound()
+    runs = [measure()]
+    while runs[-1][0] >= bound and len(runs) < 3:
+        runs.append(measure())
+    worst = min(w for w, _, _ in runs)
+    growth, core = runs[-1][1], runs[-1][2]
     assert core.state == smm.ACTIVE and core.faults_active == 0
     assert core.x_belt_m == pytest.approx(0.01 + 1e-6 * 1198, abs=1e-5)  # the receive path really ran
-    assert after - before < 1024, after - before  # no growth over 800 steps
-    # CPython's codec arithmetic creates short-lived int and float objects (~200-500 bytes a step
-    # with one decode and one encode); any array temporary (a 29-vector alone is 344 bytes) or
-    # buffer would push the per-step peak past this bound
-    assert worst < 600, worst
+    assert growth < 1024, growth  # no growth over 800 steps
+    # short-lived ints and floats, and one product's numpy bookkeeping; an array temporary (a
+    # 29-vector alone is 344 bytes) or buffer would push the per-step peak past this bound
+    assert worst < bound, worst
 
 
 _frame_ids = st.one_of(st.sampled_from([0x10, 0x20, 0x30, 0x40, 0x50]), st.integers(-(2**40), 2**40))

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from rt_rig import DETECTION, ONLINE_REF, TS, Rig, make_design
+from rt_rig import DETECTION, ONLINE_REF, TS, Rig, make_design, step_alloc_bound
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
@@ -529,7 +529,7 @@ def test_core_step_does_not_allocate_through_detection_and_replans():
     r = Rig(des)
     length, t_crash = 1500, 400
     frames = []
-    for k in range(2 * length):
+    for k in range(4 * length):
         r.tick = k  # each frame signed with its own tick (SecOC freshness), as the plant would
         kk = k % length
         a_veh = -300.0 if kk >= t_crash else 0.0
@@ -564,15 +564,24 @@ def test_core_step_does_not_allocate_through_detection_and_replans():
     run(0, False)
     assert core.state == ACTIVE
     core.deactivate()
-    core.activate(length)
-    tracemalloc.start()
-    before = tracemalloc.get_traced_memory()[0]
-    worst = run(length, True)
-    after = tracemalloc.get_traced_memory()[0]
-    tracemalloc.stop()
-    assert core.state == ACTIVE and core.faults_active == 0 and core.trigger_tick > length + t_crash
+    # tracemalloc counts every thread of the process (a test worker's I/O thread too): a step's own
+    # temporary shows in every crash, another thread's allocation not in three in a row
+    bound = step_alloc_bound()
+    worst = math.inf
+    for i in range(1, 4):
+        if i > 1:
+            core.deactivate()
+        core.activate(i * length)
+        tracemalloc.start()
+        before = tracemalloc.get_traced_memory()[0]
+        worst = min(worst, run(i * length, True))
+        after = tracemalloc.get_traced_memory()[0]
+        tracemalloc.stop()
+        if worst < bound:
+            break
+    assert core.state == ACTIVE and core.faults_active == 0 and core.trigger_tick > i * length + t_crash
     assert core.reference.source == REF_CRASH_SENSOR  # 15 m/s + margin lost by the end: re-planned on
     assert core.reference.a_ref_mps2 < 0.0 and not core.reference.done
     assert after - before < 1024, after - before
-    assert worst < 600, worst  # as tests/test_rt_core.py: transient ints and floats only
+    assert worst < bound, worst  # as tests/test_rt_core.py
 

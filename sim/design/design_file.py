@@ -43,6 +43,7 @@ import numpy as np
 from rt.config import DesignError, design_hash, load_design
 from rt.enums import TICK_S
 from sim.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
+from sim.design.canonical import round_sig, round_tree, signless_zeros
 from sim.design.controller import choose_gain, choose_kp, choose_thorax, margins_control, margins_sweep
 from sim.design.json_file import read_design_file
 from sim.design.observer import NoiseModel, kalman_gains, observer_model
@@ -344,8 +345,11 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
         k, rule = plain.k_n_per_mps, plain.rule + "; chosen on the loop with the plain observer"
         kp, kp_rule = plain.kp_n_per_mps2, plain.kp_rule + "; chosen on the loop with the plain observer"
     elif k_n_per_mps is None:
+        # the rules' picks are searches on LAPACK margins: written with RESULT_DIGITS digits
+        # (sim.design.canonical), and the margins stored are those of the rounded gains
         choice = choose_gain(om, kd.M, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
-        k, rule, mg_int = choice.k_n_per_mps, choice.rule, choice.margins
+        k, rule = round_sig(choice.k_n_per_mps), choice.rule
+        mg_int = choice.margins if k == choice.k_n_per_mps else None
         kp, kp_rule = None, ""
     else:
         k, rule, kp, kp_rule = float(k_n_per_mps), "given", 0.0, "none: K given without Kp"
@@ -355,7 +359,8 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
         kp, kp_rule = 0.0, "none: pure integral controller (proportional = False)"
     elif kp is None:
         kc = choose_kp(om, kd.M, k, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
-        kp, kp_rule, mg = kc.kp_n_per_mps2, kc.rule, kc.margins
+        kp, kp_rule = round_sig(kc.kp_n_per_mps2), kc.rule
+        mg = kc.margins if kp == kc.kp_n_per_mps2 else None
     if mg is None:
         mg = mg_int if kp == 0 and mg_int is not None else margins_control(om, kd.M, k, kp)
     if kp == 0:
@@ -472,12 +477,13 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
                 **st.to_dict(),
                 "k_rule": rule,
                 "kp_rule": cd.kp_rule,
-                "margins": mg.to_dict(),
-                "margins_integral_only": cd.margins_integral.to_dict(),
-                "margins_own_sweep": mg_sweep.to_dict(),
+                # LAPACK results (frequency responses, eigenvalues): RESULT_DIGITS digits
+                "margins": round_tree(_plain(mg.to_dict())),
+                "margins_integral_only": round_tree(_plain(cd.margins_integral.to_dict())),
+                "margins_own_sweep": round_tree(_plain(mg_sweep.to_dict())),
                 "paper_k_n_per_mps": PAPER_K,
-                "paper_k_margins": paper.to_dict(),
-                "observer_rho_per_encoder_period": kd.rho,
+                "paper_k_margins": round_tree(_plain(paper.to_dict())),
+                "observer_rho_per_encoder_period": round_sig(kd.rho),
                 **per_pulse,
                 "margin_definitions": "loop broken at the actuator input, with the design's command delay "
                                       "and measurement age, lifted to 200 us; GM = smallest "
@@ -489,7 +495,8 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
         },
     }
     d["meta"]["settings"]["objective"] = st.objective_used
-    d = json.loads(json.dumps(_plain(d)))  # plain JSON types, exactly what the file will hold
+    # plain JSON types, exactly what the file will hold
+    d = signless_zeros(json.loads(json.dumps(_plain(d))))
     d["hash"] = design_hash(d)
     if pulse is None:
         if st.f_cap_n is not None and act.kind != "ideal":  # the one design's force limit
@@ -500,6 +507,9 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
         d["hash"] = design_hash(d)
     elif st.objective_used == "cti":  # reference and force limit for the thorax (hashed anew)
         d = choose_thorax(pulse, d, plant=plant, deflection_limit_m=st.deflection_limit_m).design
+        # the search's figures are closed-loop results: RESULT_DIGITS digits, like the margins
+        d["meta"]["thorax_design"] = round_tree(d["meta"]["thorax_design"])
+        d["hash"] = design_hash(d)
     return d
 
 

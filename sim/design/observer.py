@@ -77,23 +77,24 @@ Multi-rate: the encoder samples every ``p`` ticks. The error at the sample insta
 ``(I - M C) A^p`` (prediction over p ticks, then correction), so the gain is the steady state of the
 model LIFTED to the encoder period: ``A_p = A^p``, ``Q_p = sum_{i<p} A^i Q A^i'``, same C and R. The
 prior covariance P at the sample instants solves the DARE of (A_p, C, Q_p, R); the filter
-("current") gain is ``M = P C' (C P C' + R)^-1`` and the rt file's ``L = A M``. python-control's
-``dlqe`` returns the lifted PREDICTOR gain ``A_p M``; :func:`kalman_gains` takes P from it and
-checks ``L_dlqe = A_p M``.
+("current") gain is ``M = P C' (C P C' + R)^-1`` and the rt file's ``L = A M``. The DARE is solved
+by ``sim.exact_linalg.dare`` (the doubling algorithm in a fixed order: the same bits on every CPU);
+:func:`gain_scipy_dare` and :func:`gain_filterpy` are the cross-checks by other solvers.
 """
 
 from __future__ import annotations
 
+import decimal
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
 import scipy.linalg as sla
 
 from rt.config import MODEL_FIELDS
 from rt.enums import TICK_S
 from sim.errors import InputError
+from sim.exact_linalg import dare, matmul, zoh
 from sim.linear import LinearModel
 
 
@@ -240,10 +241,11 @@ def observer_model(lti: LinearModel, *, ts_s: float = TICK_S, bandwidth_hz: floa
         raise InputError(f"measurement age must be an integer in [0, 100] ticks, got {age_ticks!r}")
     if isinstance(delay_ticks, bool) or not isinstance(delay_ticks, int) or not 0 <= delay_ticks <= 100:
         raise InputError(f"command delay must be an integer in [0, 100] ticks, got {delay_ticks!r}")
-    sysd = lti.discrete(ts_s)
-    ad, bd = np.asarray(sysd.A), np.asarray(sysd.B)
+    ad, bd = zoh(lti.A, lti.B, ts_s)
     n = ad.shape[0]
-    alpha = 0.0 if math.isinf(bandwidth_hz) else math.exp(-2.0 * math.pi * bandwidth_hz * ts_s)
+    # exp correctly rounded (decimal), not the C library's, whose last bit may differ between CPUs
+    alpha = 0.0 if math.isinf(bandwidth_hz) else float(
+        decimal.Context(prec=40).exp(decimal.Decimal(-2.0 * math.pi * bandwidth_hz * ts_s)))
     bf, ba = bd[:, :1], bd[:, 1:]
     A = np.zeros((n + 1, n + 1))
     A[:n, :n] = ad
@@ -301,19 +303,20 @@ def lift(A: np.ndarray, Q: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
     Ap = np.eye(A.shape[0])
     Qp = np.zeros_like(Q)
     for _ in range(p):
-        Qp = A @ Qp @ A.T + Q
-        Ap = A @ Ap
+        Qp = matmul(matmul(A, Qp), A.T) + Q
+        Ap = matmul(A, Ap)
     return Ap, 0.5 * (Qp + Qp.T)
 
 
 def filter_gain(P: np.ndarray, C: np.ndarray, R: float) -> np.ndarray:
     """``P C' (C P C' + R)^-1`` for one output."""
-    s = float((C @ P @ C.T)[0, 0]) + R
-    return P @ C.T / s
+    pc = matmul(P, C.T)
+    s = float(matmul(C, pc)[0, 0]) + R
+    return pc / s
 
 
 def kalman_gains(model: ObserverModel, noise: NoiseModel, period_ticks: int = 2) -> KalmanDesign:
-    """Steady-state gains at the encoder instants with python-control ``dlqe`` (module docstring).
+    """Steady-state gains at the encoder instants (module docstring).
 
     The measurement is scaled to encoder counts inside (``y / q``) so that R is of order one; the
     gains are scaled back.
@@ -331,15 +334,13 @@ def kalman_gains(model: ObserverModel, noise: NoiseModel, period_ticks: int = 2)
     q = noise.encoder_resolution_m
     Cs = model.C / q
     Rs = noise.r_m2 / q ** 2
-    Lp, P, _ = control.dlqe(Ap, np.eye(model.nx), Cs, Qp, np.array([[Rs]]))
+    # the filter's DARE is the control DARE of the dual (A_p', C'); sim.exact_linalg solves it the
+    # same way on every CPU
+    P = dare(Ap.T, Cs.T, Qp, np.array([[Rs]]))
     P = 0.5 * (P + P.T)
     M = filter_gain(P, Cs, Rs) / q
-    Lp = np.asarray(Lp) / q
-    err = float(np.max(np.abs(Lp - Ap @ M)))
-    if err > 1e-6 * max(1.0, float(np.max(np.abs(Lp)))):
-        raise RuntimeError(f"dlqe predictor gain is not A^p M (max deviation {err:.3g})")
-    rho = float(np.max(np.abs(np.linalg.eigvals((np.eye(model.nx) - M @ model.C) @ Ap))))
-    return KalmanDesign(M=M, L=model.A @ M, P=P, Ap=Ap, Qp=Qp, R=noise.r_m2, period_ticks=period_ticks,
+    rho = float(np.max(np.abs(np.linalg.eigvals((np.eye(model.nx) - matmul(M, model.C)) @ Ap))))
+    return KalmanDesign(M=M, L=matmul(model.A, M), P=P, Ap=Ap, Qp=Qp, R=noise.r_m2, period_ticks=period_ticks,
                         rho=rho)
 
 

@@ -7,6 +7,7 @@ belt force at the retractor ``f_belt_n`` and the vehicle acceleration ``a_veh_mp
 from __future__ import annotations
 
 import ctypes
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +15,7 @@ from scipy import optimize
 
 from rt.enums import TICK_S
 from sim.errors import InputError
+from sim.exact_linalg import solve
 from sim.model import clib
 from sim.model.derive import COORDS, DERIVED, NQ
 from sim.model.params import PlantParams, load_params
@@ -94,7 +96,7 @@ class DesignModel:
         out = np.zeros(15)
         self.lib.ab_belt(_ptr(np.zeros(NQ)), _ptr(self.p), _ptr(out))
         length, ratios, seg = out[2], out[3:9], out[9:15]
-        rbar = float(seg @ ratios) / length
+        rbar = math.fsum(seg * ratios) / length  # correctly rounded: no BLAS kernel decides its bits
         k = self.params["ea_n"] / self.params["webbing_length_m"]
         return length - self.params["pretension_n"] * rbar / k
 
@@ -187,7 +189,7 @@ class DesignModel:
         sol = optimize.root(res, np.zeros(NQ), jac=jac, method="hybr", options={"xtol": 1e-14})
         q = sol.x
         for _ in range(5):
-            q = q - np.linalg.solve(jac(q), res(q))
+            q = q - solve(jac(q), res(q))  # sim.exact_linalg: the same bits on every CPU
         r = float(np.max(np.abs(res(q))))
         if not np.isfinite(r) or r > 1e-8:
             raise RuntimeError(f"static equilibrium not found (residual {r:.3g} N)")
