@@ -11,18 +11,20 @@ RESULTS_ARGS ?=
 
 .PHONY: sil test lint bench results clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
-	$(VPY) -m pip install -q -e '.[test]'
+	$(VPY) -m pip install -q -c constraints.txt -e '.[test]'
 	touch $(STAMP)
 
 sil: $(STAMP)
 	$(VENV)/bin/activebelt sil --pulse ncap56 --bus auto --out out/sil
 
+# in parallel, one worker per core, each test file on one worker (its module fixtures made once);
+# the 20 slowest tests are printed at the end
 test: $(STAMP)
 	$(VPY) -m ruff check .
-	$(VPY) -m pytest -q
+	$(VPY) -m pytest -q -n auto --dist loadfile --durations=20
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(VPY) $$b || exit 1; done

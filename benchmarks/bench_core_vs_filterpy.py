@@ -4,9 +4,11 @@
 filterpy: ``KalmanFilter`` with ``K = M`` fixed and P never updated, per tick ``predict_steadystate(u)``
 then, on encoder ticks, ``update_steadystate(z)`` (the equivalent of rt.observer's predict/correct;
 it has no estimate z and no controller, so rt does strictly more work per step).
-Goal: rt median <= 3 us and >= 4x faster.
+Goal: rt median <= 3 us and >= 4x faster. ``--quick``: 2,000 steps, for the test that keeps the
+script from going stale (its figures are then no measurement).
 """
 
+import argparse
 import gc
 import sys
 import time
@@ -40,7 +42,10 @@ def median_us(fn, n=N):
     return float(np.median(t[n // 10:])) / 1e3
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="2,000 steps (a smoke run, not a measurement)")
+    n = 2_000 if ap.parse_args(argv).quick else N
     des = load_design(make_design(14))
     m = des.model
     obs, ctrl = Observer(des), Controller(des)
@@ -49,7 +54,7 @@ def main() -> int:
 
     def rt_step(k):
         obs.step(k % 2 == 0, 0.001, 500.0, -200.0)
-        ctrl.step(k % 1400, obs.a_chest_mps2)
+        ctrl.step(k % 1400, -250.0, False, obs.a_chest_mps2, obs.deflection_m)  # a_ref -250 m/s^2
 
     kf = KalmanFilter(dim_x=des.nx, dim_z=1, dim_u=2)
     kf.F, kf.B, kf.H = m.A.copy(), m.B.copy(), m.C.copy()
@@ -68,11 +73,11 @@ def main() -> int:
     def fp_update(k):
         kf.update_steadystate(z)
 
-    rows = [("rt Observer.step + Controller.step", median_us(rt_step)),
-            ("filterpy predict_steadystate (+ update every 2nd)", median_us(fp_step)),
-            ("filterpy predict_steadystate only", median_us(fp_predict)),
-            ("filterpy update_steadystate only", median_us(fp_update))]
-    print(f"nx = {des.nx}, {N} steps, median per step")
+    rows = [("rt Observer.step + Controller.step", median_us(rt_step, n)),
+            ("filterpy predict_steadystate (+ update every 2nd)", median_us(fp_step, n)),
+            ("filterpy predict_steadystate only", median_us(fp_predict, n)),
+            ("filterpy update_steadystate only", median_us(fp_update, n))]
+    print(f"nx = {des.nx}, {n} steps, median per step")
     print(f"{'step':<52}{'median us':>10}")
     for name, v in rows:
         print(f"{name:<52}{v:10.3f}")

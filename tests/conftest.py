@@ -13,11 +13,54 @@ the CTI search), once per spec and session. Do not change the dicts they return.
 
 Each fixture imports what it needs when it runs, so that a broken module fails the tests that use
 it, not the collection of the whole suite.
+
+Under pytest-xdist every worker is its own process with its own session: the expensive results
+(``one_design``, ``per_pulse_design(spec)``, ``best_passive(spec)``) are made once per RUN, by the
+first worker that asks, and shared through a pickle in the run's common temporary folder, with an
+exclusive ``flock`` so that a second worker waits for the first instead of making it again. The key
+is the result's name and its inputs (the spec); the folder is new for each run, so nothing from an
+earlier checkout is ever read.
 """
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
+import pickle
+
 import pytest
+
+
+@pytest.fixture(scope="session")
+def shared(tmp_path_factory):
+    """``shared(name, compute)``: ``compute()`` made once per test run across xdist workers."""
+    root = tmp_path_factory.getbasetemp()
+    if root.name.startswith("popen-gw"):  # an xdist worker's folder: share its parent
+        root = root.parent
+    folder = root / "shared-results"
+    folder.mkdir(exist_ok=True)
+    mem: dict = {}
+
+    def get(name: str, compute):
+        if name in mem:
+            return mem[name]
+        path = folder / (hashlib.sha256(name.encode()).hexdigest()[:32] + ".pickle")
+        with open(path.with_suffix(".lock"), "a+b") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                if path.exists():
+                    value = pickle.loads(path.read_bytes())
+                else:
+                    value = compute()
+                    tmp = path.with_suffix(".tmp")
+                    tmp.write_bytes(pickle.dumps(value))
+                    tmp.replace(path)
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+        mem[name] = value
+        return value
+
+    return get
 
 
 @pytest.fixture(scope="session")
@@ -29,44 +72,36 @@ def plant():
 
 
 @pytest.fixture(scope="session")
-def best_passive(plant):
+def best_passive(plant, shared):
     """``best_passive(spec)``: ``sim.closed_loop.best_passive_belt(parse_pulse(spec), plant)`` with the
     default S0, i.e. (level in N, its trace, its injury summary); the results are shared, do not change
     them."""
     from sim.closed_loop import best_passive_belt
     from sim.pulses import parse_pulse
 
-    cache: dict = {}
-
     def get(spec: str):
-        if spec not in cache:
-            cache[spec] = best_passive_belt(parse_pulse(spec), plant)
-        return cache[spec]
+        return shared(f"best_passive {spec}", lambda: best_passive_belt(parse_pulse(spec), plant))
 
     return get
 
 
 @pytest.fixture(scope="session")
-def one_design(plant):
+def one_design(plant, shared):
     """``sim.design.design_file.make_design(None, plant=plant)``: the firmware's one design."""
     from sim.design.design_file import make_design
 
-    return make_design(None, plant=plant)
+    return shared("one_design", lambda: make_design(None, plant=plant))
 
 
 @pytest.fixture(scope="session")
-def per_pulse_design(plant):
+def per_pulse_design(plant, shared):
     """``per_pulse_design(spec)``: ``make_design(parse_pulse(spec), plant=plant)``, the clairvoyant
-    design with the default settings (electric, CTI objective), made once per spec and session."""
+    design with the default settings (electric, CTI objective), made once per spec and run."""
     from sim.design.design_file import make_design
     from sim.pulses import parse_pulse
 
-    cache: dict = {}
-
     def get(spec: str) -> dict:
-        if spec not in cache:
-            cache[spec] = make_design(parse_pulse(spec), plant=plant)
-        return cache[spec]
+        return shared(f"per_pulse_design {spec}", lambda: make_design(parse_pulse(spec), plant=plant))
 
     return get
 

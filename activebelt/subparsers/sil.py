@@ -7,6 +7,7 @@ here, once, before anything uses it.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from activebelt.options import add_actuator, add_key, add_precrash, resolve_actuator, seed
@@ -76,6 +77,9 @@ def run(args) -> int:
     pulse = parse_pulse(pulse_spec)
     target = design_target(pulse, design_arg, args.design_per_pulse)
     plant_model = DesignModel()
+    if design_arg is None:  # the design takes half a minute: say so before the console goes quiet
+        what = "the one design" if target is None else f"the per-pulse design for {pulse.name}"
+        print(f"designing {what} (observer, gains, reference; about 30 s) ...", file=sys.stderr, flush=True)
     design = design_for(target, plant=plant_model, path=design_arg, actuator=actuator)
     actuator = design_actuator(design)
     kind = design_kind(design, pulse.name)

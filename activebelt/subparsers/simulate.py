@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from activebelt.options import add_actuator, add_key, add_precrash, resolve_actuator, seed
 from sim.firmware_side import CONTROLLERS
 
@@ -88,6 +90,10 @@ def run(args) -> int:
             raise InputError("--restraint controlled runs on the nonlinear plant only")
         # the design is made for (or checked against) the NOMINAL plant; a varied plant is the
         # mismatch the controller meets
+        if args.design is None:  # the design takes half a minute: say so before the console goes quiet
+            what = "the one design" if target is None else f"the per-pulse design for {pulse.name}"
+            print(f"designing {what} (observer, gains, reference; about 30 s) ...", file=sys.stderr,
+                  flush=True)
         design = design_for(target, plant=plant, path=args.design, actuator=actuator)
         actuator = design_actuator(design)
         kind = design_kind(design, pulse.name)
