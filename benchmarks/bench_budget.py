@@ -10,6 +10,8 @@ in ``latency_chain``):
 * generated C step, double: median and loop mean <= 10 us; float32 delta form: median <= 10 us.
 
 Prints each figure, its target and figure / target; not a test. ``--steps N`` (default 100000).
+``--quick``: 2,000 Python steps and 10,000 C steps, for the test that keeps the script from going stale
+(its figures are then a smoke run, not a measurement).
 """
 
 import argparse
@@ -26,8 +28,11 @@ from hil.budget import run_budget  # noqa: E402
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=100_000)
-    steps = ap.parse_args(argv).steps
-    r = run_budget(steps, design=(make_design(14), "tests/designs.py"), c_steps=max(steps, 100_000))
+    ap.add_argument("--quick", action="store_true",
+                    help="2,000 Python and 10,000 C steps (a smoke run, not a measurement)")
+    args = ap.parse_args(argv)
+    steps, c_steps = (2_000, 10_000) if args.quick else (args.steps, max(args.steps, 100_000))
+    r = run_budget(steps, design=(make_design(14), "tests/designs.py"), c_steps=c_steps)
     s, n, c, c32 = r["step_time_us"], r["node_cycle_us"], r["c_step_us"], r["c_step_f32_us"]
     rows = [("Python Core.step median", s["median"], 20.0),
             ("Python Core.step p99", s["p99"], 50.0),

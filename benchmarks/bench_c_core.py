@@ -8,9 +8,12 @@ sent at, so the cores time only their own work.
 
 Prints, per core, the median, p99 and p99.9 of the core step (each core's own timer, around the whole
 step) and of the node cycle (``FirmwareSide.cycle``: pushes, step, tx bytes), with the machine's load
-before and after. Runs a few seconds. Not a test (no wall-clock thresholds in tests).
+before and after. Runs a few seconds. Not a test (no wall-clock thresholds in tests). ``--quick``: 2
+episodes instead of 20, for the test that keeps the script from going stale (its figures are then a
+smoke run, not a measurement).
 """
 
+import argparse
 import gc
 import json
 import math
@@ -37,12 +40,12 @@ N_MASS = 14  # 28 states
 EPISODE_TICKS, EPISODES, TRIGGER_AT = 1500, 20, 200
 
 
-def frames_per_tick(design) -> list[list[tuple[int, bytes]]]:
+def frames_per_tick(design, episodes: int = EPISODES) -> list[list[tuple[int, bytes]]]:
     """The run's plant frames, per tick, signed at that tick (encoded once, so both cores time only
     their own work); every episode the same physics."""
     pf = PlantFrames()
     out = []
-    for tick in range(EPISODE_TICKS * EPISODES):
+    for tick in range(EPISODE_TICKS * episodes):
         k = tick % EPISODE_TICKS
         pf.tick = tick  # the freshness value the plant signs with
         t = max(k - TRIGGER_AT, 0) * design.ts_s
@@ -60,15 +63,15 @@ def frames_per_tick(design) -> list[list[tuple[int, bytes]]]:
     return out
 
 
-def run(controller: str, design, frames) -> dict:
-    fw = FirmwareSide(design, budget_ns=10**9, record_ticks=EPISODE_TICKS * EPISODES, controller=controller)
+def run(controller: str, design, frames, episodes: int = EPISODES) -> dict:
+    fw = FirmwareSide(design, budget_ns=10**9, record_ticks=EPISODE_TICKS * episodes, controller=controller)
     core = fw.core
     steps = []
     gc.collect()
     gc.disable()
     try:
         tick = 0
-        for _ in range(EPISODES):
+        for _ in range(episodes):
             core.deactivate()
             core.activate(tick)
             for k in range(EPISODE_TICKS):
@@ -89,11 +92,14 @@ def run(controller: str, design, frames) -> dict:
             "active_ticks": int((fw.records()["state"] == 2).sum())}
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="2 episodes (a smoke run, not a measurement)")
+    episodes = 2 if ap.parse_args(argv).quick else EPISODES
     from rt.config import load_design
 
     design = load_design(make_design(N_MASS, "online"))
-    frames = frames_per_tick(design)
+    frames = frames_per_tick(design, episodes)
     secured = {f["frame_id"] for f in FRAMES if f.get("secured")}
     cmd = next(f for f in FRAMES if f["name"] == "ActuatorCmd")
     macs = (sum(fid in secured for fr in frames for fid, _ in fr) / len(frames)
@@ -101,7 +107,7 @@ def main() -> int:
     FirmwareSide(design, controller="c")  # build (or load) the C core before timing
     load0 = os.getloadavg()
     t0 = time.monotonic()
-    res = [run(c, design, frames) for c in CONTROLLERS]
+    res = [run(c, design, frames, episodes) for c in CONTROLLERS]
     load1 = os.getloadavg()
     py, c = res
     ratio = {k: round(py["core_step_us"][k] / c["core_step_us"][k], 1) for k in py["core_step_us"]}

@@ -4,9 +4,12 @@ reference against the per-pulse table, on the 28-state synthetic design (tests/d
 
 Issue 11 asks: the on-line reference adds <= 30 % to the Python step's median and p99.9 (re-planning
 ticks included) and the C step stays within 2x its time with the table. Prints figures and ratios;
-runs a few seconds. Not a test (no wall-clock thresholds in tests).
+runs a few seconds. Not a test (no wall-clock thresholds in tests). ``--quick``: 10,000 C steps and 2
+Python episodes, for the test that keeps the script from going stale (its figures are then a smoke
+run, not a measurement).
 """
 
+import argparse
 import ctypes
 import gc
 import sys
@@ -85,7 +88,7 @@ def _stats(ns: np.ndarray) -> tuple[float, float]:
     return float(p50), float(p999)
 
 
-def c_times(dd: dict) -> dict:
+def c_times(dd: dict, n_c: int = N_C) -> dict:
     episode = EPISODE_TICKS
     t = np.arange(episode) * 1e-4
     a_veh = np.where(t < 0.1, -200.0 * np.sin(np.pi * t / 0.1), 0.0)
@@ -97,28 +100,32 @@ def c_times(dd: dict) -> dict:
         so.ab_time_steps.restype = ctypes.c_longlong
         res = {}
         for name, single in (("double", 0), ("float32", 1)):
-            per = np.zeros(N_C, np.int64)
-            so.ab_time_steps(N_C // 10, single, a_veh, episode, per)  # warm caches and branch predictors
-            total = so.ab_time_steps(N_C, single, a_veh, episode, per)
-            res[name] = (*_stats(per), total / N_C / 1e3)
+            per = np.zeros(n_c, np.int64)
+            so.ab_time_steps(n_c // 10, single, a_veh, episode, per)  # warm caches and branch predictors
+            total = so.ab_time_steps(n_c, single, a_veh, episode, per)
+            res[name] = (*_stats(per), total / n_c / 1e3)
     return res
 
 
-def py_times(dd: dict) -> tuple[float, float]:
+def py_times(dd: dict, episodes: int = EPISODES) -> tuple[float, float]:
     gc.disable()  # a collection is not the step's time
     try:
-        samples = [core_step_times(dd, EPISODE_TICKS)[0] for _ in range(EPISODES)]
+        samples = [core_step_times(dd, EPISODE_TICKS)[0] for _ in range(episodes)]
     finally:
         gc.enable()
     return _stats(np.concatenate(samples))
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true",
+                    help="10,000 C steps, 2 Python episodes (a smoke run, not a measurement)")
+    n_c, episodes = (10_000, 2) if ap.parse_args(argv).quick else (N_C, EPISODES)
     designs = {"table": make_design(14, "table"), "online": make_design(14, "online")}
-    c = {k: c_times(dd) for k, dd in designs.items()}
-    py = {k: py_times(dd) for k, dd in designs.items()}
-    print(f"nx = 28; C: {N_C} steps in episodes of {EPISODE_TICKS} ticks from the trigger; "
-          f"Python core: {EPISODES} x {EPISODE_TICKS} ticks")
+    c = {k: c_times(dd, n_c) for k, dd in designs.items()}
+    py = {k: py_times(dd, episodes) for k, dd in designs.items()}
+    print(f"nx = 28; C: {n_c} steps in episodes of {EPISODE_TICKS} ticks from the trigger; "
+          f"Python core: {episodes} x {EPISODE_TICKS} ticks")
     print(f"{'step':<30}{'reference':>10}{'median us':>11}{'p99.9 us':>10}{'loop mean us':>14}")
     for v in ("double", "float32"):
         for k in designs:

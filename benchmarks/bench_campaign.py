@@ -15,7 +15,9 @@ workers; then 2, 1, bare; ...) so that a drift of the machine's load does not fa
 round's overhead and speed-up are taken within the round, and the median over the rounds is the
 figure, printed with the spread and the machine's load average (``os.getloadavg``) around each
 measurement, since a 2-core machine shared with other work cannot show a 2x speed-up; not a test.
-``--cases N`` per measurement (default 16).
+``--cases N`` per measurement (default 16). ``--quick``: 2 cases and 1 round (``--cases 2 --rounds 1``),
+for the test that keeps the script from going stale: its figures are then a smoke run, not a
+measurement (with 2 cases the per-case figures are mostly noise).
 """
 
 import argparse
@@ -118,7 +120,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="repetitions of the three measurements (default 3)")
     ap.add_argument("--bare-only", action="store_true", help=argparse.SUPPRESS)  # one bare measurement
     ap.add_argument("--root", help=argparse.SUPPRESS)
+    ap.add_argument("--quick", action="store_true", help="2 cases, 1 round (a smoke run, not a measurement)")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.cases, args.rounds = 2, 1
     n = args.cases
     if n < 1 or args.rounds < 1:
         ap.error("--cases and --rounds must be >= 1")

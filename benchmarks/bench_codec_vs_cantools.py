@@ -1,7 +1,11 @@
 """rt.codec (E2E-checked, allocation-free) against cantools' Python encode/decode, per frame.
 Prints a table; not a test. cantools does no E2E: its figures exclude the CRC and counter work
-that rt.codec includes (so the comparison favours cantools)."""
+that rt.codec includes (so the comparison favours cantools). Both sides handle the DBC's 12-byte
+frames (a secured frame's bytes 8..11, freshness and MAC, left zero: SecOC is rt.secoc's work, not
+the codec's). ``--quick``: 2,000 calls per figure, for the test that keeps the script from going
+stale (its figures are then a smoke run, not a measurement)."""
 
+import argparse
 import gc
 import sys
 import time
@@ -12,7 +16,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rt.codec import FrameCodec  # noqa: E402
+from rt.codec import E2E_OK, ENC_OK, FrameCodec  # noqa: E402
 
 N = 50_000
 DBC = Path(__file__).resolve().parents[1] / "can_dbc" / "activebelt.dbc"
@@ -33,27 +37,45 @@ def median_us(fn, n=N, batch=20):
     return float(np.median(t)) / batch / 1e3
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="2,000 calls (a smoke run, not a measurement)")
+    n = 2_000 if ap.parse_args(argv).quick else N
     db = cantools.database.load_file(str(DBC), strict=True)
     codec = FrameCodec()
     i_cmd, i_enc = codec.names.index("ActuatorCmd"), codec.names.index("BeltEncoder")
-    vals, buf, out = np.array([0.0, 0.0, 2.0, 1234.5]), bytearray(8), np.zeros(8)
-    codec.encode(i_enc, np.array([0.0, 0.0, 0.0, 0.0123]), buf)
-    enc_frame, fid_enc = bytes(buf), codec.frame_id(i_enc)
+    # values in DBC signal order (CRC, counter, ..., and for a secured frame Freshness and MAC, which
+    # the codec ignores); frames of the DBC length (12 bytes for a secured frame)
+    vals = np.zeros(codec.n_signals(i_cmd))
+    vals[list(codec.signal_names(i_cmd)).index("ActuatorCmd_Mode")] = 2.0
+    vals[list(codec.signal_names(i_cmd)).index("f_cmd_n")] = 1234.5
+    buf, out = bytearray(max(codec.length(i_cmd), codec.length(i_enc))), np.zeros(8)
+    enc_vals = np.zeros(codec.n_signals(i_enc))
+    enc_vals[list(codec.signal_names(i_enc)).index("x_belt_m")] = 0.0123
+    codec.encode(i_enc, enc_vals, buf)
+    len_enc, fid_enc = codec.length(i_enc), codec.frame_id(i_enc)
+    enc_frame = bytes(buf[:len_enc])
     msg_cmd = db.get_message_by_name("ActuatorCmd")
     msg_enc = db.get_message_by_name("BeltEncoder")
-    cmd_dict = {"ActuatorCmd_CRC": 0, "ActuatorCmd_Counter": 3, "ActuatorCmd_Mode": 2, "f_cmd_n": 1234.5}
+    cmd_dict = {s.name: 0 for s in msg_cmd.signals}  # every signal (Pyro, Freshness, MAC included)
+    cmd_dict.update({"ActuatorCmd_Counter": 3, "ActuatorCmd_Mode": 2, "f_cmd_n": 1234.5})
 
     def rt_dec():
         codec.reset()  # keep every decode a first (OK) reception
-        codec.decode(fid_enc, enc_frame, 8, out)
+        codec.decode(fid_enc, enc_frame, len_enc, out)
 
+    # time the working path, not an error return (a changed frame layout must fail here, not time it)
+    st_enc = codec.encode(i_cmd, vals, buf)
+    codec.reset()
+    st_dec = codec.decode(fid_enc, enc_frame, len_enc, out)
+    if st_enc != ENC_OK or st_dec != E2E_OK:
+        raise SystemExit(f"bench_codec_vs_cantools: rt.codec encode status {st_enc}, decode status {st_dec}")
     rows = [
-        ("encode ActuatorCmd", median_us(lambda: codec.encode(i_cmd, vals, buf)),
-         median_us(lambda: msg_cmd.encode(cmd_dict))),
-        ("decode BeltEncoder", median_us(rt_dec), median_us(lambda: msg_enc.decode(enc_frame))),
+        ("encode ActuatorCmd", median_us(lambda: codec.encode(i_cmd, vals, buf), n),
+         median_us(lambda: msg_cmd.encode(cmd_dict), n)),
+        ("decode BeltEncoder", median_us(rt_dec, n), median_us(lambda: msg_enc.decode(enc_frame), n)),
     ]
-    print(f"median per call, us ({N} calls)")
+    print(f"median per call, us ({n} calls)")
     print(f"{'operation':<22}{'rt.codec':>10}{'cantools':>10}{'ratio':>8}")
     for name, a, b in rows:
         print(f"{name:<22}{a:10.3f}{b:10.3f}{b / a:7.1f}x")

@@ -13,7 +13,13 @@ kind's force range, 35 mm deflection limit) per pulse and kind: the yardstick fo
 reachable. It is slow (``--bound-evals`` crash runs per search, ~35 ms each). Not a test; the
 asserted part is tests/test_compare.py.
 
-Usage: ``.venv/bin/python benchmarks/bench_compare.py [--bound] [--bound-evals N] [--pulse SPEC ...]``
+Usage: ``.venv/bin/python benchmarks/bench_compare.py [--bound] [--bound-evals N] [--pulse SPEC ...]
+[--quick]``
+
+``--quick``: one pulse (ncap56 unless ``--pulse``), the electric kind only, run with the shipped one
+design (``rt._generated.design_tables``, ``benchmarks/quick_design.py``; made now only if those tables
+are stale) instead of a design made for the pulse, and no bound. For the test that keeps the script
+from going stale: its table is then a smoke run, not the comparison.
 """
 
 from __future__ import annotations
@@ -31,6 +37,8 @@ def main(argv=None) -> int:
     ap.add_argument("--bound", action="store_true")
     ap.add_argument("--bound-evals", type=int, default=1500)
     ap.add_argument("--pulse", action="append", default=None)
+    ap.add_argument("--quick", action="store_true",
+                    help="one pulse, electric only, the shipped one design, no bound (a smoke run)")
     args = ap.parse_args(argv)
 
     from sim.actuator_kinds import default_spec
@@ -39,14 +47,19 @@ def main(argv=None) -> int:
     from sim.pulses import parse_pulse
 
     plant = DesignModel()
+    kinds, designs, bound = KINDS, (), args.bound
+    if args.quick:
+        from quick_design import quick_one_design
+
+        kinds, designs, bound = ("electric",), (quick_one_design(plant)[0],), False
     head = (f"{'pulse':<38}{'restraint':<28}{'CTI':>7}{'a3ms g':>8}{'D mm':>7}{'exc m':>7}"
             f"{'dCTI %':>8}{'da3ms %':>8}  goals missed")
     print(head)
     t0 = time.perf_counter()
-    for spec in args.pulse or PULSES:
+    for spec in args.pulse or PULSES[:1 if args.quick else None]:
         pulse = parse_pulse(spec)
-        rows = summarize(compare(pulse, plant=plant, actuators=[default_spec(k) for k in KINDS],
-                                 bound=args.bound, bound_evals=args.bound_evals))
+        rows = summarize(compare(pulse, plant=plant, actuators=[default_spec(k) for k in kinds],
+                                 designs=designs, bound=bound, bound_evals=args.bound_evals))
         prod = next(r.summary for r in rows if r.restraint == "production")
         adaptive = next(r.summary for r in rows if r.restraint == "best-adaptive")
         for r in rows:

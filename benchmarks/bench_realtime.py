@@ -14,7 +14,13 @@ what the rig does under that load, not of the firmware. The first line is the ho
 that only sleeps to the same absolute deadlines on the controller's core (``_FLOOR_C``); where its
 wake-ups are already later than the goal (a virtual machine's timer), no node code can meet it there.
 
-    python benchmarks/bench_realtime.py [--controller c|python|both] [--seconds S]
+    python benchmarks/bench_realtime.py [--controller c|python|both] [--seconds S] [--quick]
+
+``--quick``: 0.2 s per run (and per host floor) with the shipped one design
+(``rt._generated.design_tables``, ``benchmarks/quick_design.py``; made now only if those tables are
+stale) instead of the ncap56 design, and the nodes at SCHED_OTHER (no SCHED_FIFO asked for, so a test
+run neither needs the privilege nor takes the cores from other work), for the test that keeps the
+script from going stale: its figures are then a smoke run, not a measurement.
 """
 
 from __future__ import annotations
@@ -110,15 +116,18 @@ def _node_line(role: str, node: dict) -> str:
             f"cores {node['affinity']}")
 
 
-def run_once(controller: str, design: dict, plant, out: Path, t_run_s: float) -> dict:
-    """One real-time SIL run of ``t_run_s`` with ``controller`` in the controller node; summary.json."""
+def run_once(controller: str, design: dict, plant, out: Path, t_run_s: float,
+             rt_priority: int | None = None) -> dict:
+    """One real-time SIL run of ``t_run_s`` with ``controller`` in the controller node; summary.json.
+    ``rt_priority``: the nodes' SCHED_FIFO priority (0: SCHED_OTHER; None: ``SilRun``'s default)."""
     if controller == "c":
         import sim.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
 
         sim.c_firmware.build(load_design(design))  # compiled before the clock starts
     path = out / "design.json"
     path.write_text(design_text(design))
-    run = SilRun("ncap56", design, design_path=path, mode="realtime", t_end_s=t_run_s, bus="ipc")
+    prio = {} if rt_priority is None else {"rt_priority": rt_priority}
+    run = SilRun("ncap56", design, design_path=path, mode="realtime", t_end_s=t_run_s, bus="ipc", **prio)
     with use_controller(controller):
         _trace, s = run_sil(run, out / f"run-{controller}", bus_kind="ipc", bus_text="ipc", plant_model=plant)
     return s
@@ -152,12 +161,22 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--controller", default="both", choices=("c", "python", "both"))
     ap.add_argument("--seconds", type=float, default=T_RUN_S, help="real time per run, s")
+    ap.add_argument("--quick", action="store_true",
+                    help="0.2 s per run, the shipped one design (a smoke run, not a measurement)")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.seconds = 0.2
     if not args.seconds > 0:
         print("bench_realtime: error: --seconds must be > 0", file=sys.stderr)
         return 2
     plant = DesignModel()
-    design = design_for(parse_pulse("ncap56"), plant=plant)
+    if args.quick:
+        from quick_design import quick_one_design
+
+        design, source = quick_one_design(plant)
+        print(f"bench_realtime: --quick (a smoke run, not a measurement): design {source}")
+    else:
+        design = design_for(parse_pulse("ncap56"), plant=plant)
     controllers = ("c", "python") if args.controller == "both" else (args.controller,)
     print(f"bench_realtime: load average before {[round(x, 2) for x in os.getloadavg()]}, "
           f"{os.cpu_count()} cores")
@@ -175,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(prefix="bench_realtime_") as tmp:
             t0 = time.monotonic()
             try:
-                s = run_once(controller, design, plant, Path(tmp), args.seconds)
+                s = run_once(controller, design, plant, Path(tmp), args.seconds, 0 if args.quick else None)
             except InputError as exc:
                 print(f"bench_realtime: error: {controller}: {exc}", file=sys.stderr)
                 return 2

@@ -12,6 +12,10 @@ every 100), built and signed before the timed loop; only ``core.step`` is timed.
 Each variant runs in its own process, alternately, ``--rounds`` times (default 3), so a change of
 machine load hits both. Prints median and p99 of each, the ratio of medians (goal: authentication
 adds <= 50 % to the step's median) and the load average. Not a test. ``--steps N`` per round.
+
+``--quick``: one round of 2,000 steps of this tree's core only (no base revision, so no git and no
+ratio), for the test that keeps the script from going stale (its figures are then a smoke run, not a
+measurement).
 """
 
 from __future__ import annotations
@@ -136,7 +140,11 @@ def main(argv=None) -> int:
     ap.add_argument("--base-rev", default=None, help="revision without SecOC (default: before rt/secoc.py)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--design", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--quick", action="store_true",
+                    help="1 x 2,000 steps, this tree only, no base revision (a smoke run, not a measurement)")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.steps, args.rounds = 2_000, 1
     if args.child:
         _child(args.steps, args.design)
         return 0
@@ -145,24 +153,27 @@ def main(argv=None) -> int:
     sys.path[:0] = [str(ROOT / "tests"), str(ROOT)]
     from designs import make_design
 
-    rev = args.base_rev or _base_rev()
+    rev = None if args.quick else args.base_rev or _base_rev()
     with tempfile.TemporaryDirectory(prefix="bench_secoc_") as tmp:
         tmp = Path(tmp)
         base = tmp / "base"
-        _export_base(rev, base)
+        if rev is not None:
+            _export_base(rev, base)
         design = tmp / "design.json"
         design.write_text(json.dumps(make_design(14)))
         load0 = os.getloadavg()
-        runs = {"with SecOC": [], "without (base)": []}
+        variants = (("without (base)", base), ("with SecOC", ROOT))[rev is None:]
+        runs = {"with SecOC": [], **({} if rev is None else {"without (base)": []})}
         info = {}
         for _ in range(args.rounds):
-            for label, root in (("without (base)", base), ("with SecOC", ROOT)):
+            for label, root in variants:
                 r = _run(root, args.steps, design)
                 runs[label].append(np.array(r["times_ns"][args.steps // 10:]) / 1e3)  # warm-up cut
                 info[label] = r
         load1 = os.getloadavg()
     print(f"Core.step, 28-state design, ACTIVE, {args.rounds} x {args.steps} steps per variant "
-          f"(first 10 % of each round dropped), base revision {rev}")
+          f"(first 10 % of each round dropped), "
+          + (f"base revision {rev}" if rev is not None else "no base revision (--quick)"))
     stats = {}
     for label, parts in runs.items():
         t = np.concatenate(parts)
@@ -171,10 +182,13 @@ def main(argv=None) -> int:
         print(f"  {label:15s} median {stats[label][0]:7.2f} us  p99 {stats[label][1]:7.2f} us  "
               f"(secured frames {r['secured']}, state {r['state']}, faults seen {r['faults_seen']}, "
               f"auth rejected {r['auth_rejected']}, e2e errors {r['rx_e2e_errors']})")
-    ratio = stats["with SecOC"][0] / stats["without (base)"][0]
-    ratio99 = stats["with SecOC"][1] / stats["without (base)"][1]
-    print(f"  ratio with / without: median {ratio:.3f} (goal <= {GOAL_RATIO}), p99 {ratio99:.3f}"
-          f"  -> {'met' if ratio <= GOAL_RATIO else 'MISSED'}")
+    if rev is None:
+        print("  ratio with / without: not measured (--quick times this tree's core only)")
+    else:
+        ratio = stats["with SecOC"][0] / stats["without (base)"][0]
+        ratio99 = stats["with SecOC"][1] / stats["without (base)"][1]
+        print(f"  ratio with / without: median {ratio:.3f} (goal <= {GOAL_RATIO}), p99 {ratio99:.3f}"
+              f"  -> {'met' if ratio <= GOAL_RATIO else 'MISSED'}")
     print(f"  load average (1, 5, 15 min): before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, "
           f"after {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f} on {os.cpu_count()} CPUs")
     return 0

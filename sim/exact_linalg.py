@@ -135,8 +135,16 @@ def dare(a, b, q, r, *, max_iter: int = 60) -> np.ndarray:
     g = matmul(b, solve(np.atleast_2d(r), b.T))
     n = a.shape[0]
     ident = np.eye(n)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _sda(a, h, g, ident, max_iter)
+
+
+def _sda(a, h, g, ident, max_iter):
+    """The doubling steps of :func:`dare` (floating-point warnings off: a divergence is detected)."""
     for _ in range(max_iter):
         w = ident + matmul(g, h)
+        if not np.all(np.isfinite(w)):
+            break  # diverged: no stabilizing solution
         wa = solve(w, a)  # W^-1 A
         wg = solve(w, g)  # W^-1 G
         at = a.T

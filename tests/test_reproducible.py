@@ -131,11 +131,13 @@ def test_the_shipped_tables_are_what_every_kernel_makes(made):
 
 @pytest.mark.parametrize("kernel", kernels())
 def test_the_c_core_is_the_python_cores_twin_under_each_kernel(kernel, tmp_path):
-    """The exact twin tests of tests/test_c_core.py (closed loops on the synthetic and the one
-    design, faults, attacks) in a process with this kernel."""
+    """The exact twin tests of tests/test_c_core.py (closed loops, faults, device inputs, attacks) in a
+    process with this kernel, on the synthetic designs (the one design's closed loop on the real
+    plant runs the same core code and is twinned in the suite's own process: under each kernel it
+    would add a design of about a minute per kernel and test nothing more of the arithmetic)."""
     proc = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:randomly",
-         "tests/test_c_core.py", "-k", "agrees or same or matches"],
+         "tests/test_c_core.py", "-k", "(agrees or same or matches) and not one_design"],
         cwd=ROOT, env=_env(kernel, 1, tmp_path / "cache"), capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
     assert " passed" in proc.stdout and " failed" not in proc.stdout

@@ -301,6 +301,8 @@ class ControlDesign:
     f_pre_n: float
     plant_sha256: str
     excursion_rows: np.ndarray  # (2, nx): chest excursion (m) and its rate (m/s) from the observer state
+    #: the rules' picks before sim.design.canonical rounded them (None where a gain was given)
+    picks_raw: dict = field(default_factory=dict)
 
 
 _CACHE: dict = {}
@@ -337,6 +339,7 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
                         age_ticks=dl.encoder_age_ticks, delay_ticks=dl.actuator_delay_ticks)
     kd = kalman_gains(om, st.noise, st.encoder_period_ticks)
     mg = mg_int = None  # margins the rules computed already (loop with both gains / with Kp = 0)
+    picks_raw: dict = {}
     if k_n_per_mps is None and bias:
         # The rules are run on the loop with the PLAIN observer (the cached plain design): on the bias
         # observer's loop they are erratic (sim/design/observer.py). The margins stored are those of
@@ -349,6 +352,7 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
         # (sim.design.canonical), and the margins stored are those of the rounded gains
         choice = choose_gain(om, kd.M, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
         k, rule = round_sig(choice.k_n_per_mps), choice.rule
+        picks_raw["k_n_per_mps"] = choice.k_n_per_mps
         mg_int = choice.margins if k == choice.k_n_per_mps else None
         kp, kp_rule = None, ""
     else:
@@ -360,6 +364,7 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
     elif kp is None:
         kc = choose_kp(om, kd.M, k, gm_min_db=st.gm_min_db, pm_min_deg=st.pm_min_deg)
         kp, kp_rule = round_sig(kc.kp_n_per_mps2), kc.rule
+        picks_raw["kp_n_per_mps2"] = kc.kp_n_per_mps2
         mg = kc.margins if kp == kc.kp_n_per_mps2 else None
     if mg is None:
         mg = mg_int if kp == 0 and mg_int is not None else margins_control(om, kd.M, k, kp)
@@ -376,7 +381,7 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
                        margins_sweep=margins_sweep(om, kd.M, k, kp=kp),
                        paper_margins=margins_control(om, kd.M, PAPER_K),
                        f_pre_n=float(plant.equilibrium().f_belt_n), plant_sha256=plant.params.sha256,
-                       excursion_rows=_excursion_rows(lti, om.nx))
+                       excursion_rows=_excursion_rows(lti, om.nx), picks_raw=picks_raw)
     _CACHE[key] = cd
     return cd
 
