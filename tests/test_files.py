@@ -645,13 +645,25 @@ def test_cli_write_error_is_one_line_and_marks_the_run_incomplete(tmp_path):
 
 
 def test_cli_interrupted_run_is_marked_incomplete(tmp_path):
-    """Ctrl-C during a run: exit 130, one line, and summary.json says complete: false."""
+    """Ctrl-C during a run: exit 130, one line (after the design's progress line), and summary.json says
+    complete: false."""
     import signal
     import time
 
+    import shutil
+
+    from sim.model.clib import cache_dir
+
+    # a cache with the built C libraries but no designs, so that the run is designing when it is
+    # interrupted (a cached design would let it finish first)
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    for lib in cache_dir().glob("*.so"):
+        shutil.copy2(lib, cache / lib.name)
     out = tmp_path / "o"
     p = subprocess.Popen([str(ACTIVEBELT), "simulate", "--pulse", "ncap56", "--restraint", "controlled",
-                          "--out", str(out)], cwd=REPO, stderr=subprocess.PIPE, text=True)
+                          "--out", str(out)], cwd=REPO, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "ACTIVEBELT_CACHE": str(cache)})
     try:
         # interrupt while the run is under way (it designs first: tens of seconds), at the latest
         # once it has started writing; a run that finished first makes the test inconclusive
@@ -669,7 +681,9 @@ def test_cli_interrupted_run_is_marked_incomplete(tmp_path):
             p.kill()
             p.wait()
     assert p.returncode == 130, err
-    assert err.strip().count("\n") == 0 and "Traceback" not in err
+    # the progress line of the design, then the one line of the interruption
+    lines = [ln for ln in err.strip().splitlines() if not ln.startswith("designing ")]
+    assert len(lines) == 1 and "interrupted" in lines[0] and "Traceback" not in err, err
     # interrupted before the first write: nothing new; after it: marked incomplete
     if out.exists() and (out / "summary.json").exists():
         assert _summary(out)["complete"] is False

@@ -51,7 +51,7 @@ def run(args) -> int:
     from hil.bus import parse_bus_spec
     from hil.faults import parse_faults
     from hil.runner import SilRun, absolute_pulse_spec
-    from sim.design.design_file import design_actuator, design_for, design_text
+    from sim.design.design_file import design_actuator, design_cached, design_for, design_text
     from sim.errors import InputError
     from sim.firmware_side import use_controller
     from sim.model.plant import DesignModel
@@ -77,7 +77,9 @@ def run(args) -> int:
     pulse = parse_pulse(pulse_spec)
     target = design_target(pulse, design_arg, args.design_per_pulse)
     plant_model = DesignModel()
-    if design_arg is None:  # the design takes half a minute: say so before the console goes quiet
+    if design_arg is None and not design_cached(target, plant=plant_model, actuator=actuator):
+        # the design takes half a minute (the first time: then it is cached): say so before the
+        # console goes quiet
         what = "the one design" if target is None else f"the per-pulse design for {pulse.name}"
         print(f"designing {what} (observer, gains, reference; about 30 s) ...", file=sys.stderr, flush=True)
     design = design_for(target, plant=plant_model, path=design_arg, actuator=actuator)

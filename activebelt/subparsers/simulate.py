@@ -45,7 +45,7 @@ def run(args) -> int:
     from activebelt.options import design_kind, design_target, resolve_key, resolve_precrash
     from activebelt.reporting import BRIEF_KEYS, brief, run_summary, write_run
     from sim.closed_loop import run_closed_loop
-    from sim.design.design_file import design_actuator, design_for
+    from sim.design.design_file import design_actuator, design_cached, design_for
     from sim.errors import InputError
     from sim.firmware_side import use_controller, use_key
     from sim.model.plant import DesignModel
@@ -90,7 +90,9 @@ def run(args) -> int:
             raise InputError("--restraint controlled runs on the nonlinear plant only")
         # the design is made for (or checked against) the NOMINAL plant; a varied plant is the
         # mismatch the controller meets
-        if args.design is None:  # the design takes half a minute: say so before the console goes quiet
+        if args.design is None and not design_cached(target, plant=plant, actuator=actuator):
+            # the design takes half a minute (the first time: then it is cached): say so before the
+            # console goes quiet
             what = "the one design" if target is None else f"the per-pulse design for {pulse.name}"
             print(f"designing {what} (observer, gains, reference; about 30 s) ...", file=sys.stderr,
                   flush=True)

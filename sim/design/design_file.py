@@ -43,6 +43,7 @@ import numpy as np
 from rt.config import DesignError, design_hash, load_design
 from rt.enums import TICK_S
 from sim.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
+from sim.design.cache import cached_design, design_key
 from sim.design.canonical import round_sig, round_tree, signless_zeros
 from sim.design.controller import choose_gain, choose_kp, choose_thorax, margins_control, margins_sweep
 from sim.design.json_file import read_design_file
@@ -51,6 +52,7 @@ from sim.design.schedule import EXEC_BUDGET_US, ScheduleDelays, schedule_delays
 from sim.errors import InputError
 from sim.linear import linearize
 from sim.metrics import G0
+from sim.model.clib import cache_dir
 from sim.model.plant import DesignModel
 from sim.profile import profile_from_pulse
 from sim.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS, Accelerometer
@@ -399,7 +401,7 @@ def _excursion_rows(lti, nx: int) -> np.ndarray:
 
 def make_design(pulse=None, *, plant: DesignModel | None = None, settings: DesignSettings | None = None,
                 k_n_per_mps: float | None = None, kp_n_per_mps2: float | None = None,
-                actuator: ActuatorSpec | None = None) -> dict:
+                actuator: ActuatorSpec | None = None, cache: bool = True) -> dict:
     """Design observer and controller and return the ``design.json`` dict (hashed).
 
     ``pulse`` None (the default) gives the firmware's ONE design: the on-line reference
@@ -412,12 +414,36 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
     ``k_n_per_mps`` / ``kp_n_per_mps2`` override the K / Kp rule (see :func:`control_design`).
     ``actuator`` (default: ``settings.actuator``, electric) is the device the design is made for and
     records.
+
+    ``cache`` (default True): take the design from, and keep it in, the design cache
+    (``sim.design.cache``: keyed by every input, the code and the library versions, so a cached
+    design is the one this call would make); False designs now and keeps nothing.
     """
     st = settings if settings is not None else DesignSettings()
     if actuator is not None:
         st = replace(st, actuator=actuator)
-    act = st.actuator
     plant = plant if plant is not None else DesignModel()
+
+    def make() -> dict:
+        return _make_design(pulse, plant, st, k_n_per_mps, kp_n_per_mps2)
+
+    if not cache:
+        return make()
+    return cached_design(design_key(plant, st, k_n_per_mps, kp_n_per_mps2, pulse), make,
+                         cache_dir() / "designs", lambda d: d.get("hash") == design_hash(d))
+
+
+def design_cached(pulse=None, *, plant: DesignModel | None = None,
+                  actuator: ActuatorSpec | None = None) -> bool:
+    """Whether :func:`make_design` with these arguments (default settings and gains) is in the cache
+    (so that a caller can say it is designing only when it is)."""
+    st = DesignSettings() if actuator is None else replace(DesignSettings(), actuator=actuator)
+    plant = plant if plant is not None else DesignModel()
+    return (cache_dir() / "designs" / f"{design_key(plant, st, None, None, pulse)}.json").exists()
+
+
+def _make_design(pulse, plant: DesignModel, st: DesignSettings, k_n_per_mps, kp_n_per_mps2) -> dict:
+    act = st.actuator
     cd = control_design(plant, st, k_n_per_mps, kp_n_per_mps2)
     dl = st.delays
     om, kd, k, rule = cd.om, cd.kd, cd.k_n_per_mps, cd.rule
