@@ -647,10 +647,9 @@ def test_cli_write_error_is_one_line_and_marks_the_run_incomplete(tmp_path):
 def test_cli_interrupted_run_is_marked_incomplete(tmp_path):
     """Ctrl-C during a run: exit 130, one line (after the design's progress line), and summary.json says
     complete: false."""
+    import shutil
     import signal
     import time
-
-    import shutil
 
     from sim.model.clib import cache_dir
 

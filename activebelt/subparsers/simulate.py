@@ -94,8 +94,8 @@ def run(args) -> int:
             # the design takes half a minute (the first time: then it is cached): say so before the
             # console goes quiet
             what = "the one design" if target is None else f"the per-pulse design for {pulse.name}"
-            print(f"designing {what} (observer, gains, reference; about 30 s) ...", file=sys.stderr,
-                  flush=True)
+            print(f"designing {what} (observer, gains, reference; up to a minute, then cached) ...",
+                  file=sys.stderr, flush=True)
         design = design_for(target, plant=plant, path=args.design, actuator=actuator)
         actuator = design_actuator(design)
         kind = design_kind(design, pulse.name)
