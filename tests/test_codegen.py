@@ -277,12 +277,13 @@ def test_sequence_is_a_realistic_crash(case):
 
 
 def test_double_c_step_matches_python_rt(case):
+    """The double C step does the Python core's operations in its order (the fused observer product
+    summed left to right, the reference and the controller statement by statement; built with
+    -ffp-contract=off): the same bits, on any CPU."""
     _, des, so, seq = case
     c = run_c(so, seq, des.nx, single=False)
     for key in ("x", "z", "f", "integral", "a_ref"):
-        py, cc = seq[key], c[key]
-        rel = np.abs(cc - py) / _scale(py)
-        assert rel.max() <= 1e-9, (key, rel.max())
+        assert np.array_equal(c[key], seq[key]), (key, np.max(np.abs(c[key] - seq[key])))
     assert np.array_equal(c["limited"], seq["limited"])
     assert np.array_equal(c["done"], seq["done"])  # the same release tick
 

@@ -70,7 +70,11 @@ def test_zoh_is_the_exponential_of_the_augmented_matrix():
 def test_dare_solves_the_riccati_equation(rho):
     """The residual of X = A'XA - A'XB (R + B'XB)^-1 B'XA + Q, evaluated in floating point, is at
     least the rounding of its terms: ours must be within n u times the sum of their magnitudes (as
-    LAPACK's Schur-method solution's is), and the two solutions agree within the DARE's condition."""
+    LAPACK's Schur-method solution's is). The two solutions then agree within the DARE's first-order
+    condition: a solution with residual E is off by dX = Lc^-1(E), where Lc(Y) = Y - Ac' Y Ac is the
+    Riccati operator's derivative at the closed loop Ac = A - B (R + B'XB)^-1 B'XA, so
+    |X - X_ref| <= ||Lc^-1||_inf (|E| + |E_ref| + 2 e_eval), with e_eval = 8 n u * scale the rounding
+    of evaluating a residual (its 3 products of length n and 4 sums, as above)."""
     rng = np.random.default_rng(11)
     n = 12
     a = rng.standard_normal((n, n))
@@ -89,7 +93,15 @@ def test_dare_solves_the_riccati_equation(rho):
     axa, k = terms(x)
     scale = np.max(np.abs(axa)) + np.max(np.abs(k)) + np.max(np.abs(x)) + np.max(np.abs(q))
     assert np.max(np.abs(axa - k + q - x)) <= 8 * n * U * scale / (1.0 - rho ** 2)
-    assert np.max(np.abs(x - ref)) <= 1e3 * n * U * scale / (1.0 - rho ** 2)
+    def residual(xx):
+        axa_, k_ = terms(xx)
+        return np.max(np.abs(axa_ - k_ + q - xx))
+
+    ac = a - b @ np.linalg.solve(r + b.T @ x @ b, b.T @ x @ a)
+    lc = np.eye(n * n) - np.kron(ac.T, ac.T)  # vec(Y - Ac' Y Ac), column-major vec
+    lc_inv = np.max(np.sum(np.abs(np.linalg.inv(lc)), axis=1))
+    e_eval = 8 * n * U * scale
+    assert np.max(np.abs(x - ref)) <= lc_inv * (residual(x) + residual(ref) + 2 * e_eval)
 
 
 def test_dare_refuses_an_unstabilizable_pair():

@@ -33,9 +33,6 @@ from sim.trace import read_trace_csv
 #: the columns of a controlled run's trace.csv that the SIL's must start with, in this order
 COLUMNS = ["time_s", "a_veh_mps2", "a_chest_mps2", "x_belt_m", "chest_deflection_m", "chest_excursion_m",
            "f_belt_n"]
-#: the acceptance bound on the chest acceleration (m/s^2): one code path, so anything but rounding
-#: noise is a defect; in practice the traces are bit-identical
-RMSE_BOUND_MPS2 = 0.01
 #: frame ID -> its DBC length (bytes)
 DBC_LENGTH = {f["frame_id"]: f["length"] for f in FRAMES}
 
@@ -81,10 +78,12 @@ def test_lockstep_reproduces_the_in_process_closed_loop(spec, designs, plant):
     print(f"{spec}: lock-step SIL vs in-process a_chest RMSE {rmse:.3g} m/s^2 (max "
           f"{np.abs(sil.a_chest_mps2 - ref.a_chest_mps2).max():.3g}), clamped encodes "
           f"{p_res.info['clamped_encodes']}")
-    assert rmse <= RMSE_BOUND_MPS2
-    assert np.abs(sil.f_belt_n - ref.f_belt_n).max() <= 1e-6
+    # one code path (the same PlantSide and FirmwareSide, the same frames, the same deterministic
+    # arithmetic): the same bits
+    assert rmse == 0.0
+    assert np.array_equal(sil.f_belt_n, ref.f_belt_n)
     for col in ("a_chest_est_mps2", "f_cmd_n", "a_ref_mps2"):
-        assert np.abs(sil.extra[col] - ref.extra[col]).max() <= 1e-9, col
+        assert np.array_equal(sil.extra[col], ref.extra[col]), col
     assert _transitions(sil.extra["state"]) == _transitions(ref.extra["state"])
     assert not any(p_res.info["clamped_encodes"].values())  # no signal left its DBC range
     assert len(_transitions(ref.extra["state"])) >= 1  # the crash is detected: the loop is closed
@@ -123,7 +122,10 @@ def test_run_files_and_summary(lockstep_run, designs):
     cols = read_trace_csv(out / "trace.csv")
     assert list(cols)[: len(COLUMNS)] == COLUMNS
     assert {"a_chest_est_mps2", "a_ref_mps2", "actuator_power_w"} <= set(cols)
-    assert np.allclose(cols["a_chest_mps2"], trace.a_chest_mps2, rtol=1e-8, atol=1e-9)
+    # trace.csv holds 9 significant digits (%.9g): each value within half a unit of the 9th digit,
+    # 5e-9 of itself (plus the parse's half ulp)
+    assert np.all(np.abs(cols["a_chest_mps2"] - trace.a_chest_mps2)
+                  <= (5e-9 + 2.0 ** -53) * np.abs(trace.a_chest_mps2))
     assert json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(s))
     assert s["bus"] == "virtual" and s["mode"] == "lockstep"
     assert s["actuator"] == "electric"  # the default kind of a controlled run, named in every output

@@ -34,7 +34,6 @@ from sim.trace import read_trace_csv
 
 vm = pytest.mark.vm
 REPO = Path(__file__).resolve().parents[1]
-TOL = 1e-9  # the agreement asked of the double C build: m/s^2 for a_chest, N for the force RMSE
 KEY = bytes(range(0xA0, 0xC0))  # a 32-byte SecOC key that is not rt.secoc.TEST_KEY
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 
@@ -131,13 +130,15 @@ def test_c_firmware_in_guest_agrees_with_the_python_core(c_runs, vm_design, plan
     Python core over the same (deterministic) loop gives the same estimate, force and transitions."""
     fw_csv, py_csv = (read_trace_csv(c_runs / n / "trace.csv") for n in ("vm-c", "virtual-python"))
     assert len(fw_csv["time_s"]) == len(py_csv["time_s"]) == 2001
-    # at full precision: trace.csv has 9 significant digits (a quantum of 1e-8 at 10 m/s^2), too coarse
-    # for TOL; the guest's node results against the same loop with the Python core in this process
+    # at full precision (trace.csv has 9 significant digits): the guest's node results against the
+    # same loop with the Python core in this process. The C core does the Python core's arithmetic
+    # (tests/test_c_core.py) and the guest's plant node the host's (the traces above are identical):
+    # the same bits
     fw, py = _full_precision(c_runs, vm_design, plant)
-    assert np.max(np.abs(fw.extra["a_chest_est_mps2"] - py.extra["a_chest_est_mps2"])) <= TOL
-    for name, a, b in (("f_cmd_n", fw.extra["f_cmd_n"], py.extra["f_cmd_n"]),
+    for name, a, b in (("a_chest_est_mps2", fw.extra["a_chest_est_mps2"], py.extra["a_chest_est_mps2"]),
+                       ("f_cmd_n", fw.extra["f_cmd_n"], py.extra["f_cmd_n"]),
                        ("f_belt_n", fw.f_belt_n, py.f_belt_n)):
-        assert a.shape == b.shape and float(np.sqrt(np.mean((a - b) ** 2))) <= TOL, name
+        assert a.shape == b.shape and np.array_equal(a, b), (name, np.max(np.abs(a - b)))
     assert np.array_equal(fw.extra["state"], py.extra["state"])
     assert np.array_equal(fw_csv["state"], py_csv["state"])
     s_fw, s_py = (json.loads((c_runs / n / "summary.json").read_text()) for n in ("vm-c", "virtual-python"))

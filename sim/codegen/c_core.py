@@ -342,15 +342,4 @@ def render_core(d) -> str:
               f" * Design sha256 {d.hash}. Mirrors rt/core.py, rt/state_machine.py and rt/codec.py.\n"
               " * Do not edit: regenerate with `activebelt codegen --design FILE --out DIR`. */")
     tpl = Template((TEMPLATES / "ab_core.c.in").read_text(encoding="utf-8"))
-    return tpl.substitute(BANNER=banner, DEFINES=defs, SECOC=_secoc(frames), CODEC=codec, FUSED=_fused(d))
-
-
-def _fused(d) -> str:
-    """The observer's two fused matrices exactly as ``rt.observer.Observer`` builds them (one product
-    per step, as the Python core computes it; ab_step.c keeps the unfused form)."""
-    obs = rt_observer.Observer(d)
-    rows = []
-    for name, g in (("ab_core_g_pred", obs._g_pred), ("ab_core_g_corr", obs._g_corr)):
-        body = ",\n".join("    {" + ", ".join(repr(float(x)) for x in r) + "}" for r in g)
-        rows.append(f"static const double {name}[AB_NX + AB_NZ][AB_CORE_NV] = {{\n{body}\n}};")
-    return f"#define AB_CORE_NV {obs._g_pred.shape[1]} /* [x; du_prev; du; dy; 1] */\n" + "\n".join(rows)
+    return tpl.substitute(BANNER=banner, DEFINES=defs, SECOC=_secoc(frames), CODEC=codec)

@@ -14,16 +14,18 @@ only, no date, so regenerating gives identical bytes):
     reference ``a_ref[n]`` tabulated per tick; an on-line design its ``excursion_rows`` (the chest
     excursion and its rate as rows on the observer state).
 ``ab_step.c``
-    The reference step in double (``ab_step``) and float32 (``ab_step_f``): observer predict /
-    correct on fresh encoder ticks / estimate z, then the reference (``rt.reference``: the on-line
+    The reference step in double (``ab_step``) and float32 (``ab_step_f``): the observer (double:
+    one product of the fused matrix of the case, as ``rt.observer``, so the double step is the Python
+    core's exact twin; float32: predict in delta form, correct on fresh encoder ticks, estimate z),
+    then the reference (``rt.reference``: the on-line
     plan, ``ab_reference_reset`` at the trigger with the detector's velocity change,
     ``ab_reference_precrash`` with the PreCrash estimate the core accepted, ``ab_reference_step``
     re-planning every ``AB_REF_REPLAN_TICKS`` from ``s->x``; or the table), then the controller
     ``F_u = F_ff + K I_c + Kp e`` (integral, plus the proportional term when ``Kp > 0``) with
     saturation, rate limit, conditional-integration anti-windup and the release once the reference
     is ``done``, with exactly the time indexing of ``rt.observer``, ``rt.reference`` and
-    ``rt.controller`` (read their docstrings; the C is unfused and does the same operations in the
-    same order, so the double step agrees with the Python core to rounding).
+    ``rt.controller`` (read their docstrings; the C does the same operations in the same order, and
+    the C is built with ``-ffp-contract=off``, so the double step gives the Python core's bits).
 ``ab_e2e.h``, ``ab_e2e.c``
     Table-driven CRC8 SAE-J1850 and the frame protection of docs/ARCHITECTURE.md (data IDs from
     the DBC).
@@ -55,7 +57,8 @@ from sim.codegen.c_literals import c_double as _d
 from sim.errors import InputError
 
 GENERATOR = "sim/codegen/c_tables.py"
-GENERATOR_VERSION = "2"  # 2: the on-line reference, the controller takes a_ref and done
+GENERATOR_VERSION = "3"  # 2: the on-line reference, the controller takes a_ref and done; 3: the double
+# observer step is rt.observer's fused product
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 CAN_DB_NAME = "activebelt_can"
 CTRL_NODE = "CTRL"
@@ -199,7 +202,11 @@ def render_header(d) -> str:
              f'#define AB_DESIGN_HASH "{d.hash}"', f'#define AB_GENERATOR_VERSION "{GENERATOR_VERSION}"']
     for name, val, why in defs:
         lines.append(f"#define {name} {val}" + (f" /* {why} */" if why else ""))
+    lines.append(f"#define AB_NV {d.nx + 6} /* the fused observer's v = [x; du_prev; du; dy; 1] */")
     lines.append("")
+    lines += ["/* double: the observer's fused matrices (rt.observer), rows [x_post; a_chest; deflection] */",
+              "extern const double ab_g_pred[AB_NX + AB_NZ][AB_NV];",
+              "extern const double ab_g_corr[AB_NX + AB_NZ][AB_NV];", ""]
     for t, sfx in (("double", ""), ("float", "_f")):
         a, b = ("A", "B") if not sfx else ("Ad", "Bd")
         lines += [
@@ -292,6 +299,11 @@ def render_tables(d) -> str:
         if k == "excursion_rows":
             out.append("/* the on-line reference's rows: chest excursion (m) and its rate (m/s) from x */")
         out.append(_array("double", f"ab_{k}", v, _d, dims[k]))
+    g_pred, g_corr = fused_observer(d)
+    out.append("/* double: the observer's fused matrices as rt.observer builds them (the step that the double"
+               " ab_observer_step runs: one product per tick, the Python core's rounding) */")
+    out.append(_array("double", "ab_g_pred", g_pred, _d, "[AB_NX + AB_NZ][AB_NV]"))
+    out.append(_array("double", "ab_g_corr", g_corr, _d, "[AB_NX + AB_NZ][AB_NV]"))
     out.append("/* float32, delta form: x_prior = x + Ts (Ad x + Bd du), Ad = (A - I)/Ts, Bd = B/Ts */")
     vals_f = {**vals, "Ad": ad, "Bd": bd}
     dims_f = {**dims, "Ad": dims["A"], "Bd": dims["B"]}
@@ -300,25 +312,111 @@ def render_tables(d) -> str:
     return "\n".join(out)
 
 
-_PREDICT = {
-    "double": """    /* predict: x_prior(k) = A x_post(k-1) + B du_(k-1) */
-    for (i = 0; i < AB_NX; ++i) {
-        double acc = ab_B[i][0] * s->du_prev[0] + ab_B[i][1] * s->du_prev[1];
-        for (j = 0; j < AB_NX; ++j) {
-            acc += ab_A[i][j] * s->x[j];
+_OBSERVER_STEP = {
+    "double": """/* rt.observer.Observer.step: one product of the fused matrix of the case (ab_g_corr on a
+   fresh encoder tick, ab_g_pred otherwise) with v = [x_post(k-1); du_(k-1); du_k; dy_k; 1], each row summed
+   left to right from 0.0, as rt.linalg.RowDot: the Python core's rounding, bit for bit */
+int ab_observer_step(ab_state_t *s, int fresh, double y_m, double f_n, double a_veh_mps2)
+{
+    double v[AB_NV];
+    double w[AB_NX + AB_NZ];
+    const double (*g)[AB_NV] = fresh ? ab_g_corr : ab_g_pred;
+    double du_f = f_n - ab_u_eq[0];
+    double du_a = a_veh_mps2 - ab_u_eq[1];
+    int i, j;
+    for (j = 0; j < AB_NX; ++j) {
+        v[j] = s->x[j];
+    }
+    v[AB_NX] = s->du_prev[0];
+    v[AB_NX + 1] = s->du_prev[1];
+    v[AB_NX + 2] = du_f;
+    v[AB_NX + 3] = du_a;
+    v[AB_NX + 4] = fresh ? (y_m - ab_y_eq[0]) : 0.0;
+    v[AB_NX + 5] = 1.0;
+    for (i = 0; i < AB_NX + AB_NZ; ++i) {
+        double acc = 0.0;
+        for (j = 0; j < AB_NV; ++j) {
+            acc += g[i][j] * v[j];
         }
-        xp[i] = acc;
-    }""",
-    "float": """    /* predict in delta form: x_prior(k) = x + Ts (Ad x + Bd du_(k-1)); one rounding adds the
-     * small increment to x, so the precision of the (near-identity) A is not lost */
+        w[i] = acc;
+    }
+    if (!(isfinite(w[AB_NX]) && isfinite(w[AB_NX + 1]))) {
+        /* as rt.observer: back to the equilibrium, keeping u_k, so the outputs stay finite */
+        ab_observer_reset(s, f_n, a_veh_mps2);
+        return 0;
+    }
+    for (i = 0; i < AB_NX; ++i) {
+        s->x[i] = w[i];
+    }
+    s->du_prev[0] = du_f;
+    s->du_prev[1] = du_a;
+    s->a_chest_mps2 = w[AB_NX];
+    s->deflection_m = w[AB_NX + 1];
+    return 1;
+}
+""",
+    "float": """/* predict in delta form, x_prior(k) = x + Ts (Ad x + Bd du_(k-1)): one rounding adds the
+   small increment to x, so the precision of the (near-identity) A is not lost; then correct and estimate
+   unfused (c_tables.float32_error_bound is the analysis of exactly these operations) */
+int ab_observer_step_f(ab_state_f_t *s, int fresh, float y_m, float f_n, float a_veh_mps2)
+{
+    float du[AB_NU];
+    float xp[AB_NX];
+    float a, d;
+    int i, j;
+
+    du[0] = f_n - ab_u_eq_f[0];
+    du[1] = a_veh_mps2 - ab_u_eq_f[1];
     for (i = 0; i < AB_NX; ++i) {
         float acc = ab_Bd_f[i][0] * s->du_prev[0] + ab_Bd_f[i][1] * s->du_prev[1];
         for (j = 0; j < AB_NX; ++j) {
             acc += ab_Ad_f[i][j] * s->x[j];
         }
         xp[i] = s->x[i] + AB_TS_F * acc;
-    }""",
+    }
+    if (fresh) {
+        /* correct with the fresh sample: x_post = x_prior + M (dy - C x_prior - D du_k) */
+        float r = (y_m - ab_y_eq_f[0]) - ab_D_f[0][0] * du[0] - ab_D_f[0][1] * du[1];
+        for (j = 0; j < AB_NX; ++j) {
+            r -= ab_C_f[0][j] * xp[j];
+        }
+        for (i = 0; i < AB_NX; ++i) {
+            xp[i] += ab_M_f[i][0] * r;
+        }
+    }
+    /* estimate z(k) = z_eq + Cz x_post(k) + Dz du_k */
+    a = ab_z_eq_f[0] + ab_Dz_f[0][0] * du[0] + ab_Dz_f[0][1] * du[1];
+    d = ab_z_eq_f[1] + ab_Dz_f[1][0] * du[0] + ab_Dz_f[1][1] * du[1];
+    for (j = 0; j < AB_NX; ++j) {
+        a += ab_Cz_f[0][j] * xp[j];
+        d += ab_Cz_f[1][j] * xp[j];
+    }
+    if (!(isfinite(a) && isfinite(d))) {
+        /* as rt.observer: back to the equilibrium, keeping u_k, so the outputs stay finite */
+        ab_observer_reset_f(s, f_n, a_veh_mps2);
+        return 0;
+    }
+    for (i = 0; i < AB_NX; ++i) {
+        s->x[i] = xp[i];
+    }
+    s->du_prev[0] = du[0];
+    s->du_prev[1] = du[1];
+    s->a_chest_mps2 = a;
+    s->deflection_m = d;
+    return 1;
 }
+""",
+}
+
+
+def fused_observer(d) -> tuple[np.ndarray, np.ndarray]:
+    """The observer's two fused matrices exactly as ``rt.observer.Observer`` builds them
+    (``rt.linalg.matmul``): ``(g_pred, g_corr)``, each ``(nx + nz, nx + 6)`` on
+    ``v = [x_post(k-1); du_(k-1); du_k; dy_k; 1]``."""
+    from rt.observer import Observer
+
+    obs = Observer(d)
+    return obs._g_pred, obs._g_corr
 
 
 def render_step(d) -> str:
@@ -337,8 +435,8 @@ def render_step(d) -> str:
         subs = {n: (lit_d if k == 1 else lit_f) for n, lit_d, lit_f in _scalars(d)}
         rsubs = {**subs, **{n: lit(v) for n, v, _ in consts}}
         reference = tpl_ref.substitute(T=t, S=sfx, ZERO=zero, TWO=lit(2.0), **rsubs)
-        parts.append(tpl.substitute(T=t, S=sfx, VARIANT="direct form" if k == 1 else "delta form",
-                                    ZERO=zero, PREDICT=_PREDICT[t], REFERENCE=reference, **subs))
+        parts.append(tpl.substitute(T=t, S=sfx, VARIANT="fused, as rt.observer" if k == 1 else "delta form",
+                                    ZERO=zero, OBSERVER_STEP=_OBSERVER_STEP[t], REFERENCE=reference, **subs))
     return "\n".join(parts)
 
 

@@ -6,6 +6,9 @@ a per-pulse design, and the code and libraries that compute it (``sim.design.can
 the same file on every CPU). So a design is kept under the sha256 of all of these, in
 ``<cache>/designs/`` (``<cache>`` is the C build cache, ``$ACTIVEBELT_CACHE`` or
 ``~/.cache/activebelt``), and a second ``activebelt sil``, or the next test process, reads it back.
+The loop part of a design (``control_design``: observer, K, Kp and their margins, most of the time)
+is kept the same way under its own key, so that the per-pulse designs of many pulses, and designs
+that differ only in their reference or force-limit settings, make it once.
 
 The key's code part is the bytes of every source file of ``sim/`` and ``rt/`` (any edit makes new
 designs) and the versions of Python, numpy, SciPy, python-control, sympy and mpmath. An entry is the
@@ -20,14 +23,18 @@ import fcntl
 import hashlib
 import json
 import os
+import pickle
 import sys
 import tempfile
 from collections.abc import Callable
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
+from typing import TypeVar
 
-__all__ = ["code_fingerprint", "design_key", "cached_design"]
+__all__ = ["code_fingerprint", "design_key", "loop_key", "cached", "cached_design", "cached_object"]
+
+T = TypeVar("T")
 
 _PACKAGES = ("sim", "rt")
 _SUFFIXES = (".py", ".c", ".h", ".toml", ".in")
@@ -73,32 +80,66 @@ def cached_design(key: str, make: Callable[[], dict], folder: Path, check: Calla
     """The design under ``key`` in ``folder``, else ``make()`` stored there; ``check(design)`` says
     whether a stored one is sound (its hash). A folder that cannot be written leaves the design
     uncached."""
-    path = folder / f"{key}.json"
+
+    def dump(d: dict) -> bytes | None:
+        text = json.dumps(d)
+        return text.encode() if json.loads(text) == d else None  # only if the file gives back d
+
+    def load(data: bytes) -> dict | None:
+        d = json.loads(data)
+        return d if isinstance(d, dict) and check(d) else None
+
+    return cached(folder / f"{key}.json", make, dump, load)
+
+
+def loop_key(plant, loop_settings, k_n_per_mps, kp_n_per_mps2) -> str:
+    """The cache key of ``control_design`` (the observer and the gains: no pulse, and of the settings
+    only those that enter the loop)."""
+    h = hashlib.sha256(code_fingerprint().encode())
+    h.update(b"control design")
+    h.update(plant.params.sha256.encode())
+    h.update(plant.p.tobytes() + plant.rp.tobytes())
+    h.update(repr((loop_settings, k_n_per_mps, kp_n_per_mps2)).encode())
+    return h.hexdigest()
+
+
+def cached_object(key: str, make: Callable[[], T], folder: Path, kind: type) -> T:
+    """As :func:`cached_design` for a Python object of class ``kind`` (pickled: the cache is the
+    user's own folder, as trusted as the C libraries it holds beside it)."""
+
+    def load(data: bytes):
+        obj = pickle.loads(data)
+        return obj if isinstance(obj, kind) else None
+
+    return cached(folder / f"{key}.pickle", make, lambda obj: pickle.dumps(obj), load)
+
+
+def cached(path: Path, make: Callable[[], T], dump: Callable[[T], bytes | None],
+           load: Callable[[bytes], T | None]) -> T:
+    """``load`` of the file at ``path``, else ``make()``, written there by ``dump`` (None: not kept).
+    A lock beside the file makes a second process wait for the first's ``make``; an entry that does
+    not load (``load`` raises or gives None) is made anew; a folder that cannot be written leaves
+    the result uncached."""
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        lock = open(folder / f"{key}.lock", "a+b")  # noqa: SIM115 (held across the design)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path.with_suffix(".lock"), "a+b")  # noqa: SIM115 (held across make)
     except OSError:
         return make()
     with lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        d = _read(path, check)
-        if d is not None:
-            return d
-        d = make()
-        text = json.dumps(d)
-        if json.loads(text) == d:  # kept only if the file gives back exactly this dict
+        try:
+            obj = load(path.read_bytes())
+        except Exception:  # noqa: BLE001 (a missing, truncated or stale entry is made anew)
+            obj = None
+        if obj is not None:
+            return obj
+        obj = make()
+        data = dump(obj)
+        if data is not None:
             try:
-                with tempfile.NamedTemporaryFile("w", dir=folder, suffix=".tmp", delete=False) as f:
-                    f.write(text)
+                with tempfile.NamedTemporaryFile("wb", dir=path.parent, suffix=".tmp", delete=False) as f:
+                    f.write(data)
                 os.replace(f.name, path)
             except OSError:
                 pass
-        return d
-
-
-def _read(path: Path, check) -> dict | None:
-    try:
-        d = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return d if isinstance(d, dict) and check(d) else None
+        return obj

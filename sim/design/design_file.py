@@ -43,7 +43,7 @@ import numpy as np
 from rt.config import DesignError, design_hash, load_design
 from rt.enums import TICK_S
 from sim.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
-from sim.design.cache import cached_design, design_key
+from sim.design.cache import cached_design, cached_object, design_key, loop_key
 from sim.design.canonical import round_sig, round_tree, signless_zeros
 from sim.design.controller import choose_gain, choose_kp, choose_thorax, margins_control, margins_sweep
 from sim.design.json_file import read_design_file
@@ -333,6 +333,15 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
     key = (plant.params.sha256, repr(loop), k_n_per_mps, kp_n_per_mps2)
     if key in _CACHE:
         return _CACHE[key]
+    cd = cached_object(loop_key(plant, loop, k_n_per_mps, kp_n_per_mps2),
+                       lambda: _control_design(plant, settings, k_n_per_mps, kp_n_per_mps2),
+                       cache_dir() / "designs", ControlDesign)
+    _CACHE[key] = cd
+    return cd
+
+
+def _control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: float | None,
+                    kp_n_per_mps2: float | None) -> ControlDesign:
     st = settings
     lti = linearize(plant)
     bias = st.noise.sigma_bias_m > 0
@@ -384,7 +393,6 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
                        paper_margins=margins_control(om, kd.M, PAPER_K),
                        f_pre_n=float(plant.equilibrium().f_belt_n), plant_sha256=plant.params.sha256,
                        excursion_rows=_excursion_rows(lti, om.nx), picks_raw=picks_raw)
-    _CACHE[key] = cd
     return cd
 
 
