@@ -134,7 +134,10 @@ def cached(path: Path, make: Callable[[], T], dump: Callable[[T], bytes | None],
         if obj is not None:
             return obj
         obj = make()
-        data = dump(obj)
+        try:
+            data = dump(obj)
+        except (TypeError, ValueError, pickle.PicklingError):  # not storable: kept in memory only
+            data = None
         if data is not None:
             try:
                 with tempfile.NamedTemporaryFile("wb", dir=path.parent, suffix=".tmp", delete=False) as f:

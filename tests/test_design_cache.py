@@ -1,0 +1,128 @@
+"""sim.design.cache: a design is made once per inputs, and anything that could make another design
+makes another key."""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+from dataclasses import replace
+
+import pytest
+
+from sim.design.cache import cached, cached_design, code_fingerprint, design_key, loop_key
+from sim.design.design_file import DesignSettings
+from sim.pulses import parse_pulse
+
+
+def _dump(obj):
+    return json.dumps(obj).encode()
+
+
+def _load(data):
+    return json.loads(data)
+
+
+def test_a_second_call_reads_what_the_first_made(tmp_path):
+    calls = []
+
+    def make():
+        calls.append(1)
+        return {"v": [1.5, -0.25]}
+
+    path = tmp_path / "k.json"
+    assert cached(path, make, _dump, _load) == {"v": [1.5, -0.25]}
+    assert cached(path, make, _dump, _load) == {"v": [1.5, -0.25]}
+    assert len(calls) == 1 and path.is_file()
+
+
+def test_a_corrupt_or_refused_entry_is_made_anew(tmp_path):
+    path = tmp_path / "k.json"
+    path.write_text("{not json")
+    assert cached(path, lambda: {"v": 1}, _dump, _load) == {"v": 1}
+    assert json.loads(path.read_text()) == {"v": 1}
+    # a design whose hash does not check is not taken
+    (tmp_path / "d.json").write_text(json.dumps({"hash": "forged"}))
+    d = cached_design("d", lambda: {"hash": "good"}, tmp_path, lambda x: x["hash"] == "good")
+    assert d == {"hash": "good"}
+
+
+def test_an_unstorable_result_or_an_unwritable_folder_still_gives_the_result(tmp_path):
+    def unstorable(obj):
+        raise TypeError("not JSON")
+
+    assert cached(tmp_path / "k.json", lambda: {"v": 1}, unstorable, _load) == {"v": 1}
+    assert not (tmp_path / "k.json").exists()
+    blocker = tmp_path / "file"
+    blocker.touch()  # a file where the cache folder should be: nothing can be written there
+    assert cached(blocker / "k.json", lambda: {"v": 2}, _dump, _load) == {"v": 2}
+
+
+def test_concurrent_callers_make_it_once(tmp_path):
+    calls, out = [], []
+    gate = threading.Event()
+
+    def make():
+        calls.append(1)
+        gate.wait(1.0)  # the other caller arrives while this one is making
+        return {"v": 7}
+
+    def call():
+        out.append(cached(tmp_path / "k.json", make, _dump, _load))
+
+    threads = [threading.Thread(target=call) for _ in range(2)]
+    for t in threads:
+        t.start()
+    gate.set()
+    for t in threads:
+        t.join(10)
+    assert out == [{"v": 7}, {"v": 7}] and len(calls) == 1
+
+
+def test_every_input_of_a_design_is_in_its_key(plant):
+    from sim.model.plant import DesignModel
+
+    st = DesignSettings()
+    base = design_key(plant, st, None, None, None)
+    assert base == design_key(plant, DesignSettings(), None, None, None)  # the same inputs
+    other_plant = DesignModel(plant.params.replace(pretension_n=60.0))
+    undamped = DesignModel(plant.params, damping=False)
+    pulse = parse_pulse("ncap56")
+    keys = {
+        base,
+        design_key(other_plant, st, None, None, None),
+        design_key(undamped, st, None, None, None),  # the same parameters, another plant step
+        design_key(plant, replace(st, gm_min_db=7.0), None, None, None),
+        design_key(plant, st, 3000.0, None, None),
+        design_key(plant, st, 3000.0, 5.0, None),
+        design_key(plant, st, None, None, pulse),
+        design_key(plant, st, None, None, parse_pulse("odb64")),
+        loop_key(plant, st, None, None),
+    }
+    assert len(keys) == 9
+    assert len(code_fingerprint()) == 64
+
+
+@pytest.mark.parametrize("edit", ["sim/design/controller.py", "rt/observer.py"])
+def test_an_edit_of_the_code_makes_another_key(tmp_path, edit):
+    """The fingerprint covers the sources of sim/ and rt/: made for a copy of the tree with one
+    byte added to one file, it differs."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    for pkg in ("sim", "rt"):
+        shutil.copytree(root / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+    code = "from sim.design.cache import code_fingerprint; print(code_fingerprint())"
+
+    def fingerprint():
+        return subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                              check=True, env={**os.environ, "PYTHONPATH": str(tmp_path)}).stdout.strip()
+
+    before = fingerprint()
+    assert before == code_fingerprint()  # a copy of the same files: the same fingerprint
+    with open(tmp_path / edit, "a") as f:
+        f.write("\n")
+    assert fingerprint() != before
