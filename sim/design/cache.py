@@ -11,7 +11,8 @@ is kept the same way under its own key, so that the per-pulse designs of many pu
 that differ only in their reference or force-limit settings, make it once.
 
 The key's code part is the bytes of every source file of ``sim/`` and ``rt/`` (any edit makes new
-designs) and the versions of Python, numpy, SciPy, python-control, sympy and mpmath. An entry is the
+designs), the versions of Python, numpy, SciPy, python-control, sympy and mpmath, and the C
+library's (the compiled plant's sin and cos enter the linearization). An entry is the
 design's JSON text, written atomically; one that does not parse, or whose hash does not check, is
 made anew. A lock per key makes processes that ask for the same design at once (parallel test
 workers) wait for the first instead of designing it again.
@@ -24,6 +25,7 @@ import hashlib
 import json
 import os
 import pickle
+import platform
 import sys
 import tempfile
 from collections.abc import Callable
@@ -43,9 +45,12 @@ _LIBRARIES = ("numpy", "scipy", "control", "sympy", "mpmath")
 
 @lru_cache(maxsize=1)
 def code_fingerprint() -> str:
-    """sha256 of the sources of ``sim/`` and ``rt/`` (path and bytes) and of the library versions."""
+    """sha256 of the sources of ``sim/`` and ``rt/`` (path and bytes) and of the library versions
+    (Python's, the numerical libraries', the C library's)."""
     root = Path(__file__).resolve().parents[2]
     h = hashlib.sha256(sys.version.encode())
+    # the linearization evaluates the compiled plant, whose sin and cos are the C library's
+    h.update(repr(platform.libc_ver()).encode())
     for lib in _LIBRARIES:
         try:
             h.update(f"{lib}={metadata.version(lib)};".encode())
