@@ -1,6 +1,6 @@
 """The design of the benchmarks' ``--quick`` runs: the firmware's one design as shipped
 (``rt._generated.design_tables``, generated from ``make_design(None)`` for the nominal plant and the
-default electric actuator), so that a smoke run does not spend the 40-60 s of a design. Where the
+default electric actuator), so that a smoke run does not spend the up to a minute of a design. Where the
 shipped tables do not load (another design schema) or were made for other plant parameters than
 today's (stale tables), the design is made now instead (slow), with a note on stderr. Not a
 benchmark (no ``bench_`` prefix: ``make bench`` and ``benchmarks/results.py --with-bench`` do not
@@ -35,5 +35,5 @@ def quick_one_design(plant=None) -> tuple[dict, str]:
     from sim.design.design_file import make_design
 
     print("quick: the shipped design tables do not fit today's schema or plant; making the one design "
-          "(~40-60 s)", file=sys.stderr, flush=True)
+          "(up to a minute)", file=sys.stderr, flush=True)
     return make_design(None, plant=plant), "make_design(None)"

@@ -35,7 +35,8 @@ from sim.errors import InputError
 
 REPO = Path(__file__).resolve().parents[1]
 DBC = REPO / "can_dbc" / "activebelt.dbc"
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-shared", "-fPIC"]
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-shared", "-fPIC",
+          "-ffp-contract=off"]  # one rounding per operation, as Python's floats: the double step is exact
 N_TICKS = 2000
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")

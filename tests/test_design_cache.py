@@ -59,24 +59,57 @@ def test_an_unstorable_result_or_an_unwritable_folder_still_gives_the_result(tmp
 
 
 def test_concurrent_callers_make_it_once(tmp_path):
+    """Two callers start together; the first's make takes 0.5 s, so the second arrives while it
+    runs (each opens its own lock file description: flock serializes them as it does processes).
+    Without the lock both would make it."""
+    import time
+
     calls, out = [], []
-    gate = threading.Event()
+    start = threading.Barrier(2)
 
     def make():
         calls.append(1)
-        gate.wait(1.0)  # the other caller arrives while this one is making
+        time.sleep(0.5)
         return {"v": 7}
 
     def call():
+        start.wait()
         out.append(cached(tmp_path / "k.json", make, _dump, _load))
 
     threads = [threading.Thread(target=call) for _ in range(2)]
     for t in threads:
         t.start()
-    gate.set()
     for t in threads:
         t.join(10)
     assert out == [{"v": 7}, {"v": 7}] and len(calls) == 1
+
+
+def test_the_loop_of_another_plant_step_is_made_for_it(plant, monkeypatch, tmp_path):
+    """control_design's in-process and disk caches tell apart plants whose parameters hash the same
+    but whose step differs (damping off)."""
+    from sim.design import design_file
+    from sim.model.plant import DesignModel
+
+    monkeypatch.setenv("ACTIVEBELT_CACHE", str(tmp_path))
+    monkeypatch.setattr(design_file, "_CACHE", {})
+    made = []
+
+    def fake(plant_, settings, k, kp):
+        made.append(plant_)
+        return object.__new__(design_file.ControlDesign)
+
+    monkeypatch.setattr(design_file, "_control_design", fake)
+    st = DesignSettings()
+    undamped = DesignModel(plant.params, damping=False)
+    assert undamped.params.sha256 == plant.params.sha256
+    design_file.control_design(plant, st)
+    design_file.control_design(plant, st)
+    design_file.control_design(undamped, st)
+    assert made == [plant, undamped]
+    monkeypatch.setattr(design_file, "_CACHE", {})  # a new process: from the disk cache, per plant
+    design_file.control_design(undamped, st)
+    design_file.control_design(plant, st)
+    assert made == [plant, undamped]
 
 
 def test_every_input_of_a_design_is_in_its_key(plant):
@@ -103,17 +136,17 @@ def test_every_input_of_a_design_is_in_its_key(plant):
     assert len(code_fingerprint()) == 64
 
 
-@pytest.mark.parametrize("edit", ["sim/design/controller.py", "rt/observer.py"])
+@pytest.mark.parametrize("edit", ["sim/design/controller.py", "rt/observer.py", "can_dbc/activebelt.dbc"])
 def test_an_edit_of_the_code_makes_another_key(tmp_path, edit):
-    """The fingerprint covers the sources of sim/ and rt/: made for a copy of the tree with one
-    byte added to one file, it differs."""
+    """The fingerprint covers the sources of sim/ and rt/ and the CAN database: made for a copy of the
+    tree with one byte added to one file, it differs."""
     import shutil
     import subprocess
     import sys
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    for pkg in ("sim", "rt"):
+    for pkg in ("sim", "rt", "can_dbc"):
         shutil.copytree(root / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
     code = "from sim.design.cache import code_fingerprint; print(code_fingerprint())"
 

@@ -4,8 +4,8 @@ OpenBLAS kernels and thread counts, and the C core is the Python core's twin und
 OpenBLAS picks its kernels per CPU at load time; ``OPENBLAS_CORETYPE`` forces another one (any
 kernel whose instructions this CPU has) and ``OPENBLAS_NUM_THREADS`` the thread count. Each
 configuration makes the one design in a fresh process with an empty build cache and writes
-``design.json``, the rt table module and every C file (tables, reference step, core with its fused
-observer matrices, codecs); all must equal each other byte for byte, and the table module must equal
+``design.json``, the rt table module and every C file (tables with the fused observer matrices,
+reference step, core, codecs); all must equal each other byte for byte, and the table module must equal
 the shipped ``rt/_generated/design_tables.py``. What makes this hold is in ``sim.design.canonical``.
 
 The kernels tried are those this CPU can run, at least two: Prescott (SSE3, every x86-64) and the
@@ -34,6 +34,18 @@ from sim.design.design_file import design_text, make_design
 from rt.config import load_design
 
 out = Path(sys.argv[1])
+# the kernel OpenBLAS took (numpy's bundled scipy-openblas), beside the files: each kernel says its name
+import ctypes, glob, os, numpy
+core = "unknown"
+libs = os.path.join(os.path.dirname(numpy.__file__), os.pardir, "numpy.libs")
+for lib in glob.glob(os.path.join(libs, "*openblas*.so*")):
+    for sym in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename", "openblas_get_corename"):
+        fn = getattr(ctypes.CDLL(lib), sym, None)
+        if fn is not None:
+            fn.restype = ctypes.c_char_p
+            core = fn().decode()
+            break
+Path(sys.argv[2]).write_text(core)
 d = make_design(None)
 out.mkdir(parents=True, exist_ok=True)
 (out / "design.json").write_text(design_text(d))
@@ -90,22 +102,38 @@ def _files(root: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def made(tmp_path_factory):
-    """{(kernel, threads): {relative path: bytes}} for every configuration, made in parallel."""
+def runs(tmp_path_factory):
+    """``(files, cores)``: {(kernel, threads): {relative path: bytes}} and {(kernel, threads): the
+    kernel OpenBLAS reported} for every configuration, made in parallel."""
     procs = {}
     base = tmp_path_factory.mktemp("kernels")
     for kernel, threads in configurations():
         out = base / f"{kernel}-{threads}"
         cache = base / f"cache-{kernel}-{threads}"  # empty: the plant library is built anew
         procs[(kernel, threads)] = (out, subprocess.Popen(
-            [sys.executable, "-c", _MAKE, str(out)], cwd=ROOT, env=_env(kernel, threads, cache),
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
-    files = {}
+            [sys.executable, "-c", _MAKE, str(out), str(base / f"{kernel}-{threads}.core")], cwd=ROOT,
+            env=_env(kernel, threads, cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    files, cores = {}, {}
     for conf, (out, p) in procs.items():
         _, err = p.communicate(timeout=1200)
         assert p.returncode == 0, f"{conf}: {err[-2000:]}"
         files[conf] = _files(out)
-    return files
+        cores[conf] = (base / f"{conf[0]}-{conf[1]}.core").read_text()
+    return files, cores
+
+
+@pytest.fixture(scope="module")
+def made(runs):
+    return runs[0]
+
+
+def test_each_configuration_really_ran_another_kernel(runs):
+    """Without this the same files would prove nothing: numpy's OpenBLAS names the kernel it took, and
+    each kernel asked for gives another name (Prescott's is Katmai's in this OpenBLAS)."""
+    cores = runs[1]
+    assert "unknown" not in cores.values(), cores
+    by_kernel = {kernel: core for (kernel, _), core in cores.items()}
+    assert len(set(by_kernel.values())) == len(by_kernel), cores
 
 
 def test_at_least_two_kernels_and_two_thread_counts():

@@ -2,9 +2,10 @@
 
 With ``design = "one"`` (the default) every controlled case runs the firmware's one crash-agnostic
 design (``make_design(None)``), as the firmware would: it is made here once, before the cases, and
-each case gets it as ``--design FILE`` instead of redoing the ~30 s design. A case's key hashes that
-file, so a rerun into the same folder reuses the file (and the stored cases) as long as the code
-version it was made with is the campaign's; a new code version makes it again.
+each case gets it as ``--design FILE`` instead of redoing the design (up to a minute when not
+cached). A case's key hashes that file, so a rerun into the same folder reuses the file (and the
+stored cases) as long as the code version it was made with is the campaign's; a new code version
+makes it again.
 
 ``one-<actuator>.json`` is the design; ``one-<actuator>.json.version`` the code version that made it.
 """

@@ -33,7 +33,7 @@ def add_parser(subparsers) -> None:
                    help="force range and rate of this actuator kind (default: ideal)")
     p.add_argument("--warm", default="passive+controlled", choices=("passive", "passive+controlled"),
                    help="warm starts: the passive belts (best, production, best-adaptive), and the "
-                        "controller's run (a design, ~30 s)")
+                        "controller's run (a design: up to a minute when not cached)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=run)
 

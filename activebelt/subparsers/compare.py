@@ -19,7 +19,7 @@ def add_parser(subparsers) -> None:
                    help="built-in name, shape:dv_kph=..,duration_ms=.., CSV or ISO-MME path")
     p.add_argument("--design", action="append", default=None, metavar="FILE",
                    help="design.json to use for the actuator kind it records (repeatable; default: each "
-                        "kind's design is made now, ~30 s each)")
+                        "kind's design is made now, up to a minute each when not cached)")
     p.add_argument("--actuator", action="append", default=None, metavar="KIND[:key=value,...]",
                    help="actuator of a controlled row (repeatable; default: semi-active and electric)")
     p.add_argument("--bound", action="store_true",

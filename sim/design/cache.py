@@ -1,6 +1,6 @@
 """Designs made once per inputs: :func:`sim.design.design_file.make_design`'s results kept on disk.
 
-A design takes 30-60 s (the gain rules evaluate the loop's margins about 70 times), and a design is
+A design takes up to a minute (the gain rules evaluate the loop's margins about 70 times), and a design is
 a function of its inputs only: the plant's numbers, the settings, the gains asked for, the pulse of
 a per-pulse design, and the code and libraries that compute it (``sim.design.canonical`` makes it
 the same file on every CPU). So a design is kept under the sha256 of all of these, in
@@ -10,9 +10,10 @@ The loop part of a design (``control_design``: observer, K, Kp and their margins
 is kept the same way under its own key, so that the per-pulse designs of many pulses, and designs
 that differ only in their reference or force-limit settings, make it once.
 
-The key's code part is the bytes of every source file of ``sim/`` and ``rt/`` (any edit makes new
-designs), the versions of Python, numpy, SciPy, python-control, sympy and mpmath, and the C
-library's (the compiled plant's sin and cos enter the linearization). An entry is the
+The key's code part is the bytes of every source file of ``sim/`` and ``rt/`` and of the CAN
+database (``can_dbc/``: its worst-case response times set the design's delays), so any edit makes
+new designs; the versions of Python, numpy, SciPy, python-control, sympy, mpmath and cantools; and
+the C library's (the compiled plant's sin and cos enter the linearization). An entry is the
 design's JSON text, written atomically; one that does not parse, or whose hash does not check, is
 made anew. A lock per key makes processes that ask for the same design at once (parallel test
 workers) wait for the first instead of designing it again.
@@ -38,15 +39,15 @@ __all__ = ["code_fingerprint", "design_key", "loop_key", "cached", "cached_desig
 
 T = TypeVar("T")
 
-_PACKAGES = ("sim", "rt")
-_SUFFIXES = (".py", ".c", ".h", ".toml", ".in")
-_LIBRARIES = ("numpy", "scipy", "control", "sympy", "mpmath")
+_PACKAGES = ("sim", "rt", "can_dbc")  # can_dbc: the frames' timing analysis sets the design's delays
+_SUFFIXES = (".py", ".c", ".h", ".toml", ".in", ".dbc")
+_LIBRARIES = ("numpy", "scipy", "control", "sympy", "mpmath", "cantools")
 
 
 @lru_cache(maxsize=1)
 def code_fingerprint() -> str:
-    """sha256 of the sources of ``sim/`` and ``rt/`` (path and bytes) and of the library versions
-    (Python's, the numerical libraries', the C library's)."""
+    """sha256 of the sources of ``sim/``, ``rt/`` and ``can_dbc/`` (path and bytes) and of the
+    library versions (Python's, the numerical libraries' and cantools', the C library's)."""
     root = Path(__file__).resolve().parents[2]
     h = hashlib.sha256(sys.version.encode())
     # the linearization evaluates the compiled plant, whose sin and cos are the C library's
@@ -131,7 +132,10 @@ def cached(path: Path, make: Callable[[], T], dump: Callable[[T], bytes | None],
     except OSError:
         return make()
     with lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        except OSError:  # a file system without locks (some NFS): uncached
+            return make()
         try:
             obj = load(path.read_bytes())
         except Exception:  # noqa: BLE001 (a missing, truncated or stale entry is made anew)
@@ -141,13 +145,16 @@ def cached(path: Path, make: Callable[[], T], dump: Callable[[T], bytes | None],
         obj = make()
         try:
             data = dump(obj)
-        except (TypeError, ValueError, pickle.PicklingError):  # not storable: kept in memory only
+        except Exception:  # noqa: BLE001 (pickle raises many kinds): not storable, kept in memory only
             data = None
         if data is not None:
+            tmp = None
             try:
                 with tempfile.NamedTemporaryFile("wb", dir=path.parent, suffix=".tmp", delete=False) as f:
+                    tmp = Path(f.name)
                     f.write(data)
-                os.replace(f.name, path)
+                os.replace(tmp, path)
             except OSError:
-                pass
+                if tmp is not None:
+                    tmp.unlink(missing_ok=True)
         return obj

@@ -330,7 +330,8 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
     # the reference, detection and force-limit knobs do not enter the loop design: leave them out
     # of the key so that a sweep over them designs the loop once
     loop = replace(settings, **{k: getattr(_DEFAULT_SETTINGS, k) for k in _NOT_LOOP})
-    key = (plant.params.sha256, repr(loop), k_n_per_mps, kp_n_per_mps2)
+    # the plant by the numbers its step uses too: damping or friction off keeps the parameter hash
+    key = (plant.params.sha256, plant.p.tobytes(), plant.rp.tobytes(), repr(loop), k_n_per_mps, kp_n_per_mps2)
     if key in _CACHE:
         return _CACHE[key]
     cd = cached_object(loop_key(plant, loop, k_n_per_mps, kp_n_per_mps2),
