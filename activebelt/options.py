@@ -83,6 +83,20 @@ def design_target(pulse, design_path: str | None, per_pulse: bool):
     return pulse if per_pulse else None
 
 
+def announce_design(target, pulse_name: str, design_path: str | None, plant, actuator) -> None:
+    """Say on stderr that the design is being made when no file is given and the design cache does
+    not hold it: it takes up to a minute, and the console would go quiet (``target`` as from
+    :func:`design_target`)."""
+    import sys
+
+    from sim.design.design_file import design_cached
+
+    if design_path is None and not design_cached(target, plant=plant, actuator=actuator):
+        what = "the one design" if target is None else f"the per-pulse design for {pulse_name}"
+        print(f"designing {what} (observer, gains, reference; up to a minute, then cached) ...",
+              file=sys.stderr, flush=True)
+
+
 def design_kind(design: dict, pulse_name: str) -> str:
     """What the design that runs is, from what it records (``meta.pulse``): the one design (made for
     no pulse), the per-pulse clairvoyant design (made for this pulse), or a design for another pulse."""

@@ -4,9 +4,9 @@
 equations of motion and solves the pre-crash equilibrium, and no test changes it (a test that needs
 other parameters builds its own ``DesignModel``). ``best_passive(spec)`` is the best passive belt
 on ``plant`` for a pulse spec (a sweep of load-limiter levels), run once per spec and session.
-``one_design`` is the firmware's one design (``make_design(None)`` on ``plant``, about 30 s), made once
-per session; ``per_pulse_design(spec)`` the clairvoyant design for a pulse spec (about 30-40 s each:
-the CTI search), once per spec and session. Do not change the dicts they return.
+``one_design`` is the firmware's one design (``make_design(None)`` on ``plant``, up to a minute when
+not cached), read once per session; ``per_pulse_design(spec)`` the clairvoyant design for a pulse spec
+(the CTI search on top), once per spec and session. Do not change the dicts they return.
 
 ``design_dict``, ``design`` and ``rig`` are the firmware-core tests' synthetic design
 (tests/rt_rig.py): the 3-mass chain as a dict and loaded, and a fresh activated ``Rig`` per test.
@@ -14,17 +14,16 @@ the CTI search), once per spec and session. Do not change the dicts they return.
 Each fixture imports what it needs when it runs, so that a broken module fails the tests that use
 it, not the collection of the whole suite.
 
-Under pytest-xdist every worker is its own process with its own session: the expensive results
-(``one_design``, ``per_pulse_design(spec)``, ``best_passive(spec)``) are made once per RUN, by the
-first worker that asks, and shared through a pickle in the run's common temporary folder, with an
-exclusive ``flock`` so that a second worker waits for the first instead of making it again. The key
-is the result's name and its inputs (the spec); the folder is new for each run, so nothing from an
-earlier checkout is ever read.
+Under pytest-xdist every worker is its own process with its own session. The designs are shared
+across workers (and runs) by the design cache (``sim.design.cache``: keyed by every input and the
+code), so a second worker reads what the first made. Other expensive results (``best_passive(spec)``)
+are made once per RUN through :func:`shared`: the same load-or-make-under-a-lock of
+``sim.design.cache.cached``, with a pickle in the run's common temporary folder (new for each run, so
+nothing from an earlier checkout is ever read).
 """
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import pickle
 
@@ -34,31 +33,19 @@ import pytest
 @pytest.fixture(scope="session")
 def shared(tmp_path_factory):
     """``shared(name, compute)``: ``compute()`` made once per test run across xdist workers."""
+    from sim.design.cache import cached
+
     root = tmp_path_factory.getbasetemp()
     if root.name.startswith("popen-gw"):  # an xdist worker's folder: share its parent
         root = root.parent
     folder = root / "shared-results"
-    folder.mkdir(exist_ok=True)
     mem: dict = {}
 
     def get(name: str, compute):
-        if name in mem:
-            return mem[name]
-        path = folder / (hashlib.sha256(name.encode()).hexdigest()[:32] + ".pickle")
-        with open(path.with_suffix(".lock"), "a+b") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            try:
-                if path.exists():
-                    value = pickle.loads(path.read_bytes())
-                else:
-                    value = compute()
-                    tmp = path.with_suffix(".tmp")
-                    tmp.write_bytes(pickle.dumps(value))
-                    tmp.replace(path)
-            finally:
-                fcntl.flock(lock, fcntl.LOCK_UN)
-        mem[name] = value
-        return value
+        if name not in mem:
+            path = folder / (hashlib.sha256(name.encode()).hexdigest()[:32] + ".pickle")
+            mem[name] = cached(path, compute, pickle.dumps, pickle.loads)
+        return mem[name]
 
     return get
 
@@ -86,22 +73,27 @@ def best_passive(plant, shared):
 
 
 @pytest.fixture(scope="session")
-def one_design(plant, shared):
+def one_design(plant):
     """``sim.design.design_file.make_design(None, plant=plant)``: the firmware's one design."""
     from sim.design.design_file import make_design
 
-    return shared("one_design", lambda: make_design(None, plant=plant))
+    return make_design(None, plant=plant)
 
 
 @pytest.fixture(scope="session")
-def per_pulse_design(plant, shared):
+def per_pulse_design(plant):
     """``per_pulse_design(spec)``: ``make_design(parse_pulse(spec), plant=plant)``, the clairvoyant
-    design with the default settings (electric, CTI objective), made once per spec and run."""
+    design with the default settings (electric, CTI objective), made once per spec (the design
+    cache) and read once per session."""
     from sim.design.design_file import make_design
     from sim.pulses import parse_pulse
 
+    cache: dict = {}
+
     def get(spec: str) -> dict:
-        return shared(f"per_pulse_design {spec}", lambda: make_design(parse_pulse(spec), plant=plant))
+        if spec not in cache:
+            cache[spec] = make_design(parse_pulse(spec), plant=plant)
+        return cache[spec]
 
     return get
 

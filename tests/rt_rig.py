@@ -65,6 +65,22 @@ def step_alloc_bound() -> int:
     return max(600, worst + 300)
 
 
+def least_step_peak(measure, attempts: int = 3):
+    """``(bound, least peak, the last attempt's result)`` of up to ``attempts`` calls of
+    ``measure() -> (peak bytes of a step, result)``, stopping at the first peak below
+    :func:`step_alloc_bound`. tracemalloc counts every thread of the process (a test worker's I/O
+    thread too): a step's own temporary shows in every attempt, another thread's allocation not in
+    three in a row."""
+    bound = step_alloc_bound()
+    peaks = []
+    for _ in range(attempts):
+        peak, result = measure()
+        peaks.append(peak)
+        if peak < bound:
+            break
+    return bound, min(peaks), result
+
+
 def excursion_rows(n_mass: int) -> list[list[float]]:
     """Rows giving the chest's (mass 1) excursion (m) and its rate (m/s) from the chain's state."""
     rows = np.zeros((2, 2 * n_mass))

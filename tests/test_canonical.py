@@ -43,24 +43,20 @@ def test_boundary_distance_in_quanta():
     assert boundary_distance(0.0) == 0.5 and boundary_distance(math.inf) == 0.5
 
 
-def test_every_rounded_value_of_the_one_design_is_far_from_a_rounding_boundary(plant, shared):
+def test_every_rounded_value_of_the_one_design_is_far_from_a_rounding_boundary(plant):
     """The check the rounding rests on: each raw LAPACK scalar of the one design (the margins, the
     spectral radii, the K and Kp picks) lies at least GUARD_QUANTA (100 times the spread measured
     between OpenBLAS kernels) from where its rounding would flip."""
 
-    def raw_values():
-        from sim.design.design_file import DesignSettings, control_design
+    from sim.design.design_file import DesignSettings, control_design
 
-        cd = control_design(plant, DesignSettings())
-        vals = {f"picks.{k}": v for k, v in cd.picks_raw.items()}
-        vals["observer_rho"] = cd.kd.rho
-        for name in ("margins", "margins_integral", "margins_sweep", "paper_margins"):
-            for k, v in getattr(cd, name).to_dict().items():
-                if isinstance(v, float):
-                    vals[f"{name}.{k}"] = v
-        return vals
-
-    vals = shared("canonical raw values", raw_values)
+    cd = control_design(plant, DesignSettings())  # the one design's loop (the design cache's)
+    vals = {f"picks.{k}": v for k, v in cd.picks_raw.items()}
+    vals["observer_rho"] = cd.kd.rho
+    for name in ("margins", "margins_integral", "margins_sweep", "paper_margins"):
+        for k, v in getattr(cd, name).to_dict().items():
+            if isinstance(v, float):
+                vals[f"{name}.{k}"] = v
     assert {"picks.k_n_per_mps", "picks.kp_n_per_mps2", "observer_rho"} <= set(vals)
     assert len(vals) >= 20
     close = {k: boundary_distance(v, RESULT_DIGITS) for k, v in vals.items()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from rt_rig import Rig, make_design, reference_observer, step_alloc_bound
+from rt_rig import Rig, least_step_peak, make_design, reference_observer
 
 from rt import state_machine as smm
 from rt.codec import FrameCodec
@@ -76,8 +76,6 @@ def test_nan_inputs_never_leave_the_core(design, when):
 
 @pytest.mark.parametrize("kind", ["online", "table"])
 def test_step_does_not_allocate(kind):
-    # tracemalloc counts every thread of the process (a test worker's I/O thread too): a step's
-    # own temporary shows in every attempt, another thread's allocation not in three in a row
     def measure():
         r = Rig(load_design(make_design(3, kind=kind)))
         r.core.activate(0)
@@ -114,14 +112,9 @@ def test_step_does_not_allocate(kind):
             worst = max(worst, tracemalloc.get_traced_memory()[1] - cur)  # transient allocations too
         after = tracemalloc.get_traced_memory()[0]
         tracemalloc.stop()
-        return worst, after - before, core
+        return worst, (after - before, core)
 
-    bound = step_alloc_bound()
-    runs = [measure()]
-    while runs[-1][0] >= bound and len(runs) < 3:
-        runs.append(measure())
-    worst = min(w for w, _, _ in runs)
-    growth, core = runs[-1][1], runs[-1][2]
+    bound, worst, (growth, core) = least_step_peak(measure)
     assert core.state == smm.ACTIVE and core.faults_active == 0
     assert core.x_belt_m == pytest.approx(0.01 + 1e-6 * 1198, abs=1e-5)  # the receive path really ran
     assert growth < 1024, growth  # no growth over 800 steps

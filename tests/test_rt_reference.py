@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from rt_rig import DETECTION, ONLINE_REF, TS, Rig, make_design, step_alloc_bound
+from rt_rig import DETECTION, ONLINE_REF, TS, Rig, least_step_peak, make_design
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
@@ -563,25 +563,23 @@ def test_core_step_does_not_allocate_through_detection_and_replans():
     core.activate(0)
     run(0, False)
     assert core.state == ACTIVE
-    core.deactivate()
-    # tracemalloc counts every thread of the process (a test worker's I/O thread too): a step's own
-    # temporary shows in every crash, another thread's allocation not in three in a row
-    bound = step_alloc_bound()
-    worst = math.inf
-    for i in range(1, 4):
-        if i > 1:
-            core.deactivate()
+    crashes = iter(range(1, 4))  # the frames hold four crashes: the warm-up and three attempts
+
+    def measure():
+        i = next(crashes)
+        core.deactivate()
         core.activate(i * length)
         tracemalloc.start()
         before = tracemalloc.get_traced_memory()[0]
-        worst = min(worst, run(i * length, True))
+        peak = run(i * length, True)
         after = tracemalloc.get_traced_memory()[0]
         tracemalloc.stop()
-        if worst < bound:
-            break
+        return peak, (after - before, i)
+
+    bound, worst, (growth, i) = least_step_peak(measure)
     assert core.state == ACTIVE and core.faults_active == 0 and core.trigger_tick > i * length + t_crash
     assert core.reference.source == REF_CRASH_SENSOR  # 15 m/s + margin lost by the end: re-planned on
     assert core.reference.a_ref_mps2 < 0.0 and not core.reference.done
-    assert after - before < 1024, after - before
+    assert growth < 1024, growth
     assert worst < bound, worst  # as tests/test_rt_core.py
 

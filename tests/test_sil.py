@@ -62,11 +62,6 @@ def _transitions(state) -> list[tuple[int, int]]:
     return [(int(i), int(s[i])) for i in np.flatnonzero(np.diff(s)) + 1]
 
 
-def _rmse(a, b) -> float:
-    e = np.asarray(a) - np.asarray(b)
-    return float(np.sqrt(np.mean(e * e)))
-
-
 @pytest.mark.parametrize("spec", ["ncap56", "odb64"])
 def test_lockstep_reproduces_the_in_process_closed_loop(spec, designs, plant):
     des, _ = designs[spec]
@@ -74,13 +69,10 @@ def test_lockstep_reproduces_the_in_process_closed_loop(spec, designs, plant):
     p_res, c_res = run_in_process(run, plant=plant)
     sil = build_trace(p_res, c_res, plant, {})
     ref = run_closed_loop(run.pulse(), des, plant=plant, seed=1)
-    rmse = _rmse(sil.a_chest_mps2, ref.a_chest_mps2)
-    print(f"{spec}: lock-step SIL vs in-process a_chest RMSE {rmse:.3g} m/s^2 (max "
-          f"{np.abs(sil.a_chest_mps2 - ref.a_chest_mps2).max():.3g}), clamped encodes "
-          f"{p_res.info['clamped_encodes']}")
     # one code path (the same PlantSide and FirmwareSide, the same frames, the same deterministic
     # arithmetic): the same bits
-    assert rmse == 0.0
+    da = np.abs(sil.a_chest_mps2 - ref.a_chest_mps2)
+    assert np.array_equal(sil.a_chest_mps2, ref.a_chest_mps2), da.max()
     assert np.array_equal(sil.f_belt_n, ref.f_belt_n)
     for col in ("a_chest_est_mps2", "f_cmd_n", "a_ref_mps2"):
         assert np.array_equal(sil.extra[col], ref.extra[col]), col

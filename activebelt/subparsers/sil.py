@@ -7,7 +7,6 @@ here, once, before anything uses it.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from activebelt.options import add_actuator, add_key, add_precrash, resolve_actuator, seed
@@ -45,13 +44,13 @@ def run(args) -> int:
     """Design (or read ``args.design``), run the SIL on ``args.bus``, write the files, print the brief."""
     import json
 
-    from activebelt.options import design_kind, design_target, resolve_key, resolve_precrash
+    from activebelt.options import announce_design, design_kind, design_target, resolve_key, resolve_precrash
     from activebelt.sil_run import run_sil
     from hil import lockstep as ls
     from hil.bus import parse_bus_spec
     from hil.faults import parse_faults
     from hil.runner import SilRun, absolute_pulse_spec
-    from sim.design.design_file import design_actuator, design_cached, design_for, design_text
+    from sim.design.design_file import design_actuator, design_for, design_text
     from sim.errors import InputError
     from sim.firmware_side import use_controller
     from sim.model.plant import DesignModel
@@ -77,12 +76,7 @@ def run(args) -> int:
     pulse = parse_pulse(pulse_spec)
     target = design_target(pulse, design_arg, args.design_per_pulse)
     plant_model = DesignModel()
-    if design_arg is None and not design_cached(target, plant=plant_model, actuator=actuator):
-        # the design takes half a minute (the first time: then it is cached): say so before the
-        # console goes quiet
-        what = "the one design" if target is None else f"the per-pulse design for {pulse.name}"
-        print(f"designing {what} (observer, gains, reference; up to a minute, then cached) ...",
-              file=sys.stderr, flush=True)
+    announce_design(target, pulse.name, design_arg, plant_model, actuator)
     design = design_for(target, plant=plant_model, path=design_arg, actuator=actuator)
     actuator = design_actuator(design)
     kind = design_kind(design, pulse.name)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-
 from activebelt.options import add_actuator, add_key, add_precrash, resolve_actuator, seed
 from sim.firmware_side import CONTROLLERS
 
@@ -42,10 +40,10 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``args.pulse`` with ``args.restraint`` on the nominal or varied plant; print the brief figures."""
-    from activebelt.options import design_kind, design_target, resolve_key, resolve_precrash
+    from activebelt.options import announce_design, design_kind, design_target, resolve_key, resolve_precrash
     from activebelt.reporting import BRIEF_KEYS, brief, run_summary, write_run
     from sim.closed_loop import run_closed_loop
-    from sim.design.design_file import design_actuator, design_cached, design_for
+    from sim.design.design_file import design_actuator, design_for
     from sim.errors import InputError
     from sim.firmware_side import use_controller, use_key
     from sim.model.plant import DesignModel
@@ -90,12 +88,7 @@ def run(args) -> int:
             raise InputError("--restraint controlled runs on the nonlinear plant only")
         # the design is made for (or checked against) the NOMINAL plant; a varied plant is the
         # mismatch the controller meets
-        if args.design is None and not design_cached(target, plant=plant, actuator=actuator):
-            # the design takes half a minute (the first time: then it is cached): say so before the
-            # console goes quiet
-            what = "the one design" if target is None else f"the per-pulse design for {pulse.name}"
-            print(f"designing {what} (observer, gains, reference; up to a minute, then cached) ...",
-                  file=sys.stderr, flush=True)
+        announce_design(target, pulse.name, args.design, plant, actuator)
         design = design_for(target, plant=plant, path=args.design, actuator=actuator)
         actuator = design_actuator(design)
         kind = design_kind(design, pulse.name)

@@ -35,7 +35,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import TypeVar
 
-__all__ = ["code_fingerprint", "design_key", "loop_key", "cached", "cached_design", "cached_object"]
+__all__ = ["code_fingerprint", "design_key", "design_path", "loop_key", "cached", "cached_design",
+           "cached_object"]
 
 T = TypeVar("T")
 
@@ -64,22 +65,35 @@ def code_fingerprint() -> str:
     return h.hexdigest()
 
 
+def _key(kind: str, plant, settings, k_n_per_mps, kp_n_per_mps2, pulse=None) -> str:
+    h = hashlib.sha256(code_fingerprint().encode())
+    h.update(kind.encode() + b"\0" + plant.params.sha256.encode())
+    h.update(plant.p.tobytes() + plant.rp.tobytes())
+    h.update(repr((settings, k_n_per_mps, kp_n_per_mps2)).encode())
+    if pulse is not None:
+        h.update(repr((pulse.name, pulse.impact_speed_mps)).encode())
+        h.update(pulse.t_s.tobytes() + pulse.a_mps2.tobytes())
+    return h.hexdigest()
+
+
 def design_key(plant, settings, k_n_per_mps, kp_n_per_mps2, pulse) -> str:
     """The cache key of ``make_design(pulse, plant=plant, settings=settings, ...)``.
 
     ``plant`` enters by the numbers its step uses (``p``, ``rp``: the damping and friction switches
     included) and its parameter hash; ``settings`` by its ``repr`` (frozen dataclasses, floats
-    written exactly); ``pulse`` by its samples."""
-    h = hashlib.sha256(code_fingerprint().encode())
-    h.update(plant.params.sha256.encode())
-    h.update(plant.p.tobytes() + plant.rp.tobytes())
-    h.update(repr((settings, k_n_per_mps, kp_n_per_mps2)).encode())
-    if pulse is None:
-        h.update(b"one design")
-    else:
-        h.update(repr((pulse.name, pulse.impact_speed_mps)).encode())
-        h.update(pulse.t_s.tobytes() + pulse.a_mps2.tobytes())
-    return h.hexdigest()
+    written exactly); ``pulse`` (None: the one design) by its samples."""
+    return _key("design", plant, settings, k_n_per_mps, kp_n_per_mps2, pulse)
+
+
+def loop_key(plant, loop_settings, k_n_per_mps, kp_n_per_mps2) -> str:
+    """The cache key of ``control_design`` (the observer and the gains: no pulse, and of the settings
+    only those that enter the loop)."""
+    return _key("control design", plant, loop_settings, k_n_per_mps, kp_n_per_mps2)
+
+
+def design_path(folder: Path, key: str) -> Path:
+    """The file of the design under ``key`` in ``folder``."""
+    return folder / f"{key}.json"
 
 
 def cached_design(key: str, make: Callable[[], dict], folder: Path, check: Callable[[dict], bool]) -> dict:
@@ -95,18 +109,7 @@ def cached_design(key: str, make: Callable[[], dict], folder: Path, check: Calla
         d = json.loads(data)
         return d if isinstance(d, dict) and check(d) else None
 
-    return cached(folder / f"{key}.json", make, dump, load)
-
-
-def loop_key(plant, loop_settings, k_n_per_mps, kp_n_per_mps2) -> str:
-    """The cache key of ``control_design`` (the observer and the gains: no pulse, and of the settings
-    only those that enter the loop)."""
-    h = hashlib.sha256(code_fingerprint().encode())
-    h.update(b"control design")
-    h.update(plant.params.sha256.encode())
-    h.update(plant.p.tobytes() + plant.rp.tobytes())
-    h.update(repr((loop_settings, k_n_per_mps, kp_n_per_mps2)).encode())
-    return h.hexdigest()
+    return cached(design_path(folder, key), make, dump, load)
 
 
 def cached_object(key: str, make: Callable[[], T], folder: Path, kind: type) -> T:

@@ -43,7 +43,7 @@ import numpy as np
 from rt.config import DesignError, design_hash, load_design
 from rt.enums import TICK_S
 from sim.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
-from sim.design.cache import cached_design, cached_object, design_key, loop_key
+from sim.design.cache import cached_design, cached_object, design_key, design_path, loop_key
 from sim.design.canonical import round_sig, round_tree, signless_zeros
 from sim.design.controller import choose_gain, choose_kp, choose_thorax, margins_control, margins_sweep
 from sim.design.json_file import read_design_file
@@ -330,13 +330,13 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
     # the reference, detection and force-limit knobs do not enter the loop design: leave them out
     # of the key so that a sweep over them designs the loop once
     loop = replace(settings, **{k: getattr(_DEFAULT_SETTINGS, k) for k in _NOT_LOOP})
-    # the plant by the numbers its step uses too: damping or friction off keeps the parameter hash
-    key = (plant.params.sha256, plant.p.tobytes(), plant.rp.tobytes(), repr(loop), k_n_per_mps, kp_n_per_mps2)
+    # one key in memory and on disk: the plant by the numbers its step uses too (damping or friction
+    # off keeps the parameter hash), the code and the library versions
+    key = loop_key(plant, loop, k_n_per_mps, kp_n_per_mps2)
     if key in _CACHE:
         return _CACHE[key]
-    cd = cached_object(loop_key(plant, loop, k_n_per_mps, kp_n_per_mps2),
-                       lambda: _control_design(plant, settings, k_n_per_mps, kp_n_per_mps2),
-                       cache_dir() / "designs", ControlDesign)
+    cd = cached_object(key, lambda: _control_design(plant, settings, k_n_per_mps, kp_n_per_mps2),
+                       _designs_folder(), ControlDesign)
     _CACHE[key] = cd
     return cd
 
@@ -428,9 +428,7 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
     (``sim.design.cache``: keyed by every input, the code and the library versions, so a cached
     design is the one this call would make); False designs now and keeps nothing.
     """
-    st = settings if settings is not None else DesignSettings()
-    if actuator is not None:
-        st = replace(st, actuator=actuator)
+    st = _settings(settings, actuator)
     plant = plant if plant is not None else DesignModel()
 
     def make() -> dict:
@@ -439,16 +437,26 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
     if not cache:
         return make()
     return cached_design(design_key(plant, st, k_n_per_mps, kp_n_per_mps2, pulse), make,
-                         cache_dir() / "designs", lambda d: d.get("hash") == design_hash(d))
+                         _designs_folder(), lambda d: d.get("hash") == design_hash(d))
 
 
 def design_cached(pulse=None, *, plant: DesignModel | None = None,
                   actuator: ActuatorSpec | None = None) -> bool:
     """Whether :func:`make_design` with these arguments (default settings and gains) is in the cache
     (so that a caller can say it is designing only when it is)."""
-    st = DesignSettings() if actuator is None else replace(DesignSettings(), actuator=actuator)
     plant = plant if plant is not None else DesignModel()
-    return (cache_dir() / "designs" / f"{design_key(plant, st, None, None, pulse)}.json").exists()
+    key = design_key(plant, _settings(None, actuator), None, None, pulse)
+    return design_path(_designs_folder(), key).exists()
+
+
+def _settings(settings: DesignSettings | None, actuator: ActuatorSpec | None) -> DesignSettings:
+    """The settings :func:`make_design` designs with (default settings; ``actuator`` replaces theirs)."""
+    st = settings if settings is not None else DesignSettings()
+    return st if actuator is None else replace(st, actuator=actuator)
+
+
+def _designs_folder() -> Path:
+    return cache_dir() / "designs"
 
 
 def _make_design(pulse, plant: DesignModel, st: DesignSettings, k_n_per_mps, kp_n_per_mps2) -> dict:
