@@ -197,6 +197,20 @@ def test_chosen_k_meets_margins_two_ways(cdx, cd):
     assert cdx.margins_integral == a
 
 
+def test_margins_without_a_crossover_are_equal_after_a_pickle():
+    """A loop with no gain crossover has w_gc = nan; the same margins read back from the design
+    cache's pickle (a new nan object) are still the same margins, and any other field differs."""
+    import pickle
+
+    from sim.design.controller import Margins
+    m = Margins(gm_db=35.5, pm_deg=math.inf, w_gc_rps=math.nan, w_pc_rps=120.0, stable=True,
+                rho_cl=0.99)
+    back = pickle.loads(pickle.dumps(m))
+    assert back.w_gc_rps is not m.w_gc_rps and back == m
+    assert replace(m, w_gc_rps=1.0) != m and replace(m, w_pc_rps=math.nan) != m
+    assert replace(m, stable=False) != m and m != "margins"
+
+
 def test_chosen_kp_maximises_the_gain_margin_two_ways(cdx, cd):
     """Kp rule: at the design K, the PI loop's margins agree between python-control and the own sweep,
     meet the targets, and GM is at a maximum over Kp (a 5 % step either way does not raise it)."""

@@ -54,7 +54,7 @@ from sim.design.observer import ObserverModel
 PERIOD = 2  # ticks per lifted period: encoder and ActuatorCmd cycles (rt/_generated/frames.py)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Margins:
     """Stability margins of the loop broken at the actuator input.
 
@@ -81,6 +81,17 @@ class Margins:
 
     def meets(self, gm_min_db: float, pm_min_deg: float) -> bool:
         return self.stable and self.gm_db >= gm_min_db and self.pm_deg >= pm_min_deg
+
+    def __eq__(self, other: object) -> bool:
+        # "No crossover" (nan) is one value: two margins without a gain crossover are the same
+        # margins, whether their nans are one float object or two (a pickled design's are two).
+        if not isinstance(other, Margins):
+            return NotImplemented
+        return all(a == b or (isinstance(a, float) and isinstance(b, float)
+                              and math.isnan(a) and math.isnan(b))
+                   for a, b in zip(self.__dict__.values(), other.__dict__.values()))
+
+    __hash__ = None
 
     def to_dict(self) -> dict:
         return {k: (float(v) if not isinstance(v, bool) else v) for k, v in self.__dict__.items()}
