@@ -10,7 +10,7 @@ import argparse
 import sys
 
 from activebelt.subparsers import COMMANDS
-from sim.errors import InputError
+from rt.errors import InputError
 
 EXIT_INPUT = 2  # as argparse exits on a bad option
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports it

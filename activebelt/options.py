@@ -33,7 +33,7 @@ ACTUATOR_HELP = ("controlled belt's actuator: ideal | semi-active | electric[:ke
 
 def add_actuator(p) -> None:
     """The ``--actuator KIND[:key=value,...]`` option (parsed by the command: its errors are one
-    line through ``sim.actuator_kinds.parse_actuator``)."""
+    line through ``sim.devices.actuator_kinds.parse_actuator``)."""
     p.add_argument("--actuator", default=None, metavar="KIND[:key=value,...]", help=ACTUATOR_HELP)
 
 
@@ -41,7 +41,7 @@ def resolve_actuator(text: str | None, design_path: str | None):
     """The ``ActuatorSpec`` a controlled run uses: ``--actuator`` if given (a ``--design`` file must
     then record the same), else the kind the design file records, else the default (electric).
     Returns None when the design file decides (read later, with its checks)."""
-    from sim.actuator_kinds import DEFAULT_CONTROLLED, default_spec, parse_actuator
+    from sim.devices.actuator_kinds import DEFAULT_CONTROLLED, default_spec, parse_actuator
 
     if text is not None:
         return parse_actuator(text)
@@ -60,14 +60,14 @@ DESIGN_ONE, DESIGN_PER_PULSE = "one design", "per-pulse (clairvoyant)"
 
 def add_precrash(p) -> None:
     """The ``--precrash off|on[:...]`` option (parsed by the command: one-line errors through
-    ``sim.precrash.parse_precrash``) and ``--design-per-pulse``."""
+    ``sim.devices.precrash.parse_precrash``) and ``--design-per-pulse``."""
     p.add_argument("--precrash", default=None, metavar="off|on[:key=value,...]", help=PRECRASH_HELP)
     p.add_argument("--design-per-pulse", action="store_true", help=DESIGN_PER_PULSE_HELP)
 
 
 def resolve_precrash(text: str | None):
     """The ``PreCrashSpec`` of ``--precrash`` (``on`` when not given)."""
-    from sim.precrash import parse_precrash
+    from sim.devices.precrash import parse_precrash
 
     return parse_precrash("on" if text is None else text)
 
@@ -76,7 +76,7 @@ def design_target(pulse, design_path: str | None, per_pulse: bool):
     """What ``sim.design.design_file.design_for`` designs for when no file is given: ``pulse`` with
     ``--design-per-pulse`` (the clairvoyant design), else None (the one crash-agnostic design,
     ``make_design(None, ...)``). ``--design FILE`` with ``--design-per-pulse`` is a one-line error."""
-    from sim.errors import InputError
+    from rt.errors import InputError
 
     if design_path is not None and per_pulse:
         raise InputError("--design and --design-per-pulse exclude each other (a design file is made already)")
@@ -122,12 +122,12 @@ def resolve_key(path: str | None):
     from pathlib import Path
 
     from rt.secoc import TEST_KEY, load_key
-    from sim.firmware_side import key_label
+    from sim.loop.firmware_side import key_label
 
     if path is None:
         return TEST_KEY, None, key_label(None)
     if not path.strip():
-        from sim.errors import InputError
+        from rt.errors import InputError
 
         raise InputError("--key: empty path")
     p = Path(path).expanduser().resolve()

@@ -2,7 +2,7 @@
 
 ``run_summary`` gives the injury figures every run reports; ``sil_summary`` adds what a SIL run
 reports (frames, faults, the controller's states, the nodes' execution times); ``write_run`` writes
-the files of a run through ``sim.run_folder.RunFolder`` (each file atomic, summary.json last with
+the files of a run through ``sim.common.run_folder.RunFolder`` (each file atomic, summary.json last with
 ``"complete": true``).
 """
 
@@ -26,9 +26,9 @@ from rt.codec import (
 )
 from rt.enums import STATE_NAMES, fault_names
 from rt.secoc import REJECT_REASONS, SECOC_OK, TEST_KEY, Authenticator, reject_reason, secured_data_ids
-from sim.metrics import actuator_summary, injury_summary
-from sim.plot import plot_run
-from sim.run_folder import RunFolder
+from sim.analysis.plot import plot_run
+from sim.common.run_folder import RunFolder
+from sim.injury.metrics import actuator_summary, injury_summary
 
 if TYPE_CHECKING:
     from hil.node_glue import NodeResult
@@ -48,7 +48,7 @@ def write_run(folder: RunFolder | str | os.PathLike, trace, summary: dict, plant
     folder : RunFolder, str or path
         The run's ``--out`` folder (created at the first write if needed). A run that has written
         other files (force.csv, design.json, frames) passes its RunFolder.
-    trace : sim.trace.Trace
+    trace : sim.crash.trace.Trace
         The run (100 us grid, unfiltered).
     summary : dict
         JSON-ready figures (``run_summary`` and the command's own); it gains ``"complete": True``,
@@ -67,7 +67,8 @@ def write_run(folder: RunFolder | str | os.PathLike, trace, summary: dict, plant
 
 
 def run_summary(trace, pulse) -> dict:
-    """The injury figures of ``trace`` (CFC 180 chest channel, sim.metrics), its meta data and the pulse's."""
+    """The injury figures of ``trace`` (CFC 180 chest channel, sim.injury.metrics), its meta data and the
+    pulse's."""
     s = injury_summary(
         trace.time_s,
         trace.a_chest_mps2,
@@ -77,7 +78,7 @@ def run_summary(trace, pulse) -> dict:
         trace.f_belt_n,
     )
     if trace.states is not None:
-        from sim.simulate import webbing_speed_mps
+        from sim.crash.simulate import webbing_speed_mps
 
         v_mps = webbing_speed_mps(trace.states)
     else:  # a trace without states (read back from a file): the speed from the pay-out

@@ -1,6 +1,6 @@
 """One SIL crash run to files: summary.json, trace.csv, frames.log/.blf, plot.png, design.json.
 
-The trace has the columns of ``activebelt simulate --restraint controlled`` (``sim.closed_loop``):
+The trace has the columns of ``activebelt simulate --restraint controlled`` (``sim.loop.closed_loop``):
 the plant node's truth (rows 0..n at t_k) and the controller node's values of its step k
 (estimate, reference, command, state), taken from the nodes' side files, never from CAN frames.
 """
@@ -15,15 +15,15 @@ from activebelt.options import design_kind
 from activebelt.reporting import run_summary, sil_summary, write_run
 from hil.node_glue import NodeResult, merged_rows, write_frames
 from hil.runner import SilRun, run_in_process, run_processes, run_vm
-from sim import frame_loop
+from rt.errors import InputError
+from sim.common.run_folder import RunFolder
 from sim.design.design_file import design_actuator, design_text
-from sim.errors import InputError
+from sim.loop import frame_loop
 from sim.model.plant import DesignModel
-from sim.run_folder import RunFolder
 
 
 def build_trace(plant: NodeResult, ctrl: NodeResult, plant_model, meta: dict):
-    """The run's Trace from the two nodes' results: ``sim.frame_loop.build_trace`` on the plant's
+    """The run's Trace from the two nodes' results: ``sim.loop.frame_loop.build_trace`` on the plant's
     truth and the controller's records (the in-process loop builds its trace the same way)."""
     records = {k[len("ctrl_"):]: v for k, v in ctrl.arrays.items() if k.startswith("ctrl_")}
     return frame_loop.build_trace(plant.arrays, records, plant_model, meta)
@@ -61,7 +61,8 @@ def run_sil(run: SilRun, out: Path | RunFolder, *, bus_kind: str, bus_text: str,
     """One SIL run to files in ``out``: summary.json, trace.csv, frames.log/.blf, plot.png, design.json.
 
     ``out`` is the run folder (a path or the ``RunFolder`` that already holds design.json); its
-    summary.json comes last and says ``"complete": true`` (``sim.run_folder``). Returns (trace, summary).
+    summary.json comes last and says ``"complete": true`` (``sim.common.run_folder``).
+    Returns (trace, summary).
     """
     plant_model = plant_model if plant_model is not None else DesignModel()
     folder = out if isinstance(out, RunFolder) else RunFolder(out)

@@ -1,17 +1,17 @@
 """The firmware's one design on crashes it was not tuned on (issue 11's evaluation), as Markdown tables.
 
-1. Evaluation: per case of ``sim.pulses.EVALUATION_PULSES`` x occupant (nominal; every body mass
-   x0.9 and x1.1, through ``--plant-param``'s mechanism, ``sim.plant_variation.varied_plant``; the
+1. Evaluation: per case of ``sim.crash.pulses.EVALUATION_PULSES`` x occupant (nominal; every body mass
+   x0.9 and x1.1, through ``--plant-param``'s mechanism, ``sim.model.variation.varied_plant``; the
    retractor's spool mass is the device's, not the occupant's, and stays) the chest a3ms (g), CTI,
    chest deflection (mm) and excursion (m) of the one design (``make_design(None)``, made once for the
    nominal occupant, as a car is flashed once), the per-pulse clairvoyant design
    (``make_design(pulse)``, made for the nominal occupant: 30-40 s per pulse, the CTI search) and the
-   production passive belt (``sim.baselines.production``: pyro pretensioner 100 mm + 4 kN limiter),
+   production passive belt (``sim.crash.baselines.production``: pyro pretensioner 100 mm + 4 kN limiter),
    all with the default (electric) actuator and the default pre-crash sensor. The goals (issue 11):
    excursion <= 0.2 m; CTI no worse than production; a3ms within 10 % of the per-pulse design; on the
    48-64 km/h cases a3ms and CTI >= 15 % below production. The last column names the goals missed
    and by how much.
-2. Misuse (``sim.pulses.MISUSE_PULSES``, nominal occupant, one design): fired (the core went ACTIVE)?,
+2. Misuse (``sim.crash.pulses.MISUSE_PULSES``, nominal occupant, one design): fired (the core went ACTIVE)?,
    the largest command and belt force.
 3. The fire / no-fire boundary of the detection rule in km/h of a barrier-like pulse (haversine,
    120 ms; ``sim.design.design_file.detection_tick``, bisected to 0.05 km/h).
@@ -51,7 +51,7 @@ def _log(msg: str) -> None:
 
 
 def _summary(tr) -> dict:
-    from sim.metrics import injury_summary
+    from sim.injury.metrics import injury_summary
 
     return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
                           tr.x_belt_m, tr.f_belt_n)
@@ -60,7 +60,7 @@ def _summary(tr) -> dict:
 def occupant_plants() -> dict:
     """``{label: DesignModel}`` of the occupants (module docstring)."""
     from sim.model.plant import DesignModel
-    from sim.plant_variation import varied_plant
+    from sim.model.variation import varied_plant
 
     out = {}
     for label, f in OCCUPANTS.items():
@@ -106,10 +106,10 @@ def main(argv=None) -> int:
     import numpy as np
 
     from rt.enums import ACTIVE
-    from sim.baselines import production
-    from sim.closed_loop import run_closed_loop
+    from sim.crash.baselines import production
+    from sim.crash.pulses import EVALUATION_PULSES, MISUSE_PULSES, parse_pulse
     from sim.design.design_file import BOUNDARY_DURATION_MS, DesignSettings, fire_boundary_kph, make_design
-    from sim.pulses import EVALUATION_PULSES, MISUSE_PULSES, parse_pulse
+    from sim.loop.closed_loop import run_closed_loop
 
     names = args.pulse or list(EVALUATION_PULSES)[:1 if args.quick else None]
     unknown = [n for n in names if n not in EVALUATION_PULSES]

@@ -1,4 +1,4 @@
-"""Time per step of the generated C core (``sim.c_firmware.CCore``: ctypes call included) against the
+"""Time per step of the generated C core (``sim.codegen.c_firmware.CCore``: ctypes call included) against the
 Python core (``rt.core.Core``), in process, on the 28-state synthetic design (tests/designs.py) with
 the on-line reference: frames on the DBC schedule, episodes of STANDBY then a triggered crash (a
 half-sine a_veh, the plan re-planning), as a controller node sees them. SecOC is on in both cores
@@ -31,10 +31,10 @@ from designs import make_design  # noqa: E402
 from rt._generated.frames import FRAMES  # noqa: E402
 from rt.enums import PRECRASH_VALID  # noqa: E402
 from rt.timing import summarize  # noqa: E402
-from sim import c_firmware  # noqa: E402, F401 (registers the C core)
-from sim.firmware_side import CONTROLLERS, FirmwareSide  # noqa: E402
-from sim.plant_side import PlantFrames  # noqa: E402
-from sim.sensors import FRAME_CYCLE_TICKS  # noqa: E402
+from sim.codegen import c_firmware  # noqa: E402, F401 (registers the C core)
+from sim.devices.sensors import FRAME_CYCLE_TICKS  # noqa: E402
+from sim.loop.firmware_side import CONTROLLERS, FirmwareSide  # noqa: E402
+from sim.loop.plant_side import PlantFrames  # noqa: E402
 
 N_MASS = 14  # 28 states
 EPISODE_TICKS, EPISODES, TRIGGER_AT = 1500, 20, 200

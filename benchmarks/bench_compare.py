@@ -3,12 +3,12 @@
 For each pulse (ncap56, odb64, fw50, which the design choices were tuned on, and two it was not:
 ``halfsine:dv_kph=50,duration_ms=90`` and ``trapezoid:dv_kph=56,duration_ms=100``) and each
 actuator kind (``electric``, ``semi-active``), each with the design made for that pulse and kind
-(``sim.compare.design_for_kind``): the controlled run's CTI and a3ms change against ``production``,
+(``sim.analysis.compare.design_for_kind``): the controlled run's CTI and a3ms change against ``production``,
 its chest deflection against production's, its excursion against 0.2 m and its CTI against
 ``best-adaptive``. Goals: CTI and a3ms >= 15 % below production, deflection <= production's,
 excursion <= 0.2 m, CTI <= best-adaptive's.
 
-``--bound`` adds the optimal-control CTI bound (``sim.force_bound``, objective ``cti``, the
+``--bound`` adds the optimal-control CTI bound (``sim.analysis.force_bound``, objective ``cti``, the
 kind's force range, 35 mm deflection limit) per pulse and kind: the yardstick for what is
 reachable. It is slow (``--bound-evals`` crash runs per search, ~35 ms each). Not a test; the
 asserted part is tests/test_compare.py.
@@ -41,10 +41,10 @@ def main(argv=None) -> int:
                     help="one pulse, electric only, the shipped one design, no bound (a smoke run)")
     args = ap.parse_args(argv)
 
-    from sim.actuator_kinds import default_spec
-    from sim.compare import compare, goal_margins, summarize
+    from sim.analysis.compare import compare, goal_margins, summarize
+    from sim.crash.pulses import parse_pulse
+    from sim.devices.actuator_kinds import default_spec
     from sim.model.plant import DesignModel
-    from sim.pulses import parse_pulse
 
     plant = DesignModel()
     kinds, designs, bound = KINDS, (), args.bound

@@ -17,10 +17,10 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from sim.crash.pulses import parse_pulse
+from sim.crash.restraint import Passive
+from sim.crash.simulate import simulate
 from sim.model.plant import MODE_FORCE, MODE_LOCKED, DesignModel, Stepper
-from sim.pulses import parse_pulse
-from sim.restraint import Passive
-from sim.simulate import simulate
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""Speed of ``sim.profile.optimal_profile`` on its largest search: a 0.2 s half-sine (56 km/h) on the
+"""Speed of ``sim.design.profile.optimal_profile`` on its largest search: a 0.2 s half-sine (56 km/h) on the
 100 us grid with te = 0.2 s (2000 plateau lengths x 2001 samples), at S0 = 0.2 m and 0.05 m.
 
 Target: each search well under 5 s (measured 0.05-0.25 s on a 2-core machine; the reference is
@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from rt.enums import TICK_S
-from sim.profile import optimal_profile
+from sim.design.profile import optimal_profile
 
 TARGET_S = 5.0
 

@@ -3,7 +3,7 @@
 The plant node and the controller node run as two processes joined by the ``ipc`` python-can
 interface (``hil.ipc_bus``; this host has no vcan), each pinned to its own core at ``SCHED_FIFO``
 where the host grants it, on absolute 100 us deadlines (``hil.lockstep.Pacer``). The controller node
-runs the generated C step (``--controller c``: ``sim.c_firmware``, through ctypes in the node) and,
+runs the generated C step (``--controller c``: ``sim.codegen.c_firmware``, through ctypes in the node) and,
 beside it, the Python core (``rt.core``). Printed per run and node: the lateness of the tick starts
 (p50, p99, p99.9, max), the overruns (ticks whose work ended after the next deadline), the ticks,
 the priority granted, and the host's load average before and after the run.
@@ -37,11 +37,11 @@ from pathlib import Path
 from activebelt.sil_run import run_sil
 from hil.runner import SilRun
 from rt.config import load_design
+from rt.errors import InputError
+from sim.crash.pulses import parse_pulse
 from sim.design.design_file import design_for, design_text
-from sim.errors import InputError
-from sim.firmware_side import use_controller
+from sim.loop.firmware_side import use_controller
 from sim.model.plant import DesignModel
-from sim.pulses import parse_pulse
 
 T_RUN_S = 10.0
 GOAL_P99_US = 50.0
@@ -121,9 +121,9 @@ def run_once(controller: str, design: dict, plant, out: Path, t_run_s: float,
     """One real-time SIL run of ``t_run_s`` with ``controller`` in the controller node; summary.json.
     ``rt_priority``: the nodes' SCHED_FIFO priority (0: SCHED_OTHER; None: ``SilRun``'s default)."""
     if controller == "c":
-        import sim.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
+        import sim.codegen.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
 
-        sim.c_firmware.build(load_design(design))  # compiled before the clock starts
+        sim.codegen.c_firmware.build(load_design(design))  # compiled before the clock starts
     path = out / "design.json"
     path.write_text(design_text(design))
     prio = {} if rt_priority is None else {"rt_priority": rt_priority}

@@ -58,7 +58,7 @@ ROBUST_CASES = (("masses", "x1.1", [f"{b}_mass_kg" for b in BODY_MASSES]),
 QUICK_ROBUST = ROBUST_CASES[2:4]
 # the closed-loop criteria of tests/test_closed_loop.py
 PEAK_FACTOR, A3MS_FACTOR, S0_M, F_MAX_N = 1.15, 0.85, 0.2, 16000.0
-# the paper's bounds (section 4.1): chest acceleration m/s^2; belt pay-out m (sim.validation.BOUNDS)
+# the paper's bounds (section 4.1): chest acceleration m/s^2; belt pay-out m (sim.analysis.validation.BOUNDS)
 OBS_BOUND_INF, OBS_BOUND_RMS = 20.0, 10.0
 BOUND_DEFLECTION_M = 0.06
 MARKER = ".results-work"
@@ -244,10 +244,10 @@ def _last_line(path: Path) -> str:
 
 
 def part_best_passive(specs: list[str], out: Path) -> dict:
-    """``sim.closed_loop.best_passive_belt`` (the passive belt to beat); its trace goes to trace.csv."""
-    from sim.closed_loop import best_passive_belt
+    """``sim.crash.baselines.best_passive_belt`` (the passive belt to beat); its trace goes to trace.csv."""
+    from sim.crash.baselines import best_passive_belt
+    from sim.crash.pulses import parse_pulse
     from sim.model.plant import DesignModel
-    from sim.pulses import parse_pulse
 
     (spec,) = specs
     level_n, tr, summary = best_passive_belt(parse_pulse(spec), DesignModel())
@@ -256,9 +256,10 @@ def part_best_passive(specs: list[str], out: Path) -> dict:
 
 
 def part_linear(specs: list[str], out: Path) -> dict:
-    """``sim.validation.linear_vs_nonlinear``: both models fed the passive run's inputs over [0, te]."""
-    from sim.pulses import parse_pulse
-    from sim.validation import linear_vs_nonlinear
+    """``sim.analysis.validation.linear_vs_nonlinear``: both models fed the passive run's inputs over
+    [0, te]."""
+    from sim.analysis.validation import linear_vs_nonlinear
+    from sim.crash.pulses import parse_pulse
 
     (spec,) = specs
     return linear_vs_nonlinear(parse_pulse(spec))
@@ -267,13 +268,13 @@ def part_linear(specs: list[str], out: Path) -> dict:
 def part_observer(specs: list[str], out: Path) -> dict:
     """Observer error on a passive 4 kN run, plain and with the pay-out bias state, computed as
     tests/test_observer.py does (``observe_trace`` seed 1, ``estimation_error`` over [0, te])."""
-    from sim.closed_loop import estimation_error, observe_trace
+    from sim.crash.pulses import parse_pulse
+    from sim.crash.restraint import Passive
+    from sim.crash.simulate import simulate
     from sim.design.design_file import DesignSettings, make_design
     from sim.design.observer import NoiseModel
+    from sim.loop.closed_loop import estimation_error, observe_trace
     from sim.model.plant import DesignModel
-    from sim.pulses import parse_pulse
-    from sim.restraint import Passive
-    from sim.simulate import simulate
 
     plant = DesignModel()
     bias = DesignSettings(noise=NoiseModel(sigma_bias_m=1e-3))
@@ -295,7 +296,7 @@ PARTS = {"best-passive": part_best_passive, "linear": part_linear, "observer": p
 
 
 def run_part(what: str, specs: list[str], out: Path) -> int:
-    from sim.errors import InputError
+    from rt.errors import InputError
 
     out.mkdir(parents=True, exist_ok=True)
     try:
@@ -337,7 +338,7 @@ class Results:
         return self._json(f"{name}/design.json") if j is not None and j.ok else None
 
     def trace(self, name: str) -> dict | None:
-        from sim.trace import read_trace_csv
+        from sim.crash.trace import read_trace_csv
 
         j = self.jobs.get(name)
         if j is None or not j.ok:
@@ -384,7 +385,7 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
 
 
 def _a_opt_g(design):
-    from sim.metrics import G0
+    from sim.common.constants import G0
 
     v = _get(design, "reference", "a_opt_mps2")
     return None if v is None else v / G0
@@ -406,7 +407,7 @@ def _tracking_rms(design, trace):
     import numpy as np
 
     from rt.enums import TICK_S
-    from sim.metrics import cfc_filter
+    from sim.injury.metrics import cfc_filter
 
     if design is None or trace is None:
         return None
@@ -483,7 +484,8 @@ def sec_linear(r: Results, builtin) -> list[str]:
                      f"{_g(_get(d, 'a_inf'))} / {_g(_get(d, 'a_rmse'))}", _yes(a_in),
                      f"{_g(x_inf and 1e3 * x_inf)} / {_g(x_rms and 1e3 * x_rms)}", _yes(x_in)])
     return (["## Linear against nonlinear design model", "",
-             "`sim.validation.linear_vs_nonlinear`: the 28-state linearization and the nonlinear model fed "
+             "`sim.analysis.validation.linear_vs_nonlinear`: the 28-state linearization and the nonlinear "
+              "model fed "
              "the same open-loop inputs (the passive run's belt force and the pulse), errors over [0, te] "
              "(te: minimum vehicle velocity). The paper's bounds: a_chest |e|inf <= 20 and RMSE <= 10 m/s^2, "
              "x_belt |e|inf <= 10 and RMSE <= 5 mm.", ""]
@@ -552,7 +554,7 @@ def sec_controlled(r: Results, specs, heading: str, intro: str) -> list[str]:
 def sec_compare(r: Results, specs) -> list[str]:
     """Issue 10's comparison: the production and best-adaptive passive belts against the controlled
     belt with each actuator a car could carry (`activebelt compare`), and each goal's margin."""
-    from sim.compare import GOAL_REDUCTION, goal_margins
+    from sim.analysis.compare import GOAL_REDUCTION, goal_margins
 
     head = ["pulse", "row", "CTI", "a3ms [g]", "deflection [mm]", "excursion [m]", "belt force max [kN]",
             "retraction [mm]", "power max [kW]", "goals missed (by how much)"]
@@ -628,7 +630,7 @@ def sec_injury(r: Results, specs) -> list[str]:
                      pair("belt_force_max_n", "{:.1f}", 1e-3) + " kN"])
     return (["## Injury figures: best passive -> controlled (PI)", "",
              "Deflection CFC 180, VC from the filtered deflection, CTI from a3ms and deflection "
-             "(`sim.metrics.injury_summary`).", ""]
+             "(`sim.injury.metrics.injury_summary`).", ""]
             + _table(["pulse", "deflection", "VC", "CTI", "excursion", "belt force max"], rows))
 
 
@@ -667,7 +669,7 @@ def sec_feedback(r: Results, specs, with_bound: bool) -> list[str]:
 
 
 def sec_observer(r: Results, specs) -> list[str]:
-    from sim.closed_loop import estimation_error
+    from sim.loop.closed_loop import estimation_error
 
     obs = r.part("observer")
     rows = []
@@ -694,14 +696,15 @@ def sec_observer(r: Results, specs) -> list[str]:
              f"bounds {OBS_BOUND_INF:.0f} / {OBS_BOUND_RMS:.0f}); accelerometer noise 1 m/s^2 (seed 1), "
              "encoder 10 um. "
              "Passive runs: the firmware observer run alone on the recorded 4 kN run "
-             "(`sim.closed_loop.observe_trace`), with the plain observer and with the pay-out bias state "
+             "(`sim.loop.closed_loop.observe_trace`), with the plain observer and with the pay-out bias "
+              "state "
              "(`activebelt design --payout-bias-m 1e-3`); controlled: the estimate of the PI run itself.", ""]
             + _table(["pulse", "passive 4 kN, plain", "passive 4 kN, pay-out bias",
                       "controlled, plain (firmware)"], rows))
 
 
 def sec_robust(r: Results, pulses, cases) -> list[str]:
-    from sim.metrics import G0
+    from sim.common.constants import G0
 
     head = ["plant"] + [f"`{p}`" for p in pulses]
     nominal = [r.summary(f"ctrl/{label(p)}") for p in pulses]
@@ -879,7 +882,8 @@ def plot_pulse(r: Results, spec: str, path: Path) -> bool:
     import matplotlib.pyplot as plt
 
     from rt.enums import TICK_S
-    from sim.metrics import G0, cfc_filter
+    from sim.common.constants import G0
+    from sim.injury.metrics import cfc_filter
 
     lab = label(spec)
     bp_path = r.work / f"best-passive/{lab}/trace.csv"
@@ -887,7 +891,7 @@ def plot_pulse(r: Results, spec: str, path: Path) -> bool:
     bp = r._json(f"best-passive/{lab}/result.json")
     if tc is None or ti is None or bp is None:
         return False
-    from sim.trace import read_trace_csv
+    from sim.crash.trace import read_trace_csv
 
     tp = read_trace_csv(bp_path)
     fig, ax = plt.subplots(3, 1, figsize=(7.5, 8), sharex=True)

@@ -5,7 +5,7 @@ For every combination of the knobs in the grid (``--grid`` JSON, keys of
 loop (electric actuator, PreCrash on) on each of ``TRAINING_PULSES`` and the production passive belt
 runs once per pulse. A combination scores ``max over pulses of CTI / CTI_production`` plus 10 per m
 of excursion above 0.2 m (the space is the hard limit); the table is printed best first. The
-evaluation pulses (``sim.pulses.EVALUATION_PULSES``) are not used here.
+evaluation pulses (``sim.crash.pulses.EVALUATION_PULSES``) are not used here.
 
 Usage::
 
@@ -27,11 +27,11 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from sim.baselines import production  # noqa: E402
-from sim.closed_loop import run_closed_loop  # noqa: E402
+from sim.crash.baselines import production  # noqa: E402
+from sim.crash.pulses import parse_pulse  # noqa: E402
 from sim.design.design_file import TRAINING_PULSES, DesignSettings, make_design  # noqa: E402
-from sim.metrics import injury_summary  # noqa: E402
-from sim.pulses import parse_pulse  # noqa: E402
+from sim.injury.metrics import injury_summary  # noqa: E402
+from sim.loop.closed_loop import run_closed_loop  # noqa: E402
 
 S0_M = 0.2
 GRID = {"s_plan_fraction": [1.05, 1.15, 1.25], "shape_factor": [0.55, 0.65, 0.8]}

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from rt.enums import MODE_ACTIVE, PRECRASH_NO_TARGET, PRECRASH_VALID, TICK_S, TICK_US
-from sim.errors import InputError
+from rt.errors import InputError
 
 PERIOD_US = TICK_US
 TS_S = TICK_S
@@ -137,11 +137,11 @@ def budget_design() -> tuple[dict, str]:
 
 class _Plant:
     """Sensor frames on the DBC schedule, encoded and signed as the plant side does
-    (``sim.plant_side.PlantFrames``, the test key): a crash pulse, then steady."""
+    (``sim.loop.plant_side.PlantFrames``, the test key): a crash pulse, then steady."""
 
     def __init__(self, design) -> None:
-        from sim.plant_side import PlantFrames
-        from sim.precrash import CYCLE_TICKS
+        from sim.devices.precrash import CYCLE_TICKS
+        from sim.loop.plant_side import PlantFrames
 
         self.frames_out = PlantFrames()
         self.precrash_cycle = CYCLE_TICKS
@@ -161,7 +161,8 @@ class _Plant:
             out.append(pf.accel(-self.a_peak * math.sin(math.pi * t / 0.1) if t < 0.1 else 0.0))
         if k % 10 == 5:
             out.append(pf.status(2000.0, MODE_ACTIVE, 0))
-        if k % self.precrash_cycle == 0:  # a radar that loses its target at contact, as sim.precrash's
+        # a radar that loses its target at contact, as sim.devices.precrash's
+        if k % self.precrash_cycle == 0:
             if t < 0.005:
                 out.append(pf.precrash(PRECRASH_VALID, 15.0, 0.5))
             else:
@@ -200,7 +201,7 @@ def node_cycle_times(design_dict: dict, steps: int) -> np.ndarray:
     """ns per controller-node cycle: recv all -> ``FirmwareSide.cycle`` -> send, over python-can
     virtual buses.
 
-    The cycle is the node's own code (``sim.firmware_side.FirmwareSide``, which ``hil.controller_node``
+    The cycle is the node's own code (``sim.loop.firmware_side.FirmwareSide``, which ``hil.controller_node``
     runs), with the glue ``hil.node_glue`` wraps around it: the frames received since the last tick go
     in, the frames it returns go out. The
     core is triggered at tick 0, as in ``core_step_times``, so the cycle runs ACTIVE.
@@ -210,7 +211,7 @@ def node_cycle_times(design_dict: dict, steps: int) -> np.ndarray:
     from hil.bus import make_frame
     from rt.config import load_design
     from rt.timing import BUDGET_NS
-    from sim.firmware_side import FirmwareSide
+    from sim.loop.firmware_side import FirmwareSide
 
     des = load_design(design_dict)
     plant = _Plant(des)

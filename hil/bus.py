@@ -23,7 +23,7 @@ from typing import Any
 
 import can
 
-from sim.errors import InputError
+from rt.errors import InputError
 
 VIRTUAL_CHANNEL = "activebelt"  # shared name: two virtual buses in one process see each other
 DEFAULT_SOCKETCAN_CHANNEL = "vcan0"

@@ -1,4 +1,4 @@
-"""The SIL controller node: ``sim.firmware_side.FirmwareSide`` (the ``rt`` core behind frames, with
+"""The SIL controller node: ``sim.loop.firmware_side.FirmwareSide`` (the ``rt`` core behind frames, with
 per-cycle records) on a CAN bus.
 
 Because a cycle is a pure function of the tick and the frames, a logged run can be replayed through

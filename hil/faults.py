@@ -56,7 +56,7 @@ link faults (``corrupt_crc``, ``duplicate``, ``delay``) and attacks never hold t
 
 Flood. The in-process bus has no arbitration, so the injector models it: per tick the flood sends
 ``rate_hz * 100 us`` frames (accumulated; at most what fits in a tick, then the bus is saturated) and
-holds the bus for their frame time (``hil.can_timing.frame_time_s``, CAN FD at 1/8 Mbit/s); the
+holds the bus for their frame time (``sim.design.can_timing.frame_time_s``, CAN FD at 1/8 Mbit/s); the
 frames of this direction (every ID is of lower priority than a flood of 0x000) then go in ID order
 while the rest of the tick has room for their frame time; the others wait, and a waiting frame
 whose next instance (same ID) is due is dropped (a transmit mailbox holds one). Each direction
@@ -87,10 +87,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil.can_timing import frame_time_s
 from rt._generated.frames import FRAMES
 from rt.enums import TICK_S, TICKS_PER_S
-from sim.errors import InputError
+from rt.errors import InputError
+from sim.design.can_timing import frame_time_s
 
 TICKS_PER_MS = TICKS_PER_S // 1000  # the core's tick divides a millisecond
 COUNTER_MODULO = 15  # alive counter 0..14; 15 is never sent

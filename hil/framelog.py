@@ -31,7 +31,7 @@ from can.io.blf import BLFParseError
 
 from hil.bus import make_frame
 from rt.enums import TICKS_PER_S
-from sim.errors import InputError
+from rt.errors import InputError
 
 DEFAULT_CHANNELS = ("plant_tx", "plant_rx", "ctrl_tx", "ctrl_rx")
 FORMATS = ("log", "blf")

@@ -1,6 +1,7 @@
 """Bus glue of the SIL nodes: each node's side of the bus, its lock-step and real-time loops.
 
-A node is a pure per-tick object (``sim.plant_side.PlantSide`` or ``sim.firmware_side.FirmwareSide``);
+A node is a pure per-tick object (``sim.loop.plant_side.PlantSide`` or
+``sim.loop.firmware_side.FirmwareSide``);
 its bus side here owns what the bus adds: the pending received frames, the record of every frame
 the node saw, the link's fault injector and the SilSync handshake (``hil.lockstep``). Each node
 leaves its records as a :class:`NodeResult` (an ``.npz``), which ``hil.runner`` assembles the same
@@ -21,8 +22,8 @@ import numpy as np
 
 from hil import lockstep as ls
 from hil.framelog import FrameLogger
+from rt.errors import InputError
 from rt.timing import BUDGET_NS
-from sim.errors import InputError
 
 LOCKSTEP_TIMEOUT_S = 60.0  # silence after which a lock-step peer counts as gone (TCG guests are slow)
 READY_PERIOD_S = 0.05

@@ -32,9 +32,9 @@ from hil.node_glue import (
     write_frames,
 )
 from rt.config import load_design
+from rt.errors import InputError
 from rt.secoc import TEST_KEY, load_key
-from sim.errors import InputError
-from sim.firmware_side import CONTROLLER_ENV, CONTROLLERS, FirmwareSide, default_controller, key_label
+from sim.loop.firmware_side import CONTROLLER_ENV, CONTROLLERS, FirmwareSide, default_controller, key_label
 
 T_IMPORT = time.monotonic()  # for the wall-time report
 
@@ -47,7 +47,7 @@ def add_node_arguments(ap: argparse.ArgumentParser, *, plant: bool) -> None:
         ap.add_argument("--pulse", default="ncap56")
         ap.add_argument("--t-end-s", type=float, default=None, help="pulse window end (s)")
         ap.add_argument("--precrash", default="on", metavar="off|on[:key=value,...]",
-                        help="the pre-crash sensor (PreCrash frame, sim/precrash.py; default on)")
+                        help="the pre-crash sensor (PreCrash frame, sim/devices/precrash.py; default on)")
     else:
         ap.add_argument("--ticks", type=int, default=None,
                         help="real time: ticks to run (default: until interrupted)")
@@ -85,8 +85,8 @@ def run_node_process(role: str, args) -> int:
         if not 0 <= args.rt_priority <= 99:
             raise InputError(f"--rt-priority {args.rt_priority}: expected 0..99")
         if role == "plant":
-            from sim.precrash import parse_precrash
-            from sim.pulses import parse_pulse
+            from sim.crash.pulses import parse_pulse
+            from sim.devices.precrash import parse_precrash
 
             pulse = parse_pulse(args.pulse)  # bad input fails here, before the bus opens
             if args.t_end_s is not None:
@@ -95,7 +95,7 @@ def run_node_process(role: str, args) -> int:
         else:  # the core (and the C core's build) before the bus: a bad compiler is a one-line error
             controller = args.controller or default_controller()
             if controller == "c":
-                import sim.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
+                import sim.codegen.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
             firmware = FirmwareSide(design, budget_ns=budget_ns(not args.lockstep), controller=controller,
                                     key=key)
         bus = open_bus(spec)
@@ -107,7 +107,7 @@ def run_node_process(role: str, args) -> int:
         port = ls.BusPort(bus)
         realtime = not args.lockstep
         if role == "plant":
-            from sim.plant_side import PlantSide  # the model: only the plant process pays for it
+            from sim.loop.plant_side import PlantSide  # the model: only the plant process pays for it
 
             plant = PlantSide(pulse, design, seed=args.seed, fault_from_tick=actuator_fault_tick(faults),
                               precrash=precrash, key=key)

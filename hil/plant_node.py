@@ -1,4 +1,4 @@
-"""The SIL plant node: ``sim.plant_side.PlantSide`` (the design model, its sensors and the belt-force
+"""The SIL plant node: ``sim.loop.plant_side.PlantSide`` (the design model, its sensors and the belt-force
 actuator, as frames) on a CAN bus.
 
 Run it alone against a controller on a real or virtual bus::

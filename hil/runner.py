@@ -19,7 +19,7 @@ Ways to run (``SilRun.bus``):
 Each node leaves its records (truth or controller cycles, every frame it saw, counters) as a
 ``hil.node_glue.NodeResult``; the pair becomes the trace, the summary figures and frames.log/BLF the
 same way whatever the transport, so lock-step runs give identical traces over every bus. The nodes
-are the in-process loop's objects (``sim.plant_side.PlantSide``, ``sim.firmware_side.FirmwareSide``)
+are the in-process loop's objects (``sim.loop.plant_side.PlantSide``, ``sim.loop.firmware_side.FirmwareSide``)
 with a bus around them. Every path a node process or the guest gets is absolute: they run in
 another folder than the caller.
 """
@@ -57,8 +57,8 @@ from hil.node_glue import (
     write_frames,
 )
 from rt.enums import TICKS_PER_S
-from sim.errors import InputError
-from sim.firmware_side import FirmwareSide
+from rt.errors import InputError
+from sim.loop.firmware_side import FirmwareSide
 
 REPO = Path(__file__).resolve().parents[1]
 REALTIME_START_S = 6.0  # two processes: both import numpy/scipy before the common start time (a loaded
@@ -82,7 +82,7 @@ class SilRun:
     t_end_s: float | None = None
     #: real time in two processes: SCHED_FIFO priority to ask for (0: stay SCHED_OTHER)
     rt_priority: int = RT_PRIORITY
-    #: the plant's pre-crash sensor, as ``--precrash`` takes it (``sim.precrash.parse_precrash``)
+    #: the plant's pre-crash sensor, as ``--precrash`` takes it (``sim.devices.precrash.parse_precrash``)
     precrash: str = "on"
     #: SecOC key file (``--key``; None: ``rt.secoc.TEST_KEY``): node processes get this path, never the key
     key_path: Path | None = None
@@ -95,12 +95,12 @@ class SilRun:
 
     def key_label(self) -> str:
         """How outputs name the key: ``TEST KEY (insecure)`` or ``key file <path>``."""
-        from sim.firmware_side import key_label
+        from sim.loop.firmware_side import key_label
 
         return key_label(self.key(), self.key_path)
 
     def pulse(self):
-        from sim.pulses import parse_pulse  # the model's imports: not for the guest's launcher
+        from sim.crash.pulses import parse_pulse  # the model's imports: not for the guest's launcher
 
         p = parse_pulse(self.pulse_spec)
         return p.with_duration(self.t_end_s) if self.t_end_s is not None else p
@@ -109,7 +109,7 @@ class SilRun:
         return parse_faults(self.faults_spec)
 
     def precrash_spec(self):
-        from sim.precrash import parse_precrash
+        from sim.devices.precrash import parse_precrash
 
         return parse_precrash(self.precrash)
 
@@ -119,7 +119,7 @@ def run_in_process(run: SilRun, plant=None) -> tuple[NodeResult, NodeResult]:
 
     ``plant`` is the design model that runs (``sim.model.plant.DesignModel``; nominal if None).
     """
-    from sim.plant_side import PlantSide
+    from sim.loop.plant_side import PlantSide
 
     pulse, faults, key = run.pulse(), run.faults(), run.key()
     chan = f"activebelt-sil-{uuid.uuid4().hex[:8]}"  # concurrent runs must not hear each other
@@ -280,7 +280,7 @@ def firmware_result(path: Path, run: SilRun) -> NodeResult:
     result: the arrays and counters of ``CtrlBusSide.result``, the frame rows on its channels."""
     from rt.enums import REF_SOURCE_NAMES
     from sim.codegen.c_main import REC_BUS, REC_RX, REC_TX, read_records
-    from sim.firmware_side import AUTH_REASONS, RECORD_FIELDS, TEST_KEY_LABEL
+    from sim.loop.firmware_side import AUTH_REASONS, RECORD_FIELDS, TEST_KEY_LABEL
 
     rec = read_records(path)
     cyc, rows, cnt = rec["cycles"], rec["rows"], rec["counters"]
@@ -298,7 +298,7 @@ def firmware_result(path: Path, run: SilRun) -> NodeResult:
                                 "overruns", "faults_seen", "rx_dropped", "precrash_rejected")}
     core.update(rx_rejected=0, controller_impl="c",
                 ref_source=REF_SOURCE_NAMES[ref] if 0 <= ref < len(REF_SOURCE_NAMES) else str(ref),
-                # which key the program ran, as sim.firmware_side.FirmwareSide.counters names it
+                # which key the program ran, as sim.loop.firmware_side.FirmwareSide.counters names it
                 secoc_key=TEST_KEY_LABEL if cnt["key_insecure"] else "key set",
                 auth_rejected=cnt["auth_rejected"],
                 auth_rejected_by={k: cnt.get(f"auth_{k}", 0) for k in AUTH_REASONS})
@@ -362,12 +362,12 @@ def _wait_nodes(procs: dict[str, subprocess.Popen], logs: dict, timeout_s: float
 def run_vm(run: SilRun, out: Path, *, timeout_s: float = 600.0) -> tuple[NodeResult, NodeResult, dict]:
     """The two-process lock-step run inside the QEMU guest on its vcan0; returns results + guest info.
 
-    With the C controller (``sim.firmware_side.default_controller()``, as ``activebelt sil
+    With the C controller (``sim.loop.firmware_side.default_controller()``, as ``activebelt sil
     --controller c`` sets it) the controller node is the C firmware program: built here (a missing
     or failing compiler is a one-line InputError before any boot) and carried in the initramfs.
     """
     from hil.vm import GUEST_BIN, VmUnavailable, run_in_vm
-    from sim.firmware_side import default_controller
+    from sim.loop.firmware_side import default_controller
     from sim.model.clib import load
 
     if run.design_path is None:

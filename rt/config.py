@@ -67,7 +67,7 @@ Schema, version 5 (SI units; matrices are lists of rows; every number finite)::
       encoder_age_ticks: int>=0  # = ceil(schedule.encoder_wcrt_us / tick): the sample the core gets at
                                  # tick k was taken at k - age (the observer's model holds the age)
       accel_age_ticks: int>=0    # = ceil(schedule.accel_wcrt_us / tick)
-    actuator:            # the device's kind and envelope (sim/actuator_kinds.py, sim/params/actuators.toml)
+    actuator:            # the device's kind and envelope (sim/devices/actuator_kinds.py, actuators.toml)
       kind: "ideal" | "semi-active" | "electric"
       bandwidth_hz: >0, delay_ticks: int in 0..1000            # the core adds 1 tick (see rt.core);
                          # 1 + delay_ticks = max(1, ceil((exec_budget_us + command_wcrt_us) / tick))
@@ -103,7 +103,7 @@ from rt.files import MAX_JSON_BYTES, read_json
 
 FORMAT = "activebelt-design"
 VERSION = 5
-#: the actuator kinds (sim/actuator_kinds.py holds their envelopes) and the extra keys each one has
+#: the actuator kinds (sim/devices/actuator_kinds.py holds their envelopes) and the extra keys each one has
 ACTUATOR_KINDS = ("ideal", "semi-active", "electric")
 _PYRO_KEYS = ("pyro_stroke_m", "pyro_time_s", "pyro_stall_n")
 _MOTOR_KEYS = ("p_max_w", "v_max_mps")

@@ -146,7 +146,7 @@ class AccelAge:
     """The crash-sensor sample as the observer takes it: its stated delay made up for.
 
     The sensor's anti-alias filter delays the vehicle acceleration by its group delay (1.4 ms for the
-    2-pole 160 Hz filter of ``sim.sensors``) and its frame by its age (``sensors.accel_age_ticks``,
+    2-pole 160 Hz filter of ``sim.devices.sensors``) and its frame by its age (``sensors.accel_age_ticks``,
     the CrashSensor WCRT in ticks); ``sensors.accel_delay_s`` states the sum (1.6 ms), and the
     design model feeds ``a_veh`` straight into the chest acceleration (a term of ``Dz``), so that
     delay would show in the estimate at full size (about 30 m/s^2 of a 40 g pulse's rise). A

@@ -69,7 +69,7 @@ _FV_MASK = (1 << FV_TRUNC_BITS) - 1
 #: time base, read at slightly different moments
 FV_AHEAD_TICKS = 2
 #: [E] oldest accepted frame (ticks before the receiver's tick): 1 ms, about 5x the worst-case response
-#: time of a secured frame (hil.can_timing), far below the 256-tick span of the truncated value
+#: time of a secured frame (sim.design.can_timing), far below the 256-tick span of the truncated value
 ACCEPT_TICKS = 10
 
 #: the published test key (bytes 0x00..0x0f): reproducible SIL runs and logs; INSECURE

@@ -60,11 +60,11 @@ def plant():
 
 @pytest.fixture(scope="session")
 def best_passive(plant, shared):
-    """``best_passive(spec)``: ``sim.closed_loop.best_passive_belt(parse_pulse(spec), plant)`` with the
+    """``best_passive(spec)``: ``sim.crash.baselines.best_passive_belt(parse_pulse(spec), plant)`` with the
     default S0, i.e. (level in N, its trace, its injury summary); the results are shared, do not change
     them."""
-    from sim.closed_loop import best_passive_belt
-    from sim.pulses import parse_pulse
+    from sim.crash.baselines import best_passive_belt
+    from sim.crash.pulses import parse_pulse
 
     def get(spec: str):
         return shared(f"best_passive {spec}", lambda: best_passive_belt(parse_pulse(spec), plant))
@@ -85,8 +85,8 @@ def per_pulse_design(plant):
     """``per_pulse_design(spec)``: ``make_design(parse_pulse(spec), plant=plant)``, the clairvoyant
     design with the default settings (electric, CTI objective), made once per spec (the design
     cache) and read once per session."""
+    from sim.crash.pulses import parse_pulse
     from sim.design.design_file import make_design
-    from sim.pulses import parse_pulse
 
     cache: dict = {}
 

@@ -15,7 +15,7 @@ crash below; ``reference="table"`` is the per-pulse trapezoid (``a_opt`` 250 m/s
 chain, belt and chest links 15 % stiffer, so the observer has model error to correct) under a
 56 km/h half-sine pulse behind the plant's CAN frames (encoder quantised to its resolution;
 optionally a PreCrash radar that reports the closing speed until contact), and the firmware core
-(``rt.core.Core`` through ``sim.firmware_side.FirmwareSide``) closing the loop: the same tick loop
+(``rt.core.Core`` through ``sim.loop.firmware_side.FirmwareSide``) closing the loop: the same tick loop
 as every other run, with the core's observer, reference and controller inputs recorded.
 """
 
@@ -31,9 +31,9 @@ from rt.codec import E2E_OK
 from rt.config import Design, design_hash
 from rt.core import ST_ENCODER_FRESH, ST_LIMITED
 from rt.enums import ACTIVE, MODE_STANDBY, PRECRASH_NO_TARGET, PRECRASH_VALID, STANDBY, TICK_S, fault_names
-from sim.firmware_side import FirmwareSide
-from sim.plant_side import PlantFrames
-from sim.sensors import FRAME_CYCLE_TICKS
+from sim.devices.sensors import FRAME_CYCLE_TICKS
+from sim.loop.firmware_side import FirmwareSide
+from sim.loop.plant_side import PlantFrames
 
 TS = TICK_S
 #: proportional gain of the synthetic design, N/(m/s^2): nonzero so every test runs the P path; in
@@ -170,10 +170,10 @@ def pulse_a_veh(t_s: np.ndarray, dv_mps: float = PULSE_DV_MPS, dur_s: float = PU
 def closed_loop_sequence(design: Design, n_mass: int, n_ticks: int = 2000, seed: int = 1,
                          precrash: bool = True) -> dict:
     """Inputs the core gave its observer, reference and controller per tick, and the Python rt
-    outputs, from a run of the one tick loop: the firmware side (``sim.firmware_side.FirmwareSide``,
-    i.e. ``rt.core``) against a truth chain behind the plant's frames (``sim.plant_side.PlantFrames``).
+    outputs, from a run of the one tick loop: the firmware side (``sim.loop.firmware_side.FirmwareSide``,
+    i.e. ``rt.core``) against a truth chain behind the plant's frames (``sim.loop.plant_side.PlantFrames``).
     ``precrash``: a PreCrash radar reports ``PRECRASH_V_MPS`` (VALID) every PreCrash cycle until
-    contact, NO_TARGET after it (as ``sim.precrash``'s); without it no PreCrash frame is sent.
+    contact, NO_TARGET after it (as ``sim.devices.precrash``'s); without it no PreCrash frame is sent.
 
     Returns
     -------

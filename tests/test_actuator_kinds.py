@@ -10,8 +10,9 @@ import tomllib
 import numpy as np
 import pytest
 
-from sim.actuator import EnvelopeActuator
-from sim.actuator_kinds import (
+from rt.errors import InputError
+from sim.devices.actuator import EnvelopeActuator
+from sim.devices.actuator_kinds import (
     DEFAULT_CONTROLLED,
     KINDS,
     PARAMS_FILE,
@@ -19,7 +20,6 @@ from sim.actuator_kinds import (
     default_spec,
     parse_actuator,
 )
-from sim.errors import InputError
 
 
 def test_defaults_are_the_toml_values():

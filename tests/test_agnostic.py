@@ -9,7 +9,7 @@ not tuned on (issue 11's "Done when").
   the value CtrlStatus carries): CRASH_SENSOR without a usable estimate; with one, the outcome of
   the consistency rule of ``rt.reference`` (the estimate is used unless the vehicle loses more speed
   than ``(1 + restitution) (v + k sigma)``), computed here from the pulse and the radar's reports.
-* Evaluation over ``sim.pulses.EVALUATION_PULSES`` (electric actuator, default pre-crash sensor,
+* Evaluation over ``sim.crash.pulses.EVALUATION_PULSES`` (electric actuator, default pre-crash sensor,
   nominal occupant): excursion <= 0.2 m, CTI no worse than the production passive belt, and on the
   48-64 km/h cases a3ms and CTI >= 15 % below it; a3ms within 10 % of the per-pulse (clairvoyant)
   design, on the whole set (a per-pulse design's CTI search took 6-8 s a pulse). The occupants x0.9
@@ -29,12 +29,12 @@ import numpy as np
 import pytest
 
 from rt.enums import TICK_S
-from sim.baselines import production
-from sim.closed_loop import run_closed_loop
+from sim.crash.baselines import production
+from sim.crash.pulses import EVALUATION_PULSES, parse_pulse
 from sim.design.design_file import DesignSettings, make_design
-from sim.metrics import injury_summary
-from sim.precrash import CYCLE_TICKS, OFF, PreCrashRadar, PreCrashSpec
-from sim.pulses import EVALUATION_PULSES, parse_pulse
+from sim.devices.precrash import CYCLE_TICKS, OFF, PreCrashRadar, PreCrashSpec
+from sim.injury.metrics import injury_summary
+from sim.loop.closed_loop import run_closed_loop
 
 S0_M = 0.2
 A3MS_WITHIN = 0.10

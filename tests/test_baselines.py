@@ -1,15 +1,15 @@
-"""sim.baselines: the production belt and the clairvoyant adaptive load limiter."""
+"""sim.crash.baselines: the production belt and the clairvoyant adaptive load limiter."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sim.baselines import ADAPTIVE_LEVELS_N, best_adaptive, production
-from sim.metrics import injury_summary
-from sim.pulses import parse_pulse
-from sim.restraint import PRODUCTION, Passive, parse_restraint
-from sim.simulate import simulate
+from sim.crash.baselines import ADAPTIVE_LEVELS_N, best_adaptive, production
+from sim.crash.pulses import parse_pulse
+from sim.crash.restraint import PRODUCTION, Passive, parse_restraint
+from sim.crash.simulate import simulate
+from sim.injury.metrics import injury_summary
 
 PULSE = "ncap56"
 
@@ -64,9 +64,3 @@ def test_best_adaptive_without_a_level_in_the_space_takes_the_smallest_excursion
     other = _summary(simulate(pulse, Passive(2000.0, 0.1), plant=plant))
     assert b.restraint.load_limit_n == 6000.0
     assert b.summary["chest_excursion_max_m"] < other["chest_excursion_max_m"]
-
-
-def test_best_passive_belt_still_reachable_from_closed_loop():
-    from sim import baselines, closed_loop
-
-    assert closed_loop.best_passive_belt is baselines.best_passive_belt

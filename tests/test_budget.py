@@ -120,7 +120,7 @@ def test_a_design_made_for_a_faster_bus_is_exceeded():
 
 
 def test_steps_below_the_minimum_is_an_input_error():
-    from sim.errors import InputError
+    from rt.errors import InputError
 
     with pytest.raises(InputError, match="--steps"):
         budget.run_budget(10, design=(make_design(3), "x"))

@@ -7,7 +7,7 @@ import pytest
 
 import hil.bus as bus_mod
 from hil.bus import BusSpec, BusStats, make_frame, open_bus, parse_bus_spec, recv_until, send_frame
-from sim.errors import InputError
+from rt.errors import InputError
 
 
 @pytest.fixture

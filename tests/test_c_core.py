@@ -1,4 +1,4 @@
-"""The generated C core (sim/codegen/c_core.py, sim/c_firmware.py) against the Python core (rt.core).
+"""The generated C core (sim/codegen/c_core.py, sim/codegen/c_firmware.py) against the Python core (rt.core).
 
 Closed loops, each core in its own run: the real plant on ncap56 with the one design (an electric
 actuator, so the device-input model runs), and the synthetic chain of tests/designs.py behind the
@@ -53,14 +53,14 @@ from rt.enums import (
     STANDBY,
     TICK_S,
 )
+from rt.errors import InputError
 from rt.secoc import SECOC_OK, TEST_KEY, Authenticator, secured_data_ids
-from sim import c_firmware
-from sim.c_firmware import CCore
+from sim.codegen import c_firmware
 from sim.codegen.c_core import KEY_STATUS
-from sim.errors import InputError
-from sim.firmware_side import FirmwareSide, auth_counters, use_controller
-from sim.plant_side import PlantFrames
-from sim.sensors import FRAME_CYCLE_TICKS
+from sim.codegen.c_firmware import CCore
+from sim.devices.sensors import FRAME_CYCLE_TICKS
+from sim.loop.firmware_side import FirmwareSide, auth_counters, use_controller
+from sim.loop.plant_side import PlantFrames
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 
@@ -164,9 +164,9 @@ def test_synthetic_closed_loop_at_full_gain_agrees():
 
 
 def test_one_design_closed_loop_on_the_real_plant_agrees(one_design, plant):
-    from sim.frame_loop import run_frame_loop
-    from sim.plant_side import PlantSide
-    from sim.pulses import parse_pulse
+    from sim.crash.pulses import parse_pulse
+    from sim.loop.frame_loop import run_frame_loop
+    from sim.loop.plant_side import PlantSide
 
     d = load_design(one_design)
     assert d.actuator.kind != "ideal", "the one design is meant to run the device-input model"

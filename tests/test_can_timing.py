@@ -1,4 +1,4 @@
-"""Tests for hil.can_timing: worst-case frame times, response-time analysis, the DBC schedule."""
+"""Tests for sim.design.can_timing: worst-case frame times, response-time analysis, the DBC schedule."""
 
 import math
 from fractions import Fraction as F
@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from hil.can_timing import (
+from rt.errors import InputError
+from sim.design.can_timing import (
     FD_LENGTHS,
     analyse_dbc,
     classical_frame_bits,
@@ -14,14 +15,13 @@ from hil.can_timing import (
     frame_time_s,
     response_times,
 )
-from sim.errors import InputError
 
 DBC = Path(__file__).resolve().parents[1] / "can_dbc" / "activebelt.dbc"
 US = F(1, 10**6)
 
 
 # ------------------------------------------------------------------ independent Linux re-implementation
-# include/linux/can/length.h, re-typed from the header's field tables rather than from hil.can_timing:
+# include/linux/can/length.h, re-typed from the header's field tables rather than from sim.design.can_timing:
 #   CAN_FRAME_HEADER_SFF_BITS 19, _EFF_BITS 39; CANFD_FRAME_HEADER_SFF_BITS 22, _EFF_BITS 41;
 #   CAN_FRAME_CRC_FIELD_BITS 16; CANFD_FRAME_CRC17_FIELD_BITS 28; CANFD_FRAME_CRC21_FIELD_BITS 33;
 #   CAN_FRAME_FOOTER_BITS 9; CAN_INTERMISSION_BITS 3; can_bitstuffing_len(l) = l + (l - 1) / 4.

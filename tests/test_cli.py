@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from activebelt.reporting import BRIEF_KEYS
-from sim.trace import BASE_COLUMNS, read_trace_csv
+from sim.crash.trace import BASE_COLUMNS, read_trace_csv
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -48,7 +48,7 @@ def test_simulate_passive_writes_summary_trace_and_plot(tmp_path):
     np.testing.assert_allclose(np.diff(tr["time_s"]), 1e-4, atol=1e-9)
     assert (out / "plot.png").stat().st_size > 20_000
     assert s["belt_force_max_n"] == pytest.approx(tr["f_belt_n"].max(), rel=1e-6)
-    assert s["complete"] is True  # summary.json is written last (sim.run_folder)
+    assert s["complete"] is True  # summary.json is written last (sim.common.run_folder)
     assert json.loads(r.stdout) == {k: s[k] for k in BRIEF_KEYS if k in s}
     assert {"peak_chest_accel_g", "chest_a3ms_g", "chest_deflection_max_mm"} <= set(json.loads(r.stdout))
 
@@ -328,7 +328,7 @@ def test_the_precrash_spec_reaches_the_plant_node_process(tmp_path, monkeypatch)
     monkeypatch.setattr(runner.subprocess, "Popen", Proc)
     run = SilRun("fw50", design={}, design_path=tmp_path / "design.json",
                  precrash="on:scale=0.7,sigma_mps=0.5,lost_after_contact_ms=5")
-    from sim.errors import InputError
+    from rt.errors import InputError
 
     with pytest.raises(InputError, match="SIL node output"):  # the stand-in processes write no results
         run_processes(run, tmp_path / "nodes", "ipc")

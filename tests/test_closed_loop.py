@@ -31,16 +31,17 @@ import pytest
 
 from rt._generated.frames import FRAMES
 from rt.enums import TICK_S
-from sim.actuator import SAFE, STANDBY, Actuator, lag_alpha
-from sim.actuator_kinds import default_spec
-from sim.closed_loop import plot_fig4, run_closed_loop
+from rt.errors import InputError
+from sim.common.constants import G0
+from sim.crash.pulses import parse_pulse
 from sim.design.design_file import DesignSettings, make_design
-from sim.errors import InputError
-from sim.metrics import G0, cfc_filter, injury_summary
+from sim.devices.actuator import SAFE, STANDBY, Actuator, lag_alpha
+from sim.devices.actuator_kinds import default_spec
+from sim.devices.sensors import Accelerometer, Encoder
+from sim.injury.metrics import cfc_filter, injury_summary
+from sim.loop.closed_loop import plot_fig4, run_closed_loop
 from sim.model.derive import NQ
 from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, Stepper
-from sim.pulses import parse_pulse
-from sim.sensors import Accelerometer, Encoder
 
 #: the paper's idealisation: a force source with the design model's lag and no envelope
 IDEAL = DesignSettings(actuator=default_spec("ideal"))

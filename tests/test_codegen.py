@@ -30,8 +30,8 @@ from rt.config import design_hash, load_design
 from rt.core import Core
 from rt.e2e import crc8_sae_j1850, frame_crc
 from rt.enums import REF_CRASH_SENSOR, REF_PRECRASH
+from rt.errors import InputError
 from sim.codegen import c_tables, py_tables
-from sim.errors import InputError
 
 REPO = Path(__file__).resolve().parents[1]
 DBC = REPO / "can_dbc" / "activebelt.dbc"

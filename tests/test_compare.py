@@ -1,9 +1,10 @@
-"""sim.compare and ``activebelt compare``: issue 10's goals for the controlled belt with real actuators.
+"""sim.analysis.compare and ``activebelt compare``: issue 10's goals for the controlled belt with real
+actuators.
 
 On ncap56, odb64, fw50 and two pulses not used for tuning (a half-sine and a trapezoid), each with
-the design made for that pulse and actuator kind (``sim.compare.design_for_kind``), with
+the design made for that pulse and actuator kind (``sim.analysis.compare.design_for_kind``), with
 ``electric`` and ``semi-active``: CTI and a3ms >= 15 % below ``production``, chest deflection <=
-production's, excursion <= 0.2 m, CTI <= ``best-adaptive``'s (``sim.compare.goal_margins``).
+production's, excursion <= 0.2 m, CTI <= ``best-adaptive``'s (``sim.analysis.compare.goal_margins``).
 
 Goals the controller misses are strict xfails (``KNOWN_MISSES``): each holds the measured margin as a
 ceiling, checked with ``pytest.fail`` before the goal's assert, so a change that makes the miss
@@ -19,7 +20,7 @@ import json
 import pytest
 
 from activebelt.__main__ import main
-from sim.compare import GOAL_REDUCTION, goal_margins
+from sim.analysis.compare import GOAL_REDUCTION, goal_margins
 
 PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=50,duration_ms=90",
           "trapezoid:dv_kph=56,duration_ms=100")
@@ -60,10 +61,10 @@ KNOWN_MISSES: dict[tuple[str, str, str], float] = {
 
 @pytest.fixture(scope="module")
 def evaluation(plant):
-    """``{pulse: {row label: summary}}`` of ``sim.compare.compare`` with both kinds."""
-    from sim.actuator_kinds import default_spec
-    from sim.compare import compare, summarize
-    from sim.pulses import parse_pulse
+    """``{pulse: {row label: summary}}`` of ``sim.analysis.compare.compare`` with both kinds."""
+    from sim.analysis.compare import compare, summarize
+    from sim.crash.pulses import parse_pulse
+    from sim.devices.actuator_kinds import default_spec
 
     out = {}
     for spec in PULSES:

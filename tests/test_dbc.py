@@ -9,8 +9,8 @@ import cantools
 import pytest
 
 import rt._generated.frames as gen
+from rt.errors import InputError
 from sim.codegen import frames as codegen
-from sim.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 DBC = ROOT / "can_dbc" / "activebelt.dbc"
@@ -150,8 +150,8 @@ def test_precrash_frame_and_ref_source_layout():
 
 
 def test_general_comment_states_the_schedule_analysis():
-    """The DBC's general comment gives the worst-case load and WCRTs that hil.can_timing computes."""
-    from hil.can_timing import analyse_dbc
+    """The DBC's general comment gives the worst-case load and WCRTs that sim.design.can_timing computes."""
+    from sim.design.can_timing import analyse_dbc
 
     res = analyse_dbc(DBC)
     text = DBC.read_text()
@@ -338,7 +338,7 @@ def test_old_modules_reexport_the_enums():
     import hil.lockstep as ls
     import rt.enums as en
     import rt.state_machine as sm
-    import sim.actuator as act
+    import sim.devices.actuator as act
 
     for n in ("INIT", "STANDBY", "ACTIVE", "SAFE", "STATE_NAMES", "FAULT_NAMES", "FAULT_CLOCK",
               "fault_names"):

@@ -14,6 +14,8 @@ import pytest
 
 from rt.config import design_hash, load_design
 from rt.enums import TICK_S
+from rt.errors import InputError
+from sim.crash.pulses import parse_pulse
 from sim.design.controller import PERIOD, loop_response, margins_control, margins_sweep
 from sim.design.design_file import (
     PAPER_K,
@@ -27,9 +29,7 @@ from sim.design.design_file import (
     write_design,
 )
 from sim.design.observer import NoiseModel, gain_filterpy, gain_scipy_dare
-from sim.errors import InputError
 from sim.model.plant import DesignModel
-from sim.pulses import parse_pulse
 
 warnings.filterwarnings("ignore", message=".*stability_margins.*")
 
@@ -96,7 +96,7 @@ def test_kalman_gain_dlqe_vs_scipy_dare_vs_filterpy(cdx):
 def test_plant_part_of_the_bias_model_is_the_plain_model(plant):
     """The loop analysis takes ``om.plant`` as the plant: it must be the 29-state model exactly."""
     from sim.design.observer import observer_model
-    from sim.linear import linearize
+    from sim.model.linear import linearize
 
     lti = linearize(plant)
     plain, bias = observer_model(lti), observer_model(lti, bias=True)
@@ -112,7 +112,7 @@ def test_measurement_age_states_delay_the_output(plant):
     """With age a, the model's y is the pay-out of a ticks ago: the age states shift C x along, they
     enter neither z nor the inputs, and the bias model's plant part keeps them."""
     from sim.design.observer import observer_model
-    from sim.linear import linearize
+    from sim.model.linear import linearize
 
     lti = linearize(plant)
     plain = observer_model(lti)
@@ -166,7 +166,7 @@ def test_command_delay_costs_gain_margin(plant):
     margins are of is the delayed one)."""
     from sim.design.controller import margins_control
     from sim.design.observer import kalman_gains, observer_model
-    from sim.linear import linearize
+    from sim.model.linear import linearize
 
     lti = linearize(plant)
     st = DesignSettings()
@@ -350,7 +350,7 @@ def test_detection_tick_is_the_core_rule(design, one_design):
     lost crash_detect_dv_mps within the window) first fires on the crash sensor's noise-free samples:
     with the per-pulse (clairvoyant) rule the per-pulse design carries, and with the one design's."""
     from rt.state_machine import StateMachine
-    from sim.sensors import Accelerometer
+    from sim.devices.sensors import Accelerometer
 
     pulse = parse_pulse("ncap56")
     st = DesignSettings()

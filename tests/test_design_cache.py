@@ -10,9 +10,9 @@ from dataclasses import replace
 
 import pytest
 
+from sim.crash.pulses import parse_pulse
 from sim.design.cache import cached, cached_design, code_fingerprint, design_key, loop_key
 from sim.design.design_file import DesignSettings
-from sim.pulses import parse_pulse
 
 
 def _dump(obj):

@@ -1,4 +1,4 @@
-"""sim.exact_linalg against the LAPACK routines it replaces, within the rounding-error bounds of the
+"""sim.common.exact_linalg against the LAPACK routines it replaces, within the rounding-error bounds of the
 algorithms (u = 2^-53 the unit roundoff), and its determinism (the same bits whatever BLAS kernel:
 tests/test_reproducible.py checks that on the design itself)."""
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from sim.exact_linalg import dare, expm, inv, solve, zoh
+from sim.common.exact_linalg import dare, expm, inv, solve, zoh
 
 U = 2.0 ** -53
 

@@ -17,7 +17,7 @@ from hil.faults import (
     parse_faults,
     value_override,
 )
-from sim.errors import InputError
+from rt.errors import InputError
 
 FRAME_IDS = {
     "ActuatorCmd": 0x10,
@@ -398,7 +398,8 @@ def test_make_link_does_not_import_the_plant_model():
     code = ("import sys; from hil.faults import parse_faults; from hil.lockstep import make_link; "
             "link = make_link(parse_faults('value:signal=f_meas_n;value=nan'), 'plant->ctrl', 1); "
             "assert link is not None and link.encode_override is not None; "
-            "bad = [m for m in ('hil.plant_node', 'sim.plant_side', 'sim.model.plant') if m in sys.modules]; "
+            "bad = [m for m in ('hil.plant_node', 'sim.loop.plant_side', 'sim.model.plant') "
+            "if m in sys.modules]; "
             "print(bad)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

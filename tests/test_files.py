@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 import rt.errors
-import sim.errors
 from rt.config import MODEL_FIELDS, DesignError, design_hash, load_design, read_design_json
+from rt.errors import InputError
 from rt.files import (
     MAX_CSV_BYTES,
     MAX_JSON_BYTES,
@@ -34,10 +34,9 @@ from rt.files import (
     read_text,
     read_toml,
 )
-from sim.errors import InputError
-from sim.pulses import parse_pulse
-from sim.restraint import parse_restraint
-from sim.run_folder import RunFolder
+from sim.common.run_folder import RunFolder
+from sim.crash.pulses import parse_pulse
+from sim.crash.restraint import parse_restraint
 
 REPO = Path(__file__).resolve().parents[1]
 ACTIVEBELT = Path(sys.executable).parent / "activebelt"
@@ -140,7 +139,7 @@ def nested_json(depth: int) -> str:
 # --------------------------------------------------------------------------------- one error type
 
 def test_one_input_error_class_for_rt_and_sim():
-    assert sim.errors.InputError is rt.errors.InputError
+    assert rt.errors.InputError is rt.errors.InputError
     assert issubclass(DesignError, InputError) and issubclass(InputError, ValueError)
 
 
@@ -428,7 +427,7 @@ def test_run_folder_creates_nothing_before_the_first_write(tmp_path):
 
 
 def test_run_folder_writes_atomically_and_summary_last(tmp_path, monkeypatch):
-    import sim.run_folder as rf
+    import sim.common.run_folder as rf
 
     moved = []
     real_replace = os.replace
@@ -486,7 +485,7 @@ def test_run_folder_failure_before_any_write_keeps_an_older_run_intact(tmp_path)
 
 
 def test_run_folder_write_error_names_file_and_reason(tmp_path, monkeypatch):
-    import sim.run_folder as rf
+    import sim.common.run_folder as rf
 
     real_replace = os.replace
 

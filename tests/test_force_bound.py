@@ -1,4 +1,5 @@
-"""sim.force_bound: the optimal-control bound on the chest deceleration (a short search here; the full
+"""sim.analysis.force_bound: the optimal-control bound on the chest deceleration (a short search here;
+the full
 searches and their figures are in README, from ``activebelt bound``)."""
 
 from __future__ import annotations
@@ -7,13 +8,13 @@ import numpy as np
 import pytest
 
 from activebelt.__main__ import main
+from rt.errors import InputError
+from sim.analysis.force_bound import force_bound
+from sim.crash.pulses import parse_pulse
+from sim.crash.restraint import parse_restraint
+from sim.crash.simulate import simulate
 from sim.design.design_file import TS_S, per_pulse_detection_tick
-from sim.errors import InputError
-from sim.force_bound import force_bound
-from sim.metrics import injury_summary
-from sim.pulses import parse_pulse
-from sim.restraint import parse_restraint
-from sim.simulate import simulate
+from sim.injury.metrics import injury_summary
 
 SPEC = "halfsine:dv_kph=40,duration_ms=80"
 

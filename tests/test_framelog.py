@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hil.framelog import DEFAULT_CHANNELS, FrameLogger, read_log, tick_time_s
-from sim.errors import InputError
+from rt.errors import InputError
 
 FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 

@@ -196,14 +196,15 @@ def _describe(g: dict[str, dict[str, str]], cycle: list[str]) -> str:
 
 def test_the_graph_sees_every_kind_of_import():
     """The reader on made-up text: module level, in a function, relative, from-package-import-module."""
-    text = ("import numpy\nfrom . import controller\nfrom .. import metrics\nfrom ..model.plant import X\n"
+    text = ("import numpy\nfrom . import controller\nfrom ..injury import metrics\nfrom ..model.plant import X\n"
             "from sim.codegen import frames, write_or_check\n"
-            "def f():\n    import hil.bus\n    import importlib\n    importlib.import_module('sim.plot')\n")
+            "def f():\n    import hil.bus\n    import importlib\n"
+            "    importlib.import_module('sim.analysis.plot')\n")
     # as if it were sim/design/observer.py: its package resolves the relative imports
     found = {(i.target, i.kind) for i in imports_of(ROOT / "sim" / "design" / "observer.py", text)}
-    assert found == {("numpy", "import"), ("sim.design.controller", "from"), ("sim.metrics", "from"),
+    assert found == {("numpy", "import"), ("sim.design.controller", "from"), ("sim.injury.metrics", "from"),
                      ("sim.model.plant", "from"), ("sim.codegen.frames", "from"), ("sim.codegen", "from"),
-                     ("hil.bus", "import"), ("importlib", "import"), ("sim.plot", "string")}
+                     ("hil.bus", "import"), ("importlib", "import"), ("sim.analysis.plot", "string")}
     g = {"a": {"b": "x:1"}, "b": {"c": "x:2"}, "c": {"a": "x:3", "d": "x:4"}, "d": {}}
     assert strongly_connected(g) == [["a", "b", "c"]]
     assert a_cycle(g, ["a", "b", "c"]) == ["a", "b", "c", "a"]

@@ -12,7 +12,7 @@ import pytest
 
 from hil.bus import open_bus, parse_bus_spec
 from hil.ipc_bus import IpcBus
-from sim.errors import InputError
+from rt.errors import InputError
 
 #: the peer process: open the channel, say so, send every frame it receives back (own frames of one
 #: sender in order), stop at id 0x7FF

@@ -5,9 +5,9 @@ import pytest
 from scipy.linalg import expm
 
 from rt.enums import TICK_S
-from sim.linear import finite_difference_jacobians, linearize
-from sim.pulses import parse_pulse
-from sim.validation import BOUNDS, linear_vs_nonlinear
+from sim.analysis.validation import BOUNDS, linear_vs_nonlinear
+from sim.crash.pulses import parse_pulse
+from sim.model.linear import finite_difference_jacobians, linearize
 
 
 @pytest.fixture(scope="module")

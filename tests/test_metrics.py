@@ -1,4 +1,4 @@
-"""Tests for sim.metrics: SAE J211 CFC filter, 3 ms values, VC, CTI and the injury summary."""
+"""Tests for sim.injury.metrics: SAE J211 CFC filter, 3 ms values, VC, CTI and the injury summary."""
 
 import math
 
@@ -7,8 +7,8 @@ import pytest
 from scipy import signal
 
 from rt.enums import TICK_S
-from sim.errors import InputError
-from sim.metrics import (
+from rt.errors import InputError
+from sim.injury.metrics import (
     G0,
     a3ms_continuous_g,
     a3ms_cumulative_g,

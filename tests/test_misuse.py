@@ -1,4 +1,4 @@
-"""Misuse: events a restraint ECU must not fire on (``sim.pulses.MISUSE_PULSES``), with the one design.
+"""Misuse: events a restraint ECU must not fire on (``sim.crash.pulses.MISUSE_PULSES``), with the one design.
 
 Per case, the closed loop (plant side, frames, firmware core) with the firmware's one design
 (``make_design(None)``): the core never leaves STANDBY, the command stays at the standby force on
@@ -20,10 +20,10 @@ import pytest
 
 from rt.config import load_design
 from rt.enums import ACTIVE, STANDBY
+from sim.crash.pulses import MISUSE_PULSES, parse_pulse
 from sim.design.design_file import BOUNDARY_DURATION_MS, DesignSettings, fire_boundary_kph
-from sim.frame_loop import FirmwareSide, build_trace, run_frame_loop
-from sim.plant_side import PlantSide
-from sim.pulses import MISUSE_PULSES, parse_pulse
+from sim.loop.frame_loop import FirmwareSide, build_trace, run_frame_loop
+from sim.loop.plant_side import PlantSide
 
 #: the band the boundary must lie in (km/h)
 BOUNDARY_BAND_KPH = (12.0, 20.0)
@@ -34,7 +34,7 @@ def _barrier(v_kph: float):
 
 
 def _run(pulse, design, plant, seed=1):
-    """The closed loop of ``sim.closed_loop.run_closed_loop``, keeping the plant side's truth (it
+    """The closed loop of ``sim.loop.closed_loop.run_closed_loop``, keeping the plant side's truth (it
     records when the pretensioner fired, which the Trace does not carry)."""
     des = load_design(design)
     side = PlantSide(pulse, des, plant=plant, seed=seed)

@@ -5,11 +5,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from rt.enums import TICK_S
-from sim.metrics import G0, injury_summary
+from sim.common.constants import G0
+from sim.crash.pulses import parse_pulse
+from sim.crash.restraint import Passive
+from sim.crash.simulate import open_loop_like, simulate
+from sim.injury.metrics import injury_summary
 from sim.model.plant import IDX, MODE_FORCE, NX, DesignModel, Stepper
-from sim.pulses import parse_pulse
-from sim.restraint import Passive
-from sim.simulate import open_loop_like, simulate
 
 
 def test_equilibrium_is_static_and_carries_the_pretension(plant):

@@ -27,13 +27,13 @@ import warnings
 
 import pytest
 
-from sim.actuator_kinds import default_spec
-from sim.closed_loop import estimation_error, observe_trace, run_closed_loop
+from sim.crash.pulses import Pulse, parse_pulse
+from sim.crash.restraint import Passive
+from sim.crash.simulate import simulate
 from sim.design.design_file import DesignSettings, make_design
 from sim.design.observer import NoiseModel
-from sim.pulses import Pulse, parse_pulse
-from sim.restraint import Passive
-from sim.simulate import simulate
+from sim.devices.actuator_kinds import default_spec
+from sim.loop.closed_loop import estimation_error, observe_trace, run_closed_loop
 
 warnings.filterwarnings("ignore", message=".*stability_margins.*")
 
@@ -155,7 +155,7 @@ def test_linear_output_map_at_the_true_state_within_bounds(plant):
     """How far the LTI model is from the plant in the controlled run: its output map fed the exact state."""
     import numpy as np
 
-    from sim.linear import linearize
+    from sim.model.linear import linearize
 
     pulse = parse_pulse("ncap56")
     tr = run_closed_loop(pulse, make_design(pulse, plant=plant, settings=IDEAL), plant=plant, seed=1)

@@ -11,15 +11,15 @@ import pytest
 
 from rt.config import load_design
 from rt.enums import MODE_SAFE, STANDBY, TICK_S
-from sim.actuator import EnvelopeActuator
-from sim.actuator_kinds import parse_actuator
+from sim.crash.pulses import parse_pulse
+from sim.crash.simulate import webbing_speed_mps
 from sim.design.design_file import make_design
-from sim.firmware_side import FirmwareSide
-from sim.frame_loop import build_trace, run_frame_loop
+from sim.devices.actuator import EnvelopeActuator
+from sim.devices.actuator_kinds import parse_actuator
+from sim.loop.firmware_side import FirmwareSide
+from sim.loop.frame_loop import build_trace, run_frame_loop
+from sim.loop.plant_side import PlantSide
 from sim.model.plant import DesignModel, Stepper
-from sim.plant_side import PlantSide
-from sim.pulses import parse_pulse
-from sim.simulate import webbing_speed_mps
 
 PLANT = DesignModel()
 F_REWIND_N = float(PLANT.equilibrium().f_belt_n)
@@ -148,7 +148,7 @@ def test_electric_constant_pull_power_limited():
 # ---------------------------------------------------------------------------- the pre-crash sensor
 def _precrash_pulse(onset_ticks: int = 120, n: int = 600):
     """Quiet for ``onset_ticks``, then a 60 ms, 300 m/s^2 half-sine: contact well after tick 0."""
-    from sim.pulses import Pulse
+    from sim.crash.pulses import Pulse
 
     a = np.zeros(n)
     k = np.arange(n - onset_ticks)
@@ -174,7 +174,7 @@ def _precrash_decoded(frames):
 
 def test_precrash_schedule_status_and_scale(design, plant):
     from rt.enums import PRECRASH_NO_TARGET, PRECRASH_VALID
-    from sim.precrash import CYCLE_TICKS, PreCrashSpec, contact_tick, true_closing_speed_mps
+    from sim.devices.precrash import CYCLE_TICKS, PreCrashSpec, contact_tick, true_closing_speed_mps
 
     pulse = _precrash_pulse()
     spec = PreCrashSpec(scale=1.3, sigma_mps=0.0, lost_after_contact_ms=5.0)
@@ -195,7 +195,7 @@ def test_precrash_schedule_status_and_scale(design, plant):
 
 
 def test_precrash_noise_seeded_and_stated(design, plant):
-    from sim.precrash import PreCrashSpec, true_closing_speed_mps
+    from sim.devices.precrash import PreCrashSpec, true_closing_speed_mps
 
     pulse = _precrash_pulse(onset_ticks=450)  # five VALID frames
     spec = PreCrashSpec(sigma_mps=0.5)
@@ -213,7 +213,7 @@ def test_precrash_noise_seeded_and_stated(design, plant):
 
 
 def test_precrash_off_sends_none_and_changes_nothing_else(design, plant):
-    from sim.precrash import DEFAULT, OFF
+    from sim.devices.precrash import DEFAULT, OFF
 
     pulse = _precrash_pulse()
     on, off = _plant_frames(design, plant, pulse, DEFAULT), _plant_frames(design, plant, pulse, OFF)

@@ -1,4 +1,4 @@
-"""The pre-crash sensor model (sim.precrash): its spec grammar and what it reports, tick by tick."""
+"""The pre-crash sensor model (sim.devices.precrash): its spec grammar and what it reports, tick by tick."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import pytest
 
 from rt._generated.frames import FRAMES
 from rt.enums import PRECRASH_NO_TARGET, PRECRASH_VALID, TICK_S, TICKS_PER_S
-from sim.errors import InputError
-from sim.precrash import (
+from rt.errors import InputError
+from sim.crash.pulses import Pulse
+from sim.devices.precrash import (
     CONTACT_ACCEL_MPS2,
     CYCLE_TICKS,
     DEFAULT,
@@ -22,7 +23,6 @@ from sim.precrash import (
     parse_precrash,
     true_closing_speed_mps,
 )
-from sim.pulses import Pulse
 
 PRECRASH_FRAME = next(f for f in FRAMES if f["name"] == "PreCrash")
 
@@ -166,7 +166,7 @@ def test_noise_is_seeded_and_has_the_stated_sigma():
 
 
 def test_noise_differs_from_the_accelerometer_stream():
-    from sim.sensors import Accelerometer
+    from sim.devices.sensors import Accelerometer
 
     acc = Accelerometer(noise_mps2=1.0, period_ticks=1, seed=5, lsb_mps2=0.0)
     r = PreCrashRadar(PreCrashSpec(sigma_mps=1.0), _pulse(_crash(onset_tick=500, n=600),

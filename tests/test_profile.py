@@ -1,4 +1,4 @@
-"""Tests of sim.profile: the optimal trapezoidal chest-acceleration reference (paper 3.3).
+"""Tests of sim.design.profile: the optimal trapezoidal chest-acceleration reference (paper 3.3).
 
 Signs follow the README: vehicle and reference accelerations are negative in a frontal crash,
 dx > 0 is the chest moving forward relative to the vehicle.
@@ -13,9 +13,9 @@ import pytest
 from scipy.integrate import cumulative_trapezoid, trapezoid
 
 from rt.enums import TICK_S
-from sim.errors import InputError
-from sim.metrics import G0 as G
-from sim.profile import Profile, optimal_profile, profile_from_pulse
+from rt.errors import InputError
+from sim.common.constants import G0 as G
+from sim.design.profile import Profile, optimal_profile, profile_from_pulse
 
 DT = TICK_S  # 100 us, the firmware tick and the pulse grid
 
@@ -357,17 +357,17 @@ def test_largest_search_0p2s_pulse(s0):
     _check_constraints(p, t, a)
 
 
-# ---- the built-in pulses of sim.pulses (if that module is there) -----------------------------
+# ---- the built-in pulses of sim.crash.pulses (if that module is there) -----------------------------
 
 
 @pytest.mark.parametrize("name", ["ncap56", "odb64"])
 def test_builtin_pulses(name):
     try:
-        from sim.pulses import parse_pulse
+        from sim.crash.pulses import parse_pulse
 
         pulse = parse_pulse(name)
     except Exception as exc:  # noqa: BLE001 - any failure of the other module means "not ready"
-        pytest.skip(f"sim.pulses.parse_pulse({name!r}) not usable yet: {exc!r}")
+        pytest.skip(f"sim.crash.pulses.parse_pulse({name!r}) not usable yet: {exc!r}")
     p = profile_from_pulse(pulse)
     assert p.te_s == pytest.approx(pulse.te_s)
     _check_constraints(p, np.asarray(pulse.t_s), np.asarray(pulse.a_mps2))

@@ -1,4 +1,4 @@
-"""Tests for sim.pulses: built-in, parametric, CSV and ISO-MME crash pulses."""
+"""Tests for sim.crash.pulses: built-in, parametric, CSV and ISO-MME crash pulses."""
 
 import math
 import re
@@ -11,9 +11,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import cumulative_trapezoid
 
-import sim.pulses as pulses
-from sim.errors import InputError
-from sim.pulses import (
+import sim.crash.pulses as pulses
+from rt.errors import InputError
+from sim.crash.pulses import (
     BUILTIN_PULSES,
     CRASH_SHAPES,
     DT_S,
@@ -25,7 +25,7 @@ from sim.pulses import (
     parse_pulse,
 )
 
-# standard gravity (3rd CGPM 1901, ISO 80000-3), written out here rather than taken from sim.metrics:
+# standard gravity (3rd CGPM 1901, ISO 80000-3), written out here rather than taken from sim.injury.metrics:
 # the g-unit import and the g figures in the descriptions are checked against an independent value
 G0 = 9.80665
 KPH = 1 / 3.6
@@ -390,7 +390,7 @@ def test_shape_tuples():
 # -------------------------------------------------------------------------------------- built-in
 
 # delta-v incl. rebound (km/h), duration (ms), peak (g). The typical figures of these crash tests are
-# engineering estimates, not figures of a named test or standard (as sim.pulses says): US NCAP 56 km/h
+# engineering estimates, not figures of a named test or standard (as sim.crash.pulses says): US NCAP 56 km/h
 # full width, 60-66 km/h, 70-90 ms, 40-60 g; Euro NCAP 64 km/h offset deformable barrier, 66-72 km/h,
 # 100-130 ms, 30-45 g. The ranges below are the tighter ones the synthetic pulses were specified to;
 # fw50 (50 km/h full width) has no typical figures of its own to cite: its range is the project's.

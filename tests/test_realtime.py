@@ -12,8 +12,8 @@ from activebelt.sil_run import run_sil
 from hil import node_glue
 from hil import runner as hr
 from hil.runner import SilRun
+from sim.crash.pulses import parse_pulse
 from sim.design.design_file import design_for, design_text
-from sim.pulses import parse_pulse
 
 
 @pytest.fixture(scope="module")
@@ -94,8 +94,8 @@ def test_a_failed_node_process_does_not_leave_its_peer_waiting(monkeypatch, tmp_
 def test_realtime_with_the_c_step_in_the_controller_node(design, plant, tmp_path):
     """``sil --mode realtime --controller c`` over ipc: the controller process runs the C core (the
     node inherits the choice), on its own schedule, and says so; the loop still closes."""
-    import sim.c_firmware  # noqa: F401 (registers the C core)
-    from sim.firmware_side import use_controller
+    import sim.codegen.c_firmware  # noqa: F401 (registers the C core)
+    from sim.loop.firmware_side import use_controller
 
     des, path = design
     run = SilRun("ncap56", des, design_path=path, mode="realtime", t_end_s=0.05, bus="ipc")

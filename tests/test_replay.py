@@ -6,8 +6,8 @@ import pytest
 from activebelt.sil_run import run_sil
 from hil import lockstep as ls
 from hil.runner import SilRun, logged_commands, replay
+from sim.crash.pulses import parse_pulse
 from sim.design.design_file import design_for
-from sim.pulses import parse_pulse
 
 
 @pytest.fixture(scope="module")

@@ -28,7 +28,7 @@ _MAKE = r"""
 import sys
 from pathlib import Path
 from activebelt.subparsers.codegen import generate
-from sim.c_firmware import render_sources
+from sim.codegen.c_firmware import render_sources
 from sim.codegen.py_tables import ONE_DESIGN
 from sim.design.design_file import design_text, make_design
 from rt.config import load_design

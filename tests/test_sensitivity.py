@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.trace import read_trace_csv
+from sim.crash.trace import read_trace_csv
 
 REPO = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "ACTIVEBELT_CODE_VERSION": "test-sensitivity"}  # see tests/test_campaign.py

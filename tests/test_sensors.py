@@ -1,4 +1,4 @@
-"""Tests for sim.sensors: the crash sensor's anti-alias filter, sampling, noise and rounding."""
+"""Tests for sim.devices.sensors: the crash sensor's anti-alias filter, sampling, noise and rounding."""
 
 import math
 
@@ -7,9 +7,9 @@ import pytest
 from scipy.signal import freqz, group_delay
 
 from rt.enums import TICK_S, TICKS_PER_S
-from sim.errors import InputError
-from sim.pulses import parse_pulse
-from sim.sensors import AA_CUTOFF_HZ, ACCEL_PERIOD_TICKS, Accelerometer, SensorSet
+from rt.errors import InputError
+from sim.crash.pulses import parse_pulse
+from sim.devices.sensors import AA_CUTOFF_HZ, ACCEL_PERIOD_TICKS, Accelerometer, SensorSet
 
 G0 = 9.80665  # standard gravity (m/s^2), written out: the spike's closed form is checked independently
 
@@ -178,7 +178,7 @@ def test_bad_cutoff(bad):
 
 @pytest.mark.parametrize("age", [1, 2, 3, 5])
 def test_encoder_reading_arrives_age_ticks_after_its_sample(age):
-    from sim.sensors import Encoder
+    from sim.devices.sensors import Encoder
 
     x = np.linspace(0.0, 0.01, 40)
     fresh, aged = Encoder(1e-5, 2), Encoder(1e-5, 2, age_ticks=age)
@@ -208,7 +208,7 @@ def test_sensor_set_for_design_takes_the_design_ages():
 
 @pytest.mark.parametrize("bad", [-1, 101, 1.0, True, "2"])
 def test_bad_age(bad):
-    from sim.sensors import Encoder
+    from sim.devices.sensors import Encoder
 
     for make in (lambda: Encoder(age_ticks=bad), lambda: Accelerometer(age_ticks=bad)):
         with pytest.raises(InputError, match="age_ticks") as err:

@@ -1,7 +1,7 @@
 """Software-in-the-loop over python-can's virtual bus: lock-step against the in-process closed loop,
 the run's files, the real-time mode, the node contracts and the lock-step handshake.
 
-The in-process loop (``sim.closed_loop``) and the SIL run the same plant and firmware objects with the
+The in-process loop (``sim.loop.closed_loop``) and the SIL run the same plant and firmware objects with the
 same frames between them; only the transport differs, so their traces must be identical.
 The designs come from ``sim.design.design_file.design_for`` (the real design; its observer and K
 part is cached per plant inside this pytest process, so only the first design costs ~20 s).
@@ -23,12 +23,12 @@ from hil.runner import SilRun, run_in_process
 from rt._generated.frames import FRAMES
 from rt.codec import E2E_OK, FrameCodec
 from rt.enums import TICK_S
-from sim.closed_loop import run_closed_loop
+from rt.errors import InputError
+from sim.crash.pulses import parse_pulse
+from sim.crash.trace import read_trace_csv
 from sim.design.design_file import design_for, write_design
-from sim.errors import InputError
-from sim.firmware_side import FirmwareSide
-from sim.pulses import parse_pulse
-from sim.trace import read_trace_csv
+from sim.loop.closed_loop import run_closed_loop
+from sim.loop.firmware_side import FirmwareSide
 
 #: the columns of a controlled run's trace.csv that the SIL's must start with, in this order
 COLUMNS = ["time_s", "a_veh_mps2", "a_chest_mps2", "x_belt_m", "chest_deflection_m", "chest_excursion_m",
@@ -126,7 +126,8 @@ def test_run_files_and_summary(lockstep_run, designs):
     fr = s["frames"]
     n = s["ticks_plant"]
     # the encoder samples at ticks 0, p, 2p, ... and its frame leaves `age` ticks later (the design's
-    # BeltEncoder WCRT in ticks, sim.sensors): a sample of the last `age` ticks is still in flight at the end
+    # BeltEncoder WCRT in ticks, sim.devices.sensors): a sample of the last `age` ticks is still in
+    # flight at the end
     age, p = sensors["encoder_age_ticks"], sensors["encoder_period_ticks"]
     assert age >= 1 and fr["BeltEncoder"]["tx"] == fr["BeltEncoder"]["rx"] == len(range(0, n - age, p))
     assert fr["ActuatorCmd"]["tx"] == fr["ActuatorCmd"]["rx"] == (n + 1) // 2
@@ -247,7 +248,7 @@ def test_pacer_deadlines_are_absolute():
 
 
 def test_can_timing_leaves_sil_only_frames_out():
-    from hil.can_timing import analyse_dbc
+    from sim.design.can_timing import analyse_dbc
 
     res = analyse_dbc()
     names = [f["name"] for f in res["frames"]]

@@ -17,9 +17,9 @@ from hil import lockstep as ls
 from hil.runner import SilRun
 from rt.codec import E2E_ERROR_CRC, E2E_OK, E2E_WRONG_SEQUENCE, FrameCodec
 from rt.enums import TICK_S
+from sim.crash.pulses import parse_pulse
 from sim.design.design_file import design_for, write_design
-from sim.plant_side import CMD_AUTH_BUDGET, CMD_AUTH_WINDOW_TICKS
-from sim.pulses import parse_pulse
+from sim.loop.plant_side import CMD_AUTH_BUDGET, CMD_AUTH_WINDOW_TICKS
 
 # case: (spec, must enter SAFE?, largest detection time in ticks after the fault start or None)
 CASES = {
@@ -40,7 +40,7 @@ CASES = {
     "NaN f_meas": ("value:signal=f_meas_n;value=nan;start_ms=50;len_ms=1", True, 10),
     "actuator fault": ("actuator_fault:start_ms=50", True, 10),  # next ActuatorStatus
     "commands lost": ("drop:rate=1;frame=ActuatorCmd;start_ms=50", True, 10 + 10 + 1),  # actuator
-                                       # timeout (sim.plant_side) + its status cycle + 1
+                                       # timeout (sim.loop.plant_side) + its status cycle + 1
     # an E2E-valid command outside the DBC range: the actuator refuses it, locks and reports
     # CMD_INVALID in its next status (command at tick 500, refused at 501, status at 510)
     "NaN f_cmd": ("value:signal=f_cmd_n;value=nan;start_ms=50;len_ms=1", True, 10 + 1),

@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rt.errors import InputError
+from sim.crash.pulses import parse_pulse
+from sim.crash.trace import read_trace_csv
 from sim.design.design_file import design_for, write_design
-from sim.errors import InputError
-from sim.pulses import parse_pulse
-from sim.trace import read_trace_csv
 
 vm = pytest.mark.vm
 REPO = Path(__file__).resolve().parents[1]
@@ -85,7 +85,7 @@ def _full_precision(c_runs: Path, design: Path, plant):
     from activebelt.sil_run import build_trace
     from hil.node_glue import NodeResult
     from hil.runner import SilRun, run_in_process
-    from sim.firmware_side import use_controller
+    from sim.loop.firmware_side import use_controller
 
     raw = c_runs / "vm-c" / "vm_nodes"
     fw = build_trace(NodeResult.load(raw / "plant.npz"), NodeResult.load(raw / "ctrl.npz"), plant, {})
@@ -185,7 +185,7 @@ def test_missing_compiler_fails_in_one_line_before_any_boot(small_design, tmp_pa
     import hil.vm
     from hil.runner import run_vm
     from sim.codegen import c_main
-    from sim.firmware_side import use_controller
+    from sim.loop.firmware_side import use_controller
 
     monkeypatch.setattr(c_main, "cache_dir", lambda: tmp_path / "cache")
     monkeypatch.setenv("PATH", str(tmp_path / "empty-bin"))
@@ -201,7 +201,7 @@ def test_failing_compiler_and_ctrl_faults_fail_in_one_line(small_design, tmp_pat
     from hil.runner import SilRun, run_vm
     from rt.config import load_design
     from sim.codegen import c_main
-    from sim.firmware_side import use_controller
+    from sim.loop.firmware_side import use_controller
 
     monkeypatch.setenv("CC", "false")  # a "compiler" that fails without a word
     with pytest.raises(InputError, match="compiling the C firmware with false failed") as exc:

@@ -33,7 +33,7 @@ from activebelt.campaign.spec import (
     canonical_json,
     is_controlled,
 )
-from sim.errors import InputError
+from rt.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[2]
 SOURCE_DIRS = ("rt", "sim", "hil", "activebelt", "can_dbc")
@@ -252,12 +252,12 @@ def check_cases(cases: list[Case], spec: Spec) -> None:
     """Refuse (InputError, one line) what ``simulate`` or ``sil`` would refuse in any case, before any
     runs: every distinct pulse, restraint, actuator and pre-crash sensor is parsed as the command
     parses it, and every distinct set of plant changes is checked against the nominal parameters."""
-    from sim.actuator_kinds import parse_actuator
+    from sim.crash.pulses import parse_pulse
+    from sim.crash.restraint import parse_restraint
+    from sim.devices.actuator_kinds import parse_actuator
+    from sim.devices.precrash import parse_precrash
     from sim.model.params import load_params
-    from sim.plant_variation import parse_plant_changes
-    from sim.precrash import parse_precrash
-    from sim.pulses import parse_pulse
-    from sim.restraint import parse_restraint
+    from sim.model.variation import parse_plant_changes
 
     parsers = {
         "--pulse": parse_pulse,

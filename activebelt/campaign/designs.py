@@ -26,8 +26,8 @@ def version_file(path: Path) -> Path:
 
 def is_current(path: Path, version: str) -> bool:
     """Whether ``path`` holds a readable design made by code ``version`` for the nominal plant."""
+    from rt.errors import InputError
     from sim.design.design_file import read_design
-    from sim.errors import InputError
 
     try:
         if version_file(path).read_text().strip() != version:

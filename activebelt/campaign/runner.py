@@ -29,7 +29,7 @@ from pathlib import Path
 
 from activebelt.campaign.cases import Case, code_version
 from activebelt.campaign.store import Store
-from sim.errors import InputError
+from rt.errors import InputError
 
 CONNECT_TIMEOUT_S = 10  # to reach a given scheduler
 WORKER_WAIT_S = 60  # for the first worker of a given scheduler
@@ -152,8 +152,8 @@ def warm_up() -> str:
     import activebelt.sil_run  # noqa: F401
     import activebelt.subparsers.sil  # noqa: F401
     import activebelt.subparsers.simulate  # noqa: F401
-    import sim.closed_loop  # noqa: F401
-    import sim.simulate  # noqa: F401
+    import sim.crash.simulate  # noqa: F401
+    import sim.loop.closed_loop  # noqa: F401
 
     return code_version()
 

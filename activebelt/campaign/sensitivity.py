@@ -42,7 +42,7 @@ from activebelt.campaign.report import sobol_table
 from activebelt.campaign.runner import record_of, run_case
 from activebelt.campaign.spec import MODELS, Factor, Spec, load_spec, parse_factor, round_value
 from activebelt.campaign.store import Store, write_atomic
-from sim.errors import InputError
+from rt.errors import InputError
 
 CRITERIA = ("e_chest_inf_mps2", "e_chest_rmse_mps2", "e_belt_inf_mm", "e_belt_rmse_mm")
 PAPER_BOUNDS = {
@@ -57,7 +57,7 @@ _KEYS = {"name", "pulse", "force", "model", "methods", "samples", "seed", "bound
 
 def error_criteria(nominal_trace: str, out_dir: str) -> dict:
     """The four criteria of the run in ``out_dir`` against the nominal trace (a worker's post step)."""
-    from sim.trace import read_trace_csv
+    from sim.crash.trace import read_trace_csv
 
     nom, run = read_trace_csv(nominal_trace), read_trace_csv(Path(out_dir) / "trace.csv")
     if nom["time_s"].shape != run["time_s"].shape:
@@ -152,8 +152,8 @@ def _run_here(argv: list[str], store: Store, spec: Spec) -> dict:
 
 def _force_file(settings: dict, spec: Spec, store: Store) -> str:
     """The belt-force history to replay: the given CSV, or force.csv from a nominal run of ``force``."""
-    from sim.restraint import parse_restraint
-    from sim.trace import read_trace_csv
+    from sim.crash.restraint import parse_restraint
+    from sim.crash.trace import read_trace_csv
 
     if settings["force"].lower().endswith(".csv"):
         parse_restraint(f"open-loop:{settings['force']}")  # a bad file: one line, before any run
@@ -254,8 +254,8 @@ def plot_fig6(path: Path, oat: list[dict], bounds: dict) -> None:
 
 def run(args) -> int:
     """The ``sensitivity`` subcommand."""
+    from sim.crash.pulses import parse_pulse
     from sim.model.params import load_params
-    from sim.pulses import parse_pulse
 
     spec, settings = load(args.spec)
     parse_pulse(settings["pulse"])

@@ -10,7 +10,7 @@ The factors a case can have (``FACTOR_DOC``) map onto the options of ``activebel
 campaign), ``"per-pulse"`` (clairvoyant) or a design.json path. ``examples/campaign_small.toml``
 documents every key, docs/CAMPAIGNS.md is the reference.
 
-Every problem is an :class:`sim.errors.InputError` with one line naming the file, found before any
+Every problem is an :class:`rt.errors.InputError` with one line naming the file, found before any
 case runs: unknown tables, keys or factors, an empty range or list, a pulse, restraint or plant change
 that ``simulate`` would refuse.
 """
@@ -23,7 +23,7 @@ import math
 import os
 from dataclasses import dataclass, field
 
-from sim.errors import InputError
+from rt.errors import InputError
 
 SAMPLINGS = ("grid", "random", "sobol")
 MODELS = ("nonlinear", "linear")
@@ -35,7 +35,7 @@ DESIGN_ONE, DESIGN_PER_PULSE = "one", "per-pulse"
 FACTOR_DOC = {
     "pulse": "full pulse specs (built-in name, shape:dv_kph=..,duration_ms=.., file); excludes shape/dv_kph/"
     "duration_ms",
-    "shape": "parametric pulse shape (sim.pulses.PARAMETRIC_SHAPES)",
+    "shape": "parametric pulse shape (sim.crash.pulses.PARAMETRIC_SHAPES)",
     "dv_kph": "pulse delta-v, km/h",
     "duration_ms": "pulse duration, ms",
     "seed": "sensor-noise seed (integer >= 0)",

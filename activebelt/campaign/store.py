@@ -17,7 +17,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from sim.errors import InputError
+from rt.errors import InputError
 
 
 class Store:

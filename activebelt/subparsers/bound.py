@@ -1,4 +1,4 @@
-"""``activebelt bound``: the best belt-force history on the design model (sim.force_bound).
+"""``activebelt bound``: the best belt-force history on the design model (sim.analysis.force_bound).
 
 ``--objective a3ms`` (default) minimises the chest deceleration, ``cti`` the Combined Thoracic Index
 with the chest deflection held at ``--deflection-max-m`` (default 35 mm for ``cti``). ``--actuator``
@@ -44,17 +44,17 @@ def run(args) -> int:
 
     from activebelt.reporting import brief, run_summary, write_run
     from rt.enums import TICK_S
-    from sim.actuator_kinds import parse_actuator
-    from sim.baselines import best_adaptive, best_passive_belt, production
-    from sim.closed_loop import run_closed_loop
+    from rt.errors import InputError
+    from sim.analysis.force_bound import check_options, force_bound
+    from sim.common.constants import G0
+    from sim.common.run_folder import RunFolder
+    from sim.crash.baselines import best_adaptive, best_passive_belt, production
+    from sim.crash.pulses import parse_pulse
     from sim.design.design_file import DesignSettings, make_design, per_pulse_detection_tick
-    from sim.errors import InputError
-    from sim.force_bound import check_options, force_bound
-    from sim.metrics import G0
+    from sim.design.profile import profile_from_pulse
+    from sim.devices.actuator_kinds import parse_actuator
+    from sim.loop.closed_loop import run_closed_loop
     from sim.model.plant import DesignModel
-    from sim.profile import profile_from_pulse
-    from sim.pulses import parse_pulse
-    from sim.run_folder import RunFolder
 
     pulse = parse_pulse(args.pulse)
     actuator = parse_actuator(args.actuator)

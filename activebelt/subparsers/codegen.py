@@ -31,8 +31,8 @@ def generate(design: dict, source: str, out: Path) -> list[Path]:
     out : Path
         Output folder, created if needed.
     """
+    from rt.errors import InputError
     from sim.codegen import c_tables, py_tables
-    from sim.errors import InputError
 
     files = c_tables.render_all(design)
     files[PY_MODULE] = py_tables.render(design, source)

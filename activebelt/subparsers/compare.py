@@ -1,6 +1,6 @@
 """``activebelt compare``: production and best-adaptive passive belts, the controlled belt with each
 real actuator kind (each with its own design) and, with ``--bound``, the CTI bound per kind, on one
-pulse (sim.compare).
+pulse (sim.analysis.compare).
 
 Writes compare.json (a list of rows: ``restraint``, ``actuator``, ``setting`` and every summary.json
 key), compare.md (a table), compare.png (chest acceleration, deflection, belt force and excursion
@@ -36,13 +36,13 @@ def run(args) -> int:
     import json
 
     from activebelt.reporting import run_summary
-    from sim.actuator_kinds import parse_actuator
-    from sim.compare import compare, plot_compare, rows_table, summarize, table_markdown
+    from rt.errors import InputError
+    from sim.analysis.compare import compare, plot_compare, rows_table, summarize, table_markdown
+    from sim.common.run_folder import RunFolder, summary_text
+    from sim.crash.pulses import parse_pulse
     from sim.design.design_file import read_design
-    from sim.errors import InputError
+    from sim.devices.actuator_kinds import parse_actuator
     from sim.model.plant import DesignModel
-    from sim.pulses import parse_pulse
-    from sim.run_folder import RunFolder, summary_text
 
     if isinstance(args.bound_evals, bool) or args.bound_evals < 1:
         raise InputError(f"--bound-evals must be an integer >= 1, got {args.bound_evals}")

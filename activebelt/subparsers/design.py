@@ -38,13 +38,13 @@ def run(args) -> int:
     print a one-line summary."""
     import math
 
+    from rt.errors import InputError
+    from sim.common.constants import G0
+    from sim.common.files import output_folder
+    from sim.common.run_folder import RunFolder
+    from sim.crash.pulses import parse_pulse
     from sim.design.design_file import DesignSettings, make_design, write_design
     from sim.design.observer import NoiseModel
-    from sim.errors import InputError
-    from sim.files import output_folder
-    from sim.metrics import G0
-    from sim.pulses import parse_pulse
-    from sim.run_folder import RunFolder
 
     pulse = None if args.pulse is None else parse_pulse(args.pulse)
     actuator = resolve_actuator(args.actuator, None)

@@ -1,4 +1,4 @@
-"""``activebelt profile``: the optimal chest-deceleration reference of a pulse (sim.profile)."""
+"""``activebelt profile``: the optimal chest-deceleration reference of a pulse (sim.design.profile)."""
 
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     """Print the reference of ``args.pulse``: one JSON line (``--json``) or one line for people."""
-    from sim.profile import profile_from_pulse
-    from sim.pulses import parse_pulse
+    from sim.crash.pulses import parse_pulse
+    from sim.design.profile import profile_from_pulse
 
     pulse = parse_pulse(args.pulse)
     kw = {"s0_m": args.s0, "s1_m": args.s1}

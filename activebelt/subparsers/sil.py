@@ -11,7 +11,7 @@ from pathlib import Path
 
 from activebelt.options import add_actuator, add_key, add_precrash, resolve_actuator, seed
 from hil.bus import SPEC_HELP
-from sim.firmware_side import CONTROLLERS
+from sim.loop.firmware_side import CONTROLLERS
 
 
 def add_parser(subparsers) -> None:
@@ -50,16 +50,16 @@ def run(args) -> int:
     from hil.bus import parse_bus_spec
     from hil.faults import parse_faults
     from hil.runner import SilRun, absolute_pulse_spec
+    from rt.errors import InputError
+    from sim.common.run_folder import RunFolder
+    from sim.crash.pulses import parse_pulse
     from sim.design.design_file import design_actuator, design_for, design_text
-    from sim.errors import InputError
-    from sim.firmware_side import use_controller
+    from sim.loop.firmware_side import use_controller
     from sim.model.plant import DesignModel
-    from sim.pulses import parse_pulse
-    from sim.run_folder import RunFolder
 
     controller = getattr(args, "controller", "python")  # callers that build args by hand may omit it
     if controller == "c":
-        import sim.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
+        import sim.codegen.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
     pulse_spec, design_arg = absolute_pulse_spec(args.pulse), _absolute(args.design)
     folder = RunFolder(_absolute(args.out))  # checks the path only: a failed check leaves nothing
     if args.mode not in ("lockstep", "realtime"):

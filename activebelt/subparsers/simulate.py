@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from activebelt.options import add_actuator, add_key, add_precrash, resolve_actuator, seed
-from sim.firmware_side import CONTROLLERS
+from sim.loop.firmware_side import CONTROLLERS
 
 
 def add_parser(subparsers) -> None:
@@ -42,20 +42,20 @@ def run(args) -> int:
     """Run ``args.pulse`` with ``args.restraint`` on the nominal or varied plant; print the brief figures."""
     from activebelt.options import announce_design, design_kind, design_target, resolve_key, resolve_precrash
     from activebelt.reporting import BRIEF_KEYS, brief, run_summary, write_run
-    from sim.closed_loop import run_closed_loop
+    from rt.errors import InputError
+    from sim.common.run_folder import RunFolder
+    from sim.crash.pulses import parse_pulse
+    from sim.crash.restraint import Controlled, parse_restraint
+    from sim.crash.simulate import simulate
     from sim.design.design_file import design_actuator, design_for
-    from sim.errors import InputError
-    from sim.firmware_side import use_controller, use_key
+    from sim.loop.closed_loop import run_closed_loop
+    from sim.loop.firmware_side import use_controller, use_key
     from sim.model.plant import DesignModel
-    from sim.plant_variation import varied_plant
-    from sim.pulses import parse_pulse
-    from sim.restraint import Controlled, parse_restraint
-    from sim.run_folder import RunFolder
-    from sim.simulate import simulate
+    from sim.model.variation import varied_plant
 
     controller = getattr(args, "controller", "python")  # callers that build args by hand may omit it
     if controller == "c":
-        import sim.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
+        import sim.codegen.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
     pulse = parse_pulse(args.pulse)
     restraint = parse_restraint(args.restraint)
     controlled = isinstance(restraint, Controlled)

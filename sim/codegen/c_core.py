@@ -21,7 +21,7 @@ tables and the ``rt`` modules that define each number (no number is copied by ha
   (``ab_core_set_key``).
 
 The C entry points (``ab_core_configure``, ``ab_core_set_key``, ``ab_core_activate``, ``ab_core_deactivate``,
-``ab_core_trigger``, ``ab_core_step``) and their contract are in the template; ``sim.c_firmware``
+``ab_core_trigger``, ``ab_core_step``) and their contract are in the template; ``sim.codegen.c_firmware``
 builds and calls them.
 """
 
@@ -39,14 +39,14 @@ from rt import observer as rt_observer
 from rt import secoc as rt_secoc
 from rt import state_machine as rt_sm
 from rt.codec import FrameCodec, _raw_limits
+from rt.errors import InputError
 from sim.codegen.c_literals import c_double as _d
-from sim.errors import InputError
 
 GENERATOR = "sim/codegen/c_core.py"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 
 _KINDS = {"ideal": 0, "semi-active": 1}  # anything else is a motor (rt.core)
-#: ab_core_set_key's return codes (index = value; sim.c_firmware reads them from here)
+#: ab_core_set_key's return codes (index = value; sim.codegen.c_firmware reads them from here)
 KEY_STATUS = ("OK", "LENGTH", "CRYPTO")
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from sim.errors import InputError
+from rt.errors import InputError
 
 
 def c_double(x: float) -> str:

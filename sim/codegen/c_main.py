@@ -1,6 +1,6 @@
 """The generated C core as a standalone firmware program on SocketCAN (``ab_firmware``).
 
-``templates/ab_main.c.in`` is a small hand-written main around the C core of ``sim.c_firmware``
+``templates/ab_main.c.in`` is a small hand-written main around the C core of ``sim.codegen.c_firmware``
 (tables, step, codec, E2E: the same sources, the same floating-point flags): it opens a raw CAN FD
 socket (``CAN_RAW_FD_FRAMES``) on the interface named on its command line and runs the core either
 
@@ -14,7 +14,7 @@ socket (``CAN_RAW_FD_FRAMES``) on the interface named on its command line and ru
   in an emulated guest the timing means nothing).
 
 Either way it writes a record file at the end (:func:`read_records`): what the Python controller
-node leaves in its ``ctrl.npz`` (the cycle records of ``sim.firmware_side.FirmwareSide``, every
+node leaves in its ``ctrl.npz`` (the cycle records of ``sim.loop.firmware_side.FirmwareSide``, every
 frame it saw, the core's and the bus's counters), from which ``hil.runner`` builds the same node
 result. The program is linked statically (``-static``, libcrypto included) so a busybox guest runs it
 as it is.
@@ -23,7 +23,7 @@ SecOC: the core is keyed once before the bus opens, from ``--key FILE`` (read as
 reads it: a regular file of hex text, whitespace and one ``0x`` allowed, 16 or 32 bytes; a bad file is
 one error line, exit 2, naming the path and never the content) or, without it, ``rt.secoc.TEST_KEY``
 from the generated defines. The record's ``key_insecure`` counter says which ran (by value, as
-``sim.firmware_side.key_label``); ``--check-key`` keys the core, prints that and exits.
+``sim.loop.firmware_side.key_label``); ``--check-key`` keys the core, prints that and exits.
 """
 
 from __future__ import annotations
@@ -43,11 +43,11 @@ from rt import core as rt_core
 from rt import enums, secoc
 from rt.config import Design
 from rt.enums import TICK_NS
+from rt.errors import InputError
 from rt.timing import BUDGET_NS
-from sim import c_firmware
+from sim.codegen import c_firmware
 from sim.codegen.c_core import KEY_STATUS
-from sim.errors import InputError
-from sim.firmware_side import TEST_KEY_LABEL, FirmwareSide
+from sim.loop.firmware_side import TEST_KEY_LABEL, FirmwareSide
 from sim.model.clib import cache_dir
 
 GENERATOR = "sim/codegen/c_main.py"
@@ -65,7 +65,7 @@ DEFAULT_TIMEOUT_S = 60.0
 DEFAULT_START_TIMEOUT_S = 180.0
 DEFAULT_READY_PERIOD_S = 0.05
 DEFAULT_RX_MAX = 256
-TX_CAPACITY = 8  # sim.firmware_side.FirmwareSide's TxBatch
+TX_CAPACITY = 8  # sim.loop.firmware_side.FirmwareSide's TxBatch
 PENDING_MAX = 1024  # frames held between two core steps; more are dropped and counted
 ERROR_CHARS = 128
 
@@ -91,7 +91,7 @@ ROW_DTYPE = np.dtype([("tick", np.int64), ("channel", np.int64), ("frame_id", np
 
 
 def _out_struct() -> str:
-    """``ab_main_out_t``: the C core's output struct, from the one mirror of it in sim.c_firmware
+    """``ab_main_out_t``: the C core's output struct, from the one mirror of it in sim.codegen.c_firmware
     (scalars and fixed-length arrays of double or int64; anything else is a generator error)."""
     ctype = {c_firmware._D: "double", c_firmware._I: "int64_t"}
     lines = []
@@ -99,7 +99,8 @@ def _out_struct() -> str:
         n = getattr(t, "_length_", None)
         base = t._type_ if n is not None else t
         if base not in ctype:
-            raise InputError(f"sim.c_firmware._Out.{name}: type {t.__name__} has no C mirror in {GENERATOR}")
+            raise InputError(f"sim.codegen.c_firmware._Out.{name}: type {t.__name__} has no C mirror "
+                             f"in {GENERATOR}")
         lines.append(f"    {ctype[base]} {name}" + (f"[{n}];" if n is not None else ";"))
     body = "\n".join(lines)
     return f"typedef struct {{\n{body}\n}} ab_main_out_t;"
@@ -127,7 +128,8 @@ def _defines() -> list[tuple[str, str, str]]:
     # SecOC key: the published test key and the key-file rules of rt.secoc (parse_key, load_key)
     out += [("AB_MAIN_TEST_KEY", "{" + ", ".join(f"0x{b:02x}u" for b in secoc.TEST_KEY) + "}",
              "rt.secoc.TEST_KEY: published, insecure"),
-            ("AB_MAIN_TEST_KEY_LABEL", json.dumps(TEST_KEY_LABEL), "how outputs name it (sim.firmware_side)"),
+            ("AB_MAIN_TEST_KEY_LABEL", json.dumps(TEST_KEY_LABEL),
+             "how outputs name it (sim.loop.firmware_side)"),
             ("AB_MAIN_KEY_LENGTHS", "{" + ", ".join(f"{n}u" for n in secoc.KEY_LENGTHS) + "}", "key bytes"),
             ("AB_MAIN_KEY_MAX", f"{max(secoc.KEY_LENGTHS)}u", ""),
             ("AB_MAIN_KEY_FILE_MAX", str(secoc.MAX_KEY_FILE_BYTES), "bytes of a key file"),
@@ -156,7 +158,7 @@ def render_main(design: Design) -> str:
 
 
 def render_sources(design: Design) -> dict[str, str]:
-    """Every C file of the firmware program: the core's (``sim.c_firmware``) plus ``ab_main.c``."""
+    """Every C file of the firmware program: the core's (``sim.codegen.c_firmware``) plus ``ab_main.c``."""
     files = c_firmware.render_sources(design)
     files[MAIN_SOURCE] = render_main(design)
     return files
@@ -211,7 +213,7 @@ def read_records(path: Path) -> dict:
     -------
     dict
         ``cycles`` (structured array, :data:`CYCLE_DTYPE`: per core step the fields of
-        ``sim.firmware_side.RECORD_FIELDS`` plus ``core_step_ns`` and ``lateness_ns``, ns),
+        ``sim.loop.firmware_side.RECORD_FIELDS`` plus ``core_step_ns`` and ``lateness_ns``, ns),
         ``rows`` (:data:`ROW_DTYPE`: every frame seen, channel :data:`REC_RX` / :data:`REC_TX` /
         :data:`REC_BUS`),
         ``counters`` (name -> int, :data:`COUNTERS`) and ``last_error`` (the bus's latest error).

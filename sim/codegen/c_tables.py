@@ -53,8 +53,8 @@ import numpy as np
 
 from rt.controller import RELEASE_S
 from rt.enums import REF_CRASH_SENSOR, REF_NONE, REF_PRECRASH
+from rt.errors import InputError
 from sim.codegen.c_literals import c_double as _d
-from sim.errors import InputError
 
 GENERATOR = "sim/codegen/c_tables.py"
 GENERATOR_VERSION = "3"  # 2: the on-line reference, the controller takes a_ref and done; 3: the double

@@ -26,8 +26,8 @@ import hashlib
 import sys
 from pathlib import Path
 
+from rt.errors import InputError
 from sim.codegen import write_or_check
-from sim.errors import InputError
 
 REPO = Path(__file__).resolve().parents[2]
 DBC_PATH = REPO / "can_dbc" / "activebelt.dbc"

@@ -18,9 +18,9 @@ import json
 import sys
 from pathlib import Path
 
+from rt.errors import InputError
 from sim.codegen import write_or_check
 from sim.design.json_file import read_design_file
-from sim.errors import InputError
 
 REPO = Path(__file__).resolve().parents[2]
 OUT_PATH = REPO / "rt" / "_generated" / "design_tables.py"
@@ -100,7 +100,7 @@ def design_from_source(source: str) -> dict:
                          "pass --design FILE") from None
     if source == ONE_DESIGN:
         return _as_plain_dict(design_for(None))
-    from sim.pulses import parse_pulse
+    from sim.crash.pulses import parse_pulse
 
     return _as_plain_dict(design_for(parse_pulse(source[len(BUILTIN_PREFIX):])))
 

@@ -1,7 +1,7 @@
 """CAN / CAN FD worst-case frame times, bus load and response-time analysis of the DBC schedule.
 
 In ``sim`` (not ``hil``) because the design derives its delays from it (``sim.design.schedule``);
-``hil.can_timing`` and ``activebelt budget`` use it from here.
+``sim.design.can_timing`` and ``activebelt budget`` use it from here.
 
 Frame transmission time, worst-case bit stuffing
 -----------------------------------------------
@@ -88,7 +88,7 @@ import math
 from fractions import Fraction
 from pathlib import Path
 
-from sim.errors import InputError
+from rt.errors import InputError
 
 DBC_DEFAULT = Path(__file__).resolve().parents[2] / "can_dbc" / "activebelt.dbc"
 MAX_NOMINAL_BPS = 1_000_000  # ISO 11898-1 arbitration phase (and classical CAN) upper limit

@@ -5,7 +5,7 @@ the BLAS/LAPACK kernels and thread counts of the machine that made it. Two means
 
 1. **The same arithmetic.** Everything that lands in the model and the observer (linearization,
    equilibrium, ZOH discretization, Riccati equation, Kalman gain, ``L = A M``) is computed by
-   ``sim.exact_linalg`` and ``rt.linalg``: elementwise IEEE operations in a fixed order, so those
+   ``sim.common.exact_linalg`` and ``rt.linalg``: elementwise IEEE operations in a fixed order, so those
    numbers are the same bits everywhere, at full double precision. Nothing there is rounded.
 2. **Rounding what is left.** What still goes through LAPACK gives scalars only: the stability
    margins and crossover frequencies (frequency responses), the closed-loop spectral radii

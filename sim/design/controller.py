@@ -4,7 +4,7 @@ The controller is rt.controller's ``F = F_ff + K * integral(e) dt + Kp * e`` wit
 ``e = a_chest_est - a_ref`` (J211 signs, K > 0, Kp >= 0), forward-Euler at the tick. For the
 margins, reference, vehicle acceleration and the limits drop out and the loop is linear and
 2-periodic (encoder sample and ActuatorCmd frame every 2 ticks).
-Per tick k, in the order of ``sim.closed_loop`` and ``rt.core`` (deviations from the equilibrium)::
+Per tick k, in the order of ``sim.loop.closed_loop`` and ``rt.core`` (deviations from the equilibrium)::
 
     c_k      = command the actuator took at the start of tick k (the core's f_held of step k-1-d,
                d = actuator.delay_ticks, ``ObserverModel.delay_ticks``)
@@ -89,7 +89,7 @@ class Margins:
             return NotImplemented
         return all(a == b or (isinstance(a, float) and isinstance(b, float)
                               and math.isnan(a) and math.isnan(b))
-                   for a, b in zip(self.__dict__.values(), other.__dict__.values()))
+                   for a, b in zip(self.__dict__.values(), other.__dict__.values(), strict=True))
 
     __hash__ = None
 
@@ -456,7 +456,7 @@ class ThoraxChoice:
         reference plans for, m), ``f_cap_n`` (the controller's force limit, N),
         ``k_deflection_n_per_m`` (N/m), with the run's figures and ``feasible``.
     summary : dict
-        ``sim.metrics.injury_summary`` of the chosen design's closed-loop run on the design model.
+        ``sim.injury.metrics.injury_summary`` of the chosen design's closed-loop run on the design model.
     candidates : list of dict
         Every candidate tried, as ``choice``.
     rule : str
@@ -473,8 +473,8 @@ def _candidate(design: dict, pulse, c: dict, deflection_limit_m: float) -> dict 
     """A copy of ``design`` for candidate ``c`` (module docstring of :func:`choose_thorax`); None if
     the reference is infeasible."""
     from rt.config import design_hash
-    from sim.errors import InputError
-    from sim.profile import profile_from_pulse
+    from rt.errors import InputError
+    from sim.design.profile import profile_from_pulse
 
     st = design["meta"]["settings"]
     t_det = st["detection_tick"] * design["ts_s"]
@@ -504,12 +504,12 @@ def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float 
     chest excursion <= ``s0_m`` and the chest deflection <= ``deflection_limit_m``.
 
     The controller's loop (K, Kp, observer) stays as designed; what changes is what it is asked to
-    do and how hard it may pull. A candidate is: the optimal reference (``sim.profile``) ending at
+    do and how hard it may pull. A candidate is: the optimal reference (``sim.design.profile``) ending at
     ``te`` = the vehicle's minimum-velocity time plus ``te_extra_s``, with the shortest ramp-up
     ``ramp_min_s``, planned for ``space_fractions`` of the space; the controller's force limit
     ``f_max_n`` capped at the actuator's maximum or one of ``f_caps_n``; and the deflection gain.
-    Each runs in the closed loop (``sim.closed_loop``, with the actuator kind the design records) on
-    the design model. Candidates meeting both limits are ranked by CTI (``sim.metrics.cti``) and
+    Each runs in the closed loop (``sim.loop.closed_loop``, with the actuator kind the design records) on
+    the design model. Candidates meeting both limits are ranked by CTI (``sim.injury.metrics.cti``) and
     come first; the others by CTI plus ``W_OVER_PER_M`` times the sum of the two overshoots (m).
 
     Why these knobs. Deflection follows the belt force almost statically on this model (about 12 mm
@@ -524,8 +524,8 @@ def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float 
     at the best reference, the reference grid again at the best cap, then the gains.
     """
     from rt.config import design_hash
-    from sim.closed_loop import run_closed_loop
-    from sim.metrics import injury_summary
+    from sim.injury.metrics import injury_summary
+    from sim.loop.closed_loop import run_closed_loop
 
     s0 = float(design["meta"]["settings"]["s0_m"] if s0_m is None else s0_m)
     if not (math.isfinite(deflection_limit_m) and deflection_limit_m > 0):

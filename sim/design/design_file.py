@@ -12,12 +12,12 @@ What goes where (schema in ``rt/config.py``):
 * ``observer``: M (filter gain at the encoder instants, lifted design) and ``L = A M``.
 * ``controller``: K and Kp by the rules of ``sim.design.controller`` (Kp = 0 with
   ``proportional=False``: the paper's pure integral controller); force range and rate of the
-  actuator kind (``sim.actuator_kinds``); STANDBY force = the plant's pretension (the equilibrium the
+  actuator kind (``sim.devices.actuator_kinds``); STANDBY force = the plant's pretension (the equilibrium the
   model is linearized about), raised to the kind's floor (a brake cannot be released below its
   drag: the rewind spring still holds the pretension); SAFE force = the fallback load-limiter level
   within the kind's range; feedforward ``pretension`` (F_ff = the standby force, so the command
   starts where it was).
-* ``reference``: ``sim.profile`` for the pulse (S0, S1, te = time of minimum vehicle velocity)
+* ``reference``: ``sim.design.profile`` for the pulse (S0, S1, te = time of minimum vehicle velocity)
   computed from the EXPECTED DETECTION TIME t_d as t0, with every time stored relative to t_d
   (the firmware's reference clock starts at the trigger tick). t_d is the tick at which the core's
   crash-detection rule fires on the noise-free accelerometer samples (:func:`detection_tick`).
@@ -42,24 +42,24 @@ import numpy as np
 
 from rt.config import DesignError, design_hash, load_design
 from rt.enums import TICK_S
-from sim.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
+from rt.errors import InputError
+from sim.common.constants import G0
 from sim.design.cache import cached_design, cached_object, design_key, design_path, loop_key
 from sim.design.canonical import round_sig, round_tree, signless_zeros
 from sim.design.controller import choose_gain, choose_kp, choose_thorax, margins_control, margins_sweep
 from sim.design.json_file import read_design_file
 from sim.design.observer import NoiseModel, kalman_gains, observer_model
+from sim.design.profile import profile_from_pulse
 from sim.design.schedule import EXEC_BUDGET_US, ScheduleDelays, schedule_delays
-from sim.errors import InputError
-from sim.linear import linearize
-from sim.metrics import G0
+from sim.devices.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
+from sim.devices.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS, Accelerometer
 from sim.model.clib import cache_dir
+from sim.model.linear import linearize
 from sim.model.plant import DesignModel
-from sim.profile import profile_from_pulse
-from sim.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS, Accelerometer
 
 TS_S = TICK_S
 #: the pulses the one design's on-line reference was tuned on (``benchmarks/tune_online.py``); the
-#: evaluation (``sim.pulses.EVALUATION_PULSES``, ``benchmarks/bench_agnostic.py``) uses none of them
+#: evaluation (``sim.crash.pulses.EVALUATION_PULSES``, ``benchmarks/bench_agnostic.py``) uses none of them
 TRAINING_PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=30,duration_ms=110",
                    "twopeak:dv_kph=64,duration_ms=110")
 #: what a design may be made for (DesignSettings.objective)
@@ -78,7 +78,7 @@ class DesignSettings:
     accel_noise_mps2 : float
         Crash accelerometer noise std (sensor model and design file).
     actuator : ActuatorSpec
-        The actuator kind and its envelope (``sim.actuator_kinds``; default electric): its lag
+        The actuator kind and its envelope (``sim.devices.actuator_kinds``; default electric): its lag
         bandwidth is the observer's, its range and rate the controller's.
     f_fallback_n : float
         SAFE load-limiter level (N), clipped into the actuator's range.
@@ -205,7 +205,7 @@ class DesignSettings:
 def detection_tick(pulse, settings: DesignSettings) -> int:
     """Tick at which the core's rule (``rt.state_machine``: the vehicle lost ``crash_detect_dv_mps``
     within ``crash_detect_window_ticks``) fires on the crash sensor's noise-free samples (its
-    anti-alias filter, sampling and LSB as the plant has them, ``sim.sensors.Accelerometer``), plus
+    anti-alias filter, sampling and LSB as the plant has them, ``sim.devices.sensors.Accelerometer``), plus
     the confirmation delay."""
     p = settings.accel_period_ticks
     acc = Accelerometer(0.0, p, age_ticks=settings.delays.accel_age_ticks)  # the core sees it this late
@@ -228,7 +228,7 @@ def detection_tick(pulse, settings: DesignSettings) -> int:
 
 #: the barrier-like pulse family in which the fire / no-fire boundary is stated: a haversine of this
 #: length (a spring-like front whose contact time does not depend on speed, as for the parking cases
-#: of ``sim.pulses.MISUSE_PULSES``)
+#: of ``sim.crash.pulses.MISUSE_PULSES``)
 BOUNDARY_DURATION_MS = 120.0
 
 
@@ -243,7 +243,7 @@ def fire_boundary_kph(settings: DesignSettings, lo_kph: float = 2.0, hi_kph: flo
     InputError
         The boundary is not inside ``[lo_kph, hi_kph]``.
     """
-    from sim.pulses import parse_pulse
+    from sim.crash.pulses import parse_pulse
 
     def fires(v_kph: float) -> bool:
         try:

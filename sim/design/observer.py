@@ -1,9 +1,9 @@
 """Steady-state Kalman observer of chest acceleration and deflection from the belt pay-out.
 
 Design model (deviations from the pre-crash equilibrium, tick ``ts = 100 us``): the 28-state ZOH
-discretization of ``sim.linear`` plus ONE actuator state, ``F_prev`` = the belt force held over the
+discretization of ``sim.model.linear`` plus ONE actuator state, ``F_prev`` = the belt force held over the
 previous tick, plus (optionally, ``NoiseModel.sigma_bias_m > 0``) ONE pay-out bias state ``b``.
-The actuator is the per-tick first-order lag of ``sim.actuator``
+The actuator is the per-tick first-order lag of ``sim.devices.actuator``
 (``F_k = alpha F_{k-1} + (1 - alpha) c_k``), so with the core's input ``u_k = [c_k, a_k]`` (``c_k``:
 the force command that reaches the actuator at tick k, ``a_k``: the latest vehicle-acceleration
 sample)::
@@ -57,7 +57,7 @@ Use the bias for estimation (``activebelt design --payout-bias-m 1e-3``): passiv
 prediction.
 
 ``a_chest(t_k-)`` is the accelerometer reading at t_k with the force of the tick that just ended,
-the value ``sim.simulate`` puts in trace row k (the belt force enters the chest acceleration directly,
+the value ``sim.crash.simulate`` puts in trace row k (the belt force enters the chest acceleration directly,
 so the value jumps with the force at a tick). ``bandwidth_hz=inf`` (``alpha = 0``) gives the model
 for a MEASURED force input (``c_k`` = the force held over tick k), used on passive runs.
 
@@ -78,7 +78,7 @@ Multi-rate: the encoder samples every ``p`` ticks. The error at the sample insta
 model LIFTED to the encoder period: ``A_p = A^p``, ``Q_p = sum_{i<p} A^i Q A^i'``, same C and R. The
 prior covariance P at the sample instants solves the DARE of (A_p, C, Q_p, R); the filter
 ("current") gain is ``M = P C' (C P C' + R)^-1`` and the rt file's ``L = A M``. The DARE is solved
-by ``sim.exact_linalg.dare`` (the doubling algorithm in a fixed order: the same bits on every CPU);
+by ``sim.common.exact_linalg.dare`` (the doubling algorithm in a fixed order: the same bits on every CPU);
 :func:`gain_scipy_dare` and :func:`gain_filterpy` are the cross-checks by other solvers.
 """
 
@@ -93,9 +93,9 @@ import scipy.linalg as sla
 
 from rt.config import MODEL_FIELDS
 from rt.enums import TICK_S
-from sim.errors import InputError
-from sim.exact_linalg import dare, matmul, zoh
-from sim.linear import LinearModel
+from rt.errors import InputError
+from sim.common.exact_linalg import dare, matmul, zoh
+from sim.model.linear import LinearModel
 
 
 @dataclass(frozen=True)
@@ -221,7 +221,7 @@ def observer_model(lti: LinearModel, *, ts_s: float = TICK_S, bandwidth_hz: floa
     Parameters
     ----------
     lti : LinearModel
-        ``sim.linear.linearize`` of the plant.
+        ``sim.model.linear.linearize`` of the plant.
     ts_s : float
         Tick (s).
     bandwidth_hz : float
@@ -334,7 +334,7 @@ def kalman_gains(model: ObserverModel, noise: NoiseModel, period_ticks: int = 2)
     q = noise.encoder_resolution_m
     Cs = model.C / q
     Rs = noise.r_m2 / q ** 2
-    # the filter's DARE is the control DARE of the dual (A_p', C'); sim.exact_linalg solves it the
+    # the filter's DARE is the control DARE of the dual (A_p', C'); sim.common.exact_linalg solves it the
     # same way on every CPU
     P = dare(Ap.T, Cs.T, Qp, np.array([[Rs]]))
     P = 0.5 * (P + P.T)

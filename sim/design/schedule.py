@@ -27,7 +27,7 @@ from pathlib import Path
 
 from rt.config import ticks_for
 from rt.enums import TICK_US
-from sim.errors import InputError
+from rt.errors import InputError
 
 #: the frames whose WCRTs the delays are made of
 ENCODER_FRAME, ACCEL_FRAME, COMMAND_FRAME = "BeltEncoder", "CrashSensor", "ActuatorCmd"

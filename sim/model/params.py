@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from rt.errors import InputError
 from rt.files import read_toml
-from sim.errors import InputError
 
 # unit suffixes of the flattened names (see PlantParams.replace)
 _POSITIVE = {"kg", "m"}

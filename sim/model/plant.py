@@ -14,8 +14,8 @@ import numpy as np
 from scipy import optimize
 
 from rt.enums import TICK_S
-from sim.errors import InputError
-from sim.exact_linalg import solve
+from rt.errors import InputError
+from sim.common.exact_linalg import solve
 from sim.model import clib
 from sim.model.derive import COORDS, DERIVED, NQ
 from sim.model.params import PlantParams, load_params
@@ -189,7 +189,7 @@ class DesignModel:
         sol = optimize.root(res, np.zeros(NQ), jac=jac, method="hybr", options={"xtol": 1e-14})
         q = sol.x
         for _ in range(5):
-            q = q - solve(jac(q), res(q))  # sim.exact_linalg: the same bits on every CPU
+            q = q - solve(jac(q), res(q))  # sim.common.exact_linalg: the same bits on every CPU
         r = float(np.max(np.abs(res(q))))
         if not np.isfinite(r) or r > 1e-8:
             raise RuntimeError(f"static equilibrium not found (residual {r:.3g} N)")
@@ -247,7 +247,7 @@ class DesignModel:
     ):
         """Run many fixed steps in C. ``a_veh`` has n+1 samples; ``f_belt`` n (held over each step).
 
-        ``linear`` (the packed array of ``sim.linear.LinearModel.packed``) runs the linear model
+        ``linear`` (the packed array of ``sim.model.linear.LinearModel.packed``) runs the linear model
         instead, with the same integrator and restraint logic.
         Returns states (n, 28), chest accelerations (n,) and belt forces (n,) at the step ends.
         """
@@ -320,7 +320,7 @@ class Stepper:
     def step_part(self, t_s: float, h_s: float, mode: int, f_in_n: float, a0: float, a1: float) -> float:
         """Advance by a part ``h_s`` of a step with one RK4 sub-step (the vehicle acceleration from
         ``a0`` to ``a1`` over it): for an actuator whose force depends on the state within a tick
-        (``sim.actuator``). Returns the belt force at the end, N (NaN on failure)."""
+        (``sim.devices.actuator``). Returns the belt force at the end, N (NaN on failure)."""
         xp, pp, lin, rpp, rsp, fo = self._args
         rc = self._step(xp, t_s, h_s, 1, mode, f_in_n, a0, a1, pp, lin, rpp, rsp, fo)
         return self._f.value if rc == 0 else float("nan")

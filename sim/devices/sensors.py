@@ -1,7 +1,7 @@
 """Sensor models of the belt controller: retractor encoder and crash (vehicle) accelerometer.
 
 Both are stepped by the plant at every core tick (100 us) and return ``None`` on ticks where no
-sample is due, so the same objects drive the in-process loop (``sim.closed_loop``) and the HIL plant
+sample is due, so the same objects drive the in-process loop (``sim.loop.closed_loop``) and the HIL plant
 node.
 
 * :class:`Encoder`: webbing pay-out ``x_belt_m`` sampled every ``period_ticks`` ticks (ticks with
@@ -32,7 +32,7 @@ import numpy as np
 
 from rt._generated.frames import FRAMES
 from rt.enums import TICK_S, TICKS_PER_S
-from sim.errors import InputError
+from rt.errors import InputError
 
 ENCODER_RESOLUTION_M = 1e-5  # DBC x_belt_m LSB
 # the DBC is the one definition of the schedule (read through the generated frame tables)

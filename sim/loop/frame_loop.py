@@ -1,7 +1,7 @@
 """The one tick loop: the plant side and the firmware core joined by an in-memory frame link.
 
-:class:`sim.firmware_side.FirmwareSide` is the ``rt`` core behind frames, with a per-cycle record;
-:class:`sim.plant_side.PlantSide` is the plant behind frames. The SIL's
+:class:`sim.loop.firmware_side.FirmwareSide` is the ``rt`` core behind frames, with a per-cycle record;
+:class:`sim.loop.plant_side.PlantSide` is the plant behind frames. The SIL's
 nodes (``hil.plant_node``, ``hil.controller_node``) are these same objects with a bus around them;
 :func:`run_frame_loop` joins them with a Python list instead, so the in-process closed loop, the
 SIL over any bus and the budget's node cycle run one code path. The tick timeline is in
@@ -14,13 +14,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sim.firmware_side import RECORD_FIELDS, UNLIMITED_BUDGET_NS, FirmwareSide, Frames
-from sim.simulate import make_trace
+from sim.crash.simulate import make_trace
+from sim.loop.firmware_side import RECORD_FIELDS, UNLIMITED_BUDGET_NS, FirmwareSide, Frames
 
 
 def run_frame_loop(plant, firmware: FirmwareSide, *, feedback_true: bool = False,
                    link: Callable[[int, Frames], Frames] | None = None, stop_on_failure: bool = True) -> None:
-    """Run ``plant`` (a :class:`sim.plant_side.PlantSide`) and ``firmware`` over ticks 0..n.
+    """Run ``plant`` (a :class:`sim.loop.plant_side.PlantSide`) and ``firmware`` over ticks 0..n.
 
     Per tick k the plant takes what the firmware sent at tick k-1 and produces its frames; the
     firmware takes those at tick k. The firmware's last output (tick n) is never consumed.

@@ -34,7 +34,7 @@ import numpy as np
 
 from rt._generated.frames import FRAMES
 from rt.enums import PRECRASH_NO_TARGET, PRECRASH_VALID, TICKS_PER_S
-from sim.errors import InputError
+from rt.errors import InputError
 
 _FRAME = next(f for f in FRAMES if f["name"] == "PreCrash")
 _SIG = {s[0]: s for s in _FRAME["signals"]}
@@ -180,7 +180,7 @@ class PreCrashRadar:
     ----------
     spec : PreCrashSpec
         The sensor; a disabled one sends nothing.
-    pulse : sim.pulses.Pulse
+    pulse : sim.crash.pulses.Pulse
         The true crash pulse (100 us grid).
     seed : int
         Noise seed (>= 0): equal seeds give equal reports.

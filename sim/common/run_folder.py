@@ -32,7 +32,7 @@ import json
 import os
 from pathlib import Path
 
-from sim.errors import InputError
+from rt.errors import InputError
 
 SUMMARY = "summary.json"
 

@@ -19,7 +19,7 @@ import control
 import numpy as np
 
 from rt.enums import TICK_S
-from sim.exact_linalg import inv, matmul
+from sim.common.exact_linalg import inv, matmul
 from sim.model.derive import NQ
 from sim.model.plant import IDX, NX, DesignModel
 
@@ -55,7 +55,7 @@ class LinearModel:
 
     def discrete(self, dt_s: float = TICK_S) -> control.StateSpace:
         """Zero-order-hold discretization (python-control ``sample_system``; the design uses
-        ``sim.exact_linalg.zoh``, the same matrices within rounding and the same bits on every CPU)."""
+        ``sim.common.exact_linalg.zoh``, the same matrices within rounding and the same bits on every CPU)."""
         return control.sample_system(self.ss, dt_s, method="zoh")
 
     @property
@@ -83,7 +83,7 @@ def linearize(model: DesignModel) -> LinearModel:
     q = x_eq[:NQ]
     M = model.mass_matrix(x_eq)
     dq, dqd, du = model.jacobians(q)
-    # sim.exact_linalg, not LAPACK/BLAS: the same bits on every CPU (the design is hashed)
+    # sim.common.exact_linalg, not LAPACK/BLAS: the same bits on every CPU (the design is hashed)
     Minv = inv(M)
     A = np.zeros((NX, NX))
     A[:NQ, NQ:] = np.eye(NQ)

@@ -1,7 +1,7 @@
 """Output folders created up front (the ``design`` command's pattern), and the CSV time-series reader.
 
 Input files are read by ``rt.files`` (one reader: regular files only, size caps, UTF-8, JSON depth);
-the files of a run are written by ``sim.run_folder.RunFolder`` (nothing created before the first
+the files of a run are written by ``sim.common.run_folder.RunFolder`` (nothing created before the first
 write, atomic files, ``summary.json`` last). This helper remains for a command that must know the
 folder is writable before a slow computation.
 """
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import InputError
+from rt.errors import InputError
 
 
 def output_folder(path: str | Path) -> Path:

@@ -1,18 +1,18 @@
 """The firmware side of the loop: the ``rt`` core behind frames, with a per-cycle record.
 
 :class:`FirmwareSide` is what a controller node runs per tick, bus or no bus: the in-process loop
-(``sim.frame_loop``), the SIL controller node (``hil.controller_node``), replay and the budget's
+(``sim.loop.frame_loop``), the SIL controller node (``hil.controller_node``), replay and the budget's
 node cycle. It imports only ``rt`` and numpy, so a controller process stays light (no plant model);
-with ``controller="c"`` it runs the generated C core (``sim.c_firmware.CCore``, built with gcc on
+with ``controller="c"`` it runs the generated C core (``sim.codegen.c_firmware.CCore``, built with gcc on
 first use) in place of ``rt.core.Core``, through the same interface. A core other than rt's is
-registered by its module (:func:`register_core`; importing ``sim.c_firmware`` registers "c"), so
+registered by its module (:func:`register_core`; importing ``sim.codegen.c_firmware`` registers "c"), so
 this module never imports the code generators.
 
 Which core a ``FirmwareSide`` built without ``controller`` runs is ``$ACTIVEBELT_CONTROLLER``
 (``python`` when unset): the command line sets it for a run (:func:`use_controller`), so the node
 processes it starts inherit it.
 
-The SecOC key (``rt.secoc``) of a ``FirmwareSide`` or ``sim.plant_side.PlantSide`` built without
+The SecOC key (``rt.secoc``) of a ``FirmwareSide`` or ``sim.loop.plant_side.PlantSide`` built without
 ``key`` is the one :func:`use_key` sets for the block (``rt.secoc.TEST_KEY`` outside one): the key
 bytes stay in this process; a node process gets the key file's path (``--key FILE``) and reads it
 itself, so the key is never in an argument list or the environment.
@@ -116,7 +116,7 @@ def make_core(controller: str, budget_ns: int):
     SecOC key, the same for every implementation)."""
     factory = _CORES.get(check_controller(controller))
     if factory is None:
-        raise ValueError(f"controller {controller!r} is not loaded: import sim.c_firmware first")
+        raise ValueError(f"controller {controller!r} is not loaded: import sim.codegen.c_firmware first")
     return factory(budget_ns=budget_ns)
 
 
@@ -137,7 +137,7 @@ class FirmwareSide:
     start_tick : int
         Tick of ``Core.activate`` (the first cycle may run at this tick).
     controller : {"python", "c"} or None
-        The core: ``rt.core.Core``, or the generated C core (``sim.c_firmware.CCore``, the same
+        The core: ``rt.core.Core``, or the generated C core (``sim.codegen.c_firmware.CCore``, the same
         interface; a missing or failing gcc is an ``InputError``); None: :func:`default_controller`.
     key : bytes or None
         The SecOC key (16 or 32 bytes) the core verifies and signs with; None: :func:`default_key`.

@@ -10,10 +10,10 @@ matplotlib.use("Agg")  # files only: no display on CI or in the guest
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim.metrics import G0  # noqa: E402
+from sim.common.constants import G0  # noqa: E402
+from sim.crash.trace import Trace  # noqa: E402
 from sim.model.derive import BELT_PATH  # noqa: E402
 from sim.model.plant import DesignModel  # noqa: E402
-from sim.trace import Trace  # noqa: E402
 
 _CHAINS = (("hip", "lumbar", "neck_lower", "neck_upper", "head_com", "head_top"),
            ("shoulder", "elbow", "hand"), ("hip", "knee", "heel"),

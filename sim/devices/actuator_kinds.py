@@ -13,7 +13,7 @@ A spec is ``KIND`` or ``KIND:key=value,...`` with keys in the units people use (
 ``f_min_kn``, ``bandwidth_hz``, ``p_max_kw``, ``v_max_mps``, ``pyro_stroke_mm``, ``pyro_time_ms``,
 ``pyro_stall_kn``), only those the kind has. The TOML values are the defaults and the bounds: a
 spec may make a device weaker, never stronger (a brake floor may be raised, a pretensioner slowed,
-everything else lowered). Errors are :class:`sim.errors.InputError` with one line.
+everything else lowered). Errors are :class:`rt.errors.InputError` with one line.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from rt.errors import InputError
 from rt.files import read_toml
-from sim.errors import InputError
 
 KINDS = ("ideal", "semi-active", "electric")
 #: the kind a controlled run gets when none is given
@@ -32,7 +32,7 @@ DEFAULT_CONTROLLED = "electric"
 #: the kinds with a pyrotechnic pretensioner the firmware fires
 PYRO_KINDS = ("semi-active", "electric")
 
-PARAMS_FILE = Path(__file__).parent / "params" / "actuators.toml"
+PARAMS_FILE = Path(__file__).resolve().parents[1] / "params" / "actuators.toml"
 
 #: user key -> (field, factor from the user's unit to SI)
 _USER_KEYS = {

@@ -48,7 +48,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sim.errors import InputError
+from rt.errors import InputError
 
 # w-grid size limits: at least 200 points so that a coarse pulse grid still gives a 0.5 % grid
 # bound, at most 2000 so that long pulses stay well under a second.
@@ -434,7 +434,7 @@ def optimal_profile(t_s, a_veh_mps2, *, s0_m=0.2, s1_m=1e-3, t0_s=0.0, te_s=None
 
 
 def profile_from_pulse(pulse, **kw) -> Profile:
-    """:func:`optimal_profile` for a ``sim.pulses.Pulse`` (uses ``t_s``, ``a_mps2``, ``te_s``).
+    """:func:`optimal_profile` for a ``sim.crash.pulses.Pulse`` (uses ``t_s``, ``a_mps2``, ``te_s``).
 
     Parameters
     ----------

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.errors import InputError
-from sim.linear import LinearModel, linearize
-from sim.metrics import actuator_power_w
+from rt.errors import InputError
+from sim.crash.pulses import Pulse
+from sim.crash.restraint import Controlled, OpenLoop, Passive, Restraint
+from sim.crash.trace import Trace
+from sim.injury.metrics import actuator_power_w
 from sim.model.derive import NQ
+from sim.model.linear import LinearModel, linearize
 from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, DesignModel
-from sim.pulses import Pulse
-from sim.restraint import Controlled, OpenLoop, Passive, Restraint
-from sim.trace import Trace
 
 MODELS = ("nonlinear", "linear")
 
@@ -34,7 +34,7 @@ def simulate(pulse: Pulse, restraint: Restraint, *, model: str = "nonlinear",
     pulse : Pulse
         Vehicle acceleration (J211 sign).
     restraint : Passive or OpenLoop
-        ``Controlled`` runs live in ``sim.closed_loop``.
+        ``Controlled`` runs live in ``sim.loop.closed_loop``.
     model : {"nonlinear", "linear"}
         The 14-DOF design model, or its linearization about the pre-crash equilibrium.
 
@@ -46,7 +46,7 @@ def simulate(pulse: Pulse, restraint: Restraint, *, model: str = "nonlinear",
     if model not in MODELS:
         raise InputError(f"unknown model '{model}': expected nonlinear or linear")
     if isinstance(restraint, Controlled):
-        raise InputError("the controlled restraint runs through sim.closed_loop")
+        raise InputError("the controlled restraint runs through sim.loop.closed_loop")
     plant = plant if plant is not None else DesignModel()
     eq = plant.equilibrium()
     t = pulse.t_s
@@ -73,7 +73,7 @@ def simulate(pulse: Pulse, restraint: Restraint, *, model: str = "nonlinear",
 def make_trace(plant: DesignModel, t, a, states, a_chest, f_belt, *, lti: LinearModel | None = None,
                meta: dict | None = None) -> Trace:
     """Outputs from states: pay-out, deflection, excursion (linear rows for the linear model), and
-    the trace column ``actuator_power_w`` (``sim.metrics.actuator_power_w``: row k is the force
+    the trace column ``actuator_power_w`` (``sim.injury.metrics.actuator_power_w``: row k is the force
     ``f_belt_n`` row k times the webbing speed at t_k)."""
     eq = plant.equilibrium().x
     if lti is not None:

@@ -1,6 +1,6 @@
 """The generated C core (``ab_core.c``, double) behind the interface of ``rt.core.Core``.
 
-:class:`CCore` is what ``sim.firmware_side.FirmwareSide(controller="c")`` runs in place of the
+:class:`CCore` is what ``sim.loop.firmware_side.FirmwareSide(controller="c")`` runs in place of the
 Python core: the design's C files (``sim.codegen``: tables, observer/reference/controller step,
 E2E, cantools' codec, the core step) are compiled with the system gcc at run time into a shared
 library, cached by the hash of the sources and flags in ``sim.model.clib.cache_dir()`` (as the
@@ -39,11 +39,11 @@ import numpy as np
 from rt.config import Design, load_design
 from rt.core import ST_NOT_CONFIGURED, ST_OVERRUN, RxBatch, TxBatch
 from rt.enums import FAULT_OVERRUN, INIT
+from rt.errors import InputError
 from rt.secoc import KEY_LENGTHS, STATUS_NAMES, TEST_KEY
 from rt.timing import BUDGET_NS, StepTimer
 from sim.codegen.c_core import KEY_STATUS
-from sim.errors import InputError
-from sim.firmware_side import register_core
+from sim.loop.firmware_side import register_core
 from sim.model.clib import cache_dir
 
 CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off")
@@ -148,7 +148,7 @@ def build(design: Design) -> ctypes.CDLL:
         fn.restype, fn.argtypes = res, args
     if lib.ab_core_out_size() != ctypes.sizeof(_Out):
         raise InputError(f"the C core's output struct has {lib.ab_core_out_size()} bytes, "
-                         f"sim/c_firmware.py expects {ctypes.sizeof(_Out)}: regenerate")
+                         f"sim/codegen/c_firmware.py expects {ctypes.sizeof(_Out)}: regenerate")
     _LIBS[key] = lib
     return lib
 

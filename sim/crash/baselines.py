@@ -10,20 +10,20 @@
 * :func:`best_passive_belt`: the earlier yardstick (limiter 2-10 kN, no pretensioner, lowest a3ms),
   which the closed-loop criteria of the paper's controller still use.
 
-Each run is ``sim.simulate.simulate(pulse, Passive(...), plant=...)`` and is judged by
-``sim.metrics.injury_summary``.
+Each run is ``sim.crash.simulate.simulate(pulse, Passive(...), plant=...)`` and is judged by
+``sim.injury.metrics.injury_summary``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sim.metrics import injury_summary
+from sim.crash.pulses import Pulse
+from sim.crash.restraint import PRODUCTION, Passive
+from sim.crash.simulate import simulate
+from sim.crash.trace import Trace
+from sim.injury.metrics import injury_summary
 from sim.model.plant import DesignModel
-from sim.pulses import Pulse
-from sim.restraint import PRODUCTION, Passive
-from sim.simulate import simulate
-from sim.trace import Trace
 
 #: load-limiter levels searched for :func:`best_passive_belt`: 2-10 kN in 0.5 kN steps
 PASSIVE_LEVELS_N = tuple(2000.0 + 500.0 * i for i in range(17))
@@ -90,7 +90,7 @@ def best_passive_belt(pulse: Pulse, plant: DesignModel | None = None, *, s0_m: f
     Returns
     -------
     (float, Trace, dict)
-        Level (N), its run and its ``sim.metrics.injury_summary``.
+        Level (N), its run and its ``sim.injury.metrics.injury_summary``.
     """
     plant = plant if plant is not None else DesignModel()
     runs = [(float(ll), *_run(pulse, Passive(load_limit_n=float(ll)), plant)) for ll in levels_n]

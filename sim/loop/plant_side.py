@@ -1,10 +1,10 @@
 """The plant side of the loop: the design model, its sensors and the belt-force actuator, as frames.
 
 :class:`PlantSide` is a pure per-tick function from the ActuatorCmd frames the controller sent to
-the sensor and status frames the plant sends. The in-process closed loop (``sim.frame_loop``) and
+the sensor and status frames the plant sends. The in-process closed loop (``sim.loop.frame_loop``) and
 the SIL plant node (``hil.plant_node``, which adds the bus) both run this one object, so both loops
 are the same loop; the tick timeline is written once, in docs/ARCHITECTURE.md. It carries the
-pre-crash sensor too (``sim.precrash``: the PreCrash frame).
+pre-crash sensor too (``sim.devices.precrash``: the PreCrash frame).
 :class:`PlantFrames` is its frame I/O alone (the DBC's plant frames through ``rt.codec``), for test
 plants that are not the design model.
 
@@ -51,11 +51,11 @@ from rt.secoc import (
     reject_reason,
     secured_data_ids,
 )
-from sim.actuator import make_actuator
+from sim.devices.actuator import make_actuator
+from sim.devices.precrash import DEFAULT as PRECRASH_DEFAULT
+from sim.devices.precrash import PreCrashRadar, PreCrashSpec
+from sim.devices.sensors import FRAME_CYCLE_TICKS, Accelerometer, Encoder
 from sim.model.plant import IDX, DesignModel, Stepper
-from sim.precrash import DEFAULT as PRECRASH_DEFAULT
-from sim.precrash import PreCrashRadar, PreCrashSpec
-from sim.sensors import FRAME_CYCLE_TICKS, Accelerometer, Encoder
 
 #: [E] the actuator locks (SAFE) when no valid ActuatorCmd came for this long: 5 command periods (1 ms)
 CMD_TIMEOUT_TICKS = 10
@@ -181,7 +181,7 @@ class PlantSide:
 
     Parameters
     ----------
-    pulse : sim.pulses.Pulse
+    pulse : sim.crash.pulses.Pulse
         Vehicle acceleration on the 100 us grid; ``n = len(pulse.t_s) - 1`` model steps.
     design : dict, path or rt.config.Design
         The design the controller runs: sensor periods, resolution and noise, actuator settings
@@ -194,12 +194,12 @@ class PlantSide:
         From this tick on the actuator reports an (injected) OVERCURRENT fault.
     cmd_timeout_ticks : int
         Ticks (100 us) without a valid ActuatorCmd after which the actuator goes SAFE on its own.
-    precrash : sim.precrash.PreCrashSpec, optional
-        The pre-crash sensor (the PreCrash frame every 10 ms); default ``sim.precrash.DEFAULT``
-        (on, as ``--precrash``); ``sim.precrash.OFF``: no sensor, no frame. Its noise is seeded
+    precrash : sim.devices.precrash.PreCrashSpec, optional
+        The pre-crash sensor (the PreCrash frame every 10 ms); default ``sim.devices.precrash.DEFAULT``
+        (on, as ``--precrash``); ``sim.devices.precrash.OFF``: no sensor, no frame. Its noise is seeded
         from ``seed``.
     key : bytes, optional
-        SecOC key (16 or 32 bytes); None: ``sim.firmware_side.default_key()`` (``TEST_KEY``
+        SecOC key (16 or 32 bytes); None: ``sim.loop.firmware_side.default_key()`` (``TEST_KEY``
         unless ``use_key`` set another).
 
     Contract of :meth:`step`: no I/O, no blocking, no exception for any frame content (ids,
@@ -227,7 +227,7 @@ class PlantSide:
                                       delay_ticks=des.actuator.delay_ticks, ts_s=ts, f0_n=c.f_pretension_n,
                                       f_start_n=float(eq.f_belt_n))
         if key is None:
-            from sim.firmware_side import default_key  # the one per-process default of both sides
+            from sim.loop.firmware_side import default_key  # the one per-process default of both sides
 
             key = default_key()
         self.frames = PlantFrames(key)

@@ -3,12 +3,12 @@ actuators, and the optimal-control bound (the pure part of ``activebelt compare`
 
 Rows, in order:
 
-* ``production`` and ``best-adaptive`` passive belts (``sim.baselines``), actuator ``passive``;
+* ``production`` and ``best-adaptive`` passive belts (``sim.crash.baselines``), actuator ``passive``;
 * ``controlled`` with each actuator kind asked for (default: every non-ideal kind, ``semi-active``
   and ``electric``), each with its own design made for that kind and this pulse
   (``sim.design.design_file.make_design``, then the thorax reference and deflection gain of
   ``sim.design.controller.choose_thorax``), or the design given for that kind;
-* optionally ``bound`` per kind: ``sim.force_bound`` with the kind's force range, objective CTI and
+* optionally ``bound`` per kind: ``sim.analysis.force_bound`` with the kind's force range, objective CTI and
   the design's chest-deflection limit (slow: thousands of crash runs).
 
 Each row holds its trace; the command turns the rows into ``compare.json``, ``compare.md`` and
@@ -22,12 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.baselines import best_adaptive, production
-from sim.errors import InputError
-from sim.metrics import G0, injury_summary
+from rt.errors import InputError
+from sim.common.constants import G0
+from sim.crash.baselines import best_adaptive, production
+from sim.crash.pulses import Pulse
+from sim.crash.trace import Trace
+from sim.injury.metrics import injury_summary
 from sim.model.plant import DesignModel
-from sim.pulses import Pulse
-from sim.trace import Trace
 
 #: the kinds a car could carry: the ones ``compare`` runs by default (``ideal`` only when asked)
 NON_IDEAL_KINDS = ("semi-active", "electric")
@@ -83,7 +84,7 @@ def design_for_kind(pulse: Pulse, actuator, *, plant: DesignModel | None = None,
 
 def design_kind(design: dict) -> str:
     """The actuator label a design records (``actuator.kind`` and its envelope)."""
-    from sim.actuator_kinds import ActuatorSpec
+    from sim.devices.actuator_kinds import ActuatorSpec
 
     try:
         return ActuatorSpec.from_design(design["actuator"]).label
@@ -114,8 +115,8 @@ def compare(pulse: Pulse, *, plant: DesignModel | None = None, actuators=None, d
     tune : bool
         Choose the thorax reference for the designs made here (``choose_thorax``); False: as designed.
     """
-    from sim.actuator_kinds import default_spec
-    from sim.closed_loop import run_closed_loop
+    from sim.devices.actuator_kinds import default_spec
+    from sim.loop.closed_loop import run_closed_loop
 
     plant = plant if plant is not None else DesignModel()
     specs = list(actuators) if actuators else [default_spec(k) for k in NON_IDEAL_KINDS]
@@ -146,7 +147,7 @@ def compare(pulse: Pulse, *, plant: DesignModel | None = None, actuators=None, d
                                                   "thorax_design": th, "given": label in given}))
         used.append(d)
     if bound:
-        from sim.actuator_kinds import ActuatorSpec
+        from sim.devices.actuator_kinds import ActuatorSpec
 
         for d in used:
             rows.append(bound_row(pulse, d, ActuatorSpec.from_design(d["actuator"]), plant=plant,
@@ -158,7 +159,7 @@ def bound_row(pulse: Pulse, design: dict, actuator, *, plant: DesignModel, max_e
               warm: list[Row]) -> Row:
     """The CTI bound with ``actuator``'s force range and ``design``'s deflection limit, warm-started
     from the rows run so far (their force histories)."""
-    from sim.force_bound import force_bound
+    from sim.analysis.force_bound import force_bound
 
     d_lim = float(design.get("thorax", {}).get("deflection_limit_m", 0.035))
     starts = [(r.trace.time_s, r.trace.f_belt_n) for r in warm]
@@ -172,7 +173,8 @@ def bound_row(pulse: Pulse, design: dict, actuator, *, plant: DesignModel, max_e
 
 
 def summarize(rows: list[Row], summary_fn=None) -> list[Row]:
-    """Fill each row's ``summary`` with ``summary_fn(trace)`` (default ``sim.metrics.injury_summary``)."""
+    """Fill each row's ``summary`` with ``summary_fn(trace)`` (default
+    ``sim.injury.metrics.injury_summary``)."""
     for r in rows:
         if summary_fn is not None:
             r.summary = dict(summary_fn(r.trace))
@@ -237,7 +239,7 @@ def plot_compare(rows: list[Row], path: str | Path, title: str = "") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sim.metrics import cfc_filter
+    from sim.injury.metrics import cfc_filter
 
     fig, ax = plt.subplots(4, 1, figsize=(8, 11), sharex=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]

@@ -1,7 +1,7 @@
 """The controlled belt in one process: the plant side and the firmware core over an in-memory link.
 
-:func:`run_closed_loop` is the SIL's loop without a bus: ``sim.plant_side.PlantSide`` and the
-``rt.core.Core`` (through ``sim.firmware_side.FirmwareSide``) exchange the same CAN frames, decoded and
+:func:`run_closed_loop` is the SIL's loop without a bus: ``sim.loop.plant_side.PlantSide`` and the
+``rt.core.Core`` (through ``sim.loop.firmware_side.FirmwareSide``) exchange the same CAN frames, decoded and
 E2E-checked by the same code, that the SIL nodes exchange over python-can; a lock-step SIL run
 therefore reproduces it exactly. The tick timeline is in docs/ARCHITECTURE.md.
 
@@ -19,16 +19,15 @@ import numpy as np
 
 from rt.config import load_design
 from rt.enums import REF_SOURCE_NAMES
+from rt.errors import InputError
 from rt.observer import AccelAge, Observer
-from sim.baselines import PASSIVE_LEVELS_N, best_passive_belt  # noqa: F401 (re-export: moved to baselines)
-from sim.errors import InputError
-from sim.frame_loop import FirmwareSide, build_trace, failed_time_s, run_frame_loop
-from sim.metrics import G0
+from sim.common.constants import G0
+from sim.crash.pulses import Pulse
+from sim.crash.trace import Trace
+from sim.devices.sensors import Accelerometer, Encoder
+from sim.loop.frame_loop import FirmwareSide, build_trace, failed_time_s, run_frame_loop
+from sim.loop.plant_side import PlantSide
 from sim.model.plant import DesignModel
-from sim.plant_side import PlantSide
-from sim.pulses import Pulse
-from sim.sensors import Accelerometer, Encoder
-from sim.trace import Trace
 
 _FAULT_KEYS = {"encoder_lost_from_s"}
 FEEDBACKS = ("estimate", "true")
@@ -63,8 +62,9 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
         What the controller integrates: the observer's estimate (the firmware), or the plant's TRUE
         chest acceleration at t_k (a diagnosis: it separates what the observer costs from what the
         controller can do at all). The observer runs and is recorded either way.
-    precrash : sim.precrash.PreCrashSpec, optional
-        The pre-crash sensor (default ``sim.precrash.DEFAULT``: on; ``sim.precrash.OFF``: none).
+    precrash : sim.devices.precrash.PreCrashSpec, optional
+        The pre-crash sensor (default ``sim.devices.precrash.DEFAULT``: on;
+        ``sim.devices.precrash.OFF``: none).
 
     Returns
     -------

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.errors import InputError
+from rt.errors import InputError
 from sim.model.params import PlantParams, load_params
 from sim.model.plant import DesignModel
 

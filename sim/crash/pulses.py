@@ -61,10 +61,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from rt.enums import TICK_S
+from rt.errors import InputError
 from rt.files import MAX_CSV_BYTES, MAX_MME_BYTES, decode_text, read_bytes
-from sim.errors import InputError
-from sim.files import parse_number, read_series_csv
-from sim.metrics import G0  # standard gravity, m/s^2 (for g figures and g-unit files)
+from sim.common.constants import G0  # standard gravity, m/s^2 (for g figures and g-unit files)
+from sim.common.files import parse_number, read_series_csv
 
 DT_S = TICK_S  # the grid of the firmware and the simulation
 KPH = 1.0 / 3.6  # m/s per km/h
@@ -330,7 +330,7 @@ def parse_pulse(spec: str, *, dt_s: float = DT_S, t_end_s: float | None = None) 
     else:
         raise InputError(
             f"unknown pulse {spec!r}: expected one of {', '.join(_BUILTINS)}, a catalogue name "
-            f"(sim.pulses.EVALUATION_PULSES, MISUSE_PULSES), a parametric spec "
+            f"(sim.crash.pulses.EVALUATION_PULSES, MISUSE_PULSES), a parametric spec "
             f"shape:dv_kph=..,duration_ms=.. with shape in {', '.join(PARAMETRIC_SHAPES)}, "
             "or a CSV/ISO-MME file")
     return pulse if t_end_s is None else pulse.with_duration(t_end_s)
@@ -607,7 +607,7 @@ def _from_file(path: str, dt_s: float) -> Pulse:
 
 def _read_csv(text: str, where: str):
     """CSV: a header naming ``time_s`` and ``accel_mps2``, then one row per sample
-    (``sim.files.read_series_csv``). Time in s, acceleration in m/s^2 (SAE J211 sign)."""
+    (``sim.common.files.read_series_csv``). Time in s, acceleration in m/s^2 (SAE J211 sign)."""
     (t, a), lines = read_series_csv(text, where, ("time_s", "accel_mps2"))
     return t, a, lines
 

@@ -26,9 +26,9 @@ import math
 import numpy as np
 from scipy.signal import lfilter, lfilter_zi
 
-from sim.errors import InputError
+from rt.errors import InputError
+from sim.common.constants import G0
 
-G0 = 9.80665  # standard gravity (3rd CGPM 1901), m/s^2: the one copy, import it
 CFC_DESIGN_RATIO = 2.0775  # J211: design frequency of each 2-pole pass = 2.0775 * CFC
 MIN_FILTER_SAMPLES = 10
 CHEST_DEPTH_M = 0.229  # Hybrid III 50th chest depth for VC (Euro NCAP)

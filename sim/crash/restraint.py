@@ -3,7 +3,8 @@
 ``passive`` or ``passive:load_limit_kn=6,pretensioner_mm=80`` is a locked retractor (spring to the
 lock position), a load limiter that pays webbing out at its level and, optionally, a pretensioner
 that pulls webbing in over its stroke time until its stall force. ``production`` is the belt cars
-carry (``sim.baselines``): ``passive:load_limit_kn=4,pretensioner_mm=100``. ``open-loop:FILE.csv`` holds the
+carry (``sim.crash.baselines``): ``passive:load_limit_kn=4,pretensioner_mm=100``.
+``open-loop:FILE.csv`` holds the
 belt force of a CSV time series ``time_s,f_belt_n`` over each step (held before the first and after
 the last sample); the file is read by ``rt.files`` (a regular file of at most 64 MiB, UTF-8 with or
 without BOM) and its errors name the file line. ``controlled`` is the closed loop of observer and
@@ -17,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rt.errors import InputError
 from rt.files import MAX_CSV_BYTES, read_text
-from sim.errors import InputError
-from sim.files import read_series_csv
+from sim.common.files import read_series_csv
 
 _PASSIVE_KEYS = {"load_limit_kn": (0.5, 20.0), "pretensioner_mm": (0.0, 200.0)}
 
@@ -58,7 +59,7 @@ class Controlled:
 
 Restraint = Passive | OpenLoop | Controlled
 
-#: the production belt: 4 kN load limiter and a 100 mm pretensioner (sources in sim/baselines.py)
+#: the production belt: 4 kN load limiter and a 100 mm pretensioner (sources in sim/crash/baselines.py)
 PRODUCTION = Passive(load_limit_n=4000.0, pretensioner_m=0.1)
 
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.linear import LinearModel, linearize
+from sim.crash.pulses import Pulse
+from sim.crash.restraint import Passive
+from sim.crash.simulate import open_loop_like, simulate
+from sim.model.linear import LinearModel, linearize
 from sim.model.plant import DesignModel
-from sim.pulses import Pulse
-from sim.restraint import Passive
-from sim.simulate import open_loop_like, simulate
 
 # the paper's bounds (section 4.1): chest acceleration m/s^2, belt displacement m
 BOUNDS = {"a_inf": 20.0, "a_rmse": 10.0, "x_inf": 10e-3, "x_rmse": 5e-3}

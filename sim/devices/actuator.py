@@ -21,7 +21,7 @@ the range. Modes (``ActuatorCmd_Mode``):
 :class:`Actuator` is the ``ideal`` kind (the paper's force source): :meth:`Actuator.step` works on a
 ``sim.model.plant.Stepper`` (it writes the stepper's retractor parameters and lock position on
 entering SAFE) and returns what to pass to ``Stepper.step``; :meth:`Actuator.tick` runs the whole
-tick. :class:`EnvelopeActuator` is a device a car could carry (``sim.actuator_kinds``): the lagged
+tick. :class:`EnvelopeActuator` is a device a car could carry (``sim.devices.actuator_kinds``): the lagged
 command above is its DEMAND, and the plant gives only the force the device can give:
 
 * ``semi-active`` (pay-out brake): the retractor runs locked all the time, the brake level (the
@@ -47,7 +47,7 @@ from collections import deque
 import numpy as np
 
 from rt.enums import MODE_ACTIVE, MODE_NAMES, MODE_OFF, MODE_SAFE, MODE_STANDBY, TICK_S  # noqa: F401 (MODE_NAMES re-exported)
-from sim.errors import InputError
+from rt.errors import InputError
 from sim.model.derive import NQ
 from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, NX, Stepper
 
@@ -186,7 +186,7 @@ class EnvelopeActuator(Actuator):
 
     Parameters
     ----------
-    envelope : rt.config.Actuator or sim.actuator_kinds.ActuatorSpec
+    envelope : rt.config.Actuator or sim.devices.actuator_kinds.ActuatorSpec
         Kind and envelope: ``kind``, ``bandwidth_hz``, ``f_rate_max_n_per_s``, ``f_min_n``,
         ``f_max_n``, ``p_max_w`` / ``v_max_mps`` (electric), ``pyro_stroke_m``, ``pyro_time_s``,
         ``pyro_stall_n`` (m, s, N).
@@ -224,7 +224,7 @@ class EnvelopeActuator(Actuator):
 
     def force_max_n(self, v_payout_mps: float) -> float:
         """The envelope: the largest force at webbing speed ``v_payout_mps`` (m/s, + paying out); see
-        ``sim.actuator_kinds.ActuatorSpec.force_max_n``."""
+        ``sim.devices.actuator_kinds.ActuatorSpec.force_max_n``."""
         if v_payout_mps >= 0.0:
             return self.f_max_n
         v_in = -v_payout_mps

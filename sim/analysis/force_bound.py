@@ -1,6 +1,6 @@
 """How low the chest deceleration can go on the design model: a yardstick for belt-force controllers.
 
-The reference profile's ``a_opt`` (``sim.profile``) is the limit for a RIGID chest point in the
+The reference profile's ``a_opt`` (``sim.design.profile``) is the limit for a RIGID chest point in the
 space ``S0``. The occupant of the design model is not rigid (webbing stretch, chest deflection,
 pelvis sinking into the cushion), so neither that number nor a controller's result says how much
 better a belt force COULD do on this plant. This module answers that by direct optimal control:
@@ -23,16 +23,16 @@ Method (single shooting, derivative-free):
   with ``p = 24``, never below the peak and above it by the number of samples near the peak to the
   power ``1/p`` (so a brief peak costs less than a long one, as in a3ms); objective ``cti``: that
   smooth maximum over 85 g plus the peak chest deflection (CFC 180) over 102 mm, the Combined
-  Thoracic Index's form (``sim.metrics.cti``), with the penalties below divided by 85 g; plus a
+  Thoracic Index's form (``sim.injury.metrics.cti``), with the penalties below divided by 85 g; plus a
   quadratic penalty on the chest excursion above ``s0_m - margin_m`` and, if a limit is given, on
   the chest deflection above ``deflection_max_m`` (left free, the search trades deflection for
   deceleration);
 * Powell's method with bounds (scipy) from each warm start in turn (default: the best passive
-  belt's force history, ``sim.baselines.best_passive_belt``; the CLI adds the controller's), with
+  belt's force history, ``sim.crash.baselines.best_passive_belt``; the CLI adds the controller's), with
   a fixed evaluation budget per start, so a run is deterministic; the best end point wins. Starting
   from a controller's own force history makes the result never worse than that history resampled
   onto the knots;
-* the result is re-simulated once and reported with ``sim.metrics.injury_summary``.
+* the result is re-simulated once and reported with ``sim.injury.metrics.injury_summary``.
 
 Being a local search, the result is an UPPER bound on the relaxed problem's optimum: a force
 history that achieves it is written out and can be re-run (``--restraint open-loop:force.csv``);
@@ -47,14 +47,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
-from sim.actuator import F_MAX_N, F_RATE_MAX_N_PER_S
-from sim.errors import InputError
-from sim.metrics import CTI_A_INT_G, CTI_D_INT_M, G0, cfc_filter, injury_summary
+from rt.errors import InputError
+from sim.common.constants import G0
+from sim.crash.pulses import Pulse
+from sim.crash.restraint import OpenLoop
+from sim.crash.simulate import simulate
+from sim.crash.trace import Trace
+from sim.devices.actuator import F_MAX_N, F_RATE_MAX_N_PER_S
+from sim.injury.metrics import CTI_A_INT_G, CTI_D_INT_M, cfc_filter, injury_summary
 from sim.model.plant import DesignModel
-from sim.pulses import Pulse
-from sim.restraint import OpenLoop
-from sim.simulate import simulate
-from sim.trace import Trace
 
 P_NORM = 24
 #: Powell keeps an N x N direction set: 500 knots is 2 ms over a second, 2 MB of directions
@@ -195,7 +196,7 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
         return np.concatenate([head_f, np.clip(f_free, f_min_n, f_max_n)])
 
     if warm_starts is None:
-        from sim.baselines import best_passive_belt
+        from sim.crash.baselines import best_passive_belt
 
         _, tr_p, _ = best_passive_belt(pulse, plant, s0_m=s0_m)
         warm_starts = [(tr_p.time_s, tr_p.f_belt_n)]

@@ -1,0 +1,1 @@
+"""The devices around the occupant: the belt actuators, the sensors and the pre-crash sensor."""
