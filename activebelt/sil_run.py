@@ -17,7 +17,7 @@ from hil.node_glue import NodeResult, merged_rows, write_frames
 from hil.runner import SilRun, run_in_process, run_processes, run_vm
 from rt.errors import InputError
 from sim.common.run_folder import RunFolder
-from sim.design.design_file import design_actuator, design_text
+from sim.design.json_file import design_actuator, design_text
 from sim.loop import frame_loop
 from sim.model.plant import DesignModel
 
@@ -56,6 +56,53 @@ def _load_avg() -> list[float] | None:
         return None
 
 
+def execute_sil(run: SilRun, work_dir: Path, *, bus_kind: str, bus_text: str,
+                plant_model=None) -> tuple[object, dict, list]:
+    """One SIL run, nothing written but the node processes' files under ``work_dir`` (a process or
+    vm bus: ``nodes/``, ``vm_nodes/``; ``run.design_path`` must exist for those).
+
+    Returns (trace, summary, frame rows): the summary as summary.json holds it (without
+    ``complete``), the rows as frames.log/.blf hold them (``hil.node_glue.merged_rows``).
+    """
+    plant_model = plant_model if plant_model is not None else DesignModel()
+    t0 = time.monotonic()
+    load_start = _load_avg()
+    plant, ctrl, extra = execute(run, Path(work_dir), bus_kind=bus_kind, bus_text=bus_text,
+                                 plant_model=plant_model)
+    wall = time.monotonic() - t0
+    if run.mode == "realtime":  # deadline figures mean little without how busy the host was
+        extra["load_avg"] = {"start": load_start, "end": _load_avg(), "cpus": os.cpu_count()}
+    rows = merged_rows(plant, ctrl)
+    pulse = run.pulse()
+    meta = {"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name,
+            "design_hash": run.design.get("hash", ""), "seed": run.seed,
+            "actuator": design_actuator(run.design).label, "precrash": run.precrash,
+            "design_kind": design_kind(run.design, pulse.name)}
+    trace = build_trace(plant, ctrl, plant_model, meta)
+    summary = run_summary(trace, pulse)
+    summary.update(sil_summary(run, plant, ctrl, rows, bus_text))
+    summary.update(extra)
+    summary["wall_s"] = round(wall, 3)
+    return trace, summary, rows
+
+
+def sil_title(run: SilRun, bus_text: str) -> str:
+    """The plot title of a SIL run."""
+    return (f"SIL {run.mode} over {bus_text}, actuator {design_actuator(run.design).label}, "
+            f"{design_kind(run.design, run.pulse().name)}")
+
+
+def write_sil_files(folder: RunFolder, run: SilRun, trace, summary: dict, rows, *, bus_text: str,
+                    plant_model) -> None:
+    """The files of a SIL run in ``folder``: design.json (unless written already: the node processes
+    load it), frames.log/.blf, then trace.csv, plot.png and summary.json last (``write_run``)."""
+    with folder:
+        if "design.json" not in folder.written:  # the run's files say which design ran (never an old one)
+            folder.write_text("design.json", design_text(run.design))
+        write_frames(rows, folder.path / "frames", key_label=run.key_label())
+        write_run(folder, trace, summary, plant=plant_model, title=sil_title(run, bus_text))
+
+
 def run_sil(run: SilRun, out: Path | RunFolder, *, bus_kind: str, bus_text: str,
             plant_model=None) -> tuple[object, dict]:
     """One SIL run to files in ``out``: summary.json, trace.csv, frames.log/.blf, plot.png, design.json.
@@ -69,25 +116,7 @@ def run_sil(run: SilRun, out: Path | RunFolder, *, bus_kind: str, bus_text: str,
     with folder:
         if "design.json" not in folder.written:  # the run's files say which design ran (never an old one)
             folder.write_text("design.json", design_text(run.design))
-        t0 = time.monotonic()
-        load_start = _load_avg()
-        plant, ctrl, extra = execute(run, folder.path, bus_kind=bus_kind, bus_text=bus_text,
-                                     plant_model=plant_model)
-        wall = time.monotonic() - t0
-        if run.mode == "realtime":  # deadline figures mean little without how busy the host was
-            extra["load_avg"] = {"start": load_start, "end": _load_avg(), "cpus": os.cpu_count()}
-        rows = merged_rows(plant, ctrl)
-        write_frames(rows, folder.path / "frames", key_label=run.key_label())
-        pulse = run.pulse()
-        label = design_actuator(run.design).label
-        meta = {"model": "nonlinear", "restraint": "controlled", "pulse": pulse.name,
-                "design_hash": run.design.get("hash", ""), "seed": run.seed, "actuator": label,
-                "precrash": run.precrash, "design_kind": design_kind(run.design, pulse.name)}
-        trace = build_trace(plant, ctrl, plant_model, meta)
-        summary = run_summary(trace, pulse)
-        summary.update(sil_summary(run, plant, ctrl, rows, bus_text))
-        summary.update(extra)
-        summary["wall_s"] = round(wall, 3)
-        write_run(folder, trace, summary, plant=plant_model,
-                  title=f"SIL {run.mode} over {bus_text}, actuator {label}, {meta['design_kind']}")
+        trace, summary, rows = execute_sil(run, folder.path, bus_kind=bus_kind, bus_text=bus_text,
+                                           plant_model=plant_model)
+        write_sil_files(folder, run, trace, summary, rows, bus_text=bus_text, plant_model=plant_model)
     return trace, summary

@@ -14,7 +14,7 @@
 2. Misuse (``sim.crash.pulses.MISUSE_PULSES``, nominal occupant, one design): fired (the core went ACTIVE)?,
    the largest command and belt force.
 3. The fire / no-fire boundary of the detection rule in km/h of a barrier-like pulse (haversine,
-   120 ms; ``sim.design.design_file.detection_tick``, bisected to 0.05 km/h).
+   120 ms; ``sim.design.detection.detection_tick``, bisected to 0.05 km/h).
 
 Runs serially and prints progress to stderr; the tables go to stdout and, with ``--out FILE``, to FILE.
 Not a test: the asserted part is tests/test_agnostic.py and tests/test_misuse.py.
@@ -108,7 +108,9 @@ def main(argv=None) -> int:
     from rt.enums import ACTIVE
     from sim.crash.baselines import production
     from sim.crash.pulses import EVALUATION_PULSES, MISUSE_PULSES, parse_pulse
-    from sim.design.design_file import BOUNDARY_DURATION_MS, DesignSettings, fire_boundary_kph, make_design
+    from sim.design.design_file import make_design
+    from sim.design.detection import BOUNDARY_DURATION_MS, fire_boundary_kph
+    from sim.design.settings import DesignSettings
     from sim.loop.closed_loop import run_closed_loop
 
     names = args.pulse or list(EVALUATION_PULSES)[:1 if args.quick else None]

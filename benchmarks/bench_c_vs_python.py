@@ -1,4 +1,4 @@
-"""The generated C step (double and float32, timed inside C, gcc -O2) and the Python core step
+"""The generated C step (double and float32, timed inside C by hil.budget, -O2) and the Python core step
 (``rt.core.Core.step``, its own timer, realistic frames on the DBC schedule), each with the on-line
 reference against the per-pulse table, on the 28-state synthetic design (tests/designs.py).
 
@@ -10,10 +10,8 @@ run, not a measurement).
 """
 
 import argparse
-import ctypes
 import gc
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -22,64 +20,11 @@ sys.path[:0] = [str(Path(__file__).resolve().parents[1] / "tests"), str(Path(__f
 
 from designs import make_design  # noqa: E402
 
-from hil.budget import build_c_library, core_step_times  # noqa: E402
+from hil.budget import core_step_times, time_c_steps  # noqa: E402
 
 N_C = 100_000
 #: Python core: episodes of this many ticks from the trigger (inside the plan, before te_max_s)
 EPISODE_TICKS, EPISODES = 1500, 6
-
-# each episode: trigger (controller and reference reset), then a 200 m/s^2, 100 ms half-sine of
-# a_veh; the reference re-plans every AB_REF_REPLAN_TICKS of it (a table design reads its table)
-HARNESS = r"""
-#define _POSIX_C_SOURCE 199309L
-#include <time.h>
-#include "ab_design.h"
-
-static long long now_ns(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (long long)t.tv_sec * 1000000000LL + (long long)t.tv_nsec;
-}
-
-volatile double ab_sink;
-
-long long ab_time_steps(long n, int single, const double *a_veh, long episode, long long *per_step)
-{
-    ab_state_t s;
-    ab_state_f_t sf;
-    long k;
-    double f = AB_F_PRETENSION_N;
-    long long t0, t1, start;
-    ab_observer_reset(&s, f, 0.0);
-    ab_observer_reset_f(&sf, (float)f, 0.0f);
-    start = now_ns();
-    t0 = start;
-    for (k = 0; k < n; ++k) {
-        long tick = k % episode;
-        double y = (double)(k % 4096) * 1e-5;
-        if (tick == 0) {
-            ab_controller_reset(&s, f);
-            ab_reference_reset(&s, -1.5);
-            ab_reference_precrash(&s, 0.0, 0.0, 0);
-            ab_controller_reset_f(&sf, (float)f);
-            ab_reference_reset_f(&sf, -1.5f);
-            ab_reference_precrash_f(&sf, 0.0f, 0.0f, 0);
-        }
-        if (single) {
-            f = ab_step_f(&sf, (k % AB_ENCODER_PERIOD_TICKS) == 0, (float)y, (float)f, (float)a_veh[tick],
-                          tick);
-        } else {
-            f = ab_step(&s, (k % AB_ENCODER_PERIOD_TICKS) == 0, y, f, a_veh[tick], tick);
-        }
-        t1 = now_ns();
-        per_step[k] = t1 - t0;
-        t0 = t1;
-    }
-    ab_sink = f;
-    return t0 - start;
-}
-"""
 
 
 def _stats(ns: np.ndarray) -> tuple[float, float]:
@@ -89,22 +34,15 @@ def _stats(ns: np.ndarray) -> tuple[float, float]:
 
 
 def c_times(dd: dict, n_c: int = N_C) -> dict:
-    episode = EPISODE_TICKS
-    t = np.arange(episode) * 1e-4
+    """Per precision: (median us, p99.9 us, loop mean us) of ``n_c`` C steps in episodes of
+    EPISODE_TICKS ticks: each starts with a trigger (controller and reference reset, timed with its
+    step) and a 200 m/s^2, 100 ms half-sine of a_veh; the reference re-plans every
+    AB_REF_REPLAN_TICKS of it (a table design reads its table)."""
+    t = np.arange(EPISODE_TICKS) * 1e-4
     a_veh = np.where(t < 0.1, -200.0 * np.sin(np.pi * t / 0.1), 0.0)
-    with tempfile.TemporaryDirectory() as tmp:
-        so = ctypes.CDLL(str(build_c_library(dd, Path(tmp), HARNESS)))
-        dp = np.ctypeslib.ndpointer(np.float64, flags="C")
-        so.ab_time_steps.argtypes = [ctypes.c_long, ctypes.c_int, dp, ctypes.c_long,
-                                     np.ctypeslib.ndpointer(np.int64, flags="C")]
-        so.ab_time_steps.restype = ctypes.c_longlong
-        res = {}
-        for name, single in (("double", 0), ("float32", 1)):
-            per = np.zeros(n_c, np.int64)
-            so.ab_time_steps(n_c // 10, single, a_veh, episode, per)  # warm caches and branch predictors
-            total = so.ab_time_steps(n_c, single, a_veh, episode, per)
-            res[name] = (*_stats(per), total / n_c / 1e3)
-    return res
+    r = time_c_steps(dd, n_c, a_veh, episode_ticks=EPISODE_TICKS, each_episode=True, dv0_mps=-1.5,
+                     warm_steps=n_c // 10)
+    return {name: (*_stats(r[name][0]), r[name][1] / 1e3) for name in ("double", "float32")}
 
 
 def py_times(dd: dict, episodes: int = EPISODES) -> tuple[float, float]:

@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 os.environ.setdefault("ACTIVEBELT_CODE_VERSION", "bench-campaign")  # one version for client and workers
 
-from activebelt.campaign.cases import Case, case_key, code_version  # noqa: E402
+from activebelt.campaign.cases import Case, argv_of, case_key, code_version  # noqa: E402
 from activebelt.campaign.runner import connect, run_cases, simulate_once, warm_up  # noqa: E402
 from activebelt.campaign.store import Store  # noqa: E402
 
@@ -42,26 +42,21 @@ from activebelt.campaign.store import Store  # noqa: E402
 def cases(n: int) -> list[Case]:
     out = []
     for i in range(n):
-        argv = (
-            "simulate",
-            "--pulse",
-            "halfsine:dv_kph=30,duration_ms=40",
-            "--restraint",
-            "passive:load_limit_kn=4,pretensioner_mm=100",
-            "--plant-param",
-            f"thorax_mass_kg=x{0.8 + 0.4 * i / n:.6g}",
-        )
-        out.append(Case(index=i, factors={"i": i}, argv=argv, key=case_key(argv, code_version())))
+        inputs = {"pulse": "halfsine:dv_kph=30,duration_ms=40",
+                  "restraint": "passive:load_limit_kn=4,pretensioner_mm=100",
+                  "plant_params": [f"thorax_mass_kg=x{0.8 + 0.4 * i / n:.6g}"]}
+        key = case_key(argv_of("simulate", inputs), code_version())
+        out.append(Case(index=i, factors={"i": i}, run="simulate", inputs=inputs, key=key))
     return out
 
 
 def bare(cs: list[Case], root: Path) -> tuple[float, float]:
     """(wall, CPU) seconds per case of simulate_once in this (warm) process."""
     warm_up()
-    simulate_once([*cs[0].argv, "--out", str(root / "warm")])
+    simulate_once(cs[0], str(root / "warm"))
     t0, c0 = time.perf_counter(), time.process_time()
     for c in cs:
-        err = simulate_once([*c.argv, "--out", str(root / c.key)])
+        err = simulate_once(c, str(root / c.key))
         assert err is None, err
     return (time.perf_counter() - t0) / len(cs), (time.process_time() - c0) / len(cs)
 
@@ -78,7 +73,7 @@ def campaign(cs: list[Case], root: Path, workers: int) -> tuple[float, float, fl
         # one throw-away run on every worker, as the bare run has one: a process's first run pays for
         # the first figure, the plant library's load and the caches, once per worker and campaign
         warm = str(root / "warm")
-        client.run(lambda: simulate_once([*cs[0].argv, "--out", f"{warm}-{os.getpid()}"]))
+        client.run(lambda: simulate_once(cs[0], f"{warm}-{os.getpid()}"))
         c1 = client.run(time.process_time)
         t1 = time.perf_counter()
         counts = run_cases(client, cs, store)

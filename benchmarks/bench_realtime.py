@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -38,9 +37,10 @@ from activebelt.sil_run import run_sil
 from hil.runner import SilRun
 from rt.config import load_design
 from rt.errors import InputError
+from sim.common import cbuild
 from sim.crash.pulses import parse_pulse
-from sim.design.design_file import design_for, design_text
-from sim.loop.firmware_side import use_controller
+from sim.design.design_file import design_for
+from sim.design.json_file import design_text
 from sim.model.plant import DesignModel
 
 T_RUN_S = 10.0
@@ -94,15 +94,14 @@ int main(int argc, char **argv)
 
 
 def host_floor(seconds: float, cpu: int) -> dict | None:
-    """Lateness of the bare sleep loop (``_FLOOR_C``) on ``cpu`` for ``seconds``; None without gcc."""
-    if shutil.which("gcc") is None:
+    """Lateness of the bare sleep loop (``_FLOOR_C``) on ``cpu`` for ``seconds``; None without a C
+    compiler."""
+    if not cbuild.have_compiler():
         return None
-    with tempfile.TemporaryDirectory(prefix="bench_rt_floor_") as tmp:
-        src, exe = Path(tmp) / "floor.c", Path(tmp) / "floor"
-        src.write_text(_FLOOR_C)
-        subprocess.run(["gcc", "-O2", "-std=c99", "-o", str(exe), str(src)], check=True, capture_output=True)
-        out = subprocess.run([str(exe), str(int(seconds * 10_000)), str(cpu)], check=True,
-                             capture_output=True, text=True).stdout.split()
+    exe = cbuild.build_program("the host floor", "bench_rt_floor", {"floor.c": _FLOOR_C}, ("floor.c",),
+                               ("-O2", "-std=c99"))
+    out = subprocess.run([str(exe), str(int(seconds * 10_000)), str(cpu)], check=True,
+                         capture_output=True, text=True).stdout.split()
     aff, fifo, p50, p99, p999, mx, over, n = out
     return {"affinity": aff == "1", "fifo": fifo == "1", "median": float(p50), "p99": float(p99),
             "p999": float(p999), "max": float(mx), "overruns": int(over), "ticks": int(n)}
@@ -127,9 +126,9 @@ def run_once(controller: str, design: dict, plant, out: Path, t_run_s: float,
     path = out / "design.json"
     path.write_text(design_text(design))
     prio = {} if rt_priority is None else {"rt_priority": rt_priority}
-    run = SilRun("ncap56", design, design_path=path, mode="realtime", t_end_s=t_run_s, bus="ipc", **prio)
-    with use_controller(controller):
-        _trace, s = run_sil(run, out / f"run-{controller}", bus_kind="ipc", bus_text="ipc", plant_model=plant)
+    run = SilRun("ncap56", design, design_path=path, mode="realtime", t_end_s=t_run_s, bus="ipc",
+                 controller=controller, **prio)
+    _trace, s = run_sil(run, out / f"run-{controller}", bus_kind="ipc", bus_text="ipc", plant_model=plant)
     return s
 
 
@@ -183,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     cpu = min(1, (os.cpu_count() or 1) - 1)  # the controller node's core
     fl = host_floor(args.seconds, cpu)
     if fl is None:
-        print("host floor: no gcc, not measured")
+        print("host floor: no C compiler, not measured")
     else:
         print(f"host floor (a C loop that only sleeps to absolute 100 us deadlines, core {cpu}, "
               f"{'SCHED_FIFO 10' if fl['fifo'] else 'SCHED_OTHER'}): lateness p50 {fl['median']:.1f} us  "

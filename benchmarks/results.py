@@ -271,8 +271,9 @@ def part_observer(specs: list[str], out: Path) -> dict:
     from sim.crash.pulses import parse_pulse
     from sim.crash.restraint import Passive
     from sim.crash.simulate import simulate
-    from sim.design.design_file import DesignSettings, make_design
+    from sim.design.design_file import make_design
     from sim.design.observer import NoiseModel
+    from sim.design.settings import DesignSettings
     from sim.loop.closed_loop import estimation_error, observe_trace
     from sim.model.plant import DesignModel
 

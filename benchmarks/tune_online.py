@@ -1,7 +1,7 @@
 """Tune the one design's on-line reference over the training pulses: how its defaults were chosen.
 
 For every combination of the knobs in the grid (``--grid`` JSON, keys of
-``sim.design.design_file.DesignSettings``), the one design (``make_design(None)``) runs in the closed
+``sim.design.settings.DesignSettings``), the one design (``make_design(None)``) runs in the closed
 loop (electric actuator, PreCrash on) on each of ``TRAINING_PULSES`` and the production passive belt
 runs once per pulse. A combination scores ``max over pulses of CTI / CTI_production`` plus 10 per m
 of excursion above 0.2 m (the space is the hard limit); the table is printed best first. The
@@ -29,7 +29,8 @@ if str(ROOT) not in sys.path:
 
 from sim.crash.baselines import production  # noqa: E402
 from sim.crash.pulses import parse_pulse  # noqa: E402
-from sim.design.design_file import TRAINING_PULSES, DesignSettings, make_design  # noqa: E402
+from sim.design.design_file import make_design  # noqa: E402
+from sim.design.settings import TRAINING_PULSES, DesignSettings  # noqa: E402
 from sim.injury.metrics import injury_summary  # noqa: E402
 from sim.loop.closed_loop import run_closed_loop  # noqa: E402
 

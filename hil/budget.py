@@ -11,8 +11,9 @@ Figures, all against the 100 us tick:
   step, encode, record; send) over two python-can ``virtual`` buses in one process (plant side
   untimed): the node's own code, with the receive and send its bus glue does;
 * ``c_step_us``: the generated reference C step (``sim.codegen.c_tables``, double), compiled with
-  gcc -O2 and timed inside C with ``clock_gettime`` per step (no ctypes overhead; each sample
-  includes one clock read, ``clock_overhead_us``); ``c_step_f32_us``: the float32 delta-form step;
+  -O2 (``sim.common.cbuild``: ``$CC``, default gcc) and timed inside C with ``clock_gettime`` per step
+  by the one C timing harness, :func:`time_c_steps` (no ctypes overhead; each sample includes one
+  clock read, ``clock_overhead_us``); ``c_step_f32_us``: the float32 delta-form step;
 * ``latency_chain``: encoder sample at tick k -> BeltEncoder frame (WCRT) -> the core at the first
   tick boundary after arrival -> ActuatorCmd queued at the end of the node's STATED execution budget
   (the design's ``schedule.exec_budget_us``) -> frame (WCRT) -> the actuator applies it at the next
@@ -29,25 +30,25 @@ from __future__ import annotations
 
 import ctypes
 import math
-import shutil
-import subprocess
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 from rt.enums import MODE_ACTIVE, PRECRASH_NO_TARGET, PRECRASH_VALID, TICK_S, TICK_US
 from rt.errors import InputError
+from sim.common import cbuild
 
 PERIOD_US = TICK_US
 TS_S = TICK_S
 MIN_STEPS = 1000
 MAX_STEPS = 10_000_000  # ~80 MB of int64 timings per measured loop
 NODE_RECORD_TICKS = 1 << 16  # the node's record buffer in the budget (reused: bounded memory)
-C_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-shared", "-fPIC"]
+#: the C step's timing build: strict warnings, -O2 (a shared object: ``sim.common.cbuild`` adds -fPIC -shared)
+C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
+_C_SOURCES = ("ab_design.c", "ab_step.c", "harness.c")
 
-# times the generated step inside C: one clock read per step, inputs without libm
+# the one C timing harness (time_c_steps): times the generated step inside C, one clock read per
+# step, inputs without libm
 _C_HARNESS = r"""
 #define _POSIX_C_SOURCE 199309L
 #include <time.h>
@@ -62,28 +63,50 @@ static long long now_ns(void)
 
 volatile double ab_sink;
 
-/* per_step[k]: ns of step k (incl. one clock read); returns ns of the whole loop */
-long long ab_time_steps(long n, int single, long long *per_step)
+long ab_n_ref(void)
+{
+    return AB_N_REF;
+}
+
+/* the controller and the reference from the start of an episode (a trigger), in both precisions */
+static void restart(ab_state_t *s, ab_state_f_t *sf, double f, double dv0_mps)
+{
+    ab_controller_reset(s, f);
+    ab_reference_reset(s, dv0_mps);
+    ab_reference_precrash(s, 0.0, 0.0, 0);
+    ab_controller_reset_f(sf, (float)f);
+    ab_reference_reset_f(sf, (float)dv0_mps);
+    ab_reference_precrash_f(sf, 0.0f, 0.0f, 0);
+}
+
+/* n steps; step k at tick k % episode with a_veh[k % n_a] (m/s^2). each_episode: the restart at each
+   tick 0 is timed with that step (a trigger in a run); otherwise it is done once, before the clock.
+   per_step[k]: ns of step k (incl. one clock read); returns ns of the whole loop */
+long long ab_time_steps(long n, int single, const double *a_veh, long n_a, long episode, int each_episode,
+                        double dv0_mps, long long *per_step)
 {
     ab_state_t s;
     ab_state_f_t sf;
-    long k;
+    long k, i = 0;
     double f = AB_F_PRETENSION_N;
     long long t0, t1, start;
     ab_observer_reset(&s, f, 0.0);
-    ab_controller_reset(&s, f);
-    ab_reference_reset(&s, 0.0);
-    ab_reference_precrash(&s, 0.0, 0.0, 0);
     ab_observer_reset_f(&sf, (float)f, 0.0f);
-    ab_controller_reset_f(&sf, (float)f);
-    ab_reference_reset_f(&sf, 0.0f);
-    ab_reference_precrash_f(&sf, 0.0f, 0.0f, 0);
+    if (!each_episode) {
+        restart(&s, &sf, f, dv0_mps);
+    }
     start = now_ns();
     t0 = start;
     for (k = 0; k < n; ++k) {
+        long tick = k % episode;
         double y = (double)(k % 4096) * 1e-5;
-        double a = -200.0 + (double)(k % 200);
-        long tick = k % AB_N_REF;
+        double a = a_veh[i];
+        if (++i == n_a) {
+            i = 0;
+        }
+        if (each_episode && tick == 0) {
+            restart(&s, &sf, f, dv0_mps);
+        }
         if (single) {
             f = ab_step_f(&sf, (k % AB_ENCODER_PERIOD_TICKS) == 0, (float)y, (float)f, (float)a, tick);
         } else {
@@ -252,43 +275,74 @@ def node_cycle_times(design_dict: dict, steps: int) -> np.ndarray:
 # ---------------------------------------------------------------------------------------- C
 
 
-def build_c_library(design_dict: dict, folder: Path, harness: str = _C_HARNESS) -> Path:
-    """Generate the C tables and step into ``folder``, compile them with ``harness`` (strict flags)."""
+def c_step_library(design_dict: dict) -> ctypes.CDLL:
+    """The design's generated C tables and step with the timing harness, built by ``sim.common.cbuild``
+    (strict flags, :data:`C_FLAGS`) and loaded.
+
+    Raises
+    ------
+    InputError
+        No C compiler, or the build failed (one line).
+    """
     from sim.codegen.c_tables import render_all
 
-    if shutil.which("gcc") is None:
-        raise InputError("gcc is not installed: cannot time the C step")
-    files = render_all(design_dict)
-    for name, text in files.items():
-        (folder / name).write_text(text)
-    (folder / "harness.c").write_text(harness)
-    lib = folder / "libab_budget.so"
-    srcs = [str(folder / n) for n in ("ab_design.c", "ab_step.c", "harness.c")]
-    res = subprocess.run(["gcc", *C_FLAGS, "-I", str(folder), *srcs, "-o", str(lib), "-lm"],
-                         capture_output=True, text=True)
-    if res.returncode != 0:
-        first = (res.stderr.strip().splitlines() or ["?"])[0]
-        raise InputError(f"gcc failed on the generated C: {first}")
-    return lib
+    files = {**render_all(design_dict), "harness.c": _C_HARNESS}
+    so = ctypes.CDLL(str(cbuild.build_shared("the C step timing (hil.budget)", "libabbudget", files,
+                                             _C_SOURCES, C_FLAGS, ("-lm",))))
+    so.ab_n_ref.argtypes = []
+    so.ab_n_ref.restype = ctypes.c_long
+    so.ab_time_steps.argtypes = [ctypes.c_long, ctypes.c_int, np.ctypeslib.ndpointer(np.float64, flags="C"),
+                                 ctypes.c_long, ctypes.c_long, ctypes.c_int, ctypes.c_double,
+                                 np.ctypeslib.ndpointer(np.int64, flags="C")]
+    so.ab_time_steps.restype = ctypes.c_longlong
+    so.ab_clock_overhead.argtypes = [ctypes.c_long]
+    so.ab_clock_overhead.restype = ctypes.c_longlong
+    return so
+
+
+def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episode_ticks: int | None = None,
+                 each_episode: bool = False, dv0_mps: float = 0.0, warm_steps: int) -> dict:
+    """The double and float32 C steps of ``design_dict`` timed inside C (the one C timing harness).
+
+    Parameters
+    ----------
+    steps : int
+        Timed steps per precision, after ``warm_steps`` untimed ones (caches, branch predictors).
+    a_veh_mps2 : array of float
+        Vehicle acceleration, m/s^2: step k reads ``a_veh_mps2[k % len]``.
+    episode_ticks : int, optional
+        Step k runs at tick ``k % episode_ticks`` (default: the design's reference length, ``AB_N_REF``).
+    each_episode : bool
+        Reset the controller and the reference at every tick 0, inside that step's time (a trigger);
+        otherwise once, before the clock starts.
+    dv0_mps : float
+        The reference's initial velocity change at each reset, m/s.
+
+    Returns
+    -------
+    dict
+        ``double`` and ``float32``: (per-step ns as int64 array, each including one clock read; loop
+        mean ns), and ``clock_ns``: the clock read's overhead, ns.
+    """
+    a = np.ascontiguousarray(a_veh_mps2, dtype=np.float64)
+    so = c_step_library(design_dict)
+    episode = so.ab_n_ref() if episode_ticks is None else int(episode_ticks)
+    res = {}
+    for key, single in (("double", 0), ("float32", 1)):
+        per = np.zeros(steps, dtype=np.int64)
+        args = (single, a, a.size, episode, int(each_episode), float(dv0_mps), per)
+        so.ab_time_steps(min(warm_steps, steps), *args)
+        total = so.ab_time_steps(steps, *args)
+        res[key] = (per, total / steps)
+    res["clock_ns"] = float(so.ab_clock_overhead(10_000))
+    return res
 
 
 def c_step_times(design_dict: dict, steps: int) -> dict:
-    """Per-step ns of the double and float32 C steps, timed inside C, and the clock overhead."""
-    with tempfile.TemporaryDirectory(prefix="ab_budget_") as tmp:
-        so = ctypes.CDLL(str(build_c_library(design_dict, Path(tmp))))
-        so.ab_time_steps.argtypes = [ctypes.c_long, ctypes.c_int,
-                                     np.ctypeslib.ndpointer(np.int64, flags="C")]
-        so.ab_time_steps.restype = ctypes.c_longlong
-        so.ab_clock_overhead.argtypes = [ctypes.c_long]
-        so.ab_clock_overhead.restype = ctypes.c_longlong
-        res = {}
-        for key, single in (("double", 0), ("float32", 1)):
-            per = np.zeros(steps, dtype=np.int64)
-            so.ab_time_steps(min(steps, 10_000), single, per)  # warm caches and the branch predictor
-            total = so.ab_time_steps(steps, single, per)
-            res[key] = (per, total / steps)
-        res["clock_ns"] = float(so.ab_clock_overhead(10_000))
-    return res
+    """Per-step ns of the double and float32 C steps (:func:`time_c_steps`) on a vehicle acceleration
+    ramp of -200..-1 m/s^2, ticks over the reference's length, the reference started once; and the
+    clock overhead."""
+    return time_c_steps(design_dict, steps, -200.0 + np.arange(200.0), warm_steps=10_000)
 
 
 # ------------------------------------------------------------------------------------ latency

@@ -283,7 +283,7 @@ def make_link(faults, direction: str, seed: int, key: bytes | None = None):
 
     Seeds: direction ``plant->ctrl`` draws from SeedSequence([seed, 1]), ``ctrl->plant`` from
     [seed, 2]: independent of the sensor noise (seed) and of each other. ``key`` is the sending
-    node's SecOC key (None: ``sim.loop.firmware_side.default_key()``): a source fault's changed frame is
+    node's SecOC key (None: the published ``rt.secoc.TEST_KEY``): a source fault's changed frame is
     signed by its sender.
     """
     from hil.faults import FaultInjector, value_override
@@ -299,10 +299,9 @@ def make_link(faults, direction: str, seed: int, key: bytes | None = None):
 
     data_ids = {f["frame_id"]: f["e2e_data_id"] for f in FRAMES}
     signal_frames = {s[0]: f["name"] for f in FRAMES for s in f["signals"]}
-    from rt.secoc import Authenticator, secured_data_ids
-    from sim.loop.firmware_side import default_key
+    from rt.secoc import TEST_KEY, Authenticator, secured_data_ids
 
-    signer = Authenticator(default_key() if key is None else key, secured_data_ids(FRAMES)).sign
+    signer = Authenticator(TEST_KEY if key is None else key, secured_data_ids(FRAMES)).sign
     ss = np.random.SeedSequence([seed, 1 if direction == "plant->ctrl" else 2])
     return FaultInjector(faults, ids, direction, ss, crc8_sae_j1850, data_ids, directions=DIRECTIONS,
                          encode_override=hook, signal_frames=signal_frames, signer=signer)

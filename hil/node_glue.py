@@ -320,9 +320,9 @@ def merged_rows(plant: NodeResult, ctrl: NodeResult) -> list[tuple[int, int, int
 
 def write_frames(rows, base: Path, *, key_label: str = "TEST KEY (insecure)") -> None:
     """``<base>.log`` (candump) and ``<base>.blf`` of the rows (timestamps = tick * 100 us); the
-    .log's header line names the SecOC key the run used (``key_label``: never the key itself)."""
-    header = f"activebelt SIL frames; SecOC key: {key_label}; channels: {', '.join(ls.CHANNEL_NAMES)}"
-    with FrameLogger(base, channels=ls.CHANNEL_NAMES, header=header) as log:
+    sidecar ``<base>.json`` names the SecOC key the run used (``key_label``: never the key itself)."""
+    meta = {"log": "activebelt SIL frames", "secoc_key": key_label}
+    with FrameLogger(base, channels=ls.CHANNEL_NAMES, metadata=meta) as log:
         for tick, ch, fid, data in rows:
             log.log(tick, ls.CHANNEL_NAMES[ch], fid, data, is_rx=ch in (ls.PLANT_RX, ls.CTRL_RX))
 

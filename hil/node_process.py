@@ -34,7 +34,7 @@ from hil.node_glue import (
 from rt.config import load_design
 from rt.errors import InputError
 from rt.secoc import TEST_KEY, load_key
-from sim.loop.firmware_side import CONTROLLER_ENV, CONTROLLERS, FirmwareSide, default_controller, key_label
+from sim.loop.firmware_side import CONTROLLERS, FirmwareSide, key_label
 
 T_IMPORT = time.monotonic()  # for the wall-time report
 
@@ -52,9 +52,8 @@ def add_node_arguments(ap: argparse.ArgumentParser, *, plant: bool) -> None:
         ap.add_argument("--ticks", type=int, default=None,
                         help="real time: ticks to run (default: until interrupted)")
     if not plant:
-        ap.add_argument("--controller", default=None, choices=CONTROLLERS,
-                        help="the core: rt's Python core or the generated C core (default: "
-                             f"${CONTROLLER_ENV}, else python)")
+        ap.add_argument("--controller", default="python", choices=CONTROLLERS,
+                        help="the core: rt's Python core or the generated C core (default python)")
     ap.add_argument("--faults", default="", help="fault spec (hil/faults.py) for this node's outgoing link")
     ap.add_argument("--key", default=None, metavar="FILE",
                     help="SecOC key file (32 or 64 hex digits); default: the published TEST KEY (insecure)")
@@ -93,7 +92,7 @@ def run_node_process(role: str, args) -> int:
                 pulse = pulse.with_duration(args.t_end_s)
             precrash = parse_precrash(args.precrash)
         else:  # the core (and the C core's build) before the bus: a bad compiler is a one-line error
-            controller = args.controller or default_controller()
+            controller = args.controller
             if controller == "c":
                 import sim.codegen.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
             firmware = FirmwareSide(design, budget_ns=budget_ns(not args.lockstep), controller=controller,

@@ -34,7 +34,7 @@ import sys
 import tempfile
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
@@ -70,7 +70,12 @@ TWO_PROCESS_MODE = "two processes: each node on its own core and its own schedul
 
 @dataclass
 class SilRun:
-    """One SIL run's inputs. ``design_path`` must exist for process and vm runs (the nodes load it)."""
+    """One SIL run's inputs. ``design_path`` must exist for process and vm runs (the nodes load it).
+
+    The pulse and the key are parsed (read) once per process: given parsed by the caller
+    (``parsed_pulse``, ``secoc_key``: ``activebelt.api`` has them already), else at their first use
+    and kept. Node processes and the guest get the texts (``pulse_spec``, ``key_path``), never the key.
+    """
 
     pulse_spec: str
     design: dict
@@ -86,12 +91,25 @@ class SilRun:
     precrash: str = "on"
     #: SecOC key file (``--key``; None: ``rt.secoc.TEST_KEY``): node processes get this path, never the key
     key_path: Path | None = None
+    #: the controller node's core: ``"python"`` (rt's) or ``"c"`` (the generated C core; with
+    #: ``--bus vm`` the C firmware program)
+    controller: str = "python"
+    #: the key bytes of ``key_path`` (or ``rt.secoc.TEST_KEY``) when the caller has read them already
+    secoc_key: bytes | None = None
+    #: ``pulse_spec`` parsed (``sim.crash.pulses.Pulse``, before ``t_end_s``) when the caller has it
+    parsed_pulse: object = None
+    #: ``precrash`` parsed (``sim.devices.precrash.PreCrashSpec``) when the caller has it
+    parsed_precrash: object = None
+    _pulse: object = field(default=None, init=False, repr=False, compare=False)
 
     def key(self) -> bytes:
-        """The key bytes (read from ``key_path`` now; one-line ``InputError`` for a bad file)."""
-        from rt.secoc import TEST_KEY, load_key
+        """The key bytes: ``secoc_key``, else read from ``key_path`` at the first call and kept
+        (one-line ``InputError`` for a bad file), else ``rt.secoc.TEST_KEY``."""
+        if self.secoc_key is None:
+            from rt.secoc import TEST_KEY, load_key
 
-        return TEST_KEY if self.key_path is None else load_key(self.key_path)
+            self.secoc_key = TEST_KEY if self.key_path is None else load_key(self.key_path)
+        return self.secoc_key
 
     def key_label(self) -> str:
         """How outputs name the key: ``TEST KEY (insecure)`` or ``key file <path>``."""
@@ -100,18 +118,26 @@ class SilRun:
         return key_label(self.key(), self.key_path)
 
     def pulse(self):
-        from sim.crash.pulses import parse_pulse  # the model's imports: not for the guest's launcher
+        """The pulse that runs (``t_end_s`` applied): parsed once, at the first call, if not given."""
+        if self._pulse is None:
+            p = self.parsed_pulse
+            if p is None:
+                from sim.crash.pulses import parse_pulse  # the model's imports: not for the guest's launcher
 
-        p = parse_pulse(self.pulse_spec)
-        return p.with_duration(self.t_end_s) if self.t_end_s is not None else p
+                p = parse_pulse(self.pulse_spec)
+            self._pulse = p.with_duration(self.t_end_s) if self.t_end_s is not None else p
+        return self._pulse
 
     def faults(self):
         return parse_faults(self.faults_spec)
 
     def precrash_spec(self):
-        from sim.devices.precrash import parse_precrash
+        """The pre-crash sensor: ``parsed_precrash``, else ``precrash`` parsed now and kept."""
+        if self.parsed_precrash is None:
+            from sim.devices.precrash import parse_precrash
 
-        return parse_precrash(self.precrash)
+            self.parsed_precrash = parse_precrash(self.precrash)
+        return self.parsed_precrash
 
 
 def run_in_process(run: SilRun, plant=None) -> tuple[NodeResult, NodeResult]:
@@ -121,6 +147,9 @@ def run_in_process(run: SilRun, plant=None) -> tuple[NodeResult, NodeResult]:
     """
     from sim.loop.plant_side import PlantSide
 
+    if run.controller == "c":
+        import sim.codegen.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
+
     pulse, faults, key = run.pulse(), run.faults(), run.key()
     chan = f"activebelt-sil-{uuid.uuid4().hex[:8]}"  # concurrent runs must not hear each other
     with can.Bus(interface="virtual", channel=chan) as bp, can.Bus(interface="virtual", channel=chan) as bc:
@@ -128,8 +157,8 @@ def run_in_process(run: SilRun, plant=None) -> tuple[NodeResult, NodeResult]:
                          fault_from_tick=actuator_fault_tick(faults), precrash=run.precrash_spec(), key=key)
         plant_bus = PlantBusSide(side, ls.BusPort(bp), ls.make_link(faults, "plant->ctrl", run.seed, key))
         realtime = run.mode == "realtime"
-        ctrl = CtrlBusSide(FirmwareSide(run.design, budget_ns=budget_ns(realtime), key=key), ls.BusPort(bc),
-                           ls.make_link(faults, "ctrl->plant", run.seed, key))
+        firmware = FirmwareSide(run.design, budget_ns=budget_ns(realtime), controller=run.controller, key=key)
+        ctrl = CtrlBusSide(firmware, ls.BusPort(bc), ls.make_link(faults, "ctrl->plant", run.seed, key))
         n = side.n_ticks
         if not realtime:
             for k in range(n):
@@ -226,13 +255,13 @@ def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
     plant_args = ["--pulse", absolute_pulse_spec(run.pulse_spec), "--precrash", run.precrash]
     if run.t_end_s is not None:
         plant_args += ["--t-end-s", repr(run.t_end_s)]
+    ctrl_args: list[str] = ["--controller", run.controller]  # an argument, as every run setting
     if run.mode == "lockstep":
         common.append("--lockstep")
-        ctrl_args: list[str] = []
     else:
         start = time.monotonic_ns() + int(REALTIME_START_S * 1e9)
         common += ["--start-ns", str(start)]
-        ctrl_args = ["--ticks", str(run.pulse().a_mps2.size), "--phase-us", "50"]
+        ctrl_args += ["--ticks", str(run.pulse().a_mps2.size), "--phase-us", "50"]
         cpu_plant, cpu_ctrl, _note = node_cpus()
         common += ["--rt-priority", str(run.rt_priority)]
         if cpu_plant is not None:
@@ -362,18 +391,17 @@ def _wait_nodes(procs: dict[str, subprocess.Popen], logs: dict, timeout_s: float
 def run_vm(run: SilRun, out: Path, *, timeout_s: float = 600.0) -> tuple[NodeResult, NodeResult, dict]:
     """The two-process lock-step run inside the QEMU guest on its vcan0; returns results + guest info.
 
-    With the C controller (``sim.loop.firmware_side.default_controller()``, as ``activebelt sil
-    --controller c`` sets it) the controller node is the C firmware program: built here (a missing
-    or failing compiler is a one-line InputError before any boot) and carried in the initramfs.
+    With the C controller (``run.controller == "c"``, as ``activebelt sil --controller c`` gives it)
+    the controller node is the C firmware program: built here (a missing or failing compiler is a
+    one-line InputError before any boot) and carried in the initramfs.
     """
     from hil.vm import GUEST_BIN, VmUnavailable, run_in_vm
-    from sim.loop.firmware_side import default_controller
     from sim.model.clib import load
 
     if run.design_path is None:
         raise ValueError("run_vm needs run.design_path")
     programs, fw_args = {}, []
-    if default_controller() == "c":
+    if run.controller == "c":
         from rt.config import load_design
         from sim.codegen.c_main import PROGRAM, build_firmware
 
@@ -410,7 +438,7 @@ def _guest_env() -> dict[str, str]:
     OpenBLAS picks its kernels by CPU, and the observer's matrix-vector products must round the
     same way as on the host for the traces to be identical (AVX-512 and AVX2 kernels of this
     OpenBLAS give the same double results; the SSE3 ones do not)."""
-    from sim.model.clib import cache_dir
+    from sim.common.cbuild import cache_dir
 
     return {"ACTIVEBELT_CACHE": str(cache_dir()), "OPENBLAS_CORETYPE": "Haswell"}
 

@@ -88,7 +88,7 @@ def _float_view(buf):
     return mv
 
 
-def _raw_limits(lo, hi, scale, offset) -> tuple[int, int]:
+def raw_limits(lo, hi, scale, offset) -> tuple[int, int]:
     """Raw integers whose physical values lie within [lo, hi] (scale > 0 per the generator)."""
     a, b = (lo - offset) / scale, (hi - offset) / scale
     a, b = min(a, b), max(a, b)
@@ -184,7 +184,7 @@ def _encoder_source(f: dict, idx: int) -> str:
     for k, (sname, start, nbits, _signed, scale, offset, lo, hi, _unit) in enumerate(sigs):
         if sname in skip:
             continue
-        raw_lo, raw_hi = _raw_limits(lo, hi, scale, offset)
+        raw_lo, raw_hi = raw_limits(lo, hi, scale, offset)
         expr = "v" if offset == 0 else f"(v - {float(offset)!r})"
         if scale != 1:
             expr = f"{expr} / {float(scale)!r}"

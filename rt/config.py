@@ -127,7 +127,9 @@ class DesignError(InputError):
 
 @dataclass(frozen=True)
 class Model:
-    """Discrete deviation model (ZOH at ``ts_s``); arrays are read-only float64."""
+    """Discrete deviation model (ZOH at ``ts_s``): the design file's ``model`` block, the one record of
+    these arrays (``sim.design.observer.ObserverModel`` is this record and the design's bookkeeping of
+    its states). :func:`load_design` gives read-only float64 arrays."""
 
     A: np.ndarray
     B: np.ndarray
@@ -140,7 +142,7 @@ class Model:
     z_eq: np.ndarray
 
 
-#: the ``model`` block's fields, in order: the one list (the design file's keys, sim's ObserverModel)
+#: the ``model`` block's fields, in order: the design file's keys
 MODEL_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(Model))
 
 

@@ -1,7 +1,7 @@
 """Integral belt-force controller (optional proportional term) with saturation, force-rate limit and
 anti-windup.
 
-Sign convention (README): accelerations keep the J211 sign (negative in a crash), so the paper's
+Sign convention (docs/REFERENCE.md): accelerations keep the J211 sign (negative in a crash), so the paper's
 ``F = K * integral(a_ref - a_chest) dt`` reads ``F = F_ff + K * integral(a_chest - a_ref) dt``
 with ``K > 0``: a chest decelerating less than the reference (``a_chest > a_ref``) raises the force.
 ``Kp >= 0`` adds ``Kp * (a_chest - a_ref)`` (PI); ``Kp = 0`` is the paper's pure integral. Why a P

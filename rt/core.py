@@ -171,7 +171,9 @@ class TxBatch(FrameBatch):
     """Frames to send this tick (cleared and filled by :meth:`Core.step`)."""
 
 
-_RX_SIGNALS = {
+#: per received frame, the (value, status) signals the step reads (sim.codegen.c_core renders the C
+#: core's decode from this table)
+RX_SIGNALS = {
     "BeltEncoder": ("x_belt_m", "BeltEncoder_Status"),
     "CrashSensor": ("a_veh_mps2", "CrashSensor_Status"),
     "ActuatorStatus": ("f_meas_n", "ActuatorStatus_Fault"),
@@ -182,7 +184,8 @@ _RX_SIGNALS = {
 STREAM_PRECRASH = 3
 #: plausible PreCrash values (m/s): a closing speed above 100 m/s or a sigma above 10 m/s is refused
 V_CLOSE_MAX_MPS, SIGMA_MAX_MPS = 100.0, 10.0
-_TX_SIGNALS = {
+#: per sent frame, the signals the step writes (the C core's encode is rendered from this table too)
+TX_SIGNALS = {
     "ActuatorCmd": ("f_cmd_n", "ActuatorCmd_Mode", "ActuatorCmd_Pyro"),
     "CtrlStatus": ("a_chest_est_mps2", "CtrlStatus_State", "CtrlStatus_Overruns", "CtrlStatus_Faults",
                    "CtrlStatus_RefSource"),
@@ -269,11 +272,11 @@ class Core:
         #: True when the core runs the published test key (every output must say so)
         self.key_insecure = auth.insecure
         self._idx, self._pos, self._nsig = {}, {}, {}
-        for name, sigs in {**_RX_SIGNALS, **_TX_SIGNALS}.items():
+        for name, sigs in {**RX_SIGNALS, **TX_SIGNALS}.items():
             self._lookup(name, sigs)
         # one decode buffer for all rx frames (the codec caches a view of the buffer it was given
         # last; values of one frame are read before the next frame is decoded)
-        self._v_rx = np.zeros(max(self._nsig[n] for n in _RX_SIGNALS), dtype=np.float64)
+        self._v_rx = np.zeros(max(self._nsig[n] for n in RX_SIGNALS), dtype=np.float64)
         # one buffer for both transmitted frames: the codec caches a view of the last values array
         # it was given, so alternating two arrays would make it build a new view per encode
         self._v_cmd = np.zeros(max(self._nsig["ActuatorCmd"], self._nsig["CtrlStatus"]), dtype=np.float64)
@@ -282,7 +285,7 @@ class Core:
         self._cyc_status = self._cycle("CtrlStatus")
         # per tx frame: (codec index, encode buffer, numpy view of it, CAN id, length)
         self._tx = {}
-        for n in _TX_SIGNALS:
+        for n in TX_SIGNALS:
             idx = self._idx[n]
             buf = bytearray(FRAME_BYTES)
             ln = int(codec.length(idx))
@@ -290,6 +293,7 @@ class Core:
                 raise ConfigureError(f"frame {n!r} has length {ln}, outside 0..{FRAME_BYTES}")
             self._tx[n] = (idx, buf, np.frombuffer(buf, dtype=np.uint8), int(codec.frame_id(idx)), ln)
         self._tx_fail = 0
+        self._rx_events = 0  # the fault events of the last receive phase (step)
 
         self._obs = Observer(d)
         self._age = AccelAge(d.sensors.accel_delay_s, d.sensors.accel_period_ticks, d.ts_s)
@@ -361,9 +365,9 @@ class Core:
         self._secured_rx = frozenset(fid for fid in self._stream_of if self._auth.secured(fid))
         self._sign_cmd = self._auth.secured(self._tx["ActuatorCmd"][3])
         self._sign_stat = self._auth.secured(self._tx["CtrlStatus"][3])
-        self._tx_cmd, self._tx_stat = (self._tx[n] for n in _TX_SIGNALS)
-        self._p_enc, self._p_acc, self._p_act, self._p_pc = (self._pos[n] for n in _RX_SIGNALS)
-        self._p_cmd, self._p_stat = (self._pos[n] for n in _TX_SIGNALS)
+        self._tx_cmd, self._tx_stat = (self._tx[n] for n in TX_SIGNALS)
+        self._p_enc, self._p_acc, self._p_act, self._p_pc = (self._pos[n] for n in RX_SIGNALS)
+        self._p_cmd, self._p_stat = (self._pos[n] for n in TX_SIGNALS)
 
     def _go_init(self) -> None:
         self._sm.deactivate()
@@ -466,33 +470,73 @@ class Core:
     # ----------------------------------------------------------------------------- hot path
 
     def step(self, tick: int, rx: RxBatch, tx: TxBatch) -> int:
-        """Run one tick. See the class docstring for the contract; returns ``ST_*`` bits."""
+        """Run one tick. See the class docstring for the contract; returns ``ST_*`` bits.
+
+        The phases: tick checks (:meth:`_catch_up` across missed ticks), :meth:`_receive`,
+        :meth:`_estimate`, the state machine's update, :meth:`_command`, :meth:`_transmit`, report.
+        Each phase method returns its ``ST_*`` bits, or fault events for the state machine; the
+        receive phase, which has both, leaves its events in ``_rx_events`` (a returned pair would be
+        a tuple per step). The report stays inline: a method call costs about as much as its work.
+        """
         if not self._configured:
             return ST_NOT_CONFIGURED
         t_start = time.perf_counter_ns()
-        sm = self._sm
-        status = 0
         tx.count = 0
         last = self._last_tick
         if last is not None and not tick > last:
             return self._bad_tick(rx, tx, t_start, tick)
+        status = 0
         events = 0
         if last is not None and tick - last > 1:
-            status |= ST_TICK_SLIP
-            self.tick_slips += 1
-            missed = tick - last - 1
-            if missed > MAX_CATCHUP_TICKS:
-                events |= FAULT_CLOCK  # the estimate cannot be trusted after that long a gap
-            elif sm.state != INIT:
-                # predict across the ticks that were not stepped, so the estimate stays on time
-                f_in = self._f_hist[self._hist_i]
-                for i in range(missed):
-                    u = f_in if self._kind == _KIND_IDEAL else self._device_input(f_in, last + 1 + i)
-                    if not self._obs.step(False, 0.0, u, self._age.a_mps2):
-                        events |= FAULT_ESTIMATE
+            status = ST_TICK_SLIP
+            events = self._catch_up(tick, last)
         self._last_tick = tick
+        status |= self._receive(tick, rx)
+        events |= self._rx_events
+        sm = self._sm
+        prev_state = sm.state
+        if prev_state != INIT:
+            events |= self._estimate(tick, (status & ST_ENCODER_FRESH) != 0)
+        state = sm.update(tick, events)
+        status |= self._command(tick, prev_state, state)
+        state = sm.state  # the command guard may have forced SAFE
+        status |= self._transmit(tick, tx, state)
+        # report (the step's time last: everything above is in it)
+        fa = sm.faults_active
+        if fa & ~self._prev_faults:
+            status |= ST_NEW_FAULT
+        self._prev_faults = fa
+        if state == SAFE:
+            status |= ST_SAFE
+        elif state == INIT:
+            status |= ST_INACTIVE
+        if self.timer.record(time.perf_counter_ns() - t_start):
+            status |= ST_OVERRUN
+        return status
 
-        # ---- receive: decode, E2E and plausibility ------------------------------------------
+    def _catch_up(self, tick: int, last: int) -> int:
+        """A tick slip: count it and predict across the missed ticks, so the estimate stays on time;
+        more than ``MAX_CATCHUP_TICKS`` of them is the CLOCK fault. Returns the fault events."""
+        self.tick_slips += 1
+        missed = tick - last - 1
+        if missed > MAX_CATCHUP_TICKS:
+            return FAULT_CLOCK  # the estimate cannot be trusted after that long a gap
+        events = 0
+        if self._sm.state != INIT:
+            f_in = self._f_hist[self._hist_i]
+            for i in range(missed):
+                u = f_in if self._kind == _KIND_IDEAL else self._device_input(f_in, last + 1 + i)
+                if not self._obs.step(False, 0.0, u, self._age.a_mps2):
+                    events |= FAULT_ESTIMATE
+        return events
+
+    def _receive(self, tick: int, rx: RxBatch) -> int:
+        """Consume rx: SecOC verification of the secured frames, then decode, E2E and value checks;
+        ``rx.count`` is set to 0. A valid encoder sample goes to ``_x_belt`` (``ST_ENCODER_FRESH``).
+        Returns the ``ST_*`` bits; the fault events go to ``_rx_events``."""
+        sm = self._sm
+        status = 0
+        events = 0
         fresh = False
         y = 0.0
         n = rx.count
@@ -585,23 +629,28 @@ class Core:
             status |= ST_ENCODER_FRESH
         if self._act_fault:
             events |= FAULT_ACTUATOR
+        self._rx_events = events
+        return status
 
-        # ---- estimate: u_k = [force held nd ticks ago, last valid a_veh] ----------------------
-        state = sm.state
-        if state != INIT:
-            hi = self._hist_i
-            f_in = self._f_hist[hi]
-            if self._kind != _KIND_IDEAL:
-                f_in = self._device_input(f_in, tick)
-            self._f_in = f_in
-            if not self._obs.step(fresh, y, f_in, self._age.a_mps2):
-                events |= FAULT_ESTIMATE
-            elif fresh and self._kind != _KIND_IDEAL:
-                self._pay_out_speed(tick)
+    def _estimate(self, tick: int, fresh: bool) -> int:
+        """The observer's step on ``u_k = [force held nd ticks ago, last valid a_veh]`` (through the
+        device model for a kind with an envelope), corrected with ``_x_belt`` if ``fresh``. Returns
+        the fault events."""
+        f_in = self._f_hist[self._hist_i]
+        if self._kind != _KIND_IDEAL:
+            f_in = self._device_input(f_in, tick)
+        self._f_in = f_in
+        if not self._obs.step(fresh, self._x_belt if fresh else 0.0, f_in, self._age.a_mps2):
+            return FAULT_ESTIMATE
+        if fresh and self._kind != _KIND_IDEAL:
+            self._pay_out_speed(tick)
+        return 0
 
-        # ---- modes ----------------------------------------------------------------------------
-        prev_state = state
-        state = sm.update(tick, events)
+    def _command(self, tick: int, prev_state: int, state: int) -> int:
+        """The force of ``state`` (ACTIVE: reference and controller, reset at the trigger), then the
+        last guard; sets ``f_cmd_n`` and ``mode``. Returns the ``ST_*`` bits."""
+        sm = self._sm
+        status = 0
         if state == ACTIVE:
             ctrl = self._ctrl
             ref = self._ref
@@ -632,11 +681,16 @@ class Core:
             state = sm.state
             f = self._f_fb if state != INIT else 0.0
         self.f_cmd_n = f
-        mode = _MODE_OF_STATE[state]
-        self.mode = mode
+        self.mode = _MODE_OF_STATE[state]
+        return status
 
-        # ---- transmit --------------------------------------------------------------------------
+    def _transmit(self, tick: int, tx: TxBatch, state: int) -> int:
+        """Encode the frames due at ``tick`` into tx (the command and the status), then record the
+        force the actuator holds from now on for the observer's input. Returns the ``ST_*`` bits."""
+        status = 0
         if tick % self._cyc_cmd == 0:
+            f = self.f_cmd_n
+            mode = self.mode
             v = self._v_cmd
             p = self._p_cmd
             v[p[0]] = f
@@ -662,18 +716,6 @@ class Core:
             self._f_hist[self._hist_i] = self._f_held
             hi = self._hist_i + 1
             self._hist_i = 0 if hi == self._nd else hi
-
-        # ---- report ----------------------------------------------------------------------------
-        fa = sm.faults_active
-        if fa & ~self._prev_faults:
-            status |= ST_NEW_FAULT
-        self._prev_faults = fa
-        if state == SAFE:
-            status |= ST_SAFE
-        elif state == INIT:
-            status |= ST_INACTIVE
-        if self.timer.record(time.perf_counter_ns() - t_start):
-            status |= ST_OVERRUN
         return status
 
     def _device_input(self, c: float, tick: int) -> float:

@@ -31,7 +31,8 @@ import pytest
 from rt.enums import TICK_S
 from sim.crash.baselines import production
 from sim.crash.pulses import EVALUATION_PULSES, parse_pulse
-from sim.design.design_file import DesignSettings, make_design
+from sim.design.design_file import make_design
+from sim.design.settings import DesignSettings
 from sim.devices.precrash import CYCLE_TICKS, OFF, PreCrashRadar, PreCrashSpec
 from sim.injury.metrics import injury_summary
 from sim.loop.closed_loop import run_closed_loop

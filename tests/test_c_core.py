@@ -59,7 +59,7 @@ from sim.codegen import c_firmware
 from sim.codegen.c_core import KEY_STATUS
 from sim.codegen.c_firmware import CCore
 from sim.devices.sensors import FRAME_CYCLE_TICKS
-from sim.loop.firmware_side import FirmwareSide, auth_counters, use_controller
+from sim.loop.firmware_side import FirmwareSide, auth_counters
 from sim.loop.plant_side import PlantFrames
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
@@ -517,9 +517,8 @@ def test_failing_compiler_is_a_one_line_input_error(synth, tmp_path, monkeypatch
     assert "\n" not in str(err.value) and "refused" in str(err.value)
 
 
-def test_default_controller_follows_the_run_setting(synth):
-    with use_controller("c"):
-        fw = FirmwareSide(synth)
+def test_the_controller_is_the_argument_given(synth):
+    fw = FirmwareSide(synth, controller="c")
     assert fw.controller == "c" and isinstance(fw.core, CCore) and fw.counters()["controller_impl"] == "c"
     assert FirmwareSide(synth).controller == "python"
     with pytest.raises(ValueError):

@@ -48,7 +48,8 @@ def test_every_rounded_value_of_the_one_design_is_far_from_a_rounding_boundary(p
     spectral radii, the K and Kp picks) lies at least GUARD_QUANTA (100 times the spread measured
     between OpenBLAS kernels) from where its rounding would flip."""
 
-    from sim.design.design_file import DesignSettings, control_design
+    from sim.design.design_file import control_design
+    from sim.design.settings import DesignSettings
 
     cd = control_design(plant, DesignSettings())  # the one design's loop (the design cache's)
     vals = {f"picks.{k}": v for k, v in cd.picks_raw.items()}

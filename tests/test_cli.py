@@ -391,14 +391,14 @@ def test_sil_names_the_test_key_as_insecure_and_a_key_file_by_its_path(tmp_path)
     assert json.loads(r.stdout.splitlines()[-1])["secoc_key"] == "TEST KEY (insecure)"
     s = json.loads((tmp_path / "t" / "summary.json").read_text())
     assert s["secoc_key"] == "TEST KEY (insecure)"
-    assert "TEST KEY (insecure)" in (tmp_path / "t" / "frames.log").read_text().splitlines()[0]
+    assert json.loads((tmp_path / "t" / "frames.json").read_text())["secoc_key"] == "TEST KEY (insecure)"
     key = tmp_path / "k.key"
     digits = "5a" * 32
     key.write_text(digits)
     r = run("sil", "--pulse", "ncap56", "--bus", "virtual", "--key", str(key), "--out", str(tmp_path / "k"))
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout.splitlines()[-1])["secoc_key"] == f"key file {key}"
-    for f in ("summary.json", "frames.log", "trace.csv", "design.json"):
+    for f in ("summary.json", "frames.log", "frames.json", "trace.csv", "design.json"):
         assert digits not in (tmp_path / "k" / f).read_text()
     s = json.loads((tmp_path / "k" / "summary.json").read_text())
     assert s["rejected_frames"]["controller"]["total"] == 0  # both nodes ran the file's key

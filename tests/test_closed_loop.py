@@ -34,7 +34,8 @@ from rt.enums import TICK_S
 from rt.errors import InputError
 from sim.common.constants import G0
 from sim.crash.pulses import parse_pulse
-from sim.design.design_file import DesignSettings, make_design
+from sim.design.design_file import make_design
+from sim.design.settings import DesignSettings
 from sim.devices.actuator import SAFE, STANDBY, Actuator, lag_alpha
 from sim.devices.actuator_kinds import default_spec
 from sim.devices.sensors import Accelerometer, Encoder

@@ -1,4 +1,5 @@
-"""Tests of the code generators (sim/codegen/c_tables.py, py_tables.py, cli.py).
+"""Tests of the code generators (sim/codegen/c_tables.py, py_tables.py, cli.py) and of the float32 error
+analysis (sim/codegen/float32_error.py).
 
 The generated C is compiled with the real gcc at ``-std=c99 -Wall -Wextra -Werror -pedantic -O2``
 (cantools' codec included: it needs no -Wno-... with gcc 12), loaded with ctypes and driven by a
@@ -13,7 +14,6 @@ import ctypes
 import datetime
 import importlib.util
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -31,15 +31,16 @@ from rt.core import Core
 from rt.e2e import crc8_sae_j1850, frame_crc
 from rt.enums import REF_CRASH_SENSOR, REF_PRECRASH
 from rt.errors import InputError
-from sim.codegen import c_tables, py_tables
+from sim.codegen import c_tables, float32_error, py_tables
+from sim.common import cbuild
 
 REPO = Path(__file__).resolve().parents[1]
 DBC = REPO / "can_dbc" / "activebelt.dbc"
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-shared", "-fPIC",
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2",
           "-ffp-contract=off"]  # one rounding per operation, as Python's floats: the double step is exact
 N_TICKS = 2000
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+pytestmark = pytest.mark.skipif(not cbuild.have_compiler(), reason="no C compiler")
 
 # test driver: runs the reference step over a recorded sequence, in double and in float32
 SHIM = r"""
@@ -176,11 +177,9 @@ def build(design_dict: dict, folder: Path) -> ctypes.CDLL:
                   f"{int(f.get('e2e_length', f['length']))}u\n" for f in FRAMES)
     (folder / "shim.c").write_text(e2e + SHIM)
     srcs = ["ab_design.c", "ab_step.c", "ab_e2e.c", "activebelt_can.c", "shim.c"]
-    lib = folder / "libab.so"
-    res = subprocess.run(["gcc", *CFLAGS, "-I", str(folder), *(str(folder / s) for s in srcs), "-o", str(lib),
-                          "-lm"], capture_output=True, text=True)
-    assert res.returncode == 0, res.stderr
-    so = ctypes.CDLL(str(lib))
+    files = {f.name: f.read_bytes() for f in folder.iterdir() if f.suffix in (".c", ".h")}
+    so = ctypes.CDLL(str(cbuild.build_shared("the codegen shim", "libab", files, srcs, CFLAGS, ("-lm",),
+                                             folder=folder)))
     dp, ip, lp = (np.ctypeslib.ndpointer(t, flags="C") for t in (np.float64, np.int32, np.int64))
     for fn in (so.shim_run, so.shim_run_f):
         fn.argtypes = [ctypes.c_long, ip, dp, dp, dp, lp, ctypes.c_double, ctypes.c_double, ctypes.c_double,
@@ -291,14 +290,14 @@ def test_double_c_step_matches_python_rt(case):
 
 def test_float32_delta_step_within_the_derived_bound(case):
     """The float32 observer and controller, the controller FED the recorded double reference (rounded
-    once to float32: the bound's ``u |a_ref|``), against c_tables.float32_error_bound. The float32
+    once to float32: the bound's ``u |a_ref|``), against float32_error.float32_error_bound. The float32
     build's own reference is bounded on its own (test_float32_online_reference_within_its_bound);
     fed to this controller its error would add at most ``K Ts sum E_ref + Kp E_ref`` to the force
     (first order), which the open-loop replay does not correct as the closed loop would."""
     _, des, so, seq = case
     c = run_c(so, seq, des.nx, single=True, fed=True)
     ref = reference_intermediates(des, seq)
-    b = c_tables.float32_error_bound(des, ref)
+    b = float32_error.float32_error_bound(des, ref)
     # float32 and double may take different anti-windup branches only where the bound allows it
     differ = c["limited"] != seq["limited"]
     assert np.all(b["flip_possible"][differ]), np.nonzero(differ & ~b["flip_possible"])
@@ -328,14 +327,14 @@ def test_float32_delta_step_within_the_derived_bound(case):
 
 def test_float32_online_reference_within_its_bound(case):
     """The float32 on-line reference (``ab_reference_step_f`` on the float32 observer state) against
-    the double run, within c_tables.online_reference_float32_bound (derived per operation, first
+    the double run, within float32_error.online_reference_float32_bound (derived per operation, first
     order in u; the observer state's error from float32_error_bound)."""
     _, des, so, seq = case
     if des.reference.kind != "online":
         pytest.skip("a table reference is the float32 rounding of the table (the fed test covers it)")
     c = run_c(so, seq, des.nx, single=True)
-    b = c_tables.float32_error_bound(des, reference_intermediates(des, seq))
-    rb = c_tables.online_reference_float32_bound(des, seq, b["x"])
+    b = float32_error.float32_error_bound(des, reference_intermediates(des, seq))
+    rb = float32_error.online_reference_float32_bound(des, seq, b["x"])
     v = rb["valid_ticks"]
     act = seq["n"] >= 0
     err = np.abs(c["a_ref"] - seq["a_ref"])

@@ -111,7 +111,7 @@ def test_data_ids_unique():
 
 def test_physical_signals():
     s = {sig.name: sig for m in DB.messages for sig in m.signals}
-    # signed where the physics has both signs; units per README conventions
+    # signed where the physics has both signs; units per docs/REFERENCE.md conventions
     for name, signed, unit in [("a_veh_mps2", True, "m/s^2"), ("x_belt_m", True, "m"),
                                ("f_cmd_n", False, "N"), ("f_meas_n", False, "N"),
                                ("a_chest_est_mps2", True, "m/s^2")]:

@@ -17,18 +17,11 @@ from rt.enums import TICK_S
 from rt.errors import InputError
 from sim.crash.pulses import parse_pulse
 from sim.design.controller import PERIOD, loop_response, margins_control, margins_sweep
-from sim.design.design_file import (
-    PAPER_K,
-    DesignSettings,
-    control_design,
-    detection_tick,
-    make_design,
-    per_pulse_detection_tick,
-    per_pulse_rule,
-    read_design,
-    write_design,
-)
+from sim.design.design_file import PAPER_K, control_design, make_design
+from sim.design.detection import detection_tick, per_pulse_detection_tick, per_pulse_rule
+from sim.design.json_file import read_design, write_design
 from sim.design.observer import NoiseModel, gain_filterpy, gain_scipy_dare
+from sim.design.settings import DesignSettings
 from sim.model.plant import DesignModel
 
 warnings.filterwarnings("ignore", message=".*stability_margins.*")

@@ -12,7 +12,7 @@ import pytest
 
 from sim.crash.pulses import parse_pulse
 from sim.design.cache import cached, cached_design, code_fingerprint, design_key, loop_key
-from sim.design.design_file import DesignSettings
+from sim.design.settings import DesignSettings
 
 
 def _dump(obj):
@@ -87,11 +87,11 @@ def test_concurrent_callers_make_it_once(tmp_path):
 def test_the_loop_of_another_plant_step_is_made_for_it(plant, monkeypatch, tmp_path):
     """control_design's in-process and disk caches tell apart plants whose parameters hash the same
     but whose step differs (damping off)."""
-    from sim.design import design_file
+    from sim.design import cache, design_file
     from sim.model.plant import DesignModel
 
     monkeypatch.setenv("ACTIVEBELT_CACHE", str(tmp_path))
-    monkeypatch.setattr(design_file, "_CACHE", {})
+    monkeypatch.setattr(cache, "_IN_PROCESS", {})
     made = []
 
     def fake(plant_, settings, k, kp):
@@ -106,7 +106,7 @@ def test_the_loop_of_another_plant_step_is_made_for_it(plant, monkeypatch, tmp_p
     design_file.control_design(plant, st)
     design_file.control_design(undamped, st)
     assert made == [plant, undamped]
-    monkeypatch.setattr(design_file, "_CACHE", {})  # a new process: from the disk cache, per plant
+    monkeypatch.setattr(cache, "_IN_PROCESS", {})  # a new process: from the disk cache, per plant
     design_file.control_design(undamped, st)
     design_file.control_design(plant, st)
     assert made == [plant, undamped]

@@ -144,8 +144,10 @@ def test_one_input_error_class_for_rt_and_sim():
 
 
 def test_model_fields_are_one_list():
+    from rt.config import Model
     from sim.design.observer import ObserverModel
 
+    assert issubclass(ObserverModel, Model)  # the design's model is the core's record, not a copy of it
     ob_fields = set(ObserverModel.__dataclass_fields__)
     assert set(MODEL_FIELDS) <= ob_fields
     assert "A" in MODEL_FIELDS and "z_eq" in MODEL_FIELDS
@@ -325,7 +327,7 @@ def test_design_meta_must_be_an_object(design_dict, meta, tmp_path):
     with pytest.raises(DesignError) as exc:
         load_design(bad)
     assert one_line(exc) == "design.meta must be an object"
-    from sim.design.design_file import read_design
+    from sim.design.json_file import read_design
 
     p = tmp_path / "d.json"
     p.write_text(json.dumps(bad))
@@ -650,7 +652,7 @@ def test_cli_interrupted_run_is_marked_incomplete(tmp_path):
     import signal
     import time
 
-    from sim.model.clib import cache_dir
+    from sim.common.cbuild import cache_dir
 
     # a cache with the built C libraries but no designs, so that the run is designing when it is
     # interrupted (a cached design would let it finish first)

@@ -1,6 +1,6 @@
 """sim.analysis.force_bound: the optimal-control bound on the chest deceleration (a short search here;
 the full
-searches and their figures are in README, from ``activebelt bound``)."""
+searches and their figures are in docs/REFERENCE.md, from ``activebelt bound``)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ from sim.analysis.force_bound import force_bound
 from sim.crash.pulses import parse_pulse
 from sim.crash.restraint import parse_restraint
 from sim.crash.simulate import simulate
-from sim.design.design_file import TS_S, per_pulse_detection_tick
+from sim.design.detection import per_pulse_detection_tick
+from sim.design.settings import TS_S
 from sim.injury.metrics import injury_summary
 
 SPEC = "halfsine:dv_kph=40,duration_ms=80"

@@ -1,4 +1,5 @@
-"""The import graph of rt, sim, hil and activebelt: no cycles, and the layers rt <- sim <- hil <- activebelt.
+"""The import graph of rt, sim, hil and activebelt: no cycles, the layers rt <- sim <- hil <- activebelt,
+the rooms of sim in their order, and no private name used outside its module.
 
 Read with the standard ``ast`` module only (nothing is imported): every ``import`` and ``from ...
 import`` of every file, at module level and inside functions (and under ``TYPE_CHECKING``),
@@ -25,6 +26,10 @@ FORBIDDEN = {
     "hil": {"activebelt"},
     "activebelt": set(),
 }
+#: the rooms of sim, lowest first: a module may import its own room and those before it
+#: (docs/REFERENCE.md, "Map of the packages"); _generated and params hold code and data of the model
+SIM_ROOMS = ("common", "model", "devices", "injury", "crash", "loop", "design", "analysis", "codegen")
+SIM_ROOM_OF = {"_generated": "model", "params": "model"}
 
 
 @dataclass(frozen=True)
@@ -196,7 +201,8 @@ def _describe(g: dict[str, dict[str, str]], cycle: list[str]) -> str:
 
 def test_the_graph_sees_every_kind_of_import():
     """The reader on made-up text: module level, in a function, relative, from-package-import-module."""
-    text = ("import numpy\nfrom . import controller\nfrom ..injury import metrics\nfrom ..model.plant import X\n"
+    text = ("import numpy\nfrom . import controller\nfrom ..injury import metrics\n"
+            "from ..model.plant import X\n"
             "from sim.codegen import frames, write_or_check\n"
             "def f():\n    import hil.bus\n    import importlib\n"
             "    importlib.import_module('sim.analysis.plot')\n")
@@ -236,3 +242,85 @@ def test_every_project_import_names_an_existing_module():
            for i in all_imports()
            if i.kind != "string" and _internal(i.target) and i.target not in known_modules()]
     assert not bad, "\n".join(bad)
+
+
+def _sim_room(module: str) -> str | None:
+    """The room of a sim module (``sim.loop.closed_loop`` -> ``loop``); None for the package itself."""
+    parts = module.split(".")
+    if parts[0] != "sim" or len(parts) < 2:
+        return None
+    return SIM_ROOM_OF.get(parts[1], parts[1])
+
+
+def test_every_sim_module_lives_in_a_room():
+    loose = [m for m in map(_module_name, source_files())
+             if m.startswith("sim.") and _sim_room(m) not in SIM_ROOMS]
+    assert not loose, f"sim modules outside the rooms {', '.join(SIM_ROOMS)}: {', '.join(sorted(loose))}"
+
+
+def test_sim_rooms_import_only_their_own_room_and_those_before_it():
+    rank = {r: k for k, r in enumerate(SIM_ROOMS)}
+    bad = [f"{i.where}: {i.source} ({_sim_room(i.source)}) imports {i.target} ({_sim_room(i.target)})"
+           for i in all_imports() if i.kind != "string"
+           and _sim_room(i.source) in rank and _sim_room(i.target) in rank
+           and rank[_sim_room(i.target)] > rank[_sim_room(i.source)]]
+    assert not bad, ("imports against the order of sim's rooms " + " < ".join(SIM_ROOMS) + ":\n"
+                     + "\n".join(bad))
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_uses(path: Path, text: str | None = None) -> list[str]:
+    """Every use in ``path`` of another project module's private (``_``) name: ``from m import _x``, and
+    ``m._x`` where ``m`` is bound to a project module by an import."""
+    module = _module_name(path)
+    rel = path.relative_to(ROOT)
+    tree = ast.parse(path.read_text(encoding="utf-8") if text is None else text, filename=str(rel))
+    bound: dict[str, str] = {}  # local name -> project module it is bound to
+    out: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if _internal(a.name):
+                    bound[a.asname or a.name.split(".")[0]] = a.name if a.asname else a.name.split(".")[0]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and _internal(node.module or ""):
+            for a in node.names:
+                full = f"{node.module}.{a.name}"
+                if full in known_modules():
+                    bound[a.asname or a.name] = full
+                elif _private(a.name) and node.module != module:
+                    out.append(f"{rel}:{node.lineno}: from {node.module} import {a.name}")
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in bound
+                and _private(node.attr) and bound[node.value.id] != module):
+            out.append(f"{rel}:{node.lineno}: {bound[node.value.id]}.{node.attr}")
+    return out
+
+
+def test_the_private_name_reader_sees_both_forms():
+    text = ("from rt.codec import _raw, encode\nfrom sim.codegen import c_firmware as cf\nimport rt.core\n"
+            "x = cf._Out, cf.CCore, rt._private, c_firmware._not_bound\nclass A:\n    _fields_ = 1\n"
+            "    def __init__(self):\n        self._y = rt.__name__\n")
+    found = private_uses(ROOT / "sim" / "codegen" / "c_main.py", text)
+    assert [f.split(": ", 1)[1] for f in found] == [
+        "from rt.codec import _raw", "sim.codegen.c_firmware._Out", "rt._private"]
+
+
+def test_no_private_names_used_across_modules():
+    """A name with a leading underscore is its module's own: another module that needs it needs a
+    public name (tests may reach into internals; the packages may not)."""
+    bad = [u for p in source_files() for u in private_uses(p)]
+    assert not bad, "private names used outside their module:\n" + "\n".join(bad)
+
+
+def test_pyproject_lists_every_package_and_no_other():
+    """A room added or moved without its line in pyproject.toml would be missing from an installed
+    (non-editable) copy; a stale line would break the build."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {_module_name(p.parent / "__init__.py") for pkg in PACKAGES
+             for p in (ROOT / pkg).rglob("__init__.py")} | {"can_dbc"}
+    assert listed == found, f"missing: {sorted(found - listed)}; not packages: {sorted(listed - found)}"

@@ -6,7 +6,7 @@ every tick, and the pyrotechnic pretensioner is never fired. Then the fire / no-
 detection rule in km/h of a barrier-like pulse: a haversine of ``BOUNDARY_DURATION_MS`` (a bumper
 and crash box act as a spring, so the contact time of a low-speed barrier impact hardly depends on
 the speed; 120 ms as for the parking cases of ``MISUSE_PULSES``), bisected on
-``sim.design.design_file.detection_tick`` (the core's rule on the crash sensor's noise-free
+``sim.design.detection.detection_tick`` (the core's rule on the crash sensor's noise-free
 samples) and checked on the core at both sides. Domain practice: low-speed impacts below about
 12-16 km/h must not fire, barrier tests from about 25 km/h must; the boundary must lie in 12-20 km/h.
 """
@@ -21,7 +21,8 @@ import pytest
 from rt.config import load_design
 from rt.enums import ACTIVE, STANDBY
 from sim.crash.pulses import MISUSE_PULSES, parse_pulse
-from sim.design.design_file import BOUNDARY_DURATION_MS, DesignSettings, fire_boundary_kph
+from sim.design.detection import BOUNDARY_DURATION_MS, fire_boundary_kph
+from sim.design.settings import DesignSettings
 from sim.loop.frame_loop import FirmwareSide, build_trace, run_frame_loop
 from sim.loop.plant_side import PlantSide
 

@@ -30,8 +30,9 @@ import pytest
 from sim.crash.pulses import Pulse, parse_pulse
 from sim.crash.restraint import Passive
 from sim.crash.simulate import simulate
-from sim.design.design_file import DesignSettings, make_design
+from sim.design.design_file import make_design
 from sim.design.observer import NoiseModel
+from sim.design.settings import DesignSettings
 from sim.devices.actuator_kinds import default_spec
 from sim.loop.closed_loop import estimation_error, observe_trace, run_closed_loop
 

@@ -1,6 +1,6 @@
 """Tests of sim.design.profile: the optimal trapezoidal chest-acceleration reference (paper 3.3).
 
-Signs follow the README: vehicle and reference accelerations are negative in a frontal crash,
+Signs follow docs/REFERENCE.md: vehicle and reference accelerations are negative in a frontal crash,
 dx > 0 is the chest moving forward relative to the vehicle.
 """
 

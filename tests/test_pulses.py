@@ -13,14 +13,12 @@ from scipy.integrate import cumulative_trapezoid
 
 import sim.crash.pulses as pulses
 from rt.errors import InputError
+from sim.crash.pulse_builtin import BUILTIN_PULSES
+from sim.crash.pulse_shapes import CRASH_SHAPES, MISUSE_SHAPES, PARAMETRIC_SHAPES
 from sim.crash.pulses import (
-    BUILTIN_PULSES,
-    CRASH_SHAPES,
     DT_S,
     EVALUATION_PULSES,
     MISUSE_PULSES,
-    MISUSE_SHAPES,
-    PARAMETRIC_SHAPES,
     Pulse,
     parse_pulse,
 )

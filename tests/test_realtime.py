@@ -13,7 +13,8 @@ from hil import node_glue
 from hil import runner as hr
 from hil.runner import SilRun
 from sim.crash.pulses import parse_pulse
-from sim.design.design_file import design_for, design_text
+from sim.design.design_file import design_for
+from sim.design.json_file import design_text
 
 
 @pytest.fixture(scope="module")
@@ -95,12 +96,10 @@ def test_realtime_with_the_c_step_in_the_controller_node(design, plant, tmp_path
     """``sil --mode realtime --controller c`` over ipc: the controller process runs the C core (the
     node inherits the choice), on its own schedule, and says so; the loop still closes."""
     import sim.codegen.c_firmware  # noqa: F401 (registers the C core)
-    from sim.loop.firmware_side import use_controller
 
     des, path = design
-    run = SilRun("ncap56", des, design_path=path, mode="realtime", t_end_s=0.05, bus="ipc")
-    with use_controller("c"):
-        _trace, s = run_sil(run, tmp_path, bus_kind="ipc", bus_text="ipc", plant_model=plant)
+    run = SilRun("ncap56", des, design_path=path, mode="realtime", t_end_s=0.05, bus="ipc", controller="c")
+    _trace, s = run_sil(run, tmp_path, bus_kind="ipc", bus_text="ipc", plant_model=plant)
     assert s["controller"]["controller_impl"] == "c"
     assert s["realtime_mode"].startswith("two processes")
     assert s["ticks"] == s["ticks_plant"] == 501

@@ -30,7 +30,8 @@ from pathlib import Path
 from activebelt.subparsers.codegen import generate
 from sim.codegen.c_firmware import render_sources
 from sim.codegen.py_tables import ONE_DESIGN
-from sim.design.design_file import design_text, make_design
+from sim.design.design_file import make_design
+from sim.design.json_file import design_text
 from rt.config import load_design
 
 out = Path(sys.argv[1])

@@ -26,7 +26,8 @@ from rt.enums import TICK_S
 from rt.errors import InputError
 from sim.crash.pulses import parse_pulse
 from sim.crash.trace import read_trace_csv
-from sim.design.design_file import design_for, write_design
+from sim.design.design_file import design_for
+from sim.design.json_file import write_design
 from sim.loop.closed_loop import run_closed_loop
 from sim.loop.firmware_side import FirmwareSide
 
@@ -151,9 +152,10 @@ def test_run_files_and_summary(lockstep_run, designs):
 
 def test_frames_log_has_both_nodes_and_sim_time(lockstep_run):
     out, _trace, s = lockstep_run
-    header, *lines = (out / "frames.log").read_text().splitlines()
-    # one comment line first: it names the key the run used (never the key itself) and the channels
-    assert header.startswith("# ") and f"SecOC key: {s['secoc_key']};" in header
+    lines = (out / "frames.log").read_text().splitlines()
+    # every line a frame; the sidecar names the key the run used (never the key itself) and the channels
+    side = json.loads((out / "frames.json").read_text())
+    assert side["secoc_key"] == s["secoc_key"] and side["channels"] == list(ls.CHANNEL_NAMES)
     assert s["secoc_key"] == "TEST KEY (insecure)"
     assert not any(ln.startswith("#") for ln in lines)
     chans = {ln.split()[1] for ln in lines}

@@ -18,7 +18,8 @@ from hil.runner import SilRun
 from rt.codec import E2E_ERROR_CRC, E2E_OK, E2E_WRONG_SEQUENCE, FrameCodec
 from rt.enums import TICK_S
 from sim.crash.pulses import parse_pulse
-from sim.design.design_file import design_for, write_design
+from sim.design.design_file import design_for
+from sim.design.json_file import write_design
 from sim.loop.plant_side import CMD_AUTH_BUDGET, CMD_AUTH_WINDOW_TICKS
 
 # case: (spec, must enter SAFE?, largest detection time in ticks after the fault start or None)
@@ -239,7 +240,7 @@ def test_actuator_refuses_commands_it_cannot_hold(setup, tmp_path):
 
 
 # ------------------------------------------------------------------------------------- attacks
-# The SecOC attack table (README): ncap56 to 120 ms, each attack against the same run without it.
+# The SecOC attack table (docs/REFERENCE.md): ncap56 to 120 ms, each attack against the same run without it.
 # case: (spec, the forged/replayed frame's receiver: "ctrl" or "plant")
 T_ATTACK_S = 0.12
 ATTACK_CASES = {

@@ -30,7 +30,8 @@ import pytest
 from rt.errors import InputError
 from sim.crash.pulses import parse_pulse
 from sim.crash.trace import read_trace_csv
-from sim.design.design_file import design_for, write_design
+from sim.design.design_file import design_for
+from sim.design.json_file import write_design
 
 vm = pytest.mark.vm
 REPO = Path(__file__).resolve().parents[1]
@@ -85,13 +86,12 @@ def _full_precision(c_runs: Path, design: Path, plant):
     from activebelt.sil_run import build_trace
     from hil.node_glue import NodeResult
     from hil.runner import SilRun, run_in_process
-    from sim.loop.firmware_side import use_controller
 
     raw = c_runs / "vm-c" / "vm_nodes"
     fw = build_trace(NodeResult.load(raw / "plant.npz"), NodeResult.load(raw / "ctrl.npz"), plant, {})
-    run = SilRun("ncap56", json.loads(design.read_text()), design_path=design, key_path=c_runs / "secoc.key")
-    with use_controller("python"):
-        py = build_trace(*run_in_process(run, plant=plant), plant, {})
+    run = SilRun("ncap56", json.loads(design.read_text()), design_path=design, key_path=c_runs / "secoc.key",
+                 controller="python")
+    py = build_trace(*run_in_process(run, plant=plant), plant, {})
     return fw, py
 
 
@@ -173,10 +173,10 @@ def small_design(tmp_path, design_dict):
     return write_design(tmp_path / "design.json", design_dict)
 
 
-def _vm_run(design_path):
+def _vm_run(design_path, controller="python"):
     from hil.runner import SilRun
 
-    return SilRun("ncap56", design={}, design_path=design_path, bus="vm", t_end_s=0.01)
+    return SilRun("ncap56", design={}, design_path=design_path, bus="vm", t_end_s=0.01, controller=controller)
 
 
 def test_missing_compiler_fails_in_one_line_before_any_boot(small_design, tmp_path, monkeypatch):
@@ -184,15 +184,13 @@ def test_missing_compiler_fails_in_one_line_before_any_boot(small_design, tmp_pa
     compiler's one-line InputError at once; the guest is never started."""
     import hil.vm
     from hil.runner import run_vm
-    from sim.codegen import c_main
-    from sim.loop.firmware_side import use_controller
 
-    monkeypatch.setattr(c_main, "cache_dir", lambda: tmp_path / "cache")
+    monkeypatch.setenv("ACTIVEBELT_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv("PATH", str(tmp_path / "empty-bin"))
     monkeypatch.delenv("CC", raising=False)
     monkeypatch.setattr(hil.vm, "run_in_vm", lambda *a, **k: pytest.fail("the guest was started"))
-    with use_controller("c"), pytest.raises(InputError, match="gcc not found on PATH") as exc:
-        run_vm(_vm_run(small_design), tmp_path / "out")
+    with pytest.raises(InputError, match="gcc not found on PATH") as exc:
+        run_vm(_vm_run(small_design, "c"), tmp_path / "out")
     assert "\n" not in str(exc.value)
 
 
@@ -201,15 +199,14 @@ def test_failing_compiler_and_ctrl_faults_fail_in_one_line(small_design, tmp_pat
     from hil.runner import SilRun, run_vm
     from rt.config import load_design
     from sim.codegen import c_main
-    from sim.loop.firmware_side import use_controller
 
     monkeypatch.setenv("CC", "false")  # a "compiler" that fails without a word
-    with pytest.raises(InputError, match="compiling the C firmware with false failed") as exc:
+    with pytest.raises(InputError, match="compiling the C firmware with CC=false failed: exit 1") as exc:
         c_main.build_firmware(load_design(small_design), cache=tmp_path / "cache")
     assert "\n" not in str(exc.value)
     run = SilRun("ncap56", design={}, design_path=small_design, bus="vm",
-                 faults_spec="drop:rate=0.5;frame=ActuatorCmd")
-    with use_controller("c"), pytest.raises(InputError, match="injects no faults on the ctrl->plant"):
+                 faults_spec="drop:rate=0.5;frame=ActuatorCmd", controller="c")
+    with pytest.raises(InputError, match="injects no faults on the ctrl->plant"):
         run_vm(run, tmp_path / "out")
 
 

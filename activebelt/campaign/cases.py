@@ -42,14 +42,47 @@ VERSION_ENV = "ACTIVEBELT_CODE_VERSION"
 KEY_CHARS = 20  # hex digits of a case key (80 bits)
 
 
+#: ``activebelt.api.run_spec`` keyword -> the command-line option that says the same: a case's inputs
+#: are run as they are (the worker's spec) and shown, rerun and keyed as this command line
+OPTION_OF = {"bus": "--bus", "mode": "--mode", "pulse": "--pulse", "restraint": "--restraint",
+             "model": "--model", "seed": "--seed", "design": "--design",
+             "design_per_pulse": "--design-per-pulse", "actuator": "--actuator", "precrash": "--precrash",
+             "plant_params": "--plant-param"}
+#: the commands a case runs (``sil`` runs the controlled belt)
+COMMANDS = ("simulate", "sil")
+
+
+def argv_of(command: str, inputs: dict) -> list[str]:
+    """The command line of a run (everything but ``--out``) from its ``run_spec`` keywords, in their
+    order: a flag for ``True``, an option a value for a list."""
+    argv = [command]
+    for name, value in inputs.items():
+        option = OPTION_OF[name]
+        if value is True:
+            argv.append(option)
+        elif isinstance(value, list | tuple):
+            for v in value:
+                argv += [option, str(v)]
+        else:
+            argv += [option, str(value)]
+    return argv
+
+
 @dataclass(frozen=True)
 class Case:
-    """One run: its place in the sample list, its factor values, simulate's argv (no --out), its key."""
+    """One run: its place in the sample list, its factor values, the command it runs and its
+    ``activebelt.api.run_spec`` keywords (no output folder), and its key (of the command line)."""
 
     index: int
     factors: dict
-    argv: tuple[str, ...]
+    run: str
+    inputs: dict
     key: str
+
+    @property
+    def argv(self) -> tuple[str, ...]:
+        """The case's command line without ``--out`` (what ``activebelt`` would run)."""
+        return tuple(argv_of(self.run, self.inputs))
 
     def command(self, out_dir: str) -> str:
         """The shell command that reruns this case alone into ``out_dir`` (paths under the current
@@ -142,42 +175,48 @@ def one_design_path(design_dir: str | os.PathLike, actuator: str | None) -> str:
     return str(Path(design_dir).resolve() / f"one-{tag}.json")
 
 
-def _design_args(sample: dict, spec: Spec, design_dir) -> list[str]:
-    """The design options of a controlled case: ``--design FILE`` (the campaign's one design for the
-    case's actuator, or the spec's file) or ``--design-per-pulse``."""
+def _design_inputs(sample: dict, spec: Spec, design_dir) -> dict:
+    """The design of a controlled case: ``design`` (the campaign's one design for the case's
+    actuator, or the spec's file) or ``design_per_pulse``."""
     if spec.design == DESIGN_PER_PULSE:
-        return ["--design-per-pulse"]
+        return {"design_per_pulse": True}
     if spec.design == DESIGN_ONE:
         if design_dir is None:
-            return []  # sensitivity: no controlled cases
-        return ["--design", one_design_path(design_dir, sample.get("actuator"))]
-    return ["--design", spec.design]
+            return {}  # sensitivity: no controlled cases
+        return {"design": one_design_path(design_dir, sample.get("actuator"))}
+    return {"design": spec.design}
 
 
-def case_argv(sample: dict, spec: Spec, relative: dict[str, bool], design_dir=None) -> list[str]:
-    """The argv of one sample's run (everything but ``--out``): ``simulate ...`` or, for
-    ``runner = "sil"``, ``sil --bus virtual --mode lockstep ...``.
+def case_inputs(sample: dict, spec: Spec, relative: dict[str, bool], design_dir=None) -> tuple[str, dict]:
+    """``(command, run_spec keywords)`` of one sample's run (no output folder): ``simulate`` or, for
+    ``runner = "sil"``, ``sil`` over the virtual bus in lock-step.
 
-    The options only a controlled run takes (design, actuator, pre-crash sensor, sensor-noise seed)
+    The inputs only a controlled run takes (design, actuator, pre-crash sensor, sensor-noise seed)
     are given to controlled cases only: passive cases that differ in them alone are one run."""
     if spec.runner == "sil":
-        argv = ["sil", "--bus", "virtual", "--mode", "lockstep", "--pulse", pulse_of(sample)]
+        command, inputs = "sil", {"bus": "virtual", "mode": "lockstep", "pulse": pulse_of(sample)}
         controlled = True
     else:
         restraint = sample.get("restraint", "passive")
         controlled = is_controlled(restraint)
-        argv = ["simulate", "--pulse", pulse_of(sample), "--restraint", restraint, "--model", spec.model]
+        command, inputs = "simulate", {"pulse": pulse_of(sample), "restraint": restraint, "model": spec.model}
     if controlled:
         if "seed" in sample:
-            argv += ["--seed", str(sample["seed"])]
-        argv += _design_args(sample, spec, design_dir)
-        if "actuator" in sample:
-            argv += ["--actuator", sample["actuator"]]
-        if "precrash" in sample:
-            argv += ["--precrash", sample["precrash"]]
-    for change in plant_changes(sample, relative):
-        argv += ["--plant-param", change]
-    return argv
+            inputs["seed"] = int(sample["seed"])
+        inputs.update(_design_inputs(sample, spec, design_dir))
+        for name in ("actuator", "precrash"):
+            if name in sample:
+                inputs[name] = sample[name]
+    changes = plant_changes(sample, relative)
+    if changes:
+        inputs["plant_params"] = list(changes)
+    return command, inputs
+
+
+def case_argv(sample: dict, spec: Spec, relative: dict[str, bool], design_dir=None) -> list[str]:
+    """The command line of one sample's run (everything but ``--out``): :func:`case_inputs` as
+    ``activebelt`` takes it."""
+    return argv_of(*case_inputs(sample, spec, relative, design_dir))
 
 
 def one_designs_needed(cases: list[Case]) -> dict[str, str | None]:
@@ -243,8 +282,9 @@ def make_cases(spec: Spec, samples: list[dict], design_dir=None) -> list[Case]:
     version = code_version()
     out = []
     for i, s in enumerate(samples):
-        argv = tuple(case_argv(s, spec, relative, design_dir))
-        out.append(Case(index=i, factors=s, argv=argv, key=case_key(argv, version)))
+        command, inputs = case_inputs(s, spec, relative, design_dir)
+        out.append(Case(index=i, factors=s, run=command, inputs=inputs,
+                        key=case_key(argv_of(command, inputs), version)))
     return out
 
 

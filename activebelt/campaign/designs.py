@@ -27,7 +27,7 @@ def version_file(path: Path) -> Path:
 def is_current(path: Path, version: str) -> bool:
     """Whether ``path`` holds a readable design made by code ``version`` for the nominal plant."""
     from rt.errors import InputError
-    from sim.design.design_file import read_design
+    from sim.design.json_file import read_design
 
     try:
         if version_file(path).read_text().strip() != version:
@@ -42,7 +42,8 @@ def ensure_one_designs(needed: dict[str, str | None], version: str) -> list[str]
     """Make each design of ``needed`` (``{path: actuator text or None}``) that is missing or was made
     by another code version; returns the paths made now (the others are reused)."""
     from activebelt.options import resolve_actuator
-    from sim.design.design_file import make_design, write_design
+    from sim.design.design_file import make_design
+    from sim.design.json_file import write_design
 
     made = []
     for path_text, actuator_text in needed.items():

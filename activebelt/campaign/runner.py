@@ -1,10 +1,11 @@
 """Running cases on dask.distributed: a local cluster of worker processes, or any existing scheduler.
 
 Each case is one ordinary ``activebelt simulate`` (or ``activebelt sil --bus virtual``) run in a
-worker: the command's own parser and ``run`` (``activebelt.subparsers.simulate`` / ``.sil``, what
-the command executes; a sil case is the lock-step in-process SIL of ``make sil``) with the case's
-``--out`` folder, then its ``summary.json`` read back. The client stores each case's record as its
-future completes (``activebelt.campaign.store``), so an interruption loses no finished case.
+worker, through the library's front door as the command makes it (``activebelt.api``: the case's
+command line read into a ``RunSpec``, run, written to the case's ``--out`` folder; a sil case is the
+lock-step in-process SIL of ``make sil``); the summary is the run's own, never read back from disk.
+The client stores each case's record as its future completes (``activebelt.campaign.store``), so an
+interruption loses no finished case.
 
 A worker that dies mid-case (killed, out of memory) makes the scheduler run that case again on
 another worker (dask's ``distributed.scheduler.allowed-failures``); a case whose run fails is
@@ -17,15 +18,12 @@ under the same path (workers write the run folders; the client reads nothing fro
 from __future__ import annotations
 
 import contextlib
-import io
-import json
 import logging
 import os
 import socket
 import sys
 import threading
 import time
-from pathlib import Path
 
 from activebelt.campaign.cases import Case, code_version
 from activebelt.campaign.store import Store
@@ -58,21 +56,19 @@ LOCAL_CLUSTER_CONFIG = {
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
 }
 
-# one case at a time per worker process: simulate's output is captured by swapping sys.stdout and
-# sys.stderr, which are per process (a worker with several threads would mix the cases' messages)
+# one case at a time per worker process: a case writes plot.png through matplotlib's pyplot, whose
+# figures are per process, and a case's wall_s is then its own run's
 _CASE_LOCK = threading.Lock()
+
 
 
 def _one_line(text: str) -> str:
     return " ".join(text.split()).strip()
 
 
-def _error_text(exc: BaseException, stderr: str) -> str:
+def _error_text(exc: BaseException) -> str:
     from rt.config import DesignError
 
-    if isinstance(exc, SystemExit):  # argparse: its message is on stderr
-        lines = [ln for ln in stderr.splitlines() if ln.strip()]
-        return _one_line(lines[-1]) if lines else f"exit status {exc.code}"
     if isinstance(exc, InputError | DesignError):
         return _one_line(str(exc)) or "bad input"
     if isinstance(exc, OSError):
@@ -82,36 +78,42 @@ def _error_text(exc: BaseException, stderr: str) -> str:
     return _one_line(f"{type(exc).__name__}: {first}")
 
 
-def simulate_once(argv: list[str]) -> str | None:
-    """Run ``activebelt <argv>`` (a ``simulate`` or ``sil`` command line) in this process, as the
-    command runs it (its own parser and ``run``); None or the error (one line)."""
-    import argparse
+def run_inputs(command: str, inputs: dict, out_dir: str) -> dict:
+    """Run a case (``simulate`` or ``sil`` with its ``activebelt.api.run_spec`` keywords) into the run
+    folder ``out_dir`` through ``activebelt.api``, as the command runs it (the spec, the run, the run
+    folder); returns the summary as summary.json holds it."""
+    from activebelt.api import run_spec, sil, simulate, write_run_folder
+    from activebelt.campaign.cases import COMMANDS
+    from sim.common.run_folder import RunFolder
 
-    from activebelt.subparsers import sil, simulate
+    if command not in COMMANDS:
+        raise InputError(f"a case runs {' or '.join(COMMANDS)}, not {command!r}")
+    folder = RunFolder(out_dir)
+    if command == "sil":
+        spec = run_spec(restraint="controlled", **inputs)  # what the sil command runs
+        with folder:
+            return write_run_folder(folder, sil(spec, folder))
+    return write_run_folder(folder, simulate(run_spec(**inputs)))
 
-    ap = argparse.ArgumentParser(prog="activebelt")
-    sub = ap.add_subparsers(dest="command", required=True)
-    simulate.add_parser(sub)
-    sil.add_parser(sub)
-    err = io.StringIO()
+
+def simulate_once(case, out_dir: str) -> str | None:
+    """Run ``case`` (an ``activebelt.campaign.cases.Case``) into ``out_dir`` in this process
+    (:func:`run_inputs`); None or the error (one line)."""
     try:
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
-            args = ap.parse_args(argv)
-            status = int(args.func(args) or 0)
+        run_inputs(case.run, case.inputs, out_dir)
     except Exception as exc:  # a case's failure is its record, not the campaign's
-        return _error_text(exc, err.getvalue())
-    except SystemExit as exc:
-        return _error_text(exc, err.getvalue())
-    return None if status == 0 else f"exit status {status}"
+        return _error_text(exc)
+    return None
 
 
-def run_case(argv: list[str], out_dir: str, post=None) -> dict:
+def run_case(command: str, inputs: dict, out_dir: str, post=None) -> dict:
     """The worker's task: one simulate (or sil) run into ``out_dir`` and its summary.
 
     Parameters
     ----------
-    argv : list of str
-        The run's command line (``simulate ...`` or ``sil ...``) without ``--out``.
+    command : {"simulate", "sil"}
+    inputs : dict
+        The run's ``activebelt.api.run_spec`` keywords (a case's :attr:`~Case.inputs`).
     out_dir : str
         The case's run folder (absolute).
     post : callable, optional
@@ -120,20 +122,18 @@ def run_case(argv: list[str], out_dir: str, post=None) -> dict:
     Returns
     -------
     dict
-        ``status`` ("ok" / "failed"), ``error``, ``summary`` (summary.json), ``extra``, ``wall_s``,
-        ``worker`` (host:pid) and the worker's ``code_version``.
+        ``status`` ("ok" / "failed"), ``error``, ``summary`` (as summary.json holds it), ``extra``,
+        ``wall_s``, ``worker`` (host:pid) and the worker's ``code_version``.
     """
     t0 = time.perf_counter()
     with _CASE_LOCK:
-        error = simulate_once([*argv, "--out", out_dir])
-        summary, extra = None, None
-        if error is None:
-            try:
-                summary = json.loads((Path(out_dir) / "summary.json").read_text())
-                if post is not None:
-                    extra = post(out_dir)
-            except Exception as exc:
-                error = _error_text(exc, "")
+        summary, extra, error = None, None, None
+        try:
+            summary = run_inputs(command, inputs, out_dir)
+            if post is not None:
+                extra = post(out_dir)
+        except Exception as exc:  # a case's failure is its record, not the campaign's
+            error = _error_text(exc)  # a failed post step keeps the run's summary, as before
     return {
         "status": "ok" if error is None else "failed",
         "error": error,
@@ -148,10 +148,9 @@ def run_case(argv: list[str], out_dir: str, post=None) -> dict:
 def warm_up() -> str:
     """Import what a case needs (run once on every worker before the cases: the first case's time is
     then a run's, not an import's)."""
+    import activebelt.api  # noqa: F401
     import activebelt.reporting  # noqa: F401
     import activebelt.sil_run  # noqa: F401
-    import activebelt.subparsers.sil  # noqa: F401
-    import activebelt.subparsers.simulate  # noqa: F401
     import sim.crash.simulate  # noqa: F401
     import sim.loop.closed_loop  # noqa: F401
 
@@ -272,7 +271,8 @@ def run_cases(client, todo: list[Case], store: Store, post=None) -> dict:
     by_key = {f"case-{c.key}": c for c in todo}
     futures = client.map(
         run_case,
-        [list(c.argv) for c in todo],
+        [c.run for c in todo],
+        [c.inputs for c in todo],
         [store.run_dir(c.key) for c in todo],
         post=post,
         key=list(by_key),
@@ -285,7 +285,7 @@ def run_cases(client, todo: list[Case], store: Store, post=None) -> dict:
             try:
                 result = fut.result()
             except Exception as exc:  # the task itself failed (e.g. KilledWorker after repeated deaths)
-                result = {"status": "failed", "error": _error_text(exc, "")}
+                result = {"status": "failed", "error": _error_text(exc)}
             record = record_of(case, result, version)
             store.put(record)
             counts[record["status"]] += 1

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from activebelt.campaign import sampling
-from activebelt.campaign.cases import Case, case_key, check_cases, code_version, make_cases
+from activebelt.campaign.cases import Case, argv_of, case_key, check_cases, code_version, make_cases
 from activebelt.campaign.command import execute
 from activebelt.campaign.report import sobol_table
 from activebelt.campaign.runner import record_of, run_case
@@ -138,12 +138,14 @@ def load(path: str) -> tuple[Spec, dict]:
     return spec, settings
 
 
-def _run_here(argv: list[str], store: Store, spec: Spec) -> dict:
-    """One case run in this process (the force source and the nominal run, which the others need)."""
-    case = Case(index=-1, factors={}, argv=tuple(argv), key=case_key(argv, code_version()))
+def _run_here(inputs: dict, store: Store, spec: Spec) -> dict:
+    """One ``simulate`` case run in this process (the force source and the nominal run, which the
+    others need)."""
+    argv = argv_of("simulate", inputs)
+    case = Case(index=-1, factors={}, run="simulate", inputs=inputs, key=case_key(argv, code_version()))
     rec = store.get(case.key)
     if rec is None:
-        rec = record_of(case, run_case(argv, store.run_dir(case.key)), code_version())
+        rec = record_of(case, run_case(case.run, case.inputs, store.run_dir(case.key)), code_version())
         store.put(rec)
     if rec["status"] != "ok":
         raise InputError(f"the run {' '.join(argv)} failed: {rec['error']}")
@@ -158,8 +160,8 @@ def _force_file(settings: dict, spec: Spec, store: Store) -> str:
     if settings["force"].lower().endswith(".csv"):
         parse_restraint(f"open-loop:{settings['force']}")  # a bad file: one line, before any run
         return settings["force"]
-    argv = ["simulate", "--pulse", settings["pulse"], "--restraint", settings["force"], "--model", spec.model]
-    rec = _run_here(argv, store, spec)
+    rec = _run_here({"pulse": settings["pulse"], "restraint": settings["force"], "model": spec.model}, store,
+                    spec)
     tr = read_trace_csv(Path(store.run_dir(rec["key"])) / "trace.csv")
     text = "time_s,f_belt_n\n" + "".join(
         f"{t:.10g},{f:.10g}\n" for t, f in zip(tr["time_s"], tr["f_belt_n"], strict=True)
@@ -265,16 +267,7 @@ def run(args) -> int:
     check_cases(make_cases(spec, [{"pulse": settings["pulse"], "restraint": "passive"}]), spec)
     force = _force_file(settings, spec, store)
     common = {"pulse": settings["pulse"], "restraint": f"open-loop:{force}"}
-    nominal_argv = [
-        "simulate",
-        "--pulse",
-        common["pulse"],
-        "--restraint",
-        common["restraint"],
-        "--model",
-        spec.model,
-    ]
-    nominal = _run_here(nominal_argv, store, spec)
+    nominal = _run_here({**common, "model": spec.model}, store, spec)
     nominal_trace = str(Path(store.run_dir(nominal["key"])) / "trace.csv")
     samples = (
         [{"method": "oat", **common, **s} for s in oat_samples(spec.factors)]

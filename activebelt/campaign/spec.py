@@ -35,7 +35,7 @@ DESIGN_ONE, DESIGN_PER_PULSE = "one", "per-pulse"
 FACTOR_DOC = {
     "pulse": "full pulse specs (built-in name, shape:dv_kph=..,duration_ms=.., file); excludes shape/dv_kph/"
     "duration_ms",
-    "shape": "parametric pulse shape (sim.crash.pulses.PARAMETRIC_SHAPES)",
+    "shape": "parametric pulse shape (sim.crash.pulse_shapes.PARAMETRIC_SHAPES)",
     "dv_kph": "pulse delta-v, km/h",
     "duration_ms": "pulse duration, ms",
     "seed": "sensor-noise seed (integer >= 0)",

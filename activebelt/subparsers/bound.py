@@ -50,8 +50,10 @@ def run(args) -> int:
     from sim.common.run_folder import RunFolder
     from sim.crash.baselines import best_adaptive, best_passive_belt, production
     from sim.crash.pulses import parse_pulse
-    from sim.design.design_file import DesignSettings, make_design, per_pulse_detection_tick
+    from sim.design.design_file import make_design
+    from sim.design.detection import per_pulse_detection_tick
     from sim.design.profile import profile_from_pulse
+    from sim.design.settings import DesignSettings
     from sim.devices.actuator_kinds import parse_actuator
     from sim.loop.closed_loop import run_closed_loop
     from sim.model.plant import DesignModel

@@ -40,7 +40,7 @@ def run(args) -> int:
     from sim.analysis.compare import compare, plot_compare, rows_table, summarize, table_markdown
     from sim.common.run_folder import RunFolder, summary_text
     from sim.crash.pulses import parse_pulse
-    from sim.design.design_file import read_design
+    from sim.design.json_file import read_design
     from sim.devices.actuator_kinds import parse_actuator
     from sim.model.plant import DesignModel
 

@@ -43,8 +43,10 @@ def run(args) -> int:
     from sim.common.files import output_folder
     from sim.common.run_folder import RunFolder
     from sim.crash.pulses import parse_pulse
-    from sim.design.design_file import DesignSettings, make_design, write_design
+    from sim.design.design_file import make_design
+    from sim.design.json_file import write_design
     from sim.design.observer import NoiseModel
+    from sim.design.settings import DesignSettings
 
     pulse = None if args.pulse is None else parse_pulse(args.pulse)
     actuator = resolve_actuator(args.actuator, None)

@@ -1,15 +1,15 @@
-"""``activebelt sil``: one software-in-the-loop crash run over CAN (activebelt.sil_run).
+"""``activebelt sil``: one software-in-the-loop crash run over CAN (``activebelt.api.sil``).
 
 Writes summary.json, trace.csv, frames.log/.blf, plot.png and design.json. The node processes
-(``--bus socketcan:...``, ``vm``) run in another folder, so every path option is made absolute
-here, once, before anything uses it.
+(``--bus socketcan:...``, ``vm``) run in another folder, so every path is made absolute once, before
+anything uses it (``--out`` here, the pulse and the design file by ``activebelt.api.run_spec``).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from activebelt.options import add_actuator, add_key, add_precrash, resolve_actuator, seed
+from activebelt.options import add_actuator, add_key, add_precrash, seed
 from hil.bus import SPEC_HELP
 from sim.loop.firmware_side import CONTROLLERS
 
@@ -44,57 +44,30 @@ def run(args) -> int:
     """Design (or read ``args.design``), run the SIL on ``args.bus``, write the files, print the brief."""
     import json
 
-    from activebelt.options import announce_design, design_kind, design_target, resolve_key, resolve_precrash
-    from activebelt.sil_run import run_sil
-    from hil import lockstep as ls
+    from activebelt.api import announce, run_spec, sil, write_run_folder
     from hil.bus import parse_bus_spec
-    from hil.faults import parse_faults
-    from hil.runner import SilRun, absolute_pulse_spec
-    from rt.errors import InputError
     from sim.common.run_folder import RunFolder
-    from sim.crash.pulses import parse_pulse
-    from sim.design.design_file import design_actuator, design_for, design_text
-    from sim.loop.firmware_side import use_controller
-    from sim.model.plant import DesignModel
 
-    controller = getattr(args, "controller", "python")  # callers that build args by hand may omit it
-    if controller == "c":
-        import sim.codegen.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
-    pulse_spec, design_arg = absolute_pulse_spec(args.pulse), _absolute(args.design)
     folder = RunFolder(_absolute(args.out))  # checks the path only: a failed check leaves nothing
-    if args.mode not in ("lockstep", "realtime"):
-        raise InputError(f"--mode {args.mode!r}: expected lockstep or realtime")
-    spec = parse_bus_spec(args.bus)
-    if spec.notice:
-        print(f"activebelt: {spec.notice}")
-    key, key_path, key_text = resolve_key(getattr(args, "key", None))  # before anything runs
-    faults = parse_faults(args.faults)  # bad specs fail before the (slow) design and any file
-    for direction in ls.DIRECTIONS:  # frame and signal names are checked by the injectors
-        ls.make_link(faults, direction, args.seed, key)
-    actuator = resolve_actuator(args.actuator, design_arg)  # a bad spec fails before the (slow) design
-    precrash = resolve_precrash(args.precrash)
-    pulse = parse_pulse(pulse_spec)
-    target = design_target(pulse, design_arg, args.design_per_pulse)
-    plant_model = DesignModel()
-    announce_design(target, pulse.name, design_arg, plant_model, actuator)
-    design = design_for(target, plant=plant_model, path=design_arg, actuator=actuator)
-    actuator = design_actuator(design)
-    kind = design_kind(design, pulse.name)
+    bus = parse_bus_spec(args.bus)
+    if bus.notice:
+        print(f"activebelt: {bus.notice}")
+    spec = run_spec(pulse=args.pulse, restraint="controlled", design=args.design,
+                    design_per_pulse=args.design_per_pulse, actuator=args.actuator, precrash=args.precrash,
+                    seed=args.seed, bus=bus, mode=args.mode, faults=args.faults,
+                    # callers that build args by hand may omit these two
+                    controller=getattr(args, "controller", "python"), key=getattr(args, "key", None))
+    announce(spec)
     with folder:
-        design_path = folder.write_text("design.json", design_text(design))  # the node processes load it
-        run = SilRun(pulse_spec, design, design_path=design_path, faults_spec=args.faults, seed=args.seed,
-                     mode=args.mode, bus=spec.describe(), precrash=precrash.text, key_path=key_path)
-        # the controller node's FirmwareSide runs this core, in this process or in the node processes
-        # (they inherit the setting)
-        with use_controller(controller):
-            _trace, s = run_sil(run, folder, bus_kind=spec.kind, bus_text=spec.describe(),
-                                plant_model=plant_model)
+        result = sil(spec, folder)
+        s = write_run_folder(folder, result)
     keys = ("bus", "mode", "peak_chest_accel_g", "chest_a3ms_g", "chest_excursion_max_m", "belt_force_max_n",
             "wall_s")
-    brief = {"actuator": actuator.label, "design_kind": kind, "precrash": precrash.text,
+    ran = result.spec
+    brief = {"actuator": ran.actuator.label, "design_kind": s["design_kind"], "precrash": ran.precrash.text,
              **{k: s[k] for k in keys if k in s}}
     brief["final_state"] = s["controller"]["final_state"]
-    brief["controller_impl"] = s["controller"].get("controller_impl", controller)
-    brief["secoc_key"] = key_text
+    brief["controller_impl"] = s["controller"].get("controller_impl", ran.controller)
+    brief["secoc_key"] = ran.key_label
     print(json.dumps(brief))
     return 0

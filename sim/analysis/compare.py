@@ -7,7 +7,7 @@ Rows, in order:
 * ``controlled`` with each actuator kind asked for (default: every non-ideal kind, ``semi-active``
   and ``electric``), each with its own design made for that kind and this pulse
   (``sim.design.design_file.make_design``, then the thorax reference and deflection gain of
-  ``sim.design.controller.choose_thorax``), or the design given for that kind;
+  ``sim.design.thorax_search.choose_thorax``), or the design given for that kind;
 * optionally ``bound`` per kind: ``sim.analysis.force_bound`` with the kind's force range, objective CTI and
   the design's chest-deflection limit (slow: thousands of crash runs).
 
@@ -75,7 +75,8 @@ def design_for_kind(pulse: Pulse, actuator, *, plant: DesignModel | None = None,
     """The design made for ``actuator`` (an ``ActuatorSpec``) and ``pulse``: observer, K and Kp for the
     kind (``make_design``) and, with ``tune``, the thorax reference and deflection gain chosen on the
     design model (``choose_thorax``)."""
-    from sim.design.design_file import DesignSettings, make_design
+    from sim.design.design_file import make_design
+    from sim.design.settings import DesignSettings
 
     plant = plant if plant is not None else DesignModel()
     st = DesignSettings(actuator=actuator, objective="cti" if tune else "a3ms")

@@ -156,7 +156,7 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
     t_start_s : float, optional
         Pulse time (s) from which the force may change; default: the crash-detection tick of the
         per-pulse (clairvoyant) design, which knows the crash as this bound does
-        (``sim.design.design_file.per_pulse_detection_tick``; a pulse it never detects is an
+        (``sim.design.detection.per_pulse_detection_tick``; a pulse it never detects is an
         InputError).
     f_start_n : float, optional
         Standby force held until then (N), in ``[0, f_max_n]``; default: the plant's pretension.
@@ -175,7 +175,8 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
     plant = plant if plant is not None else DesignModel()
     t0, t_end = float(pulse.t_s[0]), float(pulse.t_s[-1])
     if t_start_s is None:
-        from sim.design.design_file import TS_S, per_pulse_detection_tick
+        from sim.design.detection import per_pulse_detection_tick
+        from sim.design.settings import TS_S
 
         t_start_s = t0 + per_pulse_detection_tick(pulse) * TS_S
     t_start = float(t_start_s)

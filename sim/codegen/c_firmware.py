@@ -2,8 +2,8 @@
 
 :class:`CCore` is what ``sim.loop.firmware_side.FirmwareSide(controller="c")`` runs in place of the
 Python core: the design's C files (``sim.codegen``: tables, observer/reference/controller step,
-E2E, cantools' codec, the core step) are compiled with the system gcc at run time into a shared
-library, cached by the hash of the sources and flags in ``sim.model.clib.cache_dir()`` (as the
+E2E, cantools' codec, the core step) are compiled at run time into a shared library by
+``sim.common.cbuild`` (``$CC``, default gcc; cached by the hash of the sources and flags, as the
 plant's C is), and called through ctypes. The C keeps its whole state in one caller-owned buffer,
 so several cores share one library. The step's execution time is taken here, around the call (the
 C does no I/O and reads no clock), into an ``rt.timing.StepTimer``; the overruns so far go into the
@@ -24,12 +24,7 @@ Importing this module registers the C core as ``FirmwareSide(controller="c")``.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import hmac
-import os
-import shutil
-import subprocess
-import tempfile
 import time
 import weakref
 from pathlib import Path
@@ -43,20 +38,26 @@ from rt.errors import InputError
 from rt.secoc import KEY_LENGTHS, STATUS_NAMES, TEST_KEY
 from rt.timing import BUDGET_NS, StepTimer
 from sim.codegen.c_core import KEY_STATUS
+from sim.common import cbuild
 from sim.loop.firmware_side import register_core
-from sim.model.clib import cache_dir
 
-CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off")
+#: the core's flags before the shared-object ones (``sim.common.cbuild``): the standalone firmware
+#: program (``sim.codegen.c_main``) compiles the same sources with these
+CFLAGS = cbuild.FP_CFLAGS
 SOURCES = ("ab_design.c", "ab_step.c", "ab_core.c", "ab_e2e.c", "activebelt_can.c")
 #: libraries the C core links, after the sources (SecOC's HMAC-SHA-256: OpenSSL 3 libcrypto); for every
 #: build of ab_core.c
 C_LINK_FLAGS = ("-lcrypto", "-lm")
 
+#: the C types of :class:`CoreOut`'s fields (ctypes type -> C type name), for ``sim.codegen.c_main``'s
+#: copy of the struct
+C_TYPE_NAMES = {ctypes.c_double: "double", ctypes.c_int64: "int64_t"}
 _D, _I = ctypes.c_double, ctypes.c_int64
 
 
-class _Out(ctypes.Structure):
-    """``ab_core_out_t`` of ab_core.c.in (same order; checked against the C's size at load)."""
+class CoreOut(ctypes.Structure):
+    """``ab_core_out_t`` of ab_core.c.in (same order; checked against the C's size at load): the one
+    mirror of the C core's outputs, which :class:`CCore` reads and ``sim.codegen.c_main`` copies."""
 
     _fields_ = [(n, _D) for n in ("f_cmd_n", "a_chest_mps2", "deflection_m", "a_ref_mps2", "integral_mps",
                                   "f_in_n", "a_veh_mps2", "x_belt_m", "f_meas_n", "f_held_n", "pc_v_mps",
@@ -81,27 +82,21 @@ def render_sources(design: Design) -> dict[str, str]:
     return files
 
 
-_LIBS: dict[str, ctypes.CDLL] = {}
+_LIBS: dict[Path, ctypes.CDLL] = {}
 
 
-def compile_error(cc_name: str, stderr: str) -> str:
-    """One line for a failed build of the C core; libcrypto's headers or library missing named as such."""
+def libcrypto_missing(stderr: str) -> bool:
+    """Whether a failed build of the C core's sources lacked OpenSSL's headers or libcrypto."""
     lines = stderr.splitlines()
-    if any("openssl/" in ln and "No such file" in ln for ln in lines) or any(
-            "cannot find -lcrypto" in ln for ln in lines):
+    return any("openssl/" in ln and "No such file" in ln for ln in lines) or any(
+        "cannot find -lcrypto" in ln for ln in lines)
+
+
+def _explain(stderr: str) -> str | None:
+    if libcrypto_missing(stderr):
         return ("the C core needs OpenSSL 3 libcrypto and its headers for SecOC "
                 "(Debian/Ubuntu: apt-get install libssl-dev)")
-    first = next((ln for ln in lines if "error" in ln), stderr.strip())
-    return f"compiling the C core with {cc_name} failed: {first.strip()[:300]}"
-
-
-def find_compiler(what: str) -> tuple[str, str]:
-    """``(name, path)`` of the C compiler (``$CC``, default gcc); ``InputError`` naming ``what`` needs it."""
-    cc_name = os.environ.get("CC", "gcc")
-    cc = shutil.which(cc_name)
-    if cc is None:
-        raise InputError(f"{what} needs a C compiler: {cc_name} not found on PATH (install gcc, or set CC)")
-    return cc_name, cc
+    return None
 
 
 def build(design: Design) -> ctypes.CDLL:
@@ -110,29 +105,12 @@ def build(design: Design) -> ctypes.CDLL:
     Raises
     ------
     InputError
-        No C compiler (``$CC``, default gcc) on PATH, or the compiler failed (one line).
+        No C compiler (``$CC``, default gcc), or the compiler failed (one line, ``sim.common.cbuild``).
     """
-    files = render_sources(design)
-    h = hashlib.sha256()
-    for name in sorted(files):
-        h.update(name.encode() + b"\0" + files[name].encode() + b"\0")
-    h.update(" ".join((*CFLAGS, *C_LINK_FLAGS)).encode())
-    key = h.hexdigest()[:16]
-    if key in _LIBS:
-        return _LIBS[key]
-    out = cache_dir() / f"libabcore-{key}.so"
-    if not out.exists():
-        cc_name, cc = find_compiler("--controller c")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
-            for name, text in files.items():
-                (Path(tmp) / name).write_text(text, encoding="utf-8")
-            tmp_so = Path(tmp) / out.name
-            proc = subprocess.run([cc, *CFLAGS, "-I", tmp, *(str(Path(tmp) / s) for s in SOURCES),
-                                   "-o", str(tmp_so), *C_LINK_FLAGS], capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise InputError(compile_error(cc_name, proc.stderr))
-            os.replace(tmp_so, out)  # atomic: parallel builds never see half a file
+    out = cbuild.build_shared("the C core (--controller c)", "libabcore", render_sources(design), SOURCES,
+                              CFLAGS, C_LINK_FLAGS, explain=_explain)
+    if out in _LIBS:
+        return _LIBS[out]
     lib = ctypes.CDLL(str(out))
     vp = ctypes.c_void_p
     sig = {"ab_core_size": (ctypes.c_size_t, []), "ab_core_out_size": (ctypes.c_size_t, []),
@@ -146,17 +124,17 @@ def build(design: Design) -> ctypes.CDLL:
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = res, args
-    if lib.ab_core_out_size() != ctypes.sizeof(_Out):
+    if lib.ab_core_out_size() != ctypes.sizeof(CoreOut):
         raise InputError(f"the C core's output struct has {lib.ab_core_out_size()} bytes, "
-                         f"sim/codegen/c_firmware.py expects {ctypes.sizeof(_Out)}: regenerate")
-    _LIBS[key] = lib
+                         f"sim/codegen/c_firmware.py expects {ctypes.sizeof(CoreOut)}: regenerate")
+    _LIBS[out] = lib
     return lib
 
 
 class _RefView:
-    """The reference's values that callers of ``Core.reference`` read (``source``, ``done``)."""
+    """The reference's values that callers of ``Core.reference`` read (``rt.core_view.ReferenceView``)."""
 
-    def __init__(self, out: _Out) -> None:
+    def __init__(self, out: CoreOut) -> None:
         self._o = out
 
     @property
@@ -175,7 +153,9 @@ class CCore:
     key (as ``rt.core.Core.configure``; default ``rt.secoc.TEST_KEY``); ``activate``,
     ``deactivate``, ``trigger`` and ``step(tick, rx, tx)`` on ``rt.core``'s batches behave as
     ``rt.core.Core``'s (same ``ST_*`` bits, same frames); the views (``state``, ``mode``,
-    ``f_cmd_n``, ``faults``, ``a_chest_est_mps2``, counters, ...) read the C state after a step.
+    ``f_cmd_n``, ``faults``, ``a_chest_est_mps2``, counters, ...) read the C state after a step. Both
+    cores satisfy :class:`rt.core_view.CoreView`, the list of what this class mirrors
+    (``tests/test_core_protocol.py``).
     """
 
     implementation = "c"
@@ -215,7 +195,7 @@ class CCore:
         self._c = self._mem.ctypes.data
         # the finalizer holds the library and the buffer, not self: libcrypto's objects go with the core
         self._free = weakref.finalize(self, lib.ab_core_release, self._mem.ctypes.data_as(ctypes.c_void_p))
-        self._out = _Out.from_address(self._c)
+        self._out = CoreOut.from_address(self._c)
         self._ref = _RefView(self._out)
         self._ntx = ctypes.c_int64(0)
         self._p_ntx = ctypes.addressof(self._ntx)

@@ -28,12 +28,8 @@ from the generated defines. The record's ``key_insecure`` counter says which ran
 
 from __future__ import annotations
 
-import hashlib
 import inspect
 import json
-import os
-import subprocess
-import tempfile
 from pathlib import Path
 from string import Template
 
@@ -47,15 +43,15 @@ from rt.errors import InputError
 from rt.timing import BUDGET_NS
 from sim.codegen import c_firmware
 from sim.codegen.c_core import KEY_STATUS
+from sim.common import cbuild
 from sim.loop.firmware_side import TEST_KEY_LABEL, FirmwareSide
-from sim.model.clib import cache_dir
 
 GENERATOR = "sim/codegen/c_main.py"
 TEMPLATE = Path(__file__).resolve().parent / "templates" / "ab_main.c.in"
 MAIN_SOURCE = "ab_main.c"
 PROGRAM = "ab_firmware"
-#: the core's floating-point flags without the shared-library ones, and a static program
-CFLAGS = (*(f for f in c_firmware.CFLAGS if f not in ("-shared", "-fPIC")), "-static")
+#: the core's floating-point flags (without the shared-object ones), and a static program
+CFLAGS = (*c_firmware.CFLAGS, "-static")
 #: libraries after the sources: the core's (SecOC's libcrypto, libm). Static libcrypto 3 needs no
 #: -lpthread / -ldl on glibc >= 2.34 (both are in libc.a there); they are harmless where they exist
 LDLIBS = (*c_firmware.C_LINK_FLAGS, "-lpthread", "-ldl")
@@ -92,14 +88,14 @@ ROW_DTYPE = np.dtype([("tick", np.int64), ("channel", np.int64), ("frame_id", np
 
 def _out_struct() -> str:
     """``ab_main_out_t``: the C core's output struct, from the one mirror of it in sim.codegen.c_firmware
-    (scalars and fixed-length arrays of double or int64; anything else is a generator error)."""
-    ctype = {c_firmware._D: "double", c_firmware._I: "int64_t"}
+    (scalars and fixed-length arrays of its C types; anything else is a generator error)."""
+    ctype = c_firmware.C_TYPE_NAMES
     lines = []
-    for name, t in c_firmware._Out._fields_:
+    for name, t in c_firmware.CoreOut._fields_:
         n = getattr(t, "_length_", None)
         base = t._type_ if n is not None else t
         if base not in ctype:
-            raise InputError(f"sim.codegen.c_firmware._Out.{name}: type {t.__name__} has no C mirror "
+            raise InputError(f"sim.codegen.c_firmware.CoreOut.{name}: type {t.__name__} has no C mirror "
                              f"in {GENERATOR}")
         lines.append(f"    {ctype[base]} {name}" + (f"[{n}];" if n is not None else ";"))
     body = "\n".join(lines)
@@ -165,45 +161,25 @@ def render_sources(design: Design) -> dict[str, str]:
 
 
 def build_firmware(design: Design, *, cache: Path | None = None) -> Path:
-    """Compile (or take from the cache) the static firmware program of ``design``; its path.
+    """Compile (or take from the cache: ``cache``, default ``sim.common.cbuild.cache_dir()``) the static
+    firmware program of ``design``; its path.
 
     Raises
     ------
     InputError
-        No C compiler (``$CC``, default gcc) on PATH, or the compile or the static link failed (one
-        line: the first error).
+        No C compiler (``$CC``, default gcc), or the compile or the static link failed (one line: the
+        first error; ``sim.common.cbuild``).
     """
-    files = render_sources(design)
-    h = hashlib.sha256()
-    for name in sorted(files):
-        h.update(name.encode() + b"\0" + files[name].encode() + b"\0")
-    h.update(" ".join((*CFLAGS, *LDLIBS)).encode())
-    out = Path(cache or cache_dir()) / f"{PROGRAM}-{h.hexdigest()[:16]}"
-    if out.exists():
-        return out
-    cc_name, cc = c_firmware.find_compiler("the C firmware")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    sources = (*c_firmware.SOURCES, MAIN_SOURCE)
-    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
-        for name, text in files.items():
-            (Path(tmp) / name).write_text(text, encoding="utf-8")
-        tmp_exe = Path(tmp) / PROGRAM
-        try:
-            proc = subprocess.run([cc, *CFLAGS, "-I", tmp, *(str(Path(tmp) / s) for s in sources),
-                                   "-o", str(tmp_exe), *LDLIBS], capture_output=True, text=True, timeout=300)
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise InputError(f"compiling the C firmware with {cc_name} failed: {exc}") from None
-        if proc.returncode != 0:
-            lines = proc.stderr.splitlines()
-            if any("openssl/" in ln and "No such file" in ln for ln in lines) or any(
-                    "cannot find -lcrypto" in ln for ln in lines):
-                raise InputError("the C firmware needs OpenSSL 3 libcrypto's headers and static library "
-                                 "(libcrypto.a) for SecOC (Debian/Ubuntu: apt-get install libssl-dev)")
-            first = next((ln for ln in lines if "error" in ln),
-                         proc.stderr.strip() or f"exit {proc.returncode}")
-            raise InputError(f"compiling the C firmware with {cc_name} failed: {first.strip()[:300]}")
-        os.replace(tmp_exe, out)  # atomic: parallel builds never see half a file
-    return out
+    return cbuild.build_program("the C firmware", PROGRAM, render_sources(design),
+                                (*c_firmware.SOURCES, MAIN_SOURCE), CFLAGS, LDLIBS, folder=cache,
+                                explain=_explain)
+
+
+def _explain(stderr: str) -> str | None:
+    if c_firmware.libcrypto_missing(stderr):
+        return ("the C firmware needs OpenSSL 3 libcrypto's headers and static library "
+                "(libcrypto.a) for SecOC (Debian/Ubuntu: apt-get install libssl-dev)")
+    return None
 
 
 def read_records(path: Path) -> dict:

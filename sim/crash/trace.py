@@ -14,7 +14,7 @@ CONTROLLED_COLUMNS = ("a_chest_est_mps2", "a_ref_mps2")
 
 @dataclass
 class Trace:
-    """Unfiltered model outputs of one run (README conventions), one row per 100 us step.
+    """Unfiltered model outputs of one run (docs/REFERENCE.md conventions), one row per 100 us step.
 
     ``states`` (n, 28) is kept for drawing the dummy; ``extra`` holds further columns by name
     (``a_chest_est_mps2``, ``a_ref_mps2``, ... in a controlled run).

@@ -2,6 +2,7 @@
 
 ``observer``: steady-state multi-rate Kalman gain on the ZOH design model with the actuator lag.
 ``controller``: the loop the PI controller closes, its margins and the choice of K and Kp.
-``design_file``: assemble, write, read and check ``design.json`` (schema ``rt.config`` v2).
+``settings``: every choice behind a design; ``detection``: when the core's crash detection fires.
+``design_file``: assemble ``design.json`` (schema ``rt.config``); ``json_file``: write, read and check it.
 The command ``activebelt design`` is ``activebelt.subparsers.design``.
 """

@@ -8,7 +8,9 @@ the same file on every CPU). So a design is kept under the sha256 of all of thes
 ``~/.cache/activebelt``), and a second ``activebelt sil``, or the next test process, reads it back.
 The loop part of a design (``control_design``: observer, K, Kp and their margins, most of the time)
 is kept the same way under its own key, so that the per-pulse designs of many pulses, and designs
-that differ only in their reference or force-limit settings, make it once.
+that differ only in their reference or force-limit settings, make it once; in front of its file, the
+process keeps the object it was given under that key (:func:`cached_object`), so that the designs of
+one process unpickle it once, and make it once where the folder cannot be written.
 
 The key's code part is the bytes of every source file of ``sim/`` and ``rt/`` and of the CAN
 database (``can_dbc/``: its worst-case response times set the design's delays), so any edit makes
@@ -39,6 +41,10 @@ __all__ = ["code_fingerprint", "design_key", "design_path", "loop_key", "cached"
            "cached_object"]
 
 T = TypeVar("T")
+
+#: the objects :func:`cached_object` gave in this process, by key (the memory in front of the files:
+#: a key names every input, so an object kept here is the one a new call would load or make)
+_IN_PROCESS: dict[str, object] = {}
 
 _PACKAGES = ("sim", "rt", "can_dbc")  # can_dbc: the frames' timing analysis sets the design's delays
 _SUFFIXES = (".py", ".c", ".h", ".toml", ".in", ".dbc")
@@ -114,13 +120,16 @@ def cached_design(key: str, make: Callable[[], dict], folder: Path, check: Calla
 
 def cached_object(key: str, make: Callable[[], T], folder: Path, kind: type) -> T:
     """As :func:`cached_design` for a Python object of class ``kind`` (pickled: the cache is the
-    user's own folder, as trusted as the C libraries it holds beside it)."""
+    user's own folder, as trusted as the C libraries it holds beside it), kept in memory too: a
+    second call in the process gives the same object (its callers must not change it)."""
 
     def load(data: bytes):
         obj = pickle.loads(data)
         return obj if isinstance(obj, kind) else None
 
-    return cached(folder / f"{key}.pickle", make, lambda obj: pickle.dumps(obj), load)
+    if key not in _IN_PROCESS:
+        _IN_PROCESS[key] = cached(folder / f"{key}.pickle", make, lambda obj: pickle.dumps(obj), load)
+    return _IN_PROCESS[key]
 
 
 def cached(path: Path, make: Callable[[], T], dump: Callable[[T], bytes | None],

@@ -1,4 +1,9 @@
-"""Assemble, write and read ``design.json`` (the ``rt.config`` schema, version 5).
+"""Assemble ``design.json`` (the ``rt.config`` schema, version 5): :func:`make_design` (through the
+design cache, ``sim.design.cache``), its loop part :func:`control_design`, and :func:`design_for`, the
+design a run uses (read from a file or made now).
+
+The settings are ``sim.design.settings.DesignSettings``, the crash detection a design is made for is
+``sim.design.detection``, and the file's text, writing and reading are ``sim.design.json_file``.
 
 What goes where (schema in ``rt/config.py``):
 
@@ -20,8 +25,9 @@ What goes where (schema in ``rt/config.py``):
 * ``reference``: ``sim.design.profile`` for the pulse (S0, S1, te = time of minimum vehicle velocity)
   computed from the EXPECTED DETECTION TIME t_d as t0, with every time stored relative to t_d
   (the firmware's reference clock starts at the trigger tick). t_d is the tick at which the core's
-  crash-detection rule fires on the noise-free accelerometer samples (:func:`detection_tick`).
-* ``safety``, ``sensors``: the settings below; periods from the DBC frame table.
+  crash-detection rule fires on the noise-free accelerometer samples
+  (``sim.design.detection.detection_tick``).
+* ``safety``, ``sensors``: the settings (``DesignSettings``); periods from the DBC frame table.
 * ``actuator``: the kind and its envelope (``ActuatorSpec.to_design``) and the pure delay.
 * ``thorax``: the chest-deflection design limit and the controller's deflection gain (0: none).
 * ``meta`` (free-form, covered by the hash): ``plant_sha256`` and ``settings`` (noise, Q/R, margins
@@ -34,244 +40,33 @@ from __future__ import annotations
 
 import json
 import math
-import os
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from rt.config import DesignError, design_hash, load_design
-from rt.enums import TICK_S
+from rt.config import design_hash
 from rt.errors import InputError
+from sim.common.cbuild import cache_dir
 from sim.common.constants import G0
 from sim.design.cache import cached_design, cached_object, design_key, design_path, loop_key
 from sim.design.canonical import round_sig, round_tree, signless_zeros
-from sim.design.controller import choose_gain, choose_kp, choose_thorax, margins_control, margins_sweep
-from sim.design.json_file import read_design_file
-from sim.design.observer import NoiseModel, kalman_gains, observer_model
+from sim.design.controller import choose_gain, choose_kp, margins_control, margins_sweep
+from sim.design.detection import detection_tick, per_pulse_rule
+from sim.design.json_file import design_actuator, read_design
+from sim.design.observer import kalman_gains, observer_model
 from sim.design.profile import profile_from_pulse
-from sim.design.schedule import EXEC_BUDGET_US, ScheduleDelays, schedule_delays
-from sim.devices.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
-from sim.devices.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS, Accelerometer
-from sim.model.clib import cache_dir
+from sim.design.settings import TS_S, DesignSettings
+from sim.design.thorax_search import choose_thorax
+from sim.devices.actuator_kinds import ActuatorSpec
+from sim.devices.sensors import Accelerometer
 from sim.model.linear import linearize
 from sim.model.plant import DesignModel
 
-TS_S = TICK_S
-#: the pulses the one design's on-line reference was tuned on (``benchmarks/tune_online.py``); the
-#: evaluation (``sim.crash.pulses.EVALUATION_PULSES``, ``benchmarks/bench_agnostic.py``) uses none of them
-TRAINING_PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=30,duration_ms=110",
-                   "twopeak:dv_kph=64,duration_ms=110")
-#: what a design may be made for (DesignSettings.objective)
-OBJECTIVES = ("cti", "a3ms")
+__all__ = ["PAPER_K", "ControlDesign", "control_design", "design_cached", "design_for", "make_design",
+           "online_reference"]
+
 PAPER_K = 5.0e5  # van der Laan et al. 2007, section 3.5
-
-
-@dataclass(frozen=True)
-class DesignSettings:
-    """Every choice behind a design (SI units). Defaults are the project's design point.
-
-    Attributes
-    ----------
-    noise : NoiseModel
-        Observer noise model.
-    accel_noise_mps2 : float
-        Crash accelerometer noise std (sensor model and design file).
-    actuator : ActuatorSpec
-        The actuator kind and its envelope (``sim.devices.actuator_kinds``; default electric): its lag
-        bandwidth is the observer's, its range and rate the controller's.
-    f_fallback_n : float
-        SAFE load-limiter level (N), clipped into the actuator's range.
-    deflection_limit_m, k_deflection_n_per_m : float
-        The design file's ``thorax`` section: chest-deflection limit (m) and deflection gain (N/m).
-    exec_budget_us : float
-        The controller node's stated execution budget per tick (us; ``sim.design.schedule``, which
-        says why 50 us): with the DBC schedule's WCRTs it sets the command delay
-        (``actuator.delay_ticks``) and, with them alone, the sensors' measurement ages. A stated
-        figure, not a measurement: the design is reproducible byte for byte.
-    gm_min_db, pm_min_deg : float
-        Margin targets of the K and Kp rules.
-    proportional : bool
-        Add the proportional term (Kp rule); False: Kp = 0, the paper's pure integral controller.
-    s0_m, s1_m : float
-        Reference space limits (paper: 0.2 m and 1 mm).
-    te_s : float or None
-        End of the reference, pulse time (s); None: the time of the minimum vehicle velocity.
-    crash_detect_dv_mps, crash_detect_window_ticks, crash_detect_delay_ticks :
-        Crash detection (``rt.state_machine``): the vehicle lost ``crash_detect_dv_mps`` (m/s) within
-        the last ``crash_detect_window_ticks``; ACTIVE ``crash_detect_delay_ticks`` later. 1.5 m/s in
-        20 ms: a mean 7.6 g over the window, which no misuse case reaches (a 10 g, 5 ms pothole
-        loses 0.31 m/s, a 50 g, 0.5 ms hammer blow 0.16 m/s, an 8 km/h parking bump at most about
-        0.7 m/s in any 20 ms) and every crash from about 12 km/h up does (``benchmarks/bench_agnostic.py``
-        states the boundary).
-    per_pulse_detect_dv_mps, per_pulse_detect_window_ticks :
-        The same rule in a per-pulse (clairvoyant) design: 0.04 m/s in 2 ms, a mean 2 g over two
-        samples (the rule of earlier versions, -2 g on two consecutive samples). The yardstick knows
-        the crash is coming, so it need not tell it from misuse: its reference starts within a
-        couple of milliseconds of contact, as the paper's does, where the one design's detection
-        takes 12-30 ms (a real ECU's time to fire).
-    s_plan_fraction, v_design_kph, restitution, a_floor_g, shape_factor, jerk_max_g_per_s, a_max_g,
-    replan_ticks, end_accel_g, end_ticks, te_max_s, precrash_k_sigma, precrash_max_age_ticks :
-        The on-line reference of the one design (``rt.reference``): planned space ``s_plan_fraction
-        * s0_m``; the worst crash it is made for without a pre-crash closing speed (``v_design_kph``
-        closing speed, ``restitution`` rebound on top); the rest as the design file's keys.
-    f_cap_n : float or None
-        The one design's controller force limit (N, within the actuator's range; None: the
-        actuator's maximum). 4 kN: the level the per-pulse CTI designs choose (``choose_thorax``)
-        and a production load limiter's.
-    k_deflection_online_n_per_m : float
-        The one design's deflection gain (N/m; the per-pulse CTI designs choose 2e6 on ncap56).
-    objective : {"cti", "a3ms"} or None
-        What the reference and the force limit are chosen for. "cti": the combined thoracic index
-        with the chest deflection held at ``deflection_limit_m`` and the excursion at ``s0_m``
-        (``sim.design.controller.choose_thorax``, on the design model); "a3ms": the paper's optimal
-        chest-deceleration reference alone. None (default): "cti" for the actuators a car can carry,
-        "a3ms" for the ideal force source (the paper's idealisation, kept as the paper has it).
-    """
-
-    noise: NoiseModel = field(default_factory=NoiseModel)
-    accel_noise_mps2: float = ACCEL_NOISE_MPS2
-    actuator: ActuatorSpec = field(default_factory=lambda: default_spec(DEFAULT_CONTROLLED))
-    f_fallback_n: float = 4000.0
-    deflection_limit_m: float = 0.035
-    k_deflection_n_per_m: float = 0.0
-    exec_budget_us: float = EXEC_BUDGET_US
-    gm_min_db: float = 6.0
-    pm_min_deg: float = 40.0
-    proportional: bool = True
-    s0_m: float = 0.2
-    s1_m: float = 1e-3
-    te_s: float | None = None
-    crash_detect_dv_mps: float = 1.5
-    crash_detect_window_ticks: int = 200
-    crash_detect_delay_ticks: int = 0
-    per_pulse_detect_dv_mps: float = 0.04
-    per_pulse_detect_window_ticks: int = 20
-    s_plan_fraction: float = 1.15
-    v_design_kph: float = 64.0
-    restitution: float = 0.1
-    a_floor_g: float = 5.0
-    shape_factor: float = 0.6
-    jerk_max_g_per_s: float = 2000.0
-    a_max_g: float = 60.0
-    replan_ticks: int = 10
-    end_accel_g: float = 1.0
-    end_ticks: int = 100
-    te_max_s: float = 0.25
-    precrash_k_sigma: float = 1.0
-    precrash_max_age_ticks: int = 500
-    f_cap_n: float | None = 4000.0
-    k_deflection_online_n_per_m: float = 2.0e6
-    objective: str | None = None
-    encoder_period_ticks: int = ENCODER_PERIOD_TICKS
-    accel_period_ticks: int = ACCEL_PERIOD_TICKS
-
-    @property
-    def bandwidth_hz(self) -> float:
-        """The actuator's lag bandwidth (Hz)."""
-        return self.actuator.bandwidth_hz
-
-    @property
-    def f_max_n(self) -> float:
-        return self.actuator.f_max_n
-
-    @property
-    def f_rate_max_n_per_s(self) -> float:
-        return self.actuator.f_rate_max_n_per_s
-
-    def __post_init__(self) -> None:
-        if self.objective not in OBJECTIVES + (None,):
-            raise InputError(f"design objective {self.objective!r}: expected one of {', '.join(OBJECTIVES)}")
-
-    @property
-    def objective_used(self) -> str:
-        """The objective in force: ``objective``, or the kind's default (see the class docstring)."""
-        if self.objective is not None:
-            return self.objective
-        return "a3ms" if self.actuator.kind == "ideal" else "cti"
-
-    @property
-    def delays(self) -> ScheduleDelays:
-        """The delays derived from the DBC schedule and ``exec_budget_us``."""
-        return schedule_delays(self.exec_budget_us)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["noise"]["r_m2"] = self.noise.r_m2
-        d["actuator"] = self.actuator.to_design()
-        return d
-
-
-def detection_tick(pulse, settings: DesignSettings) -> int:
-    """Tick at which the core's rule (``rt.state_machine``: the vehicle lost ``crash_detect_dv_mps``
-    within ``crash_detect_window_ticks``) fires on the crash sensor's noise-free samples (its
-    anti-alias filter, sampling and LSB as the plant has them, ``sim.devices.sensors.Accelerometer``), plus
-    the confirmation delay."""
-    p = settings.accel_period_ticks
-    acc = Accelerometer(0.0, p, age_ticks=settings.delays.accel_age_ticks)  # the core sees it this late
-    n = int(round(pulse.dt_s * (len(pulse.t_s) - 1) / TS_S))
-    n_win = settings.crash_detect_window_ticks // p
-    win = [0.0] * n_win
-    i = 0
-    for k in range(n + 1):
-        a = acc.step(k, float(pulse.a_mps2[k]))
-        if a is None:
-            continue
-        win[i % n_win] = a
-        i += 1
-        if -sum(win) * p * TS_S >= settings.crash_detect_dv_mps:
-            return k + settings.crash_detect_delay_ticks
-    raise InputError(f"pulse {pulse.name!r} never loses {settings.crash_detect_dv_mps:g} m/s within "
-                     f"{settings.crash_detect_window_ticks * TS_S * 1e3:g} ms: the crash detection "
-                     f"does not fire on it")
-
-
-#: the barrier-like pulse family in which the fire / no-fire boundary is stated: a haversine of this
-#: length (a spring-like front whose contact time does not depend on speed, as for the parking cases
-#: of ``sim.crash.pulses.MISUSE_PULSES``)
-BOUNDARY_DURATION_MS = 120.0
-
-
-def fire_boundary_kph(settings: DesignSettings, lo_kph: float = 2.0, hi_kph: float = 40.0,
-                      tol_kph: float = 0.05) -> tuple[float, float]:
-    """Fire / no-fire boundary of the crash detection (:func:`detection_tick`) in km/h of
-    ``haversine:dv_kph=V,duration_ms=BOUNDARY_DURATION_MS``: (highest speed seen not to fire, lowest
-    seen to fire), ``tol_kph`` apart, by bisection from a no-fire ``lo_kph`` and a fire ``hi_kph``.
-
-    Raises
-    ------
-    InputError
-        The boundary is not inside ``[lo_kph, hi_kph]``.
-    """
-    from sim.crash.pulses import parse_pulse
-
-    def fires(v_kph: float) -> bool:
-        try:
-            detection_tick(parse_pulse(f"haversine:dv_kph={v_kph:.4f},duration_ms={BOUNDARY_DURATION_MS:g}"),
-                           settings)
-        except InputError:
-            return False
-        return True
-
-    if fires(lo_kph) or not fires(hi_kph):
-        raise InputError(f"the fire / no-fire boundary is not within {lo_kph:g}..{hi_kph:g} km/h")
-    while hi_kph - lo_kph > tol_kph:
-        mid = 0.5 * (lo_kph + hi_kph)
-        lo_kph, hi_kph = (lo_kph, mid) if fires(mid) else (mid, hi_kph)
-    return lo_kph, hi_kph
-
-
-def per_pulse_rule(settings: DesignSettings) -> DesignSettings:
-    """``settings`` with the per-pulse (clairvoyant) detection rule (``per_pulse_detect_*``) in force."""
-    return replace(settings, crash_detect_dv_mps=settings.per_pulse_detect_dv_mps,
-                   crash_detect_window_ticks=settings.per_pulse_detect_window_ticks)
-
-
-def per_pulse_detection_tick(pulse, settings: DesignSettings | None = None) -> int:
-    """:func:`detection_tick` with the per-pulse (clairvoyant) rule (``per_pulse_detect_*``): when the
-    references and bounds that know the crash in advance start."""
-    st = settings if settings is not None else DesignSettings()
-    return detection_tick(pulse, per_pulse_rule(st))
 
 
 def online_reference(st: DesignSettings) -> dict:
@@ -307,7 +102,6 @@ class ControlDesign:
     picks_raw: dict = field(default_factory=dict)
 
 
-_CACHE: dict = {}
 _DEFAULT_SETTINGS = DesignSettings()
 _NOT_LOOP = ("crash_detect_dv_mps", "crash_detect_window_ticks", "crash_detect_delay_ticks",
              "per_pulse_detect_dv_mps", "per_pulse_detect_window_ticks", "s_plan_fraction",
@@ -333,12 +127,8 @@ def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: fl
     # one key in memory and on disk: the plant by the numbers its step uses too (damping or friction
     # off keeps the parameter hash), the code and the library versions
     key = loop_key(plant, loop, k_n_per_mps, kp_n_per_mps2)
-    if key in _CACHE:
-        return _CACHE[key]
-    cd = cached_object(key, lambda: _control_design(plant, settings, k_n_per_mps, kp_n_per_mps2),
-                       _designs_folder(), ControlDesign)
-    _CACHE[key] = cd
-    return cd
+    return cached_object(key, lambda: _control_design(plant, settings, k_n_per_mps, kp_n_per_mps2),
+                         _designs_folder(), ControlDesign)
 
 
 def _control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: float | None,
@@ -574,59 +364,6 @@ def _plain(obj):
     if isinstance(obj, np.integer):
         return int(obj)
     return obj
-
-
-def design_text(design: dict) -> str:
-    """The text of ``design.json`` for ``design`` (a dict from :func:`make_design`; hash checked)."""
-    if design.get("hash") != design_hash(design):
-        raise InputError("design dict hash does not match its content: re-create it with make_design")
-    return json.dumps(design, indent=1, sort_keys=True) + "\n"
-
-
-def write_design(path: str | Path, design: dict) -> Path:
-    """Write ``design`` as JSON to ``path`` (atomically: a temporary file moved into place); returns
-    the path. In a run folder use ``RunFolder.write_text(name, design_text(design))`` instead."""
-    p = Path(path)
-    text = design_text(design)
-    tmp = p.with_name(f".tmp-{os.getpid()}.{p.name}")
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, p)
-    except OSError as exc:
-        raise InputError(f"cannot write design file {p}: {exc.strerror or exc}") from None
-    finally:
-        tmp.unlink(missing_ok=True)
-    return p
-
-
-def read_design(path: str | Path, plant: DesignModel | None = None) -> dict:
-    """Read and check ``design.json``: format, version, hash and schema (``rt.config.load_design``)
-    and, if ``plant`` is given, that it was made for these plant parameters.
-
-    Raises
-    ------
-    InputError
-        One line naming the problem.
-    """
-    p = Path(path)
-    d = read_design_file(p)  # the one reader (rt.config.read_design_json); its errors name the file
-    try:
-        load_design(d)
-    except DesignError as e:
-        raise InputError(f"design file {p}: {e}") from None
-    if plant is not None:
-        made_for = d.get("meta", {}).get("plant_sha256")  # load_design checked meta is an object
-        now = plant.params.sha256
-        if made_for != now:
-            raise InputError(f"design was made for plant {made_for} but the current plant parameters "
-                             f"hash to {now}")
-    return d
-
-
-def design_actuator(design: dict) -> ActuatorSpec:
-    """The actuator a design file records (its ``actuator`` section as an ``ActuatorSpec``)."""
-    return ActuatorSpec.from_design(design["actuator"])
 
 
 def design_for(pulse, plant: DesignModel | None = None, path: str | Path | None = None,

@@ -91,7 +91,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from rt.config import MODEL_FIELDS
+from rt.config import MODEL_FIELDS, Model
 from rt.enums import TICK_S
 from rt.errors import InputError
 from sim.common.exact_linalg import dare, matmul, zoh
@@ -99,30 +99,24 @@ from sim.model.linear import LinearModel
 
 
 @dataclass(frozen=True)
-class ObserverModel:
-    """Discrete augmented design model (the rt.config ``model`` block), SI deviations.
+class ObserverModel(Model):
+    """Discrete augmented design model, SI deviations: the ``rt.config.Model`` record (the design
+    file's ``model`` block) and what the design knows of its states.
 
     Attributes
     ----------
     A (nx, nx), B (nx, 2), C (1, nx), D (1, 2), Cz (2, nx), Dz (2, 2) : ndarray
         ``x = [x_p (28), F_prev (1), d (n_age), b (n_bias)]``, ``u = [force command N, a_veh m/s^2]``,
-        ``y = [x_belt m]``, ``z = [a_chest m/s^2, chest_deflection m]``.
+        ``y = [x_belt m]``, ``z = [a_chest m/s^2, chest_deflection m]`` (``rt.config.Model``).
     u_eq, y_eq, z_eq : ndarray
         Equilibrium input [pretension N, 0], output [0 m] and estimates [a_chest, deflection].
     alpha : float
         Actuator lag pole per tick (0 for a measured force input).
     ts_s : float
+    n_bias, n_age : int
+        Pay-out bias states (0 or 1, last) and output-delay states (the measurement age in ticks).
     """
 
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    Cz: np.ndarray
-    Dz: np.ndarray
-    u_eq: np.ndarray
-    y_eq: np.ndarray
-    z_eq: np.ndarray
     alpha: float
     ts_s: float
     n_bias: int = 0

@@ -2,10 +2,10 @@
 
 The reference is a trapezoid in time: ``a_ref`` ramps linearly from 0 at ``t0`` to ``-a_opt`` at
 ``t1``, holds ``-a_opt`` on ``[t1, t2]`` and ramps back to 0 at ``te``. Accelerations keep the SAE
-J211 sign (README): the vehicle and the reference are NEGATIVE in a frontal crash, ``a_opt >= 0`` is
-a magnitude. With ``da = a_ref - a_veh``, ``dv(t) = int_t0^t da`` and ``dx(t) = int_t0^t dv``
-(``dx > 0``: chest forward relative to the vehicle), the profile minimises ``a_opt`` subject to
-``-S1 <= dx(t) <= S0`` on ``[t0, te]`` and ``dv(te) = 0``.
+J211 sign (docs/REFERENCE.md): the vehicle and the reference are NEGATIVE in a frontal crash,
+``a_opt >= 0`` is a magnitude. With ``da = a_ref - a_veh``, ``dv(t) = int_t0^t da`` and
+``dx(t) = int_t0^t dv`` (``dx > 0``: chest forward relative to the vehicle), the profile minimises
+``a_opt`` subject to ``-S1 <= dx(t) <= S0`` on ``[t0, te]`` and ``dv(te) = 0``.
 
 Method (why the result is the global optimum)
 ---------------------------------------------

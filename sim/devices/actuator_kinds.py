@@ -143,9 +143,9 @@ class ActuatorSpec:
     # ----------------------------------------------------------------- the envelope
     def force_max_n(self, v_payout_mps: float) -> float:
         """The largest belt force (N) the device can hold while the webbing moves at
-        ``v_payout_mps`` (m/s, positive paying out, README's ``x_belt_m`` sign): the whole range while
-        holding or paying out; reeling in, ``f_max_n`` for the ideal source, 0 for the brake (only
-        the rewind spring pulls, which is not the actuator), and for the motor
+        ``v_payout_mps`` (m/s, positive paying out, the ``x_belt_m`` sign of docs/REFERENCE.md): the
+        whole range while holding or paying out; reeling in, ``f_max_n`` for the ideal source, 0 for
+        the brake (only the rewind spring pulls, which is not the actuator), and for the motor
         ``min(f_max_n, p_max_w / |v|)`` below ``v_max_mps`` and 0 at or above it."""
         if v_payout_mps >= 0.0 or self.kind == "ideal":
             return self.f_max_n

@@ -1,6 +1,6 @@
 """SAE J211 / ISO 6487 channel filter (CFC) and occupant injury metrics, for reporting.
 
-Sign conventions follow the README: accelerations keep the SAE J211 sign (negative when the chest
+Sign conventions follow docs/REFERENCE.md: accelerations keep the SAE J211 sign (negative when the chest
 decelerates); the acceleration metrics here use the magnitude ``|a|``, so they are positive figures in
 g. Deflection is positive in compression. Sources of the formulas and constants:
 
@@ -183,7 +183,7 @@ def cti(a3ms_g: float, d_max_m: float) -> float:
 
 
 def injury_summary(t_s, a_chest_mps2, chest_deflection_m, chest_excursion_m, x_belt_m, f_belt_n) -> dict:
-    """Report figures of one crash run (README conventions for every input).
+    """Report figures of one crash run (docs/REFERENCE.md conventions for every input).
 
     Chest acceleration and chest deflection are filtered CFC 180 (49 CFR 572.36(i)); excursion,
     belt pay-out and belt force are reported raw (simulation outputs, noise-free). Acceleration
@@ -234,7 +234,7 @@ def actuator_power_w(f_belt_n, v_payout_mps) -> np.ndarray:
 
 
 def actuator_summary(t_s, x_belt_m, f_belt_n, v_payout_mps) -> dict:
-    """Webbing and actuator figures of one run (raw channels; README conventions).
+    """Webbing and actuator figures of one run (raw channels; docs/REFERENCE.md conventions).
 
     Returns
     -------

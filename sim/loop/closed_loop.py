@@ -6,7 +6,7 @@ E2E-checked by the same code, that the SIL nodes exchange over python-can; a loc
 therefore reproduces it exactly. The tick timeline is in docs/ARCHITECTURE.md.
 
 Reference timing: the firmware starts the reference at the detection tick; the design's profile was
-computed from the expected detection time (``sim.design.design_file.detection_tick``), so both
+computed from the expected detection time (``sim.design.detection.detection_tick``), so both
 agree unless sensor noise moves detection by a sample.
 """
 
@@ -21,6 +21,7 @@ from rt.config import load_design
 from rt.enums import REF_SOURCE_NAMES
 from rt.errors import InputError
 from rt.observer import AccelAge, Observer
+from rt.secoc import TEST_KEY
 from sim.common.constants import G0
 from sim.crash.pulses import Pulse
 from sim.crash.trace import Trace
@@ -42,7 +43,8 @@ def _check_faults(faults: dict | None) -> dict:
 
 
 def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = None, seed: int = 1,
-                    faults: dict | None = None, feedback: str = "estimate", precrash=None) -> Trace:
+                    faults: dict | None = None, feedback: str = "estimate", precrash=None,
+                    controller: str = "python", key: bytes = TEST_KEY) -> Trace:
     """Closed-loop crash run: the plant side and the firmware core, frames between them.
 
     Parameters
@@ -65,6 +67,12 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
     precrash : sim.devices.precrash.PreCrashSpec, optional
         The pre-crash sensor (default ``sim.devices.precrash.DEFAULT``: on;
         ``sim.devices.precrash.OFF``: none).
+    controller : {"python", "c"}
+        The firmware core that runs (``sim.loop.firmware_side.FirmwareSide``; "c" needs
+        ``sim.codegen.c_firmware`` imported, which registers it).
+    key : bytes
+        The SecOC key both sides sign and verify with (16 or 32 bytes; default the published
+        ``rt.secoc.TEST_KEY``).
 
     Returns
     -------
@@ -85,8 +93,8 @@ def run_closed_loop(pulse: Pulse, design: dict, *, plant: DesignModel | None = N
     if abs(pulse.dt_s - ts) > 1e-12:
         raise InputError(f"pulse {pulse.name!r} has step {pulse.dt_s} s; the closed loop runs at {ts} s")
     plant = plant if plant is not None else DesignModel()
-    side = PlantSide(pulse, des, plant=plant, seed=seed, precrash=precrash)
-    fw = FirmwareSide(des, record_ticks=side.n_ticks)
+    side = PlantSide(pulse, des, plant=plant, seed=seed, precrash=precrash, key=key)
+    fw = FirmwareSide(des, record_ticks=side.n_ticks, controller=controller, key=key)
     link = None
     t_lost = faults.get("encoder_lost_from_s", math.inf)
     if math.isfinite(t_lost):

@@ -8,21 +8,16 @@ first use) in place of ``rt.core.Core``, through the same interface. A core othe
 registered by its module (:func:`register_core`; importing ``sim.codegen.c_firmware`` registers "c"), so
 this module never imports the code generators.
 
-Which core a ``FirmwareSide`` built without ``controller`` runs is ``$ACTIVEBELT_CONTROLLER``
-(``python`` when unset): the command line sets it for a run (:func:`use_controller`), so the node
-processes it starts inherit it.
-
-The SecOC key (``rt.secoc``) of a ``FirmwareSide`` or ``sim.loop.plant_side.PlantSide`` built without
-``key`` is the one :func:`use_key` sets for the block (``rt.secoc.TEST_KEY`` outside one): the key
-bytes stay in this process; a node process gets the key file's path (``--key FILE``) and reads it
-itself, so the key is never in an argument list or the environment.
+The core (``controller``) and the SecOC key (``rt.secoc``) of a run are arguments of
+:class:`FirmwareSide`, given by whoever builds it (``activebelt.api`` for a run): no environment
+variable or module global carries them, so two runs in one process may differ. A node process gets
+the key file's path (``--key FILE``) and the core's name (``--controller``) as arguments and reads
+the key itself, so the key is never in an argument list or the environment.
 """
 
 from __future__ import annotations
 
-import os
 import time
-from contextlib import contextmanager
 
 import numpy as np
 
@@ -40,7 +35,6 @@ Frames = list[tuple[int, bytes]]
 
 #: the core implementations: the ``rt`` core (the reference) and the generated C core
 CONTROLLERS = ("python", "c")
-CONTROLLER_ENV = "ACTIVEBELT_CONTROLLER"
 
 
 def check_controller(name: str) -> str:
@@ -50,47 +44,8 @@ def check_controller(name: str) -> str:
     return name
 
 
-def default_controller() -> str:
-    """The controller of a ``FirmwareSide`` built without one: ``$ACTIVEBELT_CONTROLLER`` or python."""
-    return check_controller(os.environ.get(CONTROLLER_ENV) or "python")
-
-
-@contextmanager
-def use_controller(name: str):
-    """Within the block, ``FirmwareSide``s built without ``controller`` (in this process and in the
-    processes it starts) run ``name``; the previous setting comes back after it."""
-    check_controller(name)
-    old = os.environ.get(CONTROLLER_ENV)
-    os.environ[CONTROLLER_ENV] = name
-    try:
-        yield
-    finally:
-        if old is None:
-            os.environ.pop(CONTROLLER_ENV, None)
-        else:
-            os.environ[CONTROLLER_ENV] = old
-
-
 #: how every output names the published test key
 TEST_KEY_LABEL = "TEST KEY (insecure)"
-_KEY = [TEST_KEY]
-
-
-def default_key() -> bytes:
-    """The key of a ``FirmwareSide`` / ``PlantSide`` built without one (:func:`use_key`)."""
-    return _KEY[0]
-
-
-@contextmanager
-def use_key(key: bytes | None):
-    """Within the block, ``FirmwareSide``s and ``PlantSide``s built without ``key`` use ``key``
-    (None: ``rt.secoc.TEST_KEY``); the previous key comes back after it. In this process only."""
-    old = _KEY[0]
-    _KEY[0] = TEST_KEY if key is None else bytes(key)
-    try:
-        yield
-    finally:
-        _KEY[0] = old
 
 
 def key_label(key: bytes | None, path=None) -> str:
@@ -136,11 +91,12 @@ class FirmwareSide:
         Frames the core takes per tick; more are dropped and counted (``rx.dropped``).
     start_tick : int
         Tick of ``Core.activate`` (the first cycle may run at this tick).
-    controller : {"python", "c"} or None
+    controller : {"python", "c"}
         The core: ``rt.core.Core``, or the generated C core (``sim.codegen.c_firmware.CCore``, the same
-        interface; a missing or failing gcc is an ``InputError``); None: :func:`default_controller`.
-    key : bytes or None
-        The SecOC key (16 or 32 bytes) the core verifies and signs with; None: :func:`default_key`.
+        interface, registered by importing that module; a missing or failing gcc is an ``InputError``).
+    key : bytes
+        The SecOC key (16 or 32 bytes) the core verifies and signs with (default: the published
+        ``rt.secoc.TEST_KEY``).
 
     Contract of :meth:`cycle` (the hot path): no I/O, no locks, never raises for any frame (ids,
     lengths, contents: ``RxBatch.push`` refuses what it cannot hold and the core checks everything
@@ -149,13 +105,13 @@ class FirmwareSide:
     """
 
     def __init__(self, design, *, budget_ns: int | None = None, record_ticks: int = 1 << 16,
-                 rx_capacity: int = 32, start_tick: int = 0, controller: str | None = None,
-                 key: bytes | None = None) -> None:
+                 rx_capacity: int = 32, start_tick: int = 0, controller: str = "python",
+                 key: bytes = TEST_KEY) -> None:
         des = design if isinstance(design, Design) else load_design(design)
         self.design = des
-        self.controller = check_controller(controller) if controller is not None else default_controller()
+        self.controller = check_controller(controller)
         self.core = make_core(self.controller, UNLIMITED_BUDGET_NS if budget_ns is None else budget_ns)
-        key = default_key() if key is None else bytes(key)
+        key = bytes(key)
         self.core.configure(des, key=key)
         #: True when the core runs the published test key
         self.key_insecure = key == TEST_KEY

@@ -198,9 +198,9 @@ class PlantSide:
         The pre-crash sensor (the PreCrash frame every 10 ms); default ``sim.devices.precrash.DEFAULT``
         (on, as ``--precrash``); ``sim.devices.precrash.OFF``: no sensor, no frame. Its noise is seeded
         from ``seed``.
-    key : bytes, optional
-        SecOC key (16 or 32 bytes); None: ``sim.loop.firmware_side.default_key()`` (``TEST_KEY``
-        unless ``use_key`` set another).
+    key : bytes
+        SecOC key (16 or 32 bytes) the plant signs its frames and verifies commands with (default:
+        the published ``rt.secoc.TEST_KEY``); the run's, as the firmware side gets it.
 
     Contract of :meth:`step`: no I/O, no blocking, no exception for any frame content (ids,
     lengths, bytes); bounded work (one decode per received frame, at most four encodes and one
@@ -209,7 +209,7 @@ class PlantSide:
 
     def __init__(self, pulse, design, *, plant: DesignModel | None = None, seed: int = 1,
                  fault_from_tick: int | None = None, cmd_timeout_ticks: int = CMD_TIMEOUT_TICKS,
-                 precrash: PreCrashSpec | None = None, key: bytes | None = None) -> None:
+                 precrash: PreCrashSpec | None = None, key: bytes = TEST_KEY) -> None:
         des = design if isinstance(design, Design) else load_design(design)
         self.design, self.pulse = des, pulse
         self.plant = plant if plant is not None else DesignModel()
@@ -226,10 +226,6 @@ class PlantSide:
         self.actuator = make_actuator(des.actuator, f_fallback_n=c.f_fallback_n,
                                       delay_ticks=des.actuator.delay_ticks, ts_s=ts, f0_n=c.f_pretension_n,
                                       f_start_n=float(eq.f_belt_n))
-        if key is None:
-            from sim.loop.firmware_side import default_key  # the one per-process default of both sides
-
-            key = default_key()
         self.frames = PlantFrames(key)
         #: the pre-crash sensor (radar) and what it reports
         self.precrash = PreCrashRadar(PRECRASH_DEFAULT if precrash is None else precrash, pulse, seed=seed)

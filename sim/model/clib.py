@@ -1,60 +1,38 @@
-"""Build the plant's C library with the system gcc on first use and load it with ctypes.
+"""Build the plant's C library on first use (``sim.common.cbuild``) and load it with ctypes.
 
-The shared object is cached by the hash of its sources and compiler flags, in
-``$ACTIVEBELT_CACHE`` (default ``~/.cache/activebelt``), so a change to either rebuilds it.
+The shared object is cached by the hash of its sources and compiler flags in the build cache
+(``sim.common.cbuild.cache_dir()``), so a change to either rebuilds it.
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 from functools import lru_cache
 from importlib import resources
-from pathlib import Path
 
-CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off")
+from sim.common import cbuild
 
-
-class BuildError(RuntimeError):
-    """The plant library could not be compiled (no gcc, or a compiler error)."""
+#: the plant's sources, in compile order: the generated equations of motion, then the hand-written step
+SOURCES = ("eom.c", "plant_step.c")
 
 
-def _sources() -> list[Path]:
+def _sources() -> dict[str, bytes]:
     gen = resources.files("sim._generated").joinpath("eom.c")
     hand = resources.files("sim.model").joinpath("plant_step.c")
-    return [Path(str(gen)), Path(str(hand))]
-
-
-def cache_dir() -> Path:
-    root = os.environ.get("ACTIVEBELT_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "activebelt")
-    return Path(root)
+    return {"eom.c": gen.read_bytes(), "plant_step.c": hand.read_bytes()}
 
 
 @lru_cache(maxsize=1)
 def load() -> ctypes.CDLL:
-    """Compile (if needed) and load the plant library; raises BuildError with the compiler output."""
-    srcs = _sources()
-    h = hashlib.sha256()
-    for s in srcs:
-        h.update(s.read_bytes())
-    h.update(" ".join(CFLAGS).encode())
-    out = cache_dir() / f"libabplant-{h.hexdigest()[:16]}.so"
-    if not out.exists():
-        cc = shutil.which(os.environ.get("CC", "gcc"))
-        if cc is None:
-            raise BuildError("gcc not found: install gcc (apt-get install gcc) to build the plant model")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
-            tmp_so = Path(tmp) / out.name
-            proc = subprocess.run([cc, *CFLAGS, *map(str, srcs), "-o", str(tmp_so), "-lm"],
-                                  capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise BuildError(f"compiling the plant library failed:\n{proc.stderr}")
-            os.replace(tmp_so, out)  # atomic: parallel test workers never see half a file
+    """Compile (if needed) and load the plant library.
+
+    Raises
+    ------
+    InputError
+        No C compiler, or the build failed (one line, ``sim.common.cbuild``).
+    """
+    out = cbuild.build_shared("the plant model", "libabplant", _sources(), SOURCES, cbuild.FP_CFLAGS,
+                              ("-lm",))
     lib = ctypes.CDLL(str(out))
     dp = ctypes.POINTER(ctypes.c_double)
     d, i = ctypes.c_double, ctypes.c_int

@@ -116,7 +116,7 @@ class DesignModel:
         return M + np.triu(M, 1).T
 
     def chest_accel(self, x: np.ndarray, xdot: np.ndarray, a_veh_mps2: float) -> float:
-        """The chest accelerometer's x reading (see README conventions), m/s^2."""
+        """The chest accelerometer's x reading (see docs/REFERENCE.md conventions), m/s^2."""
         return float(
             self.lib.ab_chest_accel(
                 _ptr(np.ascontiguousarray(x, dtype=float)),
@@ -206,7 +206,7 @@ class DesignModel:
 
     # ------------------------------------------------------------------ outputs
     def outputs(self, x: np.ndarray, xdot: np.ndarray, a_veh_mps2: float) -> dict[str, float]:
-        """The model outputs of README's conventions for one state."""
+        """The model outputs of the conventions of docs/REFERENCE.md for one state."""
         eq = self.equilibrium().x
         pts = self.points(x)
         x_st0 = self._sternum_x0()

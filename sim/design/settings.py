@@ -1,0 +1,163 @@
+"""Every choice behind a design: :class:`DesignSettings` (SI units; the defaults are the project's
+design point), the objectives a design may be made for, and the pulses the one design was tuned on.
+
+A design is a function of its settings (and of the plant, the gains asked for and, for a per-pulse
+design, the pulse): ``sim.design.design_file.make_design`` takes them, and the design cache keys
+them by their ``repr``; ``DesignSettings.to_dict`` is what the design file's ``meta.settings`` holds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from rt.enums import TICK_S
+from rt.errors import InputError
+from sim.design.observer import NoiseModel
+from sim.design.schedule import EXEC_BUDGET_US, ScheduleDelays, schedule_delays
+from sim.devices.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
+from sim.devices.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS
+
+__all__ = ["OBJECTIVES", "TRAINING_PULSES", "TS_S", "DesignSettings"]
+
+TS_S = TICK_S  # the tick (s) the design is made for
+#: the pulses the one design's on-line reference was tuned on (``benchmarks/tune_online.py``); the
+#: evaluation (``sim.crash.pulses.EVALUATION_PULSES``, ``benchmarks/bench_agnostic.py``) uses none of them
+TRAINING_PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=30,duration_ms=110",
+                   "twopeak:dv_kph=64,duration_ms=110")
+#: what a design may be made for (DesignSettings.objective)
+OBJECTIVES = ("cti", "a3ms")
+
+
+@dataclass(frozen=True)
+class DesignSettings:
+    """Every choice behind a design (SI units). Defaults are the project's design point.
+
+    Attributes
+    ----------
+    noise : NoiseModel
+        Observer noise model.
+    accel_noise_mps2 : float
+        Crash accelerometer noise std (sensor model and design file).
+    actuator : ActuatorSpec
+        The actuator kind and its envelope (``sim.devices.actuator_kinds``; default electric): its lag
+        bandwidth is the observer's, its range and rate the controller's.
+    f_fallback_n : float
+        SAFE load-limiter level (N), clipped into the actuator's range.
+    deflection_limit_m, k_deflection_n_per_m : float
+        The design file's ``thorax`` section: chest-deflection limit (m) and deflection gain (N/m).
+    exec_budget_us : float
+        The controller node's stated execution budget per tick (us; ``sim.design.schedule``, which
+        says why 50 us): with the DBC schedule's WCRTs it sets the command delay
+        (``actuator.delay_ticks``) and, with them alone, the sensors' measurement ages. A stated
+        figure, not a measurement: the design is reproducible byte for byte.
+    gm_min_db, pm_min_deg : float
+        Margin targets of the K and Kp rules.
+    proportional : bool
+        Add the proportional term (Kp rule); False: Kp = 0, the paper's pure integral controller.
+    s0_m, s1_m : float
+        Reference space limits (paper: 0.2 m and 1 mm).
+    te_s : float or None
+        End of the reference, pulse time (s); None: the time of the minimum vehicle velocity.
+    crash_detect_dv_mps, crash_detect_window_ticks, crash_detect_delay_ticks :
+        Crash detection (``rt.state_machine``): the vehicle lost ``crash_detect_dv_mps`` (m/s) within
+        the last ``crash_detect_window_ticks``; ACTIVE ``crash_detect_delay_ticks`` later. 1.5 m/s in
+        20 ms: a mean 7.6 g over the window, which no misuse case reaches (a 10 g, 5 ms pothole
+        loses 0.31 m/s, a 50 g, 0.5 ms hammer blow 0.16 m/s, an 8 km/h parking bump at most about
+        0.7 m/s in any 20 ms) and every crash from about 12 km/h up does (``benchmarks/bench_agnostic.py``
+        states the boundary).
+    per_pulse_detect_dv_mps, per_pulse_detect_window_ticks :
+        The same rule in a per-pulse (clairvoyant) design: 0.04 m/s in 2 ms, a mean 2 g over two
+        samples (the rule of earlier versions, -2 g on two consecutive samples). The yardstick knows
+        the crash is coming, so it need not tell it from misuse: its reference starts within a
+        couple of milliseconds of contact, as the paper's does, where the one design's detection
+        takes 12-30 ms (a real ECU's time to fire).
+    s_plan_fraction, v_design_kph, restitution, a_floor_g, shape_factor, jerk_max_g_per_s, a_max_g,
+    replan_ticks, end_accel_g, end_ticks, te_max_s, precrash_k_sigma, precrash_max_age_ticks :
+        The on-line reference of the one design (``rt.reference``): planned space ``s_plan_fraction
+        * s0_m``; the worst crash it is made for without a pre-crash closing speed (``v_design_kph``
+        closing speed, ``restitution`` rebound on top); the rest as the design file's keys.
+    f_cap_n : float or None
+        The one design's controller force limit (N, within the actuator's range; None: the
+        actuator's maximum). 4 kN: the level the per-pulse CTI designs choose (``choose_thorax``)
+        and a production load limiter's.
+    k_deflection_online_n_per_m : float
+        The one design's deflection gain (N/m; the per-pulse CTI designs choose 2e6 on ncap56).
+    objective : {"cti", "a3ms"} or None
+        What the reference and the force limit are chosen for. "cti": the combined thoracic index
+        with the chest deflection held at ``deflection_limit_m`` and the excursion at ``s0_m``
+        (``sim.design.controller.choose_thorax``, on the design model); "a3ms": the paper's optimal
+        chest-deceleration reference alone. None (default): "cti" for the actuators a car can carry,
+        "a3ms" for the ideal force source (the paper's idealisation, kept as the paper has it).
+    """
+
+    noise: NoiseModel = field(default_factory=NoiseModel)
+    accel_noise_mps2: float = ACCEL_NOISE_MPS2
+    actuator: ActuatorSpec = field(default_factory=lambda: default_spec(DEFAULT_CONTROLLED))
+    f_fallback_n: float = 4000.0
+    deflection_limit_m: float = 0.035
+    k_deflection_n_per_m: float = 0.0
+    exec_budget_us: float = EXEC_BUDGET_US
+    gm_min_db: float = 6.0
+    pm_min_deg: float = 40.0
+    proportional: bool = True
+    s0_m: float = 0.2
+    s1_m: float = 1e-3
+    te_s: float | None = None
+    crash_detect_dv_mps: float = 1.5
+    crash_detect_window_ticks: int = 200
+    crash_detect_delay_ticks: int = 0
+    per_pulse_detect_dv_mps: float = 0.04
+    per_pulse_detect_window_ticks: int = 20
+    s_plan_fraction: float = 1.15
+    v_design_kph: float = 64.0
+    restitution: float = 0.1
+    a_floor_g: float = 5.0
+    shape_factor: float = 0.6
+    jerk_max_g_per_s: float = 2000.0
+    a_max_g: float = 60.0
+    replan_ticks: int = 10
+    end_accel_g: float = 1.0
+    end_ticks: int = 100
+    te_max_s: float = 0.25
+    precrash_k_sigma: float = 1.0
+    precrash_max_age_ticks: int = 500
+    f_cap_n: float | None = 4000.0
+    k_deflection_online_n_per_m: float = 2.0e6
+    objective: str | None = None
+    encoder_period_ticks: int = ENCODER_PERIOD_TICKS
+    accel_period_ticks: int = ACCEL_PERIOD_TICKS
+
+    @property
+    def bandwidth_hz(self) -> float:
+        """The actuator's lag bandwidth (Hz)."""
+        return self.actuator.bandwidth_hz
+
+    @property
+    def f_max_n(self) -> float:
+        return self.actuator.f_max_n
+
+    @property
+    def f_rate_max_n_per_s(self) -> float:
+        return self.actuator.f_rate_max_n_per_s
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES + (None,):
+            raise InputError(f"design objective {self.objective!r}: expected one of {', '.join(OBJECTIVES)}")
+
+    @property
+    def objective_used(self) -> str:
+        """The objective in force: ``objective``, or the kind's default (see the class docstring)."""
+        if self.objective is not None:
+            return self.objective
+        return "a3ms" if self.actuator.kind == "ideal" else "cti"
+
+    @property
+    def delays(self) -> ScheduleDelays:
+        """The delays derived from the DBC schedule and ``exec_budget_us``."""
+        return schedule_delays(self.exec_budget_us)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["noise"]["r_m2"] = self.noise.r_m2
+        d["actuator"] = self.actuator.to_design()
+        return d
