@@ -27,6 +27,7 @@ import ctypes
 import hmac
 import time
 import weakref
+from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
@@ -144,6 +145,12 @@ class _RefView:
     @property
     def done(self) -> bool:
         return bool(self._o.ref_done)
+
+
+def _out_field(name: str, doc: str) -> property:
+    """A read-only view of field ``name`` of the core's output struct (``CoreOut``, refreshed by each
+    step)."""
+    return property(attrgetter(f"_out.{name}"), doc=doc)
 
 
 class CCore:
@@ -277,17 +284,25 @@ class CCore:
 
     # ----------------------------------------------------------------------------- views
 
+    # the views that are one field of the C's output struct (CoreOut), as rt.core.Core has them
+    mode = _out_field("mode", "ActuatorCmd_Mode of the last step.")
+    f_cmd_n = _out_field("f_cmd_n", "Belt-force command of the last step (N).")
+    a_chest_est_mps2 = _out_field("a_chest_mps2", "Estimated chest acceleration (m/s^2, J211 sign).")
+    deflection_est_m = _out_field("deflection_m", "Estimated chest deflection (m, positive in compression).")
+    a_ref_mps2 = _out_field("a_ref_mps2", "Reference used in the last ACTIVE step (m/s^2).")
+    integral_mps = _out_field("integral_mps", "Controller integral of (a_chest - a_ref) (m/s).")
+    f_in_n = _out_field("f_in_n", "Force the observer took as the actuator input in the last step (N).")
+    a_veh_mps2 = _out_field("a_veh_mps2", "Last valid vehicle acceleration sample (m/s^2).")
+    x_belt_m = _out_field("x_belt_m", "Last valid belt pay-out sample (m).")
+    f_meas_n = _out_field("f_meas_n", "Last valid measured actuator force (N).")
+    f_held_n = _out_field("f_held_n", "Force of the last ActuatorCmd sent (N).")
+    trigger_tick = _out_field("trigger_tick",
+                              "Tick at which ACTIVE started (reference time origin); very negative if never.")
+
     @property
     def state(self) -> int:
         return self._out.state if self._configured else INIT
 
-    @property
-    def mode(self) -> int:
-        return self._out.mode
-
-    @property
-    def f_cmd_n(self) -> float:
-        return self._out.f_cmd_n
 
     @property
     def faults(self) -> int:
@@ -305,17 +320,6 @@ class CCore:
     def faults_seen(self) -> int:
         return self._out.faults_seen if self._configured else 0
 
-    @property
-    def a_chest_est_mps2(self) -> float:
-        return self._out.a_chest_mps2
-
-    @property
-    def deflection_est_m(self) -> float:
-        return self._out.deflection_m
-
-    @property
-    def a_ref_mps2(self) -> float:
-        return self._out.a_ref_mps2
 
     @property
     def reference(self) -> _RefView:
@@ -326,38 +330,11 @@ class CCore:
         o = self._out
         return o.pc_v_mps, o.pc_sigma_mps, o.pc_tick
 
-    @property
-    def integral_mps(self) -> float:
-        return self._out.integral_mps
 
     @property
     def x_hat(self) -> np.ndarray:
         """Read-only view of the C observer state (deviation from equilibrium)."""
         return self._x_ro
-
-    @property
-    def f_in_n(self) -> float:
-        return self._out.f_in_n
-
-    @property
-    def a_veh_mps2(self) -> float:
-        return self._out.a_veh_mps2
-
-    @property
-    def x_belt_m(self) -> float:
-        return self._out.x_belt_m
-
-    @property
-    def f_meas_n(self) -> float:
-        return self._out.f_meas_n
-
-    @property
-    def f_held_n(self) -> float:
-        return self._out.f_held_n
-
-    @property
-    def trigger_tick(self) -> int:
-        return self._out.trigger_tick
 
     @property
     def overruns(self) -> int:
