@@ -309,7 +309,9 @@ def run_spec(*, pulse, restraint="passive", model: str = "nonlinear", design=Non
         from sim.design.design_file import design_for
 
         if design_dict is not None:
-            _check_design_dict(design_dict, design_plant, actuator)
+            from sim.design.json_file import check_design
+
+            check_design(design_dict, plant=design_plant, actuator=actuator, name="design")
         else:
             design_dict = design_for(None, plant=design_plant, path=design, actuator=actuator)
     return RunSpec(pulse=pulse, pulse_text=pulse_text, restraint=restraint, plant=plant,
@@ -347,24 +349,6 @@ def _plants(plant_params):
     varied = varied_plant(list(plant_params) if plant_params else None)
     nominal = DesignModel()
     return (nominal, None, nominal) if varied is None else (varied[0], varied[1], nominal)
-
-
-def _check_design_dict(design: dict, plant, actuator) -> None:
-    """A design given as content: checked as a design file is (schema, hash, plant, actuator)."""
-    from rt.config import DesignError, load_design
-    from sim.design.json_file import design_actuator
-
-    try:
-        load_design(design)
-    except DesignError as exc:
-        raise InputError(f"design: {exc}") from None
-    made_for = (design.get("meta") or {}).get("plant_sha256")
-    if made_for != plant.params.sha256:
-        raise InputError(f"design was made for plant {made_for} but the current plant parameters "
-                         f"hash to {plant.params.sha256}")
-    if actuator is not None and design_actuator(design) != actuator:
-        raise InputError(f"the design was made for actuator {design_actuator(design).label}, "
-                         f"not {actuator.label}")
 
 
 def announce(spec: RunSpec) -> None:

@@ -46,14 +46,13 @@ from pathlib import Path
 import numpy as np
 
 from rt.config import design_hash
-from rt.errors import InputError
 from sim.common.cbuild import cache_dir
 from sim.common.constants import G0
 from sim.design.cache import cached_design, cached_object, design_key, design_path, loop_key
 from sim.design.canonical import round_sig, round_tree, signless_zeros
 from sim.design.controller import choose_gain, choose_kp, margins_control, margins_sweep
 from sim.design.detection import detection_tick, per_pulse_rule
-from sim.design.json_file import design_actuator, read_design
+from sim.design.json_file import check_design, read_design
 from sim.design.observer import kalman_gains, observer_model
 from sim.design.profile import profile_from_pulse
 from sim.design.settings import TS_S, DesignSettings
@@ -372,9 +371,5 @@ def design_for(pulse, plant: DesignModel | None = None, path: str | Path | None 
     ``actuator``: a file made for another device is refused) or designed now for ``pulse`` and
     ``actuator`` (default electric)."""
     if path is not None:
-        d = read_design(path, plant=plant)
-        if actuator is not None and design_actuator(d) != actuator:
-            raise InputError(f"design file {path} was made for actuator {design_actuator(d).label}, "
-                             f"not {actuator.label}")
-        return d
+        return check_design(read_design(path, plant=plant), actuator=actuator, name=f"design file {path}")
     return make_design(pulse, plant=plant, actuator=actuator)

@@ -72,16 +72,26 @@ def read_design(path: str | Path, plant: DesignModel | None = None) -> dict:
     """
     p = Path(path)
     d = read_design_file(p)  # the one reader (rt.config.read_design_json); its errors name the file
+    return check_design(d, plant=plant, name=f"design file {p}")
+
+
+def check_design(d: dict, plant: DesignModel | None = None, actuator: ActuatorSpec | None = None,
+                 name: str = "design") -> dict:
+    """``d`` if it is a valid design (format, version, hash and schema: ``rt.config.load_design``),
+    made for ``plant``'s parameters and ``actuator`` where they are given; else ``InputError``, one
+    line beginning with ``name``'s problem."""
     try:
         load_design(d)
     except DesignError as e:
-        raise InputError(f"design file {p}: {e}") from None
+        raise InputError(f"{name}: {e}") from None
     if plant is not None:
         made_for = d.get("meta", {}).get("plant_sha256")  # load_design checked meta is an object
         now = plant.params.sha256
         if made_for != now:
             raise InputError(f"design was made for plant {made_for} but the current plant parameters "
                              f"hash to {now}")
+    if actuator is not None and design_actuator(d) != actuator:
+        raise InputError(f"{name} was made for actuator {design_actuator(d).label}, not {actuator.label}")
     return d
 
 
