@@ -16,9 +16,20 @@ EXIT_INPUT = 2  # as argparse exits on a bad option
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports it
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its refusals in the command's one form: ``activebelt: error: ...`` and exit 2
+    (argparse's own prints the usage first and names the subcommand: ``activebelt campaign: error``).
+    The subcommands' parsers are of this class too (``add_subparsers`` makes them so)."""
+
+    def error(self, message: str):
+        _error(f"{message} (activebelt {self.prog.removeprefix('activebelt').strip() or ''} --help "
+               f"lists the options)".replace("activebelt  --help", "activebelt --help"))
+        raise SystemExit(EXIT_INPUT)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser with every subcommand of ``activebelt.subparsers.COMMANDS``."""
-    ap = argparse.ArgumentParser(prog="activebelt", description=__doc__.splitlines()[0])
+    ap = _Parser(prog="activebelt", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
     for command in COMMANDS:
         command.add_parser(sub)

@@ -37,8 +37,9 @@ __all__ = ["RunSpec", "RunResult", "run_spec", "simulate", "sil", "write_run_fol
 
 #: the occupants a run can seat: the Hybrid III 50th percentile male (sim/params/hybrid3_50th.toml)
 OCCUPANTS = ("h3-50m",)
-#: the plant implementations: the design model in Python (with its compiled right-hand side)
-PLANT_IMPLS = ("python",)
+#: the plant implementations: the design model in Python (with its compiled right-hand side), or the
+#: compiled plant node of a SIL run on a process bus (``sim.codegen.c_plant``)
+PLANT_IMPLS = ("python", "c")
 #: the firmware cores: rt's Python core and the generated C core (sim.loop.firmware_side.CONTROLLERS)
 CONTROLLERS = ("python", "c")
 FEEDBACKS = ("estimate", "true")
@@ -254,6 +255,9 @@ def run_spec(*, pulse, restraint="passive", model: str = "nonlinear", design=Non
     controlled = isinstance(restraint, Controlled)
     if sil_run and not controlled:
         raise InputError("a SIL run (a bus) runs the controlled belt: restraint 'controlled'")
+    if plant_impl == "c" and not sil_run:
+        raise InputError("--plant c is a SIL node program: give a process bus "
+                         "(--bus ipc or socketcan:CHANNEL)")
     for given, option in ((faults != "", "--faults"), (mode != "lockstep", "--mode")):
         if given and not sil_run:
             raise InputError(f"{option} applies to a SIL run (a bus) only")
@@ -284,6 +288,17 @@ def run_spec(*, pulse, restraint="passive", model: str = "nonlinear", design=Non
         from hil.faults import parse_faults
 
         bus = bus if isinstance(bus, BusSpec) else parse_bus_spec(bus)
+        if mode == "realtime" and bus.kind == "virtual":
+            from hil.runner import REALTIME_NEEDS_PROCESSES
+
+            raise InputError(REALTIME_NEEDS_PROCESSES)
+        if mode == "realtime" and bus.kind == "vm" and not (plant_impl == "c" and controller == "c"):
+            from hil.runner import VM_REALTIME_NEEDS_PROGRAMS
+
+            raise InputError(VM_REALTIME_NEEDS_PROGRAMS)
+        if plant_impl == "c" and bus.kind not in ("socketcan", "ipc", "vm"):
+            raise InputError(f"--plant c speaks SocketCAN and ipc: --bus {bus.describe()} is neither "
+                             "(use --bus ipc on a host without vcan, or --bus vm)")
     if controlled:
         key_bytes, key_path, key_text = _key(key, resolve_key)
         fields.update(key=key_bytes, key_path=key_path, key_label=key_text)
@@ -438,10 +453,10 @@ def _sil_run(spec: RunSpec, design_path: Path | None):
     return SilRun(spec.pulse_text, spec.design, design_path=design_path, faults_spec=spec.faults_spec,
                   seed=spec.seed, mode=spec.mode, bus=spec.bus.describe(), precrash=spec.precrash.text,
                   key_path=spec.key_path, controller=spec.controller, secoc_key=spec.key,
-                  parsed_pulse=spec.pulse, parsed_precrash=spec.precrash)
+                  parsed_pulse=spec.pulse, parsed_precrash=spec.precrash, plant=spec.plant_impl)
 
 
-def sil(spec: RunSpec, folder=None) -> RunResult:
+def sil(spec: RunSpec, folder=None, *, progress: bool = False) -> RunResult:
     """One software-in-the-loop run over ``spec.bus`` (``activebelt sil``).
 
     Parameters
@@ -453,8 +468,14 @@ def sil(spec: RunSpec, folder=None) -> RunResult:
         vm bus load it, and leave their files in ``nodes/`` or ``vm_nodes/`` there); the rest is
         :func:`write_run_folder`'s. None: a temporary folder for the node processes, removed after
         the run.
+    progress : bool
+        Show the run's progress on stderr (tqdm, on a terminal or not: ``activebelt sil``).
+
+    Everything the run compiles (the C core, the node programs, the host-floor loop) is built before
+    anything is written: without a C compiler the run is refused with nothing left behind.
     """
     from activebelt.sil_run import execute_sil, sil_title
+    from hil.runner import prepare
     from sim.common.run_folder import RunFolder
     from sim.design.json_file import design_text
 
@@ -463,6 +484,7 @@ def sil(spec: RunSpec, folder=None) -> RunResult:
     _load_core(spec)
     spec = _with_design(spec)
     text = design_text(spec.design)
+    prepare(_sil_run(spec, None))  # a missing compiler is refused here, before any file
     with ExitStack() as stack:
         if folder is not None:
             folder = folder if isinstance(folder, RunFolder) else RunFolder(folder)
@@ -475,7 +497,7 @@ def sil(spec: RunSpec, folder=None) -> RunResult:
         run = _sil_run(spec, design_path)
         bus_text = spec.bus.describe()
         trace, summary, rows = execute_sil(run, work, bus_kind=spec.bus.kind, bus_text=bus_text,
-                                           plant_model=spec.design_plant)
+                                           plant_model=spec.design_plant, progress=progress)
     return RunResult(spec=spec, trace=trace, summary=_json_plain(summary), title=sil_title(run, bus_text),
                      frames=rows)
 

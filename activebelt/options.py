@@ -133,3 +133,42 @@ def resolve_key(path: str | None):
     p = Path(path).expanduser().resolve()
     key = load_key(p)
     return key, p, key_label(key, p)
+
+
+def check_out(path, option: str = "--out") -> None:
+    """Refuse an output folder that a run could not write, before the run's (slow) work: an empty
+    path, a symbolic link (a broken one would be followed and its target created), an existing
+    file, or a folder (or, for a new one, the nearest existing parent) where no file can be created.
+    Creates nothing: a refused or failed run leaves nothing behind.
+
+    Raises
+    ------
+    rt.errors.InputError
+        One line naming the folder and the reason.
+    """
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from rt.errors import InputError
+
+    text = os.fspath(path)
+    if not text.strip():
+        raise InputError(f"{option}: empty path (give {option} FOLDER)")
+    p = Path(text).expanduser()
+    if p.is_symlink():
+        raise InputError(f"{option} {text}: is a symbolic link (give the folder itself)")
+    p = p.absolute()
+    if p.exists() and not p.is_dir():
+        raise InputError(f"{option} {text}: exists and is not a folder")
+    probe_dir = p
+    while not probe_dir.exists():  # a new folder: its nearest existing parent must take it
+        probe_dir = probe_dir.parent
+    if not probe_dir.is_dir():
+        raise InputError(f"{option} {text}: {probe_dir} is not a folder")
+    try:  # os.access says yes to root everywhere; only a real file tells (/proc, read-only mounts)
+        fd, probe = tempfile.mkstemp(dir=probe_dir, prefix=".activebelt-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"{option} {text}: cannot write in {probe_dir}: {exc.strerror or exc}") from None

@@ -89,7 +89,9 @@ def run_summary(trace, pulse) -> dict:
     s["pulse_description"] = pulse.description
     s["pulse_delta_v_mps"] = pulse.delta_v_mps
     s["pulse_te_s"] = pulse.te_s
-    return s
+    # a figure that is max(-min(x), 0) of an all-zero signal is -0.0, which summary.json would print
+    # as "-0.0": adding +0.0 makes it 0.0 and leaves every other value as it is
+    return {k: v + 0.0 if isinstance(v, float) else v for k, v in s.items()}
 
 
 def _actuator_of(meta: dict) -> str:

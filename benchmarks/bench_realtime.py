@@ -1,7 +1,8 @@
 """Real time at 10 kHz: 10 s of the SIL per controller core, two node processes over ``ipc``.
 
 The plant node and the controller node run as two processes joined by the ``ipc`` python-can
-interface (``hil.ipc_bus``; this host has no vcan), each pinned to its own core at ``SCHED_FIFO``
+interface (``c/c``: the C firmware program against the compiled plant, ``sil --plant c``, both speaking
+ipc themselves) (``hil.ipc_bus``; this host has no vcan), each pinned to its own core at ``SCHED_FIFO``
 where the host grants it, on absolute 100 us deadlines (``hil.lockstep.Pacer``). The controller node
 runs the generated C step (``--controller c``: ``sim.codegen.c_firmware``, through ctypes in the node) and,
 beside it, the Python core (``rt.core``). Printed per run and node: the lateness of the tick starts
@@ -27,13 +28,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 from activebelt.sil_run import run_sil
+from hil.host_floor import OVERRUN_BAND, measure
 from hil.runner import SilRun
 from rt.config import load_design
 from rt.errors import InputError
@@ -47,64 +48,14 @@ T_RUN_S = 10.0
 GOAL_P99_US = 50.0
 GOAL_OVERRUN_FRACTION = 0.01
 
-# The host's floor: a C loop that only sleeps to absolute 100 us deadlines (clock_nanosleep, pinned,
-# SCHED_FIFO where granted) and reads the clock on waking. No node can start its tick earlier than
-# this loop wakes, so its lateness bounds what any node code can reach on this host.
-_FLOOR_C = r"""
-#define _GNU_SOURCE
-#include <sched.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
-static long long ns(struct timespec t) { return (long long)t.tv_sec * 1000000000LL + t.tv_nsec; }
-static int cmp(const void *a, const void *b)
-{
-    long long x = *(const long long *)a, y = *(const long long *)b;
-    return x < y ? -1 : x > y;
-}
-int main(int argc, char **argv)
-{
-    long n = atol(argv[1]), over = 0, k;
-    int cpu = atoi(argv[2]);
-    long long *late = malloc((size_t)n * sizeof *late), d;
-    cpu_set_t set;
-    struct sched_param prio = {.sched_priority = 10};
-    struct timespec t, dl;
-    CPU_ZERO(&set);
-    CPU_SET(cpu, &set);
-    int aff = sched_setaffinity(0, sizeof set, &set) == 0;
-    int fifo = sched_setscheduler(0, SCHED_FIFO, &prio) == 0;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    d = ns(t) + 1000000;
-    for (k = 0; k < n; ++k) {
-        d += 100000;
-        dl.tv_sec = d / 1000000000LL;
-        dl.tv_nsec = d % 1000000000LL;
-        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &dl, NULL);
-        clock_gettime(CLOCK_MONOTONIC, &t);
-        late[k] = ns(t) - d;
-        over += late[k] > 100000;
-    }
-    qsort(late, (size_t)n, sizeof *late, cmp);
-    printf("%d %d %.3f %.3f %.3f %.3f %ld %ld\n", aff, fifo, late[n / 2] / 1e3, late[n * 99 / 100] / 1e3,
-           late[n * 999 / 1000] / 1e3, late[n - 1] / 1e3, over, n);
-    return 0;
-}
-"""
-
-
-def host_floor(seconds: float, cpu: int) -> dict | None:
-    """Lateness of the bare sleep loop (``_FLOOR_C``) on ``cpu`` for ``seconds``; None without a C
+def host_floor(seconds: float, cpu: int, priority: int = 10) -> dict | None:
+    """Lateness of the bare sleep loop (``hil.host_floor``) on ``cpu`` for ``seconds``; None without a C
     compiler."""
     if not cbuild.have_compiler():
         return None
-    exe = cbuild.build_program("the host floor", "bench_rt_floor", {"floor.c": _FLOOR_C}, ("floor.c",),
-                               ("-O2", "-std=c99"))
-    out = subprocess.run([str(exe), str(int(seconds * 10_000)), str(cpu)], check=True,
-                         capture_output=True, text=True).stdout.split()
-    aff, fifo, p50, p99, p999, mx, over, n = out
-    return {"affinity": aff == "1", "fifo": fifo == "1", "median": float(p50), "p99": float(p99),
-            "p999": float(p999), "max": float(mx), "overruns": int(over), "ticks": int(n)}
+    f = measure({"floor": (cpu, priority)}, int(seconds * 10_000))["floor"]
+    return {"affinity": f["pinned"], "fifo": f["fifo"], **f["lateness_us"], "overruns": f["overruns"],
+            "ticks": f["ticks"]}
 
 
 def _node_line(role: str, node: dict) -> str:
@@ -116,7 +67,7 @@ def _node_line(role: str, node: dict) -> str:
 
 
 def run_once(controller: str, design: dict, plant, out: Path, t_run_s: float,
-             rt_priority: int | None = None) -> dict:
+             rt_priority: int | None = None, plant_impl: str = "python") -> dict:
     """One real-time SIL run of ``t_run_s`` with ``controller`` in the controller node; summary.json.
     ``rt_priority``: the nodes' SCHED_FIFO priority (0: SCHED_OTHER; None: ``SilRun``'s default)."""
     if controller == "c":
@@ -127,7 +78,7 @@ def run_once(controller: str, design: dict, plant, out: Path, t_run_s: float,
     path.write_text(design_text(design))
     prio = {} if rt_priority is None else {"rt_priority": rt_priority}
     run = SilRun("ncap56", design, design_path=path, mode="realtime", t_end_s=t_run_s, bus="ipc",
-                 controller=controller, **prio)
+                 controller=controller, plant=plant_impl, **prio)
     _trace, s = run_sil(run, out / f"run-{controller}", bus_kind="ipc", bus_text="ipc", plant_model=plant)
     return s
 
@@ -138,7 +89,8 @@ def report(controller: str, s: dict, t_run_s: float) -> bool:
     ctrl, plant_node = s["realtime"]["ctrl"], s["realtime"]["plant"]
     frac = ctrl["overruns"] / max(ctrl["ticks"], 1)
     met = ctrl["lateness_us"]["p99"] <= GOAL_P99_US and frac <= GOAL_OVERRUN_FRACTION
-    name = {"c": "C step (generated C core, ctypes)", "python": "Python core (rt.core)"}[controller]
+    name = {"c": "C step (generated C core, ctypes)", "python": "Python core (rt.core)",
+            "c/c": "C firmware program against the C plant program"}[controller]
     print(f"{name}: {t_run_s:g} s of 10 kHz real time, {s['realtime_mode']}, over ipc; "
           f"run wall {s['wall_s']:.1f} s")
     print(f"  host: {load['cpus']} cores; load average (1/5/15 min) {load['start']} at start, "
@@ -150,6 +102,10 @@ def report(controller: str, s: dict, t_run_s: float) -> bool:
           f"{core['max_us']:.1f} us; controller final state "
           f"{s['controller']['final_state']}, impl {s['controller'].get('controller_impl')}; bus errors "
           f"ctrl {s['bus_stats']['ctrl']['errors']}, plant {s['bus_stats']['plant']['errors']}")
+    kept = s["realtime_kept"]
+    why = "" if kept else ": " + "; ".join(s["realtime_not_kept"])
+    print(f"  realtime_kept {kept} (each node's overruns within {100 * OVERRUN_BAND:g} point of the host "
+          f"floor measured on its core just before the run){why}")
     print(f"  goal (issue 13): controller lateness p99 <= {GOAL_P99_US:g} us and overruns <= "
           f"{100 * GOAL_OVERRUN_FRACTION:g} %: p99 {ctrl['lateness_us']['p99']:.1f} us, overruns "
           f"{100 * frac:.2f} % -> {'MET' if met else 'NOT MET'}")
@@ -158,7 +114,8 @@ def report(controller: str, s: dict, t_run_s: float) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--controller", default="both", choices=("c", "python", "both"))
+    ap.add_argument("--controller", default="all", choices=("c", "python", "c/c", "all"),
+                    help="c/c: the C firmware program against the C plant program (sil --plant c)")
     ap.add_argument("--seconds", type=float, default=T_RUN_S, help="real time per run, s")
     ap.add_argument("--quick", action="store_true",
                     help="0.2 s per run, the shipped one design (a smoke run, not a measurement)")
@@ -176,11 +133,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_realtime: --quick (a smoke run, not a measurement): design {source}")
     else:
         design = design_for(parse_pulse("ncap56"), plant=plant)
-    controllers = ("c", "python") if args.controller == "both" else (args.controller,)
+    controllers = ("c/c", "c", "python") if args.controller == "all" else (args.controller,)
     print(f"bench_realtime: load average before {[round(x, 2) for x in os.getloadavg()]}, "
           f"{os.cpu_count()} cores")
     cpu = min(1, (os.cpu_count() or 1) - 1)  # the controller node's core
-    fl = host_floor(args.seconds, cpu)
+    fl = host_floor(args.seconds, cpu, 0 if args.quick else 10)  # at the nodes' priority
     if fl is None:
         print("host floor: no C compiler, not measured")
     else:
@@ -193,7 +150,9 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(prefix="bench_realtime_") as tmp:
             t0 = time.monotonic()
             try:
-                s = run_once(controller, design, plant, Path(tmp), args.seconds, 0 if args.quick else None)
+                ctrl, plant_impl = ("c", "c") if controller == "c/c" else (controller, "python")
+                s = run_once(ctrl, design, plant, Path(tmp), args.seconds, 0 if args.quick else None,
+                             plant_impl)
             except InputError as exc:
                 print(f"bench_realtime: error: {controller}: {exc}", file=sys.stderr)
                 return 2

@@ -286,7 +286,8 @@ def _parse_one(text: str) -> Fault:
         values["mac"] = "random"
     if kind == "spoof":
         values.setdefault("rate_hz", SPOOF_DEFAULT_RATE_HZ)
-    if kind in ("spoof", "keyguess", "replay") and values.get("can_id") in _SIL_ONLY_IDS:
+    # every attack that puts frames of an id on the bus: a flood of the sync id would stall lock-step
+    if kind in ATTACKS and values.get("can_id") in _SIL_ONLY_IDS:
         raise InputError(f"{where}: id {values['can_id']:#05x} is a SIL test-rig frame (SilOnly), not part "
                          f"of the link: faults cannot target it")
     return Fault(kind=kind, text=text.strip(), **values)

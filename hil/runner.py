@@ -2,19 +2,23 @@
 
 Ways to run (``SilRun.bus``):
 
-* ``virtual`` (python-can's in-process bus): both nodes in this process. Lock-step alternates them
-  per tick; real time runs both on one thread's absolute-deadline schedule (the one-thread mode: a
-  figure of the rig, not of a 10 kHz node).
+* ``virtual`` (python-can's in-process bus): both nodes in this process, lock-step, alternating per
+  tick. Real time is refused there: one thread cannot put each node on its own clock, so it could not
+  miss a deadline and said nothing about one.
 * ``socketcan:CHANNEL``, ``ipc[:NAME]`` (``hil.ipc_bus``, for a host without vcan) or any python-can
   interface: the nodes are two processes (``python -m hil.plant_node`` /
   ``python -m hil.controller_node``), lock-step through the ``SilSync`` handshake (``hil.lockstep``)
   or each on its own absolute deadlines (real time), then each pinned to its own core and at
-  ``SCHED_FIFO`` where the host grants it (``hil.node_glue.realtime_host``).
-* ``vm``: the two-process lock-step run inside the QEMU guest on its real vcan0 (``hil.vm``); the
-  guest writes the node files into the out folder and the host assembles them. With the C
-  controller the controller node is the generated C core as a static SocketCAN program
-  (``sim.codegen.c_main``, built on the host and carried in the guest's initramfs) in place of
-  ``python -m hil.controller_node``; its record file becomes the same node result.
+  ``SCHED_FIFO`` where the host grants it (``hil.node_glue.realtime_host``). With ``SilRun.plant ==
+  "c"`` (SocketCAN or ipc) the plant node is the compiled plant (``sim.codegen.c_plant``,
+  ``hil.plant_program``), and with a C controller too the controller node is the C firmware program
+  (``sim.codegen.c_main``): both nodes compiled, each on its own clock.
+* ``vm``: the two-process run inside the QEMU guest on its real vcan0 (``hil.vm``); the guest writes
+  the node files into the out folder and the host assembles them. With the C controller the
+  controller node is the generated C core as a static program (``sim.codegen.c_main``, built on the
+  host and carried in the guest's initramfs) in place of ``python -m hil.controller_node``, with
+  ``plant == "c"`` the plant node the C plant program likewise; their record files become the same
+  node results. Real time there needs both programs, and only shows that the rig runs.
 
 Each node leaves its records (truth or controller cycles, every frame it saw, counters) as a
 ``hil.node_glue.NodeResult``; the pair becomes the trace, the summary figures and frames.log/BLF the
@@ -27,7 +31,6 @@ another folder than the caller.
 from __future__ import annotations
 
 import argparse
-import gc
 import os
 import subprocess
 import sys
@@ -64,7 +67,14 @@ REPO = Path(__file__).resolve().parents[1]
 REALTIME_START_S = 6.0  # two processes: both import numpy/scipy before the common start time (a loaded
 # 2-core host needs more than 3 s: a node that starts late runs its ticks after its peer has gone)
 PEER_EXIT_GRACE_S = 5.0  # after one node process failed, the other gets this long before it is killed
+#: kept for readers of old summaries (activebelt.reporting): no run has this mode any more, the
+#: one-thread schedule could not miss a deadline and so said nothing about real time
 ONE_THREAD_MODE = "one thread: both nodes on one schedule in this process (virtual bus)"
+VM_REALTIME_NEEDS_PROGRAMS = ("--bus vm --mode realtime needs --controller c --plant c: under emulation only "
+                              "the compiled nodes run on their clocks (and the timing is no figure)")
+REALTIME_NEEDS_PROCESSES = ("--mode realtime runs each node on its own clock in its own process: use a "
+                            "process bus (--bus ipc, or socketcan:CHANNEL); the virtual bus runs both "
+                            "nodes on one thread, which cannot miss a deadline")
 TWO_PROCESS_MODE = "two processes: each node on its own core and its own schedule"
 
 
@@ -94,6 +104,10 @@ class SilRun:
     #: the controller node's core: ``"python"`` (rt's) or ``"c"`` (the generated C core; with
     #: ``--bus vm`` the C firmware program)
     controller: str = "python"
+    #: the plant node: ``"python"`` (``python -m hil.plant_node``) or ``"c"`` (the compiled plant program,
+    #: ``sim.codegen.c_plant``; a process bus only). With it, ``controller="c"`` runs the C firmware
+    #: program (``sim.codegen.c_main``): both nodes compiled, each on its own clock
+    plant: str = "python"
     #: the key bytes of ``key_path`` (or ``rt.secoc.TEST_KEY``) when the caller has read them already
     secoc_key: bytes | None = None
     #: ``pulse_spec`` parsed (``sim.crash.pulses.Pulse``, before ``t_end_s``) when the caller has it
@@ -147,6 +161,11 @@ def run_in_process(run: SilRun, plant=None) -> tuple[NodeResult, NodeResult]:
     """
     from sim.loop.plant_side import PlantSide
 
+    if run.mode != "lockstep":
+        raise InputError(REALTIME_NEEDS_PROCESSES)
+    if run.plant != "python":
+        raise InputError("--plant c runs as a node process: use a process bus "
+                         "(--bus ipc or socketcan:CHANNEL)")
     if run.controller == "c":
         import sim.codegen.c_firmware  # noqa: F401 (registers the C core for FirmwareSide)
 
@@ -156,52 +175,15 @@ def run_in_process(run: SilRun, plant=None) -> tuple[NodeResult, NodeResult]:
         side = PlantSide(pulse, run.design, plant=plant, seed=run.seed,
                          fault_from_tick=actuator_fault_tick(faults), precrash=run.precrash_spec(), key=key)
         plant_bus = PlantBusSide(side, ls.BusPort(bp), ls.make_link(faults, "plant->ctrl", run.seed, key))
-        realtime = run.mode == "realtime"
-        firmware = FirmwareSide(run.design, budget_ns=budget_ns(realtime), controller=run.controller, key=key)
+        firmware = FirmwareSide(run.design, budget_ns=budget_ns(False), controller=run.controller, key=key)
         ctrl = CtrlBusSide(firmware, ls.BusPort(bc), ls.make_link(faults, "ctrl->plant", run.seed, key))
-        n = side.n_ticks
-        if not realtime:
-            for k in range(n):
-                plant_bus.tick(k, lockstep=True)
-                phase = ctrl.collect(k, k, 1.0)
-                ctrl.tick(k, phase)
-                plant_bus.collect(k, k + 1, 1.0)
-            plant_bus.take(n)  # the controller's last output: logged, never consumed
-            return plant_bus.result(), ctrl.result()
-        pacer = ls.Pacer(time.monotonic_ns() + 1_000_000, n)
-        gc.collect()
-        gc.freeze()
-        gc.disable()  # as in a node process (hil.node_glue.realtime_loop)
-        try:
-            for k in range(n):
-                pacer.wait(k)
-                plant_bus.drain(k)
-                plant_bus.tick(k, lockstep=False)
-                t0 = time.perf_counter_ns()
-                ctrl.drain(k)
-                ctrl.rx_ns = time.perf_counter_ns() - t0
-                ctrl.tick(k, None)
-                pacer.done(k)
-        finally:
-            gc.enable()
-            gc.unfreeze()
-        plant_bus.drain(n)
-        plant_bus.take(n)  # the controller's last output: logged, never consumed
-        res_p, res_c = plant_bus.result(), ctrl.result(pacer)  # one thread: one schedule
-        res_c.info["host"] = _this_process_host()
-        return res_p, res_c
-
-
-def _this_process_host() -> dict:
-    """The scheduling of this process as it is (the one-thread mode changes nothing)."""
-    try:
-        affinity = sorted(os.sched_getaffinity(0))
-        policy = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}.get(
-            os.sched_getscheduler(0), "other policy")
-    except (OSError, AttributeError):
-        affinity, policy = [], "unknown"
-    return {"affinity": affinity, "affinity_note": "unchanged (one-thread mode)",
-            "priority": f"{policy} (one-thread mode: the calling process is not changed)"}
+        for k in range(side.n_ticks):
+            plant_bus.tick(k, lockstep=True)
+            phase = ctrl.collect(k, k, 1.0)
+            ctrl.tick(k, phase)
+            plant_bus.collect(k, k + 1, 1.0)
+        plant_bus.take(side.n_ticks)  # the controller's last output: logged, never consumed
+        return plant_bus.result(), ctrl.result()
 
 
 def node_cpus() -> tuple[int | None, int | None, str]:
@@ -224,12 +206,16 @@ def absolute_pulse_spec(spec: str) -> str:
 
 
 def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
-                  firmware: Path | None = None) -> tuple[NodeResult, NodeResult]:
+                  firmware: Path | None = None, plant_program: Path | None = None,
+                  start_ns: int | None = None) -> tuple[NodeResult, NodeResult]:
     """The two nodes as separate processes on ``bus`` (python-can spec, e.g. ``socketcan:vcan0``,
     ``ipc:NAME``; a bare ``ipc`` gets a private name for this run).
 
     ``firmware``: the C firmware program (``sim.codegen.c_main``) runs as the controller node in
-    place of ``python -m hil.controller_node`` (SocketCAN buses only: it opens a raw CAN socket).
+    place of ``python -m hil.controller_node`` (SocketCAN or ipc); ``plant_program``: the C plant
+    (``sim.codegen.c_plant``) in place of ``python -m hil.plant_node``, its inputs on its stdin (the key
+    too: never a file or an argument). ``start_ns``: real time, CLOCK_MONOTONIC ns of tick 0 (default:
+    now + ``REALTIME_START_S``, or 1 s when both nodes are programs).
 
     Real time: each node pinned to its own core (``node_cpus``) at ``SCHED_FIFO run.rt_priority``
     where the host grants it; what was granted is in each result's ``info["host"]``. If one node
@@ -239,13 +225,14 @@ def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
     if run.design_path is None:
         raise ValueError("run_processes needs run.design_path")
     spec = parse_bus_spec(bus)
-    if firmware is not None and (spec.kind != "socketcan" or not spec.channel):
-        raise InputError(f"the C firmware speaks SocketCAN only (socketcan:CHANNEL), not {bus!r}")
+    programs = firmware is not None or plant_program is not None
+    if programs and spec.kind not in ("socketcan", IPC_INTERFACE):
+        raise InputError(f"the C node programs speak SocketCAN and ipc only, not {bus!r}")
     if spec.kind == IPC_INTERFACE and spec.channel is None:
         bus = f"{IPC_INTERFACE}:activebelt-sil-{uuid.uuid4().hex[:8]}"  # concurrent runs must not meet
     out = Path(out).expanduser().resolve()
     out.mkdir(parents=True, exist_ok=True)
-    for name in ("plant.npz", "ctrl.npz", "ctrl.bin"):
+    for name in ("plant.npz", "ctrl.npz", "ctrl.bin", "plant.bin"):
         (out / name).unlink(missing_ok=True)
     common = ["--bus", bus, "--design", str(Path(run.design_path).expanduser().resolve()),
               "--faults", run.faults_spec,
@@ -259,7 +246,9 @@ def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
     if run.mode == "lockstep":
         common.append("--lockstep")
     else:
-        start = time.monotonic_ns() + int(REALTIME_START_S * 1e9)
+        both = firmware is not None and plant_program is not None  # no Python imports to wait for
+        start = start_ns if start_ns is not None else time.monotonic_ns() + int(
+            (1.0 if both else REALTIME_START_S) * 1e9)
         common += ["--start-ns", str(start)]
         ctrl_args += ["--ticks", str(run.pulse().a_mps2.size), "--phase-us", "50"]
         cpu_plant, cpu_ctrl, _note = node_cpus()
@@ -272,25 +261,102 @@ def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
     logs = {role: tempfile.TemporaryFile(mode="w+") for role in ("ctrl", "plant")}
     ctrl_cmd = [sys.executable, "-m", "hil.controller_node", *common, *ctrl_args]
     if firmware is not None:
-        ctrl_cmd = [str(firmware), *_firmware_args(common + ctrl_args, spec.channel, out / "ctrl.bin")]
-    procs = {
-        "ctrl": subprocess.Popen(ctrl_cmd, env=env, stderr=logs["ctrl"], text=True),
-        "plant": subprocess.Popen([sys.executable, "-m", "hil.plant_node", *common, *plant_args],
-                                  env=env, stderr=logs["plant"], text=True),
-    }
+        ctrl_cmd = [str(firmware), *_firmware_args(common + ctrl_args, _program_bus(bus), out / "ctrl.bin")]
+    plant_cmd = [sys.executable, "-m", "hil.plant_node", *common, *plant_args]
+    if plant_program is not None:
+        from hil.plant_program import plant_argv, plant_stdin
+
+        plant_cmd = [str(plant_program),
+                     *plant_argv(common + plant_args, _program_bus(bus), out / "plant.bin")]
+        stdin = plant_stdin(run)  # made before either node starts: the start time is not spent here
+    procs = {"ctrl": subprocess.Popen(ctrl_cmd, env=env, stderr=logs["ctrl"], text=True)}
+    if plant_program is None:
+        procs["plant"] = subprocess.Popen(plant_cmd, env=env, stderr=logs["plant"], text=True)
+    else:
+        procs["plant"] = subprocess.Popen(plant_cmd, env=env, stderr=logs["plant"], stdin=subprocess.PIPE)
+        try:
+            procs["plant"].stdin.write(stdin)
+            procs["plant"].stdin.close()
+        except OSError:
+            pass  # it failed at once: its exit status and error line say why
     errors = _wait_nodes(procs, logs, timeout_s)
     if errors:
         raise InputError("; ".join(errors))
     if firmware is not None:
         firmware_result(out / "ctrl.bin", run).save(out / "ctrl.npz")
+    if plant_program is not None:
+        from hil.plant_program import plant_result
+
+        plant_result(out / "plant.bin", run).save(out / "plant.npz")
     return NodeResult.load(out / "plant.npz"), NodeResult.load(out / "ctrl.npz")
+
+
+def prepare(run: SilRun) -> None:
+    """Build (or find in the cache) everything ``run`` compiles: the C core of a C controller, the node
+    programs, the host-floor loop of a real-time run. A caller calls it before writing any file.
+
+    Raises
+    ------
+    InputError
+        No C compiler, a failed build, or a fault a program cannot inject (one line).
+    """
+    from rt.config import load_design
+
+    design = load_design(run.design)
+    if run.controller == "c":
+        from sim.codegen import c_firmware
+
+        c_firmware.build(design)
+        if parse_bus_spec(run.bus).kind == "vm":
+            from sim.codegen.c_main import build_firmware
+
+            _refuse_ctrl_faults(run)
+            build_firmware(design)
+    node_programs(run)
+    if run.mode == "realtime":
+        from hil.host_floor import floor_program
+
+        floor_program()
+
+
+def node_programs(run: SilRun) -> tuple[Path | None, Path | None]:
+    """(C firmware program, C plant program) of a process run, each built now (or None where a Python
+    node runs): with ``run.plant == "c"`` the plant program, and the firmware program when the
+    controller is C too. Each refuses here the faults it cannot inject.
+
+    Raises
+    ------
+    InputError
+        No C compiler or a failed build (one line), or a fault the program cannot inject.
+    """
+    if run.plant != "c":
+        return None, None
+    from hil.plant_program import refuse_link_faults
+    from rt.config import load_design
+    from sim.codegen.c_plant import build_plant
+
+    refuse_link_faults(run)
+    design = load_design(run.design)
+    firmware = None
+    if run.controller == "c":
+        from sim.codegen.c_main import build_firmware
+
+        _refuse_ctrl_faults(run)
+        firmware = build_firmware(design)
+    return firmware, build_plant()
+
+
+def _program_bus(bus: str) -> str:
+    """A node program's ``--bus``: ``socketcan:IF`` or ``ipc:NAME`` (the python-can spec, named)."""
+    spec = parse_bus_spec(bus)
+    return f"{spec.kind}:{spec.channel}"
 
 
 def _firmware_args(node_args: list[str], channel: str, record: Path) -> list[str]:
     """The C firmware's options for a controller node's ``node_args`` (hil.node_process's options);
     the glue's lock-step numbers are passed, so the program and the Python node wait alike. The SecOC
     key travels as the Python nodes get it: ``--key PATH`` (the program reads the file), never the key."""
-    args = ["--iface", channel, "--out", str(record), "--timeout-s", repr(LOCKSTEP_TIMEOUT_S),
+    args = ["--bus", channel, "--out", str(record), "--timeout-s", repr(LOCKSTEP_TIMEOUT_S),
             "--start-timeout-s", repr(START_TIMEOUT_FACTOR * LOCKSTEP_TIMEOUT_S),
             "--ready-period-s", repr(READY_PERIOD_S), "--rx-max", str(RX_MAX_FRAMES_PER_CALL)]
     it = iter(node_args)
@@ -354,8 +420,9 @@ def _refuse_ctrl_faults(run: SilRun) -> None:
     """The C firmware injects no faults on its outgoing link: a run that asks for one is refused."""
     link = ls.make_link(run.faults(), "ctrl->plant", run.seed)
     if link is not None and link.active:
-        raise InputError("--controller c with --bus vm: the C firmware injects no faults on the ctrl->plant "
-                         "link; use --bus virtual (or faults on plant->ctrl frames only)")
+        raise InputError("the C firmware program (--controller c with --bus vm or --plant c) injects "
+                         "no faults on the ctrl->plant link; use --bus virtual (or faults on plant->ctrl "
+                         "frames only)")
 
 
 def _wait_nodes(procs: dict[str, subprocess.Popen], logs: dict, timeout_s: float) -> list[str]:
@@ -393,7 +460,10 @@ def run_vm(run: SilRun, out: Path, *, timeout_s: float = 600.0) -> tuple[NodeRes
 
     With the C controller (``run.controller == "c"``, as ``activebelt sil --controller c`` gives it)
     the controller node is the C firmware program: built here (a missing or failing compiler is a
-    one-line InputError before any boot) and carried in the initramfs.
+    one-line InputError before any boot) and carried in the initramfs; with ``run.plant == "c"`` the
+    plant node is the C plant program, carried the same way. Real time in the guest needs both
+    programs (a Python node under emulation cannot keep any clock) and only shows that the rig runs:
+    emulated timing is no figure.
     """
     from hil.vm import GUEST_BIN, VmUnavailable, run_in_vm
     from sim.model.clib import load
@@ -408,6 +478,17 @@ def run_vm(run: SilRun, out: Path, *, timeout_s: float = 600.0) -> tuple[NodeRes
         _refuse_ctrl_faults(run)
         programs[PROGRAM] = build_firmware(load_design(run.design_path))
         fw_args = ["--firmware", f"{GUEST_BIN}/{PROGRAM}"]
+    if run.plant == "c":
+        from hil.plant_program import refuse_link_faults
+        from rt.config import load_design
+        from sim.codegen.c_plant import PROGRAM as PLANT_PROGRAM
+        from sim.codegen.c_plant import build_plant
+
+        refuse_link_faults(run)
+        programs[PLANT_PROGRAM] = build_plant()
+        fw_args += ["--plant-program", f"{GUEST_BIN}/{PLANT_PROGRAM}"]
+    if run.mode != "lockstep" and not (run.plant == "c" and run.controller == "c"):
+        raise InputError(VM_REALTIME_NEEDS_PROGRAMS)
     load()  # the guest's root is read-only: the plant library must already be built on the host
     raw = Path(out).resolve() / "vm_nodes"
     raw.mkdir(parents=True, exist_ok=True)
@@ -456,13 +537,16 @@ def _guest_main(argv: list[str]) -> int:
     ap.add_argument("--key", default=None)
     ap.add_argument("--out", required=True)
     ap.add_argument("--firmware", default=None, help="the C firmware program as the controller node")
+    ap.add_argument("--plant-program", default=None, help="the C plant program as the plant node")
     a = ap.parse_args(argv)
     run = SilRun(a.pulse, design={}, design_path=Path(a.design), faults_spec=a.faults, seed=a.seed,
                  mode=a.mode, t_end_s=a.t_end_s, precrash=a.precrash,
-                 key_path=None if a.key is None else Path(a.key))
+                 key_path=None if a.key is None else Path(a.key),
+                 controller="c" if a.firmware else "python", plant="c" if a.plant_program else "python")
     try:
         run_processes(run, Path(a.out), "socketcan:vcan0",
-                      firmware=Path(a.firmware) if a.firmware else None)
+                      firmware=Path(a.firmware) if a.firmware else None,
+                      plant_program=Path(a.plant_program) if a.plant_program else None)
     except InputError as exc:
         print(f"guest: {exc}", file=sys.stderr)
         return 2

@@ -49,6 +49,13 @@ Schema, version 5 (SI units; matrices are lists of rows; every number finite)::
       precrash_max_age_ticks: int>=1   # a PreCrash sample older than this is not used
       excursion_rows: 2 x nx           # chest excursion (m) and its rate (m/s) from the observer state
     or
+      kind: "force-plan" # the same plan's keys, and the belt force it sets (rt/reference.py)
+      a_bar_min_mps2: >0               # least mean deceleration assumed for the rest of the pulse
+      plan_step_ticks: int>=1          # the prediction's sample period
+      plan_rows: n x nx                # e0 A^(i step), i = 1..n: excursion from the state
+      plan_force_gain: n, each < 0     # excursion per newton held from now on (m/N)
+      plan_vehicle_gain: n + 1, [0]=0  # excursion per m/s^2 of vehicle acceleration held (m s^2/m)
+    or
       kind: "table"      # the per-pulse (clairvoyant) trapezoid a_ref(t) = -a_opt * shape(t)
       a_opt_mps2: >=0, t0_s <= t1_s <= t2_s <= te_s, 0 <= t0_s, t0_s < te_s <= 10
     safety:
@@ -58,6 +65,11 @@ Schema, version 5 (SI units; matrices are lists of rows; every number finite)::
       encoder_timeout_ticks, accel_timeout_ticks, actuator_timeout_ticks: int>=1
       e2e_error_budget: int in 0..1000, e2e_window_ticks: int>=1
       x_belt_range_m: [lo, hi], a_veh_range_mps2: [lo, hi]   # lo < hi
+      # optional, all three or none: detection armed by a valid, fresh PreCrash (rt/state_machine.py)
+      precrash_arm_mps: >0             # a closing speed at least this arms ...
+      crash_detect_armed_dv_mps: >0    # ... the rule: this speed lost (m/s) ...
+      crash_detect_armed_window_ticks: int>=1  # ... within this window (multiple of the accel
+                                       # period, at most crash_detect_window_ticks)
     sensors:
       encoder_period_ticks: int>=1 (<= encoder_timeout_ticks)
       accel_period_ticks: int>=1 (<= accel_timeout_ticks)
@@ -213,6 +225,20 @@ class OnlineRef:
 
 
 @dataclass(frozen=True)
+class ForcePlanRef(OnlineRef):
+    """The on-line plan that sets the belt force (``reference.kind = "force-plan"``, see
+    :class:`rt.reference.ForcePlanReference`): the on-line plan's keys and the linear model's
+    excursion prediction sampled every ``plan_step_ticks`` ticks."""
+
+    a_bar_min_mps2: float = 0.0
+    plan_step_ticks: int = 1
+    plan_rows: np.ndarray = None
+    plan_force_gain: np.ndarray = None
+    plan_vehicle_gain: np.ndarray = None
+    kind: str = "force-plan"
+
+
+@dataclass(frozen=True)
 class Safety:
     """Crash detection and fault thresholds (ticks of ``ts_s``)."""
 
@@ -226,6 +252,14 @@ class Safety:
     e2e_window_ticks: int
     x_belt_range_m: tuple[float, float]
     a_veh_range_mps2: tuple[float, float]
+    #: detection armed by PreCrash (0: not armed, the design has none)
+    precrash_arm_mps: float = 0.0
+    crash_detect_armed_dv_mps: float = 0.0
+    crash_detect_armed_window_ticks: int = 0
+
+
+#: the safety section's optional keys: detection armed by PreCrash (all three or none)
+_ARMED_KEYS = ("precrash_arm_mps", "crash_detect_armed_dv_mps", "crash_detect_armed_window_ticks")
 
 
 @dataclass(frozen=True)
@@ -306,7 +340,7 @@ class Design:
     model: Model
     observer: ObserverGains
     controller: ControllerParams
-    reference: Reference | OnlineRef
+    reference: Reference | OnlineRef | ForcePlanRef
     safety: Safety
     sensors: Sensors
     actuator: Actuator
@@ -367,6 +401,9 @@ _SECTIONS = {
 _TABLE_KEYS = {"kind", "a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s"}
 _ONLINE_INTS = ("replan_ticks", "end_ticks", "precrash_max_age_ticks")
 _ONLINE_KEYS = {f.name for f in fields(OnlineRef)}
+_PLAN_KEYS = {f.name for f in fields(ForcePlanRef)}
+#: longest prediction a force plan may carry (samples): bounds the per-re-plan work
+PLAN_MAX_SAMPLES = 1000
 _ACTUATOR_KEYS = {"kind", "bandwidth_hz", "delay_ticks", "f_min_n", "f_max_n", "f_rate_max_n_per_s"}
 
 
@@ -507,7 +544,7 @@ def load_design(obj) -> Design:
         raise DesignError("design.meta must be an object")
     for name, keys in _SECTIONS.items():
         if name != "reference":
-            _keys(d[name], keys, name)
+            _keys(d[name], keys, name, optional=frozenset(_ARMED_KEYS) if name == "safety" else frozenset())
     if not isinstance(d["generator"], str):
         raise DesignError("design.generator must be a string")
     ts = _num(d, "ts_s", "")
@@ -657,8 +694,10 @@ def _reference(r, nx: int) -> Reference | OnlineRef:
     kind = r.get("kind") if isinstance(r, dict) else None
     if kind == "online":
         return _online(r, nx)
+    if kind == "force-plan":
+        return _force_plan(r, nx)
     if kind != "table":
-        raise DesignError(f"design.reference.kind = {kind!r}, expected 'online' or 'table'")
+        raise DesignError(f"design.reference.kind = {kind!r}, expected 'online', 'force-plan' or 'table'")
     _keys(r, _TABLE_KEYS, w)
     p = Reference(*(_num(r, k, w) for k in ("a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s")))
     if p.a_opt_mps2 < 0:
@@ -670,13 +709,38 @@ def _reference(r, nx: int) -> Reference | OnlineRef:
     return p
 
 
-def _online(r: dict, nx: int) -> OnlineRef:
+def _force_plan(r: dict, nx: int) -> ForcePlanRef:
     w = "reference"
-    _keys(r, _ONLINE_KEYS, w)
-    vals = {k: (_int(r, k, w, 1) if k in _ONLINE_INTS else _num(r, k, w))
-            for k in _ONLINE_KEYS - {"kind", "excursion_rows"}}
+    _keys(r, _PLAN_KEYS, w)
+    p = _online(r, nx, keys=_PLAN_KEYS - {"plan_rows", "plan_force_gain", "plan_vehicle_gain"},
+                ints=_ONLINE_INTS + ("plan_step_ticks",))
+    rows = r["plan_rows"]
+    n = len(rows) if isinstance(rows, list) else 0
+    if not 1 <= n <= PLAN_MAX_SAMPLES:
+        raise DesignError(f"design.reference.plan_rows must have 1..{PLAN_MAX_SAMPLES} rows")
+    g = _mat(r, "plan_force_gain", w, (n,))
+    c = _mat(r, "plan_vehicle_gain", w, (n + 1,))
+    if not np.all(g < 0.0):
+        raise DesignError("design.reference.plan_force_gain must be < 0 everywhere (a belt force "
+                          "holds the chest back)")
+    if c[0] != 0.0:
+        raise DesignError("design.reference.plan_vehicle_gain[0] must be 0 (no time, no excursion)")
+    if not p.a_bar_min_mps2 > 0:
+        raise DesignError(f"design.reference.a_bar_min_mps2 = {p.a_bar_min_mps2} must be > 0")
+    return ForcePlanRef(**{f.name: getattr(p, f.name) for f in fields(OnlineRef) if f.name != "kind"},
+                        a_bar_min_mps2=p.a_bar_min_mps2, plan_step_ticks=p.plan_step_ticks,
+                        plan_rows=_mat(r, "plan_rows", w, (n, nx)), plan_force_gain=g, plan_vehicle_gain=c)
+
+
+def _online(r: dict, nx: int, keys: set | None = None, ints: tuple = _ONLINE_INTS):
+    w = "reference"
+    if keys is None:
+        _keys(r, _ONLINE_KEYS, w)
+        keys = _ONLINE_KEYS
+    vals = {k: (_int(r, k, w, 1) if k in ints else _num(r, k, w))
+            for k in keys - {"kind", "excursion_rows"}}
     vals["excursion_rows"] = _mat(r, "excursion_rows", w, (2, nx))
-    p = OnlineRef(**vals)
+    p = (OnlineRef if keys is _ONLINE_KEYS else ForcePlanRef)(**vals)
     for k in ("s_plan_m", "v_design_mps", "a_floor_mps2", "jerk_max_mps3", "a_max_mps2"):
         if not getattr(p, k) > 0:
             raise DesignError(f"design.reference.{k} = {getattr(p, k)} must be > 0")
@@ -729,6 +793,21 @@ def _safety(s: dict, sensors: Sensors) -> Safety:
         x_belt_range_m=_range(s, "x_belt_range_m", w),
         a_veh_range_mps2=_range(s, "a_veh_range_mps2", w),
     )
+    given = [k for k in _ARMED_KEYS if k in s]
+    if given and len(given) != len(_ARMED_KEYS):
+        raise DesignError(f"design.safety needs all of {', '.join(_ARMED_KEYS)} or none")
+    if given:
+        from dataclasses import replace
+
+        p = replace(p, precrash_arm_mps=_num(s, "precrash_arm_mps", w),
+                    crash_detect_armed_dv_mps=_num(s, "crash_detect_armed_dv_mps", w),
+                    crash_detect_armed_window_ticks=_int(s, "crash_detect_armed_window_ticks", w, 1))
+        if not (p.precrash_arm_mps > 0 and p.crash_detect_armed_dv_mps > 0):
+            raise DesignError("design.safety.precrash_arm_mps and crash_detect_armed_dv_mps must be > 0")
+        if (p.crash_detect_armed_window_ticks % sensors.accel_period_ticks
+                or p.crash_detect_armed_window_ticks > p.crash_detect_window_ticks):
+            raise DesignError("design.safety.crash_detect_armed_window_ticks must be a multiple of "
+                              "sensors.accel_period_ticks, at most crash_detect_window_ticks")
     if not p.crash_detect_dv_mps > 0:
         raise DesignError("design.safety.crash_detect_dv_mps must be > 0 (a speed lost, m/s)")
     if p.crash_detect_window_ticks % sensors.accel_period_ticks:

@@ -39,6 +39,12 @@ so the controller goes back to tracking the reference where the deflection falls
 pure integral; the command then slews from the standby force towards ``K * I`` at the rate limit).
 The integral starts at 0 at crash detection; ``F_prev`` starts at the command held then.
 
+Force plan: with a ``force-plan`` reference (``rt.reference.ForcePlanReference``) the unlimited
+force is the plan's, ``F_u = F_plan``: the plan closes the loop itself, on the chest's excursion
+through the observer at every re-plan, and the integral stays 0 (what the chest's deceleration does
+is the outcome, not the target; docs/ARCHITECTURE.md, "Why the force plan"). The deflection limit,
+saturation, rate limit and release are the same.
+
 Release: the reference ends (``done``: the table's ``te``, or the on-line plan's end, where the chest
 has stopped relative to the vehicle after the pulse). Past it the integral is frozen and the
 command ramps down to ``F_ff`` at
@@ -75,6 +81,7 @@ class Controller:
         self._kd = float(design.thorax.k_deflection_n_per_m)
         self._d_lim = float(design.thorax.deflection_limit_m)
         self._df_rel = min(self._df, (c.f_max_n - c.f_min_n) * design.ts_s / RELEASE_S)
+        self._force_plan = design.reference.kind == "force-plan"
         self.integral_mps = 0.0
         self.f_cmd_n = self._f_ff
         self.a_ref_mps2 = 0.0
@@ -90,9 +97,11 @@ class Controller:
         self.a_ref_mps2 = 0.0
         self.limited = False
 
-    def step(self, n: int, ar: float, done: bool, a_chest_mps2: float, deflection_m: float = 0.0) -> float:
+    def step(self, n: int, ar: float, done: bool, a_chest_mps2: float, deflection_m: float = 0.0,
+             f_plan_n: float = 0.0) -> float:
         """One tick, ``n`` ticks after crash detection, with the reference ``ar`` (m/s^2; ``done``:
-        it has ended, release), the estimated chest acceleration (m/s^2) and chest deflection (m).
+        it has ended, release), the estimated chest acceleration (m/s^2) and chest deflection (m),
+        and the force plan's force (N, read with a force-plan reference only).
         Returns the force command (N), always finite and inside [f_min_n, f_max_n]; a non-finite
         ``a_chest_mps2`` holds the previous command, a non-finite ``deflection_m`` cuts the force as
         far as the deflection term can (to ``f_min_n`` if k_d > 0)."""
@@ -112,8 +121,12 @@ class Controller:
         if not math.isfinite(e):
             self.limited = True
             return f_prev
-        cand = self.integral_mps + self._ts * e
-        f_u = self._f_ff + self._k * cand + self._kp * e
+        if self._force_plan:
+            cand = self.integral_mps
+            f_u = f_plan_n
+        else:
+            cand = self.integral_mps + self._ts * e
+            f_u = self._f_ff + self._k * cand + self._kp * e
         f = f_u
         if self._kd > 0.0:
             over = deflection_m - self._d_lim
@@ -130,7 +143,9 @@ class Controller:
             f = f_prev + df
         elif f < f_prev - df:
             f = f_prev - df
-        if (f < f_u and e > 0.0) or (f > f_u and e < 0.0):
+        if self._force_plan:
+            self.limited = f != f_u
+        elif (f < f_u and e > 0.0) or (f > f_u and e < 0.0):
             self.limited = True  # freeze: the error would drive the integral further into the limit
         else:
             self.limited = f != f_u

@@ -47,7 +47,7 @@ from rt.enums import (
 )
 from rt.linalg import RowDot
 from rt.observer import AccelAge, Observer
-from rt.reference import OnlineReference, TableReference
+from rt.reference import ForcePlanReference, OnlineReference, TableReference
 from rt.secoc import SECOC_OK, STATUS_NAMES, TEST_KEY, Authenticator, secured_data_ids
 from rt.state_machine import STREAM_ACCEL, STREAM_ACTUATOR, STREAM_ENCODER, StateMachine
 from rt.timing import BUDGET_NS, StepTimer
@@ -298,8 +298,10 @@ class Core:
         self._obs = Observer(d)
         self._age = AccelAge(d.sensors.accel_delay_s, d.sensors.accel_period_ticks, d.ts_s)
         self._ctrl = Controller(d)
-        self._ref = OnlineReference(d) if d.reference.kind == "online" else TableReference(d)
-        self._pc_age = d.reference.precrash_max_age_ticks if d.reference.kind == "online" else 0
+        self._ref = {"online": OnlineReference, "force-plan": ForcePlanReference}.get(
+            d.reference.kind, TableReference)(d)
+        self._pc_age = d.reference.precrash_max_age_ticks if d.reference.kind != "table" else 0
+        self._arm_v = d.safety.precrash_arm_mps  # 0: detection is never armed
         self._sm = StateMachine(d)
         c, s = d.controller, d.safety
         self._f_min, self._f_max = c.f_min_n, c.f_max_n
@@ -586,7 +588,8 @@ class Core:
                     elif self._a_lo <= a <= self._a_hi:
                         self._a_veh = a
                         self._age.sample(a, tick)
-                        sm.accel_sample(a, tick)
+                        sm.accel_sample(a, tick, self._arm_v > 0.0 and self._pc_v >= self._arm_v
+                                        and tick - self._pc_tick <= self._pc_age)
                         sm.last_accel_tick = tick
                     else:
                         events |= FAULT_RANGE
@@ -666,7 +669,7 @@ class Core:
             n_ref = tick - sm.trigger_tick
             a_fb = self._a_fb if self._fb_override else obs.a_chest_mps2
             ar = ref.step(n_ref, self._a_veh, obs.x)
-            f = ctrl.step(n_ref, ar, ref.done, a_fb, obs.deflection_m)
+            f = ctrl.step(n_ref, ar, ref.done, a_fb, obs.deflection_m, ref.f_plan_n)
             if ctrl.limited:
                 status |= ST_LIMITED
         elif state == STANDBY:

@@ -58,6 +58,30 @@ Between re-plans ``a_ref`` moves towards ``-A`` by at most ``jerk_max_mps3 * ts`
 onset ramp a belt can follow). Work per tick: a few scalar operations; per re-plan: one square root
 free formula and two dot products of the design's rows with the observer state. Nothing
 allocates.
+
+The force plan (``reference.kind = "force-plan"``)
+-------------------------------------------------
+The same plan, and at each re-plan also the belt force it needs: the lowest force ``F`` that, held
+from now on, keeps the chest's predicted excursion within ``s_plan_m`` over the next ``n`` samples
+(every ``plan_step_ticks`` ticks). On the design's linear model (deviations, ``x`` the observer's
+state, the vehicle assumed to decelerate at ``a = max(a_bar, a_bar_min_mps2)`` until it has lost
+``W`` and then to stand still)::
+
+    e_i(F) = P_i x + (-a) (c_i - c_(i - m)) + (F - f_eq) g_i      i = 1..n, m = floor(W / (a h))
+    F      = f_eq + max_i (e_i(0 + f_eq) - s_plan_m) / (-g_i)    (g_i < 0: a force holds the chest back)
+
+with ``P_i = e0 A^(i h)``, ``g_i`` and ``c_i`` the excursion's responses to a unit force and a unit
+vehicle acceleration held for ``i h`` ticks (``h = plan_step_ticks``, ``c_j = 0`` for ``j <= 0``,
+tabulated at design time: ``sim.design.force_plan``). It is a receding-horizon optimisation with one
+decision variable, the force level, and the excursion constraint at every sample: solved exactly
+by that maximum, in a fixed number of operations. Why a level and not a deceleration: CTI is mostly
+the chest deflection, which follows the belt force, and the chest's deceleration is mostly not the
+belt's (docs/ARCHITECTURE.md, "Why the force plan"); so the lowest FLAT force that uses the space
+is the CTI optimum the per-pulse bound finds, and tracking a deceleration makes the force swing.
+``a_bar_min_mps2`` is the stiffest rest of a pulse the plan assumes: a vehicle that stops sooner
+leaves the chest less travel, so assuming it errs towards keeping the space. The controller then
+holds ``F`` (``rt.controller``). Work per re-plan: one ``n x nx`` product and ``3 n`` scalar
+operations, into buffers made at configure time.
 """
 
 from __future__ import annotations
@@ -85,6 +109,7 @@ class TableReference:
         self._a_ref = [r.a_ref_mps2(i * design.ts_s) for i in range(n)]
         self._n = n
         self.a_ref_mps2 = 0.0
+        self.f_plan_n = 0.0  # not a force plan: the controller does not read it
         self.done = False
         self.source = REF_NONE
 
@@ -157,6 +182,7 @@ class OnlineReference:
         self.a_target_mps2 = 0.0
         self.a_ref_mps2 = 0.0
         self.w_mps = 0.0
+        self.f_plan_n = 0.0
         self.pulse_over = False
         self.done = False
         self.source = REF_NONE
@@ -252,3 +278,68 @@ class OnlineReference:
         if a > self._a_max:
             a = self._a_max
         self.a_target_mps2 = a
+
+
+class ForcePlanReference(OnlineReference):
+    """The on-line plan and the belt force it needs (module docstring, "The force plan").
+    Allocates only in ``__init__``; ``f_plan_n`` (N) is the force of the last re-plan.
+
+    Parameters
+    ----------
+    design : Design
+        Validated design with a force-plan reference (:class:`rt.config.ForcePlanRef`).
+    """
+
+    def __init__(self, design: Design) -> None:
+        r = design.reference
+        rows = np.asarray(r.plan_rows)
+        n = rows.shape[0]
+        self._np = n
+        self._rows = RowDot(rows)
+        self._neg_g = np.array([-g for g in r.plan_force_gain])
+        c = np.asarray(r.plan_vehicle_gain, dtype=float)
+        self._c = c.copy()
+        self._c1 = c[1:].copy()  # c_i for i = 1..n
+        self._ef = np.zeros(n)
+        self._t = np.zeros(n)
+        # the vehicle term's shifted slices for every m, made here: a slice is an object
+        self._t_from = [self._t[m:] for m in range(n)]
+        self._c_upto = [self._c[1 : n - m + 1] for m in range(n)]
+        self._ts_step = design.ts_s * r.plan_step_ticks
+        self._a_bar_min = r.a_bar_min_mps2
+        self._f_eq = float(design.model.u_eq[0])
+        self._x = np.zeros(design.nx)
+        super().__init__(design)
+
+    def step(self, n: int, a_veh_mps2: float, x_obs: np.ndarray) -> float:
+        self._x = x_obs  # read by _plan at a re-plan tick
+        return OnlineReference.step(self, n, a_veh_mps2, x_obs)
+
+    def _plan(self) -> None:
+        OnlineReference._plan(self)
+        self._force()
+
+    def _force(self) -> None:
+        """``f_plan_n`` from the state ``_x`` and the speed still to lose ``w_mps`` of this re-plan."""
+        ef = self._ef
+        self._rows(self._x, ef)
+        w = self.w_mps
+        if w > 0.0:
+            a = self.a_bar_mps2
+            if a < self._a_bar_min:
+                a = self._a_bar_min
+            n = self._np
+            q = w / (a * self._ts_step)
+            m = n if q >= n else int(q)
+            t = self._t
+            np.copyto(t, self._c1)
+            if m < n:
+                tm = self._t_from[m]
+                np.subtract(tm, self._c_upto[m], out=tm)
+            np.multiply(t, -a, out=t)
+            np.add(ef, t, out=ef)
+        np.subtract(ef, self._s_plan, out=ef)
+        np.divide(ef, self._neg_g, out=ef)
+        df = ef.max().item()
+        if df == df:  # a non-finite state keeps the last plan (the core resets the observer)
+            self.f_plan_n = self._f_eq + df

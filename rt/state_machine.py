@@ -21,6 +21,16 @@ crash_detect_window_ticks / accel_period_ticks`` and ``ts_a`` the sample period.
 peak, and the crash sensor's anti-alias filter keeps that change in the samples whatever the blow's
 phase; a crash keeps losing speed. The window sum is kept running (one add and one subtract per
 sample) and summed afresh once per window length, so rounding cannot drift.
+
+Armed detection (the design's optional ``safety.precrash_arm_mps``): while a valid PreCrash sample
+not older than ``reference.precrash_max_age_ticks`` reports a closing speed of at least
+``precrash_arm_mps``, a second, quicker rule also fires: ``crash_detect_armed_dv_mps`` lost within
+the last ``crash_detect_armed_window_ticks`` (the newest samples of the same window, summed newest
+first). The radar says an object is closing fast; the crash sensor need only confirm contact, and
+a few milliseconds sooner is the largest share of the one design's loss against its yardsticks
+(``benchmarks/bench_decompose.py``). A misuse event under an armed rule (a pothole while a car ahead
+closes, a near miss) still loses less than the armed threshold (a 10 g, 5 ms bump 0.31 m/s against
+0.5 m/s; ``tests/test_misuse.py``), and a parking bump is below the arming speed.
     STANDBY -> SAFE     any fault (recoverable)
     ACTIVE  -> SAFE     any fault (latched)
     SAFE    -> STANDBY  only if SAFE was entered from STANDBY, no crash was detected or triggered since,
@@ -115,6 +125,8 @@ class StateMachine:
         self._n_win = s.crash_detect_window_ticks // design.sensors.accel_period_ticks
         self._tp = design.sensors.accel_period_ticks * design.ts_s
         self._delay = s.crash_detect_delay_ticks
+        self._armed_thr = s.crash_detect_armed_dv_mps
+        self._m_win = s.crash_detect_armed_window_ticks // design.sensors.accel_period_ticks
         self._win = [0.0] * self._n_win
         self._t_enc = s.encoder_timeout_ticks
         self._t_acc = s.accel_timeout_ticks
@@ -175,10 +187,10 @@ class StateMachine:
         self._trigger_req = tick
         return True
 
-    def accel_sample(self, a_veh_mps2: float, tick: int) -> None:
+    def accel_sample(self, a_veh_mps2: float, tick: int, armed: bool = False) -> None:
         """Take a valid vehicle-acceleration sample (finite, range-checked by the core) into the
         detection window; the first tick at which the window's velocity change reaches the
-        threshold is ``detect_tick``."""
+        threshold (or, ``armed``, the armed rule's: module docstring) is ``detect_tick``."""
         win = self._win
         i = self._wi
         self._wsum += a_veh_mps2 - win[i]
@@ -193,8 +205,19 @@ class StateMachine:
         self._wi = i
         dv = self._wsum * self._tp
         self.dv_window_mps = dv
-        if -dv >= self._dv_thr and self.detect_tick == _NEVER:
+        if self.detect_tick != _NEVER:
+            return
+        if -dv >= self._dv_thr:
             self.detect_tick = tick
+        elif armed and self._m_win > 0:
+            n = self._n_win
+            j = i
+            sa = 0.0
+            for _ in range(self._m_win):  # the newest samples, newest first
+                j = j - 1 if j > 0 else n - 1
+                sa += win[j]
+            if -sa * self._tp >= self._armed_thr:
+                self.detect_tick = tick
 
     def e2e_error(self, stream: int, tick: int) -> None:
         """Record one E2E error (CRC, sequence or length) of rx ``stream`` (``STREAM_*``) at ``tick``."""

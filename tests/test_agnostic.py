@@ -67,9 +67,15 @@ _LOW = ("a 30 % low closing speed is trusted until the vehicle has lost more: th
 _REBOUND = ("15 % rebound, above the 10 % the plan assumes: the closing speed is contradicted late and the "
             "re-plan with the worst case has the space used to the last half millimetre")
 KNOWN_MISSES: dict[tuple[str, str], tuple[float, str]] = {
-    ("hs64_stiff_rb", "excursion"): (0.00305, _STIFF),
+    # re-measured with the detection armed by PreCrash (issue 22: ACTIVE 5-12 ms sooner with a valid
+    # closing speed): the hs64_stiff_rb excursion and three a3ms-against-per-pulse misses are met; the
+    # hv48_rb and tp64_offset_rb excursions and odb64 with a 30 % low estimate are now missed by 1-2 mm,
+    # and the bs56_soft_rb CTI miss grew from 0.0056 to 0.0072
+    ("hv48_rb", "excursion"): (0.000876, _REBOUND),
+    ("tp64_offset_rb", "excursion"): (0.00202, _REBOUND),
+    ("odb64-low_x0.7", "excursion"): (0.00184, _LOW),
     ("hs64_stiff_rb", "cti_vs_production"): (0.0303, _STIFF),
-    ("bs56_soft_rb", "cti_vs_production"): (0.00557, _SOFT_STIFF),
+    ("bs56_soft_rb", "cti_vs_production"): (0.00716, _SOFT_STIFF),
     ("hv48", "a3ms_15pct_below_production"): (0.0632, _CAP),
     ("hv48_rb", "a3ms_15pct_below_production"): (0.109, _CAP),
     ("bs48_stiff", "a3ms_15pct_below_production"): (0.0965, _CAP),
@@ -83,11 +89,9 @@ KNOWN_MISSES: dict[tuple[str, str], tuple[float, str]] = {
     ("tp64_offset_rb", "a3ms_15pct_below_production"): (0.144, _CAP),
     ("bs56_soft_rb", "cti_15pct_below_production"): (0.159, _SOFT_STIFF),
     ("hs64_stiff_rb", "cti_15pct_below_production"): (0.183, _STIFF),
-    ("hs30", "a3ms_vs_per_pulse"): (0.108, _LATE),
     ("bs40_soft", "a3ms_vs_per_pulse"): (0.338, _LATE),
     ("tp40_offset", "a3ms_vs_per_pulse"): (0.0664, _LATE),
     ("hv48", "a3ms_vs_per_pulse"): (0.126, _LATE),
-    ("hv48_rb", "a3ms_vs_per_pulse"): (0.0386, _LATE),
     ("bs48_stiff", "a3ms_vs_per_pulse"): (0.255, _LATE),
     ("tp48_offset_rb", "a3ms_vs_per_pulse"): (0.0374, _LATE),
     ("hs56", "a3ms_vs_per_pulse"): (0.12, _LATE),
@@ -97,7 +101,6 @@ KNOWN_MISSES: dict[tuple[str, str], tuple[float, str]] = {
     ("hs64_stiff_rb", "a3ms_vs_per_pulse"): (0.0386, _LATE),
     ("bs64_stiff", "a3ms_vs_per_pulse"): (0.0586, _LATE),
     ("tp64_offset_rb", "a3ms_vs_per_pulse"): (0.0422, _LATE),
-    ("hv64_soft", "a3ms_vs_per_pulse"): (0.00288, _LATE),
 }
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.crash.baselines import ADAPTIVE_LEVELS_N, best_adaptive, production
+from sim.crash.baselines import ADAPTIVE_LEVELS_N, LOW_LIMIT_N, best_adaptive, low_limiter, production
 from sim.crash.pulses import parse_pulse
 from sim.crash.restraint import PRODUCTION, Passive, parse_restraint
 from sim.crash.simulate import simulate
@@ -64,3 +64,16 @@ def test_best_adaptive_without_a_level_in_the_space_takes_the_smallest_excursion
     other = _summary(simulate(pulse, Passive(2000.0, 0.1), plant=plant))
     assert b.restraint.load_limit_n == 6000.0
     assert b.summary["chest_excursion_max_m"] < other["chest_excursion_max_m"]
+
+
+def test_the_low_limiter_is_2_kn_with_the_pretensioner_and_a_level_of_the_adaptive_grid(plant):
+    pulse = parse_pulse(PULSE)
+    b = low_limiter(pulse, plant)
+    assert b.name == "low-limiter"
+    assert b.restraint == Passive(LOW_LIMIT_N, PRODUCTION.pretensioner_m) and LOW_LIMIT_N == 2000.0
+    assert b.summary["belt_force_max_n"] <= LOW_LIMIT_N * 1.3  # the pretensioner's stall, then the limiter
+    assert LOW_LIMIT_N in ADAPTIVE_LEVELS_N and min(ADAPTIVE_LEVELS_N) == 1000.0
+    # the clairvoyant choice can take it, so it is never worse where the low limiter keeps the space
+    a = best_adaptive(pulse, plant)
+    if b.summary["chest_excursion_max_m"] <= 0.2:
+        assert a.summary["cti"] <= b.summary["cti"]

@@ -182,12 +182,12 @@ def test_unreachable_scheduler_and_unwritable_out_are_one_line_errors(tmp_path):
     r = cli("campaign", spec, "--out", out, "--scheduler", f"tcp://127.0.0.1:{free_port()}")
     assert r.returncode == 2 and r.stderr.startswith("activebelt: error: cannot reach the dask scheduler")
     assert r.stderr.count("\n") == 1
-    assert list((out / "cases").iterdir()) == []  # nothing ran
+    assert not out.exists()  # nothing ran, no empty cases/ and runs/ either
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
     r = cli("campaign", spec, "--out", blocker / "sub", "--workers", "1")
-    assert r.returncode == 2 and r.stderr.startswith("activebelt: error: cannot write the campaign folder")
-    assert r.stderr.count("\n") == 1
+    assert r.returncode == 2 and r.stderr.startswith(f"activebelt: error: --out {blocker / 'sub'}: ")
+    assert r.stderr.count("\n") == 1 and "is not a folder" in r.stderr
 
 
 # ---------------------------------------------------------------------- runs on real clusters
@@ -214,8 +214,22 @@ def test_the_local_cluster_runs_its_workers_without_the_profiler_and_dask_malloc
             "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         }
 
-    with connect(1, None) as (client, _):
-        seen = list(client.run(settings).values())
+    import warnings
+
+    taken = socket.socket()  # dask's default dashboard port, taken: no 4-line warning for the user
+    try:
+        taken.bind(("0.0.0.0", 8787))
+        taken.listen(1)
+    except OSError:
+        pass  # taken already
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with connect(1, None, quiet=True) as (client, _):
+                seen = list(client.run(settings).values())
+    finally:
+        taken.close()
+    assert not [w for w in caught if "already in use" in str(w.message)]
     assert seen == [{"profiler": False, "tick_s": 0.5, "memory_check_s": 1.0, "trim": None,
                      "blas_threads": "1"}]
     assert dask.config.get("distributed.worker.profile.enabled") == before
@@ -269,9 +283,10 @@ def test_a_killed_worker_loses_no_case_and_runs_none_twice(tmp_path, dask_cluste
 
 
 def test_ctrl_c_leaves_a_consistent_store_and_a_rerun_runs_only_the_missing(tmp_path):
-    # one case fails (a negative mass: the plant cannot be built); the others go on
+    # one case fails (a spool so light that the fixed-step integrator cannot carry the plant: the
+    # run's own failure, which no check before the run can see); the others go on
     spec = write_spec(
-        tmp_path, masses="[0.85, 0.95, 1.05]", extra="[factors.plant]\nspool_mass_kg = [0.3, -1.0]"
+        tmp_path, masses="[0.85, 0.95, 1.05]", extra="[factors.plant]\nspool_mass_kg = [0.3, 0.0001]"
     )
     out = tmp_path / "out"
     camp = subprocess.Popen(
@@ -281,6 +296,7 @@ def test_ctrl_c_leaves_a_consistent_store_and_a_rerun_runs_only_the_missing(tmp_
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
     )
     try:
         wait_for(
@@ -288,19 +304,22 @@ def test_ctrl_c_leaves_a_consistent_store_and_a_rerun_runs_only_the_missing(tmp_
             180,
             "two cases",
         )
-        camp.send_signal(signal.SIGINT)
+        # Ctrl-C on a terminal: SIGINT to every process of the group, the dask workers too
+        os.killpg(camp.pid, signal.SIGINT)
         _, stderr = camp.communicate(timeout=120)
     finally:
         if camp.poll() is None:
-            camp.kill()
+            os.killpg(camp.pid, signal.SIGKILL)
     assert camp.returncode == 130, stderr
-    assert "activebelt: interrupted" in stderr
+    assert stderr.rstrip().endswith("activebelt: interrupted") and "Traceback" not in stderr, stderr
     records = {p.stem: json.loads(p.read_text()) for p in (out / "cases").glob("*.json")}  # each one whole
     assert not list((out / "cases").glob(".tmp-*"))
     meta = json.loads((out / "campaign.json").read_text())
     assert meta["interrupted"] and not meta["complete"]
     stored = len(records)
     assert 2 <= stored and meta["counts"]["missing"] == 12 - stored
+    # the cases that finished before the interrupt are counted as run now
+    assert meta["counts"]["run_now_ok"] + meta["counts"]["run_now_failed"] == stored
     mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "cases").glob("*.json")}
     r = cli("campaign", spec, "--out", out, "--workers", "1")
     assert r.returncode == 0, r.stderr
@@ -309,7 +328,7 @@ def test_ctrl_c_leaves_a_consistent_store_and_a_rerun_runs_only_the_missing(tmp_
     assert all((out / "cases" / n).stat().st_mtime_ns == t for n, t in mtimes.items())  # not rerun
     rows = read_rows(out)
     failed = [row for row in rows if row["status"] == "failed"]
-    assert len(failed) == 6 and all(row["factor.plant.spool_mass_kg"] == -1.0 for row in failed)
+    assert len(failed) == 6 and all(row["factor.plant.spool_mass_kg"] == 0.0001 for row in failed)
     assert all(row["error"] and "\n" not in row["error"] for row in failed)
     assert all(row["status"] == "ok" and row["chest_a3ms_g"] > 0 for row in rows if row not in failed)
     report = (out / "report.md").read_text()

@@ -348,7 +348,8 @@ def test_the_precrash_spec_reaches_the_guest_run(tmp_path, monkeypatch):
 
     seen = {}
     monkeypatch.setattr(runner, "run_processes",
-                        lambda run, out, bus, firmware=None: seen.update(run=run, bus=bus, firmware=firmware))
+                        lambda run, out, bus, firmware=None, plant_program=None:
+                        seen.update(run=run, bus=bus, firmware=firmware))
     assert runner._guest_main(["--pulse", "fw50", "--design", str(tmp_path / "d.json"), "--precrash", "off",
                                "--out", str(tmp_path)]) == 0
     assert seen["run"].precrash == "off" and seen["bus"] == "socketcan:vcan0"

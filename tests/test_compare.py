@@ -26,7 +26,7 @@ PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=50,duration_ms=90",
           "trapezoid:dv_kph=56,duration_ms=100")
 KINDS = ("electric", "semi-active")
 GOALS = ("cti_vs_production", "a3ms_vs_production", "deflection_vs_production", "excursion",
-         "cti_vs_best_adaptive")
+         "cti_vs_best_adaptive", "cti_vs_low_limiter")
 
 #: (pulse, kind, goal) -> the worst margin accepted (the measured one, rounded away from zero), in the
 #: goal's unit (CTI, g, mm, m). The yardsticks (``activebelt bound``, electric range, 35 mm limit):
@@ -56,6 +56,16 @@ KNOWN_MISSES: dict[tuple[str, str, str], float] = {
     ("fw50", "electric", "a3ms_vs_production"): -0.627,
     ("fw50", "semi-active", "a3ms_vs_production"): -1.17,
     ("trapezoid:dv_kph=56,duration_ms=100", "semi-active", "a3ms_vs_production"): -0.901,
+    # issue 22's yardsticks: the fixed 2 kN low limiter with the pretensioner (on ncap56 and odb64 it
+    # keeps the space and beats the per-pulse designs by as much as the clairvoyant limiter does), and
+    # the clairvoyant limiter's grid from 1 kN (it now picks 1-1.5 kN on the half-sine and trapezoid)
+    ("ncap56", "electric", "cti_vs_low_limiter"): -0.092,
+    ("ncap56", "semi-active", "cti_vs_low_limiter"): -0.0473,
+    ("odb64", "electric", "cti_vs_low_limiter"): -0.179,
+    ("odb64", "semi-active", "cti_vs_low_limiter"): -0.165,
+    ("halfsine:dv_kph=50,duration_ms=90", "electric", "cti_vs_best_adaptive"): -0.0521,
+    ("halfsine:dv_kph=50,duration_ms=90", "semi-active", "cti_vs_best_adaptive"): -0.0484,
+    ("trapezoid:dv_kph=56,duration_ms=100", "electric", "cti_vs_best_adaptive"): -0.0189,
 }
 
 
@@ -85,7 +95,8 @@ def test_goal(evaluation, pulse, kind, goal):
     rows = evaluation[pulse]
     ctrl = rows[("controlled", kind)].summary
     margin = goal_margins(ctrl, rows[("production", "passive")].summary,
-                          rows[("best-adaptive", "passive")].summary)[goal]
+                          rows[("best-adaptive", "passive")].summary,
+                          rows[("low-limiter", "passive")].summary)[goal]
     print(f"\n{pulse} {kind} {goal}: margin {margin:+.4g} (CTI {ctrl['cti']:.3f}, a3ms "
           f"{ctrl['chest_a3ms_g']:.1f} g, D {ctrl['chest_deflection_max_mm']:.1f} mm, excursion "
           f"{ctrl['chest_excursion_max_m']:.3f} m)")
@@ -98,8 +109,8 @@ def test_goal(evaluation, pulse, kind, goal):
 
 def test_rows_and_their_settings(evaluation):
     rows = evaluation["ncap56"]
-    assert list(rows) == [("production", "passive"), ("best-adaptive", "passive"), ("controlled", "electric"),
-                          ("controlled", "semi-active")]
+    assert list(rows) == [("production", "passive"), ("low-limiter", "passive"), ("best-adaptive", "passive"),
+                          ("controlled", "electric"), ("controlled", "semi-active")]
     prod = rows[("production", "passive")]
     assert prod.setting["load_limit_n"] == 4000.0 and prod.setting["pretensioner_m"] == 0.1
     for kind in KINDS:
@@ -117,11 +128,14 @@ def test_goal_margins_are_signed_by_the_goal():
     adaptive = {**prod, "cti": 0.85}
     just = {"cti": 0.85, "chest_a3ms_g": 40.0 * (1 - GOAL_REDUCTION), "chest_deflection_max_mm": 40.0,
             "chest_excursion_max_m": 0.2}
-    m = goal_margins(just, prod, adaptive)
-    assert all(abs(v) < 1e-12 for v in m.values())
+    m = goal_margins(just, prod, adaptive, {**adaptive, "chest_excursion_max_m": 0.2})
+    assert all(abs(v) < 1e-12 for v in m.values()) and "cti_vs_low_limiter" in m
+    # a low limiter that runs out of space sets no goal
+    assert goal_margins(just, prod, adaptive, {**adaptive, "chest_excursion_max_m": 0.21})[
+        "cti_vs_low_limiter"] == float("inf")
     worse = {**just, "cti": 0.9, "chest_a3ms_g": 35.0, "chest_deflection_max_mm": 41.0,
              "chest_excursion_max_m": 0.21}
-    assert all(v < 0 for v in goal_margins(worse, prod, adaptive).values())
+    assert all(v < 0 for v in goal_margins(worse, prod, adaptive, adaptive).values())
 
 
 @pytest.mark.parametrize("argv,needle", [
@@ -144,7 +158,8 @@ def test_cli_writes_the_table_json_and_plot(tmp_path, capsys):
     assert main(["compare", "--pulse", "fw50", "--actuator", "electric", "--out", str(out)]) == 0
     rows = json.loads((out / "compare.json").read_text())
     assert [(r["restraint"], r["actuator"]) for r in rows] == [
-        ("production", "passive"), ("best-adaptive", "passive"), ("controlled", "electric")]
+        ("production", "passive"), ("low-limiter", "passive"), ("best-adaptive", "passive"),
+        ("controlled", "electric")]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is True
     for r in rows:  # every run's summary.json keys
@@ -156,3 +171,30 @@ def test_cli_writes_the_table_json_and_plot(tmp_path, capsys):
     assert (out / "compare.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     printed = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [p["restraint"] for p in printed] == [r["restraint"] for r in rows]
+
+
+def test_both_bounds_are_rows_and_the_firmwares_waits_for_its_detection(plant, one_design):
+    """``compare(bound=True)``: the bound from the per-pulse detection and the one from the firmware's
+    own (issue 22's yardstick of the one design), each warm-started from the rows; a tiny search
+    budget, so only the wiring and the start are checked (the figures are the benchmark's)."""
+    import numpy as np
+
+    from rt.enums import TICK_S
+    from sim.analysis.compare import compare
+    from sim.crash.pulses import parse_pulse
+    from sim.design.detection import firmware_detection_tick
+    from sim.design.settings import DesignSettings
+    from sim.devices.actuator_kinds import default_spec
+
+    pulse = parse_pulse("fw50")
+    rows = compare(pulse, plant=plant, actuators=[default_spec("electric")], designs=(one_design,),
+                   bound=True, bound_evals=2)
+    got = {(r.restraint, r.actuator): r for r in rows}
+    bounds = [k for k in got if k[0].startswith("bound")]
+    assert bounds == [("bound", "electric"), ("bound-firmware", "electric")]
+    fw = got[("bound-firmware", "electric")]
+    assert fw.setting["start"] == "firmware"
+    t_det = firmware_detection_tick(pulse, DesignSettings()) * TICK_S
+    f, t = np.asarray(fw.trace.f_belt_n), np.asarray(fw.trace.time_s)
+    assert np.all(f[t < t_det - 1e-9] == f[0])  # standby until the firmware detects the crash
+    assert fw.setting["objective"] <= fw.setting["warm_objective"]

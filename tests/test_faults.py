@@ -446,6 +446,8 @@ def test_seeded_runs_are_identical_and_faults_are_independent():
     ("replay:delay_ms=0", "delay_ms='0' must be > 0"),
     ("replay:delay_ms=1;frame=BeltEncoder;id=0x020", "give frame or id, not both"),
     ("keyguess:id=0x7F0", "SIL test-rig frame"),
+    ("flood:id=0x7F0;rate_hz=1000", "SIL test-rig frame"),
+    ("flood:id=0x7f1;rate_hz=10", "SIL test-rig frame"),
 ])
 def test_bad_attack_specs_are_one_line_errors(spec, expect):
     with pytest.raises(InputError, match=expect.replace("(", r"\(")) as e:

@@ -171,3 +171,28 @@ def test_cli_bound_rejects_a_bad_actuator(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("activebelt: error: actuator") and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_cli_firmware_start_holds_the_force_until_the_firmwares_own_detection(tmp_path, capsys):
+    """``--start firmware``: the yardstick of the one design, whose detection takes 10-30 ms where the
+    per-pulse rule fires within a few: the force stays at standby until the firmware's own tick (the
+    rule armed by PreCrash, as the firmware with the default radar has it)."""
+    import json
+
+    from rt.enums import TICK_S
+    from sim.design.detection import firmware_detection_tick, per_pulse_detection_tick
+    from sim.design.settings import DesignSettings
+
+    out = tmp_path / "b"
+    assert main(["bound", "--pulse", SPEC, "--objective", "cti", "--actuator", "electric",
+                 "--warm", "passive", "--start", "firmware", "--knot-s", "0.02", "--max-evals", "8",
+                 "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    pulse = parse_pulse(SPEC)
+    k_fw = firmware_detection_tick(pulse, DesignSettings())
+    assert k_fw > per_pulse_detection_tick(pulse) + 20  # a different start indeed (2 ms at least)
+    assert s["start"] == "firmware" and s["t_start_s"] == pytest.approx(k_fw * TICK_S, abs=1e-12)
+    assert s["warm_start"] in ("passive", "production", "best-adaptive", "low-limiter")
+    t, f = np.loadtxt(out / "force.csv", delimiter=",", skiprows=1).T
+    assert np.all(f[t <= s["t_start_s"] + 1e-12] == f[0])  # standby until the firmware detects
+    capsys.readouterr()

@@ -84,3 +84,52 @@ def test_fire_boundary_in_band(plant, one_design):
         tr, truth = _run(_barrier(v_kph), one_design, plant)
         assert bool(np.any(tr.extra["state"] == ACTIVE)) == should_fire, v_kph
         assert math.isnan(float(truth["pyro_fired_s"][0])) != should_fire, v_kph
+
+
+#: a PreCrash estimate this many times the true closing speed: a radar that reports a fast-closing
+#: object while the car only hits a pothole or a parking bump (a near miss, or a wrong estimate)
+NEAR_MISS_SCALE = 100.0
+
+
+@pytest.mark.parametrize("name", [n for n in MISUSE_PULSES if not n.startswith("roughroad")])
+def test_misuse_with_a_fast_closing_target_stays_in_standby(one_design, plant, name):
+    """Detection armed by PreCrash (``rt.state_machine``): with a valid closing speed above the arming
+    speed the quicker rule (0.5 m/s in 10 ms) is live, and a misuse event must still not reach it.
+    Rough road has no contact, so its radar reports no target: nothing to arm it with."""
+    from sim.devices.precrash import parse_precrash
+
+    des = load_design(one_design)
+    assert des.safety.precrash_arm_mps > 0  # the one design arms its detection
+    pulse = parse_pulse(MISUSE_PULSES[name])
+    radar = parse_precrash(f"on:scale={NEAR_MISS_SCALE:g}")
+    side = PlantSide(pulse, des, plant=plant, seed=1, precrash=radar)
+    fw = FirmwareSide(des, record_ticks=side.n_ticks)
+    run_frame_loop(side, fw)
+    v_pc, _, _ = fw.core.precrash_mps
+    assert v_pc >= des.safety.precrash_arm_mps  # armed indeed: the case tests the armed rule
+    state = fw.records()["state"]
+    assert not np.any(state == ACTIVE)
+    assert math.isnan(float(side.truth()["pyro_fired_s"][0]))
+
+
+@pytest.mark.parametrize("spec", ["ncap56", "odb64", "halfsine:dv_kph=30,duration_ms=100"])
+def test_a_valid_precrash_detects_the_crash_sooner_and_the_rule_says_when(one_design, plant, spec):
+    """The armed rule fires 5-12 ms sooner than the 1.5 m/s rule on these crashes (measured: 15.3 ->
+    10.3 ms on ncap56), and ``sim.design.detection.detection_tick(armed=True)`` is the tick the core
+    goes ACTIVE at (the noise-free samples and the core's agree to the tick here)."""
+    from sim.design.detection import detection_tick
+    from sim.devices.precrash import parse_precrash
+
+    des = load_design(one_design)
+    pulse = parse_pulse(spec)
+    k = {}
+    for pc in ("on", "off"):
+        side = PlantSide(pulse, des, plant=plant, seed=1, precrash=parse_precrash(pc))
+        fw = FirmwareSide(des, record_ticks=side.n_ticks)
+        run_frame_loop(side, fw)
+        state = fw.records()["state"]
+        assert np.any(state == ACTIVE)
+        k[pc] = int(np.argmax(state == ACTIVE))
+    assert k["off"] - k["on"] >= 30  # at least 3 ms sooner
+    assert k["on"] == detection_tick(pulse, DesignSettings(), armed=True)
+    assert k["off"] == detection_tick(pulse, DesignSettings())

@@ -61,7 +61,22 @@ def _unstable(d):
     d["model"]["A"] = (1.01 * np.eye(d["sizes"]["nx"])).tolist()
 
 
+def _armed(dv=0.5, window=100, arm=5.6):
+    def f(d):
+        d["safety"].update(precrash_arm_mps=arm, crash_detect_armed_dv_mps=dv,
+                           crash_detect_armed_window_ticks=window)
+    return f
+
+
 BAD_CASES = [
+    # detection armed by PreCrash: all three keys or none, a window the accel samples fill
+    (lambda d: d["safety"].__setitem__("precrash_arm_mps", 5.6), True,
+     "design.safety needs all of precrash_arm_mps, crash_detect_armed_dv_mps, "
+     "crash_detect_armed_window_ticks"),
+    (_armed(window=105), True,
+     "crash_detect_armed_window_ticks must be a multiple of sensors.accel_period_ticks"),
+    (_armed(window=10_000), True, "at most crash_detect_window_ticks"),
+    (_armed(dv=0.0), True, "precrash_arm_mps and crash_detect_armed_dv_mps must be > 0"),
     (_set(None, "version", 6), False, "design file version 6 is not supported (expected 5; regenerate it "
      "with 'activebelt design')"),
     (_set(None, "version", 3), True, "design file version 3 is not supported (expected 5; regenerate it with "
@@ -86,7 +101,7 @@ BAD_CASES = [
     (_set("controller", "f_fallback_n", 20000.0), True, "f_fallback_n = 20000.0 is outside [f_min_n"),
     (_set("controller", "feedforward", "full"), True, "feedforward = 'full', expected"),
     (_set("reference", "kind", "clairvoyant"), True,
-     "design.reference.kind = 'clairvoyant', expected 'online' or 'table'"),
+     "design.reference.kind = 'clairvoyant', expected 'online', 'force-plan' or 'table'"),
     (_set("safety", "crash_detect_dv_mps", 0.0), True, "crash_detect_dv_mps must be > 0"),
     (_set("safety", "crash_detect_dv_mps", -0.5), True, "crash_detect_dv_mps must be > 0"),
     (_set("safety", "crash_detect_window_ticks", 2.0), True, "crash_detect_window_ticks must be an integer"),
@@ -266,3 +281,11 @@ def test_online_reference_loads_with_its_values(design):
     for k in ONLINE_NUM_KEYS:
         assert getattr(r, k) == ONLINE_REF[k] and type(getattr(r, k)) is type(ONLINE_REF[k])
     assert r.excursion_rows.shape == (2, 6) and not r.excursion_rows.flags.writeable
+
+
+def test_an_armed_safety_section_loads(design_dict):
+    d = _bad(design_dict, _armed(), True)
+    s = load_design(d).safety
+    got = (s.precrash_arm_mps, s.crash_detect_armed_dv_mps, s.crash_detect_armed_window_ticks)
+    assert got == (5.6, 0.5, 100)
+    assert load_design(design_dict).safety.precrash_arm_mps == 0.0  # absent: never armed

@@ -164,20 +164,12 @@ def test_frames_log_has_both_nodes_and_sim_time(lockstep_run):
     assert last_t == pytest.approx(s["ticks_plant"] * TICK_S)  # tick n+1: the controller's last output
 
 
-def test_realtime_over_virtual_completes(designs, tmp_path, plant):
+def test_realtime_over_virtual_is_refused(designs, tmp_path, plant):
+    # one thread cannot miss a deadline: its "real time" said nothing, so it is not offered
     des, path = designs["ncap56"]
     run = SilRun("ncap56", des, design_path=path, mode="realtime", t_end_s=0.05)
-    _trace, s = run_sil(run, tmp_path, bus_kind="virtual", bus_text="virtual", plant_model=plant)
-    n = s["ticks_plant"]
-    assert s["ticks"] == n == s["ticks_controller"] == 501
-    assert 0 <= s["overruns"] <= n
-    lat = s["lateness_us"]
-    assert all(math.isfinite(lat[k]) and lat[k] >= 0 for k in ("median", "p99", "p999", "max"))
-    assert lat["median"] <= lat["p99"] <= lat["p999"] <= lat["max"]
-    assert s["realtime_mode"].startswith("one thread")  # the summary says what the figures are of
-    assert s["affinity"]["plant"] == s["affinity"]["ctrl"] and s["load_avg"]["start"] is not None
-    print(f"realtime over virtual: lateness median {lat['median']:.1f} us, p99 {lat['p99']:.1f} us, "
-          f"max {lat['max']:.1f} us, overruns {s['overruns']}/{n}")
+    with pytest.raises(InputError, match="own clock in its own process"):
+        run_sil(run, tmp_path / "run", bus_kind="virtual", bus_text="virtual", plant_model=plant)
 
 
 # ------------------------------------------------------------------------------- node contracts
@@ -275,7 +267,7 @@ def test_bad_input_is_a_one_line_input_error(tmp_path, designs):
                 actuator=None, precrash="on", design_per_pulse=False, controller="python",
                 out=str(tmp_path))
     cases = [({"bus": "nope:1"}, "unknown interface"), ({"faults": "drop:rate=2"}, "probability"),
-             ({"bus": "vm", "mode": "realtime"}, "lock-step only")]
+             ({"bus": "vm", "mode": "realtime"}, "needs --controller c --plant c")]
     for change, match in cases:
         with pytest.raises(InputError, match=match) as exc:
             cmd_sil(SimpleNamespace(**{**base, **change}))

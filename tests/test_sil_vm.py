@@ -39,12 +39,13 @@ KEY = bytes(range(0xA0, 0xC0))  # a 32-byte SecOC key that is not rt.secoc.TEST_
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 
 
-def _sil(out: Path, bus: str, design: Path, controller: str = "python", key: Path | None = None) -> float:
+def _sil(out: Path, bus: str, design: Path, controller: str = "python", key: Path | None = None,
+         plant: str = "python") -> float:
     env = dict(os.environ, OPENBLAS_CORETYPE="Haswell")
     t0 = time.monotonic()
     proc = subprocess.run([sys.executable, "-m", "activebelt", "sil", "--pulse", "ncap56", "--bus", bus,
                            "--design", str(design), "--controller", controller, "--out", str(out),
-                           *(["--key", str(key)] if key is not None else [])],
+                           "--plant", plant, *(["--key", str(key)] if key is not None else [])],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return time.monotonic() - t0
@@ -74,8 +75,10 @@ def c_runs(vm_design):
     d.mkdir()
     key = d / "secoc.key"
     key.write_text(" ".join(f"{b:02X}" for b in KEY) + "\n")
-    runs = {"vm-c": ("vm", "c"), "virtual-c": ("virtual", "c"), "virtual-python": ("virtual", "python")}
-    walls = {name: _sil(d / name, bus, vm_design, ctrl, key) for name, (bus, ctrl) in runs.items()}
+    runs = {"vm-c": ("vm", "c", "python"), "virtual-c": ("virtual", "c", "python"),
+            "virtual-python": ("virtual", "python", "python"), "vm-cc": ("vm", "c", "c")}
+    walls = {name: _sil(d / name, bus, vm_design, ctrl, key, plant)
+             for name, (bus, ctrl, plant) in runs.items()}
     print("\nSIL wall: " + ", ".join(f"{k} {v:.1f} s" for k, v in walls.items()))
     return d
 
@@ -163,6 +166,19 @@ def test_c_firmware_in_guest_equals_the_in_process_c_core(c_runs):
     trace and frame log byte for byte (every SilSync counter, tick and frame count included)."""
     for name in ("trace.csv", "frames.log"):
         assert (c_runs / "vm-c" / name).read_bytes() == (c_runs / "virtual-c" / name).read_bytes(), name
+
+
+@vm
+@needs_gcc
+def test_both_compiled_nodes_in_guest_equal_the_in_process_c_core(c_runs):
+    """The C firmware against the C plant program over the guest's vcan0 (both static programs in the
+    initramfs, the key file read by the firmware and handed to the plant on its stdin): the in-process
+    run with the Python plant and the C core, byte for byte (sim.codegen.c_plant's bound is 0)."""
+    for name in ("trace.csv", "frames.log"):
+        assert (c_runs / "vm-cc" / name).read_bytes() == (c_runs / "virtual-c" / name).read_bytes(), name
+    s = json.loads((c_runs / "vm-cc" / "summary.json").read_text())
+    assert s["plant_impl"] == "c" and s["vm"]["controller_node"] == "C firmware program"
+    assert s["bus_stats"]["plant"]["rx"] >= s["frames"]["ActuatorCmd"]["rx"] + s["ticks_plant"]
 
 
 # ------------------------------------------------------------------ cheap: no guest is booted

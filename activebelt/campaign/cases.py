@@ -288,38 +288,69 @@ def make_cases(spec: Spec, samples: list[dict], design_dir=None) -> list[Case]:
     return out
 
 
+#: distinct plant variations checked together (beyond this many, each factor's values alone)
+PLANT_COMBOS_CHECKED = 32
+
+
+def _run_check(where: str, what: str, command: str, inputs: dict) -> None:
+    """``activebelt.api.run_spec`` of one case's inputs (what the worker will run), its refusal
+    worded as the campaign file's."""
+    from activebelt.api import run_spec
+
+    kw = dict(inputs)
+    if command == "sil":
+        kw["restraint"] = "controlled"
+    try:
+        run_spec(**kw)
+    except InputError as exc:  # rt.config.DesignError is one
+        raise InputError(f"{where}: {what}: {exc}") from None
+
+
 def check_cases(cases: list[Case], spec: Spec) -> None:
     """Refuse (InputError, one line) what ``simulate`` or ``sil`` would refuse in any case, before any
-    runs: every distinct pulse, restraint, actuator and pre-crash sensor is parsed as the command
-    parses it, and every distinct set of plant changes is checked against the nominal parameters."""
+    runs, through the run's own check (``activebelt.api.run_spec``, which parses every input and
+    refuses a bad combination): every distinct pulse is parsed; every distinct combination of the
+    other inputs (restraint, model, design, actuator, pre-crash sensor) is checked with the
+    first pulse that has it; every plant factor's values (its levels, or a range's ends), alone
+    on the nominal plant, and the distinct plant variations together when there are at most
+    :data:`PLANT_COMBOS_CHECKED`. The campaign's one design is checked when it is made."""
     from sim.crash.pulses import parse_pulse
-    from sim.crash.restraint import parse_restraint
-    from sim.devices.actuator_kinds import parse_actuator
-    from sim.devices.precrash import parse_precrash
-    from sim.model.params import load_params
-    from sim.model.variation import parse_plant_changes
 
-    parsers = {
-        "--pulse": parse_pulse,
-        "--restraint": parse_restraint,
-        "--actuator": parse_actuator,
-        "--precrash": parse_precrash,
-    }
     where = f"campaign file {spec.path}"
-    base = load_params()
+    pulses: set = set()
     seen: set = set()
+    combos: dict = {}
     for c in cases:
-        a = c.argv
-        items = [(o, v) for o, v in zip(a, a[1:], strict=False) if o in parsers]
-        items.append(("plant", tuple(v for o, v in zip(a, a[1:], strict=False) if o == "--plant-param")))
-        for kind, item in items:
-            if (kind, item) in seen:
-                continue
-            seen.add((kind, item))
+        inputs = dict(c.inputs)
+        pulse = inputs["pulse"]
+        if pulse not in pulses:
+            pulses.add(pulse)
             try:
-                if kind == "plant":
-                    parse_plant_changes(list(item), base)
-                else:
-                    parsers[kind](item)
+                parse_pulse(pulse)
             except InputError as exc:
                 raise InputError(f"{where}: case {c.index}: {exc}") from None
+        plant = tuple(inputs.pop("plant_params", ()))
+        combos.setdefault(plant, c.index)
+        inputs.pop("seed", None)  # any seed >= 0 runs (the factor is checked as it is read)
+        if spec.design == DESIGN_ONE:
+            inputs.pop("design", None)  # not made yet: made (and checked) before the cases run
+        sig = tuple((k, v) for k, v in inputs.items() if k != "pulse")  # plain texts and numbers
+        if sig not in seen:
+            seen.add(sig)
+            _run_check(where, f"case {c.index}", c.run, inputs)
+    if spec.runner == "sil" or not cases:
+        return
+    first_pulse = cases[0].inputs["pulse"]
+    relative = {f.name: f.relative for f in spec.factors}
+    for f in spec.factors:
+        if f.name != "occupant_mass" and not f.name.startswith("plant."):
+            continue
+        for v in (f.lo, f.hi) if f.is_range else f.levels:
+            changes = plant_changes({f.name: v}, relative)
+            _run_check(where, f"factor {f.name!r} = {_text(v)}", "simulate",
+                       {"pulse": first_pulse, "plant_params": changes})
+    if len(combos) <= PLANT_COMBOS_CHECKED:
+        for plant, index in combos.items():
+            if plant:
+                _run_check(where, f"case {index}", "simulate",
+                           {"pulse": first_pulse, "plant_params": list(plant)})

@@ -22,12 +22,23 @@ from activebelt.campaign.cases import (
     one_designs_needed,
 )
 from activebelt.campaign.designs import DESIGNS_DIR, ensure_one_designs
-from activebelt.campaign.report import HIST_KEYS, histograms_name, plot_histograms, write_report
+from activebelt.campaign.options import check_where
+from activebelt.campaign.progress import progress
+from activebelt.campaign.report import (
+    HIST_KEYS,
+    check_report_keys,
+    histograms_name,
+    plot_histograms,
+    write_report,
+)
 from activebelt.campaign.results import rows as result_rows
 from activebelt.campaign.results import write_parquet
-from activebelt.campaign.runner import check_scheduler_address, connect, probe_scheduler, run_cases
+from activebelt.campaign.runner import connect, run_cases
 from activebelt.campaign.spec import DESIGN_ONE, load_spec
 from activebelt.campaign.store import Store, write_atomic
+
+#: campaigns of fewer cases are prepared (drawn, keyed, checked) within seconds: no progress line
+PREPARE_QUIETLY = 20_000
 
 
 @dataclass
@@ -57,8 +68,10 @@ def execute(
     retry_failed: bool = False,
     post=None,
     kind: str = "campaign",
+    quiet: bool = False,
 ) -> Outcome:
-    """Run the cases the store lacks (at most ``limit``), then write results.parquet and campaign.json."""
+    """Run the cases the store lacks (at most ``limit``), then write results.parquet and campaign.json
+    (also after an interrupt, with the cases that finished before it; ``quiet``: no progress)."""
     t0 = time.perf_counter()
     unique = unique_cases(cases)
     todo = []
@@ -67,13 +80,13 @@ def execute(
         if rec is None or (retry_failed and rec.get("status") == "failed"):
             todo.append(c)
     todo = todo[:limit] if limit is not None else todo
-    ran = {"ok": 0, "failed": 0}
+    ran = {"ok": 0, "failed": 0}  # filled as cases complete: right after an interrupt too
     where = None
     interrupted = False
     try:
         if todo:
-            with connect(workers, scheduler) as (client, where):
-                ran = run_cases(client, todo, store, post=post)
+            with connect(workers, scheduler, quiet=quiet) as (client, where):
+                run_cases(client, todo, store, post=post, counts=ran, quiet=quiet)
     except KeyboardInterrupt:
         interrupted = True
     table = result_rows(cases, store, spec.keep)
@@ -125,24 +138,29 @@ def command_line(args) -> str:
 
 
 def run(args) -> int:
-    """The ``campaign`` subcommand (``args``: spec, out, workers, scheduler, limit, retry_failed).
+    """The ``campaign`` subcommand (``args``: spec, out, workers, scheduler, limit, retry_failed,
+    max_cases, quiet).
 
-    Every check (spec, cases, folder) comes before the one design is made, and the design before the
-    cases' keys are final (a key hashes the design file)."""
+    Every check (spec, case count, cases, report keys, folder, workers or scheduler) comes before
+    any work: the samples are drawn only when their count is within ``--max-cases``, the folder is
+    made only when all is checked, the one design before the cases' keys are final (a key hashes
+    the design file)."""
     spec = load_spec(args.spec)
-    samples = sampling.samples(spec)
-    store = Store(args.out)
-    design_dir = store.root / DESIGNS_DIR
-    cases = make_cases(spec, samples, design_dir)
-    check_cases(cases, spec)
-    if args.scheduler is not None:
-        check_scheduler_address(args.scheduler)
+    check_where(args)
+    n = sampling.case_count(spec)
+    sampling.check_case_count(n, args.max_cases, f"campaign file {spec.path}")
+    check_report_keys(spec)
+    # a million cases take a minute or two to draw, key and check: said, not silent
+    with progress(desc=f"preparing {n} cases", quiet=args.quiet or n < PREPARE_QUIETLY):
+        samples = sampling.samples(spec)
+        store = Store(args.out)
+        design_dir = store.root / DESIGNS_DIR
+        cases = make_cases(spec, samples, design_dir)
+        check_cases(cases, spec)
     store.check_writable()
     needed = one_designs_needed(cases) if spec.design == DESIGN_ONE else {}
-    if needed and args.scheduler is not None:
-        probe_scheduler(args.scheduler)
     if needed:
-        ensure_one_designs(needed, code_version())
+        ensure_one_designs(needed, code_version(), quiet=args.quiet)
         cases = make_cases(spec, samples, design_dir)
     outcome = execute(
         spec,
@@ -152,6 +170,7 @@ def run(args) -> int:
         scheduler=args.scheduler,
         limit=args.limit,
         retry_failed=args.retry_failed,
+        quiet=args.quiet,
     )
     sobol = None
     if spec.sampling == "sobol" and outcome.meta["complete"]:

@@ -38,9 +38,11 @@ def is_current(path: Path, version: str) -> bool:
     return True
 
 
-def ensure_one_designs(needed: dict[str, str | None], version: str) -> list[str]:
+def ensure_one_designs(needed: dict[str, str | None], version: str, quiet: bool = False) -> list[str]:
     """Make each design of ``needed`` (``{path: actuator text or None}``) that is missing or was made
-    by another code version; returns the paths made now (the others are reused)."""
+    by another code version; returns the paths made now (the others are reused). Each takes up to a
+    minute: the time so far goes to stderr (``activebelt.campaign.progress``) unless ``quiet``."""
+    from activebelt.campaign.progress import progress
     from activebelt.options import resolve_actuator
     from sim.design.design_file import make_design
     from sim.design.json_file import write_design
@@ -51,13 +53,16 @@ def ensure_one_designs(needed: dict[str, str | None], version: str) -> list[str]
         if is_current(path, version):
             continue
         actuator = resolve_actuator(actuator_text, None)
-        print(
-            f"activebelt: making the one design for actuator {actuator.label} (once per campaign, "
-            f"about half a minute) -> {path}",
-            file=sys.stderr,
-        )
+        if not quiet:
+            print(
+                f"activebelt: making the one design for actuator {actuator.label} (once per campaign, "
+                f"about half a minute) -> {path}",
+                file=sys.stderr,
+            )
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_design(path, make_design(None, actuator=actuator))
+        with progress(desc=f"designing ({actuator.label})", quiet=quiet):
+            design = make_design(None, actuator=actuator)
+        write_design(path, design)
         write_atomic(version_file(path), version + "\n")
         made.append(path_text)
     return made

@@ -36,6 +36,12 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
         "--limit", type=positive_int, default=None, metavar="N", help="run at most N of the missing cases now"
     )
     p.add_argument("--retry-failed", action="store_true", help="run the failed cases again too")
+    p.add_argument(
+        "--max-cases", type=positive_int, default=None, metavar="N",
+        help="refuse a campaign of more than N cases (default 1000000; checked before any sample is drawn)",
+    )
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (cases done, failed, time left)")
 
 
 def workers_of(args) -> int | None:
@@ -43,3 +49,17 @@ def workers_of(args) -> int | None:
     if args.scheduler is not None:
         return None
     return args.workers or os.cpu_count() or 1
+
+
+def check_where(args) -> None:
+    """The checks of where a campaign runs and writes, before any work (one-line InputErrors):
+    ``--out`` (``activebelt.options.check_out``: creates nothing), ``--workers`` against the
+    machine, ``--scheduler`` by dask's handshake under a deadline."""
+    from activebelt.campaign.runner import check_workers, probe_scheduler
+    from activebelt.options import check_out
+
+    check_out(args.out)
+    if args.scheduler is not None:
+        probe_scheduler(args.scheduler)
+    else:
+        check_workers(args.workers)

@@ -33,6 +33,61 @@ STAT_KEYS = (
     "belt_force_max_n",
 )
 DEFAULT_WORST = 5
+#: what a summary.json holds besides the injury and actuator figures (``activebelt.reporting``: the
+#: run's meta data and the pulse's; a controlled run's firmware; a SIL run's bus and nodes)
+RUN_KEYS = frozenset({
+    "actuator", "complete", "controller_impl", "design_hash", "design_kind", "feedback", "model",
+    "plant_changes", "precrash", "pulse", "pulse_description", "ref_source", "restraint", "secoc_key",
+    "actuator_commands_rx", "bus", "bus_stats", "controller", "fault_counters", "faults_spec", "frames",
+    "mode", "plant_clamped_encodes", "plant_failed_at_tick", "rejected_frames", "step_time_core",
+    "step_time_cycle", "step_time_receive", "step_time_send", "step_time_plant", "plant_impl",
+    "realtime", "realtime_kept", "realtime_mode", "realtime_nodes", "realtime_not_kept", "host_floor",
+})
+#: the numbers among them (a comparison needs a number)
+RUN_NUMBERS = frozenset({"pulse_delta_v_mps", "pulse_te_s", "seed", "trigger_tick", "k_n_per_mps",
+                         "kp_n_per_mps2", "wall_s", "ticks_controller", "ticks_plant", "pyro_fired_s"})
+
+
+def summary_figures() -> dict[str, bool]:
+    """``{key: is a number}`` of the injury and actuator figures every run's summary.json holds: the
+    names as ``sim.injury.metrics`` gives them (computed on a still synthetic trace, so a figure
+    added there is known here)."""
+    from sim.injury.metrics import MIN_FILTER_SAMPLES, actuator_summary, injury_summary
+
+    t = np.arange(max(MIN_FILTER_SAMPLES, 100)) * 1e-4
+    z = np.zeros_like(t)
+    s = injury_summary(t, z, z, z, z, z)
+    s.update(actuator_summary(t, z, z, z))
+    return {k: isinstance(v, int | float) and not isinstance(v, bool) for k, v in s.items()}
+
+
+def check_report_keys(spec) -> None:
+    """InputError (one line) for a ``keep`` key or a ``compare`` figure that no summary.json has, or
+    a ``baseline`` that is not a level of the factor ``restraint``: found before any case runs, not
+    as a table without figures or a report of "0 compared"."""
+    from rt.errors import InputError
+
+    where = f"campaign file {spec.path}"
+    figures = summary_figures()
+    known = set(figures) | RUN_KEYS | RUN_NUMBERS
+    for k in spec.keep:
+        if k not in known:
+            raise InputError(f"{where}: [campaign] keep: {k!r} is not a summary.json key (such as "
+                             f"{', '.join(sorted(k for k, n in figures.items() if n)[:4])} ...)")
+    metric = spec.report.get("compare")
+    numbers = {k for k, n in figures.items() if n} | RUN_NUMBERS
+    if metric is not None and (not isinstance(metric, str) or metric not in numbers):
+        raise InputError(f"{where}: [report] compare {metric!r} is not a figure of summary.json "
+                         f"(one of {', '.join(sorted(numbers))})")
+    if spec.keep and metric is not None and metric not in spec.keep:
+        raise InputError(f"{where}: [report] compare {metric!r} is not among the keys [campaign] keep")
+    baseline = spec.report.get("baseline")
+    if baseline is not None:
+        f = spec.factor("restraint")
+        levels = [str(v) for v in f.levels] if f is not None else []
+        if baseline not in levels:
+            raise InputError(f"{where}: [report] baseline {baseline!r} is not a level of the factor "
+                             f"'restraint' ({', '.join(map(repr, levels)) or 'no such factor'})")
 
 
 def _num(v) -> float:

@@ -31,6 +31,7 @@ from rt.errors import InputError
 
 CONNECT_TIMEOUT_S = 10  # to reach a given scheduler
 WORKER_WAIT_S = 60  # for the first worker of a given scheduler
+CLUSTER_START_S = 120  # for the local cluster's scheduler and workers to start
 SCHEMES = ("tcp://", "tls://", "inproc://", "ucx://", "ws://", "wss://")
 
 # The campaign's own LocalCluster runs with these settings (its scheduler, nannies and workers; a given
@@ -161,30 +162,110 @@ def check_scheduler_address(scheduler: str) -> None:
     """InputError (one line) unless ``scheduler`` looks like a dask address (checked before any work)."""
     if not scheduler.startswith(SCHEMES):
         raise InputError(f"--scheduler {scheduler!r}: expected an address such as tcp://HOST:PORT")
+    if scheduler.startswith(("tcp://", "tls://")):
+        rest = scheduler.split("://", 1)[1].rstrip("/")
+        host, _, port = rest.rpartition(":") if not rest.endswith("]") else (rest, "", "")
+        if host and (not port.isdigit() or not 0 < int(port) < 65536):
+            raise InputError(f"--scheduler {scheduler!r}: expected HOST:PORT with a port 1..65535")
 
 
-def probe_scheduler(scheduler: str) -> None:
-    """InputError (one line, as :func:`connect` words it) if nothing listens at a ``tcp://HOST:PORT``
-    scheduler: checked before the campaign's one design is made (half a minute), not after it."""
-    if not scheduler.startswith("tcp://"):
-        return  # other schemes: connect() tells
-    host, _, port = scheduler[len("tcp://"):].rstrip("/").rpartition(":")
+def probe_scheduler(scheduler: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """InputError (one line) unless a dask scheduler answers at ``scheduler`` within ``timeout_s``:
+    checked before any work (the campaign's one design, the sensitivity's nominal runs, any folder).
+
+    dask's own ``Client(address, timeout=...)`` waits without end for a peer that accepts the
+    connection but never speaks dask (another service on that port), so the handshake here is dask's
+    ``identity`` message under one deadline for the connection and the answer."""
+    import asyncio
+
+    from distributed.comm import connect as dask_connect
+
+    async def identity() -> dict:
+        comm = await dask_connect(scheduler, timeout=timeout_s)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    check_scheduler_address(scheduler)
     try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S):
-            pass
-    except (OSError, ValueError) as exc:
-        raise InputError(f"cannot reach the dask scheduler at {scheduler}: {_one_line(str(exc))}") from None
+        answer = asyncio.run(asyncio.wait_for(identity(), timeout_s))
+    except (OSError, TimeoutError, ValueError) as exc:
+        reason = _one_line(str(exc)) or f"no answer within {timeout_s:g} s"
+        raise InputError(f"cannot reach the dask scheduler at {scheduler}: {reason}") from None
+    except Exception as exc:  # a peer that speaks something else: dask's comm fails to decode it
+        raise InputError(f"cannot reach the dask scheduler at {scheduler}: it does not answer as a dask "
+                         f"scheduler ({type(exc).__name__})") from None
+    if not isinstance(answer, dict) or answer.get("type") != "Scheduler":
+        raise InputError(f"cannot reach the dask scheduler at {scheduler}: it does not answer as a dask "
+                         f"scheduler")
+
+
+def max_local_workers() -> int:
+    """The largest ``--workers``: four processes per CPU (a case is single-threaded and CPU-bound, so
+    more only wait; far more would take minutes to start at full CPU)."""
+    return 4 * (os.cpu_count() or 1)
+
+
+def check_workers(workers: int | None) -> None:
+    """InputError (one line) for a local cluster larger than :func:`max_local_workers`."""
+    if workers is not None and workers > max_local_workers():
+        raise InputError(f"--workers {workers}: at most {max_local_workers()} on this machine "
+                         f"({os.cpu_count() or 1} CPUs; a case uses one)")
+
+
+def _worker_plugin_base():
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    return WorkerPlugin
+
+
+class IgnoreInterrupt(_worker_plugin_base()):
+    """A dask worker plugin: the worker ignores SIGINT. A terminal's Ctrl-C reaches every process of
+    its group, and a local worker would end in a KeyboardInterrupt traceback on stderr; the client
+    alone handles the interrupt (it cancels the cases and closes the cluster). Registered for the
+    workers a nanny starts again after a death (those that start with the cluster inherit the
+    ignored signal from :func:`_no_interrupts`). For the campaign's own local cluster only: the
+    workers of a given scheduler are someone else's, stopped with Ctrl-C."""
+
+    name = "activebelt-ignore-sigint"
+
+    def setup(self, worker) -> None:
+        import signal
+
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 @contextlib.contextmanager
-def connect(workers: int | None, scheduler: str | None):
+def _no_interrupts():
+    """SIGINT ignored while the local cluster spawns its processes (an ignored signal stays ignored
+    through exec, and a new Python then keeps it so); an interrupt in that time is lost, the ones
+    after it are the client's. Only the main thread can change a handler: elsewhere as it is."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+@contextlib.contextmanager
+def connect(workers: int | None, scheduler: str | None, quiet: bool = False):
     """``(client, where)``: a new LocalCluster of ``workers`` processes (one thread each), or a client of
-    the existing ``scheduler``. InputError (one line) if the scheduler cannot be reached."""
+    the existing ``scheduler``. InputError (one line) if the scheduler cannot be reached, has no
+    worker after :data:`WORKER_WAIT_S` or the local cluster has not started after
+    :data:`CLUSTER_START_S`."""
     import dask
     from dask.distributed import Client, LocalCluster
 
     if scheduler is not None:
-        check_scheduler_address(scheduler)
+        probe_scheduler(scheduler)
         try:
             client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
         except (OSError, TimeoutError, ValueError) as exc:
@@ -202,39 +283,35 @@ def connect(workers: int | None, scheduler: str | None):
         finally:
             client.close()
         return
+    check_workers(workers)
+    if not quiet:
+        print(f"activebelt: starting a local dask cluster of {workers} worker processes "
+              f"(at most {CLUSTER_START_S} s) ...", file=sys.stderr, flush=True)
     # the settings are read when the servers are made (a nanny keeps them for a worker it restarts)
-    with dask.config.set(LOCAL_CLUSTER_CONFIG):
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
+    try:
+        with dask.config.set(LOCAL_CLUSTER_CONFIG), _no_interrupts():
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                # a free port: dask's default 8787, when taken, prints a 4-line warning
+                dashboard_address="127.0.0.1:0",
+                silence_logs=logging.ERROR,
+                timeout=f"{CLUSTER_START_S}s",
+            )
+    except (TimeoutError, OSError, RuntimeError) as exc:  # RuntimeError: "Nanny failed to start"
+        raise InputError(f"the local dask cluster of {workers} workers did not start: "
+                         f"{_one_line(str(exc)) or f'not within {CLUSTER_START_S} s'}") from None
     try:
         client = Client(cluster)
         try:
+            client.register_plugin(IgnoreInterrupt())
             yield client, f"LocalCluster({workers} workers)"
         finally:
             client.close()
     finally:
         cluster.close()
-
-
-def _progress(total: int):
-    from tqdm import tqdm
-
-    # disable=None: a bar on a terminal, nothing in a log file
-    return tqdm(
-        total=total,
-        unit="case",
-        file=sys.stderr,
-        dynamic_ncols=True,
-        disable=None,
-        smoothing=0.1,
-        desc="cases",
-    )
 
 
 def record_of(case: Case, result: dict, version: str) -> dict:
@@ -255,16 +332,23 @@ def record_of(case: Case, result: dict, version: str) -> dict:
     }
 
 
-def run_cases(client, todo: list[Case], store: Store, post=None) -> dict:
+def run_cases(client, todo: list[Case], store: Store, post=None, counts: dict | None = None,
+              quiet: bool = False) -> dict:
     """Run the (unique-key) cases ``todo`` on ``client``; store each record as it completes.
 
-    Returns ``{"ok": n, "failed": n}`` of the cases run now. KeyboardInterrupt cancels what is left
-    (what has finished is stored) and is re-raised.
+    Returns ``counts``, ``{"ok": n, "failed": n}`` of the cases run now (filled as they complete, so
+    a caller that passes its dict keeps them after an interrupt). KeyboardInterrupt cancels what is
+    left (what has finished is stored) and is re-raised. The progress (cases done, failures, time
+    left) goes to stderr unless ``quiet`` (``activebelt.campaign.progress``).
     """
     from dask.distributed import as_completed
 
+    from activebelt.campaign.progress import progress
+
     version = code_version()
-    counts = {"ok": 0, "failed": 0}
+    counts = {"ok": 0, "failed": 0} if counts is None else counts
+    counts.setdefault("ok", 0)
+    counts.setdefault("failed", 0)
     if not todo:
         return counts
     client.run(warm_up)
@@ -278,23 +362,21 @@ def run_cases(client, todo: list[Case], store: Store, post=None) -> dict:
         key=list(by_key),
         pure=False,
     )
-    bar = _progress(len(todo))
-    try:
-        for fut in as_completed(futures):
-            case = by_key[fut.key]
-            try:
-                result = fut.result()
-            except Exception as exc:  # the task itself failed (e.g. KilledWorker after repeated deaths)
-                result = {"status": "failed", "error": _error_text(exc)}
-            record = record_of(case, result, version)
-            store.put(record)
-            counts[record["status"]] += 1
-            bar.update(1)
-            bar.set_postfix(failed=counts["failed"], refresh=False)
-            fut.release()
-    except KeyboardInterrupt:
-        client.cancel(futures)
-        raise
-    finally:
-        bar.close()
+    with progress(len(todo), desc="cases", unit="case", quiet=quiet) as bar:
+        try:
+            for fut in as_completed(futures):
+                case = by_key[fut.key]
+                try:
+                    result = fut.result()
+                except Exception as exc:  # the task itself failed (e.g. KilledWorker after repeated deaths)
+                    result = {"status": "failed", "error": _error_text(exc)}
+                record = record_of(case, result, version)
+                store.put(record)
+                counts[record["status"]] += 1
+                bar.set_postfix(failed=counts["failed"], refresh=False)
+                bar.update(1)
+                fut.release()
+        except KeyboardInterrupt:
+            client.cancel(futures)
+            raise
     return counts

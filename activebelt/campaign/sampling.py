@@ -78,6 +78,39 @@ def saltelli(factors: tuple[Factor, ...], n: int, seed: int) -> list[dict]:
     return _from_matrix(factors, x)
 
 
+#: the most cases a campaign makes unless ``--max-cases`` allows more (each case's record, key and row
+#: are held in memory: a million is some gigabytes)
+MAX_CASES = 10**6
+
+
+def levels_count(f: Factor) -> int:
+    """How many values the full grid takes for ``f`` (without making them)."""
+    if not f.is_range:
+        return len(f.levels)
+    if f.n_levels is None:
+        return int(f.hi) - int(f.lo) + 1
+    return f.n_levels
+
+
+def case_count(spec) -> int:
+    """The number of samples :func:`samples` would make (counted, not drawn)."""
+    if spec.sampling == "grid":
+        return math.prod(levels_count(f) for f in spec.factors)
+    if spec.sampling == "random":
+        return spec.samples
+    return spec.samples * (sum(f.varies for f in spec.factors) + 2)
+
+
+def check_case_count(n: int, max_cases: int | None, where: str) -> None:
+    """InputError (one line) when ``n`` cases exceed ``max_cases`` (default :data:`MAX_CASES`):
+    refused before any sample is drawn."""
+    from rt.errors import InputError
+
+    limit = MAX_CASES if max_cases is None else max_cases
+    if n > limit:
+        raise InputError(f"{where}: {n} cases, more than {limit} (raise the cap with --max-cases N)")
+
+
 def samples(spec) -> list[dict]:
     """The samples of a checked spec, by its sampling."""
     if spec.sampling == "grid":

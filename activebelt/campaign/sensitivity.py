@@ -38,9 +38,18 @@ import numpy as np
 from activebelt.campaign import sampling
 from activebelt.campaign.cases import Case, argv_of, case_key, check_cases, code_version, make_cases
 from activebelt.campaign.command import execute
+from activebelt.campaign.options import check_where
 from activebelt.campaign.report import sobol_table
 from activebelt.campaign.runner import record_of, run_case
-from activebelt.campaign.spec import MODELS, Factor, Spec, load_spec, parse_factor, round_value
+from activebelt.campaign.spec import (
+    MODELS,
+    Factor,
+    Spec,
+    load_spec,
+    parse_factor,
+    pulse_file,
+    round_value,
+)
 from activebelt.campaign.store import Store, write_atomic
 from rt.errors import InputError
 
@@ -121,10 +130,11 @@ def load(path: str) -> tuple[Spec, dict]:
     if fixed:
         raise InputError(f"{where}: factor {fixed[0][6:]!r} has one value; give a range or levels")
     force = s["force"].strip()
+    pulse = pulse_file(s["pulse"].strip(), os.path.dirname(base.path))
     if force.lower().endswith(".csv"):
         force = force if os.path.isabs(force) else os.path.join(os.path.dirname(base.path), force)
         force = os.path.abspath(force)
-    settings = {"pulse": s["pulse"].strip(), "force": force, "methods": list(methods), "bounds": bounds}
+    settings = {"pulse": pulse, "force": force, "methods": list(methods), "bounds": bounds}
     spec = Spec(
         path=base.path,
         raw=base.raw,
@@ -260,11 +270,19 @@ def run(args) -> int:
     from sim.model.params import load_params
 
     spec, settings = load(args.spec)
+    where = f"sensitivity file {spec.path}"
+    check_where(args)  # --out, --workers / --scheduler: before the nominal runs, which are work
+    n_oat = sum(sampling.levels_count(f) for f in spec.factors) if "oat" in settings["methods"] else 0
+    n_sobol = spec.samples * (len(spec.factors) + 2) if "sobol" in settings["methods"] else 0
+    sampling.check_case_count(n_oat + n_sobol + 2, args.max_cases, where)  # + the two nominal runs
     parse_pulse(settings["pulse"])
+    # every factor's values, alone on the nominal plant, and the force source through the run's own
+    # check (activebelt.api.run_spec), before any run
+    force_text = (f"open-loop:{settings['force']}" if settings["force"].lower().endswith(".csv")
+                  else settings["force"])
+    check_cases(make_cases(spec, [{"pulse": settings["pulse"], "restraint": force_text}]), spec)
     store = Store(args.out)
     store.check_writable()
-    # plant factors checked before any run (the samples' cases are checked below too)
-    check_cases(make_cases(spec, [{"pulse": settings["pulse"], "restraint": "passive"}]), spec)
     force = _force_file(settings, spec, store)
     common = {"pulse": settings["pulse"], "restraint": f"open-loop:{force}"}
     nominal = _run_here({**common, "model": spec.model}, store, spec)
@@ -274,7 +292,6 @@ def run(args) -> int:
         if "oat" in settings["methods"]
         else []
     )
-    n_oat = len(samples)
     if "sobol" in settings["methods"]:
         samples += [
             {"method": "sobol", **common, **s}
@@ -292,6 +309,7 @@ def run(args) -> int:
         retry_failed=args.retry_failed,
         post=functools.partial(error_criteria, nominal_trace),
         kind="sensitivity",
+        quiet=args.quiet,
     )
     nominal_values = load_params().as_dict()
     factor_of = {f.name: f for f in spec.factors}

@@ -293,6 +293,40 @@ def _check_sil(factors: tuple[Factor, ...], model: str, where: str) -> None:
             )
 
 
+def pulse_file(text: str, spec_dir: str) -> str:
+    """A pulse level as the run takes it: a file path relative to the campaign file's folder made
+    absolute (as a ``design`` path is), a built-in name or a parametric spec as it is. A relative
+    path is one that exists there, or that looks like a file (a ``/`` or a ``.csv`` suffix)."""
+    from sim.crash.pulses import BUILTIN_PULSES, EVALUATION_PULSES, MISUSE_PULSES, PARAMETRIC_SHAPES
+
+    head = text.split(":", 1)[0].strip().lower()
+    if (text in BUILTIN_PULSES or text in EVALUATION_PULSES or text in MISUSE_PULSES
+            or (":" in text and head in PARAMETRIC_SHAPES) or os.path.isabs(text)):
+        return text
+    there = os.path.join(spec_dir, text)
+    looks_like_file = "/" in text or os.sep in text or text.lower().endswith(".csv")
+    return os.path.abspath(there) if os.path.exists(there) or looks_like_file else text
+
+
+def restraint_file(text: str, spec_dir: str) -> str:
+    """A restraint level with the force file of ``open-loop:FILE.csv`` made absolute from the
+    campaign file's folder."""
+    kind, sep, rest = text.partition(":")
+    if kind.strip().lower() != "open-loop" or not sep or not rest.strip() or os.path.isabs(rest.strip()):
+        return text
+    return f"{kind}:{os.path.abspath(os.path.join(spec_dir, rest.strip()))}"
+
+
+def _files_resolved(f: Factor, spec_dir: str) -> Factor:
+    """``f`` with the file paths among its levels resolved from the campaign file's folder."""
+    from dataclasses import replace
+
+    resolve = {"pulse": pulse_file, "restraint": restraint_file}.get(f.name)
+    if resolve is None:
+        return f
+    return replace(f, levels=tuple(resolve(v, spec_dir) for v in f.levels))
+
+
 def is_controlled(restraint: str) -> bool:
     return restraint.strip().lower() == "controlled"
 
@@ -349,6 +383,12 @@ def load_spec(path: str, allowed_tables: set[str] | None = None, plain_factors: 
     if runner not in RUNNERS:
         raise InputError(f"{where}: runner {runner!r} is not one of {', '.join(RUNNERS)}")
     factors = parse_factors(raw.get("factors", {}), where) if plain_factors else ()
+    spec_dir = os.path.dirname(os.path.abspath(path))
+    factors = tuple(_files_resolved(f, spec_dir) for f in factors)
+    if "baseline" in report and isinstance(report["baseline"], str):
+        report = {**report, "baseline": restraint_file(report["baseline"].strip(), spec_dir)}
+    if sampling == "sobol" and plain_factors and not any(f.varies for f in factors):
+        raise InputError(f"{where}: sampling = \"sobol\" needs at least one factor that varies")
     if runner == "sil":
         _check_sil(factors, model, where)
     return Spec(

@@ -6,6 +6,13 @@ gives the force range and rate of an actuator kind (default ``ideal``, the paper
 the bound is an open-loop force history, so a kind's direction limits (a brake cannot pull in, a
 motor's power) are not in it: it says what the force RANGE allows.
 
+``--start firmware`` lets the force change only from the tick the firmware's own rule detects the
+crash (``sim.design.detection.firmware_detection_tick``: armed by PreCrash as the firmware is),
+warm-started also from the one design's run and the fixed low limiter: the yardstick the one design
+is judged against. The default
+``per-pulse`` starts at the per-pulse (clairvoyant) design's detection (0.04 m/s in 2 ms), the
+yardstick of the paper's setting.
+
 Writes force.csv (``time_s,f_belt_n``, which ``--restraint open-loop:`` takes), summary.json,
 trace.csv and plot.png.
 """
@@ -34,7 +41,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--warm", default="passive+controlled", choices=("passive", "passive+controlled"),
                    help="warm starts: the passive belts (best, production, best-adaptive), and the "
                         "controller's run (a design: up to a minute when not cached)")
+    p.add_argument("--start", default="per-pulse", choices=("per-pulse", "firmware"),
+                   help="the force may change from the per-pulse design's detection tick (default) or "
+                        "from the firmware's own (the one design's rule); firmware also warm-starts "
+                        "from the one design's run and the 2 kN low limiter")
     p.add_argument("--out", required=True)
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
 
 
@@ -42,22 +54,25 @@ def run(args) -> int:
     """Search the force history for ``args.pulse``; write the files and print the brief figures."""
     import numpy as np
 
+    from activebelt.campaign.progress import progress
+    from activebelt.options import check_out
     from activebelt.reporting import brief, run_summary, write_run
     from rt.enums import TICK_S
     from rt.errors import InputError
     from sim.analysis.force_bound import check_options, force_bound
     from sim.common.constants import G0
     from sim.common.run_folder import RunFolder
-    from sim.crash.baselines import best_adaptive, best_passive_belt, production
+    from sim.crash.baselines import best_adaptive, best_passive_belt, low_limiter, production
     from sim.crash.pulses import parse_pulse
     from sim.design.design_file import make_design
-    from sim.design.detection import per_pulse_detection_tick
+    from sim.design.detection import firmware_detection_tick, per_pulse_detection_tick
     from sim.design.profile import profile_from_pulse
     from sim.design.settings import DesignSettings
     from sim.devices.actuator_kinds import parse_actuator
     from sim.loop.closed_loop import run_closed_loop
     from sim.model.plant import DesignModel
 
+    check_out(args.out)  # an unusable folder before the search (a minute), not after it
     pulse = parse_pulse(args.pulse)
     actuator = parse_actuator(args.actuator)
     d_max = args.deflection_max_m
@@ -66,31 +81,45 @@ def run(args) -> int:
     check_options(pulse, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
                   deflection_max_m=d_max, objective=args.objective)
     settings = DesignSettings(s0_m=args.s0)
-    # the force may change from the per-pulse design's detection tick on (the bound knows the crash
-    # as that design does; a pulse it never detects: error)
-    t_det = float(pulse.t_s[0]) + per_pulse_detection_tick(pulse, settings) * TICK_S
+    firmware = args.start == "firmware"
+    # the force may change from the detection tick on: the per-pulse design's (the bound knows the
+    # crash as that design does) or the firmware's own rule's; a pulse it never detects: error
+    tick = firmware_detection_tick(pulse, settings) if firmware else per_pulse_detection_tick(pulse, settings)
+    t_det = float(pulse.t_s[0]) + tick * TICK_S
     try:  # the design's a_opt (reference from the detection tick), as the closed-loop criteria use
         a_opt_g = profile_from_pulse(pulse, s0_m=args.s0, t0_s=t_det).a_opt_mps2 / G0
     except InputError:  # no feasible reference in this space: no controller start either
         a_opt_g = None
     folder = RunFolder(args.out)  # checks the path only: a failed search leaves nothing
     plant = DesignModel()
-    ll, tr_p, sp = best_passive_belt(pulse, plant, s0_m=args.s0)
-    starts = [("passive", tr_p)]
-    if args.objective == "cti":  # the belts that CTI favours: low, long load-limiter forces
-        belts = (production(pulse, plant), best_adaptive(pulse, plant, s0_m=args.s0))
-        starts += [(belt.name, belt.trace) for belt in belts]
-    if args.warm == "passive+controlled" and a_opt_g is not None:
-        design = make_design(pulse, plant=plant, settings=settings, actuator=actuator)
-        starts.append(("controlled", run_closed_loop(pulse, design, plant=plant)))
-    b = force_bound(pulse, plant=plant, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
-                    deflection_max_m=d_max, t_start_s=t_det, objective=args.objective,
-                    f_min_n=actuator.f_min_n, f_max_n=actuator.f_max_n,
-                    f_rate_max_n_per_s=actuator.f_rate_max_n_per_s,
-                    warm_starts=[(tr.time_s, tr.f_belt_n) for _, tr in starts])
+    with progress(desc="bound: warm starts (the passive belts)", quiet=getattr(args, "quiet", False)) as bar:
+        ll, tr_p, sp = best_passive_belt(pulse, plant, s0_m=args.s0)
+        starts = [("passive", tr_p)]
+        if args.objective == "cti":  # the belts that CTI favours: low, long load-limiter forces
+            belts = (production(pulse, plant), best_adaptive(pulse, plant, s0_m=args.s0))
+            if firmware:
+                belts += (low_limiter(pulse, plant),)
+            starts += [(belt.name, belt.trace) for belt in belts]
+        if args.warm == "passive+controlled" and (firmware or a_opt_g is not None):
+            bar.set_description("bound: warm start (the controller's design and run)")
+            # the firmware's start: the one design the car carries; else the per-pulse design
+            design = make_design(None if firmware else pulse, plant=plant, settings=settings,
+                                 actuator=actuator)
+            starts.append(("one design" if firmware else "controlled",
+                           run_closed_loop(pulse, design, plant=plant)))
+        # Powell's maxfev bounds each warm start's search only roughly: a count, not a total
+        bar.set_description(f"bound: search from {len(starts)} warm starts, --max-evals "
+                            f"{args.max_evals} each")
+        b = force_bound(pulse, plant=plant, s0_m=args.s0, knot_s=args.knot_s, max_evals=args.max_evals,
+                        deflection_max_m=d_max, t_start_s=t_det, objective=args.objective,
+                        f_min_n=actuator.f_min_n, f_max_n=actuator.f_max_n,
+                        f_rate_max_n_per_s=actuator.f_rate_max_n_per_s,
+                        warm_starts=[(tr.time_s, tr.f_belt_n) for _, tr in starts],
+                        progress=lambda n: bar.set_postfix_str(f"{n} crash runs", refresh=False))
     summary = run_summary(b.trace, pulse)
     summary.update({"objective_g": b.objective_g, "warm_objective_g": b.warm_objective_g,
                     "n_eval": b.n_eval, "knot_s": args.knot_s, "s0_m": args.s0, "t_start_s": t_det,
+                    "start": args.start,
                     "deflection_max_m": d_max, "warm_start": starts[b.start][0],
                     "objective": args.objective, "actuator": actuator.label,
                     "force_range_n": [actuator.f_min_n, actuator.f_max_n],

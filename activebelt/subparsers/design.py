@@ -22,9 +22,14 @@ def add_parser(subparsers) -> None:
                    help="cti: reference and force limit for the combined thoracic index with the chest "
                         "deflection held at 35 mm; a3ms: the paper's chest-deceleration reference alone "
                         "(default: cti, a3ms for --actuator ideal)")
+    p.add_argument("--plan", choices=("ride-down", "force"), default="ride-down",
+                   help="what the one design's on-line plan sets: ride-down a chest deceleration the PI "
+                        "controller tracks; force the belt force, the lowest level keeping the predicted "
+                        "excursion in the space (rt/reference.py; default: ride-down)")
     p.add_argument("--integral-only", action="store_true",
                    help="Kp = 0: the paper's pure integral controller (default: PI, Kp by the "
                         "gain-margin rule of sim/design/controller.py)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
 
 
@@ -38,6 +43,8 @@ def run(args) -> int:
     print a one-line summary."""
     import math
 
+    from activebelt.campaign.progress import progress
+    from activebelt.options import check_out
     from rt.errors import InputError
     from sim.common.constants import G0
     from sim.common.files import output_folder
@@ -48,15 +55,21 @@ def run(args) -> int:
     from sim.design.observer import NoiseModel
     from sim.design.settings import DesignSettings
 
+    if args.pulse is not None and args.plan != "ride-down":
+        raise InputError("--plan is the one design's on-line plan: not with --pulse (a per-pulse design's "
+                         "reference is the clairvoyant table)")
     pulse = None if args.pulse is None else parse_pulse(args.pulse)
     actuator = resolve_actuator(args.actuator, None)
     bias = float(args.payout_bias_m)
     if not (math.isfinite(bias) and bias >= 0.0):
         raise InputError(f"--payout-bias-m must be finite and >= 0 m, got {bias!r}")
-    RunFolder(args.out)  # checks the path only: the folder is made once the (slow) design exists
+    check_out(args.out)  # an unusable folder before the (slow) design, which creates it at the end
+    RunFolder(args.out)
     st = DesignSettings(noise=NoiseModel(sigma_bias_m=bias), proportional=not args.integral_only,
-                        actuator=actuator, objective=args.objective)
-    d = make_design(pulse, settings=st)
+                        actuator=actuator, objective=args.objective, plan=args.plan)
+    with progress(desc="designing (observer, gains, reference; up to a minute)",
+                  quiet=getattr(args, "quiet", False)):
+        d = make_design(pulse, settings=st)
     path = write_design(output_folder(args.out) / "design.json", d)
     st = d["meta"]["settings"]
     mg = st["margins"]
@@ -66,7 +79,8 @@ def run(args) -> int:
         ref = (f"per-pulse (clairvoyant) design for {pulse.name}, a_opt = {r['a_opt_mps2']:.1f} m/s^2 "
                f"({r['a_opt_mps2'] / G0:.1f} g)")
     else:
-        ref = (f"one design (reference on line: space {r['s_plan_m']:.3f} m, worst case "
+        what = "force plan" if r["kind"] == "force-plan" else "reference"
+        ref = (f"one design ({what} on line: space {r['s_plan_m']:.3f} m, worst case "
                f"{r['v_design_mps'] * 3.6:.0f} km/h without PreCrash), f_max = {c['f_max_n']:.0f} N")
     print(f"{path}: {ref}, actuator {actuator.label}, objective {st['objective']}, "
           f"K = {c['k_n_per_mps']:.4g} N/(m/s), "

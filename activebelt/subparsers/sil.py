@@ -30,7 +30,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("--controller", default="python", choices=CONTROLLERS,
                    help="the controller node's core: the rt Python core or the generated C core (built with "
                         "gcc on first use); summary.json names it (controller.controller_impl)")
+    p.add_argument("--plant", default="python", choices=("python", "c"),
+                   help="the plant node: the Python plant or the compiled one (sim/codegen/c_plant.py; a "
+                        "process bus, e.g. --bus ipc); with --controller c both nodes are C programs")
+    p.add_argument("--require-realtime", action="store_true",
+                   help="--mode realtime: exit 1 if the run did not keep real time (realtime_kept false)")
     add_key(p)
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--out", required=True)
     p.set_defaults(func=run)
 
@@ -46,8 +52,11 @@ def run(args) -> int:
 
     from activebelt.api import announce, run_spec, sil, write_run_folder
     from hil.bus import parse_bus_spec
+    from rt.errors import InputError
     from sim.common.run_folder import RunFolder
 
+    if getattr(args, "require_realtime", False) and args.mode != "realtime":
+        raise InputError("--require-realtime applies to --mode realtime only")
     folder = RunFolder(_absolute(args.out))  # checks the path only: a failed check leaves nothing
     bus = parse_bus_spec(args.bus)
     if bus.notice:
@@ -56,10 +65,11 @@ def run(args) -> int:
                     design_per_pulse=args.design_per_pulse, actuator=args.actuator, precrash=args.precrash,
                     seed=args.seed, bus=bus, mode=args.mode, faults=args.faults,
                     # callers that build args by hand may omit these two
-                    controller=getattr(args, "controller", "python"), key=getattr(args, "key", None))
+                    controller=getattr(args, "controller", "python"), key=getattr(args, "key", None),
+                    plant_impl=getattr(args, "plant", "python"))
     announce(spec)
     with folder:
-        result = sil(spec, folder)
+        result = sil(spec, folder, progress=not getattr(args, "quiet", False))
         s = write_run_folder(folder, result)
     keys = ("bus", "mode", "peak_chest_accel_g", "chest_a3ms_g", "chest_excursion_max_m", "belt_force_max_n",
             "wall_s")
@@ -69,5 +79,15 @@ def run(args) -> int:
     brief["final_state"] = s["controller"]["final_state"]
     brief["controller_impl"] = s["controller"].get("controller_impl", ran.controller)
     brief["secoc_key"] = ran.key_label
+    if ran.mode == "realtime":  # whether the deadlines were kept, on the line itself
+        brief["realtime_kept"] = s["realtime_kept"]
+        brief["realtime"] = {role: {"lateness_p99_us": n["lateness_p99_us"],
+                                    "overruns": s["realtime"][role]["overruns"],
+                                    "floor_lateness_p99_us": n["floor_lateness_p99_us"],
+                                    "floor_overrun_fraction": n["floor_overrun_fraction"]}
+                             for role, n in s["realtime_nodes"].items()}
     print(json.dumps(brief))
+    if ran.mode == "realtime" and not s["realtime_kept"]:
+        print(f"activebelt: the run did not keep real time: {'; '.join(s['realtime_not_kept'])}")
+        return 1 if getattr(args, "require_realtime", False) else 0
     return 0

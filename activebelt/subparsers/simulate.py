@@ -41,8 +41,11 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     """Run ``args.pulse`` with ``args.restraint`` on the nominal or varied plant; print the brief figures."""
     from activebelt.api import announce, run_spec, simulate, write_run_folder
+    from activebelt.options import check_out
     from activebelt.reporting import BRIEF_KEYS, brief
     from sim.common.run_folder import RunFolder
+
+    check_out(args.out)  # an unusable --out before the run, not after it
 
     spec = run_spec(pulse=args.pulse, restraint=args.restraint, model=args.model, design=args.design,
                     design_per_pulse=args.design_per_pulse, actuator=args.actuator, precrash=args.precrash,

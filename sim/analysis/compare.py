@@ -3,13 +3,17 @@ actuators, and the optimal-control bound (the pure part of ``activebelt compare`
 
 Rows, in order:
 
-* ``production`` and ``best-adaptive`` passive belts (``sim.crash.baselines``), actuator ``passive``;
+* ``production``, ``low-limiter`` and ``best-adaptive`` passive belts (``sim.crash.baselines``),
+  actuator ``passive``;
 * ``controlled`` with each actuator kind asked for (default: every non-ideal kind, ``semi-active``
   and ``electric``), each with its own design made for that kind and this pulse
   (``sim.design.design_file.make_design``, then the thorax reference and deflection gain of
   ``sim.design.thorax_search.choose_thorax``), or the design given for that kind;
-* optionally ``bound`` per kind: ``sim.analysis.force_bound`` with the kind's force range, objective CTI and
-  the design's chest-deflection limit (slow: thousands of crash runs).
+* optionally ``bound`` and ``bound-firmware`` per kind: ``sim.analysis.force_bound`` with the kind's
+  force range, objective CTI and the design's chest-deflection limit, the force free from the
+  per-pulse design's detection tick (``bound``) or from the firmware's own (``bound-firmware``,
+  warm-started also from the one design's run: the yardstick of the design the car carries). Slow:
+  thousands of crash runs each.
 
 Each row holds its trace; the command turns the rows into ``compare.json``, ``compare.md`` and
 ``compare.png`` (:func:`rows_table`, :func:`table_markdown`, :func:`plot_compare`).
@@ -24,7 +28,7 @@ import numpy as np
 
 from rt.errors import InputError
 from sim.common.constants import G0
-from sim.crash.baselines import best_adaptive, production
+from sim.crash.baselines import best_adaptive, low_limiter, production
 from sim.crash.pulses import Pulse
 from sim.crash.trace import Trace
 from sim.injury.metrics import injury_summary
@@ -50,7 +54,8 @@ class Row:
     Attributes
     ----------
     restraint : str
-        ``production``, ``best-adaptive``, ``controlled`` or ``bound``.
+        ``production``, ``low-limiter``, ``best-adaptive``, ``controlled``, ``bound`` or
+        ``bound-firmware``.
     actuator : str
         ``passive`` for the passive belts, else the actuator label (``electric``, ``semi-active``, ...).
     trace : Trace
@@ -131,7 +136,7 @@ def compare(pulse: Pulse, *, plant: DesignModel | None = None, actuators=None, d
     if len(set(labels)) != len(labels):
         raise InputError(f"an actuator is asked for twice: {', '.join(labels)}")
     rows = []
-    for b in (production(pulse, plant), best_adaptive(pulse, plant)):
+    for b in (production(pulse, plant), low_limiter(pulse, plant), best_adaptive(pulse, plant)):
         rows.append(Row(b.name, "passive", b.trace, {"spec": b.restraint.spec,
                                                     "load_limit_n": b.restraint.load_limit_n,
                                                     "pretensioner_m": b.restraint.pretensioner_m}))
@@ -150,26 +155,46 @@ def compare(pulse: Pulse, *, plant: DesignModel | None = None, actuators=None, d
     if bound:
         from sim.devices.actuator_kinds import ActuatorSpec
 
+        runs = list(rows)
         for d in used:
-            rows.append(bound_row(pulse, d, ActuatorSpec.from_design(d["actuator"]), plant=plant,
-                                  max_evals=bound_evals, warm=rows))
+            for start in BOUND_STARTS:
+                rows.append(bound_row(pulse, d, ActuatorSpec.from_design(d["actuator"]), plant=plant,
+                                      max_evals=bound_evals, warm=runs, start=start))
     return rows
 
 
-def bound_row(pulse: Pulse, design: dict, actuator, *, plant: DesignModel, max_evals: int,
-              warm: list[Row]) -> Row:
-    """The CTI bound with ``actuator``'s force range and ``design``'s deflection limit, warm-started
-    from the rows run so far (their force histories)."""
-    from sim.analysis.force_bound import force_bound
+#: where a bound's force may start changing: the per-pulse design's detection, or the firmware's own
+BOUND_STARTS = ("per-pulse", "firmware")
 
+
+def bound_row(pulse: Pulse, design: dict, actuator, *, plant: DesignModel, max_evals: int,
+              warm: list[Row], start: str = "per-pulse") -> Row:
+    """The CTI bound with ``actuator``'s force range and ``design``'s deflection limit, warm-started
+    from the rows run so far (their force histories); ``start`` "firmware": the force free from the
+    firmware's own detection tick, warm-started also from the one design's run for ``actuator``."""
+    from rt.enums import TICK_S
+    from sim.analysis.force_bound import force_bound
+    from sim.design.design_file import make_design
+    from sim.design.detection import firmware_detection_tick
+    from sim.design.settings import DesignSettings
+    from sim.loop.closed_loop import run_closed_loop
+
+    if start not in BOUND_STARTS:
+        raise InputError(f"bound start {start!r}: expected one of {', '.join(BOUND_STARTS)}")
     d_lim = float(design.get("thorax", {}).get("deflection_limit_m", 0.035))
+    warm = list(warm)
+    t_start = None
+    if start == "firmware":
+        t_start = float(pulse.t_s[0]) + firmware_detection_tick(pulse, DesignSettings()) * TICK_S
+        one = make_design(None, plant=plant, actuator=actuator)
+        warm.append(Row("one design", actuator.label, run_closed_loop(pulse, one, plant=plant)))
     starts = [(r.trace.time_s, r.trace.f_belt_n) for r in warm]
     b = force_bound(pulse, plant=plant, objective="cti", deflection_max_m=d_lim, max_evals=max_evals,
-                    f_min_n=actuator.f_min_n, f_max_n=actuator.f_max_n,
+                    f_min_n=actuator.f_min_n, f_max_n=actuator.f_max_n, t_start_s=t_start,
                     f_rate_max_n_per_s=actuator.f_rate_max_n_per_s, warm_starts=starts)
-    return Row("bound", actuator.label, b.trace,
+    return Row("bound" if start == "per-pulse" else "bound-firmware", actuator.label, b.trace,
                {"objective": b.objective_g, "warm_objective": b.warm_objective_g, "n_eval": b.n_eval,
-                "warm_start": warm[b.start].label, "deflection_max_m": d_lim,
+                "warm_start": warm[b.start].label, "deflection_max_m": d_lim, "start": start,
                 "force_range_n": [actuator.f_min_n, actuator.f_max_n]})
 
 
@@ -214,21 +239,27 @@ def table_markdown(rows: list[Row], pulse: Pulse) -> str:
     return "\n".join(lines) + "\n"
 
 
-def goal_margins(ctrl: dict, prod: dict, adaptive: dict) -> dict:
+def goal_margins(ctrl: dict, prod: dict, adaptive: dict, low: dict | None = None) -> dict:
     """Each goal's margin for a controlled run's summary against the baselines' (>= 0: met), in the
     goal's own unit: CTI (dimensionless), a3ms (g), deflection (mm), excursion (m).
 
     ``cti_vs_production``: CTI >= 15 % below production; ``a3ms_vs_production``: a3ms >= 15 % below;
     ``deflection_vs_production``: deflection <= production's; ``excursion``: <= 0.2 m;
-    ``cti_vs_best_adaptive``: CTI <= best-adaptive's.
+    ``cti_vs_best_adaptive``: CTI <= best-adaptive's; with ``low`` (the low limiter's summary)
+    ``cti_vs_low_limiter``: CTI <= the low limiter's wherever that belt keeps the excursion within
+    0.2 m (elsewhere the goal does not apply: its margin is +inf).
     """
     keep = 1.0 - GOAL_REDUCTION
+    out = {} if low is None else {
+        "cti_vs_low_limiter": (low["cti"] - ctrl["cti"] if low["chest_excursion_max_m"] <= GOAL_S0_M
+                               else float("inf"))}
     return {
         "cti_vs_production": keep * prod["cti"] - ctrl["cti"],
         "a3ms_vs_production": keep * prod["chest_a3ms_g"] - ctrl["chest_a3ms_g"],
         "deflection_vs_production": prod["chest_deflection_max_mm"] - ctrl["chest_deflection_max_mm"],
         "excursion": GOAL_S0_M - ctrl["chest_excursion_max_m"],
         "cti_vs_best_adaptive": adaptive["cti"] - ctrl["cti"],
+        **out,
     }
 
 

@@ -134,7 +134,7 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
                 f_rate_max_n_per_s: float = F_RATE_MAX_N_PER_S, deflection_max_m: float | None = None,
                 t_start_s: float | None = None, f_start_n: float | None = None,
                 warm_starts: list[tuple[np.ndarray, np.ndarray]] | None = None,
-                objective: str = "a3ms") -> ForceBound:
+                objective: str = "a3ms", progress=None) -> ForceBound:
     """Best belt-force history found for ``pulse`` (module docstring).
 
     Parameters
@@ -164,6 +164,9 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
         Force histories to start from (interpolated onto the knots); default: the best passive belt.
     objective : {"a3ms", "cti"}
         What to minimise (module docstring).
+    progress : callable, optional
+        ``progress(n)`` after each crash run of the search, ``n`` the runs so far (a caller's
+        progress display; at most about ``(max_evals + 1)`` per warm start).
     """
     check_options(pulse, s0_m=s0_m, margin_m=margin_m, knot_s=knot_s, max_evals=max_evals,
                   deflection_max_m=deflection_max_m, objective=objective)
@@ -219,6 +222,8 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float =
 
     def cost(f: np.ndarray) -> float:
         count[0] += 1
+        if progress is not None:
+            progress(count[0])
         try:
             tr = run(f)
         except FloatingPointError:

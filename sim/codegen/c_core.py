@@ -169,7 +169,7 @@ def _secoc(frames: dict) -> str:
 def _defines(d) -> list[tuple[str, str, str]]:
     s, sen, act, c = d.safety, d.sensors, d.actuator, d.controller
     frames = _frames()
-    online = d.reference.kind == "online"
+    online = d.reference.kind != "table"
     max_lost = inspect.signature(FrameCodec).parameters["max_lost"].default
     out = [(f"AB_{k}", str(getattr(rt_core, k)), "rt.core step bit" if i == 0 else "")
            for i, k in enumerate(sorted((k for k in vars(rt_core) if k.startswith("ST_")),
@@ -212,6 +212,10 @@ def _defines(d) -> list[tuple[str, str, str]]:
             ("AB_CORE_N_WIN", str(s.crash_detect_window_ticks // sen.accel_period_ticks), "a_veh samples"),
             ("AB_CORE_ACCEL_PERIOD_S", _lit(sen.accel_period_ticks * d.ts_s), "a_veh sample period, s"),
             ("AB_CORE_DETECT_DELAY_TICKS", str(s.crash_detect_delay_ticks), ""),
+            ("AB_CORE_ARMED_N", str(s.crash_detect_armed_window_ticks // sen.accel_period_ticks),
+             "armed rule: newest a_veh samples (0: never armed)"),
+            ("AB_CORE_ARMED_DV_MPS", _lit(s.crash_detect_armed_dv_mps), "armed rule: speed lost, m/s"),
+            ("AB_CORE_PRECRASH_ARM_MPS", _lit(s.precrash_arm_mps), "a PreCrash closing speed that arms, m/s"),
             # rt.observer.AccelAge: the crash sensor's stated delay made up for
             ("AB_CORE_ACCEL_DELAY_S", _lit(sen.accel_delay_s), "crash sensor's stated delay, s"),
             ("AB_CORE_AGE_GAP_TICKS", str(rt_observer.AccelAge.MAX_GAP_PERIODS * sen.accel_period_ticks),

@@ -56,8 +56,9 @@ from rt.errors import InputError
 from sim.codegen.c_literals import c_double as _d
 
 GENERATOR = "sim/codegen/c_tables.py"
-GENERATOR_VERSION = "3"  # 2: the on-line reference, the controller takes a_ref and done; 3: the double
-# observer step is rt.observer's fused product
+#: 2: the on-line reference, the controller takes a_ref and done; 3: the double observer step is
+#: rt.observer's fused product; 4: the force plan
+GENERATOR_VERSION = "4"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 CAN_DB_NAME = "activebelt_can"
 CTRL_NODE = "CTRL"
@@ -96,8 +97,13 @@ def _banner(what: str, origin: str) -> str:
 
 
 def is_online(design) -> bool:
-    """True for an on-line reference (``reference.kind = "online"``), False for a table."""
-    return design.reference.kind == "online"
+    """True for an on-line reference (``reference.kind`` "online" or "force-plan"), False for a table."""
+    return design.reference.kind != "table"
+
+
+def is_force_plan(design) -> bool:
+    """True for the on-line plan that sets the force (``reference.kind = "force-plan"``)."""
+    return design.reference.kind == "force-plan"
 
 
 def n_ref(design) -> int:
@@ -124,7 +130,10 @@ def online_constants(design) -> list[tuple[str, float, str]]:
         ("W_END", 10.0 * r.end_accel_mps2 * r.end_ticks * ts,
          "speed still to lose below which a PreCrash estimate no longer holds the plan open, m/s"),
         ("K_SIGMA", r.precrash_k_sigma, "closing speed taken as v + k sigma"),
-    ]
+    ] + ([
+        ("A_BAR_MIN", r.a_bar_min_mps2, "force plan: least mean deceleration assumed ahead, m/s^2"),
+        ("TS_STEP", ts * r.plan_step_ticks, "force plan: sample period of the prediction, s"),
+    ] if is_force_plan(design) else [])
 
 
 def a_ref_table(design) -> np.ndarray:
@@ -194,6 +203,12 @@ def render_header(d) -> str:
                  ("AB_REF_END_TICKS", str(r.end_ticks), "... held this long (ticks): the pulse is over"),
                  ("AB_REF_PRECRASH_MAX_AGE_TICKS", str(r.precrash_max_age_ticks),
                   "a PreCrash sample older than this at detection is not used (the caller's check)")]
+    plan = is_force_plan(d)
+    defs += [("AB_REF_FORCE_PLAN", "1" if plan else "0",
+              "1: the plan sets the force (rt.reference.ForcePlanReference)")]
+    if plan:
+        defs += [("AB_PLAN_N", str(len(d.reference.plan_force_gain)),
+                  "force plan: samples of the prediction")]
     lines = [_banner("coefficient tables and reference step of the firmware core",
                      f"Design sha256 {d.hash}."),
              "#ifndef AB_DESIGN_H", "#define AB_DESIGN_H", "",
@@ -218,6 +233,10 @@ def render_header(d) -> str:
             f"extern const {t} ab_excursion_rows{sfx}[2][AB_NX];" if online
             else f"extern const {t} ab_a_ref{sfx}[AB_N_REF];", "",
         ]
+        if plan:
+            lines += [f"extern const {t} ab_plan_rows{sfx}[AB_PLAN_N][AB_NX];",
+                      f"extern const {t} ab_plan_neg_g{sfx}[AB_PLAN_N];",
+                      f"extern const {t} ab_plan_c{sfx}[AB_PLAN_N + 1];", ""]
     for t, sfx in (("double", ""), ("float", "_f")):
         if online:
             lines += [
@@ -230,6 +249,7 @@ def render_header(d) -> str:
                 f"    {t} a_target_mps2; /* the plan's deceleration A (>= 0), m/s^2 */",
                 f"    {t} a_ref_mps2;    /* reference of the last step (<= 0), m/s^2 */",
                 f"    {t} w_mps;         /* vehicle velocity still to lose, m/s */",
+                f"    {t} f_plan_n;      /* the force plan's force of the last re-plan, N */",
                 f"    {t} pc_v_mps;      /* PreCrash closing speed, m/s */",
                 f"    {t} pc_sigma_mps;  /* its stated 1-sigma, m/s */",
                 "    int pc_ok;             /* the PreCrash estimate may be used */",
@@ -307,6 +327,16 @@ def render_tables(d) -> str:
     dims_f = {**dims, "Ad": dims["A"], "Bd": dims["B"]}
     for k in ("Ad", "Bd", "C", "D", "Cz", "Dz", "M", "u_eq", "y_eq", "z_eq", ref_key):
         out.append(_array("float", f"ab_{k}_f", vals_f[k], _f, dims_f[k]))
+    if is_force_plan(d):
+        r = d.reference
+        out.append("/* the force plan's prediction (rt.reference.ForcePlanReference): excursion rows,"
+                   " minus the force gains, the vehicle gains */")
+        plan = (("plan_rows", r.plan_rows, "[AB_PLAN_N][AB_NX]"),
+                ("plan_neg_g", np.array([-g for g in r.plan_force_gain]), "[AB_PLAN_N]"),
+                ("plan_c", r.plan_vehicle_gain, "[AB_PLAN_N + 1]"))
+        for t, sfx, lit in (("double", "", _d), ("float", "_f", _f)):
+            for k, v, dim in plan:
+                out.append(_array(t, f"ab_{k}{sfx}", np.asarray(v), lit, dim))
     return "\n".join(out)
 
 
@@ -432,7 +462,9 @@ def render_step(d) -> str:
         zero = "0.0" if k == 1 else "0.0f"
         subs = {n: (lit_d if k == 1 else lit_f) for n, lit_d, lit_f in _scalars(d)}
         rsubs = {**subs, **{n: lit(v) for n, v, _ in consts}}
-        reference = tpl_ref.substitute(T=t, S=sfx, ZERO=zero, TWO=lit(2.0), **rsubs)
+        force_plan = (Template((TEMPLATES / "ab_reference_force_plan.c.in").read_text(encoding="utf-8"))
+                      .substitute(T=t, S=sfx, ZERO=zero, **rsubs) if is_force_plan(d) else "")
+        reference = tpl_ref.substitute(T=t, S=sfx, ZERO=zero, TWO=lit(2.0), FORCE_PLAN=force_plan, **rsubs)
         parts.append(tpl.substitute(T=t, S=sfx, VARIANT="fused, as rt.observer" if k == 1 else "delta form",
                                     ZERO=zero, OBSERVER_STEP=_OBSERVER_STEP[t], REFERENCE=reference, **subs))
     return "\n".join(parts)

@@ -4,9 +4,14 @@
   ``pretensioner_fire_s``, 8 ms, stalling at its ``pretensioner_force_n``) and a 4 kN load limiter,
   one setting for every crash. Production limiters are 3-5 kN and pretensioners pull in about
   100-120 mm (Autoliv product descriptions; 4-6 kN is also widely quoted for belt-only load limits).
-* ``best-adaptive``: for each pulse, the limiter level in 2-8 kN (0.5 kN steps), with the same
+* ``low-limiter``: the same pretensioner with a fixed 2 kN load limiter, a belt any car could carry
+  (the lowest production-like level; on most pulses of the 50th male it has a lower CTI than a 4 kN
+  limiter, where it keeps the occupant within the space);
+* ``best-adaptive``: for each pulse, the limiter level in 1-8 kN (0.5 kN steps), with the same
   pretensioner, that gives the lowest CTI keeping the chest excursion <= 0.2 m: a clairvoyant
   adaptive load limiter (it knows the crash in advance), the best an adaptive passive belt can do.
+  From 1 kN: on soft and low-speed pulses its best level is below 2 kN (1-1.5 kN), so a grid
+  starting at 2 kN overstated what it gives.
 * :func:`best_passive_belt`: the earlier yardstick (limiter 2-10 kN, no pretensioner, lowest a3ms),
   which the closed-loop criteria of the paper's controller still use.
 
@@ -27,8 +32,10 @@ from sim.model.plant import DesignModel
 
 #: load-limiter levels searched for :func:`best_passive_belt`: 2-10 kN in 0.5 kN steps
 PASSIVE_LEVELS_N = tuple(2000.0 + 500.0 * i for i in range(17))
-#: load-limiter levels of the clairvoyant adaptive limiter: 2-8 kN in 0.5 kN steps
-ADAPTIVE_LEVELS_N = tuple(2000.0 + 500.0 * i for i in range(13))
+#: load-limiter levels of the clairvoyant adaptive limiter: 1-8 kN in 0.5 kN steps
+ADAPTIVE_LEVELS_N = tuple(1000.0 + 500.0 * i for i in range(15))
+#: the fixed low limiter's level (N), with the production pretensioner
+LOW_LIMIT_N = 2000.0
 #: forward space for the chest excursion (m): the paper's S0 (sternum to steering rim 0.2505 m)
 S0_M = 0.2
 
@@ -40,7 +47,7 @@ class Baseline:
     Attributes
     ----------
     name : str
-        ``production`` or ``best-adaptive``.
+        ``production``, ``low-limiter`` or ``best-adaptive``.
     restraint : Passive
         The setting that ran.
     trace : Trace
@@ -65,6 +72,13 @@ def production(pulse: Pulse, plant: DesignModel | None = None) -> Baseline:
     plant = plant if plant is not None else DesignModel()
     tr, s = _run(pulse, PRODUCTION, plant)
     return Baseline("production", PRODUCTION, tr, s)
+
+
+def low_limiter(pulse: Pulse, plant: DesignModel | None = None) -> Baseline:
+    """The fixed low limiter (module docstring) on ``pulse``: 2 kN with the production pretensioner."""
+    plant = plant if plant is not None else DesignModel()
+    r = Passive(load_limit_n=LOW_LIMIT_N, pretensioner_m=PRODUCTION.pretensioner_m)
+    return Baseline("low-limiter", r, *_run(pulse, r, plant))
 
 
 def best_adaptive(pulse: Pulse, plant: DesignModel | None = None, *, s0_m: float = S0_M,

@@ -46,12 +46,14 @@ from pathlib import Path
 import numpy as np
 
 from rt.config import design_hash
+from rt.errors import InputError
 from sim.common.cbuild import cache_dir
 from sim.common.constants import G0
 from sim.design.cache import cached_design, cached_object, design_key, design_path, loop_key
 from sim.design.canonical import round_sig, round_tree, signless_zeros
 from sim.design.controller import choose_gain, choose_kp, margins_control, margins_sweep
 from sim.design.detection import detection_tick, per_pulse_rule
+from sim.design.force_plan import force_plan_tables
 from sim.design.json_file import check_design, read_design
 from sim.design.observer import kalman_gains, observer_model
 from sim.design.profile import profile_from_pulse
@@ -79,6 +81,21 @@ def online_reference(st: DesignSettings) -> dict:
             "precrash_k_sigma": st.precrash_k_sigma, "precrash_max_age_ticks": st.precrash_max_age_ticks}
 
 
+def armed_detection(st: DesignSettings, pulse=None) -> dict:
+    """The safety section's keys of detection armed by PreCrash (``rt.state_machine``): the one
+    design's (a per-pulse design fires within a few ms of contact anyway: none), none when
+    ``st.precrash_arm_kph`` is None."""
+    if pulse is not None or st.precrash_arm_kph is None:
+        return {}
+    if st.crash_detect_armed_window_ticks > st.crash_detect_window_ticks:
+        raise InputError(f"armed detection: its window ({st.crash_detect_armed_window_ticks} ticks) is "
+                         f"longer than the detection window ({st.crash_detect_window_ticks}); set "
+                         f"precrash_arm_kph to None or shorten it")
+    return {"precrash_arm_mps": st.precrash_arm_kph / 3.6,
+            "crash_detect_armed_dv_mps": st.crash_detect_armed_dv_mps,
+            "crash_detect_armed_window_ticks": st.crash_detect_armed_window_ticks}
+
+
 @dataclass(frozen=True)
 class ControlDesign:
     """The pulse-independent part of a design: model, observer gains, K, Kp and margins (``margins``
@@ -103,12 +120,14 @@ class ControlDesign:
 
 _DEFAULT_SETTINGS = DesignSettings()
 _NOT_LOOP = ("crash_detect_dv_mps", "crash_detect_window_ticks", "crash_detect_delay_ticks",
+             "precrash_arm_kph", "crash_detect_armed_dv_mps", "crash_detect_armed_window_ticks",
              "per_pulse_detect_dv_mps", "per_pulse_detect_window_ticks", "s_plan_fraction",
              "v_design_kph", "restitution", "a_floor_g", "shape_factor",
              "jerk_max_g_per_s", "a_max_g",
              "replan_ticks", "end_accel_g", "end_ticks", "te_max_s", "precrash_k_sigma",
              "precrash_max_age_ticks", "f_cap_n", "k_deflection_online_n_per_m", "s0_m", "s1_m", "te_s",
-             "objective", "deflection_limit_m", "k_deflection_n_per_m", "f_fallback_n")
+             "objective", "deflection_limit_m", "k_deflection_n_per_m", "f_fallback_n", "plan",
+             "a_bar_min_g", "plan_step_ticks", "plan_horizon_s")
 
 
 def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: float | None = None,
@@ -265,6 +284,11 @@ def _make_design(pulse, plant: DesignModel, st: DesignSettings, k_n_per_mps, kp_
         per_pulse = {"detection_tick": k_det, "profile_pulse_time": prof.to_dict()}
     else:
         ref = {**online_reference(st), "excursion_rows": cd.excursion_rows}
+        if st.plan == "force":
+            ref.update(kind="force-plan", a_bar_min_mps2=st.a_bar_min_g * G0,
+                       plan_step_ticks=st.plan_step_ticks,
+                       **force_plan_tables(om.A, om.B, cd.excursion_rows[0],
+                                           step_ticks=st.plan_step_ticks, n_samples=st.plan_samples))
         per_pulse = {}
     f_eq = cd.f_pre_n  # the belt force at the equilibrium (the rewind spring's pretension)
     f_pre = min(max(f_eq, act.f_min_n), act.f_max_n)  # the STANDBY command: a brake stays at its floor
@@ -292,7 +316,8 @@ def _make_design(pulse, plant: DesignModel, st: DesignSettings, k_n_per_mps, kp_
                    "encoder_timeout_ticks": 5 * st.encoder_period_ticks,
                    "accel_timeout_ticks": 5 * st.accel_period_ticks, "actuator_timeout_ticks": 50,
                    "e2e_error_budget": 3, "e2e_window_ticks": 1000, "x_belt_range_m": [-0.5, 0.5],
-                   "a_veh_range_mps2": [-1000.0, 1000.0]},
+                   "a_veh_range_mps2": [-1000.0, 1000.0],
+                   **armed_detection(st, pulse)},
         "sensors": {"encoder_period_ticks": st.encoder_period_ticks,
                     "accel_period_ticks": st.accel_period_ticks,
                     "encoder_resolution_m": st.noise.encoder_resolution_m,

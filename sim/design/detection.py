@@ -15,16 +15,20 @@ from rt.errors import InputError
 from sim.design.settings import TS_S, DesignSettings
 from sim.devices.sensors import Accelerometer
 
-__all__ = ["BOUNDARY_DURATION_MS", "detection_tick", "fire_boundary_kph", "per_pulse_detection_tick",
-           "per_pulse_rule"]
+__all__ = ["BOUNDARY_DURATION_MS", "detection_tick", "fire_boundary_kph", "firmware_detection_tick",
+           "per_pulse_detection_tick", "per_pulse_rule"]
 
 
-def detection_tick(pulse, settings: DesignSettings) -> int:
+def detection_tick(pulse, settings: DesignSettings, armed: bool = False) -> int:
     """Tick at which the core's rule (``rt.state_machine``: the vehicle lost ``crash_detect_dv_mps``
     within ``crash_detect_window_ticks``) fires on the crash sensor's noise-free samples (its
     anti-alias filter, sampling and LSB as the plant has them, ``sim.devices.sensors.Accelerometer``), plus
-    the confirmation delay."""
+    the confirmation delay. ``armed``: a valid PreCrash has armed the quicker rule throughout
+    (``settings.crash_detect_armed_dv_mps`` within ``crash_detect_armed_window_ticks``; ignored when
+    ``settings.precrash_arm_kph`` is None)."""
     p = settings.accel_period_ticks
+    armed = armed and settings.precrash_arm_kph is not None
+    m_win = settings.crash_detect_armed_window_ticks // p if armed else 0
     acc = Accelerometer(0.0, p, age_ticks=settings.delays.accel_age_ticks)  # the core sees it this late
     n = int(round(pulse.dt_s * (len(pulse.t_s) - 1) / TS_S))
     n_win = settings.crash_detect_window_ticks // p
@@ -37,6 +41,9 @@ def detection_tick(pulse, settings: DesignSettings) -> int:
         win[i % n_win] = a
         i += 1
         if -sum(win) * p * TS_S >= settings.crash_detect_dv_mps:
+            return k + settings.crash_detect_delay_ticks
+        if m_win and -sum(win[(i - 1 - j) % n_win] for j in range(m_win)) * p * TS_S \
+                >= settings.crash_detect_armed_dv_mps:
             return k + settings.crash_detect_delay_ticks
     raise InputError(f"pulse {pulse.name!r} never loses {settings.crash_detect_dv_mps:g} m/s within "
                      f"{settings.crash_detect_window_ticks * TS_S * 1e3:g} ms: the crash detection "
@@ -82,6 +89,17 @@ def per_pulse_rule(settings: DesignSettings) -> DesignSettings:
     """``settings`` with the per-pulse (clairvoyant) detection rule (``per_pulse_detect_*``) in force."""
     return replace(settings, crash_detect_dv_mps=settings.per_pulse_detect_dv_mps,
                    crash_detect_window_ticks=settings.per_pulse_detect_window_ticks)
+
+
+def firmware_detection_tick(pulse, settings: DesignSettings | None = None) -> int:
+    """Tick at which the one design's firmware detects ``pulse`` with the default pre-crash sensor
+    (``sim.devices.precrash``: the true closing speed until contact), noise-free: the armed rule when
+    that closing speed reaches ``settings.precrash_arm_kph``, else the plain one."""
+    from sim.devices.precrash import true_closing_speed_mps
+
+    st = settings if settings is not None else DesignSettings()
+    armed = st.precrash_arm_kph is not None and true_closing_speed_mps(pulse) * 3.6 >= st.precrash_arm_kph
+    return detection_tick(pulse, st, armed=armed)
 
 
 def per_pulse_detection_tick(pulse, settings: DesignSettings | None = None) -> int:

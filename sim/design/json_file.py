@@ -80,6 +80,13 @@ def check_design(d: dict, plant: DesignModel | None = None, actuator: ActuatorSp
     """``d`` if it is a valid design (format, version, hash and schema: ``rt.config.load_design``),
     made for ``plant``'s parameters and ``actuator`` where they are given; else ``InputError``, one
     line beginning with ``name``'s problem."""
+    from rt.config import FORMAT, VERSION
+
+    ver = d.get("version") if isinstance(d, dict) else None
+    if isinstance(d, dict) and d.get("format") == FORMAT and (
+            isinstance(ver, bool) or not isinstance(ver, int | type(None))):
+        # rt.config's message shows the value unquoted: "version 5 is not supported (expected 5)"
+        raise InputError(f"{name}: version {ver!r} is a {type(ver).__name__}, expected the integer {VERSION}")
     try:
         load_design(d)
     except DesignError as e:

@@ -17,7 +17,7 @@ from sim.design.schedule import EXEC_BUDGET_US, ScheduleDelays, schedule_delays
 from sim.devices.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
 from sim.devices.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS
 
-__all__ = ["OBJECTIVES", "TRAINING_PULSES", "TS_S", "DesignSettings"]
+__all__ = ["OBJECTIVES", "PLANS", "TRAINING_PULSES", "TS_S", "DesignSettings"]
 
 TS_S = TICK_S  # the tick (s) the design is made for
 #: the pulses the one design's on-line reference was tuned on (``benchmarks/tune_online.py``); the
@@ -26,6 +26,9 @@ TRAINING_PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=30,duration_ms=11
                    "twopeak:dv_kph=64,duration_ms=110")
 #: what a design may be made for (DesignSettings.objective)
 OBJECTIVES = ("cti", "a3ms")
+#: what the one design's on-line plan sets (DesignSettings.plan)
+PLANS = ("ride-down", "force")
+_FORCE_PLAN_KEYS = ("plan", "a_bar_min_g", "plan_step_ticks", "plan_horizon_s")
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,15 @@ class DesignSettings:
         loses 0.31 m/s, a 50 g, 0.5 ms hammer blow 0.16 m/s, an 8 km/h parking bump at most about
         0.7 m/s in any 20 ms) and every crash from about 12 km/h up does (``benchmarks/bench_agnostic.py``
         states the boundary).
+    precrash_arm_kph, crash_detect_armed_dv_mps, crash_detect_armed_window_ticks :
+        Detection armed by PreCrash (the one design only; ``rt.state_machine``): while a valid,
+        fresh PreCrash reports a closing speed of at least ``precrash_arm_kph`` (km/h), the crash is
+        also detected once the vehicle lost ``crash_detect_armed_dv_mps`` within the last
+        ``crash_detect_armed_window_ticks``. 20 km/h: above the 14-20 km/h fire / no-fire boundary,
+        so a parking bump never arms it; 0.5 m/s in 10 ms: a mean 5 g over the window, above any
+        misuse event's change (a 10 g, 5 ms bump loses 0.31 m/s, a 50 g, 0.5 ms hammer 0.16 m/s, rough
+        road under 0.1 m/s in 10 ms), reached 4-6 ms sooner than the 1.5 m/s rule in a 56 km/h crash.
+        ``precrash_arm_kph = None``: never armed.
     per_pulse_detect_dv_mps, per_pulse_detect_window_ticks :
         The same rule in a per-pulse (clairvoyant) design: 0.04 m/s in 2 ms, a mean 2 g over two
         samples (the rule of earlier versions, -2 g on two consecutive samples). The yardstick knows
@@ -82,6 +94,16 @@ class DesignSettings:
         and a production load limiter's.
     k_deflection_online_n_per_m : float
         The one design's deflection gain (N/m; the per-pulse CTI designs choose 2e6 on ncap56).
+    plan : {"ride-down", "force"}
+        What the one design's on-line plan sets: "ride-down" a chest deceleration that the PI
+        controller tracks (``reference.kind = "online"``), "force" the belt force itself, the lowest
+        level that keeps the predicted excursion within the planned space (``"force-plan"``,
+        ``rt.reference.ForcePlanReference``).
+    a_bar_min_g, plan_step_ticks, plan_horizon_s :
+        The force plan's stiffest rest of a pulse assumed (mean deceleration, g), the prediction's
+        sample period (ticks) and its horizon (s). 40 g: stiffer than the mean of any evaluation
+        pulse, so the space is kept where the pulse's future is not known (a vehicle that stops
+        sooner leaves the chest less travel).
     objective : {"cti", "a3ms"} or None
         What the reference and the force limit are chosen for. "cti": the combined thoracic index
         with the chest deflection held at ``deflection_limit_m`` and the excursion at ``s0_m``
@@ -106,6 +128,9 @@ class DesignSettings:
     crash_detect_dv_mps: float = 1.5
     crash_detect_window_ticks: int = 200
     crash_detect_delay_ticks: int = 0
+    precrash_arm_kph: float | None = 20.0
+    crash_detect_armed_dv_mps: float = 0.5
+    crash_detect_armed_window_ticks: int = 100
     per_pulse_detect_dv_mps: float = 0.04
     per_pulse_detect_window_ticks: int = 20
     s_plan_fraction: float = 1.15
@@ -124,6 +149,10 @@ class DesignSettings:
     f_cap_n: float | None = 4000.0
     k_deflection_online_n_per_m: float = 2.0e6
     objective: str | None = None
+    plan: str = "ride-down"
+    a_bar_min_g: float = 40.0
+    plan_step_ticks: int = 10
+    plan_horizon_s: float = 0.2
     encoder_period_ticks: int = ENCODER_PERIOD_TICKS
     accel_period_ticks: int = ACCEL_PERIOD_TICKS
 
@@ -143,6 +172,24 @@ class DesignSettings:
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES + (None,):
             raise InputError(f"design objective {self.objective!r}: expected one of {', '.join(OBJECTIVES)}")
+        w = self.crash_detect_armed_window_ticks
+        if self.precrash_arm_kph is not None and not (
+                self.precrash_arm_kph > 0 and self.crash_detect_armed_dv_mps > 0
+                and isinstance(w, int) and not isinstance(w, bool) and w >= 1):
+            raise InputError("design armed detection: precrash_arm_kph and crash_detect_armed_dv_mps must be "
+                             "> 0 and crash_detect_armed_window_ticks an integer >= 1 (or precrash_arm_kph "
+                             "None: never armed)")
+        if self.plan not in PLANS:
+            raise InputError(f"design plan {self.plan!r}: expected one of {', '.join(PLANS)}")
+        if not (self.a_bar_min_g > 0 and self.plan_horizon_s > 0) or isinstance(self.plan_step_ticks, bool) \
+                or not isinstance(self.plan_step_ticks, int) or self.plan_step_ticks < 1:
+            raise InputError("design force plan: a_bar_min_g and plan_horizon_s must be > 0, "
+                             "plan_step_ticks an integer >= 1")
+
+    @property
+    def plan_samples(self) -> int:
+        """Samples of the force plan's prediction (its horizon over the sample period)."""
+        return max(1, int(round(self.plan_horizon_s / (TS_S * self.plan_step_ticks))))
 
     @property
     def objective_used(self) -> str:
@@ -160,4 +207,7 @@ class DesignSettings:
         d = asdict(self)
         d["noise"]["r_m2"] = self.noise.r_m2
         d["actuator"] = self.actuator.to_design()
+        if self.plan == "ride-down":  # the force plan's keys are not a ride-down design's (nor its hash's)
+            for k in _FORCE_PLAN_KEYS:
+                del d[k]
         return d
