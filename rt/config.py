@@ -710,10 +710,13 @@ def _reference(r, nx: int) -> Reference | OnlineRef:
 
 
 def _force_plan(r: dict, nx: int) -> ForcePlanRef:
+    """The on-line plan's keys (:func:`_online`) and the force plan's own."""
     w = "reference"
     _keys(r, _PLAN_KEYS, w)
-    p = _online(r, nx, keys=_PLAN_KEYS - {"plan_rows", "plan_force_gain", "plan_vehicle_gain"},
-                ints=_ONLINE_INTS + ("plan_step_ticks",))
+    p = _online(r, nx, check_keys=False)
+    a_bar_min = _num(r, "a_bar_min_mps2", w)
+    if not a_bar_min > 0:
+        raise DesignError(f"design.reference.a_bar_min_mps2 = {a_bar_min} must be > 0")
     rows = r["plan_rows"]
     n = len(rows) if isinstance(rows, list) else 0
     if not 1 <= n <= PLAN_MAX_SAMPLES:
@@ -725,22 +728,20 @@ def _force_plan(r: dict, nx: int) -> ForcePlanRef:
                           "holds the chest back)")
     if c[0] != 0.0:
         raise DesignError("design.reference.plan_vehicle_gain[0] must be 0 (no time, no excursion)")
-    if not p.a_bar_min_mps2 > 0:
-        raise DesignError(f"design.reference.a_bar_min_mps2 = {p.a_bar_min_mps2} must be > 0")
     return ForcePlanRef(**{f.name: getattr(p, f.name) for f in fields(OnlineRef) if f.name != "kind"},
-                        a_bar_min_mps2=p.a_bar_min_mps2, plan_step_ticks=p.plan_step_ticks,
+                        a_bar_min_mps2=a_bar_min, plan_step_ticks=_int(r, "plan_step_ticks", w, 1),
                         plan_rows=_mat(r, "plan_rows", w, (n, nx)), plan_force_gain=g, plan_vehicle_gain=c)
 
 
-def _online(r: dict, nx: int, keys: set | None = None, ints: tuple = _ONLINE_INTS):
+def _online(r: dict, nx: int, check_keys: bool = True) -> OnlineRef:
+    """The on-line plan's keys of ``r`` (``check_keys``: and no other key)."""
     w = "reference"
-    if keys is None:
+    if check_keys:
         _keys(r, _ONLINE_KEYS, w)
-        keys = _ONLINE_KEYS
-    vals = {k: (_int(r, k, w, 1) if k in ints else _num(r, k, w))
-            for k in keys - {"kind", "excursion_rows"}}
+    vals = {k: (_int(r, k, w, 1) if k in _ONLINE_INTS else _num(r, k, w))
+            for k in _ONLINE_KEYS - {"kind", "excursion_rows"}}
     vals["excursion_rows"] = _mat(r, "excursion_rows", w, (2, nx))
-    p = (OnlineRef if keys is _ONLINE_KEYS else ForcePlanRef)(**vals)
+    p = OnlineRef(**vals)
     for k in ("s_plan_m", "v_design_mps", "a_floor_mps2", "jerk_max_mps3", "a_max_mps2"):
         if not getattr(p, k) > 0:
             raise DesignError(f"design.reference.{k} = {getattr(p, k)} must be > 0")

@@ -297,14 +297,12 @@ class ForcePlanReference(OnlineReference):
         self._np = n
         self._rows = RowDot(rows)
         self._neg_g = np.array([-g for g in r.plan_force_gain])
-        c = np.asarray(r.plan_vehicle_gain, dtype=float)
-        self._c = c.copy()
-        self._c1 = c[1:].copy()  # c_i for i = 1..n
+        self._c = np.array(r.plan_vehicle_gain, dtype=float)
         self._ef = np.zeros(n)
         self._t = np.zeros(n)
         # the vehicle term's shifted slices for every m, made here: a slice is an object
         self._t_from = [self._t[m:] for m in range(n)]
-        self._c_upto = [self._c[1 : n - m + 1] for m in range(n)]
+        self._c_upto = [self._c[1 : n - m + 1] for m in range(n)]  # [0]: c_i for i = 1..n
         self._ts_step = design.ts_s * r.plan_step_ticks
         self._a_bar_min = r.a_bar_min_mps2
         self._f_eq = float(design.model.u_eq[0])
@@ -332,7 +330,7 @@ class ForcePlanReference(OnlineReference):
             q = w / (a * self._ts_step)
             m = n if q >= n else int(q)
             t = self._t
-            np.copyto(t, self._c1)
+            np.copyto(t, self._c_upto[0])
             if m < n:
                 tm = self._t_from[m]
                 np.subtract(tm, self._c_upto[m], out=tm)
