@@ -122,7 +122,6 @@ class Controller:
             self.limited = True
             return f_prev
         if self._force_plan:
-            cand = self.integral_mps
             f_u = f_plan_n
         else:
             cand = self.integral_mps + self._ts * e
