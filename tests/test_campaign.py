@@ -520,3 +520,31 @@ def test_an_unreachable_scheduler_is_refused_before_the_one_design_is_made(tmp_p
     assert r.returncode == 2 and r.stderr.startswith("activebelt: error: cannot reach the dask scheduler")
     assert r.stderr.count("\n") == 1 and "making the one design" not in r.stderr
     assert not (out / "designs").exists()
+
+
+def test_ctrl_c_while_the_local_cluster_starts_stops_the_campaign(tmp_path):
+    """A Ctrl-C in the seconds the local cluster takes to start is neither lost nor a traceback: the
+    workers fork from a server that ignores SIGINT, the client holds the interrupt until the cluster
+    can be closed, then stops with one line and exit 130 before any case ran."""
+    spec = write_spec(tmp_path, masses="[0.85, 0.95, 1.05]")
+    out = tmp_path / "out"
+    camp = subprocess.Popen(
+        [sys.executable, "-m", "activebelt", "campaign", str(spec), "--out", str(out), "--workers", "1"],
+        cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+    try:
+        first = camp.stderr.readline()  # printed just before the cluster starts
+        assert "starting a local dask cluster" in first, first
+        time.sleep(0.3)  # inside the start, which takes seconds
+        os.killpg(camp.pid, signal.SIGINT)
+        _, stderr = camp.communicate(timeout=120)
+    finally:
+        if camp.poll() is None:
+            os.killpg(camp.pid, signal.SIGKILL)
+    # 130 from the command, or -SIGINT when the signal lands after it has already returned (a shell
+    # shows both as 130)
+    assert camp.returncode in (130, -signal.SIGINT), stderr
+    assert stderr.rstrip().endswith("activebelt: interrupted") and "Traceback" not in stderr, stderr
+    ran = list((out / "cases").glob("*.json")) if (out / "cases").is_dir() else []
+    assert ran == []  # stopped before the first case

@@ -55,6 +55,8 @@ LOCAL_CLUSTER_CONFIG = {
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # workers forked from one forkserver that was started with SIGINT ignored (see _start_forkserver)
+    "distributed.worker.multiprocessing-method": "forkserver",
 }
 
 # one case at a time per worker process: a case writes plot.png through matplotlib's pyplot, whose
@@ -226,7 +228,7 @@ class IgnoreInterrupt(_worker_plugin_base()):
     its group, and a local worker would end in a KeyboardInterrupt traceback on stderr; the client
     alone handles the interrupt (it cancels the cases and closes the cluster). Registered for the
     workers a nanny starts again after a death (those that start with the cluster inherit the
-    ignored signal from :func:`_no_interrupts`). For the campaign's own local cluster only: the
+    ignored signal from :func:`_start_forkserver`). For the campaign's own local cluster only: the
     workers of a given scheduler are someone else's, stopped with Ctrl-C."""
 
     name = "activebelt-ignore-sigint"
@@ -238,19 +240,54 @@ class IgnoreInterrupt(_worker_plugin_base()):
             signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-@contextlib.contextmanager
-def _no_interrupts():
-    """SIGINT ignored while the local cluster spawns its processes (an ignored signal stays ignored
-    through exec, and a new Python then keeps it so); an interrupt in that time is lost, the ones
-    after it are the client's. Only the main thread can change a handler: elsewhere as it is."""
+def _start_forkserver() -> None:
+    """Start multiprocessing's forkserver with SIGINT ignored: an ignored signal stays ignored through
+    exec, a new Python keeps it so, and every worker forked from that server inherits it. Only this
+    start (a fraction of a second) needs the signal ignored, not the cluster's start of a few
+    seconds: an interrupt during those is the client's, as any later one. Only the main thread can
+    change a handler: elsewhere the server starts as it is."""
+    import multiprocessing.forkserver
     import signal
 
     if threading.current_thread() is not threading.main_thread():
-        yield
+        multiprocessing.forkserver.ensure_running()
         return
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        yield
+        multiprocessing.forkserver.ensure_running()
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _silence_worker_logs() -> None:
+    """In a worker: only critical log records from dask from now on."""
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+
+def _quiet_workers(client) -> None:
+    """Before an interrupted campaign closes its own cluster: the workers stop logging errors, so the
+    shutdown's races (a worker's heartbeat to a scheduler already closing) print no traceback."""
+    try:
+        client.run(_silence_worker_logs, wait=True)
+    except Exception:  # noqa: BLE001 (a worker already gone: nothing left to silence)
+        pass
+
+
+@contextlib.contextmanager
+def _held_interrupts():
+    """Hold an interrupt while the block runs: yields a list that holds the signals that came. A
+    LocalCluster interrupted in its constructor cannot be closed (dask asserts on its half-started
+    workers at exit), one that is up can: the caller raises once it can close it. The workers do not
+    see the interrupt (:func:`_start_forkserver`)."""
+    import signal
+
+    seen: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield seen
+        return
+    old = signal.signal(signal.SIGINT, lambda signum, frame: seen.append(signum))
+    try:
+        yield seen
     finally:
         signal.signal(signal.SIGINT, old)
 
@@ -289,7 +326,8 @@ def connect(workers: int | None, scheduler: str | None, quiet: bool = False):
               f"(at most {CLUSTER_START_S} s) ...", file=sys.stderr, flush=True)
     # the settings are read when the servers are made (a nanny keeps them for a worker it restarts)
     try:
-        with dask.config.set(LOCAL_CLUSTER_CONFIG), _no_interrupts():
+        _start_forkserver()
+        with dask.config.set(LOCAL_CLUSTER_CONFIG), _held_interrupts() as held:
             cluster = LocalCluster(
                 n_workers=workers,
                 threads_per_worker=1,
@@ -304,10 +342,15 @@ def connect(workers: int | None, scheduler: str | None, quiet: bool = False):
         raise InputError(f"the local dask cluster of {workers} workers did not start: "
                          f"{_one_line(str(exc)) or f'not within {CLUSTER_START_S} s'}") from None
     try:
+        if held:  # Ctrl-C while the cluster started: stop now that it can be closed
+            raise KeyboardInterrupt
         client = Client(cluster)
         try:
             client.register_plugin(IgnoreInterrupt())
             yield client, f"LocalCluster({workers} workers)"
+        except KeyboardInterrupt:
+            _quiet_workers(client)
+            raise
         finally:
             client.close()
     finally:
