@@ -34,7 +34,7 @@ from rt.secoc import TEST_KEY
 from sim.model.occupants import OCCUPANTS as _OCCUPANTS
 
 __all__ = ["RunSpec", "RunResult", "run_spec", "simulate", "sil", "write_run_folder", "announce",
-           "OCCUPANTS", "PLANT_IMPLS", "CONTROLLERS", "FEEDBACKS", "MODELS", "MODES"]
+           "run_plants", "OCCUPANTS", "PLANT_IMPLS", "CONTROLLERS", "FEEDBACKS", "MODELS", "MODES"]
 
 #: the occupants a run can seat (``sim.model.occupants``): the Hybrid III 50th male (the default),
 #: 5th female and 95th male
@@ -321,7 +321,7 @@ def run_spec(*, pulse, restraint="passive", model: str = "nonlinear", design=Non
         design_target(pulse, None if design is None else "given", design_per_pulse)
         if model != "nonlinear":
             raise InputError("--restraint controlled runs on the nonlinear plant only")
-    plant, plant_changes, design_plant = _plants(plant_params, occupant)
+    plant, plant_changes, design_plant = run_plants(plant_params, occupant)
     if controlled and design is not None:
         from sim.design.design_file import design_for
 
@@ -358,7 +358,7 @@ def _key(key, resolve_key) -> tuple[bytes, Path | None, str]:
     return resolve_key(None if key is None else os.fspath(key))
 
 
-def _plants(plant_params, occupant: str):
+def run_plants(plant_params, occupant: str):
     """(the model that runs, its change label or None, the nominal model of ``occupant``)."""
     from sim.model.occupants import occupant_params
     from sim.model.plant import DesignModel

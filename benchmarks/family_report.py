@@ -9,17 +9,24 @@ Reads the campaign folder's ``results.parquet`` (``activebelt campaign``) and ju
   occupant within its space;
 * the adaptive limiter a car can carry (``adaptive``): CTI never above it;
 * the clairvoyant best adaptive limiter (the lowest CTI of the 1-8 kN levels that keeps the occupant
-  within its space): CTI never above it (the issue asks it only where the bound is at least 5 % below
-  it; the bound over the family is not in this campaign, so every case is counted);
-* not here: the bound's own goal (CTI <= 1.10 x the bound from the firmware's detection: minutes per
-  crash, not run over the family yet), the frame absent / stale / wrong (tests/test_family.py, on
-  ncap56) and misuse (tests/test_family.py, every class). The controlled runs are each occupant's own
-  one design, which the family's design set runs bit for bit with a valid frame (tests/test_family.py);
+  within its space): CTI never above it where the bound is at least 5 % below it (without a bound
+  campaign every case is counted);
+* with ``--bound FOLDER`` (a campaign of ``examples/family_bound.toml``: ``runner = "bound"``, the CTI
+  bound from the firmware's own detection tick for each crash): CTI <= 1.10 x the bound; and where the
+  bound itself is above 0.85 x production's CTI (from 30 km/h) and the one design misses that goal,
+  it is one the bound shows cannot be reached: listed with the bound's figure instead of being
+  counted. A bound counts only as the CTI bound from the firmware's detection, warm-started from the
+  very design the controlled run ran (the hashes); a crash without such a bound row counts as not
+  shown (``--bounded-only`` judges only the crashes the bound campaign has);
+* not here: the frame absent / stale / wrong (tests/test_family.py, on ncap56) and misuse
+  (tests/test_family.py, every class). The controlled runs are each occupant's own one design, which
+  the family's design set runs bit for bit with a valid frame (tests/test_family.py);
 * the occupant's own limits: excursion within its space, chest deflection at most its design limit
   + 1 mm.
 
-Prints (and with ``--out`` writes) a Markdown report: the counts per occupant and goal, then every
-miss with its margin. ``--quick`` makes a two-case campaign first (for the test of the benchmarks).
+Prints (and with ``--out`` writes) a Markdown report: the counts per occupant and goal, the goals the
+bound shows cannot be reached, then every miss with its margin. ``--quick`` makes a two-crash campaign
+and its bound campaign first (for the test of the benchmarks).
 """
 
 from __future__ import annotations
@@ -43,26 +50,38 @@ CONTROLLED = "controlled"
 REDUCTION = 0.15  # the issue's "at least 15 % below production"
 V_GOAL_KPH = 30.0  # from this closing speed on
 DEFLECTION_SLACK_MM = 1.0
-GOALS = ("a3ms_vs_production", "cti_vs_production", "cti_vs_low_limiter", "cti_vs_adaptive_limiter",
-         "cti_vs_best_adaptive", "excursion", "deflection")
+BOUND_FACTOR = 1.10  # the issue's "CTI <= 1.10 x the bound"
+BOUND_BELOW_BEST = 0.95  # the clairvoyant limiter's goal applies where the bound is >= 5 % below it
+#: a goal's margin where the bound shows the goal cannot be reached (not a miss, not a met goal)
+UNREACHABLE = None
+GOALS = ("cti_vs_bound", "a3ms_vs_production", "cti_vs_production", "cti_vs_low_limiter",
+         "cti_vs_adaptive_limiter", "cti_vs_best_adaptive", "excursion", "deflection")
 
 
-def margins(ctrl: dict, belts: dict, v_kph: float) -> dict:
-    """Each goal's margin (>= 0: met; +inf: the goal does not apply) for one crash: ``ctrl`` the
-    controlled run's row, ``belts`` the passive rows by restraint."""
+def margins(ctrl: dict, belts: dict, v_kph: float, bound: dict | None = None) -> dict:
+    """Each goal's margin (>= 0: met; +inf: the goal does not apply; :data:`UNREACHABLE`: missed where
+    the bound shows it cannot be reached) for one crash: ``ctrl`` the controlled run's row, ``belts``
+    the passive rows by restraint, ``bound`` the bound run's row (None: no bound campaign; its goal
+    does not apply)."""
     space = ctrl["occupant_space_m"]
     prod, low = belts[PRODUCTION], belts[LOW]
     levels = [r for k, r in belts.items() if k.startswith("passive:") and k.endswith("pretensioner_mm=100")]
     inside = [r for r in levels if r["chest_excursion_max_m"] <= space]
     best = min(inside or levels, key=lambda r: (r["cti"] if inside else r["chest_excursion_max_m"]))
     keep = 1.0 - REDUCTION if v_kph >= V_GOAL_KPH else 1.0
+    b = None if bound is None else bound["cti"]
+    best_applies = b is None or b <= BOUND_BELOW_BEST * best["cti"]
+    vs_prod = keep * prod["cti"] - ctrl["cti"]
+    if vs_prod < 0.0 and b is not None and v_kph >= V_GOAL_KPH and b > keep * prod["cti"]:
+        vs_prod = UNREACHABLE  # the 15 % below production that even the bound does not reach
     return {
+        "cti_vs_bound": math.inf if b is None else BOUND_FACTOR * b - ctrl["cti"],
         "a3ms_vs_production": prod["chest_a3ms_g"] - ctrl["chest_a3ms_g"],
-        "cti_vs_production": keep * prod["cti"] - ctrl["cti"],
+        "cti_vs_production": vs_prod,
         "cti_vs_low_limiter": (low["cti"] - ctrl["cti"] if low["chest_excursion_max_m"] <= space
                                else math.inf),
         "cti_vs_adaptive_limiter": belts[ADAPTIVE]["cti"] - ctrl["cti"],
-        "cti_vs_best_adaptive": best["cti"] - ctrl["cti"],
+        "cti_vs_best_adaptive": best["cti"] - ctrl["cti"] if best_applies else math.inf,
         "excursion": space - ctrl["chest_excursion_max_m"],
         "deflection": (ctrl["occupant_deflection_design_mm"] + DEFLECTION_SLACK_MM
                        - ctrl["chest_deflection_max_mm"]),
@@ -79,13 +98,35 @@ def closing_kph(pulse_spec: str) -> float:
     return true_closing_speed_mps(parse_pulse(pulse_spec)) * 3.6
 
 
-def judge(rows: list[dict]) -> tuple[list[dict], list[tuple]]:
+def crash_of(r: dict) -> tuple:
+    """A row's crash ``(pulse, occupant, mass)`` (a campaign without the occupant factors: the 50th
+    male at x1)."""
+    return (r["factor.pulse"], r.get("factor.occupant") or r.get("occupant") or "h3-50m",
+            r.get("factor.occupant_mass", 1.0))
+
+
+def bound_rows(rows: list[dict]) -> tuple[dict, list[tuple]]:
+    """The bound campaign's rows by crash (:func:`crash_of`), and its failed cases."""
+    out, failed = {}, []
+    for r in rows:
+        key = crash_of(r)
+        if r.get("status") != "ok":
+            failed.append((*key, "bound", str(r.get("error", ""))[:80]))
+        else:
+            out[key] = r
+    return out, failed
+
+
+def judge(rows: list[dict], bounds: dict | None = None, bound_failed=()) -> tuple[list[dict], list[tuple]]:
     """One record per crash with a controlled row (its factors, the controlled figures and margins),
-    and the crashes that cannot be judged: a failed case, or a restraint missing."""
+    and the crashes that cannot be judged: a failed case, a restraint missing, or (with ``bounds``,
+    :func:`bound_rows`) its bound missing, not the CTI bound from the firmware's detection, or made
+    from another design than the controlled run's. ``bound_failed``: the crashes whose bound case
+    failed (listed by :func:`bound_rows` already)."""
     crashes: dict = {}
     failed = []
     for r in rows:
-        key = (r["factor.pulse"], r["factor.occupant"], r["factor.occupant_mass"])
+        key = crash_of(r)
         if r.get("status") != "ok":
             failed.append((*key, r["factor.restraint"], str(r.get("error", ""))[:80]))
             continue
@@ -97,12 +138,34 @@ def judge(rows: list[dict]) -> tuple[list[dict], list[tuple]]:
             failed.append((pulse, occ, mass, missing[0], "no run"))
             continue
         ctrl = by[CONTROLLED]
+        bound = None
+        if bounds is not None:
+            bound = bounds.get((pulse, occ, mass))
+            if bound is None:
+                if (pulse, occ, mass) not in bound_failed:
+                    failed.append((pulse, occ, mass, "bound", "no run"))
+                continue
+            if (bound.get("objective"), bound.get("start")) != ("cti", "firmware"):
+                failed.append((pulse, occ, mass, "bound", f"a bound of {bound.get('objective')} from the "
+                               f"{bound.get('start')} detection, not the CTI from the firmware's"))
+                continue
+            if bound.get("occupant_design_hash") is None or bound.get("occupant_design_hash") != \
+                    ctrl.get("design_hash"):
+                failed.append((pulse, occ, mass, "bound", "not warm-started from the design the "
+                               "controlled run ran"))
+                continue
         # 1e-6 km/h: a 30 km/h pulse's closing speed as the shapes compute it (29.99999999999993)
         v_kph = closing_kph(pulse) + 1e-6
         out.append({"pulse": pulse, "occupant": occ, "mass": mass, "cti": ctrl["cti"],
                     "a3ms": ctrl["chest_a3ms_g"], "production_cti": by[PRODUCTION]["cti"],
-                    "margins": margins(ctrl, by, v_kph)})
+                    "bound_cti": None if bound is None else bound["cti"],
+                    "margins": margins(ctrl, by, v_kph, bound)})
     return out, failed
+
+
+def _allowed(margin) -> bool:
+    """A goal met, or one the bound shows cannot be reached."""
+    return margin is UNREACHABLE or margin >= 0.0
 
 
 def report(records: list[dict], source: str, failed=()) -> str:
@@ -113,16 +176,38 @@ def report(records: list[dict], source: str, failed=()) -> str:
              "states each goal).", "",
              "| goal | " + " | ".join(occupants) + " |", "| --- |" + " --- |" * len(occupants)]
     for g in GOALS:
+        if all(r["margins"][g] == math.inf for r in records):
+            continue  # e.g. the bound's goal without a bound campaign
         cells = []
         for o in occupants:
             rs = [r for r in records if r["occupant"] == o]
-            applies = [r for r in rs if r["margins"][g] != math.inf]
+            applies = [r for r in rs if r["margins"][g] not in (math.inf, UNREACHABLE)]
             met = sum(r["margins"][g] >= 0.0 for r in applies)
             cells.append(f"{met} / {len(applies)}")
         lines.append(f"| {g} | " + " | ".join(cells) + " |")
-    lines.append("| every goal | " + " | ".join(
-        f"{sum(all(m >= 0.0 for m in r['margins'].values()) for r in records if r['occupant'] == o)} / "
+    lines.append("| every goal (that the bound allows) | " + " | ".join(
+        f"{sum(all(_allowed(m) for m in r['margins'].values()) for r in records if r['occupant'] == o)} / "
         f"{sum(r['occupant'] == o for r in records)}" for o in occupants) + " |")
+    bounded = [r for r in records if r["bound_cti"] is not None]
+    if bounded:
+        lines += ["", "| occupant | mean CTI (one design) | mean CTI (the bound) | one design / bound, "
+                  "worst |", "| --- | --- | --- | --- |"]
+        for o in occupants:
+            rs = [r for r in bounded if r["occupant"] == o]
+            if rs:
+                lines.append(f"| {o} | {sum(r['cti'] for r in rs) / len(rs):.3f} | "
+                             f"{sum(r['bound_cti'] for r in rs) / len(rs):.3f} | "
+                             f"{max(r['cti'] / r['bound_cti'] for r in rs):.3f} |")
+    unreachable = [r for r in records if r["margins"]["cti_vs_production"] is UNREACHABLE]
+    if unreachable:
+        lines += ["", "## Goals the bound shows cannot be reached", "",
+                  f"CTI at least {REDUCTION:.0%} below production's from {V_GOAL_KPH:g} km/h, missed by the "
+                  f"one design where the bound itself is above {1 - REDUCTION:.2f} x production's CTI:", "",
+                  "| pulse | occupant | mass | bound CTI | production CTI | bound / production |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for r in unreachable:
+            lines.append(f"| {r['pulse']} | {r['occupant']} | x{r['mass']:g} | {r['bound_cti']:.3f} | "
+                         f"{r['production_cti']:.3f} | {r['bound_cti'] / r['production_cti']:.3f} |")
     lines += ["", "| occupant | mean CTI (one design) | mean CTI (production) |", "| --- | --- | --- |"]
     for o in occupants:
         rs = [r for r in records if r["occupant"] == o]
@@ -135,7 +220,7 @@ def report(records: list[dict], source: str, failed=()) -> str:
               "| --- | --- | --- | --- | --- |"]
     for r in records:
         for g, m in r["margins"].items():
-            if m < 0.0:
+            if m is not UNREACHABLE and m < 0.0:
                 lines.append(f"| {r['pulse']} | {r['occupant']} | x{r['mass']:g} | {g} | {m:+.4g} |")
     return "\n".join(lines) + "\n"
 
@@ -144,8 +229,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder", nargs="?", help="the campaign folder of examples/family.toml")
     ap.add_argument("--out", default=None, help="write the report here")
-    ap.add_argument("--quick", action="store_true", help="make a two-crash campaign first and report it")
+    ap.add_argument("--bound", default=None, metavar="FOLDER",
+                    help="the campaign folder of examples/family_bound.toml (the bound of every crash)")
+    ap.add_argument("--bounded-only", action="store_true",
+                    help="judge only the crashes the bound campaign has (a part of the family's)")
+    ap.add_argument("--quick", action="store_true",
+                    help="make a two-crash campaign and its bound campaign (one crash run per warm start) "
+                         "first and report them")
     args = ap.parse_args(argv)
+    if args.bounded_only and args.bound is None and not args.quick:
+        ap.error("--bounded-only needs --bound")
+    if args.quick and args.bound is not None:
+        ap.error("--quick makes its own bound campaign: leave --bound out")
     import pyarrow.parquet as pq
 
     folder = args.folder
@@ -159,12 +254,28 @@ def main(argv=None) -> int:
         subprocess.run([sys.executable, "-m", "activebelt", "campaign", str(spec), "--out", str(tmp / "c"),
                         "--workers", "1", "--quiet"], check=True, cwd=ROOT)
         folder = tmp / "c"
+        # the same crashes' bounds, one crash run per warm start
+        (tmp / "bound.toml").write_text('[campaign]\nname = "family-quick-bound"\nrunner = "bound"\n'
+                                        '[bound]\nmax_evals = 1\n[factors]\npulse = "hv48"\n'
+                                        'occupant = ["h3-50m", "h3-05f"]\noccupant_mass = 1.0\n',
+                                        encoding="utf-8")
+        subprocess.run([sys.executable, "-m", "activebelt", "campaign", str(tmp / "bound.toml"), "--out",
+                        str(tmp / "b"), "--workers", "1", "--quiet"], check=True, cwd=ROOT)
+        args.bound = tmp / "b"
     if folder is None:
         ap.error("give the campaign folder (or --quick)")
     rows = pq.read_table(Path(folder) / "results.parquet").to_pylist()
-    records, failed = judge(rows)
-    text = report(records, f"the campaign in {Path(folder).name}" + (" (quick)" if args.quick else ""),
-                  failed)
+    bounds, bound_failed = (None, []) if args.bound is None else bound_rows(
+        pq.read_table(Path(args.bound) / "results.parquet").to_pylist())
+    failed_keys = {f[:3] for f in bound_failed}
+    if args.bounded_only:
+        rows = [r for r in rows if crash_of(r) in set(bounds) | failed_keys]
+    records, failed = judge(rows, bounds, failed_keys)
+    failed = bound_failed + failed
+    source = f"the campaign in {Path(folder).name}" + (
+        "" if args.bound is None else f" and the bound campaign in {Path(args.bound).name}") + (
+        " (only the crashes the bound campaign has)" if args.bounded_only else "")
+    text = report(records, source + (" (quick)" if args.quick else ""), failed)
     print(text)
     if args.out:
         Path(args.out).write_text(text, encoding="utf-8")

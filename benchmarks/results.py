@@ -11,6 +11,7 @@ Usage::
     python benchmarks/results.py                 # the default set, writes docs/RESULTS.md (~10 min, 2 cores)
     python benchmarks/results.py --quick         # one pulse, few cases, writes out/results-quick/RESULTS.md
     python benchmarks/results.py --with-bound    # adds `activebelt bound` per built-in pulse (~5 min each)
+                                                 # and the family's held-out bounds (~1 h: family_bound.md)
     python benchmarks/results.py --with-bench    # adds benchmarks/bench_*.py (run alone, at the end)
     python benchmarks/results.py --rewrite       # the document again from the last run's files
 
@@ -165,6 +166,13 @@ def plan(opts, work: Path) -> list[Job]:
         cli("family", "campaign", str(ROOT / "examples" / "family.toml"), "--workers", "2", "--quiet")
         jobs.append(Job("family-report", [sys.executable, str(bench / "family_report.py"), str(w / "family"),
                                           "--out", str(docs / "family.md")], "", ("family",)))
+        if opts.with_bound:  # the bounds of a sample of the family's held-out crashes: an hour on 2 cores
+            cli("family-bound", "campaign", str(ROOT / "examples" / "family_bound_sample.toml"), "--workers",
+                "2", "--quiet")
+            jobs.append(Job("family-bound-report", [
+                sys.executable, str(bench / "family_report.py"), str(w / "family"), "--bound",
+                str(w / "family-bound"), "--bounded-only", "--out", str(docs / "family_bound.md")], "",
+                ("family", "family-bound")))
         for name, argv in (("agnostic", ["bench_agnostic.py", "--out", str(docs / "agnostic.md")]),
                            ("plans-eval", ["bench_plans.py", "--set", "eval", "--out",
                                            str(docs / "plans_eval.md")]),

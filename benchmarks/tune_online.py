@@ -22,7 +22,7 @@ import itertools
 import json
 import sys
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,7 +32,7 @@ if str(ROOT) not in sys.path:
 from sim.crash.baselines import production  # noqa: E402
 from sim.crash.pulses import parse_pulse  # noqa: E402
 from sim.design.design_file import make_design  # noqa: E402
-from sim.design.settings import TRAINING_PULSES, occupant_settings  # noqa: E402
+from sim.design.settings import FORCE_PLAN_KEYS, TRAINING_PULSES, occupant_settings  # noqa: E402
 from sim.injury.metrics import injury_summary  # noqa: E402
 from sim.loop.closed_loop import run_closed_loop  # noqa: E402
 from sim.model.occupants import DEFAULT_OCCUPANT, OCCUPANTS  # noqa: E402
@@ -55,9 +55,14 @@ def main(argv=None) -> int:
     plant = occupant_model(args.occupant)
     occ = plant.occupant
     base = occupant_settings(occ)
-    bad = sorted(set(args.grid) - set(base.to_dict()))
+    bad = sorted(set(args.grid) - {f.name for f in fields(base)})  # to_dict drops a ride-down's plan keys
     if bad:
         print(f"tune_online: error: unknown setting {bad[0]!r}", file=sys.stderr)
+        return 2
+    plan_only = sorted(set(args.grid) & set(FORCE_PLAN_KEYS[1:]))
+    if plan_only and base.plan != "force" and "force" not in args.grid.get("plan", ()):
+        print(f"tune_online: error: {plan_only[0]!r} is a force-plan setting: add \"plan\": [\"force\"] "
+              "to the grid (a ride-down design does not have it)", file=sys.stderr)
         return 2
     pulses = [parse_pulse(p) for p in TRAINING_PULSES]
     prod = [production(p, plant).summary for p in pulses]

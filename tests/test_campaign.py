@@ -434,6 +434,77 @@ def test_per_pulse_and_file_designs_and_the_sil_runner(tmp_path):
     assert all("--restraint" not in a and "--model" not in a and "--design" in a for a in argvs)
 
 
+def test_the_bound_runner_runs_activebelt_bound_with_its_table_on_each_crash(tmp_path):
+    """``runner = "bound"``: each case is ``activebelt bound`` with the [bound] table over the
+    defaults (the goal table's yardstick: CTI from the firmware's detection), the case's occupant
+    and mass as --occupant / --plant-param, and the one design's actuator unless a factor names
+    one; no design file (the bound makes the occupant's one design itself)."""
+    from activebelt.campaign.cases import make_cases, one_designs_needed
+    from activebelt.campaign.spec import BOUND_DEFAULTS
+
+    spec = _spec_of(tmp_path, '[campaign]\nrunner = "bound"\n[bound]\nmax_evals = 7\n'
+                              '[factors]\npulse = ["fw50", "hs30"]\noccupant = ["h3-05f", "h3-95m"]\n'
+                              'occupant_mass = [1.0, 1.1]\n')
+    assert spec.bound == {**BOUND_DEFAULTS, "max_evals": 7}
+    assert (BOUND_DEFAULTS["objective"], BOUND_DEFAULTS["start"]) == ("cti", "firmware")
+    cases = make_cases(spec, sampling.samples(spec), tmp_path / "designs")
+    assert len(cases) == 8 and len({c.key for c in cases}) == 8
+    for c in cases:
+        a = c.argv
+        assert a[0] == "bound" and "--restraint" not in a and "--design" not in a
+        opt = {k: a[a.index(k) + 1] for k in ("--pulse", "--objective", "--start", "--max-evals",
+                                                "--actuator", "--occupant")}
+        assert opt == {"--pulse": c.factors["pulse"], "--objective": "cti", "--start": "firmware",
+                       "--max-evals": "7", "--actuator": "electric", "--occupant": c.factors["occupant"]}
+        m = c.factors["occupant_mass"]
+        assert a.count("--plant-param") == 10 and f"thorax_mass_kg=x{m:g}" in a
+    assert one_designs_needed(cases) == {}
+    other = _spec_of(tmp_path, '[campaign]\nrunner = "bound"\n[factors]\npulse = "fw50"\n'
+                               'actuator = "semi-active"\n')
+    (c,) = make_cases(other, sampling.samples(other), tmp_path / "designs")
+    assert c.argv[c.argv.index("--actuator") + 1] == "semi-active"
+    assert c.argv[c.argv.index("--max-evals") + 1] == str(BOUND_DEFAULTS["max_evals"])
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[campaign]\nrunner = "bound"\nmodel = "linear"\n', "nonlinear plant only"),
+    ('bound = 3\n[campaign]\nrunner = "bound"\n', r"\[bound\] must be a table"),
+    ('[campaign]\nrunner = "bound"\n[bound]\nmax_evals = 2.5\n', "max_evals must be an integer >= 1"),
+    ('[campaign]\nrunner = "bound"\n[bound]\nstart = "late"\n', "start 'late' is not one of"),
+    ('[campaign]\nrunner = "bound"\n[bound]\nknot_s = "4 ms"\n', "knot_s"),
+    ('[campaign]\nrunner = "bound"\n[factors]\nprecrash = "off"\n', "factor 'precrash' does not apply"),
+])
+def test_a_bound_campaign_refuses_what_its_runner_cannot_take(tmp_path, text, message):
+    from rt.errors import InputError
+
+    if "[factors]" not in text:
+        text += '[factors]\npulse = "fw50"\n'
+    else:
+        text += 'pulse = "fw50"\n'
+    with pytest.raises(InputError, match=message):
+        _spec_of(tmp_path, text)
+
+
+@pytest.mark.parametrize("name", ["campaign_small", "robustness", "family", "family_bound",
+                                  "family_bound_sample"])
+def test_every_example_campaign_file_reads_and_makes_its_cases(name, tmp_path):
+    """The campaign files in examples/ are what the docs tell users to run: each one reads, and its
+    grid makes the cases its header counts."""
+    import re
+
+    from activebelt.campaign.cases import make_cases
+    from activebelt.campaign.spec import load_spec
+
+    path = Path(__file__).resolve().parents[1] / "examples" / f"{name}.toml"
+    spec = load_spec(str(path))
+    cases = make_cases(spec, sampling.samples(spec), tmp_path / "designs")
+    stated = re.findall(r"= ([0-9]+) cases", path.read_text())
+    if stated:
+        assert len(cases) == int(stated[-1])
+    if name.startswith("family_bound"):
+        assert spec.runner == "bound" and all(c.run == "bound" for c in cases)
+
+
 def test_a_key_hashes_the_design_file_not_where_the_campaign_folder_is(tmp_path):
     from activebelt.campaign.cases import case_key
 
@@ -450,7 +521,10 @@ def test_a_key_hashes_the_design_file_not_where_the_campaign_folder_is(tmp_path)
 @pytest.mark.parametrize(
     "campaign, factors, message",
     [
-        ('runner = "hil"', "", "runner 'hil' is not one of simulate, sil"),
+        ('runner = "hil"', "", "runner 'hil' is not one of simulate, sil, bound"),
+        ('runner = "bound"', 'restraint = "controlled"', "the belt force itself: factor 'restraint'"),
+        ('runner = "bound"\ndesign = "per-pulse"', "", "leave design out"),
+        ('[bound]\nmax_evals = 5', "", '[bound] applies to runner = "bound" only'),
         ('runner = "sil"', "occupant_mass = 1.1", "factor 'occupant_mass' needs --plant-param"),
         ('runner = "sil"', 'restraint = ["controlled", "passive"]', "runs the controlled belt only"),
         ('design = "nowhere.json"', "", "design file 'nowhere.json' does not exist"),

@@ -116,9 +116,12 @@ def test_every_misuse_case_stays_at_standby_for_every_class(family, name):
         assert tr.meta["occupant_class_used"] == plant.occupant.class_id
 
 
-def test_the_family_report_judges_a_campaign():
-    """benchmarks/family_report.py on a two-crash campaign of its own (--quick): its goal table and
-    a row per goal, from results.parquet as the campaign wrote it."""
+def test_the_family_report_judges_a_campaign_against_its_bound_campaign():
+    """benchmarks/family_report.py on a two-crash campaign of its own and the same crashes' bound
+    campaign (--quick: ``runner = "bound"``, one crash run per warm start): its goal table
+    with the bound's row, from results.parquet as the campaigns wrote them; every crash is judged, so
+    each bound was warm-started from the very design its controlled run ran (the report refuses
+    another)."""
     import subprocess
     import sys
     from pathlib import Path
@@ -128,5 +131,86 @@ def test_the_family_report_judges_a_campaign():
                           cwd=root, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-1500:]
     out = proc.stdout
-    assert "| goal | h3-05f | h3-50m |" in out and "| every goal |" in out
+    assert "| goal | h3-05f | h3-50m |" in out and "| every goal (that the bound allows) |" in out
     assert "| cti_vs_adaptive_limiter |" in out and "## Misses" in out
+    assert "| cti_vs_bound |" in out and "mean CTI (the bound)" in out
+    assert "could not be judged" not in out
+
+
+def test_the_goals_against_the_bound():
+    """The report's rules with a bound (family_report.margins): CTI <= 1.10 x the bound; the 15 %
+    goal is one the bound shows unreachable (NaN) where the bound itself is above 0.85 x production;
+    the clairvoyant limiter's goal applies only where the bound is at least 5 % below it."""
+    import math
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import family_report as fr
+
+    def belt(cti, exc=0.1):
+        return {"cti": cti, "chest_a3ms_g": 30.0, "chest_excursion_max_m": exc}
+
+    ctrl = {"cti": 0.60, "chest_a3ms_g": 29.0, "chest_excursion_max_m": 0.15, "occupant_space_m": 0.2,
+            "occupant_deflection_design_mm": 35.0, "chest_deflection_max_mm": 30.0}
+    belts = {fr.PRODUCTION: belt(0.80), fr.LOW: belt(0.62), fr.ADAPTIVE: belt(0.61),
+             "passive:load_limit_kn=1,pretensioner_mm=100": belt(0.58, 0.25)}
+    # no bound: its goal does not apply, the 15 % goal is judged (0.85 x 0.80 = 0.68 >= 0.60)
+    m = fr.margins(ctrl, belts, 56.0)
+    assert m["cti_vs_bound"] == math.inf and m["cti_vs_production"] == pytest.approx(0.08)
+    assert m["cti_vs_best_adaptive"] == pytest.approx(0.62 - 0.60)  # the best level inside the space
+    # a bound 5 % or more below the best limiter: its goal applies; 1.10 x 0.55 - 0.60 = 0.005
+    m = fr.margins(ctrl, belts, 56.0, {"cti": 0.55})
+    assert m["cti_vs_bound"] == pytest.approx(0.005) and m["cti_vs_best_adaptive"] == pytest.approx(0.02)
+    # a bound less than 5 % below the best limiter: that goal does not apply
+    assert fr.margins(ctrl, belts, 56.0, {"cti": 0.60})["cti_vs_best_adaptive"] == math.inf
+    # a bound above 0.85 x production: a missed 15 % goal is one the bound cannot reach either;
+    # below 30 km/h the goal is "never above production" and is judged as it is
+    missed = dict(ctrl, cti=0.72)  # above 0.85 x 0.80 = 0.68
+    assert fr.margins(missed, belts, 56.0, {"cti": 0.70})["cti_vs_production"] is fr.UNREACHABLE
+    assert fr.margins(missed, belts, 56.0, {"cti": 0.60})["cti_vs_production"] == pytest.approx(-0.04)
+    # ... but a goal the one design meets stays met, whatever the bound says
+    assert fr.margins(ctrl, belts, 56.0, {"cti": 0.70})["cti_vs_production"] == pytest.approx(0.08)
+    assert fr.margins(missed, belts, 25.0, {"cti": 0.70})["cti_vs_production"] == pytest.approx(0.08)
+
+
+def test_the_report_judges_a_crash_only_against_its_own_cti_bound():
+    """family_report.judge with a bound campaign: a crash is judged against the CTI bound from the
+    firmware's detection that was warm-started from the very design its controlled run ran; any other
+    bound row (another design, another objective, no hash) or a failed one is listed, once, as a
+    crash that could not be judged; the counts treat a goal the bound shows unreachable as neither
+    met nor missed."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import family_report as fr
+
+    def row(restraint, **kw):
+        base = {"factor.pulse": "hv48", "factor.occupant": "h3-50m", "factor.occupant_mass": 1.0,
+                "factor.restraint": restraint, "status": "ok", "cti": 0.80, "chest_a3ms_g": 30.0,
+                "chest_excursion_max_m": 0.1}
+        return {**base, **kw}
+
+    rows = [row(fr.CONTROLLED, cti=0.60, design_hash="d1", occupant_space_m=0.2,
+                occupant_deflection_design_mm=35.0, chest_deflection_max_mm=30.0, chest_a3ms_g=29.0,
+                chest_excursion_max_m=0.15),
+            row(fr.PRODUCTION, cti=0.66), row(fr.LOW, cti=0.62), row(fr.ADAPTIVE, cti=0.61)]
+    key = ("hv48", "h3-50m", 1.0)
+    good = {"cti": 0.58, "objective": "cti", "start": "firmware", "occupant_design_hash": "d1"}
+    (rec,), failed = fr.judge(rows, {key: good})
+    assert failed == [] and rec["bound_cti"] == 0.58
+    assert rec["margins"]["cti_vs_bound"] == pytest.approx(1.10 * 0.58 - 0.60)
+    assert rec["margins"]["cti_vs_production"] is fr.UNREACHABLE  # 0.58 > 0.85 x 0.66
+    text = fr.report([rec], "test")
+    assert "| cti_vs_production | 0 / 0 |" in text
+    assert "| every goal (that the bound allows) | 1 / 1 |" in text
+    assert "## Goals the bound shows cannot be reached" in text and "| hv48 | h3-50m | x1 | 0.580 |" in text
+    for bad in ({**good, "occupant_design_hash": "d2"}, {**good, "occupant_design_hash": None},
+                {**good, "objective": "a3ms"}, {**good, "start": "per-pulse"}):
+        records, failed = fr.judge(rows, {key: bad})
+        assert records == [] and len(failed) == 1 and failed[0][:4] == (*key, "bound")
+    bounds, bound_failed = fr.bound_rows([{**row("x"), "status": "failed", "error": "boom"}])
+    assert bounds == {} and bound_failed == [(*key, "bound", "boom")]
+    records, failed = fr.judge(rows, bounds, {f[:3] for f in bound_failed})
+    assert records == [] and failed == []  # listed once, by bound_rows

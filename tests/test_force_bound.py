@@ -173,6 +173,22 @@ def test_cli_bound_rejects_a_bad_actuator(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--plant-param", "nope_kg=3"], "unknown plant parameter 'nope_kg'"),
+    (["--start", "firmware", "--pulse", "halfsine:dv_kph=8,duration_ms=100"], "does not fire on it"),
+    (["--knot-s", "0.00001"], "knot_s must be >="),
+])
+def test_cli_bound_refuses_bad_input_in_one_line_before_any_search(tmp_path, capsys, argv, message):
+    """A bad plant change, a pulse the start's detection never fires on, or knots finer than the
+    pulse: one line, exit 2, nothing written (the spec is checked before the warm starts run)."""
+    out = tmp_path / "b"
+    pulse = [] if "--pulse" in argv else ["--pulse", SPEC]
+    assert main(["bound", *pulse, *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("activebelt: error: ") and err.count("\n") == 1 and message in err, err
+    assert not out.exists()
+
+
 def test_cli_firmware_start_holds_the_force_until_the_firmwares_own_detection(tmp_path, capsys):
     """``--start firmware``: the yardstick of the one design, whose detection takes 10-30 ms where the
     per-pulse rule fires within a few: the force stays at standby until the firmware's own tick (the

@@ -47,9 +47,10 @@ KEY_CHARS = 20  # hex digits of a case key (80 bits)
 OPTION_OF = {"bus": "--bus", "mode": "--mode", "pulse": "--pulse", "restraint": "--restraint",
              "model": "--model", "seed": "--seed", "design": "--design",
              "design_per_pulse": "--design-per-pulse", "actuator": "--actuator", "precrash": "--precrash",
-             "plant_params": "--plant-param", "occupant": "--occupant"}
-#: the commands a case runs (``sil`` runs the controlled belt)
-COMMANDS = ("simulate", "sil")
+             "plant_params": "--plant-param", "occupant": "--occupant", "objective": "--objective",
+             "start": "--start", "max_evals": "--max-evals", "knot_s": "--knot-s"}
+#: the commands a case runs (``sil`` runs the controlled belt, ``bound`` searches the force)
+COMMANDS = ("simulate", "sil", "bound")
 
 
 def argv_of(command: str, inputs: dict) -> list[str]:
@@ -195,8 +196,18 @@ def case_inputs(sample: dict, spec: Spec, relative: dict[str, bool], design_dir=
     ``runner = "sil"``, ``sil`` over the virtual bus in lock-step.
 
     The inputs only a controlled run takes (design, actuator, pre-crash sensor, sensor-noise seed)
-    are given to controlled cases only: passive cases that differ in them alone are one run."""
-    if spec.runner == "sil":
+    are given to controlled cases only: passive cases that differ in them alone are one run.
+
+    ``runner = "bound"``: ``bound`` with the campaign's search settings (``Spec.bound``) and the
+    case's actuator (default the one design's), whose range and rate bound the force."""
+    if spec.runner == "bound":
+        from sim.devices.actuator_kinds import DEFAULT_CONTROLLED
+
+        command = "bound"
+        inputs = {"pulse": pulse_of(sample), "actuator": sample.get("actuator", DEFAULT_CONTROLLED),
+                  **spec.bound}
+        controlled = False
+    elif spec.runner == "sil":
         command, inputs = "sil", {"bus": "virtual", "mode": "lockstep", "pulse": pulse_of(sample)}
         controlled = True
     else:
@@ -300,27 +311,29 @@ PLANT_COMBOS_CHECKED = 32
 
 
 def _run_check(where: str, what: str, command: str, inputs: dict) -> None:
-    """``activebelt.api.run_spec`` of one case's inputs (what the worker will run), its refusal
-    worded as the campaign file's."""
+    """``activebelt.api.run_spec`` (``bound_spec`` for a bound) of one case's inputs (what the worker
+    will run), its refusal worded as the campaign file's."""
     from activebelt.api import run_spec
+    from activebelt.bound_run import bound_spec
 
     kw = dict(inputs)
     if command == "sil":
         kw["restraint"] = "controlled"
     try:
-        run_spec(**kw)
+        bound_spec(**kw) if command == "bound" else run_spec(**kw)
     except InputError as exc:  # rt.config.DesignError is one
         raise InputError(f"{where}: {what}: {exc}") from None
 
 
 def check_cases(cases: list[Case], spec: Spec) -> None:
-    """Refuse (InputError, one line) what ``simulate`` or ``sil`` would refuse in any case, before any
-    runs, through the run's own check (``activebelt.api.run_spec``, which parses every input and
-    refuses a bad combination): every distinct pulse is parsed; every distinct combination of the
-    other inputs (restraint, model, design, actuator, pre-crash sensor) is checked with the
-    first pulse that has it; every plant factor's values (its levels, or a range's ends), alone
-    on the nominal plant, and the distinct plant variations together when there are at most
-    :data:`PLANT_COMBOS_CHECKED`. The campaign's one design is checked when it is made."""
+    """Refuse (InputError, one line) what ``simulate``, ``sil`` or ``bound`` would refuse in any case,
+    before any runs, through the run's own check (``activebelt.api.run_spec``, or
+    ``activebelt.bound_run.bound_spec``, which parse every input and refuse a bad combination): every
+    distinct pulse is parsed; every distinct combination of the other inputs (restraint, model,
+    design, actuator, pre-crash sensor) is checked with the first pulse that has it (a bound's with
+    each pulse: its detection and its knots depend on it); every plant factor's values (its levels,
+    or a range's ends), alone on the nominal plant, and the distinct plant variations together when
+    there are at most :data:`PLANT_COMBOS_CHECKED`. The campaign's one design is checked when it is made."""
     from sim.crash.pulses import parse_pulse
 
     where = f"campaign file {spec.path}"
@@ -341,7 +354,8 @@ def check_cases(cases: list[Case], spec: Spec) -> None:
         inputs.pop("seed", None)  # any seed >= 0 runs (the factor is checked as it is read)
         if spec.design == DESIGN_ONE:
             inputs.pop("design", None)  # not made yet: made (and checked) before the cases run
-        sig = tuple((k, v) for k, v in inputs.items() if k != "pulse")  # plain texts and numbers
+        # plain texts and numbers; a bound's checks (its start's detection, its knots) need the pulse
+        sig = tuple((k, v) for k, v in inputs.items() if k != "pulse" or c.run == "bound")
         if sig not in seen:
             seen.add(sig)
             _run_check(where, f"case {c.index}", c.run, inputs)

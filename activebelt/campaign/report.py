@@ -222,6 +222,21 @@ def level_label(level: str, spec) -> str:
     return f"`{level}`"
 
 
+def _runs_text(spec, runner: str) -> str:
+    """What each case ran (the report's second paragraph)."""
+    if runner == "bound":
+        b = spec.bound
+        warm = "the occupant's one design" if b["start"] == "firmware" else "the per-pulse design"
+        return (f"Each case is one `activebelt bound` run: the belt-force history with the lowest "
+                f"{b['objective']} found on the design model from the {b['start']} detection tick "
+                f"(knots every {b['knot_s'] * 1e3:g} ms, at most about {b['max_evals']} crash runs per warm "
+                f"start), warm-started from the passive belts (summary.json's warm_starts) and {warm}.")
+    return ("Each case is one `activebelt "
+            + ("sil --bus virtual --mode lockstep` run (the SIL over python-can's virtual bus)"
+               if runner == "sil" else "simulate` run")
+            + f"; the controlled cases ran {design_text(spec)}.")
+
+
 def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: dict | None = None,
                  command: str | None = None) -> None:
     """report.md of the campaign (``meta``: campaign.json's content; ``command``: the command line
@@ -238,10 +253,7 @@ def write_report(path: str | Path, spec, rows: list[dict], meta: dict, sobol: di
         f"Spec `{Path(spec.path).name}` (sha256 {meta['spec_sha256'][:12]}), sampling {spec.sampling}, "
         f"code {meta['code_version']}.",
         "",
-        "Each case is one `activebelt "
-        + ("sil --bus virtual --mode lockstep` run (the SIL over python-can's virtual bus)"
-           if runner == "sil" else "simulate` run")
-        + f"; the controlled cases ran {design_text(spec)}.",
+        _runs_text(spec, runner),
         "",
         f"Cases: {counts['cases']} ({counts['unique']} distinct runs): {counts['ok']} ok, "
         f"{counts['failed']} failed, {counts['missing']} missing"

@@ -82,7 +82,8 @@ def _error_text(exc: BaseException) -> str:
 
 
 def run_inputs(command: str, inputs: dict, out_dir: str) -> dict:
-    """Run a case (``simulate`` or ``sil`` with its ``activebelt.api.run_spec`` keywords) into the run
+    """Run a case (``simulate`` or ``sil`` with its ``activebelt.api.run_spec`` keywords, or ``bound``
+    with its ``activebelt.bound_run.bound_spec`` keywords) into the run
     folder ``out_dir`` through ``activebelt.api``, as the command runs it (the spec, the run, the run
     folder); returns the summary as summary.json holds it."""
     from activebelt.api import run_spec, sil, simulate, write_run_folder
@@ -92,6 +93,10 @@ def run_inputs(command: str, inputs: dict, out_dir: str) -> dict:
     if command not in COMMANDS:
         raise InputError(f"a case runs {' or '.join(COMMANDS)}, not {command!r}")
     folder = RunFolder(out_dir)
+    if command == "bound":
+        from activebelt.bound_run import bound, bound_spec, write_bound_folder
+
+        return write_bound_folder(folder, bound(bound_spec(**inputs)))
     if command == "sil":
         spec = run_spec(restraint="controlled", **inputs)  # what the sil command runs
         with folder:
@@ -110,13 +115,14 @@ def simulate_once(case, out_dir: str) -> str | None:
 
 
 def run_case(command: str, inputs: dict, out_dir: str, post=None) -> dict:
-    """The worker's task: one simulate (or sil) run into ``out_dir`` and its summary.
+    """The worker's task: one simulate (sil, bound) run into ``out_dir`` and its summary.
 
     Parameters
     ----------
-    command : {"simulate", "sil"}
+    command : {"simulate", "sil", "bound"}
     inputs : dict
-        The run's ``activebelt.api.run_spec`` keywords (a case's :attr:`~Case.inputs`).
+        The run's ``activebelt.api.run_spec`` (a bound's ``bound_spec``) keywords (a case's
+        :attr:`~Case.inputs`).
     out_dir : str
         The case's run folder (absolute).
     post : callable, optional
@@ -152,6 +158,7 @@ def warm_up() -> str:
     """Import what a case needs (run once on every worker before the cases: the first case's time is
     then a run's, not an import's)."""
     import activebelt.api  # noqa: F401
+    import activebelt.bound_run  # noqa: F401
     import activebelt.reporting  # noqa: F401
     import activebelt.sil_run  # noqa: F401
     import sim.crash.simulate  # noqa: F401

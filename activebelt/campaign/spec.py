@@ -4,7 +4,8 @@ A factor is a scalar (fixed for every case), a list of levels, or a range table
 ``{ min = .., max = .., levels = .. }`` (``levels`` evenly spaced values for the full grid; random and
 Sobol sampling draw from [min, max]; an integer range without ``levels`` means every integer of it).
 The factors a case can have (``FACTOR_DOC``) map onto the options of ``activebelt simulate`` (or of
-``activebelt sil`` with ``runner = "sil"``); plant parameters are the flattened names
+``activebelt sil`` with ``runner = "sil"``, of ``activebelt bound`` with ``runner = "bound"``, whose
+``[bound]`` table holds the search's settings); plant parameters are the flattened names
 ``--plant-param`` takes, under ``[factors.plant]``, with values in SI units or ``"xFACTOR"`` strings
 (relative to the nominal value). ``design`` is ``"one"`` (the firmware's one design, made once per
 campaign), ``"per-pulse"`` (clairvoyant) or a design.json path. ``examples/campaign_small.toml``
@@ -23,13 +24,18 @@ import math
 import os
 from dataclasses import dataclass, field
 
+from activebelt.bound_run import KNOT_S, MAX_EVALS, OBJECTIVES, STARTS
 from rt.errors import InputError
 from sim.model.occupants import DUMMY_BODIES
 
 SAMPLINGS = ("grid", "random", "sobol")
 MODELS = ("nonlinear", "linear")
-#: what runs each case: ``activebelt simulate`` or ``activebelt sil --bus virtual`` (lock-step)
-RUNNERS = ("simulate", "sil")
+#: what runs each case: ``activebelt simulate``, ``activebelt sil --bus virtual`` (lock-step) or
+#: ``activebelt bound`` (the force bound of the case's pulse, occupant and plant: minutes a case)
+RUNNERS = ("simulate", "sil", "bound")
+#: a bound campaign's search (its ``[bound]`` table, each key as ``activebelt bound`` takes it): the
+#: yardstick of the goal table by default, the CTI bound from the firmware's own detection tick
+BOUND_DEFAULTS = {"objective": "cti", "start": "firmware", "max_evals": MAX_EVALS, "knot_s": KNOT_S}
 #: ``design = "one"``: the firmware's one design, made once per campaign (per actuator level and
 #: occupant) into the campaign folder; ``"per-pulse"``: each controlled case designs for its own
 #: pulse (clairvoyant)
@@ -54,7 +60,7 @@ NUMERIC = {"dv_kph", "duration_ms", "seed", "occupant_mass"}
 STRINGS = {"pulse", "shape", "restraint", "actuator", "precrash", "occupant"}
 #: the factors a sil case cannot take (activebelt sil runs the nominal plant, controlled)
 NOT_SIL = ("occupant_mass", "plant.")
-_TABLES = {"campaign", "factors", "report", "sensitivity"}
+_TABLES = {"campaign", "factors", "report", "sensitivity", "bound"}
 _CAMPAIGN_KEYS = {"name", "sampling", "samples", "seed", "model", "design", "keep", "runner"}
 _REPORT_KEYS = {"excursion_limit_m", "baseline", "compare", "worst"}
 DEFAULT_SEED = 1
@@ -113,6 +119,8 @@ class Spec:
     keep: tuple[str, ...] = ()
     report: dict = field(default_factory=dict)
     name: str = "campaign"
+    #: ``runner = "bound"``: the search's settings (:data:`BOUND_DEFAULTS` and the ``[bound]`` table)
+    bound: dict = field(default_factory=dict)
 
     @property
     def sha256(self) -> str:
@@ -284,6 +292,41 @@ def _check_sil(factors: tuple[Factor, ...], model: str, where: str) -> None:
             )
 
 
+def _bound_settings(raw: dict, runner: str, design, model: str, factors: tuple[Factor, ...],
+                    where: str) -> dict:
+    """The ``[bound]`` table of ``runner = "bound"`` over :data:`BOUND_DEFAULTS`, and what that
+    runner refuses: the linear model, a design other than the one design (the bound makes the
+    occupant's own, as the controlled cases have it), and the factors a searched force history has
+    no use for (a restraint, a pre-crash sensor, a sensor-noise seed)."""
+    table = raw.get("bound")
+    if runner != "bound":
+        if table is not None:
+            raise InputError(f'{where}: [bound] applies to runner = "bound" only')
+        return {}
+    if not isinstance(table if table is not None else {}, dict):
+        raise InputError(f"{where}: [bound] must be a table")
+    table = table or {}
+    _check_keys(table, set(BOUND_DEFAULTS), f"{where}: [bound]")
+    out = {**BOUND_DEFAULTS, **table}
+    if out["objective"] not in OBJECTIVES:
+        raise InputError(f"{where}: [bound] objective {out['objective']!r} is not one of "
+                         f"{', '.join(OBJECTIVES)}")
+    if out["start"] not in STARTS:
+        raise InputError(f"{where}: [bound] start {out['start']!r} is not one of {', '.join(STARTS)}")
+    _positive_int(out["max_evals"], where, "[bound] max_evals")
+    out["knot_s"] = _number(out["knot_s"], f"{where}: [bound] knot_s")
+    if model != "nonlinear":
+        raise InputError(f'{where}: runner "bound" searches on the nonlinear plant only (model = {model!r})')
+    if design not in (None, DESIGN_ONE):
+        raise InputError(f'{where}: runner "bound" warm-starts from the occupant\'s one design, which it '
+                         f'makes itself: leave design out (or "one")')
+    for f in factors:
+        if f.name in ("restraint", "precrash", "seed"):
+            raise InputError(f'{where}: runner "bound" searches the belt force itself: factor {f.name!r} '
+                             f"does not apply")
+    return out
+
+
 def pulse_file(text: str, spec_dir: str) -> str:
     """A pulse level as the run takes it: a file path relative to the campaign file's folder made
     absolute (as a ``design`` path is), a built-in name or a parametric spec as it is. A relative
@@ -390,6 +433,7 @@ def load_spec(path: str, allowed_tables: set[str] | None = None, plain_factors: 
         raise InputError(f"{where}: sampling = \"sobol\" needs at least one factor that varies")
     if runner == "sil":
         _check_sil(factors, model, where)
+    bound = _bound_settings(raw, runner, c.get("design"), model, factors, where)
     return Spec(
         path=os.path.abspath(path),
         raw=raw,
@@ -403,4 +447,5 @@ def load_spec(path: str, allowed_tables: set[str] | None = None, plain_factors: 
         keep=tuple(keep),
         report=report,
         name=name,
+        bound=bound,
     )

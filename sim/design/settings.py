@@ -17,7 +17,7 @@ from sim.design.schedule import EXEC_BUDGET_US, ScheduleDelays, schedule_delays
 from sim.devices.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
 from sim.devices.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS
 
-__all__ = ["OBJECTIVES", "PLANS", "TRAINING_PULSES", "TS_S", "DesignSettings"]
+__all__ = ["FORCE_PLAN_KEYS", "OBJECTIVES", "PLANS", "TRAINING_PULSES", "TS_S", "DesignSettings"]
 
 TS_S = TICK_S  # the tick (s) the design is made for
 #: the pulses the one design's on-line reference was tuned on (``benchmarks/tune_online.py``); the
@@ -28,7 +28,8 @@ TRAINING_PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=30,duration_ms=11
 OBJECTIVES = ("cti", "a3ms")
 #: what the one design's on-line plan sets (DesignSettings.plan)
 PLANS = ("ride-down", "force")
-_FORCE_PLAN_KEYS = ("plan", "a_bar_min_g", "plan_step_ticks", "plan_horizon_s")
+#: the settings only a force-plan design has (a ride-down design's file and hash leave them out)
+FORCE_PLAN_KEYS = ("plan", "a_bar_min_g", "plan_step_ticks", "plan_horizon_s")
 
 
 @dataclass(frozen=True)
@@ -208,7 +209,7 @@ class DesignSettings:
         d["noise"]["r_m2"] = self.noise.r_m2
         d["actuator"] = self.actuator.to_design()
         if self.plan == "ride-down":  # the force plan's keys are not a ride-down design's (nor its hash's)
-            for k in _FORCE_PLAN_KEYS:
+            for k in FORCE_PLAN_KEYS:
                 del d[k]
         return d
 
