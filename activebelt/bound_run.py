@@ -17,6 +17,14 @@ occupant's NOMINAL model and runs on the plant given (``plant_params``), as the 
 its hash is in the summary (``occupant_design_hash``), so a report can check that the controlled runs
 it judges ran the same design. ``start = "per-pulse"`` warm-starts from the per-pulse design instead,
 made for the nominal model as ``simulate --design-per-pulse`` makes it.
+
+The search's force is that of an ideal source within the device's range and rate. The force found is
+then commanded through the device itself (``sim.analysis.device_replay``: its lag, power and
+direction limits, the pretensioner fired at the start tick), and the summary gives that run's figures
+as ``device_cti``, ``device_chest_a3ms_g``, ``device_chest_deflection_max_mm`` and
+``device_chest_excursion_max_m`` (:data:`DEVICE_KEYS`): a run the device can give, so where it also
+keeps the space and the deflection limit, the best the device allows within them lies between the
+two, and where they are close the bound is fair to the device.
 """
 
 from __future__ import annotations
@@ -25,11 +33,14 @@ from dataclasses import dataclass
 
 from rt.errors import InputError
 
-__all__ = ["BOUND_KEYS", "BoundResult", "BoundSpec", "bound", "bound_spec", "write_bound_folder"]
+__all__ = ["BOUND_KEYS", "DEVICE_KEYS", "BoundResult", "BoundSpec", "bound", "bound_spec",
+           "write_bound_folder"]
 
 #: what ``activebelt bound`` prints
 BOUND_KEYS = ("chest_a3ms_g", "peak_chest_accel_g", "chest_excursion_max_m", "chest_deflection_max_mm",
-              "cti", "best_passive_a3ms_g", "a_opt_g", "n_eval", "warm_start")
+              "cti", "device_cti", "best_passive_a3ms_g", "a_opt_g", "n_eval", "warm_start")
+#: the figures of the force found replayed through the device, in the summary as ``device_<key>``
+DEVICE_KEYS = ("cti", "chest_a3ms_g", "chest_deflection_max_mm", "chest_excursion_max_m")
 OBJECTIVES = ("a3ms", "cti")
 STARTS = ("per-pulse", "firmware")
 WARMS = ("passive", "passive+controlled")
@@ -159,12 +170,14 @@ def _bound(spec: BoundSpec, bar) -> BoundResult:
     import numpy as np
 
     from activebelt.reporting import run_summary
+    from sim.analysis.device_replay import replay_on_device
     from sim.analysis.force_bound import force_bound
     from sim.common.constants import G0
     from sim.crash.baselines import best_adaptive, best_passive_belt, low_limiter, production
     from sim.design.design_file import make_design
     from sim.design.profile import profile_from_pulse
     from sim.design.settings import occupant_settings
+    from sim.injury.metrics import injury_summary
     from sim.loop.closed_loop import run_closed_loop
 
     def stage(text: str) -> None:
@@ -206,7 +219,14 @@ def _bound(spec: BoundSpec, bar) -> BoundResult:
                     warm_starts=[(tr.time_s, tr.f_belt_n) for _, tr in starts],
                     progress=None if bar is None else
                     (lambda n: bar.set_postfix_str(f"{n} crash runs", refresh=False)))
+    # the force found, commanded through the device itself (lag, power, direction, pretensioner): a
+    # run the device can give: where it keeps the limits, the device's best lies between the two
+    stage("bound: the force found, replayed through the device")
+    dev = replay_on_device(pulse, plant, act, b.time_s, b.f_belt_n, t_det)
+    dev_s = injury_summary(dev.time_s, dev.a_chest_mps2, dev.chest_deflection_m, dev.chest_excursion_m,
+                           dev.x_belt_m, dev.f_belt_n, intercepts=plant.occupant.intercepts)
     summary = run_summary(b.trace, pulse, plant.occupant)
+    summary.update({f"device_{k}": dev_s[k] for k in DEVICE_KEYS})
     summary.update({"objective_g": b.objective_g, "warm_objective_g": b.warm_objective_g,
                     "n_eval": b.n_eval, "knot_s": spec.knot_s, "max_evals": spec.max_evals,
                     "s0_m": s0, "t_start_s": t_det, "start": spec.start,

@@ -17,7 +17,9 @@ Reads the campaign folder's ``results.parquet`` (``activebelt campaign``) and ju
   it is one the bound shows cannot be reached: listed with the bound's figure instead of being
   counted. A bound counts only as the CTI bound from the firmware's detection, warm-started from the
   very design the controlled run ran (the hashes); a crash without such a bound row counts as not
-  shown (``--bounded-only`` judges only the crashes the bound campaign has);
+  shown (``--bounded-only`` judges only the crashes the bound campaign has); each bounded crash is
+  listed with the bound's force commanded through the device (``device_cti``: how fair the bound is
+  to the device);
 * not here: the frame absent / stale / wrong (tests/test_family.py, on ncap56) and misuse
   (tests/test_family.py, every class). The controlled runs are each occupant's own one design, which
   the family's design set runs bit for bit with a valid frame (tests/test_family.py);
@@ -159,6 +161,9 @@ def judge(rows: list[dict], bounds: dict | None = None, bound_failed=()) -> tupl
         out.append({"pulse": pulse, "occupant": occ, "mass": mass, "cti": ctrl["cti"],
                     "a3ms": ctrl["chest_a3ms_g"], "production_cti": by[PRODUCTION]["cti"],
                     "bound_cti": None if bound is None else bound["cti"],
+                    "bound_device": None if bound is None else (bound.get("device_cti"),
+                                                                bound.get("device_chest_excursion_max_m")),
+                    "excursion": ctrl["chest_excursion_max_m"], "space": ctrl["occupant_space_m"],
                     "margins": margins(ctrl, by, v_kph, bound)})
     return out, failed
 
@@ -198,6 +203,20 @@ def report(records: list[dict], source: str, failed=()) -> str:
                 lines.append(f"| {o} | {sum(r['cti'] for r in rs) / len(rs):.3f} | "
                              f"{sum(r['bound_cti'] for r in rs) / len(rs):.3f} | "
                              f"{max(r['cti'] / r['bound_cti'] for r in rs):.3f} |")
+        lines += ["", "Each bounded crash; the bound's force is an ideal source's within the device's range "
+                  "and rate, and \"on the device\" is that force commanded through the device itself "
+                  "(lag, power, direction, pretensioner): where that run keeps the space, the best the "
+                  "device allows lies between the two:",
+                  "",
+                  "| pulse | occupant | mass | one design: CTI / excursion (m) | the bound: CTI | "
+                  "on the device: CTI / excursion (m) | space (m) | one design / bound |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for r in bounded:
+            d_cti, d_exc = r["bound_device"]
+            device = "not run" if d_cti is None else f"{d_cti:.3f} / {d_exc:.3f}"
+            lines.append(f"| {r['pulse']} | {r['occupant']} | x{r['mass']:g} | {r['cti']:.3f} / "
+                         f"{r['excursion']:.3f} | {r['bound_cti']:.3f} | {device} | {r['space']:.3f} | "
+                         f"{r['cti'] / r['bound_cti']:.3f} |")
     unreachable = [r for r in records if r["margins"]["cti_vs_production"] is UNREACHABLE]
     if unreachable:
         lines += ["", "## Goals the bound shows cannot be reached", "",

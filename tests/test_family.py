@@ -206,6 +206,10 @@ def test_the_report_judges_a_crash_only_against_its_own_cti_bound():
     assert "| cti_vs_production | 0 / 0 |" in text
     assert "| every goal (that the bound allows) | 1 / 1 |" in text
     assert "## Goals the bound shows cannot be reached" in text and "| hv48 | h3-50m | x1 | 0.580 |" in text
+    assert "| hv48 | h3-50m | x1 | 0.600 / 0.150 | 0.580 | not run | 0.200 | 1.034 |" in text
+    # the bound's force replayed on the device, beside it
+    (rec,), _ = fr.judge(rows, {key: {**good, "device_cti": 0.59, "device_chest_excursion_max_m": 0.201}})
+    assert "| 0.600 / 0.150 | 0.580 | 0.590 / 0.201 | 0.200 | 1.034 |" in fr.report([rec], "test")
     for bad in ({**good, "occupant_design_hash": "d2"}, {**good, "occupant_design_hash": None},
                 {**good, "objective": "a3ms"}, {**good, "start": "per-pulse"}):
         records, failed = fr.judge(rows, {key: bad})
