@@ -166,7 +166,7 @@ def plan(opts, work: Path) -> list[Job]:
         cli("family", "campaign", str(ROOT / "examples" / "family.toml"), "--workers", "2", "--quiet")
         jobs.append(Job("family-report", [sys.executable, str(bench / "family_report.py"), str(w / "family"),
                                           "--out", str(docs / "family.md")], "", ("family",)))
-        if opts.with_bound:  # the bounds of a sample of the family's held-out crashes: an hour on 2 cores
+        if opts.with_bound:  # the bounds of a sample of the family's held-out crashes: 22 min on 2 cores
             cli("family-bound", "campaign", str(ROOT / "examples" / "family_bound_sample.toml"), "--workers",
                 "2", "--quiet")
             jobs.append(Job("family-bound-report", [

@@ -11,6 +11,11 @@ not cached), read once per session; ``per_pulse_design(spec)`` the clairvoyant d
 ``design_dict``, ``design`` and ``rig`` are the firmware-core tests' synthetic design
 (tests/rt_rig.py): the 3-mass chain as a dict and loaded, and a fresh activated ``Rig`` per test.
 
+``terminal_sigint``: the children a test starts meet SIGINT as a terminal's foreground job does (its
+default action), whatever the suite itself was started with: a shell's background job (``make test
+&`` in a script) runs with SIGINT ignored, a disposition every child would inherit, and a Python
+started with SIGINT ignored never raises KeyboardInterrupt.
+
 Each fixture imports what it needs when it runs, so that a broken module fails the tests that use
 it, not the collection of the whole suite.
 
@@ -122,3 +127,14 @@ def rig(design):
     r = Rig(design)
     r.core.activate(0)
     return r
+
+
+@pytest.fixture
+def terminal_sigint():
+    """SIGINT at Python's default handler while the test runs (restored after): a child exec'd now
+    starts with SIGINT at its default action, not an ignored SIGINT inherited from the suite."""
+    import signal
+
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)

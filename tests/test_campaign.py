@@ -282,7 +282,7 @@ def test_a_killed_worker_loses_no_case_and_runs_none_twice(tmp_path, dask_cluste
     assert sorted(p.stem for p in (out / "cases").glob("*.json")) == sorted(r["key"] for r in rows)
 
 
-def test_ctrl_c_leaves_a_consistent_store_and_a_rerun_runs_only_the_missing(tmp_path):
+def test_ctrl_c_leaves_a_consistent_store_and_a_rerun_runs_only_the_missing(tmp_path, terminal_sigint):
     # one case fails (a spool so light that the fixed-step integrator cannot carry the plant: the
     # run's own failure, which no check before the run can see); the others go on
     spec = write_spec(
@@ -616,7 +616,7 @@ def test_an_unreachable_scheduler_is_refused_before_the_one_design_is_made(tmp_p
     assert not (out / "designs").exists()
 
 
-def test_ctrl_c_while_the_local_cluster_starts_stops_the_campaign(tmp_path):
+def test_ctrl_c_while_the_local_cluster_starts_stops_the_campaign(tmp_path, terminal_sigint):
     """A Ctrl-C in the seconds the local cluster takes to start is neither lost nor a traceback: the
     workers fork from a server that ignores SIGINT, the client holds the interrupt until the cluster
     can be closed, then stops with one line and exit 130 before any case ran."""

@@ -645,7 +645,7 @@ def test_cli_write_error_is_one_line_and_marks_the_run_incomplete(tmp_path):
     assert not (out / failed).exists() and not [p for p in out.iterdir() if p.name.startswith(".tmp")]
 
 
-def test_cli_interrupted_run_is_marked_incomplete(tmp_path):
+def test_cli_interrupted_run_is_marked_incomplete(tmp_path, terminal_sigint):
     """Ctrl-C during a run: exit 130, one line (after the design's progress line), and summary.json says
     complete: false."""
     import shutil
