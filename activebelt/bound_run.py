@@ -18,13 +18,15 @@ its hash is in the summary (``occupant_design_hash``), so a report can check tha
 it judges ran the same design. ``start = "per-pulse"`` warm-starts from the per-pulse design instead,
 made for the nominal model as ``simulate --design-per-pulse`` makes it.
 
-The search's force is that of an ideal source within the device's range and rate. The force found is
-then commanded through the device itself (``sim.analysis.device_replay``: its lag, power and
-direction limits, the pretensioner fired at the start tick), and the summary gives that run's figures
-as ``device_cti``, ``device_chest_a3ms_g``, ``device_chest_deflection_max_mm`` and
-``device_chest_excursion_max_m`` (:data:`DEVICE_KEYS`): a run the device can give, so where it also
-keeps the space and the deflection limit, the best the device allows within them lies between the
-two, and where they are close the bound is fair to the device.
+The search's force is that of an ideal source within the device's range and rate (``search =
+"ideal"``), or the command of the device itself (``search = "device"``: the device's own bound, two
+to four times the time). The force found is then commanded through the device itself
+(``sim.analysis.device_replay``: its lag, power and direction limits, the pretensioner fired at the
+start tick), and the summary gives that run's figures as ``device_cti``, ``device_chest_a3ms_g``,
+``device_chest_deflection_max_mm`` and ``device_chest_excursion_max_m`` (:data:`DEVICE_KEYS`): a run
+the device can give, so where it also keeps the space and the deflection limit, the best the device
+allows within them lies between the two, and where they are close the bound is fair to the device
+(with ``search = "device"`` the two are the same run).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from dataclasses import dataclass
 
 from rt.errors import InputError
 
-__all__ = ["BOUND_KEYS", "DEVICE_KEYS", "BoundResult", "BoundSpec", "bound", "bound_spec",
+__all__ = ["BOUND_KEYS", "DEVICE_KEYS", "SEARCHES", "BoundResult", "BoundSpec", "bound", "bound_spec",
            "write_bound_folder"]
 
 #: what ``activebelt bound`` prints
@@ -44,6 +46,9 @@ DEVICE_KEYS = ("cti", "chest_a3ms_g", "chest_deflection_max_mm", "chest_excursio
 OBJECTIVES = ("a3ms", "cti")
 STARTS = ("per-pulse", "firmware")
 WARMS = ("passive", "passive+controlled")
+#: what each crash run of the search is: the force held by an ideal source within the device's range
+#: and rate, or the force commanded through the device itself
+SEARCHES = ("ideal", "device")
 KNOT_S = 0.004  # knot spacing of the force history (s)
 MAX_EVALS = 3000  # crash runs per warm start (Powell's maxfev: a count, not a strict limit)
 
@@ -66,6 +71,7 @@ class BoundSpec:
     knot_s: float
     max_evals: int
     t_start_s: float  # pulse time the force may change from (the start's detection tick)
+    search: str = "ideal"
 
 
 @dataclass(frozen=True)
@@ -80,7 +86,7 @@ class BoundResult:
 def bound_spec(*, pulse, occupant: str | None = None, plant_params=None, actuator="ideal",
                objective: str = "a3ms", start: str = "per-pulse", warm: str = "passive+controlled",
                s0_m: float | None = None, deflection_max_m: float | None = None, knot_s: float = KNOT_S,
-               max_evals: int = MAX_EVALS) -> BoundSpec:
+               max_evals: int = MAX_EVALS, search: str = "ideal") -> BoundSpec:
     """A checked :class:`BoundSpec`; a bad input is a one-line ``InputError`` before any search.
 
     Parameters
@@ -108,6 +114,10 @@ def bound_spec(*, pulse, occupant: str | None = None, plant_params=None, actuato
         Knot spacing of the force history (s).
     max_evals : int
         Crash runs per warm start.
+    search : {"ideal", "device"}
+        Each crash run of the search holds the force at the retractor (an ideal source within the
+        actuator's range and rate), or commands it through the actuator itself (its lag, power and
+        direction limits, its pretensioner: the device's own bound, two to four times the time).
     """
     from activebelt.api import run_plants
     from rt.enums import TICK_S
@@ -122,7 +132,7 @@ def bound_spec(*, pulse, occupant: str | None = None, plant_params=None, actuato
     if occupant not in OCCUPANTS:
         raise InputError(f"bound: occupant {occupant!r} is not one of {', '.join(OCCUPANTS)}")
     for name, value, allowed in (("objective", objective, OBJECTIVES), ("start", start, STARTS),
-                                 ("warm", warm, WARMS)):
+                                 ("warm", warm, WARMS), ("search", search, SEARCHES)):
         if value not in allowed:
             raise InputError(f"bound: {name} {value!r} is not one of {', '.join(allowed)}")
     pulse = parse_pulse(pulse) if isinstance(pulse, str) else pulse
@@ -143,7 +153,7 @@ def bound_spec(*, pulse, occupant: str | None = None, plant_params=None, actuato
     return BoundSpec(pulse=pulse, occupant=occupant, plant=plant, plant_changes=changes, nominal=nominal,
                      actuator=act, objective=objective, start=start, warm=warm, s0_m=s0,
                      deflection_max_m=d_max, knot_s=float(knot_s), max_evals=max_evals,
-                     t_start_s=float(pulse.t_s[0]) + tick * TICK_S)
+                     t_start_s=float(pulse.t_s[0]) + tick * TICK_S, search=search)
 
 
 def bound(spec: BoundSpec, bar=None) -> BoundResult:
@@ -217,6 +227,7 @@ def _bound(spec: BoundSpec, bar) -> BoundResult:
                     deflection_max_m=spec.deflection_max_m, t_start_s=t_det, objective=spec.objective,
                     f_min_n=act.f_min_n, f_max_n=act.f_max_n, f_rate_max_n_per_s=act.f_rate_max_n_per_s,
                     warm_starts=[(tr.time_s, tr.f_belt_n) for _, tr in starts],
+                    device=act if spec.search == "device" else None,
                     progress=None if bar is None else
                     (lambda n: bar.set_postfix_str(f"{n} crash runs", refresh=False)))
     # the force found, commanded through the device itself (lag, power, direction, pretensioner): a
@@ -232,6 +243,7 @@ def _bound(spec: BoundSpec, bar) -> BoundResult:
                     "s0_m": s0, "t_start_s": t_det, "start": spec.start,
                     "deflection_max_m": spec.deflection_max_m, "warm_start": starts[b.start][0],
                     "warm_starts": [name for name, _ in starts], "objective": spec.objective,
+                    "search": spec.search,
                     "actuator": act.label, "force_range_n": [act.f_min_n, act.f_max_n],
                     "best_passive_load_limit_n": ll, "best_passive_a3ms_g": sp["chest_a3ms_g"],
                     "a_opt_g": a_opt_g, "occupant_design_hash": design_hash,

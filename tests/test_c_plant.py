@@ -178,8 +178,10 @@ def test_a_late_plant_node_is_reported_and_require_realtime_exits_1(design, tmp_
     ]
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=300)
     s = json.loads((out / "summary.json").read_text())
-    if s["realtime_kept"]:
-        pytest.skip("this host keeps 10 kHz with the Python plant: no late node to report")
+    # the node under test's own verdict: another node late too (a loaded host) does not hide it, and
+    # a run where only the other node was late has no late plant node to report
+    if s["realtime_nodes"]["plant"]["kept"]:
+        pytest.skip("the Python plant kept 10 kHz on this host in this run: no late plant node to report")
     assert p.returncode == 1, p.stderr
     assert any(r.startswith("plant node") for r in s["realtime_not_kept"])
     assert "activebelt: the run did not keep real time: plant node" in p.stdout
@@ -193,10 +195,11 @@ def test_a_late_controller_node_is_reported(design, tmp_path):
     _trace, s = _run(
         design, tmp_path / "late", mode="realtime", t_end_s=0.1, bus="ipc", plant="c", controller="python"
     )
-    if s["realtime_kept"]:
-        pytest.skip("this host keeps 10 kHz with the Python core: no late node to report")
+    # as above: the controller node's own verdict decides whether there is a late node to report
+    if s["realtime_nodes"]["ctrl"]["kept"]:
+        pytest.skip("the Python core kept 10 kHz on this host in this run: no late controller node to report")
+    assert not s["realtime_kept"]
     assert any(r.startswith("ctrl node") for r in s["realtime_not_kept"])
-    assert not s["realtime_nodes"]["ctrl"]["kept"]
 
 
 def test_sil_without_a_compiler_refuses_before_writing_anything(design, tmp_path):

@@ -453,9 +453,10 @@ def test_the_bound_runner_runs_activebelt_bound_with_its_table_on_each_crash(tmp
         a = c.argv
         assert a[0] == "bound" and "--restraint" not in a and "--design" not in a
         opt = {k: a[a.index(k) + 1] for k in ("--pulse", "--objective", "--start", "--max-evals",
-                                                "--actuator", "--occupant")}
+                                                "--actuator", "--occupant", "--search")}
         assert opt == {"--pulse": c.factors["pulse"], "--objective": "cti", "--start": "firmware",
-                       "--max-evals": "7", "--actuator": "electric", "--occupant": c.factors["occupant"]}
+                       "--max-evals": "7", "--actuator": "electric", "--occupant": c.factors["occupant"],
+                       "--search": "ideal"}
         m = c.factors["occupant_mass"]
         assert a.count("--plant-param") == 10 and f"thorax_mass_kg=x{m:g}" in a
     assert one_designs_needed(cases) == {}
@@ -472,6 +473,7 @@ def test_the_bound_runner_runs_activebelt_bound_with_its_table_on_each_crash(tmp
     ('[campaign]\nrunner = "bound"\n[bound]\nmax_evals = 2.5\n', "max_evals must be an integer >= 1"),
     ('[campaign]\nrunner = "bound"\n[bound]\nstart = "late"\n', "start 'late' is not one of"),
     ('[campaign]\nrunner = "bound"\n[bound]\nknot_s = "4 ms"\n', "knot_s"),
+    ('[campaign]\nrunner = "bound"\n[bound]\nsearch = "exact"\n', "search 'exact' is not one of"),
     ('[campaign]\nrunner = "bound"\n[factors]\nprecrash = "off"\n', "factor 'precrash' does not apply"),
 ])
 def test_a_bound_campaign_refuses_what_its_runner_cannot_take(tmp_path, text, message):

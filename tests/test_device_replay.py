@@ -89,3 +89,31 @@ def test_a_bound_reports_its_force_replayed_on_the_device(tmp_path, capsys, plan
                            tr.x_belt_m, tr.f_belt_n, intercepts=plant.occupant.intercepts)
     for key in ("cti", "chest_a3ms_g", "chest_deflection_max_mm", "chest_excursion_max_m"):
         assert s[f"device_{key}"] == pytest.approx(again[key], rel=1e-9), key
+
+
+def test_a_bound_searched_through_the_device_is_the_devices_own(tmp_path, capsys):
+    """``bound --search device``: every crash run of the search commands the force through the device,
+    so the bound's own run is a device run: its reel-in power stays within p_max outside the
+    pretensioner's stroke (trace.csv's 9 significant digits: 1e-8 relative covers their rounding),
+    and its device figures are its own (the same run)."""
+    import csv
+
+    out = tmp_path / "b"
+    assert main(["bound", "--pulse", SPEC, "--objective", "cti", "--actuator", "electric", "--warm",
+                 "passive", "--start", "firmware", "--search", "device", "--knot-s", "0.02",
+                 "--max-evals", "8", "--out", str(out)]) == 0
+    capsys.readouterr()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["search"] == "device"
+    for key in ("cti", "chest_a3ms_g", "chest_deflection_max_mm", "chest_excursion_max_m"):
+        assert s[f"device_{key}"] == s[key], key
+    spec = default_spec("electric")
+    with open(out / "trace.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["time_s"]) for r in rows])
+    p = np.array([float(r["actuator_power_w"]) for r in rows])
+    f = np.array([float(r["f_belt_n"]) for r in rows])
+    motor = t > s["t_start_s"] + spec.pyro_time_s
+    reel_in = motor & (p > 0.0)  # the power the device puts in: > 0 while it reels in
+    assert reel_in.any() and np.max(f[motor]) > 0.0
+    assert np.max(p[reel_in]) <= spec.p_max_w * (1.0 + 1e-8)

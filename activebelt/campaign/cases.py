@@ -48,7 +48,7 @@ OPTION_OF = {"bus": "--bus", "mode": "--mode", "pulse": "--pulse", "restraint": 
              "model": "--model", "seed": "--seed", "design": "--design",
              "design_per_pulse": "--design-per-pulse", "actuator": "--actuator", "precrash": "--precrash",
              "plant_params": "--plant-param", "occupant": "--occupant", "objective": "--objective",
-             "start": "--start", "max_evals": "--max-evals", "knot_s": "--knot-s"}
+             "start": "--start", "max_evals": "--max-evals", "knot_s": "--knot-s", "search": "--search"}
 #: the commands a case runs (``sil`` runs the controlled belt, ``bound`` searches the force)
 COMMANDS = ("simulate", "sil", "bound")
 

@@ -24,7 +24,7 @@ import math
 import os
 from dataclasses import dataclass, field
 
-from activebelt.bound_run import KNOT_S, MAX_EVALS, OBJECTIVES, STARTS
+from activebelt.bound_run import KNOT_S, MAX_EVALS, OBJECTIVES, SEARCHES, STARTS
 from rt.errors import InputError
 from sim.model.occupants import DUMMY_BODIES
 
@@ -35,7 +35,8 @@ MODELS = ("nonlinear", "linear")
 RUNNERS = ("simulate", "sil", "bound")
 #: a bound campaign's search (its ``[bound]`` table, each key as ``activebelt bound`` takes it): the
 #: yardstick of the goal table by default, the CTI bound from the firmware's own detection tick
-BOUND_DEFAULTS = {"objective": "cti", "start": "firmware", "max_evals": MAX_EVALS, "knot_s": KNOT_S}
+BOUND_DEFAULTS = {"objective": "cti", "start": "firmware", "max_evals": MAX_EVALS, "knot_s": KNOT_S,
+                  "search": "ideal"}
 #: ``design = "one"``: the firmware's one design, made once per campaign (per actuator level and
 #: occupant) into the campaign folder; ``"per-pulse"``: each controlled case designs for its own
 #: pulse (clairvoyant)
@@ -313,6 +314,8 @@ def _bound_settings(raw: dict, runner: str, design, model: str, factors: tuple[F
                          f"{', '.join(OBJECTIVES)}")
     if out["start"] not in STARTS:
         raise InputError(f"{where}: [bound] start {out['start']!r} is not one of {', '.join(STARTS)}")
+    if out["search"] not in SEARCHES:
+        raise InputError(f"{where}: [bound] search {out['search']!r} is not one of {', '.join(SEARCHES)}")
     _positive_int(out["max_evals"], where, "[bound] max_evals")
     out["knot_s"] = _number(out["knot_s"], f"{where}: [bound] knot_s")
     if model != "nonlinear":

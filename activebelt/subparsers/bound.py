@@ -23,7 +23,7 @@ trace.csv and plot.png.
 
 from __future__ import annotations
 
-from activebelt.bound_run import BOUND_KEYS, KNOT_S, MAX_EVALS, OBJECTIVES, STARTS, WARMS
+from activebelt.bound_run import BOUND_KEYS, KNOT_S, MAX_EVALS, OBJECTIVES, SEARCHES, STARTS, WARMS
 from activebelt.options import add_occupant
 
 
@@ -51,6 +51,11 @@ def add_parser(subparsers) -> None:
                    help="the force may change from the per-pulse design's detection tick (default) or "
                         "from the firmware's own (the one design's rule); firmware also warm-starts "
                         "from the one design's run and the 2 kN low limiter")
+    p.add_argument("--search", default="ideal", choices=SEARCHES,
+                   help="each crash run of the search: the force held by an ideal source within the "
+                        "actuator's range and rate (default), or commanded through the actuator itself "
+                        "(its lag, power, direction and pretensioner: its own bound, 2-4x the time; "
+                        "force.csv is then the command)")
     add_occupant(p)
     p.add_argument("--plant-param", action="append", metavar="NAME=VALUE|NAME=xFACTOR",
                    help="search on a plant with this parameter changed (repeatable); the one design of "
@@ -72,7 +77,7 @@ def run(args) -> int:
     spec = bound_spec(pulse=args.pulse, occupant=getattr(args, "occupant", None),
                       plant_params=args.plant_param, actuator=args.actuator, objective=args.objective,
                       start=args.start, warm=args.warm, s0_m=args.s0, deflection_max_m=args.deflection_max_m,
-                      knot_s=args.knot_s, max_evals=args.max_evals)
+                      knot_s=args.knot_s, max_evals=args.max_evals, search=args.search)
     folder = RunFolder(args.out)  # checks the path only: a failed search leaves nothing
     with progress(desc="bound: warm starts (the passive belts)", quiet=getattr(args, "quiet", False)) as bar:
         result = bound(spec, bar)

@@ -33,7 +33,10 @@ Method (single shooting, derivative-free):
   a fixed evaluation budget per start, so a run is deterministic; the best end point wins. Starting
   from a controller's own force history makes the result never worse than that history resampled
   onto the knots;
-* the result is re-simulated once and reported with ``sim.injury.metrics.injury_summary``.
+* the result is re-simulated once and reported with ``sim.injury.metrics.injury_summary``;
+* with ``device`` (an actuator a car could carry), every run commands the force history through that
+  device instead (``sim.analysis.device_replay``): its lag, power and direction limits and its
+  pretensioner are then in the bound, which is that device's own.
 
 Being a local search, the result is an UPPER bound on the relaxed problem's optimum: a force
 history that achieves it is written out and can be re-run (``--restraint open-loop:force.csv``);
@@ -49,6 +52,7 @@ import numpy as np
 from scipy import optimize
 
 from rt.errors import InputError
+from sim.analysis.device_replay import replay_on_device
 from sim.common.constants import G0
 from sim.crash.pulses import Pulse
 from sim.crash.restraint import OpenLoop
@@ -135,7 +139,7 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float |
                 f_rate_max_n_per_s: float = F_RATE_MAX_N_PER_S, deflection_max_m: float | None = None,
                 t_start_s: float | None = None, f_start_n: float | None = None,
                 warm_starts: list[tuple[np.ndarray, np.ndarray]] | None = None,
-                objective: str = "a3ms", progress=None) -> ForceBound:
+                objective: str = "a3ms", progress=None, device=None) -> ForceBound:
     """Best belt-force history found for ``pulse`` (module docstring).
 
     Parameters
@@ -169,6 +173,12 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float |
     progress : callable, optional
         ``progress(n)`` after each crash run of the search, ``n`` the runs so far (a caller's
         progress display; at most about ``(max_evals + 1)`` per warm start).
+    device : sim.devices.actuator_kinds.ActuatorSpec, optional
+        Search through this device: each force history is its command from ``t_start_s`` on
+        (``sim.analysis.device_replay.replay_on_device``: lag, power and direction limits, the
+        pretensioner fired at ``t_start_s``), and the knots are the command, not the force held. None
+        (default): the knots are the force held at the retractor (an ideal source within
+        ``[f_min_n, f_max_n]``). A device run costs two to four times an ideal one.
     """
     plant = plant if plant is not None else DesignModel()
     s0_m = plant.occupant.space_m if s0_m is None else s0_m
@@ -222,6 +232,8 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float |
     count = [0]
 
     def run(f_free: np.ndarray) -> Trace:
+        if device is not None:  # NaN rows from a failed tick on: the cost below refuses them
+            return replay_on_device(pulse, plant, device, knots, full(f_free), t_start)
         return simulate(pulse, OpenLoop(path="force-bound", time_s=knots, f_belt_n=full(f_free)), plant=plant)
 
     def cost(f: np.ndarray) -> float:
