@@ -233,11 +233,17 @@ def _bound(spec: BoundSpec, bar) -> BoundResult:
     # the force found, commanded through the device itself (lag, power, direction, pretensioner): a
     # run the device can give: where it keeps the limits, the device's best lies between the two
     stage("bound: the force found, replayed through the device")
-    dev = replay_on_device(pulse, plant, act, b.time_s, b.f_belt_n, t_det)
-    dev_s = injury_summary(dev.time_s, dev.a_chest_mps2, dev.chest_deflection_m, dev.chest_excursion_m,
-                           dev.x_belt_m, dev.f_belt_n, intercepts=plant.occupant.intercepts)
+    # a device search's own run is that replay already
+    dev = b.trace if spec.search == "device" else replay_on_device(pulse, plant, act, b.time_s, b.f_belt_n,
+                                                                   t_det)
     summary = run_summary(b.trace, pulse, plant.occupant)
-    summary.update({f"device_{k}": dev_s[k] for k in DEVICE_KEYS})
+    if np.all(np.isfinite(dev.a_chest_mps2)):
+        dev_s = injury_summary(dev.time_s, dev.a_chest_mps2, dev.chest_deflection_m, dev.chest_excursion_m,
+                               dev.x_belt_m, dev.f_belt_n, intercepts=plant.occupant.intercepts)
+        summary.update({f"device_{k}": dev_s[k] for k in DEVICE_KEYS})
+    else:  # the integrator could not carry the device's run: no figures, and why
+        summary.update({f"device_{k}": None for k in DEVICE_KEYS})
+        summary["device_failed"] = "the device's run could not be integrated to the pulse's end"
     summary.update({"objective_g": b.objective_g, "warm_objective_g": b.warm_objective_g,
                     "n_eval": b.n_eval, "knot_s": spec.knot_s, "max_evals": spec.max_evals,
                     "s0_m": s0, "t_start_s": t_det, "start": spec.start,
@@ -252,9 +258,21 @@ def _bound(spec: BoundSpec, bar) -> BoundResult:
                        summary=summary)
 
 
+def _force_columns(result: BoundResult):
+    """force.csv's columns: the force held at the retractor over time (what ``--restraint open-loop:``
+    takes): the knots of an ideal search; for a device search (whose knots are its command,
+    command.csv) the device's force at the end of each tick, from that tick's start (trace row k + 1
+    at t_k), so an open-loop run holds it over the tick it held it in: close to the device's run, not
+    bit for bit (its force varies within a tick)."""
+    if result.spec.search == "device":
+        return result.trace.time_s[:-1], result.trace.f_belt_n[1:]
+    return result.time_s, result.f_belt_n
+
+
 def write_bound_folder(folder, result: BoundResult) -> dict:
-    """Write force.csv (``time_s,f_belt_n``, which ``--restraint open-loop:`` takes), trace.csv,
-    plot.png and, last, summary.json; returns the summary as summary.json holds it."""
+    """Write force.csv (``time_s,f_belt_n``: the force held, which ``--restraint open-loop:`` takes),
+    for a device search command.csv (``time_s,f_cmd_n``: the device's command), trace.csv, plot.png and,
+    last, summary.json; returns the summary as summary.json holds it."""
     import numpy as np
 
     from activebelt.reporting import write_run
@@ -262,10 +280,15 @@ def write_bound_folder(folder, result: BoundResult) -> dict:
 
     folder = folder if isinstance(folder, RunFolder) else RunFolder(folder)
     summary = dict(result.summary)
-    force = np.column_stack([result.time_s, result.f_belt_n])
+    force = np.column_stack(_force_columns(result))
     with folder:
         folder.write_with("force.csv", lambda p: np.savetxt(p, force, delimiter=",", header="time_s,f_belt_n",
                                                             comments="", fmt="%.9g"))
+        if result.spec.search == "device":
+            cmd = np.column_stack([result.time_s, result.f_belt_n])
+            folder.write_with("command.csv", lambda p: np.savetxt(p, cmd, delimiter=",",
+                                                                  header="time_s,f_cmd_n", comments="",
+                                                                  fmt="%.9g"))
         write_run(folder, result.trace, summary, plant=result.spec.plant,
                   title=f"force bound, {result.spec.pulse.name}")
     return summary

@@ -163,6 +163,7 @@ def judge(rows: list[dict], bounds: dict | None = None, bound_failed=()) -> tupl
                     "bound_cti": None if bound is None else bound["cti"],
                     "bound_device": None if bound is None else (bound.get("device_cti"),
                                                                 bound.get("device_chest_excursion_max_m")),
+                    "bound_search": None if bound is None else bound.get("search") or "ideal",
                     "excursion": ctrl["chest_excursion_max_m"], "space": ctrl["occupant_space_m"],
                     "margins": margins(ctrl, by, v_kph, bound)})
     return out, failed
@@ -204,9 +205,9 @@ def report(records: list[dict], source: str, failed=()) -> str:
                              f"{sum(r['bound_cti'] for r in rs) / len(rs):.3f} | "
                              f"{max(r['cti'] / r['bound_cti'] for r in rs):.3f} |")
         lines += ["", "Each bounded crash; the bound's force is an ideal source's within the device's range "
-                  "and rate, and \"on the device\" is that force commanded through the device itself "
-                  "(lag, power, direction, pretensioner): where that run keeps the space, the best the "
-                  "device allows lies between the two:",
+                  "and rate (marked \"device\": searched through the device itself), and \"on the device\" "
+                  "is that force commanded through the device (lag, power, direction, pretensioner): where "
+                  "that run keeps the space, the best the device allows lies between the two:",
                   "",
                   "| pulse | occupant | mass | one design: CTI / excursion (m) | the bound: CTI | "
                   "on the device: CTI / excursion (m) | space (m) | one design / bound |",
@@ -214,8 +215,9 @@ def report(records: list[dict], source: str, failed=()) -> str:
         for r in bounded:
             d_cti, d_exc = r["bound_device"]
             device = "not run" if d_cti is None else f"{d_cti:.3f} / {d_exc:.3f}"
+            mark = " (device)" if r["bound_search"] == "device" else ""
             lines.append(f"| {r['pulse']} | {r['occupant']} | x{r['mass']:g} | {r['cti']:.3f} / "
-                         f"{r['excursion']:.3f} | {r['bound_cti']:.3f} | {device} | {r['space']:.3f} | "
+                         f"{r['excursion']:.3f} | {r['bound_cti']:.3f}{mark} | {device} | {r['space']:.3f} | "
                          f"{r['cti'] / r['bound_cti']:.3f} |")
     unreachable = [r for r in records if r["margins"]["cti_vs_production"] is UNREACHABLE]
     if unreachable:

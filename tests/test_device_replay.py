@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from activebelt.__main__ import main
+from rt.enums import TICK_S
 from rt.errors import InputError
 from sim.analysis.device_replay import replay_on_device
 from sim.crash.pulses import parse_pulse
@@ -62,6 +63,29 @@ def test_before_the_start_the_device_holds_the_standby_force(plant, electric):
     assert np.max(electric.f_belt_n) > 10.0 * f0  # and from it on, the command acts
 
 
+def test_on_an_instantaneous_source_the_replay_is_the_open_loop_run_bit_for_bit(plant):
+    """The replay's timing is the open-loop run's: over [t_k, t_k+1) the device aims at the history's
+    force at t_k, from the start tick on. On an ideal source with no lag (alpha = exp(-2 pi 1e9 Hz x
+    100 us) is 0.0 in floating point) and no rate limit, its force, states and chest acceleration are
+    ``simulate(OpenLoop)``'s exactly (the same plant steps with the same inputs); a tick early or late
+    would differ by the force's change over a tick (up to 14.75 N on this history's ramps)."""
+    from sim.crash.restraint import OpenLoop
+    from sim.crash.simulate import simulate
+    from sim.devices.actuator_kinds import ActuatorSpec
+
+    pulse = parse_pulse(SPEC)
+    f0 = float(plant.equilibrium().f_belt_n)
+    t = np.array([0.0, T_START_S, 0.03, 0.05, 0.08, 0.12])
+    f = np.array([f0, f0, 3000.0, 1500.0, 2500.0, 500.0])  # the standby force until the start
+    instant = ActuatorSpec(kind="ideal", f_min_n=0.0, f_max_n=16000.0, bandwidth_hz=1e9,
+                           f_rate_max_n_per_s=1e15)
+    tr = replay_on_device(pulse, plant, instant, t, f, T_START_S)
+    ref = simulate(pulse, OpenLoop(path="test", time_s=t, f_belt_n=f), plant=plant)
+    assert np.array_equal(tr.f_belt_n, ref.f_belt_n)
+    assert np.array_equal(tr.states, ref.states) and np.array_equal(tr.a_chest_mps2, ref.a_chest_mps2)
+    assert np.max(np.abs(np.diff(ref.f_belt_n))) > 10.0  # a one-tick shift would show (14.75 N here)
+
+
 @pytest.mark.parametrize("t_cmd, f_cmd, t_start, match", [
     ([0.0, 0.0], [1.0, 1.0], T_START_S, "time increasing"),
     ([0.0, 1.0], [1.0, np.nan], T_START_S, "time increasing"),
@@ -107,13 +131,17 @@ def test_a_bound_searched_through_the_device_is_the_devices_own(tmp_path, capsys
     assert s["search"] == "device"
     for key in ("cti", "chest_a3ms_g", "chest_deflection_max_mm", "chest_excursion_max_m"):
         assert s[f"device_{key}"] == s[key], key
+    # force.csv is the force the device held (what open-loop takes), command.csv what it was asked
+    held = np.loadtxt(out / "force.csv", delimiter=",", skiprows=1)
+    cmd = np.loadtxt(out / "command.csv", delimiter=",", skiprows=1)
+    assert held.shape[0] == len(parse_pulse(SPEC).t_s) - 1 and cmd.shape[0] < held.shape[0]
     spec = default_spec("electric")
     with open(out / "trace.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     t = np.array([float(r["time_s"]) for r in rows])
     p = np.array([float(r["actuator_power_w"]) for r in rows])
     f = np.array([float(r["f_belt_n"]) for r in rows])
-    motor = t > s["t_start_s"] + spec.pyro_time_s
+    motor = t > s["t_start_s"] + spec.pyro_time_s + TICK_S / 2  # the 9-digit times: half a tick clear
     reel_in = motor & (p > 0.0)  # the power the device puts in: > 0 while it reels in
     assert reel_in.any() and np.max(f[motor]) > 0.0
     assert np.max(p[reel_in]) <= spec.p_max_w * (1.0 + 1e-8)

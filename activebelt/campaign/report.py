@@ -43,12 +43,20 @@ RUN_KEYS = frozenset({
     "step_time_cycle", "step_time_receive", "step_time_send", "step_time_plant", "plant_impl",
     "realtime", "realtime_kept", "realtime_mode", "realtime_nodes", "realtime_not_kept", "host_floor",
     "occupant", "occupant_label", "occupant_class_name", "occupant_class_source", "occupant_design",
+    # a bound's (activebelt.bound_run)
+    "objective", "start", "search", "warm_start", "warm_starts", "occupant_design_hash", "force_range_n",
+    "device_failed",
 })
 #: the numbers among them (a comparison needs a number)
 RUN_NUMBERS = frozenset({"pulse_delta_v_mps", "pulse_te_s", "seed", "trigger_tick", "k_n_per_mps",
                          "kp_n_per_mps2", "wall_s", "ticks_controller", "ticks_plant", "pyro_fired_s",
                          "occupant_deflection_design_mm", "occupant_deflection_regulatory_mm",
-                         "occupant_space_m", "adaptive_level_n", "occupant_class_used"})
+                         "occupant_space_m", "adaptive_level_n", "occupant_class_used",
+                         # a bound's (activebelt.bound_run; device_*: its DEVICE_KEYS)
+                         "objective_g", "warm_objective_g", "n_eval", "knot_s", "max_evals", "s0_m",
+                         "t_start_s", "deflection_max_m", "best_passive_load_limit_n", "best_passive_a3ms_g",
+                         "a_opt_g", "device_cti", "device_chest_a3ms_g", "device_chest_deflection_max_mm",
+                         "device_chest_excursion_max_m"})
 
 
 def summary_figures() -> dict[str, bool]:
@@ -230,7 +238,10 @@ def _runs_text(spec, runner: str) -> str:
         return (f"Each case is one `activebelt bound` run: the belt-force history with the lowest "
                 f"{b['objective']} found on the design model from the {b['start']} detection tick "
                 f"(knots every {b['knot_s'] * 1e3:g} ms, at most about {b['max_evals']} crash runs per warm "
-                f"start), warm-started from the passive belts (summary.json's warm_starts) and {warm}.")
+                f"start), warm-started from the passive belts (summary.json's warm_starts) and {warm}; "
+                + ("each crash run of the search commands the force through the case's actuator (its own "
+                   "bound)." if b["search"] == "device" else "the force is an ideal source's within the "
+                   "actuator's range and rate, then replayed through the actuator (device_cti, ...)."))
     return ("Each case is one `activebelt "
             + ("sil --bus virtual --mode lockstep` run (the SIL over python-can's virtual bus)"
                if runner == "sil" else "simulate` run")

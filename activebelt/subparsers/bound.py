@@ -2,9 +2,12 @@
 
 ``--objective a3ms`` (default) minimises the chest deceleration, ``cti`` the Combined Thoracic Index
 with the chest deflection held at ``--deflection-max-m`` (default 35 mm for ``cti``). ``--actuator``
-gives the force range and rate of an actuator kind (default ``ideal``, the paper's 0-16 kN source);
-the bound is an open-loop force history, so a kind's direction limits (a brake cannot pull in, a
-motor's power) are not in it: it says what the force RANGE allows.
+gives the force range and rate of an actuator kind (default ``ideal``, the paper's 0-16 kN source).
+By default (``--search ideal``) the bound is an open-loop force history within that range and rate,
+so a kind's direction limits (a brake cannot pull in, a motor's power) and lag are not in it; the
+force found is then commanded through the device, and ``device_cti`` and the other ``device_``
+figures say how much of the bound the device gives. ``--search device`` commands every force history
+of the search through the device: the device's own bound, two to four times the time.
 
 ``--start firmware`` lets the force change only from the tick the firmware's own rule detects the
 crash (``sim.design.detection.firmware_detection_tick``: armed by PreCrash as the firmware is),
@@ -17,7 +20,8 @@ yardstick of the paper's setting.
 ``--start firmware`` stays the nominal occupant's). The run itself is ``activebelt.bound_run``, which
 a campaign's ``runner = "bound"`` also runs.
 
-Writes force.csv (``time_s,f_belt_n``, which ``--restraint open-loop:`` takes), summary.json,
+Writes force.csv (``time_s,f_belt_n``: the force held, which ``--restraint open-loop:`` takes), with
+``--search device`` also command.csv (``time_s,f_cmd_n``: the device's command), summary.json,
 trace.csv and plot.png.
 """
 

@@ -5,7 +5,8 @@ device's range and rate, but not within the rest of its envelope: an electric mo
 speed while reeling in, the brake's one-way action, the lag, the pretensioner's stroke
 (``sim.devices.actuator_kinds``). :func:`replay_on_device` commands the bound's force history, from the
 tick the bound may act on, through the device model the closed loop runs (``sim.devices.actuator``),
-with the pretensioner fired at that tick as the firmware fires it on detection. Its result is a run
+with the pretensioner fired at that tick as the firmware fires it on detection (without the
+firmware's transport delay of two ticks, which the bound leaves out too). Its result is a run
 the device CAN give: where it also keeps the space and the deflection limit, the best the device
 allows within them lies between the bound (a relaxation, searched locally) and the replay, and where
 the two are close the bound is fair to the device.
@@ -45,8 +46,11 @@ def replay_on_device(pulse: Pulse, plant: DesignModel, actuator: ActuatorSpec, t
         The commanded force (N) over pulse time (s), linear between samples, held outside them.
     t_start_s : float
         Pulse time of the first commanded tick (s): before it the device holds the standby force (the
-        plant's pretension) in STANDBY; from it ACTIVE with the command, and the pretensioner (of a
-        kind that has one) fired at it.
+        plant's pretension) in STANDBY; from it ACTIVE, aiming over each tick at the history's force
+        at the tick's start (as ``--restraint open-loop:`` holds it), and the pretensioner (of a kind
+        that has one) fired at it. As the force bound, this leaves out the firmware's transport:
+        its command reaches the device ``1 + delay_ticks`` ticks after it detects (two ticks in the
+        shipped design), a controller's latency.
 
     Returns
     -------
@@ -58,8 +62,8 @@ def replay_on_device(pulse: Pulse, plant: DesignModel, actuator: ActuatorSpec, t
     ------
     InputError
         A pulse step other than the tick, a force history that is not finite and time-increasing, or
-        a start outside the pulse; FloatingPointError is not raised: a run the integrator cannot
-        carry ends in NaN from its failed tick on (``Trace`` rows), as the plant node reports it.
+        a start outside the pulse. A run the integrator cannot carry is not an error: its rows are
+        NaN from the failed tick's end on, as the plant node reports such a run.
     """
     t_cmd, f_cmd = np.asarray(time_s, dtype=float), np.asarray(f_cmd_n, dtype=float)
     if abs(pulse.dt_s - TICK_S) > 1e-12:
@@ -79,22 +83,28 @@ def replay_on_device(pulse: Pulse, plant: DesignModel, actuator: ActuatorSpec, t
     f_standby = float(eq.f_belt_n)
     act = make_actuator(actuator, f_fallback_n=min(max(f_standby, actuator.f_min_n), actuator.f_max_n),
                         delay_ticks=0, ts_s=TICK_S, f0_n=f_standby, f_start_n=f_standby)
-    # the command of tick k is held over the next tick (the device's one-tick transport), so tick k
-    # commands the force the history asks for at t_k+1
-    f_next = np.interp(t[1:], t_cmd, f_cmd)
+    # over [t_k, t_k+1) the device aims at the history's force at t_k, as an open-loop run holds it
+    # (sim.crash.restraint.OpenLoop.on_grid): the command and the tick it acts in are one here
+    f_cmd_k = np.interp(t[:-1], t_cmd, f_cmd)
     states = np.full((n + 1, len(stepper.x)), np.nan)
     f_belt = np.full(n + 1, np.nan)
     states[0], f_belt[0] = stepper.x, f_standby
+    last = n  # the last row with a state: a failed tick leaves NaN from its end on
     for k in range(n):
         if k >= tick_start:
-            act.command(ACTIVE, float(f_next[k]), True)
+            act.command(ACTIVE, float(f_cmd_k[k]), True)
         else:
             act.command(STANDBY, f_standby)
         f = act.tick(stepper, k * TICK_S, float(a[k]), float(a[k + 1]))
         if not math.isfinite(f):
+            last = k
             break
         states[k + 1], f_belt[k + 1] = stepper.x, f
-    truth = {"states": states, "f_belt_n": f_belt, "a_veh_mps2": a, "time_s": t}
+    a_chest = np.full(n + 1, np.nan)
+    good = slice(0, last + 1)
+    a_chest[good] = chest_accel_history(plant, {"states": states[good], "f_belt_n": f_belt[good],
+                                                "a_veh_mps2": a[good], "time_s": t[good]})
     fired = act.fired_at_s  # on the ticks' clock, which starts at the pulse's first sample
-    meta = {"device": actuator.label, "pyro_fired_s": None if fired is None else float(t[0]) + fired}
-    return make_trace(plant, t, a, states, chest_accel_history(plant, truth), f_belt, meta=meta)
+    meta = {"model": "nonlinear", "restraint": f"device:{actuator.label}", "pulse": pulse.name,
+            "device": actuator.label, "pyro_fired_s": None if fired is None else float(t[0]) + fired}
+    return make_trace(plant, t, a, states, a_chest, f_belt, meta=meta)

@@ -178,7 +178,8 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float |
         (``sim.analysis.device_replay.replay_on_device``: lag, power and direction limits, the
         pretensioner fired at ``t_start_s``), and the knots are the command, not the force held. None
         (default): the knots are the force held at the retractor (an ideal source within
-        ``[f_min_n, f_max_n]``). A device run costs two to four times an ideal one.
+        ``[f_min_n, f_max_n]``); the rate penalty is then off, since the device limits its own rate
+        and a command may lead its lag. A device run costs two to four times an ideal one.
     """
     plant = plant if plant is not None else DesignModel()
     s0_m = plant.occupant.space_m if s0_m is None else s0_m
@@ -232,7 +233,7 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float |
     count = [0]
 
     def run(f_free: np.ndarray) -> Trace:
-        if device is not None:  # NaN rows from a failed tick on: the cost below refuses them
+        if device is not None:  # NaN rows from a failed tick on: the cost below refuses them (1e6)
             return replay_on_device(pulse, plant, device, knots, full(f_free), t_start)
         return simulate(pulse, OpenLoop(path="force-bound", time_s=knots, f_belt_n=full(f_free)), plant=plant)
 
@@ -254,8 +255,9 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float |
         smooth = a_max * float(np.sum((a / a_max) ** P_NORM)) ** (1.0 / P_NORM) if a_max > 0 else 0.0
         over = max(0.0, exc - (s0_m - margin_m))
         over_d = max(0.0, defl - d_max)
-        excess = np.maximum(0.0, np.abs(np.diff(np.concatenate([[f_start], np.clip(f, f_min_n, f_max_n)])))
-                            - df_max)
+        # the ideal source's rate limit; a device limits its own rate, and a command may lead its lag
+        excess = np.zeros(1) if device is not None else np.maximum(
+            0.0, np.abs(np.diff(np.concatenate([[f_start], np.clip(f, f_min_n, f_max_n)]))) - df_max)
         j = (smooth + W_EXCURSION * (over * over + over_d * over_d)
              + W_RATE * float(np.sum(excess * excess)))
         if cti_form:  # the CTI's own scale: g over its intercept, deflection over its (50th: 85 g, 102 mm)
