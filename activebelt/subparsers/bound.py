@@ -59,7 +59,7 @@ def add_parser(subparsers) -> None:
                    help="each crash run of the search: the force held by an ideal source within the "
                         "actuator's range and rate (default), or commanded through the actuator itself "
                         "(its lag, power, direction and pretensioner: its own bound, 2-4x the time; "
-                        "force.csv is then the command)")
+                        "force.csv is then the force it held, command.csv its command)")
     add_occupant(p)
     p.add_argument("--plant-param", action="append", metavar="NAME=VALUE|NAME=xFACTOR",
                    help="search on a plant with this parameter changed (repeatable); the one design of "

@@ -176,10 +176,10 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float |
     device : sim.devices.actuator_kinds.ActuatorSpec, optional
         Search through this device: each force history is its command from ``t_start_s`` on
         (``sim.analysis.device_replay.replay_on_device``: lag, power and direction limits, the
-        pretensioner fired at ``t_start_s``), and the knots are the command, not the force held. None
-        (default): the knots are the force held at the retractor (an ideal source within
-        ``[f_min_n, f_max_n]``); the rate penalty is then off, since the device limits its own rate
-        and a command may lead its lag. A device run costs two to four times an ideal one.
+        pretensioner fired at ``t_start_s``), and the knots are the command, not the force held; the
+        rate penalty is then off, since the device limits its own rate and a command may lead its
+        lag. A device run costs two to four times an ideal one. None (default): the knots are the
+        force held at the retractor (an ideal source within ``[f_min_n, f_max_n]``).
     """
     plant = plant if plant is not None else DesignModel()
     s0_m = plant.occupant.space_m if s0_m is None else s0_m
