@@ -43,7 +43,7 @@ def test_the_motor_reels_in_within_its_power_where_the_ideal_source_does_not(pla
     t, f, v = electric.time_s, electric.f_belt_n, webbing_speed_mps(electric.states)
     fired = electric.meta["pyro_fired_s"]
     assert fired == pytest.approx(T_START_S, abs=1e-12)  # fired at the start tick, as on detection
-    motor = (t > fired + spec.pyro_time_s) & (v < 0.0)
+    motor = (t > fired + spec.pyro_time_s + TICK_S / 2) & (v < 0.0)  # the stroke's last row left out
     assert motor.sum() > 100
     assert np.max(-(f * v)[motor]) <= spec.p_max_w * (1.0 + 4.0 * EPS)
     assert np.all(f[motor] <= [spec.force_max_n(x) * (1.0 + 4.0 * EPS) for x in v[motor]])
