@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from activebelt.bound_run import DEVICE_KEYS
 from activebelt.campaign.results import FACTOR_PREFIX
 
 HIST_KEYS = (
@@ -52,11 +53,10 @@ RUN_NUMBERS = frozenset({"pulse_delta_v_mps", "pulse_te_s", "seed", "trigger_tic
                          "kp_n_per_mps2", "wall_s", "ticks_controller", "ticks_plant", "pyro_fired_s",
                          "occupant_deflection_design_mm", "occupant_deflection_regulatory_mm",
                          "occupant_space_m", "adaptive_level_n", "occupant_class_used",
-                         # a bound's (activebelt.bound_run; device_*: its DEVICE_KEYS)
+                         # a bound's (activebelt.bound_run)
                          "objective_g", "warm_objective_g", "n_eval", "knot_s", "max_evals", "s0_m",
                          "t_start_s", "deflection_max_m", "best_passive_load_limit_n", "best_passive_a3ms_g",
-                         "a_opt_g", "device_cti", "device_chest_a3ms_g", "device_chest_deflection_max_mm",
-                         "device_chest_excursion_max_m"})
+                         "a_opt_g"} | {f"device_{k}" for k in DEVICE_KEYS})
 
 
 def summary_figures() -> dict[str, bool]:

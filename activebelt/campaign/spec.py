@@ -309,13 +309,9 @@ def _bound_settings(raw: dict, runner: str, design, model: str, factors: tuple[F
     table = table or {}
     _check_keys(table, set(BOUND_DEFAULTS), f"{where}: [bound]")
     out = {**BOUND_DEFAULTS, **table}
-    if out["objective"] not in OBJECTIVES:
-        raise InputError(f"{where}: [bound] objective {out['objective']!r} is not one of "
-                         f"{', '.join(OBJECTIVES)}")
-    if out["start"] not in STARTS:
-        raise InputError(f"{where}: [bound] start {out['start']!r} is not one of {', '.join(STARTS)}")
-    if out["search"] not in SEARCHES:
-        raise InputError(f"{where}: [bound] search {out['search']!r} is not one of {', '.join(SEARCHES)}")
+    for key, allowed in (("objective", OBJECTIVES), ("start", STARTS), ("search", SEARCHES)):
+        if out[key] not in allowed:
+            raise InputError(f"{where}: [bound] {key} {out[key]!r} is not one of {', '.join(allowed)}")
     _positive_int(out["max_evals"], where, "[bound] max_evals")
     out["knot_s"] = _number(out["knot_s"], f"{where}: [bound] knot_s")
     if model != "nonlinear":
