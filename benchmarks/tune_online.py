@@ -13,6 +13,10 @@ Usage::
     python benchmarks/tune_online.py                       # the default grid (~2 min on 2 cores)
     python benchmarks/tune_online.py --grid '{"s_plan_fraction": [1.1, 1.15]}'
     python benchmarks/tune_online.py --occupant h3-05f --grid '{"s_plan_fraction": [0.9, 1.0]}'
+    python benchmarks/tune_online.py --occupant h3-95m --grid '{"hold_a_bar_g": [20, 25, 30, 40, 60]}'
+
+The table gives each pulse's CTI and their mean (the pretensioner's hand-over was chosen on that
+mean: docs/ARCHITECTURE.md).
 """
 
 from __future__ import annotations
@@ -81,12 +85,13 @@ def main(argv=None) -> int:
         print(f"{len(rows)}: {dict(zip(keys, vals, strict=True))} score {rows[-1][0]:.3f} "
               f"({time.time() - t0:.0f} s)", flush=True)
     rows.sort(key=lambda r: r[0])
-    print("\n| score | setting | " + " | ".join(p.name for p in pulses) + " |")
-    print("| --- | --- |" + " --- |" * len(pulses))
+    print("\n| score | setting | mean CTI | " + " | ".join(p.name for p in pulses) + " |")
+    print("| --- | --- | --- |" + " --- |" * len(pulses))
     for score, setting, ss in rows[:15]:
         cells = [f"CTI {s['cti']:.3f}, {s['chest_a3ms_g']:.1f} g, {s['chest_excursion_max_m']:.3f} m"
                  for s in ss]
-        print(f"| {score:.3f} | {json.dumps(setting)} | " + " | ".join(cells) + " |")
+        mean = sum(s["cti"] for s in ss) / len(ss)
+        print(f"| {score:.3f} | {json.dumps(setting)} | {mean:.3f} | " + " | ".join(cells) + " |")
     return 0
 
 

@@ -3,12 +3,13 @@
 The control-design work (``sim/design``) writes ``design.json``; the core reads it once, at configure
 time, through :func:`load_design`, which checks everything so that the real-time step never has to.
 
-Schema, version 5 (SI units; matrices are lists of rows; every number finite)::
+Schema, version 6 (SI units; matrices are lists of rows; every number finite)::
 
     format: "activebelt-design"
-    version: 5           # 2 added controller.kp_n_per_mps2; 3 the actuator's kind and envelope, thorax;
+    version: 6           # 2 added controller.kp_n_per_mps2; 3 the actuator's kind and envelope, thorax;
                          # 4 the on-line reference and velocity-change crash detection;
-                         # 5 the schedule section and the sensors' transport ages
+                         # 5 the schedule section and the sensors' transport ages;
+                         # 6 the pretensioner's hand-over (reference.hold_a_bar_mps2)
     hash: str            # lowercase hex sha256, see design_hash()
     generator: str       # who made the file (free text)
     ts_s: 1e-4           # the tick; the model is discretized (ZOH) at this period
@@ -48,6 +49,8 @@ Schema, version 5 (SI units; matrices are lists of rows; every number finite)::
       precrash_k_sigma: >=0            # closing speed taken as v + k sigma
       precrash_max_age_ticks: int>=1   # a PreCrash sample older than this is not used
       excursion_rows: 2 x nx           # chest excursion (m) and its rate (m/s) from the observer state
+      hold_a_bar_mps2: >0              # the pretensioner's hand-over: the stiffest rest of a pulse
+                                       # assumed (least mean deceleration) when it decides (rt.core)
     or
       kind: "force-plan" # the same plan's keys, and the belt force it sets (rt/reference.py)
       a_bar_min_mps2: >0               # least mean deceleration assumed for the rest of the pulse
@@ -118,7 +121,7 @@ from rt.errors import InputError
 from rt.files import MAX_JSON_BYTES, read_json
 
 FORMAT = "activebelt-design"
-VERSION = 5
+VERSION = 6
 #: the actuator kinds (sim/devices/actuator_kinds.py holds their envelopes) and the extra keys each one has
 ACTUATOR_KINDS = ("ideal", "semi-active", "electric")
 _PYRO_KEYS = ("pyro_stroke_m", "pyro_time_s", "pyro_stall_n")
@@ -225,6 +228,7 @@ class OnlineRef:
     precrash_k_sigma: float
     precrash_max_age_ticks: int
     excursion_rows: np.ndarray
+    hold_a_bar_mps2: float
     kind: str = "online"
 
 
@@ -753,7 +757,7 @@ def _online(r: dict, nx: int, check_keys: bool = True) -> OnlineRef:
             for k in _ONLINE_KEYS - {"kind", "excursion_rows"}}
     vals["excursion_rows"] = _mat(r, "excursion_rows", w, (2, nx))
     p = OnlineRef(**vals)
-    for k in ("s_plan_m", "v_design_mps", "a_floor_mps2", "jerk_max_mps3", "a_max_mps2"):
+    for k in ("s_plan_m", "v_design_mps", "a_floor_mps2", "jerk_max_mps3", "a_max_mps2", "hold_a_bar_mps2"):
         if not getattr(p, k) > 0:
             raise DesignError(f"design.reference.{k} = {getattr(p, k)} must be > 0")
     if not 0.0 < p.shape_factor <= 1.0:
@@ -939,7 +943,7 @@ def load_design_set(obj) -> DesignSet:
         generator: str
         fallback_class: int  # a key of classes: what the core uses without a valid OccupantClass frame
         classes: {"1": design, "2": design, "3": design}   # keys: OccupantClass_Class values 1..3 (at
-                             # least one); each value a whole design file (schema v5, its own hash)
+                             # least one); each value a whole design file (schema v6, its own hash)
         meta: {...}          # optional, free-form, covered by the hash
 
     Every member is checked by :func:`load_design`; the members must agree key for key on

@@ -45,6 +45,25 @@ through the observer at every re-plan, and the integral stays 0 (what the chest'
 is the outcome, not the target; docs/ARCHITECTURE.md, "Why the force plan"). The deflection limit,
 saturation, rate limit and release are the same.
 
+Pretensioner hand-over: while the pretensioner strokes (the core knows when it fires and for how
+long, ``rt.core``) and the chest decelerates less than the occupant would need should the rest of
+the pulse be stiff (the reference's ``a_hold_mps2``: the on-line plan's A with its assumed mean
+deceleration at least ``hold_a_bar_mps2``; the table's plateau), the core passes the belt force the
+load cell reads as ``f_hold``, a floor of the unlimited force, ``F_u = max(F_u, f_hold)``; the
+integral then tracks it (``I_c = (f_hold - F_ff - Kp e) / K``), so the controller leaves the
+stroke at the force the pretensioner reached and goes on from there without a jump. Why: the pyro
+pulls the webbing in and loads the chest (-15 to -19 g on ncap56) before the reference has ramped
+up at its jerk limit, so the error is negative and a plain PI winds the command down to ``f_min``
+during the stroke; when the stroke ends the belt then falls to that force and pays the pulled-in
+webbing straight back out (31.7 mm within 5 ms for the 5th female on ncap56), the pretensioner's
+whole gain. A production retractor locks and keeps it. Where the chest already decelerates as
+much as even a stiff pulse would need (a mild crash with space to spare), the webbing is worth less
+than the chest load the held force adds, and the plain law lets it go (docs/ARCHITECTURE.md, "The
+pretensioner's hand-over").
+With a force plan, ``F_u = max(F_plan, f_hold)``. A floor at or below ``f_min`` holds nothing:
+``f_hold = 0`` (every tick outside the stroke, and a device without a pretensioner) is the plain
+law.
+
 Release: the reference ends (``done``: the table's ``te``, or the on-line plan's end, where the chest
 has stopped relative to the vehicle after the pulse). Past it the integral is frozen and the
 command ramps down to ``F_ff`` at
@@ -98,10 +117,11 @@ class Controller:
         self.limited = False
 
     def step(self, n: int, ar: float, done: bool, a_chest_mps2: float, deflection_m: float = 0.0,
-             f_plan_n: float = 0.0) -> float:
+             f_plan_n: float = 0.0, f_hold_n: float = 0.0) -> float:
         """One tick, ``n`` ticks after crash detection, with the reference ``ar`` (m/s^2; ``done``:
         it has ended, release), the estimated chest acceleration (m/s^2) and chest deflection (m),
-        and the force plan's force (N, read with a force-plan reference only).
+        the force plan's force (N, read with a force-plan reference only) and the pretensioner's
+        hand-over floor (N, 0: none; module docstring).
         Returns the force command (N), always finite and inside [f_min_n, f_max_n]; a non-finite
         ``a_chest_mps2`` holds the previous command, a non-finite ``deflection_m`` cuts the force as
         far as the deflection term can (to ``f_min_n`` if k_d > 0)."""
@@ -121,11 +141,15 @@ class Controller:
         if not math.isfinite(e):
             self.limited = True
             return f_prev
+        hold = f_hold_n > self._f_min  # a floor at or below f_min holds nothing (0: none)
         if self._force_plan:
-            f_u = f_plan_n
+            f_u = f_hold_n if hold and f_plan_n < f_hold_n else f_plan_n
         else:
             cand = self.integral_mps + self._ts * e
             f_u = self._f_ff + self._k * cand + self._kp * e
+            if hold and f_u < f_hold_n:  # the hand-over: the integral tracks the held force (bumpless)
+                f_u = f_hold_n
+                cand = (f_hold_n - self._f_ff - self._kp * e) / self._k
         f = f_u
         if self._kd > 0.0:
             over = deflection_m - self._d_lim

@@ -878,7 +878,12 @@ class Core:
             n_ref = tick - sm.trigger_tick
             a_fb = self._a_fb if self._fb_override else obs.a_chest_mps2
             ar = ref.step(n_ref, self._a_veh, obs.x)
-            f = ctrl.step(n_ref, ar, ref.done, a_fb, obs.deflection_m, ref.f_plan_n)
+            # the pretensioner's hand-over (rt.controller): the commands that reach the device
+            # while it strokes hold at least the belt force the load cell reads, while the chest
+            # decelerates less than a stiff rest of the pulse would need (rt.reference a_hold)
+            k = tick - self._pyro_tick
+            f_hold = self._f_meas if 0 <= k < self._pyro_ticks and -a_fb < ref.a_hold_mps2 else 0.0
+            f = ctrl.step(n_ref, ar, ref.done, a_fb, obs.deflection_m, ref.f_plan_n, f_hold)
             if ctrl.limited:
                 status |= ST_LIMITED
         elif state == STANDBY:

@@ -54,6 +54,12 @@ What it assumes, and why it errs on the safe side where it does not know:
   The reference ends (``done``) at the first re-plan with the pulse over and the occupant stopped
   relative to the vehicle (``v_rel <= 0``), or at ``te_max_s``.
 
+At each re-plan the plan also gives ``a_hold_mps2``: the same ``A`` with ``a_bar`` no lower than
+``hold_a_bar_mps2``, the deceleration the occupant needs should the rest of the pulse be that stiff
+(>= ``A``). The core holds the pretensioner's force while the chest decelerates less than that
+(``rt.controller``, the hand-over): early in a crash ``a_bar`` has not yet seen the pulse's peak, so
+``A`` alone would call a severe crash mild.
+
 Between re-plans ``a_ref`` moves towards ``-A`` by at most ``jerk_max_mps3 * ts`` per tick (the
 onset ramp a belt can follow). Work per tick: a few scalar operations; per re-plan: one square root
 free formula and two dot products of the design's rows with the observer state. Nothing
@@ -108,6 +114,9 @@ class TableReference:
         # list, not ndarray: indexing a list returns the stored float without creating an object
         self._a_ref = [r.a_ref_mps2(i * design.ts_s) for i in range(n)]
         self._n = n
+        # the pretensioner's hand-over reads it (rt.core): the deceleration the table aims for
+        # (>= 0), its plateau, known from the start
+        self.a_hold_mps2 = max(0.0, -min(self._a_ref))
         self.a_ref_mps2 = 0.0
         self.f_plan_n = 0.0  # not a force plan: the controller does not read it
         self.done = False
@@ -157,6 +166,7 @@ class OnlineReference:
         self._kappa = r.shape_factor
         self._da = r.jerk_max_mps3 * design.ts_s
         self._a_max = r.a_max_mps2
+        self._a_hold_bar = r.hold_a_bar_mps2
         self._replan = r.replan_ticks
         self._a_end = r.end_accel_mps2
         self._end_ticks = r.end_ticks
@@ -180,6 +190,7 @@ class OnlineReference:
         self.a_bar_mps2 = self._a_floor
         self.a_peak_mps2 = 0.0
         self.a_target_mps2 = 0.0
+        self.a_hold_mps2 = 0.0
         self.a_ref_mps2 = 0.0
         self.w_mps = 0.0
         self.f_plan_n = 0.0
@@ -269,15 +280,24 @@ class OnlineReference:
         self.w_mps = w
         s = self._s_plan - self.x_rel_m
         u = w + v_rel
+        ab = self.a_bar_mps2
+        # the hand-over's A: the same, with the rest of the pulse no softer than hold_a_bar
+        ah = self._a_hold_bar if self._a_hold_bar > ab else ab
         if u <= 0.0:
             a = 0.0
+            h = 0.0
         elif s <= 0.0:
             a = self._a_max
+            h = self._a_max
         else:
-            a = u * u / (2.0 * (w * w / (2.0 * self.a_bar_mps2) + s))
+            a = u * u / (2.0 * (w * w / (2.0 * ab) + s))
+            h = u * u / (2.0 * (w * w / (2.0 * ah) + s))
         if a > self._a_max:
             a = self._a_max
+        if h > self._a_max:
+            h = self._a_max
         self.a_target_mps2 = a
+        self.a_hold_mps2 = h
 
 
 class ForcePlanReference(OnlineReference):

@@ -53,6 +53,7 @@ ONLINE_REFERENCE = {
     "shape_factor": 0.6, "jerk_max_mps3": 2.0e4, "a_max_mps2": 500.0, "replan_ticks": 10,
     "end_accel_mps2": 10.0, "end_ticks": 100, "te_max_s": 0.17, "precrash_k_sigma": 1.0,
     "precrash_max_age_ticks": 500,
+    "hold_a_bar_mps2": 245.0,
 }
 TABLE_REFERENCE = {"kind": "table", "a_opt_mps2": 250.0, "t0_s": 0.0, "t1_s": 0.02, "t2_s": 0.1, "te_s": 0.14}
 
@@ -126,7 +127,7 @@ def make_design(n_mass: int = 3, reference: str = "online") -> dict:
         raise ValueError(f"reference {reference!r}: expected 'online' or 'table'")
     des = {
         "format": "activebelt-design",
-        "version": 5,
+        "version": 6,
         "generator": "tests/designs.py",
         "ts_s": TS,
         "sizes": {"nx": a.shape[0], "nu": 2, "ny": 1, "nz": 2},

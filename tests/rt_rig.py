@@ -30,7 +30,7 @@ TS = TICK_S
 ONLINE_REF = {"kind": "online", "s_plan_m": 0.15, "v_design_mps": 17.0, "restitution": 0.1,
               "a_floor_mps2": 50.0, "shape_factor": 0.64, "jerk_max_mps3": 5.0e4, "a_max_mps2": 600.0,
               "replan_ticks": 10, "end_accel_mps2": 20.0, "end_ticks": 50, "te_max_s": 0.3,
-              "precrash_k_sigma": 2.0, "precrash_max_age_ticks": 500}
+              "precrash_k_sigma": 2.0, "precrash_max_age_ticks": 500, "hold_a_bar_mps2": 250.0}
 #: the per-pulse trapezoid of the table variant
 TABLE_REF = {"kind": "table", "a_opt_mps2": 250.0, "t0_s": 0.0, "t1_s": 0.02, "t2_s": 0.1, "te_s": 0.14}
 #: velocity-change crash detection: 0.5 m/s lost within 10 ms (10 samples of the 1 ms crash
@@ -90,11 +90,11 @@ def excursion_rows(n_mass: int) -> list[list[float]]:
 
 
 def make_design(n_mass: int = 3, kind: str = "online", **over) -> dict:
-    """The synthetic chain-of-masses design of tests/designs.py at schema v5, its reference
+    """The synthetic chain-of-masses design of tests/designs.py at schema v6, its reference
     ``kind`` "online" (the firmware's) or "table", with ``section__key=value`` overrides."""
     des = _chain_design(n_mass)
     des.pop("hash")
-    des["version"] = 5
+    des["version"] = 6
     if kind == "online":
         des["reference"] = {**ONLINE_REF, "excursion_rows": excursion_rows(n_mass)}
     elif kind == "table":

@@ -78,7 +78,7 @@ void NAME(long n, const int *fresh, const double *y, const double *f, const doub
         } else {                                                                                 \
             (void)ab_observer_step##SFX(&s, fresh[k], (T)y[k], (T)f[k], (T)a[k]);                \
             f_out[k] = nn[k] >= 0 ? (double)ab_controller_step##SFX(&s, nn[k], (T)fed_ar[k],     \
-                                                                    fed_done[k]) : s.f_cmd_n;    \
+                                                                    fed_done[k], (T)0) : s.f_cmd_n; \
             done_out[k] = fed_done[k];                                                           \
         }                                                                                        \
         for (i = 0; i < AB_NX; ++i) {                                                            \

@@ -41,37 +41,45 @@ GOALS = ("cti_vs_production", "a3ms_vs_production", "deflection_vs_production", 
 #: ages): the ncap56 electric and odb64 semi-active excursion goals are met, the ncap56 semi-active
 #: one is missed by 1.5 mm; most a3ms and CTI margins grew by 2-25 %.
 KNOWN_MISSES: dict[tuple[str, str, str], float] = {
-    ("ncap56", "electric", "a3ms_vs_production"): -2.83,
-    ("ncap56", "electric", "cti_vs_best_adaptive"): -0.092,
-    ("ncap56", "semi-active", "a3ms_vs_production"): -1.61,
-    ("ncap56", "semi-active", "excursion"): -0.00151,
-    ("ncap56", "semi-active", "cti_vs_best_adaptive"): -0.0473,
-    ("odb64", "electric", "cti_vs_production"): -0.0667,
-    ("odb64", "electric", "a3ms_vs_production"): -3.39,
-    ("odb64", "electric", "excursion"): -0.000168,
-    ("odb64", "electric", "cti_vs_best_adaptive"): -0.179,
-    ("odb64", "semi-active", "cti_vs_production"): -0.0525,
-    ("odb64", "semi-active", "a3ms_vs_production"): -4.31,
-    ("odb64", "semi-active", "cti_vs_best_adaptive"): -0.165,
-    ("fw50", "electric", "a3ms_vs_production"): -0.627,
-    ("fw50", "semi-active", "a3ms_vs_production"): -1.17,
-    ("trapezoid:dv_kph=56,duration_ms=100", "semi-active", "a3ms_vs_production"): -0.901,
+    ("ncap56", "electric", "a3ms_vs_production"): -0.751,
+    ("ncap56", "electric", "cti_vs_best_adaptive"): -0.072,
+    ("ncap56", "semi-active", "a3ms_vs_production"): -1.5,
+    ("ncap56", "semi-active", "cti_vs_best_adaptive"): -0.0496,
+    ("odb64", "electric", "cti_vs_production"): -0.052,
+    ("odb64", "electric", "a3ms_vs_production"): -3.16,
+    ("odb64", "electric", "excursion"): -0.000551,
+    ("odb64", "electric", "cti_vs_best_adaptive"): -0.165,
+    ("odb64", "semi-active", "cti_vs_production"): -0.0419,
+    ("odb64", "semi-active", "a3ms_vs_production"): -4.12,
+    ("odb64", "semi-active", "cti_vs_best_adaptive"): -0.155,
+    ("fw50", "electric", "a3ms_vs_production"): -0.619,
+    ("fw50", "semi-active", "a3ms_vs_production"): -2.79,
+    ("trapezoid:dv_kph=56,duration_ms=100", "semi-active", "a3ms_vs_production"): -1.07,
     # issue 22's yardsticks: the fixed 2 kN low limiter with the pretensioner (on ncap56 and odb64 it
     # keeps the space and beats the per-pulse designs by as much as the clairvoyant limiter does), and
     # the clairvoyant limiter's grid from 1 kN (it now picks 1-1.5 kN on the half-sine and trapezoid)
-    ("ncap56", "electric", "cti_vs_low_limiter"): -0.092,
-    ("ncap56", "semi-active", "cti_vs_low_limiter"): -0.0473,
-    ("odb64", "electric", "cti_vs_low_limiter"): -0.179,
-    ("odb64", "semi-active", "cti_vs_low_limiter"): -0.165,
-    ("halfsine:dv_kph=50,duration_ms=90", "electric", "cti_vs_best_adaptive"): -0.0521,
-    ("halfsine:dv_kph=50,duration_ms=90", "semi-active", "cti_vs_best_adaptive"): -0.0484,
-    ("trapezoid:dv_kph=56,duration_ms=100", "electric", "cti_vs_best_adaptive"): -0.0189,
+    ("ncap56", "electric", "cti_vs_low_limiter"): -0.072,
+    ("ncap56", "semi-active", "cti_vs_low_limiter"): -0.0496,
+    ("odb64", "electric", "cti_vs_low_limiter"): -0.165,
+    ("odb64", "semi-active", "cti_vs_low_limiter"): -0.155,
+    ("halfsine:dv_kph=50,duration_ms=90", "electric", "cti_vs_best_adaptive"): -0.0547,
+    ("halfsine:dv_kph=50,duration_ms=90", "semi-active", "cti_vs_best_adaptive"): -0.0487,
+    ("trapezoid:dv_kph=56,duration_ms=100", "electric", "cti_vs_best_adaptive"): -0.00735,
     # issue 23's adaptive limiter a car can carry (sim/crash/adaptive.py): for the 50th male above
     # 45 km/h it picks its 2 kN level, the low limiter's, so it sets the same goal there
-    ("ncap56", "electric", "cti_vs_adaptive_limiter"): -0.092,
-    ("ncap56", "semi-active", "cti_vs_adaptive_limiter"): -0.0473,
-    ("odb64", "electric", "cti_vs_adaptive_limiter"): -0.179,
-    ("odb64", "semi-active", "cti_vs_adaptive_limiter"): -0.165,
+    ("ncap56", "electric", "cti_vs_adaptive_limiter"): -0.072,
+    ("ncap56", "semi-active", "cti_vs_adaptive_limiter"): -0.0496,
+    ("odb64", "electric", "cti_vs_adaptive_limiter"): -0.165,
+    ("odb64", "semi-active", "cti_vs_adaptive_limiter"): -0.155,
+    # the pretensioner's hand-over (rt.controller), on the per-pulse designs: the electric belt's
+    # margins improved (ncap56 a3ms -2.83 -> -0.75 g); the semi-active belt lost on fw50 (a3ms -1.17 ->
+    # -2.79 g, and these new misses) and now keeps its ncap56 excursion
+    ("odb64", "semi-active", "excursion"): -0.00153,
+    ("fw50", "semi-active", "excursion"): -0.00537,
+    ("fw50", "semi-active", "cti_vs_best_adaptive"): -0.0766,
+    ("fw50", "semi-active", "cti_vs_low_limiter"): -0.0766,
+    ("fw50", "semi-active", "cti_vs_adaptive_limiter"): -0.0766,
+    ("trapezoid:dv_kph=56,duration_ms=100", "semi-active", "cti_vs_best_adaptive"): -0.0239,
 }
 
 

@@ -302,7 +302,7 @@ def test_design_file_errors(tmp_path, plant, design):
     del bad["controller"]["kp_n_per_mps2"]
     bad["hash"] = design_hash(bad)
     (tmp_path / "v.json").write_text(json.dumps(bad))
-    with pytest.raises(InputError, match=r"version 1 is not supported \(expected 5; regenerate it with "
+    with pytest.raises(InputError, match=r"version 1 is not supported \(expected 6; regenerate it with "
                                          r"'activebelt design'\)"):
         read_design(tmp_path / "v.json")
     tampered = copy.deepcopy(design)

@@ -142,3 +142,16 @@ def test_the_force_plan_protects_better_than_the_ride_down_plan(plan_design, one
         if name == "plan":
             assert s["chest_excursion_max_m"] <= 0.2
     assert cti["plan"] < cti["ride-down"], cti
+
+
+def test_the_pretensioner_hand_over_floors_the_planned_force(plan_design):
+    """With a force plan the controller's force is the plan's, or the hand-over's floor while the
+    pretensioner strokes, whichever is higher; the integral stays 0 (rt.controller)."""
+    from rt.config import load_design
+    from rt.controller import Controller
+
+    ctrl = Controller(load_design(plan_design))
+    ctrl.reset(200.0)
+    f = [ctrl.step(i, -100.0, False, -100.0, 0.0, 900.0, 1500.0 if i < 40 else 0.0) for i in range(80)]
+    assert f[30] == 1500.0 and f[39] == 1500.0 and ctrl.integral_mps == 0.0
+    assert f[79] == 900.0  # the stroke over: the plan's force (at the rate limit in between)

@@ -54,10 +54,10 @@ def one_line_error(r, expect: str) -> str:
 
 
 def _bad_design(tmp_path: Path) -> Path:
-    from rt.config import FORMAT
+    from rt.config import FORMAT, VERSION
 
     p = tmp_path / "d.json"
-    p.write_text(json.dumps({"format": FORMAT, "version": "5"}))
+    p.write_text(json.dumps({"format": FORMAT, "version": str(VERSION)}))  # the right number, as text
     return p
 
 
@@ -82,7 +82,7 @@ CAMPAIGN_CORPUS = {
     "plant x0": ("[factors]\n" + PASSIVE + '[factors.plant]\nrib_k_npm = ["x0", "x1"]\n', (),
                  "static equilibrium not found"),
     "design file version string": ('[campaign]\ndesign = "d.json"\n[factors]\n' + PULSE
-                                   + 'restraint = "controlled"\n', (), "version '5' is a str"),
+                                   + 'restraint = "controlled"\n', (), "version '6' is a str"),
     "corrupt design file": ('[campaign]\ndesign = "broken.json"\n[factors]\n' + PULSE
                             + 'restraint = "controlled"\n', (), "broken.json"),
     "keep an unknown key": ('[campaign]\nkeep = ["nope_key"]\n[factors]\n' + PASSIVE, (),
@@ -256,7 +256,7 @@ def test_a_design_version_given_as_text_is_named_as_text(tmp_path):
     with contextlib.redirect_stderr(err):
         assert main(["simulate", "--pulse", "fw50", "--restraint", "controlled", "--design",
                      str(_bad_design(tmp_path)), "--out", str(tmp_path / "o")]) == 2
-    assert "version '5' is a str, expected the integer 5" in err.getvalue(), err.getvalue()
+    assert "version '6' is a str, expected the integer 6" in err.getvalue(), err.getvalue()
 
 
 def test_a_summary_has_no_negative_zero():

@@ -77,9 +77,9 @@ BAD_CASES = [
      "crash_detect_armed_window_ticks must be a multiple of sensors.accel_period_ticks"),
     (_armed(window=10_000), True, "at most crash_detect_window_ticks"),
     (_armed(dv=0.0), True, "precrash_arm_mps and crash_detect_armed_dv_mps must be > 0"),
-    (_set(None, "version", 6), False, "design file version 6 is not supported (expected 5; regenerate it "
+    (_set(None, "version", 5), False, "design file version 5 is not supported (expected 6; regenerate it "
      "with 'activebelt design')"),
-    (_set(None, "version", 3), True, "design file version 3 is not supported (expected 5; regenerate it with "
+    (_set(None, "version", 3), True, "design file version 3 is not supported (expected 6; regenerate it with "
      "'activebelt design')"),
     (_set(None, "format", "other"), False, "not an activebelt design"),
     (_set("controller", "f_max_n", 17000.0), False, "design hash mismatch: file says "),
@@ -228,7 +228,7 @@ def test_online_reference_unknown_key(design_dict):
 # (key, bad value, message part): every range rule of the schema, its edge included
 ONLINE_BAD = [
     *((k, v, f"design.reference.{k} = {float(v)} must be > 0")
-      for k in ("s_plan_m", "v_design_mps", "a_floor_mps2", "jerk_max_mps3", "a_max_mps2")
+      for k in ("s_plan_m", "v_design_mps", "a_floor_mps2", "jerk_max_mps3", "a_max_mps2", "hold_a_bar_mps2")
       for v in (0.0, -1.0)),
     ("shape_factor", 0.0, "design.reference.shape_factor = 0.0 must be in (0, 1]"),
     ("shape_factor", 1.01, "design.reference.shape_factor = 1.01 must be in (0, 1]"),

@@ -31,8 +31,9 @@ def step(ctrl, n, a, *d):
     return ctrl.step(n, ar, done, a, *d)
 
 
-def reference_controller(des, n0, a_chest, f0, deflection=None, kd=0.0, d_lim=math.inf):
-    """Plain-Python controller written from the docstring equations (``deflection`` per tick, m)."""
+def reference_controller(des, n0, a_chest, f0, deflection=None, kd=0.0, d_lim=math.inf, hold=None):
+    """Plain-Python controller written from the docstring equations (``deflection`` and the
+    pretensioner's hand-over floor ``hold`` per tick, m and N)."""
     c = des.controller
     ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
     integ, f_prev, out = 0.0, f0, []
@@ -47,6 +48,10 @@ def reference_controller(des, n0, a_chest, f0, deflection=None, kd=0.0, d_lim=ma
         e = a - ar
         cand = integ + TS * e
         f_u = ff + c.k_n_per_mps * cand + c.kp_n_per_mps2 * e
+        h = 0.0 if hold is None else hold[i]
+        if h > c.f_min_n and f_u < h:  # the hand-over: the integral tracks the held force
+            f_u = h
+            cand = (h - ff - c.kp_n_per_mps2 * e) / c.k_n_per_mps
         d = 0.0 if deflection is None else deflection[i]
         f = f_u - kd * max(d - d_lim, 0.0)
         f = max(c.f_min_n, min(c.f_max_n, f))
@@ -196,3 +201,42 @@ def test_controller_follows_done_not_the_tick(design):
         assert out[end - 1][1] > out[end - 2][1]  # integrating until then
         assert all(b[0] <= a[0] for a, b in zip(out[end:], out[end + 1:], strict=False))
     assert runs[300][400][1] < runs[700][400][1]
+
+
+def test_pretensioner_hand_over_matches_reference(design):
+    """Where the floor is above the PI's force the command is the floor (within the rate limit) and
+    the integral is the one that gives it; where it is below, or at or below f_min, it is the plain
+    law, bit for bit."""
+    rng = np.random.default_rng(7)
+    n = 1200
+    # a chest decelerating far more than the reference (a pyro's pull): the plain PI winds down
+    a = np.concatenate([rng.normal(-300.0, 20.0, 300), rng.normal(-100.0, 20.0, 900)])
+    hold = np.zeros(n)
+    hold[50:150] = np.linspace(1200.0, 1800.0, 100)  # the stroke: the load cell's force rises
+    hold[150:160] = -5.0  # implausible and at or below f_min: holds nothing
+    ctrl = Controller(design)
+    ctrl.reset(200.0)
+    ref = reference_controller(design, 0, a, 200.0, hold=hold)
+    plain = reference_controller(design, 0, a, 200.0)
+    held = 0
+    for i in range(n):
+        f = step(ctrl, i, float(a[i]), 0.0, 0.0, float(hold[i]))
+        assert f == pytest.approx(ref[i][0], abs=1e-9) and ctrl.integral_mps == pytest.approx(ref[i][1])
+        held += hold[i] > 0 and f == pytest.approx(hold[i]) and f > plain[i][0] + 100.0
+    assert held > 50  # the floor held where the plain law would have let the force go
+    for i in range(50):  # before the stroke: the plain law
+        assert ref[i] == plain[i]
+
+
+def test_pretensioner_hand_over_is_bumpless(design):
+    """The tick after the last held one starts from the held force: it moves by the PI's own step
+    (K ts e + Kp de), not back to where the plain law had wound down to."""
+    c = design.controller
+    ctrl = Controller(design)
+    ctrl.reset(200.0)
+    # the chest beyond the reference by as much as moves the PI by half the rate limit per tick
+    e = -0.5 * c.f_rate_max_n_per_s / c.k_n_per_mps
+    forces = [step(ctrl, i, ref_at(i)[0] + e, 0.0, 0.0, 1500.0 if i < 100 else 0.0) for i in range(101)]
+    assert forces[99] == pytest.approx(1500.0)
+    assert forces[100] - forces[99] == pytest.approx(c.k_n_per_mps * TS * e, rel=1e-9)
+

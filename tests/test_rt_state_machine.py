@@ -205,7 +205,7 @@ def test_estimate_clock_and_command_faults(rig, monkeypatch):
     r3.step(10)
     r3.core.trigger(10)
     monkeypatch.setattr(r3.core._ctrl, "step",
-                        lambda n, ar, done, a, deflection_m=0.0, f_plan_n=0.0: math.nan)
+                        lambda n, ar, done, a, deflection_m=0.0, f_plan_n=0.0, f_hold_n=0.0: math.nan)
     r3.step(2)
     assert r3.core.state == smm.SAFE and r3.core.faults & smm.FAULT_COMMAND
     assert r3.core.f_cmd_n == 4500.0 and r3.sent[-1][1:] == (4500.0, 3)

@@ -130,6 +130,7 @@ def online_constants(design) -> list[tuple[str, float, str]]:
         ("W_END", 10.0 * r.end_accel_mps2 * r.end_ticks * ts,
          "speed still to lose below which a PreCrash estimate no longer holds the plan open, m/s"),
         ("K_SIGMA", r.precrash_k_sigma, "closing speed taken as v + k sigma"),
+        ("A_HOLD_BAR", r.hold_a_bar_mps2, "the hand-over's least mean deceleration assumed ahead, m/s^2"),
     ] + ([
         ("A_BAR_MIN", r.a_bar_min_mps2, "force plan: least mean deceleration assumed ahead, m/s^2"),
         ("TS_STEP", ts * r.plan_step_ticks, "force plan: sample period of the prediction, s"),
@@ -199,6 +200,9 @@ def render_header(d, *, set_hash: str | None = None) -> str:
              ("AB_REF_SOURCE_NONE", str(REF_NONE), "CtrlStatus_RefSource values (DBC)"),
              ("AB_REF_SOURCE_CRASH_SENSOR", str(REF_CRASH_SENSOR), ""),
              ("AB_REF_SOURCE_PRECRASH", str(REF_PRECRASH), "")]
+    if not online:  # the table's plateau, as rt.reference.TableReference.a_hold_mps2
+        defs += [("AB_REF_TABLE_HOLD_MPS2", _d(max(0.0, -float(a_ref_table(d).min()))),
+                  "the pretensioner's hand-over: the deceleration the table aims for (>= 0), m/s^2")]
     if online:
         r = d.reference
         defs += [(f"AB_REF_{name}", _d(v), why) for name, v, why in online_constants(d)]
@@ -251,6 +255,7 @@ def render_header(d, *, set_hash: str | None = None) -> str:
                 f"    {t} a_bar_mps2;    /* mean deceleration assumed ahead, m/s^2 */",
                 f"    {t} a_peak_mps2;   /* peak vehicle deceleration so far, m/s^2 */",
                 f"    {t} a_target_mps2; /* the plan's deceleration A (>= 0), m/s^2 */",
+                f"    {t} a_hold_mps2;   /* A with a stiff rest of the pulse: the hand-over's, m/s^2 */",
                 f"    {t} a_ref_mps2;    /* reference of the last step (<= 0), m/s^2 */",
                 f"    {t} w_mps;         /* vehicle velocity still to lose, m/s */",
                 f"    {t} f_plan_n;      /* the force plan's force of the last re-plan, N */",
@@ -290,7 +295,9 @@ def render_header(d, *, set_hash: str | None = None) -> str:
             f"void ab_observer_reset{sfx}(ab_state{sfx}_t *s, {t} f_prev_n, {t} a_prev_mps2);",
             f"int ab_observer_step{sfx}(ab_state{sfx}_t *s, int fresh, {t} y_m, {t} f_n, {t} a_veh_mps2);",
             f"void ab_controller_reset{sfx}(ab_state{sfx}_t *s, {t} f_prev_n);",
-            f"{t} ab_controller_step{sfx}(ab_state{sfx}_t *s, long n, {t} a_ref_mps2, int done);",
+            "/* f_hold_n: the pretensioner's hand-over floor (N; 0: none), as rt/controller.py */",
+            f"{t} ab_controller_step{sfx}(ab_state{sfx}_t *s, long n, {t} a_ref_mps2, int done,"
+            f" {t} f_hold_n);",
             "/* at the trigger, after ab_controller_reset: the detector's window velocity change (m/s) */",
             f"void ab_reference_reset{sfx}(ab_state{sfx}_t *s, {t} dv0_mps);",
             "/* at the trigger: the last valid PreCrash (m/s) and whether it is fresh enough to use */",
@@ -496,7 +503,8 @@ _DISPATCH = (
     ("int", "observer_step", "int fresh, double y_m, double f_n, double a_veh_mps2",
      "fresh, y_m, f_n, a_veh_mps2"),
     ("void", "controller_reset", "double f_prev_n", "f_prev_n"),
-    ("double", "controller_step", "long n, double a_ref_mps2, int done", "n, a_ref_mps2, done"),
+    ("double", "controller_step", "long n, double a_ref_mps2, int done, double f_hold_n",
+     "n, a_ref_mps2, done, f_hold_n"),
     ("void", "reference_reset", "double dv0_mps", "dv0_mps"),
     ("void", "reference_precrash", "double v_close_mps, double sigma_mps, int valid",
      "v_close_mps, sigma_mps, valid"),

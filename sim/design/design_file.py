@@ -1,4 +1,4 @@
-"""Assemble ``design.json`` (the ``rt.config`` schema, version 5): :func:`make_design` (through the
+"""Assemble ``design.json`` (the ``rt.config`` schema, version 6): :func:`make_design` (through the
 design cache, ``sim.design.cache``), its loop part :func:`control_design`, and :func:`design_for`, the
 design a run uses (read from a file or made now).
 
@@ -78,7 +78,8 @@ def online_reference(st: DesignSettings) -> dict:
             "jerk_max_mps3": st.jerk_max_g_per_s * G0,
             "a_max_mps2": st.a_max_g * G0, "replan_ticks": st.replan_ticks,
             "end_accel_mps2": st.end_accel_g * G0, "end_ticks": st.end_ticks, "te_max_s": st.te_max_s,
-            "precrash_k_sigma": st.precrash_k_sigma, "precrash_max_age_ticks": st.precrash_max_age_ticks}
+            "precrash_k_sigma": st.precrash_k_sigma, "precrash_max_age_ticks": st.precrash_max_age_ticks,
+            "hold_a_bar_mps2": st.hold_a_bar_g * G0}
 
 
 def armed_detection(st: DesignSettings, pulse=None) -> dict:
@@ -127,7 +128,7 @@ _NOT_LOOP = ("crash_detect_dv_mps", "crash_detect_window_ticks", "crash_detect_d
              "replan_ticks", "end_accel_g", "end_ticks", "te_max_s", "precrash_k_sigma",
              "precrash_max_age_ticks", "f_cap_n", "k_deflection_online_n_per_m", "s0_m", "s1_m", "te_s",
              "objective", "deflection_limit_m", "k_deflection_n_per_m", "f_fallback_n", "plan",
-             "a_bar_min_g", "plan_step_ticks", "plan_horizon_s")
+             "a_bar_min_g", "plan_step_ticks", "plan_horizon_s", "hold_a_bar_g")
 
 
 def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: float | None = None,
@@ -301,7 +302,7 @@ def _make_design(pulse, plant: DesignModel, st: DesignSettings, k_n_per_mps, kp_
     f_fb = min(max(st.f_fallback_n, act.f_min_n), act.f_max_n)
     d = {
         "format": "activebelt-design",
-        "version": 5,
+        "version": 6,
         "generator": "sim/design (activebelt design)",
         "ts_s": TS_S,
         "sizes": {"nx": om.nx, "nu": 2, "ny": 1, "nz": 2},

@@ -102,7 +102,8 @@ def check_design(d: dict, plant: DesignModel | None = None, actuator: ActuatorSp
     ver = d.get("version") if isinstance(d, dict) else None
     if isinstance(d, dict) and d.get("format") == FORMAT and (
             isinstance(ver, bool) or not isinstance(ver, int | type(None))):
-        # rt.config's message shows the value unquoted: "version 5 is not supported (expected 5)"
+        # rt.config's message shows the value unquoted: the string "6" would read "version 6 is not
+        # supported (expected 6)"
         raise InputError(f"{name}: version {ver!r} is a {type(ver).__name__}, expected the integer {VERSION}")
     try:
         load_design(d)

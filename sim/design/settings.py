@@ -105,6 +105,12 @@ class DesignSettings:
         sample period (ticks) and its horizon (s). 40 g: stiffer than the mean of any evaluation
         pulse, so the space is kept where the pulse's future is not known (a vehicle that stops
         sooner leaves the chest less travel).
+    hold_a_bar_g : float
+        The pretensioner's hand-over (``rt.controller``): the stiffest rest of a pulse (mean
+        deceleration, g) the on-line plan assumes when it decides whether the pretensioner's force
+        is held through its stroke (``reference.hold_a_bar_mps2``). 25 g: chosen over the training
+        pulses and the three occupants (``benchmarks/tune_online.py``; mean CTI 20, 25, 30, 40, 60
+        g: docs/ARCHITECTURE.md, "The pretensioner's hand-over").
     objective : {"cti", "a3ms"} or None
         What the reference and the force limit are chosen for. "cti": the combined thoracic index
         with the chest deflection held at ``deflection_limit_m`` and the excursion at ``s0_m``
@@ -152,6 +158,7 @@ class DesignSettings:
     objective: str | None = None
     plan: str = "ride-down"
     a_bar_min_g: float = 40.0
+    hold_a_bar_g: float = 25.0
     plan_step_ticks: int = 10
     plan_horizon_s: float = 0.2
     encoder_period_ticks: int = ENCODER_PERIOD_TICKS
