@@ -59,10 +59,9 @@ webbing straight back out (31.7 mm within 5 ms for the 5th female on ncap56), th
 whole gain. A production retractor locks and keeps it. Where the chest already decelerates as
 much as even a stiff pulse would need (a mild crash with space to spare), the webbing is worth less
 than the chest load the held force adds, and the plain law lets it go (docs/ARCHITECTURE.md, "The
-pretensioner's hand-over").
-With a force plan, ``F_u = max(F_plan, f_hold)``. A floor at or below ``f_min`` holds nothing:
-``f_hold = 0`` (every tick outside the stroke, and a device without a pretensioner) is the plain
-law.
+pretensioner's hand-over"). With a force plan, ``F_u = max(F_plan, f_hold)``. A floor at or
+below ``f_min`` holds nothing: ``f_hold = 0`` (every tick outside the stroke, and a device without
+a pretensioner) is the plain law.
 
 Release: the reference ends (``done``: the table's ``te``, or the on-line plan's end, where the chest
 has stopped relative to the vehicle after the pulse). Past it the integral is frozen and the
