@@ -281,23 +281,20 @@ class OnlineReference:
         s = self._s_plan - self.x_rel_m
         u = w + v_rel
         ab = self.a_bar_mps2
+        self.a_target_mps2 = self._ride_down(u, w, s, ab)
         # the hand-over's A: the same, with the rest of the pulse no softer than hold_a_bar
-        ah = self._a_hold_bar if self._a_hold_bar > ab else ab
+        self.a_hold_mps2 = self._ride_down(u, w, s, self._a_hold_bar if self._a_hold_bar > ab else ab)
+
+    def _ride_down(self, u: float, w: float, s: float, a_bar: float) -> float:
+        """``A`` of the module docstring (m/s^2, in [0, a_max]) for the occupant's speed ``u`` above
+        the vehicle's final one, the vehicle speed ``w`` still to lose, the space left ``s`` and the
+        vehicle's assumed mean deceleration ``a_bar``."""
         if u <= 0.0:
-            a = 0.0
-            h = 0.0
-        elif s <= 0.0:
-            a = self._a_max
-            h = self._a_max
-        else:
-            a = u * u / (2.0 * (w * w / (2.0 * ab) + s))
-            h = u * u / (2.0 * (w * w / (2.0 * ah) + s))
-        if a > self._a_max:
-            a = self._a_max
-        if h > self._a_max:
-            h = self._a_max
-        self.a_target_mps2 = a
-        self.a_hold_mps2 = h
+            return 0.0
+        if s <= 0.0:
+            return self._a_max
+        a = u * u / (2.0 * (w * w / (2.0 * a_bar) + s))
+        return self._a_max if a > self._a_max else a
 
 
 class ForcePlanReference(OnlineReference):

@@ -53,6 +53,7 @@ import numpy as np
 from rt.controller import RELEASE_S
 from rt.enums import REF_CRASH_SENSOR, REF_NONE, REF_PRECRASH
 from rt.errors import InputError
+from rt.reference import TableReference
 from sim.codegen.c_literals import c_double as _d
 
 GENERATOR = "sim/codegen/c_tables.py"
@@ -200,8 +201,8 @@ def render_header(d, *, set_hash: str | None = None) -> str:
              ("AB_REF_SOURCE_NONE", str(REF_NONE), "CtrlStatus_RefSource values (DBC)"),
              ("AB_REF_SOURCE_CRASH_SENSOR", str(REF_CRASH_SENSOR), ""),
              ("AB_REF_SOURCE_PRECRASH", str(REF_PRECRASH), "")]
-    if not online:  # the table's plateau, as rt.reference.TableReference.a_hold_mps2
-        defs += [("AB_REF_TABLE_HOLD_MPS2", _d(max(0.0, -float(a_ref_table(d).min()))),
+    if not online:  # the table's plateau: rt.reference's own value
+        defs += [("AB_REF_TABLE_HOLD_MPS2", _d(TableReference(d).a_hold_mps2),
                   "the pretensioner's hand-over: the deceleration the table aims for (>= 0), m/s^2")]
     if online:
         r = d.reference
@@ -493,7 +494,7 @@ def render_step(d) -> str:
 #: member's copy is named ``ab_m<i>_<name>``; the public name dispatches on ``ab_state_t.member``)
 _MEMBER_FUNCTIONS = ("observer_reset", "observer_step", "controller_reset", "controller_step",
                      "reference_reset", "reference_precrash", "reference_step", "reference_plan",
-                     "reference_force_plan", "step")
+                     "reference_force_plan", "ride_down", "step")
 _MEMBER_TABLES = ("g_pred", "g_corr", "u_eq", "y_eq", "z_eq", "excursion_rows", "plan_rows", "plan_neg_g",
                   "plan_c")
 _MEMBER_NAME = re.compile(r"\bab_(" + "|".join(_MEMBER_FUNCTIONS + _MEMBER_TABLES) + r")\b")
