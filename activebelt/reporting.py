@@ -248,23 +248,18 @@ def realtime_summary(plant: NodeResult, ctrl: NodeResult) -> dict:
 
     ``ticks``, ``overruns`` and ``lateness_us`` {median, p99, p999, max} are the controller node's
     (the firmware's schedule), ``priority`` what its process was granted, ``affinity`` the cores of
-    each node; ``realtime`` holds the same per node and ``realtime_mode`` says whether the nodes ran
-    as two processes or on the one thread of the in-process (virtual bus) run, where the plant has
-    no schedule of its own.
+    each node; ``realtime`` holds the same per node (with ``spin_us``, its busy-wait before each
+    deadline) and ``realtime_mode`` that the nodes ran as two processes, each on its own clock (the
+    only real-time run there is: ``hil.runner``).
     """
-    from hil.runner import ONE_THREAD_MODE, TWO_PROCESS_MODE
+    from hil.runner import TWO_PROCESS_MODE
 
-    two = plant.info.get("pacer") is not None
     nodes = {}
     for role, res in (("ctrl", ctrl), ("plant", plant)):
-        pacer = res.info.get("pacer") or {}
-        host = res.info.get("host") or {}
-        if not two and role == "plant":  # the one thread both ran on: the controller's schedule
-            pacer, host = {"schedule": "the controller's (one thread)"}, ctrl.info.get("host") or {}
-        nodes[role] = {**pacer, **host}
+        nodes[role] = {**(res.info.get("pacer") or {}), **(res.info.get("host") or {})}
     c = nodes["ctrl"]
     return {
-        "realtime_mode": TWO_PROCESS_MODE if two else ONE_THREAD_MODE,
+        "realtime_mode": TWO_PROCESS_MODE,
         "ticks": c.get("ticks", 0),
         "overruns": c.get("overruns", 0),
         "lateness_us": c.get("lateness_us", {}),

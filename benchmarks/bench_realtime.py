@@ -11,9 +11,11 @@ the priority granted, and the host's load average before and after the run.
 
 Goal (issue 13), for the C step in the controller node: lateness p99 <= 50 us and overruns <= 1 %
 over 10 s. The figures depend on what else runs on the host: on a shared machine they are a bound of
-what the rig does under that load, not of the firmware. The first line is the host's floor: a C loop
-that only sleeps to the same absolute deadlines on the controller's core (``_FLOOR_C``); where its
-wake-ups are already later than the goal (a virtual machine's timer), no node code can meet it there.
+what the rig does under that load, not of the firmware. The first lines are the host's floor on the
+controller's core (``hil.host_floor``): a C loop that only waits for the same absolute deadlines, once
+sleeping alone (the peer: what a plain ``clock_nanosleep`` loop gets from this host) and once as the
+node programs wait (sleep, then ``hil.node_glue.PROGRAM_SPIN_NS`` of spin), with the ratio of their
+p99 lateness; where even the second wakes later than the goal, no node code can meet it there.
 
     python benchmarks/bench_realtime.py [--controller c|python|both] [--seconds S] [--quick]
 
@@ -35,6 +37,7 @@ from pathlib import Path
 
 from activebelt.sil_run import run_sil
 from hil.host_floor import OVERRUN_BAND, measure
+from hil.node_glue import PROGRAM_SPIN_NS
 from hil.runner import SilRun
 from rt.config import load_design
 from rt.errors import InputError
@@ -48,12 +51,12 @@ T_RUN_S = 10.0
 GOAL_P99_US = 50.0
 GOAL_OVERRUN_FRACTION = 0.01
 
-def host_floor(seconds: float, cpu: int, priority: int = 10) -> dict | None:
-    """Lateness of the bare sleep loop (``hil.host_floor``) on ``cpu`` for ``seconds``; None without a C
-    compiler."""
+def host_floor(seconds: float, cpu: int, priority: int = 10, spin_ns: int = 0) -> dict | None:
+    """Lateness of the bare wait loop (``hil.host_floor``: a sleep, then ``spin_ns`` of spin) on ``cpu``
+    for ``seconds``; None without a C compiler."""
     if not cbuild.have_compiler():
         return None
-    f = measure({"floor": (cpu, priority)}, int(seconds * 10_000))["floor"]
+    f = measure({"floor": (cpu, priority, spin_ns)}, int(seconds * 10_000))["floor"]
     return {"affinity": f["pinned"], "fifo": f["fifo"], **f["lateness_us"], "overruns": f["overruns"],
             "ticks": f["ticks"]}
 
@@ -63,7 +66,7 @@ def _node_line(role: str, node: dict) -> str:
     return (f"  {role:<10} lateness p50 {lat['median']:8.1f} us  p99 {lat['p99']:8.1f} us  "
             f"p99.9 {lat['p999']:8.1f} us  max {lat['max']:9.1f} us  overruns {node['overruns']:6d}/"
             f"{node['ticks']} ({100.0 * node['overruns'] / n:.2f} %)  {node['priority']}, "
-            f"cores {node['affinity']}")
+            f"cores {node['affinity']}, spin {node.get('spin_us', 0):g} us")
 
 
 def run_once(controller: str, design: dict, plant, out: Path, t_run_s: float,
@@ -137,15 +140,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_realtime: load average before {[round(x, 2) for x in os.getloadavg()]}, "
           f"{os.cpu_count()} cores")
     cpu = min(1, (os.cpu_count() or 1) - 1)  # the controller node's core
-    fl = host_floor(args.seconds, cpu, 0 if args.quick else 10)  # at the nodes' priority
-    if fl is None:
+    prio = 0 if args.quick else 10  # the nodes' priority
+    floors = {spin: host_floor(args.seconds, cpu, prio, spin) for spin in (0, PROGRAM_SPIN_NS)}
+    if floors[0] is None:
         print("host floor: no C compiler, not measured")
-    else:
-        print(f"host floor (a C loop that only sleeps to absolute 100 us deadlines, core {cpu}, "
+    for spin, fl in floors.items() if floors[0] is not None else ():
+        how = "only sleeps" if spin == 0 else f"sleeps, then spins the last {spin / 1e3:g} us (as the nodes)"
+        print(f"host floor (a C loop that {how} to absolute 100 us deadlines, core {cpu}, "
               f"{'SCHED_FIFO 10' if fl['fifo'] else 'SCHED_OTHER'}): lateness p50 {fl['median']:.1f} us  "
               f"p99 {fl['p99']:.1f} us  p99.9 {fl['p999']:.1f} us  max {fl['max']:.1f} us  woke after the "
-              f"next deadline {fl['overruns']}/{fl['ticks']} ({100.0 * fl['overruns'] / fl['ticks']:.2f} %): "
-              f"no node on this host can do better")
+              f"next deadline {fl['overruns']}/{fl['ticks']} ({100.0 * fl['overruns'] / fl['ticks']:.2f} %)")
+    if floors[0] is not None:
+        a, b = floors[0]["p99"], floors[PROGRAM_SPIN_NS]["p99"]
+        print(f"  p99 lateness, sleep only / with the spin: {a / max(b, 1e-3):.1f}x; no node waiting that "
+              f"way on this host can do better than the second line")
     for controller in controllers:
         with tempfile.TemporaryDirectory(prefix="bench_realtime_") as tmp:
             t0 = time.monotonic()

@@ -1,11 +1,13 @@
 """The host's floor for a real-time run, and whether the run kept real time.
 
-The floor is a C loop that only sleeps to absolute 100 us deadlines (``clock_nanosleep`` with
-``TIMER_ABSTIME`` on ``CLOCK_MONOTONIC``, pinned, at the node's ``SCHED_FIFO`` priority where granted)
-and reads the clock on waking: no node can start its ticks earlier than this loop wakes, so its
-lateness and its late wake-ups (after the next deadline) are what the host allows any node on that
-core. :func:`measure_for_run` runs it on each node's core at the node's priority, both at once, just
-before the run; :func:`verdict` compares each node with the floor of its core.
+The floor is a C loop that only waits for absolute 100 us deadlines, as the node on its core waits
+for them (``ab_io_wait_until`` of the node programs' ``ab_canio.h``: ``clock_nanosleep`` with
+``TIMER_ABSTIME`` on ``CLOCK_MONOTONIC`` until the node's spin before the deadline, then the clock read
+until it; pinned, at the node's ``SCHED_FIFO`` priority where granted), and reads the clock on waking:
+no node can start its ticks earlier than this loop wakes, so its lateness and its late wake-ups (after
+the next deadline) are what the host allows any node on that core that waits that way.
+:func:`measure_for_run` runs it on each node's core at the node's priority, both at once, just before
+the run; :func:`verdict` compares each node with the floor of its core.
 
 A run kept real time (``realtime_kept``) when every node ran all its ticks and its overruns (ticks
 whose work ended after the next deadline) are at most :data:`OVERRUN_BAND` (1 percentage point, the
@@ -30,20 +32,21 @@ FLOOR_C = r"""
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
-static long long ns(struct timespec t) { return (long long)t.tv_sec * 1000000000LL + t.tv_nsec; }
+#include "ab_canio.h"
 static int cmp(const void *a, const void *b)
 {
     long long x = *(const long long *)a, y = *(const long long *)b;
     return x < y ? -1 : x > y;
 }
-/* floor N CPU PRIO: N ticks of 100 us on core CPU (-1: as it is) at SCHED_FIFO PRIO (0: not asked) */
+/* floor N CPU PRIO SPIN: N ticks of 100 us on core CPU (-1: as it is) at SCHED_FIFO PRIO (0: not asked),
+ * each deadline waited for as a node waits (a sleep, then SPIN ns of spin) */
 int main(int argc, char **argv)
 {
     long n = argc > 1 ? atol(argv[1]) : 0, over = 0, k;
     int cpu = argc > 2 ? atoi(argv[2]) : -1, prio = argc > 3 ? atoi(argv[3]) : 0, aff = 0, fifo = 0;
+    long long spin = argc > 4 ? atoll(argv[4]) : 0;
     long long *late, d;
-    struct timespec t, dl;
-    if (n < 1) return 2;
+    if (n < 1 || spin < 0 || spin >= 100000) return 2;
     late = malloc((size_t)n * sizeof *late);
     if (!late) return 2;
     if (cpu >= 0) {
@@ -56,15 +59,10 @@ int main(int argc, char **argv)
         struct sched_param p = {.sched_priority = prio};
         fifo = sched_setscheduler(0, SCHED_FIFO, &p) == 0;
     }
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    d = ns(t) + 1000000;
+    d = ab_io_now_ns() + 1000000;
     for (k = 0; k < n; ++k) {
         d += 100000;
-        dl.tv_sec = d / 1000000000LL;
-        dl.tv_nsec = d % 1000000000LL;
-        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &dl, NULL);
-        clock_gettime(CLOCK_MONOTONIC, &t);
-        late[k] = ns(t) - d;
+        late[k] = ab_io_wait_until(d, spin) - d;
         over += late[k] > 100000;
     }
     qsort(late, (size_t)n, sizeof *late, cmp);
@@ -77,9 +75,10 @@ int main(int argc, char **argv)
 
 def floor_program():
     """The floor program, built by ``sim.common.cbuild`` (cached); InputError without a compiler."""
-    return cbuild.build_program(
-        "the host floor", "ab_host_floor", {"floor.c": FLOOR_C}, ("floor.c",), ("-O2", "-std=c99")
-    )
+    from sim.codegen.c_main import CANIO, CANIO_HEADER
+
+    sources = {"floor.c": FLOOR_C, CANIO_HEADER: CANIO.read_text(encoding="utf-8")}
+    return cbuild.build_program("the host floor", "ab_host_floor", sources, ("floor.c",), ("-O2", "-std=c99"))
 
 
 def _parse(text: str) -> dict:
@@ -93,30 +92,38 @@ def _parse(text: str) -> dict:
     }
 
 
-def measure(cores: dict[str, tuple[int | None, int]], ticks: int) -> dict[str, dict]:
+def measure(cores: dict[str, tuple[int | None, int, int]], ticks: int) -> dict[str, dict]:
     """The floor on several cores at once: ``cores`` maps a name to (core or None, SCHED_FIFO priority
-    or 0); each entry gets {pinned, fifo, lateness_us {median, p99, p999, max}, overruns, ticks}."""
+    or 0, spin before each deadline in ns); each entry gets {pinned, fifo, lateness_us {median, p99, p999,
+    max}, overruns, ticks, core, priority, spin_us}."""
     exe = str(floor_program())
     procs = {
         name: subprocess.Popen(
-            [exe, str(ticks), str(-1 if cpu is None else cpu), str(prio)], stdout=subprocess.PIPE, text=True
+            [exe, str(ticks), str(-1 if cpu is None else cpu), str(prio), str(int(spin_ns))],
+            stdout=subprocess.PIPE,
+            text=True,
         )
-        for name, (cpu, prio) in cores.items()
+        for name, (cpu, prio, spin_ns) in cores.items()
     }
     out = {}
     for name, p in procs.items():
         text, _ = p.communicate()
-        out[name] = {**_parse(text), "core": cores[name][0], "priority": cores[name][1]}
+        cpu, prio, spin_ns = cores[name]
+        out[name] = {**_parse(text), "core": cpu, "priority": prio, "spin_us": spin_ns / 1e3}
     return out
 
 
 def measure_for_run(run, cpus: tuple[int | None, int | None]) -> dict[str, dict]:
     """The floor of a real-time run (``hil.runner.SilRun``): on each node's core (``cpus``: plant's,
-    controller's, as ``hil.runner.node_cpus`` gives them) at the run's priority, for the run's ticks
-    (at most :data:`FLOOR_TICKS_MAX`)."""
+    controller's, as ``hil.runner.node_cpus`` gives them) at the run's priority, waiting as the node
+    waits (``hil.runner.node_spins_ns``), for the run's ticks (at most :data:`FLOOR_TICKS_MAX`)."""
+    from hil.runner import node_spins_ns
+
     cpu_plant, cpu_ctrl = cpus
     n = min(int(run.pulse().a_mps2.size), FLOOR_TICKS_MAX)
-    return measure({"plant": (cpu_plant, run.rt_priority), "ctrl": (cpu_ctrl, run.rt_priority)}, n)
+    spin = node_spins_ns(run)
+    return measure({"plant": (cpu_plant, run.rt_priority, spin["plant"]),
+                    "ctrl": (cpu_ctrl, run.rt_priority, spin["ctrl"])}, n)
 
 
 def stale_bounds_us(design) -> dict[str, float]:

@@ -307,6 +307,10 @@ def make_link(faults, direction: str, seed: int, key: bytes | None = None):
                          encode_override=hook, signal_frames=signal_frames, signer=signer)
 
 
+#: ``Pacer``'s busy-wait before each deadline (ns) where nothing else is said (hil.node_glue's spins)
+SPIN_NS = 50_000
+
+
 class Pacer:
     """Absolute 100 us deadlines on CLOCK_MONOTONIC (shared by every process of the host).
 
@@ -326,7 +330,7 @@ class Pacer:
         Busy-wait before each deadline (ns), default 50 us (covers most of the sleep's wake-up jitter).
     """
 
-    def __init__(self, t0_ns: int, n: int, period_ns: int = TICK_NS, spin_ns: int = 50_000) -> None:
+    def __init__(self, t0_ns: int, n: int, period_ns: int = TICK_NS, spin_ns: int = SPIN_NS) -> None:
         self.t0_ns, self.period_ns, self.spin_ns = t0_ns, period_ns, spin_ns
         self.lateness_ns = np.zeros(n, dtype=np.int64)
         self.count = 0

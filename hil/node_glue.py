@@ -223,11 +223,18 @@ def ctrl_lockstep(side: CtrlBusSide, timeout_s: float = LOCKSTEP_TIMEOUT_S) -> N
 
 
 RT_PRIORITY = 10  # SCHED_FIFO priority of a real-time node: above every SCHED_OTHER task, below the kernel's
-#: busy-wait before a deadline under SCHED_FIFO (ns). A FIFO task wakes from its sleep within a few
-#: microseconds (no timer slack, it preempts SCHED_OTHER work), and it must not spin most of each
-#: period: the kernel throttles real-time tasks that take more than sched_rt_runtime_us of every
-#: sched_rt_period_us (95 % by default), which stops a spinning node for ~50 ms once a second.
+#: busy-wait before a deadline of a Python node under SCHED_FIFO (ns). A node must not spin most of
+#: each period: the kernel throttles real-time tasks that take more than sched_rt_runtime_us of every
+#: sched_rt_period_us (95 % by default), which stops a spinning node for ~50 ms once a second, and a
+#: Python node's own work takes most of a tick already.
 FIFO_SPIN_NS = 10_000
+#: busy-wait before each deadline of a compiled node program (the C firmware, the C plant) and of the
+#: host floor measured on its core (ns; ``ab_io_wait_until`` in ``sim/codegen/templates/ab_canio.h.in``).
+#: Sleeping alone, a SCHED_FIFO loop on this project's 2-core VM wakes 24 us late at the median and
+#: 55-60 us at p99 (the host floor with no spin), and the C plant's heaviest ticks take 45-80 us of
+#: work: together they overran 2-6 % of the ticks. With 50 us of spin a program sleeps through the rest
+#: of the tick after its work (busy 80 % of its core at 30 us of work, within the kernel's 95 %).
+PROGRAM_SPIN_NS = 50_000
 
 
 def realtime_host(cpu: int | None, priority: int = RT_PRIORITY) -> dict:

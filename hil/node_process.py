@@ -66,6 +66,9 @@ def add_node_arguments(ap: argparse.ArgumentParser, *, plant: bool) -> None:
     ap.add_argument("--cpu", type=int, default=None, help="real time: the core to pin this process to")
     ap.add_argument("--rt-priority", type=int, default=RT_PRIORITY,
                     help="real time: SCHED_FIFO priority to ask for, 1..99 (0: stay SCHED_OTHER)")
+    ap.add_argument("--spin-us", type=float, default=None,
+                    help="real time: busy-wait the last US before each deadline (default: "
+                         f"{FIFO_SPIN_NS / 1e3:g} under SCHED_FIFO, else {ls.SPIN_NS / 1e3:g})")
     ap.add_argument("--timeout-s", type=float, default=LOCKSTEP_TIMEOUT_S)
     ap.add_argument("--out", required=True, help="folder for the node's .npz (and frames.log)")
 
@@ -84,6 +87,9 @@ def run_node_process(role: str, args) -> int:
                              "(socketcan, ipc, pcan, ...)")
         if not 0 <= args.rt_priority <= 99:
             raise InputError(f"--rt-priority {args.rt_priority}: expected 0..99")
+        if args.spin_us is not None and not 0 <= args.spin_us < ls.TICK_NS / 1e3:
+            raise InputError(f"--spin-us {args.spin_us:g}: expected 0 to under a tick "
+                             f"({ls.TICK_NS / 1e3:g} us)")
         if role == "plant":
             from sim.crash.pulses import parse_pulse
             from sim.devices.precrash import parse_precrash
@@ -127,7 +133,9 @@ def run_node_process(role: str, args) -> int:
             start = args.start_ns if args.start_ns is not None else time.monotonic_ns() + 100_000_000
             pacer = ls.Pacer(start + int(args.phase_us * 1e3), n if n is not None else 1 << 20)
             host = realtime_host(args.cpu, args.rt_priority)  # configured: now the schedule
-            if fifo_granted(host):
+            if args.spin_us is not None:
+                pacer.spin_ns = int(round(args.spin_us * 1e3))
+            elif fifo_granted(host):
                 pacer.spin_ns = FIFO_SPIN_NS
             host["spin_us"] = pacer.spin_ns / 1e3
             try:

@@ -39,7 +39,7 @@ def plant_argv(node_args: list[str], bus: str, record: Path) -> list[str]:
     for a in it:
         if a == "--lockstep":
             args.append(a)
-        elif a in ("--start-ns", "--phase-us", "--cpu", "--rt-priority"):
+        elif a in ("--start-ns", "--phase-us", "--cpu", "--rt-priority", "--spin-us"):
             args += [a, next(it)]
         else:
             next(it)  # --bus, --design, --pulse, ...: in the stdin inputs, or the program's own
@@ -156,5 +156,8 @@ def plant_result(path: Path, run) -> NodeResult:
             if fifo == 0
             else f"SCHED_OTHER, FIFO refused (errno {-fifo})"
         )
-        info["host"] = {"affinity": [cpu] if cpu >= 0 else [], "affinity_note": note, "priority": prio}
+        from hil.runner import node_spins_ns
+
+        info["host"] = {"affinity": [cpu] if cpu >= 0 else [], "affinity_note": note, "priority": prio,
+                        "spin_us": node_spins_ns(run)["plant"] / 1e3}
     return NodeResult(arrays, info)

@@ -50,7 +50,9 @@ from hil.bus import IPC_INTERFACE, RX_MAX_FRAMES_PER_CALL, parse_bus_spec
 from hil.faults import actuator_fault_tick, parse_faults
 from hil.framelog import read_log
 from hil.node_glue import (
+    FIFO_SPIN_NS,
     LOCKSTEP_TIMEOUT_S,
+    PROGRAM_SPIN_NS,
     READY_PERIOD_S,
     RT_PRIORITY,
     START_TIMEOUT_FACTOR,
@@ -69,9 +71,6 @@ REPO = Path(__file__).resolve().parents[1]
 REALTIME_START_S = 6.0  # two processes: both import numpy/scipy before the common start time (a loaded
 # 2-core host needs more than 3 s: a node that starts late runs its ticks after its peer has gone)
 PEER_EXIT_GRACE_S = 5.0  # after one node process failed, the other gets this long before it is killed
-#: kept for readers of old summaries (activebelt.reporting): no run has this mode any more, the
-#: one-thread schedule could not miss a deadline and so said nothing about real time
-ONE_THREAD_MODE = "one thread: both nodes on one schedule in this process (virtual bus)"
 VM_REALTIME_NEEDS_PROGRAMS = ("--bus vm --mode realtime needs --controller c --plant c: under emulation only "
                               "the compiled nodes run on their clocks (and the timing is no figure)")
 REALTIME_NEEDS_PROCESSES = ("--mode realtime runs each node on its own clock in its own process: use a "
@@ -263,6 +262,9 @@ def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
         ctrl_args += ["--ticks", str(run.pulse().a_mps2.size), "--phase-us", "50"]
         cpu_plant, cpu_ctrl, _note = node_cpus()
         common += ["--rt-priority", str(run.rt_priority)]
+        spins = node_spins_ns(run)
+        plant_args += ["--spin-us", repr(spins["plant"] / 1e3)]
+        ctrl_args += ["--spin-us", repr(spins["ctrl"] / 1e3)]
         if cpu_plant is not None:
             plant_args += ["--cpu", str(cpu_plant)]
             ctrl_args += ["--cpu", str(cpu_ctrl)]
@@ -329,6 +331,17 @@ def prepare(run: SilRun) -> None:
         floor_program()
 
 
+def node_spins_ns(run: SilRun) -> dict[str, int]:
+    """The busy-wait before each deadline (ns) of each node of a real-time process run, by role
+    (``plant``, ``ctrl``): a compiled program's ``PROGRAM_SPIN_NS``, a Python node's ``FIFO_SPIN_NS``
+    (``ls.Pacer``'s own 50 us when the run asks for no ``SCHED_FIFO``). The host floor on a node's
+    core waits the same way (``hil.host_floor.measure_for_run``)."""
+    python_ns = FIFO_SPIN_NS if run.rt_priority > 0 else ls.SPIN_NS
+    plant_c = run.plant == "c"
+    return {"plant": PROGRAM_SPIN_NS if plant_c else python_ns,
+            "ctrl": PROGRAM_SPIN_NS if plant_c and run.controller == "c" else python_ns}
+
+
 def node_programs(run: SilRun) -> tuple[Path | None, Path | None]:
     """(C firmware program, C plant program) of a process run, each built now (or None where a Python
     node runs): with ``run.plant == "c"`` the plant program, and the firmware program when the
@@ -373,7 +386,7 @@ def _firmware_args(node_args: list[str], channel: str, record: Path) -> list[str
     for a in it:
         if a == "--lockstep":
             args.append(a)
-        elif a in ("--ticks", "--start-ns", "--phase-us", "--cpu", "--rt-priority", "--key"):
+        elif a in ("--ticks", "--start-ns", "--phase-us", "--cpu", "--rt-priority", "--spin-us", "--key"):
             args += [a, next(it)]
         else:
             next(it)  # --bus, --design, --faults, --seed, --out: the program's own or not its business
@@ -431,7 +444,8 @@ def firmware_result(path: Path, run: SilRun) -> NodeResult:
             f"pinning refused (errno {-1 - cpu})"
         prio = f"SCHED_FIFO {fifo}" if fifo > 0 else "SCHED_OTHER (FIFO not asked)" if fifo == 0 else \
             f"SCHED_OTHER, FIFO refused (errno {-fifo})"
-        info["host"] = {"affinity": [cpu] if cpu >= 0 else [], "affinity_note": note, "priority": prio}
+        info["host"] = {"affinity": [cpu] if cpu >= 0 else [], "affinity_note": note, "priority": prio,
+                        "spin_us": node_spins_ns(run)["ctrl"] / 1e3}
     return NodeResult(arrays, info)
 
 

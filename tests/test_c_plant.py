@@ -14,6 +14,7 @@ import pytest
 
 from activebelt.sil_run import run_sil
 from hil import host_floor
+from hil.node_glue import PROGRAM_SPIN_NS
 from hil.runner import SilRun
 from rt.errors import InputError
 from sim.common import cbuild
@@ -89,6 +90,7 @@ def test_realtime_c_firmware_against_the_c_plant_keeps_time_and_says_so(design, 
     for role in ("plant", "ctrl"):
         node, fl = s["realtime"][role], s["host_floor"][role]
         assert node["ticks"] == n and fl["ticks"] == n
+        assert node["spin_us"] == fl["spin_us"] == PROGRAM_SPIN_NS / 1e3  # the floor waits as the node
         v = s["realtime_nodes"][role]
         assert v["lateness_p99_us"] == node["lateness_us"]["p99"]
         assert v["lateness_max_us"] == node["lateness_us"]["max"]
@@ -99,6 +101,33 @@ def test_realtime_c_firmware_against_the_c_plant_keeps_time_and_says_so(design, 
     assert s["realtime_kept"] == (not s["realtime_not_kept"])
     if s["realtime_kept"]:
         assert s["controller"]["final_state"] == "ACTIVE"
+
+
+def test_the_spin_takes_the_sleeps_wake_up_lateness_out():
+    # the same loop with and without the programs' spin, one after the other on this process's cores at
+    # SCHED_OTHER (no privilege needed): a sleep wakes after its deadline by the timer path and the
+    # timer slack (50 us for SCHED_OTHER), so every tick's lateness without the spin is the sleep's,
+    # and with it the part of the sleep's beyond the spin: the median must fall
+    ticks = 2000
+    sleep = host_floor.measure({"f": (None, 0, 0)}, ticks)["f"]
+    spin = host_floor.measure({"f": (None, 0, PROGRAM_SPIN_NS)}, ticks)["f"]
+    assert sleep["ticks"] == spin["ticks"] == ticks and spin["spin_us"] == PROGRAM_SPIN_NS / 1e3
+    assert spin["lateness_us"]["median"] < sleep["lateness_us"]["median"]
+
+
+@pytest.mark.parametrize("spin_us", ["-1", "100"])
+@pytest.mark.parametrize("program", ["ab_plant", "ab_firmware"])
+def test_the_programs_refuse_a_spin_outside_the_tick(design, program, spin_us, tmp_path):
+    from rt.config import load_design_or_set
+    from sim.codegen.c_main import build_firmware
+    from sim.codegen.c_plant import build_plant
+
+    exe, mode = (build_plant(), "--start-ns") if program == "ab_plant" else (
+        build_firmware(load_design_or_set(design[0])), "--ticks")
+    argv = [str(exe), "--bus", "ipc:x", "--out", str(tmp_path / "r"), mode, "1", "--spin-us", spin_us]
+    r = subprocess.run(argv, capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=60)
+    assert r.returncode == 2 and r.stderr.startswith(f"{program}: error: bad or missing options")
+    assert not (tmp_path / "r").exists()
 
 
 def test_verdict_names_the_late_node():
