@@ -187,7 +187,7 @@ def _bound(spec: BoundSpec, bar) -> BoundResult:
     from sim.design.design_file import make_design
     from sim.design.profile import profile_from_pulse
     from sim.design.settings import occupant_settings
-    from sim.injury.metrics import injury_summary
+    from sim.injury.metrics import trace_injury_summary
     from sim.loop.closed_loop import run_closed_loop
 
     def stage(text: str) -> None:
@@ -238,8 +238,7 @@ def _bound(spec: BoundSpec, bar) -> BoundResult:
                                                                    t_det)
     summary = run_summary(b.trace, pulse, plant.occupant)
     if np.all(np.isfinite(dev.a_chest_mps2)):
-        dev_s = injury_summary(dev.time_s, dev.a_chest_mps2, dev.chest_deflection_m, dev.chest_excursion_m,
-                               dev.x_belt_m, dev.f_belt_n, intercepts=plant.occupant.intercepts)
+        dev_s = trace_injury_summary(dev, intercepts=plant.occupant.intercepts)
         summary.update({f"device_{k}": dev_s[k] for k in DEVICE_KEYS})
     else:  # the integrator could not carry the device's run: no figures, and why
         summary.update({f"device_{k}": None for k in DEVICE_KEYS})

@@ -28,7 +28,7 @@ from rt.enums import STATE_NAMES, fault_names
 from rt.secoc import REJECT_REASONS, SECOC_OK, TEST_KEY, Authenticator, reject_reason, secured_data_ids
 from sim.analysis.plot import plot_run
 from sim.common.run_folder import RunFolder
-from sim.injury.metrics import actuator_summary, injury_summary
+from sim.injury.metrics import actuator_summary, trace_injury_summary
 
 if TYPE_CHECKING:
     from hil.node_glue import NodeResult
@@ -74,15 +74,7 @@ def run_summary(trace, pulse, occupant=None) -> dict:
     from sim.model.occupants import occupant as occupant_named
 
     occupant = occupant if occupant is not None else occupant_named(DEFAULT_OCCUPANT)
-    s = injury_summary(
-        trace.time_s,
-        trace.a_chest_mps2,
-        trace.chest_deflection_m,
-        trace.chest_excursion_m,
-        trace.x_belt_m,
-        trace.f_belt_n,
-        intercepts=occupant.intercepts,
-    )
+    s = trace_injury_summary(trace, intercepts=occupant.intercepts)
     s.update(occupant.summary())
     if trace.states is not None:
         from sim.crash.simulate import webbing_speed_mps

@@ -51,10 +51,9 @@ def _log(msg: str) -> None:
 
 
 def _summary(tr) -> dict:
-    from sim.injury.metrics import injury_summary
+    from sim.injury.metrics import trace_injury_summary
 
-    return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                          tr.x_belt_m, tr.f_belt_n)
+    return trace_injury_summary(tr)
 
 
 def occupant_plants() -> dict:

@@ -41,10 +41,9 @@ def _log(msg: str) -> None:
 
 
 def _cti(tr) -> float:
-    from sim.injury.metrics import injury_summary
+    from sim.injury.metrics import trace_injury_summary
 
-    return float(injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                                tr.x_belt_m, tr.f_belt_n)["cti"])
+    return float(trace_injury_summary(tr)["cti"])
 
 
 def designs() -> dict:

@@ -48,7 +48,7 @@ def _keep(s: dict) -> dict:
 def run_case(pulse, plant, designs: dict) -> dict:
     """``{row: {cti, chest_a3ms_g, chest_excursion_max_m}}`` of one case (module docstring)."""
     from sim.crash.baselines import best_adaptive, low_limiter, production
-    from sim.injury.metrics import injury_summary
+    from sim.injury.metrics import trace_injury_summary
     from sim.loop.closed_loop import run_closed_loop
 
     rows = {"production": _keep(production(pulse, plant).summary),
@@ -57,8 +57,7 @@ def run_case(pulse, plant, designs: dict) -> dict:
     rows["best-adaptive"] = {**_keep(b.summary), "level_n": b.restraint.load_limit_n}
     for name, d in designs.items():
         tr = run_closed_loop(pulse, d, plant=plant, seed=1)
-        rows[name] = _keep(injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m,
-                                          tr.chest_excursion_m, tr.x_belt_m, tr.f_belt_n))
+        rows[name] = _keep(trace_injury_summary(tr))
     return rows
 
 

@@ -9,14 +9,13 @@ from sim.crash.baselines import ADAPTIVE_LEVELS_N, LOW_LIMIT_N, best_adaptive, l
 from sim.crash.pulses import parse_pulse
 from sim.crash.restraint import PRODUCTION, Passive, parse_restraint
 from sim.crash.simulate import simulate
-from sim.injury.metrics import injury_summary
+from sim.injury.metrics import trace_injury_summary
 
 PULSE = "ncap56"
 
 
 def _summary(tr):
-    return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                          tr.x_belt_m, tr.f_belt_n)
+    return trace_injury_summary(tr)
 
 
 def test_production_spec_is_the_4_kn_limiter_with_100_mm_pretensioner():

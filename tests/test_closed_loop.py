@@ -39,7 +39,7 @@ from sim.design.settings import DesignSettings
 from sim.devices.actuator import SAFE, STANDBY, Actuator, lag_alpha
 from sim.devices.actuator_kinds import default_spec
 from sim.devices.sensors import Accelerometer, Encoder
-from sim.injury.metrics import cfc_filter, injury_summary
+from sim.injury.metrics import cfc_filter, trace_injury_summary
 from sim.loop.closed_loop import plot_fig4, run_closed_loop
 from sim.model.derive import NQ
 from sim.model.plant import IDX, MODE_FORCE, MODE_LOCKED, Stepper
@@ -71,8 +71,7 @@ def _known_miss(*names):
 
 
 def _summary(tr):
-    return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                          tr.x_belt_m, tr.f_belt_n)
+    return trace_injury_summary(tr)
 
 
 @pytest.fixture(scope="module")

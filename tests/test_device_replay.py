@@ -15,7 +15,7 @@ from sim.analysis.device_replay import replay_on_device
 from sim.crash.pulses import parse_pulse
 from sim.crash.simulate import webbing_speed_mps
 from sim.devices.actuator_kinds import default_spec
-from sim.injury.metrics import injury_summary
+from sim.injury.metrics import trace_injury_summary
 
 SPEC = "halfsine:dv_kph=40,duration_ms=80"
 T_START_S = 0.01
@@ -109,8 +109,7 @@ def test_a_bound_reports_its_force_replayed_on_the_device(tmp_path, capsys, plan
     s = json.loads((out / "summary.json").read_text())
     t, f = np.loadtxt(out / "force.csv", delimiter=",", skiprows=1).T
     tr = replay_on_device(parse_pulse(SPEC), plant, default_spec("electric"), t, f, s["t_start_s"])
-    again = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                           tr.x_belt_m, tr.f_belt_n, intercepts=plant.occupant.intercepts)
+    again = trace_injury_summary(tr, intercepts=plant.occupant.intercepts)
     for key in ("cti", "chest_a3ms_g", "chest_deflection_max_mm", "chest_excursion_max_m"):
         assert s[f"device_{key}"] == pytest.approx(again[key], rel=1e-9), key
 

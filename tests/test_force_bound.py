@@ -15,7 +15,7 @@ from sim.crash.restraint import parse_restraint
 from sim.crash.simulate import simulate
 from sim.design.detection import per_pulse_detection_tick
 from sim.design.settings import TS_S
-from sim.injury.metrics import injury_summary
+from sim.injury.metrics import trace_injury_summary
 
 SPEC = "halfsine:dv_kph=40,duration_ms=80"
 
@@ -79,8 +79,7 @@ def test_written_force_history_reproduces_the_result(bound, plant, tmp_path):
     np.savetxt(path, np.column_stack([bound.time_s, bound.f_belt_n]), delimiter=",",
                header="time_s,f_belt_n", comments="", fmt="%.17g")
     tr = simulate(parse_pulse(SPEC), parse_restraint(f"open-loop:{path}"), plant=plant)
-    s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                       tr.x_belt_m, tr.f_belt_n)
+    s = trace_injury_summary(tr)
     assert s["chest_a3ms_g"] == pytest.approx(bound.summary["chest_a3ms_g"], rel=1e-9)
     assert np.max(np.abs(tr.a_chest_mps2 - bound.trace.a_chest_mps2)) <= 1e-6
 

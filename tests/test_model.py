@@ -9,7 +9,7 @@ from sim.common.constants import G0
 from sim.crash.pulses import parse_pulse
 from sim.crash.restraint import Passive
 from sim.crash.simulate import open_loop_like, simulate
-from sim.injury.metrics import injury_summary
+from sim.injury.metrics import trace_injury_summary
 from sim.model.plant import IDX, MODE_FORCE, NX, DesignModel, Stepper
 
 
@@ -109,8 +109,7 @@ def passive_ncap(plant):
 
 def test_passive_ncap56_is_plausible_for_a_belted_hybrid_iii(passive_ncap):
     tr = passive_ncap
-    s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m, tr.x_belt_m,
-                       tr.f_belt_n)
+    s = trace_injury_summary(tr)
     assert 30 <= s["peak_chest_accel_g"] <= 60, s
     assert 20 <= s["chest_deflection_max_mm"] <= 60, s
     assert s["chest_excursion_max_m"] < 0.35, s

@@ -63,7 +63,7 @@ import pytest
 from sim.crash.pulses import parse_pulse
 from sim.crash.restraint import PRODUCTION
 from sim.crash.simulate import simulate
-from sim.injury.metrics import injury_summary
+from sim.injury.metrics import trace_injury_summary
 from sim.model.linear import finite_difference_jacobians, linearize
 from sim.model.params import load_params
 from sim.model.plant import DesignModel
@@ -207,9 +207,7 @@ def runs(models):
     for name, m in models.items():
         for pulse, spec in PULSES.items():
             tr = simulate(parse_pulse(spec), PRODUCTION, plant=m)
-            out[name, pulse] = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m,
-                                              tr.chest_excursion_m, tr.x_belt_m, tr.f_belt_n,
-                                              intercepts=m.occupant.intercepts)
+            out[name, pulse] = trace_injury_summary(tr, intercepts=m.occupant.intercepts)
     return out
 
 

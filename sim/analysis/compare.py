@@ -31,7 +31,7 @@ from sim.common.constants import G0
 from sim.crash.baselines import adaptive_limiter, best_adaptive, low_limiter, production
 from sim.crash.pulses import Pulse
 from sim.crash.trace import Trace
-from sim.injury.metrics import injury_summary
+from sim.injury.metrics import trace_injury_summary
 from sim.model.plant import DesignModel
 
 #: the kinds a car could carry: the ones ``compare`` runs by default (``ideal`` only when asked)
@@ -214,9 +214,7 @@ def summarize(rows: list[Row], summary_fn=None, intercepts: tuple[float, float] 
         if summary_fn is not None:
             r.summary = dict(summary_fn(r.trace))
         else:
-            t = r.trace
-            r.summary = injury_summary(t.time_s, t.a_chest_mps2, t.chest_deflection_m, t.chest_excursion_m,
-                                       t.x_belt_m, t.f_belt_n, intercepts=intercepts)
+            r.summary = trace_injury_summary(r.trace, intercepts=intercepts)
     return rows
 
 

@@ -59,7 +59,7 @@ from sim.crash.restraint import OpenLoop
 from sim.crash.simulate import simulate
 from sim.crash.trace import Trace
 from sim.devices.actuator import F_MAX_N, F_RATE_MAX_N_PER_S
-from sim.injury.metrics import cfc_filter, injury_summary
+from sim.injury.metrics import cfc_filter, trace_injury_summary
 from sim.model.plant import DesignModel
 
 P_NORM = 24
@@ -277,7 +277,6 @@ def force_bound(pulse: Pulse, *, plant: DesignModel | None = None, s0_m: float |
     if j_best >= 1e6:
         raise InputError("force bound: no force history tried could be integrated on this plant")
     tr = run(f_best)
-    s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                       tr.x_belt_m, tr.f_belt_n, intercepts=plant.occupant.intercepts)
+    s = trace_injury_summary(tr, intercepts=plant.occupant.intercepts)
     return ForceBound(time_s=knots, f_belt_n=full(f_best), trace=tr, summary=s, objective_g=j_best,
                       warm_objective_g=j0, n_eval=count[0], start=i_best, objective=objective)

@@ -30,7 +30,7 @@ from sim.crash.pulses import Pulse
 from sim.crash.restraint import PRODUCTION, Passive
 from sim.crash.simulate import simulate
 from sim.crash.trace import Trace
-from sim.injury.metrics import injury_summary
+from sim.injury.metrics import trace_injury_summary
 from sim.model.plant import DesignModel
 
 #: load-limiter levels searched for :func:`best_passive_belt`: 2-10 kN in 0.5 kN steps
@@ -66,8 +66,7 @@ class Baseline:
 
 def _run(pulse: Pulse, restraint: Passive, plant: DesignModel) -> tuple[Trace, dict]:
     tr = simulate(pulse, restraint, plant=plant)
-    s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                       tr.x_belt_m, tr.f_belt_n, intercepts=plant.occupant.intercepts)
+    s = trace_injury_summary(tr, intercepts=plant.occupant.intercepts)
     return tr, s
 
 

@@ -113,7 +113,7 @@ def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float 
     at the best reference, the reference grid again at the best cap, then the gains.
     """
     from rt.config import design_hash
-    from sim.injury.metrics import injury_summary
+    from sim.injury.metrics import trace_injury_summary
     from sim.loop.closed_loop import run_closed_loop
 
     s0 = float(design["meta"]["settings"]["s0_m"] if s0_m is None else s0_m)
@@ -138,8 +138,7 @@ def choose_thorax(pulse, design: dict, *, plant=None, deflection_limit_m: float 
             tr = run_closed_loop(pulse, d, plant=plant, seed=seed)
         except FloatingPointError:
             return
-        s = injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                           tr.x_belt_m, tr.f_belt_n, intercepts=intercepts)
+        s = trace_injury_summary(tr, intercepts=intercepts)
         over = (max(0.0, s["chest_excursion_max_m"] - s0)
                 + max(0.0, s["chest_deflection_max_mm"] * 1e-3 - deflection_limit_m))
         row = {**c, "cti": s["cti"], "chest_a3ms_g": s["chest_a3ms_g"],

@@ -232,6 +232,30 @@ def injury_summary(t_s, a_chest_mps2, chest_deflection_m, chest_excursion_m, x_b
     }
 
 
+def trace_injury_summary(trace, intercepts: tuple[float, float] | None = None) -> dict:
+    """Report figures of one crash run, from its trace.
+
+    Exactly :func:`injury_summary` of the trace's ``time_s``, ``a_chest_mps2``, ``chest_deflection_m``,
+    ``chest_excursion_m``, ``x_belt_m`` and ``f_belt_n``.
+
+    Parameters
+    ----------
+    trace : object
+        Any trace with the attributes ``time_s`` (s), ``a_chest_mps2`` (m/s^2), ``chest_deflection_m``,
+        ``chest_excursion_m``, ``x_belt_m`` (m) and ``f_belt_n`` (N), in the units and sign conventions
+        of docs/REFERENCE.md (e.g. ``sim.crash.trace.Trace``).
+    intercepts : tuple of float, optional
+        The occupant's CTI intercepts (:func:`cti`); None: the Hybrid III 50th's.
+
+    Returns
+    -------
+    dict
+        As :func:`injury_summary`.
+    """
+    return injury_summary(trace.time_s, trace.a_chest_mps2, trace.chest_deflection_m, trace.chest_excursion_m,
+                          trace.x_belt_m, trace.f_belt_n, intercepts=intercepts)
+
+
 def actuator_power_w(f_belt_n, v_payout_mps) -> np.ndarray:
     """Power the actuator puts into the webbing (W): belt force times the speed of the webbing going
     IN, ``f_belt_n * (-v_payout_mps)``; positive while it reels in (work done on the occupant),
