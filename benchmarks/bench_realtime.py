@@ -56,7 +56,7 @@ def host_floor(seconds: float, cpu: int, priority: int = 10, spin_ns: int = 0) -
     for ``seconds``; None without a C compiler."""
     if not cbuild.have_compiler():
         return None
-    f = measure({"floor": (cpu, priority, spin_ns)}, int(seconds * 10_000))["floor"]
+    f = measure({"floor": (cpu, priority, (spin_ns, spin_ns))}, int(seconds * 10_000))["floor"]
     return {"affinity": f["pinned"], "fifo": f["fifo"], **f["lateness_us"], "overruns": f["overruns"],
             "ticks": f["ticks"]}
 
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     if floors[0] is None:
         print("host floor: no C compiler, not measured")
     for spin, fl in floors.items() if floors[0] is not None else ():
-        how = "only sleeps" if spin == 0 else f"sleeps, then spins the last {spin / 1e3:g} us (as the nodes)"
+        how = "only sleeps" if spin == 0 else f"sleeps, then spins the last {spin / 1e3:g} us (as programs)"
         print(f"host floor (a C loop that {how} to absolute 100 us deadlines, core {cpu}, "
               f"{'SCHED_FIFO 10' if fl['fifo'] else 'SCHED_OTHER'}): lateness p50 {fl['median']:.1f} us  "
               f"p99 {fl['p99']:.1f} us  p99.9 {fl['p999']:.1f} us  max {fl['max']:.1f} us  woke after the "

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import subprocess
 
+from rt.errors import InputError
 from sim.common import cbuild
 
 #: a node may overrun this fraction of its ticks more than the floor woke late on its core
@@ -32,21 +33,35 @@ FLOOR_C = r"""
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
-#include "ab_canio.h"
+#include "ab_clock.h"
 static int cmp(const void *a, const void *b)
 {
     long long x = *(const long long *)a, y = *(const long long *)b;
     return x < y ? -1 : x > y;
 }
-/* floor N CPU PRIO SPIN: N ticks of 100 us on core CPU (-1: as it is) at SCHED_FIFO PRIO (0: not asked),
- * each deadline waited for as a node waits (a sleep, then SPIN ns of spin) */
+static double arg(int argc, char **argv, int i)
+{
+    double v = -1.0;
+    if (i >= argc || !ab_io_number(argv[i], &v)) {
+        fprintf(stderr, "floor: error: argument %d: expected a number\n", i);
+        exit(2);
+    }
+    return v;
+}
+/* floor N CPU PRIO SPIN_FIFO SPIN_OTHER: N ticks of 100 us on core CPU (-1: as it is) at SCHED_FIFO PRIO
+ * (0: not asked), each deadline waited for as the node on that core waits: a sleep, then SPIN_FIFO ns of
+ * spin where SCHED_FIFO was granted, SPIN_OTHER ns where not */
 int main(int argc, char **argv)
 {
-    long n = argc > 1 ? atol(argv[1]) : 0, over = 0, k;
-    int cpu = argc > 2 ? atoi(argv[2]) : -1, prio = argc > 3 ? atoi(argv[3]) : 0, aff = 0, fifo = 0;
-    long long spin = argc > 4 ? atoll(argv[4]) : 0;
+    long n = (long)arg(argc, argv, 1), over = 0, k;
+    int cpu = (int)arg(argc, argv, 2), prio = (int)arg(argc, argv, 3), aff = 0, fifo = 0;
+    long long spin_fifo = (long long)arg(argc, argv, 4), spin_other = (long long)arg(argc, argv, 5), spin;
     long long *late, d;
-    if (n < 1 || spin < 0 || spin >= 100000) return 2;
+    if (argc != 6 || n < 1 || spin_fifo < 0 || spin_fifo >= 100000 || spin_other < 0
+        || spin_other >= 100000) {
+        fprintf(stderr, "floor: error: usage: floor N CPU PRIO SPIN_FIFO_NS SPIN_OTHER_NS\n");
+        return 2;
+    }
     late = malloc((size_t)n * sizeof *late);
     if (!late) return 2;
     if (cpu >= 0) {
@@ -59,6 +74,7 @@ int main(int argc, char **argv)
         struct sched_param p = {.sched_priority = prio};
         fifo = sched_setscheduler(0, SCHED_FIFO, &p) == 0;
     }
+    spin = fifo ? spin_fifo : spin_other;
     d = ab_io_now_ns() + 1000000;
     for (k = 0; k < n; ++k) {
         d += 100000;
@@ -66,8 +82,8 @@ int main(int argc, char **argv)
         over += late[k] > 100000;
     }
     qsort(late, (size_t)n, sizeof *late, cmp);
-    printf("%d %d %.3f %.3f %.3f %.3f %ld %ld\n", aff, fifo, late[n / 2] / 1e3, late[n * 99 / 100] / 1e3,
-           late[n * 999 / 1000] / 1e3, late[n - 1] / 1e3, over, n);
+    printf("%d %d %.3f %.3f %.3f %.3f %ld %ld %lld\n", aff, fifo, late[n / 2] / 1e3, late[n * 99 / 100] / 1e3,
+           late[n * 999 / 1000] / 1e3, late[n - 1] / 1e3, over, n, spin);
     return 0;
 }
 """
@@ -75,49 +91,57 @@ int main(int argc, char **argv)
 
 def floor_program():
     """The floor program, built by ``sim.common.cbuild`` (cached); InputError without a compiler."""
-    from sim.codegen.c_main import CANIO, CANIO_HEADER
+    from sim.codegen.c_main import CLOCK, CLOCK_HEADER
 
-    sources = {"floor.c": FLOOR_C, CANIO_HEADER: CANIO.read_text(encoding="utf-8")}
+    sources = {"floor.c": FLOOR_C, CLOCK_HEADER: CLOCK.read_text(encoding="utf-8")}
     return cbuild.build_program("the host floor", "ab_host_floor", sources, ("floor.c",), ("-O2", "-std=c99"))
 
 
 def _parse(text: str) -> dict:
-    aff, fifo, p50, p99, p999, mx, over, n = text.split()
+    aff, fifo, p50, p99, p999, mx, over, n, spin = text.split()
     return {
         "pinned": aff == "1",
         "fifo": fifo == "1",
         "lateness_us": {"median": float(p50), "p99": float(p99), "p999": float(p999), "max": float(mx)},
         "overruns": int(over),
         "ticks": int(n),
+        "spin_us": int(spin) / 1e3,  # the spin it waited with (its SCHED_FIFO one where that was granted)
     }
 
 
-def measure(cores: dict[str, tuple[int | None, int, int]], ticks: int) -> dict[str, dict]:
+def measure(cores: dict[str, tuple[int | None, int, tuple[int, int]]], ticks: int) -> dict[str, dict]:
     """The floor on several cores at once: ``cores`` maps a name to (core or None, SCHED_FIFO priority
-    or 0, spin before each deadline in ns); each entry gets {pinned, fifo, lateness_us {median, p99, p999,
-    max}, overruns, ticks, core, priority, spin_us}."""
+    or 0, (spin before each deadline in ns under SCHED_FIFO, without it)); each entry gets {pinned, fifo,
+    lateness_us {median, p99, p999, max}, overruns, ticks, spin_us (the spin it waited with), core,
+    priority}. InputError (one line) if the floor program fails."""
     exe = str(floor_program())
     procs = {
         name: subprocess.Popen(
-            [exe, str(ticks), str(-1 if cpu is None else cpu), str(prio), str(int(spin_ns))],
+            [exe, str(ticks), str(-1 if cpu is None else cpu), str(prio), *(str(int(s)) for s in spins)],
             stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
             text=True,
         )
-        for name, (cpu, prio, spin_ns) in cores.items()
+        for name, (cpu, prio, spins) in cores.items()
     }
-    out = {}
+    out, errors = {}, []
     for name, p in procs.items():
-        text, _ = p.communicate()
-        cpu, prio, spin_ns = cores[name]
-        out[name] = {**_parse(text), "core": cpu, "priority": prio, "spin_us": spin_ns / 1e3}
+        text, err = p.communicate()
+        if p.returncode != 0:
+            why = err.strip() or "no message"
+            errors.append(f"the host floor on {name!r} failed (exit {p.returncode}): {why}")
+            continue
+        out[name] = {**_parse(text), "core": cores[name][0], "priority": cores[name][1]}
+    if errors:
+        raise InputError("; ".join(errors))
     return out
 
 
 def measure_for_run(run, cpus: tuple[int | None, int | None]) -> dict[str, dict]:
     """The floor of a real-time run (``hil.runner.SilRun``): on each node's core (``cpus``: plant's,
     controller's, as ``hil.runner.node_cpus`` gives them) at the run's priority, waiting as the node
-    waits (``hil.runner.node_spins_ns``), for the run's ticks (at most :data:`FLOOR_TICKS_MAX`)."""
-    from hil.runner import node_spins_ns
+    waits (``hil.node_glue.node_spins_ns``), for the run's ticks (at most :data:`FLOOR_TICKS_MAX`)."""
+    from hil.node_glue import node_spins_ns
 
     cpu_plant, cpu_ctrl = cpus
     n = min(int(run.pulse().a_mps2.size), FLOOR_TICKS_MAX)
@@ -199,7 +223,7 @@ def verdict(nodes: dict[str, dict], floor: dict[str, dict], stale_us: dict[str, 
         if stalled:
             fl_max = fl["lateness_us"].get("max", 0.0) if fl else 0.0
             why = ""
-            if fl_max > bound:  # the bare sleep loop stalled as long: the host's stall, not the node's
+            if fl_max > bound:  # the bare wait loop stalled as long: the host's stall, not the node's
                 why = f" (the host floor itself woke {fl_max:.0f} us late: the host stalls)"
             reasons.append(f"{role} node woke {late_max:.0f} us late: past {bound:.0f} us its peer sees its "
                            f"frames stale{why}")

@@ -231,10 +231,25 @@ FIFO_SPIN_NS = 10_000
 #: busy-wait before each deadline of a compiled node program (the C firmware, the C plant) and of the
 #: host floor measured on its core (ns; ``ab_io_wait_until`` in ``sim/codegen/templates/ab_canio.h.in``).
 #: Sleeping alone, a SCHED_FIFO loop on this project's 2-core VM wakes 24 us late at the median and
-#: 55-60 us at p99 (the host floor with no spin), and the C plant's heaviest ticks take 45-80 us of
+#: 55-90 us at p99 (the host floor with no spin), and the C plant's heaviest ticks take 45-80 us of
 #: work: together they overran 2-6 % of the ticks. With 50 us of spin a program sleeps through the rest
-#: of the tick after its work (busy 80 % of its core at 30 us of work, within the kernel's 95 %).
+#: of the tick after its work: busy 80 % of its core at 30 us of work, and throttled (the 95 % above)
+#: only where its work averages more than 45 us over a whole second; the C plant's averages 30 us over
+#: a crash, the C firmware's under 5 us.
 PROGRAM_SPIN_NS = 50_000
+
+
+def node_spins_ns(run) -> dict[str, tuple[int, int]]:
+    """The busy-wait before each deadline (ns) of each node of a real-time process run (``run``: a
+    ``hil.runner.SilRun``), by role (``plant``, ``ctrl``), as (under ``SCHED_FIFO``, without it): a
+    compiled program's ``PROGRAM_SPIN_NS`` either way (``--spin-us``), a Python node's ``FIFO_SPIN_NS``
+    or ``ls.Pacer``'s ``SPIN_NS`` (its own choice once it knows what it was granted:
+    ``hil.node_process``). The host floor on a node's core waits the same way
+    (``hil.host_floor.measure_for_run``)."""
+    program, python = (PROGRAM_SPIN_NS, PROGRAM_SPIN_NS), (FIFO_SPIN_NS, ls.SPIN_NS)
+    plant_c = run.plant == "c"
+    return {"plant": program if plant_c else python,
+            "ctrl": program if plant_c and run.controller == "c" else python}
 
 
 def realtime_host(cpu: int | None, priority: int = RT_PRIORITY) -> dict:

@@ -39,7 +39,7 @@ def plant_argv(node_args: list[str], bus: str, record: Path) -> list[str]:
     for a in it:
         if a == "--lockstep":
             args.append(a)
-        elif a in ("--start-ns", "--phase-us", "--cpu", "--rt-priority", "--spin-us"):
+        elif a in ("--start-ns", "--phase-us", "--cpu", "--rt-priority"):
             args += [a, next(it)]
         else:
             next(it)  # --bus, --design, --pulse, ...: in the stdin inputs, or the program's own
@@ -156,8 +156,6 @@ def plant_result(path: Path, run) -> NodeResult:
             if fifo == 0
             else f"SCHED_OTHER, FIFO refused (errno {-fifo})"
         )
-        from hil.runner import node_spins_ns
-
         info["host"] = {"affinity": [cpu] if cpu >= 0 else [], "affinity_note": note, "priority": prio,
-                        "spin_us": node_spins_ns(run)["plant"] / 1e3}
+                        "spin_us": cnt["spin_ns"] / 1e3}
     return NodeResult(arrays, info)

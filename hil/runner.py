@@ -50,7 +50,6 @@ from hil.bus import IPC_INTERFACE, RX_MAX_FRAMES_PER_CALL, parse_bus_spec
 from hil.faults import actuator_fault_tick, parse_faults
 from hil.framelog import read_log
 from hil.node_glue import (
-    FIFO_SPIN_NS,
     LOCKSTEP_TIMEOUT_S,
     PROGRAM_SPIN_NS,
     READY_PERIOD_S,
@@ -252,6 +251,7 @@ def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
     if run.t_end_s is not None:
         plant_args += ["--t-end-s", repr(run.t_end_s)]
     ctrl_args: list[str] = ["--controller", run.controller]  # an argument, as every run setting
+    spin_us = repr(PROGRAM_SPIN_NS / 1e3)  # the programs' wait (node_spins_ns); a Python node picks its own
     if run.mode == "lockstep":
         common.append("--lockstep")
     else:
@@ -262,9 +262,6 @@ def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
         ctrl_args += ["--ticks", str(run.pulse().a_mps2.size), "--phase-us", "50"]
         cpu_plant, cpu_ctrl, _note = node_cpus()
         common += ["--rt-priority", str(run.rt_priority)]
-        spins = node_spins_ns(run)
-        plant_args += ["--spin-us", repr(spins["plant"] / 1e3)]
-        ctrl_args += ["--spin-us", repr(spins["ctrl"] / 1e3)]
         if cpu_plant is not None:
             plant_args += ["--cpu", str(cpu_plant)]
             ctrl_args += ["--cpu", str(cpu_ctrl)]
@@ -274,12 +271,16 @@ def run_processes(run: SilRun, out: Path, bus: str, *, timeout_s: float = 600.0,
     ctrl_cmd = [sys.executable, "-m", "hil.controller_node", *common, *ctrl_args]
     if firmware is not None:
         ctrl_cmd = [str(firmware), *_firmware_args(common + ctrl_args, _program_bus(bus), out / "ctrl.bin")]
+        if run.mode != "lockstep":
+            ctrl_cmd += ["--spin-us", spin_us]
     plant_cmd = [sys.executable, "-m", "hil.plant_node", *common, *plant_args]
     if plant_program is not None:
         from hil.plant_program import plant_argv, plant_stdin
 
         plant_cmd = [str(plant_program),
                      *plant_argv(common + plant_args, _program_bus(bus), out / "plant.bin")]
+        if run.mode != "lockstep":
+            plant_cmd += ["--spin-us", spin_us]
         stdin = plant_stdin(run)  # made before either node starts: the start time is not spent here
     procs = {"ctrl": subprocess.Popen(ctrl_cmd, env=env, stderr=logs["ctrl"], text=True)}
     if plant_program is None:
@@ -331,17 +332,6 @@ def prepare(run: SilRun) -> None:
         floor_program()
 
 
-def node_spins_ns(run: SilRun) -> dict[str, int]:
-    """The busy-wait before each deadline (ns) of each node of a real-time process run, by role
-    (``plant``, ``ctrl``): a compiled program's ``PROGRAM_SPIN_NS``, a Python node's ``FIFO_SPIN_NS``
-    (``ls.Pacer``'s own 50 us when the run asks for no ``SCHED_FIFO``). The host floor on a node's
-    core waits the same way (``hil.host_floor.measure_for_run``)."""
-    python_ns = FIFO_SPIN_NS if run.rt_priority > 0 else ls.SPIN_NS
-    plant_c = run.plant == "c"
-    return {"plant": PROGRAM_SPIN_NS if plant_c else python_ns,
-            "ctrl": PROGRAM_SPIN_NS if plant_c and run.controller == "c" else python_ns}
-
-
 def node_programs(run: SilRun) -> tuple[Path | None, Path | None]:
     """(C firmware program, C plant program) of a process run, each built now (or None where a Python
     node runs): with ``run.plant == "c"`` the plant program, and the firmware program when the
@@ -386,7 +376,7 @@ def _firmware_args(node_args: list[str], channel: str, record: Path) -> list[str
     for a in it:
         if a == "--lockstep":
             args.append(a)
-        elif a in ("--ticks", "--start-ns", "--phase-us", "--cpu", "--rt-priority", "--spin-us", "--key"):
+        elif a in ("--ticks", "--start-ns", "--phase-us", "--cpu", "--rt-priority", "--key"):
             args += [a, next(it)]
         else:
             next(it)  # --bus, --design, --faults, --seed, --out: the program's own or not its business
@@ -445,7 +435,7 @@ def firmware_result(path: Path, run: SilRun) -> NodeResult:
         prio = f"SCHED_FIFO {fifo}" if fifo > 0 else "SCHED_OTHER (FIFO not asked)" if fifo == 0 else \
             f"SCHED_OTHER, FIFO refused (errno {-fifo})"
         info["host"] = {"affinity": [cpu] if cpu >= 0 else [], "affinity_note": note, "priority": prio,
-                        "spin_us": node_spins_ns(run)["ctrl"] / 1e3}
+                        "spin_us": cnt["spin_ns"] / 1e3}
     return NodeResult(arrays, info)
 
 

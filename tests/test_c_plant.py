@@ -90,7 +90,8 @@ def test_realtime_c_firmware_against_the_c_plant_keeps_time_and_says_so(design, 
     for role in ("plant", "ctrl"):
         node, fl = s["realtime"][role], s["host_floor"][role]
         assert node["ticks"] == n and fl["ticks"] == n
-        assert node["spin_us"] == fl["spin_us"] == PROGRAM_SPIN_NS / 1e3  # the floor waits as the node
+        # each program records the spin it waited with, the floor says the one it used: the same wait
+        assert node["spin_us"] == fl["spin_us"] == PROGRAM_SPIN_NS / 1e3
         v = s["realtime_nodes"][role]
         assert v["lateness_p99_us"] == node["lateness_us"]["p99"]
         assert v["lateness_max_us"] == node["lateness_us"]["max"]
@@ -104,18 +105,32 @@ def test_realtime_c_firmware_against_the_c_plant_keeps_time_and_says_so(design, 
 
 
 def test_the_spin_takes_the_sleeps_wake_up_lateness_out():
-    # the same loop with and without the programs' spin, one after the other on this process's cores at
-    # SCHED_OTHER (no privilege needed): a sleep wakes after its deadline by the timer path and the
-    # timer slack (50 us for SCHED_OTHER), so every tick's lateness without the spin is the sleep's,
-    # and with it the part of the sleep's beyond the spin: the median must fall
+    # the same loop with and without the programs' spin, one after the other, pinned at SCHED_FIFO (so
+    # other work on a loaded host cannot delay it: it preempts every SCHED_OTHER task). A sleep wakes
+    # after its deadline by the host's timer path (microseconds on bare metal, tens on a VM). With the
+    # spin, a tick whose sleep woke less than the spin late is left by one clock read at most: tens of
+    # ns. So at the median (a host whose median wake-up is 50 us late has no real time to show) the
+    # lateness is under 1 us with the spin, and above it without: the loop without work is that host
+    cpu = sorted(os.sched_getaffinity(0))[-1]
     ticks = 2000
-    sleep = host_floor.measure({"f": (None, 0, 0)}, ticks)["f"]
-    spin = host_floor.measure({"f": (None, 0, PROGRAM_SPIN_NS)}, ticks)["f"]
-    assert sleep["ticks"] == spin["ticks"] == ticks and spin["spin_us"] == PROGRAM_SPIN_NS / 1e3
-    assert spin["lateness_us"]["median"] < sleep["lateness_us"]["median"]
+    sleep = host_floor.measure({"f": (cpu, 10, (0, 0))}, ticks)["f"]
+    if not sleep["fifo"]:
+        pytest.skip("SCHED_FIFO not granted (needs root, CAP_SYS_NICE or an rtprio limit)")
+    spin = host_floor.measure({"f": (cpu, 10, (PROGRAM_SPIN_NS, 0))}, ticks)["f"]
+    assert sleep["ticks"] == spin["ticks"] == ticks and spin["fifo"]
+    assert sleep["spin_us"] == 0.0 and spin["spin_us"] == PROGRAM_SPIN_NS / 1e3  # the spin it waited with
+    assert spin["lateness_us"]["median"] < 1.0 < sleep["lateness_us"]["median"]
 
 
-@pytest.mark.parametrize("spin_us", ["-1", "100"])
+def test_the_floor_refuses_bad_arguments_in_one_line():
+    exe = str(host_floor.floor_program())
+    for argv in (["10", "-1", "0", "abc", "0"], ["10", "-1", "0", "100000", "0"], ["10", "-1", "0"]):
+        r = subprocess.run([exe, *argv], capture_output=True, text=True, timeout=30)
+        assert r.returncode == 2 and r.stdout == "" and len(r.stderr.splitlines()) == 1, argv
+        assert r.stderr.startswith("floor: error:")
+
+
+@pytest.mark.parametrize("spin_us", ["-1", "100", "abc", "50us", ""])
 @pytest.mark.parametrize("program", ["ab_plant", "ab_firmware"])
 def test_the_programs_refuse_a_spin_outside_the_tick(design, program, spin_us, tmp_path):
     from rt.config import load_design_or_set
@@ -207,6 +222,9 @@ def test_a_late_plant_node_is_reported_and_require_realtime_exits_1(design, tmp_
     ]
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=300)
     s = json.loads((out / "summary.json").read_text())
+    # each node's floor waited as the node did (a Python node picks its spin by what it was granted)
+    for role in ("plant", "ctrl"):
+        assert s["realtime"][role]["spin_us"] == s["host_floor"][role]["spin_us"]
     # the node under test's own verdict: another node late too (a loaded host) does not hide it, and
     # a run where only the other node was late has no late plant node to report
     if s["realtime_nodes"]["plant"]["kept"]:
@@ -224,6 +242,8 @@ def test_a_late_controller_node_is_reported(design, tmp_path):
     _trace, s = _run(
         design, tmp_path / "late", mode="realtime", t_end_s=0.1, bus="ipc", plant="c", controller="python"
     )
+    for role in ("plant", "ctrl"):
+        assert s["realtime"][role]["spin_us"] == s["host_floor"][role]["spin_us"]
     # as above: the controller node's own verdict decides whether there is a late node to report
     if s["realtime_nodes"]["ctrl"]["kept"]:
         pytest.skip("the Python core kept 10 kHz on this host in this run: no late controller node to report")

@@ -11,7 +11,8 @@ through the frame I/O shared with the plant program (``templates/ab_canio.h.in``
   one core step, the command frames and SilSyncCtrl, until END), so ``sil --bus vm --controller c``
   closes the loop against the Python plant node over the guest's vcan0; or
 * free-running for ``--ticks N`` on absolute 100 us deadlines (``clock_nanosleep`` with
-  ``TIMER_ABSTIME`` on ``CLOCK_MONOTONIC``), pinned and at ``SCHED_FIFO`` where granted, recording
+  ``TIMER_ABSTIME`` on ``CLOCK_MONOTONIC`` to ``--spin-us`` before each, then a spin on the clock:
+  ``ab_io_wait_until`` in ``templates/ab_clock.h.in``), pinned and at ``SCHED_FIFO`` where granted, recording
   each tick's lateness and the ticks that ended after the next deadline (for a real host or hardware;
   in an emulated guest the timing means nothing).
 
@@ -54,6 +55,9 @@ TEMPLATE = Path(__file__).resolve().parent / "templates" / "ab_main.c.in"
 #: (``.in``: packaged with the templates; written as it is, ``ab_canio.h``)
 CANIO = Path(__file__).resolve().parent / "templates" / "ab_canio.h.in"
 CANIO_HEADER = "ab_canio.h"
+#: the clock it includes (the host floor's too: ``hil.host_floor``), written as it is
+CLOCK = Path(__file__).resolve().parent / "templates" / "ab_clock.h.in"
+CLOCK_HEADER = "ab_clock.h"
 MAIN_SOURCE = "ab_main.c"
 PROGRAM = "ab_firmware"
 #: the core's floating-point flags (without the shared-object ones), and a static program
@@ -72,7 +76,9 @@ PENDING_MAX = 1024  # frames held between two core steps; more are dropped and c
 ERROR_CHARS = 128
 
 REC_MAGIC = b"ABFWREC1"
-REC_VERSION = 3  # 2: SecOC's counters (key_insecure, auth_*) and the bus channel; 3: the occupant's
+# 2: SecOC's counters (key_insecure, auth_*) and the bus channel; 3: the occupant's counters; 4: the spin
+# before each deadline (spin_ns)
+REC_VERSION = 4
 #: record channels of the program (hil.runner maps them to the node's and the bus recorder's): what the
 #: core took in, what it produced, and the data frames the program put on the bus (no faults: the same)
 REC_RX, REC_TX, REC_BUS = 0, 1, 2
@@ -80,7 +86,7 @@ REC_RX, REC_TX, REC_BUS = 0, 1, 2
 COUNTERS = ("rx_e2e_errors", "rx_repeated", "rx_ignored", "tx_errors", "tick_slips", "overruns",
             "faults_seen", "rx_dropped", "precrash_rejected", "ref_source", "bus_tx", "bus_rx",
             "bus_errors", "bus_rx_limited", "ticks", "deadline_overruns", "unrecorded",
-            "rows_unrecorded", "cpu", "fifo", "key_insecure", "auth_rejected", "auth_sign_errors",
+            "rows_unrecorded", "cpu", "fifo", "spin_ns", "key_insecure", "auth_rejected", "auth_sign_errors",
             # the core's rejections per rt.secoc status (OK is no rejection), as CCore.auth_rejected_by
             *(f"auth_{n.lower()}" for n in secoc.STATUS_NAMES[1:]),
             # what the core used for the occupant (rt.core: class, source, mass in 0.1 kg or -1, frames)
@@ -167,6 +173,7 @@ def render_sources(design: Design) -> dict[str, str]:
     files = c_firmware.render_sources(design)
     files[MAIN_SOURCE] = render_main(design)
     files[CANIO_HEADER] = CANIO.read_text(encoding="utf-8")
+    files[CLOCK_HEADER] = CLOCK.read_text(encoding="utf-8")
     return files
 
 

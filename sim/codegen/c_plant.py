@@ -57,7 +57,7 @@ SOURCES = ("eom.c", "plant_step.c", "ab_e2e.c", MAIN_SOURCE)
 
 IN_MAGIC = b"ABPLIN01"
 REC_MAGIC = b"ABPLREC1"
-REC_VERSION = 2  # 2: the work of each tick (step_ns)
+REC_VERSION = 3  # 2: the work of each tick (step_ns); 3: the spin before each deadline (spin_ns)
 #: record channels (hil.runner maps them to the node's and the bus recorder's)
 REC_RX, REC_TX, REC_BUS = 0, 1, 2
 #: the program's lock-step defaults; the SIL runner passes hil.node_glue's values
@@ -116,6 +116,7 @@ COUNTERS = (
     "rows_unrecorded",
     "cpu",
     "fifo",
+    "spin_ns",
 )
 #: the plant's frames: tx in PlantSide.step's order (and the clamped counters'), then ActuatorCmd in
 TX_FRAMES = (("ENC", "BeltEncoder"), ("ACC", "CrashSensor"), ("ST", "ActuatorStatus"), ("PC", "PreCrash"),
@@ -339,6 +340,7 @@ def render_sources(model) -> dict[str, str | bytes]:
     files: dict[str, str | bytes] = dict(c_tables.render_e2e())
     files.update(_model_sources())
     files[c_main.CANIO_HEADER] = c_main.CANIO.read_text(encoding="utf-8")
+    files[c_main.CLOCK_HEADER] = c_main.CLOCK.read_text(encoding="utf-8")
     files[MAIN_SOURCE] = render_main(model)
     return files
 
