@@ -22,6 +22,7 @@ QUICK = {
     "bench_codec_vs_cantools.py": (["--quick"], "decode BeltEncoder"),
     "bench_compare.py": (["--quick"], "controlled (electric)"),
     "bench_decompose.py": (["--quick"], "| ncap56 | "),
+    "bench_observer_schedule.py": (["--quick"], "| h3-50m | mean RMSE equilibrium / scheduled |"),
     "bench_core_vs_filterpy.py": (["--quick"], "ratio filterpy / rt"),
     "bench_plans.py": (["--quick"], "| largest excursion (m) |"),
     "bench_plant.py": (["--quick"], "ratio solve_ivp / fixed-step"),
