@@ -1,7 +1,7 @@
 """The host's floor for a real-time run, and whether the run kept real time.
 
 The floor is a C loop that only waits for absolute 100 us deadlines, as the node on its core waits
-for them (``ab_io_wait_until`` of the node programs' ``ab_canio.h``: ``clock_nanosleep`` with
+for them (``ab_io_wait_until`` of the node programs' ``ab_clock.h``: ``clock_nanosleep`` with
 ``TIMER_ABSTIME`` on ``CLOCK_MONOTONIC`` until the node's spin before the deadline, then the clock read
 until it; pinned, at the node's ``SCHED_FIFO`` priority where granted), and reads the clock on waking:
 no node can start its ticks earlier than this loop wakes, so its lateness and its late wake-ups (after
@@ -63,7 +63,10 @@ int main(int argc, char **argv)
         return 2;
     }
     late = malloc((size_t)n * sizeof *late);
-    if (!late) return 2;
+    if (!late) {
+        fprintf(stderr, "floor: error: out of memory for %ld ticks\n", n);
+        return 2;
+    }
     if (cpu >= 0) {
         cpu_set_t set;
         CPU_ZERO(&set);

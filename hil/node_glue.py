@@ -229,7 +229,7 @@ RT_PRIORITY = 10  # SCHED_FIFO priority of a real-time node: above every SCHED_O
 #: Python node's own work takes most of a tick already.
 FIFO_SPIN_NS = 10_000
 #: busy-wait before each deadline of a compiled node program (the C firmware, the C plant) and of the
-#: host floor measured on its core (ns; ``ab_io_wait_until`` in ``sim/codegen/templates/ab_canio.h.in``).
+#: host floor measured on its core (ns; ``ab_io_wait_until`` in ``sim/codegen/templates/ab_clock.h.in``).
 #: Sleeping alone, a SCHED_FIFO loop on this project's 2-core VM wakes 24 us late at the median and
 #: 55-90 us at p99 (the host floor with no spin), and the C plant's heaviest ticks take 45-80 us of
 #: work: together they overran 2-6 % of the ticks. With 50 us of spin a program sleeps through the rest
