@@ -37,17 +37,12 @@ from sim.crash.baselines import production  # noqa: E402
 from sim.crash.pulses import parse_pulse  # noqa: E402
 from sim.design.design_file import make_design  # noqa: E402
 from sim.design.settings import FORCE_PLAN_KEYS, TRAINING_PULSES, occupant_settings  # noqa: E402
-from sim.injury.metrics import injury_summary  # noqa: E402
+from sim.injury.metrics import trace_injury_summary  # noqa: E402
 from sim.loop.closed_loop import run_closed_loop  # noqa: E402
 from sim.model.occupants import DEFAULT_OCCUPANT, OCCUPANTS  # noqa: E402
 from sim.model.plant import occupant_model  # noqa: E402
 
 GRID = {"s_plan_fraction": [1.05, 1.15, 1.25], "shape_factor": [0.55, 0.65, 0.8]}
-
-
-def _summary(tr, occ) -> dict:
-    return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                          tr.x_belt_m, tr.f_belt_n, intercepts=occ.intercepts)
 
 
 def main(argv=None) -> int:
@@ -78,7 +73,8 @@ def main(argv=None) -> int:
     for vals in itertools.product(*args.grid.values()):
         st = replace(base, **dict(zip(keys, vals, strict=True)))
         d = make_design(None, plant=plant, settings=st)
-        ss = [_summary(run_closed_loop(p, d, plant=plant), occ) for p in pulses]
+        ss = [trace_injury_summary(run_closed_loop(p, d, plant=plant), intercepts=occ.intercepts)
+              for p in pulses]
         ratio = max(s["cti"] / b["cti"] for s, b in zip(ss, prod, strict=True))
         over = sum(max(0.0, s["chest_excursion_max_m"] - occ.space_m) for s in ss)
         rows.append((ratio + 10.0 * over, dict(zip(keys, vals, strict=True)), ss))

@@ -34,7 +34,7 @@ from sim.crash.pulses import EVALUATION_PULSES, parse_pulse
 from sim.design.design_file import make_design
 from sim.design.settings import DesignSettings
 from sim.devices.precrash import CYCLE_TICKS, OFF, PreCrashRadar, PreCrashSpec
-from sim.injury.metrics import injury_summary
+from sim.injury.metrics import trace_injury_summary
 from sim.loop.closed_loop import run_closed_loop
 
 S0_M = 0.2
@@ -96,11 +96,6 @@ KNOWN_MISSES: dict[tuple[str, str], tuple[float, str]] = {
     ("hs30", "a3ms_vs_per_pulse"): (0.0309, _LATE),
     ("hv30_rb", "a3ms_vs_per_pulse"): (0.0553, _LATE),
 }
-
-
-def _summary(tr) -> dict:
-    return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                          tr.x_belt_m, tr.f_belt_n)
 
 
 def _check(case: str, goal: str, miss: float, text: str) -> None:
@@ -194,7 +189,7 @@ def info_runs(plant, one_design, late_design):
             d = late_design if case == "late_5ms" else one_design
             pulse = parse_pulse(name)
             tr = run_closed_loop(pulse, d, plant=plant, precrash=INFO_CASES[case])
-            cache[(name, case)] = (pulse, d, tr, _summary(tr))
+            cache[(name, case)] = (pulse, d, tr, trace_injury_summary(tr))
         return cache[(name, case)]
 
     return get
@@ -237,7 +232,7 @@ def evaluation(plant, one_design):
     for name, spec in EVALUATION_PULSES.items():
         pulse = parse_pulse(spec)
         tr = run_closed_loop(pulse, one_design, plant=plant)
-        out[name] = (pulse, tr, _summary(tr), production(pulse, plant).summary)
+        out[name] = (pulse, tr, trace_injury_summary(tr), production(pulse, plant).summary)
     return out
 
 
@@ -288,7 +283,7 @@ def test_high_speed_cases_are_the_48_to_64_kph_ones():
 @pytest.mark.parametrize("name", _cases("a3ms_vs_per_pulse", PER_PULSE))
 def test_evaluation_a3ms_within_10_percent_of_per_pulse(evaluation, per_pulse_design, plant, name):
     pulse, _, s, _ = evaluation[name]
-    sp = _summary(run_closed_loop(pulse, per_pulse_design(EVALUATION_PULSES[name]), plant=plant))
+    sp = trace_injury_summary(run_closed_loop(pulse, per_pulse_design(EVALUATION_PULSES[name]), plant=plant))
     r = s["chest_a3ms_g"] / sp["chest_a3ms_g"]
     _check(name, "a3ms_vs_per_pulse", r - (1 + A3MS_WITHIN),
            f"a3ms {s['chest_a3ms_g']:.1f} g, per-pulse design {sp['chest_a3ms_g']:.1f} g ({r - 1:+.1%})")

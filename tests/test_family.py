@@ -10,7 +10,7 @@ from sim.crash.baselines import production
 from sim.crash.pulses import parse_pulse
 from sim.design.design_file import make_design
 from sim.design.family import FALLBACK_CLASS, family_design_set
-from sim.injury.metrics import injury_summary
+from sim.injury.metrics import trace_injury_summary
 from sim.loop.closed_loop import run_closed_loop
 from sim.model.occupants import OCCUPANTS
 from sim.model.plant import occupant_model
@@ -21,11 +21,6 @@ PULSE = "ncap56"
 @pytest.fixture(scope="module")
 def family():
     return family_design_set()
-
-
-def _summary(tr, plant):
-    return injury_summary(tr.time_s, tr.a_chest_mps2, tr.chest_deflection_m, tr.chest_excursion_m,
-                          tr.x_belt_m, tr.f_belt_n, intercepts=plant.occupant.intercepts)
 
 
 def test_the_set_holds_each_occupants_one_design_and_the_small_ones_as_fallback(family):
@@ -88,7 +83,7 @@ def test_a_wrong_or_missing_class_keeps_the_space_and_production_cti(family, nam
     plant = occupant_model(name)
     pulse = parse_pulse(PULSE)
     tr = run_closed_loop(pulse, family, plant=plant, occupant_class=cls)
-    s = _summary(tr, plant)
+    s = trace_injury_summary(tr, intercepts=plant.occupant.intercepts)
     prod = production(pulse, plant).summary
     used = FALLBACK_CLASS if cls == 0 else cls
     assert tr.meta["occupant_class_used"] == used  # and the summary says what it used
