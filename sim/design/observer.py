@@ -279,14 +279,21 @@ def observer_model(lti: LinearModel, *, ts_s: float = TICK_S, bandwidth_hz: floa
                          n_bias=int(bias), n_age=age_ticks, delay_ticks=delay_ticks)
 
 
+def input_noise(b_a: np.ndarray, b_f: np.ndarray, noise: NoiseModel) -> np.ndarray:
+    """Per-tick process noise covariance (state units^2) of the input errors: the vehicle
+    acceleration's through the column ``b_a``, the force's through ``b_f``, plus ``eps I`` (module
+    docstring)."""
+    return (noise.sigma_a_mps2 ** 2 * np.outer(b_a, b_a) + noise.sigma_f_n ** 2 * np.outer(b_f, b_f)
+            + noise.eps * np.eye(b_a.shape[0]))
+
+
 def process_noise(model: ObserverModel, noise: NoiseModel) -> np.ndarray:
     """Per-tick process noise covariance Q (state units^2)."""
     ba, bf = model.B[:, 1], model.B[:, 0]
     # the force error acts on the force actually held (after the lag): b_f of a unit force step is
     # B[:,0] / (1 - alpha); with alpha = 0 that is B[:,0] itself
     bf = bf / (1.0 - model.alpha)
-    Q = (noise.sigma_a_mps2 ** 2 * np.outer(ba, ba) + noise.sigma_f_n ** 2 * np.outer(bf, bf)
-         + noise.eps * np.eye(model.nx))
+    Q = input_noise(ba, bf, noise)
     for i in range(model.nx - model.n_bias, model.nx):
         Q[i, i] += noise.sigma_bias_m ** 2
     return Q

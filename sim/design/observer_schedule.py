@@ -43,7 +43,7 @@ import numpy as np
 
 from rt.enums import TICK_S
 from sim.common.exact_linalg import dare, expm, matmul
-from sim.design.observer import NoiseModel, filter_gain, lift
+from sim.design.observer import NoiseModel, filter_gain, input_noise, lift
 from sim.model.linear import linearize
 from sim.model.plant import IDX, NX
 
@@ -118,10 +118,7 @@ def local_model(plant, x_p, f_n: float, a_mps2: float, *, noise: NoiseModel | No
     e = expm(aug)
     phi, gam, drift = e[:NX, :NX], e[:NX, NX:NX + 2], e[:NX, NX + 2]
     q = noise.encoder_resolution_m
-    b_f, b_a = gam[:, 0], gam[:, 1]  # as sim.design.observer.process_noise: input errors through B
-    Q = (noise.sigma_a_mps2 ** 2 * np.outer(b_a, b_a) + noise.sigma_f_n ** 2 * np.outer(b_f, b_f)
-         + noise.eps * np.eye(NX))
-    Ap, Qp = lift(phi, Q, period_ticks)
+    Ap, Qp = lift(phi, input_noise(gam[:, 1], gam[:, 0], noise), period_ticks)  # the force measured: no lag
     C = np.zeros((1, NX))
     C[0, I_SPOOL] = 1.0
     Rs = noise.r_m2 / q ** 2  # the measurement in encoder counts: R of order one (as sim.design.observer)
@@ -160,18 +157,17 @@ class ScheduledObserver:
     Parameters
     ----------
     models : list of LocalModel
-    x0 : ndarray (28,)
-        The state it starts from (the equilibrium).
     s_row : ndarray (28,)
         The excursion's linear row (``sim.model.linear.LinearModel.C[3]``) about ``x_eq``.
     x_eq : ndarray (28,)
+        The equilibrium, where the filter starts.
     s_scale_m, f_scale_n : float
         The schedule's distance (module docstring).
     """
 
-    def __init__(self, models, x0, s_row, x_eq, *, s_scale_m: float = 0.02, f_scale_n: float = 500.0):
+    def __init__(self, models, s_row, x_eq, *, s_scale_m: float = 0.02, f_scale_n: float = 500.0):
         self.models = list(models)
-        self.x = np.array(x0, dtype=float)
+        self.x = np.array(x_eq, dtype=float)
         self._s_row, self._x_eq = np.asarray(s_row, dtype=float), np.asarray(x_eq, dtype=float)
         self._s = np.array([m.s_m for m in self.models])
         self._f = np.array([m.f_n for m in self.models])
@@ -213,7 +209,7 @@ def replay(trace, models, plant, sensing: Sensing | None = None, **schedule) -> 
     (``a_chest_mps2``, ``deflection_m``, ``excursion_m``)."""
     sensing = sensing if sensing is not None else Sensing()
     lm = linearize(plant)
-    obs = ScheduledObserver(models, lm.x_eq, lm.C[3], lm.x_eq, **schedule)
+    obs = ScheduledObserver(models, lm.C[3], lm.x_eq, **schedule)
     rng = np.random.default_rng(sensing.seed)
     n = len(trace.f_belt_n)
     out = np.zeros((n, 3))
