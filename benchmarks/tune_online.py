@@ -5,8 +5,9 @@ For every combination of the knobs in the grid (``--grid`` JSON, keys of
 loop (electric actuator, PreCrash on) on each of ``TRAINING_PULSES`` and the production passive belt
 runs once per pulse. A combination scores ``max over pulses of CTI / CTI_production`` plus 10 per m
 of excursion above the occupant's space (``--occupant``; 0.2 m for the 50th: the hard limit); the
-table is printed best first. The evaluation pulses (``sim.crash.pulses.EVALUATION_PULSES``) are not
-used here.
+table is printed best first, by the pulses on which the occupant leaves the space, then by the score
+(``sim.design.tuning.online_score``). The evaluation pulses
+(``sim.crash.pulses.EVALUATION_PULSES``) are not used here.
 
 Usage::
 
@@ -33,12 +34,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from sim.crash.baselines import production  # noqa: E402
 from sim.crash.pulses import parse_pulse  # noqa: E402
-from sim.design.design_file import make_design  # noqa: E402
 from sim.design.settings import FORCE_PLAN_KEYS, TRAINING_PULSES, occupant_settings  # noqa: E402
-from sim.injury.metrics import trace_injury_summary  # noqa: E402
-from sim.loop.closed_loop import run_closed_loop  # noqa: E402
+from sim.design.tuning import online_score, production_summaries  # noqa: E402
 from sim.model.occupants import DEFAULT_OCCUPANT, OCCUPANTS  # noqa: E402
 from sim.model.plant import occupant_model  # noqa: E402
 
@@ -52,8 +50,7 @@ def main(argv=None) -> int:
                     help="tune the one design made for this occupant (its space is the limit)")
     args = ap.parse_args(argv)
     plant = occupant_model(args.occupant)
-    occ = plant.occupant
-    base = occupant_settings(occ)
+    base = occupant_settings(plant.occupant)
     bad = sorted(set(args.grid) - {f.name for f in fields(base)})  # to_dict drops a ride-down's plan keys
     if bad:
         print(f"tune_online: error: unknown setting {bad[0]!r}", file=sys.stderr)
@@ -64,30 +61,26 @@ def main(argv=None) -> int:
               "to the grid (a ride-down design does not have it)", file=sys.stderr)
         return 2
     pulses = [parse_pulse(p) for p in TRAINING_PULSES]
-    prod = [production(p, plant).summary for p in pulses]
+    prod = production_summaries(pulses, plant)
     cells = (f"{p.name} {s['cti']:.3f}" for p, s in zip(pulses, prod, strict=True))
     print("production CTI: " + ", ".join(cells))
     rows = []
     t0 = time.time()
     keys = list(args.grid)
     for vals in itertools.product(*args.grid.values()):
-        st = replace(base, **dict(zip(keys, vals, strict=True)))
-        d = make_design(None, plant=plant, settings=st)
-        ss = [trace_injury_summary(run_closed_loop(p, d, plant=plant), intercepts=occ.intercepts)
-              for p in pulses]
-        ratio = max(s["cti"] / b["cti"] for s, b in zip(ss, prod, strict=True))
-        over = sum(max(0.0, s["chest_excursion_max_m"] - occ.space_m) for s in ss)
-        rows.append((ratio + 10.0 * over, dict(zip(keys, vals, strict=True)), ss))
-        print(f"{len(rows)}: {dict(zip(keys, vals, strict=True))} score {rows[-1][0]:.3f} "
+        setting = dict(zip(keys, vals, strict=True))
+        r = online_score(replace(base, **setting), plant, pulses, prod)
+        rows.append((r.key, setting, r.summaries))
+        print(f"{len(rows)}: {setting} score {r.score:.3f}, {r.pulses_over_space} pulses beyond the space "
               f"({time.time() - t0:.0f} s)", flush=True)
     rows.sort(key=lambda r: r[0])
-    print("\n| score | setting | mean CTI | " + " | ".join(p.name for p in pulses) + " |")
-    print("| --- | --- | --- |" + " --- |" * len(pulses))
-    for score, setting, ss in rows[:15]:
+    print("\n| beyond the space | score | setting | mean CTI | " + " | ".join(p.name for p in pulses) + " |")
+    print("| --- | --- | --- | --- |" + " --- |" * len(pulses))
+    for (n_over, score), setting, ss in rows[:15]:
         cells = [f"CTI {s['cti']:.3f}, {s['chest_a3ms_g']:.1f} g, {s['chest_excursion_max_m']:.3f} m"
                  for s in ss]
         mean = sum(s["cti"] for s in ss) / len(ss)
-        print(f"| {score:.3f} | {json.dumps(setting)} | {mean:.3f} | " + " | ".join(cells) + " |")
+        print(f"| {n_over} | {score:.3f} | {json.dumps(setting)} | {mean:.3f} | " + " | ".join(cells) + " |")
     return 0
 
 

@@ -17,7 +17,8 @@ from sim.design.schedule import EXEC_BUDGET_US, ScheduleDelays, schedule_delays
 from sim.devices.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
 from sim.devices.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS
 
-__all__ = ["FORCE_PLAN_KEYS", "OBJECTIVES", "PLANS", "TRAINING_PULSES", "TS_S", "DesignSettings"]
+__all__ = ["FORCE_PLAN_KEYS", "OBJECTIVES", "PLANS", "PLAN_SPACE_FRACTION", "TRAINING_PULSES", "TS_S",
+           "DesignSettings", "occupant_settings"]
 
 TS_S = TICK_S  # the tick (s) the design is made for
 #: the pulses the one design's on-line reference was tuned on (``benchmarks/tune_online.py``); the
@@ -221,9 +222,25 @@ class DesignSettings:
         return d
 
 
+#: the on-line plan's planned space (``s_plan_fraction``) per occupant where it differs from the
+#: class default (1.15, the 50th male's). The plan reads the excursion on the observer's state, and
+#: that reading is high by a share that differs per occupant (closed loop, the training pulses, the
+#: reading's peak over the true one): 2-8 % for the 5th female, 9-14 % for the 50th male, 8-13 % for
+#: the 95th male. So the class default ran the 5th female past her 0.104 m on 15 of the 23
+#: evaluation and held-out pulses at nominal mass (3 with 0.93). Each occupant's value is the best
+#: of ``benchmarks/tune_online.py --occupant NAME --grid '{"s_plan_fraction": [...]}'`` on the
+#: training pulses in steps of 0.03 (``sim.design.tuning``: the fewest pulses beyond the space, then
+#: the worst CTI against production): 0.93 for the 5th female, 1.15 for the 50th and the 95th male
+#: (docs/ARCHITECTURE.md, "The planned space per occupant").
+PLAN_SPACE_FRACTION = {"h3-05f": 0.93}
+
+
 def occupant_settings(occupant, **changes) -> DesignSettings:
-    """The design settings for an occupant (``sim.model.occupants.Occupant``): its space ``s0_m``
-    and its design deflection limit, then ``changes`` (which win). The 50th male's are the class
-    defaults, 0.2 m and 35 mm, so its settings are ``DesignSettings(**changes)``."""
-    return DesignSettings(**{"s0_m": occupant.space_m, "deflection_limit_m": occupant.deflection_design_m,
-                             **changes})
+    """The design settings for an occupant (``sim.model.occupants.Occupant``): its space ``s0_m``,
+    its design deflection limit and its planned space (:data:`PLAN_SPACE_FRACTION`, by name), then
+    ``changes`` (which win). The 50th male's are the class defaults, 0.2 m, 35 mm and 1.15, so its
+    settings are ``DesignSettings(**changes)``."""
+    own = {"s0_m": occupant.space_m, "deflection_limit_m": occupant.deflection_design_m}
+    if occupant.name in PLAN_SPACE_FRACTION:
+        own["s_plan_fraction"] = PLAN_SPACE_FRACTION[occupant.name]
+    return DesignSettings(**{**own, **changes})
