@@ -37,10 +37,15 @@ def _production(name: str) -> tuple:
     return production_summaries([parse_pulse(p) for p in TRAINING_PULSES], occupant_model(name))
 
 
-@functools.cache
 def _score(name: str, fraction: float):
+    return _score_at(name, round(fraction, 6))  # the grid's values, not their binary neighbours
+
+
+@functools.cache
+def _score_at(name: str, fraction: float):
     plant = occupant_model(name)
-    settings = occupant_settings(plant.occupant, s_plan_fraction=round(fraction, 6))
+    settings = occupant_settings(plant.occupant, s_plan_fraction=fraction)
+    assert settings.s_plan_fraction == fraction  # the explicit value wins over the occupant's
     return online_score(settings, plant, [parse_pulse(p) for p in TRAINING_PULSES], _production(name))
 
 
@@ -51,6 +56,8 @@ def test_each_occupant_plans_the_space_its_tuning_chose(name):
     chosen = _score(name, shipped)
     for f in (shipped - STEP, shipped + STEP):
         other = _score(name, f)
+        # the fraction reaches the runs (else every key would tie and the ranking test nothing)
+        assert [s["cti"] for s in other.summaries] != [s["cti"] for s in chosen.summaries]
         assert chosen.key <= other.key, (
             f"{name}: s_plan_fraction {f:.2f} ranks {other.key}, before the shipped "
             f"{shipped:.2f}'s {chosen.key}: re-tune (benchmarks/tune_online.py)")

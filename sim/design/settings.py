@@ -9,6 +9,7 @@ them by their ``repr``; ``DesignSettings.to_dict`` is what the design file's ``m
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from types import MappingProxyType
 
 from rt.enums import TICK_S
 from rt.errors import InputError
@@ -229,10 +230,11 @@ class DesignSettings:
 #: the 95th male. So the class default ran the 5th female past her 0.104 m on 15 of the 23
 #: evaluation and held-out pulses at nominal mass (3 with 0.93). Each occupant's value is the best
 #: of ``benchmarks/tune_online.py --occupant NAME --grid '{"s_plan_fraction": [...]}'`` on the
-#: training pulses in steps of 0.03 (``sim.design.tuning``: the fewest pulses beyond the space, then
-#: the worst CTI against production): 0.93 for the 5th female, 1.15 for the 50th and the 95th male
-#: (docs/ARCHITECTURE.md, "The planned space per occupant").
-PLAN_SPACE_FRACTION = {"h3-05f": 0.93}
+#: training pulses, the chosen value's neighbours at +-0.03 (``sim.design.tuning``: the fewest pulses
+#: beyond the space, then the score): 0.93 for the 5th female, 1.15 for the 50th and the 95th male
+#: (docs/ARCHITECTURE.md, "The planned space per occupant"). Tuned with the ride-down plan (the one
+#: design's); a force-plan design takes the same value unless it is given another.
+PLAN_SPACE_FRACTION = MappingProxyType({"h3-05f": 0.93})
 
 
 def occupant_settings(occupant, **changes) -> DesignSettings:

@@ -47,7 +47,7 @@ class OnlineScore:
     cti_ratio_max: float
     over_space_m: float
     pulses_over_space: int
-    summaries: tuple
+    summaries: tuple[dict, ...]
 
     @property
     def key(self) -> tuple[int, float]:
@@ -55,8 +55,21 @@ class OnlineScore:
         return self.pulses_over_space, self.score
 
 
-def production_summaries(pulses, plant) -> tuple:
-    """The production belt's injury summary on each pulse (the score's reference)."""
+def production_summaries(pulses, plant) -> tuple[dict, ...]:
+    """The production belt's injury summary on each pulse (the score's reference).
+
+    Parameters
+    ----------
+    pulses : sequence of sim.crash.pulses.Pulse
+        The pulses.
+    plant : sim.model.plant.DesignModel
+        The occupant's model the belt restrains.
+
+    Returns
+    -------
+    tuple of dict
+        ``sim.crash.baselines.production(pulse, plant).summary`` per pulse, in order.
+    """
     from sim.crash.baselines import production
 
     return tuple(production(p, plant).summary for p in pulses)
@@ -75,6 +88,11 @@ def online_score(settings, plant, pulses, production=None) -> OnlineScore:
         The pulses (the training pulses: nothing else may tune the one design).
     production : sequence of dict, optional
         :func:`production_summaries` of the same pulses and plant (computed when not given).
+
+    Returns
+    -------
+    OnlineScore
+        The score, its parts and the closed loops' summaries; rank settings by ``.key``.
     """
     from sim.design.design_file import make_design
     from sim.injury.metrics import trace_injury_summary
