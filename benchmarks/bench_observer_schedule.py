@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sim.crash.pulses import EVALUATION_PULSES, HELD_OUT_PULSES, parse_pulse  # noqa: E402
 from sim.design.design_file import make_design  # noqa: E402
-from sim.design.observer_schedule import Sensing, replay, schedule_points  # noqa: E402
+from sim.design.observer_schedule import Sensing, estimate_errors, replay, schedule_points  # noqa: E402
 from sim.design.settings import TRAINING_PULSES  # noqa: E402
 from sim.loop.closed_loop import run_closed_loop  # noqa: E402
 from sim.model.occupants import OCCUPANTS  # noqa: E402
@@ -49,17 +49,6 @@ from sim.model.plant import occupant_model  # noqa: E402
 SETS = {"train": list(TRAINING_PULSES), "eval": list(EVALUATION_PULSES.values()),
         "held-out": list(HELD_OUT_PULSES.values())}
 SETS["all"] = SETS["train"] + SETS["eval"] + SETS["held-out"]
-
-
-def errors(est_a, est_d, est_s, tr, te: int) -> tuple:
-    """|e|inf and RMSE of the chest acceleration (m/s^2), max |deflection error| and the excursion
-    error's (min, max) (mm; None without an excursion estimate), over the first ``te`` ticks (the
-    firmware's estimate is NaN before it runs: those ticks are left out)."""
-    e = (np.asarray(est_a) - tr.a_chest_mps2)[:te]
-    ed = (np.asarray(est_d) - tr.chest_deflection_m)[:te]
-    es = None if est_s is None else 1e3 * (np.asarray(est_s) - tr.chest_excursion_m)[:te]
-    return (float(np.nanmax(np.abs(e))), float(np.sqrt(np.nanmean(e * e))),
-            1e3 * float(np.nanmax(np.abs(ed))), None if es is None else (float(es.min()), float(es.max())))
 
 
 def _row(case: str, what: str, e) -> str:
@@ -96,14 +85,14 @@ def main(argv=None) -> int:
             tr = run_closed_loop(pulse, design, plant=plant)
             te = int(round(pulse.te_s / tr.dt_s))
             case = f"{occ} {pulse.name}"
-            print(_row(case, "firmware", errors(tr.extra["a_chest_est_mps2"], tr.extra["deflection_est_m"],
-                                                None, tr, te)))
+            print(_row(case, "firmware", estimate_errors(tr.extra["a_chest_est_mps2"],
+                                                         tr.extra["deflection_est_m"], None, tr, te)))
             each_tick = Sensing(force_period_ticks=1, force_age_ticks=0)
             estimates = (("equilibrium", models[:1], Sensing()), ("scheduled", models, Sensing()),
                          ("scheduled, force each tick", models, each_tick))
             for name, ms, sensing in estimates:
                 r = replay(tr, ms, plant, sensing)
-                e = errors(r["a_chest_mps2"], r["deflection_m"], r["excursion_m"], tr, te)
+                e = estimate_errors(r["a_chest_mps2"], r["deflection_m"], r["excursion_m"], tr, te)
                 rms[name].append(e[1])
                 print(_row(case, name, e))
         ratio = np.mean(rms["equilibrium"]) / np.mean(rms["scheduled"])

@@ -15,7 +15,7 @@ import pytest
 
 from sim.crash.pulses import parse_pulse
 from sim.design.design_file import make_design
-from sim.design.observer_schedule import Sensing, replay, schedule_points
+from sim.design.observer_schedule import Sensing, estimate_errors, replay, schedule_points
 from sim.design.settings import TRAINING_PULSES
 from sim.loop.closed_loop import run_closed_loop
 from sim.model.plant import occupant_model
@@ -34,10 +34,11 @@ def study():
 
 
 def _errors(r, tr, te):
-    e = (r["a_chest_mps2"] - tr.a_chest_mps2)[:te]
-    d = np.abs(r["deflection_m"] - tr.chest_deflection_m)[:te]
-    s = np.abs(r["excursion_m"] - tr.chest_excursion_m)[:te]
-    return float(np.sqrt(np.mean(e * e))), 1e3 * float(np.max(d)), 1e3 * float(np.max(s))
+    """RMSE of the chest acceleration (m/s^2), max |deflection error| and max |excursion error| (mm)."""
+    # estimate_errors leaves NaN ticks out (the firmware's, before it runs); the study's has none
+    assert all(np.isfinite(r[k][:te]).all() for k in ("a_chest_mps2", "deflection_m", "excursion_m"))
+    _, rms, d_mm, (lo, hi) = estimate_errors(r["a_chest_mps2"], r["deflection_m"], r["excursion_m"], tr, te)
+    return rms, d_mm, max(-lo, hi)
 
 
 @pytest.mark.parametrize("spec", ["ncap56", "hv56"])

@@ -47,7 +47,8 @@ from sim.design.observer import NoiseModel, filter_gain, input_noise, lift
 from sim.model.linear import linearize
 from sim.model.plant import IDX, NX
 
-__all__ = ["LocalModel", "ScheduledObserver", "Sensing", "local_model", "replay", "schedule_points"]
+__all__ = ["LocalModel", "ScheduledObserver", "Sensing", "estimate_errors", "local_model", "replay",
+           "schedule_points"]
 
 #: the state of the spool (the pay-out is this state less its equilibrium) and of the sternum
 I_SPOOL, I_STERNUM = IDX["x_s"], IDX["s_st"]
@@ -224,3 +225,31 @@ def replay(trace, models, plant, sensing: Sensing | None = None, **schedule) -> 
         y = lm.x_eq[I_SPOOL] + np.round((x_s[k] - lm.x_eq[I_SPOOL]) / q) * q
         out[k] = obs.step(fresh, float(y), f_held, a_held)
     return {"a_chest_mps2": out[:, 0], "deflection_m": out[:, 1], "excursion_m": out[:, 2]}
+
+
+def estimate_errors(a_chest_mps2, deflection_m, excursion_m, trace, te: int) -> tuple:
+    """An estimate's errors against ``trace``'s truth over its first ``te`` ticks.
+
+    Parameters
+    ----------
+    a_chest_mps2, deflection_m : array_like
+        The estimated chest acceleration (m/s^2) and chest deflection (m) per tick; NaN ticks (the
+        firmware's estimate before it runs) are left out.
+    excursion_m : array_like or None
+        The estimated excursion (m) per tick, or None where there is none.
+    trace : sim.crash.trace.Trace
+        The run the estimate is of.
+    te : int
+        Ticks compared (the paper's ``[0, te]``).
+
+    Returns
+    -------
+    tuple
+        ``(|e_a|inf, RMSE e_a)`` in m/s^2, ``max |e_d|`` in mm, and the excursion error's
+        ``(min, max)`` in mm (None without an excursion estimate).
+    """
+    e = (np.asarray(a_chest_mps2) - trace.a_chest_mps2)[:te]
+    ed = (np.asarray(deflection_m) - trace.chest_deflection_m)[:te]
+    es = None if excursion_m is None else 1e3 * (np.asarray(excursion_m) - trace.chest_excursion_m)[:te]
+    return (float(np.nanmax(np.abs(e))), float(np.sqrt(np.nanmean(e * e))),
+            1e3 * float(np.nanmax(np.abs(ed))), None if es is None else (float(es.min()), float(es.max())))
