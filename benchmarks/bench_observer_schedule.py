@@ -20,7 +20,8 @@ and the excursion are held to the plant's truth over ``[0, te]``:
 Printed per case: |e|_inf and RMSE of the chest acceleration (m/s^2; the paper's bounds 20 / 10), the
 largest deflection error (mm; issue 22 asks 2 mm) and the excursion error's range (mm), and per
 occupant the ratio of the equilibrium filter's RMSE to the scheduled one's. The schedule's points come
-from ``TRAINING_PULSES`` only; the evaluation and held-out pulses are the test.
+from the study's training pulses (``sim.design.observer_schedule.SCHEDULE_PULSES``) only; the evaluation
+and held-out pulses are the test.
 
 Usage: ``.venv/bin/python benchmarks/bench_observer_schedule.py [--occupant NAME ...] [--set
 train|eval|held-out|all] [--per-pulse N] [--quick]``; ``--quick``: the 50th on ncap56 with 2 points per
@@ -40,13 +41,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sim.crash.pulses import EVALUATION_PULSES, HELD_OUT_PULSES, parse_pulse  # noqa: E402
 from sim.design.design_file import make_design  # noqa: E402
-from sim.design.observer_schedule import Sensing, estimate_errors, replay, schedule_points  # noqa: E402
-from sim.design.settings import TRAINING_PULSES  # noqa: E402
+from sim.design.observer_schedule import (  # noqa: E402
+    SCHEDULE_PULSES,
+    Sensing,
+    estimate_errors,
+    replay,
+    schedule_points,
+)
 from sim.loop.closed_loop import run_closed_loop  # noqa: E402
 from sim.model.occupants import OCCUPANTS  # noqa: E402
 from sim.model.plant import occupant_model  # noqa: E402
 
-SETS = {"train": list(TRAINING_PULSES), "eval": list(EVALUATION_PULSES.values()),
+SETS = {"train": list(SCHEDULE_PULSES), "eval": list(EVALUATION_PULSES.values()),
         "held-out": list(HELD_OUT_PULSES.values())}
 SETS["all"] = SETS["train"] + SETS["eval"] + SETS["held-out"]
 
@@ -76,7 +82,7 @@ def main(argv=None) -> int:
         t0 = time.time()
         plant = occupant_model(occ)
         design = make_design(None, plant=plant)
-        models = schedule_points(plant, design, [parse_pulse(p) for p in TRAINING_PULSES], per_pulse=per)
+        models = schedule_points(plant, design, [parse_pulse(p) for p in SCHEDULE_PULSES], per_pulse=per)
         print(f"bench_observer_schedule: {occ}: {len(models)} points in {time.time() - t0:.0f} s",
               file=sys.stderr, flush=True)
         rms = {"equilibrium": [], "scheduled": [], "scheduled, force each tick": []}

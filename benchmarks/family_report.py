@@ -45,49 +45,19 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-PRODUCTION = "passive:load_limit_kn=4,pretensioner_mm=100"
-LOW = "passive:load_limit_kn=2,pretensioner_mm=100"
-ADAPTIVE = "adaptive"
+# the goal rules (sim.injury.goals); tests/test_family.py reads margins through this module
+from sim.injury.goals import (  # noqa: E402
+    ADAPTIVE,
+    GOALS,
+    LOW,
+    PRODUCTION,
+    REDUCTION,
+    UNREACHABLE,
+    V_GOAL_KPH,
+    margins,
+)
+
 CONTROLLED = "controlled"
-REDUCTION = 0.15  # the issue's "at least 15 % below production"
-V_GOAL_KPH = 30.0  # from this closing speed on
-DEFLECTION_SLACK_MM = 1.0
-BOUND_FACTOR = 1.10  # the issue's "CTI <= 1.10 x the bound"
-BOUND_BELOW_BEST = 0.95  # the clairvoyant limiter's goal applies where the bound is >= 5 % below it
-#: a goal's margin where the bound shows the goal cannot be reached (not a miss, not a met goal)
-UNREACHABLE = None
-GOALS = ("cti_vs_bound", "a3ms_vs_production", "cti_vs_production", "cti_vs_low_limiter",
-         "cti_vs_adaptive_limiter", "cti_vs_best_adaptive", "excursion", "deflection")
-
-
-def margins(ctrl: dict, belts: dict, v_kph: float, bound: dict | None = None) -> dict:
-    """Each goal's margin (>= 0: met; +inf: the goal does not apply; :data:`UNREACHABLE`: missed where
-    the bound shows it cannot be reached) for one crash: ``ctrl`` the controlled run's row, ``belts``
-    the passive rows by restraint, ``bound`` the bound run's row (None: no bound campaign; its goal
-    does not apply)."""
-    space = ctrl["occupant_space_m"]
-    prod, low = belts[PRODUCTION], belts[LOW]
-    levels = [r for k, r in belts.items() if k.startswith("passive:") and k.endswith("pretensioner_mm=100")]
-    inside = [r for r in levels if r["chest_excursion_max_m"] <= space]
-    best = min(inside or levels, key=lambda r: (r["cti"] if inside else r["chest_excursion_max_m"]))
-    keep = 1.0 - REDUCTION if v_kph >= V_GOAL_KPH else 1.0
-    b = None if bound is None else bound["cti"]
-    best_applies = b is None or b <= BOUND_BELOW_BEST * best["cti"]
-    vs_prod = keep * prod["cti"] - ctrl["cti"]
-    if vs_prod < 0.0 and b is not None and v_kph >= V_GOAL_KPH and b > keep * prod["cti"]:
-        vs_prod = UNREACHABLE  # the 15 % below production that even the bound does not reach
-    return {
-        "cti_vs_bound": math.inf if b is None else BOUND_FACTOR * b - ctrl["cti"],
-        "a3ms_vs_production": prod["chest_a3ms_g"] - ctrl["chest_a3ms_g"],
-        "cti_vs_production": vs_prod,
-        "cti_vs_low_limiter": (low["cti"] - ctrl["cti"] if low["chest_excursion_max_m"] <= space
-                               else math.inf),
-        "cti_vs_adaptive_limiter": belts[ADAPTIVE]["cti"] - ctrl["cti"],
-        "cti_vs_best_adaptive": best["cti"] - ctrl["cti"] if best_applies else math.inf,
-        "excursion": space - ctrl["chest_excursion_max_m"],
-        "deflection": (ctrl["occupant_deflection_design_mm"] + DEFLECTION_SLACK_MM
-                       - ctrl["chest_deflection_max_mm"]),
-    }
 
 
 @functools.cache
@@ -178,8 +148,8 @@ def report(records: list[dict], source: str, failed=()) -> str:
     occupants = sorted({r["occupant"] for r in records})
     lines = ["# The occupant family: the one design per occupant against the belts a car can carry", "",
              f"Made by `python benchmarks/family_report.py` from {source}. Each crash is a pulse x "
-             "occupant x mass; a goal is met when its margin is >= 0 (benchmarks/family_report.py "
-             "states each goal).", "",
+             "occupant x mass; a goal is met when its margin is >= 0 (sim/injury/goals.py states each "
+             "goal).", "",
              "| goal | " + " | ".join(occupants) + " |", "| --- |" + " --- |" * len(occupants)]
     for g in GOALS:
         if all(r["margins"][g] == math.inf for r in records):

@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-SPLIT_KPH = 45.0  # between the 30 km/h training pulse and the 50-64 km/h ones
+SPLIT_KPH = 45.0  # between the 30-44 km/h training pulses and the 50-64 km/h ones
 N_LEVELS = 3
 
 

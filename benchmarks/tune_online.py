@@ -5,13 +5,14 @@ For every combination of the knobs in the grid (``--grid`` JSON, keys of
 loop (electric actuator, PreCrash on) on each of ``TRAINING_PULSES`` and the production passive belt
 runs once per pulse. A combination scores ``max over pulses of CTI / CTI_production`` plus 10 per m
 of excursion above the occupant's space (``--occupant``; 0.2 m for the 50th: the hard limit); the
-table is printed best first, by the pulses on which the occupant leaves the space, then by the score
-(``sim.design.tuning.online_score``). The evaluation pulses
+table is printed best first, by the pulses on which every goal that the production belt, the low
+limiter and the adaptive limiter can judge is met, then by the pulses on which the occupant leaves
+the space, then by the score (``sim.design.tuning.online_score``). The evaluation pulses
 (``sim.crash.pulses.EVALUATION_PULSES``) are not used here.
 
 Usage::
 
-    python benchmarks/tune_online.py                       # the default grid (~2 min on 2 cores)
+    python benchmarks/tune_online.py                       # the default grid (~4 min on 2 cores)
     python benchmarks/tune_online.py --grid '{"s_plan_fraction": [1.1, 1.15]}'
     python benchmarks/tune_online.py --occupant h3-05f --grid '{"s_plan_fraction": [0.9, 1.0]}'
     python benchmarks/tune_online.py --occupant h3-95m --grid '{"hold_a_bar_g": [20, 25, 30, 40, 60]}'
@@ -36,7 +37,7 @@ if str(ROOT) not in sys.path:
 
 from sim.crash.pulses import parse_pulse  # noqa: E402
 from sim.design.settings import FORCE_PLAN_KEYS, TRAINING_PULSES, occupant_settings  # noqa: E402
-from sim.design.tuning import online_score, production_summaries  # noqa: E402
+from sim.design.tuning import baseline_summaries, online_score  # noqa: E402
 from sim.model.occupants import DEFAULT_OCCUPANT, OCCUPANTS  # noqa: E402
 from sim.model.plant import occupant_model  # noqa: E402
 
@@ -50,37 +51,39 @@ def main(argv=None) -> int:
                     help="tune the one design made for this occupant (its space is the limit)")
     args = ap.parse_args(argv)
     plant = occupant_model(args.occupant)
-    base = occupant_settings(plant.occupant)
-    bad = sorted(set(args.grid) - {f.name for f in fields(base)})  # to_dict drops a ride-down's plan keys
+    settings = occupant_settings(plant.occupant)
+    bad = sorted(set(args.grid) - {f.name for f in fields(settings)})  # to_dict drops a ride-down's plan keys
     if bad:
         print(f"tune_online: error: unknown setting {bad[0]!r}", file=sys.stderr)
         return 2
     plan_only = sorted(set(args.grid) & set(FORCE_PLAN_KEYS[1:]))
-    if plan_only and base.plan != "force" and "force" not in args.grid.get("plan", ()):
+    if plan_only and settings.plan != "force" and "force" not in args.grid.get("plan", ()):
         print(f"tune_online: error: {plan_only[0]!r} is a force-plan setting: add \"plan\": [\"force\"] "
               "to the grid (a ride-down design does not have it)", file=sys.stderr)
         return 2
     pulses = [parse_pulse(p) for p in TRAINING_PULSES]
-    prod = production_summaries(pulses, plant)
-    cells = (f"{p.name} {s['cti']:.3f}" for p, s in zip(pulses, prod, strict=True))
+    base = baseline_summaries(pulses, plant)
+    cells = (f"{p.name} {s['cti']:.3f}" for p, s in zip(pulses, base.production, strict=True))
     print("production CTI: " + ", ".join(cells))
     rows = []
     t0 = time.time()
     keys = list(args.grid)
     for vals in itertools.product(*args.grid.values()):
         setting = dict(zip(keys, vals, strict=True))
-        r = online_score(replace(base, **setting), plant, pulses, prod)
+        r = online_score(replace(settings, **setting), plant, pulses, base)
         rows.append((r.key, setting, r.summaries))
-        print(f"{len(rows)}: {setting} score {r.score:.3f}, {r.pulses_over_space} pulses beyond the space "
-              f"({time.time() - t0:.0f} s)", flush=True)
+        print(f"{len(rows)}: {setting} score {r.score:.3f}, {r.pulses_over_space} pulses beyond the space, "
+              f"every goal on {r.goals_met} ({time.time() - t0:.0f} s)", flush=True)
     rows.sort(key=lambda r: r[0])
-    print("\n| beyond the space | score | setting | mean CTI | " + " | ".join(p.name for p in pulses) + " |")
-    print("| --- | --- | --- | --- |" + " --- |" * len(pulses))
-    for (n_over, score), setting, ss in rows[:15]:
+    print("\n| every goal | beyond the space | score | setting | mean CTI | "
+          + " | ".join(p.name for p in pulses) + " |")
+    print("| --- | --- | --- | --- | --- |" + " --- |" * len(pulses))
+    for (n_met, n_over, score), setting, ss in rows[:15]:
         cells = [f"CTI {s['cti']:.3f}, {s['chest_a3ms_g']:.1f} g, {s['chest_excursion_max_m']:.3f} m"
                  for s in ss]
         mean = sum(s["cti"] for s in ss) / len(ss)
-        print(f"| {n_over} | {score:.3f} | {json.dumps(setting)} | {mean:.3f} | " + " | ".join(cells) + " |")
+        print(f"| {-n_met} | {n_over} | {score:.3f} | {json.dumps(setting)} | {mean:.3f} | "
+              + " | ".join(cells) + " |")
     return 0
 
 

@@ -850,10 +850,11 @@ _SET_TOP = {"format", "version", "hash", "generator", "fallback_class", "classes
 #: schedule the delays come from. They describe the car, its bus and the firmware's fault handling,
 #: not the occupant; a core switching class in STANDBY must not change any of them.
 SET_SHARED_SECTIONS = ("ts_s", "sizes", "safety", "sensors", "actuator", "schedule")
-#: the reference's keys every member shares: its kind and timing (the C core compiles one reference
-#: kind, and detection's use of PreCrash must not depend on the class)
-SET_SHARED_REFERENCE = ("kind", "replan_ticks", "end_ticks", "te_max_s", "precrash_max_age_ticks",
-                        "plan_step_ticks")
+#: the reference's keys every member shares: its timing (re-plan period and end, and detection's use
+#: of PreCrash must not depend on the class). Its kind may differ: each member's step is its own,
+#: in Python and in the generated C (``sim.codegen.c_tables.render_step_set``), and so is a force
+#: plan's prediction (its samples and their period)
+SET_SHARED_REFERENCE = ("replan_ticks", "end_ticks", "te_max_s", "precrash_max_age_ticks")
 #: the controller's keys every member shares: what the actuator node starts from and locks at (it
 #: cannot know which class the firmware runs, under a missing or wrong frame least of all); the force
 #: cap ``f_max_n`` may differ per class (the actuator's own range is the shared ``actuator`` section)
@@ -947,11 +948,12 @@ def load_design_set(obj) -> DesignSet:
         meta: {...}          # optional, free-form, covered by the hash
 
     Every member is checked by :func:`load_design`; the members must agree key for key on
-    :data:`SET_SHARED_SECTIONS` and on the reference's :data:`SET_SHARED_REFERENCE` (and a force
-    plan's number of samples), and have an on-line reference (a per-pulse table knows its occupant).
-    What may differ per class: the model and observer (the occupant's dynamics), the controller's
-    gains, limits and the pretension and fallback forces, the reference's space, speeds and limits,
-    the thorax's deflection limit and gain.
+    :data:`SET_SHARED_SECTIONS`, on the reference's :data:`SET_SHARED_REFERENCE` and on the
+    controller's :data:`SET_SHARED_CONTROLLER`, and have an on-line reference (a per-pulse table knows
+    its occupant). What may differ per class: the model and observer (the occupant's dynamics), the
+    controller's gains and force cap, the reference's kind (the ride-down plan or the force plan, with
+    its own prediction and number of samples), space, speeds and limits, the thorax's deflection limit
+    and gain.
 
     Raises
     ------
@@ -1015,10 +1017,6 @@ def load_design_set(obj) -> DesignSet:
             if _plain(m["reference"].get(k)) != _plain(ref["reference"].get(k)):
                 raise DesignError(f"design set class {c}: reference.{k} differs from the fallback class "
                                   f"{fb}'s; every member must share it")
-        n_plan = len(m["reference"].get("plan_rows", ()))
-        if n_plan != len(ref["reference"].get("plan_rows", ())):
-            raise DesignError(f"design set class {c}: its force plan has {n_plan} samples, the fallback "
-                              f"class {fb}'s another number; every member must have the same")
     return DesignSet(hash=h, generator=d["generator"], fallback_class=fb, classes=classes,
                      designs=tuple(loaded))
 

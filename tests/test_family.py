@@ -47,9 +47,9 @@ def test_with_a_valid_frame_the_set_runs_the_occupants_own_design_bit_for_bit(fa
 #: frame) -> the goals the run misses, measured on ncap56 with the electric actuator: the issue asks
 #: that every such case stays within the occupant's space and no worse than production on CTI. The
 #: small occupant's design (the fallback) keeps the larger ones in their space but loads them more
-#: than production (CTI 0.868 against 0.851 for the 50th, 0.807 against 0.804 for the 95th); a
-#: larger occupant's design on the 5th female uses space she does not have (0.19-0.20 m of her
-#: 0.104 m); her own design misses her space too (0.114 m: her deflection limit cuts the force and the
+#: than production (CTI 0.869 against 0.851 for the 50th, 0.807 against 0.804 for the 95th); a
+#: larger occupant's design on the 5th female uses space she does not have (0.19-0.21 m of her
+#: 0.104 m); her own design misses her space too (0.113 m: her deflection limit cuts the force and the
 #: electric motor cannot give the 4 kN asked for late in the pulse, docs/ARCHITECTURE.md, "The
 #: planned space per occupant"). The 50th's design on the 95th male keeps his space at a CTI below
 #: production's (0.769 against 0.804) since the pretensioner's hand-over (rt.controller).

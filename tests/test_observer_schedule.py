@@ -15,8 +15,7 @@ import pytest
 
 from sim.crash.pulses import parse_pulse
 from sim.design.design_file import make_design
-from sim.design.observer_schedule import Sensing, estimate_errors, replay, schedule_points
-from sim.design.settings import TRAINING_PULSES
+from sim.design.observer_schedule import SCHEDULE_PULSES, Sensing, estimate_errors, replay, schedule_points
 from sim.loop.closed_loop import run_closed_loop
 from sim.model.plant import occupant_model
 
@@ -29,7 +28,7 @@ EXCURSION_MM = 5.0  # a fortieth of the 50th's space
 def study():
     plant = occupant_model("h3-50m")
     design = make_design(None, plant=plant)
-    models = schedule_points(plant, design, [parse_pulse(p) for p in TRAINING_PULSES])
+    models = schedule_points(plant, design, [parse_pulse(p) for p in SCHEDULE_PULSES])
     return plant, design, models
 
 
@@ -44,7 +43,7 @@ def _errors(r, tr, te):
 @pytest.mark.parametrize("spec", ["ncap56", "hv56"])
 def test_the_schedule_reads_the_crash_the_equilibrium_filter_misreads(study, spec):
     plant, design, models = study
-    assert len(models) == 1 + 8 * len(TRAINING_PULSES)
+    assert len(models) == 1 + 8 * len(SCHEDULE_PULSES)
     pulse = parse_pulse(spec)
     tr = run_closed_loop(pulse, design, plant=plant)
     te = int(round(pulse.te_s / tr.dt_s))

@@ -620,3 +620,43 @@ def test_a_force_plan_set_runs_bit_for_bit_in_c(plant):
         assert np.array_equal(runs["c"].extra[key], runs["python"].extra[key]), key
     assert (runs["c"].extra["state"] == ACTIVE).any()
     assert runs["c"].meta["occupant_class_used"] == OCCUPANT_LARGE
+
+
+@needs_cc
+def test_a_set_may_mix_the_plans_and_each_member_runs_its_own_in_c(one_design, plant):
+    """The members may differ in the reference's kind and in the force plan's length: here SMALL,
+    the fallback, runs a force plan of 100 samples (so the header's plan tables and the float32
+    step are a force plan's), MID the ride-down plan of the one design, LARGE a force plan of 200
+    samples with 10 % more space. With each class reported, the set runs that member's own crash
+    bit for bit, in the Python core and in the C core, whose one ``ab_step.c`` holds all three
+    steps (a member's plan tables sized wrong would not compile, or would read zeros, and differ)."""
+    import sim.codegen.c_firmware  # noqa: F401  (registers the C core)
+    from sim.crash.pulses import parse_pulse
+    from sim.design.design_file import make_design as make_real_design
+    from sim.design.settings import DesignSettings
+    from sim.loop.closed_loop import run_closed_loop
+
+    short = make_real_design(None, plant=plant, settings=DesignSettings(plan="force", plan_horizon_s=0.1))
+    long_ = copy.deepcopy(make_real_design(None, plant=plant, settings=DesignSettings(plan="force")))
+    long_["reference"]["s_plan_m"] *= 1.1  # more space: its run differs from SMALL's within 80 ms
+    long_["hash"] = design_hash(long_)
+    members = {OCCUPANT_SMALL: short, OCCUPANT_MID: one_design, OCCUPANT_LARGE: long_}
+    s = make_design_set(members, OCCUPANT_SMALL, generator="tests")
+    loaded = load_design_set(s).designs
+    assert [d.reference.kind for d in loaded] == ["force-plan", "online", "force-plan"]
+    assert [len(d.reference.plan_force_gain) for d in (loaded[0], loaded[2])] == [100, 200]
+    pulse = parse_pulse("ncap56").with_duration(0.08)
+    forces = {}
+    for cls, own in members.items():
+        single = run_closed_loop(pulse, own, plant=plant)
+        runs = {c: run_closed_loop(pulse, s, plant=plant, occupant_class=cls, controller=c)
+                for c in ("python", "c")}
+        for key in ("f_cmd_n", "a_chest_est_mps2", "a_ref_mps2", "state"):
+            assert np.array_equal(runs["python"].extra[key], single.extra[key]), (cls, key)
+            assert np.array_equal(runs["c"].extra[key], runs["python"].extra[key]), (cls, key)
+        assert runs["c"].meta["occupant_class_used"] == cls
+        assert (runs["c"].extra["state"] == ACTIVE).any()
+        forces[cls] = runs["c"].extra["f_cmd_n"]
+    # three plans, not one run three times
+    assert not np.array_equal(forces[OCCUPANT_SMALL], forces[OCCUPANT_MID])
+    assert not np.array_equal(forces[OCCUPANT_SMALL], forces[OCCUPANT_LARGE])

@@ -1,18 +1,23 @@
-"""The planned space per occupant (``sim.design.settings.PLAN_SPACE_FRACTION``) is the tuning's optimum.
+"""Each occupant's tuned settings (``sim.design.settings.OCCUPANT_TUNING``: the plan, the planned space
+and the pretensioner's hand-over) are the tuning's optimum.
 
-Each occupant's ``s_plan_fraction`` was chosen on the training pulses by
-``sim.design.tuning.online_score`` (ranked by its ``key``: the pulses beyond the space, then the
-score) on a grid of step 0.03. Here the shipped value ranks no worse than either neighbour on that
-grid, with the same function on the same pulses: a change to the plant, the observer or the plan
-that moves the optimum fails this test (re-tune with ``benchmarks/tune_online.py``) instead of
-leaving a stale value in the firmware.
+Each occupant's plan ("ride-down" or "force"), ``s_plan_fraction`` and ``hold_a_bar_g`` were chosen on
+the training pulses by ``sim.design.tuning.online_score`` (ranked by its ``key``: the pulses on which
+every goal the three belts can judge is met, then the pulses beyond the space, then the score) on a
+grid of step 0.03 and 5 g. Here the shipped setting ranks no worse than either neighbouring fraction,
+either neighbouring hand-over, and the other plan at the same three fractions, with the same function
+on the same pulses: a change to the plant, the observer or the plans that moves the optimum fails this
+test (re-tune with ``benchmarks/tune_online.py``) instead of leaving a stale choice in the firmware.
 
 The comparison is exact (<=): every run is deterministic (seeded sensor noise, a fixed-step
-integration). Where a neighbour leaves the space on as many pulses, the shipped value's score is
-lower by 0.006 (the 5th female) to 0.017 (the 95th male), about 10^13 times a double's rounding of
-a CTI ratio near 1; the other neighbours leave the space on more pulses. The closest call is a
-count: the 95th male at 1.18 leaves his space on ncap56 by 0.03 mm, 10^11 times the rounding of an
-excursion of 0.25 m.
+integration). Where a neighbour ties on both counts, the score decides. The neighbouring fractions and
+plans all lose on a count (the closest: the 5th female's ride-down plan at 0.96 meets every goal on as
+many training pulses as the shipped 0.93 but leaves her space on three against one). The hand-over is
+a closer call: for the 50th and the 95th male, 20 g and 30 g tie the shipped 25 g on both counts and
+on the score to the last bit (the score's worst pulse does not depend on it there); they move only
+the mean CTI (the 50th 0.471 / 0.472 / 0.473, the 95th 0.460 / 0.461 / 0.461). An exact tie ranks
+equal (<= holds), and the rule keeps the class default then. Every alternative's runs are checked
+to differ from the shipped ones, so no check can pass by a tie of every run.
 """
 
 from __future__ import annotations
@@ -22,49 +27,84 @@ import functools
 import pytest
 
 from sim.crash.pulses import parse_pulse
-from sim.design.settings import PLAN_SPACE_FRACTION, TRAINING_PULSES, DesignSettings, occupant_settings
-from sim.design.tuning import online_score, production_summaries
+from sim.design.settings import OCCUPANT_TUNING, TRAINING_PULSES, DesignSettings, occupant_settings
+from sim.design.tuning import baseline_summaries, online_score
 from sim.model.occupants import OCCUPANTS
 from sim.model.plant import occupant_model
 
-#: the tuning grid's step (sim.design.settings, PLAN_SPACE_FRACTION)
+#: the tuning grid's steps (sim.design.settings.OCCUPANT_TUNING)
 STEP = 0.03
-DEFAULT = DesignSettings().s_plan_fraction
+HOLD_STEP_G = 5.0
+DEFAULT = DesignSettings()
+OTHER_PLAN = {"ride-down": "force", "force": "ride-down"}
 
 
 @functools.cache
-def _production(name: str) -> tuple:
-    return production_summaries([parse_pulse(p) for p in TRAINING_PULSES], occupant_model(name))
+def _baselines(name: str):
+    return baseline_summaries([parse_pulse(p) for p in TRAINING_PULSES], occupant_model(name))
 
 
-def _score(name: str, fraction: float):
-    return _score_at(name, round(fraction, 6))  # the grid's values, not their binary neighbours
+def _score(name: str, **changes):
+    # the grid's values, not their binary neighbours (and a hashable key for the cache)
+    return _score_at(name, tuple(sorted((k, round(v, 6) if isinstance(v, float) else v)
+                                        for k, v in changes.items())))
 
 
 @functools.cache
-def _score_at(name: str, fraction: float):
+def _score_at(name: str, changes: tuple):
     plant = occupant_model(name)
-    settings = occupant_settings(plant.occupant, s_plan_fraction=fraction)
-    assert settings.s_plan_fraction == fraction  # the explicit value wins over the occupant's
-    return online_score(settings, plant, [parse_pulse(p) for p in TRAINING_PULSES], _production(name))
+    settings = occupant_settings(plant.occupant, **dict(changes))
+    for k, v in changes:
+        assert getattr(settings, k) == v  # the explicit value wins over the occupant's
+    return online_score(settings, plant, [parse_pulse(p) for p in TRAINING_PULSES], _baselines(name))
+
+
+def _shipped(name: str) -> DesignSettings:
+    shipped = occupant_settings(occupant_model(name).occupant)
+    for k in ("plan", "s_plan_fraction", "hold_a_bar_g"):
+        assert getattr(shipped, k) == OCCUPANT_TUNING.get(name, {}).get(k, getattr(DEFAULT, k))
+    return shipped
+
+
+def _ranks_first(name: str, alternatives: list[dict]) -> None:
+    """The shipped setting's key is <= each alternative's (changes to it), whose runs differ from the
+    shipped ones (else every key would tie and the ranking test nothing)."""
+    chosen = _score(name)
+    for changes in alternatives:
+        other = _score(name, **changes)
+        assert [s["cti"] for s in other.summaries] != [s["cti"] for s in chosen.summaries], changes
+        assert chosen.key <= other.key, (
+            f"{name}: {changes} ranks {other.key}, before the shipped setting's {chosen.key}: "
+            f"re-tune (benchmarks/tune_online.py)")
 
 
 @pytest.mark.parametrize("name", OCCUPANTS)
 def test_each_occupant_plans_the_space_its_tuning_chose(name):
-    shipped = occupant_settings(occupant_model(name).occupant).s_plan_fraction
-    assert shipped == PLAN_SPACE_FRACTION.get(name, DEFAULT)
-    chosen = _score(name, shipped)
-    for f in (shipped - STEP, shipped + STEP):
-        other = _score(name, f)
-        # the fraction reaches the runs (else every key would tie and the ranking test nothing)
-        assert [s["cti"] for s in other.summaries] != [s["cti"] for s in chosen.summaries]
-        assert chosen.key <= other.key, (
-            f"{name}: s_plan_fraction {f:.2f} ranks {other.key}, before the shipped "
-            f"{shipped:.2f}'s {chosen.key}: re-tune (benchmarks/tune_online.py)")
+    f = _shipped(name).s_plan_fraction
+    _ranks_first(name, [{"s_plan_fraction": f - STEP}, {"s_plan_fraction": f + STEP}])
+
+
+@pytest.mark.parametrize("name", OCCUPANTS)
+def test_each_occupant_runs_the_plan_its_tuning_chose(name):
+    shipped = _shipped(name)
+    other, f = OTHER_PLAN[shipped.plan], shipped.s_plan_fraction
+    _ranks_first(name, [{"plan": other, "s_plan_fraction": x} for x in (f - STEP, f, f + STEP)])
+
+
+@pytest.mark.parametrize("name", OCCUPANTS)
+def test_each_occupant_hands_over_where_its_tuning_chose(name):
+    h = _shipped(name).hold_a_bar_g
+    _ranks_first(name, [{"hold_a_bar_g": h - HOLD_STEP_G}, {"hold_a_bar_g": h + HOLD_STEP_G}])
 
 
 def test_the_5th_female_plans_less_space_than_the_class_default_and_keeps_more_of_hers():
     # her observer reads her excursion only 2-8 % high, so the class default ran her past her space
-    own, default = _score("h3-05f", PLAN_SPACE_FRACTION["h3-05f"]), _score("h3-05f", DEFAULT)
+    own, default = _score("h3-05f"), _score("h3-05f", s_plan_fraction=DEFAULT.s_plan_fraction)
     assert own.pulses_over_space < default.pulses_over_space
     assert own.over_space_m < 0.5 * default.over_space_m
+
+
+def test_the_5th_female_hands_over_sooner_than_the_class_default_and_meets_more_goals():
+    # 20 g against the class default's 25 g
+    own, default = _score("h3-05f"), _score("h3-05f", hold_a_bar_g=DEFAULT.hold_a_bar_g)
+    assert own.goals_met > default.goals_met

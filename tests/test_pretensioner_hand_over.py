@@ -11,9 +11,9 @@ The criterion, on ncap56 with either kind that has a pretensioner (the ideal sou
 no hold): over the 5 ms after the stroke the belt pays out less than half of the webbing the
 stroke took in. Measured (the one design per occupant, this test's quantities):
 without the hand-over 76-163 % of it (the 5th female's electric belt 31.7 of 30.6 mm, the 95th
-male's 42.3 of 26.0 mm); with it 0-24 % (the 95th's electric belt 6.3 mm: the PI then lowers the
-force on purpose, as the chest decelerates beyond the reference). Half lies between the two with
-room on both sides.
+male's 42.3 of 26.0 mm, both with the ride-down plan); with it 0-24 % (the 95th male's force plan,
+his one design now: electric 1.5 of 26.0 mm, semi-active 6.1 of 26.1 mm). Half lies between the two
+with room on both sides.
 """
 
 from __future__ import annotations

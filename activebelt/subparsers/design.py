@@ -23,10 +23,12 @@ def add_parser(subparsers) -> None:
                    help="cti: reference and force limit for the combined thoracic index with the chest "
                         "deflection held at 35 mm; a3ms: the paper's chest-deceleration reference alone "
                         "(default: cti, a3ms for --actuator ideal)")
-    p.add_argument("--plan", choices=("ride-down", "force"), default="ride-down",
+    p.add_argument("--plan", choices=("ride-down", "force"), default=None,
                    help="what the one design's on-line plan sets: ride-down a chest deceleration the PI "
                         "controller tracks; force the belt force, the lowest level keeping the predicted "
-                        "excursion in the space (rt/reference.py; default: ride-down)")
+                        "excursion in the space (rt/reference.py; default: the occupant's, "
+                        "sim.design.settings.OCCUPANT_TUNING: force for the 95th male, ride-down for the "
+                        "others; the occupant's planned space stays the one tuned for its own plan)")
     p.add_argument("--integral-only", action="store_true",
                    help="Kp = 0: the paper's pure integral controller (default: PI, Kp by the "
                         "gain-margin rule of sim/design/controller.py)")
@@ -51,7 +53,7 @@ def _family(args, pulse, actuator, bias: float) -> int:
     from sim.design.family import family_design_set
     from sim.design.json_file import write_design
 
-    given = [o for o, v in (("--pulse", pulse is not None), ("--plan", args.plan != "ride-down"),
+    given = [o for o, v in (("--pulse", pulse is not None), ("--plan", args.plan is not None),
                             ("--objective", args.objective is not None),
                             ("--integral-only", args.integral_only), ("--payout-bias-m", bias != 0.0),
                             ("--occupant", getattr(args, "occupant", "h3-50m") != "h3-50m")) if v]
@@ -85,7 +87,7 @@ def run(args) -> int:
     from sim.design.settings import occupant_settings
     from sim.model.plant import occupant_model
 
-    if args.pulse is not None and args.plan != "ride-down":
+    if args.pulse is not None and args.plan is not None:
         raise InputError("--plan is the one design's on-line plan: not with --pulse (a per-pulse design's "
                          "reference is the clairvoyant table)")
     pulse = None if args.pulse is None else parse_pulse(args.pulse)
@@ -100,7 +102,7 @@ def run(args) -> int:
     plant = occupant_model(getattr(args, "occupant", "h3-50m"))
     st = occupant_settings(plant.occupant, noise=NoiseModel(sigma_bias_m=bias),
                            proportional=not args.integral_only, actuator=actuator, objective=args.objective,
-                           plan=args.plan)
+                           **({} if args.plan is None else {"plan": args.plan}))
     with progress(desc="designing (observer, gains, reference; up to a minute)",
                   quiet=getattr(args, "quiet", False)):
         d = make_design(pulse, plant=plant, settings=st)

@@ -58,8 +58,9 @@ from sim.codegen.c_literals import c_double as _d
 
 GENERATOR = "sim/codegen/c_tables.py"
 #: 2: the on-line reference, the controller takes a_ref and done; 3: the double observer step is
-#: rt.observer's fused product; 4: the force plan
-GENERATOR_VERSION = "4"
+#: rt.observer's fused product; 4: the force plan; 5: the step's plan resolved per design (no
+#: AB_REF_FORCE_PLAN), a set's members may differ in kind
+GENERATOR_VERSION = "5"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 CAN_DB_NAME = "activebelt_can"
 CTRL_NODE = "CTRL"
@@ -211,12 +212,9 @@ def render_header(d, *, set_hash: str | None = None) -> str:
                  ("AB_REF_END_TICKS", str(r.end_ticks), "... held this long (ticks): the pulse is over"),
                  ("AB_REF_PRECRASH_MAX_AGE_TICKS", str(r.precrash_max_age_ticks),
                   "a PreCrash sample older than this at detection is not used (the caller's check)")]
-    plan = is_force_plan(d)
-    defs += [("AB_REF_FORCE_PLAN", "1" if plan else "0",
-              "1: the plan sets the force (rt.reference.ForcePlanReference)")]
-    if plan:
+    if is_force_plan(d):  # the step's own code says which plan it runs (_kind_branches)
         defs += [("AB_PLAN_N", str(len(d.reference.plan_force_gain)),
-                  "force plan: samples of the prediction")]
+                  "force plan: samples of the prediction (its tables' size)")]
     lines = [_banner("coefficient tables and reference step of the firmware core",
                      f"Design sha256 {d.hash}."),
              "#ifndef AB_DESIGN_H", "#define AB_DESIGN_H", "",
@@ -242,7 +240,7 @@ def render_header(d, *, set_hash: str | None = None) -> str:
             f"extern const {t} ab_excursion_rows{sfx}[2][AB_NX];" if online
             else f"extern const {t} ab_a_ref{sfx}[AB_N_REF];", "",
         ]
-        if plan:
+        if is_force_plan(d):
             lines += [f"extern const {t} ab_plan_rows{sfx}[AB_PLAN_N][AB_NX];",
                       f"extern const {t} ab_plan_neg_g{sfx}[AB_PLAN_N];",
                       f"extern const {t} ab_plan_c{sfx}[AB_PLAN_N + 1];", ""]
@@ -461,11 +459,30 @@ def fused_observer(d) -> tuple[np.ndarray, np.ndarray]:
     return obs._g_pred, obs._g_corr
 
 
+#: a template's branch on the plan: ``/*@force-plan*/ .. [/*@else*/ ..] /*@end*/`` (whole lines)
+_KIND_BRANCH = re.compile(r"^/\*@force-plan\*/\n(.*?)(?:^/\*@else\*/\n(.*?))?^/\*@end\*/\n", re.M | re.S)
+
+
+def _kind_branches(text: str, plan: bool) -> str:
+    """``text`` with each branch on the plan resolved for a design whose plan sets the force or not.
+    Resolved here, not by a macro of the header: a design set's members may differ in kind, and each
+    member's step is its own text in the one ``ab_step.c``."""
+    out = _KIND_BRANCH.sub(lambda mo: mo.group(1) if plan else (mo.group(2) or ""), text)
+    if "/*@" in out:  # a marker off its own line, or misspelt: the branch would compile as both
+        near = out[out.index("/*@"):][:40]
+        raise InputError(f"template: a plan-branch marker is not resolved near {near!r}")
+    return out
+
+
+def _template(name: str, d) -> Template:
+    return Template(_kind_branches((TEMPLATES / name).read_text(encoding="utf-8"), is_force_plan(d)))
+
+
 def _variant(d, t: str) -> str:
     """The step of ``d`` in C type ``t`` ("double": the fused observer, rt's twin; "float": delta form)."""
-    tpl = Template((TEMPLATES / "ab_step.c.in").read_text(encoding="utf-8"))
+    tpl = _template("ab_step.c.in", d)
     kind = "online" if is_online(d) else "table"
-    tpl_ref = Template((TEMPLATES / f"ab_reference_{kind}.c.in").read_text(encoding="utf-8"))
+    tpl_ref = _template(f"ab_reference_{kind}.c.in", d)
     consts = online_constants(d) if is_online(d) else []
     k = 1 if t == "double" else 2
     sfx = "" if k == 1 else "_f"
@@ -473,8 +490,8 @@ def _variant(d, t: str) -> str:
     zero = "0.0" if k == 1 else "0.0f"
     subs = {n: (lit_d if k == 1 else lit_f) for n, lit_d, lit_f in _scalars(d)}
     rsubs = {**subs, **{n: lit(v) for n, v, _ in consts}}
-    force_plan = (Template((TEMPLATES / "ab_reference_force_plan.c.in").read_text(encoding="utf-8"))
-                  .substitute(T=t, S=sfx, ZERO=zero, **rsubs) if is_force_plan(d) else "")
+    force_plan = "" if not is_force_plan(d) else _template("ab_reference_force_plan.c.in", d).substitute(
+        T=t, S=sfx, ZERO=zero, PLAN_N=str(len(d.reference.plan_force_gain)), **rsubs)
     reference = tpl_ref.substitute(T=t, S=sfx, ZERO=zero, TWO=lit(2.0), FORCE_PLAN=force_plan, **rsubs)
     return tpl.substitute(T=t, S=sfx, VARIANT="fused, as rt.observer" if k == 1 else "delta form",
                           ZERO=zero, OBSERVER_STEP=_OBSERVER_STEP[t], REFERENCE=reference, **subs)
@@ -524,9 +541,10 @@ def _member_tables(d, i: int) -> str:
             ("excursion_rows", np.asarray(d.reference.excursion_rows), "[2][AB_NX]")]
     if is_force_plan(d):
         r = d.reference
-        rows += [("plan_rows", np.asarray(r.plan_rows), "[AB_PLAN_N][AB_NX]"),
-                 ("plan_neg_g", np.array([-g for g in r.plan_force_gain]), "[AB_PLAN_N]"),
-                 ("plan_c", np.asarray(r.plan_vehicle_gain), "[AB_PLAN_N + 1]")]
+        n = len(r.plan_force_gain)  # the member's own: members' predictions may differ in length
+        rows += [("plan_rows", np.asarray(r.plan_rows), f"[{n}][AB_NX]"),
+                 ("plan_neg_g", np.array([-g for g in r.plan_force_gain]), f"[{n}]"),
+                 ("plan_c", np.asarray(r.plan_vehicle_gain), f"[{n + 1}]")]
     return "".join("static " + _array("double", f"ab_m{i}_{k}", v, _d, dim) for k, v, dim in rows)
 
 

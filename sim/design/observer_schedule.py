@@ -7,8 +7,8 @@ and the filter reads the chest acceleration 30-45 m/s^2 wrong and the excursion 
 22). This module measures what scheduling the filter over several linearizations would give, before
 any of it goes into ``rt``:
 
-* **Points.** The one design runs in the closed loop on each training pulse
-  (``sim.design.settings.TRAINING_PULSES``); on each, the states where the chest excursion first
+* **Points.** The one design runs in the closed loop on each of the study's training pulses
+  (:data:`SCHEDULE_PULSES`); on each, the states where the chest excursion first
   reaches ``k / per_pulse`` of its peak (k = 1 .. per_pulse) are points, beside the equilibrium.
 * **Local models.** At a point ``(x_p, u_p)`` (``u = [belt force N, vehicle acceleration m/s^2]``) the
   design model's state derivative is linearized by central differences (steps ``h_x`` in the state,
@@ -44,11 +44,17 @@ import numpy as np
 from rt.enums import TICK_S
 from sim.common.exact_linalg import dare, expm, matmul
 from sim.design.observer import NoiseModel, filter_gain, input_noise, lift
+from sim.design.settings import TRAINING_PULSES
 from sim.model.linear import linearize
 from sim.model.plant import IDX, NX
 
-__all__ = ["LocalModel", "ScheduledObserver", "Sensing", "estimate_errors", "local_model", "replay",
-           "schedule_points"]
+__all__ = ["SCHEDULE_PULSES", "LocalModel", "ScheduledObserver", "Sensing", "estimate_errors", "local_model",
+           "replay", "schedule_points"]
+
+#: the training pulses the schedule's points come from: the five the study was measured on
+#: (docs/ARCHITECTURE.md, "A scheduled observer"); the six that ``TRAINING_PULSES`` gained later, for
+#: the tuning's count of pulses that meet the goals, are not in it
+SCHEDULE_PULSES = TRAINING_PULSES[:5]
 
 #: the state of the spool (the pay-out is this state less its equilibrium) and of the sternum
 I_SPOOL, I_STERNUM = IDX["x_s"], IDX["s_st"]

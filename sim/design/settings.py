@@ -18,14 +18,26 @@ from sim.design.schedule import EXEC_BUDGET_US, ScheduleDelays, schedule_delays
 from sim.devices.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
 from sim.devices.sensors import ACCEL_NOISE_MPS2, ACCEL_PERIOD_TICKS, ENCODER_PERIOD_TICKS
 
-__all__ = ["FORCE_PLAN_KEYS", "OBJECTIVES", "PLANS", "PLAN_SPACE_FRACTION", "TRAINING_PULSES", "TS_S",
+__all__ = ["FORCE_PLAN_KEYS", "OBJECTIVES", "OCCUPANT_TUNING", "PLANS", "TRAINING_PULSES", "TS_S",
            "DesignSettings", "occupant_settings"]
 
 TS_S = TICK_S  # the tick (s) the design is made for
-#: the pulses the one design's on-line reference was tuned on (``benchmarks/tune_online.py``); the
-#: evaluation (``sim.crash.pulses.EVALUATION_PULSES``, ``benchmarks/bench_agnostic.py``) uses none of them
+#: the pulses the one design's on-line reference and the adaptive limiter are tuned on
+#: (``benchmarks/tune_online.py``, ``benchmarks/tune_adaptive.py``); the evaluation
+#: (``sim.crash.pulses.EVALUATION_PULSES``, ``benchmarks/bench_agnostic.py``) and the held-out set use
+#: none of them. The first five are the three measured-shape pulses and two parametric ones; the
+#: other six are parametric pulses of the evaluation's families (half-sine, haversine, soft and stiff
+#: bi-slope, two-peak; with and without rebound) at 35-60 km/h, each a combination of family, speed,
+#: duration and shape that no evaluation or held-out pulse has, so that a count of pulses meeting the
+#: goals (``sim.design.tuning``) means something (docs/ARCHITECTURE.md, "The plan per occupant").
 TRAINING_PULSES = ("ncap56", "odb64", "fw50", "halfsine:dv_kph=30,duration_ms=110",
-                   "twopeak:dv_kph=64,duration_ms=110")
+                   "twopeak:dv_kph=64,duration_ms=110",
+                   "haversine:dv_kph=35,duration_ms=105",
+                   "bislope:dv_kph=44,duration_ms=100,t1_ms=38,ratio=2.2",
+                   "halfsine:dv_kph=52,duration_ms=90,rebound_pct=10",
+                   "twopeak:dv_kph=52,duration_ms=115,ratio=1.4,split_pct=42,rebound_pct=8",
+                   "bislope:dv_kph=60,duration_ms=80,t1_ms=27,ratio=0.45,rebound_pct=10",
+                   "haversine:dv_kph=60,duration_ms=115")
 #: what a design may be made for (DesignSettings.objective)
 OBJECTIVES = ("cti", "a3ms")
 #: what the one design's on-line plan sets (DesignSettings.plan)
@@ -110,9 +122,10 @@ class DesignSettings:
     hold_a_bar_g : float
         The pretensioner's hand-over (``rt.controller``): the stiffest rest of a pulse (mean
         deceleration, g) the on-line plan assumes when it decides whether the pretensioner's force
-        is held through its stroke (``reference.hold_a_bar_mps2``). 25 g: chosen over the training
-        pulses and the three occupants (``benchmarks/tune_online.py``; mean CTI 20, 25, 30, 40, 60
-        g: docs/ARCHITECTURE.md, "The pretensioner's hand-over").
+        is held through its stroke (``reference.hold_a_bar_mps2``). 25 g: chosen over the five
+        training pulses of the time and the three occupants (``benchmarks/tune_online.py``; mean
+        CTI 20, 25, 30, 40, 60 g: docs/ARCHITECTURE.md, "The pretensioner's hand-over"); the 5th
+        female's own is 20 g (:data:`OCCUPANT_TUNING`).
     objective : {"cti", "a3ms"} or None
         What the reference and the force limit are chosen for. "cti": the combined thoracic index
         with the chest deflection held at ``deflection_limit_m`` and the excursion at ``s0_m``
@@ -223,26 +236,31 @@ class DesignSettings:
         return d
 
 
-#: the on-line plan's planned space (``s_plan_fraction``) per occupant where it differs from the
-#: class default (1.15, the 50th male's). The plan reads the excursion on the observer's state, and
-#: that reading is high by a share that differs per occupant (closed loop, the training pulses, the
-#: reading's peak over the true one): 2-8 % for the 5th female, 9-14 % for the 50th male, 8-13 % for
-#: the 95th male. So the class default ran the 5th female past her 0.104 m on 15 of the 23
-#: evaluation and held-out pulses at nominal mass (3 with 0.93). Each occupant's value is the best
-#: of ``benchmarks/tune_online.py --occupant NAME --grid '{"s_plan_fraction": [...]}'`` on the
-#: training pulses, the chosen value's neighbours at +-0.03 (``sim.design.tuning``: the fewest pulses
-#: beyond the space, then the score): 0.93 for the 5th female, 1.15 for the 50th and the 95th male
-#: (docs/ARCHITECTURE.md, "The planned space per occupant"). Tuned with the ride-down plan (the one
-#: design's); a force-plan design takes the same value unless it is given another.
-PLAN_SPACE_FRACTION = MappingProxyType({"h3-05f": 0.93})
+#: each occupant's one design where it differs from the class defaults (the 50th male's): its plan
+#: (``plan``), its planned space (``s_plan_fraction``) and the pretensioner's hand-over
+#: (``hold_a_bar_g``), by name. The plan reads the excursion on the observer's state, and that reading
+#: is high by a share that differs per occupant (closed loop, the first five training pulses, the
+#: reading's peak over the true one, ride-down plan): 2-8 % for the 5th female, 9-14 % for the 50th
+#: male, 8-13 % for the 95th male, so the planned space differs. Each value is the best on the
+#: training pulses of ``benchmarks/tune_online.py --occupant NAME --grid '{"plan": ["ride-down",
+#: "force"], "s_plan_fraction": [...], "hold_a_bar_g": [...]}'``, its neighbours at +-0.03 and +-5 g
+#: and the other plan (``sim.design.tuning``: the most pulses that meet every goal, then the fewest
+#: beyond the space, then the score): the ride-down plan at 0.93 with a 20 g hand-over for the 5th
+#: female, at 1.15 with 25 g for the 50th male, the force plan at 1.12 for the 95th male
+#: (docs/ARCHITECTURE.md, "The planned space per occupant" and "The plan per occupant";
+#: ``tests/test_plan_space.py``). The values are tuned with the occupant's plan: a design given the
+#: other plan (``plan=`` in ``changes``, ``activebelt design --plan``) keeps them, untuned for it.
+OCCUPANT_TUNING = MappingProxyType({
+    "h3-05f": MappingProxyType({"s_plan_fraction": 0.93, "hold_a_bar_g": 20.0}),
+    "h3-95m": MappingProxyType({"plan": "force", "s_plan_fraction": 1.12}),
+})
 
 
 def occupant_settings(occupant, **changes) -> DesignSettings:
     """The design settings for an occupant (``sim.model.occupants.Occupant``): its space ``s0_m``,
-    its design deflection limit and its planned space (:data:`PLAN_SPACE_FRACTION`, by name), then
-    ``changes`` (which win). The 50th male's are the class defaults, 0.2 m, 35 mm and 1.15, so its
-    settings are ``DesignSettings(**changes)``."""
-    own = {"s0_m": occupant.space_m, "deflection_limit_m": occupant.deflection_design_m}
-    if occupant.name in PLAN_SPACE_FRACTION:
-        own["s_plan_fraction"] = PLAN_SPACE_FRACTION[occupant.name]
+    its design deflection limit and its tuned settings (:data:`OCCUPANT_TUNING`, by name), then
+    ``changes`` (which win). The 50th male's are the class defaults (0.2 m, 35 mm, the ride-down plan
+    at 1.15, a 25 g hand-over), so his settings are ``DesignSettings(**changes)``."""
+    own = {"s0_m": occupant.space_m, "deflection_limit_m": occupant.deflection_design_m,
+           **OCCUPANT_TUNING.get(occupant.name, {})}
     return DesignSettings(**{**own, **changes})
