@@ -126,8 +126,7 @@ def judge(rows: list[dict], bounds: dict | None = None, bound_failed=()) -> tupl
                 failed.append((pulse, occ, mass, "bound", "not warm-started from the design the "
                                "controlled run ran"))
                 continue
-        # 1e-6 km/h: a 30 km/h pulse's closing speed as the shapes compute it (29.99999999999993)
-        v_kph = closing_kph(pulse) + 1e-6
+        v_kph = closing_kph(pulse)
         out.append({"pulse": pulse, "occupant": occ, "mass": mass, "cti": ctrl["cti"],
                     "a3ms": ctrl["chest_a3ms_g"], "production_cti": by[PRODUCTION]["cti"],
                     "bound_cti": None if bound is None else bound["cti"],

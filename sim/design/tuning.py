@@ -143,7 +143,6 @@ def online_score(settings, plant, pulses, baselines: TrainingBaselines | None = 
     met = 0
     for i, s in enumerate(ss):
         belts = {PRODUCTION: base.production[i], LOW: base.low_limiter[i], ADAPTIVE: base.adaptive[i]}
-        # + 1e-6 km/h: a 30 km/h pulse's closing speed as the shapes compute it (29.99999999999993)
-        m = margins({**s, **occ.summary()}, belts, base.closing_kph[i] + 1e-6)
+        m = margins({**s, **occ.summary()}, belts, base.closing_kph[i])
         met += all(m[g] >= 0.0 for g in TUNING_GOALS)
     return OnlineScore(ratio + SPACE_PENALTY_PER_M * over, ratio, over, sum(b > 0.0 for b in beyond), met, ss)

@@ -24,13 +24,17 @@ from __future__ import annotations
 import math
 
 __all__ = ["ADAPTIVE", "BOUND_BELOW_BEST", "BOUND_FACTOR", "DEFLECTION_SLACK_MM", "GOALS", "LOW",
-           "PRODUCTION", "REDUCTION", "TUNING_GOALS", "UNREACHABLE", "V_GOAL_KPH", "margins"]
+           "PRODUCTION", "REDUCTION", "TUNING_GOALS", "UNREACHABLE", "V_GOAL_KPH", "V_GOAL_SLACK_KPH",
+           "margins"]
 
 PRODUCTION = "passive:load_limit_kn=4,pretensioner_mm=100"
 LOW = "passive:load_limit_kn=2,pretensioner_mm=100"
 ADAPTIVE = "adaptive"
 REDUCTION = 0.15  # the "at least 15 % below production"
 V_GOAL_KPH = 30.0  # from this closing speed on
+#: a closing speed this close below V_GOAL_KPH counts as it: a 30 km/h pulse's closing speed comes
+#: out of the shapes as 29.99999999999993 (7e-14 km/h low), far inside it
+V_GOAL_SLACK_KPH = 1e-6
 DEFLECTION_SLACK_MM = 1.0
 BOUND_FACTOR = 1.10  # the "CTI <= 1.10 x the bound"
 BOUND_BELOW_BEST = 0.95  # the clairvoyant limiter's goal applies where the bound is >= 5 % below it
@@ -57,8 +61,8 @@ def margins(ctrl: dict, belts: dict, v_kph: float, bound: dict | None = None) ->
         clairvoyant limiter.
     v_kph : float
         The pulse's closing speed (km/h; ``sim.devices.precrash.true_closing_speed_mps`` x 3.6): what
-        the 30 km/h rule is stated in, not the velocity change, which holds the rebound. A 30 km/h
-        pulse's comes out as 29.99999999999993: callers add 1e-6 km/h.
+        the 30 km/h rule is stated in, not the velocity change, which holds the rebound (within
+        :data:`V_GOAL_SLACK_KPH` of 30 km/h counts as 30).
     bound : dict, optional
         The bound run's summary (None: no bound; its goal does not apply).
 
@@ -73,11 +77,12 @@ def margins(ctrl: dict, belts: dict, v_kph: float, bound: dict | None = None) ->
     levels = [r for k, r in belts.items() if k.startswith("passive:") and k.endswith("pretensioner_mm=100")]
     inside = [r for r in levels if r["chest_excursion_max_m"] <= space]
     best = min(inside or levels, key=lambda r: (r["cti"] if inside else r["chest_excursion_max_m"]))
-    keep = 1.0 - REDUCTION if v_kph >= V_GOAL_KPH else 1.0
+    from_goal_speed = v_kph + V_GOAL_SLACK_KPH >= V_GOAL_KPH
+    keep = 1.0 - REDUCTION if from_goal_speed else 1.0
     b = None if bound is None else bound["cti"]
     best_applies = b is None or b <= BOUND_BELOW_BEST * best["cti"]
     vs_prod = keep * prod["cti"] - ctrl["cti"]
-    if vs_prod < 0.0 and b is not None and v_kph >= V_GOAL_KPH and b > keep * prod["cti"]:
+    if vs_prod < 0.0 and b is not None and from_goal_speed and b > keep * prod["cti"]:
         vs_prod = UNREACHABLE  # the 15 % below production that even the bound does not reach
     return {
         "cti_vs_bound": math.inf if b is None else BOUND_FACTOR * b - ctrl["cti"],
