@@ -231,11 +231,12 @@ def main(argv=None) -> int:
         ap.error("--bounded-only needs --bound")
     if args.quick and args.bound is not None:
         ap.error("--quick makes its own bound campaign: leave --bound out")
-    import pyarrow.parquet as pq
-
-    folder = args.folder
-    if args.quick:
-        tmp = Path(tempfile.mkdtemp(prefix="family-quick-"))
+    if not args.quick:
+        if args.folder is None:
+            ap.error("give the campaign folder (or --quick)")
+        return _judge_and_report(args, Path(args.folder))
+    with tempfile.TemporaryDirectory(prefix="family-quick-") as name:  # removed after the report
+        tmp = Path(name)
         spec = tmp / "quick.toml"
         levels = ", ".join(f'"passive:load_limit_kn={v:g},pretensioner_mm=100"' for v in (2, 4, 6))
         spec.write_text('[campaign]\nname = "family-quick"\n[factors]\npulse = "hv48"\n'
@@ -243,7 +244,6 @@ def main(argv=None) -> int:
                         f'restraint = ["controlled", "adaptive", {levels}]\n', encoding="utf-8")
         subprocess.run([sys.executable, "-m", "activebelt", "campaign", str(spec), "--out", str(tmp / "c"),
                         "--workers", "1", "--quiet"], check=True, cwd=ROOT)
-        folder = tmp / "c"
         # the same crashes' bounds, one crash run per warm start
         (tmp / "bound.toml").write_text('[campaign]\nname = "family-quick-bound"\nrunner = "bound"\n'
                                         '[bound]\nmax_evals = 1\n[factors]\npulse = "hv48"\n'
@@ -252,8 +252,13 @@ def main(argv=None) -> int:
         subprocess.run([sys.executable, "-m", "activebelt", "campaign", str(tmp / "bound.toml"), "--out",
                         str(tmp / "b"), "--workers", "1", "--quiet"], check=True, cwd=ROOT)
         args.bound = tmp / "b"
-    if folder is None:
-        ap.error("give the campaign folder (or --quick)")
+        return _judge_and_report(args, tmp / "c")
+
+
+def _judge_and_report(args, folder: Path) -> int:
+    """Judge the campaign in ``folder`` (and ``args.bound``), print the report, write ``args.out``."""
+    import pyarrow.parquet as pq
+
     rows = pq.read_table(Path(folder) / "results.parquet").to_pylist()
     bounds, bound_failed = (None, []) if args.bound is None else bound_rows(
         pq.read_table(Path(args.bound) / "results.parquet").to_pylist())

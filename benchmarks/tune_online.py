@@ -1,7 +1,8 @@
 """Tune the one design's on-line reference over the training pulses: how its defaults were chosen.
 
 For every combination of the knobs in the grid (``--grid`` JSON, keys of
-``sim.design.settings.DesignSettings``), the one design (``make_design(None)``) runs in the closed
+``sim.design.settings.DesignSettings``, or ``noise.NAME`` for a field of its observer noise model
+``sim.design.observer.NoiseModel``), the one design (``make_design(None)``) runs in the closed
 loop (electric actuator, PreCrash on) on each of ``TRAINING_PULSES`` and the production passive belt
 runs once per pulse. A combination scores ``max over pulses of CTI / CTI_production`` plus 10 per m
 of excursion above the occupant's space (``--occupant``; 0.2 m for the 50th: the hard limit); the
@@ -16,6 +17,7 @@ Usage::
     python benchmarks/tune_online.py --grid '{"s_plan_fraction": [1.1, 1.15]}'
     python benchmarks/tune_online.py --occupant h3-05f --grid '{"s_plan_fraction": [0.9, 1.0]}'
     python benchmarks/tune_online.py --occupant h3-95m --grid '{"hold_a_bar_g": [20, 25, 30, 40, 60]}'
+    python benchmarks/tune_online.py --grid '{"plan": ["force"], "noise.sigma_bias_m": [0, 1e-3]}'
 
 The table gives each pulse's CTI and their mean (the pretensioner's hand-over was chosen on that
 mean: docs/ARCHITECTURE.md).
@@ -44,6 +46,14 @@ from sim.model.plant import occupant_model  # noqa: E402
 GRID = {"s_plan_fraction": [1.05, 1.15, 1.25], "shape_factor": [0.55, 0.65, 0.8]}
 
 
+def _with(settings, setting: dict):
+    """``settings`` with the grid point ``setting``; a ``noise.NAME`` key sets the observer's noise model's
+    field NAME (``sim.design.observer.NoiseModel``)."""
+    noise = {k[len("noise."):]: v for k, v in setting.items() if k.startswith("noise.")}
+    rest = {k: v for k, v in setting.items() if not k.startswith("noise.")}
+    return replace(settings, **rest, **({"noise": replace(settings.noise, **noise)} if noise else {}))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grid", type=json.loads, default=GRID, help="JSON object: setting -> list of values")
@@ -52,7 +62,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     plant = occupant_model(args.occupant)
     settings = occupant_settings(plant.occupant)
-    bad = sorted(set(args.grid) - {f.name for f in fields(settings)})  # to_dict drops a ride-down's plan keys
+    names = {f.name for f in fields(settings)} | {f"noise.{f.name}" for f in fields(settings.noise)}
+    bad = sorted(set(args.grid) - names)  # to_dict drops a ride-down's plan keys
     if bad:
         print(f"tune_online: error: unknown setting {bad[0]!r}", file=sys.stderr)
         return 2
@@ -70,7 +81,7 @@ def main(argv=None) -> int:
     keys = list(args.grid)
     for vals in itertools.product(*args.grid.values()):
         setting = dict(zip(keys, vals, strict=True))
-        r = online_score(replace(settings, **setting), plant, pulses, base)
+        r = online_score(_with(settings, setting), plant, pulses, base)
         rows.append((r.key, setting, r.summaries))
         print(f"{len(rows)}: {setting} score {r.score:.3f}, {r.pulses_over_space} pulses beyond the space, "
               f"every goal on {r.goals_met} ({time.time() - t0:.0f} s)", flush=True)

@@ -51,6 +51,9 @@ Schema, version 6 (SI units; matrices are lists of rows; every number finite)::
       excursion_rows: 2 x nx           # chest excursion (m) and its rate (m/s) from the observer state
       hold_a_bar_mps2: >0              # the pretensioner's hand-over: the stiffest rest of a pulse
                                        # assumed (least mean deceleration) when it decides (rt.core)
+      t_rest_max_s: >0 (optional)      # the longest the rest of a pulse may last: its mean
+                                       # deceleration ahead is assumed at least (speed still to
+                                       # lose) / t_rest_max_s (absent: no such floor)
     or
       kind: "force-plan" # the same plan's keys, and the belt force it sets (rt/reference.py)
       a_bar_min_mps2: >0               # least mean deceleration assumed for the rest of the pulse
@@ -229,6 +232,7 @@ class OnlineRef:
     precrash_max_age_ticks: int
     excursion_rows: np.ndarray
     hold_a_bar_mps2: float
+    t_rest_max_s: float | None = None
     kind: str = "online"
 
 
@@ -408,8 +412,10 @@ _SECTIONS = {
 }
 _TABLE_KEYS = {"kind", "a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s"}
 _ONLINE_INTS = ("replan_ticks", "end_ticks", "precrash_max_age_ticks")
-_ONLINE_KEYS = {f.name for f in fields(OnlineRef)}
-_PLAN_KEYS = {f.name for f in fields(ForcePlanRef)}
+#: the on-line plan's keys a design may leave out (absent: the plan has no such assumption)
+_ONLINE_OPTIONAL = frozenset({"t_rest_max_s"})
+_ONLINE_KEYS = {f.name for f in fields(OnlineRef)} - _ONLINE_OPTIONAL
+_PLAN_KEYS = {f.name for f in fields(ForcePlanRef)} - _ONLINE_OPTIONAL
 #: longest prediction a force plan may carry (samples): bounds the per-re-plan work
 PLAN_MAX_SAMPLES = 1000
 _ACTUATOR_KEYS = {"kind", "bandwidth_hz", "delay_ticks", "f_min_n", "f_max_n", "f_rate_max_n_per_s"}
@@ -727,7 +733,7 @@ def _reference(r, nx: int) -> Reference | OnlineRef:
 def _force_plan(r: dict, nx: int) -> ForcePlanRef:
     """The on-line plan's keys (:func:`_online`) and the force plan's own."""
     w = "reference"
-    _keys(r, _PLAN_KEYS, w)
+    _keys(r, _PLAN_KEYS, w, _ONLINE_OPTIONAL)
     p = _online(r, nx, check_keys=False)
     a_bar_min = _num(r, "a_bar_min_mps2", w)
     if not a_bar_min > 0:
@@ -752,10 +758,15 @@ def _online(r: dict, nx: int, check_keys: bool = True) -> OnlineRef:
     """The on-line plan's keys of ``r`` (``check_keys``: and no other key)."""
     w = "reference"
     if check_keys:
-        _keys(r, _ONLINE_KEYS, w)
+        _keys(r, _ONLINE_KEYS, w, _ONLINE_OPTIONAL)
     vals = {k: (_int(r, k, w, 1) if k in _ONLINE_INTS else _num(r, k, w))
             for k in _ONLINE_KEYS - {"kind", "excursion_rows"}}
     vals["excursion_rows"] = _mat(r, "excursion_rows", w, (2, nx))
+    if "t_rest_max_s" in r:
+        vals["t_rest_max_s"] = _num(r, "t_rest_max_s", w)
+        if not vals["t_rest_max_s"] > 0:
+            raise DesignError(f"design.reference.t_rest_max_s = {vals['t_rest_max_s']} must be > 0 "
+                              "(or absent: no such floor)")
     p = OnlineRef(**vals)
     for k in ("s_plan_m", "v_design_mps", "a_floor_mps2", "jerk_max_mps3", "a_max_mps2", "hold_a_bar_mps2"):
         if not getattr(p, k) > 0:

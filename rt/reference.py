@@ -21,7 +21,8 @@ vehicle's future::
 
     W    = v_crash + dv                   vehicle velocity still to lose (m/s), >= 0
     D_v  = W^2 / (2 a_bar)                vehicle travel while it loses W (m), a_bar = max(a_floor,
-                                          shape_factor * the peak deceleration so far)
+                                          shape_factor * the peak deceleration so far,
+                                          W / t_rest_max_s)
     S    = s_plan_m - x_rel               space left (m)
     A    = (W + v_rel)^2 / (2 (D_v + S))  the ride-down deceleration (m/s^2), in [0, a_max_mps2]
 
@@ -46,6 +47,13 @@ What it assumes, and why it errs on the safe side where it does not know:
   crushes, so its future is taken as no softer than its past peak (a soft-then-stiff front is the
   case this understates; the re-plan every millisecond and the space left in ``S`` correct it as it
   happens).
+* With ``t_rest_max_s`` (optional; a design without it has no such term), ``a_bar`` is also at
+  least ``W / t_rest_max_s``: the vehicle loses the speed still to lose within that time, as a
+  crash pulse does (the structure's crush is finite). This is what bounds ``D_v`` in a
+  soft-then-stiff front, where the peak so far says a few g while ``W`` is most of the crash: on a
+  56 km/h bi-slope that stays at 8 g for its first 45 ms, ``W^2 / (2 a_bar)`` with the peak alone
+  is 2.7 m of vehicle travel against the 0.96 m the pulse crushes (docs/ARCHITECTURE.md, "The
+  longest rest of a pulse"). The plan keeps this ``a_bar`` as ``a_mean_mps2``.
 * The pulse is over when the vehicle's deceleration has stayed below ``end_accel_mps2`` for
   ``end_ticks`` ticks after it first exceeded ``a_floor_mps2``, unless a usable pre-crash speed
   says a good part of it is still to come (a pause between two humps, as an offset crash has);
@@ -70,8 +78,8 @@ The force plan (``reference.kind = "force-plan"``)
 The same plan, and at each re-plan also the belt force it needs: the lowest force ``F`` that, held
 from now on, keeps the chest's predicted excursion within ``s_plan_m`` over the next ``n`` samples
 (every ``plan_step_ticks`` ticks). On the design's linear model (deviations, ``x`` the observer's
-state, the vehicle assumed to decelerate at ``a = max(a_bar, a_bar_min_mps2)`` until it has lost
-``W`` and then to stand still)::
+state, the vehicle assumed to decelerate at ``a = max(a_bar, a_bar_min_mps2)``, ``a_bar`` the
+ride-down plan's ``a_mean_mps2``, until it has lost ``W`` and then to stand still)::
 
     e_i(F) = P_i x + (-a) (c_i - c_(i - m)) + (F - f_eq) g_i      i = 1..n, m = floor(W / (a h))
     F      = f_eq + max_i (e_i(0 + f_eq) - s_plan_m) / (-g_i)    (g_i < 0: a force holds the chest back)
@@ -167,6 +175,8 @@ class OnlineReference:
         self._da = r.jerk_max_mps3 * design.ts_s
         self._a_max = r.a_max_mps2
         self._a_hold_bar = r.hold_a_bar_mps2
+        # 0: no floor from the pulse's longest rest (w * 0 never exceeds a_bar >= a_floor > 0)
+        self._inv_t_rest = 0.0 if r.t_rest_max_s is None else 1.0 / r.t_rest_max_s
         self._replan = r.replan_ticks
         self._a_end = r.end_accel_mps2
         self._end_ticks = r.end_ticks
@@ -188,6 +198,7 @@ class OnlineReference:
         self.v_rel_mps = 0.0
         self.x_rel_m = 0.0
         self.a_bar_mps2 = self._a_floor
+        self.a_mean_mps2 = self._a_floor
         self.a_peak_mps2 = 0.0
         self.a_target_mps2 = 0.0
         self.a_hold_mps2 = 0.0
@@ -281,6 +292,10 @@ class OnlineReference:
         s = self._s_plan - self.x_rel_m
         u = w + v_rel
         ab = self.a_bar_mps2
+        aw = w * self._inv_t_rest  # the rest of the pulse lasts at most t_rest_max_s
+        if aw > ab:
+            ab = aw
+        self.a_mean_mps2 = ab
         self.a_target_mps2 = self._ride_down(u, w, s, ab)
         # the hand-over's A: the same, with the rest of the pulse no softer than hold_a_bar
         self.a_hold_mps2 = self._ride_down(u, w, s, self._a_hold_bar if self._a_hold_bar > ab else ab)
@@ -340,7 +355,7 @@ class ForcePlanReference(OnlineReference):
         self._rows(self._x, ef)
         w = self.w_mps
         if w > 0.0:
-            a = self.a_bar_mps2
+            a = self.a_mean_mps2
             if a < self._a_bar_min:
                 a = self._a_bar_min
             n = self._np

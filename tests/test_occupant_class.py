@@ -623,6 +623,31 @@ def test_a_force_plan_set_runs_bit_for_bit_in_c(plant):
 
 
 @needs_cc
+@pytest.mark.parametrize("plan,t_rest_s", [("ride-down", 0.05), ("force", 0.03)])
+def test_the_longest_rest_of_a_pulse_runs_bit_for_bit_in_c(plant, plan, t_rest_s):
+    """A design whose plan takes the rest of a pulse to last at most ``t_rest_s`` (short enough that
+    W / t_rest binds on ncap56: above the ride-down plan's peak term early, above the force plan's 40 g
+    floor) runs the same bits in the C core as in the Python core (the 5th female's one design has
+    0.13 s, where it binds on soft fronts only), and differently from the same design without it."""
+    import sim.codegen.c_firmware  # noqa: F401  (registers the C core)
+    from sim.crash.pulses import parse_pulse
+    from sim.design.design_file import make_design as make_real_design
+    from sim.design.settings import DesignSettings
+    from sim.loop.closed_loop import run_closed_loop
+
+    pulse = parse_pulse("ncap56").with_duration(0.08)
+    own = make_real_design(None, plant=plant, settings=DesignSettings(plan=plan, t_rest_max_s=t_rest_s))
+    assert own["reference"]["t_rest_max_s"] == t_rest_s
+    runs = {c: run_closed_loop(pulse, own, plant=plant, controller=c) for c in ("python", "c")}
+    for key in ("f_cmd_n", "a_chest_est_mps2", "a_ref_mps2", "state"):
+        assert np.array_equal(runs["c"].extra[key], runs["python"].extra[key]), key
+    without = run_closed_loop(pulse, make_real_design(None, plant=plant, settings=DesignSettings(plan=plan)),
+                              plant=plant)
+    assert "t_rest_max_s" not in DesignSettings(plan=plan).to_dict()  # absent: not in the design's hash
+    assert not np.array_equal(without.extra["f_cmd_n"], runs["python"].extra["f_cmd_n"])
+
+
+@needs_cc
 def test_a_set_may_mix_the_plans_and_each_member_runs_its_own_in_c(one_design, plant):
     """The members may differ in the reference's kind and in the force plan's length: here SMALL,
     the fallback, runs a force plan of 100 samples (so the header's plan tables and the float32

@@ -1,5 +1,5 @@
-"""Each occupant's tuned settings (``sim.design.settings.OCCUPANT_TUNING``: the plan, the planned space
-and the pretensioner's hand-over) are the tuning's optimum.
+"""Each occupant's tuned settings (``sim.design.settings.OCCUPANT_TUNING``: the plan, the planned space,
+the pretensioner's hand-over and the longest rest of a pulse) are the tuning's optimum.
 
 Each occupant's plan ("ride-down" or "force"), ``s_plan_fraction`` and ``hold_a_bar_g`` were chosen on
 the training pulses by ``sim.design.tuning.online_score`` (ranked by its ``key``: the pulses on which
@@ -35,6 +35,7 @@ from sim.model.plant import occupant_model
 #: the tuning grid's steps (sim.design.settings.OCCUPANT_TUNING)
 STEP = 0.03
 HOLD_STEP_G = 5.0
+REST_STEP_S = 0.03
 DEFAULT = DesignSettings()
 OTHER_PLAN = {"ride-down": "force", "force": "ride-down"}
 
@@ -59,9 +60,13 @@ def _score_at(name: str, changes: tuple):
     return online_score(settings, plant, [parse_pulse(p) for p in TRAINING_PULSES], _baselines(name))
 
 
+def _shipped_plan(name: str) -> str:
+    return OCCUPANT_TUNING.get(name, {}).get("plan", DEFAULT.plan)
+
+
 def _shipped(name: str) -> DesignSettings:
     shipped = occupant_settings(occupant_model(name).occupant)
-    for k in ("plan", "s_plan_fraction", "hold_a_bar_g"):
+    for k in ("plan", "s_plan_fraction", "hold_a_bar_g", "t_rest_max_s"):
         assert getattr(shipped, k) == OCCUPANT_TUNING.get(name, {}).get(k, getattr(DEFAULT, k))
     return shipped
 
@@ -108,3 +113,21 @@ def test_the_5th_female_hands_over_sooner_than_the_class_default_and_meets_more_
     # 20 g against the class default's 25 g
     own, default = _score("h3-05f"), _score("h3-05f", hold_a_bar_g=DEFAULT.hold_a_bar_g)
     assert own.goals_met > default.goals_met
+
+
+def test_the_5th_female_takes_a_pulse_to_end_within_the_time_her_tuning_chose():
+    # 0.13 s against 0.10 s and 0.16 s (0.16 ties it on the key; the mean CTI chose 0.13) and none
+    name = "h3-05f"
+    t = _shipped(name).t_rest_max_s
+    assert t == OCCUPANT_TUNING[name]["t_rest_max_s"]
+    _ranks_first(name, [{"t_rest_max_s": t - REST_STEP_S}, {"t_rest_max_s": t + REST_STEP_S},
+                        {"t_rest_max_s": None}])
+    assert _score(name).goals_met > _score(name, t_rest_max_s=None).goals_met
+
+
+@pytest.mark.parametrize("name", [n for n in OCCUPANTS if _shipped_plan(n) == "ride-down"
+                                  and "t_rest_max_s" not in OCCUPANT_TUNING.get(n, {})])
+def test_a_ride_down_occupant_without_the_longest_rest_ranks_no_worse_than_with_it(name):
+    # the 50th male: 0.13 s and 0.16 s meet every goal on fewer training pulses (7 and 8 against 9).
+    # The 95th male's force plan is not checked: its runs are the same with it (docs/ARCHITECTURE.md)
+    _ranks_first(name, [{"t_rest_max_s": 0.13}, {"t_rest_max_s": 0.16}])

@@ -275,6 +275,22 @@ def test_online_reference_range_edges_are_accepted(design_dict, key, value):
     assert r.kind == "online" and getattr(r, key) == value
 
 
+@pytest.mark.parametrize("value,message", [
+    (0.0, "design.reference.t_rest_max_s = 0.0 must be > 0 (or absent: no such floor)"),
+    (-0.1, "design.reference.t_rest_max_s = -0.1 must be > 0 (or absent: no such floor)"),
+    (float("inf"), "design.reference.t_rest_max_s is not finite"),
+    ("0.13", "design.reference.t_rest_max_s must be a number"),
+    (None, "design.reference.t_rest_max_s must be a number"),
+])
+def test_the_longest_rest_of_a_pulse_is_optional_and_checked(design_dict, value, message):
+    assert load_design(design_dict).reference.t_rest_max_s is None  # absent: no such floor
+    given = load_design(_bad(design_dict, _set("reference", "t_rest_max_s", 0.13)))
+    assert given.reference.t_rest_max_s == 0.13
+    with pytest.raises(DesignError) as ei:
+        load_design(_bad(design_dict, _set("reference", "t_rest_max_s", value)))
+    assert message in str(ei.value) and "\n" not in str(ei.value)
+
+
 def test_online_reference_loads_with_its_values(design):
     r = design.reference
     assert r.kind == "online"

@@ -110,6 +110,31 @@ def test_plan_is_the_ride_down_deceleration(design):
     assert all(n >= 3 for n in seen.values()), seen  # each branch exercised
 
 
+def test_the_longest_rest_of_a_pulse_floors_the_mean_deceleration_ahead():
+    """With ``t_rest_max_s`` the vehicle's mean deceleration ahead is at least W / t_rest_max_s, and
+    the plan is the ride-down deceleration for that mean (solved numerically, as above); without it
+    (the shared design) ``a_mean`` is ``a_bar``."""
+    t_rest = 0.05  # W / t_rest spans 0-300 m/s^2 on the grid: the floor both binds and does not
+    ref_design = load_design(make_design(reference__t_rest_max_s=t_rest))
+    seen = {"floor": 0, "peak": 0}
+    for w, v_rel, x_rel, decel in PLAN_GRID:
+        ref = _plan_once(ref_design, w, v_rel, x_rel, decel)
+        a_bar = max(R["a_floor_mps2"], R["shape_factor"] * decel)
+        assert ref.a_bar_mps2 == a_bar  # the peak's term is kept apart
+        a_mean = max(a_bar, ref.w_mps / t_rest)
+        # w * (1 / t) against w / t: three roundings of at most 2^-53 each (1 / t, the product, the
+        # quotient), within 4 * 2^-53
+        assert ref.a_mean_mps2 == pytest.approx(a_mean, rel=4 * 2.0 ** -53)
+        seen["floor" if ref.w_mps / t_rest > a_bar else "peak"] += 1
+        u, s = w + v_rel, R["s_plan_m"] - x_rel
+        if u > 0.0 and s > 0.0:
+            expect = min(ride_down_decel(w, u, a_mean, s), R["a_max_mps2"])
+            assert ref.a_target_mps2 == pytest.approx(expect, rel=1e-9, abs=1e-12), (w, v_rel, x_rel, decel)
+    assert min(seen.values()) >= 10, seen
+    plain = _plan_once(load_design(make_design()), 15.0, 1.5, 0.06, 0.0)
+    assert plain.a_mean_mps2 == plain.a_bar_mps2 == R["a_floor_mps2"]
+
+
 @pytest.mark.parametrize("pc", [(10.0, 0.5), (4.0, 0.0), (20.0, 2.0)])
 def test_plan_with_a_precrash_speed(design, pc):
     for w, v_rel, x_rel in ((1.0, 1.0, 0.02), (3.0, 0.5, 0.1), (0.5, 2.0, 0.0)):

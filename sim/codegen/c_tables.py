@@ -59,8 +59,9 @@ from sim.codegen.c_literals import c_double as _d
 GENERATOR = "sim/codegen/c_tables.py"
 #: 2: the on-line reference, the controller takes a_ref and done; 3: the double observer step is
 #: rt.observer's fused product; 4: the force plan; 5: the step's plan resolved per design (no
-#: AB_REF_FORCE_PLAN), a set's members may differ in kind
-GENERATOR_VERSION = "5"
+#: AB_REF_FORCE_PLAN), a set's members may differ in kind; 6: the plan's mean deceleration ahead
+#: (a_mean_mps2) with the longest rest of a pulse
+GENERATOR_VERSION = "6"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 CAN_DB_NAME = "activebelt_can"
 CTRL_NODE = "CTRL"
@@ -133,6 +134,8 @@ def online_constants(design) -> list[tuple[str, float, str]]:
          "speed still to lose below which a PreCrash estimate no longer holds the plan open, m/s"),
         ("K_SIGMA", r.precrash_k_sigma, "closing speed taken as v + k sigma"),
         ("A_HOLD_BAR", r.hold_a_bar_mps2, "the hand-over's least mean deceleration assumed ahead, m/s^2"),
+        ("INV_T_REST", 0.0 if r.t_rest_max_s is None else 1.0 / r.t_rest_max_s,
+         "1 / the longest rest of a pulse, 1/s (0: no such floor)"),
     ] + ([
         ("A_BAR_MIN", r.a_bar_min_mps2, "force plan: least mean deceleration assumed ahead, m/s^2"),
         ("TS_STEP", ts * r.plan_step_ticks, "force plan: sample period of the prediction, s"),
@@ -251,7 +254,8 @@ def render_header(d, *, set_hash: str | None = None) -> str:
                 f"    {t} dv_mps;        /* vehicle velocity change since the crash began, m/s */",
                 f"    {t} v_rel_mps;     /* chest excursion rate at the last re-plan, m/s */",
                 f"    {t} x_rel_m;       /* chest excursion at the last re-plan, m */",
-                f"    {t} a_bar_mps2;    /* mean deceleration assumed ahead, m/s^2 */",
+                f"    {t} a_bar_mps2;    /* mean deceleration ahead from the peak so far, m/s^2 */",
+                f"    {t} a_mean_mps2;   /* mean deceleration assumed ahead at the last re-plan, m/s^2 */",
                 f"    {t} a_peak_mps2;   /* peak vehicle deceleration so far, m/s^2 */",
                 f"    {t} a_target_mps2; /* the plan's deceleration A (>= 0), m/s^2 */",
                 f"    {t} a_hold_mps2;   /* A with a stiff rest of the pulse: the hand-over's, m/s^2 */",

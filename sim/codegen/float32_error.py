@@ -241,6 +241,9 @@ def online_reference_float32_bound(design, seq: dict, e_x: np.ndarray) -> dict:
       rounding, then the sum's), ``E_dv,0 = u |dv0|`` plus the first step;
     * ``a_peak`` is a running max of the rounded decelerations and rounding is monotone, so it is the
       rounded double peak: ``u a_peak``; ``a_bar = max(a_floor, kappa a_peak)``: ``3 u a_bar``;
+      with the longest rest of a pulse, the plan's ``a_mean = max(a_bar, w inv_t_rest)`` (max is
+      1-Lipschitz): ``max(E_ab, inv_t_rest E_w + 2 u w inv_t_rest)`` (the constant's and the
+      product's rounding), and ``a_mean`` takes ``a_bar``'s place below;
     * the excursion rows on the float32 state: ``E_x/v = |row| e_x + (u + gamma_nnz) |row| |x|``;
     * ``vc = E1 (v_pc + k_sigma sigma)``: ``7 u vc`` (five roundings of positive terms and the two
       constants'); without a usable PreCrash ``u v_design``; ``w = max(vc + dv, 0)`` (max is
@@ -336,11 +339,14 @@ def online_reference_float32_bound(design, seq: dict, e_x: np.ndarray) -> dict:
             e_u = e_w + ev + u * abs(uu)
             if uu > -e_u:
                 flip[k] |= near(s_left, 0.0, e_s)
+            inv = c["INV_T_REST"]
+            am = ref.a_mean_mps2
+            e_am = max(e_ab, inv * e_w + 2 * u * w * inv) if inv > 0.0 else e_ab
             if s_left <= 0.0:
                 e_aa = u * r.a_max_mps2
             else:
-                t = w * w / (2.0 * ref.a_bar_mps2)
-                e_t = (w / ref.a_bar_mps2) * e_w + (t / ref.a_bar_mps2) * e_ab + 2 * u * t
+                t = w * w / (2.0 * am)
+                e_t = (w / am) * e_w + (t / am) * e_am + 2 * u * t
                 dd = t + s_left
                 e_d = e_t + e_s + u * dd
                 flip[k] |= e_d > 0.5 * dd

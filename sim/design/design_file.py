@@ -79,7 +79,8 @@ def online_reference(st: DesignSettings) -> dict:
             "a_max_mps2": st.a_max_g * G0, "replan_ticks": st.replan_ticks,
             "end_accel_mps2": st.end_accel_g * G0, "end_ticks": st.end_ticks, "te_max_s": st.te_max_s,
             "precrash_k_sigma": st.precrash_k_sigma, "precrash_max_age_ticks": st.precrash_max_age_ticks,
-            "hold_a_bar_mps2": st.hold_a_bar_g * G0}
+            "hold_a_bar_mps2": st.hold_a_bar_g * G0,
+            **({} if st.t_rest_max_s is None else {"t_rest_max_s": st.t_rest_max_s})}
 
 
 def armed_detection(st: DesignSettings, pulse=None) -> dict:
@@ -128,7 +129,7 @@ _NOT_LOOP = ("crash_detect_dv_mps", "crash_detect_window_ticks", "crash_detect_d
              "replan_ticks", "end_accel_g", "end_ticks", "te_max_s", "precrash_k_sigma",
              "precrash_max_age_ticks", "f_cap_n", "k_deflection_online_n_per_m", "s0_m", "s1_m", "te_s",
              "objective", "deflection_limit_m", "k_deflection_n_per_m", "f_fallback_n", "plan",
-             "a_bar_min_g", "plan_step_ticks", "plan_horizon_s", "hold_a_bar_g")
+             "a_bar_min_g", "plan_step_ticks", "plan_horizon_s", "hold_a_bar_g", "t_rest_max_s")
 
 
 def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: float | None = None,

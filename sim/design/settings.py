@@ -8,6 +8,7 @@ them by their ``repr``; ``DesignSettings.to_dict`` is what the design file's ``m
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from types import MappingProxyType
 
@@ -126,6 +127,13 @@ class DesignSettings:
         training pulses of the time and the three occupants (``benchmarks/tune_online.py``; mean
         CTI 20, 25, 30, 40, 60 g: docs/ARCHITECTURE.md, "The pretensioner's hand-over"); the 5th
         female's own is 20 g (:data:`OCCUPANT_TUNING`).
+    t_rest_max_s : float or None
+        The longest the rest of a crash pulse may last (s): the on-line plan takes the vehicle's mean
+        deceleration ahead as at least the speed still to lose over it (``reference.t_rest_max_s``,
+        ``rt.reference``), which bounds the vehicle's travel ahead where the pulse has been soft so
+        far. None (the class default): no such floor, and the design file has no such key. The 5th
+        female's is 0.13 s (:data:`OCCUPANT_TUNING`; docs/ARCHITECTURE.md, "The longest rest of a
+        pulse").
     objective : {"cti", "a3ms"} or None
         What the reference and the force limit are chosen for. "cti": the combined thoracic index
         with the chest deflection held at ``deflection_limit_m`` and the excursion at ``s0_m``
@@ -174,6 +182,7 @@ class DesignSettings:
     plan: str = "ride-down"
     a_bar_min_g: float = 40.0
     hold_a_bar_g: float = 25.0
+    t_rest_max_s: float | None = None
     plan_step_ticks: int = 10
     plan_horizon_s: float = 0.2
     encoder_period_ticks: int = ENCODER_PERIOD_TICKS
@@ -204,6 +213,11 @@ class DesignSettings:
                              "None: never armed)")
         if self.plan not in PLANS:
             raise InputError(f"design plan {self.plan!r}: expected one of {', '.join(PLANS)}")
+        if self.t_rest_max_s is not None and not (isinstance(self.t_rest_max_s, int | float)
+                                                  and not isinstance(self.t_rest_max_s, bool)
+                                                  and 0.0 < self.t_rest_max_s < math.inf):
+            raise InputError(f"design t_rest_max_s {self.t_rest_max_s!r}: expected a finite number of "
+                             "seconds > 0, or None (no such floor)")
         if not (self.a_bar_min_g > 0 and self.plan_horizon_s > 0) or isinstance(self.plan_step_ticks, bool) \
                 or not isinstance(self.plan_step_ticks, int) or self.plan_step_ticks < 1:
             raise InputError("design force plan: a_bar_min_g and plan_horizon_s must be > 0, "
@@ -233,6 +247,8 @@ class DesignSettings:
         if self.plan == "ride-down":  # the force plan's keys are not a ride-down design's (nor its hash's)
             for k in FORCE_PLAN_KEYS:
                 del d[k]
+        if self.t_rest_max_s is None:  # no such floor: not a key of the design (nor of its hash)
+            del d["t_rest_max_s"]
         return d
 
 
@@ -248,10 +264,16 @@ class DesignSettings:
 #: beyond the space, then the score): the ride-down plan at 0.93 with a 20 g hand-over for the 5th
 #: female, at 1.15 with 25 g for the 50th male, the force plan at 1.12 for the 95th male
 #: (docs/ARCHITECTURE.md, "The planned space per occupant" and "The plan per occupant";
-#: ``tests/test_plan_space.py``). The values are tuned with the occupant's plan: a design given the
-#: other plan (``plan=`` in ``changes``, ``activebelt design --plan``) keeps them, untuned for it.
+#: ``tests/test_plan_space.py``). The 5th female's plan also takes a pulse's rest to last at most
+#: 0.13 s (``t_rest_max_s``): it meets every goal on 5 training pulses against 4 without, where 0.145
+#: and 0.16 s tie it on the key and 0.13 has the lowest mean CTI; the 50th male meets them on 9 without
+#: it against 7 / 8 at 0.13 / 0.16 s; the 95th male's ranks the same with it or without at 0.10-0.20 s
+#: (his force plan assumes at least 40 g ahead, more than a crash's 20 m/s over 0.13 s)
+#: (docs/ARCHITECTURE.md, "The longest rest of a pulse"). The values are tuned with the occupant's
+#: plan: a design given the other plan (``plan=`` in ``changes``, ``activebelt design --plan``) keeps
+#: them, untuned for it.
 OCCUPANT_TUNING = MappingProxyType({
-    "h3-05f": MappingProxyType({"s_plan_fraction": 0.93, "hold_a_bar_g": 20.0}),
+    "h3-05f": MappingProxyType({"s_plan_fraction": 0.93, "hold_a_bar_g": 20.0, "t_rest_max_s": 0.13}),
     "h3-95m": MappingProxyType({"plan": "force", "s_plan_fraction": 1.12}),
 })
 
