@@ -212,10 +212,11 @@ def run_c(so, seq, nx: int, single: bool, fed: bool = False) -> dict:
     return out
 
 
-#: (n_mass, Kp, k_d, reference kind, PreCrash radar) of the test designs
-CASES = {"nx6": (3, None, 0.0, "online", True), "nx28": (14, None, 0.0, "online", False),
-         "nx6_kp0": (3, 0.0, 0.0, "online", True), "nx6_kd": (3, None, 2.0e5, "online", True),
-         "nx6_table": (3, None, 0.0, "table", True)}
+#: (n_mass, Kp, k_d, reference kind, PreCrash radar, the plan's longest rest of a pulse in s) of the
+#: test designs
+CASES = {"nx6": (3, None, 0.0, "online", True, None), "nx28": (14, None, 0.0, "online", False, None),
+         "nx6_kp0": (3, 0.0, 0.0, "online", True, None), "nx6_kd": (3, None, 2.0e5, "online", True, None),
+         "nx6_table": (3, None, 0.0, "table", True, None), "nx6_rest": (3, None, 0.0, "online", True, 0.05)}
 
 
 @pytest.fixture(scope="module", params=list(CASES.values()), ids=list(CASES))
@@ -224,9 +225,11 @@ def case(request, tmp_path_factory):
     (nonzero) Kp, 0.0: the pure integral controller (the behaviour before Kp existed); k_d > 0: the
     chest-deflection limit acts (the chain's deflection output is turned to compression-positive,
     as the real design's, so that its deflection exceeds the 35 mm limit); the on-line reference
-    with and without a PreCrash radar, and the per-pulse table."""
-    n_mass, kp, kd, kind, precrash = request.param
+    with and without a PreCrash radar, with the longest rest of a pulse, and the per-pulse table."""
+    n_mass, kp, kd, kind, precrash, t_rest = request.param
     dd = make_design(n_mass, kind)
+    if t_rest is not None:
+        dd["reference"]["t_rest_max_s"] = t_rest
     if kp is not None:
         dd["controller"]["kp_n_per_mps2"] = kp
     if kd > 0.0:
@@ -345,6 +348,19 @@ def test_float32_online_reference_within_its_bound(case):
     assert np.sum(act[:v]) > 1000
     # meaningful: below 0.1 % of the largest reference the plan may ask for
     assert rb["a_ref"][:v].max() <= 1e-3 * des.reference.a_max_mps2, rb["a_ref"][:v].max()
+    if des.reference.t_rest_max_s is not None:  # the floor W / t_rest binds at some re-plans, not all
+        from rt.reference import OnlineReference
+
+        ref, binds = OnlineReference(des), []
+        for k in np.nonzero(act[:v])[0]:
+            n = int(seq["n"][k])
+            if n == 0:
+                ref.reset(seq["dv0"])
+                ref.precrash(*seq["pc"])
+            ref.step(n, float(seq["a_in"][k]), seq["x"][k])
+            if n % des.reference.replan_ticks == 0 and not ref.pulse_over:
+                binds.append(ref.a_mean_mps2 > ref.a_bar_mps2)
+        assert any(binds) and not all(binds), (sum(binds), len(binds))
 
 
 def test_kp_is_carried_and_applied_like_k(case):
