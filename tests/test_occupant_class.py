@@ -628,7 +628,7 @@ def test_the_longest_rest_of_a_pulse_runs_bit_for_bit_in_c(plant, plan, t_rest_s
     """A design whose plan takes the rest of a pulse to last at most ``t_rest_s`` (short enough that
     W / t_rest binds on ncap56: above the ride-down plan's peak term early, above the force plan's 40 g
     floor) runs the same bits in the C core as in the Python core (the 5th female's one design has
-    0.13 s, where it binds on soft fronts only), and differently from the same design without it."""
+    0.13 s), and differently from the same design without it."""
     import sim.codegen.c_firmware  # noqa: F401  (registers the C core)
     from sim.crash.pulses import parse_pulse
     from sim.design.design_file import make_design as make_real_design

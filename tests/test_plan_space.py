@@ -129,5 +129,6 @@ def test_the_5th_female_takes_a_pulse_to_end_within_the_time_her_tuning_chose():
                                   and "t_rest_max_s" not in OCCUPANT_TUNING.get(n, {})])
 def test_a_ride_down_occupant_without_the_longest_rest_ranks_no_worse_than_with_it(name):
     # the 50th male: 0.13 s and 0.16 s meet every goal on fewer training pulses (7 and 8 against 9).
-    # The 95th male's force plan is not checked: its runs are the same with it (docs/ARCHITECTURE.md)
+    # The 95th male's force plan is not checked: its key and mean CTI are the same with it at 0.10-0.20 s
+    # (docs/ARCHITECTURE.md, "The longest rest of a pulse")
     _ranks_first(name, [{"t_rest_max_s": 0.13}, {"t_rest_max_s": 0.16}])
