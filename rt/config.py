@@ -51,7 +51,7 @@ Schema, version 6 (SI units; matrices are lists of rows; every number finite)::
       excursion_rows: 2 x nx           # chest excursion (m) and its rate (m/s) from the observer state
       hold_a_bar_mps2: >0              # the pretensioner's hand-over: the stiffest rest of a pulse
                                        # assumed (least mean deceleration) when it decides (rt.core)
-      t_rest_max_s: >0 (optional)      # the longest the rest of a pulse may last: its mean
+      t_rest_max_s: >=1e-3 (optional)  # the longest the rest of a pulse may last: its mean
                                        # deceleration ahead is assumed at least (speed still to
                                        # lose) / t_rest_max_s (absent: no such floor)
     or
@@ -412,6 +412,9 @@ _SECTIONS = {
 }
 _TABLE_KEYS = {"kind", "a_opt_mps2", "t0_s", "t1_s", "t2_s", "te_s"}
 _ONLINE_INTS = ("replan_ticks", "end_ticks", "precrash_max_age_ticks")
+#: the shortest rest of a pulse a plan may assume (s): a millisecond, the re-plan period of the
+#: shipped designs; it also keeps 1 / t_rest_max_s a normal float32 in the generated C step
+T_REST_MIN_S = 1e-3
 #: the on-line plan's keys a design may leave out (absent: the plan has no such assumption)
 _ONLINE_OPTIONAL = frozenset({"t_rest_max_s"})
 _ONLINE_KEYS = {f.name for f in fields(OnlineRef)} - _ONLINE_OPTIONAL
@@ -764,9 +767,9 @@ def _online(r: dict, nx: int, check_keys: bool = True) -> OnlineRef:
     vals["excursion_rows"] = _mat(r, "excursion_rows", w, (2, nx))
     if "t_rest_max_s" in r:
         vals["t_rest_max_s"] = _num(r, "t_rest_max_s", w)
-        if not vals["t_rest_max_s"] > 0:
-            raise DesignError(f"design.reference.t_rest_max_s = {vals['t_rest_max_s']} must be > 0 "
-                              "(or absent: no such floor)")
+        if not vals["t_rest_max_s"] >= T_REST_MIN_S:
+            raise DesignError(f"design.reference.t_rest_max_s = {vals['t_rest_max_s']} must be >= "
+                              f"{T_REST_MIN_S} s (or absent: no such floor)")
     p = OnlineRef(**vals)
     for k in ("s_plan_m", "v_design_mps", "a_floor_mps2", "jerk_max_mps3", "a_max_mps2", "hold_a_bar_mps2"):
         if not getattr(p, k) > 0:

@@ -68,15 +68,19 @@ def test_the_plans_force_is_the_lowest_that_keeps_the_predicted_space(plan_desig
     assert _excursions(d, x.copy(), f - 1.0, 0.0, 0).max() > r.s_plan_m
 
 
-def test_the_vehicle_term_is_the_model_held_deceleration(plan_design):
+@pytest.mark.parametrize("a", [300.0, 500.0])
+def test_the_vehicle_term_is_the_model_held_deceleration(plan_design, a):
     d = load_design(plan_design)
     r = d.reference
     ref = ForcePlanReference(d)
     ref.reset(0.0)
     x = np.zeros(d.nx)
     ref._x = x
-    a = 300.0  # below a_bar_min (40 g): the plan takes max(a_bar, a_bar_min)
-    ref.a_bar_mps2 = a
+    # the plan's mean deceleration ahead (a_mean: the peak's term or the longest rest's, whichever is
+    # larger), below a_bar_min (40 g) at 300 and above it at 500: the plan takes max(a_mean, a_bar_min).
+    # The peak's own term is left at the floor, so a plan that read it instead would miss.
+    ref.a_mean_mps2 = a
+    assert ref.a_bar_mps2 == r.a_floor_mps2 < r.a_bar_min_mps2 < 500.0
     a_used = max(a, r.a_bar_min_mps2)
     w = 5.0  # m/s still to lose
     ref.w_mps = w

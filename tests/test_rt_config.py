@@ -276,8 +276,9 @@ def test_online_reference_range_edges_are_accepted(design_dict, key, value):
 
 
 @pytest.mark.parametrize("value,message", [
-    (0.0, "design.reference.t_rest_max_s = 0.0 must be > 0 (or absent: no such floor)"),
-    (-0.1, "design.reference.t_rest_max_s = -0.1 must be > 0 (or absent: no such floor)"),
+    (0.0, "design.reference.t_rest_max_s = 0.0 must be >= 0.001 s (or absent: no such floor)"),
+    (-0.1, "design.reference.t_rest_max_s = -0.1 must be >= 0.001 s (or absent: no such floor)"),
+    (9e-4, "design.reference.t_rest_max_s = 0.0009 must be >= 0.001 s (or absent: no such floor)"),
     (float("inf"), "design.reference.t_rest_max_s is not finite"),
     ("0.13", "design.reference.t_rest_max_s must be a number"),
     (None, "design.reference.t_rest_max_s must be a number"),

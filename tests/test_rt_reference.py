@@ -124,7 +124,7 @@ def test_the_longest_rest_of_a_pulse_floors_the_mean_deceleration_ahead():
         a_mean = max(a_bar, ref.w_mps / t_rest)
         # w * (1 / t) against w / t: three roundings of at most 2^-53 each (1 / t, the product, the
         # quotient), within 4 * 2^-53
-        assert ref.a_mean_mps2 == pytest.approx(a_mean, rel=4 * 2.0 ** -53)
+        assert ref.a_mean_mps2 == pytest.approx(a_mean, rel=4 * 2.0 ** -53, abs=0.0)
         seen["floor" if ref.w_mps / t_rest > a_bar else "peak"] += 1
         u, s = w + v_rel, R["s_plan_m"] - x_rel
         if u > 0.0 and s > 0.0:

@@ -12,6 +12,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from types import MappingProxyType
 
+from rt.config import T_REST_MIN_S
 from rt.enums import TICK_S
 from rt.errors import InputError
 from sim.design.observer import NoiseModel
@@ -215,9 +216,9 @@ class DesignSettings:
             raise InputError(f"design plan {self.plan!r}: expected one of {', '.join(PLANS)}")
         if self.t_rest_max_s is not None and not (isinstance(self.t_rest_max_s, int | float)
                                                   and not isinstance(self.t_rest_max_s, bool)
-                                                  and 0.0 < self.t_rest_max_s < math.inf):
+                                                  and T_REST_MIN_S <= self.t_rest_max_s < math.inf):
             raise InputError(f"design t_rest_max_s {self.t_rest_max_s!r}: expected a finite number of "
-                             "seconds > 0, or None (no such floor)")
+                             f"seconds >= {T_REST_MIN_S}, or None (no such floor)")
         if not (self.a_bar_min_g > 0 and self.plan_horizon_s > 0) or isinstance(self.plan_step_ticks, bool) \
                 or not isinstance(self.plan_step_ticks, int) or self.plan_step_ticks < 1:
             raise InputError("design force plan: a_bar_min_g and plan_horizon_s must be > 0, "
