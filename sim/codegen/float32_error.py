@@ -341,7 +341,7 @@ def online_reference_float32_bound(design, seq: dict, e_x: np.ndarray) -> dict:
                 flip[k] |= near(s_left, 0.0, e_s)
             inv = c["INV_T_REST"]
             am = ref.a_mean_mps2
-            e_am = max(e_ab, inv * e_w + 2 * u * w * inv) if inv > 0.0 else e_ab
+            e_am = max(e_ab, inv * e_w + 2 * u * w * inv)  # inv 0 (no floor): e_ab
             if s_left <= 0.0:
                 e_aa = u * r.a_max_mps2
             else:
