@@ -859,11 +859,14 @@ def _safety(s: dict, sensors: Sensors) -> Safety:
 SET_FORMAT = "activebelt-design-set"
 SET_VERSION = 1
 _SET_TOP = {"format", "version", "hash", "generator", "fallback_class", "classes"}
-#: the sections every member of a set shares, key for key: the tick and sizes, the crash detection,
-#: timeouts and plausibility ranges, the sensors (periods, transport ages), the actuator and the
-#: schedule the delays come from. They describe the car, its bus and the firmware's fault handling,
-#: not the occupant; a core switching class in STANDBY must not change any of them.
-SET_SHARED_SECTIONS = ("ts_s", "sizes", "safety", "sensors", "actuator", "schedule")
+#: the sections every member of a set shares, key for key: the tick, the crash detection, timeouts
+#: and plausibility ranges, the sensors (periods, transport ages), the actuator and the schedule the
+#: delays come from. They describe the car, its bus and the firmware's fault handling, not the
+#: occupant; a core switching class in STANDBY must not change any of them. The sizes are not among
+#: them: the inputs, measurement and estimates are the core's own (checked per design), and the
+#: number of states is the member's observer's (one with a pay-out bias state has one more); a
+#: switch restarts the observer at its own equilibrium (``rt.observer.Observer.restart``)
+SET_SHARED_SECTIONS = ("ts_s", "safety", "sensors", "actuator", "schedule")
 #: the reference's keys every member shares: its timing (re-plan period and end, and detection's use
 #: of PreCrash must not depend on the class). Its kind may differ: each member's step is its own,
 #: in Python and in the generated C (``sim.codegen.c_tables.render_step_set``), and so is a force

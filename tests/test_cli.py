@@ -138,6 +138,9 @@ def test_negative_open_loop_force_is_rejected(tmp_path):
      "--design applies to --restraint controlled only"),
     (("design", "--pulse", "ncap56", "--payout-bias-m=-1e-3"), "--payout-bias-m must be finite and >= 0"),
     (("design", "--pulse", "ncap56", "--payout-bias-m", "nan"), "--payout-bias-m must be finite and >= 0"),
+    # given at all, even as 0: the family's designs are each occupant's own (the 95th male's has the state)
+    (("design", "--family", "--payout-bias-m", "0"), "--family makes the default one design per occupant: "
+     "not with --payout-bias-m"),
     (("bound", "--pulse", "ncap56", "--deflection-max-m=-0.01"), "deflection_max_m must be in"),
     (("bound", "--pulse", "ncap56", "--knot-s", "1e-6"), "knot_s must be >= the pulse step"),
 ])

@@ -48,18 +48,19 @@ def test_with_a_valid_frame_the_set_runs_the_occupants_own_design_bit_for_bit(fa
 #: that every such case stays within the occupant's space and no worse than production on CTI. The
 #: small occupant's design (the fallback) keeps the larger ones in their space but loads them more
 #: than production (CTI 0.869 against 0.851 for the 50th, 0.807 against 0.804 for the 95th); a
-#: larger occupant's design on the 5th female uses space she does not have (0.19-0.21 m of her
-#: 0.104 m); her own design misses her space too (0.113 m: her deflection limit cuts the force and the
-#: electric motor cannot give the 4 kN asked for late in the pulse, docs/ARCHITECTURE.md, "The
-#: planned space per occupant"). The 50th's design on the 95th male keeps his space at a CTI below
-#: production's (0.769 against 0.804) since the pretensioner's hand-over (rt.controller).
+#: larger occupant's design on the 5th female uses space she does not have (0.190 m with the 50th's,
+#: 0.115 m with the 95th's, of her 0.104 m); her own design misses her space too (0.113 m: her
+#: deflection limit cuts the force and the electric motor cannot give the 4 kN asked for late in the
+#: pulse, docs/ARCHITECTURE.md, "The planned space per occupant"). The 50th's design on the 95th male
+#: keeps his space at a CTI below production's (0.769 against 0.804) since the pretensioner's
+#: hand-over (rt.controller), and the 95th's (the force plan with the pay-out bias state) on the 50th
+#: keeps his at CTI 0.662 against 0.851.
 KNOWN_MISSES = {
     ("h3-05f", 0): {"excursion"},
     ("h3-05f", 2): {"excursion"},
     ("h3-05f", 3): {"excursion"},
     ("h3-50m", 0): {"cti"},
     ("h3-50m", 1): {"cti"},
-    ("h3-50m", 3): {"excursion"},
     ("h3-95m", 0): {"cti"},
     ("h3-95m", 1): {"cti"},
 }

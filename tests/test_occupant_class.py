@@ -262,7 +262,7 @@ class Feed:
 
 def run(core, feed, ticks: int, link=None):
     """Per tick: (status bits without OVERRUN, state, f_cmd_n, a_chest_est, class, source, member's
-    s_plan_m, the tx frames)."""
+    s_plan_m, the tx frames, the observer's state)."""
     rx, tx = RxBatch(16), TxBatch(8)
     rows = []
     for k in range(ticks):
@@ -274,7 +274,7 @@ def run(core, feed, ticks: int, link=None):
         st = core.step(k, rx, tx) & ~ST_OVERRUN
         rows.append((st, core.state, core.f_cmd_n, core.a_chest_est_mps2, core.occupant_class,
                      core.occupant_source, core.design_used.reference.s_plan_m,
-                     tuple(tx.frame(i) for i in range(tx.count))))
+                     tuple(tx.frame(i) for i in range(tx.count)), tuple(core.x_hat)))
     return rows
 
 
@@ -459,11 +459,28 @@ SCENARIOS = {
 }
 
 
+def sizes_set() -> dict:
+    """A set whose members differ in their number of states: SMALL a chain of 4 masses, MID (the
+    fallback) of 3, LARGE of 2, as a member with a pay-out bias state has one more than without."""
+    return make_design_set({OCCUPANT_SMALL: make_design(4, **MEMBERS[OCCUPANT_SMALL]), OCCUPANT_MID: member(),
+                            OCCUPANT_LARGE: make_design(2, **MEMBERS[OCCUPANT_LARGE])}, OCCUPANT_MID,
+                           generator="tests")
+
+
+def test_members_may_differ_in_their_number_of_states():
+    ds = load_design_set(sizes_set())
+    assert [d.nx for d in ds.designs] == [8, 6, 4]
+    rows = run(make_core(sizes_set()), Feed(SCENARIOS["switch in standby, latch at detection"][0]), 2500)
+    assert {len(r[-1]) for r in rows} == {4, 8}  # the running member's own state (LARGE, then SMALL)
+
+
 @needs_cc
 @pytest.mark.parametrize("scenario", SCENARIOS)
-def test_the_c_core_selects_as_the_python_core_bit_for_bit(scenario):
+@pytest.mark.parametrize("sizes", ["shared", "per member"])
+def test_the_c_core_selects_as_the_python_core_bit_for_bit(scenario, sizes):
     occ, a_veh = SCENARIOS[scenario]
-    rows = {kind: run(make_core(the_set(), kind), Feed(occ, a_veh), 4500) for kind in ("python", "c")}
+    s = the_set() if sizes == "shared" else sizes_set()
+    rows = {kind: run(make_core(s, kind), Feed(occ, a_veh), 4500) for kind in ("python", "c")}
     assert rows["c"] == rows["python"]
     assert any(r[1] == ACTIVE for r in rows["python"])
 
@@ -620,6 +637,37 @@ def test_a_force_plan_set_runs_bit_for_bit_in_c(plant):
         assert np.array_equal(runs["c"].extra[key], runs["python"].extra[key]), key
     assert (runs["c"].extra["state"] == ACTIVE).any()
     assert runs["c"].meta["occupant_class_used"] == OCCUPANT_LARGE
+
+
+@needs_cc
+def test_a_member_with_the_pay_out_bias_state_runs_its_own_crash_in_c(one_design, plant):
+    """LARGE's member is a force plan whose observer has the pay-out bias state (one state more than
+    the fallback's one design): with LARGE reported the set runs that design's own crash bit for bit,
+    in the Python core and in the C core, and its estimate differs from the same plan's without it."""
+    import sim.codegen.c_firmware  # noqa: F401  (registers the C core)
+    from sim.crash.pulses import parse_pulse
+    from sim.design.design_file import make_design as make_real_design
+    from sim.design.observer import NoiseModel
+    from sim.design.settings import DesignSettings
+    from sim.loop.closed_loop import run_closed_loop
+
+    bias = make_real_design(None, plant=plant, settings=DesignSettings(
+        plan="force", noise=NoiseModel(sigma_bias_m=1e-3)))
+    s = make_design_set({OCCUPANT_MID: one_design, OCCUPANT_LARGE: bias}, OCCUPANT_MID, generator="tests")
+    assert [d.nx for d in load_design_set(s).designs] == [one_design["sizes"]["nx"],
+                                                          one_design["sizes"]["nx"] + 1]
+    pulse = parse_pulse("ncap56").with_duration(0.08)
+    single = run_closed_loop(pulse, bias, plant=plant)
+    runs = {c: run_closed_loop(pulse, s, plant=plant, occupant_class=OCCUPANT_LARGE, controller=c)
+            for c in ("python", "c")}
+    for key in ("f_cmd_n", "a_chest_est_mps2", "deflection_est_m", "a_ref_mps2", "state"):
+        assert np.array_equal(runs["python"].extra[key], single.extra[key]), key
+        assert np.array_equal(runs["c"].extra[key], runs["python"].extra[key]), key
+    assert runs["c"].meta["occupant_class_used"] == OCCUPANT_LARGE
+    assert (runs["c"].extra["state"] == ACTIVE).any()
+    plain = run_closed_loop(pulse, make_real_design(None, plant=plant, settings=DesignSettings(plan="force")),
+                            plant=plant)
+    assert not np.array_equal(plain.extra["a_chest_est_mps2"], single.extra["a_chest_est_mps2"])
 
 
 @needs_cc

@@ -36,6 +36,7 @@ from sim.model.plant import occupant_model
 STEP = 0.03
 HOLD_STEP_G = 5.0
 REST_STEP_S = 0.03
+FLOOR_STEP_G = 5.0
 DEFAULT = DesignSettings()
 OTHER_PLAN = {"ride-down": "force", "force": "ride-down"}
 
@@ -66,7 +67,7 @@ def _shipped_plan(name: str) -> str:
 
 def _shipped(name: str) -> DesignSettings:
     shipped = occupant_settings(occupant_model(name).occupant)
-    for k in ("plan", "s_plan_fraction", "hold_a_bar_g", "t_rest_max_s"):
+    for k in ("plan", "s_plan_fraction", "hold_a_bar_g", "t_rest_max_s", "a_bar_min_g", "noise"):
         assert getattr(shipped, k) == OCCUPANT_TUNING.get(name, {}).get(k, getattr(DEFAULT, k))
     return shipped
 
@@ -132,3 +133,19 @@ def test_a_ride_down_occupant_without_the_longest_rest_ranks_no_worse_than_with_
     # The 95th male's force plan is not checked: its key and mean CTI are the same with it at 0.10-0.20 s
     # (docs/ARCHITECTURE.md, "The longest rest of a pulse")
     _ranks_first(name, [{"t_rest_max_s": 0.13}, {"t_rest_max_s": 0.16}])
+
+
+@pytest.mark.parametrize("name", [n for n in OCCUPANTS if _shipped_plan(n) == "force"])
+def test_a_force_plan_occupant_assumes_the_rest_of_a_pulse_its_tuning_chose(name):
+    # the 95th male: 30 g against 25 g and 35 g (both leave his space on a training pulse)
+    g = _shipped(name).a_bar_min_g
+    _ranks_first(name, [{"a_bar_min_g": g - FLOOR_STEP_G}, {"a_bar_min_g": g + FLOOR_STEP_G}])
+
+
+@pytest.mark.parametrize("name", [n for n in OCCUPANTS if "noise" in OCCUPANT_TUNING.get(n, {})])
+def test_an_occupant_with_the_pay_out_bias_state_ranks_before_the_plain_observer(name):
+    # the 95th male: his force plan with it meets every goal on more training pulses than without
+    # (docs/ARCHITECTURE.md, "The pay-out bias state in the firmware")
+    assert _shipped(name).noise.sigma_bias_m > 0
+    _ranks_first(name, [{"noise": DEFAULT.noise}])
+    assert _score(name).goals_met > _score(name, noise=DEFAULT.noise).goals_met

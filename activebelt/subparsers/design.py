@@ -14,9 +14,10 @@ def add_parser(subparsers) -> None:
                    help="make the per-pulse (clairvoyant) design for this pulse, the yardstick (default: "
                         "the one design, with the reference planned on line from the sensors)")
     p.add_argument("--out", required=True)
-    p.add_argument("--payout-bias-m", type=float, default=0.0,
-                   help="observer pay-out bias state: random-walk step std per tick, m (0: none; "
-                        "1e-3 for estimation-only use, see sim/design/observer.py)")
+    p.add_argument("--payout-bias-m", type=float, default=None,
+                   help="observer pay-out bias state: random-walk step std per tick, m (0: none; default: "
+                        "the occupant's tuned value, 1e-3 for the 95th male, else none; see "
+                        "sim/design/observer.py)")
     add_actuator(p)
     add_occupant(p)
     p.add_argument("--objective", choices=("cti", "a3ms"), default=None,
@@ -45,7 +46,7 @@ def _fmt(v, spec: str) -> str:
     return format(v, spec) if isinstance(v, int | float) else str(v)
 
 
-def _family(args, pulse, actuator, bias: float) -> int:
+def _family(args, pulse, actuator, bias: float | None) -> int:
     """``--family``: the design set of the one design per occupant, written as design.json."""
     from activebelt.campaign.progress import progress
     from rt.errors import InputError
@@ -55,7 +56,7 @@ def _family(args, pulse, actuator, bias: float) -> int:
 
     given = [o for o, v in (("--pulse", pulse is not None), ("--plan", args.plan is not None),
                             ("--objective", args.objective is not None),
-                            ("--integral-only", args.integral_only), ("--payout-bias-m", bias != 0.0),
+                            ("--integral-only", args.integral_only), ("--payout-bias-m", bias is not None),
                             ("--occupant", getattr(args, "occupant", "h3-50m") != "h3-50m")) if v]
     if given:
         raise InputError(f"--family makes the default one design per occupant: not with {given[0]}")
@@ -73,6 +74,7 @@ def run(args) -> int:
     """Write ``args.out``/design.json (the one design, or the per-pulse one for ``args.pulse``) and
     print a one-line summary."""
     import math
+    from dataclasses import replace
 
     from activebelt.campaign.progress import progress
     from activebelt.options import check_out
@@ -83,7 +85,6 @@ def run(args) -> int:
     from sim.crash.pulses import parse_pulse
     from sim.design.design_file import make_design
     from sim.design.json_file import write_design
-    from sim.design.observer import NoiseModel
     from sim.design.settings import occupant_settings
     from sim.model.plant import occupant_model
 
@@ -92,15 +93,17 @@ def run(args) -> int:
                          "reference is the clairvoyant table)")
     pulse = None if args.pulse is None else parse_pulse(args.pulse)
     actuator = resolve_actuator(args.actuator, None)
-    bias = float(args.payout_bias_m)
-    if not (math.isfinite(bias) and bias >= 0.0):
+    bias = None if args.payout_bias_m is None else float(args.payout_bias_m)
+    if bias is not None and not (math.isfinite(bias) and bias >= 0.0):
         raise InputError(f"--payout-bias-m must be finite and >= 0 m, got {bias!r}")
     check_out(args.out)  # an unusable folder before the (slow) design, which creates it at the end
     RunFolder(args.out)
     if getattr(args, "family", False):
         return _family(args, pulse, actuator, bias)
     plant = occupant_model(getattr(args, "occupant", "h3-50m"))
-    st = occupant_settings(plant.occupant, noise=NoiseModel(sigma_bias_m=bias),
+    own = occupant_settings(plant.occupant)  # its tuned noise model, unless --payout-bias-m is given
+    noise = own.noise if bias is None else replace(own.noise, sigma_bias_m=bias)
+    st = occupant_settings(plant.occupant, noise=noise,
                            proportional=not args.integral_only, actuator=actuator, objective=args.objective,
                            **({} if args.plan is None else {"plan": args.plan}))
     with progress(desc="designing (observer, gains, reference; up to a minute)",

@@ -265,12 +265,14 @@ def _members(loaded) -> str:
     for i, d in enumerate(members):
         c = d.controller
         age = d.reference.precrash_max_age_ticks if d.reference.kind != "table" else 0
-        c_row = ", ".join(_lit(float(x)) for x in d.model.C[0])
+        # the row padded to the set's most states: the loop reads only the member's own nx
+        nx_max = max(m.nx for m in members)
+        c_row = ", ".join(_lit(float(x)) for x in [*d.model.C[0], *[0.0] * (nx_max - d.nx)])
         rows.append(f"    {{ /* member {i}: design sha256 {d.hash} */\n"
                     f"        {_lit(c.f_pretension_n)}, {_lit(c.f_fallback_n)}, {_lit(c.f_min_n)}, "
                     f"{_lit(c.f_max_n)},\n"
                     f"        {_lit(1.25 * c.f_max_n)}, {_lit(float(d.model.u_eq[0]))}, "
-                    f"{_lit(float(d.model.u_eq[1]))}, {age}LL,\n"
+                    f"{_lit(float(d.model.u_eq[1]))}, {age}LL, {d.nx},\n"
                     f"        {{{c_row}}}}},")
     of = ", ".join(str(m) for m in member_of)
     return ("/* per member of the design (set): the numbers of its design the core reads (rt.core) */\n"
@@ -281,7 +283,8 @@ def _members(loaded) -> str:
             "    double f_rewind_n;     /* the rewind spring's pull: the equilibrium force u_eq[0], N */\n"
             "    double a_eq_mps2;      /* u_eq[1] */\n"
             "    int64_t precrash_max_age_ticks; /* PreCrash used if this recent */\n"
-            "    double c_row[AB_NX];   /* the observer's pay-out row C[0] */\n"
+            "    int nx;                /* its observer's states (a pay-out bias state is one more) */\n"
+            "    double c_row[AB_NX_MAX]; /* the observer's pay-out row C[0] (its first nx) */\n"
             "} ab_core_member_t;\n\n"
             f"#define AB_CORE_N_MEMBERS {len(members)}\n"
             f"#define AB_CORE_FALLBACK_MEMBER {fb}\n"

@@ -217,9 +217,11 @@ class CCore:
         self._step = lib.ab_core_step
         lib.ab_core_configure(self._c)
         x = ctypes.cast(lib.ab_core_x_hat(self._c), ctypes.POINTER(ctypes.c_double))
-        self._x = np.ctypeslib.as_array(x, shape=(self.design.nx,))
-        self._x_ro = self._x.view()
-        self._x_ro.flags.writeable = False
+        # the C state holds the most states of any member (AB_NX_MAX); each member runs its first nx
+        self._x = np.ctypeslib.as_array(x, shape=(max(m.nx for m in self._members),))
+        self._x_ro = tuple(self._x[:m.nx] for m in self._members)
+        for v in self._x_ro:
+            v.flags.writeable = False
         rc = lib.ab_core_set_key(self._c, key, len(key))
         if rc != KEY_STATUS.index("OK"):
             self._free()
@@ -341,8 +343,9 @@ class CCore:
 
     @property
     def x_hat(self) -> np.ndarray:
-        """Read-only view of the C observer state (deviation from equilibrium)."""
-        return self._x_ro
+        """Read-only view of the C observer state (deviation from equilibrium): the running
+        member's states, as rt.core.Core.x_hat."""
+        return self._x_ro[self._lib.ab_core_member(self._c)]
 
     @property
     def overruns(self) -> int:

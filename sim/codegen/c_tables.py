@@ -60,8 +60,9 @@ GENERATOR = "sim/codegen/c_tables.py"
 #: 2: the on-line reference, the controller takes a_ref and done; 3: the double observer step is
 #: rt.observer's fused product; 4: the force plan; 5: the step's plan resolved per design (no
 #: AB_REF_FORCE_PLAN), a set's members may differ in kind; 6: the plan's mean deceleration ahead
-#: (a_mean_mps2) with the longest rest of a pulse
-GENERATOR_VERSION = "6"
+#: (a_mean_mps2) with the longest rest of a pulse; 7: a set's members may differ in their number of
+#: states (AB_NX_MAX, AB_M<i>_NX)
+GENERATOR_VERSION = "7"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 CAN_DB_NAME = "activebelt_can"
 CTRL_NODE = "CTRL"
@@ -168,14 +169,17 @@ def _scalars(d) -> list[tuple[str, str, str]]:
     return [(n, _d(v), _f(v)) for n, v in vals]
 
 
-def render_header(d, *, set_hash: str | None = None) -> str:
+def render_header(d, *, set_hash: str | None = None, nx_max: int | None = None) -> str:
     """``ab_design.h`` of a design; of a design set's, its fallback member's with the set's hash
-    (``set_hash``): the shared sizes and limits are every member's, the rest the fallback's (the
-    float32 step and tables are the fallback's; ``render_step_set``)."""
+    (``set_hash``) and the most states of any member (``nx_max``, the size of the double state's
+    ``x``): the shared limits are every member's, the rest the fallback's (the float32 step and
+    tables are the fallback's; ``render_step_set``)."""
     c, s, sen = d.controller, d.safety, d.sensors
     f_ff = c.f_pretension_n if c.feedforward == "pretension" else 0.0
     defs = [
-        ("AB_NX", str(d.nx), "states"), ("AB_NU", str(d.nu), "inputs [f_belt_n, a_veh_mps2]"),
+        ("AB_NX", str(d.nx), "states"),
+        ("AB_NX_MAX", str(nx_max or d.nx), "states of the member with the most (the double state's size)"),
+        ("AB_NU", str(d.nu), "inputs [f_belt_n, a_veh_mps2]"),
         ("AB_NY", str(d.ny), "measurements [x_belt_m]"),
         ("AB_NZ", str(d.nz), "estimates [a_chest_mps2, chest_deflection_m]"),
         ("AB_TS_S", _d(d.ts_s), "tick, s"), ("AB_TS_F", _f(d.ts_s), "tick, s (float32)"),
@@ -283,7 +287,8 @@ def render_header(d, *, set_hash: str | None = None) -> str:
             ]
         lines += [
             "typedef struct {",
-            f"    {t} x[AB_NX];        /* x_post(k-1), deviation from the equilibrium */",
+            f"    {t} x[{'AB_NX' if sfx else 'AB_NX_MAX'}];{' ' * (5 if sfx else 1)}"
+            "/* x_post(k-1), deviation from the equilibrium (a member's first nx) */",
             f"    {t} du_prev[AB_NU];  /* u_(k-1) - u_eq */",
             f"    {t} a_chest_mps2;    /* z(k): chest acceleration estimate */",
             f"    {t} deflection_m;    /* z(k): chest deflection estimate */",
@@ -518,6 +523,8 @@ _MEMBER_FUNCTIONS = ("observer_reset", "observer_step", "controller_reset", "con
                      "reference_force_plan", "ride_down", "step")
 _MEMBER_TABLES = ("g_pred", "g_corr", "u_eq", "y_eq", "z_eq", "excursion_rows", "plan_rows", "plan_neg_g",
                   "plan_c")
+#: the sizes that are a member's own in a design set's ab_step.c (``AB_M<i>_NX``, ``AB_M<i>_NV``)
+_MEMBER_SIZE = re.compile(r"\bAB_(NX|NV)\b")
 _MEMBER_NAME = re.compile(r"\bab_(" + "|".join(_MEMBER_FUNCTIONS + _MEMBER_TABLES) + r")\b")
 #: the public functions of the double step: (return type, name, parameters after the state, arguments)
 _DISPATCH = (
@@ -569,8 +576,12 @@ def render_step_set(ds) -> str:
     for i, d in enumerate(members):
         text = _MEMBER_NAME.sub(lambda mo, i=i: f"ab_m{i}_{mo.group(1)}", _variant(d, "double"))
         text = re.sub(r"^(void|int|double) ab_m", r"static \1 ab_m", text, flags=re.M)
+        # members may differ in their number of states (a pay-out bias state): each reads its own
+        own = _MEMBER_SIZE.sub(lambda mo, i=i: f"AB_M{i}_{mo.group(1)}", _member_tables(d, i) + text)
         parts += [f"/* ================================ member {i}: design sha256 {d.hash} */",
-                  _member_tables(d, i), text]
+                  f"#define AB_M{i}_NX {d.nx} /* its states (<= AB_NX_MAX) */",
+                  f"#define AB_M{i}_NV {d.nx + 6} /* its fused observer's v = [x; du_prev; du; dy; 1] */",
+                  own]
     parts.append("/* ================================ the public double step: the member s->member names */")
     for ret, name, params, args in _DISPATCH:
         ret_kw = "" if ret == "void" else "return "
@@ -690,7 +701,9 @@ def render_design(d) -> dict[str, str]:
 
     if isinstance(d, DesignSet):
         fb = d.fallback
-        return {"ab_design.h": render_header(fb, set_hash=d.hash), "ab_design.c": render_tables(fb),
+        nx_max = max(m.nx for m in d.designs)
+        return {"ab_design.h": render_header(fb, set_hash=d.hash, nx_max=nx_max),
+                "ab_design.c": render_tables(fb),
                 "ab_step.c": render_step_set(d), "ab_core.c": render_core(d)}
     return {"ab_design.h": render_header(d), "ab_design.c": render_tables(d), "ab_step.c": render_step(d),
             "ab_core.c": render_core(d)}

@@ -253,29 +253,31 @@ class DesignSettings:
         return d
 
 
-#: each occupant's one design where it differs from the class defaults (the 50th male's): its plan
-#: (``plan``), its planned space (``s_plan_fraction``) and the pretensioner's hand-over
-#: (``hold_a_bar_g``), by name. The plan reads the excursion on the observer's state, and that reading
-#: is high by a share that differs per occupant (closed loop, the first five training pulses, the
-#: reading's peak over the true one, ride-down plan): 2-8 % for the 5th female, 9-14 % for the 50th
-#: male, 8-13 % for the 95th male, so the planned space differs. Each value is the best on the
-#: training pulses of ``benchmarks/tune_online.py --occupant NAME --grid '{"plan": ["ride-down",
-#: "force"], "s_plan_fraction": [...], "hold_a_bar_g": [...]}'``, its neighbours at +-0.03 and +-5 g
-#: and the other plan (``sim.design.tuning``: the most pulses that meet every goal, then the fewest
-#: beyond the space, then the score): the ride-down plan at 0.93 with a 20 g hand-over for the 5th
-#: female, at 1.15 with 25 g for the 50th male, the force plan at 1.12 for the 95th male
-#: (docs/ARCHITECTURE.md, "The planned space per occupant" and "The plan per occupant";
-#: ``tests/test_plan_space.py``). The 5th female's plan also takes a pulse's rest to last at most
-#: 0.13 s (``t_rest_max_s``): it meets every goal on 5 training pulses against 4 without, where 0.145
-#: and 0.16 s tie it on the key and 0.13 has the lowest mean CTI; the 50th male meets them on 9 without
-#: it against 7 / 8 at 0.13 / 0.16 s; the 95th male's ranks the same with it or without at 0.10-0.20 s
-#: (his force plan assumes at least 40 g ahead, more than a crash's 20 m/s over 0.13 s)
-#: (docs/ARCHITECTURE.md, "The longest rest of a pulse"). The values are tuned with the occupant's
-#: plan: a design given the other plan (``plan=`` in ``changes``, ``activebelt design --plan``) keeps
-#: them, untuned for it.
+#: each occupant's one design where it differs from the class defaults (the 50th male's), by name:
+#: its plan (``plan``), its planned space (``s_plan_fraction``), the pretensioner's hand-over
+#: (``hold_a_bar_g``), the longest rest of a pulse (``t_rest_max_s``), the force plan's assumed
+#: deceleration ahead (``a_bar_min_g``) and the observer's noise model (``noise``: the pay-out bias
+#: state). The plan reads the excursion on the observer's state, and that reading is high by a share
+#: that differs per occupant, so the planned space differs. Each value is the best on the training
+#: pulses of ``benchmarks/tune_online.py --occupant NAME --grid '{...}'`` against its neighbours
+#: (+-0.03, +-5 g, +-0.03 s) and the other plan, by ``sim.design.tuning`` (the most pulses that meet
+#: every goal, then the fewest beyond the space, then the score; ``tests/test_plan_space.py``):
+#:
+#: * the 5th female: the ride-down plan at 0.93, a 20 g hand-over, a rest of at most 0.13 s (every goal
+#:   on 5 training pulses, 1 beyond her space);
+#: * the 50th male: the ride-down plan at 1.15 with 25 g, no rest floor (9, 0);
+#: * the 95th male: the force plan at 1.00 assuming at least 30 g ahead, with the pay-out bias state at
+#:   1e-3 m (7, 0; his force plan at 1.12 without it, shipped before, 6, 0; the same plan without it 4).
+#:
+#: docs/ARCHITECTURE.md gives the grids: "The planned space per occupant", "The plan per occupant",
+#: "The longest rest of a pulse", "The pay-out bias state in the firmware" (which also says why the
+#: 5th female's best with the bias state, a lone peak, is not shipped). The values are tuned with the
+#: occupant's plan: a design given the other plan (``plan=`` in ``changes``, ``activebelt design
+#: --plan``) keeps them, untuned for it.
 OCCUPANT_TUNING = MappingProxyType({
     "h3-05f": MappingProxyType({"s_plan_fraction": 0.93, "hold_a_bar_g": 20.0, "t_rest_max_s": 0.13}),
-    "h3-95m": MappingProxyType({"plan": "force", "s_plan_fraction": 1.12}),
+    "h3-95m": MappingProxyType({"plan": "force", "s_plan_fraction": 1.0, "a_bar_min_g": 30.0,
+                                "noise": NoiseModel(sigma_bias_m=1e-3)}),
 })
 
 
