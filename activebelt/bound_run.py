@@ -195,8 +195,8 @@ def _bound(spec: BoundSpec, bar) -> BoundResult:
             bar.set_description(text)
 
     pulse, plant, s0 = spec.pulse, spec.plant, spec.s0_m
-    settings = occupant_settings(spec.nominal.occupant, s0_m=s0)
     firmware = spec.start == "firmware"
+    settings = occupant_settings(spec.nominal.occupant, per_pulse=not firmware, s0_m=s0)
     t_det = spec.t_start_s
     try:  # the design's a_opt (reference from the detection tick), as the closed-loop criteria use
         a_opt_g = profile_from_pulse(pulse, s0_m=s0, t0_s=t_det).a_opt_mps2 / G0

@@ -91,8 +91,12 @@ def test_a_wrong_or_missing_class_keeps_the_space_and_production_cti(family, nam
     assert tr.meta["occupant_class_source"] == ("unknown_class" if cls == 0 else "frame")
     print(f"\n{name} frame class {cls}: CTI {s['cti']:.3f} (production {prod['cti']:.3f}), excursion "
           f"{s['chest_excursion_max_m']:.3f} m (space {plant.occupant.space_m:.3f} m)")
-    assert s["chest_excursion_max_m"] <= plant.occupant.space_m, "excursion"
-    assert s["cti"] <= prod["cti"], "cti"
+    misses = {k for k, ok in (("excursion", s["chest_excursion_max_m"] <= plant.occupant.space_m),
+                              ("cti", s["cti"] <= prod["cti"])) if not ok}
+    if (name, cls) in KNOWN_MISSES and misses != KNOWN_MISSES[name, cls]:
+        # not an AssertionError: the strict xfail records these misses, not others
+        raise RuntimeError(f"misses {sorted(misses)}, recorded {sorted(KNOWN_MISSES[name, cls])}")
+    assert not misses, misses
 
 
 @pytest.mark.parametrize("name", OCCUPANTS)

@@ -26,6 +26,25 @@ def test_the_default_occupant_is_the_50th_male_and_its_settings_are_the_defaults
         occupant("h3-05f").space_m, occupant("h3-05f").deflection_design_m, 3000.0)
 
 
+def test_a_per_pulse_design_keeps_the_plain_observer_that_the_one_design_may_not():
+    """The 95th male's one design has the pay-out bias state; his per-pulse (clairvoyant) designs,
+    tracked by the PI controller on whose loop it makes things worse, keep the class default; every
+    other setting is the same either way, and the 50th's are the defaults both ways."""
+    from dataclasses import replace
+
+    from sim.design.observer import NoiseModel
+    from sim.design.settings import DesignSettings
+
+    large = occupant("h3-95m")
+    one, per_pulse = occupant_settings(large), occupant_settings(large, per_pulse=True)
+    assert one.noise.sigma_bias_m > 0 and per_pulse.noise == NoiseModel() == DesignSettings().noise
+    assert replace(one, noise=NoiseModel()) == per_pulse
+    assert occupant_settings(occupant("h3-50m"), per_pulse=True) == DesignSettings()
+    # an explicit noise model wins for either
+    given = NoiseModel(sigma_bias_m=3e-4)
+    assert occupant_settings(large, per_pulse=True, noise=given).noise == given
+
+
 @pytest.mark.parametrize("name", ["h3-05f", "h3-95m"])
 def test_a_passive_run_seats_the_occupant_and_its_summary_uses_its_references(name):
     spec = run_spec(pulse="ncap56", occupant=name)

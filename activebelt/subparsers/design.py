@@ -101,7 +101,8 @@ def run(args) -> int:
     if getattr(args, "family", False):
         return _family(args, pulse, actuator, bias)
     plant = occupant_model(getattr(args, "occupant", "h3-50m"))
-    own = occupant_settings(plant.occupant)  # its tuned noise model, unless --payout-bias-m is given
+    # its tuned noise model (the one design's; a per-pulse design's is plain), unless --payout-bias-m
+    own = occupant_settings(plant.occupant, per_pulse=pulse is not None)
     noise = own.noise if bias is None else replace(own.noise, sigma_bias_m=bias)
     st = occupant_settings(plant.occupant, noise=noise,
                            proportional=not args.integral_only, actuator=actuator, objective=args.objective,

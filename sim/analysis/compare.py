@@ -84,7 +84,8 @@ def design_for_kind(pulse: Pulse, actuator, *, plant: DesignModel | None = None,
     from sim.design.settings import occupant_settings
 
     plant = plant if plant is not None else DesignModel()
-    st = occupant_settings(plant.occupant, actuator=actuator, objective="cti" if tune else "a3ms")
+    st = occupant_settings(plant.occupant, per_pulse=pulse is not None, actuator=actuator,
+                           objective="cti" if tune else "a3ms")
     return make_design(pulse, plant=plant, settings=st)
 
 

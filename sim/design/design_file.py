@@ -239,7 +239,7 @@ def make_design(pulse=None, *, plant: DesignModel | None = None, settings: Desig
     design is the one this call would make); False designs now and keeps nothing.
     """
     plant = plant if plant is not None else DesignModel()
-    st = _settings(settings, actuator, plant)
+    st = _settings(settings, actuator, plant, pulse)
 
     def make() -> dict:
         return _make_design(pulse, plant, st, k_n_per_mps, kp_n_per_mps2)
@@ -255,15 +255,16 @@ def design_cached(pulse=None, *, plant: DesignModel | None = None,
     """Whether :func:`make_design` with these arguments (default settings and gains) is in the cache
     (so that a caller can say it is designing only when it is)."""
     plant = plant if plant is not None else DesignModel()
-    key = design_key(plant, _settings(None, actuator, plant), None, None, pulse)
+    key = design_key(plant, _settings(None, actuator, plant, pulse), None, None, pulse)
     return design_path(_designs_folder(), key).exists()
 
 
 def _settings(settings: DesignSettings | None, actuator: ActuatorSpec | None,
-              plant: DesignModel) -> DesignSettings:
-    """The settings :func:`make_design` designs with (default: the plant's occupant's,
-    ``sim.design.settings.occupant_settings``; ``actuator`` replaces theirs)."""
-    st = settings if settings is not None else occupant_settings(plant.occupant)
+              plant: DesignModel, pulse) -> DesignSettings:
+    """The settings :func:`make_design` designs with (default: the plant's occupant's for the one
+    design or, with a pulse, for a per-pulse design, ``sim.design.settings.occupant_settings``;
+    ``actuator`` replaces theirs)."""
+    st = settings if settings is not None else occupant_settings(plant.occupant, per_pulse=pulse is not None)
     return st if actuator is None else replace(st, actuator=actuator)
 
 

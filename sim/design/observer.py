@@ -43,7 +43,12 @@ plant is asymptotically stable, so at low frequency its pay-out is fixed by the 
 The state is part of the OBSERVER only; the plant side of the loop analysis
 (``ObserverModel.plant``) has none.
 
-Why it is off in the default design: in the CLOSED loop it does not help the controller. With
+Where it is on: in the 95th male's one design (``sim.design.settings.OCCUPANT_TUNING``), whose force
+plan reads the predicted excursion from the state: with the bias state the pay-out's model error goes
+into the bias instead of the excursion, and the plan meets every goal on more training pulses
+(docs/ARCHITECTURE.md, "The pay-out bias state in the firmware"). Why it is off for the ride-down
+plan tracked by the PI controller (the 5th's and 50th's one designs and every per-pulse design): in
+the CLOSED loop it does not help the controller. With
 ``sigma_bias_m = 1e-3`` the chest estimate in the controlled runs improves (|e|_inf 20-27 instead of
 29-32 m/s^2 on fw50/ncap56, measured with the pure integral controller) but the a3ms reductions fall
 (ncap56 -15.9 % instead of -19.6 %, fw50 -12.8 % instead of -16.3 %, same K and Kp): the plain
@@ -53,8 +58,8 @@ pull less; a loop fed the TRUE chest acceleration reaches only -14.4 % on ncap56
 (K = 1.0e3, 6.4e3, 7.9e3 N/(m/s) for sigma_bias_m = 1e-4, 3e-4, 1e-3), whose GM falls off a cliff
 near the largest K, where the nonlinear plant overshoots (a3ms +7 to +17 %); so a bias design takes
 K and Kp from the plain observer's loop and stores the margins of its own (``design_file.control_design``).
-Use the bias for estimation (``activebelt design --payout-bias-m 1e-3``): passive crash runs, injury
-prediction.
+Use the bias for estimation too (``activebelt design --payout-bias-m 1e-3``): passive crash runs,
+injury prediction.
 
 ``a_chest(t_k-)`` is the accelerometer reading at t_k with the force of the tick that just ended,
 the value ``sim.crash.simulate`` puts in trace row k (the belt force enters the chest acceleration directly,

@@ -281,11 +281,20 @@ OCCUPANT_TUNING = MappingProxyType({
 })
 
 
-def occupant_settings(occupant, **changes) -> DesignSettings:
+#: the tuned keys that only the one design takes: a per-pulse (clairvoyant) design keeps the class
+#: default. Its table reference is tracked by the PI controller, on whose loop the pay-out bias state
+#: makes the results worse (``sim.design.observer``); the other tuned keys are the on-line plan's,
+#: which a table reference does not read
+ONE_DESIGN_ONLY = ("noise",)
+
+
+def occupant_settings(occupant, *, per_pulse: bool = False, **changes) -> DesignSettings:
     """The design settings for an occupant (``sim.model.occupants.Occupant``): its space ``s0_m``,
-    its design deflection limit and its tuned settings (:data:`OCCUPANT_TUNING`, by name), then
-    ``changes`` (which win). The 50th male's are the class defaults (0.2 m, 35 mm, the ride-down plan
+    its design deflection limit and its tuned settings (:data:`OCCUPANT_TUNING`, by name; with
+    ``per_pulse``, for a per-pulse design, without :data:`ONE_DESIGN_ONLY`), then ``changes`` (which
+    win). The 50th male's are the class defaults (0.2 m, 35 mm, the ride-down plan
     at 1.15, a 25 g hand-over), so his settings are ``DesignSettings(**changes)``."""
-    own = {"s0_m": occupant.space_m, "deflection_limit_m": occupant.deflection_design_m,
-           **OCCUPANT_TUNING.get(occupant.name, {})}
+    tuned = {k: v for k, v in OCCUPANT_TUNING.get(occupant.name, {}).items()
+             if not (per_pulse and k in ONE_DESIGN_ONLY)}
+    own = {"s0_m": occupant.space_m, "deflection_limit_m": occupant.deflection_design_m, **tuned}
     return DesignSettings(**{**own, **changes})
