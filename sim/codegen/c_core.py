@@ -262,11 +262,11 @@ def _members(loaded) -> str:
     rebinds, the member of each OccupantClass_Class value and the fallback."""
     members, member_of, fb, fb_class = rt_core.core_members(loaded)
     rows = []
+    nx_max = max(m.nx for m in members)
     for i, d in enumerate(members):
         c = d.controller
         age = d.reference.precrash_max_age_ticks if d.reference.kind != "table" else 0
         # the row padded to the set's most states: the loop reads only the member's own nx
-        nx_max = max(m.nx for m in members)
         c_row = ", ".join(_lit(float(x)) for x in [*d.model.C[0], *[0.0] * (nx_max - d.nx)])
         rows.append(f"    {{ /* member {i}: design sha256 {d.hash} */\n"
                     f"        {_lit(c.f_pretension_n)}, {_lit(c.f_fallback_n)}, {_lit(c.f_min_n)}, "

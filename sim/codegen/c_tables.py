@@ -252,6 +252,7 @@ def render_header(d, *, set_hash: str | None = None, nx_max: int | None = None) 
                       f"extern const {t} ab_plan_neg_g{sfx}[AB_PLAN_N];",
                       f"extern const {t} ab_plan_c{sfx}[AB_PLAN_N + 1];", ""]
     for t, sfx in (("double", ""), ("float", "_f")):
+        x_size = "AB_NX" if sfx else "AB_NX_MAX"  # the float32 step is the fallback member's
         if online:
             lines += [
                 "typedef struct { /* rt.reference.OnlineReference */",
@@ -287,8 +288,7 @@ def render_header(d, *, set_hash: str | None = None, nx_max: int | None = None) 
             ]
         lines += [
             "typedef struct {",
-            f"    {t} x[{'AB_NX' if sfx else 'AB_NX_MAX'}];{' ' * (5 if sfx else 1)}"
-            "/* x_post(k-1), deviation from the equilibrium (a member's first nx) */",
+            f"    {t} x[{x_size}]; /* x_post(k-1), deviation from the equilibrium (a member's first nx) */",
             f"    {t} du_prev[AB_NU];  /* u_(k-1) - u_eq */",
             f"    {t} a_chest_mps2;    /* z(k): chest acceleration estimate */",
             f"    {t} deflection_m;    /* z(k): chest deflection estimate */",
