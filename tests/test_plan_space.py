@@ -1,5 +1,6 @@
 """Each occupant's tuned settings (``sim.design.settings.OCCUPANT_TUNING``: the plan, the planned space,
-the pretensioner's hand-over and the longest rest of a pulse) are the tuning's optimum.
+the pretensioner's hand-over, the longest rest of a pulse, the force plan's assumed deceleration ahead
+and the observer's pay-out bias state) are the tuning's optimum.
 
 Each occupant's plan ("ride-down" or "force"), ``s_plan_fraction`` and ``hold_a_bar_g`` were chosen on
 the training pulses by ``sim.design.tuning.online_score`` (ranked by its ``key``: the pulses on which
