@@ -271,7 +271,7 @@ class DesignSettings:
 #:
 #: docs/ARCHITECTURE.md gives the grids: "The planned space per occupant", "The plan per occupant",
 #: "The longest rest of a pulse", "The pay-out bias state in the firmware" (which also says why the
-#: 5th female's best with the bias state, a lone peak, is not shipped). The values are tuned with the
+#: 5th female's best with the bias state is not shipped). The values are tuned with the
 #: occupant's plan: a design given the other plan (``plan=`` in ``changes``, ``activebelt design
 #: --plan``) keeps them, untuned for it.
 OCCUPANT_TUNING = MappingProxyType({
