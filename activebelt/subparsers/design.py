@@ -101,12 +101,13 @@ def run(args) -> int:
     if getattr(args, "family", False):
         return _family(args, pulse, actuator, bias)
     plant = occupant_model(getattr(args, "occupant", "h3-50m"))
-    # its tuned noise model (the one design's; a per-pulse design's is plain), unless --payout-bias-m
-    own = occupant_settings(plant.occupant, per_pulse=pulse is not None)
-    noise = own.noise if bias is None else replace(own.noise, sigma_bias_m=bias)
-    st = occupant_settings(plant.occupant, noise=noise,
+    # the occupant's tuned noise model (the one design's; a per-pulse design's is plain), unless
+    # --payout-bias-m is given
+    st = occupant_settings(plant.occupant, per_pulse=pulse is not None,
                            proportional=not args.integral_only, actuator=actuator, objective=args.objective,
                            **({} if args.plan is None else {"plan": args.plan}))
+    if bias is not None:
+        st = replace(st, noise=replace(st.noise, sigma_bias_m=bias))
     with progress(desc="designing (observer, gains, reference; up to a minute)",
                   quiet=getattr(args, "quiet", False)):
         d = make_design(pulse, plant=plant, settings=st)
