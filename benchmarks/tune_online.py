@@ -18,6 +18,11 @@ Usage::
     python benchmarks/tune_online.py --occupant h3-05f --grid '{"s_plan_fraction": [0.9, 1.0]}'
     python benchmarks/tune_online.py --occupant h3-95m --grid '{"hold_a_bar_g": [20, 25, 30, 40, 60]}'
     python benchmarks/tune_online.py --grid '{"plan": ["force"], "noise.sigma_bias_m": [0, 1e-3]}'
+    python benchmarks/tune_online.py --occupant h3-95m --mass 1.1 --grid '{"plan_mass_exponent": [1, 1.25]}'
+
+``--mass X`` runs the loops and the belts on the occupant with every body's mass times X, the design
+still made for his nominal model (what the one design meets unprepared, and what the force plan's
+mass rule is tuned at: docs/ARCHITECTURE.md, "The occupant's mass in the force plan").
 
 The table gives each pulse's CTI and their mean (the pretensioner's hand-over was chosen on that
 mean: docs/ARCHITECTURE.md).
@@ -40,8 +45,9 @@ if str(ROOT) not in sys.path:
 from sim.crash.pulses import parse_pulse  # noqa: E402
 from sim.design.settings import FORCE_PLAN_KEYS, TRAINING_PULSES, occupant_settings  # noqa: E402
 from sim.design.tuning import baseline_summaries, online_score  # noqa: E402
-from sim.model.occupants import DEFAULT_OCCUPANT, OCCUPANTS  # noqa: E402
+from sim.model.occupants import DEFAULT_OCCUPANT, DUMMY_BODIES, OCCUPANTS, occupant_params  # noqa: E402
 from sim.model.plant import occupant_model  # noqa: E402
+from sim.model.variation import varied_plant  # noqa: E402
 
 GRID = {"s_plan_fraction": [1.05, 1.15, 1.25], "shape_factor": [0.55, 0.65, 0.8]}
 
@@ -59,7 +65,13 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", type=json.loads, default=GRID, help="JSON object: setting -> list of values")
     ap.add_argument("--occupant", default=DEFAULT_OCCUPANT, choices=OCCUPANTS,
                     help="tune the one design made for this occupant (its space is the limit)")
+    ap.add_argument("--mass", type=float, default=1.0,
+                    help="run on the occupant with every body's mass times this (> 0; default 1), the "
+                         "design made for his nominal mass")
     args = ap.parse_args(argv)
+    if not 0.0 < args.mass < float("inf"):
+        print(f"tune_online: error: --mass {args.mass}: expected a finite factor > 0", file=sys.stderr)
+        return 2
     plant = occupant_model(args.occupant)
     settings = occupant_settings(plant.occupant)
     names = {f.name for f in fields(settings)} | {f"noise.{f.name}" for f in fields(settings.noise)}
@@ -73,7 +85,11 @@ def main(argv=None) -> int:
               "to the grid (a ride-down design does not have it)", file=sys.stderr)
         return 2
     pulses = [parse_pulse(p) for p in TRAINING_PULSES]
-    base = baseline_summaries(pulses, plant)
+    runs = plant
+    if args.mass != 1.0:
+        runs, _ = varied_plant([f"{b}_mass_kg=x{args.mass!r}" for b in DUMMY_BODIES],
+                               occupant_params(args.occupant))
+    base = baseline_summaries(pulses, runs)
     cells = (f"{p.name} {s['cti']:.3f}" for p, s in zip(pulses, base.production, strict=True))
     print("production CTI: " + ", ".join(cells))
     rows = []
@@ -81,7 +97,7 @@ def main(argv=None) -> int:
     keys = list(args.grid)
     for vals in itertools.product(*args.grid.values()):
         setting = dict(zip(keys, vals, strict=True))
-        r = online_score(_with(settings, setting), plant, pulses, base)
+        r = online_score(_with(settings, setting), plant, pulses, base, run_plant=runs)
         rows.append((r.key, setting, r.summaries))
         print(f"{len(rows)}: {setting} score {r.score:.3f}, {r.pulses_over_space} pulses beyond the space, "
               f"every goal on {r.goals_met} ({time.time() - t0:.0f} s)", flush=True)

@@ -412,10 +412,11 @@ def firmware_result(path: Path, run: SilRun) -> NodeResult:
                 auth_rejected=cnt["auth_rejected"],
                 auth_rejected_by={k: cnt.get(f"auth_{k}", 0) for k in AUTH_REASONS})
     # what the program used for the occupant, named as the Python core's counters name it
-    mass_dkg = cnt["occupant_mass_dkg"]
+    mass_dkg, used_dkg = cnt["occupant_mass_dkg"], cnt["occupant_mass_used_dkg"]
     core.update(occupant_counters(SimpleNamespace(
         occupant_class=cnt["occupant_class"], occupant_source=cnt["occupant_source"],
         occupant_mass_kg=mass_dkg / 10.0 if mass_dkg >= 0 else math.nan,
+        occupant_mass_used_kg=used_dkg / 10.0 if used_dkg >= 0 else math.nan,
         occupant_frames=cnt["occupant_frames"], occupant_rejected=cnt["occupant_rejected"],
         occupant_switches=cnt["occupant_switches"],
         design_set=run.design if is_design_set(run.design) else None)))

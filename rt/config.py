@@ -61,6 +61,10 @@ Schema, version 6 (SI units; matrices are lists of rows; every number finite)::
       plan_rows: n x nx                # e0 A^(i step), i = 1..n: excursion from the state
       plan_force_gain: n, each < 0     # excursion per newton held from now on (m/N)
       plan_vehicle_gain: n + 1, [0]=0  # excursion per m/s^2 of vehicle acceleration held (m s^2/m)
+      # optional, all three or none: the mass rule (rt/reference.py ForcePlanReference.occupant_mass)
+      plan_mass_kg: >0                 # the occupant mass the plan's model is made for (kg)
+      plan_mass_exponent: >=0          # planned space / r**exponent, r = frame mass / plan_mass_kg
+      plan_mass_ratio_max: >=1         # r is held in [1, plan_mass_ratio_max]
     or
       kind: "table"      # the per-pulse (clairvoyant) trapezoid a_ref(t) = -a_opt * shape(t)
       a_opt_mps2: >=0, t0_s <= t1_s <= t2_s <= te_s, 0 <= t0_s, t0_s < te_s <= 10
@@ -240,13 +244,22 @@ class OnlineRef:
 class ForcePlanRef(OnlineRef):
     """The on-line plan that sets the belt force (``reference.kind = "force-plan"``, see
     :class:`rt.reference.ForcePlanReference`): the on-line plan's keys and the linear model's
-    excursion prediction sampled every ``plan_step_ticks`` ticks."""
+    excursion prediction sampled every ``plan_step_ticks`` ticks.
+
+    With the mass rule (``plan_mass_kg`` > 0; the three ``plan_mass_*`` keys are optional, all or
+    none): at crash detection the occupant's mass estimate of the OccupantClass frame that chose
+    the design sets ``r = m / plan_mass_kg``, held in ``[1, plan_mass_ratio_max]``; the plan then
+    uses the space ``s_plan_m / r**plan_mass_exponent`` and asks ``r`` times the force increment
+    (:meth:`rt.reference.ForcePlanReference.occupant_mass`). Without it (0) ``r`` is 1."""
 
     a_bar_min_mps2: float = 0.0
     plan_step_ticks: int = 1
     plan_rows: np.ndarray = None
     plan_force_gain: np.ndarray = None
     plan_vehicle_gain: np.ndarray = None
+    plan_mass_kg: float = 0.0
+    plan_mass_exponent: float = 0.0
+    plan_mass_ratio_max: float = 1.0
     kind: str = "force-plan"
 
 
@@ -418,7 +431,9 @@ T_REST_MIN_S = 1e-3
 #: the on-line plan's keys a design may leave out (absent: the plan has no such assumption)
 _ONLINE_OPTIONAL = frozenset({"t_rest_max_s"})
 _ONLINE_KEYS = {f.name for f in fields(OnlineRef)} - _ONLINE_OPTIONAL
-_PLAN_KEYS = {f.name for f in fields(ForcePlanRef)} - _ONLINE_OPTIONAL
+#: the force plan's mass rule (ForcePlanRef): all three keys or none (none: no rule)
+_PLAN_MASS_KEYS = ("plan_mass_kg", "plan_mass_exponent", "plan_mass_ratio_max")
+_PLAN_KEYS = {f.name for f in fields(ForcePlanRef)} - _ONLINE_OPTIONAL - set(_PLAN_MASS_KEYS)
 #: longest prediction a force plan may carry (samples): bounds the per-re-plan work
 PLAN_MAX_SAMPLES = 1000
 _ACTUATOR_KEYS = {"kind", "bandwidth_hz", "delay_ticks", "f_min_n", "f_max_n", "f_rate_max_n_per_s"}
@@ -736,8 +751,24 @@ def _reference(r, nx: int) -> Reference | OnlineRef:
 def _force_plan(r: dict, nx: int) -> ForcePlanRef:
     """The on-line plan's keys (:func:`_online`) and the force plan's own."""
     w = "reference"
-    _keys(r, _PLAN_KEYS, w, _ONLINE_OPTIONAL)
+    _keys(r, _PLAN_KEYS, w, _ONLINE_OPTIONAL | frozenset(_PLAN_MASS_KEYS))
     p = _online(r, nx, check_keys=False)
+    mass = {}
+    given = [k for k in _PLAN_MASS_KEYS if k in r]
+    if given:
+        if len(given) != len(_PLAN_MASS_KEYS):
+            missing = next(k for k in _PLAN_MASS_KEYS if k not in r)
+            raise DesignError(f"design.reference has {given[0]} but not {missing} (the mass rule needs "
+                              f"all of {', '.join(_PLAN_MASS_KEYS)}, or none)")
+        mass = {k: _num(r, k, w) for k in _PLAN_MASS_KEYS}
+        if not mass["plan_mass_kg"] > 0:
+            raise DesignError(f"design.reference.plan_mass_kg = {mass['plan_mass_kg']} must be > 0")
+        if not mass["plan_mass_exponent"] >= 0:
+            raise DesignError(f"design.reference.plan_mass_exponent = {mass['plan_mass_exponent']} "
+                              "must be >= 0")
+        if not mass["plan_mass_ratio_max"] >= 1:
+            raise DesignError(f"design.reference.plan_mass_ratio_max = {mass['plan_mass_ratio_max']} "
+                              "must be >= 1")
     a_bar_min = _num(r, "a_bar_min_mps2", w)
     if not a_bar_min > 0:
         raise DesignError(f"design.reference.a_bar_min_mps2 = {a_bar_min} must be > 0")
@@ -754,7 +785,8 @@ def _force_plan(r: dict, nx: int) -> ForcePlanRef:
         raise DesignError("design.reference.plan_vehicle_gain[0] must be 0 (no time, no excursion)")
     return ForcePlanRef(**{f.name: getattr(p, f.name) for f in fields(OnlineRef) if f.name != "kind"},
                         a_bar_min_mps2=a_bar_min, plan_step_ticks=_int(r, "plan_step_ticks", w, 1),
-                        plan_rows=_mat(r, "plan_rows", w, (n, nx)), plan_force_gain=g, plan_vehicle_gain=c)
+                        plan_rows=_mat(r, "plan_rows", w, (n, nx)), plan_force_gain=g, plan_vehicle_gain=c,
+                        **mass)
 
 
 def _online(r: dict, nx: int, check_keys: bool = True) -> OnlineRef:

@@ -505,6 +505,8 @@ class Core:
         self._oc_ok_tick = -(1 << 62)  # tick of the latest valid frame (very negative: none)
         self._oc_ok_member = self._fb_member
         self._oc_ok_class = self._fb_class
+        self._oc_ok_mass_kg = math.nan  # its mass estimate
+        self.occupant_mass_used_kg = math.nan  # the selecting frame's mass (NaN: the fallback's)
         self._oc_rx_tick = -(1 << 62)  # tick of the latest frame received, whatever its outcome
         self._oc_rx = OCC_ABSENT  # its outcome (OCC_FRAME, OCC_INVALID or OCC_UNKNOWN)
         self.occupant_class = self._fb_class
@@ -674,9 +676,11 @@ class Core:
             src = OCC_FRAME
             mi = self._oc_ok_member
             self.occupant_class = self._oc_ok_class
+            self.occupant_mass_used_kg = self._oc_ok_mass_kg
         else:
             mi = self._fb_member
             self.occupant_class = self._fb_class
+            self.occupant_mass_used_kg = math.nan
             rx = self._oc_rx
             if self._oc_rx_tick == -(1 << 62):
                 src = OCC_ABSENT
@@ -842,6 +846,7 @@ class Core:
         self._oc_ok_tick = tick
         self._oc_ok_member = mi
         self._oc_ok_class = int(oc)
+        self._oc_ok_mass_kg = om
         self.occupant_frames += 1
 
     def _estimate(self, tick: int, fresh: bool) -> int:
@@ -871,6 +876,8 @@ class Core:
                 ref.reset(sm.dv_window_mps)
                 # the last VALID closing speed, if it is recent enough at detection
                 ref.precrash(self._pc_v, self._pc_sigma, sm.trigger_tick - self._pc_tick <= self._pc_age)
+                # the mass of the frame that chose the design (a force plan's mass rule reads it)
+                ref.occupant_mass(self.occupant_mass_used_kg)
                 status |= ST_TRIGGERED
                 if self._has_pyro:
                     self._pyro = PYRO_FIRE  # crash detected: fire the pretensioner (kept set)

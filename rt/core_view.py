@@ -225,6 +225,11 @@ class CoreView(Protocol):
         """The last VALID OccupantClass mass estimate, kg (NaN: none)."""
 
     @property
+    def occupant_mass_used_kg(self) -> float:
+        """The mass estimate of the frame that chose the design, kg (latched at detection with the
+        class; NaN: the fallback class). A force plan's mass rule reads it."""
+
+    @property
     def occupant_frames(self) -> int:
         """Valid OccupantClass frames taken since activate()."""
 

@@ -96,9 +96,21 @@ is the CTI optimum the per-pulse bound finds, and tracking a deceleration makes 
 leaves the chest less travel, so assuming it errs towards keeping the space. The controller then
 holds ``F`` (``rt.controller``). Work per re-plan: one ``n x nx`` product and ``3 n`` scalar
 operations, into buffers made at configure time.
+
+The occupant's mass (a design with ``plan_mass_kg``): the plan's model is made for one mass, and an
+occupant heavier by ``r`` travels further under the same force than it predicts. At detection the
+core hands over the mass estimate of the OccupantClass frame that chose the design
+(:meth:`ForcePlanReference.occupant_mass`; none: ``r = 1``), and with ``r = m / plan_mass_kg`` held in
+``[1, plan_mass_ratio_max]`` the plan keeps the predicted excursion within ``s_plan_m /
+r**plan_mass_exponent`` and asks ``r`` times the force increment ``F - f_eq`` (the force that gives
+a mass ``r`` times larger the same deceleration). The hand-over's ``A`` reads the same space. Only
+a heavier occupant changes the plan: an estimate too high costs CTI, never space, and one too low
+leaves the nominal plan (docs/ARCHITECTURE.md, "The occupant's mass in the force plan").
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -138,6 +150,9 @@ class TableReference:
 
     def precrash(self, v_close_mps: float, sigma_mps: float, valid: bool) -> None:
         """Pre-crash information is not used by the table."""
+
+    def occupant_mass(self, mass_kg: float) -> None:
+        """The occupant's mass is not used by the table."""
 
     def step(self, n: int, a_veh_mps2: float, x_obs) -> float:
         """Reference (m/s^2) ``n`` ticks after detection; ``done`` from the end of the table on."""
@@ -218,6 +233,10 @@ class OnlineReference:
         self._pc_ok = valid
         self._pc_v = v_close_mps
         self._pc_sigma = sigma_mps
+
+    def occupant_mass(self, mass_kg: float) -> None:
+        """The ride-down plan does not use the occupant's mass: the controller tracks the
+        deceleration it plans, whatever the mass (:class:`ForcePlanReference` does)."""
 
     def step(self, n: int, a_veh_mps2: float, x_obs: np.ndarray) -> float:
         """One tick ``n`` ticks after detection with the last vehicle acceleration sample (m/s^2,
@@ -339,7 +358,31 @@ class ForcePlanReference(OnlineReference):
         self._a_bar_min = r.a_bar_min_mps2
         self._f_eq = float(design.model.u_eq[0])
         self._x = np.zeros(design.nx)
+        # the mass rule (module docstring); 0: none
+        self._inv_m_plan = 1.0 / r.plan_mass_kg if r.plan_mass_kg > 0.0 else 0.0
+        self._p_mass = r.plan_mass_exponent
+        self._r_max = r.plan_mass_ratio_max
+        self._s_plan_design = r.s_plan_m
+        self.mass_ratio = 1.0
         super().__init__(design)
+
+    def reset(self, dv0_mps: float) -> None:
+        OnlineReference.reset(self, dv0_mps)
+        self.mass_ratio = 1.0
+        self._s_plan = self._s_plan_design
+
+    def occupant_mass(self, mass_kg: float) -> None:
+        """At detection, after :meth:`reset`: the mass estimate (kg; NaN: none) of the
+        OccupantClass frame that chose this design sets ``mass_ratio`` ``r`` in ``[1,
+        plan_mass_ratio_max]`` (1 without the mass rule or an estimate), the planned space
+        ``s_plan_m / r**plan_mass_exponent`` and the force increment's factor ``r``."""
+        r = mass_kg * self._inv_m_plan
+        if not r > 1.0:  # also NaN, and no rule (0)
+            r = 1.0
+        elif r > self._r_max:
+            r = self._r_max
+        self.mass_ratio = r
+        self._s_plan = self._s_plan_design / math.pow(r, self._p_mass)
 
     def step(self, n: int, a_veh_mps2: float, x_obs: np.ndarray) -> float:
         self._x = x_obs  # read by _plan at a re-plan tick
@@ -372,4 +415,4 @@ class ForcePlanReference(OnlineReference):
         np.divide(ef, self._neg_g, out=ef)
         df = ef.max().item()
         if df == df:  # a non-finite state keeps the last plan (the core resets the observer)
-            self.f_plan_n = self._f_eq + df
+            self.f_plan_n = self._f_eq + df * self.mass_ratio

@@ -511,6 +511,9 @@ def test_the_occupant_faults_give_the_firmware_what_they_say(spec, cls, why):
     assert (rows[-1][4], OCCUPANT_SOURCE_NAMES[rows[-1][5]]) == (cls, why)
     kind = parse_faults(spec)[0].kind
     assert link.counts[kind] > 0 and link.counts["occupant"] == 0
+    # the mass a force plan's rule would read: the frame's that chose the class, none with the fallback
+    used = core.occupant_mass_used_kg
+    assert (used == 60.0) if why == "frame" else math.isnan(used)
     if why == "stale":
         assert rows[STALE][4:6] == (OCCUPANT_LARGE, OCC_FRAME) and core.rx_repeated >= 2
 
@@ -523,14 +526,14 @@ def test_the_firmware_side_reports_what_it_used():
     c = fw.counters()
     assert {k: c[k] for k in c if k.startswith("occupant")} == {
         "occupant_class_used": 1, "occupant_class_name": "SMALL", "occupant_class_source": "frame",
-        "occupant_design": "set", "occupant_mass_est_kg": 49.0, "occupant_frames": 1, "occupant_rejected": 0,
-        "occupant_switches": 1}
+        "occupant_design": "set", "occupant_mass_est_kg": 49.0, "occupant_mass_used_kg": 49.0,
+        "occupant_frames": 1, "occupant_rejected": 0, "occupant_switches": 1}
     json.dumps(c)  # JSON-able for summary.json
     single = FirmwareSide(member(), record_ticks=10)
     single.cycle(0, [])
     s = single.counters()
     assert (s["occupant_class_used"], s["occupant_class_source"], s["occupant_design"],
-            s["occupant_mass_est_kg"]) == (0, "absent", "single", None)
+            s["occupant_mass_est_kg"], s["occupant_mass_used_kg"]) == (0, "absent", "single", None, None)
 
 
 def test_the_plant_sends_the_class_and_mass_it_is_given(plant):

@@ -30,14 +30,18 @@ import pytest
 from sim.crash.pulses import parse_pulse
 from sim.design.settings import OCCUPANT_TUNING, TRAINING_PULSES, DesignSettings, occupant_settings
 from sim.design.tuning import baseline_summaries, online_score
-from sim.model.occupants import OCCUPANTS
+from sim.model.occupants import DUMMY_BODIES, OCCUPANTS, occupant_params
 from sim.model.plant import occupant_model
+from sim.model.variation import varied_plant
 
 #: the tuning grid's steps (sim.design.settings.OCCUPANT_TUNING)
 STEP = 0.03
 HOLD_STEP_G = 5.0
 REST_STEP_S = 0.03
 FLOOR_STEP_G = 5.0
+MASS_EXPONENT_STEP = 0.125
+#: the mass the force plan's mass rule is tuned at (x the occupant's): the heaviest of the family
+HEAVY = 1.1
 DEFAULT = DesignSettings()
 OTHER_PLAN = {"ride-down": "force", "force": "ride-down"}
 
@@ -68,7 +72,8 @@ def _shipped_plan(name: str) -> str:
 
 def _shipped(name: str) -> DesignSettings:
     shipped = occupant_settings(occupant_model(name).occupant)
-    for k in ("plan", "s_plan_fraction", "hold_a_bar_g", "t_rest_max_s", "a_bar_min_g", "noise"):
+    for k in ("plan", "s_plan_fraction", "hold_a_bar_g", "t_rest_max_s", "a_bar_min_g", "noise",
+              "plan_mass_exponent"):
         assert getattr(shipped, k) == OCCUPANT_TUNING.get(name, {}).get(k, getattr(DEFAULT, k))
     return shipped
 
@@ -150,3 +155,35 @@ def test_an_occupant_with_the_pay_out_bias_state_ranks_before_the_plain_observer
     assert _shipped(name).noise.sigma_bias_m > 0
     _ranks_first(name, [{"noise": DEFAULT.noise}])
     assert _score(name).goals_met > _score(name, noise=DEFAULT.noise).goals_met
+
+
+@functools.cache
+def _heavy(name: str):
+    """The occupant at x1.1 of every body's mass, and the baselines on him."""
+    plant, _ = varied_plant([f"{b}_mass_kg=x{HEAVY}" for b in DUMMY_BODIES], occupant_params(name))
+    return plant, baseline_summaries([parse_pulse(p) for p in TRAINING_PULSES], plant)
+
+
+@functools.cache
+def _heavy_score(name: str, exponent: float | None):
+    nominal = occupant_model(name)
+    plant, base = _heavy(name)
+    settings = occupant_settings(nominal.occupant, plan_mass_exponent=exponent)
+    return online_score(settings, nominal, [parse_pulse(p) for p in TRAINING_PULSES], base, run_plant=plant)
+
+
+@pytest.mark.parametrize("name", [n for n in OCCUPANTS if "plan_mass_exponent" in OCCUPANT_TUNING.get(n, {})])
+def test_a_force_plan_occupant_takes_his_mass_as_his_tuning_chose(name):
+    # the 95th male at x1.1 of his mass, his one design made for x1 (the frame says 111.1 kg): the
+    # shipped 1.25 against 1.125 (beyond his space on one training pulse), 1.375 (the same counts, a
+    # higher score) and no rule (beyond it on eight). Lighter than the design's mass the rule does
+    # nothing (r is at least 1), so x0.9 has nothing to rank
+    p = _shipped(name).plan_mass_exponent
+    assert p == OCCUPANT_TUNING[name]["plan_mass_exponent"]
+    chosen = _heavy_score(name, p)
+    for other in (p - MASS_EXPONENT_STEP, p + MASS_EXPONENT_STEP, None):
+        alt = _heavy_score(name, other)
+        assert [s["cti"] for s in alt.summaries] != [s["cti"] for s in chosen.summaries], other
+        assert chosen.key <= alt.key, (f"{name}: exponent {other} ranks {alt.key} before the shipped "
+                                       f"{p}'s {chosen.key}: re-tune")
+    assert chosen.pulses_over_space < _heavy_score(name, None).pulses_over_space

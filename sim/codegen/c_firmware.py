@@ -72,6 +72,7 @@ class CoreOut(ctypes.Structure):
     _fields_ += [("occupant_mass_kg", _D)]
     _fields_ += [(n, _I) for n in ("occupant_class", "occupant_source", "occupant_frames",
                                    "occupant_rejected", "occupant_switches")]
+    _fields_ += [("occupant_mass_used_kg", _D)]
 
 
 def render_sources(design: Design | DesignSet) -> dict[str, str]:
@@ -367,6 +368,8 @@ class CCore:
     occupant_frames = _out_field("occupant_frames", "Valid OccupantClass frames taken.")
     occupant_rejected = _out_field("occupant_rejected", "OccupantClass frames refused (E2E, INVALID, range).")
     occupant_switches = _out_field("occupant_switches", "Member switches in STANDBY.")
+    occupant_mass_used_kg = _out_field("occupant_mass_used_kg",
+                                       "The selecting frame's mass estimate, kg (NaN: the fallback's).")
     rx_e2e_errors = property(lambda self: self._out.rx_e2e_errors)
     rx_repeated = property(lambda self: self._out.rx_repeated)
     rx_ignored = property(lambda self: self._out.rx_ignored)

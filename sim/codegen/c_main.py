@@ -77,8 +77,8 @@ ERROR_CHARS = 128
 
 REC_MAGIC = b"ABFWREC1"
 # 2: SecOC's counters (key_insecure, auth_*) and the bus channel; 3: the occupant's counters; 4: the spin
-# before each deadline (spin_ns)
-REC_VERSION = 4
+# before each deadline (spin_ns); 5: the mass of the frame that chose the design (occupant_mass_used_dkg)
+REC_VERSION = 5
 #: record channels of the program (hil.runner maps them to the node's and the bus recorder's): what the
 #: core took in, what it produced, and the data frames the program put on the bus (no faults: the same)
 REC_RX, REC_TX, REC_BUS = 0, 1, 2
@@ -91,7 +91,7 @@ COUNTERS = ("rx_e2e_errors", "rx_repeated", "rx_ignored", "tx_errors", "tick_sli
             *(f"auth_{n.lower()}" for n in secoc.STATUS_NAMES[1:]),
             # what the core used for the occupant (rt.core: class, source, mass in 0.1 kg or -1, frames)
             "occupant_class", "occupant_source", "occupant_mass_dkg", "occupant_frames", "occupant_rejected",
-            "occupant_switches")
+            "occupant_switches", "occupant_mass_used_dkg")
 CYCLE_DTYPE = np.dtype([(n, np.int64) for n in ("tick", "state", "mode", "status", "faults")]
                        + [(n, np.float64) for n in ("f_cmd_n", "a_chest_est_mps2", "a_ref_mps2",
                                                      "deflection_est_m")]

@@ -61,8 +61,8 @@ GENERATOR = "sim/codegen/c_tables.py"
 #: rt.observer's fused product; 4: the force plan; 5: the step's plan resolved per design (no
 #: AB_REF_FORCE_PLAN), a set's members may differ in kind; 6: the plan's mean deceleration ahead
 #: (a_mean_mps2) with the longest rest of a pulse; 7: a set's members may differ in their number of
-#: states (AB_NX_MAX, AB_M<i>_NX)
-GENERATOR_VERSION = "7"
+#: states (AB_NX_MAX, AB_M<i>_NX); 8: the force plan's mass rule (ab_reference_occupant_mass)
+GENERATOR_VERSION = "8"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 CAN_DB_NAME = "activebelt_can"
 CTRL_NODE = "CTRL"
@@ -140,6 +140,10 @@ def online_constants(design) -> list[tuple[str, float, str]]:
     ] + ([
         ("A_BAR_MIN", r.a_bar_min_mps2, "force plan: least mean deceleration assumed ahead, m/s^2"),
         ("TS_STEP", ts * r.plan_step_ticks, "force plan: sample period of the prediction, s"),
+        ("PLAN_MASS_INV", 1.0 / r.plan_mass_kg if r.plan_mass_kg > 0.0 else 0.0,
+         "force plan: 1 / the mass its model is made for, 1/kg (0: no mass rule)"),
+        ("PLAN_MASS_P", r.plan_mass_exponent, "force plan: the mass rule's exponent on the space"),
+        ("PLAN_MASS_R_MAX", r.plan_mass_ratio_max, "force plan: the mass rule's largest ratio"),
     ] if is_force_plan(design) else [])
 
 
@@ -267,6 +271,8 @@ def render_header(d, *, set_hash: str | None = None, nx_max: int | None = None) 
                 f"    {t} a_ref_mps2;    /* reference of the last step (<= 0), m/s^2 */",
                 f"    {t} w_mps;         /* vehicle velocity still to lose, m/s */",
                 f"    {t} f_plan_n;      /* the force plan's force of the last re-plan, N */",
+                f"    {t} s_plan_m;      /* the space the plan uses: s_plan_m, or the mass rule's, m */",
+                f"    {t} mass_ratio;    /* the force plan's mass ratio r (1: none) */",
                 f"    {t} pc_v_mps;      /* PreCrash closing speed, m/s */",
                 f"    {t} pc_sigma_mps;  /* its stated 1-sigma, m/s */",
                 "    int pc_ok;             /* the PreCrash estimate may be used */",
@@ -311,6 +317,8 @@ def render_header(d, *, set_hash: str | None = None, nx_max: int | None = None) 
             "/* at the trigger: the last valid PreCrash (m/s) and whether it is fresh enough to use */",
             f"void ab_reference_precrash{sfx}(ab_state{sfx}_t *s, {t} v_close_mps, {t} sigma_mps,"
             " int valid);",
+            "/* at the trigger: the selecting OccupantClass frame's mass estimate (kg; NaN: none) */",
+            f"void ab_reference_occupant_mass{sfx}(ab_state{sfx}_t *s, {t} mass_kg);",
             "/* a_ref (m/s^2) n ticks after detection; reads s->x (x_post of this tick) at re-plans */",
             f"{t} ab_reference_step{sfx}(ab_state{sfx}_t *s, long n, {t} a_veh_mps2);",
             f"{t} ab_step{sfx}(ab_state{sfx}_t *s, int fresh, {t} y_m, {t} f_n, {t} a_veh_mps2, long n);",
@@ -501,7 +509,8 @@ def _variant(d, t: str) -> str:
     rsubs = {**subs, **{n: lit(v) for n, v, _ in consts}}
     force_plan = "" if not is_force_plan(d) else _template("ab_reference_force_plan.c.in", d).substitute(
         T=t, S=sfx, ZERO=zero, PLAN_N=str(len(d.reference.plan_force_gain)), **rsubs)
-    reference = tpl_ref.substitute(T=t, S=sfx, ZERO=zero, TWO=lit(2.0), FORCE_PLAN=force_plan, **rsubs)
+    reference = tpl_ref.substitute(T=t, S=sfx, ZERO=zero, ONE=lit(1.0), TWO=lit(2.0), FORCE_PLAN=force_plan,
+                                   **rsubs)
     return tpl.substitute(T=t, S=sfx, VARIANT="fused, as rt.observer" if k == 1 else "delta form",
                           ZERO=zero, OBSERVER_STEP=_OBSERVER_STEP[t], REFERENCE=reference, **subs)
 
@@ -519,7 +528,8 @@ def render_step(d) -> str:
 #: the double step's functions and tables that are a member's own in a design set's ab_step.c (each
 #: member's copy is named ``ab_m<i>_<name>``; the public name dispatches on ``ab_state_t.member``)
 _MEMBER_FUNCTIONS = ("observer_reset", "observer_step", "controller_reset", "controller_step",
-                     "reference_reset", "reference_precrash", "reference_step", "reference_plan",
+                     "reference_reset", "reference_precrash", "reference_occupant_mass", "reference_step",
+                     "reference_plan",
                      "reference_force_plan", "ride_down", "step")
 _MEMBER_TABLES = ("g_pred", "g_corr", "u_eq", "y_eq", "z_eq", "excursion_rows", "plan_rows", "plan_neg_g",
                   "plan_c")
@@ -537,6 +547,7 @@ _DISPATCH = (
     ("void", "reference_reset", "double dv0_mps", "dv0_mps"),
     ("void", "reference_precrash", "double v_close_mps, double sigma_mps, int valid",
      "v_close_mps, sigma_mps, valid"),
+    ("void", "reference_occupant_mass", "double mass_kg", "mass_kg"),
     ("double", "reference_step", "long n, double a_veh_mps2", "n, a_veh_mps2"),
     ("double", "step", "int fresh, double y_m, double f_n, double a_veh_mps2, long n",
      "fresh, y_m, f_n, a_veh_mps2, n"),

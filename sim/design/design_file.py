@@ -62,6 +62,7 @@ from sim.design.thorax_search import choose_thorax
 from sim.devices.actuator_kinds import ActuatorSpec
 from sim.devices.sensors import Accelerometer
 from sim.model.linear import linearize
+from sim.model.occupants import body_mass_kg
 from sim.model.plant import DesignModel
 
 __all__ = ["PAPER_K", "ControlDesign", "control_design", "design_cached", "design_for", "make_design",
@@ -129,7 +130,8 @@ _NOT_LOOP = ("crash_detect_dv_mps", "crash_detect_window_ticks", "crash_detect_d
              "replan_ticks", "end_accel_g", "end_ticks", "te_max_s", "precrash_k_sigma",
              "precrash_max_age_ticks", "f_cap_n", "k_deflection_online_n_per_m", "s0_m", "s1_m", "te_s",
              "objective", "deflection_limit_m", "k_deflection_n_per_m", "f_fallback_n", "plan",
-             "a_bar_min_g", "plan_step_ticks", "plan_horizon_s", "hold_a_bar_g", "t_rest_max_s")
+             "a_bar_min_g", "plan_step_ticks", "plan_horizon_s", "hold_a_bar_g", "t_rest_max_s",
+             "plan_mass_exponent", "plan_mass_ratio_max")
 
 
 def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: float | None = None,
@@ -294,6 +296,9 @@ def _make_design(pulse, plant: DesignModel, st: DesignSettings, k_n_per_mps, kp_
                        plan_step_ticks=st.plan_step_ticks,
                        **force_plan_tables(om.A, om.B, cd.excursion_rows[0],
                                            step_ticks=st.plan_step_ticks, n_samples=st.plan_samples))
+            if st.plan_mass_exponent is not None:  # the mass rule, against the mass the model is made for
+                ref.update(plan_mass_kg=body_mass_kg(plant.params), plan_mass_exponent=st.plan_mass_exponent,
+                           plan_mass_ratio_max=st.plan_mass_ratio_max)
         per_pulse = {}
     f_eq = cd.f_pre_n  # the belt force at the equilibrium (the rewind spring's pretension)
     f_pre = min(max(f_eq, act.f_min_n), act.f_max_n)  # the STANDBY command: a brake stays at its floor

@@ -24,6 +24,11 @@ __all__ = ["FORCE_PLAN_KEYS", "OBJECTIVES", "OCCUPANT_TUNING", "PLANS", "TRAININ
            "DesignSettings", "occupant_settings"]
 
 TS_S = TICK_S  # the tick (s) the design is made for
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
 #: the pulses the one design's on-line reference and the adaptive limiter are tuned on
 #: (``benchmarks/tune_online.py``, ``benchmarks/tune_adaptive.py``); the evaluation
 #: (``sim.crash.pulses.EVALUATION_PULSES``, ``benchmarks/bench_agnostic.py``) and the held-out set use
@@ -45,7 +50,8 @@ OBJECTIVES = ("cti", "a3ms")
 #: what the one design's on-line plan sets (DesignSettings.plan)
 PLANS = ("ride-down", "force")
 #: the settings only a force-plan design has (a ride-down design's file and hash leave them out)
-FORCE_PLAN_KEYS = ("plan", "a_bar_min_g", "plan_step_ticks", "plan_horizon_s")
+FORCE_PLAN_KEYS = ("plan", "a_bar_min_g", "plan_step_ticks", "plan_horizon_s", "plan_mass_exponent",
+                   "plan_mass_ratio_max")
 
 
 @dataclass(frozen=True)
@@ -121,6 +127,18 @@ class DesignSettings:
         sample period (ticks) and its horizon (s). 40 g: stiffer than the mean of any evaluation
         pulse, so the space is kept where the pulse's future is not known (a vehicle that stops
         sooner leaves the chest less travel).
+    plan_mass_exponent : float or None
+        The force plan's mass rule (``rt.reference.ForcePlanReference.occupant_mass``): an occupant
+        whose OccupantClass mass estimate is ``r`` times the design model's (``r`` held in ``[1,
+        plan_mass_ratio_max]``) gets the planned space over ``r**plan_mass_exponent`` and ``r`` times
+        the force increment. None (the class default): no rule, and the design file has no such
+        keys. The 95th male's is 1.25 (:data:`OCCUPANT_TUNING`; docs/ARCHITECTURE.md, "The
+        occupant's mass in the force plan").
+    plan_mass_ratio_max : float
+        The largest mass ratio the rule takes (>= 1). 1.1: the heaviest the rule is tuned for (the
+        training pulses at x1.1 of the occupant's mass); it also bounds what an estimate too high
+        costs (the 95th male's ncap56 with any frame mass: CTI at most 0.687 against production's
+        0.804, within his space; at 1.2 it would be 0.824).
     hold_a_bar_g : float
         The pretensioner's hand-over (``rt.controller``): the stiffest rest of a pulse (mean
         deceleration, g) the on-line plan assumes when it decides whether the pretensioner's force
@@ -186,6 +204,8 @@ class DesignSettings:
     t_rest_max_s: float | None = None
     plan_step_ticks: int = 10
     plan_horizon_s: float = 0.2
+    plan_mass_exponent: float | None = None
+    plan_mass_ratio_max: float = 1.1
     encoder_period_ticks: int = ENCODER_PERIOD_TICKS
     accel_period_ticks: int = ACCEL_PERIOD_TICKS
 
@@ -214,8 +234,7 @@ class DesignSettings:
                              "None: never armed)")
         if self.plan not in PLANS:
             raise InputError(f"design plan {self.plan!r}: expected one of {', '.join(PLANS)}")
-        if self.t_rest_max_s is not None and not (isinstance(self.t_rest_max_s, int | float)
-                                                  and not isinstance(self.t_rest_max_s, bool)
+        if self.t_rest_max_s is not None and not (_is_number(self.t_rest_max_s)
                                                   and T_REST_MIN_S <= self.t_rest_max_s < math.inf):
             raise InputError(f"design t_rest_max_s {self.t_rest_max_s!r}: expected a finite number of "
                              f"seconds >= {T_REST_MIN_S}, or None (no such floor)")
@@ -223,6 +242,13 @@ class DesignSettings:
                 or not isinstance(self.plan_step_ticks, int) or self.plan_step_ticks < 1:
             raise InputError("design force plan: a_bar_min_g and plan_horizon_s must be > 0, "
                              "plan_step_ticks an integer >= 1")
+        if self.plan_mass_exponent is not None and not (
+                _is_number(self.plan_mass_exponent) and 0 <= self.plan_mass_exponent < math.inf):
+            raise InputError(f"design plan_mass_exponent {self.plan_mass_exponent!r}: expected a finite "
+                             "number >= 0, or None (no mass rule)")
+        if not (_is_number(self.plan_mass_ratio_max) and 1 <= self.plan_mass_ratio_max < math.inf):
+            raise InputError(f"design plan_mass_ratio_max {self.plan_mass_ratio_max!r}: expected a finite "
+                             "number >= 1")
 
     @property
     def plan_samples(self) -> int:
@@ -250,15 +276,18 @@ class DesignSettings:
                 del d[k]
         if self.t_rest_max_s is None:  # no such floor: not a key of the design (nor of its hash)
             del d["t_rest_max_s"]
+        if self.plan_mass_exponent is None and self.plan == "force":  # no mass rule: nor its keys
+            del d["plan_mass_exponent"], d["plan_mass_ratio_max"]
         return d
 
 
 #: each occupant's one design where it differs from the class defaults (the 50th male's), by name:
 #: its plan (``plan``), its planned space (``s_plan_fraction``), the pretensioner's hand-over
 #: (``hold_a_bar_g``), the longest rest of a pulse (``t_rest_max_s``), the force plan's assumed
-#: deceleration ahead (``a_bar_min_g``) and the observer's noise model (``noise``: the pay-out bias
-#: state). The plan reads the excursion on the observer's state, and that reading is high by a share
-#: that differs per occupant, so the planned space differs. Each value is the best on the training
+#: deceleration ahead (``a_bar_min_g``), the observer's noise model (``noise``: the pay-out bias
+#: state) and the force plan's mass rule (``plan_mass_exponent``). The plan reads the excursion on
+#: the observer's state, and that reading is high by a share that differs per occupant, so the
+#: planned space differs. Each value is the best on the training
 #: pulses of ``benchmarks/tune_online.py --occupant NAME --grid '{...}'`` against its neighbours
 #: (+-0.03, +-5 g, +-0.03 s) and the other plan, by ``sim.design.tuning`` (the most pulses that meet
 #: every goal, then the fewest beyond the space, then the score; ``tests/test_plan_space.py``):
@@ -267,17 +296,19 @@ class DesignSettings:
 #:   on 5 training pulses, 1 beyond her space);
 #: * the 50th male: the ride-down plan at 1.15 with 25 g, no rest floor (9, 0);
 #: * the 95th male: the force plan at 1.00 assuming at least 30 g ahead, with the pay-out bias state at
-#:   1e-3 m (7, 0; his force plan at 1.12 without it, shipped before, 6, 0; the same plan without it 4).
+#:   1e-3 m (7, 0; his force plan at 1.12 without it, shipped before, 6, 0; the same plan without it 4),
+#:   and the mass rule at 1.25, ranked on the training pulses at x1.1 of his mass (against +-0.125 and
+#:   no rule; it does nothing at x1 and lighter).
 #:
 #: docs/ARCHITECTURE.md gives the grids: "The planned space per occupant", "The plan per occupant",
 #: "The longest rest of a pulse", "The pay-out bias state in the firmware" (which also says why the
-#: 5th female's best with the bias state is not shipped). The values are tuned with the
-#: occupant's plan: a design given the other plan (``plan=`` in ``changes``, ``activebelt design
-#: --plan``) keeps them, untuned for it.
+#: 5th female's best with the bias state is not shipped), "The occupant's mass in the force plan".
+#: The values are tuned with the occupant's plan: a design given the other plan (``plan=`` in
+#: ``changes``, ``activebelt design --plan``) keeps them, untuned for it.
 OCCUPANT_TUNING = MappingProxyType({
     "h3-05f": MappingProxyType({"s_plan_fraction": 0.93, "hold_a_bar_g": 20.0, "t_rest_max_s": 0.13}),
     "h3-95m": MappingProxyType({"plan": "force", "s_plan_fraction": 1.0, "a_bar_min_g": 30.0,
-                                "noise": NoiseModel(sigma_bias_m=1e-3)}),
+                                "noise": NoiseModel(sigma_bias_m=1e-3), "plan_mass_exponent": 1.25}),
 })
 
 

@@ -108,7 +108,8 @@ def baseline_summaries(pulses, plant) -> TrainingBaselines:
                              tuple(true_closing_speed_mps(p) * 3.6 for p in pulses))
 
 
-def online_score(settings, plant, pulses, baselines: TrainingBaselines | None = None) -> OnlineScore:
+def online_score(settings, plant, pulses, baselines: TrainingBaselines | None = None, *,
+                 run_plant=None) -> OnlineScore:
     """Score the one design made with ``settings`` for ``plant`` over ``pulses`` (module docstring).
 
     Parameters
@@ -120,7 +121,12 @@ def online_score(settings, plant, pulses, baselines: TrainingBaselines | None = 
     pulses : sequence of sim.crash.pulses.Pulse
         The pulses (the training pulses: nothing else may tune the one design).
     baselines : TrainingBaselines, optional
-        :func:`baseline_summaries` of the same pulses and plant (computed when not given).
+        :func:`baseline_summaries` of the same pulses and of the plant the loops run (computed when
+        not given).
+    run_plant : sim.model.plant.DesignModel, optional
+        The model the closed loops (and the baselines) run, if not ``plant``: the same occupant of
+        another mass, say, which the design made for ``plant`` meets unprepared (its OccupantClass
+        frame reports that model's mass).
 
     Returns
     -------
@@ -133,9 +139,10 @@ def online_score(settings, plant, pulses, baselines: TrainingBaselines | None = 
     from sim.loop.closed_loop import run_closed_loop
 
     occ = plant.occupant
-    base = baselines if baselines is not None else baseline_summaries(pulses, plant)
+    runs = run_plant if run_plant is not None else plant
+    base = baselines if baselines is not None else baseline_summaries(pulses, runs)
     design = make_design(None, plant=plant, settings=settings)
-    ss = tuple(trace_injury_summary(run_closed_loop(p, design, plant=plant), intercepts=occ.intercepts)
+    ss = tuple(trace_injury_summary(run_closed_loop(p, design, plant=runs), intercepts=occ.intercepts)
                for p in pulses)
     ratio = max(s["cti"] / b["cti"] for s, b in zip(ss, base.production, strict=True))
     beyond = [s["chest_excursion_max_m"] - occ.space_m for s in ss]

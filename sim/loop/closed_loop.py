@@ -33,7 +33,8 @@ from sim.model.plant import DesignModel
 
 _FAULT_KEYS = {"encoder_lost_from_s"}
 #: what a controlled run's meta (and so its summary) says about the occupant the firmware used
-_OCCUPANT_META = ("occupant_class_used", "occupant_class_name", "occupant_class_source", "occupant_design")
+_OCCUPANT_META = ("occupant_class_used", "occupant_class_name", "occupant_class_source", "occupant_design",
+                  "occupant_mass_used_kg")
 FEEDBACKS = ("estimate", "true")
 
 

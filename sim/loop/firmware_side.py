@@ -192,9 +192,12 @@ def occupant_counters(core) -> dict:
     design without a valid frame), its name, ``occupant_class_source`` (``frame``, or why the
     fallback class: ``absent``, ``stale``, ``invalid``, ``unknown_class``), ``occupant_design``
     (``set`` or ``single``: one design for every class), the last valid mass estimate (kg, None if
-    none) and the frame counters (valid frames, rejected frames, class switches)."""
+    none), the mass of the frame that chose the design (``occupant_mass_used_kg``, latched with the
+    class: what a force plan's mass rule read; None with the fallback class) and the frame counters
+    (valid frames, rejected frames, class switches)."""
     cls, src = int(core.occupant_class), int(core.occupant_source)
     mass = float(core.occupant_mass_kg)
+    used = float(core.occupant_mass_used_kg)
     return {"occupant_class_used": cls,
             "occupant_class_name": (OCCUPANT_CLASS_NAMES[cls] if 0 <= cls < len(OCCUPANT_CLASS_NAMES)
                                     else str(cls)),
@@ -202,6 +205,7 @@ def occupant_counters(core) -> dict:
                                       else str(src)),
             "occupant_design": "set" if getattr(core, "design_set", None) is not None else "single",
             "occupant_mass_est_kg": mass if mass == mass else None,
+            "occupant_mass_used_kg": used if used == used else None,
             "occupant_frames": int(core.occupant_frames), "occupant_rejected": int(core.occupant_rejected),
             "occupant_switches": int(core.occupant_switches)}
 
