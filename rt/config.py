@@ -62,9 +62,9 @@ Schema, version 6 (SI units; matrices are lists of rows; every number finite)::
       plan_force_gain: n, each < 0     # excursion per newton held from now on (m/N)
       plan_vehicle_gain: n + 1, [0]=0  # excursion per m/s^2 of vehicle acceleration held (m s^2/m)
       # optional, all three or none: the mass rule (rt/reference.py ForcePlanReference.occupant_mass)
-      plan_mass_kg: >0                 # the occupant mass the plan's model is made for (kg)
-      plan_mass_exponent: >=0          # planned space / r**exponent, r = frame mass / plan_mass_kg
-      plan_mass_ratio_max: >=1         # r is held in [1, plan_mass_ratio_max]
+      plan_mass_kg: in (0, 250]        # the model's occupant mass as the OccupantClass frame carries it
+      plan_mass_exponent: in [0, 4]    # planned space / r**exponent, r = frame mass / plan_mass_kg
+      plan_mass_ratio_max: in [1, 2]   # r is held in [1, plan_mass_ratio_max]
     or
       kind: "table"      # the per-pulse (clairvoyant) trapezoid a_ref(t) = -a_opt * shape(t)
       a_opt_mps2: >=0, t0_s <= t1_s <= t2_s <= te_s, 0 <= t0_s, t0_s < te_s <= 10
@@ -123,7 +123,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from rt.enums import OCCUPANT_CLASSES, TICK_S, TICK_US
+from rt.enums import OCCUPANT_CLASSES, OCCUPANT_MASS_MAX_KG, TICK_S, TICK_US
 from rt.errors import InputError
 from rt.files import MAX_JSON_BYTES, read_json
 
@@ -433,6 +433,11 @@ _ONLINE_OPTIONAL = frozenset({"t_rest_max_s"})
 _ONLINE_KEYS = {f.name for f in fields(OnlineRef)} - _ONLINE_OPTIONAL
 #: the force plan's mass rule (ForcePlanRef): all three keys or none (none: no rule)
 _PLAN_MASS_KEYS = ("plan_mass_kg", "plan_mass_exponent", "plan_mass_ratio_max")
+#: the mass rule's largest exponent and ratio: r**p stays within 2**4 = 16, so the planned space it
+#: divides is never 0 and pow never overflows (an estimate twice the model's mass is another occupant,
+#: which the class tells)
+PLAN_MASS_EXPONENT_MAX = 4.0
+PLAN_MASS_RATIO_MAX = 2.0
 _PLAN_KEYS = {f.name for f in fields(ForcePlanRef)} - _ONLINE_OPTIONAL - set(_PLAN_MASS_KEYS)
 #: longest prediction a force plan may carry (samples): bounds the per-re-plan work
 PLAN_MAX_SAMPLES = 1000
@@ -761,14 +766,15 @@ def _force_plan(r: dict, nx: int) -> ForcePlanRef:
             raise DesignError(f"design.reference has {given[0]} but not {missing} (the mass rule needs "
                               f"all of {', '.join(_PLAN_MASS_KEYS)}, or none)")
         mass = {k: _num(r, k, w) for k in _PLAN_MASS_KEYS}
-        if not mass["plan_mass_kg"] > 0:
-            raise DesignError(f"design.reference.plan_mass_kg = {mass['plan_mass_kg']} must be > 0")
-        if not mass["plan_mass_exponent"] >= 0:
+        if not 0 < mass["plan_mass_kg"] <= OCCUPANT_MASS_MAX_KG:
+            raise DesignError(f"design.reference.plan_mass_kg = {mass['plan_mass_kg']} must be in (0, "
+                              f"{OCCUPANT_MASS_MAX_KG}] kg (the OccupantClass frame's range)")
+        if not 0 <= mass["plan_mass_exponent"] <= PLAN_MASS_EXPONENT_MAX:
             raise DesignError(f"design.reference.plan_mass_exponent = {mass['plan_mass_exponent']} "
-                              "must be >= 0")
-        if not mass["plan_mass_ratio_max"] >= 1:
+                              f"must be in [0, {PLAN_MASS_EXPONENT_MAX}]")
+        if not 1 <= mass["plan_mass_ratio_max"] <= PLAN_MASS_RATIO_MAX:
             raise DesignError(f"design.reference.plan_mass_ratio_max = {mass['plan_mass_ratio_max']} "
-                              "must be >= 1")
+                              f"must be in [1, {PLAN_MASS_RATIO_MAX}]")
     a_bar_min = _num(r, "a_bar_min_mps2", w)
     if not a_bar_min > 0:
         raise DesignError(f"design.reference.a_bar_min_mps2 = {a_bar_min} must be > 0")

@@ -41,6 +41,7 @@ from rt.enums import (
     MODE_STANDBY,
     OCCUPANT_CLASSES,
     OCCUPANT_EMPTY_OR_UNKNOWN,
+    OCCUPANT_MASS_MAX_KG,
     OCCUPANT_VALID,
     PRECRASH_VALID,
     PYRO_FIRE,
@@ -191,9 +192,6 @@ STREAM_PRECRASH = 3
 STREAM_OCCUPANT = 4
 #: plausible PreCrash values (m/s): a closing speed above 100 m/s or a sigma above 10 m/s is refused
 V_CLOSE_MAX_MPS, SIGMA_MAX_MPS = 100.0, 10.0
-#: plausible OccupantClass mass estimate (kg): the DBC's range of OccupantClass_MassEst; a frame
-#: outside it is invalid (the classifier is not working)
-OCCUPANT_MASS_MAX_KG = 250.0
 #: an OccupantClass frame is used for this many of its cycles (3 x 100 ms = 300 ms: two lost frames
 #: in a row are ridden through; a classifier silent for longer is not trusted)
 OCCUPANT_STALE_CYCLES = 3

@@ -172,3 +172,6 @@ _OCC_STATUS = _table("OccupantClass", "OccupantClass_Status")
 OCCUPANT_STATUS_NAMES = _names_by_value(_OCC_STATUS, "OccupantClass_Status")
 OCCUPANT_INVALID = _get(_OCC_STATUS, "INVALID", "OccupantClass_Status")
 OCCUPANT_VALID = _get(_OCC_STATUS, "VALID", "OccupantClass_Status")
+#: plausible OccupantClass mass estimate (kg): the DBC's range of OccupantClass_MassEst; a frame
+#: outside it is invalid (the classifier is not working)
+OCCUPANT_MASS_MAX_KG = 250.0

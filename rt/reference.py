@@ -359,7 +359,7 @@ class ForcePlanReference(OnlineReference):
         self._f_eq = float(design.model.u_eq[0])
         self._x = np.zeros(design.nx)
         # the mass rule (module docstring); 0: none
-        self._inv_m_plan = 1.0 / r.plan_mass_kg if r.plan_mass_kg > 0.0 else 0.0
+        self._m_plan = r.plan_mass_kg
         self._p_mass = r.plan_mass_exponent
         self._r_max = r.plan_mass_ratio_max
         self._s_plan_design = r.s_plan_m
@@ -376,11 +376,11 @@ class ForcePlanReference(OnlineReference):
         OccupantClass frame that chose this design sets ``mass_ratio`` ``r`` in ``[1,
         plan_mass_ratio_max]`` (1 without the mass rule or an estimate), the planned space
         ``s_plan_m / r**plan_mass_exponent`` and the force increment's factor ``r``."""
-        r = mass_kg * self._inv_m_plan
-        if not r > 1.0:  # also NaN, and no rule (0)
-            r = 1.0
-        elif r > self._r_max:
-            r = self._r_max
+        r = 1.0
+        if self._m_plan > 0.0:
+            q = mass_kg / self._m_plan  # the model's own occupant's frame gives exactly 1
+            if q > 1.0:  # NaN: false
+                r = q if q < self._r_max else self._r_max
         self.mass_ratio = r
         self._s_plan = self._s_plan_design / math.pow(r, self._p_mass)
 

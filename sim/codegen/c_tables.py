@@ -140,8 +140,7 @@ def online_constants(design) -> list[tuple[str, float, str]]:
     ] + ([
         ("A_BAR_MIN", r.a_bar_min_mps2, "force plan: least mean deceleration assumed ahead, m/s^2"),
         ("TS_STEP", ts * r.plan_step_ticks, "force plan: sample period of the prediction, s"),
-        ("PLAN_MASS_INV", 1.0 / r.plan_mass_kg if r.plan_mass_kg > 0.0 else 0.0,
-         "force plan: 1 / the mass its model is made for, 1/kg (0: no mass rule)"),
+        ("PLAN_MASS_KG", r.plan_mass_kg, "force plan: the mass its model is made for, kg (0: no mass rule)"),
         ("PLAN_MASS_P", r.plan_mass_exponent, "force plan: the mass rule's exponent on the space"),
         ("PLAN_MASS_R_MAX", r.plan_mass_ratio_max, "force plan: the mass rule's largest ratio"),
     ] if is_force_plan(design) else [])

@@ -45,7 +45,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rt.codec import FrameCodec
 from rt.config import design_hash
+from rt.enums import OCCUPANT_VALID
 from rt.errors import InputError
 from sim.common.cbuild import cache_dir
 from sim.common.constants import G0
@@ -274,6 +276,23 @@ def _designs_folder() -> Path:
     return cache_dir() / "designs"
 
 
+def frame_mass_kg(mass_kg: float) -> float:
+    """``mass_kg`` as the firmware reads it from an OccupantClass frame: encoded and decoded by
+    ``rt.codec`` (the DBC's 0.1 kg LSB), so that the frame of the model's own occupant gives the force
+    plan's mass rule a ratio of exactly 1 (``rt.reference.ForcePlanReference.occupant_mass``)."""
+    codec = FrameCodec()
+    i = codec.names.index("OccupantClass")
+    names = codec.signal_names(i)
+    v = np.zeros(codec.n_signals(i))
+    v[names.index("OccupantClass_Status")] = OCCUPANT_VALID
+    v[names.index("OccupantClass_MassEst")] = mass_kg
+    buf = bytearray(codec.length(i))
+    codec.encode(i, v, buf)
+    out = np.zeros(codec.n_signals(i))
+    codec.decode(codec.frame_id(i), buf, codec.length(i), out)
+    return float(out[names.index("OccupantClass_MassEst")])
+
+
 def _make_design(pulse, plant: DesignModel, st: DesignSettings, k_n_per_mps, kp_n_per_mps2) -> dict:
     act = st.actuator
     cd = control_design(plant, st, k_n_per_mps, kp_n_per_mps2)
@@ -297,7 +316,8 @@ def _make_design(pulse, plant: DesignModel, st: DesignSettings, k_n_per_mps, kp_
                        **force_plan_tables(om.A, om.B, cd.excursion_rows[0],
                                            step_ticks=st.plan_step_ticks, n_samples=st.plan_samples))
             if st.plan_mass_exponent is not None:  # the mass rule, against the mass the model is made for
-                ref.update(plan_mass_kg=body_mass_kg(plant.params), plan_mass_exponent=st.plan_mass_exponent,
+                ref.update(plan_mass_kg=frame_mass_kg(body_mass_kg(plant.params)),
+                           plan_mass_exponent=st.plan_mass_exponent,
                            plan_mass_ratio_max=st.plan_mass_ratio_max)
         per_pulse = {}
     f_eq = cd.f_pre_n  # the belt force at the equilibrium (the rewind spring's pretension)

@@ -12,7 +12,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from types import MappingProxyType
 
-from rt.config import T_REST_MIN_S
+from rt.config import PLAN_MASS_EXPONENT_MAX, PLAN_MASS_RATIO_MAX, T_REST_MIN_S
 from rt.enums import TICK_S
 from rt.errors import InputError
 from sim.design.observer import NoiseModel
@@ -129,14 +129,14 @@ class DesignSettings:
         sooner leaves the chest less travel).
     plan_mass_exponent : float or None
         The force plan's mass rule (``rt.reference.ForcePlanReference.occupant_mass``): an occupant
-        whose OccupantClass mass estimate is ``r`` times the design model's (``r`` held in ``[1,
-        plan_mass_ratio_max]``) gets the planned space over ``r**plan_mass_exponent`` and ``r`` times
-        the force increment. None (the class default): no rule, and the design file has no such
-        keys. The 95th male's is 1.25 (:data:`OCCUPANT_TUNING`; docs/ARCHITECTURE.md, "The
-        occupant's mass in the force plan").
+        whose OccupantClass mass estimate is ``r`` times the design model's (``r`` held in
+        ``[1, plan_mass_ratio_max]``) gets the planned space over ``r**plan_mass_exponent`` (the
+        exponent in [0, 4]) and ``r`` times the force increment. None (the class default): no rule,
+        and the design file has no such keys. The 95th male's is 1.25 (:data:`OCCUPANT_TUNING`;
+        docs/ARCHITECTURE.md, "The occupant's mass in the force plan").
     plan_mass_ratio_max : float
-        The largest mass ratio the rule takes (>= 1). 1.1: the heaviest the rule is tuned for (the
-        training pulses at x1.1 of the occupant's mass); it also bounds what an estimate too high
+        The largest mass ratio the rule takes (in [1, 2]). 1.1: the heaviest the rule is tuned for
+        (the training pulses at x1.1 of the occupant's mass); it also bounds what an estimate too high
         costs (the 95th male's ncap56 with any frame mass: CTI at most 0.687 against production's
         0.804, within his space; at 1.2 it would be 0.824).
     hold_a_bar_g : float
@@ -242,13 +242,13 @@ class DesignSettings:
                 or not isinstance(self.plan_step_ticks, int) or self.plan_step_ticks < 1:
             raise InputError("design force plan: a_bar_min_g and plan_horizon_s must be > 0, "
                              "plan_step_ticks an integer >= 1")
-        if self.plan_mass_exponent is not None and not (
-                _is_number(self.plan_mass_exponent) and 0 <= self.plan_mass_exponent < math.inf):
-            raise InputError(f"design plan_mass_exponent {self.plan_mass_exponent!r}: expected a finite "
-                             "number >= 0, or None (no mass rule)")
-        if not (_is_number(self.plan_mass_ratio_max) and 1 <= self.plan_mass_ratio_max < math.inf):
-            raise InputError(f"design plan_mass_ratio_max {self.plan_mass_ratio_max!r}: expected a finite "
-                             "number >= 1")
+        p, r_max = self.plan_mass_exponent, self.plan_mass_ratio_max
+        if p is not None and not (_is_number(p) and 0 <= p <= PLAN_MASS_EXPONENT_MAX):
+            raise InputError(f"design plan_mass_exponent {p!r}: expected a number in "
+                             f"[0, {PLAN_MASS_EXPONENT_MAX}], or None (no mass rule)")
+        if not (_is_number(r_max) and 1 <= r_max <= PLAN_MASS_RATIO_MAX):
+            raise InputError(f"design plan_mass_ratio_max {r_max!r}: expected a number in "
+                             f"[1, {PLAN_MASS_RATIO_MAX}]")
 
     @property
     def plan_samples(self) -> int:
