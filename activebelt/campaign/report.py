@@ -53,6 +53,7 @@ RUN_NUMBERS = frozenset({"pulse_delta_v_mps", "pulse_te_s", "seed", "trigger_tic
                          "kp_n_per_mps2", "wall_s", "ticks_controller", "ticks_plant", "pyro_fired_s",
                          "occupant_deflection_design_mm", "occupant_deflection_regulatory_mm",
                          "occupant_space_m", "adaptive_level_n", "occupant_class_used",
+                         "occupant_mass_used_kg",
                          # a bound's (activebelt.bound_run)
                          "objective_g", "warm_objective_g", "n_eval", "knot_s", "max_evals", "s0_m",
                          "t_start_s", "deflection_max_m", "best_passive_load_limit_n", "best_passive_a3ms_g",
