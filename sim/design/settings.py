@@ -24,11 +24,6 @@ __all__ = ["FORCE_PLAN_KEYS", "OBJECTIVES", "OCCUPANT_TUNING", "PLANS", "TRAININ
            "DesignSettings", "occupant_settings"]
 
 TS_S = TICK_S  # the tick (s) the design is made for
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
-
 #: the pulses the one design's on-line reference and the adaptive limiter are tuned on
 #: (``benchmarks/tune_online.py``, ``benchmarks/tune_adaptive.py``); the evaluation
 #: (``sim.crash.pulses.EVALUATION_PULSES``, ``benchmarks/bench_agnostic.py``) and the held-out set use
@@ -52,6 +47,10 @@ PLANS = ("ride-down", "force")
 #: the settings only a force-plan design has (a ride-down design's file and hash leave them out)
 FORCE_PLAN_KEYS = ("plan", "a_bar_min_g", "plan_step_ticks", "plan_horizon_s", "plan_mass_exponent",
                    "plan_mass_ratio_max")
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 @dataclass(frozen=True)
@@ -137,8 +136,8 @@ class DesignSettings:
     plan_mass_ratio_max : float
         The largest mass ratio the rule takes (in [1, 2]). 1.1: the heaviest the rule is tuned for
         (the training pulses at x1.1 of the occupant's mass); it also bounds what an estimate too high
-        costs (the 95th male's ncap56 with any frame mass: CTI at most 0.687 against production's
-        0.804, within his space; at 1.2 it would be 0.824).
+        costs (the 95th male's ncap56 with a 250 kg reading, r at the maximum: CTI 0.687 against
+        production's 0.804, within his space; with a maximum of 1.2 it would be 0.824).
     hold_a_bar_g : float
         The pretensioner's hand-over (``rt.controller``): the stiffest rest of a pulse (mean
         deceleration, g) the on-line plan assumes when it decides whether the pretensioner's force
