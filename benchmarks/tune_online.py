@@ -45,7 +45,7 @@ if str(ROOT) not in sys.path:
 from sim.crash.pulses import parse_pulse  # noqa: E402
 from sim.design.settings import FORCE_PLAN_KEYS, TRAINING_PULSES, occupant_settings  # noqa: E402
 from sim.design.tuning import baseline_summaries, online_score  # noqa: E402
-from sim.model.occupants import DEFAULT_OCCUPANT, DUMMY_BODIES, OCCUPANTS, occupant_params  # noqa: E402
+from sim.model.occupants import DEFAULT_OCCUPANT, OCCUPANTS, body_mass_changes, occupant_params  # noqa: E402
 from sim.model.plant import occupant_model  # noqa: E402
 from sim.model.variation import varied_plant  # noqa: E402
 
@@ -87,8 +87,7 @@ def main(argv=None) -> int:
     pulses = [parse_pulse(p) for p in TRAINING_PULSES]
     runs = plant
     if args.mass != 1.0:
-        runs, _ = varied_plant([f"{b}_mass_kg=x{args.mass!r}" for b in DUMMY_BODIES],
-                               occupant_params(args.occupant))
+        runs, _ = varied_plant(body_mass_changes(args.mass), occupant_params(args.occupant))
     base = baseline_summaries(pulses, runs)
     cells = (f"{p.name} {s['cti']:.3f}" for p, s in zip(pulses, base.production, strict=True))
     print("production CTI: " + ", ".join(cells))

@@ -30,7 +30,7 @@ import pytest
 from sim.crash.pulses import parse_pulse
 from sim.design.settings import OCCUPANT_TUNING, TRAINING_PULSES, DesignSettings, occupant_settings
 from sim.design.tuning import baseline_summaries, online_score
-from sim.model.occupants import DUMMY_BODIES, OCCUPANTS, occupant_params
+from sim.model.occupants import OCCUPANTS, body_mass_changes, occupant_params
 from sim.model.plant import occupant_model
 from sim.model.variation import varied_plant
 
@@ -160,7 +160,7 @@ def test_an_occupant_with_the_pay_out_bias_state_ranks_before_the_plain_observer
 @functools.cache
 def _heavy(name: str):
     """The occupant at x1.1 of every body's mass, and the baselines on him."""
-    plant, _ = varied_plant([f"{b}_mass_kg=x{HEAVY}" for b in DUMMY_BODIES], occupant_params(name))
+    plant, _ = varied_plant(body_mass_changes(HEAVY), occupant_params(name))
     return plant, baseline_summaries([parse_pulse(p) for p in TRAINING_PULSES], plant)
 
 

@@ -28,12 +28,12 @@ from pathlib import Path
 from activebelt.campaign.spec import (
     DESIGN_ONE,
     DESIGN_PER_PULSE,
-    DUMMY_BODIES,
     Spec,
     canonical_json,
     is_controlled,
 )
 from rt.errors import InputError
+from sim.model.occupants import body_mass_changes
 
 ROOT = Path(__file__).resolve().parents[2]
 SOURCE_DIRS = ("rt", "sim", "hil", "activebelt", "can_dbc")
@@ -155,7 +155,7 @@ def plant_changes(sample: dict, relative: dict[str, bool]) -> list[str]:
     """The ``--plant-param`` specs of a sample (``occupant_mass`` first, then the plant factors)."""
     out = []
     if "occupant_mass" in sample:
-        out += [f"{b}_mass_kg=x{_text(sample['occupant_mass'])}" for b in DUMMY_BODIES]
+        out += body_mass_changes(_text(sample["occupant_mass"]))
     for name, v in sample.items():
         if name.startswith("plant."):
             out.append(f"{name[6:]}={'x' if relative[name] else ''}{_text(v)}")

@@ -18,8 +18,8 @@ from importlib import resources
 from rt.errors import InputError
 from sim.model.params import load_params
 
-__all__ = ["Occupant", "OCCUPANTS", "DEFAULT_OCCUPANT", "body_mass_kg", "occupant", "occupant_of",
-           "occupant_params"]
+__all__ = ["Occupant", "OCCUPANTS", "DEFAULT_OCCUPANT", "body_mass_changes", "body_mass_kg", "occupant",
+           "occupant_of", "occupant_params"]
 #: the dummy's bodies in a plant parameter file (the spool is the retractor's)
 DUMMY_BODIES = ("pelvis", "thorax", "sternum", "clavicle", "neck", "head", "upper_arm", "lower_arm", "thigh",
                 "lower_leg")
@@ -160,3 +160,10 @@ def body_mass_kg(params) -> float:
     """The dummy's mass in a plant's parameters (kg): the sum of its bodies, the spool left out (what
     a seat-weight classification estimates, of a varied occupant too)."""
     return float(math.fsum(params[f"{b}_mass_kg"] for b in DUMMY_BODIES))
+
+
+def body_mass_changes(factor) -> list[str]:
+    """The plant changes (``--plant-param`` specs, ``sim.model.variation``) that scale every body's
+    mass by ``factor`` (a number, or its text as given): the occupant of the same size heavier or
+    lighter, as a campaign's ``occupant_mass`` factor varies him."""
+    return [f"{b}_mass_kg=x{factor}" for b in DUMMY_BODIES]
