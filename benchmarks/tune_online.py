@@ -19,10 +19,14 @@ Usage::
     python benchmarks/tune_online.py --occupant h3-95m --grid '{"hold_a_bar_g": [20, 25, 30, 40, 60]}'
     python benchmarks/tune_online.py --grid '{"plan": ["force"], "noise.sigma_bias_m": [0, 1e-3]}'
     python benchmarks/tune_online.py --occupant h3-95m --mass 1.1 --grid '{"plan_mass_exponent": [1, 1.25]}'
+    python benchmarks/tune_online.py --occupant h3-05f --mass 0.9,1,1.1 --grid '{"s_plan_fraction": [0.93]}'
 
 ``--mass X`` runs the loops and the belts on the occupant with every body's mass times X, the design
 still made for his nominal model (what the one design meets unprepared, and what the force plan's
-mass rule is tuned at: docs/ARCHITECTURE.md, "The occupant's mass in the force plan").
+mass rule is tuned at: docs/ARCHITECTURE.md, "The occupant's mass in the force plan"). Several
+factors, ``--mass 0.9,1,1.1`` (the evaluation's three), rank each setting on every mass: its pulses
+meeting every goal, its pulses beyond the space and its score, each summed over the masses
+(``sim.design.tuning.ranking_key``); the table then gives each mass's counts and mean CTI.
 
 The table gives each pulse's CTI and their mean (the pretensioner's hand-over was chosen on that
 mean: docs/ARCHITECTURE.md).
@@ -44,7 +48,7 @@ if str(ROOT) not in sys.path:
 
 from sim.crash.pulses import parse_pulse  # noqa: E402
 from sim.design.settings import FORCE_PLAN_KEYS, TRAINING_PULSES, occupant_settings  # noqa: E402
-from sim.design.tuning import baseline_summaries, online_score  # noqa: E402
+from sim.design.tuning import baseline_summaries, online_score, ranking_key  # noqa: E402
 from sim.model.occupants import DEFAULT_OCCUPANT, OCCUPANTS, body_mass_changes, occupant_params  # noqa: E402
 from sim.model.plant import occupant_model  # noqa: E402
 from sim.model.variation import varied_plant  # noqa: E402
@@ -65,12 +69,14 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", type=json.loads, default=GRID, help="JSON object: setting -> list of values")
     ap.add_argument("--occupant", default=DEFAULT_OCCUPANT, choices=OCCUPANTS,
                     help="tune the one design made for this occupant (its space is the limit)")
-    ap.add_argument("--mass", type=float, default=1.0,
+    ap.add_argument("--mass", default="1",
                     help="run on the occupant with every body's mass times this (> 0; default 1), the "
-                         "design made for his nominal mass")
+                         "design made for his nominal mass; several, comma-separated (0.9,1,1.1): "
+                         "ranked on all of them")
     args = ap.parse_args(argv)
-    if not 0.0 < args.mass < float("inf"):
-        print(f"tune_online: error: --mass {args.mass}: expected a finite factor > 0", file=sys.stderr)
+    masses = _masses(args.mass)
+    if isinstance(masses, str):
+        print(f"tune_online: error: --mass {args.mass}: {masses}", file=sys.stderr)
         return 2
     plant = occupant_model(args.occupant)
     settings = occupant_settings(plant.occupant)
@@ -85,32 +91,77 @@ def main(argv=None) -> int:
               "to the grid (a ride-down design does not have it)", file=sys.stderr)
         return 2
     pulses = [parse_pulse(p) for p in TRAINING_PULSES]
-    runs = plant
-    if args.mass != 1.0:
-        runs, _ = varied_plant(body_mass_changes(args.mass), occupant_params(args.occupant))
-    base = baseline_summaries(pulses, runs)
-    cells = (f"{p.name} {s['cti']:.3f}" for p, s in zip(pulses, base.production, strict=True))
-    print("production CTI: " + ", ".join(cells))
+    runs, bases = [], []
+    for m in masses:
+        run_plant = plant
+        if m != 1.0:
+            run_plant, _ = varied_plant(body_mass_changes(m), occupant_params(args.occupant))
+        runs.append(run_plant)
+        bases.append(baseline_summaries(pulses, run_plant))
+        cells = (f"{p.name} {s['cti']:.3f}" for p, s in zip(pulses, bases[-1].production, strict=True))
+        print(f"production CTI{_at(m, masses)}: " + ", ".join(cells))
     rows = []
     t0 = time.time()
     keys = list(args.grid)
     for vals in itertools.product(*args.grid.values()):
         setting = dict(zip(keys, vals, strict=True))
-        r = online_score(_with(settings, setting), plant, pulses, base, run_plant=runs)
-        rows.append((r.key, setting, r.summaries))
-        print(f"{len(rows)}: {setting} score {r.score:.3f}, {r.pulses_over_space} pulses beyond the space, "
-              f"every goal on {r.goals_met} ({time.time() - t0:.0f} s)", flush=True)
+        scores = [online_score(_with(settings, setting), plant, pulses, base, run_plant=run_plant)
+                  for run_plant, base in zip(runs, bases, strict=True)]
+        key = ranking_key(scores)
+        rows.append((key, setting, scores))
+        print(f"{len(rows)}: {setting} score {key[2]:.3f}, {key[1]} pulses beyond the space, "
+              f"every goal on {-key[0]}{' (summed over the masses)' if len(masses) > 1 else ''} "
+              f"({time.time() - t0:.0f} s)", flush=True)
     rows.sort(key=lambda r: r[0])
+    if len(masses) == 1:
+        _pulse_table(rows, pulses)
+    else:
+        _mass_table(rows, masses)
+    return 0
+
+
+def _masses(text: str) -> tuple[float, ...] | str:
+    """The ``--mass`` factors (distinct, each finite and > 0), or what is wrong with them."""
+    out = []
+    for part in (p.strip() for p in text.split(",")):
+        try:
+            m = float(part)
+        except ValueError:
+            return f"{part!r} is not a number (expected factors > 0, comma-separated)"
+        if not 0.0 < m < float("inf"):
+            return f"{part} is not a finite factor > 0"
+        if m in out:
+            return f"{part} is given twice"
+        out.append(m)
+    return tuple(out)
+
+
+def _at(m: float, masses) -> str:
+    return f" at x{m:g}" if len(masses) > 1 or m != 1.0 else ""
+
+
+def _pulse_table(rows, pulses) -> None:
+    """Best first, each pulse's CTI, a3ms and excursion (one mass)."""
     print("\n| every goal | beyond the space | score | setting | mean CTI | "
           + " | ".join(p.name for p in pulses) + " |")
     print("| --- | --- | --- | --- | --- |" + " --- |" * len(pulses))
-    for (n_met, n_over, score), setting, ss in rows[:15]:
+    for (n_met, n_over, score), setting, (r,) in rows[:15]:
         cells = [f"CTI {s['cti']:.3f}, {s['chest_a3ms_g']:.1f} g, {s['chest_excursion_max_m']:.3f} m"
-                 for s in ss]
-        mean = sum(s["cti"] for s in ss) / len(ss)
+                 for s in r.summaries]
+        mean = sum(s["cti"] for s in r.summaries) / len(r.summaries)
         print(f"| {-n_met} | {n_over} | {score:.3f} | {json.dumps(setting)} | {mean:.3f} | "
               + " | ".join(cells) + " |")
-    return 0
+
+
+def _mass_table(rows, masses) -> None:
+    """Best first, each mass's pulses meeting every goal, pulses beyond the space and mean CTI."""
+    print("\n| every goal | beyond the space | score | setting | "
+          + " | ".join(f"x{m:g}: every goal, beyond, mean CTI" for m in masses) + " |")
+    print("| --- | --- | --- | --- |" + " --- |" * len(masses))
+    for (n_met, n_over, score), setting, scores in rows[:15]:
+        cells = [f"{r.goals_met}, {r.pulses_over_space}, "
+                 f"{sum(s['cti'] for s in r.summaries) / len(r.summaries):.3f}" for r in scores]
+        print(f"| {-n_met} | {n_over} | {score:.3f} | {json.dumps(setting)} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

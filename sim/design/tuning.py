@@ -20,13 +20,18 @@ both among those goals; counting the space alone first chose the force plan for 
 which kept her space on 6 more of the family's 69 crashes but went beyond her deflection limit on 8
 more and lost most of the CTI goals (docs/ARCHITECTURE.md, "The plan per occupant"). Among settings
 that tie on both counts, the score's penalty still prefers the smaller overshoot.
+
+Over several masses of the occupant (the evaluation runs each at x0.9, x1 and x1.1 of its mass), a
+setting is ranked by :func:`ranking_key`: the same three parts, each summed over the masses, so a
+pulse counts once per mass it meets every goal at.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["SPACE_PENALTY_PER_M", "OnlineScore", "TrainingBaselines", "baseline_summaries", "online_score"]
+__all__ = ["SPACE_PENALTY_PER_M", "OnlineScore", "TrainingBaselines", "baseline_summaries", "online_score",
+           "ranking_key"]
 
 #: score added per metre of excursion beyond the occupant's space (module docstring)
 SPACE_PENALTY_PER_M = 10.0
@@ -153,3 +158,32 @@ def online_score(settings, plant, pulses, baselines: TrainingBaselines | None = 
         m = margins({**s, **occ.summary()}, belts, base.closing_kph[i])
         met += all(m[g] >= 0.0 for g in TUNING_GOALS)
     return OnlineScore(ratio + SPACE_PENALTY_PER_M * over, ratio, over, sum(b > 0.0 for b in beyond), met, ss)
+
+
+def ranking_key(scores) -> tuple[int, int, float]:
+    """What settings are ranked by over several runs of the same pulses (one :class:`OnlineScore`
+    per mass of the occupant, say), lower first: :attr:`OnlineScore.key`'s parts summed.
+
+    Parameters
+    ----------
+    scores : iterable of OnlineScore
+        At least one.
+
+    Returns
+    -------
+    tuple
+        ``(-sum of goals_met, sum of pulses_over_space, sum of score)``; for one score its ``key``.
+
+    Examples
+    --------
+    >>> a = OnlineScore(1.0, 0.9, 0.01, 1, 3, ())
+    >>> b = OnlineScore(0.8, 0.8, 0.0, 0, 4, ())
+    >>> ranking_key([a, b])
+    (-7, 1, 1.8)
+    >>> ranking_key([a]) == a.key
+    True
+    """
+    keys = [s.key for s in scores]
+    if not keys:
+        raise ValueError("ranking_key needs at least one score")
+    return sum(k[0] for k in keys), sum(k[1] for k in keys), sum(k[2] for k in keys)
