@@ -375,3 +375,17 @@ def test_detection_does_not_fire_below_the_threshold():
     """A pulse whose velocity change stays below crash_detect_dv_mps never fires: a one-line error."""
     with pytest.raises(InputError, match="does not fire on it"):
         detection_tick(parse_pulse("haversine:dv_kph=5,duration_ms=120"), DesignSettings())
+
+
+def test_the_one_designs_force_cap_is_its_controllers_limit_and_never_below_the_safe_level(plant):
+    """f_cap_n sets the one design's controller.f_max_n; a cap below f_fallback_n (the SAFE level,
+    which the design file holds within the controller's range) is refused in one line, where it was
+    once raised to the fallback without a word."""
+    capped = make_design(None, plant=plant, settings=DesignSettings(f_cap_n=3000.0, f_fallback_n=3000.0))
+    assert (capped["controller"]["f_max_n"], capped["controller"]["f_fallback_n"]) == (3000.0, 3000.0)
+    assert make_design(None, plant=plant)["controller"]["f_max_n"] == DesignSettings().f_cap_n == 4000.0
+    for bad in (3000.0, -1.0, float("nan"), float("inf"), "4000", True):
+        with pytest.raises(InputError, match=r"^design f_cap_n .*: expected a finite number of newtons >= "
+                                             r"f_fallback_n \(4000 N"):
+            DesignSettings(f_cap_n=bad)
+    assert DesignSettings(f_cap_n=None).f_cap_n is None

@@ -21,7 +21,7 @@ def test_the_default_occupant_is_the_50th_male_and_its_settings_are_the_defaults
     assert OCCUPANTS[0] == DEFAULT_OCCUPANT == "h3-50m" and set(OCCUPANTS) == {"h3-05f", "h3-50m", "h3-95m"}
     # the 50th's space and design limit are the settings' own defaults: its designs are unchanged
     assert occupant_settings(occupant("h3-50m")) == DesignSettings()
-    small = occupant_settings(occupant("h3-05f"), f_cap_n=3000.0)
+    small = occupant_settings(occupant("h3-05f"), f_cap_n=3000.0, f_fallback_n=3000.0)
     assert (small.s0_m, small.deflection_limit_m, small.f_cap_n) == (
         occupant("h3-05f").space_m, occupant("h3-05f").deflection_design_m, 3000.0)
 

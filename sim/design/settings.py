@@ -111,9 +111,11 @@ class DesignSettings:
         * s0_m``; the worst crash it is made for without a pre-crash closing speed (``v_design_kph``
         closing speed, ``restitution`` rebound on top); the rest as the design file's keys.
     f_cap_n : float or None
-        The one design's controller force limit (N, within the actuator's range; None: the
+        The one design's controller force limit (N, clipped into the actuator's range; None: the
         actuator's maximum). 4 kN: the level the per-pulse CTI designs choose (``choose_thorax``)
-        and a production load limiter's.
+        and a production load limiter's. At least ``f_fallback_n``: SAFE commands the fallback
+        level, which the design file holds within the controller's force range (``rt.config``), and
+        a design set's members share it.
     k_deflection_online_n_per_m : float
         The one design's deflection gain (N/m; the per-pulse CTI designs choose 2e6 on ncap56).
     plan : {"ride-down", "force"}
@@ -241,6 +243,11 @@ class DesignSettings:
                 or not isinstance(self.plan_step_ticks, int) or self.plan_step_ticks < 1:
             raise InputError("design force plan: a_bar_min_g and plan_horizon_s must be > 0, "
                              "plan_step_ticks an integer >= 1")
+        cap = self.f_cap_n
+        if cap is not None and not (_is_number(cap) and self.f_fallback_n <= cap < math.inf):
+            raise InputError(f"design f_cap_n {cap!r}: expected a finite number of newtons >= f_fallback_n "
+                             f"({self.f_fallback_n:g} N, the SAFE level, which must lie within the "
+                             "controller's force range), or None (the actuator's maximum)")
         p, r_max = self.plan_mass_exponent, self.plan_mass_ratio_max
         if p is not None and not (_is_number(p) and 0 <= p <= PLAN_MASS_EXPONENT_MAX):
             raise InputError(f"design plan_mass_exponent {p!r}: expected a number in "
