@@ -23,7 +23,9 @@ Figures, all against the 100 us tick:
 * ``exec_budget``: whether this machine's measured node cycle (p99.9) fits the stated budget: a
   benchmark figure, printed, not asserted (``fits``).
 
-The design is ``design_for(parse_pulse("ncap56"))`` (sim.design).
+The design is the one design, made now (``budget_design``), or a design or design set file
+(``activebelt budget --design FILE``). A design set is timed member by member: its core runs one
+member's step per tick, so each execution figure is its slowest member's (:func:`run_budget`).
 """
 
 from __future__ import annotations
@@ -87,17 +89,19 @@ static void restart(ab_state_t *s, ab_state_f_t *sf, double f, double dv0_mps)
     ab_reference_precrash_f(sf, 0.0f, 0.0f, 0);
 }
 
-/* n steps; step k at tick k % episode with a_veh[k % n_a] (m/s^2). each_episode: the restart at each
-   tick 0 is timed with that step (a trigger in a run); otherwise it is done once, before the clock.
+/* n steps of member `member`; step k at tick k % episode with a_veh[k % n_a] (m/s^2). each_episode:
+   the restart at each tick 0 is timed with that step (a trigger in a run); otherwise it is done once,
+   before the clock.
    per_step[k]: ns of step k (incl. one clock read); returns ns of the whole loop */
-long long ab_time_steps(long n, int single, const double *a_veh, long n_a, long episode, int each_episode,
-                        double dv0_mps, long long *per_step)
+long long ab_time_steps(long n, int single, int member, const double *a_veh, long n_a, long episode,
+                        int each_episode, double dv0_mps, long long *per_step)
 {
     ab_state_t s;
     ab_state_f_t sf;
     long k, i = 0;
     double f = AB_F_PRETENSION_N;
     long long t0, t1, start;
+    s.member = member; /* a design set's member (0: a single design); the float32 step is the fallback's */
     ab_observer_reset(&s, f, 0.0);
     ab_observer_reset_f(&sf, (float)f, 0.0f);
     if (!each_episode) {
@@ -156,11 +160,12 @@ def _stats_us(ns) -> dict:
 # --------------------------------------------------------------------------------- the design
 
 
-def budget_design() -> tuple[dict, str]:
-    """(design dict, source): designed now for ncap56 (sim.design)."""
+def budget_design(path=None) -> tuple[dict, str]:
+    """(design dict, source): the design or design set file ``path``, else the one design made now
+    (``sim.codegen.py_tables.get_design``; a bad file is a one-line InputError)."""
     from sim.codegen.py_tables import get_design
 
-    return get_design(None)
+    return get_design(path)
 
 
 # ------------------------------------------------------------------------------- Python core
@@ -214,11 +219,12 @@ def _core(design_dict: dict, steps: int):
     return core, RxBatch(16), TxBatch(8)
 
 
-def core_step_times(design_dict: dict, steps: int) -> tuple[np.ndarray, dict]:
-    """ns per Core.step (the core's own timer) over ``steps`` ticks, and the final core state."""
-    from rt.config import load_design
+def core_step_times(design_dict, steps: int) -> tuple[np.ndarray, dict]:
+    """ns per Core.step (the core's own timer) over ``steps`` ticks, and the final core state
+    (``design_dict``: a design as ``rt.config.load_design_or_set`` takes it)."""
+    from rt.config import base_design
 
-    des = load_design(design_dict)
+    des = base_design(design_dict)
     plant = _Plant(des)
     core, rx, tx = _core(design_dict, steps)
     warm = min(1000, steps // 10)
@@ -243,11 +249,11 @@ def node_cycle_times(design_dict: dict, steps: int) -> np.ndarray:
     import can
 
     from hil.bus import make_frame
-    from rt.config import load_design
+    from rt.config import base_design
     from rt.timing import BUDGET_NS
     from sim.loop.firmware_side import FirmwareSide
 
-    des = load_design(design_dict)
+    des = base_design(design_dict)
     plant = _Plant(des)
     warm = min(1000, steps // 10)
     # the real-time node's execution budget (lock-step runs lift it), so overruns count as in a run
@@ -302,9 +308,9 @@ def c_step_library(design_dict: dict) -> ctypes.CDLL:
                                              _C_SOURCES, C_FLAGS, ("-lm",))))
     so.ab_n_ref.argtypes = []
     so.ab_n_ref.restype = ctypes.c_long
-    so.ab_time_steps.argtypes = [ctypes.c_long, ctypes.c_int, np.ctypeslib.ndpointer(np.float64, flags="C"),
-                                 ctypes.c_long, ctypes.c_long, ctypes.c_int, ctypes.c_double,
-                                 np.ctypeslib.ndpointer(np.int64, flags="C")]
+    so.ab_time_steps.argtypes = [ctypes.c_long, ctypes.c_int, ctypes.c_int,
+                                 np.ctypeslib.ndpointer(np.float64, flags="C"), ctypes.c_long, ctypes.c_long,
+                                 ctypes.c_int, ctypes.c_double, np.ctypeslib.ndpointer(np.int64, flags="C")]
     so.ab_time_steps.restype = ctypes.c_longlong
     so.ab_clock_overhead.argtypes = [ctypes.c_long]
     so.ab_clock_overhead.restype = ctypes.c_longlong
@@ -312,11 +318,15 @@ def c_step_library(design_dict: dict) -> ctypes.CDLL:
 
 
 def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episode_ticks: int | None = None,
-                 each_episode: bool = False, dv0_mps: float = 0.0, warm_steps: int) -> dict:
+                 each_episode: bool = False, dv0_mps: float = 0.0, warm_steps: int, member: int = 0,
+                 library: ctypes.CDLL | None = None) -> dict:
     """The double and float32 C steps of ``design_dict`` timed inside C (the one C timing harness).
 
     Parameters
     ----------
+    design_dict : dict
+        A design, or a design set: its ``ab_step.c`` holds every member's double step and the
+        fallback member's float32 step (``sim.codegen.c_tables.render_step_set``).
     steps : int
         Timed steps per precision, after ``warm_steps`` untimed ones (caches, branch predictors).
     a_veh_mps2 : array of float
@@ -328,6 +338,11 @@ def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episo
         otherwise once, before the clock starts.
     dv0_mps : float
         The reference's initial velocity change at each reset, m/s.
+    member : int
+        The set's member whose double step is timed (``rt.core.core_members``' numbering; 0 for a
+        single design). The float32 step is the fallback member's, whichever is given.
+    library : ctypes.CDLL, optional
+        :func:`c_step_library` of ``design_dict``, if already built (a set's members share one).
 
     Returns
     -------
@@ -336,12 +351,12 @@ def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episo
         mean ns), and ``clock_ns``: the clock read's overhead, ns.
     """
     a = np.ascontiguousarray(a_veh_mps2, dtype=np.float64)
-    so = c_step_library(design_dict)
+    so = library if library is not None else c_step_library(design_dict)
     episode = so.ab_n_ref() if episode_ticks is None else int(episode_ticks)
     res = {}
     for key, single in (("double", 0), ("float32", 1)):
         per = np.zeros(steps, dtype=np.int64)
-        args = (single, a, a.size, episode, int(each_episode), float(dv0_mps), per)
+        args = (single, int(member), a, a.size, episode, int(each_episode), float(dv0_mps), per)
         so.ab_time_steps(min(warm_steps, steps), *args)
         total = so.ab_time_steps(steps, *args)
         res[key] = (per, total / steps)
@@ -349,11 +364,13 @@ def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episo
     return res
 
 
-def c_step_times(design_dict: dict, steps: int) -> dict:
-    """Per-step ns of the double and float32 C steps (:func:`time_c_steps`) on a vehicle acceleration
-    ramp of -200..-1 m/s^2, ticks over the reference's length, the reference started once; and the
-    clock overhead."""
-    return time_c_steps(design_dict, steps, -200.0 + np.arange(200.0), warm_steps=10_000)
+def c_step_times(design_dict: dict, steps: int, *, member: int = 0,
+                 library: ctypes.CDLL | None = None) -> dict:
+    """Per-step ns of the double and float32 C steps (:func:`time_c_steps`, of ``member`` of a set) on
+    a vehicle acceleration ramp of -200..-1 m/s^2, ticks over the reference's length, the reference
+    started once; and the clock overhead."""
+    return time_c_steps(design_dict, steps, -200.0 + np.arange(200.0), warm_steps=10_000, member=member,
+                        library=library)
 
 
 # ------------------------------------------------------------------------------------ latency
@@ -405,36 +422,70 @@ def exec_budget_fit(design, node_p999_us: float) -> dict:
 # -------------------------------------------------------------------------------------- report
 
 
+def _member_figures(d: dict, member, i: int, steps: int, c_steps: int, so, fallback: bool) -> dict:
+    """Member ``i`` of the design (set) ``d``: its Python step and node cycle, run as a single design
+    (a set's core runs one member's step: the class is switched in STANDBY), and its double C step in
+    the set's library ``so``; the float32 step only for the fallback member, the one the set's C holds
+    in float32."""
+    py, end = core_step_times(member, steps)
+    node = _stats_us(node_cycle_times(member, steps))
+    c = c_step_times(d, c_steps, member=i, library=so)
+    out = {"step_time_us": _stats_us(py), "core_end_state": end,
+           "node_cycle_us": {**node, "bus": "python-can virtual, in process"},
+           "c_step_us": {**_stats_us(c["double"][0]), "loop_mean": round(c["double"][1] / 1e3, 4),
+                         "clock_overhead_us": round(c["clock_ns"] / 1e3, 4)}}
+    if fallback:
+        out["c_step_f32_us"] = {**_stats_us(c["float32"][0]), "loop_mean": round(c["float32"][1] / 1e3, 4)}
+    return out
+
+
 def run_budget(steps: int = 100_000, design: tuple[dict, str] | None = None,
                c_steps: int | None = None) -> dict:
-    """Every figure of the budget as a JSON-ready dict."""
+    """Every figure of the budget as a JSON-ready dict.
+
+    For a design set every member is timed: the core runs one member's observer, reference and
+    controller per step (``rt.core``), so the step's budget is its slowest member's. ``members``
+    gives each member's figures (its classes, hash, states and reference kind), and each execution
+    figure at the top is the member's with the largest p99.9 (``member`` names it). The C step is the
+    set's own ``ab_step.c``, dispatching on ``ab_state_t.member``; its float32 step is the fallback
+    member's. A single design is a set of one.
+    """
+    from rt.config import DesignSet, base_design
+    from rt.core import core_members
+    from rt.enums import OCCUPANT_CLASS_NAMES
     from sim.codegen.py_tables import validate
     from sim.design.can_timing import analyse_dbc
 
     if not isinstance(steps, int) or not MIN_STEPS <= steps <= MAX_STEPS:
         raise InputError(f"--steps {steps} must be an integer in [{MIN_STEPS}, {MAX_STEPS}]")
     d, source = design if design is not None else budget_design()
-    des = validate(d)
+    loaded = validate(d)
+    des = base_design(loaded)  # the shared sections: tick, sensors, actuator, schedule
+    members, member_of, fb, _fb_class = core_members(loaded)
     bus = analyse_dbc()
-    py, end = core_step_times(d, steps)
-    node = node_cycle_times(d, steps)
-    c = c_step_times(d, c_steps or max(steps, 100_000))
-    node_s = _stats_us(node)
+    so = c_step_library(d)
+    per = []
+    for i, m in enumerate(members):
+        classes = [OCCUPANT_CLASS_NAMES[c] for c, j in enumerate(member_of) if j == i]
+        per.append({"member": i, "classes": classes if isinstance(loaded, DesignSet) else ["every class"],
+                    "hash": m.hash, "nx": m.nx, "reference": m.reference.kind,
+                    **_member_figures(d, m, i, steps, c_steps or max(steps, 100_000), so, i == fb)})
+    worst = {k: max(per, key=lambda r, k=k: r[k]["p999"])
+             for k in ("step_time_us", "node_cycle_us", "c_step_us")}
+    node_s = worst["node_cycle_us"]["node_cycle_us"]
     report = {
         "period_us": PERIOD_US,
-        "nx": des.nx,
-        "design": {"hash": des.hash, "source": source},
+        "nx": max(m.nx for m in members),
+        "design": {"hash": loaded.hash, "source": source, "members": len(members)},
         "bus_load_worst_case": bus["bus_load_worst_case"],
         "schedulable": bus["schedulable"],
         "frames": [{"name": f["name"], "frame_id": f["frame_id"], "period_s": f["period_s"],
                     "tx_time_s": f["tx_time_s"], "wcrt_s": f["wcrt_s"], "ok": f["ok"]}
                    for f in bus["frames"]],
-        "step_time_us": _stats_us(py),
-        "core_end_state": end,
-        "node_cycle_us": {**node_s, "bus": "python-can virtual, in process"},
-        "c_step_us": {**_stats_us(c["double"][0]), "loop_mean": round(c["double"][1] / 1e3, 4),
-                      "clock_overhead_us": round(c["clock_ns"] / 1e3, 4)},
-        "c_step_f32_us": {**_stats_us(c["float32"][0]), "loop_mean": round(c["float32"][1] / 1e3, 4)},
+        **{k: {**w[k], "member": w["member"]} for k, w in worst.items()},
+        "core_end_state": worst["step_time_us"]["core_end_state"],
+        "c_step_f32_us": {**per[fb]["c_step_f32_us"], "member": fb},
+        "members": per,
         "latency_chain": latency_chain(des, bus),
         "exec_budget": exec_budget_fit(des, node_s["p999"]),
     }

@@ -135,7 +135,7 @@ def test_cli_prints_valid_json_with_the_keys(monkeypatch, capsys):
     (``hil.budget.budget_design``, a full control design for ncap56) is the design tests' subject."""
     from activebelt.__main__ import main
 
-    monkeypatch.setattr(budget, "budget_design", lambda: (make_design(14), "tests/designs.py"))
+    monkeypatch.setattr(budget, "budget_design", lambda path=None: (make_design(14), "tests/designs.py"))
     assert main(["budget", "--json", "--steps", "2000"]) == 0
     r = json.loads(capsys.readouterr().out)
     for key in ("nx", "step_time_us", "bus_load_worst_case", "frames", "node_cycle_us", "c_step_us",
@@ -145,3 +145,79 @@ def test_cli_prints_valid_json_with_the_keys(monkeypatch, capsys):
     assert r["period_us"] == 100 and r["step_time_us"]["n"] == 2000
     assert r["design"]["source"] == "tests/designs.py"
     assert all(set(f) >= {"name", "period_s", "wcrt_s"} for f in r["frames"])
+
+
+def _sizes_set() -> dict:
+    """Members of 2, 3 and 4 masses (4, 6 and 8 states), MID (3 masses) the fallback."""
+    from rt.config import make_design_set
+    from rt.enums import OCCUPANT_LARGE, OCCUPANT_MID, OCCUPANT_SMALL
+
+    return make_design_set({OCCUPANT_SMALL: make_design(4), OCCUPANT_MID: make_design(3),
+                            OCCUPANT_LARGE: make_design(2)}, OCCUPANT_MID,
+                           generator="tests")
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+def test_a_design_set_is_timed_member_by_member_and_reports_its_slowest():
+    """Each member runs its own step (Python, node, and the set's C step dispatching on
+    ``ab_state_t.member``); each figure at the top is the member's with the largest p99.9."""
+    s = _sizes_set()
+    r = budget.run_budget(2000, design=(s, "tests"), c_steps=20_000)
+    ms = r["members"]
+    assert [(m["member"], m["nx"], m["reference"], m["classes"]) for m in ms] == [
+        (0, 8, "online", ["SMALL"]), (1, 6, "online", ["MID"]), (2, 4, "online", ["LARGE"])]
+    assert r["nx"] == 8 and r["design"] == {"hash": s["hash"], "source": "tests", "members": 3}
+    for key in ("step_time_us", "node_cycle_us", "c_step_us"):
+        top = max(ms, key=lambda m, key=key: m[key]["p999"])
+        assert r[key] == {**top[key], "member": top["member"]}, key
+        assert all(m[key]["n"] == (20_000 if key == "c_step_us" else 2000) for m in ms), key
+    # the float32 step is the fallback member's alone (the set's C holds no other)
+    assert [("c_step_f32_us" in m) for m in ms] == [False, True, False]
+    assert r["c_step_f32_us"] == {**ms[1]["c_step_f32_us"], "member": 1}
+    assert all(m["core_end_state"]["state"] == 2 for m in ms)  # each stayed ACTIVE, no fault
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+def test_the_c_harness_runs_the_member_it_is_given():
+    """Run with the same inputs, each member's double C step ends at its own force, and the same
+    member twice at the same force: the harness sets ``ab_state_t.member`` (a set's step dispatches
+    on it). 300 ticks: mid-reference, before the release takes every force to the same end."""
+    import ctypes
+
+    import numpy as np
+
+    so = budget.c_step_library(_sizes_set())
+    sink = ctypes.c_double.in_dll(so, "ab_sink")
+    a = -200.0 + np.arange(200.0)
+    per = np.zeros(300, dtype=np.int64)
+    ends = []
+    for member in (0, 1, 2, 1):
+        so.ab_time_steps(300, 0, member, a, a.size, so.ab_n_ref(), 0, 0.0, per)  # double precision
+        ends.append(sink.value)
+    assert len(set(ends[:3])) == 3 and ends[3] == ends[1], ends
+
+
+def test_cli_refuses_a_bad_design_file_in_one_line(tmp_path, capsys):
+    from activebelt.__main__ import main
+
+    bad = tmp_path / "design.json"
+    bad.write_text('{"version": 6}')
+    assert main(["budget", "--design", str(bad), "--steps", "2000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("activebelt: error:"), err
+    assert main(["budget", "--design", str(tmp_path / "missing.json")]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+def test_cli_times_a_design_set_file_and_lists_its_members(tmp_path, capsys):
+    from activebelt.__main__ import main
+
+    f = tmp_path / "set.json"
+    f.write_text(json.dumps(_sizes_set()))
+    assert main(["budget", "--design", str(f), "--steps", "1000"]) == 0
+    out = capsys.readouterr().out
+    assert "a set of 3 members (the slowest member's figures), nx <= 8" in out
+    rows = [line.split() for line in out.splitlines() if line.startswith("  member ")]
+    assert [(r[1], r[5].rstrip(","), r[6].rstrip(","), r[7]) for r in rows] == [
+        ("0", "8", "online", "SMALL"), ("1", "6", "online", "MID"), ("2", "4", "online", "LARGE")]

@@ -1,5 +1,6 @@
-"""``activebelt budget [--json] [--steps N]``: bus load, response times and execution-time budget
-(the figures and how they are measured: ``hil.budget``)."""
+"""``activebelt budget [--design FILE] [--json] [--steps N]``: bus load, response times and execution-time
+budget (the figures and how they are measured: ``hil.budget``). A design set (``activebelt design
+--family``) is timed member by member; each execution figure is its slowest member's."""
 
 from __future__ import annotations
 
@@ -8,6 +9,9 @@ import json
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("budget", help="bus load, response times and execution-time budget")
+    p.add_argument("--design", default=None, metavar="FILE",
+                   help="design or design set file (default: the one design, made now); a set's every "
+                        "member is timed")
     p.add_argument("--json", action="store_true")
     p.add_argument("--steps", type=int, default=100_000)
     p.set_defaults(func=run)
@@ -15,8 +19,10 @@ def add_parser(subparsers) -> None:
 
 def _text(r: dict) -> str:
     """The report of ``hil.budget.run_budget`` for people."""
-    lines = [f"design {r['design']['source']} ({r['design']['hash'][:12]}), nx = {r['nx']}, "
-             f"period {r['period_us']} us",
+    n = r["design"]["members"]
+    lines = [f"design {r['design']['source']} ({r['design']['hash'][:12]}), "
+             + (f"a set of {n} members (the slowest member's figures), nx <= {r['nx']}, " if n > 1
+                else f"nx = {r['nx']}, ") + f"period {r['period_us']} us",
              f"bus: worst-case load {100 * r['bus_load_worst_case']:.2f} %, schedulable {r['schedulable']}"]
     for f in r["frames"]:
         lines.append(f"  {f['name']:<15} T {f['period_s'] * 1e6:8.1f} us  C {f['tx_time_s'] * 1e6:7.3f} us  "
@@ -27,6 +33,13 @@ def _text(r: dict) -> str:
         s = r[key]
         lines.append(f"{label:<26}{s['median']:9.3f}{s['p99']:9.3f}{s['p999']:9.3f}{s['max']:9.2f}"
                      f"  {s['p999'] / r['period_us']:.1%}")
+    if len(r["members"]) > 1:
+        lines.append(f"{'per member, p99.9 (us)':<26}{'Python':>9}{'node':>9}{'C':>9}"
+                     "  states, reference, classes")
+        for m in r["members"]:
+            lines.append(f"  member {m['member']:<17}{m['step_time_us']['p999']:9.3f}"
+                         f"{m['node_cycle_us']['p999']:9.3f}{m['c_step_us']['p999']:9.3f}  {m['nx']}, "
+                         f"{m['reference']}, {' '.join(m['classes'])}")
     lc, e = r["latency_chain"], r["exec_budget"]
     lines.append(f"latency: sample -> core {lc['core_tick']} ticks (design assumes "
                  f"{lc['assumed_measurement_age_ticks']}: {'ok' if lc['measurement_age_ok'] else 'WRONG'}), "
@@ -42,9 +55,11 @@ def _text(r: dict) -> str:
 
 
 def run(args) -> int:
-    """Measure the budget over ``args.steps`` ticks; print it as JSON (``--json``) or text."""
-    from hil.budget import run_budget
+    """Measure the budget of ``args.design`` (None: the one design, made now) over ``args.steps``
+    ticks; print it as JSON (``--json``) or text. A bad file or step count is refused first."""
+    from hil.budget import budget_design, run_budget
 
-    r = run_budget(args.steps)
+    # without a file run_budget checks the steps before it makes the design (which takes a while)
+    r = run_budget(args.steps, design=None if args.design is None else budget_design(args.design))
     print(json.dumps(r, indent=1) if args.json else _text(r))
     return 0
