@@ -65,6 +65,27 @@ def test_design_integral_only_writes_kp_zero(tmp_path):
     assert "Kp = 0 N/(m/s^2)" in r.stdout and "GM = 6.0" in r.stdout
 
 
+def test_design_sets_the_force_plans_mass_rule(tmp_path):
+    """``--plan-mass-exponent`` / ``--plan-mass-ratio-max`` on the 95th male's one design (a force plan)
+    land in its reference and its summary line; ``none`` drops the rule (only the settings: no design)."""
+    from types import SimpleNamespace
+
+    from activebelt.subparsers.design import _mass_rule
+    from rt.config import load_design
+
+    out = tmp_path / "d"
+    r = run("design", "--occupant", "h3-95m", "--plan-mass-exponent", "1.5", "--plan-mass-ratio-max", "1.2",
+            "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    ref = load_design(out / "design.json").reference
+    assert (ref.plan_mass_exponent, ref.plan_mass_ratio_max) == (1.5, 1.2) and ref.plan_mass_kg == 101.0
+    assert "mass rule r**1.5 for r in [1, 1.2]" in r.stdout
+    none = SimpleNamespace(plan_mass_exponent="none", plan_mass_ratio_max=None, pulse=None)
+    assert _mass_rule(none, "force") == {"plan_mass_exponent": None}
+    assert _mass_rule(SimpleNamespace(plan_mass_exponent=None, plan_mass_ratio_max=None, pulse="x"),
+                      "ride-down") == {}
+
+
 def test_open_loop_and_linear_model(tmp_path):
     f = tmp_path / "force.csv"
     t = np.arange(0, 0.2, 1e-3)
@@ -261,6 +282,16 @@ def test_precrash_and_design_per_pulse_are_options_of_simulate_and_sil():
      "lost_after_contact_ms must be >= 0"),
     (("sil", "--pulse", "ncap56", "--bus", "virtual", "--design", "d.json", "--design-per-pulse"),
      "--design and --design-per-pulse exclude each other"),
+    (("design", "--pulse", "ncap56", "--plan-mass-exponent", "1"),
+     "--plan-mass-exponent is the one design's force plan's: not with --pulse"),
+    (("design", "--plan-mass-ratio-max", "1.2"),
+     "--plan-mass-ratio-max is a force plan's: the occupant's plan is ride-down (add --plan force)"),
+    (("design", "--plan", "force", "--plan-mass-exponent", "9"),
+     "design plan_mass_exponent 9.0: expected a number in [0, 4]"),
+    (("design", "--occupant", "h3-95m", "--plan-mass-ratio-max", "3"),
+     "design plan_mass_ratio_max 3.0: expected a number in [1, 2]"),
+    (("design", "--family", "--plan-mass-exponent", "none"),
+     "--family makes the default one design per occupant: not with --plan-mass-exponent"),
 ])
 def test_bad_precrash_and_design_choice_fail_before_any_output(tmp_path, args, expect):
     out = tmp_path / "o"

@@ -1,7 +1,7 @@
-"""``activebelt design --out DIR [--pulse P] [--integral-only]``: design observer and controller, write
-DIR/design.json (sim.design). Without ``--pulse``: the firmware's one design (the on-line reference,
-``rt.reference``); with it: the per-pulse (clairvoyant) design whose reference is computed from the
-whole pulse, the yardstick."""
+"""``activebelt design --out DIR [--pulse P] [--integral-only] [--plan KIND] [--plan-mass-exponent P]``:
+design observer and controller, write DIR/design.json (sim.design). Without ``--pulse``: the
+firmware's one design (the on-line reference, ``rt.reference``); with it: the per-pulse
+(clairvoyant) design whose reference is computed from the whole pulse, the yardstick."""
 
 from __future__ import annotations
 
@@ -30,6 +30,13 @@ def add_parser(subparsers) -> None:
                         "excursion in the space (rt/reference.py; default: the occupant's, "
                         "sim.design.settings.OCCUPANT_TUNING: force for the 95th male, ride-down for the "
                         "others; the occupant's planned space stays the one tuned for its own plan)")
+    p.add_argument("--plan-mass-exponent", type=_exponent, default=None, metavar="P|none",
+                   help="a force plan's mass rule: an occupant whose OccupantClass mass estimate is r times "
+                        "the design model's (r in [1, --plan-mass-ratio-max]) gets the planned space over "
+                        "r**P and r times the force increment (P in [0, 4]; none: no rule; default: the "
+                        "occupant's, 1.25 for the 95th male, else none; rt/reference.py)")
+    p.add_argument("--plan-mass-ratio-max", type=float, default=None, metavar="R",
+                   help="the largest mass ratio the rule takes, in [1, 2] (default 1.1)")
     p.add_argument("--integral-only", action="store_true",
                    help="Kp = 0: the paper's pure integral controller (default: PI, Kp by the "
                         "gain-margin rule of sim/design/controller.py)")
@@ -39,6 +46,32 @@ def add_parser(subparsers) -> None:
                         "without one; sim/design/family.py)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
+
+
+def _exponent(text: str):
+    """``--plan-mass-exponent``: a number, or ``none`` (no mass rule), kept apart from "not given"."""
+    if text.strip().lower() == "none":
+        return "none"
+    return float(text)
+
+
+def _mass_rule(args, plan: str) -> dict:
+    """The settings' changes of ``--plan-mass-exponent`` / ``--plan-mass-ratio-max``; a one-line
+    InputError where they cannot apply (a per-pulse design, a ride-down plan: neither has the rule)."""
+    from rt.errors import InputError
+
+    given = {k: v for k, v in (("plan_mass_exponent", args.plan_mass_exponent),
+                               ("plan_mass_ratio_max", args.plan_mass_ratio_max)) if v is not None}
+    if not given:
+        return {}
+    opt = "--" + next(iter(given)).replace("_", "-")
+    if args.pulse is not None:
+        raise InputError(f"{opt} is the one design's force plan's: not with --pulse")
+    if plan != "force":
+        raise InputError(f"{opt} is a force plan's: the occupant's plan is {plan} (add --plan force)")
+    if given.get("plan_mass_exponent") == "none":
+        given["plan_mass_exponent"] = None
+    return given
 
 
 def _fmt(v, spec: str) -> str:
@@ -57,6 +90,8 @@ def _family(args, pulse, actuator, bias: float | None) -> int:
     given = [o for o, v in (("--pulse", pulse is not None), ("--plan", args.plan is not None),
                             ("--objective", args.objective is not None),
                             ("--integral-only", args.integral_only), ("--payout-bias-m", bias is not None),
+                            ("--plan-mass-exponent", getattr(args, "plan_mass_exponent", None) is not None),
+                            ("--plan-mass-ratio-max", getattr(args, "plan_mass_ratio_max", None) is not None),
                             ("--occupant", getattr(args, "occupant", "h3-50m") != "h3-50m")) if v]
     if given:
         raise InputError(f"--family makes the default one design per occupant: not with {given[0]}")
@@ -106,6 +141,9 @@ def run(args) -> int:
     st = occupant_settings(plant.occupant, per_pulse=pulse is not None,
                            proportional=not args.integral_only, actuator=actuator, objective=args.objective,
                            **({} if args.plan is None else {"plan": args.plan}))
+    rule = _mass_rule(args, st.plan)
+    if rule:
+        st = replace(st, **rule)
     if bias is not None:
         st = replace(st, noise=replace(st.noise, sigma_bias_m=bias))
     with progress(desc="designing (observer, gains, reference; up to a minute)",
@@ -121,7 +159,9 @@ def run(args) -> int:
                f"({r['a_opt_mps2'] / G0:.1f} g)")
     else:
         what = "force plan" if r["kind"] == "force-plan" else "reference"
-        ref = (f"one design ({what} on line: space {r['s_plan_m']:.3f} m, worst case "
+        rule = (f", mass rule r**{r['plan_mass_exponent']:g} for r in [1, {r['plan_mass_ratio_max']:g}]"
+                if "plan_mass_exponent" in r else "")
+        ref = (f"one design ({what} on line: space {r['s_plan_m']:.3f} m{rule}, worst case "
                f"{r['v_design_mps'] * 3.6:.0f} km/h without PreCrash), f_max = {c['f_max_n']:.0f} N")
     print(f"{path}: {ref}, occupant {plant.occupant.name}, actuator {actuator.label}, "
           f"objective {st['objective']}, "
