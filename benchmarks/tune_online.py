@@ -46,6 +46,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from rt.errors import InputError  # noqa: E402
 from sim.crash.pulses import parse_pulse  # noqa: E402
 from sim.design.settings import FORCE_PLAN_KEYS, TRAINING_PULSES, occupant_settings  # noqa: E402
 from sim.design.tuning import baseline_summaries, online_score, ranking_key  # noqa: E402
@@ -90,6 +91,14 @@ def main(argv=None) -> int:
         print(f"tune_online: error: {plan_only[0]!r} is a force-plan setting: add \"plan\": [\"force\"] "
               "to the grid (a ride-down design does not have it)", file=sys.stderr)
         return 2
+    keys = list(args.grid)
+    points = [dict(zip(keys, vals, strict=True)) for vals in itertools.product(*args.grid.values())]
+    for setting in points:  # every grid point the settings refuse, before any run
+        try:
+            _with(settings, setting)
+        except InputError as exc:
+            print(f"tune_online: error: grid point {json.dumps(setting)}: {exc}", file=sys.stderr)
+            return 2
     pulses = [parse_pulse(p) for p in TRAINING_PULSES]
     runs, bases = [], []
     for m in masses:
@@ -102,9 +111,7 @@ def main(argv=None) -> int:
         print(f"production CTI{_at(m, masses)}: " + ", ".join(cells))
     rows = []
     t0 = time.time()
-    keys = list(args.grid)
-    for vals in itertools.product(*args.grid.values()):
-        setting = dict(zip(keys, vals, strict=True))
+    for setting in points:
         scores = [online_score(_with(settings, setting), plant, pulses, base, run_plant=run_plant)
                   for run_plant, base in zip(runs, bases, strict=True)]
         key = ranking_key(scores)

@@ -1,4 +1,5 @@
-"""Bus load, response times and execution-time budget (``activebelt budget [--json] [--steps N]``).
+"""Bus load, response times and execution-time budget (``activebelt budget [--design FILE] [--json]
+[--steps N]``).
 
 Figures, all against the 100 us tick:
 
@@ -25,13 +26,16 @@ Figures, all against the 100 us tick:
 
 The design is the one design, made now (``budget_design``), or a design or design set file
 (``activebelt budget --design FILE``). A design set is timed member by member: its core runs one
-member's step per tick, so each execution figure is its slowest member's (:func:`run_budget`).
+member's step per tick, so each execution figure is its slowest member's (:func:`run_budget`), except
+``c_step_f32_us``, the fallback member's: a set's C holds its float32 step alone.
 """
 
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
+import operator
 import time
 
 import numpy as np
@@ -161,8 +165,24 @@ def _stats_us(ns) -> dict:
 
 
 def budget_design(path=None) -> tuple[dict, str]:
-    """(design dict, source): the design or design set file ``path``, else the one design made now
-    (``sim.codegen.py_tables.get_design``; a bad file is a one-line InputError)."""
+    """The design the budget times and where it came from.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A design or design set file; None: the one design, made now
+        (``sim.codegen.py_tables.get_design``).
+
+    Returns
+    -------
+    (dict, str)
+        The design (set) and its source name.
+
+    Raises
+    ------
+    InputError
+        An unreadable file (one line).
+    """
     from sim.codegen.py_tables import get_design
 
     return get_design(path)
@@ -237,14 +257,16 @@ def core_step_times(design_dict, steps: int) -> tuple[np.ndarray, dict]:
     return core.timer.samples(), {"state": int(core.state), "faults_seen": int(core.faults_seen)}
 
 
-def node_cycle_times(design_dict: dict, steps: int) -> np.ndarray:
+def node_cycle_times(design_dict, steps: int) -> np.ndarray:
     """ns per controller-node cycle: recv all -> ``FirmwareSide.cycle`` -> send, over python-can
     virtual buses.
 
     The cycle is the node's own code (``sim.loop.firmware_side.FirmwareSide``, which ``hil.controller_node``
     runs), with the glue ``hil.node_glue`` wraps around it: the frames received since the last tick go
     in, the frames it returns go out. The
-    core is triggered at tick 0, as in ``core_step_times``, so the cycle runs ACTIVE.
+    core is triggered at tick 0, as in ``core_step_times``, so the cycle runs ACTIVE. ``design_dict`` is
+    a design or a design set as ``rt.config.load_design_or_set`` takes it (a set runs the member the
+    frames' class selects, as the core does).
     """
     import can
 
@@ -257,7 +279,7 @@ def node_cycle_times(design_dict: dict, steps: int) -> np.ndarray:
     plant = _Plant(des)
     warm = min(1000, steps // 10)
     # the real-time node's execution budget (lock-step runs lift it), so overruns count as in a run
-    node = FirmwareSide(des, budget_ns=BUDGET_NS, record_ticks=min(steps + warm, NODE_RECORD_TICKS))
+    node = FirmwareSide(design_dict, budget_ns=BUDGET_NS, record_ticks=min(steps + warm, NODE_RECORD_TICKS))
     node.core.trigger(0)
     chan = f"activebelt-budget-{time.monotonic_ns()}"
     plant_bus = can.Bus(interface="virtual", channel=chan, receive_own_messages=False)
@@ -319,7 +341,7 @@ def c_step_library(design_dict: dict) -> ctypes.CDLL:
 
 def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episode_ticks: int | None = None,
                  each_episode: bool = False, dv0_mps: float = 0.0, warm_steps: int, member: int = 0,
-                 library: ctypes.CDLL | None = None) -> dict:
+                 library: ctypes.CDLL | None = None, precisions=("double", "float32")) -> dict:
     """The double and float32 C steps of ``design_dict`` timed inside C (the one C timing harness).
 
     Parameters
@@ -343,18 +365,22 @@ def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episo
         single design). The float32 step is the fallback member's, whichever is given.
     library : ctypes.CDLL, optional
         :func:`c_step_library` of ``design_dict``, if already built (a set's members share one).
+    precisions : tuple of str
+        Which steps to time: ``"double"``, ``"float32"`` or both.
 
     Returns
     -------
     dict
-        ``double`` and ``float32``: (per-step ns as int64 array, each including one clock read; loop
-        mean ns), and ``clock_ns``: the clock read's overhead, ns.
+        Per precision timed, ``double`` / ``float32``: (per-step ns as int64 array, each including one
+        clock read; loop mean ns), and ``clock_ns``: the clock read's overhead, ns.
     """
     a = np.ascontiguousarray(a_veh_mps2, dtype=np.float64)
     so = library if library is not None else c_step_library(design_dict)
     episode = so.ab_n_ref() if episode_ticks is None else int(episode_ticks)
     res = {}
     for key, single in (("double", 0), ("float32", 1)):
+        if key not in precisions:
+            continue
         per = np.zeros(steps, dtype=np.int64)
         args = (single, int(member), a, a.size, episode, int(each_episode), float(dv0_mps), per)
         so.ab_time_steps(min(warm_steps, steps), *args)
@@ -364,13 +390,13 @@ def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episo
     return res
 
 
-def c_step_times(design_dict: dict, steps: int, *, member: int = 0,
-                 library: ctypes.CDLL | None = None) -> dict:
+def c_step_times(design_dict: dict, steps: int, *, member: int = 0, library: ctypes.CDLL | None = None,
+                 precisions=("double", "float32")) -> dict:
     """Per-step ns of the double and float32 C steps (:func:`time_c_steps`, of ``member`` of a set) on
     a vehicle acceleration ramp of -200..-1 m/s^2, ticks over the reference's length, the reference
     started once; and the clock overhead."""
     return time_c_steps(design_dict, steps, -200.0 + np.arange(200.0), warm_steps=10_000, member=member,
-                        library=library)
+                        library=library, precisions=precisions)
 
 
 # ------------------------------------------------------------------------------------ latency
@@ -422,14 +448,15 @@ def exec_budget_fit(design, node_p999_us: float) -> dict:
 # -------------------------------------------------------------------------------------- report
 
 
-def _member_figures(d: dict, member, i: int, steps: int, c_steps: int, so, fallback: bool) -> dict:
-    """Member ``i`` of the design (set) ``d``: its Python step and node cycle, run as a single design
-    (a set's core runs one member's step: the class is switched in STANDBY), and its double C step in
-    the set's library ``so``; the float32 step only for the fallback member, the one the set's C holds
-    in float32."""
-    py, end = core_step_times(member, steps)
-    node = _stats_us(node_cycle_times(member, steps))
-    c = c_step_times(d, c_steps, member=i, library=so)
+def _member_figures(d: dict, des, i: int, steps: int, c_steps: int, so, fallback: bool) -> dict:
+    """Member ``i`` (the validated design ``des``) of the design (set) ``d``: its Python step and node
+    cycle, run as a single design (a set's core runs one member's step: the class is switched in
+    STANDBY), and its double C step in the set's library ``so``; the float32 step only for the
+    fallback member, the one the set's C holds in float32."""
+    py, end = core_step_times(des, steps)
+    node = _stats_us(node_cycle_times(des, steps))
+    c = c_step_times(d, c_steps, member=i, library=so,
+                     precisions=("double", "float32") if fallback else ("double",))
     out = {"step_time_us": _stats_us(py), "core_end_state": end,
            "node_cycle_us": {**node, "bus": "python-can virtual, in process"},
            "c_step_us": {**_stats_us(c["double"][0]), "loop_mean": round(c["double"][1] / 1e3, 4),
@@ -448,11 +475,13 @@ def run_budget(steps: int = 100_000, design: tuple[dict, str] | None = None,
     gives each member's figures (its classes, hash, states and reference kind), and each execution
     figure at the top is the member's with the largest p99.9 (``member`` names it). The C step is the
     set's own ``ab_step.c``, dispatching on ``ab_state_t.member``; its float32 step is the fallback
-    member's. A single design is a set of one.
+    member's. A single design is a set of one. ``core_end_state`` is ACTIVE only if every member's
+    core ended ACTIVE (else the first member's that did not, with ``member``), its ``faults_seen``
+    every member's together.
     """
     from rt.config import DesignSet, base_design
     from rt.core import core_members
-    from rt.enums import OCCUPANT_CLASS_NAMES
+    from rt.enums import ACTIVE, OCCUPANT_CLASS_NAMES
     from sim.codegen.py_tables import validate
     from sim.design.can_timing import analyse_dbc
 
@@ -473,6 +502,11 @@ def run_budget(steps: int = 100_000, design: tuple[dict, str] | None = None,
     worst = {k: max(per, key=lambda r, k=k: r[k]["p999"])
              for k in ("step_time_us", "node_cycle_us", "c_step_us")}
     node_s = worst["node_cycle_us"]["node_cycle_us"]
+    ends = [m["core_end_state"] for m in per]
+    off = [m for m in per if m["core_end_state"]["state"] != ACTIVE]
+    end = {"state": off[0]["core_end_state"]["state"] if off else ACTIVE,
+           "faults_seen": functools.reduce(operator.or_, (e["faults_seen"] for e in ends), 0),
+           **({"member": off[0]["member"]} if off else {})}
     report = {
         "period_us": PERIOD_US,
         "nx": max(m.nx for m in members),
@@ -483,7 +517,7 @@ def run_budget(steps: int = 100_000, design: tuple[dict, str] | None = None,
                     "tx_time_s": f["tx_time_s"], "wcrt_s": f["wcrt_s"], "ok": f["ok"]}
                    for f in bus["frames"]],
         **{k: {**w[k], "member": w["member"]} for k, w in worst.items()},
-        "core_end_state": worst["step_time_us"]["core_end_state"],
+        "core_end_state": end,
         "c_step_f32_us": {**per[fb]["c_step_f32_us"], "member": fb},
         "members": per,
         "latency_chain": latency_chain(des, bus),

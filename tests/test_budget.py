@@ -132,7 +132,7 @@ def test_steps_below_the_minimum_is_an_input_error():
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 def test_cli_prints_valid_json_with_the_keys(monkeypatch, capsys):
     """``activebelt budget --json`` in process, on the synthetic design: the command's own design
-    (``hil.budget.budget_design``, a full control design for ncap56) is the design tests' subject."""
+    (``hil.budget.budget_design``, the one design made now) is the design tests' subject."""
     from activebelt.__main__ import main
 
     monkeypatch.setattr(budget, "budget_design", lambda path=None: (make_design(14), "tests/designs.py"))
@@ -158,14 +158,32 @@ def _sizes_set() -> dict:
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
-def test_a_design_set_is_timed_member_by_member_and_reports_its_slowest():
+def test_a_design_set_is_timed_member_by_member_and_reports_its_slowest(monkeypatch):
     """Each member runs its own step (Python, node, and the set's C step dispatching on
     ``ab_state_t.member``); each figure at the top is the member's with the largest p99.9."""
+    from rt.config import load_design_or_set
+
+    timed = {"core": [], "node": []}
+    core, node = budget.core_step_times, budget.node_cycle_times
+
+    def core_rec(d, steps):
+        timed["core"].append(load_design_or_set(d).hash)
+        return core(d, steps)
+
+    def node_rec(d, steps):
+        timed["node"].append(load_design_or_set(d).hash)
+        return node(d, steps)
+
+    monkeypatch.setattr(budget, "core_step_times", core_rec)
+    monkeypatch.setattr(budget, "node_cycle_times", node_rec)
     s = _sizes_set()
     r = budget.run_budget(2000, design=(s, "tests"), c_steps=20_000)
     ms = r["members"]
     assert [(m["member"], m["nx"], m["reference"], m["classes"]) for m in ms] == [
         (0, 8, "online", ["SMALL"]), (1, 6, "online", ["MID"]), (2, 4, "online", ["LARGE"])]
+    # the Python core and the node ran each member's own design, in the members' order
+    assert timed["core"] == timed["node"] == [m["hash"] for m in ms] == [
+        s["classes"][c]["hash"] for c in ("1", "2", "3")]
     assert r["nx"] == 8 and r["design"] == {"hash": s["hash"], "source": "tests", "members": 3}
     for key in ("step_time_us", "node_cycle_us", "c_step_us"):
         top = max(ms, key=lambda m, key=key: m[key]["p999"])
@@ -175,26 +193,31 @@ def test_a_design_set_is_timed_member_by_member_and_reports_its_slowest():
     assert [("c_step_f32_us" in m) for m in ms] == [False, True, False]
     assert r["c_step_f32_us"] == {**ms[1]["c_step_f32_us"], "member": 1}
     assert all(m["core_end_state"]["state"] == 2 for m in ms)  # each stayed ACTIVE, no fault
+    assert r["core_end_state"] == {"state": 2, "faults_seen": 0}
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 def test_the_c_harness_runs_the_member_it_is_given():
-    """Run with the same inputs, each member's double C step ends at its own force, and the same
-    member twice at the same force: the harness sets ``ab_state_t.member`` (a set's step dispatches
-    on it). 300 ticks: mid-reference, before the release takes every force to the same end."""
+    """Run with the same inputs, each member of the set's C step ends at the force its own design's
+    C step ends at, bit for bit: the harness sets ``ab_state_t.member`` before the resets, and the
+    set's members are numbered as ``rt.core.core_members`` numbers them. 300 ticks: mid-reference,
+    before the release takes every force to the same end."""
     import ctypes
 
     import numpy as np
 
-    so = budget.c_step_library(_sizes_set())
-    sink = ctypes.c_double.in_dll(so, "ab_sink")
+    s = _sizes_set()
     a = -200.0 + np.arange(200.0)
     per = np.zeros(300, dtype=np.int64)
-    ends = []
-    for member in (0, 1, 2, 1):
+
+    def end(d, member):
+        so = budget.c_step_library(d)
         so.ab_time_steps(300, 0, member, a, a.size, so.ab_n_ref(), 0, 0.0, per)  # double precision
-        ends.append(sink.value)
-    assert len(set(ends[:3])) == 3 and ends[3] == ends[1], ends
+        return ctypes.c_double.in_dll(so, "ab_sink").value
+
+    own = [end(s["classes"][c], 0) for c in ("1", "2", "3")]
+    assert len(set(own)) == 3, own  # the members' designs differ
+    assert [end(s, i) for i in (0, 1, 2)] == own
 
 
 def test_cli_refuses_a_bad_design_file_in_one_line(tmp_path, capsys):
@@ -221,3 +244,15 @@ def test_cli_times_a_design_set_file_and_lists_its_members(tmp_path, capsys):
     rows = [line.split() for line in out.splitlines() if line.startswith("  member ")]
     assert [(r[1], r[5].rstrip(","), r[6].rstrip(","), r[7]) for r in rows] == [
         ("0", "8", "online", "SMALL"), ("1", "6", "online", "MID"), ("2", "4", "online", "LARGE")]
+
+
+def test_cli_refuses_a_bad_step_count_before_the_design_is_made(monkeypatch, capsys):
+    from activebelt.__main__ import main
+
+    def never(path=None):
+        raise AssertionError("the design was made")
+
+    monkeypatch.setattr(budget, "budget_design", never)
+    assert main(["budget", "--steps", "10"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--steps 10 must be an integer in [1000, 10000000]" in err[0], err

@@ -389,3 +389,6 @@ def test_the_one_designs_force_cap_is_its_controllers_limit_and_never_below_the_
                                              r"f_fallback_n \(4000 N"):
             DesignSettings(f_cap_n=bad)
     assert DesignSettings(f_cap_n=None).f_cap_n is None
+    for bad in (-1.0, float("nan"), float("inf"), "4000", None):
+        with pytest.raises(InputError, match=r"^design f_fallback_n .*: expected a finite number of newtons"):
+            DesignSettings(f_fallback_n=bad)

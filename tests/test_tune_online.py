@@ -28,13 +28,35 @@ import tune_online  # noqa: E402
                                        ("1,x", "'x' is not a number"),
                                        ("1,", "'' is not a number"),
                                        ("1,1.0", "1.0 is given twice")])
-def test_a_bad_mass_is_refused_in_one_line_before_any_run(mass, why):
-    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "tune_online.py"), "--mass", mass],
+def test_a_bad_mass_is_refused_in_one_line_before_any_run(mass, why, monkeypatch, capsys):
+    def never(*a, **k):
+        raise AssertionError("a run was made")
+
+    monkeypatch.setattr(tune_online, "baseline_summaries", never)
+    assert tune_online.main(["--mass", mass]) == 2
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert out == "" and len(lines) == 1 and lines[0].startswith(f"tune_online: error: --mass {mass}: {why}")
+
+
+def test_a_grid_point_the_settings_refuse_stops_before_any_run(monkeypatch, capsys):
+    def never(*a, **k):
+        raise AssertionError("a run was made")
+
+    monkeypatch.setattr(tune_online, "baseline_summaries", never)
+    # a cap below the SAFE level: the second point, so the check covers every point, not the first
+    grid = '{"f_cap_n": [4000, 2000]}'
+    assert tune_online.main(["--grid", grid]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(
+        'tune_online: error: grid point {"f_cap_n": 2000}: design f_cap_n 2000'), lines
+
+
+def test_the_script_runs_in_a_subprocess_and_refuses_bad_input_with_exit_2():
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "tune_online.py"), "--mass", "0"],
                           capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    assert proc.stdout == ""
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"tune_online: error: --mass {mass}: {why}"), proc.stderr
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.strip() == "tune_online: error: --mass 0: 0 is not a finite factor > 0"
 
 
 def test_the_ranking_sums_each_part_over_the_masses():
@@ -48,23 +70,27 @@ def test_the_ranking_sums_each_part_over_the_masses():
 
 def test_several_masses_rank_on_each_masss_runs(monkeypatch, capsys):
     # two training pulses keep it short; the ranking's cells must be the settings' scores at each
-    # mass, on the occupant made that much heavier, with the design made for the nominal model
+    # mass, on the occupant made that much heavier, with the design made for the nominal model,
+    # and the rows in the order of their summed keys
     pulses = TRAINING_PULSES[:2]
     monkeypatch.setattr(tune_online, "TRAINING_PULSES", pulses)
-    grid = '{"s_plan_fraction": [1.15]}'
+    grid = '{"s_plan_fraction": [1.0, 1.15]}'
     assert tune_online.main(["--occupant", "h3-50m", "--mass", "1,1.1", "--grid", grid]) == 0
     out = capsys.readouterr().out
-    row = next(line for line in out.splitlines() if line.startswith("| ") and "s_plan_fraction" in line)
+    rows = [line for line in out.splitlines() if line.startswith("| ") and "s_plan_fraction" in line]
     plant = occupant_model("h3-50m")
     ps = [parse_pulse(p) for p in pulses]
-    settings = occupant_settings(plant.occupant, s_plan_fraction=1.15)
-    scores = []
-    for m in (1.0, 1.1):
-        runs = plant if m == 1.0 else varied_plant(body_mass_changes(m), occupant_params("h3-50m"))[0]
-        scores.append(online_score(settings, plant, ps, baseline_summaries(ps, runs), run_plant=runs))
-    assert scores[0].summaries != scores[1].summaries  # the heavier occupant's runs are other runs
-    met, over, score = ranking_key(scores)
-    cells = [f"{r.goals_met}, {r.pulses_over_space}, "
-             f"{sum(s['cti'] for s in r.summaries) / len(r.summaries):.3f}" for r in scores]
-    assert row == (f"| {-met} | {over} | {score:.3f} | {{\"s_plan_fraction\": 1.15}} | "
-                   + " | ".join(cells) + " |")
+    runs = [plant, varied_plant(body_mass_changes(1.1), occupant_params("h3-50m"))[0]]
+    bases = [baseline_summaries(ps, r) for r in runs]
+    expect = []
+    for frac in (1.0, 1.15):
+        settings = occupant_settings(plant.occupant, s_plan_fraction=frac)
+        scores = [online_score(settings, plant, ps, b, run_plant=r) for r, b in zip(runs, bases, strict=True)]
+        assert scores[0].summaries != scores[1].summaries  # the heavier occupant's runs are other runs
+        met, over, score = ranking_key(scores)
+        cells = [f"{r.goals_met}, {r.pulses_over_space}, "
+                 f"{sum(s['cti'] for s in r.summaries) / len(r.summaries):.3f}" for r in scores]
+        expect.append(((met, over, score), f"| {-met} | {over} | {score:.3f} | "
+                       f"{{\"s_plan_fraction\": {frac}}} | " + " | ".join(cells) + " |"))
+    assert expect[0][0] != expect[1][0]  # the two settings rank apart, so the order is tested
+    assert rows == [row for _, row in sorted(expect)]

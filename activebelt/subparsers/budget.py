@@ -32,7 +32,7 @@ def _text(r: dict) -> str:
                        ("c_step_us", "C step (double)"), ("c_step_f32_us", "C step (float32)")):
         s = r[key]
         lines.append(f"{label:<26}{s['median']:9.3f}{s['p99']:9.3f}{s['p999']:9.3f}{s['max']:9.2f}"
-                     f"  {s['p999'] / r['period_us']:.1%}")
+                     f"  {s['p999'] / r['period_us']:.1%}" + (f"  (member {s['member']})" if n > 1 else ""))
     if len(r["members"]) > 1:
         lines.append(f"{'per member, p99.9 (us)':<26}{'Python':>9}{'node':>9}{'C':>9}"
                      "  states, reference, classes")

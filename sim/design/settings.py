@@ -243,6 +243,9 @@ class DesignSettings:
                 or not isinstance(self.plan_step_ticks, int) or self.plan_step_ticks < 1:
             raise InputError("design force plan: a_bar_min_g and plan_horizon_s must be > 0, "
                              "plan_step_ticks an integer >= 1")
+        if not (_is_number(self.f_fallback_n) and 0 <= self.f_fallback_n < math.inf):
+            raise InputError(f"design f_fallback_n {self.f_fallback_n!r}: expected a finite number of "
+                             "newtons >= 0 (the SAFE load-limiter level)")
         cap = self.f_cap_n
         if cap is not None and not (_is_number(cap) and self.f_fallback_n <= cap < math.inf):
             raise InputError(f"design f_cap_n {cap!r}: expected a finite number of newtons >= f_fallback_n "
@@ -251,10 +254,10 @@ class DesignSettings:
         p, r_max = self.plan_mass_exponent, self.plan_mass_ratio_max
         if p is not None and not (_is_number(p) and 0 <= p <= PLAN_MASS_EXPONENT_MAX):
             raise InputError(f"design plan_mass_exponent {p!r}: expected a number in "
-                             f"[0, {PLAN_MASS_EXPONENT_MAX}], or None (no mass rule)")
+                             f"[0, {PLAN_MASS_EXPONENT_MAX:g}], or None (no mass rule)")
         if not (_is_number(r_max) and 1 <= r_max <= PLAN_MASS_RATIO_MAX):
             raise InputError(f"design plan_mass_ratio_max {r_max!r}: expected a number in "
-                             f"[1, {PLAN_MASS_RATIO_MAX}]")
+                             f"[1, {PLAN_MASS_RATIO_MAX:g}]")
 
     @property
     def plan_samples(self) -> int:
