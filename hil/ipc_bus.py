@@ -41,6 +41,9 @@ WELCOME, BUSY = b"\x01", b"\x02"
 ABSTRACT_PREFIX = "python-can-ipc:"
 #: send buffer: a peer may fall this far behind (~1 kB per queued frame) before send waits
 SNDBUF_BYTES = 1 << 20
+#: the pause before each attempt to open a channel (s): 40 attempts, about 1.7 s in all (``IpcBus._open``;
+#: the C programs' ``ab_io_open_ipc`` pauses the same)
+OPEN_PAUSES_S = (0.0, 0.001, 0.002, 0.004, 0.008, 0.016) + (0.05,) * 34
 
 
 def address(channel: str) -> str:
@@ -129,8 +132,13 @@ class IpcBus(can.BusABC):
     # ----------------------------------------------------------------------- rendezvous
 
     def _open(self) -> None:
-        """Listen on the name, or connect to the bus that already listens there."""
-        for _attempt in range(3):  # a listener that vanished between our bind and connect: retry
+        """Listen on the name, or connect to the bus that already listens there. A refused connect
+        means the listener has bound but not yet called listen (a loaded machine can hold it there
+        for milliseconds), or it has gone: wait and try again (:data:`OPEN_PAUSES_S`, as the C
+        programs' ``ab_io_open_ipc``)."""
+        for pause in OPEN_PAUSES_S:
+            if pause:
+                time.sleep(pause)
             lst = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
             try:
                 lst.bind(self._addr)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import shutil
+import socket
 import subprocess
 import sys
+import threading
 import time
 import uuid
 
@@ -11,7 +14,7 @@ import can
 import pytest
 
 from hil.bus import open_bus, parse_bus_spec
-from hil.ipc_bus import IpcBus
+from hil.ipc_bus import ABSTRACT_PREFIX, IpcBus
 from rt.errors import InputError
 
 #: the peer process: open the channel, say so, send every frame it receives back (own frames of one
@@ -153,3 +156,86 @@ def test_bus_spec_names_the_interface():
     spec = parse_bus_spec("ipc:0")
     assert (spec.kind, spec.channel, spec.describe()) == ("ipc", "0", "ipc:0")  # a name, not an int
     assert parse_bus_spec("ipc").channel is None  # the SIL runner picks a private name
+
+
+def _late_listener(channel: str, delay_s: float):
+    """A socket bound to the channel's abstract name that calls listen only ``delay_s`` later: what
+    a bus opening on a loaded machine looks like between its bind and its listen."""
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    s.bind("\0" + ABSTRACT_PREFIX + channel)
+    t = threading.Timer(delay_s, s.listen, args=(4,))
+    t.start()
+    return s, t
+
+
+def test_a_bus_connects_to_a_listener_that_listens_late():
+    """A refused connect is retried with pauses (``hil.ipc_bus.OPEN_PAUSES_S``, about 1.7 s): three
+    immediate attempts, as before, lost this race on a loaded machine and failed a whole SIL run."""
+    from hil.ipc_bus import OPEN_PAUSES_S
+
+    assert len(OPEN_PAUSES_S) == 40 and abs(sum(OPEN_PAUSES_S) - 1.731) < 1e-9
+    chan = _channel()
+    lst, t = _late_listener(chan, 0.2)
+    try:
+        t0 = time.monotonic()
+        bus = IpcBus(channel=chan)
+        try:
+            assert bus._peer is not None and bus._listener is None  # it connected: the late one listens
+            assert time.monotonic() - t0 >= 0.2
+        finally:
+            bus.shutdown()
+    finally:
+        t.join()
+        lst.close()
+
+
+# the C programs' side of the same rendezvous (templates/ab_canio.h.in), opened by a tiny program
+_C_OPEN = r"""
+#define _GNU_SOURCE
+#include "ab_canio.h"
+int main(int argc, char **argv)
+{
+    ab_bus_t b;
+    char err[256];
+    if (argc != 2 || ab_bus_open(&b, argv[1], err, sizeof err) != 0) {
+        fprintf(stderr, "%s\n", argc == 2 ? err : "usage: open SPEC");
+        return 2;
+    }
+    puts(b.lst >= 0 ? "listener" : "peer");
+    ab_bus_close(&b);
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+def test_a_c_program_connects_to_a_listener_that_listens_late():
+    from sim.codegen.c_main import CANIO, CANIO_HEADER, CLOCK, CLOCK_HEADER
+    from sim.common import cbuild
+
+    files = {"open.c": _C_OPEN, CANIO_HEADER: CANIO.read_text(encoding="utf-8"),
+             CLOCK_HEADER: CLOCK.read_text(encoding="utf-8")}
+    # the node programs' flags (sim.codegen.c_plant, c_main): the header's static functions that this
+    # program does not call are not an error here
+    exe = cbuild.build_program("the ipc open test", "abipcopen", files, ("open.c",), cbuild.FP_CFLAGS,
+                               ("-lm",))
+    chan = _channel()
+    lst, t = _late_listener(chan, 0.2)
+    try:
+        r = subprocess.run([str(exe), f"ipc:{chan}"], capture_output=True, text=True, timeout=30)
+    finally:
+        t.join()
+        lst.close()
+    assert (r.returncode, r.stdout.strip(), r.stderr) == (0, "peer", "")
+    # nobody ever listens: the program gives up after its pauses, in one line
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    chan = _channel()
+    s.bind("\0" + ABSTRACT_PREFIX + chan)
+    try:
+        t0 = time.monotonic()
+        r = subprocess.run([str(exe), f"ipc:{chan}"], capture_output=True, text=True, timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        s.close()
+    assert r.returncode == 2 and r.stderr == f"ipc channel {chan}: Connection refused\n"
+    assert 1.7 <= took < 10.0

@@ -30,7 +30,7 @@ def add_parser(subparsers) -> None:
                         "excursion in the space (rt/reference.py; default: the occupant's, "
                         "sim.design.settings.OCCUPANT_TUNING: force for the 95th male, ride-down for the "
                         "others; the occupant's planned space stays the one tuned for its own plan)")
-    p.add_argument("--plan-mass-exponent", type=_exponent, default=None, metavar="P|none",
+    p.add_argument("--plan-mass-exponent", type=plan_mass_exponent, default=None, metavar="P|none",
                    help="a force plan's mass rule: an occupant whose OccupantClass mass estimate is r times "
                         "the design model's (r in [1, --plan-mass-ratio-max]) gets the planned space over "
                         "r**P and r times the force increment (P in [0, 4]; none: no rule; default: the "
@@ -48,8 +48,9 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _exponent(text: str):
-    """``--plan-mass-exponent``: a number, or ``none`` (no mass rule), kept apart from "not given"."""
+def plan_mass_exponent(text: str):
+    """``--plan-mass-exponent``: a number, or ``none`` (no mass rule), kept apart from "not given"
+    (argparse names this function in its one-line error for anything else)."""
     if text.strip().lower() == "none":
         return "none"
     return float(text)

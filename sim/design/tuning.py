@@ -174,6 +174,11 @@ def ranking_key(scores) -> tuple[int, int, float]:
     tuple
         ``(-sum of goals_met, sum of pulses_over_space, sum of score)``; for one score its ``key``.
 
+    Raises
+    ------
+    ValueError
+        No score.
+
     Examples
     --------
     >>> a = OnlineScore(1.0, 0.9, 0.01, 1, 3, ())
