@@ -48,6 +48,7 @@ if str(ROOT) not in sys.path:
 
 from rt.errors import InputError  # noqa: E402
 from sim.crash.pulses import parse_pulse  # noqa: E402
+from sim.design.design_file import make_design  # noqa: E402
 from sim.design.settings import FORCE_PLAN_KEYS, TRAINING_PULSES, occupant_settings  # noqa: E402
 from sim.design.tuning import baseline_summaries, online_score, ranking_key  # noqa: E402
 from sim.model.occupants import DEFAULT_OCCUPANT, OCCUPANTS, body_mass_changes, occupant_params  # noqa: E402
@@ -112,7 +113,9 @@ def main(argv=None) -> int:
     rows = []
     t0 = time.time()
     for setting in points:
-        scores = [online_score(_with(settings, setting), plant, pulses, base, run_plant=run_plant)
+        st = _with(settings, setting)
+        design = make_design(None, plant=plant, settings=st)  # once: the masses run the same design
+        scores = [online_score(st, plant, pulses, base, run_plant=run_plant, design=design)
                   for run_plant, base in zip(runs, bases, strict=True)]
         key = ranking_key(scores)
         rows.append((key, setting, scores))

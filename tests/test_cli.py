@@ -65,25 +65,29 @@ def test_design_integral_only_writes_kp_zero(tmp_path):
     assert "Kp = 0 N/(m/s^2)" in r.stdout and "GM = 6.0" in r.stdout
 
 
-def test_design_sets_the_force_plans_mass_rule(tmp_path):
-    """``--plan-mass-exponent`` / ``--plan-mass-ratio-max`` on the 95th male's one design (a force plan)
-    land in its reference and its summary line; ``none`` drops the rule (only the settings: no design)."""
-    from types import SimpleNamespace
+def test_design_sets_the_force_plans_mass_rule(tmp_path, monkeypatch):
+    """``--plan-mass-exponent`` / ``--plan-mass-ratio-max`` reach the 95th male's one design's settings
+    (a force plan; the design file's keys from them: tests/test_plan_mass.py), ``none`` drops the rule,
+    and without them the occupant's own rule stays. The design itself is not made (a stand-in)."""
+    import sim.design.design_file as design_file
+    from activebelt.__main__ import main
+    from sim.design.settings import OCCUPANT_TUNING
 
-    from activebelt.subparsers.design import _mass_rule
-    from rt.config import load_design
+    seen = []
 
-    out = tmp_path / "d"
-    r = run("design", "--occupant", "h3-95m", "--plan-mass-exponent", "1.5", "--plan-mass-ratio-max", "1.2",
-            "--out", str(out), "--quiet")
-    assert r.returncode == 0, r.stderr
-    ref = load_design(out / "design.json").reference
-    assert (ref.plan_mass_exponent, ref.plan_mass_ratio_max) == (1.5, 1.2) and ref.plan_mass_kg == 101.0
-    assert "mass rule r**1.5 for r in [1, 1.2]" in r.stdout
-    none = SimpleNamespace(plan_mass_exponent="none", plan_mass_ratio_max=None, pulse=None)
-    assert _mass_rule(none, "force") == {"plan_mass_exponent": None}
-    assert _mass_rule(SimpleNamespace(plan_mass_exponent=None, plan_mass_ratio_max=None, pulse="x"),
-                      "ride-down") == {}
+    def stand_in(pulse, *, plant, settings):
+        seen.append((pulse, plant.occupant.name, settings.plan, settings.plan_mass_exponent,
+                     settings.plan_mass_ratio_max))
+        raise _Designed
+
+    monkeypatch.setattr(design_file, "make_design", stand_in)
+    for extra in (["--plan-mass-exponent", "1.5", "--plan-mass-ratio-max", "1.2"],
+                  ["--plan-mass-exponent", "none"], []):
+        with pytest.raises(_Designed):
+            main(["design", "--occupant", "h3-95m", *extra, "--out", str(tmp_path / "d"), "--quiet"])
+    own = OCCUPANT_TUNING["h3-95m"]["plan_mass_exponent"]
+    assert seen == [(None, "h3-95m", "force", 1.5, 1.2), (None, "h3-95m", "force", None, 1.1),
+                    (None, "h3-95m", "force", own, 1.1)]
 
 
 def test_open_loop_and_linear_model(tmp_path):

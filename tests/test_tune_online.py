@@ -13,7 +13,7 @@ import pytest
 from sim.crash.pulses import parse_pulse
 from sim.design.settings import TRAINING_PULSES, occupant_settings
 from sim.design.tuning import OnlineScore, baseline_summaries, online_score, ranking_key
-from sim.model.occupants import body_mass_changes, occupant_params
+from sim.model.occupants import body_mass_changes, body_mass_kg, occupant_params
 from sim.model.plant import occupant_model
 from sim.model.variation import varied_plant
 
@@ -69,23 +69,31 @@ def test_the_ranking_sums_each_part_over_the_masses():
 
 
 def test_several_masses_rank_on_each_masss_runs(monkeypatch, capsys):
-    # two training pulses keep it short; the ranking's cells must be the settings' scores at each
-    # mass, on the occupant made that much heavier, with the design made for the nominal model,
-    # and the rows in the order of their summed keys
-    pulses = TRAINING_PULSES[:2]
+    # one training pulse keeps it short. Each row's cells must be the setting's scores at each mass,
+    # on the occupant made that much heavier (the plant the loops ran, here the 1.1 one's mass), with
+    # the one design made for the nominal model, and the rows in the order of their summed keys
+    pulses = TRAINING_PULSES[:1]
     monkeypatch.setattr(tune_online, "TRAINING_PULSES", pulses)
+    calls = []
+
+    def spy(settings, plant, ps, base, *, run_plant, design):
+        r = online_score(settings, plant, ps, base, run_plant=run_plant, design=design)
+        calls.append((settings.s_plan_fraction, body_mass_kg(run_plant.params), design["hash"], r))
+        return r
+
+    monkeypatch.setattr(tune_online, "online_score", spy)
     grid = '{"s_plan_fraction": [1.0, 1.15]}'
     assert tune_online.main(["--occupant", "h3-50m", "--mass", "1,1.1", "--grid", grid]) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| ") and "s_plan_fraction" in line]
-    plant = occupant_model("h3-50m")
-    ps = [parse_pulse(p) for p in pulses]
-    runs = [plant, varied_plant(body_mass_changes(1.1), occupant_params("h3-50m"))[0]]
-    bases = [baseline_summaries(ps, r) for r in runs]
+    nominal = occupant_model("h3-50m")
+    heavy = varied_plant(body_mass_changes(1.1), occupant_params("h3-50m"))[0]
+    m1, m11 = body_mass_kg(nominal.params), body_mass_kg(heavy.params)
+    assert m11 / m1 == pytest.approx(1.1, rel=1e-12)  # every body times 1.1: the sum too (rounding)
+    assert [(f, m) for f, m, _, _ in calls] == [(1.0, m1), (1.0, m11), (1.15, m1), (1.15, m11)]
+    assert calls[0][2] == calls[1][2] != calls[2][2] == calls[3][2]  # one design per setting
     expect = []
-    for frac in (1.0, 1.15):
-        settings = occupant_settings(plant.occupant, s_plan_fraction=frac)
-        scores = [online_score(settings, plant, ps, b, run_plant=r) for r, b in zip(runs, bases, strict=True)]
+    for frac, scores in ((1.0, [c[3] for c in calls[:2]]), (1.15, [c[3] for c in calls[2:]])):
         assert scores[0].summaries != scores[1].summaries  # the heavier occupant's runs are other runs
         met, over, score = ranking_key(scores)
         cells = [f"{r.goals_met}, {r.pulses_over_space}, "
@@ -94,3 +102,8 @@ def test_several_masses_rank_on_each_masss_runs(monkeypatch, capsys):
                        f"{{\"s_plan_fraction\": {frac}}} | " + " | ".join(cells) + " |"))
     assert expect[0][0] != expect[1][0]  # the two settings rank apart, so the order is tested
     assert rows == [row for _, row in sorted(expect)]
+    # and each score is the one the plain call gives (the design passed in is the one it would make)
+    assert online_score(occupant_settings(nominal.occupant, s_plan_fraction=1.15), nominal,
+                        [parse_pulse(p) for p in pulses], baseline_summaries([parse_pulse(p) for p in pulses],
+                                                                             heavy),
+                        run_plant=heavy).summaries == calls[3][3].summaries

@@ -114,7 +114,7 @@ def baseline_summaries(pulses, plant) -> TrainingBaselines:
 
 
 def online_score(settings, plant, pulses, baselines: TrainingBaselines | None = None, *,
-                 run_plant=None) -> OnlineScore:
+                 run_plant=None, design: dict | None = None) -> OnlineScore:
     """Score the one design made with ``settings`` for ``plant`` over ``pulses`` (module docstring).
 
     Parameters
@@ -132,6 +132,9 @@ def online_score(settings, plant, pulses, baselines: TrainingBaselines | None = 
         The model the closed loops (and the baselines) run, if not ``plant``: the same occupant of
         another mass, say, which the design made for ``plant`` meets unprepared (its OccupantClass
         frame reports that model's mass).
+    design : dict, optional
+        ``make_design(None, plant=plant, settings=settings)``, if already made (one design scored
+        at several masses is made once).
 
     Returns
     -------
@@ -146,7 +149,8 @@ def online_score(settings, plant, pulses, baselines: TrainingBaselines | None = 
     occ = plant.occupant
     runs = run_plant if run_plant is not None else plant
     base = baselines if baselines is not None else baseline_summaries(pulses, runs)
-    design = make_design(None, plant=plant, settings=settings)
+    if design is None:
+        design = make_design(None, plant=plant, settings=settings)
     ss = tuple(trace_injury_summary(run_closed_loop(p, design, plant=runs), intercepts=occ.intercepts)
                for p in pulses)
     ratio = max(s["cti"] / b["cti"] for s, b in zip(ss, base.production, strict=True))
