@@ -94,9 +94,10 @@ def main(argv=None) -> int:
         return 2
     keys = list(args.grid)
     points = [dict(zip(keys, vals, strict=True)) for vals in itertools.product(*args.grid.values())]
-    for setting in points:  # every grid point the settings refuse, before any run
+    made = []  # each grid point's settings, made once: a point the settings refuse stops before any run
+    for setting in points:
         try:
-            _with(settings, setting)
+            made.append((setting, _with(settings, setting)))
         except InputError as exc:
             print(f"tune_online: error: grid point {json.dumps(setting)}: {exc}", file=sys.stderr)
             return 2
@@ -112,8 +113,7 @@ def main(argv=None) -> int:
         print(f"production CTI{_at(m, masses)}: " + ", ".join(cells))
     rows = []
     t0 = time.time()
-    for setting in points:
-        st = _with(settings, setting)
+    for setting, st in made:
         design = make_design(None, plant=plant, settings=st)  # once: the masses run the same design
         scores = [online_score(st, plant, pulses, base, run_plant=run_plant, design=design)
                   for run_plant, base in zip(runs, bases, strict=True)]
