@@ -61,6 +61,8 @@ Schema, version 6 (SI units; matrices are lists of rows; every number finite)::
       plan_rows: n x nx                # e0 A^(i step), i = 1..n: excursion from the state
       plan_force_gain: n, each < 0     # excursion per newton held from now on (m/N)
       plan_vehicle_gain: n + 1, [0]=0  # excursion per m/s^2 of vehicle acceleration held (m s^2/m)
+      rest_jerk_mps3: >0 (optional)    # the rest of the pulse assumed to build up from each re-plan at
+                                       # this rate to a_bar_min (absent: a_bar_min at once)
       # optional, all three or none: the mass rule (rt/reference.py ForcePlanReference.occupant_mass)
       plan_mass_kg: in (0, 250]        # the model's occupant mass as the OccupantClass frame carries it
       plan_mass_exponent: in [0, 4]    # planned space / r**exponent, r = frame mass / plan_mass_kg
@@ -250,7 +252,11 @@ class ForcePlanRef(OnlineRef):
     none): at crash detection the occupant's mass estimate of the OccupantClass frame that chose
     the design sets ``r = m / plan_mass_kg``, held in ``[1, plan_mass_ratio_max]``; the plan then
     uses the space ``s_plan_m / r**plan_mass_exponent`` and asks ``r`` times the force increment
-    (:meth:`rt.reference.ForcePlanReference.occupant_mass`). Without it (0) ``r`` is 1."""
+    (:meth:`rt.reference.ForcePlanReference.occupant_mass`). Without it (0) ``r`` is 1.
+
+    With ``rest_jerk_mps3`` > 0 (optional) the stiffest rest the plan assumes (``a_bar_min_mps2``)
+    builds up from each re-plan at that rate instead of starting at once (0: absent; the rising rest
+    of :class:`rt.reference.ForcePlanReference`)."""
 
     a_bar_min_mps2: float = 0.0
     plan_step_ticks: int = 1
@@ -260,6 +266,7 @@ class ForcePlanRef(OnlineRef):
     plan_mass_kg: float = 0.0
     plan_mass_exponent: float = 0.0
     plan_mass_ratio_max: float = 1.0
+    rest_jerk_mps3: float = 0.0
     kind: str = "force-plan"
 
 
@@ -438,7 +445,8 @@ _PLAN_MASS_KEYS = ("plan_mass_kg", "plan_mass_exponent", "plan_mass_ratio_max")
 #: which the class tells)
 PLAN_MASS_EXPONENT_MAX = 4.0
 PLAN_MASS_RATIO_MAX = 2.0
-_PLAN_KEYS = {f.name for f in fields(ForcePlanRef)} - _ONLINE_OPTIONAL - set(_PLAN_MASS_KEYS)
+_PLAN_OPTIONAL = frozenset({"rest_jerk_mps3"})
+_PLAN_KEYS = {f.name for f in fields(ForcePlanRef)} - _ONLINE_OPTIONAL - set(_PLAN_MASS_KEYS) - _PLAN_OPTIONAL
 #: longest prediction a force plan may carry (samples): bounds the per-re-plan work
 PLAN_MAX_SAMPLES = 1000
 _ACTUATOR_KEYS = {"kind", "bandwidth_hz", "delay_ticks", "f_min_n", "f_max_n", "f_rate_max_n_per_s"}
@@ -756,7 +764,7 @@ def _reference(r, nx: int) -> Reference | OnlineRef:
 def _force_plan(r: dict, nx: int) -> ForcePlanRef:
     """The on-line plan's keys (:func:`_online`) and the force plan's own."""
     w = "reference"
-    _keys(r, _PLAN_KEYS, w, _ONLINE_OPTIONAL | frozenset(_PLAN_MASS_KEYS))
+    _keys(r, _PLAN_KEYS, w, _ONLINE_OPTIONAL | frozenset(_PLAN_MASS_KEYS) | _PLAN_OPTIONAL)
     p = _online(r, nx, check_keys=False)
     mass = {}
     given = [k for k in _PLAN_MASS_KEYS if k in r]
@@ -789,10 +797,16 @@ def _force_plan(r: dict, nx: int) -> ForcePlanRef:
                           "holds the chest back)")
     if c[0] != 0.0:
         raise DesignError("design.reference.plan_vehicle_gain[0] must be 0 (no time, no excursion)")
+    rise = {}
+    if "rest_jerk_mps3" in r:
+        rise["rest_jerk_mps3"] = _num(r, "rest_jerk_mps3", w)
+        if not 0 < rise["rest_jerk_mps3"] < math.inf:
+            raise DesignError(f"design.reference.rest_jerk_mps3 = {rise['rest_jerk_mps3']} must be a finite "
+                              "number > 0 (or absent: the stiffest rest at once)")
     return ForcePlanRef(**{f.name: getattr(p, f.name) for f in fields(OnlineRef) if f.name != "kind"},
                         a_bar_min_mps2=a_bar_min, plan_step_ticks=_int(r, "plan_step_ticks", w, 1),
                         plan_rows=_mat(r, "plan_rows", w, (n, nx)), plan_force_gain=g, plan_vehicle_gain=c,
-                        **mass)
+                        **mass, **rise)
 
 
 def _online(r: dict, nx: int, check_keys: bool = True) -> OnlineRef:

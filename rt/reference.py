@@ -97,6 +97,27 @@ leaves the chest less travel, so assuming it errs towards keeping the space. The
 holds ``F`` (``rt.controller``). Work per re-plan: one ``n x nx`` product and ``3 n`` scalar
 operations, into buffers made at configure time.
 
+The rising rest (a design with ``rest_jerk_mps3`` = ``j``): the stiffest rest is not assumed at once
+but to build up from each re-plan at the rate ``j``, the vehicle decelerating at
+``a_k = clamp(j h k, a_bar, a_bar_min)`` in sample ``k`` (``a_bar`` the plan's ``a_mean_mps2``, where it
+is below ``a_bar_min``) until it has lost ``W``; with the 95th male's 1500 g/s and 35 g the stiffest
+level lies 23 ms ahead at every re-plan. A crash's deceleration takes time to rise (the pulses of
+this project 0.3-2.7 g/ms over a millisecond, their steps apart), and the re-plan every millisecond
+takes up what the pulse then shows; so the plan stops asking, early in a slow-building pulse, for the
+force a stiff rest starting now would need (docs/ARCHITECTURE.md, "The rising rest of a pulse").
+The vehicle term is then the response to ``a_bar`` plus two ramps of slope ``j h`` that start where
+the line ``j h k`` passes ``a_bar`` and ``a_bar_min`` (at ``r1``, ``r2``; ``k = ceil(r)``), each cut where
+``W`` is lost (sample ``m``)::
+
+    T_i = a_bar (c_i - c_(i-m)) + sum over (r, +) = (r1, +), (r2, -) of
+          +- j h (R_(i-k) + (k - r) c_(i-k+1) - R_(i-m) - (m - r) c_(i-m))      (where k <= m)
+    e_i(F) = P_i x - T_i + (F - f_eq) g_i
+
+with ``R_i = c_1 + ... + c_i`` (:func:`plan_ramp_gain`, tabulated at configure time): exact for the
+clamped profile (``tests/test_rising_rest.py`` against the convolution). ``m`` is the last sample
+with the speed lost over samples ``1..m`` at most ``W``, summed sample by sample over the ramp (at most
+``ceil(r2)`` additions). Work per re-plan: up to ``10 n`` more scalar operations.
+
 The occupant's mass (a design with ``plan_mass_kg``): the plan's model is made for one mass, and an
 occupant heavier by ``r`` travels further under the same force than it predicts. At detection the
 core hands over the mass estimate of the OccupantClass frame that chose the design
@@ -364,6 +385,12 @@ class ForcePlanReference(OnlineReference):
         self._r_max = r.plan_mass_ratio_max
         self._s_plan_design = r.s_plan_m
         self.mass_ratio = 1.0
+        # the rising rest (module docstring): its rise per sample (0: none) and the ramp's responses
+        self._rise = r.rest_jerk_mps3 * self._ts_step
+        ramp = plan_ramp_gain(self._c)
+        self._r_upto = [ramp[1 : n - p + 1] for p in range(n)]  # [p]: R_(i - p) for i = p + 1..n
+        self._u = np.zeros(n)  # product buffer of the rising rest's terms
+        self._u_from = [self._u[p:] for p in range(n)]
         super().__init__(design)
 
     def reset(self, dv0_mps: float) -> None:
@@ -397,8 +424,10 @@ class ForcePlanReference(OnlineReference):
         ef = self._ef
         self._rows(self._x, ef)
         w = self.w_mps
-        if w > 0.0:
-            a = self.a_mean_mps2
+        a = self.a_mean_mps2
+        if w > 0.0 and self._rise > 0.0 and a < self._a_bar_min:
+            self._rising(w, a, self._a_bar_min)
+        elif w > 0.0:
             if a < self._a_bar_min:
                 a = self._a_bar_min
             n = self._np
@@ -416,3 +445,77 @@ class ForcePlanReference(OnlineReference):
         df = ef.max().item()
         if df == df:  # a non-finite state keeps the last plan (the core resets the observer)
             self.f_plan_n = self._f_eq + df * self.mass_ratio
+
+    def _rising(self, w: float, lo: float, top: float) -> None:
+        """Subtract from ``_ef`` the excursion of the rising rest (module docstring): the vehicle
+        decelerating at ``clamp(rise k, lo, top)`` in sample ``k`` (m/s^2, ``0 < lo < top``) until
+        it has lost ``w`` (m/s), as the response to ``lo`` plus two ramps of slope ``rise`` that
+        start where the line passes ``lo`` and ``top`` (the second one taken off)."""
+        n = self._np
+        s = self._rise
+        h = self._ts_step
+        r1 = lo / s  # where the line passes lo and top (samples from now; 0 < r1 < r2)
+        r2 = top / s
+        k1 = _rise_steps(r1, n)
+        k2 = _rise_steps(r2, n)
+        # m: the whole samples before w is lost (the speed lost over samples 1..m at most w)
+        last = k2 if k2 < n else n
+        v = 0.0
+        m = -1
+        k = 0
+        while k < last:
+            k += 1
+            a = s * k
+            a = lo if a < lo else (top if a > top else a)
+            v += a * h
+            if v > w:
+                m = k - 1
+                break
+        if m < 0:
+            if k >= n:
+                m = n
+            else:  # k == k2: the plateau at top
+                q = (w - v) / (top * h)
+                m = n if q >= n - k2 else k2 + int(q)
+        t = self._t
+        np.multiply(self._c_upto[0], lo, out=t)
+        self._term(self._c_upto, m, lo, np.subtract)
+        if k1 <= m:
+            self._ramp(k1, r1, m, s, np.add)
+        if k2 <= m:
+            self._ramp(k2, r2, m, s, np.subtract)
+        np.subtract(self._ef, t, out=self._ef)
+
+    def _ramp(self, k: int, r: float, m: int, s: float, op) -> None:
+        """``t op=`` the response to ``s max(0, j - r)`` in samples ``j = 1..m`` (``k = ceil(r)``)."""
+        self._term(self._r_upto, k, s, op)
+        self._term(self._c_upto, k - 1 if k > 0 else 0, s * (k - r), op)
+        back = np.add if op is np.subtract else np.subtract
+        self._term(self._r_upto, m, s, back)
+        self._term(self._c_upto, m, s * (m - r), back)
+
+    def _term(self, table, p: int, g: float, op) -> None:
+        """``t[i] op= g table_(i - p)`` for the samples after ``p`` (none past the horizon)."""
+        if p < self._np:
+            u = self._u_from[p]
+            np.multiply(table[p], g, out=u)
+            op(self._t_from[p], u, out=self._t_from[p])
+
+
+def plan_ramp_gain(c) -> np.ndarray:
+    """The ramp's responses ``R_i = c_1 + ... + c_i`` (``R_0 = 0``), summed left to right: the
+    excursion at sample ``i`` of a vehicle acceleration of ``k`` units in sample ``k`` (``c`` the
+    design's ``plan_vehicle_gain``, ``c_0 = 0``). The generated C reads the same table."""
+    out = np.zeros(len(c))
+    acc = 0.0
+    for i in range(1, len(c)):
+        acc += float(c[i])
+        out[i] = acc
+    return out
+
+
+def _rise_steps(r: float, n: int) -> int:
+    """``ceil(r)`` for ``r >= 0`` (0 otherwise), at most ``n + 1`` (past a horizon of ``n`` samples)."""
+    if not r > 0.0:
+        return 0
+    return n + 1 if r >= n + 1 else math.ceil(r)

@@ -21,6 +21,7 @@ as every other run, with the core's observer, reference and controller inputs re
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections import deque
 
@@ -56,6 +57,19 @@ ONLINE_REFERENCE = {
     "hold_a_bar_mps2": 245.0,
 }
 TABLE_REFERENCE = {"kind": "table", "a_opt_mps2": 250.0, "t0_s": 0.0, "t1_s": 0.02, "t2_s": 0.1, "te_s": 0.14}
+
+
+def with_reference(d: dict, **ref) -> dict:
+    """A copy of design ``d`` with its ``reference`` keys set (a value of None: removed) and its hash
+    made again."""
+    d = copy.deepcopy(d)
+    for k, v in ref.items():
+        if v is None:
+            del d["reference"][k]
+        else:
+            d["reference"][k] = v
+    d["hash"] = design_hash(d)
+    return d
 
 
 def chain_model(n_mass: int, stiff: float = 1.0, k_seat: float = 2.0e3):

@@ -77,17 +77,19 @@ def test_design_sets_the_force_plans_mass_rule(tmp_path, monkeypatch):
 
     def stand_in(pulse, *, plant, settings):
         seen.append((pulse, plant.occupant.name, settings.plan, settings.plan_mass_exponent,
-                     settings.plan_mass_ratio_max))
+                     settings.plan_mass_ratio_max, settings.rest_jerk_g_per_s))
         raise _Designed
 
     monkeypatch.setattr(design_file, "make_design", stand_in)
     for extra in (["--plan-mass-exponent", "1.5", "--plan-mass-ratio-max", "1.2"],
-                  ["--plan-mass-exponent", "none"], []):
+                  ["--plan-mass-exponent", "none", "--rest-jerk-g-per-s", "none"],
+                  ["--rest-jerk-g-per-s", "900"], []):
         with pytest.raises(_Designed):
             main(["design", "--occupant", "h3-95m", *extra, "--out", str(tmp_path / "d"), "--quiet"])
     own = OCCUPANT_TUNING["h3-95m"]["plan_mass_exponent"]
-    assert seen == [(None, "h3-95m", "force", 1.5, 1.2), (None, "h3-95m", "force", None, 1.1),
-                    (None, "h3-95m", "force", own, 1.1)]
+    jerk = OCCUPANT_TUNING["h3-95m"]["rest_jerk_g_per_s"]
+    assert seen == [(None, "h3-95m", "force", 1.5, 1.2, jerk), (None, "h3-95m", "force", None, 1.1, None),
+                    (None, "h3-95m", "force", own, 1.1, 900.0), (None, "h3-95m", "force", own, 1.1, jerk)]
 
 
 def test_open_loop_and_linear_model(tmp_path):
@@ -296,6 +298,13 @@ def test_precrash_and_design_per_pulse_are_options_of_simulate_and_sil():
      "design plan_mass_ratio_max 3.0: expected a number in [1, 2]"),
     (("design", "--family", "--plan-mass-exponent", "none"),
      "--family makes the default one design per occupant: not with --plan-mass-exponent"),
+    (("design", "--rest-jerk-g-per-s", "1500"),
+     "--rest-jerk-g-per-s is a force plan's: the occupant's plan is ride-down (add --plan force)"),
+    (("design", "--occupant", "h3-95m", "--rest-jerk-g-per-s", "0"),
+     "design rest_jerk_g_per_s 0.0: expected a finite number of g/s > 0"),
+    (("design", "--occupant", "h3-95m", "--rest-jerk-g-per-s", "fast"), "rest_jerk"),
+    (("design", "--family", "--rest-jerk-g-per-s", "none"),
+     "--family makes the default one design per occupant: not with --rest-jerk-g-per-s"),
 ])
 def test_bad_precrash_and_design_choice_fail_before_any_output(tmp_path, args, expect):
     out = tmp_path / "o"

@@ -15,8 +15,9 @@ import math
 
 import numpy as np
 import pytest
+from designs import with_reference
 
-from rt.config import DesignError, design_hash, load_design
+from rt.config import DesignError, load_design
 from rt.reference import ForcePlanReference, OnlineReference
 from sim.common import cbuild
 
@@ -39,17 +40,6 @@ def _rule_design() -> dict:
 
 def rule_design() -> dict:
     return copy.deepcopy(_rule_design())
-
-
-def _changed(d: dict, **ref) -> dict:
-    d = copy.deepcopy(d)
-    for k, v in ref.items():
-        if v is None:
-            del d["reference"][k]
-        else:
-            d["reference"][k] = v
-    d["hash"] = design_hash(d)
-    return d
 
 
 # ------------------------------------------------------------------------------ the design file
@@ -86,7 +76,7 @@ def test_the_design_file_carries_the_rule_against_the_mass_its_model_is_made_for
 ])
 def test_a_wrong_mass_rule_is_refused_in_one_line(ref, match):
     with pytest.raises(DesignError, match=match) as e:
-        load_design(_changed(rule_design(), **ref))
+        load_design(with_reference(rule_design(), **ref))
     assert "\n" not in str(e.value)
 
 
@@ -182,7 +172,7 @@ def test_the_ratio_is_held_in_one_to_its_maximum(mass, ratio):
 
 
 def test_a_design_without_the_rule_and_the_ride_down_plan_take_no_mass():
-    plain = load_design(_changed(rule_design(), plan_mass_kg=None, plan_mass_exponent=None,
+    plain = load_design(with_reference(rule_design(), plan_mass_kg=None, plan_mass_exponent=None,
                                  plan_mass_ratio_max=None))
     ref = ForcePlanReference(plain)
     ref.occupant_mass(300.0)
@@ -221,7 +211,7 @@ def test_the_core_hands_the_plan_the_mass_of_the_frame_that_chose_the_design():
     assert _excursion_m(heavy) < _excursion_m(near)
     # the model's own occupant (the plant's frame reports his mass): the design without the rule, bit for bit
     own = _run(None)
-    plain = _run(None, design=_changed(rule_design(), plan_mass_kg=None, plan_mass_exponent=None,
+    plain = _run(None, design=with_reference(rule_design(), plan_mass_kg=None, plan_mass_exponent=None,
                                        plan_mass_ratio_max=None))
     for key in ("f_cmd_n", "a_ref_mps2", "a_chest_est_mps2", "state"):
         assert np.array_equal(own.extra[key], plain.extra[key]), key

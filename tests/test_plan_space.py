@@ -28,8 +28,9 @@ import functools
 import pytest
 
 from sim.crash.pulses import parse_pulse
+from sim.design.design_file import make_design
 from sim.design.settings import OCCUPANT_TUNING, TRAINING_PULSES, DesignSettings, occupant_settings
-from sim.design.tuning import baseline_summaries, online_score
+from sim.design.tuning import baseline_summaries, online_score, ranking_key
 from sim.model.occupants import OCCUPANTS, body_mass_changes, occupant_params
 from sim.model.plant import occupant_model
 from sim.model.variation import varied_plant
@@ -73,7 +74,7 @@ def _shipped_plan(name: str) -> str:
 def _shipped(name: str) -> DesignSettings:
     shipped = occupant_settings(occupant_model(name).occupant)
     for k in ("plan", "s_plan_fraction", "hold_a_bar_g", "t_rest_max_s", "a_bar_min_g", "noise",
-              "plan_mass_exponent"):
+              "plan_mass_exponent", "rest_jerk_g_per_s"):
         assert getattr(shipped, k) == OCCUPANT_TUNING.get(name, {}).get(k, getattr(DEFAULT, k))
     return shipped
 
@@ -187,3 +188,43 @@ def test_a_force_plan_occupant_takes_his_mass_as_his_tuning_chose(name):
         assert chosen.key <= alt.key, (f"{name}: exponent {other} ranks {alt.key} before the shipped "
                                        f"{p}'s {chosen.key}: re-tune")
     assert chosen.pulses_over_space < _heavy_score(name, None).pulses_over_space
+
+
+#: the masses (x the occupant's) the rising rest is ranked at: the family's three
+MASSES = (0.9, 1.0, 1.1)
+#: the tuning grid's step of the rising rest's rate (g/s)
+RISE_STEP_G_PER_S = 250.0
+
+
+@functools.cache
+def _at_mass(name: str, mass: float):
+    """The occupant at ``mass`` x every body's mass, and the baselines on him."""
+    plant, _ = varied_plant(body_mass_changes(mass), occupant_params(name))
+    return plant, baseline_summaries([parse_pulse(p) for p in TRAINING_PULSES], plant)
+
+
+def _masses_key(name: str, **changes) -> tuple:
+    """``ranking_key`` of the one design made with ``changes`` over the family's three masses (x1 is
+    ``_score``'s run), and the runs' CTIs."""
+    nominal = occupant_model(name)
+    settings = occupant_settings(nominal.occupant, **changes)
+    design = make_design(None, plant=nominal, settings=settings)
+    pulses = [parse_pulse(p) for p in TRAINING_PULSES]
+    scores = [_score(name, **changes) if m == 1.0 else
+              online_score(settings, nominal, pulses, _at_mass(name, m)[1], run_plant=_at_mass(name, m)[0],
+                           design=design) for m in MASSES]
+    return ranking_key(scores), [s["cti"] for sc in scores for s in sc.summaries]
+
+
+@pytest.mark.parametrize("name", [n for n in OCCUPANTS if "rest_jerk_g_per_s" in OCCUPANT_TUNING.get(n, {})])
+def test_a_force_plan_occupant_lets_the_rest_rise_at_the_rate_his_tuning_chose(name):
+    # the 95th male over x0.9, x1 and x1.1: 1500 g/s meets every goal on 20 training runs (1 beyond his
+    # space), 1250 g/s on as many with a higher score, 1750 g/s on 17, and the stiffest rest at once on
+    # 14 (at 30 g at once, the earlier tuning: 17, 0)
+    j = _shipped(name).rest_jerk_g_per_s
+    chosen, ctis = _masses_key(name)
+    for other in (j - RISE_STEP_G_PER_S, j + RISE_STEP_G_PER_S, None):
+        alt, alt_ctis = _masses_key(name, rest_jerk_g_per_s=other)
+        assert alt_ctis != ctis, other
+        assert chosen <= alt, f"{name}: rate {other} ranks {alt} before the shipped {j}'s {chosen}: re-tune"
+    assert chosen[0] < _masses_key(name, rest_jerk_g_per_s=None)[0][0]

@@ -1,4 +1,5 @@
-"""``activebelt design --out DIR [--pulse P] [--integral-only] [--plan KIND] [--plan-mass-exponent P]``:
+"""``activebelt design --out DIR [--pulse P] [--integral-only] [--plan KIND] [--plan-mass-exponent P]
+[--rest-jerk-g-per-s J]``:
 design observer and controller, write DIR/design.json (sim.design). Without ``--pulse``: the
 firmware's one design (the on-line reference, ``rt.reference``); with it: the per-pulse
 (clairvoyant) design whose reference is computed from the whole pulse, the yardstick."""
@@ -37,6 +38,10 @@ def add_parser(subparsers) -> None:
                         "occupant's, 1.25 for the 95th male, else none; rt/reference.py)")
     p.add_argument("--plan-mass-ratio-max", type=float, default=None, metavar="R",
                    help="the largest mass ratio the rule takes, in [1, 2] (default 1.1)")
+    p.add_argument("--rest-jerk-g-per-s", type=rest_jerk, default=None, metavar="J|none",
+                   help="a force plan's rising rest: the stiffest rest of the pulse it assumes builds up "
+                        "from each re-plan at J g/s (> 0; none: it starts at once; default: the "
+                        "occupant's, 1500 for the 95th male, else none; rt/reference.py)")
     p.add_argument("--integral-only", action="store_true",
                    help="Kp = 0: the paper's pure integral controller (default: PI, Kp by the "
                         "gain-margin rule of sim/design/controller.py)")
@@ -56,13 +61,22 @@ def plan_mass_exponent(text: str):
     return float(text)
 
 
+def rest_jerk(text: str):
+    """``--rest-jerk-g-per-s``: a number, or ``none`` (the stiffest rest at once), kept apart from
+    "not given" (argparse names this function in its one-line error for anything else)."""
+    return plan_mass_exponent(text)
+
+
 def _mass_rule(args, plan: str) -> dict:
-    """The settings' changes of ``--plan-mass-exponent`` / ``--plan-mass-ratio-max``; a one-line
-    InputError where they cannot apply (a per-pulse design, a ride-down plan: neither has the rule)."""
+    """The settings' changes of the force plan's options (``--plan-mass-exponent``,
+    ``--plan-mass-ratio-max``, ``--rest-jerk-g-per-s``); a one-line InputError where they cannot apply
+    (a per-pulse design, a ride-down plan: neither has a force plan)."""
     from rt.errors import InputError
 
     given = {k: v for k, v in (("plan_mass_exponent", args.plan_mass_exponent),
-                               ("plan_mass_ratio_max", args.plan_mass_ratio_max)) if v is not None}
+                               ("plan_mass_ratio_max", args.plan_mass_ratio_max),
+                               ("rest_jerk_g_per_s", getattr(args, "rest_jerk_g_per_s", None)))
+             if v is not None}
     if not given:
         return {}
     opt = "--" + next(iter(given)).replace("_", "-")
@@ -70,8 +84,9 @@ def _mass_rule(args, plan: str) -> dict:
         raise InputError(f"{opt} is the one design's force plan's: not with --pulse")
     if plan != "force":
         raise InputError(f"{opt} is a force plan's: the occupant's plan is {plan} (add --plan force)")
-    if given.get("plan_mass_exponent") == "none":
-        given["plan_mass_exponent"] = None
+    for k in ("plan_mass_exponent", "rest_jerk_g_per_s"):
+        if given.get(k) == "none":
+            given[k] = None
     return given
 
 
@@ -93,6 +108,7 @@ def _family(args, pulse, actuator, bias: float | None) -> int:
                             ("--integral-only", args.integral_only), ("--payout-bias-m", bias is not None),
                             ("--plan-mass-exponent", getattr(args, "plan_mass_exponent", None) is not None),
                             ("--plan-mass-ratio-max", getattr(args, "plan_mass_ratio_max", None) is not None),
+                            ("--rest-jerk-g-per-s", getattr(args, "rest_jerk_g_per_s", None) is not None),
                             ("--occupant", getattr(args, "occupant", "h3-50m") != "h3-50m")) if v]
     if given:
         raise InputError(f"--family makes the default one design per occupant: not with {given[0]}")
@@ -162,6 +178,9 @@ def run(args) -> int:
         what = "force plan" if r["kind"] == "force-plan" else "reference"
         rule = (f", mass rule r**{r['plan_mass_exponent']:g} for r in [1, {r['plan_mass_ratio_max']:g}]"
                 if "plan_mass_exponent" in r else "")
+        if r["kind"] == "force-plan":
+            rule += (f", rest {r['a_bar_min_mps2'] / G0:g} g" + (
+                f" rising at {r['rest_jerk_mps3'] / G0:g} g/s" if "rest_jerk_mps3" in r else " at once"))
         ref = (f"one design ({what} on line: space {r['s_plan_m']:.3f} m{rule}, worst case "
                f"{r['v_design_mps'] * 3.6:.0f} km/h without PreCrash), f_max = {c['f_max_n']:.0f} N")
     print(f"{path}: {ref}, occupant {plant.occupant.name}, actuator {actuator.label}, "

@@ -53,7 +53,7 @@ import numpy as np
 from rt.controller import RELEASE_S
 from rt.enums import REF_CRASH_SENSOR, REF_NONE, REF_PRECRASH
 from rt.errors import InputError
-from rt.reference import TableReference
+from rt.reference import TableReference, plan_ramp_gain
 from sim.codegen.c_literals import c_double as _d
 
 GENERATOR = "sim/codegen/c_tables.py"
@@ -143,6 +143,8 @@ def online_constants(design) -> list[tuple[str, float, str]]:
         ("PLAN_MASS_KG", r.plan_mass_kg, "force plan: the mass its model is made for, kg (0: no mass rule)"),
         ("PLAN_MASS_P", r.plan_mass_exponent, "force plan: the mass rule's exponent on the space"),
         ("PLAN_MASS_R_MAX", r.plan_mass_ratio_max, "force plan: the mass rule's largest ratio"),
+        ("RISE", r.rest_jerk_mps3 * (ts * r.plan_step_ticks),
+         "force plan: the rising rest's rise per sample, m/s^2 (0: none)"),
     ] if is_force_plan(design) else [])
 
 
@@ -253,7 +255,8 @@ def render_header(d, *, set_hash: str | None = None, nx_max: int | None = None) 
         if is_force_plan(d):
             lines += [f"extern const {t} ab_plan_rows{sfx}[AB_PLAN_N][AB_NX];",
                       f"extern const {t} ab_plan_neg_g{sfx}[AB_PLAN_N];",
-                      f"extern const {t} ab_plan_c{sfx}[AB_PLAN_N + 1];", ""]
+                      f"extern const {t} ab_plan_c{sfx}[AB_PLAN_N + 1];",
+                      f"extern const {t} ab_plan_r{sfx}[AB_PLAN_N + 1];", ""]
     for t, sfx in (("double", ""), ("float", "_f")):
         x_size = "AB_NX" if sfx else "AB_NX_MAX"  # the float32 step is the fallback member's
         if online:
@@ -361,7 +364,8 @@ def render_tables(d) -> str:
                    " minus the force gains, the vehicle gains */")
         plan = (("plan_rows", r.plan_rows, "[AB_PLAN_N][AB_NX]"),
                 ("plan_neg_g", np.array([-g for g in r.plan_force_gain]), "[AB_PLAN_N]"),
-                ("plan_c", r.plan_vehicle_gain, "[AB_PLAN_N + 1]"))
+                ("plan_c", r.plan_vehicle_gain, "[AB_PLAN_N + 1]"),
+                ("plan_r", plan_ramp_gain(r.plan_vehicle_gain), "[AB_PLAN_N + 1]"))
         for t, sfx, lit in (("double", "", _d), ("float", "_f", _f)):
             for k, v, dim in plan:
                 out.append(_array(t, f"ab_{k}{sfx}", np.asarray(v), lit, dim))
@@ -529,9 +533,9 @@ def render_step(d) -> str:
 _MEMBER_FUNCTIONS = ("observer_reset", "observer_step", "controller_reset", "controller_step",
                      "reference_reset", "reference_precrash", "reference_occupant_mass", "reference_step",
                      "reference_plan",
-                     "reference_force_plan", "ride_down", "step")
+                     "reference_force_plan", "rise_steps", "ride_down", "step")
 _MEMBER_TABLES = ("g_pred", "g_corr", "u_eq", "y_eq", "z_eq", "excursion_rows", "plan_rows", "plan_neg_g",
-                  "plan_c")
+                  "plan_c", "plan_r")
 #: the sizes that are a member's own in a design set's ab_step.c (``AB_M<i>_NX``, ``AB_M<i>_NV``)
 _MEMBER_SIZE = re.compile(r"\bAB_(NX|NV)\b")
 _MEMBER_NAME = re.compile(r"\bab_(" + "|".join(_MEMBER_FUNCTIONS + _MEMBER_TABLES) + r")\b")
@@ -565,7 +569,8 @@ def _member_tables(d, i: int) -> str:
         n = len(r.plan_force_gain)  # the member's own: members' predictions may differ in length
         rows += [("plan_rows", np.asarray(r.plan_rows), f"[{n}][AB_NX]"),
                  ("plan_neg_g", np.array([-g for g in r.plan_force_gain]), f"[{n}]"),
-                 ("plan_c", np.asarray(r.plan_vehicle_gain), f"[{n + 1}]")]
+                 ("plan_c", np.asarray(r.plan_vehicle_gain), f"[{n + 1}]"),
+                 ("plan_r", plan_ramp_gain(r.plan_vehicle_gain), f"[{n + 1}]")]
     return "".join("static " + _array("double", f"ab_m{i}_{k}", v, _d, dim) for k, v, dim in rows)
 
 

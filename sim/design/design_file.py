@@ -133,7 +133,7 @@ _NOT_LOOP = ("crash_detect_dv_mps", "crash_detect_window_ticks", "crash_detect_d
              "precrash_max_age_ticks", "f_cap_n", "k_deflection_online_n_per_m", "s0_m", "s1_m", "te_s",
              "objective", "deflection_limit_m", "k_deflection_n_per_m", "f_fallback_n", "plan",
              "a_bar_min_g", "plan_step_ticks", "plan_horizon_s", "hold_a_bar_g", "t_rest_max_s",
-             "plan_mass_exponent", "plan_mass_ratio_max")
+             "plan_mass_exponent", "plan_mass_ratio_max", "rest_jerk_g_per_s")
 
 
 def control_design(plant: DesignModel, settings: DesignSettings, k_n_per_mps: float | None = None,
@@ -315,6 +315,8 @@ def _make_design(pulse, plant: DesignModel, st: DesignSettings, k_n_per_mps, kp_
                        plan_step_ticks=st.plan_step_ticks,
                        **force_plan_tables(om.A, om.B, cd.excursion_rows[0],
                                            step_ticks=st.plan_step_ticks, n_samples=st.plan_samples))
+            if st.rest_jerk_g_per_s is not None:  # the rising rest
+                ref["rest_jerk_mps3"] = st.rest_jerk_g_per_s * G0
             if st.plan_mass_exponent is not None:  # the mass rule, against the mass the model is made for
                 ref.update(plan_mass_kg=frame_mass_kg(body_mass_kg(plant.params)),
                            plan_mass_exponent=st.plan_mass_exponent,

@@ -46,7 +46,7 @@ OBJECTIVES = ("cti", "a3ms")
 PLANS = ("ride-down", "force")
 #: the settings only a force-plan design has (a ride-down design's file and hash leave them out)
 FORCE_PLAN_KEYS = ("plan", "a_bar_min_g", "plan_step_ticks", "plan_horizon_s", "plan_mass_exponent",
-                   "plan_mass_ratio_max")
+                   "plan_mass_ratio_max", "rest_jerk_g_per_s")
 
 
 def _is_number(v) -> bool:
@@ -135,6 +135,12 @@ class DesignSettings:
         exponent in [0, 4]) and ``r`` times the force increment. None (the class default): no rule,
         and the design file has no such keys. The 95th male's is 1.25 (:data:`OCCUPANT_TUNING`;
         docs/ARCHITECTURE.md, "The occupant's mass in the force plan").
+    rest_jerk_g_per_s : float or None
+        The force plan's rising rest (g/s; ``reference.rest_jerk_mps3``, ``rt.reference``): the
+        stiffest rest of the pulse it assumes (``a_bar_min_g``) builds up from each re-plan at this
+        rate, where without it (None, the class default; the design file has no such key) it starts
+        at once. The 95th male's is 1500 g/s (:data:`OCCUPANT_TUNING`;
+        docs/ARCHITECTURE.md, "The rising rest of a pulse").
     plan_mass_ratio_max : float
         The largest mass ratio the rule takes (in [1, 2]). 1.1: the heaviest the rule is tuned for
         (the training pulses at x1.1 of the occupant's mass); it also bounds what an estimate too high
@@ -146,7 +152,7 @@ class DesignSettings:
         is held through its stroke (``reference.hold_a_bar_mps2``). 25 g: chosen over the five
         training pulses of the time and the three occupants (``benchmarks/tune_online.py``; mean
         CTI 20, 25, 30, 40, 60 g: docs/ARCHITECTURE.md, "The pretensioner's hand-over"); the 5th
-        female's own is 20 g (:data:`OCCUPANT_TUNING`).
+        female's and the 95th male's own are 20 g (:data:`OCCUPANT_TUNING`).
     t_rest_max_s : float or None
         The longest the rest of a crash pulse may last (s): the on-line plan takes the vehicle's mean
         deceleration ahead as at least the speed still to lose over it (``reference.t_rest_max_s``,
@@ -207,6 +213,7 @@ class DesignSettings:
     plan_horizon_s: float = 0.2
     plan_mass_exponent: float | None = None
     plan_mass_ratio_max: float = 1.1
+    rest_jerk_g_per_s: float | None = None
     encoder_period_ticks: int = ENCODER_PERIOD_TICKS
     accel_period_ticks: int = ACCEL_PERIOD_TICKS
 
@@ -255,6 +262,10 @@ class DesignSettings:
         if p is not None and not (_is_number(p) and 0 <= p <= PLAN_MASS_EXPONENT_MAX):
             raise InputError(f"design plan_mass_exponent {p!r}: expected a number in "
                              f"[0, {PLAN_MASS_EXPONENT_MAX:g}], or None (no mass rule)")
+        j = self.rest_jerk_g_per_s
+        if j is not None and not (_is_number(j) and 0 < j < math.inf):
+            raise InputError(f"design rest_jerk_g_per_s {j!r}: expected a finite number of g/s > 0, or None "
+                             "(the force plan's stiffest rest at once)")
         if not (_is_number(r_max) and 1 <= r_max <= PLAN_MASS_RATIO_MAX):
             raise InputError(f"design plan_mass_ratio_max {r_max!r}: expected a number in "
                              f"[1, {PLAN_MASS_RATIO_MAX:g}]")
@@ -287,27 +298,34 @@ class DesignSettings:
             del d["t_rest_max_s"]
         if self.plan_mass_exponent is None and self.plan == "force":  # no mass rule: nor its keys
             del d["plan_mass_exponent"], d["plan_mass_ratio_max"]
+        if self.rest_jerk_g_per_s is None and self.plan == "force":  # no rising rest: nor its key
+            del d["rest_jerk_g_per_s"]
         return d
 
 
 #: each occupant's one design where it differs from the class defaults (the 50th male's), by name:
 #: its plan (``plan``), its planned space (``s_plan_fraction``), the pretensioner's hand-over
 #: (``hold_a_bar_g``), the longest rest of a pulse (``t_rest_max_s``), the force plan's assumed
-#: deceleration ahead (``a_bar_min_g``), the observer's noise model (``noise``: the pay-out bias
-#: state) and the force plan's mass rule (``plan_mass_exponent``). The plan reads the excursion on
-#: the observer's state, and that reading is high by a share that differs per occupant, so the
-#: planned space differs. Each value is the best on the training
+#: deceleration ahead (``a_bar_min_g``) and how it rises (``rest_jerk_g_per_s``), the observer's noise
+#: model (``noise``: the pay-out bias state) and the force plan's mass rule (``plan_mass_exponent``).
+#: The plan reads the excursion on the observer's state, and that reading is high by a share that
+#: differs per occupant, so the planned space differs. Each value is the best on the training
 #: pulses of ``benchmarks/tune_online.py --occupant NAME --grid '{...}'`` against its neighbours
-#: (+-0.03, +-5 g, +-0.03 s) and the other plan, by ``sim.design.tuning`` (the most pulses that meet
-#: every goal, then the fewest beyond the space, then the score; ``tests/test_plan_space.py``):
+#: (+-0.03, +-5 g, +-0.03 s, +-250 g/s) and the other plan, by ``sim.design.tuning`` (the most
+#: pulses that meet every goal, then the fewest beyond the space, then the score;
+#: ``tests/test_plan_space.py``):
 #:
 #: * the 5th female: the ride-down plan at 0.93, a 20 g hand-over, a rest of at most 0.13 s (every goal
 #:   on 5 training pulses, 1 beyond her space);
 #: * the 50th male: the ride-down plan at 1.15 with 25 g, no rest floor (9, 0);
-#: * the 95th male: the force plan at 1.00 assuming at least 30 g ahead, with the pay-out bias state at
-#:   1e-3 m (7, 0; his force plan at 1.12 without it, shipped before, 6, 0; the same plan without it 4),
-#:   and the mass rule at 1.25, ranked on the training pulses at x1.1 of his mass (against +-0.125 and
-#:   no rule; it does nothing at x1 and lighter).
+#: * the 95th male: the force plan at 1.00 assuming at least 35 g ahead, reached by a rest that rises
+#:   at 1500 g/s from each re-plan, a 20 g hand-over, with the pay-out bias state at 1e-3 m, and the
+#:   mass rule at 1.25. The rising rest, its floor and the hand-over were ranked on the training pulses
+#:   at x0.9, x1 and x1.1 of his mass (20 every goal, 1 beyond his space, summed over the masses,
+#:   against 17, 0 for 30 g at once: docs/ARCHITECTURE.md, "The rising rest of a pulse"); the other
+#:   settings also hold against their neighbours at x1 alone (7, 1 there; 30 g at once 7, 0, the
+#:   plan at 1.12 without the bias state 6, 0), the mass rule at x1.1 (against +-0.125 and no rule;
+#:   it does nothing at x1 and lighter).
 #:
 #: docs/ARCHITECTURE.md gives the grids: "The planned space per occupant", "The plan per occupant",
 #: "The longest rest of a pulse", "The pay-out bias state in the firmware" (which also says why the
@@ -316,8 +334,9 @@ class DesignSettings:
 #: ``changes``, ``activebelt design --plan``) keeps them, untuned for it.
 OCCUPANT_TUNING = MappingProxyType({
     "h3-05f": MappingProxyType({"s_plan_fraction": 0.93, "hold_a_bar_g": 20.0, "t_rest_max_s": 0.13}),
-    "h3-95m": MappingProxyType({"plan": "force", "s_plan_fraction": 1.0, "a_bar_min_g": 30.0,
-                                "noise": NoiseModel(sigma_bias_m=1e-3), "plan_mass_exponent": 1.25}),
+    "h3-95m": MappingProxyType({"plan": "force", "s_plan_fraction": 1.0, "a_bar_min_g": 35.0,
+                                "hold_a_bar_g": 20.0, "noise": NoiseModel(sigma_bias_m=1e-3),
+                                "plan_mass_exponent": 1.25, "rest_jerk_g_per_s": 1500.0}),
 })
 
 
