@@ -61,7 +61,7 @@ Schema, version 6 (SI units; matrices are lists of rows; every number finite)::
       plan_rows: n x nx                # e0 A^(i step), i = 1..n: excursion from the state
       plan_force_gain: n, each < 0     # excursion per newton held from now on (m/N)
       plan_vehicle_gain: n + 1, [0]=0  # excursion per m/s^2 of vehicle acceleration held (m s^2/m)
-      rest_jerk_mps3: >0 (optional)    # the rest of the pulse assumed to build up from each re-plan at
+      rest_jerk_mps3: in [1, 1e7] (optional)  # the rest of the pulse assumed to build up from each re-plan at
                                        # this rate to a_bar_min (absent: a_bar_min at once)
       # optional, all three or none: the mass rule (rt/reference.py ForcePlanReference.occupant_mass)
       plan_mass_kg: in (0, 250]        # the model's occupant mass as the OccupantClass frame carries it
@@ -445,6 +445,10 @@ _PLAN_MASS_KEYS = ("plan_mass_kg", "plan_mass_exponent", "plan_mass_ratio_max")
 #: which the class tells)
 PLAN_MASS_EXPONENT_MAX = 4.0
 PLAN_MASS_RATIO_MAX = 2.0
+#: the rising rest's range (m/s^3): below 1 m/s^3 it rises 0.2 mm/s^2 over a 0.2 s horizon (a float32
+#: step would round its rise per sample to nothing), above 1e7 m/s^3 (about 1e6 g/s) it is the stiffest
+#: rest at once within the first sample
+REST_JERK_MIN_MPS3, REST_JERK_MAX_MPS3 = 1.0, 1e7
 _PLAN_OPTIONAL = frozenset({"rest_jerk_mps3"})
 _PLAN_KEYS = {f.name for f in fields(ForcePlanRef)} - _ONLINE_OPTIONAL - set(_PLAN_MASS_KEYS) - _PLAN_OPTIONAL
 #: longest prediction a force plan may carry (samples): bounds the per-re-plan work
@@ -800,9 +804,10 @@ def _force_plan(r: dict, nx: int) -> ForcePlanRef:
     rise = {}
     if "rest_jerk_mps3" in r:
         rise["rest_jerk_mps3"] = _num(r, "rest_jerk_mps3", w)
-        if not 0 < rise["rest_jerk_mps3"] < math.inf:
-            raise DesignError(f"design.reference.rest_jerk_mps3 = {rise['rest_jerk_mps3']} must be a finite "
-                              "number > 0 (or absent: the stiffest rest at once)")
+        if not REST_JERK_MIN_MPS3 <= rise["rest_jerk_mps3"] <= REST_JERK_MAX_MPS3:
+            raise DesignError(f"design.reference.rest_jerk_mps3 = {rise['rest_jerk_mps3']} must be in "
+                              f"[{REST_JERK_MIN_MPS3:g}, {REST_JERK_MAX_MPS3:g}] (or absent: the stiffest "
+                              "rest at once)")
     return ForcePlanRef(**{f.name: getattr(p, f.name) for f in fields(OnlineRef) if f.name != "kind"},
                         a_bar_min_mps2=a_bar_min, plan_step_ticks=_int(r, "plan_step_ticks", w, 1),
                         plan_rows=_mat(r, "plan_rows", w, (n, nx)), plan_force_gain=g, plan_vehicle_gain=c,

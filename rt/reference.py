@@ -101,10 +101,11 @@ The rising rest (a design with ``rest_jerk_mps3`` = ``j``): the stiffest rest is
 but to build up from each re-plan at the rate ``j``, the vehicle decelerating at
 ``a_k = clamp(j h k, a_bar, a_bar_min)`` in sample ``k`` (``a_bar`` the plan's ``a_mean_mps2``, where it
 is below ``a_bar_min``) until it has lost ``W``; with the 95th male's 1500 g/s and 35 g the stiffest
-level lies 23 ms ahead at every re-plan. A crash's deceleration takes time to rise (the pulses of
-this project 0.3-2.7 g/ms over a millisecond, their steps apart), and the re-plan every millisecond
-takes up what the pulse then shows; so the plan stops asking, early in a slow-building pulse, for the
-force a stiff rest starting now would need (docs/ARCHITECTURE.md, "The rising rest of a pulse").
+level lies 23 ms ahead at every re-plan. It is an assumption tuned on the training pulses, like
+``a_bar_min`` itself, not a bound on a pulse's own jerk (a line from the deceleration seen now ranks
+lower: docs/ARCHITECTURE.md, "The rising rest of a pulse"): the re-plan every millisecond takes up
+what the pulse then shows, a stiffening pulse raises ``a_bar`` and the plan with it, and early in a
+slowly building pulse the plan stops asking for the force a stiff rest starting at once would need.
 The vehicle term is then the response to ``a_bar`` plus two ramps of slope ``j h`` that start where
 the line ``j h k`` passes ``a_bar`` and ``a_bar_min`` (at ``r1``, ``r2``; ``k = ceil(r)``), each cut where
 ``W`` is lost (sample ``m``)::
@@ -116,7 +117,7 @@ the line ``j h k`` passes ``a_bar`` and ``a_bar_min`` (at ``r1``, ``r2``; ``k = 
 with ``R_i = c_1 + ... + c_i`` (:func:`plan_ramp_gain`, tabulated at configure time): exact for the
 clamped profile (``tests/test_rising_rest.py`` against the convolution). ``m`` is the last sample
 with the speed lost over samples ``1..m`` at most ``W``, summed sample by sample over the ramp (at most
-``ceil(r2)`` additions). Work per re-plan: up to ``10 n`` more scalar operations.
+``ceil(r2)`` additions). Work per re-plan: up to ``10 n`` more multiply-adds.
 
 The occupant's mass (a design with ``plan_mass_kg``): the plan's model is made for one mass, and an
 occupant heavier by ``r`` travels further under the same force than it predicts. At detection the

@@ -301,7 +301,7 @@ def test_precrash_and_design_per_pulse_are_options_of_simulate_and_sil():
     (("design", "--rest-jerk-g-per-s", "1500"),
      "--rest-jerk-g-per-s is a force plan's: the occupant's plan is ride-down (add --plan force)"),
     (("design", "--occupant", "h3-95m", "--rest-jerk-g-per-s", "0"),
-     "design rest_jerk_g_per_s 0.0: expected a finite number of g/s > 0"),
+     "design rest_jerk_g_per_s 0.0: expected a number of g/s in [0.102, 1.02e+06]"),
     (("design", "--occupant", "h3-95m", "--rest-jerk-g-per-s", "fast"), "rest_jerk"),
     (("design", "--family", "--rest-jerk-g-per-s", "none"),
      "--family makes the default one design per occupant: not with --rest-jerk-g-per-s"),

@@ -14,9 +14,10 @@ The comparison is exact (<=): every run is deterministic (seeded sensor noise, a
 integration). Where a neighbour ties on both counts, the score decides. The neighbouring fractions and
 plans all lose on a count (the closest: the 5th female's ride-down plan at 0.96 meets every goal on as
 many training pulses as the shipped 0.93 but leaves her space on three against one). The hand-over is
-a closer call: for the 50th and the 95th male, 20 g and 30 g tie the shipped 25 g on both counts and
-on the score to the last bit (the score's worst pulse does not depend on it there); they move only
-the mean CTI (the 50th 0.471 / 0.472 / 0.473, the 95th 0.460 / 0.461 / 0.461). An exact tie ranks
+a closer call: for the 50th male, 20 g and 30 g tie the shipped 25 g on both counts and on the score
+to the last bit (the score's worst pulse does not depend on it there); they move only the mean CTI
+(0.471 / 0.472 / 0.473). The 95th male's 20 g ranks before 25 g on the score alone (0.7803 against
+0.7809: his one training pulse beyond the space, fw50, by 0.51 against 0.56 mm). An exact tie ranks
 equal (<= holds), and the rule keeps the class default then. Every alternative's runs are checked
 to differ from the shipped ones, so no check can pass by a tie of every run.
 """
@@ -144,7 +145,8 @@ def test_a_ride_down_occupant_without_the_longest_rest_ranks_no_worse_than_with_
 
 @pytest.mark.parametrize("name", [n for n in OCCUPANTS if _shipped_plan(n) == "force"])
 def test_a_force_plan_occupant_assumes_the_rest_of_a_pulse_its_tuning_chose(name):
-    # the 95th male: 30 g against 25 g and 35 g (both leave his space on a training pulse)
+    # the 95th male: 35 g against 30 g and 40 g (at the three masses the rising rest is ranked at,
+    # 30 g ties it on both counts with a higher score and 40 g meets every goal on fewer runs)
     g = _shipped(name).a_bar_min_g
     _ranks_first(name, [{"a_bar_min_g": g - FLOOR_STEP_G}, {"a_bar_min_g": g + FLOOR_STEP_G}])
 
@@ -203,17 +205,18 @@ def _at_mass(name: str, mass: float):
     return plant, baseline_summaries([parse_pulse(p) for p in TRAINING_PULSES], plant)
 
 
+@functools.cache
 def _masses_key(name: str, **changes) -> tuple:
     """``ranking_key`` of the one design made with ``changes`` over the family's three masses (x1 is
     ``_score``'s run), and the runs' CTIs."""
     nominal = occupant_model(name)
     settings = occupant_settings(nominal.occupant, **changes)
-    design = make_design(None, plant=nominal, settings=settings)
+    design = make_design(None, plant=nominal, settings=settings)  # once for the other two masses
     pulses = [parse_pulse(p) for p in TRAINING_PULSES]
     scores = [_score(name, **changes) if m == 1.0 else
               online_score(settings, nominal, pulses, _at_mass(name, m)[1], run_plant=_at_mass(name, m)[0],
                            design=design) for m in MASSES]
-    return ranking_key(scores), [s["cti"] for sc in scores for s in sc.summaries]
+    return ranking_key(scores), tuple(s["cti"] for sc in scores for s in sc.summaries)
 
 
 @pytest.mark.parametrize("name", [n for n in OCCUPANTS if "rest_jerk_g_per_s" in OCCUPANT_TUNING.get(n, {})])

@@ -60,8 +60,8 @@ def test_the_design_file_carries_the_rate_in_si_and_only_when_set():
     assert load_design(with_reference(d, rest_jerk_mps3=None)).reference.rest_jerk_mps3 == 0.0
 
 
-@pytest.mark.parametrize("bad", [0.0, -1.0, math.inf, math.nan, "1500", True])
-def test_the_settings_refuse_a_rate_that_is_not_a_finite_positive_number(bad):
+@pytest.mark.parametrize("bad", [0.0, -1.0, 0.1, 2e6, math.inf, math.nan, "1500", True])
+def test_the_settings_refuse_a_rate_outside_its_range(bad):
     from sim.design.settings import DesignSettings
 
     with pytest.raises(InputError, match="rest_jerk_g_per_s") as e:
@@ -69,8 +69,8 @@ def test_the_settings_refuse_a_rate_that_is_not_a_finite_positive_number(bad):
     assert "\n" not in str(e.value)
 
 
-@pytest.mark.parametrize("bad", [0.0, -1.0, 1e309, "x"])
-def test_the_design_file_refuses_a_rate_that_is_not_a_finite_positive_number(bad):
+@pytest.mark.parametrize("bad", [0.0, -1.0, 0.5, 2e7, 1e309, "x"])
+def test_the_design_file_refuses_a_rate_outside_its_range(bad):
     with pytest.raises(DesignError, match="rest_jerk_mps3") as e:
         load_design(with_reference(rising_design(), rest_jerk_mps3=bad))
     assert "\n" not in str(e.value)
@@ -100,23 +100,29 @@ def _closed_form(ref: ForcePlanReference, w: float, lo: float, top: float) -> np
 
 
 def _tolerance(ref: ForcePlanReference, lo: float) -> float:
-    """A bound on the two computations' rounding apart. The closed form sums at most 10 products per
-    sample (a step, two ramps, each cut: 11 roundings), each factor at most A = max(top, s n) (the
-    levels, the slope s and the cut coefficients s (m - r) <= s n) times M = max(|R|, |c|); the
-    convolution sums at most n products (n + 1 roundings) of at most top |c_(j+1) - c_j| each:
-    |error| <= 11 eps 10 A M + (n + 1) eps top sum |dc| (first order in eps)."""
+    """A bound on the two computations' rounding apart (u = eps / 2, to first order in u).
+
+    The closed form adds at most 10 products ``g T`` per sample (a step, two ramps, each cut), ``T``
+    a table value (``|T| <= M = max |R|, |c|``) and ``g`` a level or coefficient (``|g| <= A =
+    max(lo, top, s n)``: ``s (k - r)`` and ``s (m - r)`` with ``|m - r| <= n``). Each ``g`` is off by
+    at most ``u (s r + 2 s |k - r|) <= 3 u A`` (``r = lo / s`` or ``top / s`` rounded, the difference,
+    the product; ``s r`` is ``lo`` or ``top``), each product by ``4 u A M``, and each of the 10 sums
+    adds ``u`` of at most ``10 A M``: ``140 u A M`` in all. The convolution's profile ``clip(s k, lo,
+    top)`` is off by ``u (lo + top) <= 2 u top`` per sample against the closed form's (whose ramps
+    start at the rounded ``r``), ``s k`` and each difference ``dc`` by ``u``, and its sum of at most
+    n products by ``n u`` of their magnitudes: ``(n + 5) u top sum |dc|`` in all."""
     n, s, top = ref._np, ref._rise, ref._a_bar_min
-    eps = np.finfo(float).eps
+    u = np.finfo(float).eps / 2
     big = max(top, s * n, lo)
     mags = max(float(np.max(np.abs(plan_ramp_gain(ref._c)))), float(np.max(np.abs(ref._c))))
-    return 11 * eps * 10 * big * mags + (n + 1) * eps * top * float(np.sum(np.abs(np.diff(ref._c))))
+    return 140 * u * big * mags + (n + 5) * u * top * float(np.sum(np.abs(np.diff(ref._c))))
 
 
 def test_the_closed_form_is_the_convolution_of_the_clamped_profile():
     ref = _reference()
     top = ref._a_bar_min
     rng = np.random.default_rng(3)
-    # W lost on the floor, on the ramp, on the plateau and not within the horizon
+    # W lost on the floor, on the ramp and on the plateau (the edges: the next test)
     cases = [(0.3, 60.0), (2.0, 100.0), (15.6, 50.0), (15.6, 0.99 * top), (40.0, 60.0)]
     cases += [(rng.uniform(0.2, 25.0), rng.uniform(49.0, 0.999 * top)) for _ in range(40)]
     held = 0
@@ -127,6 +133,26 @@ def test_the_closed_form_is_the_convolution_of_the_clamped_profile():
             held += 1
             assert np.max(np.abs(want)) > 1e3 * _tolerance(ref, lo)  # the bound is far below it
     assert held >= 40
+
+
+@pytest.mark.parametrize("rise,w,lo", [
+    (None, 70.0, 60.0),    # W not lost within the horizon (it loses at most ~65 m/s): m = n
+    (None, 0.01, 60.0),    # W lost within the first sample: m = 0, no term
+    (1.0, 15.6, 60.0),     # a slow rise: the line reaches top past the horizon (k2 = n + 1)
+    ("int", 15.6, None),   # r1 = 3 and r2 = 20 whole samples
+    (1e5, 15.6, 60.0),     # a rise past top within the first sample (k1 = k2 = 1)
+])
+def test_the_closed_form_holds_at_the_edges_of_its_cases(rise, w, lo):
+    ref = _reference()
+    top = ref._a_bar_min
+    if rise == "int":
+        ref._rise = top / 20.0
+        lo = 3.0 * ref._rise
+    elif rise is not None:
+        ref._rise = rise
+    got, want = _closed_form(ref, w, lo, top), _convolved(ref, w, lo, top)
+    assert np.max(np.abs(got - want)) <= _tolerance(ref, lo)
+    assert (np.max(np.abs(want)) == 0.0) == (w < lo * ref._ts_step)
 
 
 def test_a_speed_lost_before_the_ramp_is_the_floor_held_until_then():

@@ -12,9 +12,16 @@ import math
 from dataclasses import asdict, dataclass, field
 from types import MappingProxyType
 
-from rt.config import PLAN_MASS_EXPONENT_MAX, PLAN_MASS_RATIO_MAX, T_REST_MIN_S
+from rt.config import (
+    PLAN_MASS_EXPONENT_MAX,
+    PLAN_MASS_RATIO_MAX,
+    REST_JERK_MAX_MPS3,
+    REST_JERK_MIN_MPS3,
+    T_REST_MIN_S,
+)
 from rt.enums import TICK_S
 from rt.errors import InputError
+from sim.common.constants import G0
 from sim.design.observer import NoiseModel
 from sim.design.schedule import EXEC_BUDGET_US, ScheduleDelays, schedule_delays
 from sim.devices.actuator_kinds import DEFAULT_CONTROLLED, ActuatorSpec, default_spec
@@ -262,10 +269,10 @@ class DesignSettings:
         if p is not None and not (_is_number(p) and 0 <= p <= PLAN_MASS_EXPONENT_MAX):
             raise InputError(f"design plan_mass_exponent {p!r}: expected a number in "
                              f"[0, {PLAN_MASS_EXPONENT_MAX:g}], or None (no mass rule)")
-        j = self.rest_jerk_g_per_s
-        if j is not None and not (_is_number(j) and 0 < j < math.inf):
-            raise InputError(f"design rest_jerk_g_per_s {j!r}: expected a finite number of g/s > 0, or None "
-                             "(the force plan's stiffest rest at once)")
+        j, lo, hi = self.rest_jerk_g_per_s, REST_JERK_MIN_MPS3 / G0, REST_JERK_MAX_MPS3 / G0
+        if j is not None and not (_is_number(j) and lo <= j <= hi):
+            raise InputError(f"design rest_jerk_g_per_s {j!r}: expected a number of g/s in [{lo:.3g}, "
+                             f"{hi:.3g}], or None (the force plan's stiffest rest at once)")
         if not (_is_number(r_max) and 1 <= r_max <= PLAN_MASS_RATIO_MAX):
             raise InputError(f"design plan_mass_ratio_max {r_max!r}: expected a number in "
                              f"[1, {PLAN_MASS_RATIO_MAX:g}]")
