@@ -40,7 +40,7 @@ def add_parser(subparsers) -> None:
                    help="the largest mass ratio the rule takes, in [1, 2] (default 1.1)")
     p.add_argument("--rest-jerk-g-per-s", type=rest_jerk, default=None, metavar="J|none",
                    help="a force plan's rising rest: the stiffest rest of the pulse it assumes builds up "
-                        "from each re-plan at J g/s (> 0; none: it starts at once; default: the "
+                        "from each re-plan at J g/s (0.102 to 1.02e6; none: it starts at once; default: the "
                         "occupant's, 1500 for the 95th male, else none; rt/reference.py)")
     p.add_argument("--integral-only", action="store_true",
                    help="Kp = 0: the paper's pure integral controller (default: PI, Kp by the "
