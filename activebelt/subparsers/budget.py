@@ -31,14 +31,15 @@ def _text(r: dict) -> str:
     for key, label in (("step_time_us", "Python Core.step"), ("node_cycle_us", "node cycle (virtual CAN)"),
                        ("c_step_us", "C step (double)"), ("c_step_f32_us", "C step (float32)")):
         s = r[key]
-        lines.append(f"{label:<26}{s['median']:9.3f}{s['p99']:9.3f}{s['p999']:9.3f}{s['max']:9.2f}"
+        # a space before every figure: a loaded machine's 10 ms would fill a 9-wide column
+        lines.append(f"{label:<26} {s['median']:8.3f} {s['p99']:8.3f} {s['p999']:8.3f} {s['max']:8.2f}"
                      f"  {s['p999'] / r['period_us']:.1%}" + (f"  (member {s['member']})" if n > 1 else ""))
     if len(r["members"]) > 1:
         lines.append(f"{'per member, p99.9 (us)':<26}{'Python':>9}{'node':>9}{'C':>9}"
                      "  states, reference, classes")
         for m in r["members"]:
-            lines.append(f"  member {m['member']:<17}{m['step_time_us']['p999']:9.3f}"
-                         f"{m['node_cycle_us']['p999']:9.3f}{m['c_step_us']['p999']:9.3f}  {m['nx']}, "
+            lines.append(f"  member {m['member']:<18}{m['step_time_us']['p999']:8.3f}"
+                         f" {m['node_cycle_us']['p999']:8.3f} {m['c_step_us']['p999']:8.3f}  {m['nx']}, "
                          f"{m['reference']}, {' '.join(m['classes'])}")
     lc, e = r["latency_chain"], r["exec_budget"]
     lines.append(f"latency: sample -> core {lc['core_tick']} ticks (design assumes "
