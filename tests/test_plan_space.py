@@ -160,11 +160,9 @@ def test_an_occupant_with_the_pay_out_bias_state_ranks_before_the_plain_observer
     assert _score(name).goals_met > _score(name, noise=DEFAULT.noise).goals_met
 
 
-@functools.cache
 def _heavy(name: str):
     """The occupant at x1.1 of every body's mass, and the baselines on him."""
-    plant, _ = varied_plant(body_mass_changes(HEAVY), occupant_params(name))
-    return plant, baseline_summaries([parse_pulse(p) for p in TRAINING_PULSES], plant)
+    return _at_mass(name, HEAVY)
 
 
 @functools.cache
