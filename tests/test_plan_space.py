@@ -11,15 +11,18 @@ on the same pulses: a change to the plant, the observer or the plans that moves 
 test (re-tune with ``benchmarks/tune_online.py``) instead of leaving a stale choice in the firmware.
 
 The comparison is exact (<=): every run is deterministic (seeded sensor noise, a fixed-step
-integration). Where a neighbour ties on both counts, the score decides. The neighbouring fractions and
-plans all lose on a count (the closest: the 5th female's ride-down plan at 0.96 meets every goal on as
-many training pulses as the shipped 0.93 but leaves her space on three against one). The hand-over is
-a closer call: for the 50th male, 20 g and 30 g tie the shipped 25 g on both counts and on the score
-to the last bit (the score's worst pulse does not depend on it there); they move only the mean CTI
-(0.471 / 0.472 / 0.473). The 95th male's 20 g ranks before 25 g on the score alone (0.7803 against
-0.7809: his one training pulse beyond the space, fw50, by 0.51 against 0.56 mm). An exact tie ranks
-equal (<= holds), and the rule keeps the class default then. Every alternative's runs are checked
-to differ from the shipped ones, so no check can pass by a tie of every run.
+integration). Where a neighbour ties on both counts, the score decides. The 5th female's settings
+(``AT_MASSES``) were all ranked at the family's three masses, x0.9, x1 and x1.1 of her mass, and are
+checked there (``_masses_key``: the counts summed over the masses); the others' at x1, their mass rule
+at x1.1 and the 95th male's rising rest at the three masses. The neighbouring fractions and plans all
+lose on a count (the closest: the 5th female's ride-down plan at 1.03 meets every goal on 13 runs
+against her force plan's 15). The hand-over is a closer call: for the 50th male, 20 g and 30 g tie
+the shipped 25 g on both counts and on the score to the last bit (the score's worst pulse does not
+depend on it there); they move only the mean CTI (0.471 / 0.472 / 0.473). The 95th male's 20 g ranks
+before 25 g on the score alone (0.7803 against 0.7809: his one training pulse beyond the space, fw50,
+by 0.51 against 0.56 mm). An exact tie ranks equal (<= holds), and the rule keeps the class default
+then. Every alternative's runs are checked to differ from the shipped ones, so no check can pass by
+a tie of every run.
 """
 
 from __future__ import annotations
@@ -80,15 +83,30 @@ def _shipped(name: str) -> DesignSettings:
     return shipped
 
 
+#: the occupants whose settings were all ranked at the family's three masses (``_masses_key``); the
+#: others' at x1 (their mass rule at x1.1 and the 95th male's rising rest at the three masses)
+AT_MASSES = ("h3-05f",)
+
+
+def _key(name: str, **changes) -> tuple:
+    """The ranking key of the one design made with ``changes`` where ``name``'s tuning ranked it, and
+    its runs' CTIs."""
+    if name in AT_MASSES:  # the grid's values, as _score takes them, at every mass
+        return _masses_key(name, **{k: round(v, 6) if isinstance(v, float) else v
+                                    for k, v in changes.items()})
+    sc = _score(name, **changes)
+    return sc.key, tuple(s["cti"] for s in sc.summaries)
+
+
 def _ranks_first(name: str, alternatives: list[dict]) -> None:
     """The shipped setting's key is <= each alternative's (changes to it), whose runs differ from the
     shipped ones (else every key would tie and the ranking test nothing)."""
-    chosen = _score(name)
+    chosen, ctis = _key(name)
     for changes in alternatives:
-        other = _score(name, **changes)
-        assert [s["cti"] for s in other.summaries] != [s["cti"] for s in chosen.summaries], changes
-        assert chosen.key <= other.key, (
-            f"{name}: {changes} ranks {other.key}, before the shipped setting's {chosen.key}: "
+        other, other_ctis = _key(name, **changes)
+        assert other_ctis != ctis, changes
+        assert chosen <= other, (
+            f"{name}: {changes} ranks {other}, before the shipped setting's {chosen}: "
             f"re-tune (benchmarks/tune_online.py)")
 
 
@@ -107,6 +125,8 @@ def test_each_occupant_runs_the_plan_its_tuning_chose(name):
 
 @pytest.mark.parametrize("name", OCCUPANTS)
 def test_each_occupant_hands_over_where_its_tuning_chose(name):
+    # the 5th female's 15 g ties her 20 g on both counts and on the score to the last bit (its runs
+    # differ by at most 5e-4 of CTI): the rule keeps her 20 g
     h = _shipped(name).hold_a_bar_g
     _ranks_first(name, [{"hold_a_bar_g": h - HOLD_STEP_G}, {"hold_a_bar_g": h + HOLD_STEP_G}])
 
@@ -119,19 +139,20 @@ def test_the_5th_female_plans_less_space_than_the_class_default_and_keeps_more_o
 
 
 def test_the_5th_female_hands_over_sooner_than_the_class_default_and_meets_more_goals():
-    # 20 g against the class default's 25 g
-    own, default = _score("h3-05f"), _score("h3-05f", hold_a_bar_g=DEFAULT.hold_a_bar_g)
-    assert own.goals_met > default.goals_met
+    # 20 g against the class default's 25 g: every goal on 15 runs against 14 over the three masses
+    assert _key("h3-05f")[0][0] < _key("h3-05f", hold_a_bar_g=DEFAULT.hold_a_bar_g)[0][0]
 
 
 def test_the_5th_female_takes_a_pulse_to_end_within_the_time_her_tuning_chose():
-    # 0.13 s against 0.10 s and 0.16 s (0.16 ties it on the key; the mean CTI chose 0.13) and none
+    # her force plan at the three masses: 0.19 s against 0.16 s, 0.22 s and none, all of which meet
+    # every goal on as many runs with as many beyond her space: the score decides, by 1e-4 (the
+    # floor binds on few samples; her ride-down plan had 0.13 s). 0.10 s meets every goal on fewer
     name = "h3-05f"
     t = _shipped(name).t_rest_max_s
     assert t == OCCUPANT_TUNING[name]["t_rest_max_s"]
     _ranks_first(name, [{"t_rest_max_s": t - REST_STEP_S}, {"t_rest_max_s": t + REST_STEP_S},
                         {"t_rest_max_s": None}])
-    assert _score(name).goals_met > _score(name, t_rest_max_s=None).goals_met
+    assert _key(name)[0][0] < _key(name, t_rest_max_s=0.10)[0][0]
 
 
 @pytest.mark.parametrize("name", [n for n in OCCUPANTS if _shipped_plan(n) == "ride-down"
@@ -173,7 +194,8 @@ def _heavy_score(name: str, exponent: float | None):
     return online_score(settings, nominal, [parse_pulse(p) for p in TRAINING_PULSES], base, run_plant=plant)
 
 
-@pytest.mark.parametrize("name", [n for n in OCCUPANTS if "plan_mass_exponent" in OCCUPANT_TUNING.get(n, {})])
+@pytest.mark.parametrize("name", [n for n in OCCUPANTS if "plan_mass_exponent" in OCCUPANT_TUNING.get(n, {})
+                                  and n not in AT_MASSES])
 def test_a_force_plan_occupant_takes_his_mass_as_his_tuning_chose(name):
     # the 95th male at x1.1 of his mass, his one design made for x1 (the frame says 111.1 kg): the
     # shipped 1.25 against 1.125 (beyond his space on one training pulse), 1.375 (the same counts, a
@@ -188,6 +210,20 @@ def test_a_force_plan_occupant_takes_his_mass_as_his_tuning_chose(name):
         assert chosen.key <= alt.key, (f"{name}: exponent {other} ranks {alt.key} before the shipped "
                                        f"{p}'s {chosen.key}: re-tune")
     assert chosen.pulses_over_space < _heavy_score(name, None).pulses_over_space
+
+
+#: the step of the mass rule's exponent on the three-mass grid (AT_MASSES)
+MASS_EXPONENT_STEP_AT_MASSES = 0.25
+
+
+@pytest.mark.parametrize("name", [n for n in AT_MASSES if "plan_mass_exponent" in OCCUPANT_TUNING.get(n, {})])
+def test_an_occupant_ranked_at_three_masses_takes_the_mass_as_the_tuning_chose(name):
+    # the 5th female: 1.5 against 1.25 (the same counts, a higher score), 1.75 (every goal on 14 runs
+    # against 15) and no rule (14, 10), each over x0.9, x1 and x1.1 (the rule acts at x1.1 only)
+    p = _shipped(name).plan_mass_exponent
+    step = MASS_EXPONENT_STEP_AT_MASSES
+    _ranks_first(name, [{"plan_mass_exponent": p - step}, {"plan_mass_exponent": p + step},
+                        {"plan_mass_exponent": None}])
 
 
 #: the masses (x the occupant's) the rising rest is ranked at: the family's three
@@ -221,7 +257,8 @@ def _masses_key(name: str, **changes) -> tuple:
 def test_a_force_plan_occupant_lets_the_rest_rise_at_the_rate_his_tuning_chose(name):
     # the 95th male over x0.9, x1 and x1.1: 1500 g/s meets every goal on 20 training runs (1 beyond his
     # space), 1250 g/s on as many with a higher score, 1750 g/s on 17, and the stiffest rest at once on
-    # 14 (at 30 g at once, the earlier tuning: 17, 0)
+    # 14 (at 30 g at once, the earlier tuning: 17, 0); the 5th female: 750 g/s 15, 4, 500 g/s 10, 4,
+    # 1000 g/s 11, 2 and at once 3, 2
     j = _shipped(name).rest_jerk_g_per_s
     chosen, ctis = _masses_key(name)
     for other in (j - RISE_STEP_G_PER_S, j + RISE_STEP_G_PER_S, None):

@@ -29,19 +29,22 @@ def add_parser(subparsers) -> None:
                    help="what the one design's on-line plan sets: ride-down a chest deceleration the PI "
                         "controller tracks; force the belt force, the lowest level keeping the predicted "
                         "excursion in the space (rt/reference.py; default: the occupant's, "
-                        "sim.design.settings.OCCUPANT_TUNING: force for the 95th male, ride-down for the "
-                        "others; the occupant's planned space stays the one tuned for its own plan)")
+                        "sim.design.settings.OCCUPANT_TUNING: force for the 5th female and the 95th male, "
+                        "ride-down for the 50th male; the occupant's planned space stays the one tuned for "
+                        "its own plan)")
     p.add_argument("--plan-mass-exponent", type=plan_mass_exponent, default=None, metavar="P|none",
                    help="a force plan's mass rule: an occupant whose OccupantClass mass estimate is r times "
                         "the design model's (r in [1, --plan-mass-ratio-max]) gets the planned space over "
                         "r**P and r times the force increment (P in [0, 4]; none: no rule; default: the "
-                        "occupant's, 1.25 for the 95th male, else none; rt/reference.py)")
+                        "occupant's, 1.5 for the 5th female, 1.25 for the 95th male, else none; "
+                        "rt/reference.py)")
     p.add_argument("--plan-mass-ratio-max", type=float, default=None, metavar="R",
                    help="the largest mass ratio the rule takes, in [1, 2] (default 1.1)")
     p.add_argument("--rest-jerk-g-per-s", type=rest_jerk, default=None, metavar="J|none",
                    help="a force plan's rising rest: the stiffest rest of the pulse it assumes builds up "
                         "from each re-plan at J g/s (0.102 to 1.02e6; none: it starts at once; default: the "
-                        "occupant's, 1500 for the 95th male, else none; rt/reference.py)")
+                        "occupant's, 750 for the 5th female, 1500 for the 95th male, else none; "
+                        "rt/reference.py)")
     p.add_argument("--integral-only", action="store_true",
                    help="Kp = 0: the paper's pure integral controller (default: PI, Kp by the "
                         "gain-margin rule of sim/design/controller.py)")

@@ -140,14 +140,14 @@ class DesignSettings:
         whose OccupantClass mass estimate is ``r`` times the design model's (``r`` held in
         ``[1, plan_mass_ratio_max]``) gets the planned space over ``r**plan_mass_exponent`` (the
         exponent in [0, 4]) and ``r`` times the force increment. None (the class default): no rule,
-        and the design file has no such keys. The 95th male's is 1.25 (:data:`OCCUPANT_TUNING`;
-        docs/ARCHITECTURE.md, "The occupant's mass in the force plan").
+        and the design file has no such keys. The 95th male's is 1.25, the 5th female's 1.5
+        (:data:`OCCUPANT_TUNING`; docs/ARCHITECTURE.md, "The occupant's mass in the force plan").
     rest_jerk_g_per_s : float or None
         The force plan's rising rest (g/s; ``reference.rest_jerk_mps3``, ``rt.reference``): the
         stiffest rest of the pulse it assumes (``a_bar_min_g``) builds up from each re-plan at this
         rate, where without it (None, the class default; the design file has no such key) it starts
-        at once. The 95th male's is 1500 g/s (:data:`OCCUPANT_TUNING`;
-        docs/ARCHITECTURE.md, "The rising rest of a pulse").
+        at once. The 95th male's is 1500 g/s, the 5th female's 750 g/s (:data:`OCCUPANT_TUNING`;
+        docs/ARCHITECTURE.md, "The rising rest of a pulse", "The 5th female's force plan").
     plan_mass_ratio_max : float
         The largest mass ratio the rule takes (in [1, 2]). 1.1: the heaviest the rule is tuned for
         (the training pulses at x1.1 of the occupant's mass); it also bounds what an estimate too high
@@ -165,8 +165,8 @@ class DesignSettings:
         deceleration ahead as at least the speed still to lose over it (``reference.t_rest_max_s``,
         ``rt.reference``), which bounds the vehicle's travel ahead where the pulse has been soft so
         far. None (the class default): no such floor, and the design file has no such key. The 5th
-        female's is 0.13 s (:data:`OCCUPANT_TUNING`; docs/ARCHITECTURE.md, "The longest rest of a
-        pulse").
+        female's is 0.19 s (:data:`OCCUPANT_TUNING`; docs/ARCHITECTURE.md, "The longest rest of a
+        pulse", "The 5th female's force plan").
     objective : {"cti", "a3ms"} or None
         What the reference and the force limit are chosen for. "cti": the combined thoracic index
         with the chest deflection held at ``deflection_limit_m`` and the excursion at ``s0_m``
@@ -322,8 +322,12 @@ class DesignSettings:
 #: pulses that meet every goal, then the fewest beyond the space, then the score;
 #: ``tests/test_plan_space.py``):
 #:
-#: * the 5th female: the ride-down plan at 0.93, a 20 g hand-over, a rest of at most 0.13 s (every goal
-#:   on 5 training pulses, 1 beyond her space);
+#: * the 5th female: the force plan at 1.03 assuming at least 30 g ahead, reached by a rest that rises
+#:   at 750 g/s from each re-plan, a 20 g hand-over, a rest of at most 0.19 s and the mass rule at 1.5,
+#:   without the bias state.
+#:   All were ranked at x0.9, x1 and x1.1 of her mass (15 every goal, 4 beyond her space, summed over
+#:   the masses, against 11, 7 for her earlier ride-down plan at 0.93 with a rest of at most 0.13 s:
+#:   docs/ARCHITECTURE.md, "The 5th female's force plan");
 #: * the 50th male: the ride-down plan at 1.15 with 25 g, no rest floor (9, 0);
 #: * the 95th male: the force plan at 1.00 assuming at least 35 g ahead, reached by a rest that rises
 #:   at 1500 g/s from each re-plan, a 20 g hand-over, with the pay-out bias state at 1e-3 m, and the
@@ -340,7 +344,9 @@ class DesignSettings:
 #: The values are tuned with the occupant's plan: a design given the other plan (``plan=`` in
 #: ``changes``, ``activebelt design --plan``) keeps them, untuned for it.
 OCCUPANT_TUNING = MappingProxyType({
-    "h3-05f": MappingProxyType({"s_plan_fraction": 0.93, "hold_a_bar_g": 20.0, "t_rest_max_s": 0.13}),
+    "h3-05f": MappingProxyType({"plan": "force", "s_plan_fraction": 1.03, "a_bar_min_g": 30.0,
+                                "hold_a_bar_g": 20.0, "plan_mass_exponent": 1.5,
+                                "rest_jerk_g_per_s": 750.0, "t_rest_max_s": 0.19}),
     "h3-95m": MappingProxyType({"plan": "force", "s_plan_fraction": 1.0, "a_bar_min_g": 35.0,
                                 "hold_a_bar_g": 20.0, "noise": NoiseModel(sigma_bias_m=1e-3),
                                 "plan_mass_exponent": 1.25, "rest_jerk_g_per_s": 1500.0}),
