@@ -374,7 +374,22 @@ def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episo
         Per precision timed, ``double`` / ``float32``: (per-step ns as int64 array, each including one
         clock read; loop mean ns), and ``clock_ns``: the clock read's overhead, ns.
     """
+    from rt.core import core_members
+    from sim.codegen.py_tables import validate
+
+    # checked here, not in C: the harness indexes the member's tables and divides by the episode
     a = np.ascontiguousarray(a_veh_mps2, dtype=np.float64)
+    n_members = len(core_members(validate(design_dict))[0])
+    if not (_is_integer(member) and 0 <= member < n_members):
+        raise InputError(f"member {member!r}: the design has {n_members} member(s), "
+                         f"numbered 0 to {n_members - 1}")
+    if a.ndim != 1 or a.size == 0 or not np.isfinite(a).all():
+        raise InputError("a_veh_mps2: expected a non-empty 1-D array of finite m/s^2")
+    for name, v, low in (("steps", steps, 1), ("warm_steps", warm_steps, 0)):
+        if not (_is_integer(v) and v >= low):
+            raise InputError(f"{name} {v!r}: expected an integer >= {low}")
+    if episode_ticks is not None and not (_is_integer(episode_ticks) and episode_ticks >= 1):
+        raise InputError(f"episode_ticks {episode_ticks!r}: expected an integer >= 1")
     so = library if library is not None else c_step_library(design_dict)
     episode = so.ab_n_ref() if episode_ticks is None else int(episode_ticks)
     res = {}
@@ -388,6 +403,10 @@ def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episo
         res[key] = (per, total / steps)
     res["clock_ns"] = float(so.ab_clock_overhead(10_000))
     return res
+
+
+def _is_integer(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
 
 
 def c_step_times(design_dict: dict, steps: int, *, member: int = 0, library: ctypes.CDLL | None = None,

@@ -14,6 +14,7 @@ from designs import make_design
 from hil import budget
 from rt.config import load_design
 from rt.enums import TICK_S
+from rt.errors import InputError
 
 US = F(1, 10**6)
 
@@ -123,8 +124,6 @@ def test_a_design_made_for_a_faster_bus_is_exceeded():
 
 
 def test_steps_below_the_minimum_is_an_input_error():
-    from rt.errors import InputError
-
     with pytest.raises(InputError, match="--steps"):
         budget.run_budget(10, design=(make_design(3), "x"))
 
@@ -218,6 +217,25 @@ def test_the_c_harness_runs_the_member_it_is_given():
     own = [end(s["classes"][c], 0) for c in ("1", "2", "3")]
     assert len(set(own)) == 3, own  # the members' designs differ
     assert [end(s, i) for i in (0, 1, 2)] == own
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"member": 3}, "member 3: the design has 3 member(s), numbered 0 to 2"),
+    ({"member": -1}, "member -1: the design has 3 member(s), numbered 0 to 2"),
+    ({"a_veh_mps2": []}, "a_veh_mps2: expected a non-empty 1-D array of finite m/s^2"),
+    ({"a_veh_mps2": [float("nan")]}, "a_veh_mps2: expected a non-empty 1-D array of finite m/s^2"),
+    ({"steps": 0}, "steps 0: expected an integer >= 1"),
+    ({"warm_steps": -1}, "warm_steps -1: expected an integer >= 0"),
+    ({"episode_ticks": 0}, "episode_ticks 0: expected an integer >= 1"),
+])
+def test_the_c_harness_refuses_what_its_c_would_index_or_divide_by(change, message):
+    """A member the set does not hold, an empty or non-finite acceleration, or an episode of no
+    ticks would have the C harness read past its tables or divide by zero: each is refused before
+    any C is built or run (the library argument is never touched)."""
+    kwargs = {"steps": 10, "a_veh_mps2": [-100.0], "warm_steps": 0, "member": 0, **change}
+    with pytest.raises(InputError) as e:
+        budget.time_c_steps(_sizes_set(), library=object(), **kwargs)
+    assert str(e.value) == message
 
 
 def test_cli_refuses_a_bad_design_file_in_one_line(tmp_path, capsys):
