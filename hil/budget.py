@@ -373,6 +373,12 @@ def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episo
     dict
         Per precision timed, ``double`` / ``float32``: (per-step ns as int64 array, each including one
         clock read; loop mean ns), and ``clock_ns``: the clock read's overhead, ns.
+
+    Raises
+    ------
+    InputError
+        Before any C is built or run: a ``member`` the design does not hold, an empty or non-finite
+        ``a_veh_mps2``, ``steps`` < 1, ``warm_steps`` < 0 or ``episode_ticks`` < 1.
     """
     from rt.core import core_members
     from sim.codegen.py_tables import validate
