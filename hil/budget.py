@@ -383,7 +383,8 @@ def time_c_steps(design_dict: dict, steps: int, a_veh_mps2: np.ndarray, *, episo
     from rt.core import core_members
     from sim.codegen.py_tables import validate
 
-    # checked here, not in C: the harness indexes the member's tables and divides by the episode
+    # checked here, not in C: the step's dispatch runs member 0 for a member the set does not hold
+    # (a wrong member timed without a word), and the harness reads a_veh[0] and divides by the episode
     a = np.ascontiguousarray(a_veh_mps2, dtype=np.float64)
     n_members = len(core_members(validate(design_dict))[0])
     if not (_is_integer(member) and 0 <= member < n_members):

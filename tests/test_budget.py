@@ -229,9 +229,10 @@ def test_the_c_harness_runs_the_member_it_is_given():
     ({"episode_ticks": 0}, "episode_ticks 0: expected an integer >= 1"),
 ])
 def test_the_c_harness_refuses_what_its_c_would_index_or_divide_by(change, message):
-    """A member the set does not hold, an empty or non-finite acceleration, or an episode of no
-    ticks would have the C harness read past its tables or divide by zero: each is refused before
-    any C is built or run (the library argument is never touched)."""
+    """A member the set does not hold would be timed as member 0 (the step's dispatch default), an
+    empty acceleration or an episode of no ticks would have the C harness read past its array or
+    divide by zero: each is refused before any C is built or run (the library argument is never
+    touched)."""
     kwargs = {"steps": 10, "a_veh_mps2": [-100.0], "warm_steps": 0, "member": 0, **change}
     with pytest.raises(InputError) as e:
         budget.time_c_steps(_sizes_set(), library=object(), **kwargs)

@@ -56,10 +56,14 @@ def _baselines(name: str):
     return baseline_summaries([parse_pulse(p) for p in TRAINING_PULSES], occupant_model(name))
 
 
+def _grid(changes: dict) -> dict:
+    """``changes`` at the grid's values, not their binary neighbours (0.19 - 0.03 is 0.16000000000000003)."""
+    return {k: round(v, 6) if isinstance(v, float) else v for k, v in changes.items()}
+
+
 def _score(name: str, **changes):
-    # the grid's values, not their binary neighbours (and a hashable key for the cache)
-    return _score_at(name, tuple(sorted((k, round(v, 6) if isinstance(v, float) else v)
-                                        for k, v in changes.items())))
+    # a hashable key for the cache
+    return _score_at(name, tuple(sorted(_grid(changes).items())))
 
 
 @functools.cache
@@ -91,9 +95,8 @@ AT_MASSES = ("h3-05f",)
 def _key(name: str, **changes) -> tuple:
     """The ranking key of the one design made with ``changes`` where ``name``'s tuning ranked it, and
     its runs' CTIs."""
-    if name in AT_MASSES:  # the grid's values, as _score takes them, at every mass
-        return _masses_key(name, **{k: round(v, 6) if isinstance(v, float) else v
-                                    for k, v in changes.items()})
+    if name in AT_MASSES:  # the grid's values at every mass, as _score takes them at x1
+        return _masses_key(name, **_grid(changes))
     sc = _score(name, **changes)
     return sc.key, tuple(s["cti"] for s in sc.summaries)
 
